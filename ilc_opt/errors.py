@@ -1,0 +1,86 @@
+"""Exception types raised by ilc_opt.
+
+Every error a user can trigger with bad input derives from :class:`IlcError`, so a
+caller can catch the toolkit's errors in one place. Messages name the offending
+argument (and its shape, label or segment) so the fix is obvious without a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "IlcError",
+    "ShapeError",
+    "LabelError",
+    "ValueRangeError",
+    "ModelError",
+    "ConstraintError",
+    "SolverError",
+    "InfeasibleError",
+    "DivergenceError",
+    "TaskError",
+    "ProblemFileError",
+]
+
+
+class IlcError(Exception):
+    """Base class of every error raised by ilc_opt."""
+
+
+class ShapeError(IlcError, ValueError):
+    """An array argument has the wrong shape."""
+
+
+class LabelError(IlcError, KeyError):
+    """A state, input, output or signal label is unknown."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class ValueRangeError(IlcError, ValueError):
+    """A value is non-finite, negative where it must be positive, or out of range."""
+
+
+class ModelError(IlcError):
+    """A model cannot be built from the given symbols or functions."""
+
+
+class ConstraintError(IlcError, ValueError):
+    """A constraint group is malformed (dimensions, labels, samples)."""
+
+
+class SolverError(IlcError, RuntimeError):
+    """A QP solver failed; ``status`` and ``solver`` say how, ``groups`` what is suspect."""
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        solver: str = "",
+        status: str = "",
+        groups: tuple[str, ...] = (),
+    ) -> None:
+        super().__init__(message)
+        self.solver = solver
+        self.status = status
+        self.groups = tuple(groups)
+
+
+class InfeasibleError(SolverError):
+    """The hard constraint groups cannot all be met; ``groups`` names the conflicting ones."""
+
+
+class DivergenceError(IlcError, RuntimeError):
+    """The learning diverged (non-finite or exploding error); finished trials are kept."""
+
+
+class TaskError(IlcError, ValueError):
+    """An inspection task is inconsistent; the message lists every problem found."""
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = list(problems)
+        super().__init__("invalid task:\n  - " + "\n  - ".join(self.problems))
+
+
+class ProblemFileError(IlcError):
+    """A problem file cannot be loaded or its ``build`` failed."""

@@ -1,0 +1,1 @@
+"""Learning laws (P/D/PD/PID-type, gradient, norm-optimal, Newton, constrained)."""

@@ -1,0 +1,219 @@
+"""Linear time-varying (LTV) trial models: the exact linearisation along one trial.
+
+An :class:`LTV` holds stacked matrices of the discrete-time system
+
+    dx_{t+1} = A_t dx_t + B_t du_t,        dy_t = C_t dx_t + D_t du_t,
+
+for t = 0..N-1 with dx_0 = 0, time-major: ``A`` is ``(N, nx, nx)``, ``B`` ``(N, nx, nu)``,
+``C`` ``(N, ny, nx)``, ``D`` ``(N, ny, nu)``. It optionally carries the trajectory it was
+linearised along (``x`` ``(N+1, nx)``, ``u`` ``(N, nu)``, ``y`` ``(N, ny)``), the labels,
+and named auxiliary *signals* s_t = value_t + Cs_t dx_t + Ds_t du_t (for instance the total
+plant input when a feedback controller is in the loop), so constraint builders can ask for
+the predicted value of any labelled quantity.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import as_array
+from .errors import LabelError, ShapeError
+
+__all__ = ["LTV", "Signal"]
+
+
+@dataclass(frozen=True)
+class Signal:
+    """Affine prediction of a labelled scalar signal along a trial.
+
+    ``s_t(du) = value[t] + Cx[t] @ dx_t + Du[t] @ du_t`` with ``value`` ``(N,)``,
+    ``Cx`` ``(N, nx)`` and ``Du`` ``(N, nu)``.
+    """
+
+    value: np.ndarray
+    Cx: np.ndarray
+    Du: np.ndarray
+
+
+@dataclass(frozen=True)
+class LTV:
+    """Stacked LTV matrices of one trial; see the module docstring for the semantics."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float = 1.0
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    y: np.ndarray | None = None
+    state_labels: tuple[str, ...] = ()
+    input_labels: tuple[str, ...] = ()
+    output_labels: tuple[str, ...] = ()
+    signals: dict[str, Signal] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        A = as_array("A", self.A, (None, None, None))
+        N, nx, nx2 = A.shape
+        if nx != nx2:
+            raise ShapeError(f"A: expected shape (N, nx, nx), got {A.shape}")
+        B = as_array("B", self.B, (N, nx, None))
+        nu = B.shape[2]
+        C = as_array("C", self.C, (N, None, nx))
+        ny = C.shape[1]
+        D = as_array("D", self.D, (N, ny, nu))
+        for name, arr in (("A", A), ("B", B), ("C", C), ("D", D)):
+            object.__setattr__(self, name, arr)
+        if self.x is not None:
+            object.__setattr__(self, "x", as_array("x", self.x, (N + 1, nx)))
+        if self.u is not None:
+            object.__setattr__(self, "u", as_array("u", self.u, (N, nu)))
+        if self.y is not None:
+            object.__setattr__(self, "y", as_array("y", self.y, (N, ny)))
+        for kind, labels, n in (
+            ("state_labels", self.state_labels, nx),
+            ("input_labels", self.input_labels, nu),
+            ("output_labels", self.output_labels, ny),
+        ):
+            if labels and len(labels) != n:
+                raise ShapeError(f"{kind}: expected {n} labels, got {len(labels)}")
+            object.__setattr__(self, kind, tuple(labels))
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def N(self) -> int:
+        """Number of samples in the trial."""
+        return self.A.shape[0]
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[1]
+
+    @property
+    def nu(self) -> int:
+        return self.B.shape[2]
+
+    @property
+    def ny(self) -> int:
+        return self.C.shape[1]
+
+    @classmethod
+    def from_lti(
+        cls,
+        A: np.ndarray,
+        B: np.ndarray,
+        C: np.ndarray,
+        D: np.ndarray | None,
+        N: int,
+        dt: float = 1.0,
+        **labels: Sequence[str],
+    ) -> LTV:
+        """Tile constant matrices over a horizon of ``N`` samples."""
+        A = np.atleast_2d(np.asarray(A, dtype=float))
+        B = np.atleast_2d(np.asarray(B, dtype=float))
+        C = np.atleast_2d(np.asarray(C, dtype=float))
+        D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(D)
+        tile = lambda M: np.broadcast_to(M, (N, *M.shape)).copy()  # noqa: E731
+        return cls(tile(A), tile(B), tile(C), tile(D), dt=dt, **labels)
+
+
+    # -------------------------------------------------------- lifted operator
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        """Return ``G v`` (lifted map of input changes to output changes), ``(N, ny)``.
+
+        Forward recursion: dx_0 = 0, dy_t = C_t dx_t + D_t v_t, dx_{t+1} = A_t dx_t + B_t v_t.
+        """
+        v = as_array("v", v, (self.N, self.nu))
+        y = np.einsum("tij,tj->ti", self.D, v)
+        dx = np.zeros(self.nx)
+        A, B, C = self.A, self.B, self.C
+        for t in range(self.N):
+            y[t] += C[t] @ dx
+            dx = A[t] @ dx + B[t] @ v[t]
+        return y
+
+    def apply_adjoint(self, w: np.ndarray) -> np.ndarray:
+        """Return ``G^T w``, ``(N, nu)``, by the backward (adjoint) recursion.
+
+        lam_N = 0, (G^T w)_t = D_t^T w_t + B_t^T lam_{t+1}, lam_t = C_t^T w_t + A_t^T lam_{t+1}.
+        """
+        w = as_array("w", w, (self.N, self.ny))
+        out = np.einsum("tji,tj->ti", self.D, w)
+        lam = np.zeros(self.nx)
+        A, B, C = self.A, self.B, self.C
+        for t in range(self.N - 1, -1, -1):
+            out[t] += B[t].T @ lam
+            lam = C[t].T @ w[t] + A[t].T @ lam
+        return out
+
+    def dense(self, max_size: int = 4000) -> np.ndarray:
+        """The lifted matrix G, ``(N*ny, N*nu)``, block (t, s) = C_t Phi(t, s+1) B_s.
+
+        Only for small N (tests and analysis): memory is O(N^2). Rows/columns are
+        stage-ordered, i.e. ``G @ v.ravel() == apply(v).ravel()``.
+        """
+        N, nx, nu, ny = self.N, self.nx, self.nu, self.ny
+        if N * max(nu, ny) > max_size:
+            raise ShapeError(
+                f"dense(): N*max(nu, ny) = {N * max(nu, ny)} exceeds max_size={max_size}; "
+                "use apply()/apply_adjoint() for long trials"
+            )
+        G = np.zeros((N * ny, N * nu))
+        for s in range(N):
+            G[s * ny:(s + 1) * ny, s * nu:(s + 1) * nu] = self.D[s]
+            X = self.B[s]  # state response at t = s+1 to a unit input at s
+            for t in range(s + 1, N):
+                G[t * ny:(t + 1) * ny, s * nu:(s + 1) * nu] = self.C[t] @ X
+                X = self.A[t] @ X
+        return G
+
+    def norm_estimate(self, iterations: int = 100, tol: float = 1e-10, seed: int = 0) -> float:
+        """Estimate the operator 2-norm ||G|| by power iteration on G^T G."""
+        rng = np.random.default_rng(seed)
+        v = rng.standard_normal((self.N, self.nu))
+        v /= np.linalg.norm(v)
+        sigma = 0.0
+        for _ in range(iterations):
+            w = self.apply_adjoint(self.apply(v))
+            nw = np.linalg.norm(w)
+            if nw == 0.0:
+                return 0.0
+            new_sigma = float(np.sqrt(nw))
+            v = w / nw
+            if abs(new_sigma - sigma) <= tol * new_sigma:
+                return new_sigma
+            sigma = new_sigma
+        return sigma
+
+    # ------------------------------------------------------------- signals
+    def signal(self, label: str) -> Signal:
+        """Affine prediction of a labelled input, state, output or auxiliary signal.
+
+        Outputs: ``y_t + C_t dx_t + D_t du_t``; states: ``x_t + dx_t``; inputs:
+        ``u_t + du_t``; auxiliary signals as stored in ``signals``. The nominal values
+        need the trajectory (``x``, ``u``, ``y``); zeros are used when it is absent.
+        """
+        N, nx, nu = self.N, self.nx, self.nu
+        if label in self.signals:
+            return self.signals[label]
+        if label in self.output_labels:
+            i = self.output_labels.index(label)
+            val = self.y[:, i] if self.y is not None else np.zeros(N)
+            return Signal(val, self.C[:, i, :], self.D[:, i, :])
+        if label in self.state_labels:
+            i = self.state_labels.index(label)
+            val = self.x[:N, i] if self.x is not None else np.zeros(N)
+            Cx = np.zeros((N, nx))
+            Cx[:, i] = 1.0
+            return Signal(val, Cx, np.zeros((N, nu)))
+        if label in self.input_labels:
+            i = self.input_labels.index(label)
+            val = self.u[:, i] if self.u is not None else np.zeros(N)
+            Du = np.zeros((N, nu))
+            Du[:, i] = 1.0
+            return Signal(val, np.zeros((N, nx)), Du)
+        known = [*self.output_labels, *self.state_labels, *self.input_labels, *self.signals]
+        raise LabelError(f"unknown signal label {label!r}; known: {known}")

@@ -1,0 +1,43 @@
+"""Expansion of cost weights to time-varying matrices.
+
+Learning laws accept a weight as a scalar ``w`` (w I), a vector ``(n,)`` (a diagonal), a
+matrix ``(n, n)`` or a time-varying stack ``(N, n, n)``; :func:`expand_weight` turns any of
+these into the ``(N, n, n)`` stack. :func:`masked_output_weight` applies the tracking mask
+of a reference: Q_t <- M_t Q_t M_t with M_t = diag(mask_t), so untracked samples and
+channels carry no weight (point-to-point tracking in the Riccati sweep).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ShapeError, ValueRangeError
+
+__all__ = ["expand_weight", "masked_output_weight"]
+
+
+def expand_weight(name: str, W: object, N: int, n: int) -> np.ndarray:
+    """Return weight ``W`` as a symmetric ``(N, n, n)`` stack; see the module docstring."""
+    arr = np.asarray(W, dtype=float)
+    if arr.ndim == 0:
+        out = np.broadcast_to(float(arr) * np.eye(n), (N, n, n))
+    elif arr.ndim == 1 and arr.shape == (n,):
+        out = np.broadcast_to(np.diag(arr), (N, n, n))
+    elif arr.ndim == 2 and arr.shape == (n, n):
+        out = np.broadcast_to(arr, (N, n, n))
+    elif arr.ndim == 3 and arr.shape == (N, n, n):
+        out = arr
+    else:
+        raise ShapeError(
+            f"{name}: expected a scalar, ({n},), ({n}, {n}) or ({N}, {n}, {n}), got {arr.shape}"
+        )
+    if not np.all(np.isfinite(out)):
+        raise ValueRangeError(f"{name}: non-finite weight")
+    out = 0.5 * (out + np.swapaxes(out, 1, 2))
+    return np.ascontiguousarray(out)
+
+
+def masked_output_weight(Q: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Apply a tracking mask ``(N, ny)`` to a ``(N, ny, ny)`` output weight."""
+    m = mask.astype(float)
+    return Q * m[:, :, None] * m[:, None, :]
