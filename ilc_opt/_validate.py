@@ -26,7 +26,8 @@ def as_array(
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{name}: cannot be converted to a float array ({exc})") from None
-    want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+    dims = ["N" if s is None else str(s) for s in shape]
+    want = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
     if arr.ndim != len(shape) or any(
         s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
     ):

@@ -1,0 +1,154 @@
+"""Gradient ILC (thesis 4.19, 5.60) and the argument checks shared by model-based laws.
+
+Update, with G the lifted trial model and Q the masked output weight
+(Q_t <- M_t Q_t M_t, M_t = diag(mask_t), i.e. G^T Phi^T Phi e for point-to-point):
+
+    u_{j+1} = u_j + beta G^T Q e_j,        e_{j+1} = (I - beta G G^T Q) e_j (exact model).
+
+Fixed beta: monotone in the Q-norm for 0 < beta < 2 / ||Q^{1/2} G||^2 (2/||G||^2 for
+Q = I, see :func:`ilc_opt.analysis.gradient_beta_bound`).
+
+Optimal beta ("optimal", 5.60, Q-weighted form): with v = G^T Q e,
+
+    beta_j = ||v||^2 / (||G v||_Q^2 + zeta),
+
+the minimiser of ||e_{j+1}||_Q^2 over beta when zeta = 0. For every zeta > 0 and
+G^T Q e != 0 it gives ||e_{j+1}||_Q^2 = ||e_j||_Q^2 - beta (2||v||^2 - beta ||Gv||_Q^2)
+< ||e_j||_Q^2 since beta ||Gv||_Q^2 < ||v||^2. For Q = I it is exactly (5.60).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from .._validate import as_array
+from ..errors import ShapeError, ValueRangeError
+from ..ltv import LTV
+from ..reference import Reference
+from ..weights import expand_weight, masked_output_weight
+from .base import LawUpdate, LearningLaw
+
+__all__ = ["Gradient", "check_model_trial", "output_weight", "input_weight"]
+
+
+def check_model_trial(
+    u: np.ndarray, e: np.ndarray, reference: Reference, ltv: LTV | None
+) -> tuple[np.ndarray, np.ndarray, LTV]:
+    """Validate (u, e, reference, ltv) of a model-based update; return (u, masked e, ltv)."""
+    if ltv is None:
+        raise ValueRangeError("ltv: this learning law is model-based and needs the trial's LTV")
+    if not isinstance(ltv, LTV):
+        raise ShapeError(f"ltv: expected an LTV, got {type(ltv).__name__}")
+    if reference.mask.shape != (ltv.N, ltv.ny):
+        raise ShapeError(
+            f"reference: mask shape {reference.mask.shape} does not match the model "
+            f"(N, ny) = ({ltv.N}, {ltv.ny})"
+        )
+    u = as_array("u", u, (ltv.N, ltv.nu))
+    e = as_array("e", e, (ltv.N, ltv.ny))
+    return u, np.where(reference.mask, e, 0.0), ltv
+
+
+def output_weight(name: str, Q: object, reference: Reference) -> np.ndarray:
+    """Expand an output weight to ``(N, ny, ny)``, check Q_t >= 0, and apply the mask."""
+    N, ny = reference.mask.shape
+    Qs = expand_weight(name, Q, N, ny)
+    _check_psd(name, Qs, strict=False)
+    return masked_output_weight(Qs, reference.mask)
+
+
+def input_weight(name: str, W: object, N: int, nu: int, *, strict: bool) -> np.ndarray:
+    """Expand an input weight to ``(N, nu, nu)``; positive (semi)definite per ``strict``."""
+    Ws = expand_weight(name, W, N, nu)
+    _check_psd(name, Ws, strict=strict)
+    return Ws
+
+
+def _check_psd(name: str, W: np.ndarray, *, strict: bool) -> None:
+    if W.shape[0] == 0:
+        return
+    # constant weights (broadcast stacks) need one check only
+    Wc = W[:1] if np.all(W == W[:1]) else W
+    lam = np.linalg.eigvalsh(Wc)
+    lo = lam.min()
+    tol = 1e-12 * max(1.0, float(np.abs(lam).max()))
+    if strict and lo <= tol:
+        raise ValueRangeError(f"{name}: must be positive definite (smallest eigenvalue {lo:.3g})")
+    if not strict and lo < -tol:
+        raise ValueRangeError(
+            f"{name}: must be positive semidefinite (smallest eigenvalue {lo:.3g})"
+        )
+
+
+def weighted_sq_norm(Q: np.ndarray, w: np.ndarray) -> float:
+    """sum_t w_t' Q_t w_t."""
+    return float(np.einsum("ti,tij,tj->", w, Q, w))
+
+
+class Gradient(LearningLaw):
+    """Gradient ILC ``u+ = u + beta G^T Q e`` (see the module docstring).
+
+    Parameters
+    ----------
+    beta : float > 0 or "optimal"
+        Fixed step or the per-trial optimal step (5.60) in its Q-weighted form.
+    zeta : float > 0
+        Regulariser of the optimal step (5.60).
+    Q : scalar, (ny,), (ny, ny) or (N, ny, ny)
+        Output weight, masked with the reference's tracking mask.
+
+    ``info`` of each update holds ``beta`` (the step used) and ``grad_norm`` = ||G^T Q e||.
+    """
+
+    name = "gradient"
+    needs_model = True
+
+    def __init__(
+        self,
+        beta: float | Literal["optimal"] = "optimal",
+        zeta: float = 1e-6,
+        Q: object = 1.0,
+    ) -> None:
+        if isinstance(beta, str):
+            if beta != "optimal":
+                raise ValueRangeError(f"beta: expected a number > 0 or 'optimal', got {beta!r}")
+            self.beta: float | str = beta
+        else:
+            try:
+                b = float(beta)
+            except (TypeError, ValueError):
+                raise ValueRangeError(
+                    f"beta: expected a number > 0 or 'optimal', got {beta!r}"
+                ) from None
+            if not (np.isfinite(b) and b > 0):
+                raise ValueRangeError(f"beta: must be finite and > 0, got {beta!r}")
+            self.beta = b
+        try:
+            z = float(zeta)
+        except (TypeError, ValueError):
+            raise ValueRangeError(f"zeta: expected a number > 0, got {zeta!r}") from None
+        if not (np.isfinite(z) and z > 0):
+            raise ValueRangeError(f"zeta: must be finite and > 0, got {zeta!r}")
+        self.zeta = z
+        self.Q = Q
+
+    def update(
+        self,
+        u: np.ndarray,
+        e: np.ndarray,
+        reference: Reference,
+        ltv: LTV | None = None,
+    ) -> LawUpdate:
+        """Return u_{j+1} = u_j + beta G^T Q e_j."""
+        u, e, ltv = check_model_trial(u, e, reference, ltv)
+        Q = output_weight("Q", self.Q, reference)
+        v = ltv.apply_adjoint(np.einsum("tij,tj->ti", Q, e))
+        vv = float(np.vdot(v, v))
+        if self.beta == "optimal":
+            Gv = ltv.apply(v)
+            beta = vv / (weighted_sq_norm(Q, Gv) + self.zeta)
+        else:
+            beta = float(self.beta)
+        return LawUpdate(u + beta * v, {"beta": beta, "grad_norm": float(np.sqrt(vv))})

@@ -1,0 +1,359 @@
+"""Symbolic discrete-time models: CasADi SX dynamics with labels, simulation, linearisation.
+
+A :class:`Model` is the discrete map and output of a sampled system
+
+    x_{t+1} = F(x_t, u_t, w_t, p),        y_t = h(x_t, u_t, w_t, p),
+
+with state ``x`` (nx), learning input ``u`` (nu), exogenous input ``w`` (nw: disturbance
+torques, wind forces, a feedback controller's reference, ...), parameters ``p`` (np) and
+output ``y`` (ny), plus optional named auxiliary signals ``s(x, u, w, p)`` (e.g. the total
+plant input when a controller is in the loop). Everything is a CasADi SX expression, so
+the Jacobians used by the learning laws are exact (algorithmic differentiation).
+
+A trial of N samples is simulated with one mapped CasADi call (``mapaccum``) and
+linearised with one mapped Jacobian call; see :meth:`Model.simulate` and
+:meth:`Model.linearize`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ._validate import as_array, check_positive, label_indices
+from .errors import LabelError, ModelError, ShapeError
+from .integrators import discretize
+from .ltv import LTV, Signal
+
+__all__ = ["Model", "Trajectory"]
+
+ArrayLike = np.ndarray | Sequence[float] | float
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One simulated (or measured) trial, time-major.
+
+    ``x`` is ``(N+1, nx)`` (x_0..x_N), ``u`` ``(N, nu)``, ``w`` ``(N, nw)``, ``y`` ``(N, ny)``
+    and ``signals`` ``(N, ns)`` (auxiliary signals, in ``model.signal_labels`` order);
+    ``p`` is the parameter vector used.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    w: np.ndarray
+    y: np.ndarray
+    p: np.ndarray
+    signals: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def N(self) -> int:
+        return self.u.shape[0]
+
+
+def _labels(kind: str, labels: Sequence[str] | None, n: int, prefix: str) -> tuple[str, ...]:
+    if labels is None:
+        return tuple(f"{prefix}{i}" for i in range(n))
+    labels = tuple(str(s) for s in labels)
+    if len(labels) != n:
+        raise ShapeError(f"{kind}: expected {n} labels, got {len(labels)}")
+    if len(set(labels)) != n:
+        raise ModelError(f"{kind}: labels must be unique, got {labels}")
+    return labels
+
+
+def _reshape_stack(M: ca.DM, N: int, rows: int, cols: int) -> np.ndarray:
+    """Mapped output [M_0, M_1, ...] (rows x N*cols) -> (N, rows, cols)."""
+    arr = np.asarray(M).reshape(rows, N, cols)
+    return np.ascontiguousarray(arr.transpose(1, 0, 2))
+
+
+class Model:
+    """A labelled discrete-time CasADi model; see the module docstring.
+
+    Parameters
+    ----------
+    x, u : SX
+        State and learning-input symbols (column vectors).
+    x_next : SX
+        Discrete map F(x, u, w, p) as an expression of the symbols.
+    y : SX
+        Output h(x, u, w, p).
+    dt : float
+        Sample time [s].
+    w, p : SX, optional
+        Exogenous-input and parameter symbols.
+    p_values : array or mapping, optional
+        Nominal parameter values (default zeros).
+    state_labels, input_labels, output_labels, exog_labels, param_labels : sequences of str
+    signals : mapping of label -> SX, optional
+        Auxiliary scalar signals of (x, u, w, p).
+    name : str
+    ode : SX, optional
+        The continuous dynamics the map was discretised from (kept for reference).
+    """
+
+    def __init__(
+        self,
+        x: ca.SX,
+        u: ca.SX,
+        x_next: ca.SX,
+        y: ca.SX,
+        *,
+        dt: float,
+        w: ca.SX | None = None,
+        p: ca.SX | None = None,
+        p_values: ArrayLike | Mapping[str, float] | None = None,
+        state_labels: Sequence[str] | None = None,
+        input_labels: Sequence[str] | None = None,
+        output_labels: Sequence[str] | None = None,
+        exog_labels: Sequence[str] | None = None,
+        param_labels: Sequence[str] | None = None,
+        signals: Mapping[str, ca.SX] | None = None,
+        name: str = "model",
+        ode: ca.SX | None = None,
+    ) -> None:
+        self.dt = check_positive("dt", dt)
+        self.name = str(name)
+        w = ca.SX.sym("w", 0) if w is None else w
+        p = ca.SX.sym("p", 0) if p is None else p
+        for sym_name, sym in (("x", x), ("u", u), ("w", w), ("p", p)):
+            if not isinstance(sym, ca.SX) or not sym.is_column() and sym.numel() > 0:
+                raise ModelError(f"{sym_name}: expected a CasADi SX column vector")
+            if sym.numel() > 0 and not sym.is_valid_input():
+                raise ModelError(f"{sym_name}: must be purely symbolic (ca.SX.sym)")
+        x_next = ca.SX(x_next)
+        y = ca.SX(y)
+        if x_next.shape != (x.numel(), 1):
+            raise ShapeError(f"x_next: expected shape ({x.numel()}, 1), got {x_next.shape}")
+        if y.size2() != 1:
+            raise ShapeError(f"y: expected a column vector, got shape {y.shape}")
+        self.x, self.u, self.w, self.p = x, u, w, p
+        self.x_next, self.y = x_next, y
+        self.ode = ode
+        self.state_labels = _labels("state_labels", state_labels, x.numel(), "x")
+        self.input_labels = _labels("input_labels", input_labels, u.numel(), "u")
+        self.output_labels = _labels("output_labels", output_labels, y.numel(), "y")
+        self.exog_labels = _labels("exog_labels", exog_labels, w.numel(), "w")
+        self.param_labels = _labels("param_labels", param_labels, p.numel(), "p")
+        signals = dict(signals or {})
+        self.signal_labels = tuple(signals)
+        self.signal_expr = ca.vertcat(*[ca.SX(s) for s in signals.values()]) if signals \
+            else ca.SX(0, 1)
+        if self.signal_expr.numel() != len(self.signal_labels):
+            raise ShapeError("signals: every auxiliary signal must be a scalar expression")
+        self.p_values = self.params(p_values) if p_values is not None else np.zeros(self.npar)
+        args = [x, u, w, p]
+        names = ["x", "u", "w", "p"]
+        try:
+            self.F = ca.Function("F", args, [x_next], names, ["x_next"])
+            self.h = ca.Function("h", args, [y, self.signal_expr], names, ["y", "s"])
+        except RuntimeError as exc:  # free symbols and the like
+            raise ModelError(f"model {self.name!r}: cannot build CasADi functions: {exc}") from None
+        self._sim: dict[int, ca.Function] = {}
+        self._lin: dict[int, ca.Function] = {}
+
+    # ------------------------------------------------------------ builders
+    @classmethod
+    def from_ode(
+        cls,
+        x: ca.SX,
+        u: ca.SX,
+        ode: ca.SX,
+        y: ca.SX,
+        *,
+        dt: float,
+        method: str = "rk4",
+        substeps: int = 1,
+        w: ca.SX | None = None,
+        p: ca.SX | None = None,
+        **kwargs: object,
+    ) -> Model:
+        """Discretise continuous dynamics ``dx/dt = ode(x, u, w, p)`` (RK4 or Euler, ZOH)."""
+        ode = ca.SX(ode)
+        if ode.shape != (x.numel(), 1):
+            raise ShapeError(f"ode: expected shape ({x.numel()}, 1), got {ode.shape}")
+        dt = check_positive("dt", dt)
+        x_next = discretize(lambda xk: ca.substitute(ode, x, xk), x, dt, method, substeps)
+        return cls(x, u, x_next, y, dt=dt, w=w, p=p, ode=ode, **kwargs)
+
+    @classmethod
+    def from_callables(
+        cls,
+        nx: int,
+        nu: int,
+        h: Callable[..., object],
+        *,
+        dt: float,
+        f: Callable[..., object] | None = None,
+        F: Callable[..., object] | None = None,
+        nw: int = 0,
+        p_values: Mapping[str, float] | ArrayLike | None = None,
+        param_labels: Sequence[str] | None = None,
+        method: str = "rk4",
+        substeps: int = 1,
+        **kwargs: object,
+    ) -> Model:
+        """Wrap user Python functions of CasADi symbols ``(x, u, w, p)``.
+
+        Give exactly one of ``f`` (continuous dynamics dx/dt) or ``F`` (discrete map);
+        ``h`` is the output map. Each is called once with SX symbols and must return an
+        SX/DM-compatible column (lists are vertically concatenated).
+        """
+        if (f is None) == (F is None):
+            raise ModelError("from_callables: give exactly one of f (continuous) or F (discrete)")
+        n_p = len(param_labels) if param_labels is not None else (
+            len(p_values) if isinstance(p_values, Mapping) else np.size(p_values or [])
+        )
+        if isinstance(p_values, Mapping) and param_labels is None:
+            param_labels = list(p_values)
+        x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        w, p = ca.SX.sym("w", nw), ca.SX.sym("p", int(n_p))
+
+        def call(fun: Callable[..., object], what: str) -> ca.SX:
+            try:
+                out = fun(x, u, w, p)
+            except Exception as exc:  # user code: report which callable failed
+                raise ModelError(f"from_callables: {what}(x, u, w, p) raised {exc!r}") from exc
+            return ca.vertcat(*out) if isinstance(out, list | tuple) else ca.SX(out)
+
+        yexpr = call(h, "h")
+        common = dict(dt=dt, w=w, p=p, p_values=p_values, param_labels=param_labels, **kwargs)
+        if f is not None:
+            return cls.from_ode(x, u, call(f, "f"), yexpr, method=method, substeps=substeps,
+                                **common)
+        return cls(x, u, call(F, "F"), yexpr, **common)
+
+    # --------------------------------------------------------------- sizes
+    nx = property(lambda self: self.x.numel(), doc="number of states")
+    nu = property(lambda self: self.u.numel(), doc="number of learning inputs")
+    ny = property(lambda self: self.y.numel(), doc="number of outputs")
+    nw = property(lambda self: self.w.numel(), doc="number of exogenous inputs")
+    npar = property(lambda self: self.p.numel(), doc="number of parameters")
+
+    def __repr__(self) -> str:
+        return (f"Model({self.name!r}, nx={self.nx}, nu={self.nu}, ny={self.ny}, "
+                f"nw={self.nw}, npar={self.npar}, dt={self.dt})")
+
+    # ------------------------------------------------------- label helpers
+    def state_index(self, labels: Sequence[str] | str) -> list[int]:
+        return label_indices("state", self.state_labels, labels)
+
+    def input_index(self, labels: Sequence[str] | str) -> list[int]:
+        return label_indices("input", self.input_labels, labels)
+
+    def output_index(self, labels: Sequence[str] | str) -> list[int]:
+        return label_indices("output", self.output_labels, labels)
+
+    def exog_index(self, labels: Sequence[str] | str) -> list[int]:
+        return label_indices("exogenous input", self.exog_labels, labels)
+
+    def params(self, values: ArrayLike | Mapping[str, float] | None = None) -> np.ndarray:
+        """Parameter vector: nominal values overridden by a mapping ``{label: value}``,
+        or a full ``(np,)`` array."""
+        base = getattr(self, "p_values", np.zeros(self.npar)).copy()
+        if values is None:
+            return base
+        if isinstance(values, Mapping):
+            for key, val in values.items():
+                if key not in self.param_labels:
+                    raise LabelError(
+                        f"unknown parameter {key!r}; known: {list(self.param_labels)}")
+                base[self.param_labels.index(key)] = float(val)
+            return as_array("p", base, (self.npar,))
+        return as_array("p", values, (self.npar,))
+
+    def exog(self, w: np.ndarray | Mapping[str, np.ndarray] | None, N: int) -> np.ndarray:
+        """Exogenous input trajectory ``(N, nw)`` from an array, a mapping
+        ``{label: (N,) array or scalar}`` (missing labels are 0) or None (all 0)."""
+        if w is None:
+            return np.zeros((N, self.nw))
+        if isinstance(w, Mapping):
+            out = np.zeros((N, self.nw))
+            for key, val in w.items():
+                (i,) = self.exog_index([key])
+                out[:, i] = as_array(f"w[{key!r}]", np.broadcast_to(val, (N,)), (N,))
+            return out
+        return as_array("w", w, (N, self.nw))
+
+    # ---------------------------------------------------------- simulation
+    def _sim_function(self, N: int) -> ca.Function:
+        if N not in self._sim:
+            x0 = ca.MX.sym("x0", self.nx)
+            U = ca.MX.sym("U", self.nu, N)
+            W = ca.MX.sym("W", self.nw, N)
+            P = ca.MX.sym("P", self.npar)
+            X = self.F.mapaccum("Facc", N)(x0, U, W, ca.repmat(P, 1, N))
+            Xall = ca.horzcat(x0, X)
+            Y, S = self.h.map(N)(Xall[:, :N], U, W, ca.repmat(P, 1, N))
+            self._sim[N] = ca.Function("simulate", [x0, U, W, P], [Xall, Y, S])
+        return self._sim[N]
+
+    def simulate(
+        self,
+        x0: ArrayLike,
+        U: np.ndarray,
+        w: np.ndarray | Mapping[str, np.ndarray] | None = None,
+        p: ArrayLike | Mapping[str, float] | None = None,
+    ) -> Trajectory:
+        """Simulate one trial from ``x0`` with inputs ``U`` ``(N, nu)`` in one CasADi call.
+
+        Returns a :class:`Trajectory` with x_0..x_N, outputs y_0..y_{N-1} and signals.
+        """
+        U = as_array("U", U, (None, self.nu))
+        N = U.shape[0]
+        if N < 1:
+            raise ShapeError("U: need at least one sample, got shape (0, nu)")
+        x0 = as_array("x0", x0, (self.nx,))
+        W = self.exog(w, N)
+        pv = self.params(p)
+        Xall, Y, S = self._sim_function(N)(x0, U.T, W.T, pv)
+        X = np.asarray(Xall).T
+        if not np.all(np.isfinite(X)):
+            bad = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+            raise ModelError(f"simulate: state became non-finite at sample {bad} "
+                             "(unstable trial or invalid input)")
+        return Trajectory(x=X, u=U, w=W, y=np.asarray(Y).T.reshape(N, self.ny), p=pv,
+                          signals=np.asarray(S).T.reshape(N, len(self.signal_labels)))
+
+    # ------------------------------------------------------- linearisation
+    def _lin_function(self, N: int) -> ca.Function:
+        if N not in self._lin:
+            args = [self.x, self.u, self.w, self.p]
+            jac = [ca.jacobian(self.x_next, self.x), ca.jacobian(self.x_next, self.u),
+                   ca.jacobian(self.y, self.x), ca.jacobian(self.y, self.u),
+                   ca.jacobian(self.signal_expr, self.x), ca.jacobian(self.signal_expr, self.u)]
+            J = ca.Function("linearization", args, jac)
+            self._lin[N] = J.map(N)
+        return self._lin[N]
+
+    def linearize(self, traj: Trajectory) -> LTV:
+        """Exact LTV linearisation along a trajectory (one mapped Jacobian call).
+
+        A_t = dF/dx, B_t = dF/du, C_t = dh/dx, D_t = dh/du at (x_t, u_t, w_t, p),
+        t = 0..N-1, plus the Jacobians of the auxiliary signals. The returned LTV carries
+        the trajectory and labels, so ``ltv.signal(label)`` predicts any labelled quantity.
+        """
+        N = traj.N
+        x = as_array("traj.x", traj.x, (N + 1, self.nx))
+        u = as_array("traj.u", traj.u, (N, self.nu))
+        w = as_array("traj.w", traj.w, (N, self.nw))
+        P = np.repeat(as_array("traj.p", traj.p, (self.npar,))[:, None], N, axis=1)
+        A, B, C, D, Sx, Su = self._lin_function(N)(x[:N].T, u.T, w.T, P)
+        nx, nu, ny, ns = self.nx, self.nu, self.ny, len(self.signal_labels)
+        y = traj.y if traj.y.shape == (N, ny) else None
+        sig = {}
+        if ns:
+            Sx3, Su3 = _reshape_stack(Sx, N, ns, nx), _reshape_stack(Su, N, ns, nu)
+            sval = traj.signals if traj.signals.shape == (N, ns) else np.zeros((N, ns))
+            sig = {lab: Signal(sval[:, i], Sx3[:, i, :], Su3[:, i, :])
+                   for i, lab in enumerate(self.signal_labels)}
+        return LTV(
+            _reshape_stack(A, N, nx, nx), _reshape_stack(B, N, nx, nu),
+            _reshape_stack(C, N, ny, nx), _reshape_stack(D, N, ny, nu),
+            dt=self.dt, x=x, u=u, y=y, state_labels=self.state_labels,
+            input_labels=self.input_labels, output_labels=self.output_labels, signals=sig,
+        )

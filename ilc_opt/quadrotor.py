@@ -1,0 +1,284 @@
+"""Quadrotor models (thesis ch. 3, 5.4, app. C; SPEC section 3), NED frame.
+
+State order (5.27): ``[phi, theta, psi, x, y, z, dphi, dtheta, dpsi, dx, dy, dz]``
+(the ``full`` variant has body rates ``p, q, r`` in place of the Euler-angle rates).
+Inputs ``[U1, U2, U3, U4]``: total thrust [N] and roll, pitch, yaw torques [N m].
+Exogenous inputs: disturbance torques ``tau_d_*`` [N m] and wind forces ``F_wind_*`` [N].
+
+``euler`` variant (5.4, corrected per SPEC 10: thrust along -z_body, U2/Ixx)::
+
+    ddphi   = a1 dtheta dpsi + a2 dtheta Om_r + (U2 + tau_phi)/Ixx
+    ddtheta = a3 dphi dpsi   - a4 dphi Om_r   + (U3 + tau_theta)/Iyy
+    ddpsi   = a5 dphi dtheta                  + (U4 + tau_psi)/Izz
+    ddx = -(c phi s theta c psi + s phi s psi) U1/m + F_x/m
+    ddy = -(c phi s theta s psi - s phi c psi) U1/m + F_y/m
+    ddz = g - c phi c theta U1/m                    + F_z/m
+
+with a1 = (Iyy-Izz)/Ixx, a2 = Jp/Ixx, a3 = (Izz-Ixx)/Iyy, a4 = Jp/Iyy, a5 = (Ixx-Iyy)/Izz
+and Om_r = Om1 - Om2 + Om3 - Om4 (gyroscopic term, off by default).
+
+Rotor mixing (3.17): ``U = M Om^2``, ``M = [[b,b,b,b],[0,lb,0,-lb],[lb,0,-lb,0],[-d,d,-d,d]]``.
+Model mismatch of the thrust coefficient is the parameter ``thrust_scale`` (true b / nominal
+b): the applied wrench is ``thrust_scale * U`` (d scales with b). With ``saturate=True`` the
+commanded rotor speeds are clipped to ``[0, omega_max]`` before the wrench is applied, as on
+the real vehicle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ._validate import check_positive
+from .errors import ValueRangeError
+from .model import Model
+
+__all__ = [
+    "QuadrotorParams",
+    "QuadrotorModel",
+    "quadrotor",
+    "VARIANTS",
+    "MOTOR_TF",
+]
+
+VARIANTS = ("euler", "full", "attitude")
+
+#: identified motor response (5.29): (1.763 s + 4.67) / (s^2 + 24 s + 4.62)
+MOTOR_TF = {"num": (1.763, 4.67), "den": (1.0, 24.0, 4.62)}
+
+_EULER_STATES = ("phi", "theta", "psi", "x", "y", "z",
+                 "dphi", "dtheta", "dpsi", "dx", "dy", "dz")
+_FULL_STATES = ("phi", "theta", "psi", "x", "y", "z", "p", "q", "r", "dx", "dy", "dz")
+_ATT_STATES = ("phi", "theta", "psi", "dphi", "dtheta", "dpsi")
+_PARAM_LABELS = ("m", "Ixx", "Iyy", "Izz", "Jp", "g", "thrust_scale")
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Physical parameters; defaults are the AscTec Hummingbird (thesis Table 5.2, B.1).
+
+    ``d`` (yaw-moment coefficient) defaults to 0.0245*b and ``omega_max`` to 700 rad/s
+    (max total thrust ~3.4x hover weight): both are documented assumptions (SPEC 3.1).
+    """
+
+    m: float = 0.547
+    l: float = 0.168
+    Ixx: float = 10.7e-3
+    Iyy: float = 10.7e-3
+    Izz: float = 18.4e-3
+    Jp: float = 47e-6
+    g: float = 9.81
+    b: float = 9.19e-6
+    d: float | None = None
+    omega_max: float = 700.0
+    thrust_scale: float = 1.0
+    rig_thrust: float | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        for name in ("m", "l", "Ixx", "Iyy", "Izz", "g", "b", "omega_max", "thrust_scale"):
+            check_positive(f"QuadrotorParams.{name}", getattr(self, name))
+        check_positive("QuadrotorParams.Jp", self.Jp, allow_zero=True)
+        if self.d is None:
+            object.__setattr__(self, "d", 0.0245 * self.b)
+        check_positive("QuadrotorParams.d", self.d)
+
+    def mixing(self) -> np.ndarray:
+        """Rotor mixing matrix M with U = M Om^2 (3.17, yaw sign per 5.26)."""
+        b, lb, d = self.b, self.l * self.b, self.d
+        return np.array([[b, b, b, b], [0, lb, 0, -lb], [lb, 0, -lb, 0], [-d, d, -d, d]])
+
+    def mixing_inv(self) -> np.ndarray:
+        """M^{-1}: squared rotor speeds from thrust and torques."""
+        return np.linalg.inv(self.mixing())
+
+    def hover_thrust(self) -> float:
+        """Total thrust balancing gravity, m g [N]."""
+        return self.m * self.g
+
+    def vector(self) -> np.ndarray:
+        """Values of the symbolic parameters, in ``_PARAM_LABELS`` order."""
+        return np.array([self.m, self.Ixx, self.Iyy, self.Izz, self.Jp, self.g,
+                         self.thrust_scale])
+
+
+class QuadrotorModel(Model):
+    """A :class:`Model` with the quadrotor's physical data attached."""
+
+    physical: QuadrotorParams
+    variant: str
+    motor_states: int
+
+    def mixing(self) -> np.ndarray:
+        return self.physical.mixing()
+
+    def mixing_inv(self) -> np.ndarray:
+        return self.physical.mixing_inv()
+
+    @property
+    def omega_max(self) -> float:
+        return self.physical.omega_max
+
+    def rotor_speeds(self, U: np.ndarray) -> np.ndarray:
+        """Rotor speeds [rad/s] commanded by total wrenches ``U`` ``(N, 4)``
+        (negative squared speeds are reported as negative speeds)."""
+        sq = np.asarray(U, dtype=float) @ self.mixing_inv().T
+        return np.sign(sq) * np.sqrt(np.abs(sq))
+
+    def hover_input(self) -> np.ndarray:
+        """Trim input at hover (for the attitude rig: zero torques)."""
+        gain = MOTOR_TF["num"][1] / MOTOR_TF["den"][2] if self.motor_states else 1.0
+        if self.variant == "attitude":
+            return np.zeros(3)
+        return np.array([self.physical.hover_thrust() / (self.physical.thrust_scale * gain),
+                         0.0, 0.0, 0.0])
+
+    def hover_state(self, position: Sequence[float] = (0.0, 0.0, 0.0), yaw: float = 0.0
+                    ) -> np.ndarray:
+        """Equilibrium state at ``position`` (NED) with heading ``yaw``; motor filter
+        states at their steady value for the hover input."""
+        x = np.zeros(self.nx)
+        x[self.state_index("psi")] = yaw
+        if self.variant != "attitude":
+            x[self.state_index(["x", "y", "z"])] = position
+        if self.motor_states:
+            u0 = self.hover_input()
+            base = self.nx - 2 * len(u0)
+            x[base:self.nx:2] = u0 / MOTOR_TF["den"][2]
+        return x
+
+
+def quadrotor(
+    variant: str = "euler",
+    params: QuadrotorParams | None = None,
+    *,
+    dt: float = 0.02,
+    method: str = "rk4",
+    substeps: int = 1,
+    outputs: Sequence[str] | None = None,
+    gyroscopic: bool = False,
+    motor_dynamics: bool = False,
+    saturate: bool = False,
+) -> QuadrotorModel:
+    """Build a quadrotor model (see the module docstring).
+
+    Parameters
+    ----------
+    variant : {"euler", "full", "attitude"}
+        ``euler``: body rates approximated by Euler-angle rates (thesis 5.4);
+        ``full``: body rates p, q, r with the Euler-rate kinematics (3.10) and Euler's
+        rotation equations (app. C); ``attitude``: the 3-DOF spherical-joint rig
+        (attitude states only, inputs U2..U4, constant thrust ``rig_thrust``).
+    params : QuadrotorParams
+        Nominal physical data; m, inertias, Jp, g and thrust_scale are also symbolic
+        parameters (``model.param_labels``) so a plant can use other values.
+    dt, method, substeps : discretisation (RK4 by default).
+    outputs : state labels measured as outputs; default ``("x", "y", "z", "psi")``,
+        for the attitude rig ``("phi", "theta", "psi")``.
+    gyroscopic : include the rotor gyroscopic term (Om_r from the commanded speeds).
+    motor_dynamics : add the identified 2nd-order motor response (5.29) per input channel
+        (two states each; DC gain 4.67/4.62 ~ 1.01 is kept as identified).
+    saturate : clip the commanded rotor speeds to [0, omega_max] (for plants).
+    """
+    if variant not in VARIANTS:
+        raise ValueRangeError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+    P = params or QuadrotorParams()
+    sym = ca.SX.sym
+    p = sym("p", len(_PARAM_LABELS))
+    m, Ixx, Iyy, Izz, Jp, g, kb = (p[i] for i in range(len(_PARAM_LABELS)))
+    attitude = variant == "attitude"
+    states = {"euler": _EULER_STATES, "full": _FULL_STATES, "attitude": _ATT_STATES}[variant]
+    inputs = ("U2", "U3", "U4") if attitude else ("U1", "U2", "U3", "U4")
+    exog = ("tau_d_phi", "tau_d_theta", "tau_d_psi") + (
+        () if attitude else ("F_wind_x", "F_wind_y", "F_wind_z"))
+    nu = len(inputs)
+    x_body = sym("x", len(states))
+    u = sym("u", nu)
+    w = sym("w", len(exog))
+    motor = sym("xm", 2 * nu) if motor_dynamics else sym("xm", 0)
+    x = ca.vertcat(x_body, motor)
+
+    # commanded wrench after the optional motor response
+    if motor_dynamics:
+        n1, n0 = MOTOR_TF["num"]
+        _, a1m, a0m = MOTOR_TF["den"]
+        s0, s1 = motor[0::2], motor[1::2]
+        wrench_cmd = n0 * s0 + n1 * s1
+        motor_ode = ca.vertcat(*[ca.vertcat(s1[i], -a0m * s0[i] - a1m * s1[i] + u[i])
+                                 for i in range(nu)])
+    else:
+        wrench_cmd = u
+        motor_ode = ca.SX(0, 1)
+    rig_thrust = P.rig_thrust if P.rig_thrust is not None else P.hover_thrust()
+    U_full = ca.vertcat(rig_thrust, wrench_cmd) if attitude else wrench_cmd
+    Minv = ca.DM(P.mixing_inv())
+    om_sq = ca.mtimes(Minv, U_full)
+    if saturate:
+        om_sq = ca.fmin(ca.fmax(om_sq, 0.0), P.omega_max**2)
+        U_full = ca.mtimes(ca.DM(P.mixing()), om_sq)
+    U_app = kb * U_full
+    U1, U2, U3, U4 = (U_app[i] for i in range(4))
+    if gyroscopic:
+        om = ca.sqrt(ca.fmax(om_sq, 1e-9))
+        Om_r = om[0] - om[1] + om[2] - om[3]
+    else:
+        Om_r = 0.0
+
+    a1, a2, a3 = (Iyy - Izz) / Ixx, Jp / Ixx, (Izz - Ixx) / Iyy
+    a4, a5 = Jp / Iyy, (Ixx - Iyy) / Izz
+    tau = w[0:3]
+    phi, theta, psi = x_body[0], x_body[1], x_body[2]
+    if attitude:
+        w1, w2, w3 = x_body[3], x_body[4], x_body[5]
+    else:
+        w1, w2, w3 = x_body[6], x_body[7], x_body[8]
+    rot = ca.vertcat(
+        a1 * w2 * w3 + a2 * w2 * Om_r + (U2 + tau[0]) / Ixx,
+        a3 * w1 * w3 - a4 * w1 * Om_r + (U3 + tau[1]) / Iyy,
+        a5 * w1 * w2 + (U4 + tau[2]) / Izz,
+    )
+    if variant == "full":
+        # Euler-angle rates from body rates (3.10)
+        cphi, sphi, cth, tth = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.tan(theta)
+        angle_rates = ca.vertcat(w1 + sphi * tth * w2 + cphi * tth * w3,
+                                 cphi * w2 - sphi * w3,
+                                 (sphi * w2 + cphi * w3) / cth)
+    else:
+        angle_rates = ca.vertcat(w1, w2, w3)
+    if attitude:
+        ode_body = ca.vertcat(angle_rates, rot)
+    else:
+        F = w[3:6]
+        cphi, sphi = ca.cos(phi), ca.sin(phi)
+        cth, sth = ca.cos(theta), ca.sin(theta)
+        cpsi, spsi = ca.cos(psi), ca.sin(psi)
+        acc = ca.vertcat(
+            -(cphi * sth * cpsi + sphi * spsi) * U1 / m + F[0] / m,
+            -(cphi * sth * spsi - sphi * cpsi) * U1 / m + F[1] / m,
+            g - cphi * cth * U1 / m + F[2] / m,
+        )
+        vel = x_body[9:12]
+        ode_body = ca.vertcat(angle_rates, vel, rot, acc)
+    ode = ca.vertcat(ode_body, motor_ode)
+
+    state_labels = list(states) + [f"motor{i // 2 + 1}_s{i % 2}" for i in range(motor.numel())]
+    outputs = tuple(outputs) if outputs is not None else (
+        ("phi", "theta", "psi") if attitude else ("x", "y", "z", "psi"))
+    idx = [state_labels.index(o) if o in state_labels else -1 for o in outputs]
+    if -1 in idx:
+        bad = [o for o, i in zip(outputs, idx, strict=True) if i < 0]
+        raise ValueRangeError(f"outputs: unknown state label(s) {bad}; known: {state_labels}")
+    y = ca.vertcat(*[x[i] for i in idx])
+
+    model = QuadrotorModel.from_ode(
+        x, u, ode, y, dt=dt, method=method, substeps=substeps, w=w, p=p,
+        p_values=P.vector(), state_labels=state_labels, input_labels=inputs,
+        output_labels=outputs, exog_labels=exog, param_labels=_PARAM_LABELS,
+        name=f"quadrotor-{variant}",
+    )
+    model.physical = P
+    model.variant = variant
+    model.motor_states = motor.numel()
+    return model
