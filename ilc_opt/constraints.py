@@ -82,7 +82,8 @@ class SignalBounds(ConstraintGroup):
             v = np.asarray(getattr(self, which), dtype=float)
             if v.shape not in ((), (n,)):
                 raise ConstraintError(
-                    f"group {self.name!r}: {which} must be a scalar or {n} values, got shape {v.shape}"
+                    f"group {self.name!r}: {which} must be a scalar or {n} values, "
+                    f"got shape {v.shape}"
                 )
             object.__setattr__(self, which, np.broadcast_to(v, (n,)).copy())
         if np.any(self.lower > self.upper):

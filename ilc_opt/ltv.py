@@ -155,7 +155,7 @@ class LTV:
         Only for small N (tests and analysis): memory is O(N^2). Rows/columns are
         stage-ordered, i.e. ``G @ v.ravel() == apply(v).ravel()``.
         """
-        N, nx, nu, ny = self.N, self.nx, self.nu, self.ny
+        N, nu, ny = self.N, self.nu, self.ny
         if N * max(nu, ny) > max_size:
             raise ShapeError(
                 f"dense(): N*max(nu, ny) = {N * max(nu, ny)} exceeds max_size={max_size}; "
