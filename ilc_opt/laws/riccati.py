@@ -61,14 +61,14 @@ def _stage_matrix(ltv: LTV, Q: np.ndarray, R: np.ndarray, S: np.ndarray) -> np.n
     """
     N, nx, nu = ltv.N, ltv.nx, ltv.nu
     C, D = ltv.C, ltv.D
-    QC = np.einsum("tij,tjk->tik", Q, C)
-    QD = np.einsum("tij,tjk->tik", Q, D)
+    Ct, Dt = np.swapaxes(C, 1, 2), np.swapaxes(D, 1, 2)
+    QC = Q @ C
     W = np.zeros((N, nx + 1 + nu, nx + 1 + nu))
-    W[:, :nx, :nx] = np.einsum("tji,tjk->tik", C, QC)
-    DQC = np.einsum("tji,tjk->tik", D, QC)
+    W[:, :nx, :nx] = Ct @ QC
+    DQC = Dt @ QC
     W[:, nx + 1:, :nx] = DQC
     W[:, :nx, nx + 1:] = np.swapaxes(DQC, 1, 2)
-    W[:, nx + 1:, nx + 1:] = np.einsum("tji,tjk->tik", D, QD) + R + S
+    W[:, nx + 1:, nx + 1:] = Dt @ (Q @ D) + R + S
     return W
 
 
@@ -155,14 +155,14 @@ def noilc_riccati(
 
 def _forward(ltv: LTV, K: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Forward pass du_t = k_t - K_t dx_t with the closed loop dx+ = (A - BK) dx + B k."""
-    Acl = ltv.A - np.einsum("tij,tjk->tik", ltv.B, K)
-    bk = np.einsum("tij,tj->ti", ltv.B, k)
+    Acl = ltv.A - ltv.B @ K
+    bk = (ltv.B @ k[:, :, None])[:, :, 0]
     dx = np.zeros((ltv.N, ltv.nx))
     x = np.zeros(ltv.nx)
     for t in range(ltv.N - 1):
         x = Acl[t] @ x + bk[t]
         dx[t + 1] = x
-    return k - np.einsum("tij,tj->ti", K, dx)
+    return k - (K @ dx[:, :, None])[:, :, 0]
 
 
 @dataclass(frozen=True)

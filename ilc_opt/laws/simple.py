@@ -9,6 +9,13 @@ With e_j the error of trial j (masked: zero on untracked entries) and gains Gamm
 - PID-type (4.17): u_{j+1}(t) = u_j(t) + Kp e_j(t) + Kd (e_j(t+1) - e_j(t))
   + Ki dt sum_{s=0}^{t} e_j(s)
 
+Relative degree: with D_t = 0 the output y(t) does not depend on u(t) (no shift is applied
+by the lifted model, SPEC section 5), so the plain P-type update has a lifted
+I - G L with unit diagonal and does not converge. The thesis' condition |1 - gamma CB| < 1
+(4.12) assumes the one-sample lead u_{j+1}(t) = u_j(t) + Gamma e_j(t+1); pass ``lead=1``
+to get it (e_j(t + lead) := 0 beyond the horizon). ``lead`` shifts the proportional term
+of P, PD and PID-type; the forward difference already leads by one sample.
+
 The derivative is the *forward* sample difference e(t+1) - e(t) (not divided by dt), so
 that for a relative-degree-one plant the update anticipates the input's effect; the
 thesis' matrix (4.14) writes a backward difference. The integral of (4.17) is over time
@@ -29,7 +36,7 @@ from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
 
-__all__ = ["PType", "DType", "PDType", "PIDType"]
+__all__ = ["PType", "DType", "PDType", "PIDType", "forward_difference", "lead_error"]
 
 GainLike = float | np.ndarray
 
@@ -78,6 +85,22 @@ def forward_difference(e: np.ndarray) -> np.ndarray:
     return de
 
 
+def lead_error(e: np.ndarray, lead: int) -> np.ndarray:
+    """e(t + lead) for t = 0..N-1, zero beyond the horizon."""
+    if lead == 0:
+        return e
+    out = np.zeros_like(e)
+    if lead < e.shape[0]:
+        out[: e.shape[0] - lead] = e[lead:]
+    return out
+
+
+def _check_lead(lead: object) -> int:
+    if isinstance(lead, bool) or not isinstance(lead, int | np.integer) or lead < 0:
+        raise ValueRangeError(f"lead: expected an integer >= 0 (samples), got {lead!r}")
+    return int(lead)
+
+
 def _apply(K: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v @ K.T
 
@@ -114,16 +137,20 @@ class PType(_LinearSimpleLaw):
     Parameters
     ----------
     gamma : float, (n,) or (nu, ny) array
-        Learning gain; converges (4.12) iff rho(I - gamma CB) < 1 for D = 0.
+        Learning gain.
+    lead : int >= 0
+        Use e(t + lead) (see the module docstring); with D = 0 and ``lead=1`` the law
+        converges iff rho(I - gamma CB) < 1 (4.12), with ``lead=0`` iff rho(I - gamma D) < 1.
     """
 
     name = "P-type"
 
-    def __init__(self, gamma: GainLike) -> None:
+    def __init__(self, gamma: GainLike, lead: int = 0) -> None:
         self.gamma = _check_gain("gamma", gamma)
+        self.lead = _check_lead(lead)
 
     def _terms(self, e: np.ndarray, ltv: LTV | None) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        return [("gamma", self.gamma, e)]
+        return [("gamma", self.gamma, lead_error(e, self.lead))]
 
 
 class DType(_LinearSimpleLaw):
@@ -145,22 +172,26 @@ class DType(_LinearSimpleLaw):
 
 
 class PDType(_LinearSimpleLaw):
-    """PD-type ILC (4.16): ``u+(t) = u(t) + gamma e(t) + alpha (e(t+1) - e(t))``."""
+    """PD-type ILC (4.16): ``u+(t) = u(t) + gamma e(t + lead) + alpha (e(t+1) - e(t))``."""
 
     name = "PD-type"
 
-    def __init__(self, gamma: GainLike, alpha: GainLike) -> None:
+    def __init__(self, gamma: GainLike, alpha: GainLike, lead: int = 0) -> None:
         self.gamma = _check_gain("gamma", gamma)
         self.alpha = _check_gain("alpha", alpha)
+        self.lead = _check_lead(lead)
 
     def _terms(self, e: np.ndarray, ltv: LTV | None) -> list[tuple[str, np.ndarray, np.ndarray]]:
-        return [("gamma", self.gamma, e), ("alpha", self.alpha, forward_difference(e))]
+        return [
+            ("gamma", self.gamma, lead_error(e, self.lead)),
+            ("alpha", self.alpha, forward_difference(e)),
+        ]
 
 
 class PIDType(_LinearSimpleLaw):
     """PID-type ILC (4.17).
 
-    ``u+(t) = u(t) + kp e(t) + kd (e(t+1) - e(t)) + ki dt sum_{s<=t} e(s)``.
+    ``u+(t) = u(t) + kp e(t + lead) + kd (e(t+1) - e(t)) + ki dt sum_{s<=t} e(s)``.
 
     Parameters
     ----------
@@ -169,12 +200,19 @@ class PIDType(_LinearSimpleLaw):
     dt : float, optional
         Sample time [s] of the integral. If omitted, ``ltv.dt`` is used, so the runner
         must then pass the model; a missing dt raises ValueRangeError.
+    lead : int >= 0
+        Lead of the proportional term (see the module docstring).
     """
 
     name = "PID-type"
 
     def __init__(
-        self, kp: GainLike, ki: GainLike, kd: GainLike, dt: float | None = None
+        self,
+        kp: GainLike,
+        ki: GainLike,
+        kd: GainLike,
+        dt: float | None = None,
+        lead: int = 0,
     ) -> None:
         self.kp = _check_gain("kp", kp)
         self.ki = _check_gain("ki", ki)
@@ -182,6 +220,7 @@ class PIDType(_LinearSimpleLaw):
         if dt is not None and not (np.isfinite(dt) and dt > 0):
             raise ValueRangeError(f"dt: must be finite and > 0, got {dt!r}")
         self.dt = None if dt is None else float(dt)
+        self.lead = _check_lead(lead)
 
     def _terms(self, e: np.ndarray, ltv: LTV | None) -> list[tuple[str, np.ndarray, np.ndarray]]:
         dt = self.dt if self.dt is not None else (ltv.dt if ltv is not None else None)
@@ -190,7 +229,7 @@ class PIDType(_LinearSimpleLaw):
                 "dt: PIDType needs the sample time; pass dt=... or an ltv with dt"
             )
         return [
-            ("kp", self.kp, e),
+            ("kp", self.kp, lead_error(e, self.lead)),
             ("ki", self.ki, dt * np.cumsum(e, axis=0)),
             ("kd", self.kd, forward_difference(e)),
         ]

@@ -1,0 +1,97 @@
+"""Newton-method ILC (thesis 4.33, 4.37), matrix-free.
+
+Each trial solves the linearised tracking equation g'(u_j) eps = e_j in the least-squares
+sense on the tracked entries, optionally Levenberg-regularised:
+
+    eps_j = argmin_eps ||Phi (G eps - e_j)||^2 + lambda ||eps||^2,    u_{j+1} = u_j + eps_j,
+
+with G = g'(u_j) the lifted linearisation along trial j (the trial's LTV) and Phi the
+point-to-point selection. It is solved by LSMR on a ``LinearOperator`` built from
+``ltv.apply``/``ltv.apply_adjoint`` (O(N) per iteration, G never formed), started from
+eps = 0, so an underdetermined system (point-to-point, D = 0 relative degree) gets the
+minimum-norm solution. With an exact LTI model and invertible G, lambda = 0 and tight
+tolerances, e_{j+1} = e_j - G eps_j ~ 0: convergence in one trial.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse.linalg import LinearOperator, lsmr
+
+from .._validate import check_positive
+from ..ltv import LTV
+from ..reference import Reference
+from .base import LawUpdate, LearningLaw
+from .gradient import check_model_trial
+
+__all__ = ["Newton"]
+
+
+class Newton(LearningLaw):
+    """Newton-method ILC ``u+ = u + argmin ||Phi(G eps - e)||^2 + lambda ||eps||^2``.
+
+    Parameters
+    ----------
+    levenberg : float >= 0
+        Levenberg regularisation lambda (0: plain least squares / minimum norm).
+    atol, btol : float > 0
+        LSMR stopping tolerances: stop when the relative residual ||A eps - b|| / ||b||
+        is below ``btol`` (consistent systems) or the relative normal-equation residual
+        ||A^T r|| / (||A|| ||r||) is below ``atol`` (least squares). Default 1e-12.
+    maxiter : int, optional
+        LSMR iteration limit (default: 4 * number of unknowns).
+
+    ``info`` holds ``iterations``, ``istop`` (LSMR's reason, 7 = iteration limit),
+    ``residual_norm`` (LSMR's estimate of the predicted residual ||Phi(e - G eps)||) and
+    ``levenberg``.
+    """
+
+    name = "newton"
+    needs_model = True
+
+    def __init__(
+        self,
+        levenberg: float = 0.0,
+        atol: float = 1e-12,
+        btol: float = 1e-12,
+        maxiter: int | None = None,
+    ) -> None:
+        self.levenberg = check_positive("levenberg", levenberg, allow_zero=True)
+        self.atol = check_positive("atol", atol)
+        self.btol = check_positive("btol", btol)
+        if maxiter is not None:
+            maxiter = int(check_positive("maxiter", maxiter))
+        self.maxiter = maxiter
+
+    def update(
+        self,
+        u: np.ndarray,
+        e: np.ndarray,
+        reference: Reference,
+        ltv: LTV | None = None,
+    ) -> LawUpdate:
+        """Return u_{j+1} = u_j + eps_j (see the class docstring)."""
+        u, e, ltv = check_model_trial(u, e, reference, ltv)
+        N, nu, ny = ltv.N, ltv.nu, ltv.ny
+        mask = reference.mask
+        idx = np.flatnonzero(mask.ravel())
+        if idx.size == 0:
+            return LawUpdate(u.copy(), {"iterations": 0, "istop": 0, "residual_norm": 0.0,
+                                        "levenberg": self.levenberg})
+
+        def matvec(v: np.ndarray) -> np.ndarray:
+            return ltv.apply(np.reshape(v, (N, nu))).ravel()[idx]
+
+        def rmatvec(w: np.ndarray) -> np.ndarray:
+            full = np.zeros(N * ny)
+            full[idx] = np.ravel(w)
+            return ltv.apply_adjoint(full.reshape(N, ny)).ravel()
+
+        op = LinearOperator((idx.size, N * nu), matvec=matvec, rmatvec=rmatvec, dtype=float)
+        maxiter = self.maxiter if self.maxiter is not None else 4 * N * nu
+        res = lsmr(op, e.ravel()[idx], damp=float(np.sqrt(self.levenberg)),
+                   atol=self.atol, btol=self.btol, maxiter=maxiter)
+        eps, istop, itn, normr = res[0], int(res[1]), int(res[2]), float(res[3])
+        info = {"iterations": itn, "istop": istop, "residual_norm": normr,
+                "levenberg": self.levenberg}
+        return LawUpdate(u + eps.reshape(N, nu), info)
