@@ -15,7 +15,7 @@ Prediction of a labelled signal s on the next trial is affine in the QP variable
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +33,7 @@ __all__ = [
     "cable_tube",
     "docking",
     "waypoint_hold",
+    "group_violation",
 ]
 
 
@@ -278,3 +279,35 @@ def waypoint_hold(
     target = np.asarray(target)
     return LinearRows(name=name, labels=tuple(labels), H=np.eye(len(labels)),
                       lower=target - tol, upper=target + tol, samples=tuple(samples), **kw)
+
+
+def group_violation(
+    group: ConstraintGroup,
+    values: Callable[[str], np.ndarray],
+    N: int,
+) -> float:
+    """Largest violation of ``group`` by a trajectory (0 when it is met).
+
+    ``values(label)`` returns the ``(N,)`` trajectory of a labelled signal (measured or
+    predicted). Used to report the plant's actual constraint violations per trial.
+    """
+    samples = range(N) if group.samples is None else group.samples
+    idx = np.asarray(list(samples), dtype=int)
+    if idx.size == 0:
+        return 0.0
+    S = np.stack([np.asarray(values(lab), dtype=float) for lab in group.labels], axis=1)
+    if isinstance(group, SignalBounds):
+        v = S[idx]
+        return float(max(0.0, np.max(v - group.upper), np.max(group.lower - v)))
+    if isinstance(group, LinearRows):
+        v = S[idx] @ group.H.T
+        lo = np.broadcast_to(group.lower, v.shape)
+        hi = np.broadcast_to(group.upper, v.shape)
+        return float(max(0.0, np.max(v - hi), np.max(lo - v)))
+    if isinstance(group, InputRate):
+        idx = idx[idx < N - 1]
+        if idx.size == 0:
+            return 0.0
+        rate = np.abs(S[idx + 1] - S[idx])
+        return float(max(0.0, np.max(rate - group.max_rate)))
+    raise ConstraintError(f"group {group.name!r}: unknown constraint type {type(group).__name__}")

@@ -1,0 +1,105 @@
+"""One learning update from a logged trial (a real flight or another tool).
+
+CSV format (comma separated, one header row, one row per sample, SI units):
+
+* ``time`` — sample time [s], uniformly spaced by the problem's ``dt``;
+* one column per **learning input** of the problem's model, named by its input label
+  (e.g. ``v_U1``..``v_U4`` with the LQR in the loop): the ILC signal applied in the trial;
+* one column per **output** label (e.g. ``x, y, z, psi``): the measured outputs;
+* optionally one column per **state** label (e.g. ``phi, ..., dz``): when every state is
+  present the model is linearised along the logged states, otherwise along a simulation
+  of the model driven by the logged input.
+
+The next trial's ILC input is written in the same format (``time`` + input labels).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import LabelError, ShapeError, ValueRangeError
+from .plants import Measurement
+from .problem import Problem
+from .runner import linearize_trial
+
+__all__ = ["read_log", "write_inputs", "update_from_log"]
+
+
+def read_log(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a CSV log into ``{column: (N,) array}``; errors name the row and column."""
+    path = Path(path)
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise ValueRangeError(f"trial log {str(path)!r}: cannot be read ({exc.strerror})") from None
+    if len(rows) < 2:
+        raise ShapeError(f"trial log {str(path)!r}: needs a header and at least one row")
+    header = [h.strip() for h in rows[0]]
+    data = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise ShapeError(f"trial log {str(path)!r}: line {i} has {len(row)} fields, "
+                             f"header has {len(header)}")
+        for j, cell in enumerate(row):
+            try:
+                data[i - 2, j] = float(cell)
+            except ValueError:
+                raise ValueRangeError(f"trial log {str(path)!r}: line {i}, column "
+                                      f"{header[j]!r}: {cell!r} is not a number") from None
+    if not np.all(np.isfinite(data)):
+        i, j = np.argwhere(~np.isfinite(data))[0]
+        raise ValueRangeError(f"trial log {str(path)!r}: line {i + 2}, column {header[j]!r} "
+                              "is not finite")
+    return {h: data[:, j] for j, h in enumerate(header)}
+
+
+def write_inputs(path: str | Path, time: np.ndarray, labels: tuple[str, ...], u: np.ndarray
+                 ) -> None:
+    """Write ``time`` + input columns as CSV."""
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", *labels])
+        for t, row in zip(time, u, strict=True):
+            w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in row)])
+
+
+def update_from_log(problem: Problem, log_path: str | Path, out_path: str | Path
+                    ) -> dict[str, Any]:
+    """Compute the next trial's input from a logged trial and write it to ``out_path``."""
+    model = problem.model
+    if model is None:
+        raise ValueRangeError("update: the problem has no model, so its labels are unknown")
+    log = read_log(log_path)
+    N = problem.reference.N
+    missing = [c for c in ("time", *model.input_labels, *model.output_labels) if c not in log]
+    if missing:
+        raise LabelError(f"trial log {str(log_path)!r}: missing column(s) {missing}; "
+                         f"required: time, inputs {list(model.input_labels)}, outputs "
+                         f"{list(model.output_labels)}")
+    n = log["time"].size
+    if n != N:
+        raise ShapeError(f"trial log {str(log_path)!r}: {n} samples, the problem's trial has {N}")
+    if n > 1 and not np.allclose(np.diff(log["time"]), problem.dt, rtol=1e-3, atol=1e-9):
+        raise ValueRangeError(f"trial log {str(log_path)!r}: time column is not uniformly "
+                              f"spaced by dt = {problem.dt} s")
+    u = np.stack([log[c] for c in model.input_labels], axis=1)
+    y = np.stack([log[c] for c in model.output_labels], axis=1)
+    x = None
+    if all(s in log for s in model.state_labels):
+        # x_N is not logged; it does not enter the Jacobians of samples 0..N-1
+        x = np.stack([log[s] for s in model.state_labels], axis=1)
+        x = np.vstack([x, x[-1:]])
+    e = problem.reference.error(y)
+    ltv = None
+    if problem.law.needs_model:
+        x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
+        ltv = linearize_trial(model, u, Measurement(y=y, x=x), x0, problem.model_exog)
+    upd = problem.law.update(u, e, problem.reference, ltv)
+    write_inputs(out_path, log["time"], model.input_labels, upd.u_next)
+    return {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,
+            "info": upd.info}
