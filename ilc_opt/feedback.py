@@ -33,14 +33,23 @@ __all__ = ["StateFeedback", "PID", "lqr", "lqr_hover", "closed_loop"]
 
 @dataclass(frozen=True)
 class StateFeedback:
-    """Static state feedback ``u = u_trim + K (r - x[labels])`` (e.g. an LQR).
+    """Static state feedback ``u = u_trim + K T(psi) (r - x[labels])`` (e.g. an LQR).
 
     ``K`` is ``(nu, len(labels))``; ``labels`` are the fed-back states (default all).
+    With ``heading_frame = (x, y, dx, dy, psi)`` labels (the default for a quadrotor LQR
+    from :func:`lqr_hover`), T(psi) rotates the horizontal position and velocity errors
+    from the world frame into the frame of the current heading psi,
+
+        [e_x', e_y'] = [[cos psi, sin psi], [-sin psi, cos psi]] [e_x, e_y],
+
+    so a gain designed at psi = 0 stays valid at any heading (gain scheduling on yaw);
+    without it a hover LQR goes unstable once the vehicle has turned by ~90 degrees.
     """
 
     K: np.ndarray
     u_trim: np.ndarray
     labels: tuple[str, ...] = ()
+    heading_frame: tuple[str, str, str, str, str] | None = None
 
     def reference_labels(self, model: Model) -> tuple[str, ...]:
         return self.labels or model.state_labels
@@ -52,8 +61,18 @@ class StateFeedback:
         K = as_array("K", self.K, (model.nu, len(labels)))
         ut = as_array("u_trim", self.u_trim, (model.nu,))
         xs = ca.vertcat(*[model.x[i] for i in idx])
+        err = r - xs
+        if self.heading_frame is not None:
+            px, py, vx, vy, yaw = label_indices("heading_frame", labels, self.heading_frame)
+            psi = xs[yaw]
+            c, s = ca.cos(psi), ca.sin(psi)
+            parts = [err[i] for i in range(len(labels))]
+            for a, b in ((px, py), (vx, vy)):
+                ea, eb = err[a], err[b]
+                parts[a], parts[b] = c * ea + s * eb, -s * ea + c * eb
+            err = ca.vertcat(*parts)
         z = ca.SX.sym("z", 0)
-        return ca.DM(ut) + ca.mtimes(ca.DM(K), r - xs), z, ca.SX(0, 1)
+        return ca.DM(ut) + ca.mtimes(ca.DM(K), err), z, ca.SX(0, 1)
 
 
 @dataclass(frozen=True)
@@ -113,10 +132,13 @@ def lqr_hover(
     u_trim: np.ndarray,
     Q: Sequence[float] | np.ndarray,
     R: Sequence[float] | np.ndarray,
+    heading_frame: bool | None = None,
 ) -> StateFeedback:
     """LQR about a trim point of ``model`` (discrete linearisation at the trim).
 
     ``Q``, ``R``: diagonals (vectors) or full matrices of the state and input weights.
+    ``heading_frame``: rotate horizontal errors into the heading frame (see
+    :class:`StateFeedback`); default True when the model has x, y, dx, dy, psi states.
     """
     x_trim = as_array("x_trim", x_trim, (model.nx,))
     u_trim = as_array("u_trim", u_trim, (model.nu,))
@@ -130,7 +152,11 @@ def lqr_hover(
     Rm = np.diag(R) if np.ndim(R) == 1 else np.asarray(R, dtype=float)
     as_array("Q", Qm, (model.nx, model.nx))
     as_array("R", Rm, (model.nu, model.nu))
-    return StateFeedback(K=lqr(A, B, Qm, Rm), u_trim=u_trim, labels=model.state_labels)
+    frame = ("x", "y", "dx", "dy", "psi")
+    if heading_frame is None:
+        heading_frame = all(lab in model.state_labels for lab in frame)
+    return StateFeedback(K=lqr(A, B, Qm, Rm), u_trim=u_trim, labels=model.state_labels,
+                         heading_frame=frame if heading_frame else None)
 
 
 def closed_loop(

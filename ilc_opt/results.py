@@ -1,0 +1,552 @@
+"""Result storage: the trial history on disk, written atomically, read back for resume/plots.
+
+A results directory holds
+
+``trial_000.npz``, ``trial_001.npz``, ...
+    One file per finished trial: the arrays ``u``, ``y``, ``e``, ``channel_norms`` and, when
+    present, ``u_next``, ``x`` and ``signals``; scalar fields; numeric array entries of the
+    law's ``info`` as ``info.<key>``; the rest of ``info``, the timings and the summary row as
+    JSON strings (made JSON-safe). Only numeric arrays and strings are stored, so files load
+    with ``allow_pickle=False``.
+``reference.npz``
+    The reference ``values``, ``mask`` and ``labels`` of the run.
+``summary.json``
+    ``{"format", "problem", "dt", "settings", "labels", "status", "message", "trials"}``
+    where ``trials`` is one row per finished trial (see :func:`trial_row`). Non-finite
+    numbers are written as ``null``. It is derived data: rows are also kept in the trial
+    files, so the summary is rebuilt correctly after any interruption.
+
+Every file is written to a temporary file in the same directory, flushed and fsync'ed, then
+moved into place with :func:`os.replace`; a run killed mid-trial therefore leaves trial
+files ``0..k-1`` complete and at most an ignored temporary file (``.tmp-*``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import os
+import re
+import tempfile
+import zipfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import IlcError
+from .reference import Reference
+from .runner import TrialHistory, TrialRecord
+
+__all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
+           "REFERENCE_FILE", "trial_filename"]
+
+SUMMARY_FILE = "summary.json"
+REFERENCE_FILE = "reference.npz"
+FORMAT_VERSION = 1
+_TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
+_TMP_PREFIX = ".tmp-"
+_ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
+_ARRAYS_OPTIONAL = ("u_next", "x", "signals")
+_INFO_ARRAY = "info."
+_MAX_DEPTH = 32
+
+
+class ResultsError(IlcError, ValueError):
+    """A results directory is missing, empty or inconsistent; the message names the file."""
+
+
+def trial_filename(trial: int) -> str:
+    """File name of trial ``trial`` (``trial_007.npz``)."""
+    return f"trial_{int(trial):03d}.npz"
+
+
+# ------------------------------------------------------------------ JSON safety
+def _json_float(value: float) -> float | None:
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def json_safe(obj: Any, _depth: int = 0) -> Any:
+    """Convert ``obj`` to plain JSON types.
+
+    NumPy scalars and arrays become Python numbers and lists, non-finite floats become
+    None, mappings get string keys, dataclasses and objects with ``to_dict()`` become
+    dictionaries, and anything else becomes ``str(obj)``.
+    """
+    if _depth > _MAX_DEPTH:
+        return str(obj)
+    nxt = _depth + 1
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return _json_float(obj)
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind in "biuf":
+            return json_safe(obj.tolist(), nxt)
+        return [json_safe(v, nxt) for v in obj.ravel().tolist()] if obj.ndim else str(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v, nxt) for k, v in obj.items()}
+    if isinstance(obj, list | tuple | set | frozenset):
+        return [json_safe(v, nxt) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    to_dict = getattr(obj, "to_dict", None)
+    if callable(to_dict):
+        try:
+            return json_safe(to_dict(), nxt)
+        except Exception:  # noqa: BLE001 - a broken to_dict must not lose the trial
+            return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: json_safe(getattr(obj, f.name), nxt) for f in dataclasses.fields(obj)}
+    return str(obj)
+
+
+def _dumps(obj: Any, **kwargs: Any) -> str:
+    return json.dumps(json_safe(obj), allow_nan=False, **kwargs)
+
+
+# ------------------------------------------------------------------ rows
+def _finite_or_none(value: Any) -> float | None:
+    try:
+        return _json_float(value) if value is not None else None
+    except (TypeError, ValueError):
+        return None
+
+
+def _solver_fields(info: Mapping[str, Any]) -> tuple[Any, Any, Any]:
+    """(solver name, solver status, QP max violation) from a law's ``info``, or None."""
+    name, status, viol = None, info.get("status"), None
+    solver = info.get("solver")
+    record = info.get("record")
+    for rec in (solver, record):
+        if isinstance(rec, Mapping):
+            name = name if name is not None else rec.get("solver")
+            status = status if status is not None else rec.get("status")
+            viol = viol if viol is not None else rec.get("max_violation")
+        elif rec is not None and not isinstance(rec, str) and hasattr(rec, "solver"):
+            name = name if name is not None else getattr(rec, "solver", None)
+            status = status if status is not None else getattr(rec, "status", None)
+            viol = viol if viol is not None else getattr(rec, "max_violation", None)
+    if isinstance(solver, str):
+        name = solver
+    return (None if name is None else str(name), None if status is None else str(status),
+            _finite_or_none(viol))
+
+
+def _predicted_violation(info: Mapping[str, Any]) -> float | None:
+    """Largest predicted next-trial group violation (constrained laws' ``violation``)."""
+    viol = info.get("violation")
+    vals: list[float] = []
+    if isinstance(viol, Mapping):
+        for v in viol.values():
+            arr = np.asarray(v, dtype=float) if _numeric(v) else np.empty(0)
+            vals.extend(arr[np.isfinite(arr)].ravel().tolist())
+    elif _numeric(viol):
+        arr = np.asarray(viol, dtype=float)
+        vals.extend(arr[np.isfinite(arr)].ravel().tolist())
+    return max(vals) if vals else None
+
+
+def _numeric(value: Any) -> bool:
+    try:
+        return np.asarray(value).dtype.kind in "biuf"
+    except (TypeError, ValueError):
+        return False
+
+
+def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Summary row of one trial (JSON-safe).
+
+    Keys: ``trial``, ``error_norm``, ``p2p_error_max``, ``constraint_violation_max`` (the
+    measured violation, from ``metrics``; None if not given), ``predicted_violation_max``
+    and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
+    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status), then
+    every entry of ``metrics`` (which override the computed keys). Not-applicable or
+    non-finite values are None.
+    """
+    info = record.info or {}
+    timings = record.timings or {}
+    solver, status, qp_viol = _solver_fields(info)
+    row: dict[str, Any] = {
+        "trial": int(record.trial),
+        "error_norm": _finite_or_none(record.error_norm),
+        "p2p_error_max": _finite_or_none(record.p2p_error_max),
+        "constraint_violation_max": None,
+        "predicted_violation_max": _predicted_violation(info),
+        "qp_max_violation": qp_viol,
+        "plant_seconds": _finite_or_none(timings.get("plant")),
+        "linearize_seconds": _finite_or_none(timings.get("linearize")),
+        "update_seconds": _finite_or_none(timings.get("update")),
+        "solver": solver,
+        "status": status,
+    }
+    row.update(json_safe(dict(metrics or {})))
+    return row
+
+
+# ------------------------------------------------------------------ atomic I/O
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # e.g. Windows: directories cannot be opened
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+    """Write ``path`` via a temporary file in its directory, fsync, then ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            if hasattr(os, "fchmod"):  # mkstemp creates 0600; results are shareable data
+                os.fchmod(fh.fileno(), 0o644)
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    text = _dumps(obj, indent=1)
+    _atomic_write(path, lambda fh: fh.write(text.encode("utf-8") + b"\n"))
+
+
+def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays ``keys`` (default all) of an npz file, or ResultsError naming the file."""
+    try:  # open the file here: np.load leaks its handle when the zip is corrupt
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files if keys is None or k in keys}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError,
+            AttributeError) as exc:
+        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
+
+
+def _json_field(path: Path, data: Mapping[str, np.ndarray], key: str) -> Any:
+    if key not in data:
+        return {}
+    try:
+        return json.loads(str(data[key][()]))
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise ResultsError(f"{path}: field {key!r} is not valid JSON ({exc})") from None
+
+
+# ------------------------------------------------------------------ the store
+class ResultStore:
+    """A results directory: save trials as they finish, load them back.
+
+    Parameters
+    ----------
+    directory : str or Path
+        Created (with parents) on the first write; reading a missing directory raises
+        :class:`ResultsError`.
+
+    Notes
+    -----
+    The store does not delete anything unless :meth:`clear` is called: a fresh run into a
+    directory that already has results should clear it first (or refuse), a resumed run
+    keeps it and continues from :meth:`load_history`.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self._meta: dict[str, Any] | None = None
+        self._rows: dict[int, dict[str, Any]] | None = None
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self.directory)!r})"
+
+    # ---------------------------------------------------------- paths
+    @property
+    def summary_path(self) -> Path:
+        return self.directory / SUMMARY_FILE
+
+    @property
+    def reference_path(self) -> Path:
+        return self.directory / REFERENCE_FILE
+
+    def trial_path(self, trial: int) -> Path:
+        """Path of the file of trial ``trial``."""
+        return self.directory / trial_filename(trial)
+
+    def trial_files(self) -> dict[int, Path]:
+        """Finished trial files by trial index (temporary files are ignored)."""
+        if not self.directory.is_dir():
+            return {}
+        found: dict[int, Path] = {}
+        for p in self.directory.iterdir():
+            m = _TRIAL_RE.match(p.name)
+            if m and p.is_file():
+                found[int(m.group(1))] = p
+        return dict(sorted(found.items()))
+
+    def has_results(self) -> bool:
+        """True when the directory holds a summary or at least one trial file."""
+        return self.summary_path.is_file() or bool(self.trial_files())
+
+    # ---------------------------------------------------------- writing
+    def write_meta(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        labels: Mapping[str, Sequence[str]] | None = None,
+        reference: Reference | None = None,
+        dt: float | None = None,
+    ) -> None:
+        """Record what is being run (call at the start of a run, also when resuming).
+
+        ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
+        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``.
+        The status becomes ``"running"`` until :meth:`set_status`.
+        """
+        if reference is not None:
+            labs = np.array(list(reference.labels), dtype=str) if reference.labels else (
+                np.zeros(0, dtype="<U1"))
+            _write_npz(self.reference_path, {
+                "values": np.asarray(reference.values, dtype=float),
+                "mask": np.asarray(reference.mask, dtype=bool),
+                "labels": labs,
+            })
+        meta = self._load_meta()
+        meta.update({
+            "problem": str(problem_name),
+            "dt": _finite_or_none(dt),
+            "settings": json_safe(dict(settings or {})),
+            "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
+            "status": "running",
+            "message": "",
+        })
+        self._write_summary()
+
+    def set_status(self, status: str, message: str = "") -> None:
+        """Record how the run ended (``completed``/``diverged``/``failed``/...)."""
+        meta = self._load_meta()
+        meta["status"], meta["message"] = str(status), str(message)
+        self._write_summary()
+
+    def save_trial(self, record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> None:
+        """Write ``trial_{j:03d}.npz`` atomically, then rewrite ``summary.json``.
+
+        ``metrics`` are extra per-trial values for the summary row (see :func:`trial_row`).
+        Saving a trial index again replaces it.
+        """
+        row = trial_row(record, metrics)
+        _write_npz(self.trial_path(record.trial), _record_arrays(record, row))
+        rows = self._load_rows()
+        rows[int(record.trial)] = row
+        self._write_summary()
+
+    def callback(
+        self, metrics: Callable[[TrialRecord], Mapping[str, Any]] | None = None,
+    ) -> Callable[[TrialRecord, TrialHistory], None]:
+        """A :func:`~ilc_opt.runner.run_trials` callback saving every finished trial."""
+
+        def save(record: TrialRecord, history: TrialHistory) -> None:
+            self.save_trial(record, metrics(record) if metrics is not None else None)
+
+        return save
+
+    def clear(self) -> None:
+        """Delete the trial files, summary, reference and leftover temporary files."""
+        if not self.directory.is_dir():
+            return
+        for p in self.directory.iterdir():
+            if p.is_file() and (_TRIAL_RE.match(p.name) or p.name.startswith(_TMP_PREFIX)
+                                or p.name in (SUMMARY_FILE, REFERENCE_FILE)):
+                p.unlink()
+        self._meta, self._rows = None, None
+
+    # ---------------------------------------------------------- reading
+    def summary(self) -> dict[str, Any]:
+        """The parsed ``summary.json``."""
+        self._require_dir()
+        if not self.summary_path.is_file():
+            raise ResultsError(f"{self.summary_path}: no summary (not a results directory?)")
+        try:
+            data = json.loads(self.summary_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ResultsError(f"{self.summary_path}: cannot be read ({exc})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("trials", []), list):
+            raise ResultsError(f"{self.summary_path}: not a results summary")
+        return data
+
+    def load_reference(self) -> Reference:
+        """The run's :class:`~ilc_opt.reference.Reference` from ``reference.npz``."""
+        self._require_dir()
+        if not self.reference_path.is_file():
+            raise ResultsError(f"{self.reference_path}: no reference saved for this run")
+        data = _read_npz(self.reference_path)
+        missing = [k for k in ("values", "mask") if k not in data]
+        if missing:
+            raise ResultsError(f"{self.reference_path}: missing arrays {missing}")
+        try:
+            return Reference(data["values"], data["mask"],
+                             tuple(str(s) for s in data.get("labels", [])))
+        except IlcError as exc:
+            raise ResultsError(f"{self.reference_path}: inconsistent reference ({exc})") from None
+
+    def load_record(self, trial: int) -> TrialRecord:
+        """One trial read back from its file."""
+        path = self.trial_path(trial)
+        if not path.is_file():
+            raise ResultsError(f"{path}: trial {trial} has no results file")
+        return _record_from_arrays(path, _read_npz(path), trial)
+
+    def load_history(self, *, allow_empty: bool = False) -> TrialHistory:
+        """All finished trials in order, with the status and message of the summary.
+
+        Raises
+        ------
+        ResultsError
+            The directory is missing or has no trial files (unless ``allow_empty``), a
+            trial file of ``0..k-1`` is missing, a file is unreadable, or shapes differ
+            between trials or from the saved reference. The message names the file.
+        """
+        self._require_dir()
+        files = self.trial_files()
+        if not files and not allow_empty:
+            raise ResultsError(f"{self.directory}: no results (no trial_*.npz files)")
+        expected = list(range(len(files)))
+        if list(files) != expected:
+            gap = min(set(expected) - set(files))
+            raise ResultsError(
+                f"{self.trial_path(gap)}: missing, but later trials exist "
+                f"(found trials {', '.join(map(str, files))})"
+            )
+        records = [_record_from_arrays(p, _read_npz(p), j) for j, p in files.items()]
+        self._check_consistent(records)
+        status, message = "completed", ""
+        if self.summary_path.is_file():
+            summ = self.summary()
+            status = str(summ.get("status") or "completed")
+            message = str(summ.get("message") or "")
+        return TrialHistory(records=records, status=status, message=message)
+
+    # ---------------------------------------------------------- internals
+    def _require_dir(self) -> None:
+        if not self.directory.is_dir():
+            raise ResultsError(f"{self.directory}: results directory does not exist")
+
+    def _check_consistent(self, records: list[TrialRecord]) -> None:
+        if not records:
+            return
+        first = records[0]
+        for rec in records[1:]:
+            for name in ("u", "y", "e"):
+                a, b = getattr(first, name), getattr(rec, name)
+                if a.shape != b.shape:
+                    raise ResultsError(
+                        f"{self.trial_path(rec.trial)}: {name} has shape {b.shape}, but "
+                        f"{trial_filename(first.trial)} has {a.shape} (files of different runs?)"
+                    )
+        if self.reference_path.is_file():
+            ref = self.load_reference()
+            if ref.mask.shape != first.y.shape:
+                raise ResultsError(
+                    f"{self.reference_path}: shape {ref.mask.shape} does not match the trials' "
+                    f"y shape {first.y.shape} ({trial_filename(first.trial)})"
+                )
+
+    def _load_meta(self) -> dict[str, Any]:
+        if self._meta is None:
+            meta: dict[str, Any] = {"format": FORMAT_VERSION, "problem": None, "dt": None,
+                                    "settings": {}, "labels": {}, "status": "running",
+                                    "message": ""}
+            if self.summary_path.is_file():
+                old = self.summary()
+                meta.update({k: v for k, v in old.items() if k != "trials"})
+            self._meta = meta
+        return self._meta
+
+    def _load_rows(self) -> dict[int, dict[str, Any]]:
+        """Rows of the trials on disk (from the trial files, which are authoritative)."""
+        if self._rows is None:
+            rows: dict[int, dict[str, Any]] = {}
+            for j, p in self.trial_files().items():
+                row = _json_field(p, _read_npz(p, ("row_json",)), "row_json")
+                rows[j] = row if row else {"trial": j}
+            self._rows = rows
+        return self._rows
+
+    def _write_summary(self) -> None:
+        meta = self._load_meta()
+        rows = self._load_rows()
+        body = {**meta, "trials": [rows[j] for j in sorted(rows)]}
+        _write_json(self.summary_path, body)
+
+
+# ------------------------------------------------------------------ record <-> arrays
+def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    arrays: dict[str, np.ndarray] = {
+        "trial": np.array(int(record.trial)),
+        "error_norm": np.array(float(record.error_norm)),
+        "p2p_error_max": np.array(float(record.p2p_error_max)),
+        "u": np.asarray(record.u, dtype=float),
+        "y": np.asarray(record.y, dtype=float),
+        "e": np.asarray(record.e, dtype=float),
+        "channel_norms": np.asarray(record.channel_norms, dtype=float),
+    }
+    for name in _ARRAYS_OPTIONAL:
+        value = getattr(record, name)
+        if value is not None:
+            arrays[name] = np.asarray(value, dtype=float)
+    info_rest: dict[str, Any] = {}
+    for key, value in (record.info or {}).items():
+        if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
+            arrays[_INFO_ARRAY + str(key)] = value
+        else:
+            info_rest[str(key)] = value
+    arrays["info_json"] = np.array(_dumps(info_rest))
+    arrays["timings_json"] = np.array(_dumps(dict(record.timings or {})))
+    arrays["row_json"] = np.array(_dumps(dict(row)))
+    return arrays
+
+
+def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) -> TrialRecord:
+    missing = [k for k in (*_ARRAYS_REQUIRED, "trial", "error_norm", "p2p_error_max")
+               if k not in data]
+    if missing:
+        raise ResultsError(f"{path}: missing arrays {missing} (incomplete or foreign file)")
+    stored = int(data["trial"])
+    if stored != trial:
+        raise ResultsError(f"{path}: holds trial {stored}, expected {trial}")
+    u, y, e = data["u"], data["y"], data["e"]
+    if u.ndim != 2 or y.ndim != 2 or e.shape != y.shape or u.shape[0] != y.shape[0]:
+        raise ResultsError(f"{path}: inconsistent shapes u {u.shape}, y {y.shape}, e {e.shape}")
+    info = _json_field(path, data, "info_json")
+    for key in data:
+        if key.startswith(_INFO_ARRAY):
+            info[key[len(_INFO_ARRAY):]] = data[key]
+    return TrialRecord(
+        trial=stored, u=u, y=y, e=e,
+        error_norm=float(data["error_norm"]),
+        channel_norms=data["channel_norms"],
+        p2p_error_max=float(data["p2p_error_max"]),
+        u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
+        info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
+                            .items() if v is not None},
+    )
