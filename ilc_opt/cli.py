@@ -128,7 +128,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
                          trials=trials, u0=problem.u0, x0=problem.x0,
-                         model_exog=problem.model_exog, history=history, callback=on_trial)
+                         model_exog=problem.model_exog, history=history, callback=on_trial,
+                         output_filter=problem.output_filter)
     store.set_status(history.status, history.message)
     if not args.no_plots:
         from .report import draw_plots

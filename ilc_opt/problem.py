@@ -47,6 +47,7 @@ class Problem:
     u0 : first-trial ILC input (default zeros).
     task : the compiled inspection task, if any (for metrics and plots).
     vehicle : the quadrotor model of the plant (rotor speeds), if any.
+    output_filter : optional zero-phase smoothing of the measured outputs before learning.
     settings : the ``--set`` keys this problem accepts and the values used.
     description : one line for ``ilc-opt list``.
     """
@@ -65,6 +66,7 @@ class Problem:
     vehicle: Any = None
     settings: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 def _module_name(path: Path) -> str:

@@ -107,6 +107,7 @@ def run_trials(
     history: TrialHistory | None = None,
     callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
     divergence_factor: float = 1e3,
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -125,6 +126,9 @@ def run_trials(
         applied next.
     callback : called after every finished trial (saving, progress display).
     divergence_factor : stop when the error norm exceeds this times the first one.
+    output_filter : applied to the measured outputs before the error the law learns from
+        is formed (e.g. :class:`~ilc_opt.filters.ZeroPhaseLowpass`); the recorded ``y``
+        and error norms are those of the raw measurement.
     """
     plant = as_plant(plant)
     N, ny = reference.N, reference.ny
@@ -174,12 +178,13 @@ def run_trials(
             break
         try:
             lin = ltv
+            e_learn = e if output_filter is None else reference.error(output_filter(y))
             if law.needs_model and lin is None:
                 t1 = time.perf_counter()
                 lin = linearize_trial(model, u, meas, x0, model_exog)
                 timings["linearize"] = time.perf_counter() - t1
             t2 = time.perf_counter()
-            upd = law.update(u, e, reference, lin)
+            upd = law.update(u, e_learn, reference, lin)
             timings["update"] = time.perf_counter() - t2
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"

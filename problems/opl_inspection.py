@@ -15,6 +15,7 @@ import numpy as np
 
 from ilc_opt import GustModel, NormOptimal, Problem, SimulatedPlant, closed_loop, lqr_hover
 from ilc_opt.constraints import rotor_speed_limits
+from ilc_opt.filters import ZeroPhaseLowpass
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.problem import apply_settings
 from ilc_opt.quadrotor import QuadrotorParams, quadrotor
@@ -33,10 +34,13 @@ DEFAULTS = {
     "gust_sigma": 0.03,          # gust force std [N]
     "gust_tau": 2.0,             # gust correlation time [s]
     "position_noise": 0.01,      # position measurement noise std [m]
+    "filter_hz": 1.0,            # zero-phase low-pass of the measured outputs (0: off)
     "tube": 0.1,                 # conductor tube radius [m]
     "q_position": 1.0,           # NOILC weight on position errors at the targets
     "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
     "r_input": 1e-3,             # NOILC weight on the change of the ILC input
+    "lqr_position": 100.0,       # LQR state weight on position errors
+    "lqr_velocity": 8.0,         # LQR state weight on velocity errors
     "time_scale": 1.0,           # stretch all task times (and T)
     "seed": 0,
 }
@@ -86,7 +90,7 @@ def build(**overrides) -> Problem:
     plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
     x0 = model_quad.hover_state(START, yaw=0.0)
     lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
-                    Q=[20, 20, 5, 30, 30, 30, 1, 1, 1, 8, 8, 8], R=[1.0, 40.0, 40.0, 40.0])
+                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3], R=[1.0, 40.0, 40.0, 40.0])
     model = closed_loop(model_quad, lqr)
     plant_model = closed_loop(plant_quad, lqr)
     ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
@@ -118,4 +122,5 @@ def build(**overrides) -> Problem:
         name="opl_inspection", model=model, plant=plant, reference=compiled.reference,
         law=law, trials=s["trials"], dt=dt, x0=x0, model_exog=ref_exog, task=compiled,
         vehicle=plant_quad, settings=s,
+        output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
     )

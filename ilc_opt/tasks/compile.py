@@ -539,10 +539,6 @@ def _path(knots: list[_Knot], task: Task, T: float) -> list[PathPiece]:
     return pieces
 
 
-def _pick3(samples: tuple[int, ...]) -> list[int]:
-    return sorted({samples[0], samples[len(samples) // 2], samples[-1]})
-
-
 def compile_task(
     task: Task,
     dt: float,
@@ -633,7 +629,7 @@ def compile_task(
             S = (int(round(k.t_a / dt)),)
         seg_samples[k.label] = S
         if isinstance(seg, Hold | Recharge):
-            for t in _pick3(S):
+            for t in samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample):
                 add_point(t, k.p_a, k.yaw, k.attitude)
             waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
             if seg.tol is not None:

@@ -61,7 +61,8 @@ class Hold:
         If given, a ``waypoint_hold`` constraint group keeps position (and yaw, or the full
         attitude if given) within ``tol`` over the hold.
     subsample : int
-        Impose the hold constraint every ``subsample``-th sample.
+        Track the hold (point-to-point targets) and impose its constraint group, if any,
+        every ``subsample``-th sample of the interval (and at its last sample).
     """
 
     kind: ClassVar[str] = "hold"
@@ -72,7 +73,7 @@ class Hold:
     duration: float
     attitude: Vector3 | None = None
     tol: float | None = None
-    subsample: int = 1
+    subsample: int = 5
 
     def interval(self) -> tuple[float, float]:
         return float(self.start), float(self.start) + float(self.duration)
