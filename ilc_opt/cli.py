@@ -178,13 +178,20 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    from .problem import build_problem
     from .report import draw_plots
+    from .results import ResultStore
 
+    summary = ResultStore(args.directory).summary()
+    name = args.problem or summary.get("problem")
     problem = None
-    if args.problem:
-        from .problem import build_problem
-
-        problem = build_problem(resolve_problem(args.problem))
+    if name:
+        try:
+            path = resolve_problem(name)
+        except IlcError:
+            path = None  # geometry plots need the problem file; the others do not
+        if path is not None:
+            problem = build_problem(path, **dict(summary.get("settings") or {}))
     written = draw_plots(Path(args.directory), problem=problem)
     print(f"wrote {len(written)} plot(s) in {args.directory}")
     return 0

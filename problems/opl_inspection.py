@@ -90,7 +90,8 @@ def build(**overrides) -> Problem:
     plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
     x0 = model_quad.hover_state(START, yaw=0.0)
     lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
-                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3], R=[1.0, 40.0, 40.0, 40.0])
+                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3],
+                    R=[1.0, 40.0, 40.0, 40.0])
     model = closed_loop(model_quad, lqr)
     plant_model = closed_loop(plant_quad, lqr)
     ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
