@@ -135,7 +135,7 @@ class ConstrainedNormOptimal(LearningLaw):
             self.builds += 1
             rebuilt = True
         qp = self._qp
-        qp.fill(ltv, e, u, Qm, self.R, self.S)
+        qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else self.constraints)
         res = self.solver.solve(qp)
         if not res.ok:
             if res.infeasible and self.diagnose:

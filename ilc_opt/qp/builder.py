@@ -1,0 +1,720 @@
+"""Sparse QP of one constrained norm-optimal ILC update (SPEC section 6).
+
+Decision variables, stage-ordered (so the KKT matrix is banded)::
+
+    z = (du_0, dx_1, du_1, dx_2, ..., du_{N-1}, dx_N, sigma_1, ..., sigma_ns)
+
+i.e. ``du_t`` sits at ``t*(nx+nu)`` and ``dx_t`` (t = 1..N) at ``t*(nx+nu) - nx``, so the
+pair ``(dx_t, du_t)`` is contiguous; ``dx_0 = 0`` is not a variable. The slacks ``sigma``
+of soft constraint groups come last.
+
+Equality rows (dynamics of the trial-to-trial change)::
+
+    dx_{t+1} - A_t dx_t - B_t du_t = 0,        t = 0..N-1.
+
+Cost: the norm-optimal cost of SPEC 5 in these variables, with the predicted next-trial
+error ``e+_t = e_t - (C_t dx_t + D_t du_t)`` (``Q_t`` is already masked by the reference)::
+
+    J = sum_t ||e+_t||^2_{Q_t} + ||du_t||^2_{R_t} + ||u_t + du_t||^2_{S_t}
+        + sum_soft rows  w_g (l1 * sigma + l2 * sigma^2),
+
+where ``w_g`` is the group's ``weight``: the linear term is an exact (L1) penalty — a soft
+constraint that can be met is met exactly when ``w_g*l1`` exceeds its multiplier — and the
+quadratic term keeps the slack strictly convex and spreads an unavoidable violation over
+the conflicting rows. The QP is posed in OSQP form ``min 1/2 z'Pz + q'z, l <= Az <= u``
+with ``1/2 z'Pz + q'z = J/2 - const``; :meth:`NormOptimalQP.objective` returns ``J``.
+
+Constraint rows. A group imposes, at each of its samples t, ``lo <= sum_k H_k s_k(t+o_k)
+<= hi`` with ``s`` the affine prediction ``value + Cx dx + Du du`` of a labelled signal
+(``LTV.signal``): :class:`~ilc_opt.constraints.SignalBounds` (H = I), ``LinearRows``
+(cable line/tube, docking, waypoint holds, rotor polytopes) and ``InputRate``
+(``s(t+1) - s(t)``, offsets 0 and 1). A soft row becomes two rows
+``a'z + sigma >= lo``, ``a'z - sigma <= hi`` plus ``sigma >= 0``.
+
+Sparsity. The pattern is computed once per *structure* (N, sizes, which samples carry
+output weight, the constraint groups and their samples, the kind of each label) and every
+trial only refills ``P.data``, ``A.data``, ``q``, ``l``, ``u`` through a precomputed
+permutation from the generating (COO) order to CSC order. Blocks are kept dense with
+explicit structural zeros (A_t, B_t, the stage Hessian blocks, output/auxiliary signal
+rows), so a linearisation with a different zero pattern never changes the pattern; state
+and input labels use their exact unit pattern.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds
+from ..errors import ConstraintError, LabelError, ShapeError
+from ..ltv import LTV, Signal
+from ..weights import expand_weight
+
+__all__ = [
+    "NormOptimalQP",
+    "QPSplit",
+    "CondensedQP",
+    "build_condensed",
+    "structure_key",
+]
+
+
+# ------------------------------------------------------------------ helpers
+def _label_kind(ltv: LTV, label: str) -> str:
+    """How ``ltv.signal(label)`` resolves: 'aux', 'output', 'state' or 'input'."""
+    if label in ltv.signals:
+        return "aux"
+    if label in ltv.output_labels:
+        return "output"
+    if label in ltv.state_labels:
+        return "state"
+    if label in ltv.input_labels:
+        return "input"
+    return "unknown"
+
+
+@dataclass(frozen=True)
+class _GroupRows:
+    """A constraint group normalised to ``lo <= Hm @ [s_l(t + o_l)]_terms <= hi``."""
+
+    group: ConstraintGroup
+    terms: tuple[tuple[str, int], ...]  # (label, sample offset)
+    Hm: np.ndarray  # (k, nterms)
+    samples: np.ndarray  # (ns,) int
+    lo: np.ndarray  # (ns, k) bounds on the signal combination
+    hi: np.ndarray  # (ns, k)
+
+    @property
+    def k(self) -> int:
+        return self.Hm.shape[0]
+
+
+def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
+    """Turn a declarative group into generic rows; raise ConstraintError naming it."""
+    name = group.name
+    if isinstance(group, InputRate):
+        labels = tuple(group.labels)
+        if not labels:
+            raise ConstraintError(f"group {name!r}: no labels given")
+        n = len(labels)
+        terms = tuple((lab, 1) for lab in labels) + tuple((lab, 0) for lab in labels)
+        Hm = np.hstack([np.eye(n), -np.eye(n)])
+        samples = range(N - 1) if group.samples is None else group.samples
+        r = np.asarray(group.max_rate, dtype=float)
+        lo, hi = -r, r
+        max_off = 1
+    elif isinstance(group, SignalBounds):
+        labels = tuple(group.labels)
+        terms = tuple((lab, 0) for lab in labels)
+        Hm = np.eye(len(labels))
+        samples = range(N) if group.samples is None else group.samples
+        lo, hi = np.asarray(group.lower, float), np.asarray(group.upper, float)
+        max_off = 0
+    elif isinstance(group, LinearRows):
+        labels = tuple(group.labels)
+        if not labels or group.H.size == 0:
+            raise ConstraintError(f"group {name!r}: no labels/rows given")
+        terms = tuple((lab, 0) for lab in labels)
+        Hm = np.asarray(group.H, dtype=float)
+        samples = range(N) if group.samples is None else group.samples
+        lo, hi = np.asarray(group.lower, float), np.asarray(group.upper, float)
+        max_off = 0
+    else:
+        raise ConstraintError(
+            f"group {name!r}: unsupported constraint type {type(group).__name__}"
+        )
+    try:
+        smp = np.asarray([int(s) for s in samples], dtype=np.int64)
+    except (TypeError, ValueError):
+        raise ConstraintError(f"group {name!r}: samples must be integers") from None
+    if smp.size == 0:
+        raise ConstraintError(f"group {name!r}: no samples")
+    if smp.min() < 0 or smp.max() + max_off > N - 1:
+        raise ConstraintError(
+            f"group {name!r}: samples must lie in 0..{N - 1 - max_off} for N = {N}, "
+            f"got {int(smp.min())}..{int(smp.max())}"
+        )
+    if np.unique(smp).size != smp.size:
+        raise ConstraintError(f"group {name!r}: repeated samples")
+    k = Hm.shape[0]
+    if not np.all(np.isfinite(Hm)):
+        raise ConstraintError(f"group {name!r}: non-finite coefficients")
+    out = []
+    for which, v in (("lower", lo), ("upper", hi)):
+        if v.shape in ((), (k,)):
+            v = np.broadcast_to(v, (smp.size, k))
+        elif v.shape != (smp.size, k):
+            raise ConstraintError(
+                f"group {name!r}: {which} bound has shape {v.shape}, expected ({k},) "
+                f"or ({smp.size}, {k})"
+            )
+        if np.any(np.isnan(v)):
+            raise ConstraintError(f"group {name!r}: NaN in {which} bound")
+        out.append(np.ascontiguousarray(v, dtype=float))
+    if np.any(out[0] > out[1] + 1e-12):
+        raise ConstraintError(f"group {name!r}: lower > upper in some row")
+    return _GroupRows(group, terms, Hm, smp, out[0], out[1])
+
+
+def structure_key(
+    ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray
+) -> tuple:
+    """Hashable description of everything that fixes the QP sparsity pattern.
+
+    Two problems with equal keys share one pattern, so a QP built for one can be refilled
+    with the other's values. Bound values, weights and matrix values are not part of it.
+    """
+    N = ltv.N
+    parts: list[object] = [N, ltv.nx, ltv.nu, ltv.ny, np.asarray(tracked, bool).tobytes()]
+    for g in groups:
+        gr = _normalise(g, N)
+        parts.append(
+            (
+                type(g).__name__,
+                g.name,
+                bool(g.soft),
+                gr.terms,
+                tuple(_label_kind(ltv, lab) for lab, _ in gr.terms),
+                tuple(ltv.state_labels.index(lab) if _label_kind(ltv, lab) == "state"
+                      else ltv.input_labels.index(lab) if _label_kind(ltv, lab) == "input"
+                      else -1 for lab, _ in gr.terms),
+                (gr.Hm != 0).tobytes(),
+                gr.Hm.shape,
+                gr.samples.tobytes(),
+            )
+        )
+    return tuple(parts)
+
+
+class _Pattern:
+    """Accumulates COO segments and turns them into a CSC pattern with a refill map."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+
+    def add(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        rows, cols = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
+        self.rows.append(rows.ravel().astype(np.int64))
+        self.cols.append(cols.ravel().astype(np.int64))
+
+    def finish(
+        self, shape: tuple[int, int], upper: bool = False
+    ) -> tuple[sp.csc_matrix, np.ndarray]:
+        """Return (CSC matrix with zero data, index map) such that for the concatenated
+        generating values ``v``: ``M.data[:] = v[keep][order]`` i.e. ``v[index]``."""
+        rows = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
+        cols = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
+        keep = np.flatnonzero((rows >= 0) & (cols >= 0))
+        r, c = rows[keep], cols[keep]
+        if upper and np.any(r > c):
+            raise RuntimeError("internal: lower-triangular entry in P pattern")
+        order = np.lexsort((r, c))
+        r, c = r[order], c[order]
+        if r.size > 1:
+            dup = (r[1:] == r[:-1]) & (c[1:] == c[:-1])
+            if np.any(dup):
+                raise RuntimeError("internal: duplicate entries in QP pattern")
+        indptr = np.zeros(shape[1] + 1, dtype=np.int64)
+        np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
+        M = sp.csc_matrix(
+            (np.zeros(r.size), r.astype(np.int32), indptr.astype(np.int32)), shape=shape
+        )
+        M.has_sorted_indices = True
+        return M, keep[order]
+
+
+@dataclass(frozen=True)
+class QPSplit:
+    """A QP solution split into ``du`` ``(N, nu)``, ``dx`` ``(N+1, nx)`` (dx_0 = 0) and
+    the slacks of the soft rows."""
+
+    du: np.ndarray
+    dx: np.ndarray
+    slack: np.ndarray
+
+
+# --------------------------------------------------------------- the QP
+class NormOptimalQP:
+    """Sparse QP of one constrained norm-optimal update with a fixed sparsity pattern.
+
+    Parameters
+    ----------
+    ltv : LTV
+        Any linearisation with the problem's structure (sizes and labels); values are
+        filled by :meth:`fill`.
+    groups : sequence of ConstraintGroup
+        Constraint groups (unique names), see :mod:`ilc_opt.constraints`.
+    tracked : (N,) bool array
+        Samples whose output weight ``Q_t`` may be non-zero (the reference mask's rows).
+        Untracked samples get no output terms in P (a structural choice).
+    soft_l1, soft_l2 : float
+        Multipliers of the linear and quadratic slack penalty ``w (l1 s + l2 s^2)``.
+
+    Attributes
+    ----------
+    P : scipy.sparse.csc_matrix
+        Upper triangle of the cost Hessian; its ``data`` is refilled in place.
+    A : scipy.sparse.csc_matrix
+        Constraint matrix (dynamics rows first, then the groups in order).
+    q, l, u : ndarray
+        Linear cost and row bounds (``-inf``/``inf`` for none).
+    pattern : object
+        A token that changes only when the pattern changes (solvers compare it).
+    """
+
+    def __init__(
+        self,
+        ltv: LTV,
+        groups: Sequence[ConstraintGroup] = (),
+        tracked: np.ndarray | None = None,
+        *,
+        soft_l1: float = 1.0,
+        soft_l2: float = 1.0,
+    ) -> None:
+        N, nx, nu = ltv.N, ltv.nx, ltv.nu
+        self.N, self.nx, self.nu, self.ny = N, nx, nu, ltv.ny
+        tracked = np.ones(N, bool) if tracked is None else np.asarray(tracked, dtype=bool)
+        if tracked.shape != (N,):
+            raise ShapeError(f"tracked: expected shape ({N},), got {tracked.shape}")
+        if soft_l1 < 0 or soft_l2 <= 0:
+            raise ConstraintError("soft_l1 must be >= 0 and soft_l2 > 0")
+        self.soft_l1, self.soft_l2 = float(soft_l1), float(soft_l2)
+        self.tracked = tracked
+        names = [g.name for g in groups]
+        dups = sorted({n for n in names if names.count(n) > 1})
+        if dups:
+            raise ConstraintError(f"constraint group names must be unique, repeated: {dups}")
+        self.groups: tuple[ConstraintGroup, ...] = tuple(groups)
+        self._rows = [_normalise(g, N) for g in self.groups]
+        self.key = structure_key(ltv, self.groups, tracked)
+        self.pattern = object()
+        self._build_pattern(ltv)
+
+    # ------------------------------------------------------------ layout
+    @property
+    def n_stage(self) -> int:
+        return self.nx + self.nu
+
+    def du_index(self, t: np.ndarray | int) -> np.ndarray:
+        """First z index of du_t (t = 0..N-1)."""
+        return np.asarray(t) * self.n_stage
+
+    def dx_index(self, t: np.ndarray | int) -> np.ndarray:
+        """First z index of dx_t (t = 1..N); -1 for t = 0 (dx_0 is fixed to 0)."""
+        t = np.asarray(t)
+        return np.where(t >= 1, t * self.n_stage - self.nx, -1)
+
+    def _dx_cols(self, t: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """z indices of components ``cols`` of dx_t, ``(len(t), len(cols))``; -1 at t = 0."""
+        base = self.dx_index(t)[:, None]
+        return np.where(base >= 0, base + cols[None, :], -1)
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return self.N * self.n_stage + self.n_slack
+
+    @property
+    def m(self) -> int:
+        """Number of constraint rows."""
+        return self.A.shape[0]
+
+    def matches(self, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray) -> bool:
+        """Whether this QP's pattern fits the given problem (else build a new one)."""
+        try:
+            return structure_key(ltv, tuple(groups), tracked) == self.key
+        except ConstraintError:
+            return False
+
+    # ----------------------------------------------------------- pattern
+    def _label_cols(self, ltv: LTV, label: str, group: str) -> tuple[np.ndarray, np.ndarray]:
+        kind = _label_kind(ltv, label)
+        nx, nu = self.nx, self.nu
+        if kind == "unknown":
+            known = [*ltv.output_labels, *ltv.state_labels, *ltv.input_labels, *ltv.signals]
+            raise ConstraintError(
+                f"group {group!r}: unknown signal label {label!r}; known: {known}"
+            )
+        if kind == "state":
+            return np.array([ltv.state_labels.index(label)]), np.zeros(0, np.int64)
+        if kind == "input":
+            return np.zeros(0, np.int64), np.array([ltv.input_labels.index(label)])
+        return np.arange(nx), np.arange(nu)
+
+    def _build_pattern(self, ltv: LTV) -> None:
+        N, nx, nu = self.N, self.nx, self.nu
+        t_all = np.arange(N)
+        # ---- A: dynamics rows
+        Ap = _Pattern()
+        r_dyn = (t_all[:, None] * nx + np.arange(nx))  # (N, nx)
+        # +I on dx_{t+1}
+        Ap.add(r_dyn, self.dx_index(t_all + 1)[:, None] + np.arange(nx))
+        # -A_t on dx_t (dense nx x nx), t >= 1
+        t1 = t_all[1:]
+        ax = np.arange(nx)[None, None, :]
+        au = np.arange(nu)[None, None, :]
+        Ap.add(r_dyn[1:, :, None], self.dx_index(t1)[:, None, None] + ax)
+        # -B_t on du_t (dense nx x nu)
+        Ap.add(r_dyn[:, :, None], self.du_index(t_all)[:, None, None] + au)
+        row = N * nx
+        # ---- groups
+        self._gspec: list[dict] = []
+        n_slack = 0
+        for gr in self._rows:
+            g = gr.group
+            ns, k = gr.samples.size, gr.k
+            cols = [self._label_cols(ltv, lab, g.name) for lab, _ in gr.terms]
+            offsets = sorted({o for _, o in gr.terms})
+            # per row i and offset o: union of dx / du columns of the terms used
+            segs = []  # (i, o, dxcols, ducols)
+            for i in range(k):
+                for o in offsets:
+                    used = [j for j, (_, oj) in enumerate(gr.terms) if oj == o and gr.Hm[i, j] != 0]
+                    none = [np.zeros(0, np.int64)]
+                    dxc = np.unique(np.concatenate([cols[j][0] for j in used] or none))
+                    duc = np.unique(np.concatenate([cols[j][1] for j in used] or none))
+                    segs.append((i, o, dxc.astype(np.int64), duc.astype(np.int64)))
+            base_rows = row + np.arange(ns)[:, None] * k + np.arange(k)[None, :]  # (ns, k)
+            # a soft group has two copies of its rows: a'z + s >= lo and a'z - s <= hi
+            copies = [base_rows, base_rows + ns * k] if g.soft else [base_rows]
+            for rows_c in copies:
+                for i, o, dxc, duc in segs:
+                    tt = gr.samples + o
+                    Ap.add(rows_c[:, i, None], self._dx_cols(tt, dxc))
+                    Ap.add(rows_c[:, i, None], self.du_index(tt)[:, None] + duc[None, :])
+            spec = {"rows": gr, "segs": segs, "row0": row, "nrows": ns * k}
+            if g.soft:
+                s0 = n_slack
+                zs = N * self.n_stage + s0 + np.arange(ns * k).reshape(ns, k)
+                Ap.add(base_rows, zs)  # +sigma in the lower row
+                Ap.add(base_rows + ns * k, zs)  # -sigma in the upper row
+                Ap.add(base_rows + 2 * ns * k, zs)  # sigma >= 0
+                spec.update(slack0=s0, nslack=ns * k)
+                n_slack += ns * k
+                row += 3 * ns * k
+            else:
+                row += ns * k
+            self._gspec.append(spec)
+        self.n_slack = n_slack
+        n = N * self.n_stage + n_slack
+        self.A, self._A_map = Ap.finish((row, n))
+        # ---- P: stage Hessian blocks
+        Pp = _Pattern()
+        iu_u = np.triu_indices(nu)
+        du0 = self.du_index(t_all)
+        Pp.add(du0[:, None] + iu_u[0][None, :], du0[:, None] + iu_u[1][None, :])
+        tt = t_all[self.tracked]
+        self._tracked_idx = tt
+        iu_x = np.triu_indices(nx)
+        dxt = self.dx_index(tt)
+        dxt_r = np.where(dxt[:, None] >= 0, dxt[:, None] + iu_x[0][None, :], -1)
+        dxt_c = np.where(dxt[:, None] >= 0, dxt[:, None] + iu_x[1][None, :], -1)
+        Pp.add(dxt_r, dxt_c)
+        dr = np.where(dxt[:, None, None] >= 0,
+                      dxt[:, None, None] + np.arange(nx)[None, :, None], -1)
+        Pp.add(dr, self.du_index(tt)[:, None, None] + np.arange(nu)[None, None, :])
+        zs = N * self.n_stage + np.arange(n_slack)
+        Pp.add(zs, zs)
+        self.P, self._P_map = Pp.finish((n, n), upper=True)
+        self.q = np.zeros(n)
+        self.l = np.zeros(row)
+        self.u = np.zeros(row)
+        self._const = 0.0
+        self._iu = (iu_u, iu_x)
+
+    # -------------------------------------------------------------- fill
+    def _signals(self, ltv: LTV) -> dict[str, Signal]:
+        out: dict[str, Signal] = {}
+        N, nx, nu = self.N, self.nx, self.nu
+        for gr in self._rows:
+            for lab, _ in gr.terms:
+                if lab in out:
+                    continue
+                try:
+                    s = ltv.signal(lab)
+                except LabelError as exc:
+                    raise ConstraintError(f"group {gr.group.name!r}: {exc}") from None
+                val = np.asarray(s.value, float)
+                Cx = np.asarray(s.Cx, float)
+                Du = np.asarray(s.Du, float)
+                if val.shape != (N,) or Cx.shape != (N, nx) or Du.shape != (N, nu):
+                    raise ConstraintError(
+                        f"group {gr.group.name!r}: signal {lab!r} has shapes value {val.shape}, "
+                        f"Cx {Cx.shape}, Du {Du.shape}; expected ({N},), ({N}, {nx}), ({N}, {nu})"
+                    )
+                if not (np.all(np.isfinite(val)) and np.all(np.isfinite(Cx))
+                        and np.all(np.isfinite(Du))):
+                    raise ConstraintError(f"group {gr.group.name!r}: signal {lab!r} is not finite")
+                out[lab] = Signal(val, Cx, Du)
+        return out
+
+    def fill(
+        self,
+        ltv: LTV,
+        e: np.ndarray,
+        u: np.ndarray,
+        Q: object,
+        R: object,
+        S: object | None = None,
+        groups: Sequence[ConstraintGroup] | None = None,
+    ) -> None:
+        """Refill all values (P, q, A, l, u) in place for a new trial.
+
+        Parameters
+        ----------
+        ltv : LTV
+            Linearisation along the current trial (same structure as at construction).
+        e : (N, ny) array
+            Measured error ``r - y`` (zero where untracked).
+        u : (N, nu) array
+            Current input.
+        Q : weight, masked
+            Output weight, expanded to ``(N, ny, ny)`` (should already be masked by the
+            reference; entries at untracked samples must be zero).
+        R, S : weights
+            Input-change and input weights, expanded to ``(N, nu, nu)`` (``S=None``: 0).
+        groups : sequence of ConstraintGroup, optional
+            New values (bounds, coefficients, weights) for groups of the *same structure*
+            (e.g. a moved docking point); ConstraintError if the structure differs.
+        """
+        N, nx, nu, ny = self.N, self.nx, self.nu, self.ny
+        if (ltv.N, ltv.nx, ltv.nu, ltv.ny) != (N, nx, nu, ny):
+            raise ShapeError(
+                f"ltv: sizes (N, nx, nu, ny) = {(ltv.N, ltv.nx, ltv.nu, ltv.ny)} do not match "
+                f"the QP's {(N, nx, nu, ny)}; build a new QP"
+            )
+        e = np.asarray(e, float)
+        u = np.asarray(u, float)
+        if e.shape != (N, ny):
+            raise ShapeError(f"e: expected shape ({N}, {ny}), got {e.shape}")
+        if u.shape != (N, nu):
+            raise ShapeError(f"u: expected shape ({N}, {nu}), got {u.shape}")
+        if groups is not None:
+            groups = tuple(groups)
+            if structure_key(ltv, groups, self.tracked) != self.key:
+                raise ConstraintError(
+                    "fill(groups=...): the groups change the QP structure (names, labels, "
+                    "samples or coefficient pattern); build a new NormOptimalQP"
+                )
+            rows = [_normalise(g, N) for g in groups]
+            self.groups = groups
+            self._rows = rows
+            for spec, gr in zip(self._gspec, rows, strict=True):
+                spec["rows"] = gr
+        Qs = expand_weight("Q", Q, N, ny)
+        Rs = expand_weight("R", R, N, nu)
+        Ss = np.zeros((N, nu, nu)) if S is None else expand_weight("S", S, N, nu)
+        untracked = ~self.tracked
+        if np.any(Qs[untracked] != 0):
+            raise ShapeError("Q: non-zero weight at samples the QP was built as untracked")
+        A, B, C, D = ltv.A, ltv.B, ltv.C, ltv.D
+        # ---- A values, in the generating order of _build_pattern
+        vals = [np.ones(N * nx), -A[1:].ravel(), -B.ravel()]
+        sig = self._signals(ltv)
+        for spec in self._gspec:
+            gr: _GroupRows = spec["rows"]
+            g = gr.group
+            ns, k = gr.samples.size, gr.k
+            # combined coefficients per offset: Mx[o] (ns, k, nx), Mu[o] (ns, k, nu)
+            Mx, Mu = {}, {}
+            nominal = np.zeros((ns, k))
+            for o in sorted({o for _, o in gr.terms}):
+                jj = [j for j, (_, oj) in enumerate(gr.terms) if oj == o]
+                tt = gr.samples + o
+                Cs = np.stack([sig[gr.terms[j][0]].Cx[tt] for j in jj], axis=1)  # (ns, nj, nx)
+                Ds = np.stack([sig[gr.terms[j][0]].Du[tt] for j in jj], axis=1)
+                vs = np.stack([sig[gr.terms[j][0]].value[tt] for j in jj], axis=1)  # (ns, nj)
+                H = gr.Hm[:, jj]
+                Mx[o] = np.einsum("ij,tjx->tix", H, Cs)
+                Mu[o] = np.einsum("ij,tju->tiu", H, Ds)
+                nominal += vs @ H.T
+            raw = []
+            rowmax = np.zeros((ns, k))
+            for i, o, dxc, duc in spec["segs"]:
+                vx = Mx[o][:, i, :][:, dxc]
+                if o == 0 and np.any(gr.samples == 0):
+                    vx = vx.copy()
+                    vx[gr.samples == 0] = 0.0  # dx_0 is not a variable
+                vu = Mu[o][:, i, :][:, duc]
+                raw.append((i, vx, vu))
+                for v_ in (vx, vu):
+                    if v_.size:
+                        rowmax[:, i] = np.maximum(rowmax[:, i], np.abs(v_).max(axis=1))
+            # row normalisation (SPEC 9 practice): each row is divided by its largest
+            # coefficient, so rotor-speed rows (~1e5 per N) and metre-scale rows look alike
+            # to the solver; violations are reported back in the group's own units.
+            scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
+            seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
+            r0, nr = spec["row0"], spec["nrows"]
+            lo = (gr.lo - nominal).ravel()
+            hi = (gr.hi - nominal).ravel()
+            sc = scale.ravel()
+            spec["scale"], spec["lo"], spec["hi"] = sc, lo, hi
+            if g.soft:
+                # s (a'z + sigma) >= s lo,  s (a'z - sigma) <= s hi,  sigma >= 0: the slack
+                # stays in the group's units whatever the row scale
+                vals += seg_vals + seg_vals
+                vals += [sc, -sc, np.ones(nr)]
+                self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, np.inf
+                self.l[r0 + nr:r0 + 2 * nr], self.u[r0 + nr:r0 + 2 * nr] = -np.inf, hi * sc
+                self.l[r0 + 2 * nr:r0 + 3 * nr], self.u[r0 + 2 * nr:r0 + 3 * nr] = 0.0, np.inf
+            else:
+                vals += seg_vals
+                self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, hi * sc
+        v = np.concatenate(vals)
+        self.A.data[:] = v[self._A_map]
+        self.l[:N * nx] = 0.0
+        self.u[:N * nx] = 0.0
+        # ---- P values: H_t = W'QW + blockdiag(0, R + S), W = [C D]
+        iu_u, iu_x = self._iu
+        Huu = np.einsum("tyi,tyz,tzj->tij", D, Qs, D) + Rs + Ss
+        tt = self._tracked_idx
+        Ct, Dt, Qt = C[tt], D[tt], Qs[tt]
+        QC = np.einsum("tyz,tzi->tyi", Qt, Ct)
+        Hxx = np.einsum("tyi,tyj->tij", Ct, QC)
+        Hxu = np.einsum("tyi,tyj->tij", QC, Dt)
+        wslack = np.concatenate(
+            [np.full(sp_["nslack"], sp_["rows"].group.weight) for sp_ in self._gspec
+             if "nslack" in sp_] or [np.zeros(0)]
+        )
+        if np.any(wslack <= 0) or not np.all(np.isfinite(wslack)):
+            bad = [s["rows"].group.name for s in self._gspec
+                   if "nslack" in s and not (s["rows"].group.weight > 0)]
+            raise ConstraintError(f"soft groups {bad}: weight must be finite and > 0")
+        pv = np.concatenate([
+            Huu[:, iu_u[0], iu_u[1]].ravel(),
+            Hxx[:, iu_x[0], iu_x[1]].ravel(),
+            Hxu.ravel(),
+            wslack * self.soft_l2,
+        ])
+        self.P.data[:] = pv[self._P_map]
+        # ---- q and the constant: J/2 = 1/2 z'Pz + q'z + const
+        Qe = np.einsum("tyz,tz->ty", Qs, e)
+        Su = np.einsum("tij,tj->ti", Ss, u)
+        qdu = -np.einsum("tyi,ty->ti", D, Qe) + Su
+        qdx = -np.einsum("tyi,ty->ti", C, Qe)
+        q = self.q
+        q[:] = 0.0
+        idx_u = self.du_index(np.arange(N))[:, None] + np.arange(nu)
+        q[idx_u.ravel()] = qdu.ravel()
+        idx_x = self.dx_index(np.arange(1, N))[:, None] + np.arange(nx)
+        q[idx_x.ravel()] = qdx[1:].ravel()
+        q[N * self.n_stage:] = 0.5 * wslack * self.soft_l1
+        self._const = 0.5 * (float(np.einsum("ty,ty->", e, Qe))
+                             + float(np.einsum("ti,ti->", u, Su)))
+        self._wslack = wslack
+
+    # --------------------------------------------------------- solutions
+    def split(self, z: np.ndarray) -> QPSplit:
+        """Split a solution vector into ``du``, ``dx`` and the slacks."""
+        N, nx, nu = self.N, self.nx, self.nu
+        z = np.asarray(z, float)
+        if z.shape != (self.n,):
+            raise ShapeError(f"z: expected shape ({self.n},), got {z.shape}")
+        stage = z[: N * self.n_stage].reshape(N, self.n_stage)
+        du = stage[:, :nu].copy()
+        dx = np.zeros((N + 1, nx))
+        dx[1:] = stage[:, nu:]
+        return QPSplit(du, dx, z[N * self.n_stage:].copy())
+
+    def objective(self, z: np.ndarray) -> float:
+        """The cost ``J`` (norm-optimal cost plus slack penalties) at ``z``."""
+        Pz = self.P @ z + self.P.T @ z - self.P.diagonal() * z
+        return float(2.0 * (0.5 * z @ Pz + self.q @ z + self._const))
+
+    def max_violation(self, z: np.ndarray) -> float:
+        """Largest violation of any row ``l <= Az <= u`` (dynamics included) at ``z``."""
+        Az = self.A @ z
+        viol = np.maximum(self.l - Az, Az - self.u)
+        return float(max(0.0, viol.max())) if viol.size else 0.0
+
+    def group_violations(self, z: np.ndarray) -> dict[str, float]:
+        """Predicted violation of each group at ``z`` (slacks not counted), by name."""
+        Az = self.A @ z
+        out: dict[str, float] = {}
+        for spec in self._gspec:
+            gr: _GroupRows = spec["rows"]
+            r0, nr = spec["row0"], spec["nrows"]
+            a = Az[r0:r0 + nr] / spec["scale"]
+            if gr.group.soft:
+                a = a - z[self.N * self.n_stage + spec["slack0"]:][:nr]
+            v = np.maximum(spec["lo"] - a, a - spec["hi"])
+            out[gr.group.name] = float(max(0.0, v.max()))
+        return out
+
+    def group_rows(self, name: str) -> slice:
+        """Row slice of the (first copy of the) rows of group ``name`` in ``A``."""
+        for spec in self._gspec:
+            if spec["rows"].group.name == name:
+                return slice(spec["row0"], spec["row0"] + spec["nrows"])
+        raise ConstraintError(f"no constraint group named {name!r}")
+
+
+# ------------------------------------------------------ condensed (dense)
+@dataclass(frozen=True)
+class CondensedQP:
+    """Lifted (condensed) QP in ``w = (du, sigma)``: ``min 1/2 w'Hw + f'w`` s.t.
+    ``l <= G w <= u``; ``X`` maps du to ``(dx_1..dx_N)`` (dense)."""
+
+    H: np.ndarray
+    f: np.ndarray
+    G: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    X: np.ndarray
+
+    def du(self, w: np.ndarray, N: int, nu: int) -> np.ndarray:
+        return np.asarray(w)[: N * nu].reshape(N, nu)
+
+
+def build_condensed(qp: NormOptimalQP, ltv: LTV, max_size: int = 4000) -> CondensedQP:
+    """Eliminate the states of a filled :class:`NormOptimalQP` (small-N reference only).
+
+    With ``dx = X du`` (X block lower-triangular, block (t, s) = Phi(t, s+1) B_s) the
+    sparse QP becomes ``min 1/2 w'Hw + f'w``, ``H = T'PT``, ``f = T'q``, ``G = A_c T``
+    with ``T`` the embedding of ``w = (du, sigma)`` into ``z`` and ``A_c`` the non-dynamics
+    rows. Memory is O(N^2): raises ShapeError when ``N*max(nx, nu) > max_size``.
+    """
+    N, nx, nu = qp.N, qp.nx, qp.nu
+    if N * max(nx, nu) > max_size:
+        raise ShapeError(
+            f"build_condensed: N*max(nx, nu) = {N * max(nx, nu)} exceeds max_size={max_size}"
+        )
+    X = np.zeros((N * nx, N * nu))  # rows: dx_1..dx_N
+    for t in range(N):
+        # dx_{t+1} = A_t dx_t + B_t du_t
+        blk = X[t * nx:(t + 1) * nx]
+        if t >= 1:
+            blk[:, : t * nu] = ltv.A[t] @ X[(t - 1) * nx:t * nx, : t * nu]
+        blk[:, t * nu:(t + 1) * nu] = ltv.B[t]
+    ns = qp.n_slack
+    zu = qp.du_index(np.arange(N))[:, None] + np.arange(nu)
+    zx = qp.dx_index(np.arange(1, N + 1))[:, None] + np.arange(nx)
+    zu, zx = zu.ravel(), zx.ravel()
+    zs = N * qp.n_stage + np.arange(ns)
+    Pfull = (qp.P + sp.triu(qp.P, 1).T).tocsr()
+
+    def T_apply(Mcols_u, Mcols_x, Mcols_s):
+        # M @ T for M given by its column blocks (sparse)
+        out = np.zeros((Mcols_u.shape[0], N * nu + ns))
+        out[:, : N * nu] = Mcols_u.toarray() + Mcols_x @ X
+        out[:, N * nu:] = Mcols_s.toarray()
+        return out
+
+    Pc = Pfull.tocsc()
+    PT = T_apply(Pc[:, zu], Pc[:, zx], Pc[:, zs])  # (n, N nu + ns)
+    PTr = PT
+    H = np.zeros((N * nu + ns, N * nu + ns))
+    H[: N * nu] = PTr[zu] + X.T @ PTr[zx]
+    H[N * nu:] = PTr[zs]
+    H = 0.5 * (H + H.T)
+    q = qp.q
+    f = np.concatenate([q[zu] + X.T @ q[zx], q[zs]])
+    r0 = N * nx
+    Ac = qp.A.tocsr()[r0:].tocsc()
+    G = T_apply(Ac[:, zu], Ac[:, zx], Ac[:, zs])
+    return CondensedQP(H, f, G, qp.l[r0:].copy(), qp.u[r0:].copy(), X)
