@@ -1,0 +1,132 @@
+"""The ``ilc-opt`` command end to end, in subprocesses (run, update, list, plot, resume)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LTI = str(REPO / "problems" / "user_lti.py")
+
+
+def ilc_opt(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-m", "ilc_opt.cli", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_run_writes_results_plots_and_summary(tmp_path):
+    out = tmp_path / "lti"
+    proc = ilc_opt("run", LTI, "--trials", "4", "--out", str(out), "--set", "noise=0")
+    assert "trial   4/4" in proc.stdout
+    s = summary(out)
+    assert s["status"] == "completed" and len(s["trials"]) == 4
+    row = s["trials"][-1]
+    for key in ("trial", "error_norm", "p2p_error_max", "constraint_violation_max",
+                "update_seconds", "solver", "status"):
+        assert key in row
+    norms = [r["error_norm"] for r in s["trials"]]
+    assert all(b < a for a, b in zip(norms, norms[1:], strict=False))
+    assert sorted(p.name for p in out.glob("trial_*.npz")) == [f"trial_{j:03d}.npz"
+                                                               for j in range(4)]
+    for png in ("error_norms.png", "outputs.png", "error_surface.png"):
+        assert (out / png).stat().st_size > 5000
+    # re-draw the plots from the directory alone
+    for png in out.glob("*.png"):
+        png.unlink()
+    proc = ilc_opt("plot", str(out))
+    assert (out / "error_norms.png").is_file() and "plot(s)" in proc.stdout
+
+
+def test_update_from_logged_csv_matches_in_process_update(tmp_path):
+    from ilc_opt.problem import build_problem
+
+    problem = build_problem(LTI, noise=0.0)
+    N, dt = problem.reference.N, problem.dt
+    rng = np.random.default_rng(0)
+    u = 0.5 * rng.standard_normal((N, 1))
+    meas = problem.plant.run(u, 0)
+    log = tmp_path / "flight.csv"
+    with log.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["time", "f", "q"])
+        for t in range(N):
+            w.writerow([t * dt, repr(float(u[t, 0])), repr(float(meas.y[t, 0]))])
+    nxt = tmp_path / "next.csv"
+    ilc_opt("update", LTI, "--trial", str(log), "--out", str(nxt), "--set", "noise=0")
+    data = np.genfromtxt(nxt, delimiter=",", names=True)
+    assert data.dtype.names == ("time", "f")
+    from ilc_opt.runner import linearize_trial
+
+    e = problem.reference.error(meas.y)
+    ltv = linearize_trial(problem.model, u, meas.__class__(y=meas.y), problem.x0, None)
+    expected = problem.law.update(u, e, problem.reference, ltv).u_next[:, 0]
+    np.testing.assert_allclose(data["f"], expected, rtol=1e-7, atol=1e-10)
+    # a log with a missing column is rejected with a one-line error naming it
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,f\n0,0\n")
+    proc = ilc_opt("update", LTI, "--trial", str(bad), "--out", str(nxt), check=False)
+    assert proc.returncode == 2 and "missing column(s) ['q']" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_list_shows_problems_with_descriptions():
+    proc = ilc_opt("list")
+    lines = {ln.split()[0]: ln for ln in proc.stdout.splitlines() if ln.strip()}
+    assert "opl_inspection" in lines and "user_lti" in lines
+    assert "mass-spring-damper" in lines["user_lti"]
+
+
+def test_resume_after_killed_run_equals_uninterrupted_run(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = ["--set", "T=20", "--set", "seed=5", "--no-plots", "--quiet"]
+    ilc_opt("run", LTI, "--trials", "12", "--out", str(full), *common)
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run", LTI, "--trials", "400",
+                             "--out", str(part), *common], cwd=REPO, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (part / "trial_003.npz").exists() and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(list(part.glob("trial_*.npz")))
+    assert 4 <= done < 400
+    ilc_opt("run", LTI, "--trials", str(max(done + 2, 12)), "--out", str(part), "--resume",
+            *common)
+    a = [r["error_norm"] for r in summary(full)["trials"]]
+    b = [r["error_norm"] for r in summary(part)["trials"]]
+    assert len(b) == max(done + 2, 12) and len(set(r["trial"] for r in summary(part)["trials"])) \
+        == len(b)
+    np.testing.assert_allclose(b[:12], a, rtol=1e-12)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", LTI, "--bogus"], "unrecognized arguments"),
+    (["run", LTI, "--set", "nokey=1"], "unknown setting(s) ['nokey']"),
+    (["run", LTI, "--set", "R=abc"], "--set R=abc: expected float"),
+    (["run", LTI, "--set", "R"], "expected key=value"),
+    (["run", "no_such_problem"], "problem 'no_such_problem' not found"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_bad_options_give_one_line_error_and_exit_2(args, message):
+    proc = ilc_opt(*args, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
