@@ -341,6 +341,7 @@ def plot_flight_path_3d(
     pylons: Sequence[Sequence[float]] = (),
     conductor: Sequence[Any] = (),
     tube_radius: float | None = None,
+    flight_lines: Sequence[Any] = (),
     waypoints: Sequence[Sequence[float]] = (),
     dock: Sequence[float] | None = None,
     title: str | None = None,
@@ -357,8 +358,11 @@ def plot_flight_path_3d(
         from the ground (altitude 0) to the top.
     conductor : spans as ``(p0, p1)`` NED pairs or ``(M, 3)`` NED polylines (sagging
         cables).
-    tube_radius : radius [m] of the inspection tube around each straight conductor
-        piece, drawn as a translucent surface.
+    tube_radius : radius [m] of the inspection tube, drawn as a translucent surface
+        around each straight piece of ``flight_lines`` (or of ``conductor`` if no flight
+        lines are given).
+    flight_lines : the lines the vehicle follows (conductor offset by the stand-off),
+        ``(p0, p1)`` NED pairs; drawn dashed.
     waypoints : NED points drawn as markers; ``dock``: the docking point (star).
     title, elev, azim : title and view angles.
     """
@@ -389,13 +393,22 @@ def plot_flight_path_3d(
         if k == 0:
             handles.append(h)
         pts.append(line)
-        if tube_radius:
+    offset = _polylines(flight_lines)
+    for k, line in enumerate(offset):
+        (h,) = ax.plot(line[:, 0], line[:, 1], line[:, 2], color="saddlebrown",
+                       linewidth=1.0, linestyle="--",
+                       label="flight line (stand-off)" if k == 0 else None)
+        if k == 0:
+            handles.append(h)
+        pts.append(line)
+    tubes = offset or lines
+    if tube_radius and tubes:
+        for line in tubes:
             for a, b in zip(line[:-1], line[1:], strict=True):
                 surf = _tube_surface(a, b, float(tube_radius))
                 if surf is not None:
                     ax.plot_surface(*surf, color="orange", alpha=0.15, linewidth=0,
                                     shade=False)
-    if tube_radius and lines:
         handles.append(Patch(facecolor="orange", alpha=0.3,
                              label=f"inspection tube (r = {tube_radius:g} m)"))
     if len(waypoints):
@@ -490,7 +503,8 @@ def plot_error_surface(
     log: bool = True,
     unit: str = "output units",
 ) -> Figure:
-    """Time x trial map of the error magnitude (thesis fig. 6.8) as a pcolormesh.
+    """Time x trial map of the error magnitude (thesis fig. 6.8) as a pcolormesh
+    (for point-to-point tracking: one marker per selected sample and trial).
 
     Parameters
     ----------
@@ -526,7 +540,19 @@ def plot_error_surface(
         norm, Zp = Normalize(vmin=0.0, vmax=float(np.nanmax(Z)) or 1.0), Z
     fig = _new_figure(4.0)
     ax = fig.add_subplot()
-    mesh = ax.pcolormesh(t_edges, j_edges, Zp, norm=norm, cmap="magma_r", shading="flat")
+    tracked = np.flatnonzero(np.any(Z > 0, axis=0))
+    if 0 < tracked.size < 0.5 * N:
+        # point-to-point: the error exists only at the selected samples, which would be
+        # hairlines in a mesh; draw one coloured marker per (sample, trial) instead
+        tt, jj = np.meshgrid(tracked * float(dt), trials)
+        zz = Z[:, tracked]
+        keep = zz > 0 if log else np.ones_like(zz, dtype=bool)
+        mesh = ax.scatter(tt[keep], jj[keep], c=zz[keep], norm=norm, cmap="magma_r",
+                          marker="s", s=14, linewidths=0)
+        ax.set_xlim(t_edges[0], t_edges[-1])
+        ax.set_ylim(j_edges[0], j_edges[-1])
+    else:
+        mesh = ax.pcolormesh(t_edges, j_edges, Zp, norm=norm, cmap="magma_r", shading="flat")
     cb = fig.colorbar(mesh, ax=ax)
     cb.set_label(f"{what} [{unit}]", fontsize=LABEL_FONT)
     cb.ax.tick_params(labelsize=FONT)

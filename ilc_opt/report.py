@@ -82,7 +82,8 @@ def draw_plots(
         scene = task_scene(task)
         plot_flight_path_3d(
             paths, out("flight_path_3d.png"), pylons=scene["pylons"],
-            conductor=scene["flight_lines"], tube_radius=scene["tube_radius"],
+            conductor=scene["conductor"], flight_lines=scene["flight_lines"],
+            tube_radius=scene["tube_radius"],
             waypoints=scene["waypoints"], dock=scene["dock"],
             title=f"{summary.get('problem') or 'flight'}: learned flight paths")
     vehicle = getattr(problem, "vehicle", None)
