@@ -3,6 +3,7 @@
 Writes into the result directory: ``error_norms.png`` (log scale per trial),
 ``outputs.png`` (first, middle and last trial against the reference),
 ``error_surface.png`` (time x trial, thesis fig. 6.8) and, for inspection problems,
+``inspection_metrics.png`` (waypoint, cable, dock errors per trial),
 ``flight_path_3d.png`` (pylons, conductor, tube, waypoints, dock) and ``rotor_speeds.png``
 (commanded rotor speeds against their limits).
 """
@@ -73,6 +74,13 @@ def draw_plots(
     trials = default_trials(len(history))
     plot_outputs(history, reference, dt, trials=trials, labels=labels, path=out("outputs.png"))
     plot_error_surface(history, dt, labels=labels, path=out("error_surface.png"))
+    rows = summary.get("trials") or []
+    task_keys = ["waypoint_error_max", "cable_deviation_max", "dock_position_error",
+                 "dock_speed"]
+    present = [k for k in task_keys if any(r.get(k) is not None for r in rows)]
+    if present:
+        plot_error_norms(summary, out("inspection_metrics.png"), metrics=present,
+                         ylabel="error [m, m/s]")
     task = getattr(problem, "task", None)
     model = getattr(problem, "model", None)
     if task is not None and model is not None and history[0].x is not None:
