@@ -68,7 +68,8 @@ def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
         "p2p_error_max": record.p2p_error_max,
         "update_seconds": record.timings.get("update"),
         "solver": info.get("solver", getattr(problem.law, "name", "law")),
-        "status": info.get("status", "ok" if record.u_next is not None else "no update"),
+        "status": (info.get("record") or {}).get("status")
+        or info.get("status", "ok" if record.u_next is not None else "no update"),
     }
     groups = problem_constraints(problem)
     values = signal_lookup(problem, record)

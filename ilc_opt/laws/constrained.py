@@ -26,8 +26,9 @@ from ..qp.builder import NormOptimalQP
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
 from ..qp.solvers import QPSolver
 from ..reference import Reference
-from ..weights import expand_weight, masked_output_weight
+from ..weights import expand_weight
 from .base import LawUpdate, LearningLaw
+from .checks import check_model_trial, input_weight, output_weight
 
 __all__ = ["ConstrainedNormOptimal"]
 
@@ -114,19 +115,11 @@ class ConstrainedNormOptimal(LearningLaw):
         violation per group on the next trial), ``objective`` (J), ``y_pred`` (predicted
         next-trial output ``y + C dx + D du`` when ``ltv.y`` is known) and ``rebuilt``.
         """
-        if ltv is None:
-            raise ValueRangeError(f"{self.name}: needs the trial's LTV linearisation (ltv=)")
-        N, nu, ny = ltv.N, ltv.nu, ltv.ny
-        u = np.asarray(u, dtype=float)
-        e = np.asarray(e, dtype=float)
-        if u.shape != (N, nu):
-            raise ValueRangeError(f"u: expected shape ({N}, {nu}), got {u.shape}")
-        if reference.mask.shape != (N, ny):
-            raise ValueRangeError(
-                f"reference: mask shape {reference.mask.shape} does not match (N, ny) = "
-                f"({N}, {ny})"
-            )
-        Qm = masked_output_weight(expand_weight("Q", self.Q, N, ny), reference.mask)
+        u, e, ltv = check_model_trial(u, e, reference, ltv)
+        N = ltv.N
+        Qm = output_weight("Q", self.Q, reference)
+        input_weight("R + S", expand_weight("R", self.R, N, ltv.nu)
+                     + expand_weight("S", self.S, N, ltv.nu), N, ltv.nu, strict=True)
         tracked = np.any(Qm != 0, axis=(1, 2))
         rebuilt = False
         if self._qp is None or not self._qp.matches(ltv, self.constraints, tracked):

@@ -1,4 +1,4 @@
-"""Gradient ILC (thesis 4.19, 5.60) and the argument checks shared by model-based laws.
+"""Gradient ILC (thesis 4.19, 5.60).
 
 Update, with G the lifted trial model and Q the masked output weight
 (Q_t <- M_t Q_t M_t, M_t = diag(mask_t), i.e. G^T Phi^T Phi e for point-to-point):
@@ -23,63 +23,13 @@ from typing import Literal
 
 import numpy as np
 
-from .._validate import as_array
-from ..errors import ShapeError, ValueRangeError
+from ..errors import ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
-from ..weights import expand_weight, masked_output_weight
 from .base import LawUpdate, LearningLaw
+from .checks import check_model_trial, output_weight
 
-__all__ = ["Gradient", "check_model_trial", "output_weight", "input_weight"]
-
-
-def check_model_trial(
-    u: np.ndarray, e: np.ndarray, reference: Reference, ltv: LTV | None
-) -> tuple[np.ndarray, np.ndarray, LTV]:
-    """Validate (u, e, reference, ltv) of a model-based update; return (u, masked e, ltv)."""
-    if ltv is None:
-        raise ValueRangeError("ltv: this learning law is model-based and needs the trial's LTV")
-    if not isinstance(ltv, LTV):
-        raise ShapeError(f"ltv: expected an LTV, got {type(ltv).__name__}")
-    if reference.mask.shape != (ltv.N, ltv.ny):
-        raise ShapeError(
-            f"reference: mask shape {reference.mask.shape} does not match the model "
-            f"(N, ny) = ({ltv.N}, {ltv.ny})"
-        )
-    u = as_array("u", u, (ltv.N, ltv.nu))
-    e = as_array("e", e, (ltv.N, ltv.ny))
-    return u, np.where(reference.mask, e, 0.0), ltv
-
-
-def output_weight(name: str, Q: object, reference: Reference) -> np.ndarray:
-    """Expand an output weight to ``(N, ny, ny)``, check Q_t >= 0, and apply the mask."""
-    N, ny = reference.mask.shape
-    Qs = expand_weight(name, Q, N, ny)
-    _check_psd(name, Qs, strict=False)
-    return masked_output_weight(Qs, reference.mask)
-
-
-def input_weight(name: str, W: object, N: int, nu: int, *, strict: bool) -> np.ndarray:
-    """Expand an input weight to ``(N, nu, nu)``; positive (semi)definite per ``strict``."""
-    Ws = expand_weight(name, W, N, nu)
-    _check_psd(name, Ws, strict=strict)
-    return Ws
-
-
-def _check_psd(name: str, W: np.ndarray, *, strict: bool) -> None:
-    if W.shape[0] == 0:
-        return
-    # constant weights (broadcast stacks) need one check only
-    Wc = W[:1] if np.all(W == W[:1]) else W
-    lam = np.linalg.eigvalsh(Wc)
-    lo = lam.min()
-    tol = 1e-12 * max(1.0, float(np.abs(lam).max()))
-    if strict and lo <= tol:
-        raise ValueRangeError(f"{name}: must be positive definite (smallest eigenvalue {lo:.3g})")
-    if not strict and lo < -tol:
-        raise ValueRangeError(
-            f"{name}: must be positive semidefinite (smallest eigenvalue {lo:.3g})"
-        )
+__all__ = ["Gradient"]
 
 
 def weighted_sq_norm(Q: np.ndarray, w: np.ndarray) -> float:

@@ -22,7 +22,7 @@ from .._validate import check_positive
 from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
-from .gradient import check_model_trial
+from .checks import check_model_trial
 
 __all__ = ["Newton"]
 

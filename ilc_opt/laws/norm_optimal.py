@@ -25,7 +25,7 @@ import numpy as np
 from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
-from .gradient import check_model_trial, input_weight, output_weight
+from .checks import check_model_trial, input_weight, output_weight
 from .lifted import noilc_lifted
 from .riccati import noilc_riccati
 
