@@ -1,6 +1,8 @@
 """Per-trial summary metrics measured on the plant (the rows of ``summary.json``).
 
-Generic metrics: ``error_norm``, ``p2p_error_max``, ``constraint_violation_max`` (largest
+Metrics are evaluated on the plant's true states when it reports them (simulated plants)
+and on the measured outputs otherwise; ``error_norm`` and ``p2p_error_max`` are always those
+of the measured error the law learns from. Generic metrics: ``error_norm``, ``p2p_error_max``, ``constraint_violation_max`` (largest
 violation of the problem's constraint groups by the *measured* trial), ``update_seconds``,
 ``solver`` and ``status`` of the update. Inspection tasks add ``waypoint_error_max`` [m],
 ``cable_deviation_max`` [m], ``dock_position_error`` [m], ``dock_speed`` [m/s], and a
@@ -25,16 +27,21 @@ __all__ = ["trial_metrics", "signal_lookup", "problem_constraints"]
 
 
 def signal_lookup(problem: Problem, record: TrialRecord) -> Callable[[str], np.ndarray]:
-    """``label -> (N,)`` measured trajectory of an output, state, signal or input."""
+    """``label -> (N,)`` trajectory of a state, output, signal or input of a trial.
+
+    A label that is both a state and an output (a quadrotor's ``x``) is read from the
+    plant's states when it has them (a simulation's true position), otherwise from the
+    measured output (which carries the measurement noise).
+    """
     model = problem.model
     N = record.u.shape[0]
 
     def values(label: str) -> np.ndarray:
         if model is not None:
-            if label in model.output_labels:
-                return record.y[:, model.output_labels.index(label)]
             if record.x is not None and label in model.state_labels:
                 return record.x[:N, model.state_labels.index(label)]
+            if label in model.output_labels:
+                return record.y[:, model.output_labels.index(label)]
             if record.signals is not None and label in model.signal_labels:
                 return record.signals[:, model.signal_labels.index(label)]
             if label in model.input_labels:

@@ -39,7 +39,7 @@ DEFAULTS = {
     "q_position": 1.0,           # NOILC weight on position errors at the targets
     "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
     "r_input": 1e-3,             # NOILC weight on the change of the ILC input
-    "lqr_position": 100.0,       # LQR state weight on position errors
+    "lqr_position": 300.0,       # LQR state weight on position errors
     "lqr_velocity": 8.0,         # LQR state weight on velocity errors
     "time_scale": 1.0,           # stretch all task times (and T)
     "seed": 0,
