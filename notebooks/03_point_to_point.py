@@ -1,0 +1,237 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3 (ipykernel)
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 03 - Point-to-point ILC: six roll targets, with and without LQR (thesis 6.2-6.3)
+#
+# Standard vs point-to-point gradient ILC and NOILC on `problems/p2p_six_points.py`: the
+# roll angle of the 3-DOF attitude rig has to pass through
+# `[0.18, 0.3, 0.3, 0, -0.3, -0.3]` rad at `t = {1.5, 2, 3, 4, 5, 6}` s. The results are a
+# table in the shape of thesis table 6.1, the convergence at the points, the outputs, and
+# the time x trial error surfaces of figs 6.8/6.9.
+#
+# **Settings** (the problem file's defaults; printed again below):
+#
+# - rig: `quadrotor("attitude")`, RK4, sample time dt = 0.02 s, T = 8 s (N = 400);
+#   40 trials (small mode: 6);
+# - feedback: hover LQR (Q = diag(1, 1, 1, 0.02, 0.02, 0.02), R = diag(2, 2, 2); roll
+#   gains 0.61 N m/rad, 0.143 N m s/rad) with the ILC added to its torques, or none
+#   (ILC torque straight into the double-integrator rig);
+# - point-to-point laws track only the six samples (Q_t = 0 elsewhere); the standard laws
+#   track the monotone cubic (PCHIP) interpolant of (0, 0), the six targets and (8 s, 0);
+# - gradient: optimal step (5.60), zeta = 1e-6; NOILC: Q = 1, R = 0.1 (R/Q = 0.1);
+# - plant: inertias +10 %, rotor-speed saturation, non-repeating normal input noise with
+#   std 5 % of |u| (thesis 6.3.1) or 0, seed 0.
+#
+# The figure of merit is the norm of the roll error at the six points, ||e_phi||_points,
+# for every law (the standard laws see more error entries, but they are scored on the same
+# six points). `ILC_OPT_NOTEBOOK_SIZE=small` runs a quick version and
+# `ILC_OPT_NOTEBOOK_FIGDIR=dir` saves the figures as PNG.
+
+# %%
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+from IPython.display import display
+
+from ilc_opt import run_trials
+from ilc_opt.analysis import gradient_beta_bound
+from ilc_opt.plots import plot_error_norms, plot_error_surface, plot_outputs, save_figure
+from ilc_opt.problem import build_problem, load_problem_module
+
+
+def repo_root() -> Path:
+    """The repository root: the first parent of the working directory with problems/."""
+    here = Path.cwd().resolve()
+    for cand in (here, *here.parents):
+        if (cand / "problems" / "p2p_six_points.py").is_file():
+            return cand
+    raise FileNotFoundError("run this notebook from inside the ilc_opt repository")
+
+
+ROOT = repo_root()
+PROBLEM = ROOT / "problems" / "p2p_six_points.py"
+P2P = load_problem_module(PROBLEM)
+SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
+if SIZE not in ("full", "small"):
+    raise ValueError(f"ILC_OPT_NOTEBOOK_SIZE={SIZE!r}: expected 'full' or 'small'")
+FULL = SIZE == "full"
+TRIALS = 40 if FULL else 6
+FIGDIR = os.environ.get("ILC_OPT_NOTEBOOK_FIGDIR")
+
+
+def show(fig, name):
+    """Save ``fig`` to $ILC_OPT_NOTEBOOK_FIGDIR/03_<name>.png (if set) and return it."""
+    if FIGDIR:
+        save_figure(fig, Path(FIGDIR) / f"03_{name}.png")
+    return fig
+
+
+def run(**settings):
+    """Build the six-point problem with ``settings`` and run it; (problem, history)."""
+    problem = build_problem(PROBLEM, **{"trials": TRIALS, **settings})
+    history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
+                         trials=problem.trials, x0=problem.x0, model_exog=problem.model_exog,
+                         output_filter=problem.output_filter)
+    return problem, history
+
+
+def point_norms(problem, history):
+    """||e_phi|| at the six target samples, per trial."""
+    return np.array([np.linalg.norm(P2P.point_errors(r.y, problem.dt))
+                     for r in history.records])
+
+
+base = build_problem(PROBLEM)
+print(f"size={SIZE}, trials={TRIALS}")
+print("settings:", {k: v for k, v in base.settings.items() if k != "trials"})
+print("targets:", list(zip(P2P.TARGET_TIMES, P2P.TARGETS, strict=True)))
+
+# %% [markdown]
+# ## Monotonicity bounds: 2/||G||^2 (standard) vs 2/||Phi G||^2 (point-to-point)
+
+# %%
+for fb in ("lqr", "none"):
+    std = build_problem(PROBLEM, feedback=fb, law="gradient")
+    pp = build_problem(PROBLEM, feedback=fb, law="p2p_gradient")
+    N = std.reference.N
+    nominal = std.model.simulate(std.x0, np.zeros((N, std.model.nu)),
+                                 w=std.model.exog(std.model_exog, N))
+    lin = std.model.linearize(nominal)
+    print(f"feedback={fb:4s}: 2/||G||^2 = {gradient_beta_bound(lin, std.reference):.4g}, "
+          f"2/||Phi G||^2 = {gradient_beta_bound(lin, pp.reference):.4g}")
+
+# %% [markdown]
+# ## Standard vs point-to-point, with and without LQR and input noise (table 6.1 shape)
+
+# %%
+LAWS = {"Standard gradient": "gradient", "Gradient p2p": "p2p_gradient",
+        "Standard NOILC": "noilc", "NOILC p2p": "p2p_noilc"}
+CONFIGS = [("none", 0.0), ("none", 0.05), ("lqr", 0.0), ("lqr", 0.05)]
+results = {}
+for fb, noise in CONFIGS:
+    for name, law in LAWS.items():
+        problem, history = run(feedback=fb, noise=noise, law=law)
+        results[name, fb, noise] = (problem, history, point_norms(problem, history))
+
+AT = sorted({min(5, TRIALS), min(16, TRIALS), TRIALS})
+heads = [f"{fb if fb == 'lqr' else 'no fb'}, noise {noise:.0%}" for fb, noise in CONFIGS]
+print(f"||e_phi|| at the six points at trials {' / '.join(map(str, AT))} (trial 1: "
+      f"{results['NOILC p2p', 'lqr', 0.0][2][0]:.3f} for every law)")
+print(f"{'law':18s}" + "".join(f"{h:>26s}" for h in heads))
+for name in LAWS:
+    cells = ""
+    for fb, noise in CONFIGS:
+        pn = results[name, fb, noise][2]
+        cells += f"{' / '.join(f'{pn[j - 1]:.4f}' for j in AT):>26s}"
+    print(f"{name:18s}{cells}")
+print()
+print(f"full-trajectory error norm ||e||, trial {TRIALS} (what each law minimises)")
+for name in LAWS:
+    print(f"{name:18s}" + "".join(f"{results[name, fb, noise][1].error_norms[-1]:26.4f}"
+                                  for fb, noise in CONFIGS))
+print()
+print("max |ILC input| [N m] at the last trial")
+for name in LAWS:
+    print(f"{name:18s}" + "".join(f"{np.abs(results[name, fb, noise][1].records[-1].u).max():26.4f}"
+                                  for fb, noise in CONFIGS))
+
+
+# %% [markdown]
+# ## Convergence at the six points
+
+# %%
+def rows_of(series):
+    """Summary rows {trial, <name>: value} for several per-trial series."""
+    n = max(len(v) for v in series.values())
+    return [{"trial": j, **{k: v[j] for k, v in series.items() if j < len(v)}}
+            for j in range(n)]
+
+
+for fb in ("lqr", "none"):
+    series = {name: results[name, fb, 0.05][2] for name in LAWS}
+    fig = plot_error_norms(rows_of(series), metrics=list(series),
+                           ylabel=r"$\|e_\phi\|$ at the six points [rad]",
+                           title=f"feedback = {fb}, 5 % input noise")
+    display(show(fig, f"convergence_{fb}"))
+
+# %% [markdown]
+# ## Outputs: point-to-point NOILC with LQR, and the standard NOILC
+
+# %%
+prob, hist, _ = results["NOILC p2p", "lqr", 0.05]
+SHOWN = sorted({0, TRIALS // 2, TRIALS - 1})
+fig = plot_outputs(hist, prob.reference, prob.dt, channels=["phi"], trials=SHOWN)
+(line,) = fig.axes[0].plot(np.arange(prob.reference.N) * prob.dt,
+                           P2P.smooth_reference(prob.reference.N, prob.dt).values[:, 0],
+                           color="gray", linewidth=0.9, linestyle=":")
+fig.axes[0].legend([line], ["standard (PCHIP) reference"], fontsize=8, loc="lower left")
+show(fig, "outputs_p2p_noilc")
+
+# %%
+prob_s, hist_s, _ = results["Standard NOILC", "lqr", 0.05]
+fig = plot_outputs(hist_s, prob_s.reference, prob_s.dt, channels=["phi"], trials=SHOWN)
+show(fig, "outputs_standard_noilc")
+
+# %% [markdown]
+# ## Time x trial error surfaces (figs 6.8/6.9)
+#
+# The point-to-point laws see an error only at the six samples. To show the whole trial,
+# the surfaces plot the roll deviation from the standard (PCHIP) reference,
+# |r_smooth(t) - phi_j(t)|. The standard law drives it down everywhere. The p2p laws
+# drive it to zero only at the targets and leave the path free in between.
+
+
+# %%
+def deviation_history(problem, history):
+    """Records whose error is the roll deviation from the standard reference."""
+    smooth = P2P.smooth_reference(problem.reference.N, problem.dt)
+    return [dataclasses.replace(r, e=smooth.error(r.y)) for r in history.records]
+
+
+for name in ("Gradient p2p", "NOILC p2p", "Standard gradient"):
+    prob, hist, _ = results[name, "lqr", 0.05]
+    fig = plot_error_surface(deviation_history(prob, hist), prob.dt, channel=0,
+                             labels=prob.model.output_labels, unit="rad")
+    fig.axes[0].set_title(f"{name} + LQR, 5 % input noise: |r_smooth - phi|", fontsize=10)
+    top = len(hist) - 0.5
+    fig.axes[0].plot(P2P.TARGET_TIMES, [top] * len(P2P.TARGET_TIMES), linestyle="none",
+                     marker="v", markersize=7, color="tab:blue", clip_on=False)
+    display(show(fig, "surface_" + name.lower().replace(" ", "_")))
+
+# %% [markdown]
+# ## Comparison with the thesis
+#
+# Measured in the full run (40 trials, dt = 0.02 s, scored at the six points). Without
+# feedback and with 5 % input noise, we agree with the thesis: the point-to-point laws
+# end with a much lower error at the points than the standard laws after the same
+# number of trials. p2p NOILC is at 0.017 rad at trial 5 and 0.005 at trial 40. Standard
+# NOILC, disturbed by the noise on its larger open-loop input, is at 0.091 and 0.015 and
+# wanders up to 0.13 in between. Gradient p2p reaches 0.25 and 0.18 against 0.54 and
+# 0.22 for standard gradient. Without noise the gradient gap closes by trial 40 (0.09 vs
+# 0.10), and both NOILC variants reach zero. So what we reproduce of table 6.1's "no
+# feedback" columns is their direction, with a gap of 1.2-5x, not 60x. With LQR in the
+# loop we disagree with the thesis' large gap (1.24 vs 0.008). Every law reaches the same
+# noise floor at the points (~0.007 rad with 5 % noise). Without noise, standard NOILC is
+# even faster at the points (1e-4 at trial 5 vs 0.027 for p2p NOILC, which has only six
+# error entries to weigh against the same R). The reason is that our standard reference
+# is a smooth interpolant through the targets, which the stabilised loop tracks easily.
+# The thesis' standard reference is the non-smooth sine/step of fig. 6.1, whose values do
+# not pass through the targets, so its standard law is handicapped. The advantages of p2p
+# that we do measure with LQR are a monotonicity bound 2/||Phi G||^2 = 15.9 against
+# 2/||G||^2 = 0.75 for standard gradient ILC, and the freedom between the targets. The
+# error surfaces show the p2p roll path leaving the interpolant between the points while
+# it converges at them. That freedom costs ILC torque here (max 0.26 vs 0.20 N m),
+# because the zero-reference LQR resists the excursions.
