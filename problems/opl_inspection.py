@@ -13,36 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ilc_opt import GustModel, NormOptimal, Problem, SimulatedPlant, closed_loop, lqr_hover
-from ilc_opt.constraints import rotor_speed_limits
-from ilc_opt.filters import ZeroPhaseLowpass
-from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt import Problem
 from ilc_opt.problem import apply_settings
-from ilc_opt.quadrotor import QuadrotorParams, quadrotor
-from ilc_opt.tasks import Dock, FollowConductor, Hold, Task, Transition, compile_task
+from ilc_opt.quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
+from ilc_opt.tasks import Dock, FollowConductor, Hold, Task, Transition
 
 DEFAULTS = {
-    "trials": 10,
-    "dt": 0.02,
-    "law": "constrained",        # "constrained" (QP) or "noilc" (Riccati, no constraints)
-    "solver": "osqp",
-    "mass_scale": 1.10,          # plant mass / model mass
-    "inertia_scale": 1.15,       # plant inertia / model inertia
-    "thrust_scale": 0.95,        # plant thrust coefficient / model thrust coefficient
-    "wind_north": 0.15,          # steady wind force [N]
-    "wind_east": -0.10,
-    "gust_sigma": 0.03,          # gust force std [N]
-    "gust_tau": 2.0,             # gust correlation time [s]
-    "position_noise": 0.01,      # position measurement noise std [m]
-    "filter_hz": 1.0,            # zero-phase low-pass of the measured outputs (0: off)
+    **QUADROTOR_DEFAULTS,
     "tube": 0.1,                 # conductor tube radius [m]
-    "q_position": 1.0,           # NOILC weight on position errors at the targets
-    "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
-    "r_input": 1e-3,             # NOILC weight on the change of the ILC input
-    "lqr_position": 300.0,       # LQR state weight on position errors
-    "lqr_velocity": 8.0,         # LQR state weight on velocity errors
-    "time_scale": 1.0,           # stretch all task times (and T)
-    "seed": 0,
 }
 
 # geometry (NED, metres): two pylons 6 m tall, a conductor span between their tops
@@ -52,10 +30,10 @@ CHARGER = np.array([15.0, 2.0, -1.0])
 START = np.array([-3.0, -3.0, -1.0])
 
 
-def inspection_task(time_scale: float = 1.0) -> Task:
+def inspection_task(time_scale: float = 1.0, tube: float = 0.1) -> Task:
     """The inspection flight; times in seconds are multiplied by ``time_scale``."""
     s = time_scale
-    return Task(
+    task = Task(
         name="opl_inspection",
         T=36.0 * s,
         start_position=START,
@@ -68,60 +46,14 @@ def inspection_task(time_scale: float = 1.0) -> Task:
             Transition("junction", position=PYLON_1 + [0.0, 0.0, -1.0], time=17.0 * s),
             FollowConductor("span_1", start_point=PYLON_1, end_point=PYLON_2,
                             start_time=18.0 * s, end_time=28.0 * s, standoff=1.0,
-                            tube=0.1, subsample=10),
+                            subsample=10),
             Dock("charger", position=CHARGER, time=34.0 * s),
         ],
     )
+    return with_tube(task, tube)
 
 
 def build(**overrides) -> Problem:
     s = apply_settings(DEFAULTS, overrides)
-    dt = s["dt"]
-    params = QuadrotorParams()
-    task = inspection_task(s["time_scale"])
-    if s["tube"] != 0.1:
-        from dataclasses import replace
-
-        task = replace(task, segments=[
-            replace(g, tube=s["tube"]) if isinstance(g, FollowConductor) else g
-            for g in task.segments])
-    compiled = compile_task(task, dt, limits=params)
-    model_quad = quadrotor("euler", params, dt=dt)
-    plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
-    x0 = model_quad.hover_state(START, yaw=0.0)
-    lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
-                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3],
-                    R=[1.0, 40.0, 40.0, 40.0])
-    model = closed_loop(model_quad, lqr)
-    plant_model = closed_loop(plant_quad, lqr)
-    ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
-                for i, lab in enumerate(model_quad.state_labels)}
-    plant = SimulatedPlant(
-        plant_model, x0=x0,
-        params={"m": params.m * s["mass_scale"], "Ixx": params.Ixx * s["inertia_scale"],
-                "Iyy": params.Iyy * s["inertia_scale"], "Izz": params.Izz * s["inertia_scale"],
-                "thrust_scale": s["thrust_scale"]},
-        exog={**ref_exog, "F_wind_x": s["wind_north"], "F_wind_y": s["wind_east"]},
-        gusts=GustModel(sigma=s["gust_sigma"], tau=s["gust_tau"]) if s["gust_sigma"] > 0
-        else None,
-        measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]),
-        seed=s["seed"],
-    )
-    Q = np.array([s["q_position"]] * 3 + [s["q_yaw"]])
-    if s["law"] == "constrained":
-        groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
-                  *compiled.constraints]
-        law = ConstrainedNormOptimal(Q=Q, R=s["r_input"], constraints=groups,
-                                     solver=s["solver"])
-    elif s["law"] == "noilc":
-        law = NormOptimal(Q=Q, R=s["r_input"])
-    else:
-        from ilc_opt.errors import ValueRangeError
-
-        raise ValueRangeError(f"--set law={s['law']}: expected 'constrained' or 'noilc'")
-    return Problem(
-        name="opl_inspection", model=model, plant=plant, reference=compiled.reference,
-        law=law, trials=s["trials"], dt=dt, x0=x0, model_exog=ref_exog, task=compiled,
-        vehicle=plant_quad, settings=s,
-        output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
-    )
+    return inspection_problem(inspection_task(s["time_scale"], s["tube"]), s,
+                              name="opl_inspection")

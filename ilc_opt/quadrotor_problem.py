@@ -1,0 +1,156 @@
+"""Quadrotor task problems: model, LQR in the loop, mismatched plant and law from a task.
+
+The inspection-style problem files (``problems/opl_inspection.py``,
+``problems/docking.py``) differ only in their task. Everything else -- the Hummingbird
+model with an LQR about hover in the loop, the plant with model mismatch, steady wind,
+seeded gusts, position noise, gyroscopic effects and rotor saturation, and the
+(constrained) point-to-point norm-optimal learning law -- is built here by
+:func:`inspection_problem` from a task and the problem's settings. A problem file merges
+its own keys into :data:`QUADROTOR_DEFAULTS` and calls :func:`inspection_problem`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from .constraints import rotor_speed_limits
+from .errors import ValueRangeError
+from .feedback import closed_loop, lqr_hover
+from .filters import ZeroPhaseLowpass
+from .laws import NormOptimal
+from .laws.constrained import ConstrainedNormOptimal
+from .plants import GustModel, SimulatedPlant
+from .problem import Problem
+from .quadrotor import QuadrotorParams, quadrotor
+from .tasks import CompiledTask, FollowConductor, Task, compile_task
+
+__all__ = ["QUADROTOR_DEFAULTS", "LAWS", "inspection_problem", "with_tube"]
+
+#: Settings every quadrotor task problem accepts (``--set key=value``).
+QUADROTOR_DEFAULTS: dict[str, Any] = {
+    "trials": 10,
+    "dt": 0.02,
+    "law": "constrained",        # "constrained" (QP) or "noilc" (Riccati, no constraints)
+    "solver": "osqp",
+    "mass_scale": 1.10,          # plant mass / model mass
+    "inertia_scale": 1.15,       # plant inertia / model inertia
+    "thrust_scale": 0.95,        # plant thrust coefficient / model thrust coefficient
+    "wind_north": 0.15,          # steady wind force [N]
+    "wind_east": -0.10,
+    "gust_sigma": 0.03,          # gust force std [N] (0: no gusts)
+    "gust_tau": 2.0,             # gust correlation time [s]
+    "position_noise": 0.01,      # position measurement noise std [m]
+    "filter_hz": 1.0,            # zero-phase low-pass of the measured outputs (0: off)
+    "q_position": 1.0,           # NOILC weight on position errors at the targets
+    "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
+    "r_input": 1e-3,             # NOILC weight on the change of the ILC input
+    "lqr_position": 300.0,       # LQR state weight on position errors
+    "lqr_velocity": 8.0,         # LQR state weight on velocity errors
+    "time_scale": 1.0,           # stretch all task times (and T)
+    "seed": 0,
+}
+
+#: Accepted values of the ``law`` setting.
+LAWS = ("constrained", "noilc")
+
+
+def with_tube(task: Task, tube: float) -> Task:
+    """``task`` with the tube radius of every :class:`FollowConductor` set to ``tube``."""
+    return replace(task, segments=[
+        replace(g, tube=float(tube)) if isinstance(g, FollowConductor) else g
+        for g in task.segments])
+
+
+def inspection_problem(
+    task: Task | CompiledTask,
+    settings: Mapping[str, Any],
+    name: str,
+    description: str = "",
+    *,
+    params: QuadrotorParams | None = None,
+) -> Problem:
+    """Build the quadrotor task problem for ``task`` with the given settings.
+
+    Parameters
+    ----------
+    task : Task or CompiledTask
+        The flight; a :class:`Task` is compiled on ``settings["dt"]``. The vehicle starts
+        hovering at ``task.start_position`` with heading ``task.start_yaw``.
+    settings : mapping
+        The merged settings (:func:`ilc_opt.problem.apply_settings` of a dict extending
+        :data:`QUADROTOR_DEFAULTS`); every key of :data:`QUADROTOR_DEFAULTS` except
+        ``time_scale`` is used here. Stored in ``Problem.settings``.
+    name, description : str
+        Problem name and one-line description.
+    params : QuadrotorParams, optional
+        Airframe of the model (default Hummingbird); the plant uses it scaled by the
+        mismatch settings.
+
+    Returns
+    -------
+    Problem
+        Learning model = Euler quadrotor with the LQR about hover in the loop (inputs
+        ``v_U1..v_U4`` added to the LQR's command, exogenous ``ref_<state>`` = the task's
+        nominal trajectory); plant = the same loop with saturation and gyroscopic effects,
+        mismatched mass/inertia/thrust, steady wind, gusts and position noise; law =
+        :class:`ConstrainedNormOptimal` with the rotor-speed limits and the task's
+        constraint groups (``law="constrained"``) or :class:`NormOptimal`
+        (``law="noilc"``).
+
+    Raises
+    ------
+    ValueRangeError
+        If ``settings["law"]`` is not one of :data:`LAWS`.
+    """
+    s = dict(settings)
+    missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
+    if missing:
+        raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
+    if s["law"] not in LAWS:
+        raise ValueRangeError(f"--set law={s['law']}: expected one of {list(LAWS)}")
+    dt = float(s["dt"])
+    params = params or QuadrotorParams()
+    compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
+    if abs(compiled.dt - dt) > 1e-12:
+        raise ValueRangeError(
+            f"problem {name!r}: task compiled with dt={compiled.dt}, settings dt={dt}")
+    raw = compiled.task
+    model_quad = quadrotor("euler", params, dt=dt)
+    plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
+    x0 = model_quad.hover_state(np.asarray(raw.start_position, float), yaw=float(raw.start_yaw))
+    lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
+                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3],
+                    R=[1.0, 40.0, 40.0, 40.0])
+    model = closed_loop(model_quad, lqr)
+    plant_model = closed_loop(plant_quad, lqr)
+    ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
+                for i, lab in enumerate(model_quad.state_labels)}
+    plant = SimulatedPlant(
+        plant_model, x0=x0,
+        params={"m": params.m * s["mass_scale"], "Ixx": params.Ixx * s["inertia_scale"],
+                "Iyy": params.Iyy * s["inertia_scale"], "Izz": params.Izz * s["inertia_scale"],
+                "thrust_scale": s["thrust_scale"]},
+        exog={**ref_exog, "F_wind_x": s["wind_north"], "F_wind_y": s["wind_east"]},
+        gusts=GustModel(sigma=s["gust_sigma"], tau=s["gust_tau"]) if s["gust_sigma"] > 0
+        else None,
+        measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]),
+        seed=s["seed"],
+    )
+    Q = np.array([s["q_position"]] * 3 + [s["q_yaw"]])
+    if s["law"] == "constrained":
+        groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
+                  *compiled.constraints]
+        law = ConstrainedNormOptimal(Q=Q, R=s["r_input"], constraints=groups,
+                                     solver=s["solver"])
+    else:
+        law = NormOptimal(Q=Q, R=s["r_input"])
+    return Problem(
+        name=name, model=model, plant=plant, reference=compiled.reference,
+        law=law, trials=s["trials"], dt=dt, x0=x0, model_exog=ref_exog, task=compiled,
+        vehicle=plant_quad, settings=s, description=description,
+        output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
+    )
