@@ -483,7 +483,8 @@ def plot_rotor_speeds(
     handles = list(axes[0].get_legend_handles_labels()[0])
     handles += [Line2D([], [], color="crimson", linestyle="--", label=r"$\omega_{max}$"),
                 Line2D([], [], color="crimson", linestyle=":", label=r"$\omega_{min}$")]
-    fig.legend(handles=handles, loc="outside upper center", ncols=min(len(handles), 6),
+    # legend below the panels so that a title (suptitle, on top) never overlaps it
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 6),
                fontsize=FONT, frameon=False)
     if title:
         fig.suptitle(title, fontsize=LABEL_FONT)
