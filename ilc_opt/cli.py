@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .errors import IlcError
+from .sweep_cli import add_sweep_parser, cmd_sweep
 
 __all__ = ["main"]
 
@@ -75,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="performance benchmark (per-phase timings)")
     bench.add_argument("--quick", action="store_true")
     bench.add_argument("--json", default=None)
+    add_sweep_parser(sub)
     return p
 
 
@@ -205,7 +207,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "update": cmd_update, "list": cmd_list, "plot": cmd_plot,
-            "bench": cmd_bench}
+            "bench": cmd_bench, "sweep": cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

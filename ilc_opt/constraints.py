@@ -26,6 +26,7 @@ __all__ = [
     "ConstraintGroup",
     "SignalBounds",
     "LinearRows",
+    "RotorSpeedLimits",
     "InputRate",
     "samples_in",
     "rotor_speed_limits",
@@ -156,6 +157,15 @@ class InputRate(ConstraintGroup):
         object.__setattr__(self, "max_rate", r)
 
 
+@dataclass(frozen=True)
+class RotorSpeedLimits(LinearRows):
+    """Rotor-speed limits as linear rows on squared speeds (see :func:`rotor_speed_limits`);
+    violations of a trajectory are reported in rad/s (:func:`group_violation`)."""
+
+    omega_min: float = 0.0
+    omega_max: float = np.inf
+
+
 # ----------------------------------------------------------------- helpers
 def rotor_speed_limits(
     mixing: np.ndarray,
@@ -169,9 +179,10 @@ def rotor_speed_limits(
     """Rotor speed limits ``omega_min <= Om_i <= omega_max`` as
     ``omega_min^2 <= M^{-1} U <= omega_max^2`` on the signals ``labels`` (thrust, torques)."""
     Minv = np.linalg.inv(np.asarray(mixing, dtype=float))
-    return LinearRows(
+    return RotorSpeedLimits(
         name=name, labels=tuple(labels), H=Minv,
-        lower=np.full(4, omega_min**2), upper=np.full(4, omega_max**2), samples=samples, **kw,
+        lower=np.full(4, omega_min**2), upper=np.full(4, omega_max**2), samples=samples,
+        omega_min=float(omega_min), omega_max=float(omega_max), **kw,
     )
 
 
@@ -286,7 +297,8 @@ def group_violation(
     values: Callable[[str], np.ndarray],
     N: int,
 ) -> float:
-    """Largest violation of ``group`` by a trajectory (0 when it is met).
+    """Largest violation of ``group`` by a trajectory (0 when it is met), in the units of
+    the group's rows (rad/s for :class:`RotorSpeedLimits`).
 
     ``values(label)`` returns the ``(N,)`` trajectory of a labelled signal (measured or
     predicted). Used to report the plant's actual constraint violations per trial.
@@ -299,6 +311,11 @@ def group_violation(
     if isinstance(group, SignalBounds):
         v = S[idx]
         return float(max(0.0, np.max(v - group.upper), np.max(group.lower - v)))
+    if isinstance(group, RotorSpeedLimits):
+        sq = S[idx] @ group.H.T
+        speed = np.sign(sq) * np.sqrt(np.abs(sq))
+        return float(max(0.0, np.max(speed - group.omega_max),
+                         np.max(group.omega_min - speed)))
     if isinstance(group, LinearRows):
         v = S[idx] @ group.H.T
         lo = np.broadcast_to(group.lower, v.shape)
