@@ -65,12 +65,6 @@ def _labels(kind: str, labels: Sequence[str] | None, n: int, prefix: str) -> tup
     return labels
 
 
-def _reshape_stack(M: ca.DM, N: int, rows: int, cols: int) -> np.ndarray:
-    """Mapped output [M_0, M_1, ...] (rows x N*cols) -> (N, rows, cols)."""
-    arr = np.asarray(M).reshape(rows, N, cols)
-    return np.ascontiguousarray(arr.transpose(1, 0, 2))
-
-
 class Model:
     """A labelled discrete-time CasADi model; see the module docstring.
 
@@ -280,16 +274,54 @@ class Model:
         return as_array("w", w, (N, self.nw))
 
     # ---------------------------------------------------------- simulation
-    def _sim_function(self, N: int) -> ca.Function:
+    def _sim_function(self, N: int) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Trial simulator for N samples: ``(x0, U', W', p) -> (X' (nx, N+1), Y', S')``.
+
+        One CasADi ``mapaccum`` of the step ``(x, u, w, p) -> (F, h, s)``: the state is
+        accumulated and the output and signals, evaluated at x_t, are mapped, so F and h
+        share their common subexpressions (the feedback law, the rotor inputs) and the
+        trial is a single pass. Evaluated through CasADi's zero-copy ``FunctionBuffer``
+        into preallocated NumPy arrays (a plain call converting DM <-> NumPy costs as much
+        as the simulation itself at N = 8000); the results are returned as transposed views.
+        """
         if N not in self._sim:
-            x0 = ca.MX.sym("x0", self.nx)
-            U = ca.MX.sym("U", self.nu, N)
-            W = ca.MX.sym("W", self.nw, N)
-            P = ca.MX.sym("P", self.npar)
-            X = self.F.mapaccum("Facc", N)(x0, U, W, ca.repmat(P, 1, N))
-            Xall = ca.horzcat(x0, X)
-            Y, S = self.h.map(N)(Xall[:, :N], U, W, ca.repmat(P, 1, N))
-            self._sim[N] = ca.Function("simulate", [x0, U, W, P], [Xall, Y, S])
+            nx, ny, ns, npar = self.nx, self.ny, len(self.signal_labels), self.npar
+            step = ca.Function("step", [self.x, self.u, self.w, self.p],
+                               [self.x_next, self.y, self.signal_expr])
+            acc = step.mapaccum("simulate", N)  # input/output 0 accumulated
+
+            def simulate_n(x0: np.ndarray, Ut: np.ndarray, Wt: np.ndarray,
+                           p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                x0 = np.ascontiguousarray(x0, dtype=float).reshape(nx)
+                # (n, N) transposed views of time-major arrays -> contiguous (N, n) = the
+                # column-major (n, N) layout CasADi reads
+                U = np.ascontiguousarray(np.asarray(Ut, dtype=float).T)
+                W = np.ascontiguousarray(np.asarray(Wt, dtype=float).T)
+                P = np.ascontiguousarray(
+                    np.broadcast_to(np.asarray(p, dtype=float).reshape(npar), (N, npar)))
+                X = np.empty((N + 1, nx))
+                X[0] = x0
+                Y = np.empty((N, ny))
+                S = np.empty((N, ns))
+                if not hasattr(acc, "buffer"):  # CasADi < 3.6.x without FunctionBuffer
+                    Xd, Yd, Sd = acc(x0, U.T, W.T, P.T)
+                    X[1:] = np.asarray(Xd).T.reshape(N, nx)
+                    Y[:] = np.asarray(Yd).T.reshape(N, ny)
+                    S[:] = np.asarray(Sd).T.reshape(N, ns)
+                    return X.T, Y.T, S.T
+                buf, evaluate = acc.buffer()
+                ins = (x0, U, W, P)
+                outs = (X[1:], Y, S)
+                for i, a in enumerate(ins):
+                    if a.size:
+                        buf.set_arg(i, memoryview(a.reshape(-1)))
+                for i, a in enumerate(outs):
+                    if a.size:
+                        buf.set_res(i, memoryview(a.reshape(-1)))
+                evaluate()
+                return X.T, Y.T, S.T
+
+            self._sim[N] = simulate_n
         return self._sim[N]
 
     def simulate(
@@ -321,13 +353,37 @@ class Model:
 
     # ------------------------------------------------------- linearisation
     def _lin_function(self, N: int) -> ca.Function:
-        if N not in self._lin:
+        """Mapped Jacobian of ``[F; h; s]`` w.r.t. ``[x; u]`` over N samples.
+
+        The per-sample function returns the dense transposed Jacobian ``J_t'``
+        ``(nx+nu, nx+ny+ns)`` as one column (so the mapped result, read time-major, is
+        ``(N, nx+ny+ns, nx+nu)``). Both forward- and reverse-mode AD are built, common
+        subexpressions are eliminated and the variant with fewer instructions is kept
+        (reverse mode for the closed-loop quadrotor: ~30 % fewer than CasADi's default).
+        The base function is cached under key 0; the map runs on up to 4 threads.
+        """
+        if 0 not in self._lin:
             args = [self.x, self.u, self.w, self.p]
-            jac = [ca.jacobian(self.x_next, self.x), ca.jacobian(self.x_next, self.u),
-                   ca.jacobian(self.y, self.x), ca.jacobian(self.y, self.u),
-                   ca.jacobian(self.signal_expr, self.x), ca.jacobian(self.signal_expr, self.u)]
-            J = ca.Function("linearization", args, jac)
-            self._lin[N] = J.map(N)
+            out = ca.vertcat(self.x_next, self.y, self.signal_expr)
+            inp = ca.vertcat(self.x, self.u)
+            cse = getattr(ca, "cse", lambda e: e)
+            candidates = [
+                ca.densify(ca.jacobian(out, inp)).T,
+                ca.densify(ca.jtimes(out, inp, ca.DM.eye(out.numel()), True)),
+            ]
+            funs = [ca.Function("linearization", args, [cse(ca.vec(Jt))]) for Jt in candidates]
+            self._lin[0] = min(funs, key=lambda f: f.n_instructions())
+        if N not in self._lin:
+            import os
+
+            try:
+                cores = len(os.sched_getaffinity(0))
+            except AttributeError:  # not on Linux
+                cores = os.cpu_count() or 1
+            threads = min(cores, 4)
+            J = self._lin[0]
+            self._lin[N] = J.map(N, "thread", threads) if threads > 1 and N >= 64 \
+                else J.map(N)
         return self._lin[N]
 
     def linearize(self, traj: Trajectory) -> LTV:
@@ -341,19 +397,37 @@ class Model:
         x = as_array("traj.x", traj.x, (N + 1, self.nx))
         u = as_array("traj.u", traj.u, (N, self.nu))
         w = as_array("traj.w", traj.w, (N, self.nw))
-        P = np.repeat(as_array("traj.p", traj.p, (self.npar,))[:, None], N, axis=1)
-        A, B, C, D, Sx, Su = self._lin_function(N)(x[:N].T, u.T, w.T, P)
+        p = as_array("traj.p", traj.p, (self.npar,))
         nx, nu, ny, ns = self.nx, self.nu, self.ny, len(self.signal_labels)
+        fun = self._lin_function(N)
+        J = np.empty((N, nx + ny + ns, nx + nu))  # J[t] = d[F; h; s]/d[x; u] at sample t
+        ins = [np.ascontiguousarray(x[:N], dtype=float), np.ascontiguousarray(u, dtype=float),
+               np.ascontiguousarray(w, dtype=float),
+               np.ascontiguousarray(np.broadcast_to(p, (N, self.npar)), dtype=float)]
+        if hasattr(fun, "buffer"):
+            buf, evaluate = fun.buffer()  # zero-copy evaluation into J
+            for i, a in enumerate(ins):
+                if a.size:
+                    buf.set_arg(i, memoryview(a.reshape(-1)))
+            buf.set_res(0, memoryview(J.reshape(-1)))
+            evaluate()
+        else:  # CasADi without FunctionBuffer
+            J[:] = np.asarray(fun(*(a.T for a in ins))).T.reshape(J.shape)
+        r_y, r_s = nx, nx + ny
+
+        def block(r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+            return np.ascontiguousarray(J[:, r0:r1, c0:c1])
+
         y = traj.y if traj.y.shape == (N, ny) else None
         sig = {}
         if ns:
-            Sx3, Su3 = _reshape_stack(Sx, N, ns, nx), _reshape_stack(Su, N, ns, nu)
             sval = traj.signals if traj.signals.shape == (N, ns) else np.zeros((N, ns))
-            sig = {lab: Signal(sval[:, i], Sx3[:, i, :], Su3[:, i, :])
+            sig = {lab: Signal(sval[:, i], block(r_s + i, r_s + i + 1, 0, nx)[:, 0, :],
+                               block(r_s + i, r_s + i + 1, nx, nx + nu)[:, 0, :])
                    for i, lab in enumerate(self.signal_labels)}
         return LTV(
-            _reshape_stack(A, N, nx, nx), _reshape_stack(B, N, nx, nu),
-            _reshape_stack(C, N, ny, nx), _reshape_stack(D, N, ny, nu),
+            block(0, nx, 0, nx), block(0, nx, nx, nx + nu),
+            block(r_y, r_s, 0, nx), block(r_y, r_s, nx, nx + nu),
             dt=self.dt, x=x, u=u, y=y, state_labels=self.state_labels,
             input_labels=self.input_labels, output_labels=self.output_labels, signals=sig,
         )

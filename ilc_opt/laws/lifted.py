@@ -33,11 +33,13 @@ def noilc_lifted(
     Q: np.ndarray,
     R: np.ndarray,
     S: np.ndarray | None = None,
+    max_size: int = 4000,
 ) -> np.ndarray:
     """Norm-optimal ILC input change from the dense closed form (see module docstring).
 
     Same arguments and result as :func:`ilc_opt.laws.riccati.noilc_riccati`:
-    returns du ``(N, nu)`` = (G'QG + R + S)^{-1} (G'Q e - S u).
+    returns du ``(N, nu)`` = (G'QG + R + S)^{-1} (G'Q e - S u). ``max_size`` bounds
+    ``N * max(nu, ny)`` (see :meth:`LTV.dense`): the dense form needs O(N^2) memory.
     """
     N, nu, ny = ltv.N, ltv.nu, ltv.ny
     e = as_array("e", e, (N, ny))
@@ -45,7 +47,7 @@ def noilc_lifted(
     Qb = block_diag_stack(as_array("Q", Q, (N, ny, ny)))
     Rb = block_diag_stack(as_array("R", R, (N, nu, nu)))
     Sb = np.zeros_like(Rb) if S is None else block_diag_stack(as_array("S", S, (N, nu, nu)))
-    G = ltv.dense()
+    G = ltv.dense(max_size=max_size)
     GtQ = G.T @ Qb
     H = GtQ @ G + Rb + Sb
     rhs = GtQ @ e.ravel() - Sb @ u.ravel()

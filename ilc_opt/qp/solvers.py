@@ -165,10 +165,26 @@ class OSQPBackend:
     warm_start : bool
         Start each solve from the previous iterate.
     settings : dict
-        Further OSQP settings passed through (e.g. ``adaptive_rho_interval``).
+        Further OSQP settings passed through (e.g. ``adaptive_rho_interval``); they
+        override :attr:`DEFAULTS` (and ``polish``/``warm_start`` given as ``polishing``/
+        ``warm_starting``).
+
+    Notes
+    -----
+    :attr:`DEFAULTS` differ from OSQP's own for speed on the stage-ordered NOILC QPs
+    (measured with ``ilc-opt bench``, see docs/performance.md): ``scaling=3`` Ruiz passes
+    instead of 10 (the builder already normalises every constraint row; on the warm-started
+    inspection QP the full equilibration took 65-135 ADMM iterations instead of 15-30, and
+    every ``update(Px=, Ax=)`` re-runs the scaling; 1 or 0 passes are slightly faster there
+    but 2-3x slower on the cold every-sample-tube stress case of ``bench/bench_qp.py``,
+    where 3 passes cost ~45 % more iterations than 10), and ``check_termination=5`` (the
+    residual check costs a fraction of an iteration; checking every 25th stopped up to 20
+    iterations late).
     """
 
     name = "osqp"
+    #: solver settings used unless overridden (see Notes)
+    DEFAULTS: dict[str, Any] = {"polish_refine_iter": 10, "scaling": 3, "check_termination": 5}
 
     def __init__(
         self,
@@ -183,16 +199,16 @@ class OSQPBackend:
     ) -> None:
         if time_limit is not None:
             settings["time_limit"] = float(time_limit)
-        self.settings = dict(
-            eps_abs=float(eps_abs),
-            eps_rel=float(eps_rel),
-            max_iter=int(max_iter),
-            polishing=bool(polish),
-            polish_refine_iter=10,
-            warm_starting=bool(warm_start),
-            verbose=bool(verbose),
+        self.settings = {
+            **self.DEFAULTS,
+            "eps_abs": float(eps_abs),
+            "eps_rel": float(eps_rel),
+            "max_iter": int(max_iter),
+            "polishing": bool(polish),
+            "warm_starting": bool(warm_start),
+            "verbose": bool(verbose),
             **settings,
-        )
+        }
         self._solver: Any = None
         self._pattern: object = None
 

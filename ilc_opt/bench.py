@@ -1,0 +1,746 @@
+"""Performance harness: per-phase timings, scaling in N and the lifted baseline (SPEC 9).
+
+``ilc-opt bench [--quick] [--json FILE]`` (or :func:`run_bench`) times every phase of a
+trial of the default study — the closed-loop quadrotor (Hummingbird, euler model, LQR about
+hover with the heading frame) flying a power-line inspection task (two insulator holds,
+a junction, a conductor span in a 0.1 m tube, docking at rest) — at several horizons N
+with a fixed sample time ``dt = 0.02`` s. The task's times are stretched to ``T = N dt``;
+for ``T`` shorter than the 36 s of ``problems/opl_inspection.py`` the geometry shrinks with
+the square of the time scale, so the nominal accelerations stay those of the 36 s task.
+
+Phases (the median and minimum wall-clock seconds over the repeats are recorded):
+
+``simulate``
+    closed-loop :meth:`~ilc_opt.model.Model.simulate` of one trial (the "plant": the same
+    model with mass +10 %, inertia +15 %, thrust -5 % and a steady wind);
+``linearize``
+    :meth:`~ilc_opt.model.Model.linearize` along the measured trial;
+``noilc_riccati`` / ``p2p_noilc_riccati``
+    :func:`~ilc_opt.laws.riccati.noilc_riccati` with full tracking weights (the nominal
+    outputs as a full reference) / with the task's point-to-point mask;
+``qp_setup``
+    first trial of the constrained law: sparsity pattern, first fill, OSQP setup and solve
+    (one sample, reported for information);
+``qp_refill``, ``qp_update``, ``qp_solve``
+    later trials: :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill` with the new LTV, error
+    and input; OSQP ``update(Px=, Ax=, q, l, u)`` (numeric refactorisation); the
+    warm-started OSQP solve of the constrained point-to-point NOILC (rotor-speed limits on
+    the total input at every sample, the cable tube, docking at rest) at the law's
+    default tolerances;
+``constrained_update``
+    :meth:`~ilc_opt.laws.constrained.ConstrainedNormOptimal.update` as a whole (refill +
+    update + solve + bookkeeping);
+``trial_cycle``
+    simulate + linearise + constrained update of one trial;
+``lifted_noilc``
+    :func:`~ilc_opt.laws.lifted.noilc_lifted`, the dense closed form with the same full
+    tracking weights as ``noilc_riccati``, for ``N <= 1600`` only (O(N^2) memory, O(N^3)
+    time), including the construction of the dense G. Timed with one BLAS thread:
+    multithreaded OpenBLAS factorisations busy-wait and ran 5-20x slower on the shared
+    2-core machine (on an idle machine two threads are ~1.7x faster than one).
+
+Memory: ``peak_mb`` is the :mod:`tracemalloc` peak of one untimed run of the phase (NumPy
+and Python allocations; CasADi's and OSQP's C/C++ allocations are not seen), and
+``rss_delta_mb`` the growth of the process's peak resident set size
+(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) over that run — 0 when the phase stays
+below an earlier peak, which is why the lifted baseline runs last. Timed runs are made with
+tracemalloc off (it slows Python-level loops several-fold). For ``qp_setup`` the memory is
+that of a discarded law's first update, for the other ``qp_*`` phases that of the first
+update trial; OSQP's own workspace shows only in the RSS growth of ``qp_setup``. The lifted
+baseline is not traced at all (tracemalloc slows its Python loop building G eight-fold and
+the N = 1600 run takes a minute): its ``peak_mb`` is None and ``rss_delta_mb`` is the
+peak-RSS growth over its first run (it runs last, in increasing N, so this is its own).
+
+The scaling exponent of a phase is the least-squares slope of ``log t`` against ``log N``
+over the sizes at which it was measured.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import resource
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+
+from .constraints import ConstraintGroup, rotor_speed_limits
+from .feedback import closed_loop, lqr_hover
+from .laws.constrained import ConstrainedNormOptimal
+from .laws.lifted import noilc_lifted
+from .laws.riccati import noilc_riccati
+from .model import Model, Trajectory
+from .quadrotor import QuadrotorParams, quadrotor
+from .reference import Reference
+from .tasks import Dock, FollowConductor, Hold, Task, Transition, compile_task
+from .weights import expand_weight, masked_output_weight
+
+__all__ = [
+    "BenchCase",
+    "DT",
+    "FULL_SIZES",
+    "LIFTED_EXTRA",
+    "LIFTED_MAX_N",
+    "QUICK_SIZES",
+    "TARGETS",
+    "UNTARGETED",
+    "bench_case",
+    "bench_task",
+    "evaluate_targets",
+    "fit_exponents",
+    "format_table",
+    "machine_info",
+    "run_bench",
+]
+
+DT = 0.02
+FULL_SIZES: tuple[int, ...] = (500, 2000, 8000)
+QUICK_SIZES: tuple[int, ...] = (200, 800)
+#: extra size of the full run at which only the Riccati and lifted NOILC are timed
+LIFTED_EXTRA = 1600
+LIFTED_MAX_N = 1600
+CASE = "quad_lqr_inspection"
+
+#: (phase, N or None for "every N", limit in seconds or max exponent, description)
+TARGETS: tuple[tuple[str, str, int | None, float], ...] = (
+    ("simulate", "seconds", 8000, 0.020),
+    ("linearize", "seconds", 8000, 0.100),
+    ("noilc_riccati", "seconds", 8000, 0.25),
+    ("constrained_update", "seconds", 8000, 1.5),
+    ("trial_cycle", "seconds", 2000, 0.5),
+)
+MAX_EXPONENT = 1.15
+#: phases without an exponent target: the O(N^3) baseline and the once-per-problem QP
+#: setup (one sample; pattern build, OSQP symbolic analysis and a cold solve)
+UNTARGETED = ("lifted_noilc", "qp_setup")
+MIN_SPEEDUP = 100.0
+
+# geometry of problems/opl_inspection.py (NED, metres)
+_PYLON_1 = np.array([0.0, 0.0, -6.0])
+_PYLON_2 = np.array([14.0, 4.0, -6.5])
+_CHARGER = np.array([15.0, 2.0, -1.0])
+_START = np.array([-3.0, -3.0, -1.0])
+_T_NOMINAL = 36.0
+
+
+def bench_task(T: float) -> Task:
+    """The inspection task of ``problems/opl_inspection.py`` stretched to horizon ``T``.
+
+    Times scale with ``s = T / 36``; for ``s < 1`` positions relative to the start shrink
+    by ``s**2`` (nominal accelerations unchanged), for ``s >= 1`` the geometry is kept.
+    """
+    s = T / _T_NOMINAL
+    g = min(1.0, s) ** 2
+
+    def at(p: Sequence[float] | np.ndarray) -> np.ndarray:
+        return _START + g * (np.asarray(p, dtype=float) - _START)
+
+    return Task(
+        name="bench_inspection",
+        T=T,
+        start_position=_START,
+        start_yaw=0.0,
+        segments=[
+            Hold("insulator_1", position=at([-0.8, -1.5, -6.0]), yaw=np.pi / 2,
+                 start=6.0 * s, duration=3.0 * s),
+            Hold("insulator_2", position=at([0.8, -1.5, -6.0]), yaw=np.pi / 2,
+                 start=11.0 * s, duration=3.0 * s),
+            Transition("junction", position=at(_PYLON_1 + [0.0, 0.0, -1.0]), time=17.0 * s),
+            FollowConductor("span_1", start_point=at(_PYLON_1), end_point=at(_PYLON_2),
+                            start_time=18.0 * s, end_time=28.0 * s, standoff=1.0 * g,
+                            tube=0.1, subsample=10),
+            Dock("charger", position=at(_CHARGER), time=34.0 * s),
+        ],
+    )
+
+
+@dataclass
+class BenchCase:
+    """Everything one horizon needs: model, "plant" parameters, task, weights, law."""
+
+    N: int
+    model: Model
+    x0: np.ndarray
+    exog: dict[str, np.ndarray]
+    plant_exog: dict[str, Any]
+    plant_params: dict[str, float]
+    reference: Reference
+    full_reference: Reference
+    groups: list[ConstraintGroup]
+    Q: np.ndarray
+    R: float
+
+    def law(self) -> ConstrainedNormOptimal:
+        """A fresh constrained point-to-point NOILC law (default tolerances)."""
+        return ConstrainedNormOptimal(Q=self.Q, R=self.R, constraints=self.groups)
+
+    def plant(self, u: np.ndarray) -> Trajectory:
+        """One "measured" trial: the model with mismatched parameters and wind."""
+        return self.model.simulate(self.x0, u, w=self.plant_exog, p=self.plant_params)
+
+    def model_traj(self, meas: Trajectory) -> Trajectory:
+        """The measured trial as seen by the model (nominal parameters and exog)."""
+        return replace(meas, w=self.model.exog(self.exog, self.N), p=self.model.params())
+
+
+def bench_case(N: int, dt: float = DT) -> BenchCase:
+    """Build the benchmark problem for horizon ``N`` (see the module docstring)."""
+    params = QuadrotorParams()
+    compiled = compile_task(bench_task(N * dt), dt, limits=params)
+    if compiled.N != N:  # pragma: no cover - T = N dt always rounds back to N
+        raise RuntimeError(f"bench task compiled to N = {compiled.N}, expected {N}")
+    quad = quadrotor("euler", params, dt=dt)
+    x0 = quad.hover_state(_START, yaw=0.0)
+    lqr = lqr_hover(quad, x0, quad.hover_input(),
+                    Q=[20, 20, 5, 100, 100, 100, 1, 1, 1, 8, 8, 8], R=[1.0, 40.0, 40.0, 40.0])
+    model = closed_loop(quad, lqr)
+    exog = {f"ref_{lab}": compiled.nominal_states[:, i]
+            for i, lab in enumerate(quad.state_labels)}
+    plant_exog: dict[str, Any] = {**exog, "F_wind_x": 0.15, "F_wind_y": -0.10}
+    plant_params = {"m": params.m * 1.10, "Ixx": params.Ixx * 1.15, "Iyy": params.Iyy * 1.15,
+                    "Izz": params.Izz * 1.15, "thrust_scale": 0.95}
+    ref = compiled.reference
+    full = Reference.full(compiled.nominal_outputs, ref.labels)
+    groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
+              *compiled.constraints]
+    return BenchCase(N=N, model=model, x0=x0, exog=exog, plant_exog=plant_exog,
+                     plant_params=plant_params, reference=ref, full_reference=full,
+                     groups=groups, Q=np.array([1.0, 1.0, 1.0, 0.1]), R=1e-3)
+
+
+# ----------------------------------------------------------------- measuring
+def _maxrss_mb() -> float:
+    """Peak resident set size of this process so far [MB] (Linux: ru_maxrss in KiB)."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
+
+
+class _Memory:
+    """tracemalloc peak above the start of a (possibly nested) measured region, plus the
+    growth of the peak RSS; nested regions use ``reset_peak`` without losing the outer
+    peak (each reset first folds the current peak into every open region)."""
+
+    def __init__(self) -> None:
+        self._open: list[list[float]] = []  # [start traced bytes, peak so far, rss0]
+
+    def __enter__(self) -> _Memory:
+        if not tracemalloc.is_tracing():
+            tracemalloc.start()
+        self._fold()
+        tracemalloc.reset_peak()
+        cur = tracemalloc.get_traced_memory()[0]
+        self._open.append([cur, cur, _maxrss_mb()])
+        return self
+
+    def _fold(self) -> None:
+        peak = tracemalloc.get_traced_memory()[1] if tracemalloc.is_tracing() else 0
+        for reg in self._open:
+            reg[1] = max(reg[1], peak)
+
+    def __exit__(self, *exc: object) -> None:
+        self._fold()
+        start, peak, rss0 = self._open.pop()
+        self.peak_mb = (peak - start) / 1e6
+        self.rss_delta_mb = max(0.0, _maxrss_mb() - rss0)
+        if not self._open:
+            tracemalloc.stop()
+
+
+def _stats(times: Sequence[float]) -> tuple[float, float]:
+    return float(np.median(times)), float(np.min(times))
+
+
+def _record(phase: str, N: int, times: Sequence[float], peak_mb: float, rss_mb: float,
+            **info: Any) -> dict[str, Any]:
+    med, mn = _stats(times)
+    rec = {"case": CASE, "N": int(N), "phase": phase, "seconds_median": med,
+           "seconds_min": mn, "repeats": len(times), "peak_mb": round(peak_mb, 3),
+           "rss_delta_mb": round(rss_mb, 1)}
+    if info:
+        rec["info"] = info
+    return rec
+
+
+def _measure(phase: str, N: int, fn: Callable[[], object], repeats: int) -> dict[str, Any]:
+    """One untimed run under tracemalloc (memory, warm-up), then ``repeats`` timed runs."""
+    mem = _Memory()
+    with mem:
+        fn()
+    times: list[float] = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return _record(phase, N, times, mem.peak_mb, mem.rss_delta_mb)
+
+
+class _null:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+class _Probe:
+    """Wraps bound methods on an instance to time (and, while ``trace``, measure) them."""
+
+    def __init__(self, mem: _Memory) -> None:
+        self.mem = mem
+        self.trace = False
+        self.times: dict[str, list[float]] = {}
+        self.peaks: dict[str, tuple[float, float]] = {}
+
+    def wrap(self, obj: object, attr: str, phase: str) -> None:
+        fn = getattr(obj, attr)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            ctx = self.mem if self.trace else _null()
+            with ctx:
+                t0 = time.perf_counter()
+                out = fn(*args, **kwargs)
+                dt = time.perf_counter() - t0
+            if self.trace:
+                self.peaks[phase] = (self.mem.peak_mb, self.mem.rss_delta_mb)
+            else:
+                self.times.setdefault(phase, []).append(dt)
+            return out
+
+        setattr(obj, attr, timed)
+
+
+# ------------------------------------------------------------------ phases
+def _trial_loop(case: BenchCase, timed_trials: int) -> list[dict[str, Any]]:
+    """Run the constrained ILC on the case: trial 0 sets the QP up, trial 1 is traced for
+    memory, then ``timed_trials`` trials are timed phase by phase."""
+    N = case.N
+    law = case.law()
+    mem = _Memory()
+    u = np.zeros((N, case.model.nu))
+    records: list[dict[str, Any]] = []
+
+    def one_trial() -> tuple[float, float, float, dict[str, Any]]:
+        nonlocal u
+        t0 = time.perf_counter()
+        meas = case.plant(u)
+        t1 = time.perf_counter()
+        ltv = case.model.linearize(case.model_traj(meas))
+        t2 = time.perf_counter()
+        e = case.reference.error(meas.y)
+        upd = law.update(u, e, case.reference, ltv)
+        t3 = time.perf_counter()
+        u = upd.u_next
+        return t1 - t0, t2 - t1, t3 - t2, upd.info["record"]
+
+    # trial 0: pattern, first fill, OSQP setup + solve. Memory from a discarded law's first
+    # update (traced); the timing from the real law's, untraced (tracemalloc slows the
+    # Python-level pattern build several-fold).
+    meas0 = case.plant(u)
+    ltv0 = case.model.linearize(case.model_traj(meas0))
+    e0 = case.reference.error(meas0.y)
+    scratch = case.law()
+    with mem:
+        scratch.update(u, e0, case.reference, ltv0)
+    setup_mem = (mem.peak_mb, mem.rss_delta_mb)
+    del scratch
+    t0 = time.perf_counter()
+    _, _, t_upd0, rec0 = one_trial()
+    t_setup = time.perf_counter() - t0
+    records.append(_record("qp_setup", N, [t_upd0], *setup_mem,
+                           trial_seconds=t_setup, iterations=rec0["iterations"],
+                           solver=rec0["solver"], osqp_setup=rec0["setup_time"]))
+    probe = _Probe(mem)
+    qp = law.qp
+    if qp is None:  # pragma: no cover - update() always builds the QP
+        raise RuntimeError("constrained law did not build its QP")
+    probe.wrap(qp, "fill", "qp_refill")
+    probe.wrap(law.solver.primary, "update", "qp_update")
+    probe.wrap(law.solver.primary, "solve", "qp_solve")
+    # trial 1: traced (memory of every phase of an update trial)
+    probe.trace = True
+    with mem:
+        one_trial()
+    cycle_peak = (mem.peak_mb, mem.rss_delta_mb)
+    probe.trace = False
+    cycles, updates, iters, solvers = [], [], [], []
+    for _ in range(timed_trials):
+        t_sim, t_lin, t_upd, rec = one_trial()
+        cycles.append(t_sim + t_lin + t_upd)
+        updates.append(t_upd)
+        iters.append(int(rec["iterations"]))
+        solvers.append(str(rec["solver"]))
+    for phase in ("qp_refill", "qp_update", "qp_solve"):
+        times = probe.times.get(phase, [])
+        if not times:  # e.g. the fallback solved every trial: no OSQP update/solve
+            continue
+        pk = probe.peaks.get(phase, (0.0, 0.0))
+        info = {"iterations": iters, "solvers": solvers} if phase == "qp_solve" else {}
+        records.append(_record(phase, N, times, pk[0], pk[1], **info))
+    records.append(_record("constrained_update", N, updates, *cycle_peak))
+    records.append(_record("trial_cycle", N, cycles, *cycle_peak))
+    return records
+
+
+def _phases(case: BenchCase, repeats: int, qp_trials: int,
+            only: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    N, model = case.N, case.model
+    u0 = np.zeros((N, model.nu))
+    meas = case.plant(u0)
+    traj = case.model_traj(meas)
+    ltv = model.linearize(traj)
+    ny, nu = model.ny, model.nu
+    Qfull = expand_weight("Q", case.Q, N, ny)
+    Qp2p = masked_output_weight(Qfull, case.reference.mask)
+    R = expand_weight("R", case.R, N, nu)
+    e_full = case.full_reference.error(meas.y)
+    e_p2p = case.reference.error(meas.y)
+    want = set(only) if only is not None else None
+    recs = []
+
+    def go(phase: str, fn: Callable[[], object]) -> None:
+        if want is None or phase in want:
+            recs.append(_measure(phase, N, fn, repeats))
+
+    go("simulate", lambda: case.plant(u0))
+    go("linearize", lambda: model.linearize(traj))
+    go("noilc_riccati", lambda: noilc_riccati(ltv, e_full, u0, Qfull, R))
+    go("p2p_noilc_riccati", lambda: noilc_riccati(ltv, e_p2p, u0, Qp2p, R))
+    if want is None or "trial_cycle" in want:
+        recs += _trial_loop(case, qp_trials)
+    return recs
+
+
+def _lifted(case: BenchCase, repeats: int) -> dict[str, Any]:
+    """Time the dense closed form (untraced: tracemalloc slows its Python loop building G
+    eight-fold); memory is the peak-RSS growth over the first run only (``peak_mb`` None)."""
+    N, model = case.N, case.model
+    u0 = np.zeros((N, model.nu))
+    meas = case.plant(u0)
+    ltv = model.linearize(case.model_traj(meas))
+    Qfull = expand_weight("Q", case.Q, N, model.ny)
+    R = expand_weight("R", case.R, N, model.nu)
+    e_full = case.full_reference.error(meas.y)
+    times = []
+    rss = 0.0
+    with _blas_threads(1) as blas:
+        for i in range(repeats):
+            rss0 = _maxrss_mb()
+            t0 = time.perf_counter()
+            noilc_lifted(ltv, e_full, u0, Qfull, R, max_size=1_000_000)
+            times.append(time.perf_counter() - t0)
+            if i == 0:
+                rss = max(0.0, _maxrss_mb() - rss0)
+    rec = _record("lifted_noilc", N, times, 0.0, rss,
+                  blas_threads=1 if blas.found else "default")
+    rec["peak_mb"] = None
+    return rec
+
+
+# ------------------------------------------------------------------ summary
+def fit_exponents(records: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Least-squares slope of ``log seconds_median`` against ``log N`` for every phase
+    measured at two or more sizes."""
+    out: dict[str, float] = {}
+    for phase in dict.fromkeys(r["phase"] for r in records):
+        pts = sorted({r["N"]: r["seconds_median"] for r in records
+                      if r["phase"] == phase and r["seconds_median"] > 0}.items())
+        if len(pts) >= 2:
+            x = np.log([p[0] for p in pts])
+            y = np.log([p[1] for p in pts])
+            out[phase] = float(np.polyfit(x, y, 1)[0])
+    return out
+
+
+def _lookup(records: Sequence[dict[str, Any]], phase: str, N: int) -> float | None:
+    for r in records:
+        if r["phase"] == phase and r["N"] == N:
+            return float(r["seconds_median"])
+    return None
+
+
+def evaluate_targets(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The performance targets of the issue, each with its value and ``met`` (None when
+    the size it refers to was not measured)."""
+    out: list[dict[str, Any]] = []
+    for phase, _kind, N, limit in TARGETS:
+        v = _lookup(records, phase, N)
+        out.append({"target": f"{phase} median at N={N} <= {limit:g} s", "value": v,
+                    "limit": limit, "met": None if v is None else bool(v <= limit)})
+    exps = fit_exponents(records)
+    for phase, k in exps.items():
+        if phase in UNTARGETED:
+            continue
+        out.append({"target": f"{phase} scaling exponent <= {MAX_EXPONENT}", "value": k,
+                    "limit": MAX_EXPONENT, "met": bool(k <= MAX_EXPONENT)})
+    lifted = [r["N"] for r in records if r["phase"] == "lifted_noilc"]
+    both = [n for n in lifted if _lookup(records, "noilc_riccati", n)]
+    if both:
+        n = max(both)
+        ratio = _lookup(records, "lifted_noilc", n) / _lookup(records, "noilc_riccati", n)
+        out.append({"target": f"lifted / Riccati at N={n} >= {MIN_SPEEDUP:g}x "
+                              f"(the target is stated at N={LIFTED_MAX_N})",
+                    "value": ratio, "limit": MIN_SPEEDUP,
+                    "met": bool(ratio >= MIN_SPEEDUP) if n == LIFTED_MAX_N else None})
+    return out
+
+
+def _fmt_s(t: float | None) -> str:
+    if t is None:
+        return "-"
+    if t < 1.0:
+        return f"{t * 1e3:.1f} ms"
+    return f"{t:.2f} s"
+
+
+PHASE_ORDER = ("simulate", "linearize", "noilc_riccati", "p2p_noilc_riccati", "qp_setup",
+               "qp_refill", "qp_update", "qp_solve", "constrained_update", "trial_cycle",
+               "lifted_noilc")
+
+
+def format_table(records: Sequence[dict[str, Any]]) -> str:
+    """Readable tables: median [min] per phase and N with the fitted exponent, the peak
+    memory, and the targets."""
+    Ns = sorted({r["N"] for r in records})
+    phases = [p for p in PHASE_ORDER if any(r["phase"] == p for r in records)]
+    phases += [p for p in dict.fromkeys(r["phase"] for r in records) if p not in phases]
+    exps = fit_exponents(records)
+    by = {(r["phase"], r["N"]): r for r in records}
+    w = 24
+    lines = ["seconds: median [min] over the repeats (n = repeats); k = fitted exponent in N",
+             f"{'phase':<19}" + "".join(f"{'N=' + str(n):>{w}}" for n in Ns) + f"{'k':>7}"]
+    for p in phases:
+        cells = []
+        for n in Ns:
+            r = by.get((p, n))
+            cells.append("-" if r is None else
+                         f"{_fmt_s(r['seconds_median'])} [{_fmt_s(r['seconds_min'])}]"
+                         f" n{r['repeats']}")
+        k = f"{exps[p]:.2f}" if p in exps else "-"
+        lines.append(f"{p:<19}" + "".join(f"{c:>{w}}" for c in cells) + f"{k:>7}")
+    lines += ["", "memory: tracemalloc peak MB / peak-RSS growth MB",
+              f"{'phase':<19}" + "".join(f"{'N=' + str(n):>{w}}" for n in Ns)]
+    for p in phases:
+        cells = []
+        for n in Ns:
+            r = by.get((p, n))
+            pk = "-" if r is None or r["peak_mb"] is None else f"{r['peak_mb']:.1f}"
+            cells.append("-" if r is None else f"{pk} / {r['rss_delta_mb']:.0f}")
+        lines.append(f"{p:<19}" + "".join(f"{c:>{w}}" for c in cells))
+    its = [(r["N"], r["info"]["iterations"]) for r in records
+           if r["phase"] == "qp_solve" and "info" in r]
+    if its:
+        lines += ["", "OSQP iterations per timed trial: "
+                  + "; ".join(f"N={n}: {v}" for n, v in its)]
+    lines += ["", "targets:"]
+    for t in evaluate_targets(records):
+        v = t["value"]
+        val = "-" if v is None else (f"{v:.3g}" if "exponent" in t["target"] or "x " in
+                                     t["target"] else _fmt_s(v))
+        mark = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
+        lines.append(f"  [{mark:>6}] {t['target']}: {val}")
+    return "\n".join(lines)
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU, cores, memory, Python and library versions, load and the date (UTC)."""
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    mem_gb = None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemTotal"):
+                    mem_gb = round(int(line.split()[1]) / 1024**2, 1)
+                    break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+
+    def ver(pkg: str) -> str | None:
+        try:
+            return metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            return None
+
+    try:
+        load = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        load = None
+    return {
+        "cpu": cpu, "cores": os.cpu_count(), "usable_cores": usable, "memory_gb": mem_gb,
+        "platform": platform.platform(), "python": platform.python_version(),
+        "numpy": ver("numpy"), "scipy": ver("scipy"), "casadi": ver("casadi"),
+        "osqp": ver("osqp"), "clarabel": ver("clarabel"),
+        "loadavg_start": load,
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
+
+
+# --------------------------------------------------------------------- entry
+def run_bench(
+    quick: bool = False,
+    json_path: str | None = None,
+    *,
+    sizes: Sequence[int] | None = None,
+    lifted_sizes: Sequence[int] | None = None,
+    repeats: int | None = None,
+    qp_trials: int | None = None,
+    verbose: bool = True,
+) -> list[dict[str, Any]]:
+    """Run the benchmark, print the tables and optionally write JSON.
+
+    Parameters
+    ----------
+    quick : bool
+        Sizes :data:`QUICK_SIZES` and fewer repeats (well under a minute).
+    json_path : str, optional
+        Write ``{"machine", "settings", "records", "exponents", "targets"}`` there.
+    sizes, lifted_sizes : sequences of int, optional
+        Override the horizons of all phases / of the lifted baseline (default: the sizes
+        ``<= 1600`` plus, in full mode, :data:`LIFTED_EXTRA`, where the Riccati NOILC is
+        timed too for the comparison).
+    repeats, qp_trials : int, optional
+        Timed repeats of the fast phases / timed ILC trials of the QP phases.
+    verbose : bool
+        Print progress and the tables.
+
+    Returns
+    -------
+    list of dict
+        The records (see the module docstring).
+    """
+    sizes = tuple(sizes if sizes is not None else (QUICK_SIZES if quick else FULL_SIZES))
+    if lifted_sizes is None:
+        lifted_sizes = tuple(n for n in sizes if n <= LIFTED_MAX_N)
+        if not quick and LIFTED_EXTRA not in lifted_sizes:
+            lifted_sizes = (*lifted_sizes, LIFTED_EXTRA)
+    lifted_sizes = tuple(sorted(lifted_sizes))
+    repeats = int(repeats if repeats is not None else (3 if quick else 7))
+    qp_trials = int(qp_trials if qp_trials is not None else (2 if quick else 5))
+    say = print if verbose else (lambda *a, **k: None)
+    machine = machine_info()
+    say(f"ilc-opt bench ({'quick' if quick else 'full'}): {CASE}, dt = {DT} s, "
+        f"N in {list(sizes)}, lifted at {list(lifted_sizes)}; {machine['cpu']}, "
+        f"{machine['usable_cores']} cores, load {machine['loadavg_start']}")
+    t_start = time.perf_counter()
+    # warm-up (discarded): imports, first CasADi/OSQP calls, page faults of the allocator
+    _phases(bench_case(min(sizes)), 1, 1)
+    records: list[dict[str, Any]] = []
+    cases: dict[int, BenchCase] = {}
+    for N in sorted(set(sizes) | set(lifted_sizes)):
+        cases[N] = bench_case(N)
+        if N in sizes:
+            say(f"  N = {N}: all phases ...", flush=True)
+            records += _phases(cases[N], repeats, qp_trials)
+        elif N in lifted_sizes:  # the comparison point: Riccati only
+            say(f"  N = {N}: Riccati NOILC ...", flush=True)
+            records += _phases(cases[N], repeats, qp_trials, only=("noilc_riccati",))
+    # the lifted baseline last: its O(N^2) memory would mask the RSS growth of the rest
+    for N in lifted_sizes:
+        say(f"  N = {N}: lifted NOILC ...", flush=True)
+        reps = 1 if N > 800 else (1 if quick else 3)
+        records.append(_lifted(cases[N], reps))
+    elapsed = time.perf_counter() - t_start
+    machine["loadavg_end"] = [round(x, 2) for x in os.getloadavg()] if hasattr(
+        os, "getloadavg") else None
+    machine["bench_seconds"] = round(elapsed, 1)
+    exps = fit_exponents(records)
+    targets = evaluate_targets(records)
+    say("")
+    say(format_table(records))
+    say(f"\nmachine: {json.dumps(machine)}")
+    if json_path is not None:
+        doc = {"machine": machine,
+               "settings": {"quick": bool(quick), "dt": DT, "sizes": list(sizes),
+                            "lifted_sizes": list(lifted_sizes), "repeats": repeats,
+                            "qp_trials": qp_trials},
+               "records": records, "exponents": exps, "targets": targets}
+        with open(json_path, "w") as fh:
+            json.dump(doc, fh, indent=1, default=_json_default)
+        say(f"wrote {json_path}")
+    return records
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+class _blas_threads:
+    """Limit the threads of every loaded OpenBLAS (NumPy's and SciPy's) inside the block.
+
+    Multithreaded OpenBLAS factorisations (``?sytrf``, ``?potrf``) busy-wait and are up to
+    20x *slower* than one thread on a loaded 2-core machine; the lifted baseline is
+    timed with one thread so that it is not penalised by that. A no-op where the libraries
+    or their symbols cannot be found."""
+
+    _NAMES = ("scipy_openblas", "openblas")
+    _SUFFIXES = ("64_", "")
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self._saved: list[tuple[Any, int]] = []
+        self.found = False
+
+    @classmethod
+    def _libs(cls) -> list[tuple[Any, Any]]:
+        import ctypes
+
+        try:
+            with open("/proc/self/maps") as fh:
+                maps = fh.read()
+        except OSError:
+            return []
+        paths = sorted({ln.split()[-1] for ln in maps.splitlines()
+                        if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+        out = []
+        for path in paths:
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            for name in cls._NAMES:
+                for suf in cls._SUFFIXES:
+                    get = getattr(lib, f"{name}_get_num_threads{suf}", None)
+                    put = getattr(lib, f"{name}_set_num_threads{suf}", None)
+                    if get is not None and put is not None:
+                        out.append((get, put))
+                        break
+                else:
+                    continue
+                break
+        return out
+
+    def __enter__(self) -> _blas_threads:
+        for get, put in self._libs():
+            self._saved.append((put, int(get())))
+            put(self.n)
+        self.found = bool(self._saved)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for put, n in self._saved:
+            put(n)
+        self._saved.clear()

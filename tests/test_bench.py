@@ -1,0 +1,92 @@
+"""Performance harness (``ilc-opt bench``): smoke tests of the structure, never of timings."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ilc_opt import bench
+from ilc_opt.cli import main
+
+TINY = (120, 240)
+PHASES = {"simulate", "linearize", "noilc_riccati", "p2p_noilc_riccati", "qp_setup",
+          "qp_refill", "qp_update", "qp_solve", "constrained_update", "trial_cycle"}
+RECORD_KEYS = {"case", "N", "phase", "seconds_median", "seconds_min", "repeats", "peak_mb"}
+
+
+def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
+    assert set(doc) >= {"machine", "records", "exponents", "targets"}
+    machine = doc["machine"]
+    for key in ("cpu", "cores", "python", "numpy", "casadi", "osqp", "date"):
+        assert key in machine
+    records = doc["records"]
+    assert records
+    for r in records:
+        assert RECORD_KEYS <= set(r)
+        assert r["case"] == bench.CASE
+        assert isinstance(r["N"], int) and r["repeats"] >= 1
+        assert r["seconds_min"] <= r["seconds_median"]
+        assert r["seconds_min"] > 0 and math.isfinite(r["seconds_median"])
+        assert r["peak_mb"] is None or r["peak_mb"] >= 0
+    for N in sizes:
+        assert {r["phase"] for r in records if r["N"] == N} == PHASES | {"lifted_noilc"}
+    lifted = [r for r in records if r["phase"] == "lifted_noilc"]
+    assert sorted(r["N"] for r in lifted) == sorted(sizes)
+    assert set(doc["exponents"]) == PHASES | {"lifted_noilc"}
+    solve = next(r for r in records if r["phase"] == "qp_solve")
+    assert all(s in ("osqp", "clarabel", "piqp") for s in solve["info"]["solvers"])
+    for t in doc["targets"]:
+        assert t["met"] in (True, False, None) and "target" in t
+
+
+def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    records = bench.run_bench(quick=True, json_path=str(path), sizes=TINY, repeats=1,
+                              qp_trials=1)
+    doc = json.loads(path.read_text())
+    _check_doc(doc, TINY)
+    assert len(records) == len(doc["records"])
+    out = capsys.readouterr().out
+    assert "trial_cycle" in out and "targets:" in out and "machine:" in out
+
+
+def test_cli_bench_quick_smoke(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(bench, "QUICK_SIZES", TINY)
+    path = tmp_path / "quick.json"
+    assert main(["bench", "--quick", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    _check_doc(doc, TINY)
+    assert doc["settings"]["quick"] is True
+    assert "qp_solve" in capsys.readouterr().out
+
+
+def test_fit_exponents_recovers_power_laws():
+    recs = [{"phase": p, "N": n, "seconds_median": c * n**k}
+            for p, c, k in (("lin", 1e-6, 1.0), ("cubic", 1e-9, 3.0)) for n in (100, 400, 1600)]
+    recs.append({"phase": "single", "N": 100, "seconds_median": 1.0})
+    exps = bench.fit_exponents(recs)
+    assert exps["lin"] == pytest.approx(1.0) and exps["cubic"] == pytest.approx(3.0)
+    assert "single" not in exps
+
+
+def test_bench_task_stretches_with_the_horizon():
+    for N in (120, 1800, 4000):
+        task = bench.bench_task(N * bench.DT)
+        assert task.T == pytest.approx(N * bench.DT)
+    case = bench.bench_case(150)
+    assert case.reference.mask.shape == (150, 4) and case.reference.mask.any()
+    assert {g.name for g in case.groups} >= {"rotor_limits", "cable:span_1", "dock:charger"}
+    traj = case.plant(np.zeros((150, case.model.nu)))
+    assert np.all(np.isfinite(traj.y))
+
+
+def test_blas_threads_restores_the_setting():
+    libs = bench._blas_threads._libs()
+    before = [int(get()) for get, _ in libs]
+    with bench._blas_threads(1) as ctx:
+        assert all(int(get()) == 1 for get, _ in libs)
+        assert ctx.found == bool(libs)
+    assert [int(get()) for get, _ in libs] == before
