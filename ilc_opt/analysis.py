@@ -104,31 +104,15 @@ def induced_norm(system: LTV | np.ndarray, L: np.ndarray, mask: MaskLike = None)
 def operator_norm(
     ltv: LTV, mask: MaskLike = None, iterations: int = 500, tol: float = 1e-12, seed: int = 0
 ) -> float:
-    """||Phi G||_2 by power iteration on G^T Phi^T Phi G (O(N) per iteration).
-
-    Power iteration approaches the norm from below; ``tol`` is the relative change at
-    which it stops.
-    """
+    """||Phi G||_2 by power iteration on G^T Phi^T Phi G (O(N) per iteration), via
+    :meth:`LTV.norm_estimate`; ``mask`` is a boolean ``(N, ny)`` array or a Reference."""
     idx = _selection(mask, ltv.N * ltv.ny)
-    sel = np.ones(ltv.N * ltv.ny) if idx is None else np.zeros(ltv.N * ltv.ny)
+    sel = None
     if idx is not None:
-        sel[idx] = 1.0
-    sel = sel.reshape(ltv.N, ltv.ny)
-    rng = np.random.default_rng(seed)
-    v = rng.standard_normal((ltv.N, ltv.nu))
-    v /= np.linalg.norm(v)
-    sigma = 0.0
-    for _ in range(iterations):
-        w = ltv.apply_adjoint(sel * ltv.apply(v))
-        nw = float(np.linalg.norm(w))
-        if nw == 0.0:
-            return 0.0
-        new = float(np.sqrt(nw))
-        v = w / nw
-        if abs(new - sigma) <= tol * new:
-            return new
-        sigma = new
-    return sigma
+        sel = np.zeros(ltv.N * ltv.ny, dtype=bool)
+        sel[idx] = True
+        sel = sel.reshape(ltv.N, ltv.ny)
+    return ltv.norm_estimate(iterations, tol, seed, output_mask=sel)
 
 
 def gradient_beta_bound(system: LTV | np.ndarray, mask: MaskLike = None) -> float:

@@ -7,6 +7,7 @@
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
     ilc-opt bench [--quick] [--json FILE]
+    ilc-opt sweep PROBLEM --grid key=v1,v2 [--grid ...] [--seeds K] [--workers W | --scheduler A]
 
 ``PROBLEM`` is a path to a problem file or the name of one in ``./problems``. Bad
 options, unknown ``--set`` keys and bad values give a one-line error and exit code 2;

@@ -170,15 +170,33 @@ class LTV:
                 X = self.A[t] @ X
         return G
 
-    def norm_estimate(self, iterations: int = 100, tol: float = 1e-10, seed: int = 0) -> float:
-        """Estimate the operator 2-norm ||G|| by power iteration on G^T G."""
+    def norm_estimate(
+        self,
+        iterations: int = 100,
+        tol: float = 1e-10,
+        seed: int = 0,
+        output_mask: np.ndarray | None = None,
+    ) -> float:
+        """Estimate the operator 2-norm ||G|| (or ||Phi G|| for a boolean ``output_mask``
+        ``(N, ny)`` of selected outputs) by power iteration on G^T Phi^T Phi G.
+
+        Power iteration approaches the norm from below; ``tol`` is the relative change at
+        which it stops.
+        """
+        sel = None
+        if output_mask is not None:
+            sel = np.asarray(output_mask, dtype=bool)
+            if sel.shape != (self.N, self.ny):
+                raise ShapeError(f"output_mask: expected shape ({self.N}, {self.ny}), "
+                                 f"got {sel.shape}")
         rng = np.random.default_rng(seed)
         v = rng.standard_normal((self.N, self.nu))
         v /= np.linalg.norm(v)
         sigma = 0.0
         for _ in range(iterations):
-            w = self.apply_adjoint(self.apply(v))
-            nw = np.linalg.norm(w)
+            y = self.apply(v)
+            w = self.apply_adjoint(y if sel is None else np.where(sel, y, 0.0))
+            nw = float(np.linalg.norm(w))
             if nw == 0.0:
                 return 0.0
             new_sigma = float(np.sqrt(nw))
