@@ -1,14 +1,15 @@
 """Per-trial summary metrics measured on the plant (the rows of ``summary.json``).
 
 Metrics are evaluated on the plant's true states when it reports them (simulated plants)
-and on the measured outputs otherwise; ``error_norm`` and ``p2p_error_max`` are always those
-of the measured error the law learns from. Generic metrics: ``error_norm``, ``p2p_error_max``, ``constraint_violation_max`` (largest
-violation of the problem's constraint groups by the *measured* trial), ``update_seconds``,
-``solver`` and ``status`` of the update. Inspection tasks add ``waypoint_error_max`` [m],
-``cable_deviation_max`` [m], ``dock_position_error`` [m], ``dock_speed`` [m/s], and a
-quadrotor plant adds ``rotor_speed_min``/``rotor_speed_max`` [rad/s]: the speeds the total
-commanded wrench asks of the rotors (before any actuator clipping, so a violated limit is
-visible rather than hidden by saturation).
+and on the measured outputs otherwise; ``error_norm`` and ``p2p_error_max`` are always
+those of the measured error the law learns from. Generic metrics: ``error_norm``,
+``p2p_error_max``, ``constraint_violation_max`` (largest violation of the problem's
+constraint groups by the trial, each in its group's units — m, m/s, rad/s for rotor
+speeds), ``update_seconds``, ``solver`` and ``status`` of the update. Inspection tasks add
+``waypoint_error_max`` [m], ``cable_deviation_max`` [m], ``dock_position_error`` [m],
+``dock_speed`` [m/s], and a quadrotor plant adds ``rotor_speed_min``/``rotor_speed_max``
+[rad/s]: the speeds the total commanded wrench asks of the rotors (before any actuator
+clipping, so a violated limit is visible rather than hidden by saturation).
 """
 
 from __future__ import annotations
