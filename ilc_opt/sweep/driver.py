@@ -1,0 +1,227 @@
+"""The sweep driver: :func:`run_sweep` submits the variants to Dask and collects the rows."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .cluster import _open_client
+from .errors import SweepError
+from .report import _is_number, aggregate, format_table, write_report
+from .run import _num, _one_line, run_variant
+from .storage import _columns, _meta, _open_out_dir, _RowWriter
+from .variants import expand_variants, problem_defaults
+
+__all__ = ["SweepResult", "run_sweep"]
+
+
+@dataclass
+class SweepResult:
+    """Outcome of :func:`run_sweep`.
+
+    Attributes
+    ----------
+    problem : path of the problem file.
+    grid : the converted grid ``{key: [values]}``; ``seeds``: the seeds (``[None]`` if none).
+    settings : the fixed settings of every run; ``trials``: trials per run (None: default).
+    rows : one dict per (variant, seed), in grid order (see the :mod:`ilc_opt.sweep` docstring).
+    aggregate : :func:`aggregate` of the rows.
+    out : result directory (None: nothing written).
+    computed, reused : runs computed by this call / taken over from a resumed ``rows.csv``.
+    elapsed : wall time of the call [s]; ``scheduler``: what ran the tasks.
+    """
+
+    problem: str
+    grid: dict[str, list[Any]]
+    seeds: list[int | None]
+    settings: dict[str, Any]
+    trials: int | None
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    aggregate: list[dict[str, Any]] = field(default_factory=list)
+    out: Path | None = None
+    computed: int = 0
+    reused: int = 0
+    elapsed: float = 0.0
+    scheduler: str = ""
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """The rows of runs that raised."""
+        return [r for r in self.rows if r.get("status") == "failed"]
+
+    def table(self, metrics: Sequence[str] | None = None, markdown: bool = False) -> str:
+        """:func:`format_table` of the aggregate."""
+        return format_table(self.aggregate, metrics=metrics, markdown=markdown)
+
+    def column(self, name: str) -> np.ndarray:
+        """One column of the rows as an array (None -> NaN for numeric columns)."""
+        vals = [r.get(name) for r in self.rows]
+        if all(v is None or _is_number(v) for v in vals):
+            return np.array([np.nan if v is None else float(v) for v in vals])
+        return np.array(vals, dtype=object)
+
+
+def _progress_printer(total: int, stream: Any = None) -> Callable[..., None]:
+    width = len(str(total))
+
+    def show(row: Mapping[str, Any], done: int, failed: int, elapsed: float) -> None:
+        out = stream or sys.stdout
+        rate = elapsed / done if done else 0.0
+        eta = rate * (total - done)
+        status = row.get("status", "?")
+        if status == "failed":
+            detail = f"error: {str(row.get('error'))[:120]}"
+        else:
+            e = _num(row.get("final_error_norm"))
+            detail = f"final |e| {e:.3e}" if e is not None else "no trials"
+        print(f"[{done:>{width}}/{total}] {status:<9} {row.get('id') or '(default)'}  {detail}  "
+              f"| failures {failed}  elapsed {elapsed:.1f} s  eta {eta:.0f} s",
+              file=out, flush=True)
+
+    return show
+
+
+def run_sweep(
+    problem_path: str | Path,
+    grid: Mapping[str, Sequence[Any]],
+    seeds: int | Sequence[int] = 1,
+    trials: int | None = None,
+    workers: int | None = None,
+    scheduler: Any = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    settings: Mapping[str, Any] | None = None,
+    *,
+    retry_failed: bool = False,
+    progress: bool | Callable[..., None] = True,
+    report: bool = True,
+    plots: bool = True,
+) -> SweepResult:
+    """Run a parameter sweep / Monte Carlo study of a problem file on Dask.
+
+    Parameters
+    ----------
+    problem_path : the problem file.
+    grid : ``{setting: [values]}``; the Cartesian product is swept (values as for ``--set``:
+        strings are converted to the default's type). ``{}`` runs the defaults only.
+    seeds : ``K`` noise seeds per variant (``seed`` setting: base, base+1, ...; the base is
+        ``settings["seed"]`` or the problem's default) or an explicit list of seeds.
+    trials : trials per run (default: the problem's).
+    workers : size of the local cluster (default: the usable cores). Excludes ``scheduler``.
+    scheduler : an existing cluster: scheduler address (``tcp://host:port``) or a
+        :class:`distributed.Client`; used unchanged (its workers need ``ilc_opt``).
+    out : result directory for ``rows.csv``, ``sweep.json``, the report and plots (None:
+        keep the rows in memory only).
+    resume : continue the sweep in ``out``: finished rows are kept and not recomputed.
+    settings : fixed settings of every run (``--set``).
+    retry_failed : with ``resume``, recompute the runs that failed before.
+    progress : print one line per finished run (done/total, failures, elapsed), or a
+        callable ``(row, done, failed, elapsed)``; False for silence.
+    report, plots : with ``out``, write ``report.csv``/``report.md`` and the PNGs.
+
+    Returns
+    -------
+    :class:`SweepResult`.
+
+    Raises
+    ------
+    SweepError, ValueRangeError
+        Bad grid, seeds or settings (before anything runs); resume of a different sweep.
+    """
+    from distributed import as_completed
+
+    started = time.perf_counter()
+    path = Path(problem_path)
+    if not path.is_file():
+        raise SweepError(f"problem file {str(path)!r} does not exist")
+    if workers is not None and scheduler is not None:
+        raise SweepError("give either workers (a local cluster) or scheduler, not both")
+    if trials is not None and int(trials) < 1:
+        raise SweepError(f"--trials: must be >= 1, got {trials}")
+    source = path.read_text()
+    defaults = problem_defaults(path)
+    variants, typed_grid, fixed = expand_variants(defaults, grid, seeds, settings)
+    seed_list = list(dict.fromkeys(v.seed for v in variants))
+    grid_keys = list(typed_grid)
+    columns = _columns(grid_keys)
+    result = SweepResult(problem=str(path), grid=typed_grid, seeds=seed_list,
+                         settings=fixed, trials=trials, out=Path(out) if out else None)
+
+    done: dict[str, dict[str, Any]] = {}
+    writer: _RowWriter | None = None
+    out_dir = Path(out) if out is not None else None
+    if resume and out_dir is None:
+        raise SweepError("resume needs an output directory (out=/--out)")
+    if out_dir is not None:
+        meta = _meta(path.resolve(), source, grid_keys, fixed, trials)
+        done, writer = _open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
+                                     announce=bool(progress))
+
+    todo = [v for v in variants if v.id not in done]
+    result.reused = len(variants) - len(todo)
+    show = progress if callable(progress) else (_progress_printer(len(variants))
+                                               if progress else None)
+    new_rows: dict[str, dict[str, Any]] = {}
+    failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
+    try:
+        if todo:
+            client, cluster, desc, close = _open_client(workers, scheduler, len(todo))
+            result.scheduler = desc
+            if progress is True:
+                print(f"sweep {path.name}: {len(variants)} run(s) "
+                      f"({len(variants) // max(1, len(seed_list))} variant(s) x "
+                      f"{len(seed_list)} seed(s)), {len(todo)} to compute"
+                      f"{f', {result.reused} finished before' if result.reused else ''}; "
+                      f"{desc}", flush=True)
+            futures = {}
+            try:
+                for v in todo:
+                    tag = hashlib.sha1(v.id.encode()).hexdigest()[:10]
+                    fut = client.submit(run_variant, str(path.resolve()), source,
+                                        v.settings(fixed), trials, pure=False,
+                                        key=f"ilc_sweep-{tag}-{os.urandom(4).hex()}")
+                    futures[fut] = v
+                count = result.reused
+                for fut in as_completed(list(futures)):
+                    v = futures.pop(fut)
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
+                        res = {"status": "failed", "error": _one_line(exc), "trials_run": 0,
+                               "error_norms": "[]", "worker": "",
+                               "finished_at": datetime.now(UTC).isoformat()}
+                    row = {c: None for c in columns}
+                    row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values, **res})
+                    if writer is not None:
+                        writer.write(row)
+                    new_rows[v.id] = row
+                    count += 1
+                    failed += row["status"] == "failed"
+                    if show is not None:
+                        show(row, count, failed, time.perf_counter() - started)
+            finally:
+                for fut in futures:
+                    fut.cancel()
+                if close:
+                    client.close()
+                if cluster is not None:
+                    cluster.close()
+    finally:
+        if writer is not None:
+            writer.close()
+    result.computed = len(new_rows)
+    result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
+    result.aggregate = aggregate(result.rows)
+    if out_dir is not None and report:
+        write_report(out_dir, result.rows, plots=plots)
+    result.elapsed = time.perf_counter() - started
+    return result

@@ -1,0 +1,144 @@
+"""One sweep variant: the Dask task that builds, runs and measures a problem.
+
+:func:`run_variant` is submitted to the workers by reference, so it stays a module-level
+function of an importable module (``ilc_opt.sweep.run.run_variant``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from ..errors import ValueRangeError
+
+__all__ = ["METRICS", "run_variant"]
+
+#: per-trial metrics of :func:`ilc_opt.metrics.trial_metrics` kept as ``first_*``/``final_*``
+METRICS: tuple[str, ...] = (
+    "error_norm",
+    "p2p_error_max",
+    "constraint_violation_max",
+    "waypoint_error_max",
+    "cable_deviation_max",
+    "dock_position_error",
+    "dock_speed",
+    "rotor_speed_min",
+    "rotor_speed_max",
+    "update_seconds",
+)
+
+_LOCAL_FILES: dict[str, Path] = {}
+
+
+def _local_problem_file(path: str, source: str) -> Path:
+    """The problem file on this worker: ``path`` if it holds ``source``, else a private copy."""
+    p = Path(path)
+    try:
+        if p.is_file() and p.read_text() == source:
+            return p
+    except OSError:
+        pass
+    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    cached = _LOCAL_FILES.get(digest)
+    if cached is not None and cached.is_file():
+        return cached
+    folder = Path(tempfile.gettempdir()) / "ilc_opt_sweep" / digest
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / p.name
+    if not target.is_file():
+        tmp = folder / f".tmp-{os.getpid()}-{p.name}"
+        tmp.write_text(source)
+        os.replace(tmp, target)
+    _LOCAL_FILES[digest] = target
+    return target
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().replace("\r", "").replace("\n", "; ")
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _num(value: Any) -> float | None:
+    if value is None or isinstance(value, bool):
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def run_variant(
+    problem_file: str,
+    source: str,
+    settings: Mapping[str, Any],
+    trials: int | None = None,
+) -> dict[str, Any]:
+    """Run one sweep variant (the Dask task); never raises.
+
+    The computation of ``ilc-opt run``: :func:`~ilc_opt.problem.build_problem`,
+    :func:`~ilc_opt.runner.run_trials` and :func:`~ilc_opt.metrics.trial_metrics` per trial.
+
+    Parameters
+    ----------
+    problem_file : path of the problem file (used when it holds ``source`` on this worker).
+    source : the problem file's text (a worker without the file runs a private copy).
+    settings : ``build(**settings)``.
+    trials : number of trials (default: the problem's).
+
+    Returns
+    -------
+    The result columns of the row (``status``, ``error``, ``trials_run``, ``first_*``,
+    ``final_*``, ``error_norms``, ``final_constraint_violation`` (per constraint group, JSON),
+    ``elapsed_seconds``, ``worker``, ``finished_at``).
+    """
+    from ..metrics import trial_metrics
+    from ..problem import build_problem
+    from ..results import json_safe
+    from ..runner import run_trials
+
+    started = time.perf_counter()
+    row: dict[str, Any] = {"status": "failed", "error": "", "trials_run": 0,
+                           "error_norms": "[]"}
+    metrics: list[dict[str, Any]] = []
+    try:
+        path = _local_problem_file(problem_file, source)
+        problem = build_problem(path, **dict(settings))
+        count = problem.trials if trials is None else int(trials)
+        if count < 1:
+            raise ValueRangeError(f"trials: must be >= 1, got {count}")
+
+        def on_trial(record, hist) -> None:
+            metrics.append(trial_metrics(problem, record))
+
+        history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
+                             trials=count, u0=problem.u0, x0=problem.x0,
+                             model_exog=problem.model_exog, callback=on_trial,
+                             output_filter=problem.output_filter)
+        row["status"] = history.status
+        row["error"] = "" if history.status == "completed" else history.message
+    except Exception as exc:  # noqa: BLE001 - a failing variant is a result, not a crash
+        row["status"] = "failed"
+        row["error"] = _one_line(exc)
+    if metrics:
+        for tag, m in (("first", metrics[0]), ("final", metrics[-1])):
+            for key in METRICS:
+                row[f"{tag}_{key}"] = _num(m.get(key))
+    row["trials_run"] = len(metrics)
+    row["final_constraint_violation"] = json.dumps(
+        json_safe(metrics[-1].get("constraint_violation") or {}) if metrics else {})
+    row["error_norms"] = json.dumps(json_safe([m.get("error_norm") for m in metrics]))
+    row["error"] = str(row["error"]).replace("\n", "; ")
+    row["elapsed_seconds"] = time.perf_counter() - started
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    row["finished_at"] = datetime.now(UTC).isoformat(timespec="microseconds")
+    return row

@@ -1,0 +1,207 @@
+"""Sweep rows on disk: the ``rows.csv`` columns, writing and reading rows, ``sweep.json``
+and the resume of a result directory."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..errors import IlcError
+from .errors import SweepError
+from .run import METRICS
+from .variants import _convert, _fmt_value
+
+__all__ = ["ROWS_FILE", "META_FILE", "read_rows"]
+
+ROWS_FILE = "rows.csv"
+META_FILE = "sweep.json"
+REPORT_CSV = "report.csv"
+REPORT_MD = "report.md"
+FORMAT_VERSION = 1
+
+_HEAD = ("id", "variant", "seed")
+_TAIL = ("status", "error", "trials_run",
+         *(f"first_{m}" for m in METRICS), *(f"final_{m}" for m in METRICS),
+         "error_norms", "final_constraint_violation", "elapsed_seconds", "worker",
+         "finished_at")
+_FLOAT_COLUMNS = frozenset({*(f"first_{m}" for m in METRICS), *(f"final_{m}" for m in METRICS),
+                            "elapsed_seconds"})
+_STANDARD = frozenset({*_HEAD, *_TAIL})
+
+
+def _columns(grid_keys: Sequence[str]) -> list[str]:
+    return [*_HEAD, *grid_keys, *_TAIL]
+
+
+def _csv_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ""
+    return str(value)
+
+
+def _parse_row(raw: Mapping[str, str], grid_keys: Sequence[str],
+               defaults: Mapping[str, Any] | None) -> dict[str, Any]:
+    row: dict[str, Any] = {}
+    for col, text in raw.items():
+        if col in _FLOAT_COLUMNS:
+            row[col] = float(text) if text != "" else None
+        elif col in ("seed", "trials_run"):
+            row[col] = int(text) if text != "" else None
+        elif col in grid_keys:
+            row[col] = _convert(defaults, col, text) if defaults is not None else text
+        else:
+            row[col] = text
+    return row
+
+
+def read_rows(directory: str | Path, defaults: Mapping[str, Any] | None = None,
+              ) -> list[dict[str, Any]]:
+    """The rows of ``DIR/rows.csv`` (typed; grid values converted when ``defaults`` given).
+
+    A partial last line (a sweep killed while writing) and malformed rows are skipped.
+    """
+    path = Path(directory) / ROWS_FILE
+    rows, _, _ = _load_rows(path, None, defaults)
+    return rows
+
+
+def _load_rows(path: Path, columns: Sequence[str] | None,
+               defaults: Mapping[str, Any] | None) -> tuple[list[dict[str, Any]], bool, list]:
+    """Read a rows file; returns (rows, needs_rewrite, header)."""
+    if not path.is_file():
+        return [], False, []
+    text = path.read_text(encoding="utf-8")
+    dirty = False
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # drop a partially written last row
+        dirty = True
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    header = list(reader.fieldnames or [])
+    if columns is not None and header and header != list(columns):
+        raise SweepError(f"{path}: columns differ from this sweep's; use a new --out "
+                         "or run without --resume")
+    grid_keys = [c for c in header if c not in _STANDARD]
+    rows, seen = [], set()
+    for raw in reader:
+        if None in raw or any(v is None for v in raw.values()) or not raw.get("id"):
+            dirty = True
+            continue
+        try:
+            row = _parse_row(raw, grid_keys, defaults)
+        except (ValueError, IlcError):
+            dirty = True
+            continue
+        if row["id"] in seen:
+            dirty = True
+            continue
+        seen.add(row["id"])
+        rows.append(row)
+    return rows, dirty, header
+
+
+class _RowWriter:
+    """Append rows to a CSV: header once, flush + fsync after every row."""
+
+    def __init__(self, path: Path, columns: Sequence[str]) -> None:
+        self.path = path
+        self.columns = list(columns)
+        new = not path.is_file() or path.stat().st_size == 0
+        self._fh = open(path, "a", encoding="utf-8", newline="")  # noqa: SIM115
+        self._writer = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="ignore")
+        if new:
+            self._writer.writeheader()
+            self._sync()
+
+    def _sync(self) -> None:
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        self._writer.writerow({c: _csv_value(row.get(c)) for c in self.columns})
+        self._sync()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    with open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _rewrite_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore")
+    w.writeheader()
+    for row in rows:
+        w.writerow({c: _csv_value(row.get(c)) for c in columns})
+    _atomic_text(path, buf.getvalue())
+
+
+def _meta(problem: Path, source: str, grid_keys: Sequence[str], fixed: Mapping[str, Any],
+          trials: int | None) -> dict[str, Any]:
+    return {"format": FORMAT_VERSION, "problem": str(problem),
+            "problem_sha256": hashlib.sha256(source.encode()).hexdigest(),
+            "grid_keys": list(grid_keys),
+            "settings": {k: _fmt_value(v) for k, v in sorted(fixed.items())},
+            "trials": trials}
+
+
+def _check_meta(path: Path, expected: Mapping[str, Any]) -> None:
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"{path}: cannot be read ({exc}); run without --resume") from None
+    for key in ("problem_sha256", "grid_keys", "settings", "trials"):
+        if old.get(key) != expected.get(key):
+            what = {"problem_sha256": "the problem file changed",
+                    "grid_keys": "the swept keys differ",
+                    "settings": "the fixed --set settings differ",
+                    "trials": "the number of trials differs"}[key]
+            raise SweepError(f"cannot resume {path.parent}: {what} "
+                             f"(was {old.get(key)!r}, now {expected.get(key)!r}); "
+                             "use a new --out or run without --resume")
+
+
+def _open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
+                  defaults: Mapping[str, Any], resume: bool, retry_failed: bool,
+                  announce: bool) -> tuple[dict[str, dict[str, Any]], _RowWriter]:
+    """Prepare a result directory; returns (finished rows by id, writer of new rows).
+
+    With ``resume`` and an existing ``sweep.json`` (which must match ``meta``) the finished
+    rows are kept (the failed ones dropped with ``retry_failed``) and ``rows.csv`` is
+    rewritten if a row was dropped or unreadable; otherwise the previous results are
+    removed (``announce``: say so when nothing was there to resume).
+    """
+    done: dict[str, dict[str, Any]] = {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows_path, meta_path = out_dir / ROWS_FILE, out_dir / META_FILE
+    if resume and meta_path.is_file():
+        _check_meta(meta_path, meta)
+        old, dirty, _ = _load_rows(rows_path, columns, defaults)
+        keep = [r for r in old if retry_failed is False or r.get("status") != "failed"]
+        if dirty or len(keep) != len(old):
+            _rewrite_rows(rows_path, columns, keep)
+        done = {r["id"]: r for r in keep}
+    else:
+        if resume and announce:
+            print(f"nothing to resume in {out_dir}: starting the sweep", flush=True)
+        for name in (ROWS_FILE, META_FILE, REPORT_CSV, REPORT_MD):
+            (out_dir / name).unlink(missing_ok=True)
+        for png in out_dir.glob("sweep_*_vs_*.png"):
+            png.unlink()
+    _atomic_text(meta_path, json.dumps(meta, indent=2) + "\n")
+    return done, _RowWriter(rows_path, columns)
