@@ -33,38 +33,18 @@
 # `ILC_OPT_NOTEBOOK_SIZE=small` the notebook runs 4 trials instead of 10.
 
 # %%
-import os
-from pathlib import Path
-
 import numpy as np
-from IPython.display import Image, display
 
 import ilc_opt
 from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, quadrotor, run_trials
 from ilc_opt.constraints import rotor_speed_limits
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import plot_error_norms, plot_outputs, plot_rotor_speeds
 from ilc_opt.tasks import Dock, Hold, Task, compile_task
 
-SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
+SIZE = notebook_size()
 SMALL = SIZE == "small"
-
-
-def repo_root() -> Path:
-    """The repository root: the first parent of the working directory with pyproject.toml."""
-    for d in (Path.cwd(), *Path.cwd().parents):
-        if (d / "pyproject.toml").is_file():
-            return d
-    raise FileNotFoundError("no pyproject.toml above the working directory")
-
-
-def show(fig) -> None:
-    """Display an ilc_opt figure (they are pyplot-free, so render them to PNG)."""
-    from io import BytesIO
-
-    buf = BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    display(Image(buf.getvalue()))
 
 
 ROOT = repo_root()

@@ -39,41 +39,19 @@
 # coarser sweeps); `ILC_OPT_NOTEBOOK_FIGDIR=dir` also saves every figure as PNG there.
 
 # %%
-import os
-from pathlib import Path
-
 import numpy as np
 
 from ilc_opt import run_trials
 from ilc_opt.analysis import gradient_beta_bound
-from ilc_opt.plots import plot_error_norms, plot_outputs, save_figure
+from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.plots import plot_error_norms, plot_outputs
 from ilc_opt.problem import build_problem
-
-
-def repo_root() -> Path:
-    """The repository root: the first parent of the working directory with problems/."""
-    here = Path.cwd().resolve()
-    for cand in (here, *here.parents):
-        if (cand / "problems" / "attitude_sine_step.py").is_file():
-            return cand
-    raise FileNotFoundError("run this notebook from inside the ilc_opt repository")
-
 
 ROOT = repo_root()
 PROBLEM = ROOT / "problems" / "attitude_sine_step.py"
-SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
-if SIZE not in ("full", "small"):
-    raise ValueError(f"ILC_OPT_NOTEBOOK_SIZE={SIZE!r}: expected 'full' or 'small'")
+SIZE = notebook_size()
 FULL = SIZE == "full"
 TRIALS = 16 if FULL else 6
-FIGDIR = os.environ.get("ILC_OPT_NOTEBOOK_FIGDIR")
-
-
-def show(fig, name):
-    """Save ``fig`` to $ILC_OPT_NOTEBOOK_FIGDIR/02_<name>.png (if set) and return it."""
-    if FIGDIR:
-        save_figure(fig, Path(FIGDIR) / f"02_{name}.png")
-    return fig
 
 
 def run(**settings):
@@ -190,19 +168,19 @@ def rows_of(histories):
 fig = plot_error_norms(rows_of({k: runs[k, "on"] for k in LAWS}), metrics=list(LAWS),
                        ylabel=r"$\|e_j\|_2$ [rad]",
                        title="attitude rig with disturbance: error norm per trial")
-show(fig, "convergence_disturbance")
+show(fig, "convergence_disturbance", prefix="02_")
 
 # %%
 fig = plot_error_norms(rows_of({k: runs[k, "off"] for k in LAWS}), metrics=list(LAWS),
                        ylabel=r"$\|e_j\|_2$ [rad]",
                        title="attitude rig without disturbance: error norm per trial")
-show(fig, "convergence_no_disturbance")
+show(fig, "convergence_no_disturbance", prefix="02_")
 
 # %%
 noilc_on = runs["NOILC", "on"]
 fig = plot_outputs(noilc_on, base.reference, base.dt,
                    trials=sorted({0, min(4, TRIALS - 1), TRIALS - 1}))
-show(fig, "noilc_outputs")
+show(fig, "noilc_outputs", prefix="02_")
 
 # %% [markdown]
 # ## Step-size sweep of gradient ILC (fig. 5.19)
@@ -224,7 +202,7 @@ for k, h in beta_runs.items():
         print(f"{'':28s} stopped: {h.message}")
 fig = plot_error_norms(rows_of(beta_runs), metrics=list(beta_runs),
                        ylabel=r"$\|e_j\|_2$ [rad]", title="gradient ILC: effect of beta")
-show(fig, "beta_sweep")
+show(fig, "beta_sweep", prefix="02_")
 
 # %% [markdown]
 # ## Q-weight sweep of NOILC (fig. 5.25), R = 0.1, with the disturbance
@@ -238,7 +216,7 @@ for k, h in q_runs.items():
           f"monotone {mono}")
 fig = plot_error_norms(rows_of(q_runs), metrics=list(q_runs), ylabel=r"$\|e_j\|_2$ [rad]",
                        title="NOILC: effect of the weight Q (R = 0.1)")
-show(fig, "q_sweep")
+show(fig, "q_sweep", prefix="02_")
 
 # %% [markdown]
 # ## Comparison with the thesis

@@ -40,43 +40,21 @@
 
 # %%
 import dataclasses
-import os
-from pathlib import Path
 
 import numpy as np
-from IPython.display import display
 
 from ilc_opt import run_trials
 from ilc_opt.analysis import gradient_beta_bound
-from ilc_opt.plots import plot_error_norms, plot_error_surface, plot_outputs, save_figure
+from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.plots import plot_error_norms, plot_error_surface, plot_outputs
 from ilc_opt.problem import build_problem, load_problem_module
-
-
-def repo_root() -> Path:
-    """The repository root: the first parent of the working directory with problems/."""
-    here = Path.cwd().resolve()
-    for cand in (here, *here.parents):
-        if (cand / "problems" / "p2p_six_points.py").is_file():
-            return cand
-    raise FileNotFoundError("run this notebook from inside the ilc_opt repository")
-
 
 ROOT = repo_root()
 PROBLEM = ROOT / "problems" / "p2p_six_points.py"
 P2P = load_problem_module(PROBLEM)
-SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
-if SIZE not in ("full", "small"):
-    raise ValueError(f"ILC_OPT_NOTEBOOK_SIZE={SIZE!r}: expected 'full' or 'small'")
+SIZE = notebook_size()
 FULL = SIZE == "full"
 TRIALS = 40 if FULL else 6
-FIGDIR = os.environ.get("ILC_OPT_NOTEBOOK_FIGDIR")
-
-
-def show(fig, name):
-    """Save ``fig`` to $ILC_OPT_NOTEBOOK_FIGDIR/03_<name>.png (if set) and return it."""
-    if FIGDIR:
-        save_figure(fig, Path(FIGDIR) / f"03_{name}.png")
-    return fig
 
 
 def run(**settings):
@@ -165,7 +143,7 @@ for fb in ("lqr", "none"):
     fig = plot_error_norms(rows_of(series), metrics=list(series),
                            ylabel=r"$\|e_\phi\|$ at the six points [rad]",
                            title=f"feedback = {fb}, 5 % input noise")
-    display(show(fig, f"convergence_{fb}"))
+    show(fig, f"convergence_{fb}", prefix="03_")
 
 # %% [markdown]
 # ## Outputs: point-to-point NOILC with LQR, and the standard NOILC
@@ -178,12 +156,12 @@ fig = plot_outputs(hist, prob.reference, prob.dt, channels=["phi"], trials=SHOWN
                            P2P.smooth_reference(prob.reference.N, prob.dt).values[:, 0],
                            color="gray", linewidth=0.9, linestyle=":")
 fig.axes[0].legend([line], ["standard (PCHIP) reference"], fontsize=8, loc="lower left")
-show(fig, "outputs_p2p_noilc")
+show(fig, "outputs_p2p_noilc", prefix="03_")
 
 # %%
 prob_s, hist_s, _ = results["Standard NOILC", "lqr", 0.05]
 fig = plot_outputs(hist_s, prob_s.reference, prob_s.dt, channels=["phi"], trials=SHOWN)
-show(fig, "outputs_standard_noilc")
+show(fig, "outputs_standard_noilc", prefix="03_")
 
 # %% [markdown]
 # ## Time x trial error surfaces (figs 6.8/6.9)
@@ -209,7 +187,7 @@ for name in ("Gradient p2p", "NOILC p2p", "Standard gradient"):
     top = len(hist) - 0.5
     fig.axes[0].plot(P2P.TARGET_TIMES, [top] * len(P2P.TARGET_TIMES), linestyle="none",
                      marker="v", markersize=7, color="tab:blue", clip_on=False)
-    display(show(fig, "surface_" + name.lower().replace(" ", "_")))
+    show(fig, "surface_" + name.lower().replace(" ", "_"), prefix="03_")
 
 # %% [markdown]
 # ## Comparison with the thesis

@@ -36,12 +36,9 @@
 # numbers differ from those quoted in the text.
 
 # %%
-import os
 import time
-from pathlib import Path
 
 import numpy as np
-from IPython.display import Image, display
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
@@ -49,30 +46,14 @@ from matplotlib.ticker import MaxNLocator
 from ilc_opt.constraints import group_violation, rotor_speed_limits
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.metrics import signal_lookup, trial_metrics
+from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import default_trials, plot_error_norms, plot_flight_path_3d, plot_rotor_speeds
 from ilc_opt.problem import build_problem
 from ilc_opt.report import task_scene
 from ilc_opt.runner import run_trials
 
-SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
+SIZE = notebook_size()
 SMALL = SIZE == "small"
-
-
-def repo_root() -> Path:
-    """The repository root: the first parent of the working directory with pyproject.toml."""
-    for d in (Path.cwd(), *Path.cwd().parents):
-        if (d / "pyproject.toml").is_file():
-            return d
-    raise FileNotFoundError("no pyproject.toml above the working directory")
-
-
-def show(fig) -> None:
-    """Display an ilc_opt figure (they are pyplot-free, so render them to PNG)."""
-    from io import BytesIO
-
-    buf = BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    display(Image(buf.getvalue()))
 
 
 PROBLEM = repo_root() / "problems" / "opl_inspection.py"

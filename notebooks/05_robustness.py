@@ -45,35 +45,16 @@
 
 # %%
 import json
-import os
 import time
-from io import BytesIO
-from pathlib import Path
 
 import numpy as np
-from IPython.display import Image, Markdown, display
+from IPython.display import Markdown, display
 
+from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.sweep import format_table, local_client, plot_sweep, run_sweep
 
-SIZE = os.environ.get("ILC_OPT_NOTEBOOK_SIZE", "full")
-if SIZE not in ("full", "small"):
-    raise ValueError(f"ILC_OPT_NOTEBOOK_SIZE={SIZE!r}: expected 'full' or 'small'")
+SIZE = notebook_size()
 SMALL = SIZE == "small"
-
-
-def repo_root() -> Path:
-    """The repository root: the first parent of the working directory with pyproject.toml."""
-    for d in (Path.cwd(), *Path.cwd().parents):
-        if (d / "pyproject.toml").is_file():
-            return d
-    raise FileNotFoundError("no pyproject.toml above the working directory")
-
-
-def show(fig) -> None:
-    """Display an ilc_opt figure (they are pyplot-free, so render them to PNG)."""
-    buf = BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    display(Image(buf.getvalue()))
 
 
 PROBLEM = repo_root() / "problems" / "opl_inspection.py"
