@@ -133,6 +133,8 @@ def run_trials(
     plant = as_plant(plant)
     N, ny = reference.N, reference.ny
     nu = model.nu if model is not None else (ltv.nu if ltv is not None else None)
+    if nu is None and history is not None and history.records:
+        nu = history.records[-1].u.shape[1]
     if nu is None:
         if u0 is None:
             raise ShapeError("u0: required when neither a model nor an ltv is given")
