@@ -102,7 +102,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .metrics import trial_metrics
     from .problem import build_problem, parse_settings
     from .results import ResultStore
-    from .runner import run_trials
 
     path = resolve_problem(args.problem)
     problem = build_problem(path, **parse_settings(args.settings))
@@ -129,10 +128,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(_progress(row, trials), flush=True)
 
-    history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                         trials=trials, u0=problem.u0, x0=problem.x0,
-                         model_exog=problem.model_exog, history=history, callback=on_trial,
-                         output_filter=problem.output_filter)
+    history = problem.run(trials, history=history, callback=on_trial)
     store.set_status(history.status, history.message)
     if not args.no_plots:
         from .report import draw_plots

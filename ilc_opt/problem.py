@@ -25,6 +25,7 @@ from .laws.base import LearningLaw
 from .model import Model
 from .plants import Plant
 from .reference import Reference
+from .runner import TrialHistory, TrialRecord, run_trials
 
 __all__ = ["Problem", "load_problem_module", "build_problem", "parse_settings",
            "apply_settings", "problem_description"]
@@ -67,6 +68,23 @@ class Problem:
     settings: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def run(
+        self,
+        trials: int | None = None,
+        *,
+        history: TrialHistory | None = None,
+        callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
+        divergence_factor: float = 1e3,
+    ) -> TrialHistory:
+        """Run the problem's trials (default ``self.trials``) with
+        :func:`ilc_opt.runner.run_trials`; ``history`` resumes an unfinished run."""
+        return run_trials(
+            self.model, self.plant, self.reference, self.law,
+            trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
+            model_exog=self.model_exog, history=history, callback=callback,
+            divergence_factor=divergence_factor, output_filter=self.output_filter,
+        )
 
 
 def _module_name(path: Path) -> str:

@@ -41,7 +41,6 @@
 # %%
 import numpy as np
 
-from ilc_opt import run_trials
 from ilc_opt.analysis import gradient_beta_bound
 from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import plot_error_norms, plot_outputs
@@ -57,9 +56,7 @@ TRIALS = 16 if FULL else 6
 def run(**settings):
     """Build the attitude problem with ``settings`` and run it; (problem, history)."""
     problem = build_problem(PROBLEM, **{"trials": TRIALS, **settings})
-    history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                         trials=problem.trials, x0=problem.x0, model_exog=problem.model_exog,
-                         output_filter=problem.output_filter)
+    history = problem.run()
     return problem, history
 
 

@@ -50,7 +50,6 @@ from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import default_trials, plot_error_norms, plot_flight_path_3d, plot_rotor_speeds
 from ilc_opt.problem import build_problem
 from ilc_opt.report import task_scene
-from ilc_opt.runner import run_trials
 
 SIZE = notebook_size()
 SMALL = SIZE == "small"
@@ -71,9 +70,7 @@ print(f"mode {SIZE!r}: {PROBLEM.name} with {SETTINGS}")
 def run(problem):
     """Run a problem's trials; returns (history, metric rows, seconds)."""
     t0 = time.perf_counter()
-    hist = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                      trials=problem.trials, u0=problem.u0, x0=problem.x0,
-                      model_exog=problem.model_exog, output_filter=problem.output_filter)
+    hist = problem.run()
     rows = [trial_metrics(problem, rec) for rec in hist.records]
     return hist, rows, time.perf_counter() - t0
 

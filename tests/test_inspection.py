@@ -9,7 +9,6 @@ import numpy as np
 
 from ilc_opt.metrics import trial_metrics
 from ilc_opt.problem import build_problem
-from ilc_opt.runner import run_trials
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
 
@@ -17,10 +16,7 @@ PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
 def test_opl_inspection_learns_the_flight_within_its_tolerances():
     problem = build_problem(PROBLEM)
     rows: list[dict] = []
-    hist = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                      trials=10, x0=problem.x0, model_exog=problem.model_exog,
-                      output_filter=problem.output_filter,
-                      callback=lambda rec, h: rows.append(trial_metrics(problem, rec)))
+    hist = problem.run(10, callback=lambda rec, h: rows.append(trial_metrics(problem, rec)))
     assert hist.status == "completed", hist.message
     wp = np.array([r["waypoint_error_max"] for r in rows])
     assert wp[-1] < 0.05 and wp[0] / wp[-1] >= 10.0, wp

@@ -12,7 +12,6 @@ import pytest
 from ilc_opt.errors import IlcError, ProblemFileError, ValueRangeError
 from ilc_opt.metrics import trial_metrics
 from ilc_opt.problem import Problem, build_problem, load_problem_module
-from ilc_opt.runner import run_trials
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM_FILES = sorted((ROOT / "problems").glob("*.py"))
@@ -53,9 +52,7 @@ def test_problem_builds_and_runs(path):
     for key, val in overrides.items():
         assert problem.settings.get(key) == val
     trials = 2
-    hist = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                      trials=trials, u0=problem.u0, x0=problem.x0,
-                      model_exog=problem.model_exog, output_filter=problem.output_filter)
+    hist = problem.run(trials)
     assert hist.status == "completed", hist.message
     assert len(hist) == trials
     assert np.all(np.isfinite(hist.error_norms))
@@ -67,9 +64,7 @@ def test_problem_builds_and_runs(path):
 def test_docking_learns_to_dock():
     """Dock position error and dock speed fall below 5 cm and 5 cm/s within 3 trials."""
     problem = build_problem(ROOT / "problems" / "docking.py", trials=3)
-    hist = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                      trials=3, x0=problem.x0, model_exog=problem.model_exog,
-                      output_filter=problem.output_filter)
+    hist = problem.run(3)
     assert hist.status == "completed", hist.message
     rows = [trial_metrics(problem, r) for r in hist.records]
     assert rows[0]["dock_position_error"] > 0.1  # the mismatch is felt on trial 0

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt import PType, run_trials
+from ilc_opt import PType
 from ilc_opt.analysis import error_transition, gradient_beta_bound, learning_matrix
 from ilc_opt.errors import ValueRangeError
 from ilc_opt.problem import build_problem, load_problem_module
@@ -29,8 +29,7 @@ PROBLEM_FILES = sorted((REPO / "problems").glob("*.py"))
 def run(path: Path, **settings):
     """Build ``path`` with ``settings`` and run its trials; (problem, history)."""
     p = build_problem(path, **settings)
-    h = run_trials(p.model, p.plant, p.reference, p.law, trials=p.trials, x0=p.x0,
-                   model_exog=p.model_exog, u0=p.u0, output_filter=p.output_filter)
+    h = p.run()
     return p, h
 
 

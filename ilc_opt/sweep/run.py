@@ -104,7 +104,6 @@ def run_variant(
     from ..metrics import trial_metrics
     from ..problem import build_problem
     from ..results import json_safe
-    from ..runner import run_trials
 
     started = time.perf_counter()
     row: dict[str, Any] = {"status": "failed", "error": "", "trials_run": 0,
@@ -120,10 +119,7 @@ def run_variant(
         def on_trial(record, hist) -> None:
             metrics.append(trial_metrics(problem, record))
 
-        history = run_trials(problem.model, problem.plant, problem.reference, problem.law,
-                             trials=count, u0=problem.u0, x0=problem.x0,
-                             model_exog=problem.model_exog, callback=on_trial,
-                             output_filter=problem.output_filter)
+        history = problem.run(count, callback=on_trial)
         row["status"] = history.status
         row["error"] = "" if history.status == "completed" else history.message
     except Exception as exc:  # noqa: BLE001 - a failing variant is a result, not a crash
