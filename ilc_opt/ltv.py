@@ -120,6 +120,37 @@ class LTV:
         return cls(tile(A), tile(B), tile(C), tile(D), dt=dt, **labels)
 
 
+    @classmethod
+    def random(
+        cls,
+        N: int,
+        nx: int,
+        nu: int,
+        ny: int,
+        *,
+        with_d: bool = True,
+        diagonal: float = 0.9,
+        spread: float = 0.15,
+        seed: int = 0,
+        labelled: bool = False,
+    ) -> LTV:
+        """A random LTV system for tests and experiments:
+        A_t = diagonal I + spread * randn, B_t, C_t, D_t = randn (D = 0 unless ``with_d``).
+
+        ``labelled`` names states ``s0..``, inputs ``u0..`` and outputs ``y0..``.
+        """
+        rng = np.random.default_rng(seed)
+        A = diagonal * np.eye(nx) + spread * rng.standard_normal((N, nx, nx))
+        B = rng.standard_normal((N, nx, nu))
+        C = rng.standard_normal((N, ny, nx))
+        D = rng.standard_normal((N, ny, nu)) if with_d else np.zeros((N, ny, nu))
+        labels = {}
+        if labelled:
+            labels = dict(state_labels=tuple(f"s{i}" for i in range(nx)),
+                          input_labels=tuple(f"u{i}" for i in range(nu)),
+                          output_labels=tuple(f"y{i}" for i in range(ny)))
+        return cls(A, B, C, D, **labels)
+
     # -------------------------------------------------------- lifted operator
     def apply(self, v: np.ndarray) -> np.ndarray:
         """Return ``G v`` (lifted map of input changes to output changes), ``(N, ny)``.

@@ -20,11 +20,8 @@ from ilc_opt.ltv import LTV
 from ilc_opt.reference import Reference
 
 
-def random_ltv(N: int = 15, nx: int = 3, nu: int = 2, ny: int = 2, seed: int = 0) -> LTV:
-    rng = np.random.default_rng(seed)
-    A = 0.9 * np.eye(nx) + 0.15 * rng.standard_normal((N, nx, nx))
-    return LTV(A, rng.standard_normal((N, nx, nu)), rng.standard_normal((N, ny, nx)),
-               rng.standard_normal((N, ny, nu)))
+def random_ltv(N: int = 15) -> LTV:
+    return LTV.random(N, 3, 2, 2)
 
 
 def p2p_reference(N: int, ny: int, k: int = 5, seed: int = 1) -> Reference:

@@ -169,13 +169,8 @@ def test_rk4_fourth_order_convergence():
     assert 1.8 < e1 / e2 < 2.2
 
 
-def random_ltv(N=25, nx=4, nu=2, ny=3, with_D=True, seed=0) -> LTV:
-    r = np.random.default_rng(seed)
-    A = 0.9 * np.eye(nx) + 0.1 * r.standard_normal((N, nx, nx))
-    B = r.standard_normal((N, nx, nu))
-    C = r.standard_normal((N, ny, nx))
-    D = r.standard_normal((N, ny, nu)) if with_D else np.zeros((N, ny, nu))
-    return LTV(A, B, C, D)
+def random_ltv(N=25, with_D=True) -> LTV:
+    return LTV.random(N, 4, 2, 3, with_d=with_D, spread=0.1)
 
 
 @pytest.mark.parametrize("with_D", [True, False])

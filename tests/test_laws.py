@@ -28,12 +28,7 @@ from ilc_opt.weights import expand_weight, masked_output_weight
 
 def random_ltv(N: int = 30, nx: int = 3, nu: int = 2, ny: int = 2, *, with_d: bool = True,
                seed: int = 0) -> LTV:
-    rng = np.random.default_rng(seed)
-    A = 0.9 * np.eye(nx) + 0.15 * rng.standard_normal((N, nx, nx))
-    B = rng.standard_normal((N, nx, nu))
-    C = rng.standard_normal((N, ny, nx))
-    D = rng.standard_normal((N, ny, nu)) if with_d else np.zeros((N, ny, nu))
-    return LTV(A, B, C, D)
+    return LTV.random(N, nx, nu, ny, with_d=with_d, seed=seed)
 
 
 def lti(N: int = 25, *, with_d: bool = True) -> LTV:

@@ -49,13 +49,8 @@ def point_mass(N: int, dt: float = 0.05, start=(0.0, 0.0, -1.0)) -> LTV:
 
 
 def random_ltv(N: int, nx: int, nu: int, ny: int, seed: int = 0) -> LTV:
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((N, nx, nx)) * (0.9 / np.sqrt(nx))
-    return LTV(A, rng.standard_normal((N, nx, nu)), rng.standard_normal((N, ny, nx)),
-               rng.standard_normal((N, ny, nu)),
-               input_labels=tuple(f"u{i}" for i in range(nu)),
-               output_labels=tuple(f"y{i}" for i in range(ny)),
-               state_labels=tuple(f"s{i}" for i in range(nx)))
+    return LTV.random(N, nx, nu, ny, diagonal=0.0, spread=0.9 / np.sqrt(nx), seed=seed,
+                      labelled=True)
 
 
 def predicted_states(ltv: LTV, du: np.ndarray) -> np.ndarray:
