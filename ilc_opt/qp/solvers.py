@@ -172,19 +172,21 @@ class OSQPBackend:
     Notes
     -----
     :attr:`DEFAULTS` differ from OSQP's own for speed on the stage-ordered NOILC QPs
-    (measured with ``ilc-opt bench``, see docs/performance.md): ``scaling=3`` Ruiz passes
-    instead of 10 (the builder already normalises every constraint row; on the warm-started
-    inspection QP the full equilibration took 65-135 ADMM iterations instead of 15-30, and
-    every ``update(Px=, Ax=)`` re-runs the scaling; 1 or 0 passes are slightly faster there
-    but 2-3x slower on the cold every-sample-tube stress case of ``bench/bench_qp.py``,
-    where 3 passes cost ~45 % more iterations than 10), and ``check_termination=5`` (the
+    (measured with ``ilc-opt bench`` and ``bench/bench_qp.py``, see docs/performance.md):
+    ``scaling=6`` Ruiz passes instead of 10 (the builder already normalises every constraint
+    row, and every ``update(Px=, Ax=)`` re-runs the scaling: on the warm-started inspection
+    QP at N = 8000, 10 passes took 65-135 ADMM iterations and 3.4-4.5 s per update, 6 passes
+    30-40 iterations and ~0.96 s, 3 passes 15-25 iterations and ~0.77 s; but on the heavy
+    stress case of ``bench/bench_qp.py`` (rotor polytope and altitude floor at every sample,
+    dt = 0.01) 3 passes needed 1750 cold iterations at N = 8000 (31 s) against 445 (8.2 s)
+    with 6, so 6 is the balance), and ``check_termination=5`` (the
     residual check costs a fraction of an iteration; checking every 25th stopped up to 20
     iterations late).
     """
 
     name = "osqp"
     #: solver settings used unless overridden (see Notes)
-    DEFAULTS: dict[str, Any] = {"polish_refine_iter": 10, "scaling": 3, "check_termination": 5}
+    DEFAULTS: dict[str, Any] = {"polish_refine_iter": 10, "scaling": 6, "check_termination": 5}
 
     def __init__(
         self,
