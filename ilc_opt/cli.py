@@ -17,7 +17,6 @@ a run that diverges or whose solver fails exits with 1 after saving every finish
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -101,6 +100,7 @@ def _progress(row: dict, total: int) -> str:
 def cmd_run(args: argparse.Namespace) -> int:
     from .metrics import trial_metrics
     from .problem import build_problem, parse_settings
+    from .report import PLOT_FILES
     from .results import ResultStore
 
     path = resolve_problem(args.problem)
@@ -115,9 +115,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         history = store.load_history()
         print(f"resuming {out}: {len(history)} finished trial(s)")
     else:
-        if out.exists():
-            shutil.rmtree(out)
+        # start afresh, deleting only what a run writes (never the rest of the directory)
         store = ResultStore(out)
+        store.clear()
+        for name in PLOT_FILES:
+            (out / name).unlink(missing_ok=True)
         store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
                          problem.dt)
     started = time.perf_counter()

@@ -27,7 +27,11 @@ from .problem import Problem
 from .results import ResultStore
 from .runner import TrialHistory
 
-__all__ = ["draw_plots", "task_scene"]
+__all__ = ["draw_plots", "task_scene", "PLOT_FILES"]
+
+#: every file :func:`draw_plots` may write
+PLOT_FILES = ("error_norms.png", "outputs.png", "error_surface.png", "inspection_metrics.png",
+              "flight_path_3d.png", "rotor_speeds.png")
 
 
 def task_scene(task: Any) -> dict[str, Any]:

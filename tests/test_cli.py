@@ -130,3 +130,14 @@ def test_bad_options_give_one_line_error_and_exit_2(args, message):
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_run_into_an_existing_directory_keeps_unrelated_files(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    ilc_opt("run", LTI, "--trials", "3", "--out", str(out), "--no-plots", "--quiet")
+    ilc_opt("run", LTI, "--trials", "2", "--out", str(out), "--no-plots", "--quiet")
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert sorted(p.name for p in out.glob("trial_*.npz")) == ["trial_000.npz", "trial_001.npz"]
+    assert len(summary(out)["trials"]) == 2
