@@ -24,12 +24,9 @@ files ``0..k-1`` complete and at most an ignored temporary file (``.tmp-*``).
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
-import os
 import re
-import tempfile
 import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -37,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
 from .errors import IlcError
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
@@ -48,7 +46,6 @@ SUMMARY_FILE = "summary.json"
 REFERENCE_FILE = "reference.npz"
 FORMAT_VERSION = 1
 _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
-_TMP_PREFIX = ".tmp-"
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
 _INFO_ARRAY = "info."
@@ -193,47 +190,12 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
 
 
 # ------------------------------------------------------------------ atomic I/O
-def _fsync_dir(directory: Path) -> None:
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:  # e.g. Windows: directories cannot be opened
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
-    """Write ``path`` via a temporary file in its directory, fsync, then ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            if hasattr(os, "fchmod"):  # mkstemp creates 0600; results are shareable data
-                os.fchmod(fh.fileno(), 0o644)
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
-
-
 def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
-    _atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    text = _dumps(obj, indent=1)
-    _atomic_write(path, lambda fh: fh.write(text.encode("utf-8") + b"\n"))
+    atomic_write_text(path, _dumps(obj, indent=1) + "\n")
 
 
 def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
@@ -375,7 +337,7 @@ class ResultStore:
         if not self.directory.is_dir():
             return
         for p in self.directory.iterdir():
-            if p.is_file() and (_TRIAL_RE.match(p.name) or p.name.startswith(_TMP_PREFIX)
+            if p.is_file() and (_TRIAL_RE.match(p.name) or p.name.startswith(TMP_PREFIX)
                                 or p.name in (SUMMARY_FILE, REFERENCE_FILE)):
                 p.unlink()
         self._meta, self._rows = None, None

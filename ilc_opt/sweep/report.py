@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._atomic import atomic_write_text
 from .errors import SweepError
 from .run import METRICS, _num
-from .storage import _STANDARD, REPORT_CSV, REPORT_MD, _atomic_text, _csv_value
+from .storage import _STANDARD, REPORT_CSV, REPORT_MD, _csv_value
 from .variants import _fmt_value
 
 if TYPE_CHECKING:
@@ -144,7 +145,7 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
         w.writeheader()
         for a in agg:
             w.writerow({c: _csv_value(a.get(c)) for c in cols})
-        _atomic_text(directory / REPORT_CSV, buf.getvalue())
+        atomic_write_text(directory / REPORT_CSV, buf.getvalue())
         written.append(directory / REPORT_CSV)
     metrics = _present(rows, REPORT_METRICS)
     md = ["# Sweep report", "",
@@ -156,7 +157,7 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
         md += ["## Failed runs", ""]
         md += [f"- `{r.get('id')}`: {r.get('error')}" for r in failed]
         md.append("")
-    _atomic_text(directory / REPORT_MD, "\n".join(md))
+    atomic_write_text(directory / REPORT_MD, "\n".join(md))
     written.append(directory / REPORT_MD)
     if plots:
         for metric in metrics:

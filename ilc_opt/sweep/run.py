@@ -18,6 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from .._atomic import atomic_write_text
 from ..errors import ValueRangeError
 
 __all__ = ["METRICS", "run_variant"]
@@ -36,8 +37,6 @@ METRICS: tuple[str, ...] = (
     "update_seconds",
 )
 
-_LOCAL_FILES: dict[str, Path] = {}
-
 
 def _local_problem_file(path: str, source: str) -> Path:
     """The problem file on this worker: ``path`` if it holds ``source``, else a private copy."""
@@ -47,18 +46,11 @@ def _local_problem_file(path: str, source: str) -> Path:
             return p
     except OSError:
         pass
+    # the copy's path is derived from the content, so no cache of written copies is needed
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
-    cached = _LOCAL_FILES.get(digest)
-    if cached is not None and cached.is_file():
-        return cached
-    folder = Path(tempfile.gettempdir()) / "ilc_opt_sweep" / digest
-    folder.mkdir(parents=True, exist_ok=True)
-    target = folder / p.name
+    target = Path(tempfile.gettempdir()) / "ilc_opt_sweep" / digest / p.name
     if not target.is_file():
-        tmp = folder / f".tmp-{os.getpid()}-{p.name}"
-        tmp.write_text(source)
-        os.replace(tmp, target)
-    _LOCAL_FILES[digest] = target
+        atomic_write_text(target, source)
     return target
 
 

@@ -13,6 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from .._atomic import atomic_write_text
 from ..errors import IlcError
 from .errors import SweepError
 from .run import METRICS
@@ -133,22 +134,13 @@ class _RowWriter:
         self._fh.close()
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _rewrite_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> None:
     buf = io.StringIO(newline="")
     w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore")
     w.writeheader()
     for row in rows:
         w.writerow({c: _csv_value(row.get(c)) for c in columns})
-    _atomic_text(path, buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
 
 def _meta(problem: Path, source: str, grid_keys: Sequence[str], fixed: Mapping[str, Any],
@@ -203,5 +195,5 @@ def _open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str]
             (out_dir / name).unlink(missing_ok=True)
         for png in out_dir.glob("sweep_*_vs_*.png"):
             png.unlink()
-    _atomic_text(meta_path, json.dumps(meta, indent=2) + "\n")
+    atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return done, _RowWriter(rows_path, columns)
