@@ -73,15 +73,14 @@ from typing import Any
 
 import numpy as np
 
-from .constraints import ConstraintGroup, rotor_speed_limits
-from .feedback import closed_loop, lqr_hover
+from .constraints import ConstraintGroup
 from .laws.constrained import ConstrainedNormOptimal
 from .laws.lifted import noilc_lifted
 from .laws.riccati import noilc_riccati
 from .model import Model, Trajectory
-from .quadrotor import QuadrotorParams, quadrotor
+from .quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem
 from .reference import Reference
-from .tasks import Dock, FollowConductor, Hold, Task, Transition, compile_task
+from .tasks import Dock, FollowConductor, Hold, Task, Transition
 from .weights import expand_weight, masked_output_weight
 
 __all__ = [
@@ -193,28 +192,26 @@ class BenchCase:
 
 
 def bench_case(N: int, dt: float = DT) -> BenchCase:
-    """Build the benchmark problem for horizon ``N`` (see the module docstring)."""
-    params = QuadrotorParams()
-    compiled = compile_task(bench_task(N * dt), dt, limits=params)
-    if compiled.N != N:  # pragma: no cover - T = N dt always rounds back to N
-        raise RuntimeError(f"bench task compiled to N = {compiled.N}, expected {N}")
-    quad = quadrotor("euler", params, dt=dt)
-    x0 = quad.hover_state(_START, yaw=0.0)
-    lqr = lqr_hover(quad, x0, quad.hover_input(),
-                    Q=[20, 20, 5, 100, 100, 100, 1, 1, 1, 8, 8, 8], R=[1.0, 40.0, 40.0, 40.0])
-    model = closed_loop(quad, lqr)
-    exog = {f"ref_{lab}": compiled.nominal_states[:, i]
-            for i, lab in enumerate(quad.state_labels)}
-    plant_exog: dict[str, Any] = {**exog, "F_wind_x": 0.15, "F_wind_y": -0.10}
-    plant_params = {"m": params.m * 1.10, "Ixx": params.Ixx * 1.15, "Iyy": params.Iyy * 1.15,
-                    "Izz": params.Izz * 1.15, "thrust_scale": 0.95}
-    ref = compiled.reference
-    full = Reference.full(compiled.nominal_outputs, ref.labels)
-    groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
-              *compiled.constraints]
-    return BenchCase(N=N, model=model, x0=x0, exog=exog, plant_exog=plant_exog,
-                     plant_params=plant_params, reference=ref, full_reference=full,
-                     groups=groups, Q=np.array([1.0, 1.0, 1.0, 0.1]), R=1e-3)
+    """Build the benchmark problem for horizon ``N`` (see the module docstring): the model,
+    constraint groups, weights and mismatch of the default study
+    (:func:`ilc_opt.quadrotor_problem.inspection_problem` with its default settings) on
+    :func:`bench_task`; the "plant" is the model with the mismatched parameters and the
+    steady wind (no noise, gusts or saturation, so every repeat sees the same trial)."""
+    settings = {**QUADROTOR_DEFAULTS, "dt": dt, "law": "constrained"}
+    problem = inspection_problem(bench_task(N * dt), settings, name="bench_inspection")
+    if problem.reference.N != N:  # pragma: no cover - T = N dt always rounds back to N
+        raise RuntimeError(f"bench task compiled to N = {problem.reference.N}, expected {N}")
+    plant = problem.plant
+    wind = {k: v for k, v in plant.exog.items() if k.startswith("F_wind")}
+    ref = problem.reference
+    return BenchCase(
+        N=N, model=problem.model, x0=problem.x0, exog=problem.model_exog,
+        plant_exog={**problem.model_exog, **wind}, plant_params=dict(plant.params),
+        reference=ref, full_reference=Reference.full(problem.task.nominal_outputs, ref.labels),
+        groups=list(problem.law.constraints),
+        Q=np.array([settings["q_position"]] * 3 + [settings["q_yaw"]]),
+        R=settings["r_input"],
+    )
 
 
 # ----------------------------------------------------------------- measuring
