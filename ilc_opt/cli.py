@@ -81,7 +81,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _progress(row: dict, total: int) -> str:
-    parts = [f"trial {row['trial'] + 1:>3}/{total}", f"|e| {row['error_norm']:.3e}"]
+    err = row["error_norm"]
+    parts = [f"trial {row['trial'] + 1:>3}/{total}",
+             f"|e| {err:.3e}" if err is not None else "|e| non-finite"]
     if row.get("p2p_error_max") is not None:
         parts.append(f"p2p max {row['p2p_error_max']:.3e}")
     if row.get("waypoint_error_max") is not None:

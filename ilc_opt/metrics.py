@@ -22,6 +22,7 @@ import numpy as np
 from .constraints import group_violation
 from .errors import LabelError
 from .problem import Problem
+from .results import trial_row
 from .runner import TrialRecord
 
 __all__ = ["trial_metrics", "signal_lookup", "problem_constraints"]
@@ -68,17 +69,16 @@ def _position_velocity(problem: Problem, record: TrialRecord) -> tuple[np.ndarra
 
 
 def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
-    """Summary metrics of one finished trial (see the module docstring)."""
-    info = record.info
-    row: dict[str, Any] = {
-        "trial": record.trial,
-        "error_norm": record.error_norm,
-        "p2p_error_max": record.p2p_error_max,
-        "update_seconds": record.timings.get("update"),
-        "solver": info.get("solver", getattr(problem.law, "name", "law")),
-        "status": (info.get("record") or {}).get("status")
-        or info.get("status", "ok" if record.u_next is not None else "no update"),
-    }
+    """Summary metrics of one finished trial (see the module docstring): the row
+    :func:`ilc_opt.results.trial_row` derives from the record (error norms, timings, solver
+    fields; None where not finite), completed by what is measured on the plant. Laws that
+    report no solver get their own name and status ``"ok"`` (``"no update"`` when the run
+    stopped before the update)."""
+    row: dict[str, Any] = trial_row(record)
+    if row["solver"] is None:
+        row["solver"] = getattr(problem.law, "name", "law")
+    if row["status"] is None:
+        row["status"] = "ok" if record.u_next is not None else "no update"
     groups = problem_constraints(problem)
     values = signal_lookup(problem, record)
     viol = {}
