@@ -646,13 +646,6 @@ class NormOptimalQP:
             out[gr.group.name] = float(max(0.0, v.max()))
         return out
 
-    def group_rows(self, name: str) -> slice:
-        """Row slice of the (first copy of the) rows of group ``name`` in ``A``."""
-        for spec in self._gspec:
-            if spec["rows"].group.name == name:
-                return slice(spec["row0"], spec["row0"] + spec["nrows"])
-        raise ConstraintError(f"no constraint group named {name!r}")
-
 
 # ------------------------------------------------------ condensed (dense)
 @dataclass(frozen=True)
