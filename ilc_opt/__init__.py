@@ -1,18 +1,27 @@
-"""ilc_opt: model-based iterative learning control with CasADi, Riccati sweeps and OSQP.
+"""ilc_opt: model-based iterative learning control with CasADi, Riccati sweeps and sparse QPs.
 
-The main objects, importable from the package root:
+The public API, importable from the package root:
 
-* models: :class:`Model`, :class:`LinearModel`, :func:`quadrotor`, :class:`QuadrotorParams`
-* feedback in the loop: :func:`lqr_hover`, :class:`PID`, :func:`closed_loop`
-* references and learning laws: :class:`Reference`, :class:`NormOptimal`, :class:`Gradient`,
-  :class:`Newton`, :class:`PType`, :class:`DType`, ...
+* models: :class:`Model`, :class:`LinearModel`, :class:`LTV` (trial linearisations)
+* feedback in the loop: :func:`lqr_hover`, :class:`PID`, :class:`StateFeedback`,
+  :func:`closed_loop`; output smoothing :class:`ZeroPhaseLowpass`
+* references and learning laws: :class:`Reference`, :class:`NormOptimal`,
+  :class:`ConstrainedNormOptimal`, :class:`Gradient`, :class:`Newton`, :class:`PType`, ...;
+  the registry of laws by name :func:`make_law` / :data:`LAWS`
+* constraints on the next trial: :class:`SignalBounds`, :class:`LinearRows`,
+  :class:`InputRate`
 * plants and trials: :class:`SimulatedPlant`, :class:`GustModel`, :func:`run_trials`
-* problems: :class:`Problem`
+* problems and their domains: :class:`Problem`, :func:`build_problem`, :class:`Domain`,
+  :class:`MetricSpec`, :func:`metric_registry`, :func:`trial_metrics`
+
+Application domains live in :mod:`ilc_opt.domains` (the quadrotor inspection study:
+:mod:`ilc_opt.domains.quadrotor`) and are imported from there.
 """
 
+from .constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds, group_violation
+from .domain import Domain, MetricRegistry, MetricSpec, PlotContext
 from .errors import (
     ConstraintError,
-    DivergenceError,
     IlcError,
     InfeasibleError,
     LabelError,
@@ -24,35 +33,53 @@ from .errors import (
     ValueRangeError,
 )
 from .feedback import PID, StateFeedback, closed_loop, lqr_hover
+from .filters import ZeroPhaseLowpass
 from .laws import (
+    LAWS,
+    ConstrainedNormOptimal,
     DType,
     Gradient,
+    LawUpdate,
     LearningLaw,
     LiftedNormOptimal,
     Newton,
+    NoLearning,
     NormOptimal,
     PDType,
     PIDType,
     PType,
+    law_names,
+    make_law,
 )
 from .linear_model import LinearModel
 from .ltv import LTV, Signal
+from .metrics import metric_registry, trial_metrics
 from .model import Model, Trajectory
 from .plants import GustModel, Measurement, SimulatedPlant, thesis_disturbance_torque
-from .problem import Problem
-from .quadrotor import QuadrotorParams, quadrotor
+from .problem import Problem, apply_settings, build_problem
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ConstraintError", "DivergenceError", "IlcError", "InfeasibleError", "LabelError",
-    "ModelError", "ProblemFileError", "ShapeError", "SolverError", "TaskError",
-    "ValueRangeError", "PID", "StateFeedback", "closed_loop", "lqr_hover", "DType",
-    "Gradient", "LearningLaw", "LiftedNormOptimal", "Newton", "NormOptimal", "PDType",
-    "PIDType", "PType", "LinearModel", "LTV", "Signal", "Model", "Trajectory", "GustModel",
-    "Measurement", "SimulatedPlant", "thesis_disturbance_torque", "Problem",
-    "QuadrotorParams", "quadrotor", "Reference", "TrialHistory", "TrialRecord",
-    "run_trials", "__version__",
+    # errors
+    "ConstraintError", "IlcError", "InfeasibleError", "LabelError", "ModelError",
+    "ProblemFileError", "ShapeError", "SolverError", "TaskError", "ValueRangeError",
+    # models and feedback
+    "Model", "Trajectory", "LinearModel", "LTV", "Signal", "PID", "StateFeedback",
+    "closed_loop", "lqr_hover", "ZeroPhaseLowpass",
+    # laws
+    "LearningLaw", "LawUpdate", "NormOptimal", "LiftedNormOptimal", "ConstrainedNormOptimal",
+    "Gradient", "Newton", "PType", "DType", "PDType", "PIDType", "NoLearning", "LAWS",
+    "law_names", "make_law",
+    # constraints
+    "ConstraintGroup", "SignalBounds", "LinearRows", "InputRate", "group_violation",
+    # plants, trials, problems
+    "GustModel", "Measurement", "SimulatedPlant", "thesis_disturbance_torque", "Reference",
+    "TrialHistory", "TrialRecord", "run_trials", "Problem", "build_problem", "apply_settings",
+    # domains and metrics
+    "Domain", "MetricSpec", "MetricRegistry", "PlotContext", "metric_registry",
+    "trial_metrics",
+    "__version__",
 ]

@@ -74,13 +74,13 @@ from typing import Any
 import numpy as np
 
 from .constraints import ConstraintGroup
+from .domains.quadrotor.problem import QUADROTOR_DEFAULTS, inspection_problem
+from .domains.quadrotor.tasks import Dock, FollowConductor, Hold, Task, Transition
 from .laws.constrained import ConstrainedNormOptimal
 from .laws.lifted import noilc_lifted
 from .laws.riccati import noilc_riccati
 from .model import Model, Trajectory
-from .quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem
 from .reference import Reference
-from .tasks import Dock, FollowConductor, Hold, Task, Transition
 from .weights import expand_weight, masked_output_weight
 
 __all__ = [
@@ -194,7 +194,7 @@ class BenchCase:
 def bench_case(N: int, dt: float = DT) -> BenchCase:
     """Build the benchmark problem for horizon ``N`` (see the module docstring): the model,
     constraint groups, weights and mismatch of the default study
-    (:func:`ilc_opt.quadrotor_problem.inspection_problem` with its default settings) on
+    (:func:`ilc_opt.domains.quadrotor.inspection_problem` with its default settings) on
     :func:`bench_task`; the "plant" is the model with the mismatched parameters and the
     steady wind (no noise, gusts or saturation, so every repeat sees the same trial)."""
     settings = {**QUADROTOR_DEFAULTS, "dt": dt, "law": "constrained"}
@@ -207,7 +207,8 @@ def bench_case(N: int, dt: float = DT) -> BenchCase:
     return BenchCase(
         N=N, model=problem.model, x0=problem.x0, exog=problem.model_exog,
         plant_exog={**problem.model_exog, **wind}, plant_params=dict(plant.params),
-        reference=ref, full_reference=Reference.full(problem.task.nominal_outputs, ref.labels),
+        reference=ref,
+        full_reference=Reference.full(problem.domain.task.nominal_outputs, ref.labels),
         groups=list(problem.law.constraints),
         Q=np.array([settings["q_position"]] * 3 + [settings["q_yaw"]]),
         R=settings["r_input"],

@@ -22,6 +22,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from .domain import ERROR_NORM, UPDATE_SECONDS, MetricRegistry
 from .errors import IlcError
 from .sweep_cli import add_sweep_parser, cmd_sweep
 
@@ -36,17 +37,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         print(f"ilc-opt: error: {message}", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
-
-
-def resolve_problem(name: str) -> Path:
-    """A problem file path from a path or a bare name in ``./problems``."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    for cand in (Path("problems") / name, Path("problems") / f"{name}.py"):
-        if cand.is_file():
-            return cand
-    raise IlcError(f"problem {name!r} not found (no such file, nor problems/{name}.py)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -80,29 +70,25 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _progress(row: dict, total: int) -> str:
-    err = row["error_norm"]
-    parts = [f"trial {row['trial'] + 1:>3}/{total}",
-             f"|e| {err:.3e}" if err is not None else "|e| non-finite"]
-    if row.get("p2p_error_max") is not None:
-        parts.append(f"p2p max {row['p2p_error_max']:.3e}")
-    if row.get("waypoint_error_max") is not None:
-        parts.append(f"waypoint max {row['waypoint_error_max']:.3f} m")
-    if row.get("cable_deviation_max") is not None:
-        parts.append(f"cable {row['cable_deviation_max']:.3f} m")
-    if row.get("dock_speed") is not None:
-        parts.append(f"dock {row['dock_position_error']:.3f} m {row['dock_speed']:.3f} m/s")
-    if row.get("rotor_speed_max") is not None:
-        parts.append(f"rotors {row['rotor_speed_min']:.0f}..{row['rotor_speed_max']:.0f} rad/s")
-    if row.get("update_seconds") is not None:
-        parts.append(f"{row['solver']} {row['update_seconds']:.2f} s")
+def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
+    """One line per finished trial: the trial, every ``brief`` metric of the registry that
+    the row has, and the solver with the update time."""
+    parts = [f"trial {row['trial'] + 1:>3}/{total}"]
+    for spec in metrics.brief():
+        value = row.get(spec.name)
+        if value is not None:
+            parts.append(spec.show(value))
+        elif spec is ERROR_NORM:
+            parts.append(f"{spec.label} non-finite")
+    if row.get(UPDATE_SECONDS.name) is not None:
+        parts.append(f"{row['solver']} {row[UPDATE_SECONDS.name]:.2f} s")
     return "  ".join(parts)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .metrics import trial_metrics
-    from .problem import build_problem, parse_settings
-    from .report import PLOT_FILES
+    from .metrics import metric_registry, trial_metrics
+    from .problem import build_problem, parse_settings, resolve_problem
+    from .report import plot_files
     from .results import ResultStore
 
     path = resolve_problem(args.problem)
@@ -111,6 +97,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if trials < 1:
         raise IlcError(f"--trials: must be >= 1, got {trials}")
     out = Path(args.out) if args.out else Path("results") / path.stem
+    registry = metric_registry(problem)
     history = None
     if args.resume:
         store = ResultStore(out)
@@ -120,17 +107,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         # start afresh, deleting only what a run writes (never the rest of the directory)
         store = ResultStore(out)
         store.clear()
-        for name in PLOT_FILES:
+        for name in plot_files(problem):
             (out / name).unlink(missing_ok=True)
         store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
-                         problem.dt)
+                         problem.dt, metrics=registry.to_list())
     started = time.perf_counter()
 
     def on_trial(record, hist) -> None:
         row = trial_metrics(problem, record)
         store.save_trial(record, row)
         if not args.quiet:
-            print(_progress(row, trials), flush=True)
+            print(_progress(row, trials, registry), flush=True)
 
     history = problem.run(trials, history=history, callback=on_trial)
     store.set_status(history.status, history.message)
@@ -156,7 +143,7 @@ def _labels(problem) -> dict:
 
 def cmd_update(args: argparse.Namespace) -> int:
     from .logged import update_from_log
-    from .problem import build_problem, parse_settings
+    from .problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
     problem = build_problem(path, **parse_settings(args.settings))
@@ -181,7 +168,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .problem import build_problem
+    from .problem import build_problem, resolve_problem
     from .report import draw_plots
     from .results import ResultStore
 

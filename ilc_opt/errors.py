@@ -16,7 +16,6 @@ __all__ = [
     "ConstraintError",
     "SolverError",
     "InfeasibleError",
-    "DivergenceError",
     "TaskError",
     "ProblemFileError",
 ]
@@ -68,10 +67,6 @@ class SolverError(IlcError, RuntimeError):
 
 class InfeasibleError(SolverError):
     """The hard constraint groups cannot all be met; ``groups`` names the conflicting ones."""
-
-
-class DivergenceError(IlcError, RuntimeError):
-    """The learning diverged (non-finite or exploding error); finished trials are kept."""
 
 
 class TaskError(IlcError, ValueError):

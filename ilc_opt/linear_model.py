@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 
 from ._validate import as_array
+from .errors import ModelError
 from .ltv import LTV
 from .model import Model
 
@@ -25,7 +26,12 @@ class LinearModel(Model):
     ----------
     A : (nx, nx), B : (nx, nu), C : (ny, nx), D : (ny, nu) or None
     dt : float
-        Sample time [s].
+        Sample time [s]; required (``LinearModel(A, B, C, D, dt)`` or ``dt=...``).
+
+    Raises
+    ------
+    ModelError
+        If ``dt`` is not given.
     """
 
     def __init__(
@@ -34,13 +40,15 @@ class LinearModel(Model):
         B: np.ndarray,
         C: np.ndarray,
         D: np.ndarray | None = None,
-        dt: float = 1.0,
+        dt: float | None = None,
         *,
         state_labels: Sequence[str] | None = None,
         input_labels: Sequence[str] | None = None,
         output_labels: Sequence[str] | None = None,
         name: str = "lti",
     ) -> None:
+        if dt is None:
+            raise ModelError(f"LinearModel {name!r}: dt (the sample time [s]) is required")
         A = np.atleast_2d(np.asarray(A, dtype=float))
         nx = A.shape[0]
         A = as_array("A", A, (nx, nx))
@@ -75,13 +83,3 @@ class LinearModel(Model):
             out[k] = self.C @ X
             X = self.A @ X
         return out
-
-    def toeplitz(self, N: int) -> np.ndarray:
-        """Block lower-triangular Toeplitz matrix of the Markov parameters (lifted G)."""
-        h = self.markov(N)
-        ny, nu = h.shape[1:]
-        G = np.zeros((N * ny, N * nu))
-        for t in range(N):
-            for s in range(t + 1):
-                G[t * ny:(t + 1) * ny, s * nu:(s + 1) * nu] = h[t - s]
-        return G

@@ -46,7 +46,7 @@ class LTV:
     B: np.ndarray
     C: np.ndarray
     D: np.ndarray
-    dt: float = 1.0
+    dt: float | None = None
     x: np.ndarray | None = None
     u: np.ndarray | None = None
     y: np.ndarray | None = None
@@ -108,7 +108,7 @@ class LTV:
         C: np.ndarray,
         D: np.ndarray | None,
         N: int,
-        dt: float = 1.0,
+        dt: float | None = None,
         **labels: Sequence[str],
     ) -> LTV:
         """Tile constant matrices over a horizon of ``N`` samples."""

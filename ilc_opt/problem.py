@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from .constraints import ConstraintGroup
+from .domain import Domain
 from .errors import IlcError, ProblemFileError, ValueRangeError
 from .laws.base import LearningLaw
 from .model import Model
@@ -27,8 +29,12 @@ from .plants import Plant
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
 
-__all__ = ["Problem", "load_problem_module", "build_problem", "parse_settings",
-           "apply_settings", "problem_description"]
+__all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
+           "parse_settings", "apply_settings", "problem_description"]
+
+
+#: the exogenous inputs a model is given: an ``(N, nw)`` array or ``{label: (N,) or scalar}``
+Exog = np.ndarray | Mapping[str, np.ndarray | float]
 
 
 @dataclass
@@ -38,19 +44,29 @@ class Problem:
     Attributes
     ----------
     name : problem name (file stem).
-    model : the learning model (closed loop when a controller is in it).
+    model : the learning model (closed loop when a controller is in it); None for a
+        model-free study (then ``dt`` must be given).
     plant : the plant that runs the trials.
     reference : targets and tracked entries.
     law : the learning law.
     trials : default number of trials.
-    dt : sample time [s].
+    dt : sample time [s]. The model's: it may be omitted when there is a model, and a
+        value that differs from ``model.dt`` is refused, as is an output filter, a law or
+        a domain built for another sample time.
     x0 : model initial state; ``model_exog``: the model's known exogenous inputs.
     u0 : first-trial ILC input (default zeros).
-    task : the compiled inspection task, if any (for metrics and plots).
-    vehicle : the quadrotor model of the plant (rotor speeds), if any.
+    constraints : the constraint groups a trial is judged against (one violation metric
+        each, see :func:`ilc_opt.metrics.metric_registry`); default: the law's.
+    domain : the application's metrics and plots (:class:`ilc_opt.domain.Domain`), if any.
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
     settings : the ``--set`` keys this problem accepts and the values used.
     description : one line for ``ilc-opt list``.
+
+    Raises
+    ------
+    ValueRangeError
+        If ``dt`` is missing (no model) or disagrees with the model, the output filter,
+        the law or the domain.
     """
 
     name: str
@@ -59,15 +75,37 @@ class Problem:
     reference: Reference
     law: LearningLaw
     trials: int = 10
-    dt: float = 0.02
+    dt: float | None = None
     x0: np.ndarray | None = None
-    model_exog: Any = None
+    model_exog: Exog | None = None
     u0: np.ndarray | None = None
-    task: Any = None
-    vehicle: Any = None
+    constraints: Sequence[ConstraintGroup] | None = None
+    domain: Domain | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        if self.model is not None:
+            if self.dt is not None and not _same_dt(self.dt, self.model.dt):
+                raise ValueRangeError(
+                    f"problem {self.name!r}: dt={self.dt} differs from the model's "
+                    f"dt={self.model.dt}")
+            self.dt = float(self.model.dt)
+        elif self.dt is None:
+            raise ValueRangeError(
+                f"problem {self.name!r}: dt is required when there is no model")
+        for what, other in (("output filter", self.output_filter), ("law", self.law),
+                            ("domain", self.domain)):
+            odt = getattr(other, "dt", None)
+            if odt is not None and not _same_dt(odt, self.dt):
+                raise ValueRangeError(
+                    f"problem {self.name!r}: the {what} is built for dt={odt}, "
+                    f"the model has dt={self.dt}")
+        if self.constraints is None:
+            self.constraints = list(getattr(self.law, "constraints", None) or [])
+        else:
+            self.constraints = list(self.constraints)
 
     def run(
         self,
@@ -85,6 +123,10 @@ class Problem:
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
         )
+
+
+def _same_dt(a: float, b: float) -> bool:
+    return abs(float(a) - float(b)) <= 1e-12 * max(1.0, abs(float(b)))
 
 
 def _module_name(path: Path) -> str:
@@ -184,3 +226,14 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
     if not problem.description:
         problem.description = problem_description(path)
     return problem
+
+
+def resolve_problem(name: str) -> Path:
+    """A problem file path from a path or a bare name in ``./problems``."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    for cand in (Path("problems") / name, Path("problems") / f"{name}.py"):
+        if cand.is_file():
+            return cand
+    raise IlcError(f"problem {name!r} not found (no such file, nor problems/{name}.py)")

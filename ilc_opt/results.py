@@ -11,8 +11,10 @@ A results directory holds
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
-    ``{"format", "problem", "dt", "settings", "labels", "status", "message", "trials"}``
-    where ``trials`` is one row per finished trial (see :func:`trial_row`). Non-finite
+    ``{"format", "problem", "dt", "settings", "labels", "metrics", "status", "message",
+    "trials"}`` where ``trials`` is one row per finished trial (see :func:`trial_row`) and
+    ``metrics`` the problem's metric registry (:meth:`ilc_opt.domain.MetricRegistry.to_list`:
+    name, label, unit, ... of every metric in the rows). Non-finite
     numbers are written as ``null``. It is derived data: rows are also kept in the trial
     files, so the summary is rebuilt correctly after any interruption.
 
@@ -35,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
+from .domain import ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS
 from .errors import IlcError
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
@@ -162,8 +165,7 @@ def _numeric(value: Any) -> bool:
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Summary row of one trial (JSON-safe).
 
-    Keys: ``trial``, ``error_norm``, ``p2p_error_max``, ``constraint_violation_max`` (the
-    measured violation, from ``metrics``; None if not given), ``predicted_violation_max``
+    Keys: ``trial``, ``error_norm``, ``p2p_error_max``, ``predicted_violation_max``
     and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
     ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status), then
     every entry of ``metrics`` (which override the computed keys). Not-applicable or
@@ -174,14 +176,13 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
     solver, status, qp_viol = _solver_fields(info)
     row: dict[str, Any] = {
         "trial": int(record.trial),
-        "error_norm": _finite_or_none(record.error_norm),
-        "p2p_error_max": _finite_or_none(record.p2p_error_max),
-        "constraint_violation_max": None,
+        ERROR_NORM.name: _finite_or_none(record.error_norm),
+        P2P_ERROR_MAX.name: _finite_or_none(record.p2p_error_max),
         "predicted_violation_max": _predicted_violation(info),
         "qp_max_violation": qp_viol,
         "plant_seconds": _finite_or_none(timings.get("plant")),
         "linearize_seconds": _finite_or_none(timings.get("linearize")),
-        "update_seconds": _finite_or_none(timings.get("update")),
+        UPDATE_SECONDS.name: _finite_or_none(timings.get("update")),
         "solver": solver,
         "status": status,
     }
@@ -278,11 +279,13 @@ class ResultStore:
         labels: Mapping[str, Sequence[str]] | None = None,
         reference: Reference | None = None,
         dt: float | None = None,
+        metrics: Sequence[Mapping[str, Any]] | None = None,
     ) -> None:
         """Record what is being run (call at the start of a run, also when resuming).
 
         ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
-        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``.
+        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``;
+        ``metrics`` is the metric registry of the rows (``MetricRegistry.to_list()``).
         The status becomes ``"running"`` until :meth:`set_status`.
         """
         if reference is not None:
@@ -299,6 +302,7 @@ class ResultStore:
             "dt": _finite_or_none(dt),
             "settings": json_safe(dict(settings or {})),
             "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
+            "metrics": json_safe(list(metrics or [])),
             "status": "running",
             "message": "",
         })
@@ -436,8 +440,8 @@ class ResultStore:
     def _load_meta(self) -> dict[str, Any]:
         if self._meta is None:
             meta: dict[str, Any] = {"format": FORMAT_VERSION, "problem": None, "dt": None,
-                                    "settings": {}, "labels": {}, "status": "running",
-                                    "message": ""}
+                                    "settings": {}, "labels": {}, "metrics": [],
+                                    "status": "running", "message": ""}
             if self.summary_path.is_file():
                 old = self.summary()
                 meta.update({k: v for k, v in old.items() if k != "trials"})

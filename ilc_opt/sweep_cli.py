@@ -75,8 +75,7 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``ilc-opt sweep``; returns the exit code (see the module docstring)."""
-    from .cli import resolve_problem
-    from .problem import parse_settings
+    from .problem import parse_settings, resolve_problem
     from .sweep import run_sweep
 
     path = resolve_problem(args.problem)

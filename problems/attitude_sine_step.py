@@ -36,7 +36,9 @@ clipped to [0, omega_max] (``saturate``) and optional non-repeating input noise
 * ``gradient``: fixed step ``beta`` (monotone below 2/||G||^2 ~ 0.82 here);
 * ``gradient_optimal``: the optimal step (5.60) with zeta = ``zeta``;
 * ``ptype``: ``u+ = u + gamma e`` (no lead, as in the thesis); ``dtype``: ``alpha``;
-* ``pid_only``: no learning (baseline).
+* ``none``: no learning (the PID-only baseline);
+
+or any other law of :data:`ilc_opt.laws.LAWS` that these gains configure.
 """
 
 from __future__ import annotations
@@ -45,24 +47,18 @@ import numpy as np
 
 from ilc_opt import (
     PID,
-    DType,
-    Gradient,
-    NormOptimal,
     Problem,
-    PType,
     Reference,
     SimulatedPlant,
+    ValueRangeError,
+    apply_settings,
     closed_loop,
-    quadrotor,
+    make_law,
     thesis_disturbance_torque,
 )
-from ilc_opt.errors import ValueRangeError
-from ilc_opt.laws.base import LawUpdate, LearningLaw
-from ilc_opt.ltv import LTV
-from ilc_opt.problem import apply_settings
-from ilc_opt.quadrotor import QuadrotorParams
+from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 
-__all__ = ["DEFAULTS", "LAWS", "REFERENCES", "NoLearning", "references", "make_law", "build"]
+__all__ = ["DEFAULTS", "REFERENCES", "references", "build"]
 
 DEFAULTS = {
     "trials": 16,
@@ -71,7 +67,7 @@ DEFAULTS = {
     "reference": "both",        # "both" (phi sine, theta step), "sine" or "step"
     "disturbance": "on",        # "on" / "off": thesis torque (table 5.6)
     "disturbance_scale": 0.13,  # multiplies the thesis torque [N m]
-    "law": "noilc",             # see LAWS
+    "law": "noilc",             # a law of ilc_opt.laws.LAWS (see the module docstring)
     "beta": 0.5,                # fixed gradient step
     "zeta": 1e-6,               # regulariser of the optimal step (5.60)
     "gamma": 0.2,               # P-type gain [N m / rad]
@@ -87,21 +83,8 @@ DEFAULTS = {
     "seed": 0,
 }
 
-LAWS = ("noilc", "gradient", "gradient_optimal", "ptype", "dtype", "pid_only")
 REFERENCES = ("both", "sine", "step")
 STEP_ON, STEP_OFF, AMPLITUDE = 1.0, 7.0, 0.35
-
-
-class NoLearning(LearningLaw):
-    """The feedback-only baseline: the ILC input stays what it was (zero)."""
-
-    name = "PID only"
-    needs_model = False
-
-    def update(self, u: np.ndarray, e: np.ndarray, reference: Reference,
-               ltv: LTV | None = None) -> LawUpdate:
-        """Return ``u`` unchanged."""
-        return LawUpdate(np.array(u, dtype=float, copy=True), {})
 
 
 def references(t: np.ndarray, T: float, kind: str = "both") -> np.ndarray:
@@ -114,24 +97,6 @@ def references(t: np.ndarray, T: float, kind: str = "both") -> np.ndarray:
     step = np.where((t >= STEP_ON - 1e-9) & (t < STEP_OFF - 1e-9), AMPLITUDE, 0.0)
     roll, pitch = {"both": (sine, step), "sine": (sine, sine), "step": (step, step)}[kind]
     return np.stack([roll, pitch, np.zeros_like(t)], axis=1)
-
-
-def make_law(s: dict) -> LearningLaw:
-    """The learning law named by ``s["law"]`` with its gains from the settings ``s``."""
-    law = s["law"]
-    if law == "noilc":
-        return NormOptimal(Q=s["q_weight"], R=s["r_input"])
-    if law == "gradient":
-        return Gradient(beta=s["beta"], zeta=s["zeta"])
-    if law == "gradient_optimal":
-        return Gradient(beta="optimal", zeta=s["zeta"])
-    if law == "ptype":
-        return PType(s["gamma"], lead=0)
-    if law == "dtype":
-        return DType(s["alpha"])
-    if law == "pid_only":
-        return NoLearning()
-    raise ValueRangeError(f"--set law={law}: expected one of {LAWS}")
 
 
 def build(**overrides) -> Problem:
@@ -165,7 +130,9 @@ def build(**overrides) -> Problem:
         exog=exog, input_noise=s["noise"], seed=s["seed"])
     return Problem(
         name="attitude_sine_step", model=model, plant=plant,
-        reference=Reference.full(r, model.output_labels), law=make_law(s),
-        trials=s["trials"], dt=dt, x0=x0, model_exog=ref_exog, settings=s,
+        reference=Reference.full(r, model.output_labels),
+        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=s["beta"],
+                     zeta=s["zeta"], gamma=s["gamma"], alpha=s["alpha"]),
+        trials=s["trials"], x0=x0, model_exog=ref_exog, settings=s,
         description=(__doc__ or "").strip().splitlines()[0],
     )

@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 from ilc_opt import Problem
+from ilc_opt.domains.quadrotor import QUADROTOR_DEFAULTS, inspection_problem
+from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, Transition
 from ilc_opt.problem import apply_settings
-from ilc_opt.quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem
-from ilc_opt.tasks import Dock, Hold, Task, Transition
 
 DEFAULTS = {
     **QUADROTOR_DEFAULTS,

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from ilc_opt import Problem
+from ilc_opt.domains.quadrotor import QUADROTOR_DEFAULTS, inspection_problem, with_tube
+from ilc_opt.domains.quadrotor.tasks import Dock, FollowConductor, Hold, Task, Transition
 from ilc_opt.problem import apply_settings
-from ilc_opt.quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
-from ilc_opt.tasks import Dock, FollowConductor, Hold, Task, Transition
 
 DEFAULTS = {
     **QUADROTOR_DEFAULTS,

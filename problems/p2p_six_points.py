@@ -9,11 +9,13 @@ attitude rig must pass through ``[0.18, 0.3, 0.3, 0, -0.3, -0.3]`` rad at
   and 0.143 N m s/rad) regulates all three angles to zero; the ILC signal is added to
   the LQR torques. ``feedback="none"``: the ILC input is the rig torque itself (the
   open-loop rig is a double integrator).
-* ``law``: ``p2p_noilc`` / ``p2p_gradient`` track only the six points (Q_t = 0 at every
-  other sample: the selection Phi); ``noilc`` / ``gradient`` are the standard laws, which
-  track a full reference through the same points: the monotone cubic (PCHIP) interpolant
-  of (0 s, 0), the six targets and (T, 0). NOILC: Q = ``q_weight``, R = ``r_input``.
-  Gradient: ``beta="optimal"`` (5.60, zeta = ``zeta``) or a fixed number.
+* ``law``: a law of :data:`ilc_opt.laws.LAWS` (``noilc``, ``gradient``, ...). NOILC:
+  Q = ``q_weight``, R = ``r_input``. Gradient: ``beta="optimal"`` (5.60, zeta = ``zeta``)
+  or a fixed number.
+* ``points=True`` (default): point-to-point ILC, tracking only the six points (Q_t = 0 at
+  every other sample: the selection Phi); ``points=False``: the standard study, tracking a
+  full reference through the same points: the monotone cubic (PCHIP) interpolant of
+  (0 s, 0), the six targets and (T, 0).
 * plant: inertias +10 % (``inertia_scale``), rotor-speed saturation, and non-repeating
   normal input noise with std ``noise`` x |u| (default 5 %, thesis 6.3.1), seeded.
 
@@ -27,21 +29,18 @@ import numpy as np
 import scipy.interpolate
 
 from ilc_opt import (
-    Gradient,
-    NormOptimal,
     Problem,
     Reference,
     SimulatedPlant,
+    ValueRangeError,
+    apply_settings,
     closed_loop,
     lqr_hover,
-    quadrotor,
+    make_law,
 )
-from ilc_opt.errors import ValueRangeError
-from ilc_opt.laws.base import LearningLaw
-from ilc_opt.problem import apply_settings
-from ilc_opt.quadrotor import QuadrotorParams
+from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 
-__all__ = ["DEFAULTS", "LAWS", "TARGET_TIMES", "TARGETS", "CHANNEL", "LQR_Q", "LQR_R",
+__all__ = ["DEFAULTS", "TARGET_TIMES", "TARGETS", "CHANNEL", "LQR_Q", "LQR_R",
            "point_reference", "smooth_reference", "point_errors", "build"]
 
 DEFAULTS = {
@@ -49,7 +48,8 @@ DEFAULTS = {
     "dt": 0.02,
     "T": 8.0,
     "feedback": "lqr",        # "lqr" or "none"
-    "law": "p2p_noilc",       # see LAWS
+    "law": "noilc",           # a law of ilc_opt.laws.LAWS
+    "points": True,           # track only the six points (else a full reference)
     "beta": "optimal",        # gradient step: "optimal" or a number
     "zeta": 1e-6,
     "q_weight": 1.0,          # NOILC Q = q I
@@ -60,7 +60,6 @@ DEFAULTS = {
     "seed": 0,
 }
 
-LAWS = ("p2p_noilc", "p2p_gradient", "noilc", "gradient")
 TARGET_TIMES = (1.5, 2.0, 3.0, 4.0, 5.0, 6.0)
 TARGETS = (0.18, 0.3, 0.3, 0.0, -0.3, -0.3)
 CHANNEL = "phi"
@@ -96,20 +95,14 @@ def point_errors(y: np.ndarray, dt: float) -> np.ndarray:
     return ref.values[idx, 0] - np.asarray(y)[idx, 0]
 
 
-def _law(s: dict) -> LearningLaw:
-    kind = s["law"]
-    if kind not in LAWS:
-        raise ValueRangeError(f"--set law={kind}: expected one of {LAWS}")
-    if kind.endswith("noilc"):
-        return NormOptimal(Q=s["q_weight"], R=s["r_input"])
-    beta = s["beta"]
-    if isinstance(beta, str) and beta != "optimal":
+def _beta(text: object) -> float | str:
+    if isinstance(text, str) and text != "optimal":
         try:
-            beta = float(beta)
+            return float(text)
         except ValueError:
             raise ValueRangeError(
-                f"--set beta={beta}: expected 'optimal' or a number > 0") from None
-    return Gradient(beta=beta, zeta=s["zeta"])
+                f"--set beta={text}: expected 'optimal' or a number > 0") from None
+    return text  # type: ignore[return-value]
 
 
 def build(**overrides) -> Problem:
@@ -130,8 +123,7 @@ def build(**overrides) -> Problem:
         model, plant_model, exog = rig, plant_rig, None
     else:
         raise ValueRangeError(f"--set feedback={s['feedback']}: expected 'lqr' or 'none'")
-    reference = (point_reference(N, dt) if s["law"].startswith("p2p")
-                 else smooth_reference(N, dt))
+    reference = point_reference(N, dt) if s["points"] else smooth_reference(N, dt)
     k = s["inertia_scale"]
     x0 = np.zeros(model.nx)
     plant = SimulatedPlant(
@@ -139,7 +131,9 @@ def build(**overrides) -> Problem:
         params={"Ixx": params.Ixx * k, "Iyy": params.Iyy * k, "Izz": params.Izz * k},
         exog=exog, input_noise=s["noise"], seed=s["seed"])
     return Problem(
-        name="p2p_six_points", model=model, plant=plant, reference=reference, law=_law(s),
-        trials=s["trials"], dt=dt, x0=x0, model_exog=exog, settings=s,
+        name="p2p_six_points", model=model, plant=plant, reference=reference,
+        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=_beta(s["beta"]),
+                     zeta=s["zeta"]),
+        trials=s["trials"], x0=x0, model_exog=exog, settings=s,
         description=(__doc__ or "").strip().splitlines()[0],
     )

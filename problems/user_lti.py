@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-from ilc_opt import LinearModel, NormOptimal, Problem, Reference, SimulatedPlant
-from ilc_opt.problem import apply_settings
+from ilc_opt import LinearModel, Problem, Reference, SimulatedPlant, apply_settings, make_law
 
 DEFAULTS = {
     "trials": 10,
@@ -21,6 +20,7 @@ DEFAULTS = {
     "plant_mass": 1.2,    # true mass [kg] (model mismatch)
     "stiffness": 20.0,    # [N/m]
     "damping": 1.0,       # [N s/m]
+    "law": "noilc",       # a law of ilc_opt.laws.LAWS
     "R": 1e-6,            # NOILC weight on the input change
     "noise": 1e-4,        # measurement noise std [m]
     "seed": 0,
@@ -52,9 +52,8 @@ def build(**overrides) -> Problem:
         plant=SimulatedPlant(true, x0=np.zeros(2), measurement_noise=s["noise"],
                              seed=s["seed"]),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=NormOptimal(Q=1.0, R=s["R"]),
+        law=make_law(s["law"], Q=1.0, R=s["R"]),
         trials=s["trials"],
-        dt=dt,
         x0=np.zeros(2),
         settings=s,
     )

@@ -10,7 +10,7 @@ from ..ltv import LTV
 from ..reference import Reference
 from ..weights import expand_weight, masked_output_weight
 
-__all__ = ["check_model_trial", "output_weight", "input_weight"]
+__all__ = ["check_model_trial", "output_weight", "input_weight", "check_weight"]
 
 
 def check_model_trial(
@@ -44,6 +44,27 @@ def input_weight(name: str, W: object, N: int, nu: int, *, strict: bool) -> np.n
     Ws = expand_weight(name, W, N, nu)
     _check_psd(name, Ws, strict=strict)
     return Ws
+
+
+def check_weight(name: str, W: object, *, strict: bool = False) -> None:
+    """Check a weight at a law's construction, before any trial: a finite scalar, vector
+    ``(n,)``, square matrix ``(n, n)`` or stack ``(N, n, n)`` that is positive
+    semidefinite (``strict``: definite). Sizes are checked at the first update, when
+    ``N`` and ``n`` are known."""
+    try:
+        arr = np.asarray(W, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueRangeError(f"{name}: expected a number or an array, got {W!r}") from None
+    if arr.ndim > 3 or (arr.ndim >= 2 and arr.shape[-1] != arr.shape[-2]):
+        raise ShapeError(f"{name}: expected a scalar, (n,), (n, n) or (N, n, n), "
+                         f"got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueRangeError(f"{name}: non-finite weight")
+    if arr.ndim <= 1:
+        stack = np.diag(np.atleast_1d(arr))[None]
+    else:
+        stack = arr.reshape(-1, *arr.shape[-2:])
+    _check_psd(name, 0.5 * (stack + np.swapaxes(stack, 1, 2)), strict=strict)
 
 
 def _check_psd(name: str, W: np.ndarray, *, strict: bool) -> None:

@@ -29,6 +29,7 @@ from ..reference import Reference
 from ..weights import expand_weight
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, input_weight, output_weight
+from .norm_optimal import check_weights
 
 __all__ = ["ConstrainedNormOptimal"]
 
@@ -60,13 +61,13 @@ class ConstrainedNormOptimal(LearningLaw):
         Further OSQP settings (``max_iter``, ``polish``, ...).
     """
 
-    name = "constrained_noilc"
+    name = "constrained"
     needs_model = True
 
     def __init__(
         self,
         Q: object = 1.0,
-        R: object = 1.0,
+        R: object = 1e-3,
         S: object = 0.0,
         constraints: Sequence[ConstraintGroup] = (),
         solver: str = "osqp",
@@ -79,6 +80,7 @@ class ConstrainedNormOptimal(LearningLaw):
         diagnose: bool = True,
         osqp_settings: dict[str, Any] | None = None,
     ) -> None:
+        check_weights(Q, R, S)
         for nm, v in (("eps_abs", eps_abs), ("eps_rel", eps_rel)):
             if not (np.isfinite(v) and v > 0):
                 raise ValueRangeError(f"{nm}: must be finite and > 0, got {v!r}")

@@ -27,7 +27,7 @@ from ..errors import ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
-from .checks import check_model_trial, output_weight
+from .checks import check_model_trial, check_weight, output_weight
 
 __all__ = ["Gradient"]
 
@@ -82,6 +82,7 @@ class Gradient(LearningLaw):
         if not (np.isfinite(z) and z > 0):
             raise ValueRangeError(f"zeta: must be finite and > 0, got {zeta!r}")
         self.zeta = z
+        check_weight("Q", Q)
         self.Q = Q
 
     def update(

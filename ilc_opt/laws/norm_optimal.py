@@ -22,14 +22,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ShapeError, ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
-from .checks import check_model_trial, input_weight, output_weight
+from .checks import check_model_trial, check_weight, input_weight, output_weight
 from .lifted import noilc_lifted
 from .riccati import noilc_riccati
 
 __all__ = ["NormOptimal", "LiftedNormOptimal"]
+
+
+def check_weights(Q: object, R: object, S: object) -> None:
+    """Construction-time check of norm-optimal weights: Q, R, S positive semidefinite and,
+    when both are scalars or vectors, ``R + S`` positive definite (the update is unique)."""
+    check_weight("Q", Q)
+    check_weight("R", R)
+    check_weight("S", S)
+    r, s = np.asarray(R, dtype=float), np.asarray(S, dtype=float)
+    if r.ndim <= 1 and s.ndim <= 1:
+        if r.ndim == s.ndim == 1 and r.shape != s.shape:
+            raise ShapeError(f"R, S: per-input weights of different sizes {r.shape}, {s.shape}")
+        if np.any(r + s <= 0):
+            raise ValueRangeError("R + S: must be positive definite (R + S > 0)")
 
 
 class NormOptimal(LearningLaw):
@@ -45,11 +60,12 @@ class NormOptimal(LearningLaw):
         Weight on the input u_{j+1} itself (0: the thesis' NOILC).
     """
 
-    name = "norm-optimal"
+    name = "noilc"
     needs_model = True
     _method = "riccati"
 
     def __init__(self, Q: object = 1.0, R: object = 1e-3, S: object = 0.0) -> None:
+        check_weights(Q, R, S)
         self.Q, self.R, self.S = Q, R, S
 
     @staticmethod
@@ -85,7 +101,7 @@ class LiftedNormOptimal(NormOptimal):
     Same parameters and result as :class:`NormOptimal`; O(N^2) memory, O(N^3) time.
     """
 
-    name = "norm-optimal (lifted)"
+    name = "noilc_lifted"
     _method = "lifted"
 
     @staticmethod

@@ -36,7 +36,8 @@ from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
 
-__all__ = ["PType", "DType", "PDType", "PIDType", "forward_difference", "lead_error"]
+__all__ = ["PType", "DType", "PDType", "PIDType", "NoLearning", "forward_difference",
+           "lead_error"]
 
 GainLike = float | np.ndarray
 
@@ -143,7 +144,7 @@ class PType(_LinearSimpleLaw):
         converges iff rho(I - gamma CB) < 1 (4.12), with ``lead=0`` iff rho(I - gamma D) < 1.
     """
 
-    name = "P-type"
+    name = "ptype"
 
     def __init__(self, gamma: GainLike, lead: int = 0) -> None:
         self.gamma = _check_gain("gamma", gamma)
@@ -162,7 +163,7 @@ class DType(_LinearSimpleLaw):
         Learning gain on the forward sample difference of the error.
     """
 
-    name = "D-type"
+    name = "dtype"
 
     def __init__(self, alpha: GainLike) -> None:
         self.alpha = _check_gain("alpha", alpha)
@@ -174,7 +175,7 @@ class DType(_LinearSimpleLaw):
 class PDType(_LinearSimpleLaw):
     """PD-type ILC (4.16): ``u+(t) = u(t) + gamma e(t + lead) + alpha (e(t+1) - e(t))``."""
 
-    name = "PD-type"
+    name = "pdtype"
 
     def __init__(self, gamma: GainLike, alpha: GainLike, lead: int = 0) -> None:
         self.gamma = _check_gain("gamma", gamma)
@@ -204,7 +205,7 @@ class PIDType(_LinearSimpleLaw):
         Lead of the proportional term (see the module docstring).
     """
 
-    name = "PID-type"
+    name = "pidtype"
 
     def __init__(
         self,
@@ -233,3 +234,12 @@ class PIDType(_LinearSimpleLaw):
             ("ki", self.ki, dt * np.cumsum(e, axis=0)),
             ("kd", self.kd, forward_difference(e)),
         ]
+
+
+class NoLearning(_LinearSimpleLaw):
+    """No learning: ``u+ = u`` (the feedback-only baseline of a study)."""
+
+    name = "none"
+
+    def _terms(self, e: np.ndarray, ltv: LTV | None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        return []

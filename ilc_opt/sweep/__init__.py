@@ -8,7 +8,7 @@ task on Dask's distributed scheduler: a :class:`~distributed.LocalCluster` of si
 worker processes sized to the machine by default, or an existing cluster (``scheduler=``
 address or :class:`~distributed.Client`), used unchanged.
 
-Results are one row per (variant, seed) (see :data:`METRICS` for the columns): the first-
+Results are one row per (variant, seed) (:func:`~ilc_opt.sweep.storage.row_columns`): the first-
 and final-trial summary metrics, the per-trial error norms as a JSON list, the run status
 and, for a run that raised, the error message (``status="failed"``; the sweep goes on).
 With ``out=DIR`` the rows are appended to ``DIR/rows.csv`` as they finish (flushed and
@@ -33,15 +33,14 @@ from .cluster import local_client
 from .driver import SweepResult, run_sweep
 from .errors import SweepError
 from .report import aggregate, format_table, plot_sweep, write_report
-from .run import METRICS, run_variant
-from .storage import META_FILE, ROWS_FILE, read_rows
+from .run import run_variant
+from .storage import META_FILE, ROWS_FILE, read_metrics, read_rows
 from .variants import Variant, expand_variants, problem_defaults, variant_key
 
 __all__ = [
     "SweepError",
     "Variant",
     "SweepResult",
-    "METRICS",
     "ROWS_FILE",
     "META_FILE",
     "problem_defaults",
@@ -54,5 +53,6 @@ __all__ = [
     "format_table",
     "write_report",
     "read_rows",
+    "read_metrics",
     "plot_sweep",
 ]

@@ -12,9 +12,9 @@ from collections.abc import Iterator
 from typing import Any
 
 from .errors import SweepError
-from .run import _one_line
+from .run import one_line
 
-__all__ = ["local_client"]
+__all__ = ["local_client", "open_client"]
 
 
 def _default_workers() -> int:
@@ -46,7 +46,7 @@ def _main_not_reimported() -> Iterator[None]:
         main.__spec__ = None
 
 
-def _open_client(workers: int | None, scheduler: Any, n_tasks: int):
+def open_client(workers: int | None, scheduler: Any, n_tasks: int):
     """(client, cluster, description, close_client); cluster is None unless started here."""
     from distributed import Client
 
@@ -56,7 +56,7 @@ def _open_client(workers: int | None, scheduler: Any, n_tasks: int):
         try:
             client = Client(str(scheduler), timeout="10s")
         except Exception as exc:  # noqa: BLE001 - report the address
-            raise SweepError(f"--scheduler {scheduler}: cannot connect ({_one_line(exc)})") \
+            raise SweepError(f"--scheduler {scheduler}: cannot connect ({one_line(exc)})") \
                 from None
         return client, None, f"cluster at {scheduler}", True
     n = workers if workers is not None else _default_workers()
@@ -76,7 +76,7 @@ def _start_local_cluster(n: int):
             return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                 dashboard_address=":0", silence_logs=logging.ERROR)
     except Exception as exc:  # noqa: BLE001 - report why
-        raise SweepError(f"cannot start a local Dask cluster ({_one_line(exc)})") from None
+        raise SweepError(f"cannot start a local Dask cluster ({one_line(exc)})") from None
 
 
 @contextlib.contextmanager

@@ -14,11 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from .cluster import _open_client
+from ..domain import ERROR_NORM, MetricRegistry, MetricSpec
+from .cluster import open_client
 from .errors import SweepError
-from .report import _is_number, aggregate, format_table, write_report
-from .run import _num, _one_line, run_variant
-from .storage import _columns, _meta, _open_out_dir, _RowWriter
+from .report import aggregate, format_table, is_number, write_report
+from .run import finite_number, one_line, run_variant
+from .storage import RowWriter, open_out_dir, row_columns, sweep_meta
 from .variants import expand_variants, problem_defaults
 
 __all__ = ["SweepResult", "run_sweep"]
@@ -34,6 +35,7 @@ class SweepResult:
     grid : the converted grid ``{key: [values]}``; ``seeds``: the seeds (``[None]`` if none).
     settings : the fixed settings of every run; ``trials``: trials per run (None: default).
     rows : one dict per (variant, seed), in grid order (see the :mod:`ilc_opt.sweep` docstring).
+    metrics : the problem's metric registry (the ``first_*``/``final_*`` columns).
     aggregate : :func:`aggregate` of the rows.
     out : result directory (None: nothing written).
     computed, reused : runs computed by this call / taken over from a resumed ``rows.csv``.
@@ -46,6 +48,7 @@ class SweepResult:
     settings: dict[str, Any]
     trials: int | None
     rows: list[dict[str, Any]] = field(default_factory=list)
+    metrics: MetricRegistry = field(default_factory=MetricRegistry)
     aggregate: list[dict[str, Any]] = field(default_factory=list)
     out: Path | None = None
     computed: int = 0
@@ -58,14 +61,15 @@ class SweepResult:
         """The rows of runs that raised."""
         return [r for r in self.rows if r.get("status") == "failed"]
 
-    def table(self, metrics: Sequence[str] | None = None, markdown: bool = False) -> str:
-        """:func:`format_table` of the aggregate."""
-        return format_table(self.aggregate, metrics=metrics, markdown=markdown)
+    def table(self, metrics: Sequence[MetricSpec] | None = None, markdown: bool = False) -> str:
+        """:func:`format_table` of the aggregate (default: the ``brief`` metrics)."""
+        return format_table(self.aggregate, self.metrics.brief() if metrics is None else metrics,
+                            markdown=markdown)
 
     def column(self, name: str) -> np.ndarray:
         """One column of the rows as an array (None -> NaN for numeric columns)."""
         vals = [r.get(name) for r in self.rows]
-        if all(v is None or _is_number(v) for v in vals):
+        if all(v is None or is_number(v) for v in vals):
             return np.array([np.nan if v is None else float(v) for v in vals])
         return np.array(vals, dtype=object)
 
@@ -81,7 +85,7 @@ def _progress_printer(total: int, stream: Any = None) -> Callable[..., None]:
         if status == "failed":
             detail = f"error: {str(row.get('error'))[:120]}"
         else:
-            e = _num(row.get("final_error_norm"))
+            e = finite_number(row.get(f"final_{ERROR_NORM.name}"))
             detail = f"final |e| {e:.3e}" if e is not None else "no trials"
         print(f"[{done:>{width}}/{total}] {status:<9} {row.get('id') or '(default)'}  {detail}  "
               f"| failures {failed}  elapsed {elapsed:.1f} s  eta {eta:.0f} s",
@@ -139,6 +143,9 @@ def run_sweep(
     """
     from distributed import as_completed
 
+    from ..metrics import metric_registry
+    from ..problem import build_problem
+
     started = time.perf_counter()
     path = Path(problem_path)
     if not path.is_file():
@@ -152,18 +159,20 @@ def run_sweep(
     variants, typed_grid, fixed = expand_variants(defaults, grid, seeds, settings)
     seed_list = list(dict.fromkeys(v.seed for v in variants))
     grid_keys = list(typed_grid)
-    columns = _columns(grid_keys)
+    registry = metric_registry(build_problem(path, **fixed))
+    columns = row_columns(grid_keys, registry)
     result = SweepResult(problem=str(path), grid=typed_grid, seeds=seed_list,
-                         settings=fixed, trials=trials, out=Path(out) if out else None)
+                         settings=fixed, trials=trials, metrics=registry,
+                         out=Path(out) if out else None)
 
     done: dict[str, dict[str, Any]] = {}
-    writer: _RowWriter | None = None
+    writer: RowWriter | None = None
     out_dir = Path(out) if out is not None else None
     if resume and out_dir is None:
         raise SweepError("resume needs an output directory (out=/--out)")
     if out_dir is not None:
-        meta = _meta(path.resolve(), source, grid_keys, fixed, trials)
-        done, writer = _open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
+        meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
+        done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
                                      announce=bool(progress))
 
     todo = [v for v in variants if v.id not in done]
@@ -174,7 +183,7 @@ def run_sweep(
     failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
     try:
         if todo:
-            client, cluster, desc, close = _open_client(workers, scheduler, len(todo))
+            client, cluster, desc, close = open_client(workers, scheduler, len(todo))
             result.scheduler = desc
             if progress is True:
                 print(f"sweep {path.name}: {len(variants)} run(s) "
@@ -196,7 +205,7 @@ def run_sweep(
                     try:
                         res = fut.result()
                     except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
-                        res = {"status": "failed", "error": _one_line(exc), "trials_run": 0,
+                        res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
                                "error_norms": "[]", "worker": "",
                                "finished_at": datetime.now(UTC).isoformat()}
                     row = {c: None for c in columns}
@@ -220,8 +229,8 @@ def run_sweep(
             writer.close()
     result.computed = len(new_rows)
     result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
-    result.aggregate = aggregate(result.rows)
+    result.aggregate = aggregate(result.rows, registry)
     if out_dir is not None and report:
-        write_report(out_dir, result.rows, plots=plots)
+        write_report(out_dir, result.rows, registry, plots=plots)
     result.elapsed = time.perf_counter() - started
     return result

@@ -6,62 +6,74 @@ import csv
 import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from .._atomic import atomic_write_text
+from ..domain import UPDATE_SECONDS, MetricRegistry, MetricSpec
 from .errors import SweepError
-from .run import METRICS, _num
-from .storage import _STANDARD, REPORT_CSV, REPORT_MD, _csv_value
-from .variants import _fmt_value
+from .run import finite_number
+from .storage import REPORT_CSV, REPORT_MD, csv_value, is_standard_column
+from .variants import format_value
 
-if TYPE_CHECKING:
-    from .driver import SweepResult
+__all__ = ["aggregate", "format_table", "write_report", "plot_sweep", "is_number",
+           "registry_of_rows"]
 
-__all__ = ["aggregate", "format_table", "write_report", "plot_sweep"]
 
-#: final metrics aggregated in the report (those present in the rows)
-REPORT_METRICS: tuple[str, ...] = tuple(f"final_{m}" for m in METRICS if m != "update_seconds")
-#: the compact subset shown by :func:`format_table` by default
-TABLE_METRICS: tuple[str, ...] = ("final_error_norm", "final_p2p_error_max",
-                                  "final_waypoint_error_max", "final_constraint_violation_max")
-_LOWER_IS_WORSE = frozenset({"final_rotor_speed_min", "first_rotor_speed_min"})
+class _SweepLike(Protocol):
+    rows: list[dict[str, Any]]
+    metrics: MetricRegistry
 
 
 def _grid_keys(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     keys: list[str] = []
     for row in rows:
         for k in row:
-            if k not in _STANDARD and k not in keys:
+            if not is_standard_column(k) and k not in keys:
                 keys.append(k)
     return keys
 
 
-def _present(rows: Sequence[Mapping[str, Any]], metrics: Sequence[str]) -> list[str]:
-    return [m for m in metrics if any(_num(r.get(m)) is not None for r in rows)]
+def registry_of_rows(rows: Sequence[Mapping[str, Any]]) -> MetricRegistry:
+    """A registry named after the ``final_*`` columns of ``rows`` (labels = names, no
+    units), for rows read without their ``sweep.json``."""
+    names: dict[str, None] = {}
+    for row in rows:
+        for k in row:
+            if k.startswith("final_"):
+                names[k.removeprefix("final_")] = None
+    return MetricRegistry(MetricSpec(n, n) for n in names)
+
+
+def _present(rows: Sequence[Mapping[str, Any]], metrics: MetricRegistry) -> list[MetricSpec]:
+    return [m for m in metrics.values()
+            if any(finite_number(r.get(f"final_{m.name}")) is not None for r in rows)]
 
 
 def aggregate(
     rows: Sequence[Mapping[str, Any]],
-    metrics: Sequence[str] | None = None,
+    metrics: MetricRegistry | None = None,
 ) -> list[dict[str, Any]]:
     """Final metrics over the seeds of each variant: median and worst.
 
     Parameters
     ----------
     rows : sweep rows (:attr:`SweepResult.rows` or :func:`read_rows`).
-    metrics : row columns to aggregate (default: the ``final_*`` metrics present).
+    metrics : the metric registry of the rows (:attr:`SweepResult.metrics`,
+        :func:`read_metrics`); default :func:`registry_of_rows`. Its metrics with a
+        ``final_<name>`` value in some row are aggregated.
 
     Returns
     -------
     One dict per variant, in first-appearance order: ``variant``, the grid values,
-    ``runs`` (seeds), ``failed`` and ``diverged`` counts, and ``<metric>_median`` /
-    ``<metric>_worst`` over the runs that produced the metric. Worst is the maximum (the
-    minimum for ``*_rotor_speed_min``); failed runs without trials do not enter them.
+    ``runs`` (seeds), ``failed`` and ``diverged`` counts, and ``final_<name>_median`` /
+    ``final_<name>_worst`` over the runs that produced the metric. Worst is the maximum
+    (the minimum for a metric declared ``worse="min"``); failed runs without trials do
+    not enter them.
     """
     rows = list(rows)
-    metrics = list(metrics) if metrics is not None else _present(rows, REPORT_METRICS)
+    specs = _present(rows, metrics if metrics is not None else registry_of_rows(rows))
     keys = _grid_keys(rows)
     groups: dict[str, list[Mapping[str, Any]]] = {}
     for row in rows:
@@ -74,13 +86,11 @@ def aggregate(
         agg["runs"] = len(members)
         agg["failed"] = sum(r.get("status") == "failed" for r in members)
         agg["diverged"] = sum(r.get("status") == "diverged" for r in members)
-        for m in metrics:
-            vals = [v for v in (_num(r.get(m)) for r in members) if v is not None]
-            agg[f"{m}_median"] = float(np.median(vals)) if vals else None
-            if not vals:
-                agg[f"{m}_worst"] = None
-            else:
-                agg[f"{m}_worst"] = float(min(vals) if m in _LOWER_IS_WORSE else max(vals))
+        for spec in specs:
+            col = f"final_{spec.name}"
+            vals = [v for v in (finite_number(r.get(col)) for r in members) if v is not None]
+            agg[f"{col}_median"] = float(np.median(vals)) if vals else None
+            agg[f"{col}_worst"] = spec.worst(vals) if vals else None
         out.append(agg)
     return out
 
@@ -95,32 +105,36 @@ def _cell(value: Any) -> str:
 
 def format_table(
     agg: Sequence[Mapping[str, Any]],
-    metrics: Sequence[str] | None = None,
+    metrics: Sequence[MetricSpec] | MetricRegistry | None = None,
     markdown: bool = False,
 ) -> str:
     """A text (or Markdown) table of :func:`aggregate` output.
 
-    ``metrics`` are base names (``final_error_norm``); default: the compact set
-    (final error norm, p2p max, waypoint max, constraint violation) present in ``agg``.
+    ``metrics``: the metrics to show (columns ``<label> [<unit>] med`` / ``worst``, those
+    aggregated in ``agg``); default every aggregated ``final_*`` metric, named by column.
     """
     agg = list(agg)
     if not agg:
         return "(no rows)"
     if metrics is None:
-        metrics = [m for m in TABLE_METRICS
-                   if any(a.get(f"{m}_median") is not None for a in agg)]
+        names = [k.removeprefix("final_").removesuffix("_median") for k in agg[0]
+                 if k.startswith("final_") and k.endswith("_median")]
+        specs = [MetricSpec(n, n) for n in names]
+    else:
+        specs = list(metrics.values() if isinstance(metrics, MetricRegistry) else metrics)
+    specs = [m for m in specs if any(a.get(f"final_{m.name}_median") is not None for a in agg)]
     keys = [k for k in agg[0] if k not in ("variant", "runs", "failed", "diverged")
-            and not k.endswith(("_median", "_worst"))]
+            and not k.startswith("final_")]
     head = [*keys, "runs", "failed"]
     cols = list(head)
-    for m in metrics:
-        name = m.removeprefix("final_")
-        cols += [f"{name} med", f"{name} worst"]
+    for m in specs:
+        cols += [f"{m.header} med", f"{m.header} worst"]
     body = []
     for a in agg:
-        line = [_fmt_value(a.get(k)) if k in keys else _cell(a.get(k)) for k in head]
-        for m in metrics:
-            line += [_cell(a.get(f"{m}_median")), _cell(a.get(f"{m}_worst"))]
+        line = [format_value(a.get(k)) if k in keys else _cell(a.get(k)) for k in head]
+        for m in specs:
+            line += [_cell(a.get(f"final_{m.name}_median")),
+                     _cell(a.get(f"final_{m.name}_worst"))]
         body.append(line)
     if markdown:
         lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
@@ -132,11 +146,17 @@ def format_table(
 
 
 def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
-                 plots: bool = True) -> list[Path]:
-    """Write ``report.csv``, ``report.md`` and (``plots``) the PNGs of a sweep; return paths."""
+                 metrics: MetricRegistry | None = None, plots: bool = True) -> list[Path]:
+    """Write ``report.csv``, ``report.md`` and (``plots``) the PNGs of a sweep; return paths.
+
+    ``metrics`` is the rows' registry (default :func:`registry_of_rows`): every metric of
+    it present in the rows is reported, with its label and unit; the plots show each of
+    them except the update time against every swept key.
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    agg = aggregate(rows)
+    metrics = metrics if metrics is not None else registry_of_rows(rows)
+    agg = aggregate(rows, metrics)
     written = []
     if agg:
         cols = list(agg[0])
@@ -144,14 +164,16 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
         w = csv.DictWriter(buf, fieldnames=cols)
         w.writeheader()
         for a in agg:
-            w.writerow({c: _csv_value(a.get(c)) for c in cols})
+            w.writerow({c: csv_value(a.get(c)) for c in cols})
         atomic_write_text(directory / REPORT_CSV, buf.getvalue())
         written.append(directory / REPORT_CSV)
-    metrics = _present(rows, REPORT_METRICS)
+    present = _present(rows, metrics)
+    lower = [m.name for m in present if m.worse == "min"]
     md = ["# Sweep report", "",
           f"{len(rows)} run(s), {len(agg)} variant(s); final-trial metrics over the seeds "
-          "of each variant: median and worst (max; min for rotor_speed_min).", "",
-          format_table(agg, metrics=metrics, markdown=True), ""]
+          "of each variant: median and worst (the max"
+          + (f"; the min for {', '.join(lower)}" if lower else "") + ").", "",
+          format_table(agg, metrics=present, markdown=True), ""]
     failed = [r for r in rows if r.get("status") == "failed"]
     if failed:
         md += ["## Failed runs", ""]
@@ -160,24 +182,29 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
     atomic_write_text(directory / REPORT_MD, "\n".join(md))
     written.append(directory / REPORT_MD)
     if plots:
-        for metric in metrics:
-            figs = plot_sweep(rows, metric=metric, out_dir=directory)
+        for spec in present:
+            if spec.name == UPDATE_SECONDS.name:
+                continue
+            metric = f"final_{spec.name}"
+            figs = plot_sweep(rows, metric=metric, out_dir=directory, metrics=metrics)
             written += [directory / f"sweep_{metric}_vs_{k}.png" for k in figs]
             for fig in figs.values():
                 fig.clear()
     return written
 
 
-def _is_number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
+    """True for ints and floats (NumPy's too), False for bools and anything else."""
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
 def plot_sweep(
-    result: SweepResult | Sequence[Mapping[str, Any]],
+    result: _SweepLike | Sequence[Mapping[str, Any]],
     metric: str = "final_error_norm",
     params: Sequence[str] | None = None,
     out_dir: str | Path | None = None,
     max_lines: int = 8,
+    metrics: MetricRegistry | None = None,
 ) -> dict[str, Any]:
     """``metric`` against every swept parameter, one figure per parameter.
 
@@ -190,25 +217,30 @@ def plot_sweep(
     Parameters
     ----------
     result : a :class:`SweepResult` or its rows.
-    metric : a row column (``final_error_norm``, ``final_waypoint_error_max``, ...).
+    metric : a metric column of the rows (``final_error_norm``, ``first_<name>``, ...).
     params : grid keys to plot against (default: every key with two or more values).
     out_dir : when given, each figure is saved as ``sweep_<metric>_vs_<key>.png`` there.
     max_lines : the largest number of other-value combinations drawn as separate lines.
+    metrics : the registry of the rows, for the axis label and the worst direction
+        (default: a :class:`SweepResult`'s, else the metric's name and "max").
 
     Returns
     -------
     ``{key: matplotlib Figure}`` (Agg canvas, no pyplot state).
     """
-    from ..plots import _METRIC_NAMES, _new_figure, _style, save_figure
-    from .driver import SweepResult  # here: the driver imports this module
+    from ..plots import new_figure, save_figure, style_axes
 
-    rows = list(result.rows if isinstance(result, SweepResult) else result)
-    ok = [r for r in rows if r.get("status") != "failed" and _num(r.get(metric)) is not None]
+    if metrics is None:
+        metrics = getattr(result, "metrics", None)
+    rows = list(getattr(result, "rows", result))
+    ok = [r for r in rows
+          if r.get("status") != "failed" and finite_number(r.get(metric)) is not None]
     keys = _grid_keys(rows)
     if params is None:
-        params = [k for k in keys if len({_fmt_value(r.get(k)) for r in rows}) >= 2]
+        params = [k for k in keys if len({format_value(r.get(k)) for r in rows}) >= 2]
     base = metric.removeprefix("final_").removeprefix("first_")
-    ylabel = _METRIC_NAMES.get(base, base)
+    spec = metrics[base] if metrics is not None and base in metrics else MetricSpec(base, base)
+    ylabel = spec.header
     if metric.startswith("final_"):
         ylabel = f"final {ylabel}"
     figures: dict[str, Any] = {}
@@ -217,33 +249,33 @@ def plot_sweep(
             raise SweepError(f"plot_sweep: {p!r} is not a swept parameter; swept: {keys}")
         xs_all = []
         for r in rows:
-            if not any(_fmt_value(r.get(p)) == _fmt_value(x) for x in xs_all):
+            if not any(format_value(r.get(p)) == format_value(x) for x in xs_all):
                 xs_all.append(r.get(p))
-        numeric = all(_is_number(x) for x in xs_all)
+        numeric = all(is_number(x) for x in xs_all)
         if numeric:
             xs_all = sorted(xs_all, key=float)
-            pos = {_fmt_value(x): float(x) for x in xs_all}
+            pos = {format_value(x): float(x) for x in xs_all}
         else:
-            pos = {_fmt_value(x): float(i) for i, x in enumerate(xs_all)}
+            pos = {format_value(x): float(i) for i, x in enumerate(xs_all)}
         others = [k for k in keys if k != p]
         groups: dict[str, list[Mapping[str, Any]]] = {}
         for r in ok:
-            label = ", ".join(f"{k}={_fmt_value(r.get(k))}" for k in others)
+            label = ", ".join(f"{k}={format_value(r.get(k))}" for k in others)
             groups.setdefault(label, []).append(r)
         if len(groups) > max_lines:
             groups = {f"all {len(groups)} combinations of {', '.join(others)}": ok}
-        fig = _new_figure(height=3.8)
+        fig = new_figure(height=3.8)
         ax = fig.add_subplot(1, 1, 1)
         colors = [f"C{i % 10}" for i in range(len(groups))]
         ys_all = []
         for (label, members), color in zip(groups.items(), colors, strict=True):
             by_x: dict[str, list[float]] = {}
             for r in members:
-                by_x.setdefault(_fmt_value(r.get(p)), []).append(float(r[metric]))
+                by_x.setdefault(format_value(r.get(p)), []).append(float(r[metric]))
             xs = [x for x in pos if x in by_x]
             xv = np.array([pos[x] for x in xs])
             med = np.array([np.median(by_x[x]) for x in xs])
-            worst = np.array([(min if metric in _LOWER_IS_WORSE else max)(by_x[x]) for x in xs])
+            worst = np.array([spec.worst(by_x[x]) for x in xs])
             for x in xs:
                 ax.plot([pos[x]] * len(by_x[x]), by_x[x], ".", color=color, alpha=0.35, ms=5)
                 ys_all += by_x[x]
@@ -264,7 +296,7 @@ def plot_sweep(
         if groups and (len(groups) > 1 or next(iter(groups))):
             ax.legend(fontsize=8, loc="best")
         ax.grid(True, alpha=0.3)
-        _style(ax)
+        style_axes(ax)
         if out_dir is not None:
             save_figure(fig, Path(out_dir) / f"sweep_{metric}_vs_{p}.png")
         figures[p] = fig

@@ -19,24 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import atomic_write_text
+from ..domain import ERROR_NORM
 from ..errors import ValueRangeError
 
-__all__ = ["METRICS", "run_variant"]
-
-#: per-trial metrics of :func:`ilc_opt.metrics.trial_metrics` kept as ``first_*``/``final_*``
-METRICS: tuple[str, ...] = (
-    "error_norm",
-    "p2p_error_max",
-    "constraint_violation_max",
-    "waypoint_error_max",
-    "cable_deviation_max",
-    "dock_position_error",
-    "dock_speed",
-    "rotor_speed_min",
-    "rotor_speed_max",
-    "update_seconds",
-)
-
+__all__ = ["run_variant", "one_line", "finite_number"]
 
 def _local_problem_file(path: str, source: str) -> Path:
     """The problem file on this worker: ``path`` if it holds ``source``, else a private copy."""
@@ -54,12 +40,14 @@ def _local_problem_file(path: str, source: str) -> Path:
     return target
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException) -> str:
+    """``Type: message`` of an exception on one line."""
     text = str(exc).strip().replace("\r", "").replace("\n", "; ")
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _num(value: Any) -> float | None:
+def finite_number(value: Any) -> float | None:
+    """``value`` as a finite float, or None (None, bools, non-numbers, NaN, inf)."""
     if value is None or isinstance(value, bool):
         return None
     try:
@@ -89,11 +77,12 @@ def run_variant(
 
     Returns
     -------
-    The result columns of the row (``status``, ``error``, ``trials_run``, ``first_*``,
-    ``final_*``, ``error_norms``, ``final_constraint_violation`` (per constraint group, JSON),
-    ``elapsed_seconds``, ``worker``, ``finished_at``).
+    The result columns of the row (``status``, ``error``, ``trials_run``, ``first_<m>`` and
+    ``final_<m>`` for every metric ``m`` of the problem's
+    :func:`~ilc_opt.metrics.metric_registry`, ``error_norms``, ``elapsed_seconds``,
+    ``worker``, ``finished_at``).
     """
-    from ..metrics import trial_metrics
+    from ..metrics import metric_registry, trial_metrics
     from ..problem import build_problem
     from ..results import json_safe
 
@@ -101,9 +90,11 @@ def run_variant(
     row: dict[str, Any] = {"status": "failed", "error": "", "trials_run": 0,
                            "error_norms": "[]"}
     metrics: list[dict[str, Any]] = []
+    names: list[str] = []
     try:
         path = _local_problem_file(problem_file, source)
         problem = build_problem(path, **dict(settings))
+        names = list(metric_registry(problem))
         count = problem.trials if trials is None else int(trials)
         if count < 1:
             raise ValueRangeError(f"trials: must be >= 1, got {count}")
@@ -116,15 +107,13 @@ def run_variant(
         row["error"] = "" if history.status == "completed" else history.message
     except Exception as exc:  # noqa: BLE001 - a failing variant is a result, not a crash
         row["status"] = "failed"
-        row["error"] = _one_line(exc)
+        row["error"] = one_line(exc)
     if metrics:
         for tag, m in (("first", metrics[0]), ("final", metrics[-1])):
-            for key in METRICS:
-                row[f"{tag}_{key}"] = _num(m.get(key))
+            for key in names:
+                row[f"{tag}_{key}"] = finite_number(m.get(key))
     row["trials_run"] = len(metrics)
-    row["final_constraint_violation"] = json.dumps(
-        json_safe(metrics[-1].get("constraint_violation") or {}) if metrics else {})
-    row["error_norms"] = json.dumps(json_safe([m.get("error_norm") for m in metrics]))
+    row["error_norms"] = json.dumps(json_safe([m.get(ERROR_NORM.name) for m in metrics]))
     row["error"] = str(row["error"]).replace("\n", "; ")
     row["elapsed_seconds"] = time.perf_counter() - started
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"

@@ -14,12 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import atomic_write_text
+from ..domain import MetricRegistry
 from ..errors import IlcError
 from .errors import SweepError
-from .run import METRICS
-from .variants import _convert, _fmt_value
+from .variants import convert_value, format_value
 
-__all__ = ["ROWS_FILE", "META_FILE", "read_rows"]
+__all__ = ["ROWS_FILE", "META_FILE", "REPORT_CSV", "REPORT_MD", "read_rows", "read_metrics",
+           "row_columns", "is_standard_column", "csv_value", "sweep_meta", "open_out_dir",
+           "RowWriter"]
 
 ROWS_FILE = "rows.csv"
 META_FILE = "sweep.json"
@@ -28,20 +30,33 @@ REPORT_MD = "report.md"
 FORMAT_VERSION = 1
 
 _HEAD = ("id", "variant", "seed")
-_TAIL = ("status", "error", "trials_run",
-         *(f"first_{m}" for m in METRICS), *(f"final_{m}" for m in METRICS),
-         "error_norms", "final_constraint_violation", "elapsed_seconds", "worker",
-         "finished_at")
-_FLOAT_COLUMNS = frozenset({*(f"first_{m}" for m in METRICS), *(f"final_{m}" for m in METRICS),
-                            "elapsed_seconds"})
-_STANDARD = frozenset({*_HEAD, *_TAIL})
+_STATUS = ("status", "error", "trials_run")
+_TAIL = ("error_norms", "elapsed_seconds", "worker", "finished_at")
+_STANDARD = frozenset({*_HEAD, *_STATUS, *_TAIL})
+#: prefixes of the metric columns: the first and the final trial's value of a metric
+METRIC_PREFIXES = ("first_", "final_")
 
 
-def _columns(grid_keys: Sequence[str]) -> list[str]:
-    return [*_HEAD, *grid_keys, *_TAIL]
+def row_columns(grid_keys: Sequence[str], metrics: Iterable[str]) -> list[str]:
+    """The ``rows.csv`` columns: id, variant, seed, the grid keys, the status columns,
+    ``first_<m>`` and ``final_<m>`` for every metric name ``m``, then the run's record."""
+    names = list(metrics)
+    return [*_HEAD, *grid_keys, *_STATUS, *(f"first_{m}" for m in names),
+            *(f"final_{m}" for m in names), *_TAIL]
 
 
-def _csv_value(value: Any) -> str:
+def is_standard_column(col: str) -> bool:
+    """True for the columns every sweep has and the metric columns (not grid keys); a
+    setting is therefore never named ``first_*`` or ``final_*``."""
+    return col in _STANDARD or col.startswith(METRIC_PREFIXES)
+
+
+def _is_float_column(col: str) -> bool:
+    return col == "elapsed_seconds" or col.startswith(METRIC_PREFIXES)
+
+
+def csv_value(value: Any) -> str:
+    """The CSV text of a value (empty for None and non-finite floats)."""
     if value is None:
         return ""
     if isinstance(value, float):
@@ -53,12 +68,12 @@ def _parse_row(raw: Mapping[str, str], grid_keys: Sequence[str],
                defaults: Mapping[str, Any] | None) -> dict[str, Any]:
     row: dict[str, Any] = {}
     for col, text in raw.items():
-        if col in _FLOAT_COLUMNS:
+        if _is_float_column(col):
             row[col] = float(text) if text != "" else None
         elif col in ("seed", "trials_run"):
             row[col] = int(text) if text != "" else None
         elif col in grid_keys:
-            row[col] = _convert(defaults, col, text) if defaults is not None else text
+            row[col] = convert_value(defaults, col, text) if defaults is not None else text
         else:
             row[col] = text
     return row
@@ -90,7 +105,7 @@ def _load_rows(path: Path, columns: Sequence[str] | None,
     if columns is not None and header and header != list(columns):
         raise SweepError(f"{path}: columns differ from this sweep's; use a new --out "
                          "or run without --resume")
-    grid_keys = [c for c in header if c not in _STANDARD]
+    grid_keys = [c for c in header if not is_standard_column(c)]
     rows, seen = [], set()
     for raw in reader:
         if None in raw or any(v is None for v in raw.values()) or not raw.get("id"):
@@ -109,7 +124,7 @@ def _load_rows(path: Path, columns: Sequence[str] | None,
     return rows, dirty, header
 
 
-class _RowWriter:
+class RowWriter:
     """Append rows to a CSV: header once, flush + fsync after every row."""
 
     def __init__(self, path: Path, columns: Sequence[str]) -> None:
@@ -127,7 +142,7 @@ class _RowWriter:
         os.fsync(self._fh.fileno())
 
     def write(self, row: Mapping[str, Any]) -> None:
-        self._writer.writerow({c: _csv_value(row.get(c)) for c in self.columns})
+        self._writer.writerow({c: csv_value(row.get(c)) for c in self.columns})
         self._sync()
 
     def close(self) -> None:
@@ -139,17 +154,29 @@ def _rewrite_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str
     w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore")
     w.writeheader()
     for row in rows:
-        w.writerow({c: _csv_value(row.get(c)) for c in columns})
+        w.writerow({c: csv_value(row.get(c)) for c in columns})
     atomic_write_text(path, buf.getvalue())
 
 
-def _meta(problem: Path, source: str, grid_keys: Sequence[str], fixed: Mapping[str, Any],
-          trials: int | None) -> dict[str, Any]:
+def sweep_meta(problem: Path, source: str, grid_keys: Sequence[str],
+               fixed: Mapping[str, Any], trials: int | None,
+               metrics: MetricRegistry) -> dict[str, Any]:
+    """The content of ``sweep.json``: what the sweep is (checked on resume) and the
+    metric registry of its rows (labels and units for reports)."""
     return {"format": FORMAT_VERSION, "problem": str(problem),
             "problem_sha256": hashlib.sha256(source.encode()).hexdigest(),
             "grid_keys": list(grid_keys),
-            "settings": {k: _fmt_value(v) for k, v in sorted(fixed.items())},
-            "trials": trials}
+            "settings": {k: format_value(v) for k, v in sorted(fixed.items())},
+            "trials": trials, "metrics": metrics.to_list()}
+
+
+def read_metrics(directory: str | Path) -> MetricRegistry:
+    """The metric registry recorded in ``DIR/sweep.json`` (empty when there is none)."""
+    try:
+        meta = json.loads((Path(directory) / META_FILE).read_text())
+        return MetricRegistry.from_list(meta.get("metrics"))
+    except (OSError, ValueError, TypeError) as exc:
+        raise SweepError(f"{Path(directory) / META_FILE}: cannot be read ({exc})") from None
 
 
 def _check_meta(path: Path, expected: Mapping[str, Any]) -> None:
@@ -168,9 +195,9 @@ def _check_meta(path: Path, expected: Mapping[str, Any]) -> None:
                              "use a new --out or run without --resume")
 
 
-def _open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
-                  defaults: Mapping[str, Any], resume: bool, retry_failed: bool,
-                  announce: bool) -> tuple[dict[str, dict[str, Any]], _RowWriter]:
+def open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
+                 defaults: Mapping[str, Any], resume: bool, retry_failed: bool,
+                 announce: bool) -> tuple[dict[str, dict[str, Any]], RowWriter]:
     """Prepare a result directory; returns (finished rows by id, writer of new rows).
 
     With ``resume`` and an existing ``sweep.json`` (which must match ``meta``) the finished
@@ -196,4 +223,4 @@ def _open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str]
         for png in out_dir.glob("sweep_*_vs_*.png"):
             png.unlink()
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
-    return done, _RowWriter(rows_path, columns)
+    return done, RowWriter(rows_path, columns)

@@ -12,10 +12,11 @@ import numpy as np
 
 from .errors import SweepError
 
-__all__ = ["Variant", "problem_defaults", "expand_variants", "variant_key"]
+__all__ = ["Variant", "problem_defaults", "expand_variants", "variant_key", "format_value",
+           "convert_value"]
 
 
-def _fmt_value(value: Any) -> str:
+def format_value(value: Any) -> str:
     """Canonical text of a setting value (stable across CLI strings and Python values)."""
     if isinstance(value, bool) or value is None:
         return str(value)
@@ -24,13 +25,13 @@ def _fmt_value(value: Any) -> str:
     if isinstance(value, int | np.integer):
         return str(int(value))
     if isinstance(value, tuple | list):
-        return "(" + ";".join(_fmt_value(v) for v in value) + ")"
+        return "(" + ";".join(format_value(v) for v in value) + ")"
     return str(value)
 
 
 def variant_key(values: Mapping[str, Any]) -> str:
     """``"k1=v1,k2=v2"`` with the keys sorted (``""`` for a sweep without a grid)."""
-    return ",".join(f"{k}={_fmt_value(values[k])}" for k in sorted(values))
+    return ",".join(f"{k}={format_value(values[k])}" for k in sorted(values))
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,8 @@ def problem_defaults(path: str | Path) -> dict[str, Any]:
     return dict(build_problem(path).settings or {})
 
 
-def _convert(defaults: Mapping[str, Any], key: str, value: Any) -> Any:
+def convert_value(defaults: Mapping[str, Any], key: str, value: Any) -> Any:
+    """``value`` of setting ``key`` converted like a ``--set`` value (to the default's type)."""
     from ..problem import apply_settings
 
     return apply_settings(defaults, {key: value})[key]
@@ -97,7 +99,7 @@ def expand_variants(
     grid : the converted grid.
     fixed : the converted fixed settings.
     """
-    fixed = {k: _convert(defaults, k, v) for k, v in dict(settings or {}).items()}
+    fixed = {k: convert_value(defaults, k, v) for k, v in dict(settings or {}).items()}
     typed: dict[str, list[Any]] = {}
     for key, values in grid.items():
         if isinstance(values, str | bytes) or not isinstance(values, Iterable):
@@ -107,8 +109,8 @@ def expand_variants(
             raise SweepError(f"--grid {key}: no values")
         if key in fixed:
             raise SweepError(f"--grid {key} is also fixed by --set {key}=...; give it once")
-        conv = [_convert(defaults, key, v) for v in values]
-        texts = [_fmt_value(v) for v in conv]
+        conv = [convert_value(defaults, key, v) for v in values]
+        texts = [format_value(v) for v in conv]
         dup = sorted({t for t in texts if texts.count(t) > 1})
         if dup:
             raise SweepError(f"--grid {key}: repeated value(s) {dup}")

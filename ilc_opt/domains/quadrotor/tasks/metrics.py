@@ -1,6 +1,6 @@
 """Task metrics measured on a (simulated or logged) trial.
 
-A :class:`MetricsSpec` (built by :func:`ilc_opt.tasks.compile_task`) lists what to
+A :class:`MetricsSpec` (built by :func:`~.compile.compile_task`) lists what to
 measure; the functions here evaluate it on measured positions ``p_t`` ``(N, 3)`` and
 velocities ``v_t`` ``(N, 3)`` (NED, m and m/s):
 
@@ -12,8 +12,9 @@ velocities ``v_t`` ``(N, 3)`` (NED, m and m/s):
   constraint bounds);
 * dock errors at the dock sample ``t_d``: ``|p_{t_d} - p_dock|`` and ``|v_{t_d}|``.
 
-:func:`task_metrics` reduces these to the summary numbers ``waypoint_error_max``,
-``cable_deviation_max``, ``dock_position_error`` and ``dock_speed`` (maxima over segments).
+:func:`task_metrics` reduces these to the summary metrics :data:`WAYPOINT_ERROR_MAX`,
+:data:`CABLE_DEVIATION_MAX`, :data:`DOCK_POSITION_ERROR` and :data:`DOCK_SPEED` (maxima
+over segments), declared here once as :class:`~ilc_opt.domain.MetricSpec`.
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_array
-from ..errors import ShapeError
+from ...._validate import as_array
+from ....domain import MetricSpec
+from ....errors import ShapeError
 
 __all__ = [
     "WaypointSpec",
@@ -34,7 +36,17 @@ __all__ = [
     "cable_deviation",
     "dock_errors",
     "task_metrics",
+    "task_metric_specs",
+    "WAYPOINT_ERROR_MAX",
+    "CABLE_DEVIATION_MAX",
+    "DOCK_POSITION_ERROR",
+    "DOCK_SPEED",
 ]
+
+WAYPOINT_ERROR_MAX = MetricSpec("waypoint_error_max", "waypoint max", "m", brief=True)
+CABLE_DEVIATION_MAX = MetricSpec("cable_deviation_max", "cable", "m", brief=True)
+DOCK_POSITION_ERROR = MetricSpec("dock_position_error", "dock", "m", brief=True)
+DOCK_SPEED = MetricSpec("dock_speed", "dock speed", "m/s", brief=True)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,10 +125,19 @@ def dock_errors(spec: MetricsSpec, positions: np.ndarray, velocities: np.ndarray
                      float(np.linalg.norm(v[d.sample]))) for d in spec.docks}
 
 
+def task_metric_specs(spec: MetricsSpec) -> tuple[MetricSpec, ...]:
+    """The summary metrics a task has: waypoint, cable and dock metrics for tasks with
+    waypoints, conductor spans and docks."""
+    return ((WAYPOINT_ERROR_MAX,) * bool(spec.waypoints)
+            + (CABLE_DEVIATION_MAX,) * bool(spec.cables)
+            + (DOCK_POSITION_ERROR, DOCK_SPEED) * bool(spec.docks))
+
+
 def task_metrics(spec: MetricsSpec, positions: np.ndarray, velocities: np.ndarray
                  ) -> dict[str, float]:
-    """Summary: ``waypoint_error_max``, ``cable_deviation_max``, ``dock_position_error``,
-    ``dock_speed`` (maxima over the task's segments; NaN when the task has none)."""
+    """Summary: :data:`WAYPOINT_ERROR_MAX`, :data:`CABLE_DEVIATION_MAX`,
+    :data:`DOCK_POSITION_ERROR`, :data:`DOCK_SPEED` (maxima over the task's segments; NaN
+    when the task has none)."""
     wp = waypoint_errors(spec, positions)
     cab = cable_deviation(spec, positions)
     dk = dock_errors(spec, positions, velocities)
@@ -125,8 +146,8 @@ def task_metrics(spec: MetricsSpec, positions: np.ndarray, velocities: np.ndarra
         return float(max(vals)) if vals else float("nan")
 
     return {
-        "waypoint_error_max": mx(list(wp.values())),
-        "cable_deviation_max": mx(list(cab.values())),
-        "dock_position_error": mx([e for e, _ in dk.values()]),
-        "dock_speed": mx([s for _, s in dk.values()]),
+        WAYPOINT_ERROR_MAX.name: mx(list(wp.values())),
+        CABLE_DEVIATION_MAX.name: mx(list(cab.values())),
+        DOCK_POSITION_ERROR.name: mx([e for e, _ in dk.values()]),
+        DOCK_SPEED.name: mx([s for _, s in dk.values()]),
     }

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ValueRangeError
+from ....errors import ValueRangeError
 
 __all__ = [
     "PathPiece",

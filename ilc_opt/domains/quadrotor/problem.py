@@ -17,24 +17,24 @@ from typing import Any
 
 import numpy as np
 
+from ...errors import ValueRangeError
+from ...feedback import closed_loop, lqr_hover
+from ...filters import ZeroPhaseLowpass
+from ...laws import make_law
+from ...plants import GustModel, SimulatedPlant
+from ...problem import Problem
 from .constraints import rotor_speed_limits
-from .errors import ValueRangeError
-from .feedback import closed_loop, lqr_hover
-from .filters import ZeroPhaseLowpass
-from .laws import NormOptimal
-from .laws.constrained import ConstrainedNormOptimal
-from .plants import GustModel, SimulatedPlant
-from .problem import Problem
-from .quadrotor import QuadrotorParams, quadrotor
+from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
+from .vehicle import QuadrotorParams, quadrotor
 
-__all__ = ["QUADROTOR_DEFAULTS", "LAWS", "inspection_problem", "with_tube"]
+__all__ = ["QUADROTOR_DEFAULTS", "inspection_problem", "with_tube"]
 
 #: Settings every quadrotor task problem accepts (``--set key=value``).
 QUADROTOR_DEFAULTS: dict[str, Any] = {
     "trials": 10,
     "dt": 0.02,
-    "law": "constrained",        # "constrained" (QP) or "noilc" (Riccati, no constraints)
+    "law": "constrained",        # a law of ilc_opt.laws.LAWS: "constrained" (QP), "noilc", ...
     "solver": "osqp",
     "mass_scale": 1.10,          # plant mass / model mass
     "inertia_scale": 1.15,       # plant inertia / model inertia
@@ -53,10 +53,6 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "time_scale": 1.0,           # stretch all task times (and T)
     "seed": 0,
 }
-
-#: Accepted values of the ``law`` setting.
-LAWS = ("constrained", "noilc")
-
 
 def with_tube(task: Task, tube: float) -> Task:
     """``task`` with the tube radius of every :class:`FollowConductor` set to ``tube``."""
@@ -97,21 +93,20 @@ def inspection_problem(
         ``v_U1..v_U4`` added to the LQR's command, exogenous ``ref_<state>`` = the task's
         nominal trajectory); plant = the same loop with saturation and gyroscopic effects,
         mismatched mass/inertia/thrust, steady wind, gusts and position noise; law =
-        :class:`ConstrainedNormOptimal` with the rotor-speed limits and the task's
-        constraint groups (``law="constrained"``) or :class:`NormOptimal`
-        (``law="noilc"``).
+        :func:`ilc_opt.laws.make_law` of ``settings["law"]`` with ``Q``, ``R``, the
+        solver and the constraint groups (the rotor-speed limits and the task's), which
+        every trial is judged against whatever the law; domain = a
+        :class:`~.domain.QuadrotorDomain` of the task and the plant's vehicle.
 
     Raises
     ------
     ValueRangeError
-        If ``settings["law"]`` is not one of :data:`LAWS`.
+        If ``settings["law"]`` is not a registered law, or settings are missing.
     """
     s = dict(settings)
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
-    if s["law"] not in LAWS:
-        raise ValueRangeError(f"--set law={s['law']}: expected one of {list(LAWS)}")
     dt = float(s["dt"])
     params = params or QuadrotorParams()
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
@@ -141,16 +136,13 @@ def inspection_problem(
         seed=s["seed"],
     )
     Q = np.array([s["q_position"]] * 3 + [s["q_yaw"]])
-    if s["law"] == "constrained":
-        groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
-                  *compiled.constraints]
-        law = ConstrainedNormOptimal(Q=Q, R=s["r_input"], constraints=groups,
-                                     solver=s["solver"])
-    else:
-        law = NormOptimal(Q=Q, R=s["r_input"])
+    groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
+              *compiled.constraints]
+    law = make_law(s["law"], Q=Q, R=s["r_input"], constraints=groups, solver=s["solver"])
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
-        law=law, trials=s["trials"], dt=dt, x0=x0, model_exog=ref_exog, task=compiled,
-        vehicle=plant_quad, settings=s, description=description,
+        law=law, trials=s["trials"], x0=x0, model_exog=ref_exog, constraints=groups,
+        domain=QuadrotorDomain(task=compiled, vehicle=plant_quad), settings=s,
+        description=description,
         output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
     )

@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ._validate import check_positive
-from .errors import ValueRangeError
-from .model import Model
+from ..._validate import check_positive
+from ...errors import ValueRangeError
+from ...model import Model
 
 __all__ = [
     "QuadrotorParams",

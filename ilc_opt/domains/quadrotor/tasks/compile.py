@@ -27,17 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import check_positive, label_indices
-from ..constraints import (
-    ConstraintGroup,
-    cable_tube,
-    docking,
-    samples_in,
-    waypoint_hold,
-)
-from ..errors import LabelError, TaskError
-from ..quadrotor import QuadrotorParams
-from ..reference import Reference
+from ...._validate import check_positive, label_indices
+from ....constraints import ConstraintGroup, samples_in
+from ....errors import LabelError, TaskError
+from ....reference import Reference
+from ..constraints import cable_tube, docking, waypoint_hold
+from ..vehicle import QuadrotorParams
 from .metrics import CableSpec, DockSpec, MetricsSpec, WaypointSpec, task_metrics
 from .segments import Dock, FollowConductor, Hold, Recharge, Segment, Task, Transition
 from .trajectory import (

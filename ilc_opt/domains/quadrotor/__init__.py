@@ -1,0 +1,46 @@
+"""The quadrotor domain: models, inspection tasks, their constraints, metrics and plots.
+
+* :mod:`.vehicle` -- the quadrotor models (:func:`quadrotor`, :class:`QuadrotorParams`);
+* :mod:`.tasks` -- inspection tasks (segments, compiler, task metrics);
+* :mod:`.constraints` -- rotor-speed limits, conductor line/tube, docking, waypoint holds;
+* :mod:`.domain` -- :class:`QuadrotorDomain`, the metrics and plots of a flight;
+* :mod:`.plots` -- the 3-D flight path and rotor-speed plots;
+* :mod:`.problem` -- :func:`inspection_problem`, the task problems of ``problems/``.
+"""
+
+from .constraints import (
+    RotorSpeedLimits,
+    cable_line,
+    cable_tube,
+    docking,
+    rotor_speed_limits,
+    waypoint_hold,
+)
+from .domain import ROTOR_SPEED_MAX, ROTOR_SPEED_MIN, UNITS, QuadrotorDomain
+from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
+from .problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
+from .vehicle import MOTOR_TF, VARIANTS, QuadrotorModel, QuadrotorParams, quadrotor
+
+__all__ = [
+    "QuadrotorParams",
+    "QuadrotorModel",
+    "quadrotor",
+    "VARIANTS",
+    "MOTOR_TF",
+    "RotorSpeedLimits",
+    "rotor_speed_limits",
+    "cable_line",
+    "cable_tube",
+    "docking",
+    "waypoint_hold",
+    "QuadrotorDomain",
+    "ROTOR_SPEED_MIN",
+    "ROTOR_SPEED_MAX",
+    "UNITS",
+    "plot_flight_path_3d",
+    "plot_rotor_speeds",
+    "task_scene",
+    "QUADROTOR_DEFAULTS",
+    "inspection_problem",
+    "with_tube",
+]

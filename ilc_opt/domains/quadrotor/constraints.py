@@ -1,0 +1,179 @@
+"""Constraint groups of quadrotor flights: rotor-speed limits, conductor line and tube,
+docking at rest and waypoint holds, built from the generic groups of
+:mod:`ilc_opt.constraints` on the quadrotor's labels (NED position ``x, y, z`` [m],
+velocity ``dx, dy, dz`` [m/s], attitude ``phi, theta, psi`` [rad], total wrench
+``U1..U4``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...constraints import LinearRows
+from ...errors import ConstraintError
+
+__all__ = [
+    "RotorSpeedLimits",
+    "rotor_speed_limits",
+    "cable_line",
+    "cable_tube",
+    "docking",
+    "waypoint_hold",
+]
+
+
+@dataclass(frozen=True)
+class RotorSpeedLimits(LinearRows):
+    """Rotor-speed limits as linear rows on squared speeds (see :func:`rotor_speed_limits`);
+    violations of a trajectory are reported in rad/s (:meth:`violation`)."""
+
+    omega_min: float = 0.0
+    omega_max: float = np.inf
+
+    def violation(self, S: np.ndarray, idx: np.ndarray) -> float:
+        """Largest rotor-speed excess [rad/s]: the speeds ``sign(q) sqrt|q|`` of the squared
+        speeds ``q = H U_t`` against ``[omega_min, omega_max]``."""
+        sq = S[idx] @ self.H.T
+        speed = np.sign(sq) * np.sqrt(np.abs(sq))
+        return float(max(0.0, np.max(speed - self.omega_max), np.max(self.omega_min - speed)))
+
+
+def rotor_speed_limits(
+    mixing: np.ndarray,
+    omega_max: float,
+    labels: Sequence[str] = ("U1", "U2", "U3", "U4"),
+    omega_min: float = 0.0,
+    name: str = "rotor_limits",
+    samples: tuple[int, ...] | None = None,
+    **kw: object,
+) -> LinearRows:
+    """Rotor speed limits ``omega_min <= Om_i <= omega_max`` as
+    ``omega_min^2 <= M^{-1} U <= omega_max^2`` on the signals ``labels`` (thrust, torques)."""
+    Minv = np.linalg.inv(np.asarray(mixing, dtype=float))
+    return RotorSpeedLimits(
+        name=name, labels=tuple(labels), H=Minv,
+        lower=np.full(4, omega_min**2), upper=np.full(4, omega_max**2), samples=samples,
+        omega_min=float(omega_min), omega_max=float(omega_max), unit="rad/s", **kw,
+    )
+
+
+def _line_basis(p0: np.ndarray, p1: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    d = np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float)
+    L = np.linalg.norm(d)
+    if not np.isfinite(L) or L < 1e-9:
+        raise ConstraintError(f"group {name!r}: zero-length span from {p0} to {p1}")
+    d = d / L
+    # two unit normals spanning the plane orthogonal to d
+    a = np.eye(3)[int(np.argmin(np.abs(d)))]
+    n1 = np.cross(d, a)
+    n1 /= np.linalg.norm(n1)
+    n2 = np.cross(d, n1)
+    return d, np.vstack([n1, n2])
+
+
+def cable_line(
+    p0: Sequence[float],
+    p1: Sequence[float],
+    samples: tuple[int, ...],
+    labels: Sequence[str] = ("x", "y", "z"),
+    name: str = "cable",
+    **kw: object,
+) -> LinearRows:
+    """Position on the straight line through ``p0`` and ``p1`` (5.3, 5.4, corrected):
+    two plane rows ``n_k . (p - p0) = 0`` with n_1, n_2 orthonormal and orthogonal to the span."""
+    p0 = np.asarray(p0, dtype=float)
+    _, Nrm = _line_basis(p0, np.asarray(p1, dtype=float), name)
+    b = Nrm @ p0
+    return LinearRows(name=name, labels=tuple(labels), H=Nrm, lower=b, upper=b,
+                      samples=samples, unit="m", **kw)
+
+
+def cable_tube(
+    p0: Sequence[float],
+    p1: Sequence[float],
+    tol: float,
+    samples: tuple[int, ...],
+    labels: Sequence[str] = ("x", "y", "z"),
+    facets: int = 8,
+    name: str = "cable_tube",
+    **kw: object,
+) -> LinearRows:
+    """Position inside a tube of radius ``tol`` around the line p0 -> p1.
+
+    The round tube is replaced by the inscribed regular polygon with ``facets`` sides
+    (``facets/2`` pairs of parallel planes at distance ``tol*cos(pi/facets)``), so every
+    point satisfying the rows is inside the true tube.
+    """
+    if tol <= 0:
+        raise ConstraintError(f"group {name!r}: tube tolerance must be > 0, got {tol}")
+    if facets < 4 or facets % 2:
+        raise ConstraintError(f"group {name!r}: facets must be an even number >= 4")
+    p0 = np.asarray(p0, dtype=float)
+    _, Nrm = _line_basis(p0, np.asarray(p1, dtype=float), name)
+    k = facets // 2
+    ang = np.pi * np.arange(k) / k
+    H = np.cos(ang)[:, None] * Nrm[0] + np.sin(ang)[:, None] * Nrm[1]
+    half = tol * np.cos(np.pi / facets)
+    c = H @ p0
+    return LinearRows(name=name, labels=tuple(labels), H=H, lower=c - half, upper=c + half,
+                      samples=samples, unit="m", **kw)
+
+
+def docking(
+    sample: int,
+    position: Sequence[float],
+    attitude: Sequence[float] | None = None,
+    position_labels: Sequence[str] = ("x", "y", "z"),
+    velocity_labels: Sequence[str] = ("dx", "dy", "dz"),
+    attitude_labels: Sequence[str] = ("phi", "theta", "psi"),
+    name: str = "docking",
+    **kw: object,
+) -> LinearRows:
+    """Docking at rest (5.6): position = ``position``, velocity = 0 and, if given,
+    attitude = ``attitude`` at one sample."""
+    labels = [*position_labels, *velocity_labels]
+    target = [*np.asarray(position, dtype=float), *np.zeros(len(velocity_labels))]
+    if attitude is not None:
+        labels += list(attitude_labels)
+        target += list(np.asarray(attitude, dtype=float))
+    target = np.asarray(target)
+    unit = _units(labels)
+    return LinearRows(name=name, labels=tuple(labels), H=np.eye(len(labels)),
+                      lower=target, upper=target, samples=(int(sample),), unit=unit, **kw)
+
+
+def waypoint_hold(
+    samples: tuple[int, ...],
+    position: Sequence[float],
+    attitude: Sequence[float] | None = None,
+    tol: float = 0.0,
+    position_labels: Sequence[str] = ("x", "y", "z"),
+    attitude_labels: Sequence[str] = ("phi", "theta", "psi"),
+    name: str = "hold",
+    **kw: object,
+) -> LinearRows:
+    """Waypoint hold (5.1, 5.2): position (and attitude) within ``tol`` of the targets
+    over the given samples (``tol = 0``: equality)."""
+    labels = list(position_labels)
+    target = list(np.asarray(position, dtype=float))
+    if attitude is not None:
+        labels += list(attitude_labels)
+        target += list(np.asarray(attitude, dtype=float))
+    target = np.asarray(target)
+    unit = _units(labels)
+    return LinearRows(name=name, labels=tuple(labels), H=np.eye(len(labels)),
+                      lower=target - tol, upper=target + tol, samples=tuple(samples),
+                      unit=unit, **kw)
+
+
+_UNITS = {"x": "m", "y": "m", "z": "m", "dx": "m/s", "dy": "m/s", "dz": "m/s",
+          "phi": "rad", "theta": "rad", "psi": "rad"}
+
+
+def _units(labels: Sequence[str]) -> str:
+    """The distinct units of quadrotor state labels, in order (``"m, rad"``)."""
+    return ", ".join(dict.fromkeys(_UNITS.get(lab, "?") for lab in labels))
+
+
