@@ -23,14 +23,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.constraints import (
-    SignalBounds,
-    cable_line,
-    cable_tube,
-    docking,
-    rotor_speed_limits,
-    samples_in,
-)
+from ilc_opt.constraints import SignalBounds, samples_in
+from ilc_opt.domains.quadrotor import cable_line, cable_tube, docking, rotor_speed_limits
 from ilc_opt.ltv import LTV, Signal
 from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed
 from ilc_opt.reference import Reference
@@ -42,8 +36,8 @@ def quad_trial(N: int, dt: float = 0.01, seed: int = 0):
     if importlib.util.find_spec("ilc_opt.quadrotor") and importlib.util.find_spec(
         "ilc_opt.feedback"
     ):
+        from ilc_opt.domains.quadrotor import quadrotor
         from ilc_opt.feedback import closed_loop, lqr_hover
-        from ilc_opt.quadrotor import quadrotor
 
         quad = quadrotor(dt=dt)
         x0 = quad.hover_state([0.0, 0.0, -1.0])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,9 +143,13 @@ def load_problem_module(path: str | Path) -> ModuleType:
     if spec is None or spec.loader is None:
         raise ProblemFileError(f"problem file {str(path)!r} cannot be imported")
     module = importlib.util.module_from_spec(spec)
+    # registered under its own name while it runs, as an import would (dataclasses and
+    # pickling look the module up there); replaced by a later load of the same file
+    sys.modules[spec.name] = module
     try:
         spec.loader.exec_module(module)
     except Exception as exc:  # user code: report the file and the error
+        sys.modules.pop(spec.name, None)
         raise ProblemFileError(f"problem file {str(path)!r} failed to import: {exc!r}") from exc
     if not callable(getattr(module, "build", None)):
         raise ProblemFileError(f"problem file {str(path)!r} defines no build(**overrides)")

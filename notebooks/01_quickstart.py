@@ -36,12 +36,12 @@
 import numpy as np
 
 import ilc_opt
-from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, quadrotor, run_trials
-from ilc_opt.constraints import rotor_speed_limits
+from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, run_trials
+from ilc_opt.domains.quadrotor import plot_rotor_speeds, quadrotor, rotor_speed_limits
+from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, compile_task
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.notebook import notebook_size, repo_root, show
-from ilc_opt.plots import plot_error_norms, plot_outputs, plot_rotor_speeds
-from ilc_opt.tasks import Dock, Hold, Task, compile_task
+from ilc_opt.plots import plot_error_norms, plot_outputs
 
 SIZE = notebook_size()
 SMALL = SIZE == "small"

@@ -38,9 +38,13 @@ def test_run_writes_results_plots_and_summary(tmp_path):
     s = summary(out)
     assert s["status"] == "completed" and len(s["trials"]) == 4
     row = s["trials"][-1]
-    for key in ("trial", "error_norm", "p2p_error_max", "constraint_violation_max",
-                "update_seconds", "solver", "status"):
+    for key in ("trial", "error_norm", "p2p_error_max", "update_seconds", "solver", "status"):
         assert key in row
+    # the stored registry names exactly the core metrics (user_lti has no domain and no
+    # constraints), with labels and units
+    assert [m["name"] for m in s["metrics"]] == ["error_norm", "p2p_error_max",
+                                                 "update_seconds"]
+    assert s["metrics"][2]["unit"] == "s"
     norms = [r["error_norm"] for r in s["trials"]]
     assert all(b < a for a, b in zip(norms, norms[1:], strict=False))
     assert sorted(p.name for p in out.glob("trial_*.npz")) == [f"trial_{j:03d}.npz"

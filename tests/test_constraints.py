@@ -5,16 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import (
-    InputRate,
-    LinearRows,
-    SignalBounds,
-    cable_tube,
-    group_violation,
-    rotor_speed_limits,
-)
+from ilc_opt.constraints import InputRate, LinearRows, SignalBounds, group_violation
+from ilc_opt.domains.quadrotor import QuadrotorParams, cable_tube, rotor_speed_limits
 from ilc_opt.errors import ConstraintError
-from ilc_opt.quadrotor import QuadrotorParams
 
 
 def lookup(data: dict[str, np.ndarray]):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 from ilc_opt.errors import IlcError, LabelError, ShapeError, ValueRangeError
 from ilc_opt.linear_model import LinearModel
 from ilc_opt.ltv import LTV
 from ilc_opt.model import Model
-from ilc_opt.quadrotor import QuadrotorParams, quadrotor
 
 rng = np.random.default_rng(1234)
 
@@ -195,15 +195,26 @@ def test_norm_estimate_matches_svd():
     assert ltv.norm_estimate(iterations=500, tol=1e-13) == pytest.approx(sigma, rel=1e-6)
 
 
+def _toeplitz(h: np.ndarray) -> np.ndarray:
+    """Block lower-triangular Toeplitz matrix of Markov parameters h (N, ny, nu)."""
+    N, ny, nu = h.shape
+    G = np.zeros((N * ny, N * nu))
+    for t in range(N):
+        for s in range(t + 1):
+            G[t * ny:(t + 1) * ny, s * nu:(s + 1) * nu] = h[t - s]
+    return G
+
+
 def test_linear_model_lifted_equals_markov_toeplitz():
     sysc = (np.array([[0.0, 1.0], [-2.0, -0.5]]), np.array([[0.0], [1.0]]),
             np.array([[1.0, 0.0]]), np.array([[0.0]]))
     lm = LinearModel(*scipy.signal.cont2discrete(sysc, 0.1)[:4], dt=0.1)
     N = 30
-    np.testing.assert_allclose(lm.ltv(N).dense(), lm.toeplitz(N), atol=1e-14)
+    G = _toeplitz(lm.markov(N))
+    np.testing.assert_allclose(lm.ltv(N).dense(), G, atol=1e-14)
     # and the CasADi linearisation of the same model gives the same matrices
     traj = lm.simulate(np.zeros(2), rng.standard_normal((N, 1)))
-    np.testing.assert_allclose(lm.linearize(traj).dense(), lm.toeplitz(N), atol=1e-14)
+    np.testing.assert_allclose(lm.linearize(traj).dense(), G, atol=1e-14)
     # cont2discrete's 5-tuple output is accepted directly
     lm2 = LinearModel(*scipy.signal.cont2discrete(sysc, 0.1))
     assert lm2.dt == pytest.approx(0.1)
@@ -239,7 +250,7 @@ def test_bad_input_names_the_argument():
     with pytest.raises(ValueRangeError, match="outputs"):
         quadrotor(outputs=("x", "altitude"))
     with pytest.raises(ShapeError, match="B: expected shape"):
-        LinearModel(np.eye(2), np.ones((3, 1)), np.ones((1, 2)))
+        LinearModel(np.eye(2), np.ones((3, 1)), np.ones((1, 2)), dt=0.1)
     with pytest.raises(ShapeError, match="v: expected shape"):
         random_ltv().apply(np.zeros((3, 3)))
     with pytest.raises(LabelError, match="unknown state label"):

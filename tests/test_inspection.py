@@ -23,7 +23,7 @@ def test_opl_inspection_learns_the_flight_within_its_tolerances():
     # conductor followed inside the 0.1 m tube on the final trials
     assert max(r["cable_deviation_max"] for r in rows[-3:]) < 0.1
     assert rows[-1]["dock_speed"] < 0.05 and rows[-1]["dock_position_error"] < 0.05
-    omega_max = problem.vehicle.omega_max
+    omega_max = problem.domain.vehicle.omega_max
     for r in rows:  # commanded rotor speeds inside their limits on every trial
         assert 0.0 <= r["rotor_speed_min"] and r["rotor_speed_max"] <= omega_max
     assert all(r["solver"] in ("osqp", "clarabel", "piqp") for r in rows)

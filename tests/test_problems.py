@@ -71,7 +71,7 @@ def test_docking_learns_to_dock():
     assert rows[-1]["dock_position_error"] < 0.05
     assert rows[-1]["dock_speed"] < 0.05
     assert hist.error_norms[-1] < 0.5 * hist.error_norms[0]
-    assert rows[-1]["rotor_speed_max"] <= problem.vehicle.omega_max + 1e-6
+    assert rows[-1]["rotor_speed_max"] <= problem.domain.vehicle.omega_max + 1e-6
 
 
 def test_docking_law_setting():

@@ -9,15 +9,12 @@ import pytest
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from ilc_opt.constraints import (
-    InputRate,
-    LinearRows,
-    SignalBounds,
+from ilc_opt.constraints import InputRate, LinearRows, SignalBounds, samples_in
+from ilc_opt.domains.quadrotor import (
     cable_line,
     cable_tube,
     docking,
     rotor_speed_limits,
-    samples_in,
     waypoint_hold,
 )
 from ilc_opt.errors import ConstraintError, InfeasibleError, SolverError
@@ -297,8 +294,8 @@ def test_docking_gives_rest_at_the_docking_point_and_holds_are_kept():
 def quad_hover():
     """Quadrotor (ilc_opt.quadrotor, euler) with an LQR in the loop, linearised along a
     hover trial; the total input U1..U4 is an auxiliary signal of the LTV."""
+    from ilc_opt.domains.quadrotor import quadrotor
     from ilc_opt.feedback import closed_loop, lqr_hover
-    from ilc_opt.quadrotor import quadrotor
 
     quad = quadrotor(dt=0.02)
     x0 = quad.hover_state([0.0, 0.0, -1.0])

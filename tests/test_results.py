@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 from ilc_opt import plots
+from ilc_opt.domain import ERROR_NORM
+from ilc_opt.domains.quadrotor import UNITS, plot_flight_path_3d, plot_rotor_speeds
+from ilc_opt.domains.quadrotor.tasks import WAYPOINT_ERROR_MAX
 from ilc_opt.errors import IlcError
 from ilc_opt.laws import PType
 from ilc_opt.reference import Reference
@@ -17,8 +20,7 @@ from ilc_opt.results import ResultsError, ResultStore, json_safe, trial_filename
 from ilc_opt.runner import TrialRecord, run_trials
 
 N, NU, NY, NX, DT = 60, 4, 3, 12, 0.05
-REQUIRED = ("trial", "error_norm", "p2p_error_max", "constraint_violation_max",
-            "update_seconds", "solver", "status")
+REQUIRED = ("trial", "error_norm", "p2p_error_max", "update_seconds", "solver", "status")
 
 
 def make_reference() -> Reference:
@@ -109,7 +111,6 @@ def test_summary_rows_and_json(saved) -> None:
         assert row["error_norm"] == pytest.approx(rec.error_norm)
         assert row["solver"] == "osqp" and row["status"] == "solved"
         assert row["update_seconds"] == pytest.approx(rec.timings["update"])
-        assert row["constraint_violation_max"] is None
         assert row["dock_speed"] is None
         assert row["waypoint_error_max"] == pytest.approx(0.1 * rec.trial)
     hist = store.load_history()
@@ -234,14 +235,14 @@ def test_plots_produce_pngs(saved, tmp_path: Path) -> None:
     figs = {
         "norms": plots.plot_error_norms(hist, tmp_path / "norms.png", point_to_point=True),
         "rows": plots.plot_error_norms(store.summary(), tmp_path / "rows.png",
-                                       metrics=("error_norm", "waypoint_error_max")),
+                                       metrics=(ERROR_NORM, WAYPOINT_ERROR_MAX)),
         "outputs": plots.plot_outputs(hist, ref, DT, path=tmp_path / "outputs.png"),
-        "path3d": plots.plot_flight_path_3d(
+        "path3d": plot_flight_path_3d(
             {0: np.c_[t, 0.1 * t, -5 - t], 2: np.c_[t, 0.0 * t, -5 - 0.9 * t]},
             tmp_path / "path3d.png", pylons=[(0.0, 0.0, -8.0), (3.0, 0.0, -8.0)],
             conductor=[((0.0, 0.0, -8.0), (3.0, 0.0, -8.0))], tube_radius=0.5,
             waypoints=[(1.0, 0.0, -6.0)], dock=(2.0, 0.0, -7.8)),
-        "rotors": plots.plot_rotor_speeds(
+        "rotors": plot_rotor_speeds(
             t, {0: 400 + 30 * np.sin(t[:, None] * np.arange(1, 5)), 2: np.full((N, 4), 400.0)},
             omega_max=450.0, omega_min=300.0, path=tmp_path / "rotors.png"),
         "surface": plots.plot_error_surface(hist, DT, path=tmp_path / "surface.png"),
@@ -255,7 +256,7 @@ def test_plots_produce_pngs(saved, tmp_path: Path) -> None:
 
 def test_plot_outputs_draws_only_tracked_reference(saved) -> None:
     store, ref, _ = saved
-    fig = plots.plot_outputs(store.load_history(), ref, DT, trials=(0, -1))
+    fig = plots.plot_outputs(store.load_history(), ref, DT, trials=(0, -1), units=UNITS)
     axes = [ax for ax in fig.axes if ax.get_visible()]
     assert [ax.get_ylabel() for ax in axes] == ["x [m]", "z [m]"]  # y is untracked
     labels0 = [ln.get_label() for ln in axes[0].get_lines()]

@@ -6,13 +6,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from ilc_opt.domains.quadrotor import quadrotor
 from ilc_opt.errors import ShapeError
 from ilc_opt.feedback import PID, closed_loop, lqr_hover
 from ilc_opt.laws import DType, Gradient, NormOptimal, PType
 from ilc_opt.linear_model import LinearModel
 from ilc_opt.model import Model
 from ilc_opt.plants import GustModel, SimulatedPlant, thesis_disturbance_torque
-from ilc_opt.quadrotor import quadrotor
 from ilc_opt.reference import Reference
 from ilc_opt.runner import run_trials
 

@@ -52,12 +52,12 @@ def test_every_problem_file_builds_and_runs_two_trials(path):
 # ------------------------------------------------------------------ attitude rig
 @pytest.fixture(scope="module")
 def attitude_runs():
-    laws = ("pid_only", "noilc", "gradient", "gradient_optimal")
+    laws = ("none", "noilc", "gradient", "gradient_optimal")
     return {law: run(ATTITUDE, law=law, trials=8, disturbance="off")[1] for law in laws}
 
 
 def test_attitude_noilc_and_gradient_monotone_and_beat_pid(attitude_runs):
-    pid = attitude_runs["pid_only"].error_norms
+    pid = attitude_runs["none"].error_norms
     assert np.allclose(pid, pid[0])  # no learning: the baseline repeats
     for law in ("noilc", "gradient", "gradient_optimal"):
         e = attitude_runs[law].error_norms
@@ -99,14 +99,14 @@ def test_optimal_beta_monotone_where_too_large_fixed_beta_is_not():
 
 
 def test_disturbance_switch():
-    on = build_problem(ATTITUDE, law="pid_only", trials=1)
-    off = build_problem(ATTITUDE, law="pid_only", trials=1, disturbance="off")  # --set form
+    on = build_problem(ATTITUDE, law="none", trials=1)
+    off = build_problem(ATTITUDE, law="none", trials=1, disturbance="off")  # --set form
     w_on = on.plant.exogenous(on.reference.N, 0)
     w_off = off.plant.exogenous(off.reference.N, 0)
     tau = on.plant.model.exog_index(["tau_d_phi", "tau_d_theta", "tau_d_psi"])
     assert np.abs(w_on[:, tau]).max() > 0.05 and np.all(w_off[:, tau] == 0)
-    assert not np.allclose(run(ATTITUDE, law="pid_only", trials=1)[1].error_norms,
-                           run(ATTITUDE, law="pid_only", trials=1,
+    assert not np.allclose(run(ATTITUDE, law="none", trials=1)[1].error_norms,
+                           run(ATTITUDE, law="none", trials=1,
                                disturbance="off")[1].error_norms)
     with pytest.raises(ValueRangeError, match="disturbance"):
         build_problem(ATTITUDE, disturbance="maybe")
@@ -118,21 +118,21 @@ def test_disturbance_switch():
 def test_point_to_point_beats_standard_at_the_points():
     mod = load_problem_module(P2P)
 
-    def final_point_error(law):
-        p, h = run(P2P, law=law, feedback="none", noise=0.05, trials=5)
+    def final_point_error(law, points):
+        p, h = run(P2P, law=law, points=points, feedback="none", noise=0.05, trials=5)
         assert h.status == "completed", h.message
         return float(np.linalg.norm(mod.point_errors(h.records[-1].y, p.dt)))
 
     first = float(np.linalg.norm(mod.TARGETS))
-    noilc, p2p_noilc = final_point_error("noilc"), final_point_error("p2p_noilc")
-    grad, p2p_grad = final_point_error("gradient"), final_point_error("p2p_gradient")
+    noilc, p2p_noilc = final_point_error("noilc", False), final_point_error("noilc", True)
+    grad, p2p_grad = final_point_error("gradient", False), final_point_error("gradient", True)
     assert p2p_noilc < 0.5 * noilc < first, (p2p_noilc, noilc)
     assert p2p_grad < 0.6 * grad < first, (p2p_grad, grad)
 
 
 def test_point_to_point_problem_with_lqr_reaches_the_targets():
     mod = load_problem_module(P2P)
-    p, h = run(P2P, law="p2p_noilc", trials=6, noise=0.0)
+    p, h = run(P2P, law="noilc", points=True, trials=6, noise=0.0)
     assert p.reference.is_point_to_point and int(p.reference.mask.sum()) == 6
     errs = [np.linalg.norm(mod.point_errors(r.y, p.dt)) for r in h.records]
     assert np.all(np.diff(errs) < 0) and errs[-1] < 0.05 * errs[0]  # ~0.45 per trial

@@ -87,7 +87,7 @@ def test_rows_aggregate_report(lti_sweep):
         norms = json.loads(r["error_norms"])
         assert len(norms) == 3
         assert norms[0] == r["first_error_norm"] and norms[-1] == r["final_error_norm"]
-        assert r["final_waypoint_error_max"] is None  # not an inspection task
+        assert "final_waypoint_error_max" not in r  # only the problem's own metrics
     # seeds change the noise, hence the result
     s0 = [r for r in res.rows if r["seed"] == 0]
     s1 = [r for r in res.rows if r["seed"] == 1]

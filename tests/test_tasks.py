@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from ilc_opt.constraints import LinearRows
-from ilc_opt.errors import TaskError
-from ilc_opt.quadrotor import QuadrotorParams
-from ilc_opt.tasks import (
+from ilc_opt.domains.quadrotor import QuadrotorParams
+from ilc_opt.domains.quadrotor.tasks import (
     Dock,
     FollowConductor,
     Hold,
@@ -24,6 +23,7 @@ from ilc_opt.tasks import (
     min_jerk,
     validate_task,
 )
+from ilc_opt.errors import TaskError
 
 DT = 0.02
 
@@ -219,7 +219,7 @@ def test_hold_and_recharge_groups_with_tolerance():
 
 
 def test_metrics_functions(compiled):
-    from ilc_opt.tasks import cable_deviation, dock_errors, waypoint_errors
+    from ilc_opt.domains.quadrotor.tasks import cable_deviation, dock_errors, waypoint_errors
 
     c = compiled
     pos = c.nominal_states[:, 3:6].copy()
