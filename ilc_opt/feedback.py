@@ -201,7 +201,7 @@ def closed_loop(
     for lab, expr in zip(model.signal_labels, ca.vertsplit(model.signal_expr), strict=True):
         signals[lab] = ca.substitute(expr, model.u, u_tot)
     w_cl = ca.vertcat(r, model.w)
-    cl = Model(
+    return Model(
         x_cl, v, x_next, y, dt=model.dt, w=w_cl, p=model.p, p_values=model.p_values,
         state_labels=(*model.state_labels, *[f"ctrl_z{i}" for i in range(z.numel())]),
         input_labels=v_labels, output_labels=model.output_labels,
@@ -209,7 +209,3 @@ def closed_loop(
         param_labels=model.param_labels, signals=signals,
         name=f"{model.name}+{type(controller).__name__.lower()}",
     )
-    cl.plant_model = model
-    cl.controller = controller
-    cl.injection = injection
-    return cl

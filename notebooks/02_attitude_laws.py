@@ -82,7 +82,7 @@ print(f"2/||G||^2 = {BOUND:.3f}  (||G|| = {np.sqrt(2 / BOUND):.3f})")
 
 # %%
 LAWS = {
-    "PID": {"law": "pid_only"},
+    "PID": {"law": "none"},
     "P-ILC": {"law": "ptype"},
     "D-ILC": {"law": "dtype"},
     "G-ILC": {"law": "gradient"},

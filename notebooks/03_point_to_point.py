@@ -79,8 +79,8 @@ print("targets:", list(zip(P2P.TARGET_TIMES, P2P.TARGETS, strict=True)))
 
 # %%
 for fb in ("lqr", "none"):
-    std = build_problem(PROBLEM, feedback=fb, law="gradient")
-    pp = build_problem(PROBLEM, feedback=fb, law="p2p_gradient")
+    std = build_problem(PROBLEM, feedback=fb, law="gradient", points=False)
+    pp = build_problem(PROBLEM, feedback=fb, law="gradient", points=True)
     N = std.reference.N
     nominal = std.model.simulate(std.x0, np.zeros((N, std.model.nu)),
                                  w=std.model.exog(std.model_exog, N))
@@ -92,13 +92,13 @@ for fb in ("lqr", "none"):
 # ## Standard vs point-to-point, with and without LQR and input noise (table 6.1 shape)
 
 # %%
-LAWS = {"Standard gradient": "gradient", "Gradient p2p": "p2p_gradient",
-        "Standard NOILC": "noilc", "NOILC p2p": "p2p_noilc"}
+LAWS = {"Standard gradient": ("gradient", False), "Gradient p2p": ("gradient", True),
+        "Standard NOILC": ("noilc", False), "NOILC p2p": ("noilc", True)}
 CONFIGS = [("none", 0.0), ("none", 0.05), ("lqr", 0.0), ("lqr", 0.05)]
 results = {}
 for fb, noise in CONFIGS:
-    for name, law in LAWS.items():
-        problem, history = run(feedback=fb, noise=noise, law=law)
+    for name, (law, points) in LAWS.items():
+        problem, history = run(feedback=fb, noise=noise, law=law, points=points)
         results[name, fb, noise] = (problem, history, point_norms(problem, history))
 
 AT = sorted({min(5, TRIALS), min(16, TRIALS), TRIALS})

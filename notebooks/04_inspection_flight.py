@@ -44,6 +44,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ilc_opt.constraints import group_violation
+from ilc_opt.domain import ERROR_NORM
 from ilc_opt.domains.quadrotor import (
     plot_flight_path_3d,
     plot_rotor_speeds,
@@ -119,8 +120,8 @@ def print_table(rows, columns=COLUMNS):
 print_table(rows)
 
 # %%
-show(plot_error_norms(rows, metrics=("error_norm", "waypoint_error_max", "cable_deviation_max",
-                                     "dock_position_error", "dock_speed"),
+task_specs = [m for m in problem.domain.metrics if m.unit in ("m", "m/s")]
+show(plot_error_norms(rows, metrics=(ERROR_NORM, *task_specs),
                       ylabel="error [m, m/s]", title="Inspection task: metrics per trial"))
 
 # %% [markdown]
@@ -133,7 +134,7 @@ show(plot_error_norms(rows, metrics=("error_norm", "waypoint_error_max", "cable_
 # approach (the vehicle should arrive at rest at the dock time and stay there).
 
 # %%
-model, task = problem.model, problem.task
+model, task = problem.model, problem.domain.task
 ix = [model.state_labels.index(c) for c in ("x", "y", "z")]
 iU = [model.signal_labels.index(f"U{i}") for i in range(1, 5)]
 N = problem.reference.N
@@ -204,7 +205,7 @@ show(fig)
 
 # %%
 t = np.arange(N) * problem.dt
-vehicle = problem.vehicle
+vehicle = problem.domain.vehicle
 show(plot_rotor_speeds(t, {history[j].trial: vehicle.rotor_speeds(history[j].signals[:, iU])
                            for j in (0, len(history) - 1)},
                        vehicle.omega_max))
@@ -235,7 +236,7 @@ def variant(drop=(), law="constrained", rotor_cap=None, **settings):
     if law == "constrained" and (drop or rotor_cap):
         groups = [g for g in p.law.constraints if not g.name.startswith(tuple(drop))]
         if rotor_cap:
-            P = p.vehicle.physical
+            P = p.domain.vehicle.physical
             groups = [rotor_speed_limits(P.mixing(), rotor_cap, name="rotor_limits")
                       if g.name == "rotor_limits" else g for g in groups]
         p.law = ConstrainedNormOptimal(Q=p.law.Q, R=p.law.R, constraints=groups)
@@ -259,7 +260,7 @@ for name, kw in VARIANTS.items():
     judged = variant(**{k: v for k, v in kw.items() if k not in ("drop", "law")})
     values = signal_lookup(p, hist[-1])
     viol = {g.name: group_violation(g, values, N) for g in judged.law.constraints}
-    cap = kw.get("rotor_cap", p.vehicle.omega_max)
+    cap = kw.get("rotor_cap", p.domain.vehicle.omega_max)
     viol["rotor_limits"] = max(0.0, vrows[-1]["rotor_speed_max"] - cap,
                                -vrows[-1]["rotor_speed_min"])  # in rad/s
     results[name] = dict(problem=p, history=hist, rows=vrows, seconds=sec, violation=viol)

@@ -44,10 +44,8 @@
 # worst seed; the worst waypoint error [m] is shown alongside.
 
 # %%
-import json
 import time
 
-import numpy as np
 from IPython.display import Markdown, display
 
 from ilc_opt.notebook import notebook_size, repo_root, show
@@ -134,13 +132,15 @@ for factor in ("mass_scale", "gust_sigma"):
 # ## Tables
 #
 # Median and worst over the seeds of the final error norm, the final worst waypoint error
-# [m] and the final largest constraint violation (rotor limits, tube, dock; measured on
-# the plant).
+# [m] and the final violation of each constraint group (rotor limits in rad/s, tube in m,
+# dock in m and m/s; measured on the plant). Labels and units come from the problem's
+# metric registry (`res.metrics`).
 
 # %%
-METRICS = ["final_error_norm", "final_waypoint_error_max", "final_constraint_violation_max"]
 for factor, res in results.items():
-    display(Markdown(f"**{factor}**\n\n" + format_table(res.aggregate, metrics=METRICS,
+    shown = [res.metrics["error_norm"], res.metrics["waypoint_error_max"],
+             *res.metrics.of_kind("violation")]
+    display(Markdown(f"**{factor}**\n\n" + format_table(res.aggregate, metrics=shown,
                                                          markdown=True)))
 
 # %% [markdown]
@@ -170,22 +170,18 @@ display(Markdown("\n".join(lines)))
 
 # %% [markdown]
 # Which constraint does each law violate? The final violation per constraint group
-# (median over seeds) along the mass sweep. (Units differ by group: metres and m/s for the
-# tube and the dock, rad²/s² for the rotor limits, which act on squared rotor speeds; NOILC
-# is judged against the task's groups only, as it knows no rotor limits.)
+# (median over seeds) along the mass sweep, each in its group's unit. Both laws are judged
+# against the same groups (the rotor limits and the task's), whether the law imposes them
+# or not.
 
 # %%
 res = results["mass_scale"]
-groups = sorted({g for r in res.rows for g in json.loads(r["final_constraint_violation"])})
-lines = ["| mass_scale | law | " + " | ".join(groups) + " |",
-         "|---|---|" + "---|" * len(groups)]
+viol = res.metrics.of_kind("violation")
+lines = ["| mass_scale | law | " + " | ".join(m.header for m in viol) + " |",
+         "|---|---|" + "---|" * len(viol)]
 for a in res.aggregate:
-    runs = [json.loads(r["final_constraint_violation"]) for r in res.rows
-            if r["variant"] == a["variant"]]
-    cells = []
-    for g in groups:
-        vals = [v[g] for v in runs if v.get(g) is not None]
-        cells.append(f"{np.median(vals):.4g}" if vals else "–")
+    meds = [a.get(f"final_{m.name}_median") for m in viol]
+    cells = [f"{v:.4g}" if v is not None else "–" for v in meds]
     lines.append(f"| {a['mass_scale']} | {a['law']} | " + " | ".join(cells) + " |")
 display(Markdown("\n".join(lines)))
 

@@ -37,11 +37,11 @@ from ilc_opt import (
     SimulatedPlant,
     ValueRangeError,
     ZeroPhaseLowpass,
+    cli,
     law_names,
     make_law,
     metric_registry,
 )
-from ilc_opt import cli
 from ilc_opt.problem import build_problem, load_problem_module
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,7 +54,7 @@ QUAD_WORDS = ("rotor", "waypoint", "cable", "dock")
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("arm")
-    assert cli.main(["run", str(ARM), "--trials", "4", "--out", str(out), "--quiet"]) == 0
+    assert cli.main(["run", str(ARM), "--trials", "6", "--out", str(out), "--quiet"]) == 0
     return out, json.loads((out / "summary.json").read_text())
 
 
@@ -72,7 +72,7 @@ def test_arm_summary_has_only_its_own_metrics(arm_run):
     # the law learns the tip motion, and the plant's torques respect both limits
     tips = [r["tip_error_max"] for r in summ["trials"]]
     assert tips[-1] < 0.1 * tips[0]
-    for j in range(1, 4):
+    for j in range(1, 6):
         u = np.load(out / f"trial_{j:03d}.npz")["u"]
         assert np.abs(u).max() <= 3.0 + 1e-6
         assert np.abs(np.diff(u, axis=0)).max() <= 0.25 + 1e-6
