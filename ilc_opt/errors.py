@@ -70,7 +70,7 @@ class InfeasibleError(SolverError):
 
 
 class TaskError(IlcError, ValueError):
-    """An inspection task is inconsistent; the message lists every problem found."""
+    """A task is inconsistent; the message lists every problem found."""
 
     def __init__(self, problems: list[str]) -> None:
         self.problems = list(problems)

@@ -140,7 +140,7 @@ def plot_error_norms(
     history_or_rows: TrialHistory | Sequence[TrialRecord] | Sequence[Mapping[str, Any]]
     | Mapping[str, Any],
     path: str | Path | None = None,
-    metrics: Sequence[MetricSpec] | None = None,
+    metrics: Sequence[MetricSpec | str] | None = None,
     *,
     point_to_point: bool = False,
     ylabel: str = "error [output units]",
@@ -153,15 +153,16 @@ def plot_error_norms(
     history_or_rows : a :class:`TrialHistory`, a list of records, summary rows (dicts) or
         a whole parsed ``summary.json``.
     path : where to save the figure (optional).
-    metrics : the metrics to plot (their ``name`` is the row key, their ``label`` the
-        legend); default the error norm, plus the point-to-point error when
-        ``point_to_point``. Metrics without any positive finite value are skipped.
+    metrics : the metrics to plot (a :class:`MetricSpec`'s ``name`` is the row key, its
+        ``label`` the legend; a string is a row key that is its own label); default the
+        error norm, plus the point-to-point error when ``point_to_point``. Metrics without
+        any positive finite value are skipped.
     point_to_point : add the maximum error at the tracked points to the default metrics.
     ylabel, title : axis label (give the units of the outputs) and optional title.
     """
     if metrics is None:
         metrics = (ERROR_NORM, P2P_ERROR_MAX) if point_to_point else (ERROR_NORM,)
-    labels = {m.name: m.label for m in metrics}
+    labels = dict((m, m) if isinstance(m, str) else (m.name, m.label) for m in metrics)
     trials, series = _metric_series(history_or_rows, list(labels))
     fig = new_figure(4.0)
     ax = fig.add_subplot()

@@ -101,7 +101,9 @@ def inspection_problem(
     Raises
     ------
     ValueRangeError
-        If ``settings["law"]`` is not a registered law, or settings are missing.
+        If ``settings["law"]`` is not a registered law, settings are missing, or a
+        compiled ``task`` has another sample time than ``settings["dt"]`` (the
+        :class:`~ilc_opt.problem.Problem` checks its domain against its model).
     """
     s = dict(settings)
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
@@ -110,9 +112,6 @@ def inspection_problem(
     dt = float(s["dt"])
     params = params or QuadrotorParams()
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
-    if abs(compiled.dt - dt) > 1e-12:
-        raise ValueRangeError(
-            f"problem {name!r}: task compiled with dt={compiled.dt}, settings dt={dt}")
     raw = compiled.task
     model_quad = quadrotor("euler", params, dt=dt)
     plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)

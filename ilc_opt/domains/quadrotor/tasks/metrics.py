@@ -44,7 +44,8 @@ __all__ = [
 ]
 
 WAYPOINT_ERROR_MAX = MetricSpec("waypoint_error_max", "waypoint max", "m", brief=True, fmt=".3f")
-CABLE_DEVIATION_MAX = MetricSpec("cable_deviation_max", "cable deviation", "m", brief=True, fmt=".3f")
+CABLE_DEVIATION_MAX = MetricSpec("cable_deviation_max", "cable deviation", "m", brief=True,
+                                 fmt=".3f")
 DOCK_POSITION_ERROR = MetricSpec("dock_position_error", "dock position", "m", brief=True, fmt=".3f")
 DOCK_SPEED = MetricSpec("dock_speed", "dock speed", "m/s", brief=True, fmt=".3f")
 
