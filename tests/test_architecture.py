@@ -112,6 +112,31 @@ def test_the_module_graph_has_no_cycle():
     assert _cycles(graph) == []
 
 
+#: the layers of the package docstring; a module imports modules of its layer or above
+LAYERS = {
+    1: ("errors", "_validate", "_atomic", "weights", "integrators"),
+    2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
+        "plants", "analysis", "qp", "laws"),
+    3: ("runner", "domain", "problem", "results", "metrics", "logged", "plots", "report"),
+    4: ("sweep", "sweep_cli", "cli", "notebook", "bench"),
+    5: ("domains",),
+}
+
+
+def _layer(module: str) -> int:
+    if module == "ilc_opt":
+        return 6  # the package root re-exports the public API of layers 1-3
+    top = module.split(".")[1]
+    return next(k for k, names in LAYERS.items() if top in names)
+
+
+def test_modules_import_only_their_layer_or_the_ones_above():
+    bad = [f"{m} (layer {_layer(m)}) imports {t} (layer {_layer(t)})"
+           for m in MODULES for t in _edges(m)
+           if _layer(t) > _layer(m) and not (m in DOMAIN_USERS and t.startswith(QUAD))]
+    assert bad == []
+
+
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
