@@ -161,8 +161,8 @@ class MetricRegistry(Mapping[str, MetricSpec]):
         return cls(MetricSpec(**dict(d)) for d in (items or ()))
 
 
-ERROR_NORM = MetricSpec("error_norm", "|e|", "", brief=True, fmt=".3e", kind="core")
-P2P_ERROR_MAX = MetricSpec("p2p_error_max", "p2p max", "", brief=True, fmt=".3e",
+ERROR_NORM = MetricSpec("error_norm", "error norm", "", brief=True, fmt=".3e", kind="core")
+P2P_ERROR_MAX = MetricSpec("p2p_error_max", "p2p error max", "", brief=True, fmt=".3e",
                            kind="core")
 UPDATE_SECONDS = MetricSpec("update_seconds", "update time", "s", fmt=".2f", kind="core")
 #: metrics of every problem: the tracking error norm ``||e||`` and largest point-to-point

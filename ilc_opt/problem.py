@@ -67,7 +67,7 @@ class Problem:
     ------
     ValueRangeError
         If ``dt`` is missing (no model) or disagrees with the model, the output filter,
-        the law or the domain.
+        the law or the domain, or the domain lacks a member of the protocol.
     """
 
     name: str
@@ -87,6 +87,11 @@ class Problem:
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
+        if self.domain is not None and not isinstance(self.domain, Domain):
+            missing = [a for a in ("metrics", "units", "plot_files", "dt", "measure",
+                                   "draw_plots") if not hasattr(self.domain, a)]
+            raise ValueRangeError(f"problem {self.name!r}: domain {type(self.domain).__name__} "
+                                  f"lacks {missing} (see ilc_opt.domain.Domain)")
         if self.model is not None:
             if self.dt is not None and not _same_dt(self.dt, self.model.dt):
                 raise ValueRangeError(

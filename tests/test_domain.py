@@ -114,8 +114,22 @@ def test_arm_sweep_report_has_only_its_own_columns(tmp_path):
     assert "torque violation [N m]" in report and "torque_rate violation [N m/sample]" in report
     assert "tip max [m]" in report
     assert not any(w in report for w in QUAD_WORDS)
+    table = [line for line in report.splitlines() if line.startswith("|")]
+    assert len(table) == 4 and len({line.count("|") for line in table}) == 1  # well-formed
     assert list(read_metrics(tmp_path)) == list(res.metrics)
     assert {r["id"] for r in read_rows(tmp_path)} == {r["id"] for r in res.rows}
+
+
+def test_problem_refuses_an_incomplete_domain():
+    class Partial:
+        metrics = ()
+        dt = 0.1
+
+        def measure(self, record, values):
+            return {}
+
+    with pytest.raises(ValueRangeError, match=r"lacks \['units', 'plot_files', 'draw_plots'\]"):
+        _problem(domain=Partial())
 
 
 def test_metric_registry_rejects_duplicates_and_bad_specs():

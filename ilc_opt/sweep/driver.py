@@ -140,6 +140,9 @@ def run_sweep(
     ------
     SweepError, ValueRangeError
         Bad grid, seeds or settings (before anything runs); resume of a different sweep.
+    ProblemFileError
+        The problem does not build with its defaults and the fixed ``settings`` (it is
+        built once before the runs, for the metric registry that names the row columns).
     """
     from distributed import as_completed
 
