@@ -67,7 +67,7 @@ from .linear_model import LinearModel
 from .ltv import LTV, Signal
 from .metrics import metric_registry, trial_metrics
 from .model import Model, Trajectory
-from .plants import GustModel, Measurement, SimulatedPlant, thesis_disturbance_torque
+from .plants import GustModel, Measurement, SimulatedPlant
 from .problem import Problem, apply_settings, build_problem
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
@@ -88,7 +88,7 @@ __all__ = [
     # constraints
     "ConstraintGroup", "SignalBounds", "LinearRows", "InputRate", "group_violation",
     # plants, trials, problems
-    "GustModel", "Measurement", "SimulatedPlant", "thesis_disturbance_torque", "Reference",
+    "GustModel", "Measurement", "SimulatedPlant", "Reference",
     "TrialHistory", "TrialRecord", "run_trials", "Problem", "build_problem", "apply_settings",
     # domains and metrics
     "Domain", "MetricSpec", "MetricRegistry", "PlotContext", "metric_registry",

@@ -157,8 +157,20 @@ class MetricRegistry(Mapping[str, MetricSpec]):
 
     @classmethod
     def from_list(cls, items: Iterable[Mapping[str, Any]] | None) -> MetricRegistry:
-        """Inverse of :meth:`to_list` (an empty registry for None)."""
-        return cls(MetricSpec(**dict(d)) for d in (items or ()))
+        """Inverse of :meth:`to_list` (an empty registry for None).
+
+        Raises
+        ------
+        ValueRangeError
+            If an entry is not a metric spec (unknown or missing fields).
+        """
+        specs = []
+        for d in items or ():
+            try:
+                specs.append(MetricSpec(**dict(d)))
+            except (TypeError, ValueError) as exc:
+                raise ValueRangeError(f"metric registry entry {d!r}: {exc}") from None
+        return cls(specs)
 
 
 ERROR_NORM = MetricSpec("error_norm", "error norm", "", brief=True, fmt=".3e", kind="core")

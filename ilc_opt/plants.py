@@ -27,7 +27,6 @@ __all__ = [
     "SimulatedPlant",
     "CallablePlant",
     "GustModel",
-    "thesis_disturbance_torque",
     "as_plant",
 ]
 
@@ -79,28 +78,19 @@ def as_plant(plant: Plant | Callable[[np.ndarray], object]) -> Plant:
     raise TypeError(f"plant: expected an object with run(u, trial) or a callable, got {plant!r}")
 
 
-def thesis_disturbance_torque(t: np.ndarray, t_on: float = 2.0, t_off: float = 6.0
-                              ) -> np.ndarray:
-    """Thesis table 5.6 disturbance: ``exp(-0.1 t) (sin t, cos t, 0)`` [N m] on
-    (phi, theta, psi) for t in (t_on, t_off), zero elsewhere; returns ``(N, 3)``."""
-    t = np.asarray(t, dtype=float)
-    on = (t > t_on) & (t < t_off)
-    env = np.exp(-0.1 * t) * on
-    return np.stack([env * np.sin(t), env * np.cos(t), np.zeros_like(t)], axis=1)
-
-
 @dataclass(frozen=True)
 class GustModel:
     """Wind gusts as first-order filtered white noise (a Dryden-like low-pass):
 
         g_{t+1} = a g_t + sigma sqrt(1 - a^2) n_t,   a = exp(-dt / tau),  n_t ~ N(0, 1),
 
-    a stationary process with standard deviation ``sigma`` [N] and correlation time
-    ``tau`` [s], added to the exogenous inputs ``labels`` (wind forces)."""
+    a stationary process with standard deviation ``sigma`` and correlation time ``tau``
+    [s], added to the exogenous inputs ``labels`` of the plant's model (e.g. wind forces
+    [N])."""
 
+    labels: tuple[str, ...]
     sigma: float = 0.05
     tau: float = 1.0
-    labels: tuple[str, ...] = ("F_wind_x", "F_wind_y", "F_wind_z")
 
     def sample(self, N: int, dt: float, rng: np.random.Generator) -> np.ndarray:
         check_positive("GustModel.tau", self.tau)

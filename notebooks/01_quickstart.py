@@ -37,7 +37,7 @@ import numpy as np
 
 import ilc_opt
 from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, run_trials
-from ilc_opt.domains.quadrotor import plot_rotor_speeds, quadrotor, rotor_speed_limits
+from ilc_opt.domains.quadrotor import WIND_FORCES, plot_rotor_speeds, quadrotor, rotor_speed_limits
 from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, compile_task
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.notebook import notebook_size, repo_root, show
@@ -135,7 +135,7 @@ plant = SimulatedPlant(
     params={"m": 1.10 * params.m, "Ixx": 1.15 * params.Ixx, "Iyy": 1.15 * params.Iyy,
             "Izz": 1.15 * params.Izz, "thrust_scale": 0.95},
     exog={**ref_exog, "F_wind_x": 0.15, "F_wind_y": -0.10},
-    gusts=GustModel(sigma=0.03, tau=2.0),
+    gusts=GustModel(WIND_FORCES, sigma=0.03, tau=2.0),
     measurement_noise=np.array([0.01, 0.01, 0.01, 0.0]),
     seed=0,
 )

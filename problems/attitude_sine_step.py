@@ -54,9 +54,8 @@ from ilc_opt import (
     apply_settings,
     closed_loop,
     make_law,
-    thesis_disturbance_torque,
 )
-from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
+from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor, thesis_disturbance_torque
 
 __all__ = ["DEFAULTS", "REFERENCES", "references", "build"]
 

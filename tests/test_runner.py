@@ -6,13 +6,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ilc_opt.domains.quadrotor import quadrotor
+from ilc_opt.domains.quadrotor import quadrotor, thesis_disturbance_torque
 from ilc_opt.errors import ShapeError
 from ilc_opt.feedback import PID, closed_loop, lqr_hover
 from ilc_opt.laws import DType, Gradient, NormOptimal, PType
 from ilc_opt.linear_model import LinearModel
 from ilc_opt.model import Model
-from ilc_opt.plants import GustModel, SimulatedPlant, thesis_disturbance_torque
+from ilc_opt.plants import GustModel, SimulatedPlant
 from ilc_opt.reference import Reference
 from ilc_opt.runner import run_trials
 
@@ -152,7 +152,7 @@ def test_simulated_plant_noise_is_seeded_per_trial_and_gusts_are_stationary():
     a, b, c = plant.run(u, 0), plant.run(u, 0), plant.run(u, 1)
     np.testing.assert_array_equal(a.y, b.y)
     assert not np.allclose(a.y, c.y)
-    g = GustModel(sigma=0.2, tau=0.5).sample(20000, 0.02, np.random.default_rng(0))
+    g = GustModel(("a", "b", "c"), sigma=0.2, tau=0.5).sample(20000, 0.02, np.random.default_rng(0))
     assert g.std(axis=0) == pytest.approx([0.2, 0.2, 0.2], rel=0.1)
     d = thesis_disturbance_torque(np.array([1.0, 3.0, 7.0]))
     np.testing.assert_allclose(d[1], np.exp(-0.3) * np.array([np.sin(3), np.cos(3), 0]))

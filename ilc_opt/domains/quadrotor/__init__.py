@@ -19,7 +19,15 @@ from .constraints import (
 from .domain import ROTOR_SPEED_MAX, ROTOR_SPEED_MIN, UNITS, QuadrotorDomain
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
-from .vehicle import MOTOR_TF, VARIANTS, QuadrotorModel, QuadrotorParams, quadrotor
+from .vehicle import (
+    MOTOR_TF,
+    VARIANTS,
+    WIND_FORCES,
+    QuadrotorModel,
+    QuadrotorParams,
+    quadrotor,
+    thesis_disturbance_torque,
+)
 
 __all__ = [
     "QuadrotorParams",
@@ -27,6 +35,8 @@ __all__ = [
     "quadrotor",
     "VARIANTS",
     "MOTOR_TF",
+    "WIND_FORCES",
+    "thesis_disturbance_torque",
     "RotorSpeedLimits",
     "rotor_speed_limits",
     "cable_line",

@@ -26,7 +26,7 @@ from ...problem import Problem
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
-from .vehicle import QuadrotorParams, quadrotor
+from .vehicle import WIND_FORCES, QuadrotorParams, quadrotor
 
 __all__ = ["QUADROTOR_DEFAULTS", "inspection_problem", "with_tube"]
 
@@ -129,8 +129,8 @@ def inspection_problem(
                 "Iyy": params.Iyy * s["inertia_scale"], "Izz": params.Izz * s["inertia_scale"],
                 "thrust_scale": s["thrust_scale"]},
         exog={**ref_exog, "F_wind_x": s["wind_north"], "F_wind_y": s["wind_east"]},
-        gusts=GustModel(sigma=s["gust_sigma"], tau=s["gust_tau"]) if s["gust_sigma"] > 0
-        else None,
+        gusts=(GustModel(WIND_FORCES, sigma=s["gust_sigma"], tau=s["gust_tau"])
+               if s["gust_sigma"] > 0 else None),
         measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]),
         seed=s["seed"],
     )

@@ -42,9 +42,13 @@ __all__ = [
     "quadrotor",
     "VARIANTS",
     "MOTOR_TF",
+    "WIND_FORCES",
+    "thesis_disturbance_torque",
 ]
 
 VARIANTS = ("euler", "full", "attitude")
+#: exogenous wind-force inputs [N] of the ``euler`` and ``full`` variants (NED)
+WIND_FORCES = ("F_wind_x", "F_wind_y", "F_wind_z")
 
 #: identified motor response (5.29): (1.763 s + 4.67) / (s^2 + 24 s + 4.62)
 MOTOR_TF = {"num": (1.763, 4.67), "den": (1.0, 24.0, 4.62)}
@@ -192,7 +196,7 @@ def quadrotor(
     states = {"euler": _EULER_STATES, "full": _FULL_STATES, "attitude": _ATT_STATES}[variant]
     inputs = ("U2", "U3", "U4") if attitude else ("U1", "U2", "U3", "U4")
     exog = ("tau_d_phi", "tau_d_theta", "tau_d_psi") + (
-        () if attitude else ("F_wind_x", "F_wind_y", "F_wind_z"))
+        () if attitude else WIND_FORCES)
     nu = len(inputs)
     x_body = sym("x", len(states))
     u = sym("u", nu)
@@ -282,3 +286,13 @@ def quadrotor(
     model.variant = variant
     model.motor_states = motor.numel()
     return model
+
+
+def thesis_disturbance_torque(t: np.ndarray, t_on: float = 2.0, t_off: float = 6.0
+                              ) -> np.ndarray:
+    """Thesis table 5.6 disturbance: ``exp(-0.1 t) (sin t, cos t, 0)`` [N m] on
+    (phi, theta, psi) for t in (t_on, t_off), zero elsewhere; returns ``(N, 3)``."""
+    t = np.asarray(t, dtype=float)
+    on = (t > t_on) & (t < t_off)
+    env = np.exp(-0.1 * t) * on
+    return np.stack([env * np.sin(t), env * np.cos(t), np.zeros_like(t)], axis=1)
