@@ -24,7 +24,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt.constraints import SignalBounds, samples_in
-from ilc_opt.domains.quadrotor import cable_line, cable_tube, docking, rotor_speed_limits
+from ilc_opt.domains.quadrotor import (
+    HEADING_FRAME,
+    cable_line,
+    cable_tube,
+    docking,
+    rotor_speed_limits,
+)
 from ilc_opt.ltv import LTV, Signal
 from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed
 from ilc_opt.reference import Reference
@@ -42,7 +48,8 @@ def quad_trial(N: int, dt: float = 0.01, seed: int = 0):
         quad = quadrotor(dt=dt)
         x0 = quad.hover_state([0.0, 0.0, -1.0])
         fb = lqr_hover(quad, x0, quad.hover_input(),
-                       Q=[10, 10, 1, 5, 5, 5, 1, 1, 1, 2, 2, 2], R=[1, 50, 50, 50])
+                       Q=[10, 10, 1, 5, 5, 5, 1, 1, 1, 2, 2, 2], R=[1, 50, 50, 50],
+                       heading_frame=HEADING_FRAME)
         cl = closed_loop(quad, fb)
         t = np.arange(N) * dt
         s = np.clip(t / (0.8 * N * dt), 0, 1)

@@ -36,9 +36,9 @@ class StateFeedback:
     """Static state feedback ``u = u_trim + K T(psi) (r - x[labels])`` (e.g. an LQR).
 
     ``K`` is ``(nu, len(labels))``; ``labels`` are the fed-back states (default all).
-    With ``heading_frame = (x, y, dx, dy, psi)`` labels (the default for a quadrotor LQR
-    from :func:`lqr_hover`), T(psi) rotates the horizontal position and velocity errors
-    from the world frame into the frame of the current heading psi,
+    With ``heading_frame = (x, y, dx, dy, psi)``, the labels of the horizontal position,
+    velocity and heading states (a multirotor's), T(psi) rotates the horizontal position
+    and velocity errors from the world frame into the frame of the current heading psi,
 
         [e_x', e_y'] = [[cos psi, sin psi], [-sin psi, cos psi]] [e_x, e_y],
 
@@ -132,13 +132,13 @@ def lqr_hover(
     u_trim: np.ndarray,
     Q: Sequence[float] | np.ndarray,
     R: Sequence[float] | np.ndarray,
-    heading_frame: bool | None = None,
+    heading_frame: tuple[str, str, str, str, str] | None = None,
 ) -> StateFeedback:
     """LQR about a trim point of ``model`` (discrete linearisation at the trim).
 
     ``Q``, ``R``: diagonals (vectors) or full matrices of the state and input weights.
-    ``heading_frame``: rotate horizontal errors into the heading frame (see
-    :class:`StateFeedback`); default True when the model has x, y, dx, dy, psi states.
+    ``heading_frame``: the (x, y, dx, dy, psi) state labels whose horizontal errors are
+    rotated into the heading frame (see :class:`StateFeedback`); None: no rotation.
     """
     x_trim = as_array("x_trim", x_trim, (model.nx,))
     u_trim = as_array("u_trim", u_trim, (model.nu,))
@@ -152,11 +152,8 @@ def lqr_hover(
     Rm = np.diag(R) if np.ndim(R) == 1 else np.asarray(R, dtype=float)
     as_array("Q", Qm, (model.nx, model.nx))
     as_array("R", Rm, (model.nu, model.nu))
-    frame = ("x", "y", "dx", "dy", "psi")
-    if heading_frame is None:
-        heading_frame = all(lab in model.state_labels for lab in frame)
     return StateFeedback(K=lqr(A, B, Qm, Rm), u_trim=u_trim, labels=model.state_labels,
-                         heading_frame=frame if heading_frame else None)
+                         heading_frame=heading_frame)
 
 
 def closed_loop(

@@ -37,7 +37,13 @@ import numpy as np
 
 import ilc_opt
 from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, run_trials
-from ilc_opt.domains.quadrotor import WIND_FORCES, plot_rotor_speeds, quadrotor, rotor_speed_limits
+from ilc_opt.domains.quadrotor import (
+    HEADING_FRAME,
+    WIND_FORCES,
+    plot_rotor_speeds,
+    quadrotor,
+    rotor_speed_limits,
+)
 from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, compile_task
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.notebook import notebook_size, repo_root, show
@@ -67,7 +73,8 @@ quad = quadrotor("euler", dt=DT)
 start = np.array([0.0, 0.0, -1.0])          # 1 m above the ground (NED: z is down)
 x0 = quad.hover_state(start, yaw=0.0)
 lqr = lqr_hover(quad, x0, quad.hover_input(),
-                Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
+                Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40],
+                heading_frame=HEADING_FRAME)
 model = closed_loop(quad, lqr)
 print("ILC inputs:", model.input_labels)
 print("outputs:   ", model.output_labels)

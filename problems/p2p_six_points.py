@@ -114,8 +114,7 @@ def build(**overrides) -> Problem:
     rig = quadrotor("attitude", params, dt=dt)
     plant_rig = quadrotor("attitude", params, dt=dt, saturate=bool(s["saturate"]))
     if s["feedback"] == "lqr":
-        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q, R=LQR_R,
-                         heading_frame=False)
+        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q, R=LQR_R)
         model = closed_loop(rig, ctrl, injection="input")
         plant_model = closed_loop(plant_rig, ctrl, injection="input")
         exog = {f"ref_{lab}": np.zeros(N) for lab in rig.state_labels}

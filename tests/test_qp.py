@@ -294,13 +294,13 @@ def test_docking_gives_rest_at_the_docking_point_and_holds_are_kept():
 def quad_hover():
     """Quadrotor (ilc_opt.quadrotor, euler) with an LQR in the loop, linearised along a
     hover trial; the total input U1..U4 is an auxiliary signal of the LTV."""
-    from ilc_opt.domains.quadrotor import quadrotor
+    from ilc_opt.domains.quadrotor import HEADING_FRAME, quadrotor
     from ilc_opt.feedback import closed_loop, lqr_hover
 
     quad = quadrotor(dt=0.02)
     x0 = quad.hover_state([0.0, 0.0, -1.0])
     fb = lqr_hover(quad, x0, quad.hover_input(), Q=[10, 10, 1, 5, 5, 5, 1, 1, 1, 2, 2, 2],
-                   R=[1, 50, 50, 50])
+                   R=[1, 50, 50, 50], heading_frame=HEADING_FRAME)
     cl = closed_loop(quad, fb)
     N = 150
     exog = {f"ref_{lab}": np.full(N, x0[i]) for i, lab in enumerate(quad.state_labels)}

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ilc_opt.domains.quadrotor import quadrotor, thesis_disturbance_torque
+from ilc_opt.domains.quadrotor import HEADING_FRAME, quadrotor, thesis_disturbance_torque
 from ilc_opt.errors import ShapeError
 from ilc_opt.feedback import PID, closed_loop, lqr_hover
 from ilc_opt.laws import DType, Gradient, NormOptimal, PType
@@ -58,7 +58,7 @@ def quad_hover_problem(N: int = 300):
     quad = quadrotor()
     x0 = quad.hover_state([0.0, 0.0, -1.0])
     fb = lqr_hover(quad, x0, quad.hover_input(), Q=[10, 10, 1, 5, 5, 5, 1, 1, 1, 2, 2, 2],
-                   R=[1, 50, 50, 50])
+                   R=[1, 50, 50, 50], heading_frame=HEADING_FRAME)
     cl = closed_loop(quad, fb)
     t = np.arange(N) * quad.dt
     s = np.clip(t / (0.6 * N * quad.dt), 0, 1)

@@ -20,6 +20,7 @@ from .domain import ROTOR_SPEED_MAX, ROTOR_SPEED_MIN, UNITS, QuadrotorDomain
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
 from .vehicle import (
+    HEADING_FRAME,
     MOTOR_TF,
     VARIANTS,
     WIND_FORCES,
@@ -36,6 +37,7 @@ __all__ = [
     "VARIANTS",
     "MOTOR_TF",
     "WIND_FORCES",
+    "HEADING_FRAME",
     "thesis_disturbance_torque",
     "RotorSpeedLimits",
     "rotor_speed_limits",

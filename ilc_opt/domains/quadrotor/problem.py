@@ -26,7 +26,7 @@ from ...problem import Problem
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
-from .vehicle import WIND_FORCES, QuadrotorParams, quadrotor
+from .vehicle import HEADING_FRAME, WIND_FORCES, QuadrotorParams, quadrotor
 
 __all__ = ["QUADROTOR_DEFAULTS", "inspection_problem", "with_tube"]
 
@@ -118,7 +118,7 @@ def inspection_problem(
     x0 = model_quad.hover_state(np.asarray(raw.start_position, float), yaw=float(raw.start_yaw))
     lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
                     Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3],
-                    R=[1.0, 40.0, 40.0, 40.0])
+                    R=[1.0, 40.0, 40.0, 40.0], heading_frame=HEADING_FRAME)
     model = closed_loop(model_quad, lqr)
     plant_model = closed_loop(plant_quad, lqr)
     ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]

@@ -43,12 +43,16 @@ __all__ = [
     "VARIANTS",
     "MOTOR_TF",
     "WIND_FORCES",
+    "HEADING_FRAME",
     "thesis_disturbance_torque",
 ]
 
 VARIANTS = ("euler", "full", "attitude")
 #: exogenous wind-force inputs [N] of the ``euler`` and ``full`` variants (NED)
 WIND_FORCES = ("F_wind_x", "F_wind_y", "F_wind_z")
+#: horizontal position, velocity and heading states: the ``heading_frame`` of a hover LQR
+#: (:func:`ilc_opt.feedback.lqr_hover`) of the ``euler`` and ``full`` variants
+HEADING_FRAME = ("x", "y", "dx", "dy", "psi")
 
 #: identified motor response (5.29): (1.763 s + 4.67) / (s^2 + 24 s + 4.62)
 MOTOR_TF = {"num": (1.763, 4.67), "den": (1.0, 24.0, 4.62)}
