@@ -17,14 +17,15 @@ The public API, importable from the package root:
 Application domains live in :mod:`ilc_opt.domains` (the quadrotor inspection study:
 :mod:`ilc_opt.domains.quadrotor`) and are imported from there.
 
-Layers (each imports only the ones above it; checked by ``tests/test_architecture.py``):
+Layers (a module imports modules of its own layer or of earlier ones only; checked by
+``tests/test_architecture.py``):
 
 1. foundations: ``errors``, ``_validate``, ``_atomic``, ``weights``, ``integrators``;
 2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
    ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``qp``, ``laws``;
 3. trials and problems: ``runner``, ``domain`` (the metric registry and the
-   :class:`Domain` protocol), ``problem``, ``results``, ``metrics``, ``logged``, ``plots``,
-   ``report``;
+   :class:`Domain` protocol), ``problem``, ``results``, ``metrics``, ``logged``, ``logs``,
+   ``plots``, ``report``;
 4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``notebook``, ``bench``;
 5. domains (``domains.quadrotor``) on top of 1-3; of the modules above only ``bench``
    (the benchmark of the quadrotor study) imports one.

@@ -117,7 +117,8 @@ LAYERS = {
     1: ("errors", "_validate", "_atomic", "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
         "plants", "analysis", "qp", "laws"),
-    3: ("runner", "domain", "problem", "results", "metrics", "logged", "plots", "report"),
+    3: ("runner", "domain", "problem", "results", "metrics", "logged", "logs", "plots",
+        "report"),
     4: ("sweep", "sweep_cli", "cli", "notebook", "bench"),
     5: ("domains",),
 }
@@ -127,7 +128,9 @@ def _layer(module: str) -> int:
     if module == "ilc_opt":
         return 6  # the package root re-exports the public API of layers 1-3
     top = module.split(".")[1]
-    return next(k for k, names in LAYERS.items() if top in names)
+    found = [k for k, names in LAYERS.items() if top in names]
+    assert found, f"{module}: give ilc_opt.{top} a layer in LAYERS (and the package docstring)"
+    return found[0]
 
 
 def test_modules_import_only_their_layer_or_the_ones_above():
