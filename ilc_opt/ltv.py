@@ -40,7 +40,11 @@ class Signal:
 
 @dataclass(frozen=True)
 class LTV:
-    """Stacked LTV matrices of one trial; see the module docstring for the semantics."""
+    """Stacked LTV matrices of one trial; see the module docstring for the semantics.
+
+    ``dt`` is the sample time [s] of the model the trial was linearised from (None when
+    the matrices come without one, e.g. :meth:`from_lti` without ``dt``).
+    """
 
     A: np.ndarray
     B: np.ndarray

@@ -13,7 +13,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+import io
 import json
 from pathlib import Path
 
@@ -54,12 +56,21 @@ QUAD_WORDS = ("rotor", "waypoint", "cable", "dock")
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("arm")
-    assert cli.main(["run", str(ARM), "--trials", "6", "--out", str(out), "--quiet"]) == 0
-    return out, json.loads((out / "summary.json").read_text())
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        assert cli.main(["run", str(ARM), "--trials", "6", "--out", str(out)]) == 0
+    return out, json.loads((out / "summary.json").read_text()), text.getvalue()
+
+
+def test_arm_progress_line_shows_its_brief_metrics(arm_run):
+    lines = [ln for ln in arm_run[2].splitlines() if ln.startswith("trial")]
+    assert len(lines) == 6
+    assert all("error norm" in ln and "tip max" in ln and " m " in ln for ln in lines)
+    assert not any(w in arm_run[2] for w in QUAD_WORDS)
 
 
 def test_arm_summary_has_only_its_own_metrics(arm_run):
-    out, summ = arm_run
+    out, summ, _ = arm_run
     reg = MetricRegistry.from_list(summ["metrics"])
     assert list(reg) == ["error_norm", "p2p_error_max", "update_seconds", "violation_torque",
                          "violation_torque_rate", "tip_error_max", "joint_speed_max"]
