@@ -109,7 +109,7 @@ def _random_noilc_data(N=40, nx=5, nu=2, ny=3, seed=1):
     return ltv, mask, Q, R, S, e, u
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel"])
+@pytest.mark.parametrize("solver", ["osqp", "clarabel", "hpipm"])
 def test_unconstrained_qp_equals_closed_form_and_riccati(solver):
     ltv, mask, Q, R, S, e, u = _random_noilc_data()
     # a bound far away: present in the QP but inactive
@@ -137,9 +137,17 @@ def test_law_without_constraints_matches_riccati_at_default_tolerances():
     out = law.update(u, e, ref, ltv)
     du_ref = dense_noilc(ltv, e, u, Q, R, S)
     rel = np.linalg.norm(out.u_next - u - du_ref) / np.linalg.norm(du_ref)
+    assert rel < 1e-8
+    # the automatic choice on a stage-ordered QP is HPIPM, accepted on its KKT residuals
+    assert out.info["solver"] == "hpipm"
+    assert out.info["record"]["status"] == "success"
+    assert out.info["record"]["dual_res"] < 1e-8
+    # OSQP stays a first-class backend when chosen explicitly
+    out_osqp = ConstrainedNormOptimal(Q=Q, R=R, S=S, solver="osqp").update(u, e, ref, ltv)
+    assert out_osqp.info["solver"] == "osqp"
+    assert out_osqp.info["record"]["status"] == "solved"
+    rel = np.linalg.norm(out_osqp.u_next - u - du_ref) / np.linalg.norm(du_ref)
     assert rel < 1e-6
-    assert out.info["solver"] == "osqp"
-    assert out.info["record"]["status"] == "solved"
 
 
 # ------------------------------------------------------ backend agreement
@@ -381,7 +389,7 @@ def test_fallback_rescues_a_stalled_osqp_on_the_long_cable_equality():
     e = ref.error(ltv.y)
     cable = cable_line(p0, p1, smp, name="cable")
     # an ADMM budget far too small for the every-sample equality: OSQP stops unsolved
-    stalled = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable],
+    stalled = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable], solver="osqp",
                                      osqp_settings={"max_iter": 10, "polish": False})
     out = stalled.update(u, e, ref, ltv)
     rec = out.info["record"]
@@ -392,7 +400,7 @@ def test_fallback_rescues_a_stalled_osqp_on_the_long_cable_equality():
     assert dist_to_line(x[list(smp), :3], p0, p1).max() < 1e-6
     # without fallback the failure is an error that says which solver failed and how
     no_fb = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable], fallback=False,
-                                   osqp_settings={"max_iter": 10, "polish": False})
+                                   solver="osqp", osqp_settings={"max_iter": 10, "polish": False})
     with pytest.raises(SolverError, match="osqp: maximum iterations"):
         no_fb.update(u, e, ref, ltv)
 

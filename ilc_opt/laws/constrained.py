@@ -43,10 +43,13 @@ class ConstrainedNormOptimal(LearningLaw):
         Q is masked by the reference each trial (point-to-point), ``S=0`` is plain NOILC.
     constraints : sequence of ConstraintGroup
         Groups on the predicted next trial (see :mod:`ilc_opt.constraints`).
-    solver : {'osqp', 'clarabel', 'piqp'}
-        Primary QP solver.
+    solver : str
+        Primary QP solver: ``'auto'`` (HPIPM on this stage-ordered QP, see
+        :func:`~ilc_opt.qp.solvers.choose_solvers`), ``'hpipm'``, ``'osqp'``, ``'clarabel'``,
+        ``'piqp'`` or ``'qpsolvers:<name>'``.
     fallback : bool or sequence of str
-        Interior-point fallback when the primary fails/is inaccurate/claims infeasibility.
+        Interior-point fallback when the primary fails, is inaccurate (KKT residuals above
+        tolerance) or claims infeasibility.
     eps_abs, eps_rel : float
         OSQP tolerances (default 1e-5).
     violation_tol : float, optional
@@ -69,7 +72,7 @@ class ConstrainedNormOptimal(LearningLaw):
         R: object = 1.0,
         S: object = 0.0,
         constraints: Sequence[ConstraintGroup] = (),
-        solver: str = "osqp",
+        solver: str = "auto",
         fallback: bool | Sequence[str] = True,
         eps_abs: float = 1e-5,
         eps_rel: float = 1e-5,

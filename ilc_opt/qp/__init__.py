@@ -1,15 +1,20 @@
-"""Constrained ILC updates as sparse QPs: builder, solver backends, diagnosis (SPEC 6)."""
+"""Constrained ILC updates as sparse QPs: builder, solver backends, diagnosis."""
 
 from .builder import CondensedQP, NormOptimalQP, QPSplit, build_condensed, structure_key
 from .diagnose import Diagnosis, diagnose_infeasibility, raise_infeasible
+from .kkt import KKTResiduals, kkt_residuals
 from .solvers import (
     ClarabelBackend,
+    HPIPMBackend,
     OSQPBackend,
     PIQPBackend,
     QPResult,
+    QpsolversBackend,
     QPSolver,
+    Solution,
     SolveRecord,
     available_solvers,
+    choose_solvers,
     make_backend,
     max_violation,
 )
@@ -22,11 +27,17 @@ __all__ = [
     "structure_key",
     "QPSolver",
     "QPResult",
+    "Solution",
     "SolveRecord",
+    "KKTResiduals",
+    "kkt_residuals",
     "OSQPBackend",
     "ClarabelBackend",
     "PIQPBackend",
+    "HPIPMBackend",
+    "QpsolversBackend",
     "available_solvers",
+    "choose_solvers",
     "make_backend",
     "max_violation",
     "Diagnosis",
