@@ -256,17 +256,19 @@ class OcpQP:
             return buf[name]
         raise AttributeError(name)
 
-    def set_arg(self, **values: float | int) -> None:
+    def set_arg(self, reset_workspace: bool = True, **values: float | int) -> None:
         """Set IPM arguments by HPIPM's field names (``iter_max``, ``tol_stat``, ``tol_eq``,
         ``tol_ineq``, ``tol_comp``, ``mu0``, ``reg_prim``, ``warm_start``, ``pred_corr``,
-        ...); integers for the integer fields. Call before the first :meth:`solve`."""
+        ...); integers for the integer fields. The workspace is rebuilt at the next solve
+        unless ``reset_workspace`` is False (allowed for tolerances and ``mu0``)."""
         ints = {"iter_max", "warm_start", "pred_corr", "cond_pred_corr", "ric_alg",
                 "comp_dual_sol_eq", "comp_res_exit", "comp_res_pred", "split_step",
                 "var_init_scheme", "t_lam_min", "t0_init", "update_fact_exit", "abs_form"}
         for k, v in values.items():
             c = ctypes.c_int(int(v)) if k in ints else ctypes.c_double(float(v))
             self.h.lib.d_ocp_qp_ipm_arg_set(k.encode(), ctypes.byref(c), self.arg)
-        self._ws_s = None  # the workspace depends on some arguments
+        if reset_workspace:
+            self._ws_s = None  # the workspace depends on some arguments
 
     def load_data(self, mask_stages: np.ndarray | None = None) -> None:
         """Copy all buffers into HPIPM's qp struct; masks only for ``mask_stages``."""

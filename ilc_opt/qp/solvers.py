@@ -162,10 +162,11 @@ class QPSolver:
 
     Parameters
     ----------
-    solver : str
+    solver : str or Backend
         ``'auto'`` (default, see :func:`choose_solvers`), ``'hpipm'``, ``'osqp'``,
         ``'clarabel'``, ``'piqp'`` or ``'qpsolvers:<name>'`` (any installed solver of the
-        ``qpsolvers`` package, e.g. ``'qpsolvers:daqp'``).
+        ``qpsolvers`` package, e.g. ``'qpsolvers:daqp'``); or a backend instance (anything
+        with ``name``, ``setup``, ``update`` and ``solve`` returning a :class:`Solution`).
     fallback : bool or sequence of str
         ``True``: the rest of the automatic order (PIQP, Clarabel) not already primary;
         ``False``: none; or an explicit list of names.
@@ -184,7 +185,7 @@ class QPSolver:
 
     def __init__(
         self,
-        solver: str = "auto",
+        solver: str | Backend = "auto",
         fallback: bool | Sequence[str] = True,
         eps_abs: float = 1e-5,
         eps_rel: float = 1e-5,
@@ -193,6 +194,10 @@ class QPSolver:
         kkt_tol: float = 1e-4,
         hpipm_settings: dict[str, Any] | None = None,
     ) -> None:
+        self._backends: dict[str, Backend] = {}
+        if not isinstance(solver, str):
+            self._backends[solver.name.lower()] = solver
+            solver = solver.name
         self.primary_name = solver.lower()
         self.fallback = fallback
         self.eps_abs, self.eps_rel = float(eps_abs), float(eps_rel)
@@ -201,7 +206,6 @@ class QPSolver:
         self.violation_tol = (max(1e-4, 10 * eps_abs) if violation_tol is None
                               else float(violation_tol))
         self.kkt_tol = float(kkt_tol)
-        self._backends: dict[str, Backend] = {}
         self._patterns: dict[str, object] = {}
         if self.primary_name != "auto":
             self._backend(self.primary_name)  # a clear error now for an unknown solver

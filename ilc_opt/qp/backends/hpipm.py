@@ -11,6 +11,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
+
 from ...errors import SolverError
 from ..hpipm_lib import HPIPM_STATUS
 from ..ocp_layout import OcpLayout
@@ -27,8 +29,19 @@ class HPIPMBackend:
     mode : {'balance', 'robust', 'speed', 'speed_abs'}
         HPIPM's preset (BALANCE: relative formulation with the safeguards on).
     tol : float
-        Tolerance on HPIPM's stationarity, equality, inequality and complementarity
-        residuals (infinity norms, HPIPM's own scaling).
+        Tolerance on HPIPM's equality and inequality residuals (infinity norms, absolute)
+        and, times ``max(1, ||q||_inf, max |P_ij|)``, on its stationarity residual (HPIPM's
+        residuals are absolute; a fixed 1e-10 could not be reached on QPs with ``|q| ~ 70``
+        and stalled at 8e-9 to the iteration cap).
+    tol_comp : float
+        Tolerance on the complementarity (absolute, ``max t_i lam_i``). It is tighter than
+        ``tol`` because it decides how close an active bound is approached: on the
+        ill-conditioned NOILC QPs (R ~ 1e-4) 1e-10 left active inputs ~1e-5 relative off
+        the optimum, 1e-12 reached 1e-8.
+    mu0 : float
+        Initial barrier parameter. Measured with ``tol_comp = 1e-12``: on the N = 2000
+        bench QP HPIPM's default took 11 iterations, ``mu0`` = 1e-2..1 took 6; on the
+        small random QPs of the tests 1e-2 took 16-60, 1 took 11-13.
     iter_max : int
         Iteration cap. HPIPM has no infeasibility detection: an infeasible or badly
         posed QP ends at this cap or at HPIPM's minimum step, reported as not solved,
@@ -39,11 +52,12 @@ class HPIPMBackend:
 
     name = "hpipm"
 
-    def __init__(self, mode: str = "balance", tol: float = 1e-10, iter_max: int = 60,
-                 **args: Any) -> None:
+    def __init__(self, mode: str = "balance", tol: float = 1e-10, tol_comp: float = 1e-12,
+                 mu0: float = 1.0, iter_max: int = 60, **args: Any) -> None:
         self.mode = mode
-        self.args = {"iter_max": int(iter_max), "tol_stat": tol, "tol_eq": tol,
-                     "tol_ineq": tol, "tol_comp": tol, **args}
+        self.tol = float(tol)
+        self.args = {"iter_max": int(iter_max), "tol_eq": tol, "tol_ineq": tol,
+                     "tol_comp": tol_comp, "mu0": mu0, **args}
         self._layout: OcpLayout | None = None
         self._ocp: Any = None
         self._pattern: object = None
@@ -61,6 +75,7 @@ class HPIPMBackend:
         ocp.set_arg(**self.args)
         layout.fill(ocp, qp)
         self._layout, self._ocp, self._pattern, self._qp = layout, ocp, qp.pattern, qp
+        self._set_tol_stat(qp)
         return time.perf_counter() - t0
 
     def update(self, qp: QPData) -> float:
@@ -70,7 +85,15 @@ class HPIPMBackend:
         t0 = time.perf_counter()
         self._layout.fill(self._ocp, qp)
         self._qp = qp
+        self._set_tol_stat(qp)
         return time.perf_counter() - t0
+
+    def _set_tol_stat(self, qp: QPData) -> None:
+        if "tol_stat" in self.args:
+            return
+        scale = max(1.0, float(np.abs(qp.q).max(initial=0.0)),
+                    float(np.abs(qp.P.data).max(initial=0.0)))
+        self._ocp.set_arg(reset_workspace=False, tol_stat=self.tol * scale)
 
     def solve(self) -> Solution:
         t0 = time.perf_counter()

@@ -1,0 +1,179 @@
+"""HPIPM backend: the stage-ordered QP on HPIPM's Riccati interior point agrees with the
+Riccati NOILC sweep and with Clarabel/PIQP, on every kind of row the builder emits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_qp import (
+    _random_constrained,
+    _random_noilc_data,
+    dense_noilc,
+    pm_problem,
+    predicted_states,
+)
+
+from ilc_opt.constraints import InputRate, LinearRows, SignalBounds, docking
+from ilc_opt.errors import SolverError
+from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.laws.riccati import noilc_riccati
+from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed
+from ilc_opt.qp.hpipm_lib import hpipm_available
+from ilc_opt.qp.ocp_layout import OcpLayout
+from ilc_opt.reference import Reference
+from ilc_opt.weights import expand_weight, masked_output_weight
+
+pytestmark = pytest.mark.skipif(not hpipm_available(), reason="libhpipm not found in casadi")
+
+# reference interior-point solvers at tight tolerances
+CLARABEL_TIGHT = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
+                  "tol_ktratio": 1e-10}
+PIQP_TIGHT = {"eps_abs": 1e-11, "eps_rel": 1e-12}
+
+
+def _solve(qp, name, **kw):
+    from ilc_opt.qp.backends import make_backend
+
+    backend = make_backend(name, **kw)
+    res = QPSolver(backend, fallback=False).solve(qp)
+    assert res.ok, res.record
+    return res
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / np.linalg.norm(b)
+
+
+def test_hpipm_equals_riccati_noilc_without_active_rows():
+    ltv, mask, Q, R, S, e, u = _random_noilc_data()
+    loose = SignalBounds("loose", labels=("u0", "y1"), lower=-1e3, upper=1e3)
+    for groups in ([], [loose]):
+        qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+        qp.fill(ltv, e, u, Q, R, S)
+        res = _solve(qp, "hpipm")
+        du = qp.split(res.x).du
+        assert _rel(du, noilc_riccati(ltv, e, u, Q, R, S)) < 1e-8
+        assert _rel(du, dense_noilc(ltv, e, u, Q, R, S)) < 1e-8
+
+
+def test_ill_conditioned_case_at_default_settings_equals_noilc():
+    """Double integrator, N = 472, R + S = 1.1e-4: the default law (solver='auto') is the
+    Riccati update to 1e-8 (OSQP at its default tolerances is ~3e-4 away here)."""
+    N = 472
+    ltv, _, _, u = pm_problem(N)
+    ref = Reference.points(N, ltv.output_labels,
+                           [(t, c, v) for t in (150, 300, N - 1)
+                            for c, v in zip(ltv.output_labels, (2.0, 1.0, -2.0), strict=True)])
+    e = ref.error(ltv.y)
+    R, S = 1e-4, 1e-5
+    Qm = masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask)
+    du_ric = noilc_riccati(ltv, e, u, Qm, expand_weight("R", R, N, 3),
+                           expand_weight("S", S, N, 3))
+    out = ConstrainedNormOptimal(Q=1.0, R=R, S=S).update(u, e, ref, ltv)
+    assert out.info["solver"] == "hpipm"
+    assert _rel(out.u_next - u, du_ric) < 1e-8
+    # with an active input box the answer is the box-constrained optimum: no higher cost
+    # than tight Clarabel's, and the same du to the accuracy this conditioning allows
+    # (tight Clarabel and tight PIQP differ by 5e-5 here)
+    box = SignalBounds("box", labels=ltv.input_labels, lower=-0.1, upper=0.1)
+    assert np.abs(du_ric).max() > 0.12
+    law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=[box])
+    out_b = law.update(u, e, ref, ltv)
+    assert out_b.info["solver"] == "hpipm"
+    res_cl = _solve(law.qp, "clarabel", **CLARABEL_TIGHT)
+    du_cl = law.qp.split(res_cl.x).du
+    J, J_cl = out_b.info["objective"], law.qp.objective(res_cl.x)
+    assert J <= J_cl + 1e-8 * abs(J_cl)
+    assert _rel(out_b.u_next - u, du_cl) < 1e-5
+    assert np.abs(out_b.u_next).max() <= 0.1 + 1e-9
+
+
+def _constrained_variants(seed):
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(seed)
+    N = ltv.N
+    yield "box_rows_rate", ltv, mask, Q, R, S, e, u, groups
+    # one-sided bounds (masked in HPIPM), a state bound including t = 0 (an empty row),
+    # a second box on an already boxed input (a general row), an output rate (a row
+    # coupling two stages through states), soft rows (HPIPM slacks), a soft one-sided
+    # state bound at t = 0 (soft row without stage entries)
+    extra = [
+        SignalBounds("y0_upper", labels=("y0",), upper=0.6),
+        SignalBounds("x1_band", labels=("s1",), lower=-2.0, upper=2.0),
+        SignalBounds("u0_again", labels=("u0",), lower=-0.45, upper=0.45),
+        InputRate("y1_rate", labels=("y1",), max_rate=0.4),
+        SignalBounds("y2_soft", labels=("y2",), lower=-0.3, upper=0.3).softened(5.0),
+        SignalBounds("x0_soft", labels=("s0",), upper=0.5).softened(2.0),
+        LinearRows("mix_soft", labels=("y0", "y1"), H=[[1.0, 1.0]], lower=[-0.4],
+                   upper=[0.4], samples=tuple(range(N // 2, N))).softened(20.0),
+    ]
+    yield "all_kinds", ltv, mask, Q, R, S, e, u, groups + extra
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_hpipm_matches_clarabel_and_piqp_on_constrained_cases(seed):
+    for name, ltv, mask, Q, R, S, e, u, groups in _constrained_variants(seed):
+        qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+        qp.fill(ltv, e, u, Q, R, S)
+        res = _solve(qp, "hpipm")
+        ref_cl = _solve(qp, "clarabel", **CLARABEL_TIGHT)
+        ref_pq = _solve(qp, "piqp", **PIQP_TIGHT)
+        J = qp.objective(res.x)
+        nz = qp.N * qp.n_stage
+        # the predicted next trial (du and dx) agrees to 1e-6 with tight Clarabel; PIQP's
+        # iterate stays ~5e-6 inside active bounds even at eps 1e-11, so 1e-5 there
+        for r, tol in ((ref_cl, 1e-6), (ref_pq, 1e-5)):
+            assert abs(J - qp.objective(r.x)) <= 1e-8 * max(1.0, abs(J)), name
+            assert _rel(res.x[:nz], r.x[:nz]) < tol, name
+        assert res.record.dual_res < 1e-8 and res.record.rel_violation < 1e-9
+        viol = qp.group_violations(res.x)
+        hard = [g.name for g in groups if not g.soft]
+        assert max(viol[n] for n in hard) < 1e-8
+        if name == "all_kinds":
+            # the rate rows coupled stages: HPIPM carried the previous stage in its state
+            assert res.record.extra["augmented_states"] > 0
+            assert any(v > 1e-3 for n, v in viol.items() if n.endswith("soft"))
+
+
+def test_hpipm_update_refills_the_same_layout():
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(0)
+    qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    solver = QPSolver("hpipm", fallback=False)
+    r1 = solver.solve(qp)
+    qp.fill(ltv, 0.5 * e, u + 0.1, Q, R, S)
+    r2 = solver.solve(qp)
+    assert r1.record.setup_time > 0 and r2.record.setup_time == 0.0
+    assert r2.record.update_time > 0
+    fresh = _solve(qp, "clarabel", **CLARABEL_TIGHT)
+    assert r2.ok and _rel(r2.x, fresh.x) < 1e-6
+
+
+def test_docking_equalities_and_point_mass_law_on_hpipm():
+    N = 100
+    ltv, ref, e, u = pm_problem(N, target=(1.0, 1.0, -1.5), at=50)
+    dock = docking(N - 1, (2.0, 0.5, -1.0), name="dock")
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[dock], solver="hpipm",
+                                 fallback=False)
+    out = law.update(u, e, ref, ltv)
+    x = predicted_states(ltv, out.u_next - u)
+    assert np.abs(x[N - 1, :3] - [2.0, 0.5, -1.0]).max() < 1e-8
+    assert np.abs(x[N - 1, 3:]).max() < 1e-8
+
+
+def test_qp_without_stage_layout_is_refused_and_falls_back():
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(1)
+    qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    cq = build_condensed(qp, ltv)
+    import types
+
+    import scipy.sparse as sp
+
+    dense = types.SimpleNamespace(P=sp.csc_matrix(np.triu(cq.H)), q=cq.f,
+                                  A=sp.csc_matrix(cq.G), l=cq.l, u=cq.u, pattern=object())
+    with pytest.raises(SolverError, match="stage layout"):
+        OcpLayout(dense)
+    res = QPSolver("hpipm", fallback=["clarabel"]).solve(dense)
+    assert res.ok and res.record.solver == "clarabel"
+    assert res.record.attempts[0]["solver"] == "hpipm"
+    assert "stage layout" in res.record.attempts[0]["status"]
