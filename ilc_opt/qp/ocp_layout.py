@@ -132,7 +132,6 @@ class OcpLayout:
         nslack_r = np.bincount(orr[is_sl], minlength=m)
         if np.any(nslack_r > 1):
             raise _unsupported("row with more than one slack variable")
-        rows_o = np.arange(ndyn, m)
         # slack entries: row, slack index, data index
         sr, sj, sk = orr[is_sl], occ[is_sl] - nz, okk[is_sl]
         # sign rows: one slack entry, no stage entry, [0, inf), last such row per slack

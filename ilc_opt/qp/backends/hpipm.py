@@ -41,7 +41,8 @@ class HPIPMBackend:
     mu0 : float
         Initial barrier parameter. Measured with ``tol_comp = 1e-12``: on the N = 2000
         bench QP HPIPM's default took 11 iterations, ``mu0`` = 1e-2..1 took 6; on the
-        small random QPs of the tests 1e-2 took 16-60, 1 took 11-13.
+        small random QPs of the tests 1e-2 took 16-60, 1 took 11-13. None: HPIPM's
+        preset.
     iter_max : int
         Iteration cap. HPIPM has no infeasibility detection: an infeasible or badly
         posed QP ends at this cap or at HPIPM's minimum step, reported as not solved,
@@ -53,11 +54,11 @@ class HPIPMBackend:
     name = "hpipm"
 
     def __init__(self, mode: str = "balance", tol: float = 1e-10, tol_comp: float = 1e-12,
-                 mu0: float = 1.0, iter_max: int = 60, **args: Any) -> None:
+                 mu0: float | None = 1.0, iter_max: int = 60, **args: Any) -> None:
         self.mode = mode
         self.tol = float(tol)
         self.args = {"iter_max": int(iter_max), "tol_eq": tol, "tol_ineq": tol,
-                     "tol_comp": tol_comp, "mu0": mu0, **args}
+                     "tol_comp": tol_comp, **({} if mu0 is None else {"mu0": mu0}), **args}
         self._layout: OcpLayout | None = None
         self._ocp: Any = None
         self._pattern: object = None
