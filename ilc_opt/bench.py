@@ -19,14 +19,14 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
     :func:`~ilc_opt.laws.riccati.noilc_riccati` with full tracking weights (the nominal
     outputs as a full reference) / with the task's point-to-point mask;
 ``qp_setup``
-    first trial of the constrained law: sparsity pattern, first fill, OSQP setup and solve
-    (one sample, reported for information);
+    first trial of the constrained law: sparsity pattern, first fill, the backend's setup
+    (for HPIPM, the default: the stage layout) and solve (one sample);
 ``qp_refill``, ``qp_update``, ``qp_solve``
     later trials: :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill` with the new LTV, error
-    and input; OSQP ``update(Px=, Ax=, q, l, u)`` (numeric refactorisation); the
-    warm-started OSQP solve of the constrained point-to-point NOILC (rotor-speed limits on
-    the total input at every sample, the cable tube, docking at rest) at the law's
-    default tolerances;
+    and input; the backend's ``update`` (HPIPM: refill of its stage buffers; OSQP:
+    numeric refactorisation); the solve of the constrained point-to-point NOILC
+    (rotor-speed limits on the total input at every sample, the cable tube, docking at
+    rest) by the law's default solver (``solver="auto"``) and tolerances;
 ``constrained_update``
     :meth:`~ilc_opt.laws.constrained.ConstrainedNormOptimal.update` as a whole (refill +
     update + solve + bookkeeping);
@@ -38,6 +38,28 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
     time), including the construction of the dense G. Timed with one BLAS thread:
     multithreaded OpenBLAS factorisations busy-wait and ran 5-20x slower on the shared
     2-core machine (on an idle machine two threads are ~1.7x faster than one).
+
+Backends side by side: at every N the QP of the last timed trial is solved afresh by
+every installed backend (setup + solve, the law's tolerances): iterations, seconds,
+objective, largest violation and whether the KKT test accepted it.
+
+Limits: each phase's time is also shown as a ratio to a limit estimate, its operation
+count divided by a rate measured at start (:func:`machine_rates`: dense ``matmul`` flop
+rate and ``copyto`` memory bandwidth). Counts (per trial, ``n = nx + nu``):
+
+* ``simulate``, ``linearize``: ``N`` times the scalar instruction count of the CasADi step
+  / linearisation function (``Function.n_instructions``);
+* ``noilc_riccati``: ``N (4 nx^3 + 6 nx^2 nu + 2 nx nu^2 + nu^3/3 + 2 ny nx^2)`` flops (the
+  backward sweep's matrix products and factorisation);
+* ``qp_solve``: iterations times ``N (n^3/3 + 2 n^2 nx + 2 ng n^2)`` flops (one Riccati
+  factorisation of the interior-point step per iteration, ``ng`` rows per stage);
+* ``qp_setup``, ``qp_refill``, ``qp_update``: the bytes of the QP's matrices (16 B per
+  stored entry of P and A: value and index) moved once;
+* ``constrained_update`` and ``trial_cycle``: the sums of their phases' limits.
+
+These are lower bounds (a ratio of 10 means ten times slower than the flop or byte
+limit), not predictions: CasADi's scalar code and the Riccati recursions do not run at
+the ``matmul`` rate.
 
 Memory: ``peak_mb`` is the :mod:`tracemalloc` peak of one untimed run of the phase (NumPy
 and Python allocations; CasADi's and OSQP's C/C++ allocations are not seen), and
@@ -78,6 +100,7 @@ from .laws.constrained import ConstrainedNormOptimal
 from .laws.lifted import noilc_lifted
 from .laws.riccati import noilc_riccati
 from .model import Model, Trajectory
+from .qp import NormOptimalQP, QPSolver, available_solvers
 from .quadrotor_problem import QUADROTOR_DEFAULTS, inspection_problem
 from .reference import Reference
 from .tasks import Dock, FollowConductor, Hold, Task, Transition
@@ -94,10 +117,14 @@ __all__ = [
     "UNTARGETED",
     "bench_case",
     "bench_task",
+    "compare_backends",
     "evaluate_targets",
     "fit_exponents",
+    "format_backends",
     "format_table",
     "machine_info",
+    "machine_rates",
+    "phase_counts",
     "run_bench",
 ]
 
@@ -111,16 +138,18 @@ CASE = "quad_lqr_inspection"
 
 #: (phase, N or None for "every N", limit in seconds or max exponent, description)
 TARGETS: tuple[tuple[str, str, int | None, float], ...] = (
-    ("simulate", "seconds", 8000, 0.020),
-    ("linearize", "seconds", 8000, 0.100),
-    ("noilc_riccati", "seconds", 8000, 0.25),
-    ("constrained_update", "seconds", 8000, 1.5),
-    ("trial_cycle", "seconds", 2000, 0.5),
+    ("simulate", "seconds", 8000, 0.003),
+    ("linearize", "seconds", 8000, 0.010),
+    ("noilc_riccati", "seconds", 8000, 0.030),
+    ("qp_setup", "seconds", 8000, 0.30),
+    ("constrained_update", "seconds", 8000, 0.35),
+    ("trial_cycle", "seconds", 8000, 0.5),
+    ("trial_cycle", "seconds", 2000, 0.12),
 )
 MAX_EXPONENT = 1.15
 #: phases without an exponent target: the O(N^3) baseline and the once-per-problem QP
 #: setup (one sample; pattern build, OSQP symbolic analysis and a cold solve)
-UNTARGETED = ("lifted_noilc", "qp_setup")
+UNTARGETED = ("lifted_noilc",)
 MIN_SPEEDUP = 100.0
 
 # geometry of problems/opl_inspection.py (NED, metres)
@@ -316,9 +345,11 @@ class _Probe:
 
 
 # ------------------------------------------------------------------ phases
-def _trial_loop(case: BenchCase, timed_trials: int) -> list[dict[str, Any]]:
+def _trial_loop(case: BenchCase, timed_trials: int
+                ) -> tuple[list[dict[str, Any]], NormOptimalQP]:
     """Run the constrained ILC on the case: trial 0 sets the QP up, trial 1 is traced for
-    memory, then ``timed_trials`` trials are timed phase by phase."""
+    memory, then ``timed_trials`` trials are timed phase by phase. Returns the records and
+    the law's QP (filled for the last trial)."""
     N = case.N
     law = case.law()
     mem = _Memory()
@@ -338,7 +369,7 @@ def _trial_loop(case: BenchCase, timed_trials: int) -> list[dict[str, Any]]:
         u = upd.u_next
         return t1 - t0, t2 - t1, t3 - t2, upd.info["record"]
 
-    # trial 0: pattern, first fill, OSQP setup + solve. Memory from a discarded law's first
+    # trial 0: pattern, first fill, backend setup + solve. Memory from a discarded law's first
     # update (traced); the timing from the real law's, untraced (tracemalloc slows the
     # Python-level pattern build several-fold).
     meas0 = case.plant(u)
@@ -354,7 +385,7 @@ def _trial_loop(case: BenchCase, timed_trials: int) -> list[dict[str, Any]]:
     t_setup = time.perf_counter() - t0
     records.append(_record("qp_setup", N, [t_upd0], *setup_mem,
                            trial_seconds=t_setup, iterations=rec0["iterations"],
-                           solver=rec0["solver"], osqp_setup=rec0["setup_time"]))
+                           solver=rec0["solver"], backend_setup=rec0["setup_time"]))
     probe = _Probe(mem)
     qp = law.qp
     if qp is None:  # pragma: no cover - update() always builds the QP
@@ -377,18 +408,105 @@ def _trial_loop(case: BenchCase, timed_trials: int) -> list[dict[str, Any]]:
         solvers.append(str(rec["solver"]))
     for phase in ("qp_refill", "qp_update", "qp_solve"):
         times = probe.times.get(phase, [])
-        if not times:  # e.g. the fallback solved every trial: no OSQP update/solve
+        if not times:  # e.g. the fallback solved every trial: no primary update/solve
             continue
         pk = probe.peaks.get(phase, (0.0, 0.0))
         info = {"iterations": iters, "solvers": solvers} if phase == "qp_solve" else {}
         records.append(_record(phase, N, times, pk[0], pk[1], **info))
     records.append(_record("constrained_update", N, updates, *cycle_peak))
     records.append(_record("trial_cycle", N, cycles, *cycle_peak))
-    return records
+    return records, qp
+
+
+def compare_backends(qp: NormOptimalQP, names: Sequence[str] | None = None
+                     ) -> list[dict[str, Any]]:
+    """Solve ``qp`` afresh with every backend in ``names`` (default: all installed), one
+    after the other, no fallback: setup and solve seconds, iterations, objective ``J``,
+    largest violation, KKT residuals and acceptance."""
+    out = []
+    for name in names if names is not None else available_solvers():
+        t0 = time.perf_counter()
+        res = QPSolver(name, fallback=False).solve(qp)
+        wall = time.perf_counter() - t0
+        r = res.record
+        out.append({"N": qp.N, "solver": name, "status": r.status, "accepted": r.accepted,
+                    "iterations": r.iterations, "setup_s": r.setup_time,
+                    "solve_s": r.solve_time, "total_s": wall,
+                    "objective": qp.objective(res.x) if res.x is not None else None,
+                    "max_violation": r.max_violation, "dual_res": r.dual_res,
+                    "compl_res": r.compl_res})
+    return out
+
+
+def machine_rates(seconds: float = 0.3) -> dict[str, float]:
+    """Measured rates: ``flops_per_s`` of a dense 256 x 256 ``matmul`` (NumPy's BLAS) and
+    ``bytes_per_s`` of ``np.copyto`` on 32 MB arrays (read + write), best of repeats
+    within about ``seconds`` each."""
+    n = 256
+    a, b = np.random.default_rng(0).standard_normal((2, n, n))
+    c = np.empty((n, n))
+    best = np.inf
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end or not np.isfinite(best):
+        t0 = time.perf_counter()
+        for _ in range(4):
+            np.matmul(a, b, out=c)
+        best = min(best, (time.perf_counter() - t0) / 4)
+    flops = 2.0 * n**3 / best
+    x = np.ones(4 * 1024**2)
+    y = np.empty_like(x)
+    best = np.inf
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end or not np.isfinite(best):
+        t0 = time.perf_counter()
+        np.copyto(y, x)
+        best = min(best, time.perf_counter() - t0)
+    return {"flops_per_s": flops, "bytes_per_s": 2.0 * x.nbytes / best}
+
+
+def phase_counts(case: BenchCase, qp: NormOptimalQP, iterations: float
+                 ) -> dict[str, tuple[str, float]]:
+    """Operation count of each phase at the case's N: ``(kind, count)`` with kind
+    ``'flops'`` or ``'bytes'`` (see the module docstring)."""
+    N, m = case.N, case.model
+    nx, nu, ny = m.nx, m.nu, m.ny
+    n = nx + nu
+    ng = (qp.m - N * nx) / N
+    step = m.step_function()
+    lin = m.linearization_function()
+    ric = N * (4 * nx**3 + 6 * nx**2 * nu + 2 * nx * nu**2 + nu**3 / 3 + 2 * ny * nx**2)
+    qp_bytes = 16.0 * (qp.A.nnz + qp.P.nnz)
+    return {
+        "simulate": ("flops", float(N * step.n_instructions())),
+        "linearize": ("flops", float(N * lin.n_instructions())),
+        "noilc_riccati": ("flops", float(ric)),
+        "p2p_noilc_riccati": ("flops", float(ric)),
+        "qp_setup": ("bytes", qp_bytes),
+        "qp_refill": ("bytes", qp_bytes),
+        "qp_update": ("bytes", qp_bytes),
+        "qp_solve": ("flops", float(iterations * N * (n**3 / 3 + 2 * n**2 * nx
+                                                      + 2 * ng * n**2))),
+    }
+
+
+def add_limits(records: list[dict[str, Any]], counts: dict[str, tuple[str, float]],
+               rates: dict[str, float], N: int) -> None:
+    """Set ``limit_s`` (count / rate) and ``ratio`` (median / limit) on the records of N;
+    composite phases get the sums of their parts' limits."""
+    lim = {p: c / rates["flops_per_s" if k == "flops" else "bytes_per_s"]
+           for p, (k, c) in counts.items()}
+    if all(p in lim for p in ("qp_refill", "qp_update", "qp_solve")):
+        lim["constrained_update"] = lim["qp_refill"] + lim["qp_update"] + lim["qp_solve"]
+        lim["trial_cycle"] = lim["simulate"] + lim["linearize"] + lim["constrained_update"]
+    for r in records:
+        if r["N"] == N and r["phase"] in lim:
+            r["limit_s"] = lim[r["phase"]]
+            r["ratio"] = r["seconds_median"] / lim[r["phase"]]
 
 
 def _phases(case: BenchCase, repeats: int, qp_trials: int,
-            only: Sequence[str] | None = None) -> list[dict[str, Any]]:
+            only: Sequence[str] | None = None, rates: dict[str, float] | None = None,
+            compare: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     N, model = case.N, case.model
     u0 = np.zeros((N, model.nu))
     meas = case.plant(u0)
@@ -401,7 +519,7 @@ def _phases(case: BenchCase, repeats: int, qp_trials: int,
     e_full = case.full_reference.error(meas.y)
     e_p2p = case.reference.error(meas.y)
     want = set(only) if only is not None else None
-    recs = []
+    recs: list[dict[str, Any]] = []
 
     def go(phase: str, fn: Callable[[], object]) -> None:
         if want is None or phase in want:
@@ -411,9 +529,17 @@ def _phases(case: BenchCase, repeats: int, qp_trials: int,
     go("linearize", lambda: model.linearize(traj))
     go("noilc_riccati", lambda: noilc_riccati(ltv, e_full, u0, Qfull, R))
     go("p2p_noilc_riccati", lambda: noilc_riccati(ltv, e_p2p, u0, Qp2p, R))
+    backends: list[dict[str, Any]] = []
     if want is None or "trial_cycle" in want:
-        recs += _trial_loop(case, qp_trials)
-    return recs
+        loop, qp = _trial_loop(case, qp_trials)
+        recs += loop
+        if rates is not None:
+            its = [r["info"]["iterations"] for r in loop if r["phase"] == "qp_solve"]
+            add_limits(recs, phase_counts(case, qp, float(np.median(its[0]) if its else 0)),
+                       rates, N)
+        if compare:
+            backends = compare_backends(qp)
+    return recs, backends
 
 
 def _lifted(case: BenchCase, repeats: int) -> dict[str, Any]:
@@ -532,10 +658,22 @@ def format_table(records: Sequence[dict[str, Any]]) -> str:
             pk = "-" if r is None or r["peak_mb"] is None else f"{r['peak_mb']:.1f}"
             cells.append("-" if r is None else f"{pk} / {r['rss_delta_mb']:.0f}")
         lines.append(f"{p:<19}" + "".join(f"{c:>{w}}" for c in cells))
+    if any("ratio" in r for r in records):
+        lines += ["", "ratio of the median to the limit estimate (count / measured rate)",
+                  f"{'phase':<19}" + "".join(f"{'N=' + str(n):>{w}}" for n in Ns)]
+        for p in phases:
+            if not any("ratio" in r for r in records if r["phase"] == p):
+                continue
+            cells = []
+            for n in Ns:
+                r = by.get((p, n))
+                cells.append("-" if r is None or "ratio" not in r else
+                             f"{r['ratio']:.0f}x of {_fmt_s(r['limit_s'])}")
+            lines.append(f"{p:<19}" + "".join(f"{c:>{w}}" for c in cells))
     its = [(r["N"], r["info"]["iterations"]) for r in records
            if r["phase"] == "qp_solve" and "info" in r]
     if its:
-        lines += ["", "OSQP iterations per timed trial: "
+        lines += ["", "QP iterations per timed trial: "
                   + "; ".join(f"N={n}: {v}" for n, v in its)]
     lines += ["", "targets:"]
     for t in evaluate_targets(records):
@@ -544,6 +682,21 @@ def format_table(records: Sequence[dict[str, Any]]) -> str:
                                      t["target"] else _fmt_s(v))
         mark = {True: "met", False: "MISSED", None: "n/a"}[t["met"]]
         lines.append(f"  [{mark:>6}] {t['target']}: {val}")
+    return "\n".join(lines)
+
+
+def format_backends(rows: Sequence[dict[str, Any]]) -> str:
+    """The side-by-side table of :func:`compare_backends` results."""
+    lines = ["backends on the same QP (fresh setup + solve, no fallback; J = objective, "
+             "viol = largest row violation, acc = KKT test passed)",
+             f"{'N':>6} {'solver':<10} {'status':<22} {'it':>5} {'setup':>10} {'solve':>10}"
+             f" {'J':>22} {'viol':>9} {'dual':>9} {'acc':>4}"]
+    for r in rows:
+        J = "-" if r["objective"] is None else f"{r['objective']:.15g}"
+        lines.append(f"{r['N']:>6} {r['solver']:<10} {str(r['status'])[:22]:<22} "
+                     f"{r['iterations']:>5} {_fmt_s(r['setup_s']):>10} "
+                     f"{_fmt_s(r['solve_s']):>10} {J:>22} {r['max_violation']:>9.1e} "
+                     f"{r['dual_res']:>9.1e} {'yes' if r['accepted'] else 'no':>4}")
     return "\n".join(lines)
 
 
@@ -586,7 +739,7 @@ def machine_info() -> dict[str, Any]:
         "cpu": cpu, "cores": os.cpu_count(), "usable_cores": usable, "memory_gb": mem_gb,
         "platform": platform.platform(), "python": platform.python_version(),
         "numpy": ver("numpy"), "scipy": ver("scipy"), "casadi": ver("casadi"),
-        "osqp": ver("osqp"), "clarabel": ver("clarabel"),
+        "osqp": ver("osqp"), "clarabel": ver("clarabel"), "piqp": ver("piqp"),
         "loadavg_start": load,
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
@@ -602,6 +755,7 @@ def run_bench(
     repeats: int | None = None,
     qp_trials: int | None = None,
     verbose: bool = True,
+    compare: bool = True,
 ) -> list[dict[str, Any]]:
     """Run the benchmark, print the tables and optionally write JSON.
 
@@ -619,6 +773,8 @@ def run_bench(
         Timed repeats of the fast phases / timed ILC trials of the QP phases.
     verbose : bool
         Print progress and the tables.
+    compare : bool
+        Solve each N's QP with every installed backend side by side.
 
     Returns
     -------
@@ -639,18 +795,26 @@ def run_bench(
         f"N in {list(sizes)}, lifted at {list(lifted_sizes)}; {machine['cpu']}, "
         f"{machine['usable_cores']} cores, load {machine['loadavg_start']}")
     t_start = time.perf_counter()
-    # warm-up (discarded): imports, first CasADi/OSQP calls, page faults of the allocator
+    # warm-up (discarded): imports, first CasADi/QP solver calls, page faults of the allocator
     _phases(bench_case(min(sizes)), 1, 1)
+    rates = machine_rates()
+    machine["rates"] = rates
+    say(f"  machine rates: {rates['flops_per_s'] / 1e9:.1f} Gflop/s (matmul), "
+        f"{rates['bytes_per_s'] / 1e9:.1f} GB/s (copy)")
     records: list[dict[str, Any]] = []
+    backends: list[dict[str, Any]] = []
     cases: dict[int, BenchCase] = {}
     for N in sorted(set(sizes) | set(lifted_sizes)):
         cases[N] = bench_case(N)
         if N in sizes:
             say(f"  N = {N}: all phases ...", flush=True)
-            records += _phases(cases[N], repeats, qp_trials)
+            recs, bk = _phases(cases[N], repeats, qp_trials, rates=rates,
+                               compare=compare)
+            records += recs
+            backends += bk
         elif N in lifted_sizes:  # the comparison point: Riccati only
             say(f"  N = {N}: Riccati NOILC ...", flush=True)
-            records += _phases(cases[N], repeats, qp_trials, only=("noilc_riccati",))
+            records += _phases(cases[N], repeats, qp_trials, only=("noilc_riccati",))[0]
     # the lifted baseline last: its O(N^2) memory would mask the RSS growth of the rest
     for N in lifted_sizes:
         say(f"  N = {N}: lifted NOILC ...", flush=True)
@@ -664,13 +828,18 @@ def run_bench(
     targets = evaluate_targets(records)
     say("")
     say(format_table(records))
+    if backends:
+        say("")
+        say(format_backends(backends))
     say(f"\nmachine: {json.dumps(machine)}")
     if json_path is not None:
         doc = {"machine": machine,
                "settings": {"quick": bool(quick), "dt": DT, "sizes": list(sizes),
                             "lifted_sizes": list(lifted_sizes), "repeats": repeats,
                             "qp_trials": qp_trials},
-               "records": records, "exponents": exps, "targets": targets}
+               "records": records, "exponents": exps, "targets": targets,
+               "backends": backends}
+        doc["settings"]["compare"] = bool(compare)
         with open(json_path, "w") as fh:
             json.dump(doc, fh, indent=1, default=_json_default)
         say(f"wrote {json_path}")

@@ -149,6 +149,7 @@ class Model:
             raise ModelError(f"model {self.name!r}: cannot build CasADi functions: {exc}") from None
         self._sim: dict[int, ca.Function] = {}
         self._lin: dict[int, ca.Function] = {}
+        self._fn: dict[str, ca.Function] = {}
 
     # ------------------------------------------------------------ builders
     @classmethod
@@ -274,6 +275,17 @@ class Model:
         return as_array("w", w, (N, self.nw))
 
     # ---------------------------------------------------------- simulation
+    def step_function(self) -> ca.Function:
+        """The per-sample step ``(x, u, w, p) -> (x_next, y, s)`` (cached)."""
+        if "step" not in self._fn:
+            self._fn["step"] = ca.Function("step", [self.x, self.u, self.w, self.p],
+                                           [self.x_next, self.y, self.signal_expr])
+        return self._fn["step"]
+
+    def linearization_function(self) -> ca.Function:
+        """The per-sample linearisation ``(x, u, w, p) -> vec(J')`` (see :meth:`linearize`)."""
+        return self._lin_function(0)
+
     def _sim_function(self, N: int) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Trial simulator for N samples: ``(x0, U', W', p) -> (X' (nx, N+1), Y', S')``.
 
@@ -286,9 +298,7 @@ class Model:
         """
         if N not in self._sim:
             nx, ny, ns, npar = self.nx, self.ny, len(self.signal_labels), self.npar
-            step = ca.Function("step", [self.x, self.u, self.w, self.p],
-                               [self.x_next, self.y, self.signal_expr])
-            acc = step.mapaccum("simulate", N)  # input/output 0 accumulated
+            acc = self.step_function().mapaccum("simulate", N)  # input/output 0 accumulated
 
             def simulate_n(x0: np.ndarray, Ut: np.ndarray, Wt: np.ndarray,
                            p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -37,7 +37,24 @@ def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
     assert sorted(r["N"] for r in lifted) == sorted(sizes)
     assert set(doc["exponents"]) == PHASES | {"lifted_noilc"}
     solve = next(r for r in records if r["phase"] == "qp_solve")
-    assert all(s in ("osqp", "clarabel", "piqp") for s in solve["info"]["solvers"])
+    assert all(s in ("hpipm", "osqp", "clarabel", "piqp") for s in solve["info"]["solvers"])
+    # every installed backend solved the same QP, side by side
+    from ilc_opt.qp import available_solvers
+
+    for N in sizes:
+        rows = [b for b in doc["backends"] if b["N"] == N]
+        assert [b["solver"] for b in rows] == list(available_solvers())
+        accepted = [b for b in rows if b["accepted"]]
+        assert accepted
+        J = [b["objective"] for b in accepted]
+        assert max(J) - min(J) <= 1e-4 * max(1.0, abs(min(J)))
+    # ratios to the measured machine limits on the timed phases
+    rates = doc["machine"]["rates"]
+    assert rates["flops_per_s"] > 1e8 and rates["bytes_per_s"] > 1e8
+    for r in records:
+        if r["phase"] in ("simulate", "qp_solve", "constrained_update", "trial_cycle"):
+            assert r["limit_s"] > 0 and r["ratio"] == pytest.approx(
+                r["seconds_median"] / r["limit_s"])
     for t in doc["targets"]:
         assert t["met"] in (True, False, None) and "target" in t
 
@@ -51,6 +68,7 @@ def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
     assert len(records) == len(doc["records"])
     out = capsys.readouterr().out
     assert "trial_cycle" in out and "targets:" in out and "machine:" in out
+    assert "backends on the same QP" in out and "ratio of the median" in out
 
 
 def test_cli_bench_quick_smoke(tmp_path, monkeypatch, capsys):

@@ -212,17 +212,16 @@ class _Pattern:
         r, c = rows[keep], cols[keep]
         if upper and np.any(r > c):
             raise RuntimeError("internal: lower-triangular entry in P pattern")
-        order = np.lexsort((r, c))
-        r, c = r[order], c[order]
-        if r.size > 1:
-            dup = (r[1:] == r[:-1]) & (c[1:] == c[:-1])
-            if np.any(dup):
-                raise RuntimeError("internal: duplicate entries in QP pattern")
-        indptr = np.zeros(shape[1] + 1, dtype=np.int64)
-        np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
-        M = sp.csc_matrix(
-            (np.zeros(r.size), r.astype(np.int32), indptr.astype(np.int32)), shape=shape
-        )
+        # COO -> CSC in scipy's compiled code (a counting sort by column, then sorted row
+        # indices per column); the data carry each entry's generating position + 1, so the
+        # result's data is the refill map. O(nnz), no global sort.
+        tag = np.arange(1, r.size + 1, dtype=np.float64)
+        M = sp.coo_matrix((tag, (r.astype(np.int32), c.astype(np.int32))), shape=shape).tocsc()
+        M.sort_indices()
+        if M.nnz != r.size:
+            raise RuntimeError("internal: duplicate entries in QP pattern")
+        order = M.data.astype(np.int64) - 1
+        M.data = np.zeros(M.nnz)
         M.has_sorted_indices = True
         return M, keep[order]
 

@@ -26,8 +26,11 @@ class HPIPMBackend:
 
     Parameters
     ----------
-    mode : {'balance', 'robust', 'speed', 'speed_abs'}
-        HPIPM's preset (BALANCE: relative formulation with the safeguards on).
+    mode : {'robust', 'balance', 'speed', 'speed_abs'}
+        HPIPM's preset. ROBUST (relative formulation, all safeguards) is the default:
+        on the bench QPs after the first trial BALANCE stalled in stationarity (60
+        iterations at N = 200, 37 at N = 500) where ROBUST took 12 and 14, and at
+        N = 2000 ROBUST took the same 5 iterations in 25 % less time.
     tol : float
         Tolerance on HPIPM's equality and inequality residuals (infinity norms, absolute)
         and, times ``max(1, ||q||_inf, max |P_ij|)``, on its stationarity residual (HPIPM's
@@ -53,7 +56,7 @@ class HPIPMBackend:
 
     name = "hpipm"
 
-    def __init__(self, mode: str = "balance", tol: float = 1e-10, tol_comp: float = 1e-12,
+    def __init__(self, mode: str = "robust", tol: float = 1e-10, tol_comp: float = 1e-12,
                  mu0: float | None = 1.0, iter_max: int = 60, **args: Any) -> None:
         self.mode = mode
         self.tol = float(tol)
