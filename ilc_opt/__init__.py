@@ -10,39 +10,46 @@ The main objects, importable from the package root:
 * problems: :class:`Problem`
 """
 
-from .errors import (
-    ConstraintError,
-    DivergenceError,
-    IlcError,
-    InfeasibleError,
-    LabelError,
-    ModelError,
-    ProblemFileError,
-    ShapeError,
-    SolverError,
-    TaskError,
-    ValueRangeError,
-)
-from .feedback import PID, StateFeedback, closed_loop, lqr_hover
-from .laws import (
-    DType,
-    Gradient,
-    LearningLaw,
-    LiftedNormOptimal,
-    Newton,
-    NormOptimal,
-    PDType,
-    PIDType,
-    PType,
-)
-from .linear_model import LinearModel
-from .ltv import LTV, Signal
-from .model import Model, Trajectory
-from .plants import GustModel, Measurement, SimulatedPlant, thesis_disturbance_torque
-from .problem import Problem
-from .quadrotor import QuadrotorParams, quadrotor
-from .reference import Reference
-from .runner import TrialHistory, TrialRecord, run_trials
+from importlib import import_module
+from importlib.util import find_spec
+from typing import Any
+
+#: public name -> submodule; imported on first access (PEP 562), so ``import ilc_opt``
+#: and ``ilc-opt --help`` do not pay for NumPy, SciPy and CasADi
+_LAZY = {
+    **dict.fromkeys(("ConstraintError", "DivergenceError", "IlcError", "InfeasibleError",
+                     "LabelError", "ModelError", "ProblemFileError", "ShapeError",
+                     "SolverError", "TaskError", "ValueRangeError"), "errors"),
+    **dict.fromkeys(("PID", "StateFeedback", "closed_loop", "lqr_hover"), "feedback"),
+    **dict.fromkeys(("DType", "Gradient", "LearningLaw", "LiftedNormOptimal", "Newton",
+                     "NormOptimal", "PDType", "PIDType", "PType"), "laws"),
+    "LinearModel": "linear_model",
+    **dict.fromkeys(("LTV", "Signal"), "ltv"),
+    **dict.fromkeys(("Model", "Trajectory"), "model"),
+    **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant",
+                     "thesis_disturbance_torque"), "plants"),
+    "Problem": "problem",
+    **dict.fromkeys(("QuadrotorParams", "quadrotor"), "quadrotor"),
+    "Reference": "reference",
+    **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "runner"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        # a submodule (``ilc_opt.qp`` after a bare ``import ilc_opt``)
+        if not name.startswith("_") and find_spec(f"{__name__}.{name}") is not None:
+            return import_module(f".{name}", __name__)
+        raise AttributeError(f"module 'ilc_opt' has no attribute {name!r}")
+    value = getattr(import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])
+
 
 __version__ = "0.1.0"
 

@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from ._validate import check_positive
 from .errors import ValueRangeError
@@ -42,6 +41,8 @@ class ZeroPhaseLowpass:
                 f"cutoff: {self.cutoff} Hz is not below the Nyquist frequency {0.5 / self.dt} Hz")
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
+        import scipy.signal  # lazily: importing scipy.signal costs ~0.7 s
+
         sos = scipy.signal.butter(self.order, self.cutoff, fs=1.0 / self.dt, output="sos")
         out = np.array(y, dtype=float, copy=True)
         cols = range(out.shape[1]) if self.channels is None else self.channels

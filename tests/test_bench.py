@@ -108,3 +108,20 @@ def test_blas_threads_restores_the_setting():
         assert all(int(get()) == 1 for get, _ in libs)
         assert ctx.found == bool(libs)
     assert [int(get()) for get, _ in libs] == before
+
+
+def test_import_and_cli_help_load_no_numerical_library():
+    """Start-up stays cheap: the package root and ``ilc-opt --help`` import neither NumPy,
+    SciPy nor CasADi (their import is what costs the time; see docs/performance.md)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, ilc_opt, ilc_opt.cli\n"
+            "try:\n    ilc_opt.cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'matplotlib') if m in sys.modules]\n"
+            "print('HEAVY', heavy)\n"
+            "assert ilc_opt.Reference.__name__ == 'Reference'\n"
+            "assert ilc_opt.qp.QPSolver.__name__ == 'QPSolver'\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert "HEAVY []" in out
