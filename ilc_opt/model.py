@@ -147,9 +147,12 @@ class Model:
             self.h = ca.Function("h", args, [y, self.signal_expr], names, ["y", "s"])
         except RuntimeError as exc:  # free symbols and the like
             raise ModelError(f"model {self.name!r}: cannot build CasADi functions: {exc}") from None
-        self._sim: dict[int, ca.Function] = {}
-        self._lin: dict[int, ca.Function] = {}
+        self._sim: dict[tuple[int, bool], Callable[..., tuple]] = {}
+        self._lin: dict[int | tuple[int, bool], ca.Function] = {}
         self._fn: dict[str, ca.Function] = {}
+        #: compiled simulate/linearise functions: None follows ``ILC_OPT_CODEGEN``
+        #: (default: from 1000 samples on, see :mod:`ilc_opt._codegen`), True/False force
+        self.codegen: bool | None = None
 
     # ------------------------------------------------------------ builders
     @classmethod
@@ -286,6 +289,21 @@ class Model:
         """The per-sample linearisation ``(x, u, w, p) -> vec(J')`` (see :meth:`linearize`)."""
         return self._lin_function(0)
 
+    def _per_sample(self, which: str, N: int) -> tuple[ca.Function, bool]:
+        """The step or linearisation function for trials of N samples: compiled C (cached
+        on disk by expression hash) when :func:`~ilc_opt._codegen.use_codegen` says so
+        and a compiler works, else interpreted. Returns (function, compiled?)."""
+        from ._codegen import compiled, use_codegen
+
+        base = self.step_function() if which == "step" else self.linearization_function()
+        if not use_codegen(N, self.codegen):
+            return base, False
+        key = f"{which}_compiled"
+        if key not in self._fn:
+            self._fn[key] = compiled(base)
+        fun = self._fn[key]
+        return fun, fun is not base
+
     def _sim_function(self, N: int) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Trial simulator for N samples: ``(x0, U', W', p) -> (X' (nx, N+1), Y', S')``.
 
@@ -296,9 +314,10 @@ class Model:
         into preallocated NumPy arrays (a plain call converting DM <-> NumPy costs as much
         as the simulation itself at N = 8000); the results are returned as transposed views.
         """
-        if N not in self._sim:
+        step, is_c = self._per_sample("step", N)
+        if (N, is_c) not in self._sim:
             nx, ny, ns, npar = self.nx, self.ny, len(self.signal_labels), self.npar
-            acc = self.step_function().mapaccum("simulate", N)  # input/output 0 accumulated
+            acc = step.mapaccum("simulate", N)  # input/output 0 accumulated
 
             def simulate_n(x0: np.ndarray, Ut: np.ndarray, Wt: np.ndarray,
                            p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -331,8 +350,8 @@ class Model:
                 evaluate()
                 return X.T, Y.T, S.T
 
-            self._sim[N] = simulate_n
-        return self._sim[N]
+            self._sim[(N, is_c)] = simulate_n
+        return self._sim[(N, is_c)]
 
     def simulate(
         self,
@@ -383,7 +402,10 @@ class Model:
             ]
             funs = [ca.Function("linearization", args, [cse(ca.vec(Jt))]) for Jt in candidates]
             self._lin[0] = min(funs, key=lambda f: f.n_instructions())
-        if N not in self._lin:
+        if N == 0:
+            return self._lin[0]
+        J, is_c = self._per_sample("lin", N)
+        if (N, is_c) not in self._lin:
             import os
 
             try:
@@ -391,10 +413,9 @@ class Model:
             except AttributeError:  # not on Linux
                 cores = os.cpu_count() or 1
             threads = min(cores, 4)
-            J = self._lin[0]
-            self._lin[N] = J.map(N, "thread", threads) if threads > 1 and N >= 64 \
+            self._lin[(N, is_c)] = J.map(N, "thread", threads) if threads > 1 and N >= 64 \
                 else J.map(N)
-        return self._lin[N]
+        return self._lin[(N, is_c)]
 
     def linearize(self, traj: Trajectory) -> LTV:
         """Exact LTV linearisation along a trajectory (one mapped Jacobian call).

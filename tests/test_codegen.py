@@ -1,0 +1,63 @@
+"""Compiled model functions: the generated C gives the interpreter's numbers, is cached
+on disk by expression hash, and the setting turns it off."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ilc_opt import _codegen
+from ilc_opt.feedback import closed_loop, lqr_hover
+from ilc_opt.quadrotor import quadrotor
+
+pytestmark = pytest.mark.skipif(_codegen._compiler() is None, reason="no C compiler")
+
+
+def _model():
+    quad = quadrotor(dt=0.02)
+    x0 = quad.hover_state([0.0, 0.0, -1.0])
+    fb = lqr_hover(quad, x0, quad.hover_input(), Q=[10, 10, 1, 5, 5, 5, 1, 1, 1, 2, 2, 2],
+                   R=[1, 50, 50, 50])
+    return closed_loop(quad, fb), x0, quad
+
+
+def test_compiled_simulate_and_linearize_equal_the_interpreter(tmp_path, monkeypatch):
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path))
+    cl, x0, quad = _model()
+    N = 300
+    exog = {f"ref_{lab}": np.full(N, x0[i]) for i, lab in enumerate(quad.state_labels)}
+    U = 0.3 * np.sin(np.linspace(0, 6, N))[:, None] * np.ones((1, cl.nu))
+    cl.codegen = False
+    tr0 = cl.simulate(x0, U, w=exog)
+    lin0 = cl.linearize(tr0)
+    cl.codegen = True
+    tr1 = cl.simulate(x0, U, w=exog)
+    lin1 = cl.linearize(tr1)
+    assert "step_compiled" in cl._fn and cl._fn["step_compiled"].class_name() == "External"
+    assert cl._fn["lin_compiled"].class_name() == "External"
+    libs = sorted(p.name for p in tmp_path.glob("*.so"))
+    assert len(libs) == 2
+    np.testing.assert_allclose(tr1.x, tr0.x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(tr1.y, tr0.y, rtol=1e-12, atol=1e-12)
+    for a, b in ((lin1.A, lin0.A), (lin1.B, lin0.B), (lin1.C, lin0.C), (lin1.D, lin0.D)):
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-12)
+    # a second model with the same expressions reuses the cached libraries
+    cl2, _, _ = _model()
+    cl2.codegen = True
+    cl2.simulate(x0, U, w=exog)
+    assert sorted(p.name for p in tmp_path.glob("*.so")) == libs
+    assert cl2._fn["step_compiled"].class_name() == "External"
+
+
+def test_setting_and_missing_compiler_fall_back_to_the_interpreter(tmp_path, monkeypatch):
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path))
+    monkeypatch.setenv("ILC_OPT_CODEGEN", "0")
+    assert not _codegen.use_codegen(10**6)
+    monkeypatch.setenv("ILC_OPT_CODEGEN", "auto")
+    assert _codegen.use_codegen(_codegen.AUTO_MIN_N) and not _codegen.use_codegen(10)
+    assert _codegen.use_codegen(10, setting=True)
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    cl, x0, _ = _model()
+    f = cl.step_function()
+    assert _codegen.compiled(f) is f
+    assert not list(tmp_path.glob("*.so"))
