@@ -27,12 +27,14 @@ __all__ = ["KKTResiduals", "accept", "kkt_residuals"]
 
 @dataclass(frozen=True)
 class KKTResiduals:
-    """Scaled residuals (see the module docstring) and the unscaled primal violation."""
+    """Scaled residuals (see the module docstring), the unscaled primal violation and the
+    objective ``1/2 z'Pz + q'z`` (NaN when ``y`` is missing)."""
 
     primal: float
     dual: float
     complementarity: float
     max_violation: float
+    objective: float = float("nan")
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -79,7 +81,8 @@ def kkt_residuals(
             d_lo = np.where(np.isfinite(l), np.abs(Az - l), scale)
         d = np.where(up, d_up, np.where(y < 0, d_lo, 0.0))
         compl = float((np.abs(y) * d / scale).max() / ymax)
-    return KKTResiduals(primal, float(dual), compl, max_viol)
+    obj = float(0.5 * z @ Pz + np.asarray(q) @ z)
+    return KKTResiduals(primal, float(dual), compl, max_viol, obj)
 
 
 def accept(res: KKTResiduals, primal_tol: float, dual_tol: float,

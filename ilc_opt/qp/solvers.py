@@ -268,7 +268,8 @@ class QPSolver:
         why = ""
         if sol.x is not None:
             res = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, sol.x, sol.y)
-            rec.objective = _objective(qp.P, qp.q, sol.x)
+            rec.objective = (res.objective if np.isfinite(res.objective)
+                             else _objective(qp.P, qp.q, sol.x))
             rec.max_violation, rec.rel_violation = res.max_violation, res.primal
             rec.dual_res, rec.compl_res = res.dual, res.complementarity
             why = accept(res, self.violation_tol, self.kkt_tol, self.kkt_tol)
