@@ -438,20 +438,23 @@ def compare_backends(qp: NormOptimalQP, names: Sequence[str] | None = None
     return out
 
 
-def machine_rates(seconds: float = 0.3) -> dict[str, float]:
-    """Measured rates: ``flops_per_s`` of a dense 256 x 256 ``matmul`` (NumPy's BLAS) and
-    ``bytes_per_s`` of ``np.copyto`` on 32 MB arrays (read + write), best of repeats
-    within about ``seconds`` each."""
+def machine_rates(seconds: float = 0.5) -> dict[str, float]:
+    """Measured rates: ``flops_per_s`` of a dense 256 x 256 ``matmul`` on one BLAS thread
+    (the phases run on one core: HPIPM, the NumPy loops) and ``bytes_per_s`` of
+    ``np.copyto`` on 32 MB arrays (read + write), best of repeats within about
+    ``seconds`` each (the best, not the median, so that other jobs on a shared machine
+    lower the rate as little as possible)."""
     n = 256
     a, b = np.random.default_rng(0).standard_normal((2, n, n))
     c = np.empty((n, n))
     best = np.inf
-    t_end = time.perf_counter() + seconds
-    while time.perf_counter() < t_end or not np.isfinite(best):
-        t0 = time.perf_counter()
-        for _ in range(4):
-            np.matmul(a, b, out=c)
-        best = min(best, (time.perf_counter() - t0) / 4)
+    with _blas_threads(1):
+        t_end = time.perf_counter() + seconds
+        while time.perf_counter() < t_end or not np.isfinite(best):
+            t0 = time.perf_counter()
+            for _ in range(4):
+                np.matmul(a, b, out=c)
+            best = min(best, (time.perf_counter() - t0) / 4)
     flops = 2.0 * n**3 / best
     x = np.ones(4 * 1024**2)
     y = np.empty_like(x)
