@@ -10,8 +10,10 @@ The main objects, importable from the package root:
 * problems: :class:`Problem`
 """
 
+import sys
 from importlib import import_module
 from importlib.util import find_spec
+from types import ModuleType
 from typing import Any
 
 #: public name -> submodule; imported on first access (PEP 562), so ``import ilc_opt``
@@ -49,6 +51,21 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted([*globals(), *_LAZY])
+
+
+class _Package(ModuleType):
+    """Keeps a public name that is also a submodule's name (``quadrotor``) meaning the
+    public object: the import system sets ``ilc_opt.quadrotor`` to the submodule when it
+    is first imported, which would shadow the function."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if (isinstance(value, ModuleType) and _LAZY.get(name) == name
+                and value.__name__ == f"{__name__}.{name}"):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 __version__ = "0.1.0"

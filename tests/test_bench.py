@@ -121,7 +121,11 @@ def test_import_and_cli_help_load_no_numerical_library():
             "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'matplotlib') if m in sys.modules]\n"
             "print('HEAVY', heavy)\n"
             "assert ilc_opt.Reference.__name__ == 'Reference'\n"
-            "assert ilc_opt.qp.QPSolver.__name__ == 'QPSolver'\n")
+            "assert ilc_opt.qp.QPSolver.__name__ == 'QPSolver'\n"
+            # a public name that is also a submodule stays the public object
+            "import ilc_opt.quadrotor\n"
+            "from ilc_opt import quadrotor\n"
+            "assert callable(quadrotor) and callable(ilc_opt.quadrotor)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert "HEAVY []" in out

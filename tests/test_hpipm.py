@@ -92,13 +92,15 @@ def _constrained_variants(seed):
     ltv, mask, Q, R, S, e, u, groups = _random_constrained(seed)
     N = ltv.N
     yield "box_rows_rate", ltv, mask, Q, R, S, e, u, groups
-    # one-sided bounds (masked in HPIPM), a state bound including t = 0 (an empty row),
+    # one-sided bounds (masked in HPIPM: a general row and a state box), a state bound
+    # including t = 0 (an empty row),
     # a second box on an already boxed input (a general row), an output rate (a row
     # coupling two stages through states), soft rows (HPIPM slacks), a soft one-sided
     # state bound at t = 0 (soft row without stage entries)
     extra = [
         SignalBounds("y0_upper", labels=("y0",), upper=0.6),
         SignalBounds("x1_band", labels=("s1",), lower=-2.0, upper=2.0),
+        SignalBounds("x2_lower", labels=("s2",), lower=-0.8),
         SignalBounds("u0_again", labels=("u0",), lower=-0.45, upper=0.45),
         InputRate("y1_rate", labels=("y1",), max_rate=0.4),
         SignalBounds("y2_soft", labels=("y2",), lower=-0.3, upper=0.3).softened(5.0),
