@@ -179,3 +179,23 @@ def test_qp_without_stage_layout_is_refused_and_falls_back():
     assert res.ok and res.record.solver == "clarabel"
     assert res.record.attempts[0]["solver"] == "hpipm"
     assert "stage layout" in res.record.attempts[0]["status"]
+
+
+def test_a_pattern_the_primary_cannot_solve_goes_to_the_fallback_first_afterwards():
+    """HPIPM capped at 2 iterations fails, PIQP solves; the next solve of the same
+    pattern starts at PIQP, a new pattern at HPIPM again."""
+    from ilc_opt.qp.backends import HPIPMBackend
+
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(0)
+    qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    solver = QPSolver(HPIPMBackend(iter_max=2), fallback=["piqp"])
+    r1 = solver.solve(qp)
+    assert r1.ok and r1.record.solver == "piqp"
+    assert r1.record.attempts[0]["status"] == "max_iter"
+    qp.fill(ltv, 0.9 * e, u, Q, R, S)
+    r2 = solver.solve(qp)
+    assert r2.ok and r2.record.chain == ["piqp", "hpipm"] and not r2.record.attempts
+    qp2 = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp2.fill(ltv, e, u, Q, R, S)
+    assert solver.solve(qp2).record.chain == ["hpipm", "piqp"]

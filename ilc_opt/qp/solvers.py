@@ -195,6 +195,7 @@ class QPSolver:
         hpipm_settings: dict[str, Any] | None = None,
     ) -> None:
         self._backends: dict[str, Backend] = {}
+        self._sticky: tuple[object, str] | None = None  # (pattern, backend that solved it)
         if not isinstance(solver, str):
             self._backends[solver.name.lower()] = solver
             solver = solver.name
@@ -242,6 +243,7 @@ class QPSolver:
     def reset(self) -> None:
         """Forget every set-up backend (the next solve sets up afresh)."""
         self._patterns.clear()
+        self._sticky = None
 
     # --------------------------------------------------------------- solve
     def _run(self, name: str, qp: QPData) -> tuple[SolveRecord, Solution | None]:
@@ -286,12 +288,22 @@ class QPSolver:
     def solve(self, qp: QPData, *, use_fallback: bool = True) -> QPResult:
         """Solve ``qp``; backends set up once per pattern are only updated.
 
+        When the first backend of the chain failed on this pattern and a later one was
+        accepted, later solves of the same pattern start at the accepted one (the
+        ``chain`` of the record shows the order used).
+
         Returns a :class:`QPResult`; ``result.ok`` is False when no backend produced an
         acceptable solution, and ``result.infeasible`` when the backends tried reported
         primal infeasibility (a certificate of Clarabel or PIQP is trusted over other
         solvers' failures; the caller diagnoses the groups).
         """
         names = self.chain(qp)
+        if self._sticky is not None and self._sticky[0] is qp.pattern \
+                and self._sticky[1] in names:
+            # the primary failed on this pattern before and a fallback solved it: start
+            # there (a new pattern, or reset(), tries the primary again)
+            names.remove(self._sticky[1])
+            names.insert(0, self._sticky[1])
         if not use_fallback:
             names = names[:1]
         if not names:
@@ -304,6 +316,8 @@ class QPSolver:
             rec.extra.setdefault("wall_time", time.perf_counter() - t0)
             if rec.accepted and sol is not None:
                 rec.attempts = [a.to_dict() for a in attempts]
+                if attempts:
+                    self._sticky = (qp.pattern, name)
                 return QPResult(sol.x, rec, sol.y)
             attempts.append(rec)
             if rec.infeasible and name in _CERTIFYING:
