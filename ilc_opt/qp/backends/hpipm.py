@@ -51,7 +51,11 @@ class HPIPMBackend:
         posed QP ends at this cap or at HPIPM's minimum step, reported as not solved,
         and the solver chain falls back to a solver with a certificate.
     args : dict
-        Further ``d_ocp_qp_ipm_arg_set`` fields (``mu0``, ``reg_prim``, ``pred_corr``...).
+        Further ``d_ocp_qp_ipm_arg_set`` fields (``reg_prim``, ``pred_corr``,
+        ``warm_start``...). Warm starting from the previous trial's solution (which stays
+        in the solution struct) gave no gain on the bench trials at N = 2000 (iterations
+        6, 6, 5, 5, 5 cold; the same with ``warm_start=1``; 7, 6, 4, 4, 4 with 2 and no
+        faster), so solves start cold by default.
     """
 
     name = "hpipm"
