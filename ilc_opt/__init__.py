@@ -20,58 +20,64 @@ Application domains live in :mod:`ilc_opt.domains` (the quadrotor inspection stu
 Layers (a module imports modules of its own layer or of earlier ones only; checked by
 ``tests/test_architecture.py``):
 
-1. foundations: ``errors``, ``_validate``, ``_atomic``, ``weights``, ``integrators``;
+1. foundations: ``errors``, ``_validate``, ``_atomic``, ``_lock``, ``_manifest``,
+   ``_codegen``, ``sizing``, ``weights``, ``integrators``;
 2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
-   ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``qp``, ``laws``;
-3. trials and problems: ``runner``, ``domain`` (the metric registry and the
-   :class:`Domain` protocol), ``problem``, ``results``, ``metrics``, ``logged``, ``logs``,
-   ``plots``, ``report``;
+   ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``safety``,
+   ``qp``, ``laws``;
+3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
+   registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
+   ``logged``, ``logs``, ``plots``, ``report``;
 4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``notebook``, ``bench``;
 5. domains (``domains.quadrotor``) on top of 1-3; of the modules above only ``bench``
    (the benchmark of the quadrotor study) imports one.
 """
 
-from .constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds, group_violation
-from .domain import Domain, MetricRegistry, MetricSpec, PlotContext
-from .errors import (
-    ConstraintError,
-    IlcError,
-    InfeasibleError,
-    LabelError,
-    ModelError,
-    ProblemFileError,
-    ShapeError,
-    SolverError,
-    TaskError,
-    ValueRangeError,
-)
-from .feedback import PID, StateFeedback, closed_loop, lqr_hover
-from .filters import ZeroPhaseLowpass
-from .laws import (
-    LAWS,
-    ConstrainedNormOptimal,
-    DType,
-    Gradient,
-    LawUpdate,
-    LearningLaw,
-    LiftedNormOptimal,
-    Newton,
-    NoLearning,
-    NormOptimal,
-    PDType,
-    PIDType,
-    PType,
-    law_names,
-    make_law,
-)
-from .linear_model import LinearModel
-from .ltv import LTV, Signal
-from .metrics import metric_registry, trial_metrics
-from .model import Model, Trajectory
-from .plants import GustModel, Measurement, SimulatedPlant
-from .problem import Problem, apply_settings, build_problem
-from .reference import Reference
-from .runner import TrialHistory, TrialRecord, run_trials
+from importlib import import_module
+from importlib.util import find_spec
+from typing import Any
+
+#: public name -> submodule; imported on first access (PEP 562), so ``import ilc_opt``
+#: and ``ilc-opt --help`` do not pay for NumPy, SciPy and CasADi
+_LAZY = {
+    **dict.fromkeys(("ConstraintGroup", "InputRate", "LinearRows", "SignalBounds",
+                     "group_violation"), "constraints"),
+    **dict.fromkeys(("Domain", "MetricRegistry", "MetricSpec", "PlotContext"), "domain"),
+    **dict.fromkeys(("ConstraintError", "IlcError", "InfeasibleError", "LabelError",
+                     "ModelError", "ProblemFileError", "ShapeError", "SolverError",
+                     "TaskError", "ValueRangeError"), "errors"),
+    **dict.fromkeys(("PID", "StateFeedback", "closed_loop", "lqr_hover"), "feedback"),
+    "ZeroPhaseLowpass": "filters",
+    **dict.fromkeys(("LAWS", "ConstrainedNormOptimal", "DType", "Gradient", "LawUpdate",
+                     "LearningLaw", "LiftedNormOptimal", "Newton", "NoLearning",
+                     "NormOptimal", "PDType", "PIDType", "PType", "law_names", "make_law"),
+                    "laws"),
+    "LinearModel": "linear_model",
+    **dict.fromkeys(("LTV", "Signal"), "ltv"),
+    **dict.fromkeys(("metric_registry", "trial_metrics"), "metrics"),
+    **dict.fromkeys(("Model", "Trajectory"), "model"),
+    **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant"), "plants"),
+    **dict.fromkeys(("Problem", "apply_settings", "build_problem"), "problem"),
+    "Reference": "reference",
+    **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "runner"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    mod = _LAZY.get(name)
+    if mod is None:
+        # a submodule (``ilc_opt.qp`` after a bare ``import ilc_opt``)
+        if not name.startswith("_") and find_spec(f"{__name__}.{name}") is not None:
+            return import_module(f".{name}", __name__)
+        raise AttributeError(f"module 'ilc_opt' has no attribute {name!r}")
+    value = getattr(import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])
+
 
 __version__ = "0.1.0"
 

@@ -29,11 +29,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
-import numpy as np
-
 from .errors import ValueRangeError
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from .constraints import ConstraintGroup
     from .reference import Reference
     from .runner import TrialHistory, TrialRecord
@@ -52,7 +52,7 @@ __all__ = [
 ]
 
 #: ``label -> (N,)`` trajectory of a state, output, auxiliary signal or input of one trial
-SignalLookup = Callable[[str], np.ndarray]
+SignalLookup = Callable[[str], "np.ndarray"]
 
 _KINDS = ("core", "violation", "domain")
 

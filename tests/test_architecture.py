@@ -114,11 +114,12 @@ def test_the_module_graph_has_no_cycle():
 
 #: the layers of the package docstring; a module imports modules of its layer or above
 LAYERS = {
-    1: ("errors", "_validate", "_atomic", "weights", "integrators"),
+    1: ("errors", "_validate", "_atomic", "_lock", "_manifest", "_codegen", "sizing",
+        "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
-        "plants", "analysis", "qp", "laws"),
-    3: ("runner", "domain", "problem", "results", "metrics", "logged", "logs", "plots",
-        "report"),
+        "plants", "analysis", "safety", "qp", "laws"),
+    3: ("learn", "runner", "domain", "problem", "results", "metrics", "logged", "logs",
+        "plots", "report"),
     4: ("sweep", "sweep_cli", "cli", "notebook", "bench"),
     5: ("domains",),
 }
