@@ -2,7 +2,7 @@
 
 ::
 
-    ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume]
+    ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume] [--force]
     ilc-opt update PROBLEM --trial LOG.csv --out NEXT.csv [--set key=value ...]
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
@@ -11,7 +11,14 @@
 
 ``PROBLEM`` is a path to a problem file or the name of one in ``./problems``. Bad
 options, unknown ``--set`` keys and bad values give a one-line error and exit code 2;
-a run that diverges or whose solver fails exits with 1 after saving every finished trial.
+a run that diverges or whose solver fails exits with 1 after saving every finished trial;
+Ctrl-C records the status ``"interrupted"`` and exits with 130.
+
+``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there
+or the results of a different run (``--force`` to replace), and ``--resume`` refuses to
+continue a run recorded with another problem or other settings (``--force`` to continue
+anyway). ``plot`` reads a results directory as data: it imports a problem file only when
+one is named with ``--problem``.
 """
 
 from __future__ import annotations
@@ -28,6 +35,10 @@ from .sweep_cli import add_sweep_parser, cmd_sweep
 __all__ = ["main"]
 
 EXIT_USAGE = 2
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+#: largest ``--trials`` (every trial rewrites the summary)
+MAX_TRIALS = 100_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -60,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a problem setting (repeatable)")
     run.add_argument("--resume", action="store_true",
                      help="continue an interrupted run from its last finished trial")
+    run.add_argument("--force", action="store_true",
+                     help="replace files or a different run in --out; resume despite "
+                          "changed settings")
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument("--quiet", action="store_true", help="no progress display")
     upd = sub.add_parser("update", help="one learning update from a logged trial (CSV)")
@@ -72,7 +86,9 @@ def _parser() -> argparse.ArgumentParser:
     lst.add_argument("--dir", default="problems")
     plot = sub.add_parser("plot", help="re-draw the plots of a result directory")
     plot.add_argument("directory")
-    plot.add_argument("--problem", default=None, help="problem file (for task geometry)")
+    plot.add_argument("--problem", default=None,
+                      help="problem file to import for the task geometry plots (code: "
+                           "name only files you trust)")
     bench = sub.add_parser("bench", help="performance benchmark (per-phase timings)")
     bench.add_argument("--quick", action="store_true")
     bench.add_argument("--json", default=None)
@@ -100,30 +116,38 @@ def _progress(row: dict, total: int) -> str:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .metrics import trial_metrics
-    from .problem import build_problem, parse_settings
+    from .problem import build_problem, check_problem, parse_settings
     from .report import PLOT_FILES
     from .results import ResultStore
 
     path = resolve_problem(args.problem)
     problem = build_problem(path, **parse_settings(args.settings))
     trials = args.trials if args.trials is not None else problem.trials
-    if trials < 1:
-        raise IlcError(f"--trials: must be >= 1, got {trials}")
+    if not 1 <= trials <= MAX_TRIALS:
+        raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
+    check_problem(problem, trials)
     out = Path(args.out) if args.out else Path("results") / path.stem
-    history = None
-    if args.resume:
-        store = ResultStore(out)
-        history = store.load_history()
-        print(f"resuming {out}: {len(history)} finished trial(s)")
-    else:
-        # start afresh, deleting only what a run writes (never the rest of the directory)
-        store = ResultStore(out)
-        store.clear()
-        for name in PLOT_FILES:
-            (out / name).unlink(missing_ok=True)
+    store = ResultStore(out)
+    with store.locked():
+        history = None
+        if args.resume:
+            changed = store.check_resume(problem.name, problem.settings, path, force=args.force)
+            history = store.load_history()
+            print(f"resuming {out}: {len(history)} finished trial(s)"
+                  + (f" (--force: {'; '.join(changed)})" if changed else ""))
+        else:
+            store.prepare_fresh(problem.name, problem.settings, path, force=args.force,
+                                may_write=PLOT_FILES)
         store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
-                         problem.dt)
+                         problem.dt, problem_file=path)
+        return _run_trials(args, problem, store, trials, history)
+
+
+def _run_trials(args: argparse.Namespace, problem, store, trials: int, history) -> int:
+    """Run the trials into the locked ``store``; record how the run ended, whatever ends it."""
+    from .metrics import trial_metrics
+    from .report import PLOT_FILES
+
     started = time.perf_counter()
 
     def on_trial(record, hist) -> None:
@@ -132,17 +156,30 @@ def cmd_run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(_progress(row, trials), flush=True)
 
-    history = problem.run(trials, history=history, callback=on_trial)
+    try:
+        history = problem.run(trials, history=history, callback=on_trial)
+    except KeyboardInterrupt:
+        done = len(store.trial_files())
+        store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")
+        raise
+    except BaseException as exc:  # record the cause, keep the trials, then report it
+        store.set_status("failed", f"{type(exc).__name__}: {exc}")
+        raise
     store.set_status(history.status, history.message)
-    if not args.no_plots:
+    out = store.directory
+    if not args.no_plots and len(history):
         from .report import draw_plots
 
-        draw_plots(out, problem=problem, history=history)
+        store.claim(PLOT_FILES)
+        try:
+            draw_plots(out, problem=problem, history=history)
+        except (IlcError, ValueError) as exc:  # the run's status is what matters
+            print(f"ilc-opt: warning: plots not drawn ({exc})", file=sys.stderr)
     elapsed = time.perf_counter() - started
     print(f"{history.status}: {len(history)} trial(s) in {elapsed:.1f} s; results in {out}")
     if history.status != "completed":
         print(f"ilc-opt: {history.message}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
     return 0
 
 
@@ -155,10 +192,12 @@ def _labels(problem) -> dict:
 
 
 def cmd_update(args: argparse.Namespace) -> int:
+    from ._atomic import check_not_input
     from .logged import update_from_log
     from .problem import build_problem, parse_settings
 
     path = resolve_problem(args.problem)
+    check_not_input(args.out, {"the trial log": args.trial, "the problem file": path})
     problem = build_problem(path, **parse_settings(args.settings))
     info = update_from_log(problem, args.trial, args.out)
     print(f"wrote {args.out}: next-trial input for {info['N']} samples "
@@ -182,20 +221,23 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from .problem import build_problem
-    from .report import draw_plots
+    from .report import PLOT_FILES, draw_plots
     from .results import ResultStore
 
-    summary = ResultStore(args.directory).summary()
-    name = args.problem or summary.get("problem")
+    store = ResultStore(args.directory)
+    summary = store.summary()
     problem = None
-    if name:
+    if args.problem:  # only a file the user names is imported: a results directory is data
+        path = resolve_problem(args.problem)
+        recorded = summary.get("settings") or {}
         try:
-            path = resolve_problem(name)
-        except IlcError:
-            path = None  # geometry plots need the problem file; the others do not
-        if path is not None:
-            problem = build_problem(path, **dict(summary.get("settings") or {}))
-    written = draw_plots(Path(args.directory), problem=problem)
+            problem = build_problem(path, **dict(recorded))
+        except IlcError as exc:
+            raise IlcError(f"{store.summary_path}: its recorded settings do not build "
+                           f"{str(path)!r}: {exc}") from None
+    with store.locked():
+        store.claim(PLOT_FILES)
+        written = draw_plots(Path(args.directory), problem=problem)
     print(f"wrote {len(written)} plot(s) in {args.directory}")
     return 0
 
@@ -222,7 +264,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("ilc-opt: interrupted; finished trials are saved (use --resume)", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except OSError as exc:  # full or read-only disk, a file where a directory should be, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ilc-opt: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,6 +19,7 @@ __all__ = [
     "DivergenceError",
     "TaskError",
     "ProblemFileError",
+    "OutputPathError",
 ]
 
 
@@ -84,3 +85,7 @@ class TaskError(IlcError, ValueError):
 
 class ProblemFileError(IlcError):
     """A problem file cannot be loaded or its ``build`` failed."""
+
+
+class OutputPathError(IlcError, ValueError):
+    """An output path cannot be used: it resolves to an input, or is not writable."""

@@ -16,11 +16,13 @@ The next trial's ILC input is written in the same format (``time`` + input label
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._atomic import atomic_write_text
 from .errors import LabelError, ShapeError, ValueRangeError
 from .plants import Measurement
 from .problem import Problem
@@ -29,43 +31,78 @@ from .runner import linearize_trial
 __all__ = ["read_log", "write_inputs", "update_from_log"]
 
 
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a CSV log into ``{column: (N,) array}``; errors name the row and column."""
+def read_log(path: str | Path, max_rows: int | None = None) -> dict[str, np.ndarray]:
+    """Read a CSV log into ``{column: (N,) array}``; errors name the line and column.
+
+    The file must be UTF-8 text with one header row of distinct, non-empty column names
+    and at least one data row of finite numbers. ``max_rows`` stops reading (with an
+    error) as soon as the log has more data rows, so an oversized log is never read whole.
+    """
     path = Path(path)
+    where = f"trial log {str(path)!r}"
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            _check_header(where, header)
+            rows: list[list[float]] = []
+            for i, row in enumerate(reader, start=2):
+                if max_rows is not None and len(rows) >= max_rows:
+                    raise ShapeError(f"{where}: more than {max_rows} samples (line {i})")
+                rows.append(_parse_row(where, i, row, header))
     except OSError as exc:
-        raise ValueRangeError(f"trial log {str(path)!r}: cannot be read ({exc.strerror})") from None
-    if len(rows) < 2:
-        raise ShapeError(f"trial log {str(path)!r}: needs a header and at least one row")
-    header = [h.strip() for h in rows[0]]
-    data = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            raise ShapeError(f"trial log {str(path)!r}: line {i} has {len(row)} fields, "
-                             f"header has {len(header)}")
-        for j, cell in enumerate(row):
-            try:
-                data[i - 2, j] = float(cell)
-            except ValueError:
-                raise ValueRangeError(f"trial log {str(path)!r}: line {i}, column "
-                                      f"{header[j]!r}: {cell!r} is not a number") from None
-    if not np.all(np.isfinite(data)):
-        i, j = np.argwhere(~np.isfinite(data))[0]
-        raise ValueRangeError(f"trial log {str(path)!r}: line {i + 2}, column {header[j]!r} "
-                              "is not finite")
+        raise ValueRangeError(f"{where}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ValueRangeError(f"{where}: not UTF-8 text (byte {exc.start}: "
+                              f"{exc.object[exc.start:exc.start + 1]!r})") from None
+    except csv.Error as exc:
+        raise ValueRangeError(f"{where}: not a CSV file ({exc})") from None
+    if not rows:
+        raise ShapeError(f"{where}: needs a header and at least one row")
+    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
     return {h: data[:, j] for j, h in enumerate(header)}
+
+
+def _check_header(where: str, header: list[str]) -> None:
+    if not header:
+        raise ShapeError(f"{where}: needs a header and at least one row")
+    empty = [j + 1 for j, h in enumerate(header) if not h]
+    if empty:
+        raise LabelError(f"{where}: header column(s) {empty} have no name")
+    seen: dict[str, int] = {}
+    for j, h in enumerate(header, start=1):
+        if h in seen:
+            raise LabelError(f"{where}: column {h!r} appears twice in the header "
+                             f"(columns {seen[h]} and {j})")
+        seen[h] = j
+
+
+def _parse_row(where: str, line: int, row: list[str], header: list[str]) -> list[float]:
+    if len(row) != len(header):
+        raise ShapeError(f"{where}: line {line} has {len(row)} fields, header has {len(header)}")
+    out = []
+    for j, cell in enumerate(row):
+        try:
+            v = float(cell)
+        except ValueError:
+            raise ValueRangeError(f"{where}: line {line}, column {header[j]!r}: {cell!r} is "
+                                  "not a number") from None
+        if not np.isfinite(v):
+            raise ValueRangeError(f"{where}: line {line}, column {header[j]!r} is not finite")
+        out.append(v)
+    return out
 
 
 def write_inputs(path: str | Path, time: np.ndarray, labels: tuple[str, ...], u: np.ndarray
                  ) -> None:
-    """Write ``time`` + input columns as CSV."""
-    with Path(path).open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["time", *labels])
-        for t, row in zip(time, u, strict=True):
-            w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in row)])
+    """Write ``time`` + input columns as CSV, atomically (a failed write leaves any old
+    file as it was, never a part)."""
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(["time", *labels])
+    for t, row in zip(time, u, strict=True):
+        w.writerow([f"{t:.6f}", *(f"{v:.9g}" for v in row)])
+    atomic_write_text(Path(path), buf.getvalue())
 
 
 def update_from_log(problem: Problem, log_path: str | Path, out_path: str | Path

@@ -6,6 +6,12 @@ one-line description shown by ``ilc-opt list``. ``overrides`` are the ``--set ke
 options of the command line; a problem declares the keys it accepts with their defaults
 in ``Problem.settings`` (values given as strings are converted to the default's type).
 Loading a file never touches ``sys.path``.
+
+Settings are checked by name before anything runs (:data:`SETTING_RULES`): noise levels,
+standard deviations, weights, filter frequencies and seeds (``*noise*``, ``*sigma*``,
+``*std*``, ``q_*``/``r_*``, ``*_hz``, ``seed``) must be >= 0; sample times, durations,
+time constants and trial counts (``dt``, ``T``, ``trials``, ``*tau``) must be > 0. A
+problem file is Python code run with the user's rights: load only files you trust.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import IlcError, ProblemFileError, ValueRangeError
+from .errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
 from .laws.base import LearningLaw
 from .model import Model
 from .plants import Plant
@@ -28,7 +34,14 @@ from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
 
 __all__ = ["Problem", "load_problem_module", "build_problem", "parse_settings",
-           "apply_settings", "problem_description"]
+           "apply_settings", "problem_description", "SETTING_RULES", "check_setting",
+           "check_problem"]
+
+#: (name pattern, lower bound, strict) checks of numeric settings by their name
+SETTING_RULES: tuple[tuple[re.Pattern[str], float, bool], ...] = (
+    (re.compile(r"noise|sigma|std|(^|_)seed$|_hz$|^[qrQR](_|$)"), 0.0, False),
+    (re.compile(r"^(dt|T|trials)$|tau$"), 0.0, True),
+)
 
 
 @dataclass
@@ -78,7 +91,9 @@ class Problem:
         divergence_factor: float = 1e3,
     ) -> TrialHistory:
         """Run the problem's trials (default ``self.trials``) with
-        :func:`ilc_opt.runner.run_trials`; ``history`` resumes an unfinished run."""
+        :func:`ilc_opt.runner.run_trials` after :func:`check_problem`; ``history``
+        resumes an unfinished run."""
+        check_problem(self, trials)
         return run_trials(
             self.model, self.plant, self.reference, self.law,
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
@@ -146,6 +161,72 @@ def _convert(key: str, text: str, default: Any) -> Any:
     return text
 
 
+def check_setting(key: str, value: Any, *, source: str = "--set", text: str | None = None
+                  ) -> Any:
+    """Check ``value`` of setting ``key`` against :data:`SETTING_RULES`; return it.
+
+    Raises
+    ------
+    ValueRangeError
+        A numeric value (or entry of a sequence) below the bound of its name; the
+        message names ``source`` (``--set``, or where recorded settings came from), the
+        key and the bound.
+    """
+    for pattern, bound, strict in SETTING_RULES:
+        if not pattern.search(key):
+            continue
+        values = value if isinstance(value, tuple | list) else [value]
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+                continue
+            if not np.isfinite(v) or v < bound or (strict and v == bound):
+                rel = ">" if strict else ">="
+                shown = repr(value) if text is None else text
+                raise ValueRangeError(
+                    f"{source} {key}={shown}: must be finite and {rel} {bound:g}")
+    return value
+
+
+def check_problem(problem: Problem, trials: int | None = None) -> None:
+    """Check a problem before its first trial runs (on hardware: before a flight).
+
+    The reference, ``u0`` and ``x0`` must fit the model, and the memory the run will need
+    (:func:`ilc_opt.sizing.estimate_run_memory` from N, the model sizes, the law and the
+    number of trials) must fit the memory available.
+
+    Raises
+    ------
+    ShapeError
+        A size does not match; the message names the item.
+    ValueRangeError
+        The memory estimate exceeds the available memory; the message gives both.
+    """
+    from ._validate import as_array
+    from .laws.norm_optimal import LiftedNormOptimal
+    from .sizing import check_memory, estimate_run_memory
+
+    trials = problem.trials if trials is None else int(trials)
+    ref, model = problem.reference, problem.model
+    N, ny = ref.N, ref.ny
+    nx, nu, ns = 0, 0, 0
+    if model is not None:
+        nx, nu, ns = model.nx, model.nu, len(getattr(model, "signal_labels", ()))
+        if model.ny != ny:
+            raise ShapeError(f"problem {problem.name!r}: reference has {ny} outputs, the "
+                             f"model {model.ny}")
+        if problem.x0 is not None:
+            as_array("x0", problem.x0, (nx,))
+        if problem.u0 is not None:
+            as_array("u0", problem.u0, (N, nu))
+    elif problem.u0 is not None:
+        nu = as_array("u0", problem.u0, (N, None)).shape[1]
+    check_memory(
+        estimate_run_memory(N, nx, nu, ny, ns, trials,
+                            lifted=isinstance(problem.law, LiftedNormOptimal)),
+        f"problem {problem.name!r} (N = {N}, nx = {nx}, nu = {nu}, ny = {ny}, "
+        f"{trials} trial(s))")
+
+
 def parse_settings(pairs: list[str]) -> dict[str, str]:
     """``["k=v", ...]`` -> ``{k: v}`` (values stay strings until the problem converts)."""
     out = {}
@@ -165,6 +246,8 @@ def apply_settings(defaults: Mapping[str, Any], overrides: Mapping[str, Any]) ->
     merged = dict(defaults)
     for key, val in overrides.items():
         merged[key] = _convert(key, val, defaults[key]) if isinstance(val, str) else val
+        check_setting(key, merged[key], source="--set" if isinstance(val, str) else "setting",
+                      text=val if isinstance(val, str) else None)
     return merged
 
 

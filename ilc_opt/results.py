@@ -12,9 +12,18 @@ A results directory holds
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
     ``{"format", "problem", "dt", "settings", "labels", "status", "message", "trials"}``
-    where ``trials`` is one row per finished trial (see :func:`trial_row`). Non-finite
+    (plus ``problem_file`` and ``problem_sha256`` when the run named its file) where
+    ``trials`` is one row per finished trial (see :func:`trial_row`). Non-finite
     numbers are written as ``null``. It is derived data: rows are also kept in the trial
     files, so the summary is rebuilt correctly after any interruption.
+``manifest.json``
+    The files the store wrote here and the identity of the run (problem, file hash,
+    settings): the store deletes only listed files, and :meth:`ResultStore.prepare_fresh` /
+    :meth:`ResultStore.check_resume` compare a new run with the recorded one.
+``.ilc-opt.lock``
+    The lock file of :meth:`ResultStore.locked` (one writer per directory).
+
+A results directory is data: nothing here is ever imported or executed.
 
 Every file is written to a temporary file in the same directory, flushed and fsync'ed, then
 moved into place with :func:`os.replace`; a run killed mid-trial therefore leaves trial
@@ -23,24 +32,27 @@ files ``0..k-1`` complete and at most an ignored temporary file (``.tmp-*``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import re
 import zipfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
+from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
+from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
 from .errors import IlcError
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
 
 __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
-           "REFERENCE_FILE", "trial_filename"]
+           "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
 
 SUMMARY_FILE = "summary.json"
 REFERENCE_FILE = "reference.npz"
@@ -229,15 +241,18 @@ class ResultStore:
 
     Notes
     -----
-    The store does not delete anything unless :meth:`clear` is called: a fresh run into a
-    directory that already has results should clear it first (or refuse), a resumed run
-    keeps it and continues from :meth:`load_history`.
+    The store deletes only files it wrote (listed in ``manifest.json``) and only in
+    :meth:`clear`. A run should hold :meth:`locked` while it writes, and start with
+    :meth:`prepare_fresh` (refuses to replace other files or a different run) or
+    :meth:`check_resume` (refuses to continue a different run).
     """
 
     def __init__(self, directory: str | Path) -> None:
         self.directory = Path(directory)
         self._meta: dict[str, Any] | None = None
         self._rows: dict[int, dict[str, Any]] | None = None
+        self._files: set[str] | None = None
+        self._run: dict[str, Any] | None = None
 
     def __repr__(self) -> str:
         return f"ResultStore({str(self.directory)!r})"
@@ -270,6 +285,133 @@ class ResultStore:
         """True when the directory holds a summary or at least one trial file."""
         return self.summary_path.is_file() or bool(self.trial_files())
 
+    @property
+    def manifest_path(self) -> Path:
+        return self.directory / MANIFEST_FILE
+
+    def owned_files(self) -> set[str]:
+        """Names of the files the store's runs wrote here (from ``manifest.json``)."""
+        if self._files is None:
+            man = read_manifest(self.directory) or {}
+            self._files = {str(f) for f in man.get("files", []) if _plain_name(str(f))}
+            run = man.get("run")
+            self._run = dict(run) if isinstance(run, Mapping) else None
+        return set(self._files)
+
+    def recorded_identity(self) -> dict[str, Any] | None:
+        """The recorded run identity (manifest, else the summary of an older store)."""
+        self.owned_files()
+        if self._run is not None:
+            return dict(self._run)
+        summ = self._summary_or_none()
+        if summ is None or summ.get("problem") is None:
+            return None
+        return {k: summ[k] for k in ("problem", "settings", "problem_file", "problem_sha256")
+                if k in summ}
+
+    # ---------------------------------------------------------- locking and guards
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[ResultStore]:
+        """Hold the directory's exclusive lock (one writing run at a time).
+
+        Raises
+        ------
+        ResultsError
+            Another process holds it; the message names its process id. The lock is
+            released by the system however the holder ends (also ``kill -9``).
+        """
+        try:
+            with directory_lock(self.directory):
+                yield self
+        except DirectoryLocked as exc:
+            raise ResultsError(
+                f"{self.directory}: in use by another run (process {exc.holder or '?'}); "
+                "wait for it to end or choose another --out") from None
+        except NotADirectoryError:
+            raise ResultsError(f"{self.directory}: exists and is not a directory") from None
+
+    def prepare_fresh(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        problem_file: str | Path | None = None,
+        *,
+        force: bool = False,
+        may_write: Iterable[str] = (),
+    ) -> None:
+        """Make the directory ready for a new run, or refuse.
+
+        Refuses (unless ``force``) when the directory holds files with the names the run
+        writes (trial files, summary, reference and ``may_write``, e.g. plots) that no run
+        of the store wrote, or the results of a run of another problem, another problem
+        file content or other settings; the message names the files or the differences.
+        A previous run with the same identity is replaced. Then :meth:`clear`.
+        """
+        names = {SUMMARY_FILE, REFERENCE_FILE, *may_write}
+        present = {p.name for p in self._entries() if _TRIAL_RE.match(p.name) or p.name in names}
+        owned = self.owned_files()
+        foreign = sorted(present - owned)
+        if foreign and not force:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more"
+                                              if len(foreign) > 5 else "")
+            raise ResultsError(
+                f"{self.directory}: holds {shown}, not written by a run recorded in "
+                f"{MANIFEST_FILE}; refusing to replace them (choose another --out, or "
+                "--force)")
+        old = self.recorded_identity() if present & owned else None
+        if old is not None and not force:
+            diffs = identity_differences(
+                old, run_identity(problem_name, settings, problem_file))
+            if diffs:
+                raise ResultsError(
+                    f"{self.directory}: holds {self._describe()} that differs from this one "
+                    f"({'; '.join(diffs)}); choose another --out, --resume it with its "
+                    "settings, or --force to replace it")
+        self.clear(also=foreign)
+
+    def check_resume(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        problem_file: str | Path | None = None,
+        *,
+        force: bool = False,
+    ) -> list[str]:
+        """Check that a resume continues the recorded run; return the differences.
+
+        Raises
+        ------
+        ResultsError
+            Nothing to resume, or (unless ``force``) the recorded problem, problem file
+            content or settings differ from these; the message names every difference.
+        """
+        self._require_dir()
+        if not self.trial_files():
+            raise ResultsError(f"{self.directory}: nothing to resume (no trial_*.npz files)")
+        old = self.recorded_identity()
+        if old is None:
+            if not force:
+                raise ResultsError(
+                    f"{self.directory}: no record of the run's problem and settings "
+                    f"({MANIFEST_FILE} and {SUMMARY_FILE} unreadable); --force to resume "
+                    "anyway")
+            return []
+        diffs = identity_differences(old, run_identity(problem_name, settings, problem_file))
+        if diffs and not force:
+            raise ResultsError(
+                f"{self.directory}: --resume of {self._describe()} with a different setup "
+                f"({'; '.join(diffs)}); resume with the recorded problem and settings, or "
+                "--force to continue with these")
+        return diffs
+
+    def claim(self, names: Iterable[str]) -> None:
+        """Record ``names`` as written by this store (call before writing them)."""
+        files = self.owned_files()
+        new = {str(n) for n in names} - files
+        if new:
+            self._files = files | new
+            self._write_manifest()
+
     # ---------------------------------------------------------- writing
     def write_meta(
         self,
@@ -278,13 +420,19 @@ class ResultStore:
         labels: Mapping[str, Sequence[str]] | None = None,
         reference: Reference | None = None,
         dt: float | None = None,
+        problem_file: str | Path | None = None,
     ) -> None:
         """Record what is being run (call at the start of a run, also when resuming).
 
         ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
-        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``.
+        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``;
+        ``problem_file`` (its path and content hash) joins the run's identity.
         The status becomes ``"running"`` until :meth:`set_status`.
         """
+        ident = run_identity(problem_name, settings, problem_file)
+        self.owned_files()
+        self._run = ident
+        self.claim([SUMMARY_FILE] + ([REFERENCE_FILE] if reference is not None else []))
         if reference is not None:
             labs = np.array(list(reference.labels), dtype=str) if reference.labels else (
                 np.zeros(0, dtype="<U1"))
@@ -295,7 +443,7 @@ class ResultStore:
             })
         meta = self._load_meta()
         meta.update({
-            "problem": str(problem_name),
+            **{k: v for k, v in ident.items() if k != "settings"},
             "dt": _finite_or_none(dt),
             "settings": json_safe(dict(settings or {})),
             "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
@@ -317,6 +465,7 @@ class ResultStore:
         Saving a trial index again replaces it.
         """
         row = trial_row(record, metrics)
+        self.claim([trial_filename(record.trial)])
         _write_npz(self.trial_path(record.trial), _record_arrays(record, row))
         rows = self._load_rows()
         rows[int(record.trial)] = row
@@ -332,15 +481,17 @@ class ResultStore:
 
         return save
 
-    def clear(self) -> None:
-        """Delete the trial files, summary, reference and leftover temporary files."""
+    def clear(self, also: Iterable[str] = ()) -> None:
+        """Delete the files the store wrote (``manifest.json`` lists them), leftover
+        temporary files and the manifest; other files are kept unless named in ``also``."""
         if not self.directory.is_dir():
             return
-        for p in self.directory.iterdir():
-            if p.is_file() and (_TRIAL_RE.match(p.name) or p.name.startswith(TMP_PREFIX)
-                                or p.name in (SUMMARY_FILE, REFERENCE_FILE)):
-                p.unlink()
-        self._meta, self._rows = None, None
+        doomed = self.owned_files() | {str(n) for n in also}
+        for p in self._entries():
+            if p.name in doomed or p.name.startswith(TMP_PREFIX):
+                p.unlink(missing_ok=True)
+        self.manifest_path.unlink(missing_ok=True)
+        self._meta, self._rows, self._files, self._run = None, None, set(), None
 
     # ---------------------------------------------------------- reading
     def summary(self) -> dict[str, Any]:
@@ -403,12 +554,37 @@ class ResultStore:
         self._check_consistent(records)
         status, message = "completed", ""
         if self.summary_path.is_file():
-            summ = self.summary()
-            status = str(summ.get("status") or "completed")
-            message = str(summ.get("message") or "")
+            summ = self._summary_or_none()
+            if summ is None:  # derived data: the trials above are what counts
+                status, message = "unknown", f"{SUMMARY_FILE} unreadable"
+            else:
+                status = str(summ.get("status") or "completed")
+                message = str(summ.get("message") or "")
         return TrialHistory(records=records, status=status, message=message)
 
     # ---------------------------------------------------------- internals
+    def _entries(self) -> list[Path]:
+        if not self.directory.is_dir():
+            return []
+        return [p for p in self.directory.iterdir() if p.is_file() or p.is_symlink()]
+
+    def _summary_or_none(self) -> dict[str, Any] | None:
+        try:
+            return self.summary()
+        except ResultsError:
+            return None
+
+    def _describe(self) -> str:
+        old = self.recorded_identity() or {}
+        summ = self._summary_or_none() or {}
+        status = summ.get("status") or "unfinished"
+        return (f"a {status} run of {old.get('problem')!r} with {len(self.trial_files())} "
+                "trial(s)")
+
+    def _write_manifest(self) -> None:
+        _write_json(self.manifest_path, {"format": FORMAT_VERSION, "run": self._run,
+                                         "files": sorted(self._files or ())})
+
     def _require_dir(self) -> None:
         if not self.directory.is_dir():
             raise ResultsError(f"{self.directory}: results directory does not exist")
@@ -438,9 +614,11 @@ class ResultStore:
             meta: dict[str, Any] = {"format": FORMAT_VERSION, "problem": None, "dt": None,
                                     "settings": {}, "labels": {}, "status": "running",
                                     "message": ""}
-            if self.summary_path.is_file():
-                old = self.summary()
+            old = self._summary_or_none() if self.summary_path.is_file() else None
+            if old is not None:
                 meta.update({k: v for k, v in old.items() if k != "trials"})
+            else:  # missing or unreadable summary: rebuilt from the manifest + trial files
+                meta.update(self.recorded_identity() or {})
             self._meta = meta
         return self._meta
 
@@ -462,6 +640,11 @@ class ResultStore:
 
 
 # ------------------------------------------------------------------ record <-> arrays
+def _plain_name(name: str) -> bool:
+    """A file name without directory parts (a manifest never points outside its directory)."""
+    return bool(name) and name not in (".", "..") and "/" not in name and "\\" not in name
+
+
 def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.ndarray]:
     arrays: dict[str, np.ndarray] = {
         "trial": np.array(int(record.trial)),

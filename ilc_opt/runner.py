@@ -157,8 +157,9 @@ def run_trials(
         t0 = time.perf_counter()
         try:
             meas = plant.run(u, j)
-        except IlcError as exc:
-            history.status, history.message = "failed", f"trial {j}: plant failed: {exc}"
+        except Exception as exc:  # noqa: BLE001 - any plant error ends the run, trials kept
+            kind = "" if isinstance(exc, IlcError) else f"{type(exc).__name__}: "
+            history.status, history.message = "failed", f"trial {j}: plant failed: {kind}{exc}"
             break
         timings["plant"] = time.perf_counter() - t0
         y = as_array(f"trial {j}: measured y", meas.y, (N, ny), finite=False)

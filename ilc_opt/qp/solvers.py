@@ -250,6 +250,8 @@ class OSQPBackend:
         res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         st = res.info.status_val
+        if st == osqp.SolverStatus.OSQP_SIGINT:  # OSQP caught the Ctrl-C: pass it on
+            raise KeyboardInterrupt
         solved = st == osqp.SolverStatus.OSQP_SOLVED
         infeasible = st in (
             osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,

@@ -1,5 +1,6 @@
 """Dask clients of a sweep: the local cluster (started without re-running ``__main__``)
-or an existing scheduler."""
+or an existing scheduler. A local cluster listens on 127.0.0.1 only and has no dashboard
+unless one is asked for."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Any
 from .errors import SweepError
 from .run import _one_line
 
-__all__ = ["local_client"]
+__all__ = ["local_client", "dashboard_address"]
 
 
 def _default_workers() -> int:
@@ -66,31 +67,47 @@ def _open_client(workers: int | None, scheduler: Any, n_tasks: int):
     return client, cluster, f"LocalCluster({n} worker process(es) x 1 thread)", True
 
 
-def _start_local_cluster(n: int):
+def dashboard_address(dashboard: bool | str | None) -> str | None:
+    """The scheduler's dashboard address: off (None) unless asked; ``True`` is a free port
+    on the loopback interface, a string is used as given (e.g. ``"0.0.0.0:8787"`` to
+    expose it on purpose)."""
+    if dashboard is None or dashboard is False:
+        return None
+    if dashboard is True:
+        return "127.0.0.1:0"
+    return str(dashboard)
+
+
+def _start_local_cluster(n: int, dashboard: bool | str | None = None):
     from distributed import LocalCluster
 
     if n < 1:
         raise SweepError(f"--workers: must be >= 1, got {n}")
     try:
         with _main_not_reimported():
+            # scheduler and workers listen on 127.0.0.1 only (LocalCluster's default host)
             return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                dashboard_address=":0", silence_logs=logging.ERROR)
+                                host="127.0.0.1", dashboard_address=dashboard_address(dashboard),
+                                silence_logs=logging.ERROR)
     except Exception as exc:  # noqa: BLE001 - report why
         raise SweepError(f"cannot start a local Dask cluster ({_one_line(exc)})") from None
 
 
 @contextlib.contextmanager
-def local_client(workers: int | None = None) -> Iterator[Any]:
+def local_client(workers: int | None = None, dashboard: bool | str | None = None
+                 ) -> Iterator[Any]:
     """A local cluster for several sweeps: ``with local_client(2) as c: run_sweep(...,
     scheduler=c)``.
 
     Single-threaded worker processes (default: one per usable core), started like the
     cluster of :func:`run_sweep` (safe from an unguarded script); closed on exit. Reusing
     one cluster saves the start-up and the workers' warm-up (imports) of every sweep.
+    ``dashboard``: see :func:`dashboard_address` (default off).
     """
     from distributed import Client
 
-    cluster = _start_local_cluster(workers if workers is not None else _default_workers())
+    cluster = _start_local_cluster(workers if workers is not None else _default_workers(),
+                                   dashboard)
     client = Client(cluster)
     try:
         yield client

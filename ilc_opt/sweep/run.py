@@ -11,6 +11,7 @@ import json
 import math
 import os
 import socket
+import stat
 import tempfile
 import time
 from collections.abc import Mapping
@@ -46,12 +47,34 @@ def _local_problem_file(path: str, source: str) -> Path:
             return p
     except OSError:
         pass
-    # the copy's path is derived from the content, so no cache of written copies is needed
+    # the copy's path is derived from the content, so no cache of written copies is needed;
+    # it lives in a directory private to this user and is checked before every use (a
+    # file found there is code about to be imported)
     digest = hashlib.sha256(source.encode()).hexdigest()[:16]
-    target = Path(tempfile.gettempdir()) / "ilc_opt_sweep" / digest / p.name
-    if not target.is_file():
+    target = _private_dir() / digest / p.name
+    try:
+        same = target.is_file() and target.read_text(encoding="utf-8") == source
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
         atomic_write_text(target, source)
     return target
+
+
+def _private_dir() -> Path:
+    """``$TMPDIR/ilc_opt_sweep-<uid>``, created 0700; refused if another user owns it or it
+    is open to others (then a fresh private temporary directory is used)."""
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    base = Path(tempfile.gettempdir()) / f"ilc_opt_sweep-{uid}"
+    try:
+        base.mkdir(mode=0o700, exist_ok=True)
+        st = os.lstat(base)
+        if stat.S_ISDIR(st.st_mode) and (not hasattr(os, "getuid") or (
+                st.st_uid == uid and not st.st_mode & 0o077)):
+            return base
+    except OSError:
+        pass
+    return Path(tempfile.mkdtemp(prefix="ilc_opt_sweep-"))
 
 
 def _one_line(exc: BaseException) -> str:

@@ -1,0 +1,69 @@
+"""An exclusive, non-blocking lock on a directory (private module).
+
+The lock is an ``fcntl.flock`` (``msvcrt.locking`` on Windows) on a lock file inside the
+directory, so it is released by the operating system when its holder exits in any way,
+including ``kill -9``: a killed run never leaves a stale lock behind. The file holds the
+holder's process id, for the message of whoever finds it locked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["LOCK_FILE", "DirectoryLocked", "directory_lock"]
+
+#: name of the lock file in a locked directory
+LOCK_FILE = ".ilc-opt.lock"
+
+
+class DirectoryLocked(Exception):
+    """The directory is locked by another process; ``holder`` is its process id text."""
+
+    def __init__(self, directory: Path, holder: str) -> None:
+        super().__init__(f"{directory}: locked by process {holder or '?'}")
+        self.directory, self.holder = directory, holder
+
+
+def _try_lock(fd: int) -> bool:
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        import msvcrt
+
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            return False
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def directory_lock(directory: str | Path) -> Iterator[Path]:
+    """Hold the exclusive lock of ``directory`` (created if missing) while in the block.
+
+    Raises
+    ------
+    DirectoryLocked
+        Another process holds it (the call does not wait).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        if not _try_lock(fd):
+            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip()
+            raise DirectoryLocked(directory, holder)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield path
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock
