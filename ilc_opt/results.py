@@ -320,6 +320,8 @@ class ResultStore:
             Another process holds it; the message names its process id. The lock is
             released by the system however the holder ends (also ``kill -9``).
         """
+        if self.directory.exists() and not self.directory.is_dir():
+            raise ResultsError(f"{self.directory}: exists and is not a directory")
         try:
             with directory_lock(self.directory):
                 yield self
@@ -327,8 +329,6 @@ class ResultStore:
             raise ResultsError(
                 f"{self.directory}: in use by another run (process {exc.holder or '?'}); "
                 "wait for it to end or choose another --out") from None
-        except NotADirectoryError:
-            raise ResultsError(f"{self.directory}: exists and is not a directory") from None
 
     def prepare_fresh(
         self,
@@ -453,9 +453,14 @@ class ResultStore:
         self._write_summary()
 
     def set_status(self, status: str, message: str = "") -> None:
-        """Record how the run ended (``completed``/``diverged``/``failed``/...)."""
+        """Record how the run ended (``completed``/``diverged``/``failed``/...).
+
+        The rows are re-read from the trial files, so a run interrupted between writing a
+        trial file and its summary row still ends with a summary of every trial on disk.
+        """
         meta = self._load_meta()
         meta["status"], meta["message"] = str(status), str(message)
+        self._rows = None
         self._write_summary()
 
     def save_trial(self, record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> None:

@@ -93,28 +93,62 @@ def test_list_shows_problems_with_descriptions():
     assert "mass-spring-damper" in lines["user_lti"]
 
 
-def test_resume_after_killed_run_equals_uninterrupted_run(tmp_path):
+def _start(out: Path, *args: str) -> subprocess.Popen:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run", LTI, "--out", str(out),
+                             *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait(condition, what: str, timeout: float = 120) -> None:
+    deadline = time.time() + timeout
+    while not condition():
+        if time.time() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def test_concurrent_writers_kill_and_resume_equal_an_uninterrupted_run(tmp_path):
+    """Two writers start on one directory: one runs, the other is refused. The runner is
+    killed (-9), resumed while a second resumer is refused, killed again, and resumed to
+    the end: the trials equal those of an uninterrupted run."""
     full, part = tmp_path / "full", tmp_path / "part"
     common = ["--set", "T=20", "--set", "seed=5", "--no-plots", "--quiet"]
-    ilc_opt("run", LTI, "--trials", "12", "--out", str(full), *common)
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run", LTI, "--trials", "400",
-                             "--out", str(part), *common], cwd=REPO, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while not (part / "trial_003.npz").exists() and time.time() < deadline:
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done = len(list(part.glob("trial_*.npz")))
-    assert 4 <= done < 400
-    ilc_opt("run", LTI, "--trials", str(max(done + 2, 12)), "--out", str(part), "--resume",
-            *common)
-    a = [r["error_norm"] for r in summary(full)["trials"]]
-    b = [r["error_norm"] for r in summary(part)["trials"]]
-    assert len(b) == max(done + 2, 12) and len(set(r["trial"] for r in summary(part)["trials"])) \
-        == len(b)
-    np.testing.assert_allclose(b[:12], a, rtol=1e-12)
+    from ilc_opt.cli import main
+
+    assert main(["run", LTI, "--trials", "12", "--out", str(full), *common]) == 0
+    trials = lambda: len(list(part.glob("trial_*.npz")))  # noqa: E731
+
+    a, b = _start(part, "--trials", "100000", *common), _start(part, "--trials", "100000",
+                                                               *common)
+    _wait(lambda: a.poll() is not None or b.poll() is not None, "one writer to be refused")
+    loser, winner = (a, b) if a.poll() is not None else (b, a)
+    assert loser.returncode == 2, loser.stderr.read()
+    assert f"in use by another run (process {winner.pid})" in loser.stderr.read()
+    _wait(lambda: trials() >= 4, "4 trials")
+    winner.send_signal(signal.SIGKILL)
+    winner.wait()
+    done = trials()
+
+    first = _start(part, "--trials", "100000", "--resume", *common)
+    _wait(lambda: trials() >= done + 2, "the resumed run's trials")
+    second = ilc_opt("run", LTI, "--trials", "100000", "--out", str(part), "--resume", *common,
+                     check=False)
+    assert second.returncode == 2
+    assert f"in use by another run (process {first.pid})" in second.stderr
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    done = trials()
+    assert summary(part)["status"] == "running"  # killed: nothing could record it
+
+    total = max(done + 2, 12)
+    assert main(["run", LTI, "--trials", str(total), "--out", str(part), "--resume",
+                 *common]) == 0
+    a_norms = [r["error_norm"] for r in summary(full)["trials"]]
+    rows = summary(part)["trials"]
+    assert [r["trial"] for r in rows] == list(range(total))
+    assert summary(part)["status"] == "completed"
+    np.testing.assert_allclose([r["error_norm"] for r in rows][:12], a_norms, rtol=1e-12)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -67,15 +67,18 @@ def _open_client(workers: int | None, scheduler: Any, n_tasks: int):
     return client, cluster, f"LocalCluster({n} worker process(es) x 1 thread)", True
 
 
-def dashboard_address(dashboard: bool | str | None) -> str | None:
-    """The scheduler's dashboard address: off (None) unless asked; ``True`` is a free port
-    on the loopback interface, a string is used as given (e.g. ``"0.0.0.0:8787"`` to
-    expose it on purpose)."""
+def dashboard_address(dashboard: bool | str | None) -> tuple[str, bool]:
+    """(address of the scheduler's HTTP server, whether it serves the dashboard).
+
+    The dashboard is off unless asked for; ``True`` serves it on a free port of the
+    loopback interface, a string is used as the address (e.g. ``"0.0.0.0:8787"`` to expose
+    it on purpose). Off, the HTTP server (health checks only) also listens on loopback.
+    """
     if dashboard is None or dashboard is False:
-        return None
+        return "127.0.0.1:0", False
     if dashboard is True:
-        return "127.0.0.1:0"
-    return str(dashboard)
+        return "127.0.0.1:0", True
+    return str(dashboard), True
 
 
 def _start_local_cluster(n: int, dashboard: bool | str | None = None):
@@ -85,9 +88,11 @@ def _start_local_cluster(n: int, dashboard: bool | str | None = None):
         raise SweepError(f"--workers: must be >= 1, got {n}")
     try:
         with _main_not_reimported():
-            # scheduler and workers listen on 127.0.0.1 only (LocalCluster's default host)
+            address, show = dashboard_address(dashboard)
+            # scheduler and workers listen on 127.0.0.1 only
             return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                host="127.0.0.1", dashboard_address=dashboard_address(dashboard),
+                                host="127.0.0.1", dashboard_address=address,
+                                scheduler_kwargs={"dashboard": show},
                                 silence_logs=logging.ERROR)
     except Exception as exc:  # noqa: BLE001 - report why
         raise SweepError(f"cannot start a local Dask cluster ({_one_line(exc)})") from None
