@@ -127,6 +127,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
     check_problem(problem, trials)
     out = Path(args.out) if args.out else Path("results") / path.stem
+    if args.resume and not out.is_dir():
+        raise IlcError(f"{out}: nothing to resume (no such directory)")
     store = ResultStore(out)
     with store.locked():
         history = None

@@ -214,8 +214,66 @@ def test_resume_after_interruption(tmp_path: Path) -> None:
 
 def test_clear(saved) -> None:
     store, _, _ = saved
+    (store.directory / "notes.txt").write_text("mine")
+    (store.directory / "error_norms.png").write_bytes(b"a figure the store never wrote")
     store.clear()
     assert not store.has_results() and not store.reference_path.exists()
+    assert not store.manifest_path.exists()
+    assert sorted(p.name for p in store.directory.iterdir()) == ["error_norms.png", "notes.txt"]
+
+
+def test_manifest_lists_what_the_store_wrote(saved) -> None:
+    store, _, recs = saved
+    man = json.loads(store.manifest_path.read_text())
+    assert man["files"] == ["reference.npz", "summary.json"] + [trial_filename(r.trial)
+                                                                 for r in recs]
+    assert man["run"]["problem"] == "fake" and man["run"]["settings"] == {"gain": 0.5,
+                                                                          "bad": None}
+    # a manifest cannot point outside its directory
+    outside = store.directory.parent / "victim.txt"
+    outside.write_text("keep")
+    man["files"] += ["../victim.txt", str(outside)]
+    store.manifest_path.write_text(json.dumps(man))
+    ResultStore(store.directory).clear()
+    assert outside.read_text() == "keep"
+
+
+def test_prepare_fresh_and_check_resume_compare_the_run(saved) -> None:
+    store, _, _ = saved
+    same = ("fake", {"gain": 0.5, "bad": np.inf})
+    assert ResultStore(store.directory).check_resume(*same) == []
+    with pytest.raises(ResultsError, match=r"gain: recorded 0.5, now 0.25"):
+        ResultStore(store.directory).check_resume("fake", {"gain": 0.25, "bad": np.inf})
+    with pytest.raises(ResultsError, match=r"problem: recorded 'fake', now 'other'"):
+        ResultStore(store.directory).prepare_fresh("other", {})
+    assert ResultStore(store.directory).check_resume("fake", {}, force=True) == [
+        "bad: recorded None, not a setting now", "gain: recorded 0.5, not a setting now"]
+    assert len(ResultStore(store.directory).load_history()) == 3  # refusals changed nothing
+    ResultStore(store.directory).prepare_fresh(*same)  # same run: replaced
+    assert not store.has_results()
+
+
+def test_lock_is_exclusive_and_dies_with_its_holder(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    d = tmp_path / "run"
+    code = ("import sys, time; from ilc_opt._lock import directory_lock\n"
+            f"with directory_lock({str(d)!r}):\n    print('held', flush=True); time.sleep(120)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "held"
+        with pytest.raises(ResultsError, match=f"in use by another run .process {proc.pid}."):
+            with ResultStore(d).locked():
+                pass
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    with ResultStore(d).locked():  # kill -9 left no stale lock
+        with pytest.raises(ResultsError, match=f"process {__import__('os').getpid()}"):
+            with ResultStore(d).locked():
+                pass
 
 
 # ------------------------------------------------------------------ plots
