@@ -57,6 +57,8 @@ __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FIL
 SUMMARY_FILE = "summary.json"
 REFERENCE_FILE = "reference.npz"
 FORMAT_VERSION = 1
+#: the summary is rewritten after every trial up to this many trials (see save_trial)
+SUMMARY_EVERY_TRIAL = 1000
 _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
@@ -252,6 +254,7 @@ class ResultStore:
         self._meta: dict[str, Any] | None = None
         self._rows: dict[int, dict[str, Any]] | None = None
         self._files: set[str] | None = None
+        self._trials_owned = 0
         self._run: dict[str, Any] | None = None
 
     def __repr__(self) -> str:
@@ -290,13 +293,16 @@ class ResultStore:
         return self.directory / MANIFEST_FILE
 
     def owned_files(self) -> set[str]:
-        """Names of the files the store's runs wrote here (from ``manifest.json``)."""
+        """Names of the files the store's runs wrote here (from ``manifest.json``: the
+        listed ``files`` and the trial files ``0..trials-1``)."""
         if self._files is None:
             man = read_manifest(self.directory) or {}
             self._files = {str(f) for f in man.get("files", []) if _plain_name(str(f))}
+            count = man.get("trials", 0)
+            self._trials_owned = count if isinstance(count, int) and count > 0 else 0
             run = man.get("run")
             self._run = dict(run) if isinstance(run, Mapping) else None
-        return set(self._files)
+        return self._files | {trial_filename(j) for j in range(self._trials_owned)}
 
     def recorded_identity(self) -> dict[str, Any] | None:
         """The recorded run identity (manifest, else the summary of an older store)."""
@@ -405,12 +411,22 @@ class ResultStore:
         return diffs
 
     def claim(self, names: Iterable[str]) -> None:
-        """Record ``names`` as written by this store (call before writing them)."""
-        files = self.owned_files()
-        new = {str(n) for n in names} - files
-        if new:
-            self._files = files | new
-            self._write_manifest()
+        """Record ``names`` as written by this store (call before writing them).
+
+        Trial files are recorded as a count (``trial_000`` up to the highest claimed), so
+        the manifest stays small however many trials a run has.
+        """
+        owned = self.owned_files()
+        new = {str(n) for n in names} - owned
+        if not new:
+            return
+        for name in list(new):
+            m = _TRIAL_RE.match(name)
+            if m:
+                self._trials_owned = max(self._trials_owned, int(m.group(1)) + 1)
+                new.discard(name)
+        self._files = (self._files or set()) | new
+        self._write_manifest()
 
     # ---------------------------------------------------------- writing
     def write_meta(
@@ -467,14 +483,19 @@ class ResultStore:
         """Write ``trial_{j:03d}.npz`` atomically, then rewrite ``summary.json``.
 
         ``metrics`` are extra per-trial values for the summary row (see :func:`trial_row`).
-        Saving a trial index again replaces it.
+        Saving a trial index again replaces it. Beyond :data:`SUMMARY_EVERY_TRIAL` trials
+        the summary is rewritten every ``k``-th trial, ``k = trials // SUMMARY_EVERY_TRIAL``
+        (and by :meth:`set_status`), so a long run's cost stays linear in its length; the
+        trial files are authoritative either way.
         """
         row = trial_row(record, metrics)
         self.claim([trial_filename(record.trial)])
         _write_npz(self.trial_path(record.trial), _record_arrays(record, row))
         rows = self._load_rows()
         rows[int(record.trial)] = row
-        self._write_summary()
+        n = len(rows)
+        if n <= SUMMARY_EVERY_TRIAL or n % (n // SUMMARY_EVERY_TRIAL) == 0:
+            self._write_summary()
 
     def callback(
         self, metrics: Callable[[TrialRecord], Mapping[str, Any]] | None = None,
@@ -497,6 +518,7 @@ class ResultStore:
                 p.unlink(missing_ok=True)
         self.manifest_path.unlink(missing_ok=True)
         self._meta, self._rows, self._files, self._run = None, None, set(), None
+        self._trials_owned = 0
 
     # ---------------------------------------------------------- reading
     def summary(self) -> dict[str, Any]:
@@ -588,7 +610,8 @@ class ResultStore:
 
     def _write_manifest(self) -> None:
         _write_json(self.manifest_path, {"format": FORMAT_VERSION, "run": self._run,
-                                         "files": sorted(self._files or ())})
+                                         "files": sorted(self._files or ()),
+                                         "trials": self._trials_owned})
 
     def _require_dir(self) -> None:
         if not self.directory.is_dir():

@@ -422,8 +422,9 @@ def test_case11_run_never_removes_or_replaces_files_it_did_not_write(tmp_path, c
     assert rc == 0, err
     assert summary(out)["problem"] == "user_lti" and not (out / "error_norms.png").exists()
     assert (out / "notes.txt").read_text() == "keep me"
-    owned = set(json.loads((out / MANIFEST_FILE).read_text())["files"])
-    assert owned == {"summary.json", "reference.npz", "trial_000.npz", "trial_001.npz"}
+    assert json.loads((out / MANIFEST_FILE).read_text())["trials"] == 2
+    assert ResultStore(out).owned_files() == {"summary.json", "reference.npz", "trial_000.npz",
+                                              "trial_001.npz"}
 
 
 def test_case11_another_runs_results_are_not_replaced(tmp_path, cli):

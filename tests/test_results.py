@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -225,8 +226,9 @@ def test_clear(saved) -> None:
 def test_manifest_lists_what_the_store_wrote(saved) -> None:
     store, _, recs = saved
     man = json.loads(store.manifest_path.read_text())
-    assert man["files"] == ["reference.npz", "summary.json"] + [trial_filename(r.trial)
-                                                                 for r in recs]
+    assert man["files"] == ["reference.npz", "summary.json"] and man["trials"] == len(recs)
+    assert ResultStore(store.directory).owned_files() == {
+        "reference.npz", "summary.json", *(trial_filename(r.trial) for r in recs)}
     assert man["run"]["problem"] == "fake" and man["run"]["settings"] == {"gain": 0.5,
                                                                           "bad": None}
     # a manifest cannot point outside its directory
@@ -236,6 +238,26 @@ def test_manifest_lists_what_the_store_wrote(saved) -> None:
     store.manifest_path.write_text(json.dumps(man))
     ResultStore(store.directory).clear()
     assert outside.read_text() == "keep"
+
+
+def test_long_runs_rewrite_the_summary_less_often(tmp_path: Path, monkeypatch) -> None:
+    """Past SUMMARY_EVERY_TRIAL rows the summary is rewritten every k-th trial (k = rows //
+    SUMMARY_EVERY_TRIAL): its lag stays below k, set_status catches up from the files."""
+    from ilc_opt import results
+
+    monkeypatch.setattr(results, "SUMMARY_EVERY_TRIAL", 4)
+    ref = make_reference()
+    rec = make_records(ref, 1)[0]
+    store = ResultStore(tmp_path / "run")
+    store.write_meta("long", {}, {"outputs": ["x", "y", "z"]}, ref, DT)
+    seen = []
+    for j in range(14):
+        store.save_trial(dataclasses.replace(rec, trial=j))
+        seen.append(len(store.summary()["trials"]))
+    assert seen == [1, 2, 3, 4, 5, 6, 7, 8, 8, 10, 10, 12, 12, 12]
+    store.set_status("completed")
+    assert [r["trial"] for r in store.summary()["trials"]] == list(range(14))
+    assert len(ResultStore(store.directory).load_history()) == 14
 
 
 def test_prepare_fresh_and_check_resume_compare_the_run(saved) -> None:
