@@ -125,7 +125,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     trials = args.trials if args.trials is not None else problem.trials
     if not 1 <= trials <= MAX_TRIALS:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
-    check_problem(problem, trials)
+    check_problem(problem, trials, dry_update=True)
     out = Path(args.out) if args.out else Path("results") / path.stem
     if args.resume and not out.is_dir():
         raise IlcError(f"{out}: nothing to resume (no such directory)")

@@ -187,12 +187,16 @@ def check_setting(key: str, value: Any, *, source: str = "--set", text: str | No
     return value
 
 
-def check_problem(problem: Problem, trials: int | None = None) -> None:
+def check_problem(problem: Problem, trials: int | None = None, *,
+                  dry_update: bool = False) -> None:
     """Check a problem before its first trial runs (on hardware: before a flight).
 
     The reference, ``u0`` and ``x0`` must fit the model, and the memory the run will need
     (:func:`ilc_opt.sizing.estimate_run_memory` from N, the model sizes, the law and the
-    number of trials) must fit the memory available.
+    number of trials) must fit the memory available. With ``dry_update`` a copy of the
+    law also computes one update on the model's own trial driven by ``u0`` (no plant), so
+    weights, constraint groups and labels are checked by the code that uses them; a
+    solver that does not converge there is left for the real trials to report.
 
     Raises
     ------
@@ -200,6 +204,8 @@ def check_problem(problem: Problem, trials: int | None = None) -> None:
         A size does not match; the message names the item.
     ValueRangeError
         The memory estimate exceeds the available memory; the message gives both.
+    ProblemFileError
+        The dry update failed on the problem's configuration; the message has the cause.
     """
     from ._validate import as_array
     from .laws.norm_optimal import LiftedNormOptimal
@@ -225,6 +231,39 @@ def check_problem(problem: Problem, trials: int | None = None) -> None:
                             lifted=isinstance(problem.law, LiftedNormOptimal)),
         f"problem {problem.name!r} (N = {N}, nx = {nx}, nu = {nu}, ny = {ny}, "
         f"{trials} trial(s))")
+    if dry_update:
+        _dry_update(problem, nu)
+
+
+def _dry_update(problem: Problem, nu: int) -> None:
+    """One update of a copy of the law on the model's nominal trial (see check_problem)."""
+    import copy
+
+    from .errors import SolverError
+    from .plants import Measurement
+    from .runner import linearize_trial
+
+    model, ref, law = problem.model, problem.reference, copy.deepcopy(problem.law)
+    if model is None and (law.needs_model or problem.u0 is None):
+        return  # nothing to check it against without a model (or a first input)
+    u0 = np.zeros((ref.N, nu)) if problem.u0 is None else np.asarray(problem.u0, dtype=float)
+    ltv, y = None, np.zeros((ref.N, ref.ny))
+    try:
+        if model is not None:
+            x0 = np.zeros(model.nx) if problem.x0 is None else problem.x0
+            sim = model.simulate(x0, u0, w=model.exog(problem.model_exog, ref.N))
+            y = sim.y
+            if law.needs_model:
+                meas = Measurement(y=sim.y, x=sim.x, signals=sim.signals)
+                ltv = linearize_trial(model, u0, meas, x0, problem.model_exog)
+        law.update(u0, ref.error(y), ref, ltv)
+    except SolverError:
+        return
+    except IlcError as exc:
+        msg = str(exc).strip().replace("\n", "; ")
+        raise ProblemFileError(f"problem {problem.name!r}: the learning law {law.name!r} fails "
+                               f"on the model's own trial, before any trial runs: {msg}"
+                               ) from None
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:

@@ -634,3 +634,33 @@ def test_property_negative_noise_is_refused_naming_the_key(key, data):
             apply_settings(DEFAULTS, {key: repr(number)})
     else:
         assert apply_settings(DEFAULTS, {key: repr(number)})[key] == number
+
+
+# ------------------------------------------------------------------ case 14: before trial 0
+def test_case14_weights_are_checked_before_the_first_trial(tmp_path, cli):
+    out = tmp_path / "run"
+    rc, _, err = cli("run", LTI, "--set", "R=0", "--trials", "2", "--out", out, *QUIET)
+    line = one_line(err)
+    assert rc == 2 and not out.exists()  # no trial ran (before: trial 0 ran, then failed)
+    assert "fails on the model's own trial, before any trial runs" in line
+    assert "R + S: must be positive definite" in line
+
+
+def test_case14_constraint_groups_are_checked_before_the_first_trial():
+    from ilc_opt.constraints import SignalBounds
+    from ilc_opt.errors import ProblemFileError
+    from ilc_opt.laws.constrained import ConstrainedNormOptimal
+
+    problem = build_problem(LTI, T=1.0)
+    problem.law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-3, constraints=[SignalBounds("speed", labels=("dq_typo",), upper=1.0)])
+    runs = []
+    plant = problem.plant
+    problem.plant = lambda u: runs.append(1) or plant.run(u, len(runs)).y
+    with pytest.raises(ProblemFileError, match=r"constrained_noilc.*before any trial runs.*"
+                                               r"dq_typo"):
+        check_problem(problem, 2, dry_update=True)
+    assert runs == []
+    problem.law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-3, constraints=[SignalBounds("pos", labels=("q",), upper=1.0)])
+    check_problem(problem, 2, dry_update=True)  # a valid group passes
