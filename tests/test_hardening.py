@@ -664,3 +664,24 @@ def test_case14_constraint_groups_are_checked_before_the_first_trial():
     problem.law = ConstrainedNormOptimal(
         Q=1.0, R=1e-3, constraints=[SignalBounds("pos", labels=("q",), upper=1.0)])
     check_problem(problem, 2, dry_update=True)  # a valid group passes
+
+
+def test_case14_a_full_disk_ends_in_one_line_and_keeps_the_finished_trials(tmp_path):
+    """Writes fail past a file size limit (EFBIG, as ENOSPC on a full disk): one-line
+    error, exit 1, every trial file on disk complete."""
+    out = tmp_path / "run"
+    script = f"""
+import resource, signal, sys
+from ilc_opt.cli import main
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, resource.RLIM_INFINITY))
+sys.exit(main(["run", {LTI!r}, "--trials", "200", "--out", {str(out)!r}, "--no-plots",
+               "--quiet"]))
+"""
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300, cwd=REPO, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert proc.returncode == 1, proc.stderr
+    assert "File too large" in one_line(proc.stderr)
+    history = ResultStore(out).load_history()
+    assert 1 <= len(history) < 200
+    assert not [p for p in out.iterdir() if p.name.startswith(".tmp-")]
