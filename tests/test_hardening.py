@@ -674,7 +674,7 @@ def test_case14_a_full_disk_ends_in_one_line_and_keeps_the_finished_trials(tmp_p
 import resource, signal, sys
 from ilc_opt.cli import main
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, resource.RLIM_INFINITY))
+resource.setrlimit(resource.RLIMIT_FSIZE, (28_000, resource.RLIM_INFINITY))
 sys.exit(main(["run", {LTI!r}, "--trials", "200", "--out", {str(out)!r}, "--no-plots",
                "--quiet"]))
 """
