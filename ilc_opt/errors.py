@@ -18,6 +18,7 @@ __all__ = [
     "InfeasibleError",
     "TaskError",
     "ProblemFileError",
+    "OutputPathError",
 ]
 
 
@@ -79,3 +80,7 @@ class TaskError(IlcError, ValueError):
 
 class ProblemFileError(IlcError):
     """A problem file cannot be loaded or its ``build`` failed."""
+
+
+class OutputPathError(IlcError, ValueError):
+    """An output path cannot be used: it resolves to an input, or is not writable."""

@@ -134,6 +134,8 @@ class OSQPBackend:
             total += int(res.info.iter)
             chunks += 1
             st = res.info.status_val
+            if st == S.OSQP_SIGINT:  # OSQP caught the Ctrl-C: pass it on
+                raise KeyboardInterrupt
             if not self._chunked() or st != S.OSQP_MAX_ITER_REACHED or last:
                 break
             r = max(float(res.info.prim_res), float(res.info.dual_res))
