@@ -3,7 +3,10 @@
 ::
 
     ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume]
-    ilc-opt update PROBLEM --trial LOG.csv --out NEXT.csv [--set key=value ...]
+    ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
+                   [--format csv|ulog|bag] [--map label=source ...] [--preset px4]
+                   [--applied INPUT.csv] [--time-unit us] [--jitter-tol S]
+                   [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
     ilc-opt bench [--quick] [--json FILE]
@@ -68,6 +71,21 @@ def _parser() -> argparse.ArgumentParser:
     upd.add_argument("--out", required=True, help="CSV for the next trial's ILC input")
     upd.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
+    upd.add_argument("--format", choices=("csv", "ulog", "bag"), default=None,
+                     help="log format (default from the suffix: .ulg, bag directory, .csv)")
+    upd.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
+                     help="take LABEL from a log column/topic field (repeatable)")
+    upd.add_argument("--preset", default=None, help="topic preset of the log (px4)")
+    upd.add_argument("--applied", default=None,
+                     help="CSV of the input flown in the trial, when the log lacks it")
+    upd.add_argument("--time-unit", default=None, choices=("s", "ms", "us", "ns"),
+                     help="unit of a CSV log's time column (default s)")
+    upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
+                     help="timestamp-jitter tolerance (default dt/4)")
+    upd.add_argument("--export", action="append", default=[], metavar="PATH",
+                     help="also export the next input + prediction (.csv, .npz, bag dir)")
+    upd.add_argument("--check-limits", action="store_true",
+                     help="refuse to write an input whose prediction breaks a constraint")
     lst = sub.add_parser("list", help="list the problem files")
     lst.add_argument("--dir", default="problems")
     plot = sub.add_parser("plot", help="re-draw the plots of a result directory")
@@ -160,6 +178,10 @@ def cmd_update(args: argparse.Namespace) -> int:
 
     path = resolve_problem(args.problem)
     problem = build_problem(path, **parse_settings(args.settings))
+    from .logs.update import run_update, uses_log_options
+
+    if uses_log_options(args):
+        return run_update(problem, args)
     info = update_from_log(problem, args.trial, args.out)
     print(f"wrote {args.out}: next-trial input for {info['N']} samples "
           f"(error norm of the logged trial {info['error_norm']:.3e}, law {info['law']})")

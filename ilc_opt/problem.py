@@ -5,13 +5,17 @@ returns a :class:`Problem`, and optionally a module docstring whose first line i
 one-line description shown by ``ilc-opt list``. ``overrides`` are the ``--set key=value``
 options of the command line; a problem declares the keys it accepts with their defaults
 in ``Problem.settings`` (values given as strings are converted to the default's type).
-Loading a file never touches ``sys.path``.
+A problem file may import modules that sit beside it (``import my_task``) at its top
+level: its directory is on ``sys.path`` only while the file is imported, and the sibling
+modules it imported are dropped from ``sys.modules`` afterwards (the problem module keeps
+them), so two problem directories with same-named helpers do not see each other's.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import re
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,7 +96,8 @@ def _module_name(path: Path) -> str:
 
 
 def load_problem_module(path: str | Path) -> ModuleType:
-    """Import a problem file by path (no ``sys.path`` change) and check it has ``build``."""
+    """Import a problem file by path and check it has ``build``; modules beside it are
+    importable while it loads (see the module docstring), no ``sys.path`` change remains."""
     path = Path(path)
     if not path.is_file():
         raise ProblemFileError(f"problem file {str(path)!r} does not exist")
@@ -100,10 +105,20 @@ def load_problem_module(path: str | Path) -> ModuleType:
     if spec is None or spec.loader is None:
         raise ProblemFileError(f"problem file {str(path)!r} cannot be imported")
     module = importlib.util.module_from_spec(spec)
+    folder = str(path.resolve().parent)
+    before = set(sys.modules)
+    sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
     except Exception as exc:  # user code: report the file and the error
         raise ProblemFileError(f"problem file {str(path)!r} failed to import: {exc!r}") from exc
+    finally:
+        sys.path.remove(folder)
+        for name in set(sys.modules) - before:  # siblings only: new top-level packages
+            origin = getattr(sys.modules[name], "__file__", None) or ""
+            if (name.partition(".")[0] not in before and origin
+                    and Path(origin).resolve().is_relative_to(folder)):
+                del sys.modules[name]
     if not callable(getattr(module, "build", None)):
         raise ProblemFileError(f"problem file {str(path)!r} defines no build(**overrides)")
     return module

@@ -1,0 +1,1 @@
+"""Domain-specific parts of ilc_opt."""

@@ -1,0 +1,1 @@
+"""Logged trials: flight-log readers, the trial format, resampling and exports."""

@@ -1,0 +1,234 @@
+"""From a logged trial to the next input: read any log, learn, predict, check, export.
+
+:func:`read_trial` dispatches on the log format (CSV, PX4 ULog, ROS 2 bag) and returns a
+:class:`~ilc_opt.logs.trial_log.TrialData`; :func:`learn_from_trial` linearises the
+problem's model along it (logged states when all are present, else a simulation of the
+model driven by the logged input), applies the problem's law and predicts the next trial,
+
+    y_{j+1} ~ y_j + G du,    s_{j+1} ~ s_j + G_s du,    du = u_{j+1} - u_j,
+
+from the *measured* trial (auxiliary signals s that the log lacks are evaluated by the
+model along the logged states, or the simulation). :func:`predicted_violations` checks the
+prediction against every constraint group of the law (``update --check-limits``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConstraintError, ValueRangeError
+from .export import NextTrial, export_next
+from .trial_log import TrialData, TrialLayout, parse_column_map
+
+__all__ = ["trial_format", "read_trial", "learn_from_trial", "predicted_violations",
+           "problem_units", "uses_log_options", "run_update", "PRESETS"]
+
+#: named topic presets (``update --preset NAME``)
+PRESETS = ("px4",)
+
+
+def trial_format(path: str | Path) -> str:
+    """``"ulog"`` (``.ulg``), ``"bag"`` (a directory, ``.mcap``, ``.db3``) or ``"csv"``."""
+    path = Path(path)
+    if path.suffix.lower() == ".ulg":
+        return "ulog"
+    if path.is_dir() or path.suffix.lower() in (".mcap", ".db3"):
+        return "bag"
+    return "csv"
+
+
+def _preset(name: str | None, layout: TrialLayout) -> Any:
+    if name is None:
+        return None
+    if name == "px4":
+        from ..domains.quadrotor.px4 import PX4Preset
+
+        return PX4Preset(rates="body" if "p" in layout.state_labels else "euler")
+    raise ValueRangeError(f"--preset {name!r}: expected one of {list(PRESETS)}")
+
+
+def read_trial(
+    path: str | Path,
+    problem: Any,
+    *,
+    fmt: str | None = None,
+    column_map: Sequence[str] | Mapping[str, str] | None = None,
+    preset: str | None = None,
+    time_unit: str = "s",
+    jitter_tol: float | None = None,
+    start: float | None = None,
+    applied: str | Path | np.ndarray | None = None,
+    trial: int | None = None,
+) -> TrialData:
+    """Read a logged trial of ``problem`` in any supported format.
+
+    ``applied`` is the input flown in the trial when the log lacks it: an ``(N, nu)`` array
+    or a CSV with the input labels (e.g. the ``update`` export the trial flew).
+    ``time_unit`` applies to CSV logs (ULog stamps are microseconds, bags nanoseconds).
+    """
+    from .csv_log import read_csv_series
+
+    layout = TrialLayout.from_problem(problem)
+    cmap = parse_column_map(column_map)
+    fmt = fmt or trial_format(path)
+    u_applied = None
+    if applied is not None and not isinstance(applied, np.ndarray):
+        cols = read_csv_series(applied)
+        absent = [lab for lab in layout.input_labels if lab not in cols]
+        if absent:
+            raise ValueRangeError(f"--applied {str(applied)!r}: no column(s) {absent}")
+        u_applied = np.stack([cols[lab].v for lab in layout.input_labels], axis=1)
+    elif applied is not None:
+        u_applied = np.asarray(applied, dtype=float)
+    pre = _preset(preset, layout)
+    kw = dict(jitter_tol=jitter_tol, start=start, applied_input=u_applied, trial=trial)
+    if fmt == "csv":
+        from .csv_log import read_csv_trial
+
+        if pre is not None:
+            raise ValueRangeError("--preset: applies to ULog and bag logs, not CSV")
+        return read_csv_trial(path, layout, cmap, time_unit=time_unit, **kw)
+    if fmt == "ulog":
+        from .ulog import read_ulog_trial
+
+        return read_ulog_trial(path, layout, cmap, preset=pre, **kw)
+    if fmt == "bag":
+        from .rosbag import read_bag_trial
+
+        return read_bag_trial(path, layout, cmap, preset=pre, **kw)
+    raise ValueRangeError(f"--format {fmt!r}: expected csv, ulog or bag")
+
+
+def _model_signals(model: Any, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The model's auxiliary signals along logged states, ``(N, ns)``."""
+    N = u.shape[0]
+    h = model.h.map(N)
+    p = np.broadcast_to(model.params(), (N, model.npar))
+    return np.asarray(h(x[:N].T, u.T, w.T, p.T)[1]).T.reshape(N, len(model.signal_labels))
+
+
+def learn_from_trial(problem: Any, trial: TrialData) -> tuple[NextTrial, dict[str, Any]]:
+    """The next input of ``problem`` learnt from ``trial`` and its prediction.
+
+    Returns ``(next trial, info)`` with ``info`` holding the error norm of the logged trial,
+    the law, its solve record (``law_info``) and the linearisation mode and reason.
+    """
+    from ..plants import Measurement
+    from ..runner import linearize_trial
+
+    model = problem.model
+    N = trial.N
+    w = model.exog(problem.model_exog, N)
+    sig = trial.signal_array(model.signal_labels)
+    if sig is None and trial.x is not None and model.signal_labels:
+        sig = _model_signals(model, trial.x, trial.u, w)
+    meas = Measurement(y=trial.y, x=trial.x, signals=sig, u=trial.u)
+    y_learn = trial.y if problem.output_filter is None else problem.output_filter(trial.y)
+    e = problem.reference.error(trial.y)
+    x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
+    ltv = linearize_trial(model, trial.u, meas, x0, problem.model_exog) \
+        if problem.law.needs_model else None
+    upd = problem.law.update(trial.u, problem.reference.error(y_learn), problem.reference, ltv)
+    predicted: dict[str, np.ndarray] = {}
+    if ltv is not None:
+        du = upd.u_next - trial.u
+        dx = np.zeros((N, ltv.nx))
+        for t in range(N - 1):
+            dx[t + 1] = ltv.A[t] @ dx[t] + ltv.B[t] @ du[t]
+        dy = np.einsum("tij,tj->ti", ltv.C, dx) + np.einsum("tij,tj->ti", ltv.D, du)
+        for i, lab in enumerate(model.output_labels):
+            predicted[lab] = trial.y[:, i] + dy[:, i]
+        for i, lab in enumerate(model.state_labels):
+            predicted.setdefault(lab, ltv.x[:N, i] + dx[:, i])
+        for lab, s in ltv.signals.items():
+            base = trial.signals.get(lab, s.value)
+            predicted[lab] = base + np.einsum("ti,ti->t", s.Cx, dx) + np.einsum(
+                "ti,ti->t", s.Du, du)
+    solve = {k: v for k, v in upd.info.items() if not isinstance(v, np.ndarray)}
+    info = {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,
+            "law_info": solve, "linearisation": trial.linearisation,
+            "reason": trial.reason}
+    from .. import __version__
+
+    meta = {"problem": problem.name, "settings": dict(problem.settings),
+            "trial": trial.trial, "source": trial.source, "toolkit": "ilc_opt",
+            "version": __version__, "law": problem.law.name, "solve": solve,
+            "linearisation": trial.linearisation, "dt": trial.dt}
+    nt = NextTrial(time=trial.time.copy(), input_labels=trial.input_labels,
+                   u_next=np.asarray(upd.u_next, float), predicted=predicted,
+                   units=problem_units(problem), metadata=meta)
+    return nt, info
+
+
+def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-6
+                         ) -> dict[str, float]:
+    """Largest predicted violation per constraint group of the law (only those > ``tol``).
+
+    A group whose signals are not all predicted raises :class:`ConstraintError`.
+    """
+    from ..constraints import group_violation
+
+    groups = getattr(problem.law, "constraints", None) or []
+    out = {}
+    values = {**nt.predicted, **{lab: nt.u_next[:, i] for i, lab in
+                                 enumerate(nt.input_labels)}}
+    for g in groups:
+        absent = [lab for lab in g.labels if lab not in values]
+        if absent:
+            raise ConstraintError(f"--check-limits: group {g.name!r} needs {absent}, which "
+                                  "the prediction does not have")
+        v = group_violation(g, values.__getitem__, nt.time.size)
+        if v > tol:
+            out[g.name] = v
+    return out
+
+
+def problem_units(problem: Any) -> dict[str, str]:
+    """Units of the problem's labels that the toolkit knows (quadrotor labels), else none."""
+    from ..domains.quadrotor.px4 import QUADROTOR_UNITS
+
+    m = problem.model
+    labels = (*m.input_labels, *m.output_labels, *m.state_labels, *m.signal_labels)
+    return {lab: QUADROTOR_UNITS[lab] for lab in labels if lab in QUADROTOR_UNITS}
+
+
+def uses_log_options(args: argparse.Namespace) -> bool:
+    """Whether ``ilc-opt update`` was given any option of the log readers."""
+    return bool(getattr(args, "map", None) or getattr(args, "format", None)
+                or getattr(args, "time_unit", None) or getattr(args, "jitter_tol", None)
+                is not None or getattr(args, "export", None)
+                or getattr(args, "check_limits", False) or getattr(args, "preset", None)
+                or getattr(args, "applied", None))
+
+
+def run_update(problem: Any, args: argparse.Namespace) -> int:
+    """``ilc-opt update`` with the log readers: read, learn, check, write, export."""
+    trial = read_trial(args.trial, problem, fmt=args.format, column_map=args.map,
+                       preset=args.preset, time_unit=args.time_unit or "s",
+                       jitter_tol=args.jitter_tol, applied=args.applied)
+    print(f"read {args.trial}: {trial.N} samples; linearisation: {trial.linearisation} "
+          f"({trial.reason})")
+    nt, info = learn_from_trial(problem, trial)
+    solve = info["law_info"]
+    rec = solve.get("record", {})
+    parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]
+    parts += [f"{k} {solve[k]:.4g}" for k in ("objective", "du_norm") if k in solve]
+    print(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
+    if args.check_limits:
+        bad = predicted_violations(problem, nt)
+        if bad:
+            worst = ", ".join(f"{g} by {v:.4g}" for g, v in bad.items())
+            raise ConstraintError(f"--check-limits: the next input's predicted trajectory "
+                                  f"breaks {worst}; nothing written")
+        print("check-limits: every constraint group holds on the predicted trajectory")
+    for path in [args.out, *(args.export or [])]:
+        export_next(path, nt)
+        print(f"wrote {path}")
+    print(f"next-trial input for {info['N']} samples (error norm of the logged trial "
+          f"{info['error_norm']:.3e}, law {info['law']})")
+    return 0
