@@ -1,0 +1,250 @@
+"""RotorPy as a plant: one trial of a quadrotor problem's closed loop in RotorPy.
+
+RotorPy (the ``rotorpy`` extra) is an independent multirotor simulator: full rigid-body
+dynamics with quaternions, first-order motor dynamics (time constant ``tau_m``), parasitic
+and rotor drag, its own control allocator and rotor-speed clipping. :class:`RotorPyPlant`
+closes the problem's in-loop controller around it:
+
+* every ``dt`` the toolkit's controller is evaluated on the RotorPy state converted to the
+  model's state (the closed-loop model's auxiliary signals ``U1..U4`` at
+  ``(x_t, v_t, r_t)``: controller output plus the ILC input), and held over the sample;
+* the wrench goes to RotorPy as collective thrust and body moments (``cmd_ctbm``), which
+  RotorPy's allocator turns into rotor-speed commands, clipped to its rotor limits;
+* controller states (a PID's integrators) are propagated by the closed-loop model's own
+  update.
+
+Frames. The toolkit uses world NED / body FRD, RotorPy a z-up world and body FLU. The map is
+the 180-degree rotation about x, ``T = diag(1, -1, -1)`` (its own inverse): positions,
+velocities and body rates map by ``T``, rotations by ``R_rp = T R_ned T``, moments by ``T``
+and the collective thrust is the same number (along ``-z`` FRD = ``+z`` FLU). So RotorPy's
+world is (north, west, up). Attitude is then read back as Z-Y-X Euler angles of ``R_ned``
+(psi unwrapped) and, for the ``euler`` model, body rates are converted to Euler-angle rates.
+
+Vehicles: :func:`rotorpy_hummingbird` (RotorPy's own Hummingbird: another parameter set, X
+rotor layout, drag, 5 ms motor lag) or :func:`toolkit_airframe` (the toolkit's airframe in
+RotorPy's terms: '+' layout, the same b, d and rotor limit, optional drag and lag) -- the
+latter is the cross-check setting.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ...errors import ShapeError, ValueRangeError
+from ...plants import Measurement
+from ...quadrotor import QuadrotorParams
+from .px4 import body_to_euler_rates
+
+__all__ = ["RotorPyPlant", "RotorPyTrial", "rotorpy_hummingbird", "toolkit_airframe",
+           "with_rotorpy_plant", "ned_to_rotorpy", "rotorpy_to_ned"]
+
+_T = np.diag([1.0, -1.0, -1.0])
+_BODY = ("phi", "theta", "psi", "x", "y", "z")
+
+
+def _multirotor():
+    try:
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ValueRangeError("the RotorPy plant needs rotorpy: pip install ilc_opt[rotorpy]"
+                              ) from None
+    return Multirotor
+
+
+def rotorpy_hummingbird(**overrides: Any) -> dict[str, Any]:
+    """RotorPy's Hummingbird parameters (a copy), with ``overrides``."""
+    from rotorpy.vehicles.hummingbird_params import quad_params
+
+    return {**quad_params, **overrides}
+
+
+def toolkit_airframe(params: QuadrotorParams | None = None, *, tau_m: float = 1e-4,
+                     aero: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """The toolkit's airframe as RotorPy parameters: mass, inertia, '+' layout with arm
+    ``l`` (toolkit rotor i = RotorPy rotor i: front, left, rear, right in FLU), thrust
+    coefficient b, yaw-moment coefficient d (spin directions per the toolkit's mixing),
+    rotor speeds in [0, omega_max]; drag coefficients zero unless given in ``aero``."""
+    P = params or QuadrotorParams()
+    l = P.l
+    drag = {"c_Dx": 0.0, "c_Dy": 0.0, "c_Dz": 0.0, "k_d": 0.0, "k_z": 0.0, "k_h": 0.0,
+            "k_flap": 0.0, **(aero or {})}
+    return {
+        "mass": P.m, "Ixx": P.Ixx, "Iyy": P.Iyy, "Izz": P.Izz, "Ixy": 0.0, "Iyz": 0.0,
+        "Ixz": 0.0, "num_rotors": 4, "rotor_radius": 0.1,
+        "rotor_pos": {"r1": np.array([l, 0.0, 0.0]), "r2": np.array([0.0, l, 0.0]),
+                      "r3": np.array([-l, 0.0, 0.0]), "r4": np.array([0.0, -l, 0.0])},
+        # toolkit yaw row [-d, d, -d, d] about +z FRD is [d, -d, d, -d] about +z FLU
+        "rotor_directions": np.array([1, -1, 1, -1]), "rI": np.zeros(3),
+        **drag, "k_eta": P.b, "k_m": P.d, "tau_m": float(tau_m), "rotor_speed_min": 0.0,
+        "rotor_speed_max": P.omega_max, "motor_noise_std": 0.0,
+    }
+
+
+def ned_to_rotorpy(euler: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+                   body_rates: np.ndarray) -> dict[str, np.ndarray]:
+    """RotorPy state parts ``x, v, q, w`` of a NED/FRD state (Z-Y-X Euler angles)."""
+    R = Rotation.from_euler("ZYX", [euler[2], euler[1], euler[0]]).as_matrix()
+    q = Rotation.from_matrix(_T @ R @ _T).as_quat()
+    return {"x": _T @ pos, "v": _T @ vel, "q": q, "w": _T @ body_rates}
+
+
+def rotorpy_to_ned(state: Mapping[str, np.ndarray], psi_prev: float | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(euler [phi, theta, psi], position, velocity, body rates)`` in NED/FRD of a RotorPy
+    state; psi is moved by multiples of 2 pi to be continuous with ``psi_prev``."""
+    R = _T @ Rotation.from_quat(state["q"]).as_matrix() @ _T
+    psi, theta, phi = Rotation.from_matrix(R).as_euler("ZYX")
+    if psi_prev is not None:
+        psi += 2 * np.pi * np.round((psi_prev - psi) / (2 * np.pi))
+    return (np.array([phi, theta, psi]), _T @ state["x"], _T @ state["v"],
+            _T @ state["w"])
+
+
+@dataclass(frozen=True)
+class RotorPyTrial:
+    """One RotorPy trial: the measurement and RotorPy's rotor speeds ``(N+1, 4)``
+    [rad/s] (its own rotor numbering) and the commanded, unclipped speeds ``(N, 4)``."""
+
+    measurement: Measurement
+    rotor_speeds: np.ndarray
+    rotor_commands: np.ndarray
+
+
+@dataclass
+class RotorPyPlant:
+    """A problem's closed loop flown in RotorPy (see the module docstring).
+
+    Parameters
+    ----------
+    model : the problem's learning model (a quadrotor ``euler`` or ``full`` model with its
+        controller in the loop, auxiliary signals ``U1..U4`` = total wrench).
+    x0 : the model's initial state (hover at the start).
+    exog : the model's known exogenous inputs (the controller reference).
+    vehicle : RotorPy parameters (default :func:`rotorpy_hummingbird`).
+    aero : RotorPy's aerodynamic drag on or off.
+    wind : steady wind velocity [m/s, NED] (acts through drag only).
+    measurement_noise : std of additive output noise, scalar or per output, drawn from
+        ``default_rng((seed, trial))``.
+    integrator : keyword arguments of ``scipy.integrate.solve_ivp`` per sample.
+    """
+
+    model: Any
+    x0: np.ndarray
+    exog: Any = None
+    vehicle: dict[str, Any] = field(default_factory=dict)
+    aero: bool = True
+    wind: np.ndarray | None = None
+    measurement_noise: float | np.ndarray = 0.0
+    seed: int = 0
+    integrator: dict[str, Any] = field(default_factory=lambda: {"method": "RK45",
+                                                                "rtol": 1e-8, "atol": 1e-10})
+
+    def __post_init__(self) -> None:
+        labels = self.model.state_labels
+        missing = [s for s in (*_BODY, "dx", "dy", "dz") if s not in labels]
+        if missing or not {"U1", "U2", "U3", "U4"} <= set(self.model.signal_labels):
+            raise ValueRangeError(f"RotorPy plant: model {self.model.name!r} is no quadrotor "
+                                  f"closed loop (states lack {missing} or signals U1..U4)")
+        if all(s in labels for s in ("p", "q", "r")):
+            self._rates, self._body_rates = ("p", "q", "r"), True
+        else:
+            self._rates, self._body_rates = ("dphi", "dtheta", "dpsi"), False
+        self._idx = {s: labels.index(s) for s in (*_BODY, *self._rates, "dx", "dy", "dz")}
+        self._nb = 12  # body states; the rest (controller states) follow the model
+        if not self.vehicle:
+            self.vehicle = rotorpy_hummingbird()
+        self.x0 = np.asarray(self.x0, dtype=float)
+
+    def _toolkit_state(self, state: Mapping[str, np.ndarray], z: np.ndarray,
+                       psi_prev: float) -> np.ndarray:
+        eul, pos, vel, w = rotorpy_to_ned(state, psi_prev)
+        rates = w if self._body_rates else body_to_euler_rates(
+            eul[0:1], eul[1:2], w[None, :])[0]
+        x = np.zeros(self.model.nx)
+        for i, s in enumerate(("phi", "theta", "psi")):
+            x[self._idx[s]] = eul[i]
+        for i, s in enumerate(("x", "y", "z")):
+            x[self._idx[s]] = pos[i]
+        for i, s in enumerate(self._rates):
+            x[self._idx[s]] = rates[i]
+        for i, s in enumerate(("dx", "dy", "dz")):
+            x[self._idx[s]] = vel[i]
+        x[self._nb:] = z
+        return x
+
+    def _initial(self, vehicle: Any) -> dict[str, np.ndarray]:
+        x = self.x0
+        ix = self._idx
+        eul = x[[ix["phi"], ix["theta"], ix["psi"]]]
+        rates = x[[ix[s] for s in self._rates]]
+        if not self._body_rates:  # Euler-angle rates -> body rates (Z-Y-X)
+            phi, theta = eul[0], eul[1]
+            M = np.array([[1, 0, -np.sin(theta)],
+                          [0, np.cos(phi), np.sin(phi) * np.cos(theta)],
+                          [0, -np.sin(phi), np.cos(phi) * np.cos(theta)]])
+            rates = M @ rates
+        st = ned_to_rotorpy(eul, x[[ix["x"], ix["y"], ix["z"]]],
+                            x[[ix["dx"], ix["dy"], ix["dz"]]], rates)
+        hover = np.sqrt(vehicle.mass * vehicle.g / (4 * vehicle.k_eta))
+        wind = np.zeros(3) if self.wind is None else _T @ np.asarray(self.wind, float)
+        return {**st, "wind": wind, "rotor_speeds": np.full(4, hover)}
+
+    def run_trial(self, u: np.ndarray, trial: int = 0) -> RotorPyTrial:
+        """Fly one trial with ILC input ``u`` ``(N, nu)``."""
+        Multirotor = _multirotor()
+        model = self.model
+        u = np.asarray(u, dtype=float)
+        if u.ndim != 2 or u.shape[1] != model.nu:
+            raise ShapeError(f"RotorPy plant: u has shape {u.shape}, expected (N, {model.nu})")
+        N, dt = u.shape[0], model.dt
+        W = model.exog(self.exog, N)
+        p = model.params()
+        sig = [model.signal_labels.index(f"U{i}") for i in range(1, 5)]
+        vehicle = Multirotor(self.vehicle, control_abstraction="cmd_ctbm", aero=self.aero,
+                             integrator_kwargs=dict(self.integrator))
+        state = self._initial(vehicle)
+        X = np.empty((N + 1, model.nx))
+        X[0] = self.x0
+        Y = np.empty((N, model.ny))
+        S = np.empty((N, len(model.signal_labels)))
+        speeds = np.empty((N + 1, 4))
+        speeds[0] = state["rotor_speeds"]
+        cmds = np.empty((N, 4))
+        for t in range(N):
+            x = X[t]
+            y, s = model.h(x, u[t], W[t], p)
+            Y[t], S[t] = np.asarray(y).ravel(), np.asarray(s).ravel()
+            U = S[t, sig]
+            control = {"cmd_thrust": U[0], "cmd_moment": _T @ U[1:4]}
+            cmds[t] = vehicle.get_cmd_motor_speeds(state, control)
+            state = vehicle.step(state, control, dt)
+            if not all(np.all(np.isfinite(v)) for v in state.values()):
+                raise ValueRangeError(f"RotorPy plant: trial {trial} diverged at sample {t}")
+            z = np.asarray(model.F(x, u[t], W[t], p)).ravel()[self._nb:]
+            X[t + 1] = self._toolkit_state(state, z, X[t, self._idx["psi"]])
+            speeds[t + 1] = state["rotor_speeds"]
+        sigma = np.broadcast_to(np.asarray(self.measurement_noise, float), (model.ny,))
+        if np.any(sigma > 0):
+            Y = Y + sigma * np.random.default_rng((self.seed, trial)).standard_normal(Y.shape)
+        meas = Measurement(y=Y, x=X, signals=S, u=u, w=W)
+        return RotorPyTrial(meas, speeds, cmds)
+
+    def run(self, u: np.ndarray, trial: int) -> Measurement:
+        """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
+        return self.run_trial(u, trial).measurement
+
+
+def with_rotorpy_plant(problem: Any, **kwargs: Any) -> Any:
+    """A copy of a quadrotor ``problem`` whose plant is RotorPy (``kwargs`` go to
+    :class:`RotorPyPlant`; the problem's measurement-noise setting is kept unless given)."""
+    s = problem.settings
+    kwargs.setdefault("measurement_noise", np.array([s.get("position_noise", 0.0)] * 3
+                                                    + [0.0] * (problem.model.ny - 3)))
+    kwargs.setdefault("seed", s.get("seed", 0))
+    plant = RotorPyPlant(problem.model, problem.x0, problem.model_exog, **kwargs)
+    return replace(problem, plant=plant)

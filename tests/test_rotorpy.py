@@ -1,0 +1,84 @@
+"""RotorPy as a plant: frames, allocation and a cross-check against the toolkit's model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rotorpy")
+
+from rotorpy.vehicles.multirotor import Multirotor  # noqa: E402
+
+from ilc_opt.domains.quadrotor.rotorpy_plant import (  # noqa: E402
+    RotorPyPlant,
+    ned_to_rotorpy,
+    rotorpy_to_ned,
+    toolkit_airframe,
+)
+from ilc_opt.feedback import closed_loop, lqr_hover  # noqa: E402
+from ilc_opt.quadrotor import QuadrotorParams, quadrotor  # noqa: E402
+
+
+def test_frame_conversion_round_trips_and_keeps_the_physics_signs():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        eul = rng.uniform([-0.5, -0.5, -3.0], [0.5, 0.5, 3.0])
+        pos, vel, w = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        back = rotorpy_to_ned({**ned_to_rotorpy(eul, pos, vel, w), "wind": np.zeros(3)})
+        for a, b in zip(back, (eul, pos, vel, w), strict=True):
+            np.testing.assert_allclose(a, b, atol=1e-12)
+    # at hover thrust, nose-down pitch accelerates north and positive roll east (NED)
+    P = QuadrotorParams()
+    veh = Multirotor(toolkit_airframe(P), control_abstraction="cmd_ctbm", aero=False)
+    hover = np.sqrt(P.m * P.g / (4 * P.b))
+    for eul, axis in (([0.0, -0.1, 0.0], 0), ([0.1, 0.0, 0.0], 1)):
+        st = {**ned_to_rotorpy(np.array(eul), np.zeros(3), np.zeros(3), np.zeros(3)),
+              "wind": np.zeros(3), "rotor_speeds": np.full(4, hover)}
+        vdot_ned = np.diag([1.0, -1.0, -1.0]) @ veh.statedot(
+            st, {"cmd_thrust": P.m * P.g, "cmd_moment": np.zeros(3)}, 0.01)["vdot"]
+        assert vdot_ned[axis] > 0.5 and abs(vdot_ned[1 - axis]) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def manoeuvre():
+    """The toolkit's full rigid-body model with its hover LQR, flown 1 m north, 0.5 m up
+    and 0.5 rad round in 1 s, plus an ILC input on every channel."""
+    P = QuadrotorParams()
+    quad = quadrotor("full", P, dt=0.02, substeps=4)
+    x0 = quad.hover_state([1.0, -2.0, -3.0], yaw=0.3)
+    lqr = lqr_hover(quad, x0, quad.hover_input(),
+                    Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
+    cl = closed_loop(quad, lqr)
+    N = 50
+    t = 0.02 * np.arange(N)
+    ref = {f"ref_{lab}": np.full(N, x0[i]) for i, lab in enumerate(quad.state_labels)}
+    ramp = np.minimum(t, 1.0)
+    ref["ref_x"], ref["ref_z"], ref["ref_psi"] = x0[3] + ramp, x0[5] - 0.5 * ramp, 0.3 + 0.5 * ramp
+    u = np.stack([0.4 * np.sin(2 * t), 3e-3 * np.sin(3 * t), -4e-3 * (t < 0.8),
+                  2e-3 * np.cos(t)], axis=1)
+    return P, cl, x0, ref, u
+
+
+def test_rotorpy_on_the_toolkit_airframe_matches_the_model_to_millimetres(manoeuvre):
+    P, cl, x0, ref, u = manoeuvre
+    sim = cl.simulate(x0, u, w=ref)
+    plant = RotorPyPlant(cl, x0, ref, vehicle=toolkit_airframe(P, tau_m=1e-4), aero=False,
+                         integrator={"method": "LSODA", "rtol": 1e-9, "atol": 1e-10})
+    tr = plant.run_trial(u)
+    X = tr.measurement.x
+    assert np.abs(sim.x[:, 3:6] - x0[3:6]).max() > 0.4  # the vehicle really moved
+    assert np.abs(X[:, 3:6] - sim.x[:, 3:6]).max() < 1e-3          # positions [m]
+    assert np.abs(X[:, [0, 1, 2, 6, 7, 8]] - sim.x[:, [0, 1, 2, 6, 7, 8]]).max() < 1e-3
+    # RotorPy's own allocator reproduces the toolkit's mixing: same rotor commands
+    np.testing.assert_allclose(tr.rotor_commands,
+                               np.sqrt(tr.measurement.signals @ P.mixing_inv().T),
+                               rtol=1e-9)
+    np.testing.assert_allclose(tr.measurement.y, tr.measurement.x[:-1, [3, 4, 5, 2]])
+
+
+def test_a_slow_motor_makes_rotorpy_differ_from_the_model_so_the_check_can_fail(manoeuvre):
+    P, cl, x0, ref, u = manoeuvre
+    sim = cl.simulate(x0, u, w=ref)
+    lag = RotorPyPlant(cl, x0, ref, vehicle=toolkit_airframe(P, tau_m=0.05), aero=False)
+    X = lag.run_trial(u).measurement.x
+    assert np.abs(X[:, 3:6] - sim.x[:, 3:6]).max() > 5e-3
