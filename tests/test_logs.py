@@ -374,3 +374,24 @@ def test_problem_files_import_modules_beside_them(tmp_path):
     assert load_problem_module(tmp_path / "a" / "prob.py").VALUE == 1
     assert load_problem_module(tmp_path / "b" / "prob.py").VALUE == 2
     assert sys.path == path_before and "helper" not in sys.modules
+
+
+def test_pid_controller_states_are_reconstructed_from_the_logged_plant_states(tmp_path):
+    problem = build_problem("problems/attitude_sine_step.py")
+    N = problem.reference.N
+    u = 1e-3 * np.sin(0.05 * np.arange(N))[:, None] * np.ones((1, 3))
+    meas = problem.plant.run(u, 0)
+    ins, outs, states = _labels(problem)
+    plant_states = [s for s in states if not s.startswith("ctrl_z")]
+    cols = {lab: u[:, i] for i, lab in enumerate(ins)}
+    cols |= {f"meas_{lab}": meas.y[:, i] for i, lab in enumerate(outs)}
+    cols |= {f"state_{lab}": meas.x[:, states.index(lab)] for lab in plant_states}
+    cmap = {lab: f"meas_{lab}" for lab in outs} | {lab: f"state_{lab}" for lab in plant_states}
+    log = tmp_path / "rig.csv"
+    _write_csv(log, problem.dt * np.arange(N + 1), cols, lambda s: f"{s:.6f}")
+    trial = read_trial(log, problem, column_map=cmap)
+    assert trial.linearisation == "logged states"
+    assert "ctrl_z0" in trial.reason and "reconstructed" in trial.reason
+    # the plant's own integrator states, recovered from its logged attitude alone
+    assert np.abs(meas.x[:, 6:]).max() > 1e-3
+    np.testing.assert_allclose(trial.x, meas.x, rtol=0, atol=1e-12)

@@ -1,1 +1,20 @@
-"""Logged trials: flight-log readers, the trial format, resampling and exports."""
+"""Logged trials: flight-log readers, the trial format, resampling and exports.
+
+* :mod:`.trial_log` -- :class:`TrialData` (a logged trial on the uniform trial grid),
+  :class:`Series`, :class:`TrialLayout` and the resampling rules;
+* :mod:`.csv_log`, :mod:`.ulog` (PX4, ``pyulog``), :mod:`.rosbag` (ROS 2, ``rosbags``) --
+  readers into :class:`TrialData`;
+* :mod:`.export` -- the next input and its prediction as CSV, ``.npz`` or a ROS 2 bag;
+* :mod:`.update` -- read any log, learn, predict, check limits (``ilc-opt update``).
+
+The optional log libraries are imported only when a reader needs them
+(``pip install ilc_opt[logs]``).
+"""
+
+from .export import NextTrial, export_next, read_export
+from .trial_log import Series, TrialData, TrialLayout, assemble_trial, resample
+from .update import complete_controller_states, learn_from_trial, predicted_violations, read_trial
+
+__all__ = ["NextTrial", "export_next", "read_export", "Series", "TrialData", "TrialLayout",
+           "assemble_trial", "resample", "complete_controller_states", "learn_from_trial",
+           "predicted_violations", "read_trial"]

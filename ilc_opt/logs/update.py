@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +26,9 @@ from ..errors import ConstraintError, ValueRangeError
 from .export import NextTrial, export_next
 from .trial_log import TrialData, TrialLayout, parse_column_map
 
-__all__ = ["trial_format", "read_trial", "learn_from_trial", "predicted_violations",
-           "problem_units", "uses_log_options", "run_update", "PRESETS"]
+__all__ = ["trial_format", "read_trial", "complete_controller_states", "learn_from_trial",
+           "predicted_violations", "problem_units", "uses_log_options", "run_update",
+           "PRESETS"]
 
 #: named topic presets (``update --preset NAME``)
 PRESETS = ("px4",)
@@ -92,16 +94,47 @@ def read_trial(
 
         if pre is not None:
             raise ValueRangeError("--preset: applies to ULog and bag logs, not CSV")
-        return read_csv_trial(path, layout, cmap, time_unit=time_unit, **kw)
-    if fmt == "ulog":
+        data = read_csv_trial(path, layout, cmap, time_unit=time_unit, **kw)
+    elif fmt == "ulog":
         from .ulog import read_ulog_trial
 
-        return read_ulog_trial(path, layout, cmap, preset=pre, **kw)
-    if fmt == "bag":
+        data = read_ulog_trial(path, layout, cmap, preset=pre, **kw)
+    elif fmt == "bag":
         from .rosbag import read_bag_trial
 
-        return read_bag_trial(path, layout, cmap, preset=pre, **kw)
-    raise ValueRangeError(f"--format {fmt!r}: expected csv, ulog or bag")
+        data = read_bag_trial(path, layout, cmap, preset=pre, **kw)
+    else:
+        raise ValueRangeError(f"--format {fmt!r}: expected csv, ulog or bag")
+    return complete_controller_states(problem, data)
+
+
+def complete_controller_states(problem: Any, trial: TrialData) -> TrialData:
+    """Fill in the controller states ``ctrl_z*`` that no log has (a PID's integrators).
+
+    When every other state is logged, ``z_0`` is taken from ``problem.x0`` and
+    ``z_{t+1}`` from the closed-loop model's own update along the logged states and input
+    (for the PID, ``z_{t+1} = z_t + dt e_t``), so the model is linearised along the logged
+    states. Otherwise ``trial`` is returned unchanged.
+    """
+    model = problem.model
+    labels = tuple(model.state_labels)
+    ctrl = [lab for lab in labels if lab.startswith("ctrl_z")]
+    nb = len(labels) - len(ctrl)
+    if (trial.x is not None or not ctrl or labels[nb:] != tuple(ctrl)
+            or any(lab not in trial.states for lab in labels[:nb])):
+        return trial
+    N = trial.N
+    w = model.exog(problem.model_exog, N)
+    p = model.params()
+    X = np.empty((N + 1, len(labels)))
+    X[:, :nb] = np.stack([trial.states[lab] for lab in labels[:nb]], axis=1)
+    X[0, nb:] = (problem.x0 if problem.x0 is not None else np.zeros(len(labels)))[nb:]
+    for t in range(N):
+        X[t + 1, nb:] = np.asarray(model.F(X[t], trial.u[t], w[t], p)).ravel()[nb:]
+    states = {**trial.states, **{lab: X[:, nb + i] for i, lab in enumerate(ctrl)}}
+    return replace(trial, x=X, states=states, linearisation="logged states",
+                   reason=f"the {nb} plant states are in the log; controller states {ctrl} "
+                          "reconstructed by the controller's update along them from x_0")
 
 
 def _model_signals(model: Any, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
