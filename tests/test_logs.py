@@ -395,3 +395,23 @@ def test_pid_controller_states_are_reconstructed_from_the_logged_plant_states(tm
     # the plant's own integrator states, recovered from its logged attitude alone
     assert np.abs(meas.x[:, 6:]).max() > 1e-3
     np.testing.assert_allclose(trial.x, meas.x, rtol=0, atol=1e-12)
+
+
+def test_check_limits_refuses_an_unconstrained_update_that_breaks_the_docking(
+        tmp_path, capsys):
+    from ilc_opt.cli import main
+
+    problem = build_problem(PROBLEM, law="noilc")
+    N = problem.reference.N
+    meas = problem.plant.run(np.zeros((N, 4)), 0)
+    cols, cmap = _study_columns(problem, np.zeros((N, 4)), meas)
+    log = tmp_path / "trial.csv"
+    _write_csv(log, problem.dt * np.arange(N + 1), cols, lambda s: f"{s:.6f}")
+    out = tmp_path / "next.csv"
+    rc = main(["update", PROBLEM, "--trial", str(log), "--set", "law=noilc", "--out", str(out),
+               *[a for lab, src in cmap.items() for a in ("--map", f"{lab}={src}")],
+               "--check-limits"])
+    cap = capsys.readouterr()
+    assert rc == 2 and not out.exists()
+    assert "law norm-optimal" in cap.out
+    assert "breaks dock:charger by" in cap.err and "nothing written" in cap.err

@@ -5,11 +5,13 @@
 problem's model along it (logged states when all are present, else a simulation of the
 model driven by the logged input), applies the problem's law and predicts the next trial,
 
-    y_{j+1} ~ y_j + G du,    s_{j+1} ~ s_j + G_s du,    du = u_{j+1} - u_j,
+    y_{j+1} ~ y_j + G du,   s_{j+1} ~ s_j + G_s du,   x_{j+1} ~ x_j + dx,   du = u_{j+1} - u_j,
 
-from the *measured* trial (auxiliary signals s that the log lacks are evaluated by the
-model along the logged states, or the simulation). :func:`predicted_violations` checks the
-prediction against every constraint group of the law (``update --check-limits``).
+from the *measured* trial, with dx the linearised state response to du (auxiliary signals
+s that the log lacks are evaluated by the model along the logged states, or the
+simulation; states likewise come from the log or the simulation).
+:func:`predicted_violations` checks the prediction against every constraint group of the
+law (``update --check-limits``).
 """
 
 from __future__ import annotations
@@ -198,15 +200,18 @@ def learn_from_trial(problem: Any, trial: TrialData) -> tuple[NextTrial, dict[st
     return nt, info
 
 
-def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-6
+def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-4
                          ) -> dict[str, float]:
-    """Largest predicted violation per constraint group of the law (only those > ``tol``).
+    """Largest predicted violation per constraint group (only those above ``tol``, in the
+    units of the group's rows: m, rad/s, ...; the default is above a QP solver's accuracy).
 
-    A group whose signals are not all predicted raises :class:`ConstraintError`.
+    The groups are the law's, or the task's for a law without constraints. A group whose
+    signals are not all predicted raises :class:`ConstraintError`.
     """
     from ..constraints import group_violation
+    from ..metrics import problem_constraints
 
-    groups = getattr(problem.law, "constraints", None) or []
+    groups = problem_constraints(problem)
     out = {}
     values = {**nt.predicted, **{lab: nt.u_next[:, i] for i, lab in
                                  enumerate(nt.input_labels)}}
@@ -232,11 +237,9 @@ def problem_units(problem: Any) -> dict[str, str]:
 
 def uses_log_options(args: argparse.Namespace) -> bool:
     """Whether ``ilc-opt update`` was given any option of the log readers."""
-    return bool(getattr(args, "map", None) or getattr(args, "format", None)
-                or getattr(args, "time_unit", None) or getattr(args, "jitter_tol", None)
-                is not None or getattr(args, "export", None)
-                or getattr(args, "check_limits", False) or getattr(args, "preset", None)
-                or getattr(args, "applied", None))
+    given = [getattr(args, name, None) for name in
+             ("map", "format", "time_unit", "export", "check_limits", "preset", "applied")]
+    return any(given) or getattr(args, "jitter_tol", None) is not None
 
 
 def run_update(problem: Any, args: argparse.Namespace) -> int:
