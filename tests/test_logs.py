@@ -7,7 +7,6 @@ for bags), read back through the toolkit and compared with the plant's arrays.
 
 from __future__ import annotations
 
-import json
 import sys
 
 import numpy as np
@@ -15,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ilc_opt.errors import LabelError, ValueRangeError
-from ilc_opt.logs.export import export_next, read_export
+from ilc_opt.logs.export import export_next, jsonable, read_export
 from ilc_opt.logs.trial_log import Series, TrialLayout, assemble_trial, resample
 from ilc_opt.logs.update import learn_from_trial, predicted_violations, read_trial
 from ilc_opt.problem import build_problem, load_problem_module
@@ -318,8 +317,7 @@ def test_ros2_bag_round_trip_with_header_stamps_and_receive_times(study, tmp_pat
     nt, _ = learn_from_trial(problem, trial)
     back = read_export(export_next(tmp_path / "next_bag", nt))
     np.testing.assert_array_equal(back.u_next, nt.u_next)
-    assert json.dumps(back.metadata["settings"], sort_keys=True) == json.dumps(
-        json.loads(json.dumps(dict(problem.settings))), sort_keys=True)
+    assert back.metadata["settings"] == jsonable(problem.settings)
 
 
 # -------------------------------------------------------------------- CLI

@@ -82,3 +82,18 @@ def test_a_slow_motor_makes_rotorpy_differ_from_the_model_so_the_check_can_fail(
     lag = RotorPyPlant(cl, x0, ref, vehicle=toolkit_airframe(P, tau_m=0.05), aero=False)
     X = lag.run_trial(u).measurement.x
     assert np.abs(X[:, 3:6] - sim.x[:, 3:6]).max() > 5e-3
+
+
+def test_px4_quad_x_allocation_agrees_with_rotorpys_cross_product_allocator():
+    from ilc_opt.domains.quadrotor.px4 import px4_quad_x_allocation
+
+    P = QuadrotorParams()
+    a = P.l / np.sqrt(2)
+    # PX4 quad X in FLU: 1 front-right, 2 rear-left, 3 front-left, 4 rear-right; 1, 2 CCW
+    pos = {"r1": [a, -a, 0], "r2": [-a, a, 0], "r3": [a, a, 0], "r4": [-a, -a, 0]}
+    params = {**toolkit_airframe(P), "rotor_pos": {k: np.array(v) for k, v in pos.items()},
+              "rotor_directions": np.array([-1, -1, 1, 1])}  # CCW from above: -z_up torque
+    veh = Multirotor(params, control_abstraction="cmd_ctbm", aero=False)
+    A_flu = veh.f_to_TM * P.b  # wrench per squared rotor speed, FLU
+    np.testing.assert_allclose(np.diag([1, 1, -1, -1]) @ A_flu, px4_quad_x_allocation(P),
+                               rtol=1e-12, atol=1e-18)

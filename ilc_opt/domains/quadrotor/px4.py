@@ -38,7 +38,6 @@ allocation ``U = A omega^2`` with the toolkit's sign conventions.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,8 +163,3 @@ class PX4Preset:
                 out[f"U{i + 1}"] = Series(outs[i].t, U[:, i], f"actuator_outputs -> U{i + 1}")
         return out
 
-
-def preset_labels(rates: str = "euler") -> Sequence[str]:
-    """The labels :class:`PX4Preset` derives (without the motor signals)."""
-    r = ("p", "q", "r") if rates == "body" else ("dphi", "dtheta", "dpsi")
-    return ("phi", "theta", "psi", "x", "y", "z", *r, "dx", "dy", "dz")
