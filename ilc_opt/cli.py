@@ -5,7 +5,7 @@
     ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume]
     ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
                    [--format csv|ulog|bag] [--map label=source ...] [--preset px4]
-                   [--applied INPUT.csv] [--time-unit us] [--jitter-tol S]
+                   [--applied INPUT.csv] [--time-unit us] [--jitter-tol S] [--start S]
                    [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
@@ -82,6 +82,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="unit of a CSV log's time column (default s)")
     upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
                      help="timestamp-jitter tolerance (default dt/4)")
+    upd.add_argument("--start", type=float, default=None, metavar="SECONDS",
+                     help="log time of the trial's first sample (default: see the docs)")
     upd.add_argument("--export", action="append", default=[], metavar="PATH",
                      help="also export the next input + prediction (.csv, .npz, bag dir)")
     upd.add_argument("--check-limits", action="store_true",

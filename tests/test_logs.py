@@ -181,15 +181,18 @@ def _px4_ulog(path, problem, u, meas, rng):
                                                   ("float[3]", "xyz")])
     ao = w.add_topic("actuator_outputs", [("uint32_t", "noutputs"), ("float[16]", "output")])
     ilc = w.add_topic("ilc_input", [("float", f"v_U{i}") for i in range(1, 5)])
-    for k in range(N + 1):
+    # the vehicle topics run from 1 s before the trial to 0.5 s after it (hovering at x_0
+    # before, holding x_N after); the ILC input topic exists during the trial only
+    for k in range(-50, N + 26):
         def stamp(k=k):
             return int(t0 + round(1e6 * k * dt) + rng.integers(-200, 201))
-        w.write(lp, stamp(), [*x[k, 3:6], *x[k, 9:12]])
+        i = min(max(k, 0), N)
+        w.write(lp, stamp(), [*x[i, 3:6], *x[i, 9:12]])
         ts = stamp()  # attitude and rates of one gyro sample, published 0.3 ms later
-        w.write(att, ts, [quat[k]])
-        w.write(av, ts + 300, [ts, [p[k], q[k], r[k]]])
-        if k < N:
-            w.write(ao, stamp(), [4, [*pwm[k], *np.zeros(12)]])
+        w.write(att, ts, [quat[i]])
+        w.write(av, ts + 300, [ts, [p[i], q[i], r[i]]])
+        w.write(ao, stamp(), [4, [*pwm[min(i, N - 1)], *np.zeros(12)]])
+        if 0 <= k < N:
             w.write(ilc, stamp(), list(u[k]))
     w.save(path)
     return (t0 - boot) * 1e-6

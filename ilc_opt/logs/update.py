@@ -239,14 +239,15 @@ def uses_log_options(args: argparse.Namespace) -> bool:
     """Whether ``ilc-opt update`` was given any option of the log readers."""
     given = [getattr(args, name, None) for name in
              ("map", "format", "time_unit", "export", "check_limits", "preset", "applied")]
-    return any(given) or getattr(args, "jitter_tol", None) is not None
+    return any(given) or any(getattr(args, name, None) is not None
+                             for name in ("jitter_tol", "start"))
 
 
 def run_update(problem: Any, args: argparse.Namespace) -> int:
     """``ilc-opt update`` with the log readers: read, learn, check, write, export."""
     trial = read_trial(args.trial, problem, fmt=args.format, column_map=args.map,
                        preset=args.preset, time_unit=args.time_unit or "s",
-                       jitter_tol=args.jitter_tol, applied=args.applied)
+                       jitter_tol=args.jitter_tol, start=args.start, applied=args.applied)
     print(f"read {args.trial}: {trial.N} samples; linearisation: {trial.linearisation} "
           f"({trial.reason})")
     nt, info = learn_from_trial(problem, trial)
