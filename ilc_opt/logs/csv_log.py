@@ -11,15 +11,14 @@ map is looked up under its own name); see :mod:`ilc_opt.logs.trial_log` for resa
 from __future__ import annotations
 
 import csv
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LabelError, ShapeError, ValueRangeError
-from .trial_log import Series, TrialData, TrialLayout, assemble_trial, to_seconds
+from .trial_log import Series, to_seconds
 
-__all__ = ["read_csv_series", "read_csv_columns", "read_csv_trial"]
+__all__ = ["read_csv_series", "read_csv_columns"]
 
 
 def read_csv_columns(path: str | Path) -> tuple[dict[str, list[str]], list[str]]:
@@ -89,24 +88,3 @@ def read_csv_series(path: str | Path, time_column: str = "time", time_unit: str 
         out[name] = Series(t[keep], v[keep], name)
     return out
 
-
-def read_csv_trial(
-    path: str | Path,
-    layout: TrialLayout,
-    column_map: Mapping[str, str] | None = None,
-    *,
-    time_column: str = "time",
-    time_unit: str = "s",
-    jitter_tol: float | None = None,
-    start: float | None = None,
-    applied_input: np.ndarray | None = None,
-    trial: int | None = None,
-) -> TrialData:
-    """Read a CSV log into a :class:`TrialData` (see the module docstring).
-
-    ``start`` [s after the first stamp] defaults to the first stamp of the log.
-    """
-    series = read_csv_series(path, time_column, time_unit)
-    return assemble_trial(series, layout, column_map, start=0.0 if start is None else start,
-                          jitter_tol=jitter_tol, applied_input=applied_input,
-                          source=str(path), trial=trial)

@@ -15,17 +15,16 @@ a ``std_msgs/msg/String`` metadata topic, the form used by the exports.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import ValueRangeError
-from .trial_log import Series, TrialData, TrialLayout, assemble_trial, to_seconds
+from .trial_log import Series, to_seconds
 
-__all__ = ["read_bag_series", "read_bag_messages", "read_bag_trial", "write_series_bag",
-           "typestore"]
+__all__ = ["read_bag_series", "read_bag_messages", "write_series_bag", "typestore"]
 
 
 def typestore() -> Any:
@@ -107,27 +106,6 @@ def read_bag_series(path: str | Path) -> dict[str, Series]:
         order = np.argsort(t, kind="stable")
         out[key] = Series(t[order], np.array(vs)[order], key)
     return out
-
-
-def read_bag_trial(
-    path: str | Path,
-    layout: TrialLayout,
-    column_map: Mapping[str, str] | None = None,
-    *,
-    preset: Callable[[dict[str, Series]], dict[str, Series]] | None = None,
-    jitter_tol: float | None = None,
-    start: float | None = None,
-    applied_input: np.ndarray | None = None,
-    trial: int | None = None,
-) -> TrialData:
-    """Read a ROS 2 bag into a :class:`TrialData` (arguments as
-    :func:`ilc_opt.logs.ulog.read_ulog_trial`; ``start`` in seconds after the first stamp)."""
-    series = read_bag_series(path)
-    if preset is not None:
-        series = {**series, **preset(series)}
-    return assemble_trial(series, layout, column_map, start=start, jitter_tol=jitter_tol,
-                          applied_input=applied_input, extras=getattr(preset, "extras", ()),
-                          source=str(path), trial=trial)
 
 
 def write_series_bag(

@@ -11,15 +11,14 @@ is :mod:`ilc_opt.domains.quadrotor.px4`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ValueRangeError
-from .trial_log import Series, TrialData, TrialLayout, assemble_trial, to_seconds
+from .trial_log import Series, to_seconds
 
-__all__ = ["read_ulog_series", "read_ulog_trial"]
+__all__ = ["read_ulog_series"]
 
 
 def _pyulog():
@@ -55,28 +54,3 @@ def read_ulog_series(path: str | Path) -> dict[str, Series]:
                                             f"{topic}.{name}")
     return out
 
-
-def read_ulog_trial(
-    path: str | Path,
-    layout: TrialLayout,
-    column_map: Mapping[str, str] | None = None,
-    *,
-    preset: Callable[[dict[str, Series]], dict[str, Series]] | None = None,
-    jitter_tol: float | None = None,
-    start: float | None = None,
-    applied_input: np.ndarray | None = None,
-    trial: int | None = None,
-) -> TrialData:
-    """Read a ULog into a :class:`TrialData`.
-
-    ``preset`` adds derived signals named by the problem's labels (e.g. the PX4 preset's
-    Euler angles from the attitude quaternion) before ``column_map`` is applied; ``start``
-    is in seconds after the log's start stamp (default: the latest first stamp of the
-    required signals).
-    """
-    series = read_ulog_series(path)
-    if preset is not None:
-        series = {**series, **preset(series)}
-    return assemble_trial(series, layout, column_map, start=start, jitter_tol=jitter_tol,
-                          applied_input=applied_input, extras=getattr(preset, "extras", ()),
-                          source=str(path), trial=trial)

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import ConstraintError, ValueRangeError
 from .export import NextTrial, export_next
-from .trial_log import TrialData, TrialLayout, parse_column_map
+from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
 __all__ = ["trial_format", "read_trial", "complete_controller_states", "learn_from_trial",
            "predicted_violations", "problem_units", "uses_log_options", "run_update",
@@ -90,23 +90,24 @@ def read_trial(
     elif applied is not None:
         u_applied = np.asarray(applied, dtype=float)
     pre = _preset(preset, layout)
-    kw = dict(jitter_tol=jitter_tol, start=start, applied_input=u_applied, trial=trial)
     if fmt == "csv":
-        from .csv_log import read_csv_trial
-
-        if pre is not None:
-            raise ValueRangeError("--preset: applies to ULog and bag logs, not CSV")
-        data = read_csv_trial(path, layout, cmap, time_unit=time_unit, **kw)
+        series = read_csv_series(path, time_unit=time_unit)
+        start = 0.0 if start is None else start  # sample 0 at the first stamp
     elif fmt == "ulog":
-        from .ulog import read_ulog_trial
+        from .ulog import read_ulog_series
 
-        data = read_ulog_trial(path, layout, cmap, preset=pre, **kw)
+        series = read_ulog_series(path)
     elif fmt == "bag":
-        from .rosbag import read_bag_trial
+        from .rosbag import read_bag_series
 
-        data = read_bag_trial(path, layout, cmap, preset=pre, **kw)
+        series = read_bag_series(path)
     else:
         raise ValueRangeError(f"--format {fmt!r}: expected csv, ulog or bag")
+    if pre is not None:
+        series = {**series, **pre(series)}
+    data = assemble_trial(series, layout, cmap, start=start, jitter_tol=jitter_tol,
+                          applied_input=u_applied, extras=getattr(pre, "extras", ()),
+                          source=str(path), trial=trial)
     return complete_controller_states(problem, data)
 
 
