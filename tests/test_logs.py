@@ -416,3 +416,13 @@ def test_check_limits_refuses_an_unconstrained_update_that_breaks_the_docking(
     assert rc == 2 and not out.exists()
     assert "law norm-optimal" in cap.out
     assert "breaks dock:charger by" in cap.err and "nothing written" in cap.err
+
+
+def test_non_finite_samples_outside_the_trial_window_are_ignored():
+    t = 0.01 * np.arange(200)
+    v = np.sin(t)
+    v[:20] = np.nan  # e.g. an estimator not yet valid before take-off
+    grid = 0.5 + 0.02 * np.arange(40)
+    vals, how = resample(Series(t, v, "sig"), grid, "linear", 0.005, 0.2)
+    assert how == "linear"
+    np.testing.assert_allclose(vals, np.sin(grid), atol=0.01**2 / 8 * 1.0001)

@@ -25,10 +25,12 @@ Resampling (per series)
   last sample stamped at or before ``t_k + jitter_tol``), as an input is held over each
   sample period.
 
-A grid point more than ``jitter_tol`` outside a series' span, a gap between samples longer
-than ``max_gap`` (default ``10 dt``), or non-increasing stamps raise an error naming the
-signal. The final state x_N is often not logged (a log of N samples): it is then held
-from x_{N-1}; it does not enter the linearisation of samples 0..N-1.
+A grid point more than ``jitter_tol`` outside a series' span, non-increasing stamps, and,
+within the trial's window, a gap between samples longer than ``max_gap`` (default
+``10 dt``) or a non-finite value raise an error naming the signal; samples outside the
+window (a whole flight's log) are not inspected. The final state x_N is often not logged
+(a log of N samples): it is then held from x_{N-1}; it does not enter the linearisation of
+samples 0..N-1.
 
 Linearisation mode
 ------------------
@@ -189,23 +191,25 @@ def resample(series: Series, grid: np.ndarray, method: str, jitter_tol: float,
         i = int(np.argmax(steps <= 0)) + 1
         raise ValueRangeError(f"log signal {name!r}: timestamps do not increase at sample "
                               f"{i} (t = {t[i]:.6f} s after {t[i - 1]:.6f} s)")
-    if not np.all(np.isfinite(v)):
-        i = int(np.argmax(~np.isfinite(v)))
-        raise ValueRangeError(f"log signal {name!r}: sample {i} (t = {t[i]:.6f} s) is "
-                              "not finite")
     lo, hi = grid[0] - jitter_tol, grid[-1] + jitter_tol
     if grid[0] < t[0] - jitter_tol or grid[-1] > t[-1] + jitter_tol:
         raise ValueRangeError(
             f"log signal {name!r}: covers {t[0]:.6f}..{t[-1]:.6f} s, the trial needs "
             f"{grid[0]:.6f}..{grid[-1]:.6f} s (jitter tolerance {jitter_tol:g} s)")
-    inside = (t >= lo) & (t <= hi)
-    first, last = int(np.argmax(inside)), len(t) - 1 - int(np.argmax(inside[::-1]))
-    window = t[max(first - 1, 0):last + 2]
-    gaps = np.diff(window)
+    # only the trial's window and one sample either side matter from here on
+    a = max(int(np.searchsorted(t, lo, side="left")) - 1, 0)
+    b = int(np.searchsorted(t, hi, side="right")) + 1
+    t, v = t[a:b], v[a:b]
+    if not np.all(np.isfinite(v)):
+        i = int(np.argmax(~np.isfinite(v)))
+        raise ValueRangeError(f"log signal {name!r}: sample {a + i} (t = {t[i]:.6f} s) is "
+                              "not finite")
+    gaps = np.diff(t)
     if gaps.size and gaps.max() > max_gap:
         i = int(np.argmax(gaps))
         raise ValueRangeError(f"log signal {name!r}: no sample for {gaps[i]:.4f} s after "
-                              f"t = {window[i]:.6f} s (max gap {max_gap:g} s)")
+                              f"t = {t[i]:.6f} s (max gap {max_gap:g} s)")
+    inside = (t >= lo) & (t <= hi)
     ti = t[inside]
     if ti.size == grid.size and np.all(np.abs(ti - grid) <= jitter_tol):
         return v[inside].copy(), "aligned"
