@@ -10,8 +10,8 @@ closes the problem's in-loop controller around it:
   ``(x_t, v_t, r_t)``: controller output plus the ILC input), and held over the sample;
 * the wrench goes to RotorPy as collective thrust and body moments (``cmd_ctbm``), which
   RotorPy's allocator turns into rotor-speed commands, clipped to its rotor limits;
-* controller states (a PID's integrators) are propagated by the closed-loop model's own
-  update.
+* the states after the 12 rigid-body states (a PID's integrators, a motor-filter model's
+  states) are propagated by the closed-loop model's own update.
 
 Frames. The toolkit uses world NED / body FRD, RotorPy a z-up world and body FLU. The map is
 the 180-degree rotation about x, ``T = diag(1, -1, -1)`` (its own inverse): positions,
