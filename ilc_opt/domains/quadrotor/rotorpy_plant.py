@@ -142,7 +142,7 @@ class RotorPyPlant:
     measurement_noise: float | np.ndarray = 0.0
     seed: int = 0
     integrator: dict[str, Any] = field(default_factory=lambda: {"method": "RK45",
-                                                                "rtol": 1e-8, "atol": 1e-10})
+                                                                "rtol": 1e-6, "atol": 1e-8})
 
     def __post_init__(self) -> None:
         labels = self.model.state_labels
