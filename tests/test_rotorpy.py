@@ -97,3 +97,16 @@ def test_px4_quad_x_allocation_agrees_with_rotorpys_cross_product_allocator():
     A_flu = veh.f_to_TM * P.b  # wrench per squared rotor speed, FLU
     np.testing.assert_allclose(np.diag([1, 1, -1, -1]) @ A_flu, px4_quad_x_allocation(P),
                                rtol=1e-12, atol=1e-18)
+
+
+def test_learning_on_rotorpys_hummingbird_through_the_plant_protocol():
+    from ilc_opt.domains.quadrotor.rotorpy_plant import with_rotorpy_plant
+    from ilc_opt.problem import build_problem
+
+    problem = with_rotorpy_plant(build_problem("problems/docking.py", trials=2))
+    assert problem.plant.vehicle["k_eta"] == 5.57e-06  # RotorPy's own X-layout Hummingbird
+    hist = problem.run()
+    assert hist.status == "completed", hist.message
+    first, second = hist.records
+    assert first.x.shape == (problem.reference.N + 1, 12) and first.signals.shape[1] == 4
+    assert second.error_norm < 0.6 * first.error_norm  # measured 0.27 -> 0.12
