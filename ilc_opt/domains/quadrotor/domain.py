@@ -16,10 +16,10 @@ the units of the quadrotor's signal labels (:data:`UNITS`) and two plots:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from ...domain import MetricSpec, PlotContext, SignalLookup
 from ...errors import LabelError, ValueRangeError
 from ...runner import TrialRecord
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
+from .px4 import px4_preset
 from .tasks import CompiledTask, task_metric_specs, task_metrics
 from .vehicle import QuadrotorModel
 
@@ -41,8 +42,11 @@ UNITS: Mapping[str, str] = MappingProxyType({
     **{k: "m" for k in ("x", "y", "z")},
     **{k: "m/s" for k in ("dx", "dy", "dz")},
     **{k: "rad" for k in ("phi", "theta", "psi")},
-    **{k: "rad/s" for k in ("dphi", "dtheta", "dpsi", "p", "q", "r")},
+    **{k: "rad/s" for k in ("dphi", "dtheta", "dpsi", "p", "q", "r",
+                            "omega1", "omega2", "omega3", "omega4")},
     "U1": "N", **{k: "N m" for k in ("U2", "U3", "U4")},
+    # learning inputs added to the controller's command take their signal's unit
+    "v_U1": "N", **{k: "N m" for k in ("v_U2", "v_U3", "v_U4")},
 })
 
 _POSITION = ("x", "y", "z")
@@ -70,6 +74,9 @@ class QuadrotorDomain:
     metrics: tuple[MetricSpec, ...] = field(init=False)
     plot_files: ClassVar[tuple[str, ...]] = ("flight_path_3d.png", "rotor_speeds.png")
     units: ClassVar[Mapping[str, str]] = UNITS
+    #: log topic presets of ``ilc-opt update --preset NAME``: name -> factory(layout)
+    log_presets: ClassVar[Mapping[str, Callable[[Any], Any]]] = MappingProxyType(
+        {"px4": px4_preset})
 
     def __post_init__(self) -> None:
         if self.task is None and self.vehicle is None:
