@@ -62,6 +62,19 @@ class ConstraintGroup:
 
         return replace(self, soft=True, weight=self.weight if weight is None else weight)
 
+    def to_group_units(self, rows: np.ndarray) -> np.ndarray:
+        """Row values (as the QP sees them) in the group's own units; identity here.
+
+        A group whose rows are a monotone transform of the quantity it limits (rotor
+        speeds through squared speeds) overrides this and :meth:`from_group_units`, so
+        that margins and violations are measured in the limited quantity's unit.
+        """
+        return np.asarray(rows, dtype=float)
+
+    def from_group_units(self, values: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_group_units`."""
+        return np.asarray(values, dtype=float)
+
 
 @dataclass(frozen=True)
 class SignalBounds(ConstraintGroup):
@@ -164,6 +177,16 @@ class RotorSpeedLimits(LinearRows):
 
     omega_min: float = 0.0
     omega_max: float = np.inf
+
+    def to_group_units(self, rows: np.ndarray) -> np.ndarray:
+        """Squared rotor speeds -> signed rotor speeds [rad/s]."""
+        rows = np.asarray(rows, dtype=float)
+        return np.sign(rows) * np.sqrt(np.abs(rows))
+
+    def from_group_units(self, values: np.ndarray) -> np.ndarray:
+        """Signed rotor speeds [rad/s] -> squared speeds."""
+        values = np.asarray(values, dtype=float)
+        return np.sign(values) * values**2
 
 
 # ----------------------------------------------------------------- helpers

@@ -8,7 +8,12 @@ CSV format (comma separated, one header row, one row per sample, SI units):
 * one column per **output** label (e.g. ``x, y, z, psi``): the measured outputs;
 * optionally one column per **state** label (e.g. ``phi, ..., dz``): when every state is
   present the model is linearised along the logged states, otherwise along a simulation
-  of the model driven by the logged input.
+  of the model driven by the logged input;
+* optionally one column per **auxiliary signal** label (e.g. ``U1..U4``, the total thrust
+  and torques): needed when a constraint group of the law is on such a signal.
+
+The next input is computed by :func:`ilc_opt.learn.learn_step`, the same step
+``ilc-opt run`` takes after every trial (output filter and safeguards included).
 
 The next trial's ILC input is written in the same format (``time`` + input labels).
 """
@@ -22,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from .errors import LabelError, ShapeError, ValueRangeError
+from .learn import learn_step
 from .plants import Measurement
 from .problem import Problem
-from .runner import linearize_trial
 
 __all__ = ["read_log", "write_inputs", "update_from_log"]
 
@@ -91,15 +96,14 @@ def update_from_log(problem: Problem, log_path: str | Path, out_path: str | Path
     y = np.stack([log[c] for c in model.output_labels], axis=1)
     x = None
     if all(s in log for s in model.state_labels):
-        # x_N is not logged; it does not enter the Jacobians of samples 0..N-1
-        x = np.stack([log[s] for s in model.state_labels], axis=1)
-        x = np.vstack([x, x[-1:]])
+        x = np.stack([log[s] for s in model.state_labels], axis=1)  # x_N is not logged
+    signals = None
+    if model.signal_labels and all(s in log for s in model.signal_labels):
+        signals = np.stack([log[s] for s in model.signal_labels], axis=1)
+    res = learn_step(problem.law, problem.reference, u, Measurement(y=y, x=x, signals=signals),
+                     model=model, x0=problem.x0, model_exog=problem.model_exog,
+                     output_filter=problem.output_filter)
+    write_inputs(out_path, log["time"], model.input_labels, res.update.u_next)
     e = problem.reference.error(y)
-    ltv = None
-    if problem.law.needs_model:
-        x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
-        ltv = linearize_trial(model, u, Measurement(y=y, x=x), x0, problem.model_exog)
-    upd = problem.law.update(u, e, problem.reference, ltv)
-    write_inputs(out_path, log["time"], model.input_labels, upd.u_next)
     return {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,
-            "info": upd.info}
+            "info": res.info()}

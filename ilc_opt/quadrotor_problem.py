@@ -26,9 +26,11 @@ from .laws.constrained import ConstrainedNormOptimal
 from .plants import GustModel, SimulatedPlant
 from .problem import Problem
 from .quadrotor import QuadrotorParams, quadrotor
+from .safety import BackOff, TrustRegion
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
 
-__all__ = ["QUADROTOR_DEFAULTS", "LAWS", "inspection_problem", "with_tube"]
+__all__ = ["QUADROTOR_DEFAULTS", "LAWS", "SAFETY", "inspection_problem", "with_tube",
+           "rotor_limit_for", "wrench_authority"]
 
 #: Settings every quadrotor task problem accepts (``--set key=value``).
 QUADROTOR_DEFAULTS: dict[str, Any] = {
@@ -52,10 +54,39 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "lqr_velocity": 8.0,         # LQR state weight on velocity errors
     "time_scale": 1.0,           # stretch all task times (and T)
     "seed": 0,
+    "thrust_to_weight": 0.0,     # plant's max thrust / weight from the rotor limit (0: airframe's)
+    "safety": "on",              # trust region + back-off of the constrained update ("off")
 }
 
 #: Accepted values of the ``law`` setting.
 LAWS = ("constrained", "noilc")
+
+#: Accepted values of the ``safety`` setting.
+SAFETY = ("on", "off")
+
+
+def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale: float,
+                    thrust_scale: float) -> float:
+    """The rotor-speed limit [rad/s] at which the *plant* (mass and thrust coefficient
+    scaled by the mismatch) reaches ``thrust_to_weight`` with all four rotors at it:
+    ``4 b s_T omega^2 = (T/W) m s_m g``."""
+    if not (np.isfinite(thrust_to_weight) and thrust_to_weight > 1.0):
+        raise ValueRangeError(f"--set thrust_to_weight={thrust_to_weight}: must be > 1 "
+                              "(0 keeps the airframe's rotor limit)")
+    weight = params.m * mass_scale * params.g
+    return float(np.sqrt(thrust_to_weight * weight / (4.0 * params.b * thrust_scale)))
+
+
+def wrench_authority(params: QuadrotorParams) -> np.ndarray:
+    """Largest change of thrust and of each torque from hover that the rotors can make,
+    ``max_i |U_i - U_i^hover|`` over squared rotor speeds in ``[0, omega_max^2]``: the
+    trust-region radius of the ILC input (a step beyond it is physically meaningless)."""
+    M = params.mixing()
+    w2 = params.omega_max**2
+    U_max = np.clip(M, 0.0, None).sum(axis=1) * w2
+    U_min = np.clip(M, None, 0.0).sum(axis=1) * w2
+    hover = np.array([params.hover_thrust(), 0.0, 0.0, 0.0])
+    return np.maximum(U_max - hover, hover - U_min)
 
 
 def with_tube(task: Task, tube: float) -> Task:
@@ -112,8 +143,13 @@ def inspection_problem(
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     if s["law"] not in LAWS:
         raise ValueRangeError(f"--set law={s['law']}: expected one of {list(LAWS)}")
+    if s["safety"] not in SAFETY:
+        raise ValueRangeError(f"--set safety={s['safety']}: expected one of {list(SAFETY)}")
     dt = float(s["dt"])
     params = params or QuadrotorParams()
+    if s["thrust_to_weight"]:
+        params = replace(params, omega_max=rotor_limit_for(
+            params, float(s["thrust_to_weight"]), s["mass_scale"], s["thrust_scale"]))
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
     if abs(compiled.dt - dt) > 1e-12:
         raise ValueRangeError(
@@ -144,8 +180,11 @@ def inspection_problem(
     if s["law"] == "constrained":
         groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
                   *compiled.constraints]
-        law = ConstrainedNormOptimal(Q=Q, R=s["r_input"], constraints=groups,
-                                     solver=s["solver"])
+        safe = s["safety"] == "on"
+        law = ConstrainedNormOptimal(
+            Q=Q, R=s["r_input"], constraints=groups, solver=s["solver"],
+            trust_region=TrustRegion(radius=wrench_authority(params)) if safe else None,
+            backoff=BackOff() if safe else None)
     else:
         law = NormOptimal(Q=Q, R=s["r_input"])
     return Problem(

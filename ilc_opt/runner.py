@@ -2,9 +2,9 @@
 
 Trial j applies ``u_j``, measures ``y_j`` on the plant, forms ``e_j = r - y_j`` (tracked
 entries only) and computes ``u_{j+1}`` with the learning law; model-based laws get the
-exact LTV linearisation of the model along the measured trial (states from the plant when
-it has them, otherwise a simulation of the model with ``u_j``), recomputed every trial
-(thesis 6.17–6.21). Every finished trial is kept: divergence (non-finite error or growth
+exact LTV linearisation of the model along the measured trial, recomputed every trial
+(one step, :func:`ilc_opt.learn.learn_step`, shared with ``ilc-opt update``). Every
+finished trial is kept: divergence (non-finite error or growth
 past ``divergence_factor`` times the first error), a plant failure or a solver failure
 stops the run with a status and a message instead of losing the history.
 """
@@ -21,12 +21,13 @@ import numpy as np
 from ._validate import as_array
 from .errors import IlcError, ShapeError
 from .laws.base import LearningLaw
+from .learn import check_measured_signals, learn_step
 from .ltv import LTV
-from .model import Model, Trajectory
-from .plants import Measurement, Plant, as_plant
+from .model import Model
+from .plants import Plant, as_plant
 from .reference import Reference
 
-__all__ = ["TrialRecord", "TrialHistory", "run_trials", "linearize_trial"]
+__all__ = ["TrialRecord", "TrialHistory", "run_trials"]
 
 
 @dataclass
@@ -73,26 +74,6 @@ class TrialHistory:
         return self.records[k]
 
 
-def linearize_trial(
-    model: Model,
-    u: np.ndarray,
-    meas: Measurement,
-    x0: np.ndarray,
-    model_exog: np.ndarray | Mapping[str, np.ndarray] | None,
-) -> LTV:
-    """LTV linearisation of ``model`` along a measured trial (see the module docstring)."""
-    N = u.shape[0]
-    w = model.exog(model_exog, N)
-    if meas.x is not None and meas.x.shape == (N + 1, model.nx):
-        sig = meas.signals if meas.signals is not None else np.zeros((0, 0))
-        traj = Trajectory(x=meas.x, u=u, w=w, y=meas.y, p=model.params(), signals=sig)
-    else:
-        sim = model.simulate(x0, u, w=w)
-        y = meas.y if meas.y.shape == sim.y.shape else sim.y
-        traj = Trajectory(x=sim.x, u=u, w=w, y=y, p=sim.p, signals=sim.signals)
-    return model.linearize(traj)
-
-
 def run_trials(
     model: Model | None,
     plant: Plant | Callable[[np.ndarray], object],
@@ -108,6 +89,7 @@ def run_trials(
     callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
     divergence_factor: float = 1e3,
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    signal_source: str = "measured",
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -129,6 +111,15 @@ def run_trials(
     output_filter : applied to the measured outputs before the error the law learns from
         is formed (e.g. :class:`~ilc_opt.filters.ZeroPhaseLowpass`); the recorded ``y``
         and error norms are those of the raw measurement.
+    signal_source : {'measured', 'model'}
+        Where the nominal values of the auxiliary signals that constraint groups use come
+        from: the plant's measurement (default; a plant that does not report a needed
+        signal is refused before the first trial, naming the group and the signal) or,
+        as an explicit opt-in, the model's simulation with the applied input.
+
+    The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
+    update`` uses), including the safeguards of constrained laws; its
+    :class:`~ilc_opt.learn.SafetyReport` is stored as ``record.info["safety"]``.
     """
     plant = as_plant(plant)
     N, ny = reference.N, reference.ny
@@ -150,6 +141,8 @@ def run_trials(
         u = np.zeros((N, nu)) if u0 is None else as_array("u0", u0, (N, nu))
     if x0 is None and model is not None:
         x0 = np.zeros(model.nx)
+    check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
+                           signal_source=signal_source)
     history.status, history.message = "completed", ""
     first = history.records[0].error_norm if history.records else None
     for j in range(len(history.records), trials):
@@ -179,22 +172,17 @@ def run_trials(
             _finish(history, record, callback)
             break
         try:
-            lin = ltv
-            e_learn = e if output_filter is None else reference.error(output_filter(y))
-            if law.needs_model and lin is None:
-                t1 = time.perf_counter()
-                lin = linearize_trial(model, u, meas, x0, model_exog)
-                timings["linearize"] = time.perf_counter() - t1
-            t2 = time.perf_counter()
-            upd = law.update(u, e_learn, reference, lin)
-            timings["update"] = time.perf_counter() - t2
+            res = learn_step(law, reference, u, meas, model=model, x0=x0,
+                             model_exog=model_exog, ltv=ltv, output_filter=output_filter,
+                             history=history.records, signal_source=signal_source)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)
             break
-        record.u_next, record.info = upd.u_next, dict(upd.info)
+        timings.update(res.timings)
+        record.u_next, record.info = res.update.u_next, res.info()
         _finish(history, record, callback)
-        u = upd.u_next
+        u = res.update.u_next
     return history
 
 

@@ -72,7 +72,7 @@ def test_update_from_logged_csv_matches_in_process_update(tmp_path):
     ilc_opt("update", LTI, "--trial", str(log), "--out", str(nxt), "--set", "noise=0")
     data = np.genfromtxt(nxt, delimiter=",", names=True)
     assert data.dtype.names == ("time", "f")
-    from ilc_opt.runner import linearize_trial
+    from ilc_opt.learn import linearize_trial
 
     e = problem.reference.error(meas.y)
     ltv = linearize_trial(problem.model, u, meas.__class__(y=meas.y), problem.x0, None)

@@ -138,8 +138,8 @@ def test_law_without_constraints_matches_riccati_at_default_tolerances():
     du_ref = dense_noilc(ltv, e, u, Q, R, S)
     rel = np.linalg.norm(out.u_next - u - du_ref) / np.linalg.norm(du_ref)
     assert rel < 1e-6
-    assert out.info["solver"] == "osqp"
-    assert out.info["record"]["status"] == "solved"
+    assert out.solve.solver == "osqp"
+    assert out.solve.status == "solved"
 
 
 # ------------------------------------------------------ backend agreement
@@ -245,9 +245,9 @@ def test_signal_bounds_and_input_rate_hold_in_the_predicted_trial():
     free = ConstrainedNormOptimal(Q=1.0, R=1e-4).update(u, e, ref, ltv)
     x_free = predicted_states(ltv, free.u_next - u)
     assert np.abs(free.u_next).max() > 4.5 or x_free[:N, 3].max() > 1.3
-    assert max(out.info["violation"].values()) < tol
+    assert max(out.violation_pred.values()) < tol
     # the prediction reported by the law matches the LTV map
-    assert np.allclose(out.info["y_pred"], ltv.y + ltv.apply(du), atol=1e-9)
+    assert np.allclose(out.y_pred, ltv.y + ltv.apply(du), atol=1e-9)
 
 
 @pytest.mark.parametrize("form", ["line", "tube"])
@@ -290,7 +290,7 @@ def test_docking_gives_rest_at_the_docking_point_and_holds_are_kept():
     assert np.abs(x[N - 1, 3:]).max() < 1e-6  # zero predicted terminal velocity
     assert np.abs(x[N - 1, :3] - [2.0, 0.5, -1.0]).max() < 1e-6
     assert np.abs(x[20:31, :3] - [0.5, 0.0, -1.2]).max() <= 0.02 + 1e-6
-    assert out.info["violation"]["dock"] < 1e-6
+    assert out.violation_pred["dock"] < 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -346,7 +346,7 @@ def test_every_sample_cable_equality_at_long_horizon_is_solved_correctly():
     cable = cable_line(p0, p1, smp, name="cable")
     law = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable])
     out = law.update(u, e, ref, ltv)
-    rec = out.info["record"]
+    rec = out.solve.to_dict()
     direct = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable], solver="clarabel")
     ref_out = direct.update(u, e, ref, ltv)
     du, du_ip = out.u_next - u, ref_out.u_next - u
@@ -368,7 +368,7 @@ def test_every_sample_cable_equality_at_long_horizon_is_solved_correctly():
         xg = predicted_states(ltv, o.u_next - u)
         dmax = dist_to_line(xg[list(g.samples), :3], p0, p1).max()
         assert dmax < (1e-5 if g is sub else 0.01 + 1e-5)
-        assert o.info["violation"][g.name] < 1e-5
+        assert o.violation_pred[g.name] < 1e-5
 
 
 def test_fallback_rescues_a_stalled_osqp_on_the_long_cable_equality():
@@ -384,7 +384,7 @@ def test_fallback_rescues_a_stalled_osqp_on_the_long_cable_equality():
     stalled = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable],
                                      osqp_settings={"max_iter": 10, "polish": False})
     out = stalled.update(u, e, ref, ltv)
-    rec = out.info["record"]
+    rec = out.solve.to_dict()
     assert rec["solver"] in ("clarabel", "piqp")
     assert rec["attempts"][0]["solver"] == "osqp"
     assert "maximum iterations" in rec["attempts"][0]["status"]
@@ -416,7 +416,7 @@ def test_truly_infeasible_hard_groups_are_named_and_soft_version_reports_violati
     out = soft.update(u, e, ref, ltv)
     x = predicted_states(ltv, out.u_next - u)
     assert np.all(x[40:N, 0] <= 0.5 + 1e-5)
-    viol = out.info["violation"]
+    viol = out.violation_pred
     assert viol["fence"] < 1e-5
     assert viol["dock"] == pytest.approx(0.5, abs=0.05)
 
@@ -449,7 +449,7 @@ def test_law_keeps_qp_alive_and_rebuilds_only_on_structure_change():
     ltv2 = point_mass(N, dt=0.052)
     out2 = law.update(out1.u_next, 0.3 * e, ref, ltv2)
     assert law.builds == 1 and out1.info["rebuilt"] and not out2.info["rebuilt"]
-    assert out2.info["record"]["setup_time"] == 0.0
+    assert out2.solve.setup_time == 0.0
     direct = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=law.constraints,
                                     solver="clarabel").update(out1.u_next, 0.3 * e, ref, ltv2)
     assert np.abs(out2.u_next - direct.u_next).max() < 1e-4

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..ltv import LTV
+from ..qp.solvers import SolveRecord
 from ..reference import Reference
 
 __all__ = ["LearningLaw", "LawUpdate"]
@@ -23,10 +24,62 @@ __all__ = ["LearningLaw", "LawUpdate"]
 
 @dataclass
 class LawUpdate:
-    """Result of one learning update: the next input and diagnostics (e.g. ``beta``)."""
+    """Result of one learning update.
+
+    Attributes
+    ----------
+    u_next : (N, nu) array
+        The input of the next trial.
+    info : dict
+        Law-specific diagnostics (e.g. the gradient law's ``beta``), JSON-safe or arrays.
+    solve : SolveRecord or None
+        The QP solve that produced the update (constrained laws).
+    e_pred : (N, ny) array or None
+        Predicted error of the next trial, ``e - (C dx + D du)`` (model-based laws).
+    y_pred : (N, ny) array or None
+        Predicted output of the next trial, ``y + C dx + D du``.
+    signals_pred : dict of label to (N,) array
+        Predicted next-trial trajectory of every signal a constraint group uses.
+    violation_pred : dict of group name to float
+        Predicted violation of each constraint group on the next trial, in the group's
+        own units (rad/s for rotor-speed limits).
+    active_rows : dict of group name to int
+        Number of rows of each group at a bound in the solution.
+    relaxed : tuple of str
+        Hard groups that could not be met from the current trial and were relaxed to exact
+        penalties for this update (a recovery step).
+    """
 
     u_next: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    solve: SolveRecord | None = None
+    e_pred: np.ndarray | None = None
+    y_pred: np.ndarray | None = None
+    signals_pred: dict[str, np.ndarray] = field(default_factory=dict)
+    violation_pred: dict[str, float] = field(default_factory=dict)
+    active_rows: dict[str, int] = field(default_factory=dict)
+    relaxed: tuple[str, ...] = ()
+
+    def to_info(self) -> dict[str, Any]:
+        """Everything as one flat dict for a trial record (arrays stay arrays)."""
+        out: dict[str, Any] = dict(self.info)
+        if self.solve is not None:
+            out["solver"] = self.solve.solver
+            out["record"] = self.solve.to_dict()
+        if self.e_pred is not None:
+            out["e_pred"] = self.e_pred
+        if self.y_pred is not None:
+            out["y_pred"] = self.y_pred
+        if self.signals_pred:
+            out["signals_pred_labels"] = list(self.signals_pred)
+            out["signals_pred"] = np.stack(list(self.signals_pred.values()), axis=1)
+        if self.violation_pred:
+            out["violation"] = dict(self.violation_pred)
+        if self.active_rows:
+            out["active_rows"] = dict(self.active_rows)
+        if self.relaxed:
+            out["relaxed"] = list(self.relaxed)
+        return out
 
 
 class LearningLaw(ABC):
@@ -36,6 +89,8 @@ class LearningLaw(ABC):
     name: str = "law"
     #: whether the runner must linearise the model along the trial before ``update``
     needs_model: bool = True
+    #: whether ``update`` takes ``guard=`` (trust region and back-off, :mod:`ilc_opt.safety`)
+    accepts_guard: bool = False
 
     @abstractmethod
     def update(

@@ -19,18 +19,23 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import ConstraintGroup
+from ..constraints import ConstraintGroup, LinearRows, group_violation
 from ..errors import SolverError, ValueRangeError
 from ..ltv import LTV
-from ..qp.builder import NormOptimalQP
+from ..qp.builder import NormOptimalQP, QPSplit
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
-from ..qp.solvers import QPSolver
+from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
+from ..safety import BackOff, Guard, TrustRegion
 from ..weights import expand_weight
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, input_weight, output_weight
 
 __all__ = ["ConstrainedNormOptimal"]
+
+#: the safeguards a constrained law has unless told otherwise (immutable)
+_DEFAULT_TRUST_REGION = TrustRegion()
+_DEFAULT_BACKOFF = BackOff()
 
 
 class ConstrainedNormOptimal(LearningLaw):
@@ -58,10 +63,16 @@ class ConstrainedNormOptimal(LearningLaw):
         and raise :class:`~ilc_opt.errors.InfeasibleError` naming them.
     osqp_settings : dict, optional
         Further OSQP settings (``max_iter``, ``polish``, ...).
+    trust_region : TrustRegion or None
+        The adaptive bound on the step that the runner imposes (:mod:`ilc_opt.safety`);
+        None: no bound.
+    backoff : BackOff or None
+        How the runner tightens each group by its learned prediction error; None: none.
     """
 
     name = "constrained_noilc"
     needs_model = True
+    accepts_guard = True
 
     def __init__(
         self,
@@ -78,6 +89,8 @@ class ConstrainedNormOptimal(LearningLaw):
         soft_l2: float = 1.0,
         diagnose: bool = True,
         osqp_settings: dict[str, Any] | None = None,
+        trust_region: TrustRegion | None = _DEFAULT_TRUST_REGION,
+        backoff: BackOff | None = _DEFAULT_BACKOFF,
     ) -> None:
         for nm, v in (("eps_abs", eps_abs), ("eps_rel", eps_rel)):
             if not (np.isfinite(v) and v > 0):
@@ -88,12 +101,16 @@ class ConstrainedNormOptimal(LearningLaw):
         self.soft_l1, self.soft_l2 = soft_l1, soft_l2
         self.solver = QPSolver(solver, fallback=fallback, eps_abs=eps_abs, eps_rel=eps_rel,
                                violation_tol=violation_tol, osqp_settings=osqp_settings)
+        self.trust_region = trust_region
+        self.backoff = backoff
         self._qp: NormOptimalQP | None = None
+        self._qp_soft: NormOptimalQP | None = None
         self.builds = 0
 
     def reset(self) -> None:
         """Drop the QP and the solver state (next update rebuilds)."""
         self._qp = None
+        self._qp_soft = None
         self.solver.reset()
 
     @property
@@ -107,13 +124,28 @@ class ConstrainedNormOptimal(LearningLaw):
         e: np.ndarray,
         reference: Reference,
         ltv: LTV | None = None,
+        *,
+        guard: Guard | None = None,
     ) -> LawUpdate:
         """Solve the constrained NOILC QP and return ``u + du``.
 
-        ``info`` holds ``solver`` (name of the backend that produced du), ``record`` (the
-        :class:`~ilc_opt.qp.solvers.SolveRecord` as a dict), ``violation`` (predicted
-        violation per group on the next trial), ``objective`` (J), ``y_pred`` (predicted
-        next-trial output ``y + C dx + D du`` when ``ltv.y`` is known) and ``rebuilt``.
+        Parameters
+        ----------
+        u, e, reference, ltv :
+            As for every model-based law (``ltv`` carries the *measured* nominal signals,
+            so each group's prediction is ``z_meas + G_z du``).
+        guard : Guard, optional
+            Trust-region radius and back-off margins imposed by the runner
+            (:mod:`ilc_opt.safety`). With a guard, hard groups that cannot be met from the
+            current trial (or whose solve fails) are relaxed to exact penalties (a recovery
+            step, listed in ``relaxed``) instead of raising
+            :class:`~ilc_opt.errors.InfeasibleError`.
+
+        Returns
+        -------
+        LawUpdate
+            With the solve record, the predicted error, output and group signals, the
+            predicted violation per group (in each group's units) and the active rows.
         """
         u, e, ltv = check_model_trial(u, e, reference, ltv)
         N = ltv.N
@@ -121,39 +153,109 @@ class ConstrainedNormOptimal(LearningLaw):
         input_weight("R + S", expand_weight("R", self.R, N, ltv.nu)
                      + expand_weight("S", self.S, N, ltv.nu), N, ltv.nu, strict=True)
         tracked = np.any(Qm != 0, axis=(1, 2))
-        rebuilt = False
-        if self._qp is None or not self._qp.matches(ltv, self.constraints, tracked):
-            self._qp = NormOptimalQP(ltv, self.constraints, tracked,
-                                     soft_l1=self.soft_l1, soft_l2=self.soft_l2)
-            self.builds += 1
-            rebuilt = True
-        qp = self._qp
-        qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else self.constraints)
+        groups = list(self.constraints)
+        if guard is not None and self.trust_region is not None:
+            groups.append(_step_bounds(ltv, u, guard.radius))
+        margins = dict(guard.margins) if guard is not None else {}
+        cap = self.backoff.max_fraction if self.backoff is not None else 0.0
+        qp, rebuilt = self._live_qp("_qp", ltv, groups, tracked)
+        qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else groups,
+                margins=margins, margin_cap=cap)
         res = self.solver.solve(qp)
+        softened = False
+        if not res.ok and guard is not None:
+            soft = [g if g.soft or g.name == _STEP_GROUP else g.softened() for g in groups]
+            qp, rebuilt = self._live_qp("_qp_soft", ltv, soft, tracked)
+            qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else soft,
+                    margins=margins, margin_cap=cap)
+            res = self.solver.solve(qp)
+            softened = True
         if not res.ok:
-            if res.infeasible and self.diagnose:
-                diag = diagnose_infeasibility(
-                    ltv, e, u, Qm, self.R, self.S, self.constraints, tracked,
-                )
-                raise_infeasible(diag, res.record)
-            tried = [res.record.to_dict(), *res.record.attempts]
-            desc = "; ".join(f"{a['solver']}: {a['status']} ({a['reason']})" for a in tried)
-            raise SolverError(
-                f"{self.name}: no QP solver produced an acceptable update ({desc})",
-                solver=res.record.solver, status=res.record.status,
-                groups=tuple(g.name for g in self.constraints),
-            )
+            self._raise_failure(res, ltv, e, u, Qm, tracked, diagnose=not softened)
         split = qp.split(res.x)
         du = split.du
+        signals = _predicted_signals(ltv, split, self.constraints)
+        pred = {g.name: group_violation(g, signals.__getitem__, N) for g in self.constraints}
+        relaxed = tuple(g.name for g in self.constraints
+                        if softened and not g.soft and pred[g.name] > 1e-6)
+        e_pred = e - np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) - np.einsum(
+            "tij,tj->ti", ltv.D, du)
+        e_pred = np.where(reference.mask, e_pred, 0.0)
+        y_pred = None
+        if ltv.y is not None:
+            y_pred = ltv.y + np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum(
+                "tij,tj->ti", ltv.D, du)
         info: dict[str, Any] = {
-            "solver": res.record.solver,
-            "record": res.record.to_dict(),
-            "violation": qp.group_violations(res.x),
             "objective": qp.objective(res.x),
             "rebuilt": rebuilt,
             "du_norm": float(np.linalg.norm(du)),
         }
-        if ltv.y is not None:
-            info["y_pred"] = ltv.y + np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum(
-                "tij,tj->ti", ltv.D, du)
-        return LawUpdate(u + du, info)
+        return LawUpdate(
+            u + du, info, solve=res.record, e_pred=e_pred, y_pred=y_pred,
+            signals_pred=signals, violation_pred=pred,
+            active_rows=qp.group_active(res.x), relaxed=relaxed,
+        )
+
+    def tracking_cost(self, e: np.ndarray, reference: Reference) -> float:
+        """``||e||_Q^2`` with the law's (masked) output weight: the cost whose predicted
+        and measured reductions drive the trust region."""
+        Qm = output_weight("Q", self.Q, reference)
+        return float(np.einsum("ti,tij,tj->", e, Qm, e))
+
+    def _live_qp(
+        self, slot: str, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray
+    ) -> tuple[NormOptimalQP, bool]:
+        """The QP kept in ``slot``, rebuilt only when the structure changes."""
+        qp = getattr(self, slot)
+        if qp is not None and qp.matches(ltv, groups, tracked):
+            return qp, False
+        qp = NormOptimalQP(ltv, groups, tracked, soft_l1=self.soft_l1, soft_l2=self.soft_l2)
+        setattr(self, slot, qp)
+        self.builds += 1
+        return qp, True
+
+    def _raise_failure(
+        self, res: QPResult, ltv: LTV, e: np.ndarray, u: np.ndarray, Qm: np.ndarray,
+        tracked: np.ndarray, *, diagnose: bool,
+    ) -> None:
+        if res.infeasible and self.diagnose and diagnose:
+            diag = diagnose_infeasibility(
+                ltv, e, u, Qm, self.R, self.S, self.constraints, tracked,
+            )
+            raise_infeasible(diag, res.record)
+        tried = [res.record.to_dict(), *res.record.attempts]
+        desc = "; ".join(f"{a['solver']}: {a['status']} ({a['reason']})" for a in tried)
+        raise SolverError(
+            f"{self.name}: no QP solver produced an acceptable update ({desc})",
+            solver=res.record.solver, status=res.record.status,
+            groups=tuple(g.name for g in self.constraints),
+        )
+
+
+#: name of the trust-region rows ``u_t - Delta <= u_t + du_t <= u_t + Delta``
+_STEP_GROUP = "trust_region"
+
+
+def _step_bounds(ltv: LTV, u: np.ndarray, radius: np.ndarray | None) -> LinearRows:
+    """The trust region as rows on the inputs: ``|du_{t,i}| <= radius_i`` (none if None)."""
+    N, nu = u.shape
+    r = np.full(nu, np.inf) if radius is None else np.broadcast_to(
+        np.asarray(radius, dtype=float), (nu,))
+    return LinearRows(name=_STEP_GROUP, labels=ltv.input_labels, H=np.eye(nu),
+                      lower=u - r, upper=u + r, samples=tuple(range(N)))
+
+
+def _predicted_signals(
+    ltv: LTV, split: QPSplit, groups: Sequence[ConstraintGroup]
+) -> dict[str, np.ndarray]:
+    """``s + Cx dx + Du du`` for every label the groups use."""
+    N = ltv.N
+    out: dict[str, np.ndarray] = {}
+    for g in groups:
+        for lab in getattr(g, "labels", ()):
+            if lab not in out:
+                sig = ltv.signal(lab)
+                out[lab] = (np.asarray(sig.value, float)
+                            + np.einsum("ti,ti->t", sig.Cx, split.dx[:N])
+                            + np.einsum("ti,ti->t", sig.Du, split.du))
+    return out

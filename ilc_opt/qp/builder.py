@@ -42,7 +42,7 @@ and input labels use their exact unit pattern.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +51,7 @@ import scipy.sparse as sp
 from ..constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds
 from ..errors import ConstraintError, LabelError, ShapeError
 from ..ltv import LTV, Signal
+from ..safety import apply_group_margin
 from ..weights import expand_weight
 
 __all__ = [
@@ -59,6 +60,7 @@ __all__ = [
     "CondensedQP",
     "build_condensed",
     "structure_key",
+    "row_values",
 ]
 
 
@@ -157,6 +159,21 @@ def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
     if np.any(out[0] > out[1] + 1e-12):
         raise ConstraintError(f"group {name!r}: lower > upper in some row")
     return _GroupRows(group, terms, Hm, smp, out[0], out[1])
+
+
+def row_values(
+    group: ConstraintGroup, values: Callable[[str], np.ndarray], N: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows ``H [s_l(t + o_l)]`` of a group along a trajectory, with their bounds.
+
+    ``values(label)`` returns the ``(N,)`` trajectory of a labelled signal (measured or
+    predicted). Returns ``(rows, lo, hi)``, each ``(n_samples, k)``, in the units the QP
+    uses for the group (e.g. squared rotor speeds for rotor-speed rows).
+    """
+    gr = _normalise(group, N)
+    cols = [np.asarray(values(lab), dtype=float)[gr.samples + o] for lab, o in gr.terms]
+    rows = np.stack(cols, axis=1) @ gr.Hm.T
+    return rows, gr.lo, gr.hi
 
 
 def structure_key(
@@ -461,6 +478,8 @@ class NormOptimalQP:
         R: object,
         S: object | None = None,
         groups: Sequence[ConstraintGroup] | None = None,
+        margins: Mapping[str, float] | None = None,
+        margin_cap: float = 0.5,
     ) -> None:
         """Refill all values (P, q, A, l, u) in place for a new trial.
 
@@ -480,6 +499,13 @@ class NormOptimalQP:
         groups : sequence of ConstraintGroup, optional
             New values (bounds, coefficients, weights) for groups of the *same structure*
             (e.g. a moved docking point); ConstraintError if the structure differs.
+        margins : mapping of group name to float, optional
+            Back-off per group in the group's own units (rad/s for rotor-speed rows): each
+            row's bounds become ``[lo + m, hi - m]`` there, with ``m`` capped at
+            ``margin_cap`` times the row's half-width
+            (:func:`ilc_opt.safety.apply_group_margin`).
+        margin_cap : float
+            Largest margin as a fraction of a row's half-width.
         """
         N, nx, nu, ny = self.N, self.nx, self.nu, self.ny
         if (ltv.N, ltv.nx, ltv.nu, ltv.ny) != (N, nx, nu, ny):
@@ -550,8 +576,10 @@ class NormOptimalQP:
             scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
             seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
             r0, nr = spec["row0"], spec["nrows"]
-            lo = (gr.lo - nominal).ravel()
-            hi = (gr.hi - nominal).ravel()
+            glo, ghi = apply_group_margin(g, gr.lo, gr.hi,
+                                          float((margins or {}).get(g.name, 0.0)), margin_cap)
+            lo = (glo - nominal).ravel()
+            hi = (ghi - nominal).ravel()
             sc = scale.ravel()
             spec["scale"], spec["lo"], spec["hi"] = sc, lo, hi
             if g.soft:
@@ -632,18 +660,40 @@ class NormOptimalQP:
         viol = np.maximum(self.l - Az, Az - self.u)
         return float(max(0.0, viol.max())) if viol.size else 0.0
 
-    def group_violations(self, z: np.ndarray) -> dict[str, float]:
-        """Predicted violation of each group at ``z`` (slacks not counted), by name."""
+    def _group_rows_at(self, z: np.ndarray) -> list[tuple[ConstraintGroup, np.ndarray, dict]]:
+        """Per group: the change of its rows ``a`` at ``z`` (slack removed from soft rows),
+        in the group's units, beside its spec (``lo``/``hi`` relative to the nominal)."""
         Az = self.A @ z
-        out: dict[str, float] = {}
+        out = []
         for spec in self._gspec:
             gr: _GroupRows = spec["rows"]
             r0, nr = spec["row0"], spec["nrows"]
             a = Az[r0:r0 + nr] / spec["scale"]
             if gr.group.soft:
                 a = a - z[self.N * self.n_stage + spec["slack0"]:][:nr]
+            out.append((gr.group, a, spec))
+        return out
+
+    def group_violations(self, z: np.ndarray) -> dict[str, float]:
+        """Predicted violation of each group at ``z`` (slacks not counted), by name, in the
+        units of the group's rows."""
+        out: dict[str, float] = {}
+        for group, a, spec in self._group_rows_at(z):
             v = np.maximum(spec["lo"] - a, a - spec["hi"])
-            out[gr.group.name] = float(max(0.0, v.max()))
+            out[group.name] = float(max(0.0, v.max()))
+        return out
+
+    def group_active(self, z: np.ndarray, tol: float = 1e-6) -> dict[str, int]:
+        """Number of rows of each group at (or beyond) a finite bound at ``z``, within
+        ``tol * max(1, |bound|)`` in the units of the group's rows."""
+        out: dict[str, int] = {}
+        for group, a, spec in self._group_rows_at(z):
+            fin_lo, fin_hi = np.isfinite(spec["lo"]), np.isfinite(spec["hi"])
+            lo = np.where(fin_lo, spec["lo"], 0.0)
+            hi = np.where(fin_hi, spec["hi"], 0.0)
+            at_lo = fin_lo & (a <= lo + tol * np.maximum(1.0, np.abs(lo)))
+            at_hi = fin_hi & (a >= hi - tol * np.maximum(1.0, np.abs(hi)))
+            out[group.name] = int(np.count_nonzero(at_lo | at_hi))
         return out
 
 

@@ -1,0 +1,481 @@
+"""One learning step: from a measured trial to the next trial's input.
+
+The same step serves :func:`ilc_opt.runner.run_trials` and ``ilc-opt update`` (a logged
+trial), so both compute the same next input from the same data:
+
+1. the error the law learns from, ``e = r - F(y)``, with the problem's output filter F
+   (identity when there is none);
+2. the LTV linearisation along the *measured* trial: the plant's states when it reports
+   them (``x_0..x_N``; ``x_N`` may be omitted, it enters no Jacobian), otherwise a
+   simulation of the model with the applied input; the nominal output is ``F(y)`` and the
+   nominal auxiliary signals are the plant's measured ones, so every constraint group is
+   predicted as ``z_{j+1} = z_j^meas + G_z du`` exactly like the error;
+3. for laws that accept a guard (constrained NOILC), the safeguards of
+   :mod:`ilc_opt.safety`: the trust-region radius adapted by the reduction ratio of the
+   previous update, the back-off per group from the previous prediction error, the
+   acceptance test with retries, and, when every retry is rejected, the last safe input.
+
+What was decided is returned as a :class:`SafetyReport` and stored with the trial.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .constraints import ConstraintGroup, group_violation
+from .errors import ConstraintError, IlcError, ShapeError
+from .laws.base import LawUpdate, LearningLaw
+from .ltv import LTV
+from .model import Model, Trajectory
+from .plants import Measurement, Plant, SimulatedPlant
+from .qp.builder import row_values
+from .reference import Reference
+from .safety import BackOff, Guard, TrustRegion, apply_group_margin, reduction_ratio
+
+__all__ = [
+    "SIGNAL_SOURCES",
+    "SafetyReport",
+    "LearnResult",
+    "learn_step",
+    "linearize_trial",
+    "check_measured_signals",
+]
+
+#: where the nominal values of auxiliary signals come from: the plant's measurement, or
+#: (explicit opt-in) the model's simulation with the applied input
+SIGNAL_SOURCES = ("measured", "model")
+
+
+@dataclass
+class SafetyReport:
+    """The safeguards' decisions for one update (all violations in each group's units).
+
+    Attributes
+    ----------
+    radius : list of float or None
+        Trust-region radius per input channel used for the accepted update.
+    radius_action : str
+        ``"shrink"``, ``"grow"``, ``"keep"`` or ``"initial"``.
+    rho : float or None
+        Reduction ratio of the previous update (measured / predicted cost reduction).
+    margins : dict
+        Back-off per group, in the group's own units.
+    prediction_error : dict
+        Largest |measured - predicted| row value per group on this trial (group units).
+    measured_violation : dict
+        Violation of each group by this trial's measured signals.
+    recovery : bool
+        This trial violated a (tightened) group, so the update may trade tracking for
+        feasibility.
+    action : str
+        ``"accepted"``, ``"accepted after N retries"`` or ``"kept the input of trial K"``
+        (with the reason).
+    J, J_pred : float
+        Tracked cost ``||e||_Q^2`` of this trial and the one predicted for the next.
+    """
+
+    radius: list[float] | None
+    radius_action: str
+    rho: float | None
+    margins: dict[str, float]
+    prediction_error: dict[str, float]
+    measured_violation: dict[str, float]
+    recovery: bool
+    action: str
+    J: float
+    J_pred: float | None
+    radius0: list[float] | None = None
+    radius_active: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> SafetyReport:
+        """Inverse of :meth:`to_dict` (missing keys get neutral values)."""
+        return cls(
+            radius=d.get("radius"), radius_action=str(d.get("radius_action", "keep")),
+            rho=d.get("rho"), margins=dict(d.get("margins") or {}),
+            prediction_error=dict(d.get("prediction_error") or {}),
+            measured_violation=dict(d.get("measured_violation") or {}),
+            recovery=bool(d.get("recovery", False)), action=str(d.get("action", "")),
+            J=float(d.get("J", np.nan)), J_pred=d.get("J_pred"), radius0=d.get("radius0"),
+            radius_active=bool(d.get("radius_active", False)),
+        )
+
+
+@dataclass
+class LearnResult:
+    """The outcome of :func:`learn_step`: the update, its safeguards and timings."""
+
+    update: LawUpdate
+    safety: SafetyReport | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def info(self) -> dict[str, Any]:
+        """The trial record's ``info``: the update's fields plus ``safety``."""
+        out = self.update.to_info()
+        if self.safety is not None:
+            out["safety"] = self.safety.to_dict()
+        return out
+
+
+# ------------------------------------------------------------ measurement
+def _measured_states(model: Model, meas: Measurement, N: int) -> np.ndarray | None:
+    if meas.x is None:
+        return None
+    x = np.asarray(meas.x, dtype=float)
+    if x.shape == (N + 1, model.nx):
+        return x
+    if x.shape == (N, model.nx):  # x_N enters no Jacobian of samples 0..N-1
+        return np.vstack([x, x[-1:]])
+    raise ShapeError(f"measurement: states x have shape {x.shape}, expected ({N + 1}, "
+                     f"{model.nx}) (x_0..x_N) or ({N}, {model.nx})")
+
+
+def linearize_trial(
+    model: Model,
+    u: np.ndarray,
+    meas: Measurement,
+    x0: np.ndarray,
+    model_exog: np.ndarray | Mapping[str, np.ndarray] | None,
+    *,
+    y: np.ndarray | None = None,
+    signal_source: str = "measured",
+) -> LTV:
+    """LTV linearisation of ``model`` along a measured trial (see the module docstring).
+
+    ``y`` is the nominal output (default the measured one); ``signal_source="model"``
+    takes the auxiliary signals' nominal values from the model's simulation instead of
+    the measurement (for plants that cannot report them).
+    """
+    if signal_source not in SIGNAL_SOURCES:
+        raise ConstraintError(f"signal_source: expected one of {list(SIGNAL_SOURCES)}, "
+                              f"got {signal_source!r}")
+    N = u.shape[0]
+    w = model.exog(model_exog, N)
+    y_nom = meas.y if y is None else y
+    x = _measured_states(model, meas, N)
+    ns = len(model.signal_labels)
+    sig = meas.signals if signal_source == "measured" else None
+    if sig is not None and np.shape(sig) != (N, ns):
+        raise ShapeError(f"measurement: signals have shape {np.shape(sig)}, expected "
+                         f"({N}, {ns}) for {list(model.signal_labels)}")
+    sim = None
+    if x is None or (ns and sig is None):
+        sim = model.simulate(x0, u, w=w)
+    if x is None:
+        x = sim.x
+    if ns and sig is None:
+        sig = sim.signals
+    traj = Trajectory(x=x, u=u, w=w, y=y_nom, p=model.params(),
+                      signals=sig if sig is not None else np.zeros((N, 0)))
+    return model.linearize(traj)
+
+
+def _needed_signals(model: Model, groups: Sequence[ConstraintGroup]) -> list[tuple[str, str]]:
+    """(group, label) pairs whose label is an auxiliary signal or a state (not an output
+    and not an input, which every measurement has)."""
+    out = []
+    for g in groups:
+        for lab in getattr(g, "labels", ()):
+            if lab in model.output_labels or lab in model.input_labels:
+                continue
+            if lab in model.signal_labels or lab in model.state_labels:
+                out.append((g.name, lab))
+    return out
+
+
+def check_measured_signals(
+    model: Model | None,
+    groups: Sequence[ConstraintGroup],
+    *,
+    plant: Plant | None = None,
+    meas: Measurement | None = None,
+    signal_source: str = "measured",
+) -> None:
+    """Refuse a plant (or a measurement) that lacks a signal a constraint group needs.
+
+    A group on an auxiliary signal (e.g. the total thrust ``U1``) needs the plant to report
+    ``signals``; a group on a state that is not an output needs ``x``. The plant is judged
+    by its ``measures`` attribute (the labels it reports; :class:`SimulatedPlant` reports
+    everything) and a measurement by what it holds. ``signal_source="model"`` is the
+    explicit opt-in to predict missing auxiliary signals from the model.
+
+    Raises
+    ------
+    ConstraintError
+        Naming the group and the signal.
+    """
+    if model is None:
+        return
+    reported: set[str] | None = None
+    if meas is not None:
+        reported = set(model.output_labels)
+        if meas.x is not None:
+            reported |= set(model.state_labels)
+        if meas.signals is not None:
+            reported |= set(model.signal_labels)
+    elif isinstance(plant, SimulatedPlant):
+        return
+    elif plant is not None and getattr(plant, "measures", None) is not None:
+        reported = set(model.output_labels) | set(plant.measures)
+    if reported is None:
+        return
+    for gname, lab in _needed_signals(model, groups):
+        if lab in reported:
+            continue
+        if lab in model.signal_labels and signal_source == "model":
+            continue
+        if lab in model.state_labels and lab not in model.signal_labels:
+            hint = "report the states x (x_0..x_N) from the plant"
+        else:
+            hint = ("report it in Measurement.signals, or opt in to the model's prediction "
+                    "with signal_source='model'")
+        raise ConstraintError(f"group {gname!r}: needs the signal {lab!r}, which the plant "
+                              f"does not report; {hint}")
+
+
+# ------------------------------------------------------------------ guards
+def _lookup(arrays: Mapping[str, np.ndarray]) -> Callable[[str], np.ndarray]:
+    return lambda lab: arrays[lab]
+
+
+def _prediction_errors(
+    groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    predicted: Mapping[str, np.ndarray] | None, N: int,
+) -> dict[str, float]:
+    """Largest |H s_meas - H s_pred| per group (0 without a prediction)."""
+    out: dict[str, float] = {}
+    for g in groups:
+        if predicted is None or any(lab not in predicted for lab in g.labels):
+            out[g.name] = 0.0
+            continue
+        rm, _, _ = row_values(g, measured, N)
+        rp, _, _ = row_values(g, _lookup(predicted), N)
+        d = np.abs(g.to_group_units(rm) - g.to_group_units(rp))
+        out[g.name] = float(np.max(d[np.isfinite(d)], initial=0.0))
+    return out
+
+
+def _is_limit(group: ConstraintGroup, N: int) -> bool:
+    """Whether a group bounds a region (some row has lo < hi): a group of equality rows
+    (a docking point, a cable line) is a target that noise never meets exactly, so it
+    decides neither recovery nor safety."""
+    _, lo, hi = row_values(group, lambda lab: np.zeros(N), N)
+    return bool(np.any(hi > lo))
+
+
+def _violates_tightened(
+    groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    margins: Mapping[str, float], cap: float, N: int,
+) -> bool:
+    """Whether the measured trial lies outside some group's tightened bounds."""
+    for g in groups:
+        rows, lo, hi = row_values(g, measured, N)
+        lo, hi = apply_group_margin(g, lo, hi, float(margins.get(g.name, 0.0)), cap)
+        tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+        if np.any(rows < lo - tol) or np.any(rows > hi + tol):
+            return True
+    return False
+
+
+def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    labels = info.get("signals_pred_labels")
+    arr = info.get("signals_pred")
+    if labels is None or arr is None:
+        return None
+    arr = np.asarray(arr, dtype=float)
+    return {lab: arr[:, i] for i, lab in enumerate(labels)}
+
+
+def _last_safe_input(
+    history: Sequence[Any], u_now: np.ndarray, now_safe: bool, limits: set[str]
+) -> tuple[np.ndarray, str]:
+    """The input of the latest trial that violated no limit group (this one included);
+    the first trial's input (the user's starting point) when there is none."""
+    if now_safe:
+        return u_now, "this trial"
+    for rec in reversed(list(history)):
+        saf = (rec.info or {}).get("safety")
+        if saf is None:
+            continue
+        viol = saf.get("measured_violation", {})
+        if max((v for k, v in viol.items() if k in limits), default=0.0) <= 1e-9:
+            return rec.u, f"trial {rec.trial}"
+    first = history[0].u if len(history) else u_now
+    return first, "the first trial"
+
+
+def _guarded_update(
+    law: Any,
+    u: np.ndarray,
+    e: np.ndarray,
+    reference: Reference,
+    lin: LTV,
+    previous: Any,
+    history: Sequence[Any],
+) -> tuple[LawUpdate, SafetyReport]:
+    """Constrained update under the trust region, back-off and acceptance test."""
+    N, nu = u.shape
+    tr: TrustRegion | None = law.trust_region
+    bo: BackOff | None = law.backoff
+    groups: Sequence[ConstraintGroup] = law.constraints
+    cap = bo.max_fraction if bo is not None else 0.0
+    prev_info = previous.info if previous is not None else {}
+    prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
+
+    def measured(lab: str) -> np.ndarray:
+        return np.asarray(lin.signal(lab).value, dtype=float)
+
+    J_now = law.tracking_cost(e, reference)
+    limits = [g for g in groups if _is_limit(g, N)]
+    viol_now = {g.name: group_violation(g, measured, N) for g in groups}
+    pred_err = _prediction_errors(groups, measured, _previous_prediction(prev_info), N)
+    margins: dict[str, float] = {}
+    for g in groups:
+        if bo is None:
+            margins[g.name] = 0.0
+        else:
+            before = prev.margins.get(g.name, 0.0) if prev is not None else 0.0
+            margins[g.name] = bo.update(before, pred_err[g.name])
+    rho = None
+    radius0 = radius = None
+    action_r = "initial"
+    if tr is not None:
+        if prev is not None and prev.radius0 is not None:
+            radius0 = np.asarray(prev.radius0, float)
+            rho = (reduction_ratio(prev.J, prev.J_pred, J_now)
+                   if prev.J_pred is not None else None)
+            radius, action_r = tr.adapt(np.asarray(prev.radius, float), rho,
+                                        prev.radius_active, radius0)
+        else:
+            radius0 = radius = tr.initial(nu)
+    recovery = _violates_tightened(limits, measured, margins, cap, N)
+    reasons: list[str] = []
+    upd: LawUpdate | None = None
+    attempts = 1 + (tr.retries if tr is not None else 0)
+    retries = 0
+    for attempt in range(attempts):
+        try:
+            cand = law.update(u, e, reference, lin, guard=Guard(radius=radius, margins=margins))
+        except IlcError as exc:
+            reasons.append(str(exc))
+            cand = None
+        if cand is not None:
+            J_pred = law.tracking_cost(cand.e_pred, reference)
+            if recovery or J_pred <= J_now * (1.0 + 1e-9):
+                upd, retries = cand, attempt
+                break
+            reasons.append(f"predicted tracked cost {J_pred:.4g} above the current "
+                           f"{J_now:.4g}")
+        if tr is None:
+            break
+        if radius is None and cand is not None:
+            radius = tr.initial(nu, first_step=cand.u_next - u)
+            radius0 = radius
+        if radius is None:
+            break
+        radius = radius * tr.shrink**2
+    if upd is not None:
+        du = upd.u_next - u
+        if tr is not None and radius0 is None:
+            radius0 = radius = tr.initial(nu, first_step=du)
+            action_r = "initial"
+        active = bool(radius is not None and np.any(
+            np.abs(du) >= (1.0 - 1e-6) * np.asarray(radius)[None, :]))
+        action = ("accepted" if retries == 0
+                  else f"accepted after {retries} retries: {reasons[-1]}")
+        J_pred = law.tracking_cost(upd.e_pred, reference)
+    else:
+        limit_names = {g.name for g in limits}
+        now_safe = max((v for k_, v in viol_now.items() if k_ in limit_names),
+                       default=0.0) <= 1e-9
+        u_safe, which = _last_safe_input(history, u, now_safe, limit_names)
+        upd = LawUpdate(np.array(u_safe, dtype=float, copy=True),
+                        {"kept_safe_input": which})
+        action = f"kept the input of {which}: {'; '.join(reasons)}"
+        active, J_pred = False, None
+    report = SafetyReport(
+        radius=None if radius is None else [float(r) for r in radius],
+        radius_action=action_r, rho=rho, margins=margins, prediction_error=pred_err,
+        measured_violation=viol_now, recovery=recovery, action=action, J=J_now,
+        J_pred=J_pred, radius0=None if radius0 is None else [float(r) for r in radius0],
+        radius_active=active,
+    )
+    return upd, report
+
+
+# --------------------------------------------------------------- the step
+def learn_step(
+    law: LearningLaw,
+    reference: Reference,
+    u: np.ndarray,
+    meas: Measurement,
+    *,
+    model: Model | None = None,
+    x0: np.ndarray | None = None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray] | None = None,
+    ltv: LTV | None = None,
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    history: Sequence[Any] = (),
+    signal_source: str = "measured",
+) -> LearnResult:
+    """Compute the next trial's input from a measured trial.
+
+    Parameters
+    ----------
+    law : LearningLaw
+        The learning law; a law with ``accepts_guard`` gets the safeguards.
+    reference : Reference
+        Targets and tracked entries.
+    u : (N, nu) array
+        The input applied in the trial.
+    meas : Measurement
+        What the plant measured (``y``; ``x`` and ``signals`` when it has them).
+    model, x0, model_exog :
+        The learning model, its initial state and known exogenous inputs (for
+        linearising; not needed with a fixed ``ltv`` or a model-free law).
+    ltv : LTV, optional
+        A fixed linearisation used instead of re-linearising.
+    output_filter : callable, optional
+        ``F`` applied to the measured output before the learned error is formed.
+    history : sequence of TrialRecord
+        The earlier trials of the run (the last one carries the previous prediction and
+        safeguard state).
+    signal_source : {'measured', 'model'}
+        Nominal auxiliary signals from the measurement (default) or the model.
+
+    Returns
+    -------
+    LearnResult
+    """
+    timings: dict[str, float] = {}
+    y = np.asarray(meas.y, dtype=float)
+    y_learn = y if output_filter is None else output_filter(y)
+    e = reference.error(y_learn)
+    lin = ltv
+    if law.needs_model and lin is None:
+        if model is None:
+            raise ShapeError(f"law {law.name!r} needs a model (or a fixed ltv) to learn from")
+        groups = getattr(law, "constraints", ())
+        check_measured_signals(model, groups, meas=meas, signal_source=signal_source)
+        t1 = time.perf_counter()
+        lin = linearize_trial(model, u, meas, np.zeros(model.nx) if x0 is None else x0,
+                              model_exog, y=y_learn, signal_source=signal_source)
+        timings["linearize"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    safety = None
+    if getattr(law, "accepts_guard", False) and lin is not None:
+        upd, safety = _guarded_update(law, u, e, reference, lin,
+                                      history[-1] if len(history) else None, history)
+    else:
+        upd = law.update(u, e, reference, lin)
+    timings["update"] = time.perf_counter() - t2
+    return LearnResult(upd, safety, timings)

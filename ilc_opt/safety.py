@@ -1,0 +1,235 @@
+"""Safeguards of a constrained learning update: trust region, back-off margins, acceptance.
+
+A model-based update is only as good as the model's prediction of the next trial. Three
+mechanisms keep a constrained update safe on a plant the model does not describe exactly:
+
+**Trust region.** The step is bounded per input channel, ``|du_{t,i}| <= Delta_i`` for
+every sample ``t``. After each trial the bound adapts by the ratio of the measured to the
+predicted reduction of the tracked cost ``J(e) = ||e||_Q^2``,
+
+.. math::
+
+    \\rho_j = \\frac{J(e_{j-1}) - J(e_j)}{J(e_{j-1}) - J(\\hat e_j)},
+
+where :math:`\\hat e_j` is the error the previous update predicted for trial j:
+``rho < eta_low`` shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
+the bound active on the previous step grows it (``Delta <- grow * Delta``), within
+``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
+
+**Back-off.** Per constraint group g, the bounds are tightened by a margin learned from
+the measured prediction error of the group's rows ``H s``, in the group's own units (rad/s
+for rotor-speed rows, which the QP holds in squared speeds),
+
+.. math::
+
+    m_{g,j} = \\max\\big(\\lambda\\, m_{g,j-1},\\;
+              \\max_{t,k} |(H s^{meas}_j)_{t,k} - (H \\hat s_j)_{t,k}|\\big),
+    \\qquad 0 < \\lambda < 1,
+
+so that a plant which behaves differently from the model's prediction by ``m`` still meets
+the bound; the forgetting factor ``lambda`` lets the margin relax once the predictions are
+good. The margin of a row never exceeds ``max_fraction`` of the row's half-width
+``(hi - lo) / 2`` (an equality row gets none), so the feasible set never vanishes.
+
+**Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
+unless the current trial violated a constraint (then the update is a recovery step and
+may trade tracking for feasibility); the runner retries with the trust region shrunk by
+``shrink**2`` up to ``retries`` times and otherwise keeps the last safe input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .constraints import ConstraintGroup
+from .errors import ValueRangeError
+
+__all__ = ["TrustRegion", "BackOff", "Guard", "reduction_ratio", "apply_margin",
+           "apply_group_margin"]
+
+
+def _check_range(name: str, value: float, lo: float, hi: float, *, open_lo: bool = True,
+                 open_hi: bool = True) -> None:
+    ok_lo = value > lo if open_lo else value >= lo
+    ok_hi = value < hi if open_hi else value <= hi
+    if not (np.isfinite(value) and ok_lo and ok_hi):
+        lb = "(" if open_lo else "["
+        rb = ")" if open_hi else "]"
+        raise ValueRangeError(f"{name}: must lie in {lb}{lo:g}, {hi:g}{rb}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TrustRegion:
+    """Adaptive per-channel bound on the update ``|du_{t,i}| <= Delta_i``.
+
+    Parameters
+    ----------
+    radius : float, sequence of float or None
+        Initial radius ``Delta_0`` per input channel, in the inputs' units (a scalar applies
+        to every channel). ``None``: the first update is unbounded and its largest step per
+        channel becomes ``Delta_0`` (channels that did not move get the largest of the
+        others, so no channel is frozen).
+    shrink, grow : float
+        Factors applied after a poor (``rho < eta_low``) or a good prediction with the bound
+        active (``rho > eta_high``); ``0 < shrink < 1 < grow``.
+    eta_low, eta_high : float
+        Thresholds on the reduction ratio, ``0 <= eta_low < eta_high <= 1``.
+    min_fraction, max_fraction : float
+        The radius stays within ``[min_fraction, max_fraction] * Delta_0``.
+    retries : int
+        Re-solves with the radius times ``shrink**2`` after a rejected update.
+
+    Examples
+    --------
+    >>> tr = TrustRegion(radius=2.0)
+    >>> r0 = tr.initial(2)
+    >>> tr.adapt(r0, rho=0.1, active=True, radius0=r0)[0]
+    array([1., 1.])
+    >>> tr.adapt(r0, rho=0.9, active=True, radius0=r0)[0]
+    array([4., 4.])
+    """
+
+    radius: float | Sequence[float] | None = None
+    shrink: float = 0.5
+    grow: float = 2.0
+    eta_low: float = 0.25
+    eta_high: float = 0.75
+    min_fraction: float = 1e-3
+    max_fraction: float = 10.0
+    retries: int = 2
+
+    def __post_init__(self) -> None:
+        _check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
+        _check_range("TrustRegion.grow", self.grow, 1.0, np.inf)
+        _check_range("TrustRegion.eta_low", self.eta_low, 0.0, 1.0, open_lo=False)
+        _check_range("TrustRegion.eta_high", self.eta_high, self.eta_low, 1.0, open_hi=False)
+        _check_range("TrustRegion.min_fraction", self.min_fraction, 0.0, 1.0, open_hi=False)
+        _check_range("TrustRegion.max_fraction", self.max_fraction, 1.0, np.inf,
+                     open_lo=False)
+        if int(self.retries) != self.retries or self.retries < 0:
+            raise ValueRangeError(f"TrustRegion.retries: must be an integer >= 0, "
+                                  f"got {self.retries!r}")
+        if self.radius is not None:
+            r = np.asarray(self.radius, dtype=float)
+            if r.ndim > 1 or not np.all(np.isfinite(r)) or np.any(r <= 0):
+                raise ValueRangeError(f"TrustRegion.radius: must be finite and > 0 (a scalar "
+                                      f"or one value per input), got {self.radius!r}")
+
+    def initial(self, nu: int, first_step: np.ndarray | None = None) -> np.ndarray | None:
+        """``Delta_0`` for ``nu`` inputs: the given radius, else from the first step
+        ``(N, nu)`` (None when neither is known yet: the first update is unbounded)."""
+        if self.radius is not None:
+            r = np.broadcast_to(np.asarray(self.radius, dtype=float), (nu,))
+            if r.shape != (nu,):
+                raise ValueRangeError(f"TrustRegion.radius: expected 1 or {nu} values")
+            return r.copy()
+        if first_step is None:
+            return None
+        r = np.abs(np.asarray(first_step, dtype=float)).max(axis=0)
+        if not np.any(r > 0):
+            return None
+        return np.where(r > 0, r, r.max())
+
+    def adapt(
+        self,
+        radius: np.ndarray,
+        rho: float | None,
+        active: bool,
+        radius0: np.ndarray,
+    ) -> tuple[np.ndarray, str]:
+        """New radius and the action taken (``"shrink"``, ``"grow"`` or ``"keep"``)."""
+        radius = np.asarray(radius, dtype=float)
+        if rho is None:
+            return radius.copy(), "keep"
+        if rho < self.eta_low:
+            new, action = radius * self.shrink, "shrink"
+        elif rho > self.eta_high and active:
+            new, action = radius * self.grow, "grow"
+        else:
+            return radius.copy(), "keep"
+        r0 = np.asarray(radius0, dtype=float)
+        return np.clip(new, self.min_fraction * r0, self.max_fraction * r0), action
+
+
+@dataclass(frozen=True)
+class BackOff:
+    """Constraint back-off learned from prediction errors (see the module docstring).
+
+    Parameters
+    ----------
+    forgetting : float
+        ``lambda`` in ``m_j = max(lambda m_{j-1}, max |H s_meas - H s_pred|)``, in (0, 1).
+    max_fraction : float
+        Largest margin as a fraction of a row's half-width, in [0, 1).
+
+    Examples
+    --------
+    >>> BackOff(forgetting=0.5).update(0.2, 0.04)
+    0.1
+    """
+
+    forgetting: float = 0.8
+    max_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_range("BackOff.forgetting", self.forgetting, 0.0, 1.0)
+        _check_range("BackOff.max_fraction", self.max_fraction, 0.0, 1.0, open_lo=False)
+
+    def update(self, previous: float, prediction_error: float) -> float:
+        """The next margin from the previous one and the last measured prediction error."""
+        err = float(prediction_error) if np.isfinite(prediction_error) else 0.0
+        return max(self.forgetting * float(previous), err)
+
+
+def apply_margin(
+    lo: np.ndarray, hi: np.ndarray, margin: float, max_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds tightened by ``margin``, capped per row at ``max_fraction`` of the half-width.
+
+    A one-sided row (the other bound infinite) moves by the full margin; an equality row
+    does not move.
+    """
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    if margin <= 0:
+        return lo, hi
+    half = 0.5 * (hi - lo)
+    cap = np.where(np.isfinite(half), max_fraction * half, np.inf)
+    m = np.minimum(margin, cap)
+    return lo + np.where(np.isfinite(lo), m, 0.0), hi - np.where(np.isfinite(hi), m, 0.0)
+
+
+def apply_group_margin(
+    group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float, max_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`apply_margin` in the group's own units (``group.to_group_units``), returned
+    in the units of its rows."""
+    if margin <= 0:
+        return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    glo, ghi = apply_margin(group.to_group_units(lo), group.to_group_units(hi), margin,
+                            max_fraction)
+    return group.from_group_units(glo), group.from_group_units(ghi)
+
+
+def reduction_ratio(J_before: float, J_predicted: float, J_after: float) -> float | None:
+    """``rho = (J_before - J_after) / (J_before - J_predicted)``; None when the update
+    predicted no reduction worth measuring (``J_before - J_predicted <= 1e-12 J_before``)."""
+    predicted = J_before - J_predicted
+    if not (np.isfinite(predicted) and np.isfinite(J_after)) or predicted <= 1e-12 * J_before:
+        return None
+    return float((J_before - J_after) / predicted)
+
+
+@dataclass(frozen=True)
+class Guard:
+    """What the runner imposes on one constrained update.
+
+    ``radius``: the trust-region bound per input channel (None: unbounded); ``margins``:
+    the back-off per constraint group name, in the group's own units.
+    """
+
+    radius: np.ndarray | None = None
+    margins: Mapping[str, float] = field(default_factory=dict)
