@@ -368,7 +368,7 @@ def _trial_loop(case: BenchCase, timed_trials: int
         upd = law.update(u, e, case.reference, ltv)
         t3 = time.perf_counter()
         u = upd.u_next
-        return t1 - t0, t2 - t1, t3 - t2, upd.info["record"]
+        return t1 - t0, t2 - t1, t3 - t2, upd.solve.to_dict()
 
     # trial 0: pattern, first fill, backend setup + solve. Memory from a discarded law's first
     # update (traced); the timing from the real law's, untraced (tracemalloc slows the

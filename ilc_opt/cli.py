@@ -92,6 +92,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="also export the next input + prediction (.csv, .npz, bag dir)")
     upd.add_argument("--check-limits", action="store_true",
                      help="refuse to write an input whose prediction breaks a constraint")
+    upd.add_argument("--model-signals", action="store_true",
+                     help="take auxiliary signals a constraint needs but the log lacks "
+                          "(e.g. U1..U4) from the model along the logged states")
     lst = sub.add_parser("list", help="list the problem files")
     lst.add_argument("--dir", default="problems")
     plot = sub.add_parser("plot", help="re-draw the plots of a result directory")

@@ -70,6 +70,19 @@ class ConstraintGroup:
 
         return replace(self, soft=True, weight=self.weight if weight is None else weight)
 
+    def to_group_units(self, rows: np.ndarray) -> np.ndarray:
+        """Row values (as the QP sees them) in the group's own units; identity here.
+
+        A group whose rows are a monotone transform of the quantity it limits (rotor
+        speeds through squared speeds) overrides this and :meth:`from_group_units`, so
+        that margins and violations are measured in the limited quantity's unit.
+        """
+        return np.asarray(rows, dtype=float)
+
+    def from_group_units(self, values: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_group_units`."""
+        return np.asarray(values, dtype=float)
+
 
 @dataclass(frozen=True)
 class SignalBounds(ConstraintGroup):

@@ -306,8 +306,8 @@ def _dry_update(problem: Problem, nu: int) -> None:
     import copy
 
     from .errors import SolverError
+    from .learn import linearize_trial
     from .plants import Measurement
-    from .runner import linearize_trial
 
     model, ref, law = problem.model, problem.reference, copy.deepcopy(problem.law)
     if model is None and (law.needs_model or problem.u0 is None):

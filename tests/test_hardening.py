@@ -390,7 +390,7 @@ def test_case10_api_refuses_before_the_first_trial():
 def test_memory_estimate_covers_the_arrays_of_a_run():
     """The estimate is at least the bytes of a real trial's LTV and kept records, and
     within a small factor of them (it is a working-set model, not a bound)."""
-    from ilc_opt.runner import linearize_trial
+    from ilc_opt.learn import linearize_trial
     from ilc_opt.sizing import available_memory, estimate_run_memory
 
     problem = build_problem(LTI, T=2.0)

@@ -71,7 +71,7 @@ def test_ill_conditioned_case_at_default_settings_equals_noilc():
     du_ric = noilc_riccati(ltv, e, u, Qm, expand_weight("R", R, N, 3),
                            expand_weight("S", S, N, 3))
     out = ConstrainedNormOptimal(Q=1.0, R=R, S=S).update(u, e, ref, ltv)
-    assert out.info["solver"] == "hpipm"
+    assert out.solve.solver == "hpipm"
     assert _rel(out.u_next - u, du_ric) < 1e-8
     # with an active input box the answer is the box-constrained optimum: no higher cost
     # than tight Clarabel's, and the same du to the accuracy this conditioning allows
@@ -80,7 +80,7 @@ def test_ill_conditioned_case_at_default_settings_equals_noilc():
     assert np.abs(du_ric).max() > 0.12
     law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=[box])
     out_b = law.update(u, e, ref, ltv)
-    assert out_b.info["solver"] == "hpipm"
+    assert out_b.solve.solver == "hpipm"
     res_cl = _solve(law.qp, "clarabel", **CLARABEL_TIGHT)
     du_cl = law.qp.split(res_cl.x).du
     J, J_cl = out_b.info["objective"], law.qp.objective(res_cl.x)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ilc_opt.errors import LabelError, ValueRangeError
+from ilc_opt.errors import ConstraintError, LabelError, ValueRangeError
 from ilc_opt.logs.export import export_next, jsonable, read_export
 from ilc_opt.logs.trial_log import Series, TrialLayout, assemble_trial, resample
 from ilc_opt.logs.update import learn_from_trial, predicted_violations, read_trial
@@ -65,6 +65,10 @@ def _study_columns(problem, u, meas):
     cols.update({f"meas_{lab}": meas.y[:, i] for i, lab in enumerate(outs)})
     cols.update({f"state_{lab}": meas.x[:, i] for i, lab in enumerate(states)})
     cmap = {lab: f"meas_{lab}" for lab in outs} | {lab: f"state_{lab}" for lab in states}
+    # the measured thrust and torques: the rotor-limit group is predicted from them
+    sigs = problem.model.signal_labels
+    cols.update({f"sig_{lab}": meas.signals[:, i] for i, lab in enumerate(sigs)})
+    cmap |= {lab: f"sig_{lab}" for lab in sigs}
     return cols, cmap
 
 
@@ -317,7 +321,11 @@ def test_ros2_bag_round_trip_with_header_stamps_and_receive_times(study, tmp_pat
     np.testing.assert_array_equal(trial.x, meas.x)
     np.testing.assert_array_equal(trial.y, meas.x[:-1, [3, 4, 5, 2]])
     problem.law.reset()
-    nt, _ = learn_from_trial(problem, trial)
+    # the bag has no thrust/torque topic: the rotor-limit group needs U1..U4, so the
+    # model's values along the logged states are asked for explicitly
+    with pytest.raises(ConstraintError, match="rotor_limits.*'U1'"):
+        learn_from_trial(problem, trial)
+    nt, _ = learn_from_trial(problem, trial, signal_source="model")
     back = read_export(export_next(tmp_path / "next_bag", nt))
     np.testing.assert_array_equal(back.u_next, nt.u_next)
     assert back.metadata["settings"] == jsonable(problem.settings)

@@ -138,36 +138,30 @@ def complete_controller_states(problem: Any, trial: TrialData) -> TrialData:
                           "reconstructed by the controller's update along them from x_0")
 
 
-def _model_signals(model: Any, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """The model's auxiliary signals along logged states, ``(N, ns)``."""
-    N = u.shape[0]
-    h = model.h.map(N)
-    p = np.broadcast_to(model.params(), (N, model.npar))
-    return np.asarray(h(x[:N].T, u.T, w.T, p.T)[1]).T.reshape(N, len(model.signal_labels))
-
-
-def learn_from_trial(problem: Any, trial: TrialData) -> tuple[NextTrial, dict[str, Any]]:
+def learn_from_trial(
+    problem: Any, trial: TrialData, *, signal_source: str = "measured"
+) -> tuple[NextTrial, dict[str, Any]]:
     """The next input of ``problem`` learnt from ``trial`` and its prediction.
+
+    The update is :func:`ilc_opt.learn.learn_step`, the step ``ilc-opt run`` takes after
+    every trial. ``signal_source="model"`` is the explicit opt-in to take auxiliary signals
+    the log lacks (e.g. the total thrust ``U1``) from the model along the logged states.
 
     Returns ``(next trial, info)`` with ``info`` holding the error norm of the logged trial,
     the law, its solve record (``law_info``) and the linearisation mode and reason.
     """
+    from ..learn import learn_step
     from ..plants import Measurement
-    from ..runner import linearize_trial
 
     model = problem.model
     N = trial.N
-    w = model.exog(problem.model_exog, N)
-    sig = trial.signal_array(model.signal_labels)
-    if sig is None and trial.x is not None and model.signal_labels:
-        sig = _model_signals(model, trial.x, trial.u, w)
-    meas = Measurement(y=trial.y, x=trial.x, signals=sig, u=trial.u)
-    y_learn = trial.y if problem.output_filter is None else problem.output_filter(trial.y)
+    meas = Measurement(y=trial.y, x=trial.x, signals=trial.signal_array(model.signal_labels),
+                       u=trial.u)
     e = problem.reference.error(trial.y)
-    x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
-    ltv = linearize_trial(model, trial.u, meas, x0, problem.model_exog) \
-        if problem.law.needs_model else None
-    upd = problem.law.update(trial.u, problem.reference.error(y_learn), problem.reference, ltv)
+    res = learn_step(problem.law, problem.reference, trial.u, meas, model=model,
+                     x0=problem.x0, model_exog=problem.model_exog,
+                     output_filter=problem.output_filter, signal_source=signal_source)
+    upd, ltv = res.update, res.ltv
     predicted: dict[str, np.ndarray] = {}
     if ltv is not None:
         du = upd.u_next - trial.u
@@ -175,15 +169,16 @@ def learn_from_trial(problem: Any, trial: TrialData) -> tuple[NextTrial, dict[st
         for t in range(N - 1):
             dx[t + 1] = ltv.A[t] @ dx[t] + ltv.B[t] @ du[t]
         dy = np.einsum("tij,tj->ti", ltv.C, dx) + np.einsum("tij,tj->ti", ltv.D, du)
+        y_nom = trial.y if ltv.y is None else ltv.y  # the output the law learned from
         for i, lab in enumerate(model.output_labels):
-            predicted[lab] = trial.y[:, i] + dy[:, i]
+            predicted[lab] = y_nom[:, i] + dy[:, i]
         for i, lab in enumerate(model.state_labels):
             predicted.setdefault(lab, ltv.x[:N, i] + dx[:, i])
         for lab, s in ltv.signals.items():
             base = trial.signals.get(lab, s.value)
             predicted[lab] = base + np.einsum("ti,ti->t", s.Cx, dx) + np.einsum(
                 "ti,ti->t", s.Du, du)
-    solve = {k: v for k, v in upd.info.items() if not isinstance(v, np.ndarray)}
+    solve = {k: v for k, v in res.info().items() if not isinstance(v, np.ndarray)}
     info = {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,
             "law_info": solve, "linearisation": trial.linearisation,
             "reason": trial.reason}
@@ -235,7 +230,8 @@ def problem_units(problem: Any) -> dict[str, str]:
 def uses_log_options(args: argparse.Namespace) -> bool:
     """Whether ``ilc-opt update`` was given any option of the log readers."""
     given = [getattr(args, name, None) for name in
-             ("map", "format", "time_unit", "export", "check_limits", "preset", "applied")]
+             ("map", "format", "time_unit", "export", "check_limits", "preset", "applied",
+              "model_signals")]
     return any(given) or any(getattr(args, name, None) is not None
                              for name in ("jitter_tol", "start"))
 
@@ -247,7 +243,8 @@ def run_update(problem: Any, args: argparse.Namespace) -> int:
                        jitter_tol=args.jitter_tol, start=args.start, applied=args.applied)
     print(f"read {args.trial}: {trial.N} samples; linearisation: {trial.linearisation} "
           f"({trial.reason})")
-    nt, info = learn_from_trial(problem, trial)
+    nt, info = learn_from_trial(problem, trial, signal_source="model" if getattr(
+        args, "model_signals", False) else "measured")
     solve = info["law_info"]
     rec = solve.get("record", {})
     parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]

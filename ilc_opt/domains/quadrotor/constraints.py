@@ -35,9 +35,18 @@ class RotorSpeedLimits(LinearRows):
     def violation(self, S: np.ndarray, idx: np.ndarray) -> float:
         """Largest rotor-speed excess [rad/s]: the speeds ``sign(q) sqrt|q|`` of the squared
         speeds ``q = H U_t`` against ``[omega_min, omega_max]``."""
-        sq = S[idx] @ self.H.T
-        speed = np.sign(sq) * np.sqrt(np.abs(sq))
+        speed = self.to_group_units(S[idx] @ self.H.T)
         return float(max(0.0, np.max(speed - self.omega_max), np.max(self.omega_min - speed)))
+
+    def to_group_units(self, rows: np.ndarray) -> np.ndarray:
+        """Squared rotor speeds -> signed rotor speeds [rad/s]."""
+        rows = np.asarray(rows, dtype=float)
+        return np.sign(rows) * np.sqrt(np.abs(rows))
+
+    def from_group_units(self, values: np.ndarray) -> np.ndarray:
+        """Signed rotor speeds [rad/s] -> squared speeds."""
+        values = np.asarray(values, dtype=float)
+        return np.sign(values) * values**2
 
 
 def rotor_speed_limits(
