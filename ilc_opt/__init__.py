@@ -29,8 +29,8 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
    registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
    ``logged``, ``logs``, ``plots``, ``report``;
 4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``notebook``, ``bench``;
-5. domains (``domains.quadrotor``) on top of 1-3; of the modules above only ``bench``
-   (the benchmark of the quadrotor study) imports one.
+5. domains (``domains.quadrotor``) on top of 1-3; no module above imports one (the
+   benchmark loads the quadrotor study from its problem file).
 """
 
 from importlib import import_module

@@ -91,17 +91,18 @@ import tracemalloc
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .constraints import ConstraintGroup
-from .domains.quadrotor.problem import QUADROTOR_DEFAULTS, inspection_problem
-from .domains.quadrotor.tasks import Dock, FollowConductor, Hold, Task, Transition
+from .errors import ProblemFileError
 from .laws.constrained import ConstrainedNormOptimal
 from .laws.lifted import noilc_lifted
 from .laws.riccati import noilc_riccati
 from .model import Model, Trajectory
+from .problem import Problem, build_problem
 from .qp import NormOptimalQP, QPSolver, available_solvers
 from .reference import Reference
 from .weights import expand_weight, masked_output_weight
@@ -116,7 +117,8 @@ __all__ = [
     "TARGETS",
     "UNTARGETED",
     "bench_case",
-    "bench_task",
+    "bench_problem",
+    "PROBLEM_FILE",
     "compare_backends",
     "evaluate_targets",
     "fit_exponents",
@@ -152,43 +154,26 @@ MAX_EXPONENT = 1.15
 UNTARGETED = ("lifted_noilc",)
 MIN_SPEEDUP = 100.0
 
-# geometry of problems/opl_inspection.py (NED, metres)
-_PYLON_1 = np.array([0.0, 0.0, -6.0])
-_PYLON_2 = np.array([14.0, 4.0, -6.5])
-_CHARGER = np.array([15.0, 2.0, -1.0])
-_START = np.array([-3.0, -3.0, -1.0])
-_T_NOMINAL = 36.0
+#: the study the bench times (a clone's ``problems/`` folder beside the package)
+PROBLEM_FILE = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
+_T_NOMINAL = 36.0  # horizon of the study at time_scale = 1 [s]
 
 
-def bench_task(T: float) -> Task:
-    """The inspection task of ``problems/opl_inspection.py`` stretched to horizon ``T``.
-
-    Times scale with ``s = T / 36``; for ``s < 1`` positions relative to the start shrink
-    by ``s**2`` (nominal accelerations unchanged), for ``s >= 1`` the geometry is kept.
-    """
-    s = T / _T_NOMINAL
-    g = min(1.0, s) ** 2
-
-    def at(p: Sequence[float] | np.ndarray) -> np.ndarray:
-        return _START + g * (np.asarray(p, dtype=float) - _START)
-
-    return Task(
-        name="bench_inspection",
-        T=T,
-        start_position=_START,
-        start_yaw=0.0,
-        segments=[
-            Hold("insulator_1", position=at([-0.8, -1.5, -6.0]), yaw=np.pi / 2,
-                 start=6.0 * s, duration=3.0 * s),
-            Hold("insulator_2", position=at([0.8, -1.5, -6.0]), yaw=np.pi / 2,
-                 start=11.0 * s, duration=3.0 * s),
-            Transition("junction", position=at(_PYLON_1 + [0.0, 0.0, -1.0]), time=17.0 * s),
-            FollowConductor("span_1", start_point=at(_PYLON_1), end_point=at(_PYLON_2),
-                            start_time=18.0 * s, end_time=28.0 * s, standoff=1.0 * g,
-                            tube=0.1, subsample=10),
-            Dock("charger", position=at(_CHARGER), time=34.0 * s),
-        ],
-    )
+def bench_problem(N: int, dt: float = DT, problem_file: str | Path | None = None) -> Problem:
+    """The default inspection study (``problem_file``, default :data:`PROBLEM_FILE`, with
+    its default settings) stretched to ``N`` samples: ``time_scale = N dt / 36`` and, for
+    horizons shorter than the study's, ``space_scale = time_scale**2`` (the geometry
+    shrinks about the start so the nominal accelerations stay those of the study)."""
+    s = N * dt / _T_NOMINAL
+    path = Path(problem_file) if problem_file is not None else PROBLEM_FILE
+    if not path.is_file():
+        raise ProblemFileError(f"bench: problem file {str(path)!r} does not exist (run the "
+                               "bench from a clone of ilc_opt, or name the file)")
+    problem = build_problem(path, dt=dt, law="constrained", time_scale=s,
+                            space_scale=min(1.0, s) ** 2)
+    if problem.reference.N != N:  # pragma: no cover - T = N dt always rounds back to N
+        raise RuntimeError(f"bench task compiled to N = {problem.reference.N}, expected {N}")
+    return problem
 
 
 @dataclass
@@ -222,14 +207,11 @@ class BenchCase:
 
 def bench_case(N: int, dt: float = DT) -> BenchCase:
     """Build the benchmark problem for horizon ``N`` (see the module docstring): the model,
-    constraint groups, weights and mismatch of the default study
-    (:func:`ilc_opt.domains.quadrotor.inspection_problem` with its default settings) on
-    :func:`bench_task`; the "plant" is the model with the mismatched parameters and the
-    steady wind (no noise, gusts or saturation, so every repeat sees the same trial)."""
-    settings = {**QUADROTOR_DEFAULTS, "dt": dt, "law": "constrained"}
-    problem = inspection_problem(bench_task(N * dt), settings, name="bench_inspection")
-    if problem.reference.N != N:  # pragma: no cover - T = N dt always rounds back to N
-        raise RuntimeError(f"bench task compiled to N = {problem.reference.N}, expected {N}")
+    constraint groups, weights and mismatch of the default study (:func:`bench_problem`);
+    the "plant" is the model with the mismatched parameters and the steady wind (no noise,
+    gusts or saturation, so every repeat sees the same trial)."""
+    problem = bench_problem(N, dt)
+    settings = problem.settings
     plant = problem.plant
     wind = {k: v for k, v in plant.exog.items() if k.startswith("F_wind")}
     ref = problem.reference

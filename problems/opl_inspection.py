@@ -21,6 +21,7 @@ from ilc_opt.problem import apply_settings
 DEFAULTS = {
     **QUADROTOR_DEFAULTS,
     "tube": 0.1,                 # conductor tube radius [m]
+    "space_scale": 1.0,          # shrink the geometry about the start (short horizons)
 }
 
 # geometry (NED, metres): two pylons 6 m tall, a conductor span between their tops
@@ -30,24 +31,30 @@ CHARGER = np.array([15.0, 2.0, -1.0])
 START = np.array([-3.0, -3.0, -1.0])
 
 
-def inspection_task(time_scale: float = 1.0, tube: float = 0.1) -> Task:
-    """The inspection flight; times in seconds are multiplied by ``time_scale``."""
-    s = time_scale
+def inspection_task(time_scale: float = 1.0, tube: float = 0.1,
+                    space_scale: float = 1.0) -> Task:
+    """The inspection flight; times in seconds are multiplied by ``time_scale`` and
+    positions relative to the start by ``space_scale`` (the standoff too)."""
+    s, g = time_scale, space_scale
+
+    def at(p) -> np.ndarray:
+        return START + g * (np.asarray(p, dtype=float) - START)
+
     task = Task(
         name="opl_inspection",
         T=36.0 * s,
         start_position=START,
         start_yaw=0.0,
         segments=[
-            Hold("insulator_1", position=[-0.8, -1.5, -6.0], yaw=np.pi / 2,
+            Hold("insulator_1", position=at([-0.8, -1.5, -6.0]), yaw=np.pi / 2,
                  start=6.0 * s, duration=3.0 * s),
-            Hold("insulator_2", position=[0.8, -1.5, -6.0], yaw=np.pi / 2,
+            Hold("insulator_2", position=at([0.8, -1.5, -6.0]), yaw=np.pi / 2,
                  start=11.0 * s, duration=3.0 * s),
-            Transition("junction", position=PYLON_1 + [0.0, 0.0, -1.0], time=17.0 * s),
-            FollowConductor("span_1", start_point=PYLON_1, end_point=PYLON_2,
-                            start_time=18.0 * s, end_time=28.0 * s, standoff=1.0,
+            Transition("junction", position=at(PYLON_1 + [0.0, 0.0, -1.0]), time=17.0 * s),
+            FollowConductor("span_1", start_point=at(PYLON_1), end_point=at(PYLON_2),
+                            start_time=18.0 * s, end_time=28.0 * s, standoff=1.0 * g,
                             subsample=10),
-            Dock("charger", position=CHARGER, time=34.0 * s),
+            Dock("charger", position=at(CHARGER), time=34.0 * s),
         ],
     )
     return with_tube(task, tube)
@@ -55,5 +62,5 @@ def inspection_task(time_scale: float = 1.0, tube: float = 0.1) -> Task:
 
 def build(**overrides) -> Problem:
     s = apply_settings(DEFAULTS, overrides)
-    return inspection_problem(inspection_task(s["time_scale"], s["tube"]), s,
+    return inspection_problem(inspection_task(s["time_scale"], s["tube"], s["space_scale"]), s,
                               name="opl_inspection")

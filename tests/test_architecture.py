@@ -22,7 +22,7 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "ilc_opt"
 QUAD = "ilc_opt.domains.quadrotor"
 #: modules outside the domain allowed to import it, and why
-DOMAIN_USERS = {"ilc_opt.bench": "the performance benchmark times the quadrotor study"}
+DOMAIN_USERS: dict[str, str] = {}  # no generic module imports a domain
 
 
 def _module_name(path: Path) -> str:

@@ -90,10 +90,14 @@ def test_fit_exponents_recovers_power_laws():
     assert "single" not in exps
 
 
-def test_bench_task_stretches_with_the_horizon():
+def test_bench_problem_is_the_study_file_stretched_to_the_horizon():
     for N in (120, 1800, 4000):
-        task = bench.bench_task(N * bench.DT)
-        assert task.T == pytest.approx(N * bench.DT)
+        problem = bench.bench_problem(N)
+        assert problem.reference.N == N and problem.name == "opl_inspection"
+    study = bench.bench_problem(1800)  # the study's own horizon: its own geometry
+    task = study.domain.task.task
+    dock = [g for g in task.segments if g.name == "charger"][0]
+    np.testing.assert_allclose(dock.position, [15.0, 2.0, -1.0])
     case = bench.bench_case(150)
     assert case.reference.mask.shape == (150, 4) and case.reference.mask.any()
     assert {g.name for g in case.groups} >= {"rotor_limits", "cable:span_1", "dock:charger"}
