@@ -45,16 +45,30 @@ class Measurement:
 
 @runtime_checkable
 class Plant(Protocol):
-    """Anything that runs a trial."""
+    """Anything that runs a trial.
+
+    A plant may declare ``measures``, the state and auxiliary-signal labels its
+    measurements report besides the outputs (see :class:`CallablePlant`); constraint
+    groups are predicted from the measured values of their signals, so a problem whose
+    groups need a signal the plant does not report is refused, naming the group and the
+    signal (:func:`ilc_opt.learn.check_measured_signals`).
+    """
 
     def run(self, u: np.ndarray, trial: int) -> Measurement: ...
 
 
 @dataclass
 class CallablePlant:
-    """Wrap ``fun(u) -> y`` (or ``-> Measurement``) as a plant."""
+    """Wrap ``fun(u) -> y`` (or ``-> Measurement``) as a plant.
+
+    ``measures``: the state and auxiliary-signal labels ``fun`` reports in its
+    :class:`Measurement` besides the outputs, when known in advance (a problem whose
+    constraint groups need a signal it does not report is then refused when it is built);
+    None: judged on the first trial's measurement.
+    """
 
     fun: Callable[[np.ndarray], object]
+    measures: tuple[str, ...] | None = None
 
     def run(self, u: np.ndarray, trial: int) -> Measurement:
         out = self.fun(u)

@@ -34,6 +34,7 @@ from .constraints import ConstraintGroup
 from .domain import Domain
 from .errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
 from .laws.base import LearningLaw
+from .learn import check_measured_signals
 from .model import Model
 from .plants import Plant
 from .reference import Reference
@@ -128,6 +129,10 @@ class Problem:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
             self.constraints = list(self.constraints)
+        # a plant that declares what it measures must report every signal the law's
+        # constraint groups are predicted from (the others are checked on their first trial)
+        check_measured_signals(self.model, getattr(self.law, "constraints", ()),
+                               plant=self.plant if isinstance(self.plant, Plant) else None)
 
     def run(
         self,

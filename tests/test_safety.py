@@ -1,0 +1,169 @@
+"""Safeguards of constrained updates: trust region, back-off, recovery, measured signals,
+and the one learning step shared by ``ilc-opt run`` and ``ilc-opt update``."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_opt.constraints import LinearRows, SignalBounds
+from ilc_opt.errors import ConstraintError, ValueRangeError
+from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.learn import check_measured_signals, learn_step
+from ilc_opt.ltv import LTV
+from ilc_opt.plants import CallablePlant, Measurement
+from ilc_opt.problem import Problem, build_problem
+from ilc_opt.reference import Reference
+from ilc_opt.runner import run_trials
+from ilc_opt.safety import BackOff, Guard, TrustRegion, apply_margin, reduction_ratio
+
+REPO = Path(__file__).resolve().parents[1]
+INSPECTION = REPO / "problems" / "opl_inspection.py"
+
+
+# ------------------------------------------------------------- the rules
+def test_trust_region_radius_rule():
+    tr = TrustRegion(radius=[1.0, 2.0], min_fraction=0.25, max_fraction=2.0)
+    r0 = tr.initial(2)
+    np.testing.assert_array_equal(r0, [1.0, 2.0])
+    assert tr.adapt(r0, 0.1, True, r0)[1] == "shrink"
+    assert tr.adapt(r0, 0.5, True, r0)[1] == "keep"
+    assert tr.adapt(r0, 0.9, False, r0)[1] == "keep"  # good but not active: no growth
+    grown, act = tr.adapt(r0, 0.9, True, r0)
+    np.testing.assert_array_equal(grown, [2.0, 4.0]) and act == "grow"
+    np.testing.assert_array_equal(tr.adapt(grown, 0.9, True, r0)[0], [2.0, 4.0])  # clipped
+    small = r0
+    for _ in range(5):
+        small = tr.adapt(small, -1.0, True, r0)[0]
+    np.testing.assert_array_equal(small, [0.25, 0.5])  # floor min_fraction * r0
+    assert tr.adapt(r0, None, True, r0)[1] == "keep"
+    # without a radius the first step sets it; an unmoved channel gets the largest
+    first = TrustRegion().initial(3, first_step=np.array([[0.5, 0.0, -2.0], [0.1, 0.0, 1.0]]))
+    np.testing.assert_array_equal(first, [0.5, 2.0, 2.0])
+
+
+@pytest.mark.parametrize("kw", [dict(shrink=1.0), dict(grow=0.9), dict(eta_low=0.8,
+                                eta_high=0.5), dict(radius=-1.0), dict(retries=-1)])
+def test_trust_region_refuses_bad_parameters(kw):
+    with pytest.raises(ValueRangeError, match="TrustRegion"):
+        TrustRegion(**kw)
+
+
+def test_reduction_ratio_and_backoff_and_margins():
+    assert reduction_ratio(10.0, 4.0, 7.0) == pytest.approx(0.5)
+    assert reduction_ratio(10.0, 10.0, 7.0) is None  # no predicted reduction
+    bo = BackOff(forgetting=0.5, max_fraction=0.5)
+    assert bo.update(0.2, 0.05) == pytest.approx(0.1)  # forgets
+    assert bo.update(0.2, 0.3) == pytest.approx(0.3)  # a worse prediction raises it
+    lo, hi = apply_margin(np.array([0.0, 1.0, -np.inf]), np.array([1.0, 1.0, 2.0]), 0.4, 0.5)
+    np.testing.assert_allclose(lo, [0.25, 1.0, -np.inf])  # capped at half the half-width
+    np.testing.assert_allclose(hi, [0.75, 1.0, 1.6])  # equality untouched, one-sided full
+    with pytest.raises(ValueRangeError, match="BackOff.forgetting"):
+        BackOff(forgetting=1.0)
+
+
+# ------------------------------------------------------ the constrained law
+def _lti(N: int = 40) -> tuple[LTV, Reference]:
+    """A double integrator dx = v, dv = u (dt = 0.1) with output position."""
+    A = np.tile(np.array([[1.0, 0.1], [0.0, 1.0]]), (N, 1, 1))
+    B = np.tile(np.array([[0.005], [0.1]]), (N, 1, 1))
+    C = np.tile(np.array([[1.0, 0.0]]), (N, 1, 1))
+    D = np.zeros((N, 1, 1))
+    ltv = LTV(A, B, C, D, dt=0.1, x=np.zeros((N + 1, 2)), u=np.zeros((N, 1)),
+              y=np.zeros((N, 1)), state_labels=("p", "v"), input_labels=("f",),
+              output_labels=("y",))
+    ref = Reference.full(np.ones((N, 1)), ("y",))
+    return ltv, ref
+
+
+def test_step_bound_limits_every_sample_and_reports_active_rows():
+    ltv, ref = _lti()
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-6)
+    u, e = np.zeros((40, 1)), ref.error(np.zeros((40, 1)))
+    free = law.update(u, e, ref, ltv, guard=Guard(radius=None))
+    assert np.abs(free.u_next).max() > 3.0
+    bounded = law.update(u, e, ref, ltv, guard=Guard(radius=np.array([0.5])))
+    assert np.abs(bounded.u_next).max() <= 0.5 + 1e-6
+    assert bounded.active_rows["trust_region"] > 0
+    # the cost the bound leaves is the exact box-constrained optimum: no better step within
+    J = law.tracking_cost(bounded.e_pred, ref)
+    assert J < law.tracking_cost(e, ref) and J > law.tracking_cost(free.e_pred, ref)
+
+
+def test_margin_tightens_the_bound_and_relaxes_when_the_trial_violates():
+    ltv, ref = _lti()
+    cap = SignalBounds("speed", labels=("v",), upper=0.2, samples=tuple(range(5, 40)))
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[cap])
+    u, e = np.zeros((40, 1)), ref.error(np.zeros((40, 1)))
+    out = law.update(u, e, ref, ltv, guard=Guard(margins={"speed": 0.05}))
+    v = out.signals_pred["v"][5:]  # the samples the group bounds
+    assert v.max() == pytest.approx(0.15, abs=1e-5)  # held at the tightened bound
+    assert out.violation_pred["speed"] == 0.0 and out.active_rows["speed"] > 0
+    # a trial already at v = 0.5 cannot be brought below 0.2 within a step of 0.01:
+    # hard rows are infeasible, the guarded update relaxes them and reduces the violation
+    lin = LTV(ltv.A, ltv.B, ltv.C, ltv.D, dt=0.1, x=np.c_[np.zeros(41), np.full(41, 0.5)],
+              u=u, y=np.zeros((40, 1)), state_labels=("p", "v"), input_labels=("f",),
+              output_labels=("y",))
+    rec = law.update(u, e, ref, lin, guard=Guard(radius=np.array([1e-2])))
+    assert rec.relaxed == ("speed",)
+    # lower than the measured 0.3: at sample 5 the step can take off 5 dt 0.01 = 5e-3
+    assert 0.3 - 5.5e-3 < rec.violation_pred["speed"] < 0.3 - 4e-3
+
+
+# ------------------------------------------------------- measured signals
+def test_a_plant_that_does_not_report_a_needed_signal_is_refused_naming_it():
+    problem = build_problem(INSPECTION, trials=1)
+    with pytest.raises(ConstraintError, match=r"group 'rotor_limits'.*signal 'U1'"):
+        Problem(name="p", model=problem.model, reference=problem.reference, law=problem.law,
+                plant=CallablePlant(lambda u: problem.plant.run(u, 0), measures=("x",)))
+    # a plant that only reports at run time is refused on its first measurement
+    sim = problem.plant
+
+    def states_only(u):
+        m = sim.run(u, 0)
+        return Measurement(y=m.y, x=m.x)
+
+    hist = run_trials(problem.model, CallablePlant(states_only), problem.reference,
+                      problem.law, trials=2, x0=problem.x0, model_exog=problem.model_exog)
+    assert hist.status == "failed" and len(hist) == 1
+    assert "rotor_limits" in hist.message and "'U1'" in hist.message
+    # the explicit opt-in takes U1..U4 from the model along the measured states
+    check_measured_signals(problem.model, problem.law.constraints,
+                           meas=Measurement(y=np.zeros((1, 4)), x=np.zeros((2, 12))),
+                           signal_source="model")
+
+
+# ------------------------------------------------------------ one learn step
+def test_update_from_a_logged_default_trial_equals_the_runs_next_input(tmp_path):
+    """``ilc-opt update`` on the default inspection study's trial (output filter and the
+    safeguards included) gives the input ``ilc-opt run`` computed after that trial."""
+    from ilc_opt.cli import main
+
+    # without position noise the logged position is the plant's state, as in the run
+    problem = build_problem(INSPECTION, trials=1, position_noise=0.0)
+    hist = problem.run(1)
+    rec = hist[0]
+    m = problem.model
+    N = problem.reference.N
+    cols = {"time": problem.dt * np.arange(N)}
+    cols |= {lab: rec.u[:, i] for i, lab in enumerate(m.input_labels)}
+    cols |= {lab: rec.y[:, i] for i, lab in enumerate(m.output_labels)}
+    cols |= {lab: rec.x[:N, i] for i, lab in enumerate(m.state_labels)
+             if lab not in m.output_labels}
+    cols |= {lab: rec.signals[:, i] for i, lab in enumerate(m.signal_labels)}
+    log = tmp_path / "trial.csv"
+    with log.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(cols))
+        for t in range(N):
+            w.writerow([repr(float(v[t])) for v in cols.values()])
+    out = tmp_path / "next.csv"
+    assert main(["update", str(INSPECTION), "--trial", str(log), "--out", str(out),
+                 "--set", "trials=1", "--set", "position_noise=0"]) == 0
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    u_next = np.stack([data[lab] for lab in m.input_labels], axis=1)
+    scale = np.abs(rec.u_next).max()
+    np.testing.assert_allclose(u_next, rec.u_next, rtol=0, atol=1e-7 * scale)
