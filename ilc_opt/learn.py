@@ -287,15 +287,16 @@ def _is_limit(group: ConstraintGroup, N: int) -> bool:
 def _violates_tightened(
     groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
     margins: Mapping[str, float], cap: float, N: int,
-) -> bool:
-    """Whether the measured trial lies outside some group's tightened bounds."""
+) -> tuple[str, ...]:
+    """The groups whose tightened bounds the measured trial lies outside of."""
+    out = []
     for g in groups:
         rows, lo, hi = row_values(g, measured, N)
         lo, hi = apply_group_margin(g, lo, hi, float(margins.get(g.name, 0.0)), cap)
         tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
         if np.any(rows < lo - tol) or np.any(rows > hi + tol):
-            return True
-    return False
+            out.append(g.name)
+    return tuple(out)
 
 
 def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
@@ -365,18 +366,26 @@ def _guarded_update(
             radius0 = np.asarray(prev.radius0, float)
             rho = (reduction_ratio(prev.J, prev.J_pred, J_now)
                    if prev.J_pred is not None else None)
-            radius, action_r = tr.adapt(np.asarray(prev.radius, float), rho,
-                                        prev.radius_active, radius0)
+            # a limit group the previous update predicted met but the plant violated is a
+            # poor prediction too, whatever the cost did
+            predicted_viol = prev_info.get("violation") or {}
+            missed = [g.name for g in limits
+                      if viol_now[g.name] > float(predicted_viol.get(g.name, 0.0)) + 1e-9]
+            rho_r = 0.0 if missed else rho
+            radius, action_r = tr.adapt(np.asarray(prev.radius, float), rho_r,
+                                        prev.radius_active and not missed, radius0)
         else:
             radius0 = radius = tr.initial(nu)
-    recovery = _violates_tightened(limits, measured, margins, cap, N)
+    violated = _violates_tightened(limits, measured, margins, cap, N)
+    recovery = bool(violated)
     reasons: list[str] = []
     upd: LawUpdate | None = None
     attempts = 1 + (tr.retries if tr is not None else 0)
     retries = 0
     for attempt in range(attempts):
         try:
-            cand = law.update(u, e, reference, lin, guard=Guard(radius=radius, margins=margins))
+            cand = law.update(u, e, reference, lin,
+                              guard=Guard(radius=radius, margins=margins, relax=violated))
         except IlcError as exc:
             reasons.append(str(exc))
             cand = None
@@ -394,7 +403,7 @@ def _guarded_update(
             radius0 = radius
         if radius is None:
             break
-        radius = radius * tr.shrink**2
+        radius = np.maximum(radius * tr.shrink**2, tr.min_fraction * np.asarray(radius0))
     if upd is not None:
         du = upd.u_next - u
         if tr is not None and radius0 is None:
@@ -414,6 +423,10 @@ def _guarded_update(
                         {"kept_safe_input": which})
         action = f"kept the input of {which}: {'; '.join(reasons)}"
         active, J_pred = False, None
+        if radius is not None and prev is not None and prev.radius is not None:
+            # the next trial repeats a known input: shrink once from the radius it had
+            radius = np.maximum(np.asarray(prev.radius, float) * tr.shrink,
+                                tr.min_fraction * np.asarray(radius0))
     report = SafetyReport(
         radius=None if radius is None else [float(r) for r in radius],
         radius_action=action_r, rho=rho, margins=margins, prediction_error=pred_err,

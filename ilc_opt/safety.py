@@ -12,7 +12,8 @@ predicted reduction of the tracked cost ``J(e) = ||e||_Q^2``,
     \\rho_j = \\frac{J(e_{j-1}) - J(e_j)}{J(e_{j-1}) - J(\\hat e_j)},
 
 where :math:`\\hat e_j` is the error the previous update predicted for trial j:
-``rho < eta_low`` shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
+``rho < eta_low`` (or a limit group that the update predicted met and the plant violated)
+shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
 the bound active on the previous step grows it (``Delta <- grow * Delta``), within
 ``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
 
@@ -228,8 +229,11 @@ class Guard:
     """What the runner imposes on one constrained update.
 
     ``radius``: the trust-region bound per input channel (None: unbounded); ``margins``:
-    the back-off per constraint group name, in the group's own units.
+    the back-off per constraint group name, in the group's own units; ``relax``: the groups
+    the current trial violates, relaxed first when the hard problem cannot be solved (the
+    others only if that is not enough).
     """
 
     radius: np.ndarray | None = None
     margins: Mapping[str, float] = field(default_factory=dict)
+    relax: tuple[str, ...] = ()

@@ -123,8 +123,10 @@ def test_hpipm_matches_clarabel_and_piqp_on_constrained_cases(seed):
         J = qp.objective(res.x)
         nz = qp.N * qp.n_stage
         # the predicted next trial (du and dx) agrees to 1e-6 with tight Clarabel; PIQP's
-        # iterate stays ~5e-6 inside active bounds even at eps 1e-11, so 1e-5 there
-        for r, tol in ((ref_cl, 1e-6), (ref_pq, 1e-5)):
+        # iterate stays inside active bounds even at eps 1e-11 (5e-6 relative, 8e-5 on the
+        # weakly penalised soft rows in normalised units), so 1e-4 there; the objective
+        # agrees to 1e-8 with both
+        for r, tol in ((ref_cl, 1e-6), (ref_pq, 1e-4)):
             assert abs(J - qp.objective(r.x)) <= 1e-8 * max(1.0, abs(J)), name
             assert _rel(res.x[:nz], r.x[:nz]) < tol, name
         assert res.record.dual_res < 1e-8 and res.record.rel_violation < 1e-9

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import LinearRows, SignalBounds
+from ilc_opt.constraints import SignalBounds
 from ilc_opt.errors import ConstraintError, ValueRangeError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.learn import check_measured_signals, learn_step
+from ilc_opt.learn import check_measured_signals
 from ilc_opt.ltv import LTV
 from ilc_opt.plants import CallablePlant, Measurement
 from ilc_opt.problem import Problem, build_problem

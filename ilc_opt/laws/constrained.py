@@ -110,12 +110,14 @@ class ConstrainedNormOptimal(LearningLaw):
         self.backoff = backoff
         self._qp: NormOptimalQP | None = None
         self._qp_soft: NormOptimalQP | None = None
+        self._qp_relax: NormOptimalQP | None = None
         self.builds = 0
 
     def reset(self) -> None:
         """Drop the QP and the solver state (next update rebuilds)."""
         self._qp = None
         self._qp_soft = None
+        self._qp_relax = None
         self.solver.reset()
 
     @property
@@ -169,12 +171,21 @@ class ConstrainedNormOptimal(LearningLaw):
         res = self.solver.solve(qp)
         softened = False
         if not res.ok and guard is not None:
-            soft = [g if g.soft or g.name == _STEP_GROUP else g.softened() for g in groups]
-            qp, rebuilt = self._live_qp("_qp_soft", ltv, soft, tracked)
-            qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else soft,
-                    margins=margins, margin_cap=cap)
-            res = self.solver.solve(qp)
-            softened = True
+            # recovery: exact penalties on the violated groups first, then on every group
+            first = set(guard.relax)
+            tiers = [first, None] if first else [None]
+            for tier in tiers:
+                soft = [g if g.soft or g.name == _STEP_GROUP or (tier is not None and
+                                                                g.name not in tier)
+                        else g.softened() for g in groups]
+                qp, rebuilt = self._live_qp("_qp_soft" if tier is None else "_qp_relax",
+                                            ltv, soft, tracked)
+                qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else soft,
+                        margins=margins, margin_cap=cap)
+                res = self.solver.solve(qp)
+                softened = True
+                if res.ok:
+                    break
         if not res.ok:
             self._raise_failure(res, ltv, e, u, Qm, tracked, diagnose=not softened)
         split = qp.split(res.x)

@@ -28,8 +28,10 @@ Constraint rows. A group imposes, at each of its samples t, ``lo <= sum_k H_k s_
 <= hi`` with ``s`` the affine prediction ``value + Cx dx + Du du`` of a labelled signal
 (``LTV.signal``): :class:`~ilc_opt.constraints.SignalBounds` (H = I), ``LinearRows``
 (cable line/tube, docking, waypoint holds, rotor polytopes) and ``InputRate``
-(``s(t+1) - s(t)``, offsets 0 and 1). A soft row becomes two rows
-``a'z + sigma >= lo``, ``a'z - sigma <= hi`` plus ``sigma >= 0``.
+(``s(t+1) - s(t)``, offsets 0 and 1). Each row is divided by its largest coefficient
+``c`` (row normalisation); a soft row becomes two rows ``a'z/c + sigma >= lo/c``,
+``a'z/c - sigma <= hi/c`` plus ``sigma >= 0``, so ``sigma`` is in the normalised row's
+units (for a row on one signal with unit coefficient, the signal's unit).
 
 Sparsity. The pattern is computed once per *structure* (N, sizes, which samples carry
 output weight, the constraint groups and their samples, the kind of each label) and every
@@ -582,10 +584,11 @@ class NormOptimalQP:
             sc = scale.ravel()
             spec["scale"], spec["lo"], spec["hi"] = sc, lo, hi
             if g.soft:
-                # s (a'z + sigma) >= s lo,  s (a'z - sigma) <= s hi,  sigma >= 0: the slack
-                # stays in the group's units whatever the row scale
+                # s a'z + sigma >= s lo,  s a'z - sigma <= s hi,  sigma >= 0: the slack is
+                # in the normalised row's units, so its penalty is as well scaled as the
+                # row (a rotor row in squared speeds would otherwise give sigma ~ 1e5)
                 vals += seg_vals + seg_vals
-                vals += [sc, -sc, np.ones(nr)]
+                vals += [np.ones(nr), -np.ones(nr), np.ones(nr)]
                 self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, np.inf
                 self.l[r0 + nr:r0 + 2 * nr], self.u[r0 + nr:r0 + 2 * nr] = -np.inf, hi * sc
                 self.l[r0 + 2 * nr:r0 + 3 * nr], self.u[r0 + 2 * nr:r0 + 3 * nr] = 0.0, np.inf
@@ -667,10 +670,10 @@ class NormOptimalQP:
         for spec in self._gspec:
             gr: _GroupRows = spec["rows"]
             r0, nr = spec["row0"], spec["nrows"]
-            a = Az[r0:r0 + nr] / spec["scale"]
+            a = Az[r0:r0 + nr]
             if gr.group.soft:
                 a = a - z[self.N * self.n_stage + spec["slack0"]:][:nr]
-            out.append((gr.group, a, spec))
+            out.append((gr.group, a / spec["scale"], spec))
         return out
 
     def group_violations(self, z: np.ndarray) -> dict[str, float]:

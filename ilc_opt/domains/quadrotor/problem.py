@@ -37,7 +37,7 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "trials": 10,
     "dt": 0.02,
     "law": "constrained",        # a law of ilc_opt.laws.LAWS: "constrained" (QP), "noilc", ...
-    "solver": "osqp",
+    "solver": "auto",
     "mass_scale": 1.10,          # plant mass / model mass
     "inertia_scale": 1.15,       # plant inertia / model inertia
     "thrust_scale": 0.95,        # plant thrust coefficient / model thrust coefficient
@@ -176,7 +176,8 @@ def inspection_problem(
               *compiled.constraints]
     safe = s["safety"] == "on"
     law = make_law(s["law"], Q=Q, R=s["r_input"], constraints=groups, solver=s["solver"],
-                   trust_region=TrustRegion(radius=wrench_authority(params)) if safe else None,
+                   trust_region=TrustRegion(radius=0.25 * wrench_authority(params),
+                                            max_fraction=4.0) if safe else None,
                    backoff=BackOff() if safe else None)
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
