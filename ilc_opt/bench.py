@@ -1,4 +1,4 @@
-"""Performance harness: per-phase timings, scaling in N and the lifted baseline (SPEC 9).
+"""Performance harness: per-phase timings, scaling in N, the lifted baseline (docs/performance.md).
 
 ``ilc-opt bench [--quick] [--json FILE]`` (or :func:`run_bench`) times every phase of a
 trial of the default study — the closed-loop quadrotor (Hummingbird, euler model, LQR about

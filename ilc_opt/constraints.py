@@ -1,4 +1,4 @@
-"""Declarative constraint groups for constrained ILC updates (SPEC section 6).
+"""Declarative constraint groups for constrained ILC updates (docs/theory/qp.rst).
 
 These classes only *describe* constraints on the predicted next trial; the QP builder
 (:mod:`ilc_opt.qp.builder`) turns them into sparse rows. Every group has a ``name`` (used

@@ -1,4 +1,4 @@
-"""Feedback controllers composed symbolically with a model (SPEC section 4).
+"""Feedback controllers composed symbolically with a model (docs/theory/models.rst).
 
 :func:`closed_loop` builds the discrete closed-loop map of a plant model and a sampled
 controller whose input is the ILC signal ``v``:

@@ -127,7 +127,7 @@ class SimulatedPlant:
     params : parameter overrides ``{label: value}`` (model mismatch: m, Ixx, ...).
     exog : repeating exogenous inputs, an ``(N, nw)`` array or ``{label: (N,) array}``
         (controller reference, disturbance torques, steady wind).
-    input_noise : std of the non-repeating input noise as a fraction of |u_t| (per entry).
+    input_noise : std of the non-repeating input noise as a fraction of ``|u_t|`` (per entry).
     measurement_noise : std of additive output noise, scalar or per output.
     gusts : optional :class:`GustModel` added to the wind-force exogenous inputs.
     seed : base seed of the per-trial noise generators.

@@ -1,11 +1,12 @@
-"""Quadrotor models (thesis ch. 3, 5.4, app. C; SPEC section 3), NED frame.
+"""Quadrotor models (thesis ch. 3, 5.4, app. C; docs/theory/models.rst), NED frame.
 
 State order (5.27): ``[phi, theta, psi, x, y, z, dphi, dtheta, dpsi, dx, dy, dz]``
 (the ``full`` variant has body rates ``p, q, r`` in place of the Euler-angle rates).
 Inputs ``[U1, U2, U3, U4]``: total thrust [N] and roll, pitch, yaw torques [N m].
 Exogenous inputs: disturbance torques ``tau_d_*`` [N m] and wind forces ``F_wind_*`` [N].
 
-``euler`` variant (5.4, corrected per SPEC 10: thrust along -z_body, U2/Ixx)::
+``euler`` variant (5.4, with the corrections of docs/theory/thesis_corrections.rst:
+thrust along -z_body, U2/Ixx)::
 
     ddphi   = a1 dtheta dpsi + a2 dtheta Om_r + (U2 + tau_phi)/Ixx
     ddtheta = a3 dphi dpsi   - a4 dphi Om_r   + (U3 + tau_theta)/Iyy
@@ -61,7 +62,8 @@ class QuadrotorParams:
     """Physical parameters; defaults are the AscTec Hummingbird (thesis Table 5.2, B.1).
 
     ``d`` (yaw-moment coefficient) defaults to 0.0245*b and ``omega_max`` to 700 rad/s
-    (max total thrust ~3.4x hover weight): both are documented assumptions (SPEC 3.1).
+    (max total thrust ~3.4x hover weight): both are documented assumptions
+    (docs/theory/models.rst).
     """
 
     m: float = 0.547

@@ -1,7 +1,8 @@
 """3-DOF attitude rig, 8 s: roll sine, 0.35 rad pitch step; PID in the loop, ILC at the input.
 
-The attitude-tracking study of thesis 5.7-5.9 (tables 5.4-5.7, fig. 5.11; SPEC 7). The
-vehicle is the 3-DOF spherical-joint rig (``quadrotor("attitude")``: states phi, theta,
+The attitude-tracking study of thesis 5.7-5.9 (tables 5.4-5.7, fig. 5.11;
+docs/theory/tasks.rst). The vehicle is the 3-DOF spherical-joint rig
+(``quadrotor("attitude")``: states phi, theta,
 psi and their rates, inputs the torques U2, U3, U4 at constant rig thrust). A discrete PID
 (thesis 5.5.3) closes the loop on phi, theta and psi; the learning law adds its signal to
 the PID torques (``injection="input"``, thesis fig. 4.1), so the ``pid_only`` baseline is

@@ -1,7 +1,8 @@
 """Power-line inspection: two insulator holds, a conductor span in a 0.1 m tube, docking at rest.
 
-The default study of ilc_opt (thesis ch. 5–6, SPEC 7). A Hummingbird quadrotor with an LQR
-about hover flies a full 3-D inspection task; the plant has model mismatch (mass +10 %,
+The default study of ilc_opt (thesis ch. 5–6; docs/theory/tasks.rst). A Hummingbird
+quadrotor with an LQR about hover flies a full 3-D inspection task; the plant has model
+mismatch (mass +10 %,
 inertia +15 %, thrust coefficient -5 %), a steady wind plus seeded gusts, 1 cm position
 measurement noise, gyroscopic effects and rotor-speed saturation. The learning law is
 constrained point-to-point norm-optimal ILC solved as a sparse QP (OSQP, interior-point

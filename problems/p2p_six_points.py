@@ -1,7 +1,7 @@
 """Point-to-point ILC on the attitude rig: six roll targets, with or without LQR, 5 % input noise.
 
-Thesis 6.2.4 / 6.3 (table 6.1, figs 6.2-6.9; SPEC 7): the roll angle phi of the 3-DOF
-attitude rig must pass through ``[0.18, 0.3, 0.3, 0, -0.3, -0.3]`` rad at
+Thesis 6.2.4 / 6.3 (table 6.1, figs 6.2-6.9; docs/theory/tasks.rst): the roll angle
+phi of the 3-DOF attitude rig must pass through ``[0.18, 0.3, 0.3, 0, -0.3, -0.3]`` rad at
 ``t = {1.5, 2, 3, 4, 5, 6}`` s of an 8 s trial; pitch and yaw are not tracked.
 
 * ``feedback="lqr"`` (default): a hover LQR on the rig (x_trim = 0, u_trim = 0,

@@ -1,4 +1,4 @@
-"""Constrained norm-optimal ILC: the NOILC update posed as a sparse QP (SPEC section 6).
+"""Constrained norm-optimal ILC: the NOILC update posed as a sparse QP (docs/theory/qp.rst).
 
 Each trial solves
 

@@ -4,7 +4,7 @@
 
 i.e. du = u_{j+1} - u_j = (G'QG + R + S)^{-1} (G'Q e_j - S u_j), with G = ``ltv.dense()``
 and Q, R, S the block-diagonal lifts of the stacked weights. Memory O(N^2), time O(N^3)
-and, for integrating plants, a Hessian condition number growing like N^8 (SPEC section 9):
+and, for integrating plants, a Hessian condition number growing like N^8 (docs/theory/laws.rst):
 use it only for tests and analysis.
 """
 

@@ -6,7 +6,7 @@ du = u_{j+1} - u_j of norm-optimal ILC minimises
 
     J(du) = sum_t ||e_t - dy_t||_{Q_t}^2 + ||du_t||_R_t^2 + ||u_t + du_t||_S_t^2,
 
-whose lifted solution is du = (G'QG + R + S)^{-1} (G'Q e - S u) (SPEC section 5). The
+whose lifted solution is du = (G'QG + R + S)^{-1} (G'Q e - S u) (docs/theory/riccati.rst). The
 sweep computes it in O(N n^3): with P_N = 0, s_N = 0 and for t = N-1 .. 0
 
     H_t = D_t'Q_tD_t + R_t + S_t + B_t'P_{t+1}B_t

@@ -10,8 +10,8 @@ With e_j the error of trial j (masked: zero on untracked entries) and gains Gamm
   + Ki dt sum_{s=0}^{t} e_j(s)
 
 Relative degree: with D_t = 0 the output y(t) does not depend on u(t) (no shift is applied
-by the lifted model, SPEC section 5), so the plain P-type update has a lifted
-I - G L with unit diagonal and does not converge. The thesis' condition |1 - gamma CB| < 1
+by the lifted model, docs/theory/conventions.rst), so the plain P-type update has a lifted
+I - G L with unit diagonal and does not converge. The thesis' condition ``|1 - gamma CB| < 1``
 (4.12) assumes the one-sample lead u_{j+1}(t) = u_j(t) + Gamma e_j(t+1); pass ``lead=1``
 to get it (e_j(t + lead) := 0 beyond the horizon). ``lead`` shifts the proportional term
 of P, PD and PID-type; the forward difference already leads by one sample.

@@ -1,4 +1,7 @@
-"""Constrained ILC updates as sparse QPs: builder, solver backends, diagnosis (SPEC 6)."""
+"""Constrained ILC updates as sparse QPs: builder, solver backends, diagnosis.
+
+The mathematics is in docs/theory/qp.rst.
+"""
 
 from .builder import CondensedQP, NormOptimalQP, QPSplit, build_condensed, structure_key
 from .diagnose import Diagnosis, diagnose_infeasibility, raise_infeasible

@@ -1,4 +1,4 @@
-"""Sparse QP of one constrained norm-optimal ILC update (SPEC section 6).
+"""Sparse QP of one constrained norm-optimal ILC update (docs/theory/qp.rst).
 
 Decision variables, stage-ordered (so the KKT matrix is banded)::
 
@@ -12,7 +12,7 @@ Equality rows (dynamics of the trial-to-trial change)::
 
     dx_{t+1} - A_t dx_t - B_t du_t = 0,        t = 0..N-1.
 
-Cost: the norm-optimal cost of SPEC 5 in these variables, with the predicted next-trial
+Cost: the norm-optimal cost (docs/theory/laws.rst) in these variables, with the predicted next-trial
 error ``e+_t = e_t - (C_t dx_t + D_t du_t)`` (``Q_t`` is already masked by the reference)::
 
     J = sum_t ||e+_t||^2_{Q_t} + ||du_t||^2_{R_t} + ||u_t + du_t||^2_{S_t}
@@ -544,7 +544,7 @@ class NormOptimalQP:
                 for v_ in (vx, vu):
                     if v_.size:
                         rowmax[:, i] = np.maximum(rowmax[:, i], np.abs(v_).max(axis=1))
-            # row normalisation (SPEC 9 practice): each row is divided by its largest
+            # row normalisation (docs/theory/qp.rst): each row is divided by its largest
             # coefficient, so rotor-speed rows (~1e5 per N) and metre-scale rows look alike
             # to the solver; violations are reported back in the group's own units.
             scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)

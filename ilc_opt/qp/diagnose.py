@@ -1,4 +1,4 @@
-"""Infeasibility diagnosis: which constraint groups conflict (SPEC section 6).
+"""Infeasibility diagnosis: which constraint groups conflict (docs/theory/qp.rst).
 
 When the hard constraint groups of an update cannot all be met (confirmed by the fallback
 chain), the problem is re-solved with *every* group softened (slack ``sigma >= 0`` per row,

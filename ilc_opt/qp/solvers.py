@@ -1,4 +1,4 @@
-"""QP solver backends (OSQP, Clarabel, PIQP) and the fallback chain (SPEC section 6).
+"""QP solver backends (OSQP, Clarabel, PIQP) and the fallback chain (docs/theory/qp.rst).
 
 All backends solve the OSQP-form problem
 
@@ -408,7 +408,7 @@ class QPSolver:
     eps_abs, eps_rel : float
         OSQP tolerances.
     violation_tol : float
-        A "solved" result whose largest relative row violation (violation / (1 + |bound|))
+        A "solved" result whose largest relative row violation (``violation / (1 + |bound|)``)
         exceeds this is rejected and the next backend tried. Default ``max(1e-4,
         10*eps_abs)``.
     osqp_settings : dict, optional

@@ -1,4 +1,4 @@
-"""Power-line inspection tasks (thesis 5.3, SPEC section 7).
+"""Power-line inspection tasks (thesis 5.3; docs/theory/tasks.rst).
 
 Describe a flight as named segments (:class:`Hold`, :class:`Transition`,
 :class:`FollowConductor`, :class:`Dock`, :class:`Recharge`) in a :class:`Task` and compile

@@ -10,7 +10,7 @@
   interpolated the same way after unwrapping (every heading is taken within pi of the
   previous one, so the vehicle turns the short way and ``psi`` has no 2 pi jumps);
 * a point-to-point :class:`~ilc_opt.reference.Reference` on the output labels;
-* the constraint groups of SPEC section 6, each named ``"<kind>:<segment name>"``;
+* the constraint groups of docs/theory/qp.rst, each named ``"<kind>:<segment name>"``;
 * a :class:`~ilc_opt.tasks.metrics.MetricsSpec` for the result summary.
 
 Reachability uses :class:`VehicleLimits`: between consecutive knots at distance ``D`` with

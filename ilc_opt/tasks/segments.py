@@ -1,4 +1,4 @@
-"""Segments of a power-line inspection task (thesis 5.3, SPEC section 7).
+"""Segments of a power-line inspection task (thesis 5.3; docs/theory/tasks.rst).
 
 A :class:`Task` is an ordered list of named segments on one trial horizon ``[0, T]``,
 in NED coordinates (x north, y east, z down; altitude is ``-z``), positions in m, times
