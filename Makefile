@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test test-fast lint typecheck docs bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +17,17 @@ run: $(STAMP)
 test: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 	$(BIN)/ruff check .
+	$(BIN)/python -m mypy
+
+# the unit tier: everything not marked slow (< 60 s)
+test-fast: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not slow"
+
+typecheck: $(STAMP)
+	$(BIN)/python -m mypy
+
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -W -b html docs build/docs
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -25,4 +36,4 @@ bench: $(STAMP)
 	$(BIN)/ilc-opt bench
 
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results build

@@ -26,6 +26,17 @@ class LinearModel(Model):
     A : (nx, nx), B : (nx, nu), C : (ny, nx), D : (ny, nu) or None
     dt : float
         Sample time [s].
+
+    Examples
+    --------
+    A sampled double integrator; its Markov parameters are D, CB, CAB, ...:
+
+    >>> from ilc_opt import LinearModel
+    >>> m = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
+    >>> m.markov(3)[:, 0, 0]
+    array([0.   , 0.005, 0.015])
+    >>> m.ltv(50).B.shape                             # the LTI system as an LTV stack
+    (50, 2, 1)
     """
 
     def __init__(

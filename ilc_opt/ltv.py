@@ -40,7 +40,26 @@ class Signal:
 
 @dataclass(frozen=True)
 class LTV:
-    """Stacked LTV matrices of one trial; see the module docstring for the semantics."""
+    """Stacked LTV matrices of one trial; see the module docstring for the semantics.
+
+    Examples
+    --------
+    The lifted operator and its adjoint by O(N) recursions, checked against the dense G
+    and the adjoint identity <G v, w> = <v, G^T w>:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LTV
+    >>> ltv = LTV.random(N=40, nx=3, nu=2, ny=2, seed=1)
+    >>> rng = np.random.default_rng(0)
+    >>> v, w = rng.standard_normal((40, 2)), rng.standard_normal((40, 2))
+    >>> bool(np.isclose(np.vdot(ltv.apply(v), w), np.vdot(v, ltv.apply_adjoint(w))))
+    True
+    >>> G = ltv.dense()
+    >>> G.shape, bool(np.allclose(G @ v.ravel(), ltv.apply(v).ravel()))
+    ((80, 80), True)
+    >>> bool(np.isclose(ltv.norm_estimate(iterations=500), np.linalg.norm(G, 2), rtol=1e-4))
+    True
+    """
 
     A: np.ndarray
     B: np.ndarray

@@ -88,6 +88,30 @@ class Model:
     name : str
     ode : SX, optional
         The continuous dynamics the map was discretised from (kept for reference).
+
+    Examples
+    --------
+    A damped pendulum written in CasADi, discretised by RK4, simulated over one trial and
+    linearised exactly along it:
+
+    >>> import casadi as ca
+    >>> import numpy as np
+    >>> from ilc_opt import Model
+    >>> x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    >>> ode = ca.vertcat(x[1], -9.81 * ca.sin(x[0]) - 0.5 * x[1] + u)
+    >>> pendulum = Model.from_ode(x, u, ode, x[0], dt=0.05, state_labels=("q", "dq"),
+    ...                           input_labels=("tau",), output_labels=("q",),
+    ...                           name="pendulum")
+    >>> pendulum
+    Model('pendulum', nx=2, nu=1, ny=1, nw=0, npar=0, dt=0.05)
+    >>> traj = pendulum.simulate([0.3, 0.0], np.zeros((40, 1)))
+    >>> traj.x.shape, traj.u.shape, traj.y.shape      # x_0..x_N, u_0..u_{N-1}, y_0..y_{N-1}
+    ((41, 2), (40, 1), (40, 1))
+    >>> ltv = pendulum.linearize(traj)
+    >>> ltv.A.shape, ltv.B.shape, ltv.C.shape, ltv.D.shape
+    ((40, 2, 2), (40, 2, 1), (40, 1, 2), (40, 1, 1))
+    >>> bool(np.all(ltv.D == 0.0))                    # y_t = q_t: no feed-through
+    True
     """
 
     def __init__(

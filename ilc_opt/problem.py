@@ -51,6 +51,22 @@ class Problem:
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
     settings : the ``--set`` keys this problem accepts and the values used.
     description : one line for ``ilc-opt list``.
+
+    Examples
+    --------
+    What a problem file's ``build(**overrides)`` returns, run directly:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, NormOptimal, Problem, Reference, SimulatedPlant
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> problem = Problem(name="demo", model=model,
+    ...                   plant=SimulatedPlant(model, x0=[0.0, 0.0]),
+    ...                   reference=Reference.full(np.ones((40, 1))),
+    ...                   law=NormOptimal(Q=1.0, R=1e-4), trials=4)
+    >>> history = problem.run()
+    >>> len(history), bool(np.all(np.diff(history.error_norms) < 0))
+    (4, True)
     """
 
     name: str

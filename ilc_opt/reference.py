@@ -33,6 +33,20 @@ class Reference:
         True where the (sample, channel) pair is tracked.
     labels : tuple of str
         Output labels of the channels (the model's output labels).
+
+    Examples
+    --------
+    Point-to-point tracking of one output at two samples:
+
+    >>> import numpy as np
+    >>> from ilc_opt import Reference
+    >>> ref = Reference.points(10, ("y",), [(4, "y", 1.0), (9, "y", -1.0)])
+    >>> ref.is_point_to_point
+    True
+    >>> ref.error(np.zeros((10, 1)))[:, 0]            # e = r - y on tracked entries only
+    array([ 0.,  0.,  0.,  0.,  1.,  0.,  0.,  0.,  0., -1.])
+    >>> ref.selection().shape                         # Phi: M x (N ny)
+    (2, 10)
     """
 
     values: np.ndarray

@@ -129,6 +129,22 @@ def run_trials(
     output_filter : applied to the measured outputs before the error the law learns from
         is formed (e.g. :class:`~ilc_opt.filters.ZeroPhaseLowpass`); the recorded ``y``
         and error norms are those of the raw measurement.
+
+    Examples
+    --------
+    Six trials of norm-optimal ILC on a simulated plant (here the model itself):
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, NormOptimal, Reference, SimulatedPlant, run_trials
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> plant = SimulatedPlant(model, x0=[0.0, 0.0])
+    >>> history = run_trials(model, plant, ref, NormOptimal(Q=1.0, R=1e-4), trials=6)
+    >>> history.status, len(history)
+    ('completed', 6)
+    >>> bool(history.error_norms[-1] < 0.01 * history.error_norms[0])
+    True
     """
     plant = as_plant(plant)
     N, ny = reference.N, reference.ny

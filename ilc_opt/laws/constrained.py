@@ -58,6 +58,32 @@ class ConstrainedNormOptimal(LearningLaw):
         and raise :class:`~ilc_opt.errors.InfeasibleError` naming them.
     osqp_settings : dict, optional
         Further OSQP settings (``max_iter``, ``polish``, ...).
+
+    Examples
+    --------
+    One update of a sampled double integrator with an input box and an input-rate limit
+    (per sample); the predicted violations are reported per group:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, Reference
+    >>> from ilc_opt.constraints import InputRate, SignalBounds
+    >>> from ilc_opt.laws.constrained import ConstrainedNormOptimal
+    >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                   dt=0.1).ltv(60)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> law = ConstrainedNormOptimal(Q=1.0, R=1e-4, constraints=[
+    ...     SignalBounds("u_box", labels=("u0",), lower=-2.0, upper=2.0),
+    ...     InputRate("u_rate", labels=("u0",), max_rate=0.2)])
+    >>> u = np.zeros((60, 1))
+    >>> update = law.update(u, ref.error(ltv.apply(u)), ref, ltv)
+    >>> update.info["solver"]
+    'osqp'
+    >>> bool(np.abs(update.u_next).max() <= 2.0 + 1e-4)
+    True
+    >>> bool(np.abs(np.diff(update.u_next[:, 0])).max() <= 0.2 + 1e-4)
+    True
+    >>> sorted(update.info["violation"])
+    ['u_box', 'u_rate']
     """
 
     name = "constrained_noilc"

@@ -50,6 +50,25 @@ class Gradient(LearningLaw):
         Output weight, masked with the reference's tracking mask.
 
     ``info`` of each update holds ``beta`` (the step used) and ``grad_norm`` = ||G^T Q e||.
+
+    Examples
+    --------
+    With the optimal step every trial decreases the error on an exact model:
+
+    >>> import numpy as np
+    >>> from ilc_opt import Gradient, LinearModel, Reference
+    >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                   dt=0.1).ltv(60)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> law = Gradient(beta="optimal")
+    >>> u, norms = np.zeros((60, 1)), []
+    >>> for trial in range(6):
+    ...     e = ref.error(ltv.apply(u))
+    ...     norms.append(np.linalg.norm(e))
+    ...     update = law.update(u, e, ref, ltv)
+    ...     u = update.u_next
+    >>> bool(np.all(np.diff(norms) < 0)), sorted(update.info)
+    (True, ['beta', 'grad_norm'])
     """
 
     name = "gradient"

@@ -43,6 +43,32 @@ class NormOptimal(LearningLaw):
         Weight on the input change u_{j+1} - u_j.
     S : scalar, (nu,), (nu, nu) or (N, nu, nu)
         Weight on the input u_{j+1} itself (0: the thesis' NOILC).
+
+    Examples
+    --------
+    Trials on an exact LTI model (a sampled double integrator tracking a half sine): the
+    error falls monotonically, and the Riccati sweep equals the dense closed form.
+
+    >>> import numpy as np
+    >>> from ilc_opt import LiftedNormOptimal, LinearModel, NormOptimal, Reference
+    >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                   dt=0.1).ltv(60)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> law = NormOptimal(Q=1.0, R=1e-4)
+    >>> u, norms = np.zeros((60, 1)), []
+    >>> for trial in range(6):
+    ...     e = ref.error(ltv.apply(u))          # exact model: y = G u
+    ...     norms.append(np.linalg.norm(e))
+    ...     u = law.update(u, e, ref, ltv).u_next
+    >>> print(" ".join(f"{n:.2f}" for n in norms))
+    5.43 0.03 0.02 0.02 0.02 0.02
+    >>> bool(np.all(np.diff(norms) < 0))
+    True
+    >>> e0 = ref.error(np.zeros((60, 1)))
+    >>> a = law.update(np.zeros((60, 1)), e0, ref, ltv).u_next
+    >>> b = LiftedNormOptimal(Q=1.0, R=1e-4).update(np.zeros((60, 1)), e0, ref, ltv).u_next
+    >>> bool(np.allclose(a, b, atol=1e-8))
+    True
     """
 
     name = "norm-optimal"
