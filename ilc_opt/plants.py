@@ -131,6 +131,21 @@ class SimulatedPlant:
     measurement_noise : std of additive output noise, scalar or per output.
     gusts : optional :class:`GustModel` added to the wind-force exogenous inputs.
     seed : base seed of the per-trial noise generators.
+
+    Examples
+    --------
+    Noise is seeded per trial: a trial repeated gives the same measurement, the next trial
+    a new one.
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, SimulatedPlant
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> plant = SimulatedPlant(model, x0=[0.0, 0.0], measurement_noise=0.01, seed=3)
+    >>> u = np.ones((20, 1))
+    >>> a, b, c = plant.run(u, 0), plant.run(u, 0), plant.run(u, 1)
+    >>> a.x.shape, a.y.shape, bool(np.array_equal(a.y, b.y)), bool(np.array_equal(a.y, c.y))
+    ((21, 2), (20, 1), True, False)
     """
 
     model: Model

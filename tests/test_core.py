@@ -221,29 +221,42 @@ def test_simulation_equals_stepwise_map():
         x = np.asarray(quad.F(x, U[t], np.zeros(6), p)).ravel()
 
 
-def test_bad_input_names_the_argument():
-    quad = quadrotor()
-    x0 = quad.hover_state()
-    with pytest.raises(ShapeError, match=r"U: expected shape \(N, 4\), got \(10, 3\)"):
-        quad.simulate(x0, np.zeros((10, 3)))
-    with pytest.raises(ShapeError, match=r"x0: expected shape \(12,\)"):
-        quad.simulate(np.zeros(11), np.zeros((10, 4)))
+def _nan_input() -> np.ndarray:
     bad = np.zeros((10, 4))
     bad[3, 2] = np.nan
-    with pytest.raises(ValueRangeError, match=r"U: non-finite value at index \(3, 2\)"):
-        quad.simulate(x0, bad)
-    with pytest.raises(ValueRangeError, match="dt"):
-        quadrotor(dt=-0.01)
-    with pytest.raises(ValueRangeError, match="variant"):
-        quadrotor("hexa")
-    with pytest.raises(ValueRangeError, match="outputs"):
-        quadrotor(outputs=("x", "altitude"))
-    with pytest.raises(ShapeError, match="B: expected shape"):
-        LinearModel(np.eye(2), np.ones((3, 1)), np.ones((1, 2)))
-    with pytest.raises(ShapeError, match="v: expected shape"):
-        random_ltv().apply(np.zeros((3, 3)))
-    with pytest.raises(LabelError, match="unknown state label"):
-        quad.state_index(["x", "height"])
-    with pytest.raises(ValueRangeError, match="QuadrotorParams.m"):
-        QuadrotorParams(m=-1)
-    assert issubclass(ShapeError, IlcError)
+    return bad
+
+
+# (case id, call that must fail, toolkit error type, message naming the argument)
+BAD_INPUTS = [
+    ("simulate-U-shape", lambda q: q.simulate(q.hover_state(), np.zeros((10, 3))), ShapeError,
+     r"U: expected shape \(N, 4\), got \(10, 3\)"),
+    ("simulate-x0-shape", lambda q: q.simulate(np.zeros(11), np.zeros((10, 4))), ShapeError,
+     r"x0: expected shape \(12,\)"),
+    ("simulate-U-nan", lambda q: q.simulate(q.hover_state(), _nan_input()), ValueRangeError,
+     r"U: non-finite value at index \(3, 2\)"),
+    ("quadrotor-dt", lambda q: quadrotor(dt=-0.01), ValueRangeError, "dt"),
+    ("quadrotor-variant", lambda q: quadrotor("hexa"), ValueRangeError, "variant"),
+    ("quadrotor-outputs", lambda q: quadrotor(outputs=("x", "altitude")), ValueRangeError,
+     "outputs"),
+    ("linear-model-B", lambda q: LinearModel(np.eye(2), np.ones((3, 1)), np.ones((1, 2))),
+     ShapeError, "B: expected shape"),
+    ("ltv-apply-v", lambda q: random_ltv().apply(np.zeros((3, 3))), ShapeError,
+     "v: expected shape"),
+    ("state-label", lambda q: q.state_index(["x", "height"]), LabelError,
+     "unknown state label"),
+    ("params-mass", lambda q: QuadrotorParams(m=-1), ValueRangeError, "QuadrotorParams.m"),
+]
+
+
+@pytest.fixture(scope="module")
+def quad():
+    return quadrotor()
+
+
+@pytest.mark.parametrize(("call", "error", "match"), [c[1:] for c in BAD_INPUTS],
+                         ids=[c[0] for c in BAD_INPUTS])
+def test_bad_input_names_the_argument(quad, call, error, match):
+    with pytest.raises(error, match=match) as info:
+        call(quad)
+    assert isinstance(info.value, IlcError)

@@ -256,57 +256,62 @@ def test_p_type_lead_and_relative_degree() -> None:
 
 
 # ------------------------------------------------------------------------ errors
-def _msg(exc: pytest.ExceptionInfo) -> str:
-    return str(exc.value)
+_LTV10 = random_ltv(10)
+_REF10 = Reference.full(np.zeros((10, 2)))
+_U10, _E10 = np.zeros((10, 2)), np.zeros((10, 2))
+_W10 = np.ones((10, 2, 2))
+
+# (case id, call that must fail, toolkit error type, message fragment naming the item)
+BAD_INPUTS = [
+    ("noilc-e-shape", lambda: NormOptimal().update(_U10, np.zeros((9, 2)), _REF10, _LTV10),
+     ShapeError, "e:"),
+    ("gradient-u-shape",
+     lambda: Gradient(beta=0.1).update(np.zeros((10, 3)), _E10, _REF10, _LTV10),
+     ShapeError, "u:"),
+    ("noilc-Q-shape", lambda: NormOptimal(Q=np.ones(3)).update(_U10, _E10, _REF10, _LTV10),
+     ShapeError, "Q:"),
+    ("noilc-R-shape",
+     lambda: NormOptimal(R=np.ones((10, 3, 3))).update(_U10, _E10, _REF10, _LTV10),
+     ShapeError, "R:"),
+    ("noilc-R-negative", lambda: NormOptimal(R=-1.0).update(_U10, _E10, _REF10, _LTV10),
+     ValueRangeError, "R"),
+    ("noilc-R+S-singular",
+     lambda: NormOptimal(R=0.0, S=0.0).update(_U10, _E10, _REF10, _LTV10),
+     ValueRangeError, "R \\+ S"),
+    ("gradient-Q-negative", lambda: Gradient(Q=-1.0).update(_U10, _E10, _REF10, _LTV10),
+     ValueRangeError, "Q"),
+    ("gradient-beta-zero", lambda: Gradient(beta=0.0), ValueRangeError, "beta"),
+    ("gradient-beta-negative", lambda: Gradient(beta=-1.0), ValueRangeError, "beta"),
+    ("gradient-beta-nan", lambda: Gradient(beta=float("nan")), ValueRangeError, "beta"),
+    ("gradient-beta-name", lambda: Gradient(beta="fastest"), ValueRangeError, "beta"),
+    ("gradient-zeta-zero", lambda: Gradient(zeta=0.0), ValueRangeError, "zeta"),
+    ("gradient-no-ltv", lambda: Gradient().update(_U10, _E10, _REF10, None),
+     ValueRangeError, "ltv"),
+    ("newton-levenberg-negative", lambda: Newton(levenberg=-1.0), ValueRangeError,
+     "levenberg"),
+    ("newton-reference-shape",
+     lambda: Newton().update(_U10, _E10, Reference.full(np.zeros((10, 3))), _LTV10),
+     ShapeError, "reference"),
+    ("riccati-Q-shape",
+     lambda: noilc_riccati(_LTV10, _E10, _U10, np.ones((10, 3, 3)), _W10),
+     ShapeError, "Q:"),
+    ("riccati-e-shape", lambda: noilc_riccati(_LTV10, np.zeros(20), _U10, _W10, _W10),
+     ShapeError, "e:"),
+    ("ptype-gain-sizes", lambda: PType(1.0).update(np.zeros((10, 3)), _E10, _REF10),
+     ShapeError, "gamma"),
+    ("dtype-gain-shape", lambda: DType(np.ones((2, 3))).update(_U10, _E10, _REF10),
+     ShapeError, "alpha"),
+    ("pidtype-gain-ndim", lambda: PIDType(np.ones((2, 2, 2)), 0.0, 0.0), ShapeError, "kp"),
+    ("pidtype-no-dt", lambda: PIDType(1.0, 1.0, 0.0).update(_U10, _E10, _REF10),
+     ValueRangeError, "dt"),
+    ("ptype-gain-text", lambda: PType("big"), ValueRangeError, "gamma"),
+    ("ptype-lead-negative", lambda: PType(1.0, lead=-1), ValueRangeError, "lead"),
+]
 
 
-def test_bad_inputs_raise_toolkit_errors() -> None:
-    ltv = random_ltv(10)
-    ref = Reference.full(np.zeros((10, 2)))
-    u, e = np.zeros((10, 2)), np.zeros((10, 2))
-    with pytest.raises(ShapeError, match="e:"):
-        NormOptimal().update(u, np.zeros((9, 2)), ref, ltv)
-    with pytest.raises(ShapeError, match="u:"):
-        Gradient(beta=0.1).update(np.zeros((10, 3)), e, ref, ltv)
-    with pytest.raises(ShapeError, match="Q:"):
-        NormOptimal(Q=np.ones(3)).update(u, e, ref, ltv)
-    with pytest.raises(ShapeError, match="R:"):
-        NormOptimal(R=np.ones((10, 3, 3))).update(u, e, ref, ltv)
-    with pytest.raises(ValueRangeError, match="R"):
-        NormOptimal(R=-1.0).update(u, e, ref, ltv)
-    with pytest.raises(ValueRangeError, match="R \\+ S"):
-        NormOptimal(R=0.0, S=0.0).update(u, e, ref, ltv)
-    with pytest.raises(ValueRangeError, match="Q"):
-        Gradient(Q=-1.0).update(u, e, ref, ltv)
-    for bad in (0.0, -1.0, float("nan")):
-        with pytest.raises(ValueRangeError, match="beta"):
-            Gradient(beta=bad)
-    with pytest.raises(ValueRangeError, match="beta"):
-        Gradient(beta="fastest")
-    with pytest.raises(ValueRangeError, match="zeta"):
-        Gradient(zeta=0.0)
-    with pytest.raises(ValueRangeError, match="ltv"):
-        Gradient().update(u, e, ref, None)
-    with pytest.raises(ValueRangeError, match="levenberg"):
-        Newton(levenberg=-1.0)
-    with pytest.raises(ShapeError, match="reference"):
-        Newton().update(u, e, Reference.full(np.zeros((10, 3))), ltv)
-    with pytest.raises(ShapeError, match="Q:"):
-        noilc_riccati(ltv, e, u, np.ones((10, 3, 3)), np.ones((10, 2, 2)))
-    with pytest.raises(ShapeError, match="e:"):
-        noilc_riccati(ltv, np.zeros(20), u, np.ones((10, 2, 2)), np.ones((10, 2, 2)))
-    with pytest.raises(ShapeError, match="gamma"):
-        PType(1.0).update(np.zeros((10, 3)), e, ref)
-    with pytest.raises(ShapeError, match="alpha"):
-        DType(np.ones((2, 3))).update(u, e, ref)
-    with pytest.raises(ShapeError, match="kp"):
-        PIDType(np.ones((2, 2, 2)), 0.0, 0.0)
-    with pytest.raises(ValueRangeError, match="dt"):
-        PIDType(1.0, 1.0, 0.0).update(u, e, ref)
-    with pytest.raises(ValueRangeError, match="gamma"):
-        PType("big")
-    with pytest.raises(ValueRangeError, match="lead"):
-        PType(1.0, lead=-1)
-    # all of them are catchable as the toolkit's base error
-    with pytest.raises(IlcError):
-        Gradient(beta=-2.0)
+@pytest.mark.parametrize(("call", "error", "match"), [c[1:] for c in BAD_INPUTS],
+                         ids=[c[0] for c in BAD_INPUTS])
+def test_bad_input_raises_a_toolkit_error_naming_it(call, error, match) -> None:
+    with pytest.raises(error, match=match) as info:
+        call()
+    assert isinstance(info.value, IlcError)  # catchable as the toolkit's base error

@@ -44,6 +44,19 @@ class Newton(LearningLaw):
     ``info`` holds ``iterations``, ``istop`` (LSMR's reason, 7 = iteration limit),
     ``residual_norm`` (LSMR's estimate of the predicted residual ||Phi(e - G eps)||) and
     ``levenberg``.
+
+    Examples
+    --------
+    On an exact LTI model with invertible G (here D != 0) one update removes the error:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LTV, Newton, Reference
+    >>> ltv = LTV.from_lti([[0.9]], [[1.0]], [[1.0]], [[0.5]], N=30)
+    >>> ref = Reference.full(np.ones((30, 1)))
+    >>> u = np.zeros((30, 1))
+    >>> u_next = Newton().update(u, ref.error(ltv.apply(u)), ref, ltv).u_next
+    >>> bool(np.linalg.norm(ref.error(ltv.apply(u_next))) < 1e-8)
+    True
     """
 
     name = "newton"

@@ -117,6 +117,22 @@ def noilc_riccati(
     -------
     du : (N, nu) array
         u_{j+1} - u_j = (G'QG + R + S)^{-1} (G'Q e - S u).
+
+    Examples
+    --------
+    The sweep equals the dense lifted closed form on a random LTV system:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LTV
+    >>> from ilc_opt.laws import noilc_lifted, noilc_riccati
+    >>> ltv = LTV.random(N=20, nx=3, nu=2, ny=2, seed=3)
+    >>> rng = np.random.default_rng(0)
+    >>> e, u = rng.standard_normal((20, 2)), rng.standard_normal((20, 2))
+    >>> Q = np.broadcast_to(np.eye(2), (20, 2, 2))
+    >>> R, S = 0.1 * Q, 0.01 * Q
+    >>> du = noilc_riccati(ltv, e, u, Q, R, S)
+    >>> du.shape, bool(np.allclose(du, noilc_lifted(ltv, e, u, Q, R, S)))
+    ((20, 2), True)
     """
     N, nx, nu, ny = ltv.N, ltv.nx, ltv.nu, ltv.ny
     e = as_array("e", e, (N, ny))
