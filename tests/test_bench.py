@@ -42,6 +42,7 @@ def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
         assert t["met"] in (True, False, None) and "target" in t
 
 
+@pytest.mark.slow
 def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
     path = tmp_path / "bench.json"
     records = bench.run_bench(quick=True, json_path=str(path), sizes=TINY, repeats=1,
@@ -53,6 +54,7 @@ def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
     assert "trial_cycle" in out and "targets:" in out and "machine:" in out
 
 
+@pytest.mark.slow
 def test_cli_bench_quick_smoke(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bench, "QUICK_SIZES", TINY)
     path = tmp_path / "quick.json"

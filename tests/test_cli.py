@@ -31,6 +31,7 @@ def summary(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_run_writes_results_plots_and_summary(tmp_path):
     out = tmp_path / "lti"
     proc = ilc_opt("run", LTI, "--trials", "4", "--out", str(out), "--set", "noise=0")
@@ -54,6 +55,7 @@ def test_run_writes_results_plots_and_summary(tmp_path):
     assert (out / "error_norms.png").is_file() and "plot(s)" in proc.stdout
 
 
+@pytest.mark.slow
 def test_update_from_logged_csv_matches_in_process_update(tmp_path):
     from ilc_opt.problem import build_problem
 
@@ -93,6 +95,7 @@ def test_list_shows_problems_with_descriptions():
     assert "mass-spring-damper" in lines["user_lti"]
 
 
+@pytest.mark.slow
 def test_resume_after_killed_run_equals_uninterrupted_run(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     common = ["--set", "T=20", "--set", "seed=5", "--no-plots", "--quiet"]
@@ -132,6 +135,7 @@ def test_bad_options_give_one_line_error_and_exit_2(args, message):
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
+@pytest.mark.slow
 def test_run_into_an_existing_directory_keeps_unrelated_files(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()

@@ -16,6 +16,7 @@ pytest.importorskip("sphinx")
 pytest.importorskip("numpydoc")
 
 
+@pytest.mark.slow
 def test_sphinx_html_builds_without_warnings(repo_root: Path, tmp_path: Path) -> None:
     out = tmp_path / "html"
     proc = subprocess.run(

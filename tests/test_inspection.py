@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ilc_opt.metrics import trial_metrics
 from ilc_opt.problem import build_problem
@@ -13,6 +14,7 @@ from ilc_opt.problem import build_problem
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
 
 
+@pytest.mark.slow
 def test_opl_inspection_learns_the_flight_within_its_tolerances():
     problem = build_problem(PROBLEM)
     rows: list[dict] = []

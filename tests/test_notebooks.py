@@ -36,6 +36,7 @@ def test_notebook_has_no_stored_outputs(path):
                 f"{path.name}: cell {k} has an execution count")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids)
 def test_notebook_executes(path, monkeypatch):
     monkeypatch.setenv("ILC_OPT_NOTEBOOK_SIZE", "small")

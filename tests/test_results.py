@@ -227,6 +227,7 @@ def check_png(path: Path, min_bytes: int = 8000) -> None:
     assert img[..., :3].std() > 0.02  # not blank
 
 
+@pytest.mark.slow
 def test_plots_produce_pngs(saved, tmp_path: Path) -> None:
     store, ref, _ = saved
     hist = store.load_history()

@@ -41,6 +41,7 @@ def nominal_ltv(p):
     return p.model.linearize(traj)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=lambda f: f.stem)
 def test_every_problem_file_builds_and_runs_two_trials(path):
     p, h = run(path, trials=2)
@@ -68,6 +69,7 @@ def test_attitude_noilc_and_gradient_monotone_and_beat_pid(attitude_runs):
     assert attitude_runs["noilc"].error_norms[-1] < attitude_runs["gradient"].error_norms[-1]
 
 
+@pytest.mark.slow
 def test_ptype_with_thesis_gains_diverges():
     # real run, thesis gain 0.2 without lead: the error falls at first, then grows
     _, h = run(ATTITUDE, law="ptype", gamma=0.2)
@@ -84,6 +86,7 @@ def test_ptype_with_thesis_gains_diverges():
         assert np.linalg.norm(T, 2) > 1.0
 
 
+@pytest.mark.slow
 def test_optimal_beta_monotone_where_too_large_fixed_beta_is_not():
     p = build_problem(ATTITUDE, disturbance="off")
     bound = gradient_beta_bound(nominal_ltv(p))

@@ -77,6 +77,7 @@ def test_variants_ids_are_stable_and_checked():
     assert cli.main(["sweep", str(LTI), "--grid", "bogus=1,2"]) == 2
 
 
+@pytest.mark.slow
 def test_rows_aggregate_report(lti_sweep):
     res, out = lti_sweep
     assert res.scheduler.startswith("LocalCluster(2 ")
@@ -117,6 +118,7 @@ def test_rows_aggregate_report(lti_sweep):
     assert set(figs) == {"plant_mass", "R"}
 
 
+@pytest.mark.slow
 def test_sweep_row_equals_ilc_opt_run(lti_sweep, tmp_path):
     res, _ = lti_sweep
     row = next(r for r in res.rows if r["id"] == "R=0.0001,plant_mass=1.3|seed=1")
@@ -133,6 +135,7 @@ def test_sweep_row_equals_ilc_opt_run(lti_sweep, tmp_path):
                                                                    rel=1e-12)
 
 
+@pytest.mark.slow
 def test_failing_variant_is_recorded(client, tmp_path, capsys):
     out = tmp_path / "fail"
     code = cli.main(["sweep", str(TEST_PROBLEM), "--grid", "explode=0,1", "--seeds", "2",
@@ -164,6 +167,7 @@ def _data_rows(path: Path) -> int:
     return max(0, text.count("\n") - 1)
 
 
+@pytest.mark.slow
 def test_kill_then_resume(client, tmp_path, capsys):
     out = tmp_path / "killed"
     args = ["sweep", str(TEST_PROBLEM), "--grid", "plant_mass=1.0,1.1,1.2,1.3,1.4,1.5",
@@ -208,6 +212,7 @@ def test_kill_then_resume(client, tmp_path, capsys):
                   settings={"delay": 0.3}, out=out, resume=True, progress=False)
 
 
+@pytest.mark.slow
 def test_unguarded_script_runs_a_local_sweep(tmp_path):
     """Worker processes do not re-run a script without ``if __name__ == "__main__"``."""
     script = tmp_path / "unguarded.py"
