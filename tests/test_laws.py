@@ -255,6 +255,17 @@ def test_p_type_lead_and_relative_degree() -> None:
     np.testing.assert_allclose(out[:, 0], [4.0, 6.0, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("law", [NormOptimal(Q=1.0, R=1e-4), Gradient(), Newton(levenberg=1e-6)],
+                         ids=lambda law: law.name)
+def test_model_based_laws_learn_the_double_integrator(double_integrator, law) -> None:
+    """On the exact model every model-based law reduces the error on every trial."""
+    ltv = double_integrator.ltv(40)
+    ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 40))[:, None])
+    norms = [np.linalg.norm(e) for e in run_trials(law, ltv, ref, 8)]
+    assert all(b < a for a, b in zip(norms[:-1], norms[1:], strict=True)), norms
+    assert norms[-1] < 0.5 * norms[0]
+
+
 # ------------------------------------------------------------------------ errors
 _LTV10 = random_ltv(10)
 _REF10 = Reference.full(np.zeros((10, 2)))
