@@ -175,6 +175,25 @@ def closed_loop(
     injection : "input" or "reference".
     correct : reference labels the ILC signal corrects (``injection="reference"``);
         default all controller reference labels.
+
+    Examples
+    --------
+    A PD state feedback around a double integrator; the closed loop's input is the ILC
+    signal ``v_force``, its exogenous inputs the controller reference, and the total force
+    is an auxiliary signal that constraints can bound:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, StateFeedback, closed_loop
+    >>> plant = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1, input_labels=("force",))
+    >>> cl = closed_loop(plant, StateFeedback(K=[[4.0, 2.0]], u_trim=[0.0]))
+    >>> cl.input_labels, cl.exog_labels, cl.signal_labels
+    (('v_force',), ('ref_x0', 'ref_x1'), ('force',))
+    >>> traj = cl.simulate([0.0, 0.0], np.zeros((50, 1)), w={"ref_x0": np.ones(50)})
+    >>> round(float(traj.y[-1, 0]), 2)                # the PD settles at the reference
+    1.01
+    >>> cl.linearize(traj).signal("force").Cx.shape   # exact closed-loop Jacobians
+    (50, 2)
     """
     ref_labels = controller.reference_labels(model)
     r = ca.SX.sym("r", len(ref_labels))
