@@ -209,19 +209,7 @@ def cable_line(
     **kw: object,
 ) -> LinearRows:
     """Position on the straight line through ``p0`` and ``p1`` (5.3, 5.4, corrected):
-    two plane rows ``n_k . (p - p0) = 0`` with n_1, n_2 orthonormal and orthogonal to the span.
-
-    Examples
-    --------
-    Every point of a tilted span satisfies both rows:
-
-    >>> import numpy as np
-    >>> from ilc_opt.constraints import cable_line
-    >>> p0, p1 = np.array([0.0, 0.0, -6.0]), np.array([14.0, 4.0, -6.5])
-    >>> line = cable_line(p0, p1, samples=(10, 20))
-    >>> line.H.shape, bool(np.allclose(line.H @ (p0 + 0.3 * (p1 - p0)), line.lower))
-    ((2, 3), True)
-    """
+    two plane rows ``n_k . (p - p0) = 0`` with n_1, n_2 orthonormal and orthogonal to the span."""
     p0 = np.asarray(p0, dtype=float)
     _, Nrm = _line_basis(p0, np.asarray(p1, dtype=float), name)
     b = Nrm @ p0

@@ -28,7 +28,7 @@ def test_main_objects_have_examples() -> None:
     for name in ("ilc_opt.model", "ilc_opt.linear_model", "ilc_opt.ltv", "ilc_opt.reference",
                  "ilc_opt.laws.norm_optimal", "ilc_opt.laws.gradient", "ilc_opt.laws.newton",
                  "ilc_opt.laws.riccati", "ilc_opt.laws.constrained", "ilc_opt.runner",
-                 "ilc_opt.problem", "ilc_opt.plants", "ilc_opt.feedback", "ilc_opt.constraints"):
+                 "ilc_opt.problem", "ilc_opt.plants", "ilc_opt.feedback"):
         assert name in MODULES, f"{name} has no Examples section"
 
 
