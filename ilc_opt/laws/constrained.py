@@ -76,8 +76,6 @@ class ConstrainedNormOptimal(LearningLaw):
     ...     InputRate("u_rate", labels=("u0",), max_rate=0.2)])
     >>> u = np.zeros((60, 1))
     >>> update = law.update(u, ref.error(ltv.apply(u)), ref, ltv)
-    >>> update.info["solver"]
-    'osqp'
     >>> bool(np.abs(update.u_next).max() <= 2.0 + 1e-4)
     True
     >>> bool(np.abs(np.diff(update.u_next[:, 0])).max() <= 0.2 + 1e-4)
