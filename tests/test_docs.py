@@ -6,6 +6,7 @@ extras).
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -37,7 +38,9 @@ def test_docs_cite_no_file_outside_the_repository(repo_root: Path) -> None:
     files = [repo_root / "README.md"] + [
         p for r in roots for p in r.rglob("*") if p.suffix in {".py", ".rst", ".md", ".ipynb"}
     ]
-    outside = ("SP" + "EC", "../" + "shared")  # spelled apart so this file does not match
+    # a citation of the seed reference or of the shared folder; spelled apart so this file
+    # does not match, and as a word (INSPECTION is fine)
+    outside = re.compile(r"\b" + "SP" + r"EC\b|\.\./" + "shared")
     bad = [str(p.relative_to(repo_root)) for p in files
-           if any(s in p.read_text(encoding="utf-8") for s in outside)]
+           if outside.search(p.read_text(encoding="utf-8"))]
     assert not bad, f"files citing a document outside the repository: {bad}"
