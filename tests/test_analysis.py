@@ -106,20 +106,33 @@ def test_noilc_contraction_factors_are_eigenvalues(p2p: bool) -> None:
     assert np.all((f > 0) & (f <= 1))
 
 
-def test_learning_matrix_rejects_nonlinear_law_and_bad_input() -> None:
+def test_newton_learning_matrix_inverts_an_invertible_g() -> None:
     ltv = random_ltv(8)
-    ref = Reference.full(np.zeros((8, 2)))
-    with pytest.raises(ValueRangeError, match="not linear"):
-        learning_matrix(Gradient(beta="optimal"), ltv, ref)
-    L = learning_matrix(Newton(), ltv, ref)  # D invertible: L = G^{-1}
-    assert spectral_radius(ltv, L) < 1e-6
-    with pytest.raises(ShapeError, match="L:"):
-        spectral_radius(ltv, np.zeros((3, 3)))
-    with pytest.raises(ShapeError, match="mask"):
-        induced_norm(ltv, L, np.ones((8, 3), dtype=bool))
-    with pytest.raises(ShapeError, match="reference"):
-        learning_matrix(PType(1.0), ltv, Reference.full(np.zeros((8, 3))))
-    with pytest.raises(ValueRangeError, match="r:"):
-        noilc_contraction_factors(ltv, 0.0)
-    with pytest.raises(ShapeError, match="system"):
-        gradient_beta_bound(np.zeros(3))
+    L = learning_matrix(Newton(), ltv, Reference.full(np.zeros((8, 2))))  # D invertible
+    assert spectral_radius(ltv, L) < 1e-6  # L = G^{-1}
+
+
+_LTV8 = random_ltv(8)
+_REF8 = Reference.full(np.zeros((8, 2)))
+
+# (case id, call that must fail, error type, message fragment)
+BAD_INPUTS = [
+    ("nonlinear-law", lambda: learning_matrix(Gradient(beta="optimal"), _LTV8, _REF8),
+     ValueRangeError, "not linear"),
+    ("L-shape", lambda: spectral_radius(_LTV8, np.zeros((3, 3))), ShapeError, "L:"),
+    ("mask-shape",
+     lambda: induced_norm(_LTV8, np.zeros((16, 16)), np.ones((8, 3), dtype=bool)),
+     ShapeError, "mask"),
+    ("reference-shape",
+     lambda: learning_matrix(PType(1.0), _LTV8, Reference.full(np.zeros((8, 3)))),
+     ShapeError, "reference"),
+    ("noilc-r-zero", lambda: noilc_contraction_factors(_LTV8, 0.0), ValueRangeError, "r:"),
+    ("beta-bound-system", lambda: gradient_beta_bound(np.zeros(3)), ShapeError, "system"),
+]
+
+
+@pytest.mark.parametrize(("call", "error", "match"), [c[1:] for c in BAD_INPUTS],
+                         ids=[c[0] for c in BAD_INPUTS])
+def test_bad_analysis_input_raises_a_toolkit_error(call, error, match) -> None:
+    with pytest.raises(error, match=match):
+        call()
