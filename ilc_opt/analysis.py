@@ -109,9 +109,9 @@ def operator_norm(
     idx = _selection(mask, ltv.N * ltv.ny)
     sel = None
     if idx is not None:
-        sel = np.zeros(ltv.N * ltv.ny, dtype=bool)
-        sel[idx] = True
-        sel = sel.reshape(ltv.N, ltv.ny)
+        flat = np.zeros(ltv.N * ltv.ny, dtype=bool)
+        flat[idx] = True
+        sel = flat.reshape(ltv.N, ltv.ny)
     return ltv.norm_estimate(iterations, tol, seed, output_mask=sel)
 
 
@@ -196,7 +196,7 @@ def learning_matrix(
         e[idx] = rng.standard_normal(idx.size)
         got = step(e.reshape(N, ny)) - base
         want = L @ e
-        if np.linalg.norm(got - want) > 1e-6 * max(1.0, np.linalg.norm(want)):
+        if np.linalg.norm(got - want) > 1e-6 * max(1.0, float(np.linalg.norm(want))):
             raise ValueRangeError(
                 f"law: {type(law).__name__} is not linear in the error; "
                 "no lifted learning matrix exists"

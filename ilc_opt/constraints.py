@@ -88,7 +88,7 @@ class SignalBounds(ConstraintGroup):
                     f"got shape {v.shape}"
                 )
             object.__setattr__(self, which, np.broadcast_to(v, (n,)).copy())
-        if np.any(self.lower > self.upper):
+        if np.any(np.asarray(self.lower) > np.asarray(self.upper)):
             raise ConstraintError(f"group {self.name!r}: lower > upper for some label")
 
 

@@ -14,8 +14,8 @@ the predicted value of any labelled quantity.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class LTV:
         D: np.ndarray | None,
         N: int,
         dt: float = 1.0,
-        **labels: Sequence[str],
+        **labels: Any,
     ) -> LTV:
         """Tile constant matrices over a horizon of ``N`` samples."""
         A = np.atleast_2d(np.asarray(A, dtype=float))
@@ -163,7 +163,7 @@ class LTV:
         B = rng.standard_normal((N, nx, nu))
         C = rng.standard_normal((N, ny, nx))
         D = rng.standard_normal((N, ny, nu)) if with_d else np.zeros((N, ny, nu))
-        labels = {}
+        labels: dict[str, Any] = {}
         if labelled:
             labels = dict(state_labels=tuple(f"s{i}" for i in range(nx)),
                           input_labels=tuple(f"u{i}" for i in range(nu)),

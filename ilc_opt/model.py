@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any, Self
 
 import casadi as ca
 import numpy as np
@@ -188,8 +189,8 @@ class Model:
         substeps: int = 1,
         w: ca.SX | None = None,
         p: ca.SX | None = None,
-        **kwargs: object,
-    ) -> Model:
+        **kwargs: Any,
+    ) -> Self:
         """Discretise continuous dynamics ``dx/dt = ode(x, u, w, p)`` (RK4 or Euler, ZOH)."""
         ode = ca.SX(ode)
         if ode.shape != (x.numel(), 1):
@@ -213,8 +214,8 @@ class Model:
         param_labels: Sequence[str] | None = None,
         method: str = "rk4",
         substeps: int = 1,
-        **kwargs: object,
-    ) -> Model:
+        **kwargs: Any,
+    ) -> Self:
         """Wrap user Python functions of CasADi symbols ``(x, u, w, p)``.
 
         Give exactly one of ``f`` (continuous dynamics dx/dt) or ``F`` (discrete map);
@@ -233,16 +234,18 @@ class Model:
 
         def call(fun: Callable[..., object], what: str) -> ca.SX:
             try:
-                out = fun(x, u, w, p)
+                out: Any = fun(x, u, w, p)
             except Exception as exc:  # user code: report which callable failed
                 raise ModelError(f"from_callables: {what}(x, u, w, p) raised {exc!r}") from exc
-            return ca.vertcat(*out) if isinstance(out, list | tuple) else ca.SX(out)
+            return ca.SX(ca.vertcat(*out) if isinstance(out, list | tuple) else out)
 
         yexpr = call(h, "h")
-        common = dict(dt=dt, w=w, p=p, p_values=p_values, param_labels=param_labels, **kwargs)
+        common: dict[str, Any] = dict(dt=dt, w=w, p=p, p_values=p_values,
+                                      param_labels=param_labels, **kwargs)
         if f is not None:
             return cls.from_ode(x, u, call(f, "f"), yexpr, method=method, substeps=substeps,
                                 **common)
+        assert F is not None  # exactly one of f, F (checked above)
         return cls(x, u, call(F, "F"), yexpr, **common)
 
     # --------------------------------------------------------------- sizes
@@ -333,15 +336,16 @@ class Model:
                     Y[:] = np.asarray(Yd).T.reshape(N, ny)
                     S[:] = np.asarray(Sd).T.reshape(N, ns)
                     return X.T, Y.T, S.T
+                # (casadi's stub wants a byte size that the binding reads from the view)
                 buf, evaluate = acc.buffer()
                 ins = (x0, U, W, P)
                 outs = (X[1:], Y, S)
                 for i, a in enumerate(ins):
                     if a.size:
-                        buf.set_arg(i, memoryview(a.reshape(-1)))
+                        buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
                 for i, a in enumerate(outs):
                     if a.size:
-                        buf.set_res(i, memoryview(a.reshape(-1)))
+                        buf.set_res(i, a.reshape(-1).data)  # type: ignore[call-arg]
                 evaluate()
                 return X.T, Y.T, S.T
 
@@ -432,8 +436,8 @@ class Model:
             buf, evaluate = fun.buffer()  # zero-copy evaluation into J
             for i, a in enumerate(ins):
                 if a.size:
-                    buf.set_arg(i, memoryview(a.reshape(-1)))
-            buf.set_res(0, memoryview(J.reshape(-1)))
+                    buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
+            buf.set_res(0, J.reshape(-1).data)  # type: ignore[call-arg]
             evaluate()
         else:  # CasADi without FunctionBuffer
             J[:] = np.asarray(fun(*(a.T for a in ins))).T.reshape(J.shape)

@@ -83,13 +83,13 @@ class QuadrotorParams:
         for name in ("m", "l", "Ixx", "Iyy", "Izz", "g", "b", "omega_max", "thrust_scale"):
             check_positive(f"QuadrotorParams.{name}", getattr(self, name))
         check_positive("QuadrotorParams.Jp", self.Jp, allow_zero=True)
-        if self.d is None:
-            object.__setattr__(self, "d", 0.0245 * self.b)
-        check_positive("QuadrotorParams.d", self.d)
+        d = 0.0245 * self.b if self.d is None else self.d
+        object.__setattr__(self, "d", d)
+        check_positive("QuadrotorParams.d", d)
 
     def mixing(self) -> np.ndarray:
         """Rotor mixing matrix M with U = M Om^2 (3.17, yaw sign per 5.26)."""
-        b, lb, d = self.b, self.l * self.b, self.d
+        b, lb, d = self.b, self.l * self.b, float(self.d or 0.0)  # d is set by __post_init__
         return np.array([[b, b, b, b], [0, lb, 0, -lb], [lb, 0, -lb, 0], [-d, d, -d, d]])
 
     def mixing_inv(self) -> np.ndarray:
@@ -226,7 +226,7 @@ def quadrotor(
         om = ca.sqrt(ca.fmax(om_sq, 1e-9))
         Om_r = om[0] - om[1] + om[2] - om[3]
     else:
-        Om_r = 0.0
+        Om_r = ca.SX(0.0)
 
     a1, a2, a3 = (Iyy - Izz) / Ixx, Jp / Ixx, (Izz - Ixx) / Iyy
     a4, a5 = Jp / Iyy, (Ixx - Iyy) / Izz

@@ -79,8 +79,9 @@ class NormOptimal(LearningLaw):
         self.Q, self.R, self.S = Q, R, S
 
     @staticmethod
-    def _solve(*args: np.ndarray) -> np.ndarray:
-        return noilc_riccati(*args)
+    def _solve(ltv: LTV, e: np.ndarray, u: np.ndarray, Q: np.ndarray, R: np.ndarray,
+               S: np.ndarray | None) -> np.ndarray:
+        return noilc_riccati(ltv, e, u, Q, R, S)
 
     def weights(self, reference: Reference, nu: int) -> tuple[np.ndarray, ...]:
         """Expanded ``(Q_masked, R, S)`` stacks for a reference and input size."""
@@ -115,5 +116,6 @@ class LiftedNormOptimal(NormOptimal):
     _method = "lifted"
 
     @staticmethod
-    def _solve(*args: np.ndarray) -> np.ndarray:
-        return noilc_lifted(*args)
+    def _solve(ltv: LTV, e: np.ndarray, u: np.ndarray, Q: np.ndarray, R: np.ndarray,
+               S: np.ndarray | None) -> np.ndarray:
+        return noilc_lifted(ltv, e, u, Q, R, S)

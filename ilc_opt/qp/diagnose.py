@@ -76,7 +76,7 @@ def diagnose_infeasibility(
         ip = [n for n in available_solvers() if n != "osqp"]
         solver = ip[0] if ip else "osqp"
     res = QPSolver(solver, fallback=True).solve(qp)
-    if not res.ok:
+    if not res.ok or res.x is None:
         raise SolverError(
             "infeasibility diagnosis failed: the softened problem could not be solved "
             f"({res.record.solver}: {res.record.status})",

@@ -184,10 +184,11 @@ class _Knot:
     t_b: float
     p_a: np.ndarray
     p_b: np.ndarray
-    yaw: float | None = None
+    yaw: float | None = None  # as given (None: free)
     attitude: np.ndarray | None = None
     profile: str = "hold"
     ramp: float = 0.2
+    heading: float = 0.0  # resolved and unwrapped (validate_task)
 
 
 def _vec3(problems: list[str], where: str, what: str, value: object) -> np.ndarray | None:
@@ -254,7 +255,7 @@ def _check_fields(seg: object, where: str, problems: list[str],
         if seg.tol is not None:
             _num(problems, where, "tol", seg.tol, nonneg=True)
         _count(problems, where, "subsample", seg.subsample)
-        if len(problems) > n0:
+        if len(problems) > n0 or p is None or t0 is None or dur is None:
             return None
         return _Knot(seg, where, t0, t0 + dur, p, p, yaw, att)
     if isinstance(seg, Transition):
@@ -263,7 +264,7 @@ def _check_fields(seg: object, where: str, problems: list[str],
         yaw = None if seg.yaw is None else _num(problems, where, "yaw", seg.yaw)
         if seg.tol is not None:
             _num(problems, where, "tol", seg.tol, nonneg=True)
-        if len(problems) > n0:
+        if len(problems) > n0 or p is None or t is None:
             return None
         return _Knot(seg, where, t, t, p, p, yaw)
     if isinstance(seg, FollowConductor):
@@ -291,7 +292,7 @@ def _check_fields(seg: object, where: str, problems: list[str],
             r = _num(problems, where, "ramp", seg.ramp, positive=True)
             if r is not None and r > 0.5:
                 problems.append(f"{where}: ramp must be in (0, 0.5], got {r:g}")
-        if len(problems) > n0:
+        if len(problems) > n0 or a is None or b is None or t0 is None or t1 is None:
             return None
         q0, q1 = a + seg.offset(), b + seg.offset()
         if yaw is None:
@@ -311,7 +312,7 @@ def _check_fields(seg: object, where: str, problems: list[str],
                     problems.append(f"{where}: attitude psi = {att[2]:g} rad disagrees with "
                                     f"yaw = {yaw:g} rad")
                 yaw = float(att[2])
-        if len(problems) > n0:
+        if len(problems) > n0 or p is None or t is None:
             return None
         return _Knot(seg, where, t, t, p, p, yaw, att)
     if isinstance(seg, Recharge):
@@ -322,7 +323,7 @@ def _check_fields(seg: object, where: str, problems: list[str],
         _count(problems, where, "subsample", seg.subsample)
         if last_dock is None:
             problems.append(f"{where}: a recharge must directly follow a dock segment")
-        if len(problems) > n0:
+        if len(problems) > n0 or last_dock is None or t0 is None or dur is None:
             return None
         return _Knot(seg, where, t0, t0 + dur, last_dock, last_dock)
     problems.append(f"{where}: not a task segment (Hold, Transition, FollowConductor, "
@@ -426,11 +427,11 @@ def _check(task: Task, dt: float, limits: VehicleLimits
                         else f"interval [{k.t_a:g}, {k.t_b:g}] s")
                 problems.append(f"{where}: {span} outside the horizon [0, {T:g}] s")
                 k = None
-            elif N and k.t_a == k.t_b and round(k.t_a / dtv) > N - 1:
+            elif N and dtv and k.t_a == k.t_b and round(k.t_a / dtv) > N - 1:
                 problems.append(f"{where}: time {k.t_a:g} s must be before T = {T:g} s "
                                 f"(last sample at {(N - 1) * dtv:g} s)")
                 k = None
-            elif N and k.t_a < k.t_b and not samples_in(k.t_a, k.t_b, dtv, N):
+            elif N and dtv and k.t_a < k.t_b and not samples_in(k.t_a, k.t_b, dtv, N):
                 problems.append(f"{where}: interval [{k.t_a:g}, {k.t_b:g}] s contains no "
                                 f"sample at dt = {dtv:g} s")
                 k = None
@@ -474,7 +475,7 @@ def _check(task: Task, dt: float, limits: VehicleLimits
             problems.append(msg)
         if isinstance(k.seg, FollowConductor):
             problems.extend(_follow_problems(k, limits))
-    if problems:
+    if problems or yaw0 is None:
         return problems, [k for k in knots if k is not None], N
 
     # --- headings (unwrapped: each within pi of the previous one), on a valid task
@@ -486,13 +487,13 @@ def _check(task: Task, dt: float, limits: VehicleLimits
             nxt = ks[i + 1] if i + 1 < len(ks) else None
             if nxt is not None and isinstance(nxt.seg, FollowConductor) and nxt.yaw is not None:
                 raw = nxt.yaw
-        k.yaw = prev_yaw if raw is None else prev_yaw + _wrap(raw - prev_yaw)
+        k.heading = prev_yaw if raw is None else prev_yaw + _wrap(raw - prev_yaw)
         if k.attitude is not None:
-            k.attitude = np.array([k.attitude[0], k.attitude[1], k.yaw])
-        if k.t_a == prev_t and abs(k.yaw - prev_yaw) > 1e-9:
-            problems.append(f"{k.label}: heading changes by {k.yaw - prev_yaw:.3g} rad from "
-                            f"{frm} in 0 s")
-        prev_yaw, prev_t, frm = k.yaw, k.t_b, k.label
+            k.attitude = np.array([k.attitude[0], k.attitude[1], k.heading])
+        if k.t_a == prev_t and abs(k.heading - prev_yaw) > 1e-9:
+            problems.append(f"{k.label}: heading changes by {k.heading - prev_yaw:.3g} rad "
+                            f"from {frm} in 0 s")
+        prev_yaw, prev_t, frm = k.heading, k.t_b, k.label
     return problems, ks, N
 
 
@@ -527,10 +528,10 @@ def _path(knots: list[_Knot], task: Task, T: float) -> list[PathPiece]:
     q = np.r_[np.asarray(task.start_position, dtype=float), float(task.start_yaw)]
     t = 0.0
     for k in knots:
-        qa = np.r_[k.p_a, k.yaw]
+        qa = np.r_[k.p_a, k.heading]
         if k.t_a > t:
             pieces.append(PathPiece(t, k.t_a, q, qa, "min_jerk", label=f"to {k.label}"))
-        qb = np.r_[k.p_b, k.yaw]
+        qb = np.r_[k.p_b, k.heading]
         if k.t_b > k.t_a:
             pieces.append(PathPiece(k.t_a, k.t_b, qa, qb, k.profile, k.ramp, label=k.label))
         q, t = qb, k.t_b
@@ -613,7 +614,7 @@ def compile_task(
         if k.attitude is not None:
             return tuple(k.attitude), ("phi", "theta", "psi")
         if given and "psi" in known:
-            return (k.yaw,), ("psi",)
+            return (k.heading,), ("psi",)
         return None, ("phi", "theta", "psi")
 
     groups: list[ConstraintGroup] = []
@@ -630,7 +631,7 @@ def compile_task(
         seg_samples[k.label] = S
         if isinstance(seg, Hold | Recharge):
             for t in samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample):
-                add_point(t, k.p_a, k.yaw, k.attitude)
+                add_point(t, k.p_a, k.heading, k.attitude)
             waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
             if seg.tol is not None:
                 sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
@@ -643,7 +644,7 @@ def compile_task(
                                                 tol=float(seg.tol),
                                                 position_labels=_POS + _VEL, name=k.label))
         elif isinstance(seg, Transition):
-            add_point(S[0], k.p_a, k.yaw, None)
+            add_point(S[0], k.p_a, k.heading, None)
             waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
             if seg.tol is not None:
                 att, att_labels = yaw_part(k, seg.yaw is not None)
@@ -652,11 +653,11 @@ def compile_task(
         elif isinstance(seg, FollowConductor):
             sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
             for t in (sub if seg.track_points else (sub[0], sub[-1])):
-                add_point(t, pos_yaw[t, :3], k.yaw, None)
+                add_point(t, pos_yaw[t, :3], k.heading, None)
             groups.append(cable_tube(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
             cables.append(CableSpec(k.label, S, k.p_a.copy(), k.p_b.copy(), float(seg.tube)))
         elif isinstance(seg, Dock):
-            add_point(S[0], k.p_a, k.yaw, k.attitude)
+            add_point(S[0], k.p_a, k.heading, k.attitude)
             att, att_labels = yaw_part(k, seg.yaw is not None)
             groups.append(docking(S[0], k.p_a, att, attitude_labels=att_labels, name=k.label))
             docks.append(DockSpec(k.label, S[0], k.p_a.copy()))
@@ -669,5 +670,5 @@ def compile_task(
         output_labels=output_labels, nominal_states=X, nominal_outputs=Y,
         nominal_acceleration=acc[:, :3], reference=reference, constraints=groups,
         metrics_spec=spec, segment_samples=seg_samples,
-        yaw={k.label: float(k.yaw) for k in knots},
+        yaw={k.label: float(k.heading) for k in knots},
     )
