@@ -417,8 +417,8 @@ class NormOptimalQP:
         dr = np.where(dxt[:, None, None] >= 0,
                       dxt[:, None, None] + np.arange(nx)[None, :, None], -1)
         Pp.add(dr, self.du_index(tt)[:, None, None] + np.arange(nu)[None, None, :])
-        zs = N * self.n_stage + np.arange(n_slack)
-        Pp.add(zs, zs)
+        z_slack = N * self.n_stage + np.arange(n_slack)
+        Pp.add(z_slack, z_slack)
         self.P, self._P_map = Pp.finish((n, n), upper=True)
         self.q = np.zeros(n)
         self.l = np.zeros(row)
@@ -516,7 +516,7 @@ class NormOptimalQP:
         vals = [np.ones(N * nx), -A[1:].ravel(), -B.ravel()]
         sig = self._signals(ltv)
         for spec in self._gspec:
-            gr: _GroupRows = spec["rows"]
+            gr = spec["rows"]
             g = gr.group
             ns, k = gr.samples.size, gr.k
             # combined coefficients per offset: Mx[o] (ns, k, nx), Mu[o] (ns, k, nu)
