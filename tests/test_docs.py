@@ -39,7 +39,7 @@ def test_docs_cite_no_file_outside_the_repository(repo_root: Path) -> None:
         p for r in roots for p in r.rglob("*") if p.suffix in {".py", ".rst", ".md", ".ipynb"}
     ]
     # a citation of the seed reference or of the shared folder; spelled apart so this file
-    # does not match, and as a word (INSPECTION is fine)
+    # does not match, and as a whole word (not inside a longer identifier)
     outside = re.compile(r"\b" + "SP" + r"EC\b|\.\./" + "shared")
     bad = [str(p.relative_to(repo_root)) for p in files
            if outside.search(p.read_text(encoding="utf-8"))]
