@@ -1,4 +1,4 @@
-"""Declarative constraint groups for constrained ILC updates (SPEC section 6).
+"""Declarative constraint groups for constrained ILC updates (docs/theory/qp.rst).
 
 These classes only *describe* constraints on the predicted next trial; the QP builder
 (:mod:`ilc_opt.qp.builder`) turns them into sparse rows. Every group has a ``name`` (used
@@ -109,7 +109,7 @@ class SignalBounds(ConstraintGroup):
                     f"got shape {v.shape}"
                 )
             object.__setattr__(self, which, np.broadcast_to(v, (n,)).copy())
-        if np.any(self.lower > self.upper):
+        if np.any(np.asarray(self.lower) > np.asarray(self.upper)):
             raise ConstraintError(f"group {self.name!r}: lower > upper for some label")
 
     def violation(self, S: np.ndarray, idx: np.ndarray) -> float:

@@ -32,6 +32,18 @@ class LinearModel(Model):
     ------
     ModelError
         If ``dt`` is not given.
+        Sample time [s].
+
+    Examples
+    --------
+    A sampled double integrator; its Markov parameters are D, CB, CAB, ...:
+
+    >>> from ilc_opt import LinearModel
+    >>> m = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
+    >>> m.markov(3)[:, 0, 0]
+    array([0.   , 0.005, 0.015])
+    >>> m.ltv(50).B.shape                             # the LTI system as an LTV stack
+    (50, 2, 1)
     """
 
     def __init__(

@@ -14,8 +14,8 @@ the predicted value of any labelled quantity.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +44,23 @@ class LTV:
 
     ``dt`` is the sample time [s] of the model the trial was linearised from (None when
     the matrices come without one, e.g. :meth:`from_lti` without ``dt``).
+    Examples
+    --------
+    The lifted operator and its adjoint by O(N) recursions, checked against the dense G
+    and the adjoint identity <G v, w> = <v, G^T w>:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LTV
+    >>> ltv = LTV.random(N=40, nx=3, nu=2, ny=2, seed=1)
+    >>> rng = np.random.default_rng(0)
+    >>> v, w = rng.standard_normal((40, 2)), rng.standard_normal((40, 2))
+    >>> bool(np.isclose(np.vdot(ltv.apply(v), w), np.vdot(v, ltv.apply_adjoint(w))))
+    True
+    >>> G = ltv.dense()
+    >>> G.shape, bool(np.allclose(G @ v.ravel(), ltv.apply(v).ravel()))
+    ((80, 80), True)
+    >>> bool(np.isclose(ltv.norm_estimate(iterations=500), np.linalg.norm(G, 2), rtol=1e-4))
+    True
     """
 
     A: np.ndarray
@@ -113,7 +130,7 @@ class LTV:
         D: np.ndarray | None,
         N: int,
         dt: float | None = None,
-        **labels: Sequence[str],
+        **labels: Any,
     ) -> LTV:
         """Tile constant matrices over a horizon of ``N`` samples."""
         A = np.atleast_2d(np.asarray(A, dtype=float))
@@ -148,7 +165,7 @@ class LTV:
         B = rng.standard_normal((N, nx, nu))
         C = rng.standard_normal((N, ny, nx))
         D = rng.standard_normal((N, ny, nu)) if with_d else np.zeros((N, ny, nu))
-        labels = {}
+        labels: dict[str, Any] = {}
         if labelled:
             labels = dict(state_labels=tuple(f"s{i}" for i in range(nx)),
                           input_labels=tuple(f"u{i}" for i in range(nu)),

@@ -120,6 +120,22 @@ def run_trials(
     The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
     :class:`~ilc_opt.learn.SafetyReport` is stored as ``record.info["safety"]``.
+
+    Examples
+    --------
+    Six trials of norm-optimal ILC on a simulated plant (here the model itself):
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, NormOptimal, Reference, SimulatedPlant, run_trials
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> plant = SimulatedPlant(model, x0=[0.0, 0.0])
+    >>> history = run_trials(model, plant, ref, NormOptimal(Q=1.0, R=1e-4), trials=6)
+    >>> history.status, len(history)
+    ('completed', 6)
+    >>> bool(history.error_norms[-1] < 0.01 * history.error_norms[0])
+    True
     """
     plant = as_plant(plant)
     N, ny = reference.N, reference.ny

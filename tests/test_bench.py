@@ -59,6 +59,7 @@ def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
         assert t["met"] in (True, False, None) and "target" in t
 
 
+@pytest.mark.slow
 def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
     path = tmp_path / "bench.json"
     records = bench.run_bench(quick=True, json_path=str(path), sizes=TINY, repeats=1,
@@ -71,6 +72,7 @@ def test_run_bench_tiny_writes_the_documented_json(tmp_path, capsys):
     assert "backends on the same QP" in out and "ratio of the median" in out
 
 
+@pytest.mark.slow
 def test_cli_bench_quick_smoke(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bench, "QUICK_SIZES", TINY)
     path = tmp_path / "quick.json"

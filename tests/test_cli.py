@@ -31,6 +31,7 @@ def summary(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_run_writes_results_plots_and_summary(tmp_path):
     out = tmp_path / "lti"
     proc = ilc_opt("run", LTI, "--trials", "4", "--out", str(out), "--set", "noise=0")
@@ -58,6 +59,7 @@ def test_run_writes_results_plots_and_summary(tmp_path):
     assert (out / "error_norms.png").is_file() and "plot(s)" in proc.stdout
 
 
+@pytest.mark.slow
 def test_update_from_logged_csv_matches_in_process_update(tmp_path):
     from ilc_opt.problem import build_problem
 
@@ -112,6 +114,7 @@ def _wait(condition, what: str, timeout: float = 120) -> None:
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_concurrent_writers_kill_and_resume_equal_an_uninterrupted_run(tmp_path):
     """Two writers start on one directory: one runs, the other is refused. The runner is
     killed (-9), resumed while a second resumer is refused, killed again, and resumed to
@@ -170,6 +173,7 @@ def test_bad_options_give_one_line_error_and_exit_2(args, message):
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
+@pytest.mark.slow
 def test_run_into_an_existing_directory_keeps_unrelated_files(tmp_path):
     out = tmp_path / "mine"
     out.mkdir()

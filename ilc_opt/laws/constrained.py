@@ -1,4 +1,4 @@
-"""Constrained norm-optimal ILC: the NOILC update posed as a sparse QP (SPEC section 6).
+"""Constrained norm-optimal ILC: the NOILC update posed as a sparse QP (docs/theory/qp.rst).
 
 Each trial solves
 
@@ -72,6 +72,30 @@ class ConstrainedNormOptimal(LearningLaw):
         None: no bound.
     backoff : BackOff or None
         How the runner tightens each group by its learned prediction error; None: none.
+
+    Examples
+    --------
+    One update of a sampled double integrator with an input box and an input-rate limit
+    (per sample); the predicted violations are reported per group:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, Reference
+    >>> from ilc_opt.constraints import InputRate, SignalBounds
+    >>> from ilc_opt.laws.constrained import ConstrainedNormOptimal
+    >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                   dt=0.1).ltv(60)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> law = ConstrainedNormOptimal(Q=1.0, R=1e-4, constraints=[
+    ...     SignalBounds("u_box", labels=("u0",), lower=-2.0, upper=2.0),
+    ...     InputRate("u_rate", labels=("u0",), max_rate=0.2)])
+    >>> u = np.zeros((60, 1))
+    >>> update = law.update(u, ref.error(ltv.apply(u)), ref, ltv)
+    >>> bool(np.abs(update.u_next).max() <= 2.0 + 1e-4)
+    True
+    >>> bool(np.abs(np.diff(update.u_next[:, 0])).max() <= 0.2 + 1e-4)
+    True
+    >>> sorted(update.violation_pred)
+    ['u_box', 'u_rate']
     """
 
     name = "constrained"

@@ -6,7 +6,7 @@ du = u_{j+1} - u_j of norm-optimal ILC minimises
 
     J(du) = sum_t ||e_t - dy_t||_{Q_t}^2 + ||du_t||_R_t^2 + ||u_t + du_t||_S_t^2,
 
-whose lifted solution is du = (G'QG + R + S)^{-1} (G'Q e - S u) (SPEC section 5). The
+whose lifted solution is du = (G'QG + R + S)^{-1} (G'Q e - S u) (docs/theory/riccati.rst). The
 sweep computes it in O(N n^3): with P_N = 0, s_N = 0 and for t = N-1 .. 0
 
     H_t = D_t'Q_tD_t + R_t + S_t + B_t'P_{t+1}B_t
@@ -117,6 +117,22 @@ def noilc_riccati(
     -------
     du : (N, nu) array
         u_{j+1} - u_j = (G'QG + R + S)^{-1} (G'Q e - S u).
+
+    Examples
+    --------
+    The sweep equals the dense lifted closed form on a random LTV system:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LTV
+    >>> from ilc_opt.laws import noilc_lifted, noilc_riccati
+    >>> ltv = LTV.random(N=20, nx=3, nu=2, ny=2, seed=3)
+    >>> rng = np.random.default_rng(0)
+    >>> e, u = rng.standard_normal((20, 2)), rng.standard_normal((20, 2))
+    >>> Q = np.broadcast_to(np.eye(2), (20, 2, 2))
+    >>> R, S = 0.1 * Q, 0.01 * Q
+    >>> du = noilc_riccati(ltv, e, u, Q, R, S)
+    >>> du.shape, bool(np.allclose(du, noilc_lifted(ltv, e, u, Q, R, S)))
+    ((20, 2), True)
     """
     N, nx, nu, ny = ltv.N, ltv.nx, ltv.nu, ltv.ny
     e = as_array("e", e, (N, ny))

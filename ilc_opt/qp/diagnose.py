@@ -1,4 +1,4 @@
-"""Infeasibility diagnosis: which constraint groups conflict (SPEC section 6).
+"""Infeasibility diagnosis: which constraint groups conflict (docs/theory/qp.rst).
 
 When the hard constraint groups of an update cannot all be met (confirmed by the fallback
 chain), the problem is re-solved with *every* group softened (slack ``sigma >= 0`` per row,
@@ -76,7 +76,7 @@ def diagnose_infeasibility(
         ip = [n for n in available_solvers() if n != "osqp"]
         solver = ip[0] if ip else "osqp"
     res = QPSolver(solver, fallback=True).solve(qp)
-    if not res.ok:
+    if not res.ok or res.x is None:
         raise SolverError(
             "infeasibility diagnosis failed: the softened problem could not be solved "
             f"({res.record.solver}: {res.record.status})",

@@ -1,4 +1,5 @@
-"""The QP solver front end: solver choice, fallback chain and KKT acceptance.
+"""The QP solver front end: solver choice, fallback chain and KKT acceptance
+(docs/theory/qp.rst).
 
 :class:`QPSolver` solves the OSQP-form QP ``min 1/2 z'Pz + q'z, l <= Az <= u`` with a
 primary backend and an automatic fallback chain (backends in
@@ -173,7 +174,7 @@ class QPSolver:
     eps_abs, eps_rel : float
         OSQP tolerances.
     violation_tol : float
-        Largest accepted scaled primal residual (violation / (1 + |bound|)); default
+        Largest accepted scaled primal residual (``violation / (1 + |bound|)``); default
         ``max(1e-4, 10*eps_abs)``.
     kkt_tol : float
         Largest accepted scaled stationarity and complementarity residuals (default 1e-4).

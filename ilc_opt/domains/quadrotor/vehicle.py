@@ -1,11 +1,12 @@
-"""Quadrotor models (thesis ch. 3, 5.4, app. C; SPEC section 3), NED frame.
+"""Quadrotor models (thesis ch. 3, 5.4, app. C; docs/theory/models.rst), NED frame.
 
 State order (5.27): ``[phi, theta, psi, x, y, z, dphi, dtheta, dpsi, dx, dy, dz]``
 (the ``full`` variant has body rates ``p, q, r`` in place of the Euler-angle rates).
 Inputs ``[U1, U2, U3, U4]``: total thrust [N] and roll, pitch, yaw torques [N m].
 Exogenous inputs: disturbance torques ``tau_d_*`` [N m] and wind forces ``F_wind_*`` [N].
 
-``euler`` variant (5.4, corrected per SPEC 10: thrust along -z_body, U2/Ixx)::
+``euler`` variant (5.4, with the corrections of docs/theory/thesis_corrections.rst:
+thrust along -z_body, U2/Ixx)::
 
     ddphi   = a1 dtheta dpsi + a2 dtheta Om_r + (U2 + tau_phi)/Ixx
     ddtheta = a3 dphi dpsi   - a4 dphi Om_r   + (U3 + tau_theta)/Iyy
@@ -69,7 +70,8 @@ class QuadrotorParams:
     """Physical parameters; defaults are the AscTec Hummingbird (thesis Table 5.2, B.1).
 
     ``d`` (yaw-moment coefficient) defaults to 0.0245*b and ``omega_max`` to 700 rad/s
-    (max total thrust ~3.4x hover weight): both are documented assumptions (SPEC 3.1).
+    (max total thrust ~3.4x hover weight): both are documented assumptions
+    (docs/theory/models.rst).
     """
 
     m: float = 0.547
@@ -89,13 +91,13 @@ class QuadrotorParams:
         for name in ("m", "l", "Ixx", "Iyy", "Izz", "g", "b", "omega_max", "thrust_scale"):
             check_positive(f"QuadrotorParams.{name}", getattr(self, name))
         check_positive("QuadrotorParams.Jp", self.Jp, allow_zero=True)
-        if self.d is None:
-            object.__setattr__(self, "d", 0.0245 * self.b)
-        check_positive("QuadrotorParams.d", self.d)
+        d = 0.0245 * self.b if self.d is None else self.d
+        object.__setattr__(self, "d", d)
+        check_positive("QuadrotorParams.d", d)
 
     def mixing(self) -> np.ndarray:
         """Rotor mixing matrix M with U = M Om^2 (3.17, yaw sign per 5.26)."""
-        b, lb, d = self.b, self.l * self.b, self.d
+        b, lb, d = self.b, self.l * self.b, float(self.d or 0.0)  # d is set by __post_init__
         return np.array([[b, b, b, b], [0, lb, 0, -lb], [lb, 0, -lb, 0], [-d, d, -d, d]])
 
     def mixing_inv(self) -> np.ndarray:
@@ -232,7 +234,7 @@ def quadrotor(
         om = ca.sqrt(ca.fmax(om_sq, 1e-9))
         Om_r = om[0] - om[1] + om[2] - om[3]
     else:
-        Om_r = 0.0
+        Om_r = ca.SX(0.0)
 
     a1, a2, a3 = (Iyy - Izz) / Ixx, Jp / Ixx, (Izz - Ixx) / Iyy
     a4, a5 = Jp / Iyy, (Ixx - Iyy) / Izz
