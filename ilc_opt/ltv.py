@@ -44,6 +44,7 @@ class LTV:
 
     ``dt`` is the sample time [s] of the model the trial was linearised from (None when
     the matrices come without one, e.g. :meth:`from_lti` without ``dt``).
+
     Examples
     --------
     The lifted operator and its adjoint by O(N) recursions, checked against the dense G

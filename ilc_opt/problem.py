@@ -85,6 +85,7 @@ class Problem:
     ValueRangeError
         If ``dt`` is missing (no model) or disagrees with the model, the output filter,
         the law or the domain, or the domain lacks a member of the protocol.
+
     Examples
     --------
     What a problem file's ``build(**overrides)`` returns, run directly:
