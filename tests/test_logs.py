@@ -226,7 +226,7 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
     problem.law.reset()
     nt, info = learn_from_trial(problem, trial)
     assert info["linearisation"] == "logged states"
-    assert info["law_info"]["record"]["status"] == "solved"
+    assert info["law_info"]["record"]["status"] in ("success", "solved")  # HPIPM / OSQP
     for name in ("next.csv", "next.npz", "next_bag"):
         path = export_next(tmp_path / name, nt)
         back = read_export(path)
@@ -240,7 +240,7 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
         md = back.metadata
         assert md["problem"] == "opl_inspection" and md["trial"] == 3
         assert md["version"] and md["settings"]["mass_scale"] == 1.10
-        assert md["solve"]["record"]["status"] == "solved"
+        assert md["solve"]["record"]["status"] in ("success", "solved")
     # the exported CSV is the --applied input of the next flight
     again = read_trial(ulg, problem, preset="px4", applied=tmp_path / "next.csv",
                        start=start)
@@ -347,7 +347,8 @@ def test_update_command_reads_a_ulog_and_writes_checked_exports(study, tmp_path,
                "--export", str(npz), "--check-limits"])
     text = capsys.readouterr().out
     assert rc == 0, text
-    assert "linearisation: logged states" in text and "status solved" in text
+    assert "linearisation: logged states" in text
+    assert "status success" in text or "status solved" in text
     assert "every constraint group holds" in text
     a, b = read_export(out), read_export(npz)
     np.testing.assert_array_equal(a.u_next, b.u_next)
