@@ -2,12 +2,13 @@
 
 The default study of ilc_opt (thesis ch. 5–6; docs/theory/tasks.rst). A Hummingbird
 quadrotor with an LQR about hover flies a full 3-D inspection task; the plant has model
-mismatch (mass +10 %,
-inertia +15 %, thrust coefficient -5 %), a steady wind plus seeded gusts, 1 cm position
-measurement noise, gyroscopic effects and rotor-speed saturation. The learning law is
-constrained point-to-point norm-optimal ILC solved as a sparse QP (OSQP, interior-point
-fallback) with the rotor-speed limits on the total commanded input, the conductor tube and
-the docking-at-rest constraint. Change the waypoints in ``inspection_task`` and run again.
+mismatch (mass +10 %, inertia +15 %, thrust coefficient -5 %), a steady wind plus seeded
+gusts, 1 cm position measurement noise, gyroscopic effects and rotor-speed saturation. The
+learning law is constrained point-to-point norm-optimal ILC solved as a sparse QP (HPIPM,
+interior-point fallback) with the rotor-speed limits on the total commanded input, the
+conductor tube and the docking-at-rest constraint, under a trust region and back-off
+margins learned from the prediction errors. Change the waypoints in ``inspection_task``
+and run again; the ``binding_*`` problems tighten one limit each.
 """
 
 from __future__ import annotations

@@ -167,3 +167,28 @@ def test_update_from_a_logged_default_trial_equals_the_runs_next_input(tmp_path)
     u_next = np.stack([data[lab] for lab in m.input_labels], axis=1)
     scale = np.abs(rec.u_next).max()
     np.testing.assert_allclose(u_next, rec.u_next, rtol=0, atol=1e-7 * scale)
+
+
+# ----------------------------------------------------------------- the A/B
+@pytest.mark.slow
+def test_safeguards_keep_a_binding_rotor_limit_on_the_plant_without_slowing_learning():
+    """Thrust/weight 1.2 (the rotors capped at 450 rad/s) on the default study flown in
+    130 % of its time: without the safeguards the plant's commanded rotor speeds exceed
+    the limit on some trials; with them (measured-signal prediction is on in both) no
+    trial exceeds it, and the error falls as far."""
+    from ilc_opt.metrics import trial_metrics
+
+    def run(safety: str) -> tuple[np.ndarray, np.ndarray, float]:
+        problem = build_problem(INSPECTION, thrust_to_weight=1.2, time_scale=1.3, trials=8,
+                                safety=safety)
+        rows: list[dict] = []
+        hist = problem.run(callback=lambda rec, h: rows.append(trial_metrics(problem, rec)))
+        assert hist.status == "completed", hist.message
+        viol = np.array([r["violation_rotor_limits"] for r in rows])
+        return viol, hist.error_norms, problem.domain.vehicle.omega_max
+
+    viol_off, err_off, omega_max = run("off")
+    viol_on, err_on, _ = run("on")
+    assert viol_off.max() > 0.01 * omega_max, viol_off  # more than 1 % over the limit
+    assert viol_on.max() <= 1e-6 * omega_max, viol_on
+    assert err_on[-1] <= 1.05 * err_off[-1] and err_on[-1] < 0.3 * err_on[0]
