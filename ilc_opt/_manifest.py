@@ -54,7 +54,7 @@ def identity_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list
     if h_old and h_new and h_old != h_new:
         out.append(f"problem file {new.get('problem_file')!r}: content changed since the "
                    "recorded run")
-    s_old = old.get("settings") if isinstance(old.get("settings"), Mapping) else {}
+    s_old = old["settings"] if isinstance(old.get("settings"), Mapping) else {}
     s_new = new.get("settings") or {}
     for key in sorted(set(s_old) | set(s_new)):
         if key not in s_old:

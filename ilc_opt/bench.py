@@ -88,11 +88,11 @@ import resource
 import sys
 import time
 import tracemalloc
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -102,10 +102,15 @@ from .laws.constrained import ConstrainedNormOptimal
 from .laws.lifted import noilc_lifted
 from .laws.riccati import noilc_riccati
 from .model import Model, Trajectory
+from .plants import SimulatedPlant
 from .problem import Problem, build_problem
-from .qp import NormOptimalQP, QPSolver, available_solvers
+from .qp import NormOptimalQP, QPSolver, SolveRecord, available_solvers
 from .reference import Reference
 from .weights import expand_weight, masked_output_weight
+
+if TYPE_CHECKING:
+    from .domains.quadrotor.domain import QuadrotorDomain
+    from .domains.quadrotor.tasks.compile import CompiledTask
 
 __all__ = [
     "BenchCase",
@@ -212,15 +217,21 @@ def bench_case(N: int, dt: float = DT) -> BenchCase:
     gusts or saturation, so every repeat sees the same trial)."""
     problem = bench_problem(N, dt)
     settings = problem.settings
-    plant = problem.plant
-    wind = {k: v for k, v in plant.exog.items() if k.startswith("F_wind")}
+    # the default study: a simulated plant, named exogenous signals, the quadrotor domain
+    # with its task and the constrained law
+    plant = cast(SimulatedPlant, problem.plant)
+    plant_exog = cast("Mapping[str, np.ndarray]", plant.exog)
+    model_exog = cast("dict[str, np.ndarray]", problem.model_exog)
+    task = cast("CompiledTask", cast("QuadrotorDomain", problem.domain).task)
+    wind = {k: v for k, v in plant_exog.items() if k.startswith("F_wind")}
     ref = problem.reference
     return BenchCase(
-        N=N, model=problem.model, x0=problem.x0, exog=problem.model_exog,
-        plant_exog={**problem.model_exog, **wind}, plant_params=dict(plant.params),
+        N=N, model=cast(Model, problem.model), x0=cast(np.ndarray, problem.x0),
+        exog=model_exog,
+        plant_exog={**model_exog, **wind}, plant_params=dict(plant.params),
         reference=ref,
-        full_reference=Reference.full(problem.domain.task.nominal_outputs, ref.labels),
-        groups=list(problem.law.constraints),
+        full_reference=Reference.full(task.nominal_outputs, ref.labels),
+        groups=list(cast(ConstrainedNormOptimal, problem.law).constraints),
         Q=np.array([settings["q_position"]] * 3 + [settings["q_yaw"]]),
         R=settings["r_input"],
     )
@@ -350,7 +361,7 @@ def _trial_loop(case: BenchCase, timed_trials: int
         upd = law.update(u, e, case.reference, ltv)
         t3 = time.perf_counter()
         u = upd.u_next
-        return t1 - t0, t2 - t1, t3 - t2, upd.solve.to_dict()
+        return t1 - t0, t2 - t1, t3 - t2, cast(SolveRecord, upd.solve).to_dict()
 
     # trial 0: pattern, first fill, backend setup + solve. Memory from a discarded law's first
     # update (traced); the timing from the real law's, untraced (tracemalloc slows the
@@ -569,7 +580,7 @@ def fit_exponents(records: Sequence[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
-def _lookup(records: Sequence[dict[str, Any]], phase: str, N: int) -> float | None:
+def _lookup(records: Sequence[dict[str, Any]], phase: str, N: int | None) -> float | None:
     for r in records:
         if r["phase"] == phase and r["N"] == N:
             return float(r["seconds_median"])
@@ -594,7 +605,8 @@ def evaluate_targets(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     both = [n for n in lifted if _lookup(records, "noilc_riccati", n)]
     if both:
         n = max(both)
-        ratio = _lookup(records, "lifted_noilc", n) / _lookup(records, "noilc_riccati", n)
+        ratio = (cast(float, _lookup(records, "lifted_noilc", n))
+                 / cast(float, _lookup(records, "noilc_riccati", n)))
         out.append({"target": f"lifted / Riccati at N={n} >= {MIN_SPEEDUP:g}x "
                               f"(the target is stated at N={LIFTED_MAX_N})",
                     "value": ratio, "limit": MIN_SPEEDUP,
@@ -706,6 +718,7 @@ def machine_info() -> dict[str, Any]:
                     break
     except OSError:
         pass
+    usable: int | None
     try:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
@@ -819,6 +832,7 @@ def run_bench(
         say(format_backends(backends))
     say(f"\nmachine: {json.dumps(machine)}")
     if json_path is not None:
+        doc: dict[str, Any]
         doc = {"machine": machine,
                "settings": {"quick": bool(quick), "dt": DT, "sizes": list(sizes),
                             "lifted_sizes": list(lifted_sizes), "repeats": repeats,

@@ -227,10 +227,17 @@ class Domain(Protocol):
         model's (None: no time base of its own).
     """
 
-    metrics: tuple[MetricSpec, ...]
-    units: Mapping[str, str]
-    plot_files: tuple[str, ...]
-    dt: float | None
+    @property
+    def metrics(self) -> tuple[MetricSpec, ...]: ...
+
+    @property
+    def units(self) -> Mapping[str, str]: ...
+
+    @property
+    def plot_files(self) -> tuple[str, ...]: ...
+
+    @property
+    def dt(self) -> float | None: ...
 
     def measure(self, record: TrialRecord, values: SignalLookup) -> Mapping[str, float | None]:
         """The domain's metrics of one finished trial (None: not measurable in it)."""

@@ -93,7 +93,7 @@ class TrustRegion:
     array([4., 4.])
     """
 
-    radius: float | Sequence[float] | None = None
+    radius: float | Sequence[float] | np.ndarray | None = None
     shrink: float = 0.5
     grow: float = 2.0
     eta_low: float = 0.25

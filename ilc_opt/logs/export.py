@@ -103,7 +103,7 @@ def export_next(path: str | Path, nt: NextTrial, fmt: str | None = None) -> Path
         atomic_write_text(path, _csv_text(nt))
     elif fmt == "npz":
         pred = list(nt.predicted)
-        arrays = dict(
+        arrays: dict[str, Any] = dict(
             time=nt.time, u_next=nt.u_next, input_labels=np.array(nt.input_labels),
             predicted=(np.stack([nt.predicted[p] for p in pred], axis=1) if pred
                        else np.zeros((nt.time.size, 0))),
@@ -144,6 +144,8 @@ def read_export(path: str | Path) -> NextTrial:
         from .csv_log import read_csv_columns
 
         cols, comments = read_csv_columns(path)
+        meta: dict[str, Any]
+        units: dict[str, str]
         meta = next((json.loads(c.split(":", 1)[1]) for c in comments
                      if c.startswith("ilc_opt:")), {})
         units = next((json.loads(c.split(":", 1)[1]) for c in comments
@@ -168,7 +170,7 @@ def read_export(path: str | Path) -> NextTrial:
 
     rows: dict[str, list[tuple[int, np.ndarray]]] = {}
     labels: dict[str, tuple[str, ...]] = {}
-    meta: dict[str, Any] = {}
+    meta = {}
     for topic, t, msg in read_bag_messages(path):
         if topic == "/ilc/metadata":
             meta = json.loads(msg.data)
@@ -179,10 +181,10 @@ def read_export(path: str | Path) -> NextTrial:
         raise ValueRangeError(f"bag {str(path)!r}: no /ilc/next_input topic")
     stamps = np.array([t for t, _ in rows["/ilc/next_input"]], dtype=np.int64)
     u = np.stack([v for _, v in rows["/ilc/next_input"]])
-    pred = {}
+    predicted: dict[str, np.ndarray] = {}
     if "/ilc/predicted" in rows:
         P = np.stack([v for _, v in rows["/ilc/predicted"]])
-        pred = {lab: P[:, i] for i, lab in enumerate(labels["/ilc/predicted"])}
+        predicted = {lab: P[:, i] for i, lab in enumerate(labels["/ilc/predicted"])}
     return NextTrial(time=stamps.astype(float) * 1e-9, input_labels=labels["/ilc/next_input"],
-                     u_next=u, predicted=pred, units=meta.get("units", {}),
+                     u_next=u, predicted=predicted, units=meta.get("units", {}),
                      metadata=meta.get("metadata", {}))

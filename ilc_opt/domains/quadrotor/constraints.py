@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -56,7 +57,7 @@ def rotor_speed_limits(
     omega_min: float = 0.0,
     name: str = "rotor_limits",
     samples: tuple[int, ...] | None = None,
-    **kw: object,
+    **kw: Any,
 ) -> LinearRows:
     """Rotor speed limits ``omega_min <= Om_i <= omega_max`` as
     ``omega_min^2 <= M^{-1} U <= omega_max^2`` on the signals ``labels`` (thrust, torques)."""
@@ -83,12 +84,12 @@ def _line_basis(p0: np.ndarray, p1: np.ndarray, name: str) -> tuple[np.ndarray, 
 
 
 def cable_line(
-    p0: Sequence[float],
-    p1: Sequence[float],
+    p0: Sequence[float] | np.ndarray,
+    p1: Sequence[float] | np.ndarray,
     samples: tuple[int, ...],
     labels: Sequence[str] = ("x", "y", "z"),
     name: str = "cable",
-    **kw: object,
+    **kw: Any,
 ) -> LinearRows:
     """Position on the straight line through ``p0`` and ``p1`` (5.3, 5.4, corrected):
     two plane rows ``n_k . (p - p0) = 0`` with n_1, n_2 orthonormal and orthogonal to the span."""
@@ -100,14 +101,14 @@ def cable_line(
 
 
 def cable_tube(
-    p0: Sequence[float],
-    p1: Sequence[float],
+    p0: Sequence[float] | np.ndarray,
+    p1: Sequence[float] | np.ndarray,
     tol: float,
     samples: tuple[int, ...],
     labels: Sequence[str] = ("x", "y", "z"),
     facets: int = 8,
     name: str = "cable_tube",
-    **kw: object,
+    **kw: Any,
 ) -> LinearRows:
     """Position inside a tube of radius ``tol`` around the line p0 -> p1.
 
@@ -132,17 +133,18 @@ def cable_tube(
 
 def docking(
     sample: int,
-    position: Sequence[float],
-    attitude: Sequence[float] | None = None,
+    position: Sequence[float] | np.ndarray,
+    attitude: Sequence[float] | np.ndarray | None = None,
     position_labels: Sequence[str] = ("x", "y", "z"),
     velocity_labels: Sequence[str] = ("dx", "dy", "dz"),
     attitude_labels: Sequence[str] = ("phi", "theta", "psi"),
     name: str = "docking",
-    **kw: object,
+    **kw: Any,
 ) -> LinearRows:
     """Docking at rest (5.6): position = ``position``, velocity = 0 and, if given,
     attitude = ``attitude`` at one sample."""
     labels = [*position_labels, *velocity_labels]
+    target: list[float] | np.ndarray
     target = [*np.asarray(position, dtype=float), *np.zeros(len(velocity_labels))]
     if attitude is not None:
         labels += list(attitude_labels)
@@ -155,18 +157,18 @@ def docking(
 
 def waypoint_hold(
     samples: tuple[int, ...],
-    position: Sequence[float],
-    attitude: Sequence[float] | None = None,
+    position: Sequence[float] | np.ndarray,
+    attitude: Sequence[float] | np.ndarray | None = None,
     tol: float = 0.0,
     position_labels: Sequence[str] = ("x", "y", "z"),
     attitude_labels: Sequence[str] = ("phi", "theta", "psi"),
     name: str = "hold",
-    **kw: object,
+    **kw: Any,
 ) -> LinearRows:
     """Waypoint hold (5.1, 5.2): position (and attitude) within ``tol`` of the targets
     over the given samples (``tol = 0``: equality)."""
     labels = list(position_labels)
-    target = list(np.asarray(position, dtype=float))
+    target: list[float] | np.ndarray = list(np.asarray(position, dtype=float))
     if attitude is not None:
         labels += list(attitude_labels)
         target += list(np.asarray(attitude, dtype=float))

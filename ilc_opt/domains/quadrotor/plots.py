@@ -212,6 +212,7 @@ def plot_rotor_speeds(
     path : where to save the figure (optional).
     """
     t = np.asarray(times, dtype=float).ravel()
+    by_trial: dict[Any, np.ndarray]
     by_trial = dict(speeds) if isinstance(speeds, Mapping) else {None: speeds}
     keys = list(by_trial)
     colors = (trial_colors([int(k) for k in keys]) if None not in keys

@@ -145,8 +145,8 @@ class QuadrotorModel(Model):
         return np.array([self.physical.hover_thrust() / (self.physical.thrust_scale * gain),
                          0.0, 0.0, 0.0])
 
-    def hover_state(self, position: Sequence[float] = (0.0, 0.0, 0.0), yaw: float = 0.0
-                    ) -> np.ndarray:
+    def hover_state(self, position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+                    yaw: float = 0.0) -> np.ndarray:
         """Equilibrium state at ``position`` (NED) with heading ``yaw``; motor filter
         states at their steady value for the hover input."""
         x = np.zeros(self.nx)
