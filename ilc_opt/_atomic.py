@@ -36,7 +36,7 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+def atomic_write(path: Path, write: Callable[[io.BufferedWriter], object]) -> None:
     """Write ``path`` by calling ``write(fh)`` on a temporary binary file, then replace.
 
     A symlink at ``path`` is replaced by the new file (its target is never written).

@@ -67,7 +67,7 @@ def compiled(fun: ca.Function) -> ca.Function:
         return fun
     key = hashlib.sha256()
     key.update(fun.serialize().encode())
-    key.update(ca.__version__.encode())
+    key.update(ca.__version__.encode())  # type: ignore[attr-defined]  # not in casadi.pyi
     key.update(" ".join((cc, *_FLAGS)).encode())
     digest = key.hexdigest()[:24]
     d = cache_dir()

@@ -16,7 +16,7 @@ __all__ = ["json_safe", "json_float"]
 _MAX_DEPTH = 32
 
 
-def json_float(value: float) -> float | None:
+def json_float(value: float | np.floating) -> float | None:
     """``float(value)``, or None when it is not finite (JSON has no NaN or inf)."""
     v = float(value)
     return v if math.isfinite(v) else None

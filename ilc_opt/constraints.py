@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -52,6 +53,12 @@ class ConstraintGroup:
     soft: bool = False
     weight: float = 1e4
     unit: str = ""
+
+    if TYPE_CHECKING:
+        # every concrete group declares the signal labels its rows act on as a field
+
+        @property
+        def labels(self) -> tuple[str, ...]: ...
 
     def sample_indices(self, N: int) -> np.ndarray:
         """The constrained samples as an integer array (every sample when ``None``)."""

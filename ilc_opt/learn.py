@@ -147,7 +147,7 @@ def linearize_trial(
     u: np.ndarray,
     meas: Measurement,
     x0: np.ndarray,
-    model_exog: np.ndarray | Mapping[str, np.ndarray] | None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None,
     *,
     y: np.ndarray | None = None,
     signal_source: str = "measured",
@@ -236,8 +236,8 @@ def check_measured_signals(
             reported |= set(model.signal_labels)
     elif isinstance(plant, SimulatedPlant):
         return
-    elif plant is not None and getattr(plant, "measures", None) is not None:
-        reported = set(model.output_labels) | set(plant.measures)
+    elif plant is not None and (measures := getattr(plant, "measures", None)) is not None:
+        reported = set(model.output_labels) | set(measures)
     if reported is None:
         return
     for gname, lab in _needed_signals(model, groups):
@@ -423,7 +423,7 @@ def _guarded_update(
                         {"kept_safe_input": which})
         action = f"kept the input of {which}: {'; '.join(reasons)}"
         active, J_pred = False, None
-        if radius is not None and prev is not None and prev.radius is not None:
+        if tr is not None and radius is not None and prev is not None and prev.radius is not None:
             # the next trial repeats a known input: shrink once from the radius it had
             radius = np.maximum(np.asarray(prev.radius, float) * tr.shrink,
                                 tr.min_fraction * np.asarray(radius0))
@@ -446,7 +446,7 @@ def learn_step(
     *,
     model: Model | None = None,
     x0: np.ndarray | None = None,
-    model_exog: np.ndarray | Mapping[str, np.ndarray] | None = None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
     ltv: LTV | None = None,
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     history: Sequence[Any] = (),

@@ -23,7 +23,7 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -126,7 +126,8 @@ def update_from_log(problem: Problem, log_path: str | Path, out_path: str | Path
     n = log["time"].size
     if n != N:
         raise ShapeError(f"trial log {str(log_path)!r}: {n} samples, the problem's trial has {N}")
-    if n > 1 and not np.allclose(np.diff(log["time"]), problem.dt, rtol=1e-3, atol=1e-9):
+    if n > 1 and not np.allclose(np.diff(log["time"]), cast(float, problem.dt), rtol=1e-3,
+                                 atol=1e-9):
         raise ValueRangeError(f"trial log {str(log_path)!r}: time column is not uniformly "
                               f"spaced by dt = {problem.dt} s")
     u = np.stack([log[c] for c in model.input_labels], axis=1)

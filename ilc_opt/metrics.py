@@ -52,7 +52,7 @@ def metric_registry(problem: Problem) -> MetricRegistry:
     """The metrics of ``problem``'s summary rows, in display order: the core metrics,
     one violation metric per constraint group, then the domain's metrics."""
     domain = problem.domain
-    return MetricRegistry([*CORE_METRICS, *map(violation_metric, problem.constraints),
+    return MetricRegistry([*CORE_METRICS, *map(violation_metric, problem.constraints or ()),
                            *(domain.metrics if domain is not None else ())])
 
 
@@ -68,7 +68,7 @@ def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
     if row["status"] is None:
         row["status"] = "ok" if record.u_next is not None else "no update"
     values = signal_lookup(problem, record)
-    for group in problem.constraints:
+    for group in problem.constraints or ():
         try:
             viol: float | None = group_violation(group, values, record.u.shape[0])
         except LabelError:

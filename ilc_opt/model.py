@@ -291,7 +291,7 @@ class Model:
             return as_array("p", base, (self.npar,))
         return as_array("p", values, (self.npar,))
 
-    def exog(self, w: np.ndarray | Mapping[str, np.ndarray] | None, N: int) -> np.ndarray:
+    def exog(self, w: np.ndarray | Mapping[str, np.ndarray | float] | None, N: int) -> np.ndarray:
         """Exogenous input trajectory ``(N, nw)`` from an array, a mapping
         ``{label: (N,) array or scalar}`` (missing labels are 0) or None (all 0)."""
         if w is None:
@@ -385,7 +385,7 @@ class Model:
         self,
         x0: ArrayLike,
         U: np.ndarray,
-        w: np.ndarray | Mapping[str, np.ndarray] | None = None,
+        w: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
         p: ArrayLike | Mapping[str, float] | None = None,
     ) -> Trajectory:
         """Simulate one trial from ``x0`` with inputs ``U`` ``(N, nu)`` in one CasADi call.

@@ -155,7 +155,7 @@ class SimulatedPlant:
     model: Model
     x0: np.ndarray
     params: Mapping[str, float] = field(default_factory=dict)
-    exog: np.ndarray | Mapping[str, np.ndarray] | None = None
+    exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None
     input_noise: float = 0.0
     measurement_noise: float | np.ndarray = 0.0
     gusts: GustModel | None = None

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import Collection
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
@@ -367,6 +368,7 @@ def plot_error_surface(
     fig = new_figure(4.0)
     ax = fig.add_subplot()
     tracked = np.flatnonzero(np.any(Z > 0, axis=0))
+    mesh: Collection
     if 0 < tracked.size < 0.5 * N:
         # point-to-point: the error exists only at the selected samples, which would be
         # hairlines in a mesh; draw one coloured marker per (sample, trial) instead

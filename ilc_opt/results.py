@@ -158,7 +158,7 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
 
 
 # ------------------------------------------------------------------ atomic I/O
-def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+def _write_npz(path: Path, arrays: Mapping[str, Any]) -> None:
     atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 

@@ -83,7 +83,7 @@ def run_trials(
     u0: np.ndarray | None = None,
     *,
     x0: np.ndarray | None = None,
-    model_exog: np.ndarray | Mapping[str, np.ndarray] | None = None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
     ltv: LTV | None = None,
     history: TrialHistory | None = None,
     callback: Callable[[TrialRecord, TrialHistory], None] | None = None,

@@ -15,7 +15,7 @@ changes.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -212,7 +212,7 @@ class ConstrainedNormOptimal(LearningLaw):
                     break
         if not res.ok:
             self._raise_failure(res, ltv, e, u, Qm, tracked, diagnose=not softened)
-        split = qp.split(res.x)
+        split = qp.split(cast(np.ndarray, res.x))  # accepted: x is set
         du = split.du
         signals = _predicted_signals(ltv, split, self.constraints)
         pred = {g.name: group_violation(g, signals.__getitem__, N) for g in self.constraints}
@@ -226,14 +226,14 @@ class ConstrainedNormOptimal(LearningLaw):
             y_pred = ltv.y + np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum(
                 "tij,tj->ti", ltv.D, du)
         info: dict[str, Any] = {
-            "objective": qp.objective(res.x),
+            "objective": qp.objective(cast(np.ndarray, res.x)),
             "rebuilt": rebuilt,
             "du_norm": float(np.linalg.norm(du)),
         }
         return LawUpdate(
             u + du, info, solve=res.record, e_pred=e_pred, y_pred=y_pred,
             signals_pred=signals, violation_pred=pred,
-            active_rows=qp.group_active(res.x), relaxed=relaxed,
+            active_rows=qp.group_active(cast(np.ndarray, res.x)), relaxed=relaxed,
         )
 
     def tracking_cost(self, e: np.ndarray, reference: Reference) -> float:

@@ -20,7 +20,7 @@ import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -173,7 +173,8 @@ def learn_from_trial(
         for i, lab in enumerate(model.output_labels):
             predicted[lab] = y_nom[:, i] + dy[:, i]
         for i, lab in enumerate(model.state_labels):
-            predicted.setdefault(lab, ltv.x[:N, i] + dx[:, i])
+            # the model's linearisation carries its nominal states
+            predicted.setdefault(lab, cast(np.ndarray, ltv.x)[:N, i] + dx[:, i])
         for lab, s in ltv.signals.items():
             base = trial.signals.get(lab, s.value)
             predicted[lab] = base + np.einsum("ti,ti->t", s.Cx, dx) + np.einsum(

@@ -273,7 +273,7 @@ class OcpQP:
     def load_data(self, mask_stages: np.ndarray | None = None) -> None:
         """Copy all buffers into HPIPM's qp struct; masks only for ``mask_stages``."""
         lib, p = self.h.lib, self._p
-        args = [p[f].ctypes.data for f in (
+        args: list[int | None] = [p[f].ctypes.data for f in (
             "A", "B", "b", "Q", "S", "R", "q", "r", "idxbx", "lbx", "ubx", "idxbu", "lbu",
             "ubu", "C", "D", "lg", "ug", "Zl", "Zu", "zl", "zu")]
         args += [None, p["idxs_rev"].ctypes.data, p["lls"].ctypes.data, p["lus"].ctypes.data,

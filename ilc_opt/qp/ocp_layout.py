@@ -339,7 +339,7 @@ class OcpLayout:
         self.qu_dst = orr_[self.col_stage[~cx_]] + self.col_pos[~cx_]
         self.qu_src = cz[~cx_]
         self.nsl = nsl
-        self._mask_stages_all = None
+        self._mask_stages_all: np.ndarray | None = None
 
     # ------------------------------------------------------------------ setup
     @staticmethod

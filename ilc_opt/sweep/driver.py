@@ -211,7 +211,7 @@ def run_sweep(
                         res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
                                "error_norms": "[]", "worker": "",
                                "finished_at": datetime.now(UTC).isoformat()}
-                    row = {c: None for c in columns}
+                    row: dict[str, Any] = {c: None for c in columns}
                     row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values, **res})
                     if writer is not None:
                         writer.write(row)

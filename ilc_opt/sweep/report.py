@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -232,7 +232,7 @@ def plot_sweep(
 
     if metrics is None:
         metrics = getattr(result, "metrics", None)
-    rows = list(getattr(result, "rows", result))
+    rows = list(cast("Iterable[Mapping[str, Any]]", getattr(result, "rows", result)))
     ok = [r for r in rows
           if r.get("status") != "failed" and finite_number(r.get(metric)) is not None]
     keys = _grid_keys(rows)
@@ -247,7 +247,7 @@ def plot_sweep(
     for p in params:
         if p not in keys:
             raise SweepError(f"plot_sweep: {p!r} is not a swept parameter; swept: {keys}")
-        xs_all = []
+        xs_all: list[Any] = []
         for r in rows:
             if not any(format_value(r.get(p)) == format_value(x) for x in xs_all):
                 xs_all.append(r.get(p))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,7 +54,7 @@ class ClarabelBackend:
     def solve(self) -> Solution:
         import clarabel
 
-        P, q, A, b, cones, st, (eq, up, lo, m) = self._data
+        P, q, A, b, cones, st, (eq, up, lo, m) = cast(tuple, self._data)  # after setup()
         t0 = time.perf_counter()
         sol = clarabel.DefaultSolver(P, q, A, b, cones, st).solve()
         dt = time.perf_counter() - t0

@@ -9,7 +9,7 @@ instead of a sparse factorisation of the whole KKT matrix.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -105,12 +105,13 @@ class HPIPMBackend:
 
     def solve(self) -> Solution:
         t0 = time.perf_counter()
+        layout = cast(OcpLayout, self._layout)  # after setup()
         code, it, res = self._ocp.solve()
-        x, y = self._layout.extract(self._ocp, self._qp)
+        x, y = layout.extract(self._ocp, self._qp)
         dt = time.perf_counter() - t0
         status = HPIPM_STATUS.get(code, f"status {code}")
         solved = code == 0
         info = {f"res_{k}": v for k, v in res.items()}
-        info["augmented_states"] = int(self._layout.nw.sum())
+        info["augmented_states"] = int(layout.nw.sum())
         return Solution(finite_or_none(x) if solved or code == 1 else None, finite_or_none(y),
                         status, it, dt, solved, False, info)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -52,7 +52,7 @@ class PIQPBackend:
     def solve(self) -> Solution:
         import piqp
 
-        P, c, Ae, be, G, hl, hu, (eq, ineq, m) = self._data
+        P, c, Ae, be, G, hl, hu, (eq, ineq, m) = cast(tuple, self._data)  # after setup()
         t0 = time.perf_counter()
         s = piqp.SparseSolver()
         for k, v in self.settings.items():
