@@ -92,7 +92,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -107,10 +107,6 @@ from .problem import Problem, build_problem
 from .qp import NormOptimalQP, QPSolver, SolveRecord, available_solvers
 from .reference import Reference
 from .weights import expand_weight, masked_output_weight
-
-if TYPE_CHECKING:
-    from .domains.quadrotor.domain import QuadrotorDomain
-    from .domains.quadrotor.tasks.compile import CompiledTask
 
 __all__ = [
     "BenchCase",
@@ -217,12 +213,12 @@ def bench_case(N: int, dt: float = DT) -> BenchCase:
     gusts or saturation, so every repeat sees the same trial)."""
     problem = bench_problem(N, dt)
     settings = problem.settings
-    # the default study: a simulated plant, named exogenous signals, the quadrotor domain
-    # with its task and the constrained law
+    # the default study: a simulated plant, named exogenous signals, the constrained law
+    # and the quadrotor domain (not imported here) with its compiled task
     plant = cast(SimulatedPlant, problem.plant)
     plant_exog = cast("Mapping[str, np.ndarray]", plant.exog)
     model_exog = cast("dict[str, np.ndarray]", problem.model_exog)
-    task = cast("CompiledTask", cast("QuadrotorDomain", problem.domain).task)
+    domain: Any = problem.domain
     wind = {k: v for k, v in plant_exog.items() if k.startswith("F_wind")}
     ref = problem.reference
     return BenchCase(
@@ -230,7 +226,7 @@ def bench_case(N: int, dt: float = DT) -> BenchCase:
         exog=model_exog,
         plant_exog={**model_exog, **wind}, plant_params=dict(plant.params),
         reference=ref,
-        full_reference=Reference.full(task.nominal_outputs, ref.labels),
+        full_reference=Reference.full(domain.task.nominal_outputs, ref.labels),
         groups=list(cast(ConstrainedNormOptimal, problem.law).constraints),
         Q=np.array([settings["q_position"]] * 3 + [settings["q_yaw"]]),
         R=settings["r_input"],
