@@ -67,7 +67,7 @@ class SafetyReport:
     margins : dict
         Back-off per group, in the group's own units.
     prediction_error : dict
-        Largest |measured - predicted| row value per group on this trial (group units).
+        Largest ``|measured - predicted|`` row value per group on this trial (group units).
     measured_violation : dict
         Violation of each group by this trial's measured signals.
     recovery : bool
