@@ -45,7 +45,7 @@ and input labels use their exact unit pattern.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -245,6 +245,24 @@ class _Pattern:
         return M, keep[order]
 
 
+@dataclass
+class _GroupSpec:
+    """Where a group's rows sit in ``A`` (first row ``row0``, ``nrows`` rows per copy) and,
+    after :meth:`NormOptimalQP.fill`, their normalisation and bounds relative to the
+    nominal; ``segs`` lists ``(row i, offset o, dx columns, du columns)`` in generating
+    order; soft groups own ``nslack`` slacks from ``slack0``."""
+
+    rows: _GroupRows
+    segs: list[tuple[int, int, np.ndarray, np.ndarray]]
+    row0: int
+    nrows: int
+    slack0: int | None = None
+    nslack: int = 0
+    scale: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
 @dataclass(frozen=True)
 class QPSplit:
     """A QP solution split into ``du`` ``(N, nu)``, ``dx`` ``(N+1, nx)`` (dx_0 = 0) and
@@ -380,7 +398,7 @@ class NormOptimalQP:
         Ap.add(r_dyn[:, :, None], self.du_index(t_all)[:, None, None] + au)
         row = N * nx
         # ---- groups
-        self._gspec: list[dict] = []
+        self._gspec: list[_GroupSpec] = []
         n_slack = 0
         for gr in self._rows:
             g = gr.group
@@ -388,7 +406,7 @@ class NormOptimalQP:
             cols = [self._label_cols(ltv, lab, g.name) for lab, _ in gr.terms]
             offsets = sorted({o for _, o in gr.terms})
             # per row i and offset o: union of dx / du columns of the terms used
-            segs = []  # (i, o, dxcols, ducols)
+            segs: list[tuple[int, int, np.ndarray, np.ndarray]] = []
             for i in range(k):
                 for o in offsets:
                     used = [j for j, (_, oj) in enumerate(gr.terms) if oj == o and gr.Hm[i, j] != 0]
@@ -404,14 +422,14 @@ class NormOptimalQP:
                     tt = gr.samples + o
                     Ap.add(rows_c[:, i, None], self._dx_cols(tt, dxc))
                     Ap.add(rows_c[:, i, None], self.du_index(tt)[:, None] + duc[None, :])
-            spec = {"rows": gr, "segs": segs, "row0": row, "nrows": ns * k}
+            spec = _GroupSpec(rows=gr, segs=segs, row0=row, nrows=ns * k)
             if g.soft:
                 s0 = n_slack
                 zs = N * self.n_stage + s0 + np.arange(ns * k).reshape(ns, k)
                 Ap.add(base_rows, zs)  # +sigma in the lower row
                 Ap.add(base_rows + ns * k, zs)  # -sigma in the upper row
                 Ap.add(base_rows + 2 * ns * k, zs)  # sigma >= 0
-                spec.update(slack0=s0, nslack=ns * k)
+                spec.slack0, spec.nslack = s0, ns * k
                 n_slack += ns * k
                 row += 3 * ns * k
             else:
@@ -531,75 +549,98 @@ class NormOptimalQP:
             self.groups = groups
             self._rows = rows
             for spec, gr in zip(self._gspec, rows, strict=True):
-                spec["rows"] = gr
+                spec.rows = gr
         Qs = expand_weight("Q", Q, N, ny)
         Rs = expand_weight("R", R, N, nu)
         Ss = np.zeros((N, nu, nu)) if S is None else expand_weight("S", S, N, nu)
         untracked = ~self.tracked
         if np.any(Qs[untracked] != 0):
             raise ShapeError("Q: non-zero weight at samples the QP was built as untracked")
-        A, B, C, D = ltv.A, ltv.B, ltv.C, ltv.D
+        A, B = ltv.A, ltv.B
         # ---- A values, in the generating order of _build_pattern
         vals = [np.ones(N * nx), -A[1:].ravel(), -B.ravel()]
         sig = self._signals(ltv)
         for spec in self._gspec:
-            gr = spec["rows"]
-            g = gr.group
-            ns, k = gr.samples.size, gr.k
-            # combined coefficients per offset: Mx[o] (ns, k, nx), Mu[o] (ns, k, nu)
-            Mx, Mu = {}, {}
-            nominal = np.zeros((ns, k))
-            for o in sorted({o for _, o in gr.terms}):
-                jj = [j for j, (_, oj) in enumerate(gr.terms) if oj == o]
-                tt = gr.samples + o
-                Cs = np.stack([sig[gr.terms[j][0]].Cx[tt] for j in jj], axis=1)  # (ns, nj, nx)
-                Ds = np.stack([sig[gr.terms[j][0]].Du[tt] for j in jj], axis=1)
-                vs = np.stack([sig[gr.terms[j][0]].value[tt] for j in jj], axis=1)  # (ns, nj)
-                H = gr.Hm[:, jj]
-                Mx[o] = np.einsum("ij,tjx->tix", H, Cs)
-                Mu[o] = np.einsum("ij,tju->tiu", H, Ds)
-                nominal += vs @ H.T
-            raw = []
-            rowmax = np.zeros((ns, k))
-            for i, o, dxc, duc in spec["segs"]:
-                vx = Mx[o][:, i, :][:, dxc]
-                if o == 0 and np.any(gr.samples == 0):
-                    vx = vx.copy()
-                    vx[gr.samples == 0] = 0.0  # dx_0 is not a variable
-                vu = Mu[o][:, i, :][:, duc]
-                raw.append((i, vx, vu))
-                for v_ in (vx, vu):
-                    if v_.size:
-                        rowmax[:, i] = np.maximum(rowmax[:, i], np.abs(v_).max(axis=1))
-            # row normalisation (docs/theory/qp.rst): each row is divided by its largest
-            # coefficient, so rotor-speed rows (~1e5 per N) and metre-scale rows look alike
-            # to the solver; violations are reported back in the group's own units.
-            scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
-            seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
-            r0, nr = spec["row0"], spec["nrows"]
-            glo, ghi = apply_group_margin(g, gr.lo, gr.hi,
-                                          float((margins or {}).get(g.name, 0.0)), margin_cap)
-            lo = (glo - nominal).ravel()
-            hi = (ghi - nominal).ravel()
-            sc = scale.ravel()
-            spec["scale"], spec["lo"], spec["hi"] = sc, lo, hi
-            if g.soft:
-                # s a'z + sigma >= s lo,  s a'z - sigma <= s hi,  sigma >= 0: the slack is
-                # in the normalised row's units, so its penalty is as well scaled as the
-                # row (a rotor row in squared speeds would otherwise give sigma ~ 1e5)
-                vals += seg_vals + seg_vals
-                vals += [np.ones(nr), -np.ones(nr), np.ones(nr)]
-                self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, np.inf
-                self.l[r0 + nr:r0 + 2 * nr], self.u[r0 + nr:r0 + 2 * nr] = -np.inf, hi * sc
-                self.l[r0 + 2 * nr:r0 + 3 * nr], self.u[r0 + 2 * nr:r0 + 3 * nr] = 0.0, np.inf
-            else:
-                vals += seg_vals
-                self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, hi * sc
+            vals += self._fill_group(spec, sig, float((margins or {}).get(
+                spec.rows.group.name, 0.0)), margin_cap)
         v = np.concatenate(vals)
         self.A.data[:] = v[self._A_map]
         self.l[:N * nx] = 0.0
         self.u[:N * nx] = 0.0
-        # ---- P values: H_t = W'QW + blockdiag(0, R + S), W = [C D]
+        wslack = self._slack_weights()
+        self._fill_hessian(ltv.C, ltv.D, Qs, Rs, Ss, wslack)
+        self._fill_linear(ltv.C, ltv.D, Qs, Ss, e, u, wslack)
+
+    def _fill_group(
+        self, spec: _GroupSpec, sig: dict[str, Signal], margin: float, margin_cap: float
+    ) -> list[np.ndarray]:
+        """A values of one group (generating order) and its row bounds ``l``, ``u``.
+
+        Row normalisation (docs/theory/qp.rst): each row is divided by its largest
+        coefficient, so rotor-speed rows (~1e5 per N) and metre-scale rows look alike to
+        the solver; violations are reported back in the group's own units.
+        """
+        gr = spec.rows
+        g = gr.group
+        ns, k = gr.samples.size, gr.k
+        # combined coefficients per offset: Mx[o] (ns, k, nx), Mu[o] (ns, k, nu)
+        Mx, Mu = {}, {}
+        nominal = np.zeros((ns, k))
+        for o in sorted({o for _, o in gr.terms}):
+            jj = [j for j, (_, oj) in enumerate(gr.terms) if oj == o]
+            tt = gr.samples + o
+            Cs = np.stack([sig[gr.terms[j][0]].Cx[tt] for j in jj], axis=1)  # (ns, nj, nx)
+            Ds = np.stack([sig[gr.terms[j][0]].Du[tt] for j in jj], axis=1)
+            vs = np.stack([sig[gr.terms[j][0]].value[tt] for j in jj], axis=1)  # (ns, nj)
+            H = gr.Hm[:, jj]
+            Mx[o] = np.einsum("ij,tjx->tix", H, Cs)
+            Mu[o] = np.einsum("ij,tju->tiu", H, Ds)
+            nominal += vs @ H.T
+        raw = []
+        rowmax = np.zeros((ns, k))
+        for i, o, dxc, duc in spec.segs:
+            vx = Mx[o][:, i, :][:, dxc]
+            if o == 0 and np.any(gr.samples == 0):
+                vx = vx.copy()
+                vx[gr.samples == 0] = 0.0  # dx_0 is not a variable
+            vu = Mu[o][:, i, :][:, duc]
+            raw.append((i, vx, vu))
+            for v_ in (vx, vu):
+                if v_.size:
+                    rowmax[:, i] = np.maximum(rowmax[:, i], np.abs(v_).max(axis=1))
+        scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
+        seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
+        r0, nr = spec.row0, spec.nrows
+        glo, ghi = apply_group_margin(g, gr.lo, gr.hi, margin, margin_cap)
+        lo = (glo - nominal).ravel()
+        hi = (ghi - nominal).ravel()
+        sc = scale.ravel()
+        spec.scale, spec.lo, spec.hi = sc, lo, hi
+        if not g.soft:
+            self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, hi * sc
+            return seg_vals
+        # s a'z + sigma >= s lo,  s a'z - sigma <= s hi,  sigma >= 0: the slack is in the
+        # normalised row's units, so its penalty is as well scaled as the row (a rotor row
+        # in squared speeds would otherwise give sigma ~ 1e5)
+        self.l[r0:r0 + nr], self.u[r0:r0 + nr] = lo * sc, np.inf
+        self.l[r0 + nr:r0 + 2 * nr], self.u[r0 + nr:r0 + 2 * nr] = -np.inf, hi * sc
+        self.l[r0 + 2 * nr:r0 + 3 * nr], self.u[r0 + 2 * nr:r0 + 3 * nr] = 0.0, np.inf
+        return [*seg_vals, *seg_vals, np.ones(nr), -np.ones(nr), np.ones(nr)]
+
+    def _slack_weights(self) -> np.ndarray:
+        """Penalty weight ``w_g`` of every slack, in slack order; ConstraintError if not > 0."""
+        soft = [sp_ for sp_ in self._gspec if sp_.slack0 is not None]
+        bad = [sp_.rows.group.name for sp_ in soft
+               if not (np.isfinite(sp_.rows.group.weight) and sp_.rows.group.weight > 0)]
+        if bad:
+            raise ConstraintError(f"soft groups {bad}: weight must be finite and > 0")
+        return np.concatenate([np.full(sp_.nslack, float(sp_.rows.group.weight))
+                               for sp_ in soft] or [np.zeros(0)])
+
+    def _fill_hessian(self, C: np.ndarray, D: np.ndarray, Qs: np.ndarray, Rs: np.ndarray,
+                      Ss: np.ndarray, wslack: np.ndarray) -> None:
+        """``P`` values: stage blocks ``H_t = W'QW + blockdiag(0, R + S)``, ``W = [C D]``,
+        and ``w l2`` on the slacks."""
         iu_u, iu_x = self._iu
         Huu = np.einsum("tyi,tyz,tzj->tij", D, Qs, D) + Rs + Ss
         tt = self._tracked_idx
@@ -607,14 +648,6 @@ class NormOptimalQP:
         QC = np.einsum("tyz,tzi->tyi", Qt, Ct)
         Hxx = np.einsum("tyi,tyj->tij", Ct, QC)
         Hxu = np.einsum("tyi,tyj->tij", QC, Dt)
-        wslack = np.concatenate(
-            [np.full(sp_["nslack"], sp_["rows"].group.weight) for sp_ in self._gspec
-             if "nslack" in sp_] or [np.zeros(0)]
-        )
-        if np.any(wslack <= 0) or not np.all(np.isfinite(wslack)):
-            bad = [s["rows"].group.name for s in self._gspec
-                   if "nslack" in s and not (s["rows"].group.weight > 0)]
-            raise ConstraintError(f"soft groups {bad}: weight must be finite and > 0")
         pv = np.concatenate([
             Huu[:, iu_u[0], iu_u[1]].ravel(),
             Hxx[:, iu_x[0], iu_x[1]].ravel(),
@@ -622,7 +655,11 @@ class NormOptimalQP:
             wslack * self.soft_l2,
         ])
         self.P.data[:] = pv[self._P_map]
-        # ---- q and the constant: J/2 = 1/2 z'Pz + q'z + const
+
+    def _fill_linear(self, C: np.ndarray, D: np.ndarray, Qs: np.ndarray, Ss: np.ndarray,
+                     e: np.ndarray, u: np.ndarray, wslack: np.ndarray) -> None:
+        """``q`` and the constant of ``J/2 = 1/2 z'Pz + q'z + const``."""
+        N, nx, nu = self.N, self.nx, self.nu
         Qe = np.einsum("tyz,tz->ty", Qs, e)
         Su = np.einsum("tij,tj->ti", Ss, u)
         qdu = -np.einsum("tyi,ty->ti", D, Qe) + Su
@@ -662,18 +699,18 @@ class NormOptimalQP:
         viol = np.maximum(self.l - Az, Az - self.u)
         return float(max(0.0, viol.max())) if viol.size else 0.0
 
-    def _group_rows_at(self, z: np.ndarray) -> list[tuple[ConstraintGroup, np.ndarray, dict]]:
+    def _group_rows_at(self, z: np.ndarray) -> list[tuple[ConstraintGroup, np.ndarray, _GroupSpec]]:
         """Per group: the change of its rows ``a`` at ``z`` (slack removed from soft rows),
         in the group's units, beside its spec (``lo``/``hi`` relative to the nominal)."""
         Az = self.A @ z
         out = []
         for spec in self._gspec:
-            gr: _GroupRows = spec["rows"]
-            r0, nr = spec["row0"], spec["nrows"]
+            gr = spec.rows
+            r0, nr = spec.row0, spec.nrows
             a = Az[r0:r0 + nr]
-            if gr.group.soft:
-                a = a - z[self.N * self.n_stage + spec["slack0"]:][:nr]
-            out.append((gr.group, a / spec["scale"], spec))
+            if spec.slack0 is not None:
+                a = a - z[self.N * self.n_stage + spec.slack0:][:nr]
+            out.append((gr.group, a / spec.scale, spec))
         return out
 
     def group_violations(self, z: np.ndarray) -> dict[str, float]:
@@ -681,7 +718,7 @@ class NormOptimalQP:
         units of the group's rows."""
         out: dict[str, float] = {}
         for group, a, spec in self._group_rows_at(z):
-            v = np.maximum(spec["lo"] - a, a - spec["hi"])
+            v = np.maximum(spec.lo - a, a - spec.hi)
             out[group.name] = float(max(0.0, v.max()))
         return out
 
@@ -690,9 +727,9 @@ class NormOptimalQP:
         ``tol * max(1, |bound|)`` in the units of the group's rows."""
         out: dict[str, int] = {}
         for group, a, spec in self._group_rows_at(z):
-            fin_lo, fin_hi = np.isfinite(spec["lo"]), np.isfinite(spec["hi"])
-            lo = np.where(fin_lo, spec["lo"], 0.0)
-            hi = np.where(fin_hi, spec["hi"], 0.0)
+            fin_lo, fin_hi = np.isfinite(spec.lo), np.isfinite(spec.hi)
+            lo = np.where(fin_lo, spec.lo, 0.0)
+            hi = np.where(fin_hi, spec.hi, 0.0)
             at_lo = fin_lo & (a <= lo + tol * np.maximum(1.0, np.abs(lo)))
             at_hi = fin_hi & (a >= hi - tol * np.maximum(1.0, np.abs(hi)))
             out[group.name] = int(np.count_nonzero(at_lo | at_hi))
