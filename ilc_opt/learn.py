@@ -35,7 +35,14 @@ from .model import Model, Trajectory
 from .plants import Measurement, Plant, SimulatedPlant
 from .qp.builder import row_values
 from .reference import Reference
-from .safety import BackOff, Guard, TrustRegion, apply_group_margin, reduction_ratio
+from .safety import (
+    BackOff,
+    Guard,
+    TrustRegion,
+    apply_margin,
+    margin_in_group_units,
+    reduction_ratio,
+)
 
 __all__ = [
     "SIGNAL_SOURCES",
@@ -65,9 +72,12 @@ class SafetyReport:
     rho : float or None
         Reduction ratio of the previous update (measured / predicted cost reduction).
     margins : dict
-        Back-off per group, in the group's own units.
+        Back-off per group applied to this update, in the units of its QP rows.
+    margins_group : dict
+        The same back-off in each group's own units (how far its limits move: rad/s for
+        rotor speeds, m, m/s).
     prediction_error : dict
-        Largest ``|measured - predicted|`` row value per group on this trial (group units).
+        Largest ``|measured - predicted|`` row value per group on this trial (row units).
     measured_violation : dict
         Violation of each group by this trial's measured signals.
     recovery : bool
@@ -92,6 +102,7 @@ class SafetyReport:
     J_pred: float | None
     radius0: list[float] | None = None
     radius_active: bool = False
+    margins_group: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
@@ -108,6 +119,7 @@ class SafetyReport:
             recovery=bool(d.get("recovery", False)), action=str(d.get("action", "")),
             J=float(d.get("J", np.nan)), J_pred=d.get("J_pred"), radius0=d.get("radius0"),
             radius_active=bool(d.get("radius_active", False)),
+            margins_group=dict(d.get("margins_group") or {}),
         )
 
 
@@ -263,7 +275,8 @@ def _prediction_errors(
     groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
     predicted: Mapping[str, np.ndarray] | None, N: int,
 ) -> dict[str, float]:
-    """Largest |H s_meas - H s_pred| per group (0 without a prediction)."""
+    """Largest ``|H s_meas - H s_pred|`` per group, in the units of its rows (0 without a
+    prediction)."""
     out: dict[str, float] = {}
     for g in groups:
         if predicted is None or any(lab not in predicted for lab in g.labels):
@@ -271,7 +284,7 @@ def _prediction_errors(
             continue
         rm, _, _ = row_values(g, measured, N)
         rp, _, _ = row_values(g, _lookup(predicted), N)
-        d = np.abs(g.to_group_units(rm) - g.to_group_units(rp))
+        d = np.abs(rm - rp)
         out[g.name] = float(np.max(d[np.isfinite(d)], initial=0.0))
     return out
 
@@ -292,7 +305,7 @@ def _violates_tightened(
     out = []
     for g in groups:
         rows, lo, hi = row_values(g, measured, N)
-        lo, hi = apply_group_margin(g, lo, hi, float(margins.get(g.name, 0.0)), cap)
+        lo, hi = apply_margin(lo, hi, float(margins.get(g.name, 0.0)), cap)
         tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
         if np.any(rows < lo - tol) or np.any(rows > hi + tol):
             out.append(g.name)
@@ -433,6 +446,8 @@ def _guarded_update(
         measured_violation=viol_now, recovery=recovery, action=action, J=J_now,
         J_pred=J_pred, radius0=None if radius0 is None else [float(r) for r in radius0],
         radius_active=active,
+        margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
+                                                     margins[g.name], cap) for g in groups},
     )
     return upd, report
 

@@ -18,8 +18,9 @@ the bound active on the previous step grows it (``Delta <- grow * Delta``), with
 ``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
 
 **Back-off.** Per constraint group g, the bounds are tightened by a margin learned from
-the measured prediction error of the group's rows ``H s``, in the group's own units (rad/s
-for rotor-speed rows, which the QP holds in squared speeds),
+the measured prediction error of the group's rows ``H s``, in the units of those rows (the
+squared speeds of rotor-speed rows: the linear prediction is wrong by about as many rad²/s²
+near 0 as near the top, so the lower bound gets the wider margin in rad/s),
 
 .. math::
 
@@ -49,7 +50,7 @@ from .constraints import ConstraintGroup
 from .errors import ValueRangeError
 
 __all__ = ["TrustRegion", "BackOff", "Guard", "reduction_ratio", "apply_margin",
-           "apply_group_margin"]
+           "margin_in_group_units"]
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, open_lo: bool = True,
@@ -203,16 +204,18 @@ def apply_margin(
     return lo + np.where(np.isfinite(lo), m, 0.0), hi - np.where(np.isfinite(hi), m, 0.0)
 
 
-def apply_group_margin(
+def margin_in_group_units(
     group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float, max_fraction: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`apply_margin` in the group's own units (``group.to_group_units``), returned
-    in the units of its rows."""
-    if margin <= 0:
-        return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    glo, ghi = apply_margin(group.to_group_units(lo), group.to_group_units(hi), margin,
-                            max_fraction)
-    return group.from_group_units(glo), group.from_group_units(ghi)
+) -> float:
+    """The largest move of a finite bound of ``group`` by ``margin`` (given in the units of
+    its rows, as applied by :func:`apply_margin`), in the group's own units: for rotor-speed
+    rows in squared speeds, the rad/s the limits move by."""
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    tlo, thi = apply_margin(lo, hi, margin, max_fraction)
+    moves = [np.abs(group.to_group_units(t[f]) - group.to_group_units(b[f]))
+             for t, b in ((tlo, lo), (thi, hi)) for f in [np.isfinite(b)]]
+    return float(max((float(m.max()) for m in moves if m.size), default=0.0))
 
 
 def reduction_ratio(J_before: float, J_predicted: float, J_after: float) -> float | None:

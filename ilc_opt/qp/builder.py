@@ -53,7 +53,7 @@ import scipy.sparse as sp
 from ..constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds
 from ..errors import ConstraintError, LabelError, ShapeError
 from ..ltv import LTV, Signal
-from ..safety import apply_group_margin
+from ..safety import apply_margin
 from ..weights import expand_weight
 
 __all__ = [
@@ -519,10 +519,9 @@ class NormOptimalQP:
             New values (bounds, coefficients, weights) for groups of the *same structure*
             (e.g. a moved docking point); ConstraintError if the structure differs.
         margins : mapping of group name to float, optional
-            Back-off per group in the group's own units (rad/s for rotor-speed rows): each
-            row's bounds become ``[lo + m, hi - m]`` there, with ``m`` capped at
-            ``margin_cap`` times the row's half-width
-            (:func:`ilc_opt.safety.apply_group_margin`).
+            Back-off per group in the units of its rows (squared speeds for rotor-speed
+            rows): each row's bounds become ``[lo + m, hi - m]``, with ``m`` capped at
+            ``margin_cap`` times the row's half-width (:func:`ilc_opt.safety.apply_margin`).
         margin_cap : float
             Largest margin as a fraction of a row's half-width.
         """
@@ -611,7 +610,7 @@ class NormOptimalQP:
         scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
         seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
         r0, nr = spec.row0, spec.nrows
-        glo, ghi = apply_group_margin(g, gr.lo, gr.hi, margin, margin_cap)
+        glo, ghi = apply_margin(gr.lo, gr.hi, margin, margin_cap)
         lo = (glo - nominal).ravel()
         hi = (ghi - nominal).ravel()
         sc = scale.ravel()
