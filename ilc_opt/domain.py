@@ -49,6 +49,7 @@ __all__ = [
     "P2P_ERROR_MAX",
     "UPDATE_SECONDS",
     "violation_metric",
+    "safeguard_metrics",
 ]
 
 #: ``label -> (N,)`` trajectory of a state, output, auxiliary signal or input of one trial
@@ -182,11 +183,27 @@ UPDATE_SECONDS = MetricSpec("update_seconds", "update time", "s", fmt=".2f", kin
 CORE_METRICS: tuple[MetricSpec, ...] = (ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS)
 
 
+def _slug(group: ConstraintGroup) -> str:
+    return "".join(c if c.isalnum() else "_" for c in group.name)
+
+
 def violation_metric(group: ConstraintGroup) -> MetricSpec:
     """The metric ``violation_<name>`` of a constraint group: its largest violation by
     the trial (:func:`ilc_opt.constraints.group_violation`) in the group's unit."""
-    name = "violation_" + "".join(c if c.isalnum() else "_" for c in group.name)
-    return MetricSpec(name, f"{group.name} violation", group.unit, kind="violation")
+    return MetricSpec("violation_" + _slug(group), f"{group.name} violation", group.unit,
+                      kind="violation")
+
+
+def safeguard_metrics(group: ConstraintGroup) -> tuple[MetricSpec, MetricSpec]:
+    """The metrics ``predicted_violation_<name>`` (the violation of the trial that the
+    previous update predicted) and ``backoff_<name>`` (the margin the update after the
+    trial tightened the group by) in the group's unit, drawn beside the measured violation;
+    problems whose law takes a trust region and back-off (:mod:`ilc_opt.safety`) have them."""
+    slug = _slug(group)
+    return (MetricSpec("predicted_violation_" + slug, f"{group.name} predicted", group.unit,
+                       kind="violation"),
+            MetricSpec("backoff_" + slug, f"{group.name} back-off", group.unit,
+                       kind="violation"))
 
 
 @dataclass(frozen=True)

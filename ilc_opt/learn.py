@@ -76,6 +76,8 @@ class SafetyReport:
     margins_group : dict
         The same back-off in each group's own units (how far its limits move: rad/s for
         rotor speeds, m, m/s).
+    predicted_violation : dict
+        The violation of this trial that the previous update predicted (group units).
     prediction_error : dict
         Largest ``|measured - predicted|`` row value per group on this trial (row units).
     measured_violation : dict
@@ -103,6 +105,7 @@ class SafetyReport:
     radius0: list[float] | None = None
     radius_active: bool = False
     margins_group: dict[str, float] = field(default_factory=dict)
+    predicted_violation: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
@@ -120,6 +123,7 @@ class SafetyReport:
             J=float(d.get("J", np.nan)), J_pred=d.get("J_pred"), radius0=d.get("radius0"),
             radius_active=bool(d.get("radius_active", False)),
             margins_group=dict(d.get("margins_group") or {}),
+            predicted_violation=dict(d.get("predicted_violation") or {}),
         )
 
 
@@ -448,6 +452,7 @@ def _guarded_update(
         radius_active=active,
         margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
                                                      margins[g.name], cap) for g in groups},
+        predicted_violation={k: float(v) for k, v in (prev_info.get("violation") or {}).items()},
     )
     return upd, report
 

@@ -11,10 +11,17 @@ in the group's unit) and the metrics of the problem's domain.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from .constraints import group_violation
-from .domain import CORE_METRICS, MetricRegistry, SignalLookup, violation_metric
+from .domain import (
+    CORE_METRICS,
+    MetricRegistry,
+    SignalLookup,
+    safeguard_metrics,
+    violation_metric,
+)
 from .errors import LabelError
 from .problem import Problem
 from .results import trial_row
@@ -48,11 +55,18 @@ def signal_lookup(problem: Problem, record: TrialRecord) -> SignalLookup:
     return values
 
 
+def _finite(value: Any) -> float | None:
+    return float(value) if value is not None and math.isfinite(float(value)) else None
+
+
 def metric_registry(problem: Problem) -> MetricRegistry:
     """The metrics of ``problem``'s summary rows, in display order: the core metrics,
     one violation metric per constraint group, then the domain's metrics."""
     domain = problem.domain
-    return MetricRegistry([*CORE_METRICS, *map(violation_metric, problem.constraints or ()),
+    groups = list(problem.constraints or ())
+    guarded = [m for g in groups if getattr(problem.law, "accepts_guard", False)
+               for m in safeguard_metrics(g)]
+    return MetricRegistry([*CORE_METRICS, *map(violation_metric, groups), *guarded,
                            *(domain.metrics if domain is not None else ())])
 
 
@@ -74,6 +88,14 @@ def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
         except LabelError:
             viol = None
         row[violation_metric(group).name] = viol
+    safety = (record.info or {}).get("safety")
+    if isinstance(safety, Mapping) and getattr(problem.law, "accepts_guard", False):
+        predicted = safety.get("predicted_violation") or {}
+        backoff = safety.get("margins_group") or {}
+        for group in problem.constraints or ():
+            pred_spec, back_spec = safeguard_metrics(group)
+            row[pred_spec.name] = _finite(predicted.get(group.name))
+            row[back_spec.name] = _finite(backoff.get(group.name))
     if problem.domain is not None:
         for key, val in problem.domain.measure(record, values).items():
             row[key] = float(val) if val is not None and math.isfinite(val) else None
