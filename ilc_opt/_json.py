@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["json_safe", "json_float"]
+__all__ = ["json_safe", "json_float", "finite_or_none"]
 
 #: nesting depth beyond which an object is written as its ``str``
 _MAX_DEPTH = 32
@@ -20,6 +20,14 @@ def json_float(value: float | np.floating) -> float | None:
     """``float(value)``, or None when it is not finite (JSON has no NaN or inf)."""
     v = float(value)
     return v if math.isfinite(v) else None
+
+
+def finite_or_none(value: Any) -> float | None:
+    """``value`` as a finite float, or None (None, non-numbers, NaN and inf)."""
+    try:
+        return json_float(value) if value is not None else None
+    except (TypeError, ValueError):
+        return None
 
 
 def json_safe(obj: Any, _depth: int = 0) -> Any:

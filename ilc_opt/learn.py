@@ -325,19 +325,22 @@ def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | Non
     return {lab: arr[:, i] for i, lab in enumerate(labels)}
 
 
+def _meets_limits(violation: Mapping[str, float], limits: set[str]) -> bool:
+    """Whether measured violations (by group) leave every limit group met."""
+    return max((v for k, v in violation.items() if k in limits), default=0.0) <= 1e-9
+
+
 def _last_safe_input(
-    history: Sequence[Any], u_now: np.ndarray, now_safe: bool, limits: set[str]
+    history: Sequence[Any], u_now: np.ndarray, viol_now: Mapping[str, float],
+    limits: set[str],
 ) -> tuple[np.ndarray, str]:
     """The input of the latest trial that violated no limit group (this one included);
     the first trial's input (the user's starting point) when there is none."""
-    if now_safe:
+    if _meets_limits(viol_now, limits):
         return u_now, "this trial"
     for rec in reversed(list(history)):
         saf = (rec.info or {}).get("safety")
-        if saf is None:
-            continue
-        viol = saf.get("measured_violation", {})
-        if max((v for k, v in viol.items() if k in limits), default=0.0) <= 1e-9:
+        if saf is not None and _meets_limits(saf.get("measured_violation", {}), limits):
             return rec.u, f"trial {rec.trial}"
     first = history[0].u if len(history) else u_now
     return first, "the first trial"
@@ -360,6 +363,8 @@ def _guarded_update(
     cap = bo.max_fraction if bo is not None else 0.0
     prev_info = previous.info if previous is not None else {}
     prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
+    # the violation of this trial that the previous update predicted, per group
+    predicted_viol = {k: float(v) for k, v in (prev_info.get("violation") or {}).items()}
 
     def measured(lab: str) -> np.ndarray:
         return np.asarray(lin.signal(lab).value, dtype=float)
@@ -385,9 +390,8 @@ def _guarded_update(
                    if prev.J_pred is not None else None)
             # a limit group the previous update predicted met but the plant violated is a
             # poor prediction too, whatever the cost did
-            predicted_viol = prev_info.get("violation") or {}
             missed = [g.name for g in limits
-                      if viol_now[g.name] > float(predicted_viol.get(g.name, 0.0)) + 1e-9]
+                      if viol_now[g.name] > predicted_viol.get(g.name, 0.0) + 1e-9]
             rho_r = 0.0 if missed else rho
             radius, action_r = tr.adapt(np.asarray(prev.radius, float), rho_r,
                                         prev.radius_active and not missed, radius0)
@@ -399,6 +403,7 @@ def _guarded_update(
     upd: LawUpdate | None = None
     attempts = 1 + (tr.retries if tr is not None else 0)
     retries = 0
+    J_pred: float | None = None
     for attempt in range(attempts):
         try:
             cand = law.update(u, e, reference, lin,
@@ -407,11 +412,11 @@ def _guarded_update(
             reasons.append(str(exc))
             cand = None
         if cand is not None:
-            J_pred = law.tracking_cost(cand.e_pred, reference)
-            if recovery or J_pred <= J_now * (1.0 + 1e-9):
-                upd, retries = cand, attempt
+            J_cand = law.tracking_cost(cand.e_pred, reference)
+            if recovery or J_cand <= J_now * (1.0 + 1e-9):
+                upd, retries, J_pred = cand, attempt, J_cand
                 break
-            reasons.append(f"predicted tracked cost {J_pred:.4g} above the current "
+            reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
                            f"{J_now:.4g}")
         if tr is None:
             break
@@ -430,16 +435,12 @@ def _guarded_update(
             np.abs(du) >= (1.0 - 1e-6) * np.asarray(radius)[None, :]))
         action = ("accepted" if retries == 0
                   else f"accepted after {retries} retries: {reasons[-1]}")
-        J_pred = law.tracking_cost(upd.e_pred, reference)
     else:
-        limit_names = {g.name for g in limits}
-        now_safe = max((v for k_, v in viol_now.items() if k_ in limit_names),
-                       default=0.0) <= 1e-9
-        u_safe, which = _last_safe_input(history, u, now_safe, limit_names)
+        u_safe, which = _last_safe_input(history, u, viol_now, {g.name for g in limits})
         upd = LawUpdate(np.array(u_safe, dtype=float, copy=True),
                         {"kept_safe_input": which})
         action = f"kept the input of {which}: {'; '.join(reasons)}"
-        active, J_pred = False, None
+        active = False
         if tr is not None and radius is not None and prev is not None and prev.radius is not None:
             # the next trial repeats a known input: shrink once from the radius it had
             radius = np.maximum(np.asarray(prev.radius, float) * tr.shrink,
@@ -452,7 +453,7 @@ def _guarded_update(
         radius_active=active,
         margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
                                                      margins[g.name], cap) for g in groups},
-        predicted_violation={k: float(v) for k, v in (prev_info.get("violation") or {}).items()},
+        predicted_violation=predicted_viol,
     )
     return upd, report
 

@@ -10,10 +10,10 @@ in the group's unit) and the metrics of the problem's domain.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
+from ._json import finite_or_none
 from .constraints import group_violation
 from .domain import (
     CORE_METRICS,
@@ -55,10 +55,6 @@ def signal_lookup(problem: Problem, record: TrialRecord) -> SignalLookup:
     return values
 
 
-def _finite(value: Any) -> float | None:
-    return float(value) if value is not None and math.isfinite(float(value)) else None
-
-
 def metric_registry(problem: Problem) -> MetricRegistry:
     """The metrics of ``problem``'s summary rows, in display order: the core metrics,
     one violation metric per constraint group, then the domain's metrics."""
@@ -94,9 +90,9 @@ def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
         backoff = safety.get("margins_group") or {}
         for group in problem.constraints or ():
             pred_spec, back_spec = safeguard_metrics(group)
-            row[pred_spec.name] = _finite(predicted.get(group.name))
-            row[back_spec.name] = _finite(backoff.get(group.name))
+            row[pred_spec.name] = finite_or_none(predicted.get(group.name))
+            row[back_spec.name] = finite_or_none(backoff.get(group.name))
     if problem.domain is not None:
         for key, val in problem.domain.measure(record, values).items():
-            row[key] = float(val) if val is not None and math.isfinite(val) else None
+            row[key] = finite_or_none(val)
     return row

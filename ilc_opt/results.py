@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
-from ._json import json_float, json_safe
+from ._json import finite_or_none, json_safe
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
 from .domain import ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS
@@ -81,13 +81,6 @@ def _dumps(obj: Any, **kwargs: Any) -> str:
 
 
 # ------------------------------------------------------------------ rows
-def _finite_or_none(value: Any) -> float | None:
-    try:
-        return json_float(value) if value is not None else None
-    except (TypeError, ValueError):
-        return None
-
-
 def _solver_fields(info: Mapping[str, Any]) -> tuple[Any, Any, Any]:
     """(solver name, solver status, QP max violation) from a law's ``info``, or None."""
     name, status, viol = None, info.get("status"), None
@@ -105,7 +98,7 @@ def _solver_fields(info: Mapping[str, Any]) -> tuple[Any, Any, Any]:
     if isinstance(solver, str):
         name = solver
     return (None if name is None else str(name), None if status is None else str(status),
-            _finite_or_none(viol))
+            finite_or_none(viol))
 
 
 def _predicted_violation(info: Mapping[str, Any]) -> float | None:
@@ -143,13 +136,13 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
     solver, status, qp_viol = _solver_fields(info)
     row: dict[str, Any] = {
         "trial": int(record.trial),
-        ERROR_NORM.name: _finite_or_none(record.error_norm),
-        P2P_ERROR_MAX.name: _finite_or_none(record.p2p_error_max),
+        ERROR_NORM.name: finite_or_none(record.error_norm),
+        P2P_ERROR_MAX.name: finite_or_none(record.p2p_error_max),
         "predicted_violation_max": _predicted_violation(info),
         "qp_max_violation": qp_viol,
-        "plant_seconds": _finite_or_none(timings.get("plant")),
-        "linearize_seconds": _finite_or_none(timings.get("linearize")),
-        UPDATE_SECONDS.name: _finite_or_none(timings.get("update")),
+        "plant_seconds": finite_or_none(timings.get("plant")),
+        "linearize_seconds": finite_or_none(timings.get("linearize")),
+        UPDATE_SECONDS.name: finite_or_none(timings.get("update")),
         "solver": solver,
         "status": status,
     }
@@ -416,7 +409,7 @@ class ResultStore:
         meta = self._load_meta()
         meta.update({
             **{k: v for k, v in ident.items() if k != "settings"},
-            "dt": _finite_or_none(dt),
+            "dt": finite_or_none(dt),
             "settings": json_safe(dict(settings or {})),
             "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
             "metrics": json_safe(list(metrics or [])),
