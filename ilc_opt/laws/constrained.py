@@ -218,13 +218,10 @@ class ConstrainedNormOptimal(LearningLaw):
         pred = {g.name: group_violation(g, signals.__getitem__, N) for g in self.constraints}
         relaxed = tuple(g.name for g in self.constraints
                         if softened and not g.soft and pred[g.name] > 1e-6)
-        e_pred = e - np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) - np.einsum(
-            "tij,tj->ti", ltv.D, du)
-        e_pred = np.where(reference.mask, e_pred, 0.0)
-        y_pred = None
-        if ltv.y is not None:
-            y_pred = ltv.y + np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum(
-                "tij,tj->ti", ltv.D, du)
+        # predicted change of the output, C dx + D du
+        dy = np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum("tij,tj->ti", ltv.D, du)
+        e_pred = np.where(reference.mask, e - dy, 0.0)
+        y_pred = None if ltv.y is None else ltv.y + dy
         info: dict[str, Any] = {
             "objective": qp.objective(cast(np.ndarray, res.x)),
             "rebuilt": rebuilt,
