@@ -47,6 +47,8 @@ __all__ = [
     "CORE_METRICS",
     "ERROR_NORM",
     "P2P_ERROR_MAX",
+    "TRUE_ERROR_NORM",
+    "LEARNED_ERROR_NORM",
     "UPDATE_SECONDS",
     "violation_metric",
     "safeguard_metrics",
@@ -175,12 +177,19 @@ class MetricRegistry(Mapping[str, MetricSpec]):
 
 
 ERROR_NORM = MetricSpec("error_norm", "error norm", "", brief=True, fmt=".3e", kind="core")
+TRUE_ERROR_NORM = MetricSpec("true_error_norm", "true error norm", "", brief=True, fmt=".3e",
+                             kind="core")
+LEARNED_ERROR_NORM = MetricSpec("learned_error_norm", "learned-from error norm", "",
+                                fmt=".3e", kind="core")
 P2P_ERROR_MAX = MetricSpec("p2p_error_max", "p2p error max", "", brief=True, fmt=".3e",
                            kind="core")
 UPDATE_SECONDS = MetricSpec("update_seconds", "update time", "s", fmt=".2f", kind="core")
-#: metrics of every problem: the tracking error norm ``||e||`` and largest point-to-point
-#: error ``max |e_t|`` over the targets (in the output units), the update's wall time
-CORE_METRICS: tuple[MetricSpec, ...] = (ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS)
+#: metrics of every problem: the tracking error norm ``||e||`` of the measured outputs, of
+#: the noise-free outputs when the plant knows them (a simulation) and of the error the
+#: law learned from (after the output filter), the largest point-to-point error
+#: ``max |e_t|`` over the targets (in the output units), the update's wall time
+CORE_METRICS: tuple[MetricSpec, ...] = (ERROR_NORM, TRUE_ERROR_NORM, LEARNED_ERROR_NORM,
+                                        P2P_ERROR_MAX, UPDATE_SECONDS)
 
 
 def _slug(group: ConstraintGroup) -> str:

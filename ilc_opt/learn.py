@@ -136,6 +136,7 @@ class LearnResult:
     safety: SafetyReport | None = None
     timings: dict[str, float] = field(default_factory=dict)
     ltv: LTV | None = None
+    learned_error_norm: float | None = None
 
     def info(self) -> dict[str, Any]:
         """The trial record's ``info``: the update's fields plus ``safety``."""
@@ -316,6 +317,29 @@ def _violates_tightened(
     return tuple(out)
 
 
+def _relative_margins(
+    limits: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    cand: LawUpdate, margins: Mapping[str, float], kappa: float, cap: float, N: int,
+) -> dict[str, np.ndarray] | None:
+    """Row-wise margins ``max(m_g, kappa |predicted row change|)`` of the limit groups whose
+    candidate prediction lies outside the bounds they give (None when every group's
+    prediction keeps them: the candidate stands)."""
+    pred = cand.signals_pred
+    out: dict[str, np.ndarray] = {}
+    short = False
+    for g in limits:
+        if any(lab not in pred for lab in g.labels):
+            continue
+        rm, lo, hi = row_values(g, measured, N)
+        rp = row_values(g, _lookup(pred), N)[0]
+        m = np.maximum(float(margins.get(g.name, 0.0)), kappa * np.abs(rp - rm))
+        out[g.name] = m
+        tlo, thi = apply_margin(lo, hi, m, cap)
+        tol = 1e-6 * (1.0 + np.abs(np.where(np.isfinite(thi), thi, 0.0)))
+        short = short or bool(np.any(rp < tlo - tol) or np.any(rp > thi + tol))
+    return out if short else None
+
+
 def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
     labels = info.get("signals_pred_labels")
     arr = info.get("signals_pred")
@@ -386,7 +410,7 @@ def _guarded_update(
     if tr is not None:
         if prev is not None and prev.radius0 is not None:
             radius0 = np.asarray(prev.radius0, float)
-            rho = (reduction_ratio(prev.J, prev.J_pred, J_now)
+            rho = (reduction_ratio(prev.J, prev.J_pred, J_now, max(tr.noise_floor, 1e-12))
                    if prev.J_pred is not None else None)
             # a limit group the previous update predicted met but the plant violated is a
             # poor prediction too, whatever the cost did
@@ -399,15 +423,29 @@ def _guarded_update(
             radius0 = radius = tr.initial(nu)
     violated = _violates_tightened(limits, measured, margins, cap, N)
     recovery = bool(violated)
+    # a recovery may always step back to the last input the plant flew within limits:
+    # that input is known to be safe, so the region never blocks the way back
+    back = (np.abs(_last_safe_input(history, u, viol_now, {g.name for g in limits})[0] - u)
+            .max(axis=0) if recovery else np.zeros(nu))
+    kappa = bo.relative if bo is not None else 0.0
+    row_margins: dict[str, float | np.ndarray] = dict(margins)
     reasons: list[str] = []
     upd: LawUpdate | None = None
     attempts = 1 + (tr.retries if tr is not None else 0)
     retries = 0
     J_pred: float | None = None
     for attempt in range(attempts):
+        r_solve = None if radius is None else np.maximum(radius, back)
         try:
             cand = law.update(u, e, reference, lin,
-                              guard=Guard(radius=radius, margins=margins, relax=violated))
+                              guard=Guard(radius=r_solve, margins=row_margins, relax=violated))
+            if cand is not None and kappa > 0:
+                wider = _relative_margins(limits, measured, cand, margins, kappa, cap, N)
+                if wider is not None:
+                    row_margins = {**margins, **wider}
+                    cand = law.update(u, e, reference, lin,
+                                      guard=Guard(radius=r_solve, margins=row_margins,
+                                                  relax=violated))
         except IlcError as exc:
             reasons.append(str(exc))
             cand = None
@@ -452,7 +490,8 @@ def _guarded_update(
         J_pred=J_pred, radius0=None if radius0 is None else [float(r) for r in radius0],
         radius_active=active,
         margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
-                                                     margins[g.name], cap) for g in groups},
+                                                     row_margins.get(g.name, 0.0), cap)
+                       for g in groups},
         predicted_violation=predicted_viol,
     )
     return upd, report
@@ -524,4 +563,4 @@ def learn_step(
     else:
         upd = law.update(u, e, reference, lin)
     timings["update"] = time.perf_counter() - t2
-    return LearnResult(upd, safety, timings, lin)
+    return LearnResult(upd, safety, timings, lin, float(np.linalg.norm(e)))

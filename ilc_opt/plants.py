@@ -34,13 +34,17 @@ __all__ = [
 @dataclass(frozen=True)
 class Measurement:
     """Measured trial: outputs ``y`` (N, ny); states ``x`` (N+1, nx) and auxiliary
-    ``signals`` (N, ns) when the plant has them; ``u`` is the input actually applied."""
+    ``signals`` (N, ns) when the plant has them; ``u`` is the input actually applied;
+    ``y_true`` (N, ny) the outputs before measurement noise, when the plant knows them
+    (a simulation does; a vehicle does not) -- the runner then also reports the *true*
+    error norm ``||r - y_true||``, which no sensor noise inflates."""
 
     y: np.ndarray
     x: np.ndarray | None = None
     signals: np.ndarray | None = None
     u: np.ndarray | None = None
     w: np.ndarray | None = None
+    y_true: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -190,4 +194,4 @@ class SimulatedPlant:
                                 (self.model.ny,))
         if np.any(sigma > 0):
             y = y + sigma * rng.standard_normal(y.shape)
-        return Measurement(y=y, x=traj.x, signals=traj.signals, u=u_applied, w=W)
+        return Measurement(y=y, x=traj.x, signals=traj.signals, u=u_applied, w=W, y_true=traj.y)

@@ -48,7 +48,13 @@ from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
 from ._json import finite_or_none, json_safe
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
-from .domain import ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS
+from .domain import (
+    ERROR_NORM,
+    LEARNED_ERROR_NORM,
+    P2P_ERROR_MAX,
+    TRUE_ERROR_NORM,
+    UPDATE_SECONDS,
+)
 from .errors import IlcError
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
@@ -64,6 +70,7 @@ SUMMARY_EVERY_TRIAL = 1000
 _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
+_SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
 _INFO_ARRAY = "info."
 
 
@@ -125,7 +132,8 @@ def _numeric(value: Any) -> bool:
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Summary row of one trial (JSON-safe).
 
-    Keys: ``trial``, ``error_norm``, ``p2p_error_max``, ``predicted_violation_max``
+    Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``
+    (None where the plant or the law gives none), ``p2p_error_max``, ``predicted_violation_max``
     and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
     ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status), then
     every entry of ``metrics`` (which override the computed keys). Not-applicable or
@@ -137,6 +145,8 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
     row: dict[str, Any] = {
         "trial": int(record.trial),
         ERROR_NORM.name: finite_or_none(record.error_norm),
+        TRUE_ERROR_NORM.name: finite_or_none(record.true_error_norm),
+        LEARNED_ERROR_NORM.name: finite_or_none(record.learned_error_norm),
         P2P_ERROR_MAX.name: finite_or_none(record.p2p_error_max),
         "predicted_violation_max": _predicted_violation(info),
         "qp_max_violation": qp_viol,
@@ -637,6 +647,10 @@ def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.
         value = getattr(record, name)
         if value is not None:
             arrays[name] = np.asarray(value, dtype=float)
+    for name in _SCALARS_OPTIONAL:
+        value = getattr(record, name)
+        if value is not None:
+            arrays[name] = np.array(float(value))
     info_rest: dict[str, Any] = {}
     for key, value in (record.info or {}).items():
         if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
@@ -672,4 +686,5 @@ def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) 
         u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
         info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
                             .items() if v is not None},
+        **{name: float(data[name]) for name in _SCALARS_OPTIONAL if name in data},
     )

@@ -24,7 +24,7 @@ from .laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
 from .ltv import LTV
 from .model import Model
-from .plants import Plant, as_plant
+from .plants import Measurement, Plant, as_plant
 from .reference import Reference
 
 __all__ = ["TrialRecord", "TrialHistory", "run_trials"]
@@ -32,7 +32,13 @@ __all__ = ["TrialRecord", "TrialHistory", "run_trials"]
 
 @dataclass
 class TrialRecord:
-    """One finished trial and the update computed from it."""
+    """One finished trial and the update computed from it.
+
+    ``error_norm`` is ``||r - y||`` of the measured outputs; ``learned_error_norm`` that
+    of the error the law learned from (after the output filter, when there is one; None
+    before an update); ``true_error_norm`` that of the plant's outputs before measurement
+    noise, when the plant reports them (:attr:`~ilc_opt.plants.Measurement.y_true`).
+    """
 
     trial: int
     u: np.ndarray
@@ -46,6 +52,8 @@ class TrialRecord:
     signals: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    true_error_norm: float | None = None
+    learned_error_norm: float | None = None
 
 
 @dataclass
@@ -180,6 +188,7 @@ def run_trials(
             channel_norms=reference.channel_norms(e),
             p2p_error_max=float(tracked.max()) if tracked.size else 0.0,
             x=meas.x, signals=meas.signals, timings=timings,
+            true_error_norm=_true_error_norm(reference, meas, j),
         )
         first = err if first is None else first
         if not np.isfinite(err) or err > divergence_factor * max(first, 1e-300):
@@ -198,9 +207,19 @@ def run_trials(
             break
         timings.update(res.timings)
         record.u_next, record.info = res.update.u_next, res.info()
+        record.learned_error_norm = res.learned_error_norm
         _finish(history, record, callback)
         u = res.update.u_next
     return history
+
+
+def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:
+    """``||r - y_true||`` when the plant reports its noise-free outputs, else None."""
+    if meas.y_true is None:
+        return None
+    y_true = as_array(f"trial {trial}: measured y_true", meas.y_true,
+                      (reference.N, reference.ny), finite=False)
+    return float(np.linalg.norm(reference.error(y_true)))
 
 
 def _finish(

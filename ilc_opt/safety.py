@@ -30,7 +30,17 @@ near 0 as near the top, so the lower bound gets the wider margin in rad/s),
 
 so that a plant which behaves differently from the model's prediction by ``m`` still meets
 the bound; the forgetting factor ``lambda`` lets the margin relax once the predictions are
-good. The margin of a row never exceeds ``max_fraction`` of the row's half-width
+good. Before any prediction error has been measured (the first update) and whenever a step
+is larger than the steps the margin was learned from, the linear prediction of a row's
+*change* is trusted only to a fraction ``kappa`` of itself: row ``(t, k)`` gets at least
+
+.. math::
+
+    m_{g,t,k} \\ge \\kappa\\, |(H \\hat s_{j+1})_{t,k} - (H s^{meas}_j)_{t,k}|,
+
+the predicted change of the candidate update (a model with 10-20 % mismatch in mass,
+inertia and thrust mispredicts a change by about that fraction). A candidate that comes
+closer to a bound than this is solved once more with the row-wise margins. The margin of a row never exceeds ``max_fraction`` of the row's half-width
 ``(hi - lo) / 2`` (an equality row gets none), so the feasible set never vanishes.
 
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
@@ -83,6 +93,12 @@ class TrustRegion:
         The radius stays within ``[min_fraction, max_fraction] * Delta_0``.
     retries : int
         Re-solves with the radius times ``shrink**2`` after a rejected update.
+    noise_floor : float
+        The radius keeps its size (``rho`` is not used) when the previous update predicted
+        a reduction of the tracked cost below ``noise_floor`` times the cost: with noisy
+        measurements the measured cost moves by several percent from trial to trial (the
+        default inspection study: ±15 % near convergence), so a small predicted reduction
+        cannot tell a good prediction from a bad one. 0: every predicted reduction counts.
 
     Examples
     --------
@@ -102,6 +118,7 @@ class TrustRegion:
     min_fraction: float = 1e-3
     max_fraction: float = 10.0
     retries: int = 2
+    noise_floor: float = 0.0
 
     def __post_init__(self) -> None:
         _check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
@@ -109,6 +126,7 @@ class TrustRegion:
         _check_range("TrustRegion.eta_low", self.eta_low, 0.0, 1.0, open_lo=False)
         _check_range("TrustRegion.eta_high", self.eta_high, self.eta_low, 1.0, open_hi=False)
         _check_range("TrustRegion.min_fraction", self.min_fraction, 0.0, 1.0, open_hi=False)
+        _check_range("TrustRegion.noise_floor", self.noise_floor, 0.0, 1.0, open_lo=False)
         _check_range("TrustRegion.max_fraction", self.max_fraction, 1.0, np.inf,
                      open_lo=False)
         if int(self.retries) != self.retries or self.retries < 0:
@@ -166,6 +184,8 @@ class BackOff:
         ``lambda`` in ``m_j = max(lambda m_{j-1}, max |H s_meas - H s_pred|)``, in (0, 1).
     max_fraction : float
         Largest margin as a fraction of a row's half-width, in [0, 1).
+    relative : float
+        ``kappa``, the relative error assumed of a predicted row change, in [0, 1) (0: off).
 
     Examples
     --------
@@ -175,10 +195,12 @@ class BackOff:
 
     forgetting: float = 0.8
     max_fraction: float = 0.5
+    relative: float = 0.3
 
     def __post_init__(self) -> None:
         _check_range("BackOff.forgetting", self.forgetting, 0.0, 1.0)
         _check_range("BackOff.max_fraction", self.max_fraction, 0.0, 1.0, open_lo=False)
+        _check_range("BackOff.relative", self.relative, 0.0, 1.0, open_lo=False)
 
     def update(self, previous: float, prediction_error: float) -> float:
         """The next margin from the previous one and the last measured prediction error."""
@@ -187,16 +209,17 @@ class BackOff:
 
 
 def apply_margin(
-    lo: np.ndarray, hi: np.ndarray, margin: float, max_fraction: float
+    lo: np.ndarray, hi: np.ndarray, margin: float | np.ndarray, max_fraction: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds tightened by ``margin``, capped per row at ``max_fraction`` of the half-width.
+    """Bounds tightened by ``margin`` (a scalar or one value per row), capped per row at
+    ``max_fraction`` of the half-width.
 
     A one-sided row (the other bound infinite) moves by the full margin; an equality row
     does not move.
     """
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
-    if margin <= 0:
+    if np.all(np.asarray(margin) <= 0):
         return lo, hi
     half = 0.5 * (hi - lo)
     cap = np.where(np.isfinite(half), max_fraction * half, np.inf)
@@ -205,7 +228,8 @@ def apply_margin(
 
 
 def margin_in_group_units(
-    group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float, max_fraction: float
+    group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float | np.ndarray,
+    max_fraction: float,
 ) -> float:
     """The largest move of a finite bound of ``group`` by ``margin`` (given in the units of
     its rows, as applied by :func:`apply_margin`), in the group's own units: for rotor-speed
@@ -218,11 +242,12 @@ def margin_in_group_units(
     return float(max((float(m.max()) for m in moves if m.size), default=0.0))
 
 
-def reduction_ratio(J_before: float, J_predicted: float, J_after: float) -> float | None:
+def reduction_ratio(J_before: float, J_predicted: float, J_after: float,
+                    floor: float = 1e-12) -> float | None:
     """``rho = (J_before - J_after) / (J_before - J_predicted)``; None when the update
-    predicted no reduction worth measuring (``J_before - J_predicted <= 1e-12 J_before``)."""
+    predicted no reduction worth measuring (``J_before - J_predicted <= floor J_before``)."""
     predicted = J_before - J_predicted
-    if not (np.isfinite(predicted) and np.isfinite(J_after)) or predicted <= 1e-12 * J_before:
+    if not (np.isfinite(predicted) and np.isfinite(J_after)) or predicted <= floor * J_before:
         return None
     return float((J_before - J_after) / predicted)
 
@@ -232,11 +257,12 @@ class Guard:
     """What the runner imposes on one constrained update.
 
     ``radius``: the trust-region bound per input channel (None: unbounded); ``margins``:
-    the back-off per constraint group name, in the group's own units; ``relax``: the groups
+    the back-off per constraint group name in the units of its rows, one value or one per
+    row (see :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill`); ``relax``: the groups
     the current trial violates, relaxed first when the hard problem cannot be solved (the
     others only if that is not enough).
     """
 
     radius: np.ndarray | None = None
-    margins: Mapping[str, float] = field(default_factory=dict)
+    margins: Mapping[str, float | np.ndarray] = field(default_factory=dict)
     relax: tuple[str, ...] = ()

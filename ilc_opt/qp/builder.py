@@ -497,7 +497,7 @@ class NormOptimalQP:
         R: object,
         S: object | None = None,
         groups: Sequence[ConstraintGroup] | None = None,
-        margins: Mapping[str, float] | None = None,
+        margins: Mapping[str, float | np.ndarray] | None = None,
         margin_cap: float = 0.5,
     ) -> None:
         """Refill all values (P, q, A, l, u) in place for a new trial.
@@ -518,9 +518,9 @@ class NormOptimalQP:
         groups : sequence of ConstraintGroup, optional
             New values (bounds, coefficients, weights) for groups of the *same structure*
             (e.g. a moved docking point); ConstraintError if the structure differs.
-        margins : mapping of group name to float, optional
-            Back-off per group in the units of its rows (squared speeds for rotor-speed
-            rows): each row's bounds become ``[lo + m, hi - m]``, with ``m`` capped at
+        margins : mapping of group name to float or (n_samples, k) array, optional
+            Back-off per group (one value or one per row) in the units of its rows
+            (squared speeds for rotor-speed rows): each row's bounds become ``[lo + m, hi - m]``, with ``m`` capped at
             ``margin_cap`` times the row's half-width (:func:`ilc_opt.safety.apply_margin`).
         margin_cap : float
             Largest margin as a fraction of a row's half-width.
@@ -560,8 +560,8 @@ class NormOptimalQP:
         vals = [np.ones(N * nx), -A[1:].ravel(), -B.ravel()]
         sig = self._signals(ltv)
         for spec in self._gspec:
-            vals += self._fill_group(spec, sig, float((margins or {}).get(
-                spec.rows.group.name, 0.0)), margin_cap)
+            vals += self._fill_group(spec, sig, (margins or {}).get(
+                spec.rows.group.name, 0.0), margin_cap)
         v = np.concatenate(vals)
         self.A.data[:] = v[self._A_map]
         self.l[:N * nx] = 0.0
@@ -571,7 +571,8 @@ class NormOptimalQP:
         self._fill_linear(ltv.C, ltv.D, Qs, Ss, e, u, wslack)
 
     def _fill_group(
-        self, spec: _GroupSpec, sig: dict[str, Signal], margin: float, margin_cap: float
+        self, spec: _GroupSpec, sig: dict[str, Signal], margin: float | np.ndarray,
+        margin_cap: float,
     ) -> list[np.ndarray]:
         """A values of one group (generating order) and its row bounds ``l``, ``u``.
 

@@ -177,7 +177,8 @@ def inspection_problem(
     safe = s["safety"] == "on"
     law = make_law(s["law"], Q=Q, R=s["r_input"], constraints=groups, solver=s["solver"],
                    trust_region=TrustRegion(radius=0.25 * wrench_authority(params),
-                                            max_fraction=2.0) if safe else None,
+                                            max_fraction=2.0, min_fraction=0.05,
+                                            noise_floor=0.1) if safe else None,
                    backoff=BackOff() if safe else None)
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
