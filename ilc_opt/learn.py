@@ -33,7 +33,7 @@ from .laws.base import LawUpdate, LearningLaw
 from .ltv import LTV
 from .model import Model, Trajectory
 from .plants import Measurement, Plant, SimulatedPlant
-from .qp.builder import row_values
+from .qp.builder import is_target, row_values
 from .reference import Reference
 from .safety import (
     BackOff,
@@ -294,14 +294,6 @@ def _prediction_errors(
     return out
 
 
-def _is_limit(group: ConstraintGroup, N: int) -> bool:
-    """Whether a group bounds a region (some row has lo < hi): a group of equality rows
-    (a docking point, a cable line) is a target that noise never meets exactly, so it
-    decides neither recovery nor safety."""
-    _, lo, hi = row_values(group, lambda lab: np.zeros(N), N)
-    return bool(np.any(hi > lo))
-
-
 def _violates_tightened(
     groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
     margins: Mapping[str, float], cap: float, N: int,
@@ -394,7 +386,9 @@ def _guarded_update(
         return np.asarray(lin.signal(lab).value, dtype=float)
 
     J_now = law.tracking_cost(e, reference)
-    limits = [g for g in groups if _is_limit(g, N)]
+    # a group of equality rows (a docking point, a cable line) is a target that noise never
+    # meets exactly: it decides neither recovery nor safety
+    limits = [g for g in groups if not is_target(g, N)]
     viol_now = {g.name: group_violation(g, measured, N) for g in groups}
     pred_err = _prediction_errors(groups, measured, _previous_prediction(prev_info), N)
     margins: dict[str, float] = {}

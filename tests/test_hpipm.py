@@ -108,6 +108,12 @@ def _constrained_variants(seed):
         SignalBounds("x0_soft", labels=("s0",), upper=0.5).softened(2.0),
         LinearRows("mix_soft", labels=("y0", "y1"), H=[[1.0, 1.0]], lower=[-0.4],
                    upper=[0.4], samples=tuple(range(N // 2, N))).softened(20.0),
+        # soft equality rows (targets as exact penalties): met exactly at one sample
+        # (sigma = 0, where HPIPM returns both multipliers of the row), missed at another
+        SignalBounds("s3_target_soft", labels=("s3",), lower=0.05, upper=0.05,
+                     samples=(N // 3,)).softened(1e3),
+        SignalBounds("y2_target_soft", labels=("y2",), lower=50.0, upper=50.0,
+                     samples=(N - 1,)).softened(1.0),
     ]
     yield "all_kinds", ltv, mask, Q, R, S, e, u, groups + extra
 

@@ -63,6 +63,16 @@ def test_reduction_ratio_and_backoff_and_margins():
     np.testing.assert_allclose(hi, [0.75, 1.0, 1.6])  # equality untouched, one-sided full
     with pytest.raises(ValueRangeError, match="BackOff.forgetting"):
         BackOff(forgetting=1.0)
+    with pytest.raises(ValueRangeError, match="BackOff.relative"):
+        BackOff(relative=1.0)
+    # one margin per row; a predicted reduction under the noise floor tells nothing
+    lo, hi = apply_margin(np.zeros(3), np.ones(3), np.array([0.0, 0.1, 0.9]), 0.5)
+    np.testing.assert_allclose(lo, [0.0, 0.1, 0.25])
+    np.testing.assert_allclose(hi, [1.0, 0.9, 0.75])
+    assert reduction_ratio(10.0, 9.5, 7.0, floor=0.1) is None
+    assert reduction_ratio(10.0, 8.5, 7.0, floor=0.1) == pytest.approx(2.0)
+    with pytest.raises(ValueRangeError, match="TrustRegion.noise_floor"):
+        TrustRegion(noise_floor=1.5)
 
 
 # ------------------------------------------------------ the constrained law
@@ -111,6 +121,39 @@ def test_margin_tightens_the_bound_and_relaxes_when_the_trial_violates():
     assert rec.relaxed == ("speed",)
     # lower than the measured 0.3: at sample 5 the step can take off 5 dt 0.01 = 5e-3
     assert 0.3 - 5.5e-3 < rec.violation_pred["speed"] < 0.3 - 4e-3
+
+
+def _integrator_run(gain: float, kappa: float, trials: int = 2):
+    """Learn a unit step of a double integrator under a speed cap ``v <= 0.2``, on a plant
+    whose input gain is ``gain`` times the model's (the model underpredicts every change)."""
+    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.plants import SimulatedPlant
+
+    A, B = [[1.0, 0.1], [0.0, 1.0]], np.array([[0.005], [0.1]])
+    kw = dict(state_labels=("p", "v"), input_labels=("f",), output_labels=("y",))
+    model = LinearModel(A, B, [[1.0, 0.0]], dt=0.1, **kw)
+    plant = SimulatedPlant(LinearModel(A, gain * B, [[1.0, 0.0]], dt=0.1, **kw),
+                           x0=np.zeros(2))
+    N = 40
+    ref = Reference.full(np.ones((N, 1)), ("y",))
+    cap = SignalBounds("speed", labels=("v",), upper=0.2, samples=tuple(range(1, N)))
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[cap],
+                                 trust_region=TrustRegion(radius=10.0),
+                                 backoff=BackOff(relative=kappa))
+    return run_trials(model, plant, ref, law, trials=trials, x0=np.zeros(2))
+
+
+def test_first_binding_update_keeps_a_fraction_of_its_predicted_change_as_margin():
+    """Before any prediction error is known, the plant (25 % more input gain than the
+    model) is kept within the cap only by the row-wise margin kappa |predicted change|:
+    the first update predicts v = 0.2 exactly without it and the plant reaches 0.25."""
+    v_max = {}
+    for kappa in (0.0, 0.3):
+        hist = _integrator_run(1.25, kappa)
+        assert hist.status == "completed"
+        v_max[kappa] = hist[1].x[1:, 1].max()  # the plant's true speed on trial 1
+    assert v_max[0.0] == pytest.approx(0.25, rel=0.02)
+    assert 0.15 < v_max[0.3] <= 0.2 + 1e-6
 
 
 # ------------------------------------------------------- measured signals

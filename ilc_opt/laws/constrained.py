@@ -22,7 +22,7 @@ import numpy as np
 from ..constraints import ConstraintGroup, LinearRows, group_violation
 from ..errors import SolverError, ValueRangeError
 from ..ltv import LTV
-from ..qp.builder import NormOptimalQP, QPSplit
+from ..qp.builder import NormOptimalQP, QPSplit, is_target
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
 from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
@@ -186,6 +186,11 @@ class ConstrainedNormOptimal(LearningLaw):
         tracked = np.any(Qm != 0, axis=(1, 2))
         groups = list(self.constraints)
         if guard is not None and self.trust_region is not None:
+            # a target (equality rows) may lie beyond the region's reach from this trial:
+            # as an exact penalty it is still met exactly whenever it can be, and the QP
+            # stays feasible (interior-point solvers without an infeasibility certificate,
+            # HPIPM, would otherwise stall on it)
+            groups = [g.softened() if not g.soft and is_target(g, N) else g for g in groups]
             groups.append(_step_bounds(ltv, u, guard.radius))
         margins = dict(guard.margins) if guard is not None else {}
         cap = self.backoff.max_fraction if self.backoff is not None else 0.0

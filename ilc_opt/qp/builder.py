@@ -63,6 +63,7 @@ __all__ = [
     "build_condensed",
     "structure_key",
     "row_values",
+    "is_target",
 ]
 
 
@@ -176,6 +177,13 @@ def row_values(
     cols = [np.asarray(values(lab), dtype=float)[gr.samples + o] for lab, o in gr.terms]
     rows = np.stack(cols, axis=1) @ gr.Hm.T
     return rows, gr.lo, gr.hi
+
+
+def is_target(group: ConstraintGroup, N: int) -> bool:
+    """Whether every row of ``group`` is an equality (``lo == hi``: a docking point, a
+    cable line): a target to reach rather than a region to stay in."""
+    _, lo, hi = row_values(group, lambda lab: np.zeros(N), N)
+    return not bool(np.any(hi > lo))
 
 
 def structure_key(

@@ -477,6 +477,11 @@ class OcpLayout:
             j, s, c1, c2, two = self._soft_s
             sidx = np.flatnonzero(~plain)
             lam_l, lam_u = ocp.lam_lg[gl[sidx]], ocp.lam_ug[gl[sidx]]
+            # on an equality row (lo == hi) at sigma = 0 HPIPM may return both multipliers
+            # large; only their difference is defined, so the common part is removed (a
+            # row with lo < hi never has both positive)
+            common = np.minimum(lam_l, lam_u)
+            lam_l, lam_u = lam_l - common, lam_u - common
             sl, su = ocp.sl[self.s_dst], ocp.su[self.s_dst]
             sigma = np.maximum(np.maximum(sl, su), 0.0) / s
             z[self.nz + j] = sigma
