@@ -43,9 +43,12 @@ def test_run_writes_results_plots_and_summary(tmp_path):
         assert key in row
     # the stored registry names exactly the core metrics (user_lti has no domain and no
     # constraints), with labels and units
-    assert [m["name"] for m in s["metrics"]] == ["error_norm", "p2p_error_max",
+    assert [m["name"] for m in s["metrics"]] == ["error_norm", "true_error_norm",
+                                                 "learned_error_norm", "p2p_error_max",
                                                  "update_seconds"]
-    assert s["metrics"][2]["unit"] == "s"
+    assert s["metrics"][4]["unit"] == "s"
+    # the simulated plant knows its noise-free outputs: the true error is reported
+    assert all(r["true_error_norm"] is not None for r in s["trials"])
     norms = [r["error_norm"] for r in s["trials"]]
     assert all(b < a for a, b in zip(norms, norms[1:], strict=False))
     assert sorted(p.name for p in out.glob("trial_*.npz")) == [f"trial_{j:03d}.npz"

@@ -73,7 +73,8 @@ def test_arm_summary_has_only_its_own_metrics(arm_run):
     out, summ, _ = arm_run
     reg = MetricRegistry.from_list(summ["metrics"])
     # the constrained law has the safeguards: predicted violation and back-off per group
-    assert list(reg) == ["error_norm", "p2p_error_max", "update_seconds", "violation_torque",
+    assert list(reg) == ["error_norm", "true_error_norm", "learned_error_norm",
+                         "p2p_error_max", "update_seconds", "violation_torque",
                          "violation_torque_rate", "predicted_violation_torque",
                          "backoff_torque", "predicted_violation_torque_rate",
                          "backoff_torque_rate", "tip_error_max", "joint_speed_max"]

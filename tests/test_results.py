@@ -55,6 +55,8 @@ def make_records(ref: Reference, n: int = 3, seed: int = 0) -> list[TrialRecord]
             u_next=rng.standard_normal((N, NU)), x=rng.standard_normal((N + 1, NX)),
             signals=rng.standard_normal((N, 4)) if j != 1 else None,
             info=info, timings={"plant": 0.01, "linearize": 0.002, "update": 0.003 * (j + 1)},
+            true_error_norm=0.9 * float(np.linalg.norm(e)) if j != 2 else None,
+            learned_error_norm=0.8 * float(np.linalg.norm(e)),
         ))
     return out
 
@@ -86,6 +88,8 @@ def test_round_trip_exact(saved) -> None:
         else:
             np.testing.assert_array_equal(b.signals, a.signals)
         assert b.error_norm == a.error_norm and b.p2p_error_max == a.p2p_error_max
+        assert b.true_error_norm == a.true_error_norm  # None stays None
+        assert b.learned_error_norm == a.learned_error_norm
         np.testing.assert_array_equal(b.info["y_pred"], a.info["y_pred"])
         assert b.info["solver"] == "osqp" and isinstance(b.info["weird"], str)
         assert b.info["record"]["objective"] is None

@@ -144,6 +144,29 @@ def test_resume_continues_from_the_last_trial():
     np.testing.assert_allclose(resumed.error_norms, full.error_norms, rtol=1e-12)
 
 
+def test_true_and_learned_error_norms_are_those_of_the_noise_free_and_filtered_outputs():
+    lm = LinearModel([[0.9]], [[1.0]], [[1.0]], [[0.5]], dt=0.1)
+    ref = Reference.full(np.ones((40, 1)))
+    plant = SimulatedPlant(lm, x0=[0.0], measurement_noise=0.05, seed=1)
+
+    def halve(y):  # an output filter the learned-from error must show
+        return 0.5 * y
+
+    hist = run_trials(lm, plant, ref, NormOptimal(R=1e-2), trials=3, x0=[0.0],
+                      output_filter=halve)
+    for rec in hist.records:
+        clean = lm.simulate([0.0], rec.u).y  # the plant is the model: its noise-free output
+        assert rec.true_error_norm == pytest.approx(np.linalg.norm(ref.error(clean)),
+                                                    rel=1e-12)
+        assert abs(rec.error_norm - rec.true_error_norm) > 1e-3  # the noise is in e only
+        assert rec.learned_error_norm == pytest.approx(
+            np.linalg.norm(ref.error(halve(rec.y))), rel=1e-12)
+    # a plant that cannot know its noise-free outputs reports none
+    bare = run_trials(lm, lambda u: plant.run(u, 0).y, ref, NormOptimal(R=1e-2), trials=1,
+                      x0=[0.0])
+    assert bare[0].true_error_norm is None
+
+
 def test_simulated_plant_noise_is_seeded_per_trial_and_gusts_are_stationary():
     rig, ref = attitude_rig_study(200)
     plant = SimulatedPlant(rig, x0=np.zeros(rig.nx), input_noise=0.05,
