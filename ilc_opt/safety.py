@@ -16,6 +16,8 @@ where :math:`\\hat e_j` is the error the previous update predicted for trial j:
 shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
 the bound active on the previous step grows it (``Delta <- grow * Delta``), within
 ``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
+A predicted reduction below ``noise_floor`` times the cost leaves the radius as it is
+(measurement noise alone moves the measured cost by that much).
 
 **Back-off.** Per constraint group g, the bounds are tightened by a margin learned from
 the measured prediction error of the group's rows ``H s``, in the units of those rows (the
@@ -32,7 +34,8 @@ so that a plant which behaves differently from the model's prediction by ``m`` s
 the bound; the forgetting factor ``lambda`` lets the margin relax once the predictions are
 good. Before any prediction error has been measured (the first update) and whenever a step
 is larger than the steps the margin was learned from, the linear prediction of a row's
-*change* is trusted only to a fraction ``kappa`` of itself: row ``(t, k)`` gets at least
+*change* is trusted only to within a fraction ``kappa`` of itself: row ``(t, k)`` gets at
+least
 
 .. math::
 
@@ -40,13 +43,17 @@ is larger than the steps the margin was learned from, the linear prediction of a
 
 the predicted change of the candidate update (a model with 10-20 % mismatch in mass,
 inertia and thrust mispredicts a change by about that fraction). A candidate that comes
-closer to a bound than this is solved once more with the row-wise margins. The margin of a row never exceeds ``max_fraction`` of the row's half-width
-``(hi - lo) / 2`` (an equality row gets none), so the feasible set never vanishes.
+closer to a bound than this is solved once more with the row-wise margins. The margin of
+a row never exceeds ``max_fraction`` of the row's half-width ``(hi - lo) / 2`` (an
+equality row gets none), so the feasible set never vanishes.
 
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
 unless the current trial violated a constraint (then the update is a recovery step and
-may trade tracking for feasibility); the runner retries with the trust region shrunk by
-``shrink**2`` up to ``retries`` times and otherwise keeps the last safe input.
+may trade tracking for feasibility, and the region always admits the step back to the last
+input the plant flew within its limits); the runner retries with the trust region shrunk
+by ``shrink**2`` up to ``retries`` times and otherwise keeps the last safe input. Under a
+trust region, targets (groups of equality rows: a docking point) are exact penalties, met
+exactly whenever the region can reach them, so the QP stays feasible.
 """
 
 from __future__ import annotations

@@ -528,8 +528,9 @@ class NormOptimalQP:
             (e.g. a moved docking point); ConstraintError if the structure differs.
         margins : mapping of group name to float or (n_samples, k) array, optional
             Back-off per group (one value or one per row) in the units of its rows
-            (squared speeds for rotor-speed rows): each row's bounds become ``[lo + m, hi - m]``, with ``m`` capped at
-            ``margin_cap`` times the row's half-width (:func:`ilc_opt.safety.apply_margin`).
+            (squared speeds for rotor-speed rows): each row's bounds become
+            ``[lo + m, hi - m]``, with ``m`` capped at ``margin_cap`` times the row's
+            half-width (:func:`ilc_opt.safety.apply_margin`).
         margin_cap : float
             Largest margin as a fraction of a row's half-width.
         """
