@@ -35,7 +35,8 @@ def signal_lookup(problem: Problem, record: TrialRecord) -> SignalLookup:
 
     A label that is both a state and an output (a quadrotor's ``x``) is read from the
     plant's states when it has them (a simulation's true position), otherwise from the
-    measured output (which carries the measurement noise).
+    measured output (which carries the measurement noise). A plant-side extra
+    (``record.extras``) is found by its name after the model's labels.
     """
     model = problem.model
     N = record.u.shape[0]
@@ -50,6 +51,8 @@ def signal_lookup(problem: Problem, record: TrialRecord) -> SignalLookup:
                 return record.signals[:, model.signal_labels.index(label)]
             if label in model.input_labels:
                 return record.u[:, model.input_labels.index(label)]
+        if label in record.extras:
+            return record.extras[label]
         raise LabelError(f"metrics: signal {label!r} is not measured in this trial")
 
     return values

@@ -34,13 +34,35 @@ __all__ = [
 @dataclass(frozen=True)
 class Measurement:
     """Measured trial: outputs ``y`` (N, ny); states ``x`` (N+1, nx) and auxiliary
-    ``signals`` (N, ns) when the plant has them; ``u`` is the input actually applied."""
+    ``signals`` (N, ns) when the plant has them; ``u`` is the input actually applied.
+
+    ``extras`` are plant-side series ``{name: (N,)}`` at the output samples (actual rotor
+    speeds, clipping flags, battery voltage): not learnt from, but kept with the trial for
+    the domain's metrics and plots. A name must not be one of the model's labels.
+
+    Raises
+    ------
+    ShapeError
+        If an extra is not an ``(N,)`` series, N = ``len(y)``.
+    """
 
     y: np.ndarray
     x: np.ndarray | None = None
     signals: np.ndarray | None = None
     u: np.ndarray | None = None
     w: np.ndarray | None = None
+    extras: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.y)[0] if np.ndim(self.y) else 0
+        checked = {}
+        for name, value in self.extras.items():
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != (n,):
+                raise ShapeError(f"measurement extra {name!r}: shape {arr.shape}, expected "
+                                 f"({n},) (one value per output sample)")
+            checked[str(name)] = arr
+        object.__setattr__(self, "extras", checked)
 
 
 @runtime_checkable

@@ -5,9 +5,9 @@ A results directory holds
 ``trial_000.npz``, ``trial_001.npz``, ...
     One file per finished trial: the arrays ``u``, ``y``, ``e``, ``channel_norms`` and, when
     present, ``u_next``, ``x`` and ``signals``; scalar fields; numeric array entries of the
-    law's ``info`` as ``info.<key>``; the rest of ``info``, the timings and the summary row as
-    JSON strings (made JSON-safe). Only numeric arrays and strings are stored, so files load
-    with ``allow_pickle=False``.
+    law's ``info`` as ``info.<key>``; the plant-side extras as ``extra.<name>``; the rest of
+    ``info``, the timings and the summary row as JSON strings (made JSON-safe). Only numeric
+    arrays and strings are stored, so files load with ``allow_pickle=False``.
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
@@ -65,6 +65,7 @@ _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
 _INFO_ARRAY = "info."
+_EXTRA_ARRAY = "extra."
 
 
 class ResultsError(IlcError, ValueError):
@@ -637,6 +638,8 @@ def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.
         value = getattr(record, name)
         if value is not None:
             arrays[name] = np.asarray(value, dtype=float)
+    for key, value in (record.extras or {}).items():
+        arrays[_EXTRA_ARRAY + str(key)] = np.asarray(value, dtype=float)
     info_rest: dict[str, Any] = {}
     for key, value in (record.info or {}).items():
         if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
@@ -672,4 +675,5 @@ def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) 
         u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
         info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
                             .items() if v is not None},
+        extras={k[len(_EXTRA_ARRAY):]: data[k] for k in data if k.startswith(_EXTRA_ARRAY)},
     )

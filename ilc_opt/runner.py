@@ -46,6 +46,8 @@ class TrialRecord:
     signals: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    #: the plant-side series of the measurement (``Measurement.extras``), ``{name: (N,)}``
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -179,7 +181,7 @@ def run_trials(
             trial=j, u=u, y=y, e=e, error_norm=err,
             channel_norms=reference.channel_norms(e),
             p2p_error_max=float(tracked.max()) if tracked.size else 0.0,
-            x=meas.x, signals=meas.signals, timings=timings,
+            x=meas.x, signals=meas.signals, timings=timings, extras=dict(meas.extras),
         )
         first = err if first is None else first
         if not np.isfinite(err) or err > divergence_factor * max(first, 1e-300):

@@ -99,14 +99,48 @@ def test_px4_quad_x_allocation_agrees_with_rotorpys_cross_product_allocator():
                                rtol=1e-12, atol=1e-18)
 
 
-def test_learning_on_rotorpys_hummingbird_through_the_plant_protocol():
-    from ilc_opt.domains.quadrotor.rotorpy_plant import with_rotorpy_plant
-    from ilc_opt.problem import build_problem
+def test_rotorpys_x_allocation_is_the_toolkits_x_layout():
+    from ilc_opt.domains.quadrotor.rotorpy_plant import rotorpy_hummingbird, rotorpy_rotors
 
-    problem = with_rotorpy_plant(build_problem("problems/docking.py", trials=2))
+    hb = rotorpy_hummingbird()
+    R = rotorpy_rotors(hb)
+    X = QuadrotorParams(b=hb["k_eta"], d=hb["k_m"], l=0.17, layout="x")
+    np.testing.assert_allclose(R.mixing(), X.mixing(), rtol=1e-9, atol=1e-18)
+    assert (R.omega_min, R.omega_max) == (0.0, 1500.0)
+    # thrust/weight 1.3 on RotorPy's own mass and thrust coefficient
+    slow = rotorpy_rotors(rotorpy_hummingbird(thrust_to_weight=1.3))
+    assert 4 * slow.b * slow.omega_max**2 == pytest.approx(1.3 * hb["mass"] * 9.81)
+
+
+def test_plant_setting_flies_rotorpy_with_its_own_rotors_in_group_metrics_and_plot(tmp_path):
+    from ilc_opt.metrics import trial_metrics
+    from ilc_opt.problem import build_problem
+    from ilc_opt.results import ResultStore
+
+    problem = build_problem("problems/docking.py", trials=2, plant="rotorpy")
     assert problem.plant.vehicle["k_eta"] == 5.57e-06  # RotorPy's own X-layout Hummingbird
+    rotors = problem.domain.rotors
+    assert rotors.rotor_names()[0] == "front-left" and rotors.omega_max == 1500.0
+    group = next(g for g in problem.constraints if g.name == "rotor_limits")
+    np.testing.assert_allclose(group.H, rotors.mixing_inv())
     hist = problem.run()
     assert hist.status == "completed", hist.message
     first, second = hist.records
-    assert first.x.shape == (problem.reference.N + 1, 12) and first.signals.shape[1] == 4
+    N = problem.reference.N
+    assert first.x.shape == (N + 1, 12) and first.signals.shape[1] == 4
     assert second.error_norm < 0.6 * first.error_norm  # measured 0.27 -> 0.12
+    # the plant's extras: RotorPy's commanded speeds are its allocator's = the group's rows
+    cmd = np.stack([first.extras[f"omega_cmd{i}"] for i in range(1, 5)], axis=1)
+    iU = [problem.model.signal_labels.index(f"U{i}") for i in range(1, 5)]
+    np.testing.assert_allclose(cmd**2, first.signals[:, iU] @ group.H.T, rtol=1e-9)
+    # RotorPy's motors lag their commands (tau_m = 5 ms): the measured speeds differ
+    meas = np.stack([first.extras[f"omega{i}"] for i in range(1, 5)], axis=1)
+    assert 0 < np.abs(meas - cmd).max() < 0.2 * cmd.max()
+    row = trial_metrics(problem, first)
+    assert row["rotor_speed_max"] == pytest.approx(cmd.max())
+    # stored with the trial and read back for plots
+    store = ResultStore(tmp_path)
+    store.save_trial(first, row)
+    back = store.load_history().records[0]
+    np.testing.assert_array_equal(back.extras["omega3"], first.extras["omega3"])
+

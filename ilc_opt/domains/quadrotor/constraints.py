@@ -14,6 +14,7 @@ import numpy as np
 
 from ...constraints import LinearRows
 from ...errors import ConstraintError
+from .vehicle import QuadrotorParams
 
 __all__ = [
     "RotorSpeedLimits",
@@ -51,17 +52,34 @@ class RotorSpeedLimits(LinearRows):
 
 
 def rotor_speed_limits(
-    mixing: np.ndarray,
-    omega_max: float,
+    mixing: np.ndarray | QuadrotorParams,
+    omega_max: float | None = None,
     labels: Sequence[str] = ("U1", "U2", "U3", "U4"),
-    omega_min: float = 0.0,
+    omega_min: float | None = None,
     name: str = "rotor_limits",
     samples: tuple[int, ...] | None = None,
     **kw: Any,
 ) -> LinearRows:
     """Rotor speed limits ``omega_min <= Om_i <= omega_max`` as
-    ``omega_min^2 <= M^{-1} U <= omega_max^2`` on the signals ``labels`` (thrust, torques)."""
-    Minv = np.linalg.inv(np.asarray(mixing, dtype=float))
+    ``omega_min^2 <= M^{-1} U <= omega_max^2`` on the signals ``labels`` (thrust, torques).
+
+    ``mixing`` is the allocation ``U = M Om^2`` of any rotor geometry (the rows are
+    ``M^{-1}``, one per rotor in the vehicle's numbering), or a :class:`QuadrotorParams`
+    whose :meth:`~QuadrotorParams.mixing` ('+', 'x' or its own allocation) and rotor limits
+    are used (``omega_max``, ``omega_min`` then default to the vehicle's).
+    """
+    if isinstance(mixing, QuadrotorParams):
+        omega_max = mixing.omega_max if omega_max is None else omega_max
+        omega_min = mixing.omega_min if omega_min is None else omega_min
+        mixing = mixing.mixing()
+    if omega_max is None:
+        raise ConstraintError(f"group {name!r}: give omega_max with a mixing matrix")
+    omega_min = 0.0 if omega_min is None else omega_min
+    M = np.asarray(mixing, dtype=float)
+    if M.shape != (4, 4) or len(labels) != 4:
+        raise ConstraintError(f"group {name!r}: expected a (4, 4) mixing matrix on four "
+                              f"labels, got {M.shape} on {tuple(labels)}")
+    Minv = np.linalg.inv(M)
     return RotorSpeedLimits(
         name=name, labels=tuple(labels), H=Minv,
         lower=np.full(4, omega_min**2), upper=np.full(4, omega_max**2), samples=samples,

@@ -7,11 +7,16 @@ generic core (:class:`ilc_opt.domain.Domain`). It declares
   deviation, dock position error and speed, all measured on the plant's true positions
   and velocities),
 * :data:`ROTOR_SPEED_MIN` / :data:`ROTOR_SPEED_MAX` [rad/s]: the rotor speeds the total
-  commanded wrench ``U1..U4`` asks of the rotors, ``Om = sqrt(M^{-1} U)`` (before any
-  actuator clipping, so a violated limit is visible rather than hidden by saturation),
+  commanded wrench asks of the plant's rotors (before any actuator clipping, so a violated
+  limit is visible rather than hidden by saturation): the plant's own commands when its
+  measurement carries them (extras ``omega_cmd1..4``, e.g. RotorPy's allocator), else
+  ``Om = sqrt(M^{-1} U)`` of ``U1..U4`` with the allocation ``M`` of the plant's rotors
+  (:attr:`QuadrotorDomain.rotors`: layout '+', 'x' or the vehicle's own matrix),
 
 the units of the quadrotor's signal labels (:data:`UNITS`) and two plots:
-``flight_path_3d.png`` (flight paths in the task's scene) and ``rotor_speeds.png``.
+``flight_path_3d.png`` (flight paths in the task's scene) and ``rotor_speeds.png`` (the
+plant's measured rotor speeds, extras ``omega1..4``, when it reports them, else the commanded
+ones, against the plant's rotor limits).
 """
 
 from __future__ import annotations
@@ -29,9 +34,10 @@ from ...runner import TrialRecord
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .px4 import px4_preset
 from .tasks import CompiledTask, task_metric_specs, task_metrics
-from .vehicle import QuadrotorModel
+from .vehicle import QuadrotorModel, QuadrotorParams
 
-__all__ = ["QuadrotorDomain", "ROTOR_SPEED_MIN", "ROTOR_SPEED_MAX", "UNITS"]
+__all__ = ["QuadrotorDomain", "ROTOR_SPEED_MIN", "ROTOR_SPEED_MAX", "UNITS", "ROTOR_EXTRAS",
+           "COMMAND_EXTRAS"]
 
 ROTOR_SPEED_MIN = MetricSpec("rotor_speed_min", "rotor min", "rad/s", worse="min",
                              brief=True, fmt=".0f")
@@ -43,7 +49,8 @@ UNITS: Mapping[str, str] = MappingProxyType({
     **{k: "m/s" for k in ("dx", "dy", "dz")},
     **{k: "rad" for k in ("phi", "theta", "psi")},
     **{k: "rad/s" for k in ("dphi", "dtheta", "dpsi", "p", "q", "r",
-                            "omega1", "omega2", "omega3", "omega4")},
+                            *(f"omega{i}" for i in range(1, 5)),
+                            *(f"omega_cmd{i}" for i in range(1, 5)))},
     "U1": "N", **{k: "N m" for k in ("U2", "U3", "U4")},
     # learning inputs added to the controller's command take their signal's unit
     "v_U1": "N", **{k: "N m" for k in ("v_U2", "v_U3", "v_U4")},
@@ -52,6 +59,9 @@ UNITS: Mapping[str, str] = MappingProxyType({
 _POSITION = ("x", "y", "z")
 _VELOCITY = ("dx", "dy", "dz")
 _WRENCH = ("U1", "U2", "U3", "U4")
+#: plant-side extras: measured and commanded rotor speeds [rad/s], the plant's numbering
+ROTOR_EXTRAS = tuple(f"omega{i}" for i in range(1, 5))
+COMMAND_EXTRAS = tuple(f"omega_cmd{i}" for i in range(1, 5))
 
 
 @dataclass(frozen=True)
@@ -61,7 +71,9 @@ class QuadrotorDomain:
     Parameters
     ----------
     task : the compiled task flown (task metrics and the 3-D scene), if any.
-    vehicle : the plant's quadrotor model (rotor speeds from ``U1..U4``), if any.
+    vehicle : the plant's quadrotor model, if any.
+    rotors : the plant's rotors (allocation and limits of the rotor metrics and plot);
+        default ``vehicle.physical``.
 
     Raises
     ------
@@ -71,6 +83,7 @@ class QuadrotorDomain:
 
     task: CompiledTask | None = None
     vehicle: QuadrotorModel | None = None
+    rotors: QuadrotorParams | None = None
     metrics: tuple[MetricSpec, ...] = field(init=False)
     plot_files: ClassVar[tuple[str, ...]] = ("flight_path_3d.png", "rotor_speeds.png")
     units: ClassVar[Mapping[str, str]] = UNITS
@@ -85,8 +98,10 @@ class QuadrotorDomain:
                 and abs(self.task.dt - self.vehicle.dt) > 1e-12):
             raise ValueRangeError(f"QuadrotorDomain: task dt={self.task.dt} differs from "
                                   f"the vehicle's dt={self.vehicle.dt}")
+        if self.rotors is None and self.vehicle is not None:
+            object.__setattr__(self, "rotors", self.vehicle.physical)
         specs = task_metric_specs(self.task.metrics_spec) if self.task is not None else ()
-        if self.vehicle is not None:
+        if self.rotors is not None:
             specs += (ROTOR_SPEED_MIN, ROTOR_SPEED_MAX)
         object.__setattr__(self, "metrics", specs)
 
@@ -104,19 +119,32 @@ class QuadrotorDomain:
             vel = np.stack([values(c) for c in _VELOCITY], axis=1)
             measured = task_metrics(self.task.metrics_spec, pos, vel)
             out.update({m.name: measured[m.name] for m in self.metrics if m.name in measured})
-        if self.vehicle is not None and record.signals is not None:
-            try:
-                U = np.stack([values(c) for c in _WRENCH], axis=1)
-            except LabelError:
-                return out
-            speeds = self.vehicle.rotor_speeds(U)
+        speeds = self._rotor_speeds(record, values, COMMAND_EXTRAS)
+        if speeds is not None:
             out[ROTOR_SPEED_MIN.name] = float(speeds.min())
             out[ROTOR_SPEED_MAX.name] = float(speeds.max())
         return out
 
+    def _rotor_speeds(self, record: TrialRecord, values: SignalLookup,
+                      extras: tuple[str, ...]) -> np.ndarray | None:
+        """``(N, 4)`` rotor speeds of a trial: the plant's ``extras`` when it reports them,
+        else commanded by ``U1..U4`` through :attr:`rotors`; None if neither is measured."""
+        if self.rotors is None:
+            return None
+        if all(k in record.extras for k in extras):
+            return np.stack([record.extras[k] for k in extras], axis=1)
+        if record.signals is None:
+            return None
+        try:
+            U = np.stack([values(c) for c in _WRENCH], axis=1)
+        except LabelError:
+            return None
+        return self.rotors.rotor_speeds(U)
+
     def draw_plots(self, ctx: PlotContext) -> None:
         """``flight_path_3d.png`` (with a task and true states) and ``rotor_speeds.png``
-        (with a vehicle and the wrench signals) of the selected trials."""
+        (with the plant's rotors and their measured speeds or the wrench signals) of the
+        selected trials."""
         history = ctx.history
         if not len(history):
             return
@@ -133,14 +161,16 @@ class QuadrotorDomain:
                 conductor=scene["conductor"], flight_lines=scene["flight_lines"],
                 tube_radius=scene["tube_radius"], waypoints=scene["waypoints"],
                 dock=scene["dock"], title=f"{ctx.title or 'flight'}: learned flight paths")
-        if self.vehicle is not None and first.signals is not None:
+        if self.rotors is not None:
             speeds = {}
             for t in ctx.trials:
-                values = ctx.values(history[t])
-                try:
-                    U = np.stack([values(c) for c in _WRENCH], axis=1)
-                except LabelError:
+                w = self._rotor_speeds(history[t], ctx.values(history[t]), ROTOR_EXTRAS)
+                if w is None:
                     return
-                speeds[history[t].trial] = self.vehicle.rotor_speeds(U)
-            plot_rotor_speeds(np.arange(N) * ctx.dt, speeds, self.vehicle.omega_max,
-                              path=ctx.out("rotor_speeds.png"))
+                speeds[history[t].trial] = w[:N]
+            measured = all(k in first.extras for k in ROTOR_EXTRAS)
+            plot_rotor_speeds(np.arange(N) * ctx.dt, speeds, self.rotors.omega_max,
+                              self.rotors.omega_min, path=ctx.out("rotor_speeds.png"),
+                              rotor_names=self.rotors.rotor_names(),
+                              title=f"{ctx.title or 'flight'}: rotor speeds ("
+                              f"{'measured on the plant' if measured else 'commanded'})")

@@ -201,6 +201,7 @@ def plot_rotor_speeds(
     path: str | Path | None = None,
     *,
     title: str | None = None,
+    rotor_names: Sequence[str] | None = None,
 ) -> Figure:
     """Rotor speeds of selected trials against their limits, one subplot per rotor.
 
@@ -210,6 +211,7 @@ def plot_rotor_speeds(
     speeds : ``(N, 4)`` rotor speeds [rad/s] of one trial, or ``{trial: (N, 4)}``.
     omega_max, omega_min : speed limits [rad/s], drawn dashed.
     path : where to save the figure (optional).
+    title : figure title; rotor_names : where each rotor sits, added to its subplot's title.
     """
     t = np.asarray(times, dtype=float).ravel()
     by_trial: dict[Any, np.ndarray]
@@ -227,7 +229,8 @@ def plot_rotor_speeds(
             ax.plot(t, w[:, r], color=colors[key], linewidth=1.2,
                     label=f"trial {key}" if key is not None and r == 0 else None)
             if k == 0:
-                ax.set_title(f"rotor {r + 1}")
+                ax.set_title(f"rotor {r + 1}" + (f" ({rotor_names[r]})" if rotor_names
+                                                 else ""))
     for ax in axes:
         ax.axhline(omega_max, color="crimson", linestyle="--", linewidth=1.1)
         ax.axhline(omega_min, color="crimson", linestyle=":", linewidth=1.1)

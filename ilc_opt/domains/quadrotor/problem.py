@@ -21,15 +21,15 @@ from ...errors import ValueRangeError
 from ...feedback import closed_loop, lqr_hover
 from ...filters import ZeroPhaseLowpass
 from ...laws import make_law
-from ...plants import GustModel, SimulatedPlant
+from ...plants import GustModel, Plant, SimulatedPlant
 from ...problem import Problem
 from ...safety import BackOff, TrustRegion
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
-from .vehicle import HEADING_FRAME, WIND_FORCES, QuadrotorParams, quadrotor
+from .vehicle import HEADING_FRAME, LAYOUTS, WIND_FORCES, QuadrotorParams, quadrotor
 
-__all__ = ["QUADROTOR_DEFAULTS", "SAFETY", "inspection_problem", "with_tube",
+__all__ = ["QUADROTOR_DEFAULTS", "SAFETY", "PLANTS", "inspection_problem", "with_tube",
            "rotor_limit_for", "wrench_authority"]
 
 #: Settings every quadrotor task problem accepts (``--set key=value``).
@@ -56,10 +56,15 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "seed": 0,
     "thrust_to_weight": 0.0,     # plant's max thrust / weight from the rotor limit (0: airframe's)
     "safety": "on",              # trust region + back-off of the constrained update ("off")
+    "layout": "+",               # rotor layout of the airframe: "+" (thesis) or "x"
+    "plant": "model",            # "model" (the toolkit's plant) or "rotorpy" (RotorPy's X
+                                 # Hummingbird; the mismatch, wind and gust settings are
+                                 # the toolkit plant's and do not apply to it)
 }
 
-#: Accepted values of the ``safety`` setting.
+#: Accepted values of the ``safety`` and ``plant`` settings.
 SAFETY = ("on", "off")
+PLANTS = ("model", "rotorpy")
 
 
 def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale: float,
@@ -76,12 +81,13 @@ def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale
 
 def wrench_authority(params: QuadrotorParams) -> np.ndarray:
     """Largest change of thrust and of each torque from hover that the rotors can make,
-    ``max_i |U_i - U_i^hover|`` over squared rotor speeds in ``[0, omega_max^2]``: the
+    ``max_i |U_i - U_i^hover|`` over squared rotor speeds in ``[omega_min^2, omega_max^2]``:
+    the
     trust-region radius of the ILC input (a step beyond it is physically meaningless)."""
     M = params.mixing()
-    w2 = params.omega_max**2
-    U_max = np.clip(M, 0.0, None).sum(axis=1) * w2
-    U_min = np.clip(M, None, 0.0).sum(axis=1) * w2
+    lo, hi = params.omega_min**2, params.omega_max**2
+    U_max = np.clip(M, 0.0, None).sum(axis=1) * hi + np.clip(M, None, 0.0).sum(axis=1) * lo
+    U_min = np.clip(M, None, 0.0).sum(axis=1) * hi + np.clip(M, 0.0, None).sum(axis=1) * lo
     hover = np.array([params.hover_thrust(), 0.0, 0.0, 0.0])
     return np.maximum(U_max - hover, hover - U_min)
 
@@ -115,8 +121,13 @@ def inspection_problem(
     name, description : str
         Problem name and one-line description.
     params : QuadrotorParams, optional
-        Airframe of the model (default Hummingbird); the plant uses it scaled by the
-        mismatch settings.
+        Airframe of the model (default Hummingbird, its rotor layout from the ``layout``
+        setting unless it has its own ``allocation``); the toolkit's plant uses it scaled
+        by the mismatch settings. With ``plant="rotorpy"`` the plant is RotorPy's
+        Hummingbird (:mod:`.rotorpy_plant`) and the rotor-limit group, the trust region and
+        the rotor metrics and plot describe *its* rotors (RotorPy's 'x' allocation,
+        ``k_eta``, ``k_m``, rotor limits, :func:`~.rotorpy_plant.rotorpy_rotors`); the model
+        stays the toolkit's, so the plant differs from it as a real vehicle would.
 
     Returns
     -------
@@ -133,7 +144,8 @@ def inspection_problem(
     Raises
     ------
     ValueRangeError
-        If ``settings["law"]`` is not a registered law, settings are missing, or a
+        If ``settings["law"]`` is not a registered law, settings are missing or out of
+        range, ``plant="rotorpy"`` without RotorPy installed, or a
         compiled ``task`` has another sample time than ``settings["dt"]`` (the
         :class:`~ilc_opt.problem.Problem` checks its domain against its model).
     """
@@ -141,13 +153,20 @@ def inspection_problem(
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
-    if s["safety"] not in SAFETY:
-        raise ValueRangeError(f"--set safety={s['safety']}: expected one of {list(SAFETY)}")
+    for key, allowed in (("safety", SAFETY), ("plant", PLANTS), ("layout", LAYOUTS)):
+        if s[key] not in allowed:
+            raise ValueRangeError(f"--set {key}={s[key]}: expected one of {list(allowed)}")
     dt = float(s["dt"])
-    params = params or QuadrotorParams()
+    params = replace(params or QuadrotorParams(), layout=s["layout"])
     if s["thrust_to_weight"]:
         params = replace(params, omega_max=rotor_limit_for(
             params, float(s["thrust_to_weight"]), s["mass_scale"], s["thrust_scale"]))
+    rotors, vehicle = params, None  # the plant's rotors; RotorPy's vehicle parameters
+    if s["plant"] == "rotorpy":
+        from .rotorpy_plant import rotorpy_hummingbird, rotorpy_rotors
+
+        vehicle = rotorpy_hummingbird(thrust_to_weight=float(s["thrust_to_weight"]))
+        rotors = rotorpy_rotors(vehicle)
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
     raw = compiled.task
     model_quad = quadrotor("euler", params, dt=dt)
@@ -160,7 +179,7 @@ def inspection_problem(
     plant_model = closed_loop(plant_quad, lqr)
     ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
                 for i, lab in enumerate(model_quad.state_labels)}
-    plant = SimulatedPlant(
+    plant: Plant = SimulatedPlant(
         plant_model, x0=x0,
         params={"m": params.m * s["mass_scale"], "Ixx": params.Ixx * s["inertia_scale"],
                 "Iyy": params.Iyy * s["inertia_scale"], "Izz": params.Izz * s["inertia_scale"],
@@ -171,18 +190,22 @@ def inspection_problem(
         measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]),
         seed=s["seed"],
     )
+    if vehicle is not None:
+        from .rotorpy_plant import RotorPyPlant
+
+        plant = RotorPyPlant(model, x0, ref_exog, vehicle=vehicle, seed=s["seed"],
+                             measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]))
     Q = np.array([s["q_position"]] * 3 + [s["q_yaw"]])
-    groups = [rotor_speed_limits(params.mixing(), params.omega_max, name="rotor_limits"),
-              *compiled.constraints]
+    groups = [rotor_speed_limits(rotors, name="rotor_limits"), *compiled.constraints]
     safe = s["safety"] == "on"
     law = make_law(s["law"], Q=Q, R=s["r_input"], constraints=groups, solver=s["solver"],
-                   trust_region=TrustRegion(radius=0.25 * wrench_authority(params),
+                   trust_region=TrustRegion(radius=0.25 * wrench_authority(rotors),
                                             max_fraction=2.0) if safe else None,
                    backoff=BackOff() if safe else None)
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
         law=law, trials=s["trials"], x0=x0, model_exog=ref_exog, constraints=groups,
-        domain=QuadrotorDomain(task=compiled, vehicle=plant_quad), settings=s,
+        domain=QuadrotorDomain(task=compiled, vehicle=plant_quad, rotors=rotors), settings=s,
         description=description,
         output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
     )

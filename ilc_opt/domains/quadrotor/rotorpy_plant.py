@@ -23,13 +23,20 @@ world is (north, west, up). Attitude is then read back as Z-Y-X Euler angles of 
 Vehicles: :func:`rotorpy_hummingbird` (RotorPy's own Hummingbird: another parameter set, X
 rotor layout, drag, 5 ms motor lag) or :func:`toolkit_airframe` (the toolkit's airframe in
 RotorPy's terms: '+' layout, the same b, d and rotor limit, optional drag and lag) -- the
-latter is the cross-check setting.
+latter is the cross-check setting. :func:`rotorpy_rotors` reads a RotorPy vehicle's rotors
+(its allocator, coefficients and limits) as :class:`~.vehicle.QuadrotorParams`.
+
+In the quadrotor problems ``--set plant=rotorpy`` flies RotorPy's Hummingbird with the
+problem's controller and ILC input; the rotor-limit group, the trust region and the rotor
+metrics and plot then describe RotorPy's rotors ('x' layout, ``k_eta``, ``k_m``, its rotor
+limits), and each trial's measurement carries RotorPy's rotor speeds and its allocator's
+commands as plant-side extras ``omega1..4`` and ``omega_cmd1..4`` (RotorPy's numbering).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,26 +48,40 @@ from .px4 import body_to_euler_rates
 from .vehicle import QuadrotorParams
 
 __all__ = ["RotorPyPlant", "RotorPyTrial", "rotorpy_hummingbird", "toolkit_airframe",
-           "with_rotorpy_plant", "ned_to_rotorpy", "rotorpy_to_ned"]
+           "ned_to_rotorpy", "rotorpy_to_ned", "rotorpy_rotors"]
 
 _T = np.diag([1.0, -1.0, -1.0])
 _BODY = ("phi", "theta", "psi", "x", "y", "z")
+
+
+_MISSING = ("the RotorPy plant (--set plant=rotorpy) needs RotorPy: "
+            "pip install 'ilc_opt[rotorpy]'")
 
 
 def _multirotor():
     try:
         from rotorpy.vehicles.multirotor import Multirotor
     except ImportError:  # pragma: no cover - depends on the environment
-        raise ValueRangeError("the RotorPy plant needs rotorpy: pip install ilc_opt[rotorpy]"
-                              ) from None
+        raise ValueRangeError(_MISSING) from None
     return Multirotor
 
 
-def rotorpy_hummingbird(**overrides: Any) -> dict[str, Any]:
-    """RotorPy's Hummingbird parameters (a copy), with ``overrides``."""
-    from rotorpy.vehicles.hummingbird_params import quad_params
-
-    return {**quad_params, **overrides}
+def rotorpy_hummingbird(thrust_to_weight: float = 0.0, **overrides: Any) -> dict[str, Any]:
+    """RotorPy's Hummingbird parameters (a copy), with ``overrides``; ``thrust_to_weight``
+    > 1 sets ``rotor_speed_max`` so that all four rotors at it lift that multiple of the
+    weight, ``4 k_eta omega_max^2 = (T/W) m g`` (0: RotorPy's 1500 rad/s)."""
+    try:
+        from rotorpy.vehicles.hummingbird_params import quad_params
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise ValueRangeError(_MISSING) from None
+    params = {**quad_params, **overrides}
+    if thrust_to_weight:
+        if not (np.isfinite(thrust_to_weight) and thrust_to_weight > 1.0):
+            raise ValueRangeError(f"thrust_to_weight={thrust_to_weight}: must be > 1 (0 keeps "
+                                  "the vehicle's rotor limit)")
+        params["rotor_speed_max"] = float(np.sqrt(
+            thrust_to_weight * params["mass"] * 9.81 / (4.0 * params["k_eta"])))
+    return params
 
 
 def toolkit_airframe(params: QuadrotorParams | None = None, *, tau_m: float = 1e-4,
@@ -105,10 +126,34 @@ def rotorpy_to_ned(state: Mapping[str, np.ndarray], psi_prev: float | None = Non
             _T @ state["w"])
 
 
+def rotorpy_rotors(vehicle: Mapping[str, Any]) -> QuadrotorParams:
+    """The rotors of a RotorPy vehicle (its parameter dict) as :class:`QuadrotorParams`:
+    mass, inertia, arm length, ``b = k_eta``, ``d = k_m``, the rotor limits
+    ``[rotor_speed_min, rotor_speed_max]`` and, as ``allocation``, RotorPy's own allocator
+    ``f_to_TM`` in the toolkit's frames, ``M = diag(1, 1, -1, -1) k_eta f_to_TM`` (body FLU
+    moments to FRD), in RotorPy's rotor numbering. For its Hummingbird this is the toolkit's
+    'x' layout (rotor 1 front-left, 2 front-right, 3 rear-right, 4 rear-left)."""
+    Multirotor = _multirotor()
+    veh = Multirotor(dict(vehicle), control_abstraction="cmd_ctbm", aero=False)
+    if veh.num_rotors != 4:
+        raise ValueRangeError(f"RotorPy vehicle: {veh.num_rotors} rotors; the quadrotor "
+                              "problems need 4")
+    M = np.diag([1.0, 1.0, -1.0, -1.0]) @ veh.f_to_TM * veh.k_eta
+    arm = float(np.mean([np.linalg.norm(veh.rotor_geometry[i, :2]) for i in range(4)]))
+    return QuadrotorParams(
+        m=float(veh.mass), l=arm, Ixx=float(veh.Ixx), Iyy=float(veh.Iyy), Izz=float(veh.Izz),
+        b=float(veh.k_eta), d=float(veh.k_m), omega_max=float(veh.rotor_speed_max),
+        omega_min=float(veh.rotor_speed_min), allocation=M)
+
+
 @dataclass(frozen=True)
 class RotorPyTrial:
     """One RotorPy trial: the measurement and RotorPy's rotor speeds ``(N+1, 4)``
-    [rad/s] (its own rotor numbering) and the commanded, unclipped speeds ``(N, 4)``."""
+    [rad/s] (its own rotor numbering) and the commanded, unclipped speeds ``(N, 4)``.
+
+    The measurement carries them as plant-side extras at the output samples:
+    ``omega1..4`` (speeds at ``x_0..x_{N-1}``) and ``omega_cmd1..4``.
+    """
 
     measurement: Measurement
     rotor_speeds: np.ndarray
@@ -159,6 +204,12 @@ class RotorPyPlant:
         if not self.vehicle:
             self.vehicle = rotorpy_hummingbird()
         self.x0 = np.asarray(self.x0, dtype=float)
+
+    @property
+    def measures(self) -> tuple[str, ...]:
+        """Every state and auxiliary signal of the model (the plant protocol's
+        ``measures``): RotorPy reports the full state and the commanded wrench."""
+        return (*self.model.state_labels, *self.model.signal_labels)
 
     def _toolkit_state(self, state: Mapping[str, np.ndarray], z: np.ndarray,
                        psi_prev: float) -> np.ndarray:
@@ -231,20 +282,11 @@ class RotorPyPlant:
         sigma = np.broadcast_to(np.asarray(self.measurement_noise, float), (model.ny,))
         if np.any(sigma > 0):
             Y = Y + sigma * np.random.default_rng((self.seed, trial)).standard_normal(Y.shape)
-        meas = Measurement(y=Y, x=X, signals=S, u=u, w=W)
+        extras = {**{f"omega{i + 1}": speeds[:N, i] for i in range(4)},
+                  **{f"omega_cmd{i + 1}": cmds[:, i] for i in range(4)}}
+        meas = Measurement(y=Y, x=X, signals=S, u=u, w=W, extras=extras)
         return RotorPyTrial(meas, speeds, cmds)
 
     def run(self, u: np.ndarray, trial: int) -> Measurement:
         """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
         return self.run_trial(u, trial).measurement
-
-
-def with_rotorpy_plant(problem: Any, **kwargs: Any) -> Any:
-    """A copy of a quadrotor ``problem`` whose plant is RotorPy (``kwargs`` go to
-    :class:`RotorPyPlant`; the problem's measurement-noise setting is kept unless given)."""
-    s = problem.settings
-    kwargs.setdefault("measurement_noise", np.array([s.get("position_noise", 0.0)] * 3
-                                                    + [0.0] * (problem.model.ny - 3)))
-    kwargs.setdefault("seed", s.get("seed", 0))
-    plant = RotorPyPlant(problem.model, problem.x0, problem.model_exog, **kwargs)
-    return replace(problem, plant=plant)

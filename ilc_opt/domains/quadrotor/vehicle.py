@@ -16,13 +16,22 @@ thrust along -z_body, U2/Ixx)::
     ddz = g - c phi c theta U1/m                    + F_z/m
 
 with a1 = (Iyy-Izz)/Ixx, a2 = Jp/Ixx, a3 = (Izz-Ixx)/Iyy, a4 = Jp/Iyy, a5 = (Ixx-Iyy)/Izz
-and Om_r = Om1 - Om2 + Om3 - Om4 (gyroscopic term, off by default).
+and Om_r = Om1 - Om2 + Om3 - Om4 (gyroscopic term, off by default; in general
+``sum_i spin_i Om_i`` with the rotors' spin senses, :meth:`QuadrotorParams.spins`).
 
-Rotor mixing (3.17): ``U = M Om^2``, ``M = [[b,b,b,b],[0,lb,0,-lb],[lb,0,-lb,0],[-d,d,-d,d]]``.
+Rotor mixing (3.17): ``U = M Om^2``, ``M = [[b,b,b,b],[0,lb,0,-lb],[lb,0,-lb,0],[-d,d,-d,d]]``
+for the thesis' '+' layout (rotor 1 front, 2 left, 3 rear, 4 right). A rotor at body
+position ``(x_i, y_i)`` (FRD) makes roll torque ``-y_i b`` and pitch torque ``x_i b``; a rotor
+turning counter-clockwise seen from above makes yaw torque ``+d`` (NED), so the '+' rotors 1, 3
+turn clockwise. The 'x' layout (:data:`LAYOUTS`) has the rotors at 45 degrees on arms of length
+``l``: 1 front-left, 2 front-right, 3 rear-right, 4 rear-left, spins as the '+' layout
+(1, 3 clockwise) -- RotorPy's Hummingbird numbering --, so with ``a = l / sqrt 2``
+``M = [[b,b,b,b],[ab,-ab,-ab,ab],[ab,ab,-ab,-ab],[-d,d,-d,d]]``. Any other vehicle gives its
+own ``allocation`` (the ``(4, 4)`` M of its rotor numbering), which then replaces the layout.
 Model mismatch of the thrust coefficient is the parameter ``thrust_scale`` (true b / nominal
 b): the applied wrench is ``thrust_scale * U`` (d scales with b). With ``saturate=True`` the
-commanded rotor speeds are clipped to ``[0, omega_max]`` before the wrench is applied, as on
-the real vehicle.
+commanded rotor speeds are clipped to ``[omega_min, omega_max]`` before the wrench is applied,
+as on the real vehicle.
 """
 
 from __future__ import annotations
@@ -45,8 +54,12 @@ __all__ = [
     "MOTOR_TF",
     "WIND_FORCES",
     "HEADING_FRAME",
+    "LAYOUTS",
     "thesis_disturbance_torque",
 ]
+
+#: rotor layouts of :meth:`QuadrotorParams.mixing` (module docstring)
+LAYOUTS = ("+", "x")
 
 VARIANTS = ("euler", "full", "attitude")
 #: exogenous wind-force inputs [N] of the ``euler`` and ``full`` variants (NED)
@@ -71,7 +84,10 @@ class QuadrotorParams:
 
     ``d`` (yaw-moment coefficient) defaults to 0.0245*b and ``omega_max`` to 700 rad/s
     (max total thrust ~3.4x hover weight): both are documented assumptions
-    (docs/theory/models.rst).
+    (docs/theory/models.rst). ``layout`` is the rotor geometry of :meth:`mixing` ('+' or
+    'x', see the module docstring); ``allocation``, when given, is the vehicle's own
+    ``(4, 4)`` mixing matrix ``U = M Om^2`` and replaces the layout (``b``, ``d`` and ``l``
+    then describe the model only). Rotor speeds lie in ``[omega_min, omega_max]``.
     """
 
     m: float = 0.547
@@ -86,6 +102,9 @@ class QuadrotorParams:
     omega_max: float = 700.0
     thrust_scale: float = 1.0
     rig_thrust: float | None = field(default=None)
+    layout: str = "+"
+    allocation: Sequence[Sequence[float]] | np.ndarray | None = None
+    omega_min: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("m", "l", "Ixx", "Iyy", "Izz", "g", "b", "omega_max", "thrust_scale"):
@@ -94,15 +113,63 @@ class QuadrotorParams:
         d = 0.0245 * self.b if self.d is None else self.d
         object.__setattr__(self, "d", d)
         check_positive("QuadrotorParams.d", d)
+        if self.layout not in LAYOUTS:
+            raise ValueRangeError(f"QuadrotorParams.layout: expected one of {LAYOUTS}, got "
+                                  f"{self.layout!r}")
+        if not (0.0 <= self.omega_min < self.omega_max):
+            raise ValueRangeError(f"QuadrotorParams.omega_min={self.omega_min}: must be in "
+                                  f"[0, omega_max={self.omega_max})")
+        if self.allocation is not None:
+            M = np.asarray(self.allocation, dtype=float)
+            if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+                raise ValueRangeError(f"QuadrotorParams.allocation: expected a finite (4, 4) "
+                                      f"matrix, got shape {M.shape}")
+            if np.linalg.cond(M) > 1e12:
+                raise ValueRangeError("QuadrotorParams.allocation: singular (the thrust and "
+                                      "torques cannot be allocated to the four rotors)")
+            object.__setattr__(self, "allocation", tuple(map(tuple, M.tolist())))
 
     def mixing(self) -> np.ndarray:
-        """Rotor mixing matrix M with U = M Om^2 (3.17, yaw sign per 5.26)."""
-        b, lb, d = self.b, self.l * self.b, float(self.d or 0.0)  # d is set by __post_init__
+        """Rotor mixing matrix M with U = M Om^2 (3.17, yaw sign per 5.26; the layout or the
+        given allocation, see the module docstring)."""
+        if self.allocation is not None:
+            return np.array(self.allocation, dtype=float)
+        b, d = self.b, float(self.d or 0.0)  # d is set by __post_init__
+        if self.layout == "x":
+            ab = self.l * self.b / np.sqrt(2.0)
+            return np.array([[b, b, b, b], [ab, -ab, -ab, ab], [ab, ab, -ab, -ab],
+                             [-d, d, -d, d]])
+        lb = self.l * b
         return np.array([[b, b, b, b], [0, lb, 0, -lb], [lb, 0, -lb, 0], [-d, d, -d, d]])
 
     def mixing_inv(self) -> np.ndarray:
         """M^{-1}: squared rotor speeds from thrust and torques."""
         return np.linalg.inv(self.mixing())
+
+    def spins(self) -> np.ndarray:
+        """Spin sense of each rotor, +1 clockwise seen from above (the sign of the
+        gyroscopic rotor speed ``Om_r = sum_i spin_i Om_i``): minus the sign of its yaw
+        column."""
+        return -np.sign(self.mixing()[3])
+
+    def rotor_speeds(self, U: np.ndarray) -> np.ndarray:
+        """Rotor speeds [rad/s] commanded by total wrenches ``U`` ``(N, 4)``
+        (negative squared speeds are reported as negative speeds)."""
+        sq = np.asarray(U, dtype=float) @ self.mixing_inv().T
+        return np.sign(sq) * np.sqrt(np.abs(sq))
+
+    def rotor_names(self) -> tuple[str, ...]:
+        """Where each rotor sits ("front", "front-left", ...), read off the roll
+        (``-y_i b``) and pitch (``x_i b``) columns of :meth:`mixing`."""
+        M = self.mixing()
+        scale = np.abs(M[1:3]).max()
+        names = []
+        for i in range(4):
+            pitch, roll = M[2, i] / scale, M[1, i] / scale
+            fr = "front" if pitch > 1e-6 else "rear" if pitch < -1e-6 else ""
+            lr = "left" if roll > 1e-6 else "right" if roll < -1e-6 else ""
+            names.append("-".join(n for n in (fr, lr) if n) or "centre")
+        return tuple(names)
 
     def hover_thrust(self) -> float:
         """Total thrust balancing gravity, m g [N]."""
@@ -133,9 +200,8 @@ class QuadrotorModel(Model):
 
     def rotor_speeds(self, U: np.ndarray) -> np.ndarray:
         """Rotor speeds [rad/s] commanded by total wrenches ``U`` ``(N, 4)``
-        (negative squared speeds are reported as negative speeds)."""
-        sq = np.asarray(U, dtype=float) @ self.mixing_inv().T
-        return np.sign(sq) * np.sqrt(np.abs(sq))
+        (:meth:`QuadrotorParams.rotor_speeds`)."""
+        return self.physical.rotor_speeds(U)
 
     def hover_input(self) -> np.ndarray:
         """Trim input at hover (for the attitude rig: zero torques)."""
@@ -190,7 +256,7 @@ def quadrotor(
     gyroscopic : include the rotor gyroscopic term (Om_r from the commanded speeds).
     motor_dynamics : add the identified 2nd-order motor response (5.29) per input channel
         (two states each; DC gain 4.67/4.62 ~ 1.01 is kept as identified).
-    saturate : clip the commanded rotor speeds to [0, omega_max] (for plants).
+    saturate : clip the commanded rotor speeds to [omega_min, omega_max] (for plants).
     """
     if variant not in VARIANTS:
         raise ValueRangeError(f"variant: expected one of {VARIANTS}, got {variant!r}")
@@ -226,13 +292,13 @@ def quadrotor(
     Minv = ca.DM(P.mixing_inv())
     om_sq = ca.mtimes(Minv, U_full)
     if saturate:
-        om_sq = ca.fmin(ca.fmax(om_sq, 0.0), P.omega_max**2)
+        om_sq = ca.fmin(ca.fmax(om_sq, P.omega_min**2), P.omega_max**2)
         U_full = ca.mtimes(ca.DM(P.mixing()), om_sq)
     U_app = kb * U_full
     U1, U2, U3, U4 = (U_app[i] for i in range(4))
     if gyroscopic:
         om = ca.sqrt(ca.fmax(om_sq, 1e-9))
-        Om_r = om[0] - om[1] + om[2] - om[3]
+        Om_r = ca.dot(ca.DM(P.spins()), om)
     else:
         Om_r = ca.SX(0.0)
 
