@@ -4,7 +4,7 @@
 
     ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume] [--force]
     ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
-                   [--format csv|ulog|bag] [--map label=source ...] [--preset px4]
+                   [--format csv|ulog|bag] [--map label=source ...] [--preset px4|ros_enu]
                    [--applied INPUT.csv] [--time-unit us] [--jitter-tol S] [--start S]
                    [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
     ilc-opt list [--dir problems]
@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="log format (default from the suffix: .ulg, bag directory, .csv)")
     upd.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
                      help="take LABEL from a log column/topic field (repeatable)")
-    upd.add_argument("--preset", default=None, help="topic preset of the log (px4)")
+    upd.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
     upd.add_argument("--applied", default=None,
                      help="CSV of the input flown in the trial, when the log lacks it")
     upd.add_argument("--time-unit", default=None, choices=("s", "ms", "us", "ns"),

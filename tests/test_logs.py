@@ -331,6 +331,112 @@ def test_ros2_bag_round_trip_with_header_stamps_and_receive_times(study, tmp_pat
     assert back.metadata["settings"] == jsonable(problem.settings)
 
 
+def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(study, tmp_path):
+    """A ROS 2 bag in ROS conventions (REP 103/105: Odometry in ENU with the body FLU,
+    quaternion x, y, z, w, twist in the body frame), written with rosbags' writer from the
+    study's trial, read with ``--preset ros_enu``: the NED/FRD trial and the next input of
+    the same trial logged in the toolkit's own frames."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    problem, u, meas = study
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = {n: ts.types[n] for n in (
+        "nav_msgs/msg/Odometry", "std_msgs/msg/Float64MultiArray", "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time", "std_msgs/msg/MultiArrayLayout",
+        "std_msgs/msg/MultiArrayDimension", *(f"geometry_msgs/msg/{g}" for g in (
+            "PoseWithCovariance", "TwistWithCovariance", "Pose", "Twist", "Point",
+            "Quaternion", "Vector3")))}
+    g = {k.split("/")[-1]: v for k, v in T.items()}
+    enu = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # NED <-> ENU
+    flu = np.diag([1.0, -1.0, -1.0])                                       # FRD <-> FLU
+    N, dt, x = problem.reference.N, problem.dt, meas.x
+    phi, theta, psi = x[:, 0], x[:, 1], x[:, 2]
+    dphi, dtheta, dpsi = x[:, 6], x[:, 7], x[:, 8]
+    pqr = np.stack([dphi - np.sin(theta) * dpsi,
+                    np.cos(phi) * dtheta + np.sin(phi) * np.cos(theta) * dpsi,
+                    -np.sin(phi) * dtheta + np.cos(phi) * np.cos(theta) * dpsi], axis=1)
+    R_ned = Rotation.from_euler("ZYX", np.stack([psi, theta, phi], axis=1)).as_matrix()
+    quat = Rotation.from_matrix(enu @ R_ned @ flu).as_quat()  # (x, y, z, w), FLU -> ENU
+    v_body = np.einsum("tji,tj->ti", R_ned, x[:, 9:12]) @ flu.T  # R^T v, then FRD -> FLU
+    # a level vehicle nose north has ROS yaw +pi/2
+    assert Rotation.from_matrix(enu @ np.eye(3) @ flu).as_euler("ZYX")[0] == pytest.approx(
+        np.pi / 2)
+    rng = np.random.default_rng(11)
+    t0 = 1_765_000_000_000_000_000
+    bag = tmp_path / "ros_bag"
+    lay = g["MultiArrayLayout"](dim=[g["MultiArrayDimension"](label="", size=0, stride=0)],
+                                data_offset=0)
+
+    def arr(v):
+        F64 = g["Float64MultiArray"]
+        return ts.serialize_cdr(F64(layout=lay, data=np.asarray(v, float).copy()),
+                                F64.__msgtype__)
+
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        c_odom = writer.add_connection("/odom", g["Odometry"].__msgtype__, typestore=ts)
+        c_in = writer.add_connection("/ilc/input", g["Float64MultiArray"].__msgtype__,
+                                     typestore=ts)
+        c_w = writer.add_connection("/ilc/wrench", g["Float64MultiArray"].__msgtype__,
+                                    typestore=ts)
+        V3 = g["Vector3"]
+        for k in range(N + 1):
+            tk = t0 + round(k * dt * 1e9)
+            st = tk + int(rng.integers(-200_000, 200_001))  # 0.2 ms stamp jitter
+            pose = g["Pose"](position=g["Point"](**dict(zip("xyz", enu @ x[k, 3:6],
+                                                            strict=True))),
+                             orientation=g["Quaternion"](**dict(zip("xyzw", quat[k],
+                                                                    strict=True))))
+            twist = g["Twist"](linear=V3(**dict(zip("xyz", v_body[k], strict=True))),
+                               angular=V3(**dict(zip("xyz", flu @ pqr[k], strict=True))))
+            msg = g["Odometry"](
+                header=g["Header"](stamp=g["Time"](sec=st // 10**9, nanosec=st % 10**9),
+                                   frame_id="odom"), child_frame_id="base_link",
+                pose=g["PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                twist=g["TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+            writer.write(c_odom, st + 2_000_000,
+                         ts.serialize_cdr(msg, g["Odometry"].__msgtype__))
+            if k < N:
+                writer.write(c_in, tk + int(rng.integers(-200_000, 200_001)), arr(u[k]))
+                writer.write(c_w, tk + int(rng.integers(-200_000, 200_001)),
+                             arr(meas.signals[k]))
+    ins = problem.model.input_labels
+    cmap = [f"{lab}=/ilc/input.data[{i}]" for i, lab in enumerate(ins)]
+    cmap += [f"U{i + 1}=/ilc/wrench.data[{i}]" for i in range(4)]
+    trial = read_trial(bag, problem, preset="ros_enu", column_map=cmap, trial=3)
+    assert trial.linearisation == "logged states", trial.reason
+    np.testing.assert_allclose(trial.x, x, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(trial.u, u)
+    # the same trial logged in the toolkit's frames (CSV, no jitter) learns the same input
+    cols, cmap_csv = _study_columns(problem, u, meas)
+    cmap_csv |= {lab: f"state_{lab}" for lab in ("x", "y", "z", "psi")}  # noise-free y
+    csv = tmp_path / "ned.csv"
+    _write_csv(csv, dt * np.arange(N + 1), cols, lambda s: f"{s:.6f}")
+    problem.law.reset()
+    ref, _ = learn_from_trial(problem, read_trial(csv, problem, column_map=cmap_csv))
+    problem.law.reset()
+    nt, info = learn_from_trial(problem, trial)
+    assert info["linearisation"] == "logged states"
+    assert np.linalg.norm(nt.u_next - ref.u_next) <= 1e-6 * np.linalg.norm(ref.u_next)
+    back = read_export(export_next(tmp_path / "next_bag", nt))
+    np.testing.assert_array_equal(back.u_next, nt.u_next)
+    # a velocity published in the world frame is read with velocity_frame="world"
+    from ilc_opt.domains.quadrotor.ros import RosEnuPreset
+
+    series = {f"/odom.twist.twist.linear.{c}": Series(np.arange(2.0), np.full(2, v), "")
+              for c, v in zip("xyz", (1.0, 2.0, 3.0), strict=True)}
+    series |= {f"/odom.pose.pose.position.{c}": Series(np.arange(2.0), np.zeros(2), "")
+               for c in "xyz"}
+    series |= {f"/odom.pose.pose.orientation.{c}": Series(np.arange(2.0), np.full(2, w), "")
+               for c, w in zip("xyzw", (0.0, 0.0, 0.0, 1.0), strict=True)}
+    series |= {f"/odom.twist.twist.angular.{c}": Series(np.arange(2.0), np.zeros(2), "")
+               for c in "xyz"}
+    out = RosEnuPreset(velocity_frame="world")(series)
+    np.testing.assert_allclose([out[c].v[0] for c in ("dx", "dy", "dz")], [2.0, 1.0, -3.0])
+    with pytest.raises(LabelError, match="no '/odom.pose.pose.position.x'"):
+        RosEnuPreset()({})
+
+
 # -------------------------------------------------------------------- CLI
 
 

@@ -5,7 +5,10 @@
 * :mod:`.constraints` -- rotor-speed limits, conductor line/tube, docking, waypoint holds;
 * :mod:`.domain` -- :class:`QuadrotorDomain`, the metrics and plots of a flight;
 * :mod:`.plots` -- the 3-D flight path and rotor-speed plots;
-* :mod:`.problem` -- :func:`inspection_problem`, the task problems of ``problems/``.
+* :mod:`.problem` -- :func:`inspection_problem`, the task problems of ``problems/``;
+* :mod:`.px4`, :mod:`.ros` -- log presets (PX4 NED/FRD topics, ROS ENU/FLU odometry);
+* :mod:`.rotorpy_plant` -- RotorPy as a plant (``--set plant=rotorpy``, the ``rotorpy``
+  extra).
 """
 
 from .constraints import (
@@ -21,6 +24,7 @@ from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
 from .vehicle import (
     HEADING_FRAME,
+    LAYOUTS,
     MOTOR_TF,
     VARIANTS,
     WIND_FORCES,
@@ -38,6 +42,7 @@ __all__ = [
     "MOTOR_TF",
     "WIND_FORCES",
     "HEADING_FRAME",
+    "LAYOUTS",
     "thesis_disturbance_torque",
     "RotorSpeedLimits",
     "rotor_speed_limits",

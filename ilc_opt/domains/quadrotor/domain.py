@@ -33,6 +33,7 @@ from ...errors import LabelError, ValueRangeError
 from ...runner import TrialRecord
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .px4 import px4_preset
+from .ros import ros_enu_preset
 from .tasks import CompiledTask, task_metric_specs, task_metrics
 from .vehicle import QuadrotorModel, QuadrotorParams
 
@@ -89,7 +90,7 @@ class QuadrotorDomain:
     units: ClassVar[Mapping[str, str]] = UNITS
     #: log topic presets of ``ilc-opt update --preset NAME``: name -> factory(layout)
     log_presets: ClassVar[Mapping[str, Callable[[Any], Any]]] = MappingProxyType(
-        {"px4": px4_preset})
+        {"px4": px4_preset, "ros_enu": ros_enu_preset})
 
     def __post_init__(self) -> None:
         if self.task is None and self.vehicle is None:
