@@ -146,3 +146,32 @@ def test_plant_setting_is_checked_and_names_the_missing_extra(monkeypatch):
         monkeypatch.setitem(sys.modules, mod, None)
     with pytest.raises(ValueRangeError, match=r"plant=rotorpy.*ilc_opt\[rotorpy\]"):
         build_problem("problems/docking.py", trials=1, plant="rotorpy")
+
+
+def test_rotor_limit_group_of_an_x_vehicle_holds_on_the_plant():
+    """The default study on an 'x' vehicle with the rotors capped at thrust/weight 1.2,
+    flown in 130 % of its time: the constrained update keeps the rotor speeds the plant
+    commands of its 'x' rotors (from its measured thrust and torques through the 'x'
+    allocation, computed here independently of the group) within the limit on every trial,
+    where unconstrained NOILC on the same flights exceeds it."""
+    from ilc_opt.problem import build_problem
+
+    def speeds(law):
+        problem = build_problem("problems/opl_inspection.py", layout="x",
+                                thrust_to_weight=1.2, time_scale=1.3, trials=5, law=law)
+        hist = problem.run()
+        assert hist.status == "completed", hist.message
+        P = problem.domain.rotors
+        a = P.b * P.l / np.sqrt(2.0)
+        M = np.array([[P.b] * 4, [a, -a, -a, a], [a, a, -a, -a], [-P.d, P.d, -P.d, P.d]])
+        iU = [problem.model.signal_labels.index(f"U{i}") for i in range(1, 5)]
+        w = [np.sqrt(np.clip(r.signals[:, iU] @ np.linalg.inv(M).T, 0, None)).max()
+             for r in hist.records]
+        return np.array(w), hist.error_norms, P.omega_max
+
+    w_on, err_on, omega_max = speeds("constrained")
+    w_off, _, _ = speeds("noilc")
+    assert w_off.max() > omega_max + 1.0                  # the limit binds (2.5 rad/s over)
+    assert w_on.max() <= omega_max * (1 + 1e-6), w_on     # and the group holds on the plant
+    assert w_on.max() > omega_max - 5.0                   # ... while it is active
+    assert err_on[-1] < 0.4 * err_on[0]
