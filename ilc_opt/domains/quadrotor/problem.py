@@ -82,8 +82,7 @@ def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale
 def wrench_authority(params: QuadrotorParams) -> np.ndarray:
     """Largest change of thrust and of each torque from hover that the rotors can make,
     ``max_i |U_i - U_i^hover|`` over squared rotor speeds in ``[omega_min^2, omega_max^2]``:
-    the
-    trust-region radius of the ILC input (a step beyond it is physically meaningless)."""
+    the trust-region radius of the ILC input (a step beyond it is physically meaningless)."""
     M = params.mixing()
     lo, hi = params.omega_min**2, params.omega_max**2
     U_max = np.clip(M, 0.0, None).sum(axis=1) * hi + np.clip(M, None, 0.0).sum(axis=1) * lo
