@@ -175,3 +175,42 @@ def test_rotor_limit_group_of_an_x_vehicle_holds_on_the_plant():
     assert w_on.max() <= omega_max * (1 + 1e-6), w_on     # and the group holds on the plant
     assert w_on.max() > omega_max - 5.0                   # ... while it is active
     assert err_on[-1] < 0.4 * err_on[0]
+
+
+def test_plant_side_extras_are_checked_kept_stored_and_looked_up(tmp_path):
+    """Generic path of ``Measurement.extras``: a series of the wrong length is refused with
+    its name; the runner keeps them per trial, the store writes and reads them back and the
+    metrics' signal lookup finds them by name."""
+    from ilc_opt.errors import ShapeError
+    from ilc_opt.laws import NormOptimal
+    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.metrics import signal_lookup
+    from ilc_opt.plants import Measurement, SimulatedPlant
+    from ilc_opt.problem import Problem
+    from ilc_opt.reference import Reference
+    from ilc_opt.results import ResultStore
+
+    with pytest.raises(ShapeError, match="extra 'volt'.*\\(5,\\)"):
+        Measurement(y=np.zeros((5, 1)), extras={"volt": np.zeros(6)})
+    model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
+    sim = SimulatedPlant(model, x0=[0.0, 0.0])
+
+    class Battery:
+        def run(self, u, trial):
+            m = sim.run(u, trial)
+            return Measurement(y=m.y, x=m.x, u=u, extras={"volt": 12.0 - trial - u[:, 0]})
+
+    N = 30
+    ref = Reference.full(np.sin(np.linspace(0, 3, N)), labels=model.output_labels)
+    problem = Problem(name="battery", model=model, plant=Battery(), reference=ref,
+                      law=NormOptimal(Q=1.0, R=1e-3), trials=3, x0=np.zeros(2))
+    hist = problem.run()
+    for r in hist.records:
+        np.testing.assert_allclose(r.extras["volt"], 12.0 - r.trial - r.u[:, 0])
+        np.testing.assert_array_equal(signal_lookup(problem, r)("volt"), r.extras["volt"])
+    store = ResultStore(tmp_path)
+    for r in hist.records:
+        store.save_trial(r)
+    back = store.load_history().records
+    for a, b in zip(hist.records, back, strict=True):
+        np.testing.assert_array_equal(a.extras["volt"], b.extras["volt"])
