@@ -431,8 +431,16 @@ def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(stu
                for c, w in zip("xyzw", (0.0, 0.0, 0.0, 1.0), strict=True)}
     series |= {f"/odom.twist.twist.angular.{c}": Series(np.arange(2.0), np.zeros(2), "")
                for c in "xyz"}
-    out = RosEnuPreset(velocity_frame="world")(series)
+    om = np.array([400.0, 450.0, 500.0, 420.0])
+    series |= {f"/rotors.data[{i}]": Series(np.arange(2.0), np.full(2, om[i]), "")
+               for i in range(4)}
+    from ilc_opt.domains.quadrotor import QuadrotorParams
+
+    A = QuadrotorParams(layout="x").mixing()
+    out = RosEnuPreset(velocity_frame="world", rotors="/rotors", allocation=A)(series)
     np.testing.assert_allclose([out[c].v[0] for c in ("dx", "dy", "dz")], [2.0, 1.0, -3.0])
+    np.testing.assert_allclose([out[f"U{i}"].v[0] for i in range(1, 5)], A @ om**2)
+    assert [out[f"omega{i}"].v[0] for i in range(1, 5)] == list(om)
     with pytest.raises(LabelError, match="no '/odom.pose.pose.position.x'"):
         RosEnuPreset()({})
 
