@@ -5,9 +5,9 @@ A results directory holds
 ``trial_000.npz``, ``trial_001.npz``, ...
     One file per finished trial: the arrays ``u``, ``y``, ``e``, ``channel_norms`` and, when
     present, ``u_next``, ``x`` and ``signals``; scalar fields; numeric array entries of the
-    law's ``info`` as ``info.<key>``; the rest of ``info``, the timings and the summary row as
-    JSON strings (made JSON-safe). Only numeric arrays and strings are stored, so files load
-    with ``allow_pickle=False``.
+    law's ``info`` as ``info.<key>``; the plant-side extras as ``extra.<name>``; the rest of
+    ``info``, the timings and the summary row as JSON strings (made JSON-safe). Only numeric
+    arrays and strings are stored, so files load with ``allow_pickle=False``.
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
@@ -72,6 +72,7 @@ _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
 _SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
 _INFO_ARRAY = "info."
+_EXTRA_ARRAY = "extra."
 
 
 class ResultsError(IlcError, ValueError):
@@ -651,6 +652,8 @@ def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.
         value = getattr(record, name)
         if value is not None:
             arrays[name] = np.array(float(value))
+    for key, value in (record.extras or {}).items():
+        arrays[_EXTRA_ARRAY + str(key)] = np.asarray(value, dtype=float)
     info_rest: dict[str, Any] = {}
     for key, value in (record.info or {}).items():
         if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
@@ -687,4 +690,5 @@ def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) 
         info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
                             .items() if v is not None},
         **{name: float(data[name]) for name in _SCALARS_OPTIONAL if name in data},
+        extras={k[len(_EXTRA_ARRAY):]: data[k] for k in data if k.startswith(_EXTRA_ARRAY)},
     )
