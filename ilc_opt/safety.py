@@ -238,15 +238,19 @@ def margin_in_group_units(
     group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float | np.ndarray,
     max_fraction: float,
 ) -> float:
-    """The largest move of a finite bound of ``group`` by ``margin`` (given in the units of
-    its rows, as applied by :func:`apply_margin`), in the group's own units: for rotor-speed
-    rows in squared speeds, the rad/s the limits move by."""
+    """How far the limits of ``group`` move by ``margin`` (given in the units of its rows,
+    as applied by :func:`apply_margin`), in the group's own units: the largest move of a
+    finite upper bound (of a lower bound where the group has no upper one). For rotor-speed
+    rows in squared speeds this is the rad/s the top limit comes down by; the lower limit,
+    at 0, rises by far more rad/s for the same margin in squared speeds."""
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     tlo, thi = apply_margin(lo, hi, margin, max_fraction)
-    moves = [np.abs(group.to_group_units(t[f]) - group.to_group_units(b[f]))
-             for t, b in ((tlo, lo), (thi, hi)) for f in [np.isfinite(b)]]
-    return float(max((float(m.max()) for m in moves if m.size), default=0.0))
+    for t, b in ((thi, hi), (tlo, lo)):
+        f = np.isfinite(b)
+        if np.any(f):
+            return float(np.max(np.abs(group.to_group_units(t[f]) - group.to_group_units(b[f]))))
+    return 0.0
 
 
 def reduction_ratio(J_before: float, J_predicted: float, J_after: float,
