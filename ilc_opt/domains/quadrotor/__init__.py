@@ -1,6 +1,7 @@
 """The quadrotor domain: models, inspection tasks, their constraints, metrics and plots.
 
 * :mod:`.vehicle` -- the quadrotor models (:func:`quadrotor`, :class:`QuadrotorParams`);
+* :mod:`.controllers` -- the integral backstepping attitude controller (:class:`Backstepping`);
 * :mod:`.tasks` -- inspection tasks (segments, compiler, task metrics);
 * :mod:`.constraints` -- rotor-speed limits, conductor line/tube, docking, waypoint holds;
 * :mod:`.domain` -- :class:`QuadrotorDomain`, the metrics and plots of a flight;
@@ -16,6 +17,7 @@ from .constraints import (
     rotor_speed_limits,
     waypoint_hold,
 )
+from .controllers import Backstepping, reference_derivatives
 from .domain import ROTOR_SPEED_MAX, ROTOR_SPEED_MIN, UNITS, QuadrotorDomain
 from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
 from .problem import QUADROTOR_DEFAULTS, inspection_problem, with_tube
@@ -39,6 +41,8 @@ __all__ = [
     "WIND_FORCES",
     "HEADING_FRAME",
     "thesis_disturbance_torque",
+    "Backstepping",
+    "reference_derivatives",
     "RotorSpeedLimits",
     "rotor_speed_limits",
     "cable_line",
