@@ -249,3 +249,251 @@ show(fig, "q_sweep", prefix="02_")
 # and 5 % non-repeating input noise costs NOILC little (0.317 vs 0.309) but breaks strict
 # monotonicity. The thesis' experiments show a smaller NOILC advantage. Absolute values
 # are not comparable: the thesis' sample time and scaling are not stated.
+
+# %% [markdown]
+# ## The thesis' setting (tables 5.4-5.7)
+#
+# `problems/thesis_attitude.py` sets the study up as the thesis states it: **one**
+# reference on both phi and theta (the thesis' phi and theta norms agree in every row),
+# by default the single-period sine; gradient beta = 0.1, NOILC Q = 0.1; P- and D-type
+# gains 0.2 (the thesis tries 0.01-0.2); the disturbance exp(-0.1 t)(sin t, cos t, 0)
+# in the thesis' input units (its loop (5.32) sees the rig as 1/(0.0732 s^2), one of its
+# units is Ixx/0.0732 = 0.146 N m here); trials 1, 3, 6/7, 10, 16 as in its tables.
+# Not stated there, so chosen: dt = 0.02 s, NOILC R = 1 (the thesis' p2p NOILC uses
+# R = I), the damped PID of this notebook, backstepping gains (c1, c2, lam) = (6, 6, 4).
+# The thesis' figures are quoted beside ours; "rel." is the error divided by the first
+# trial's, which does not depend on the unstated scaling.
+
+# %%
+THESIS = ROOT / "problems" / "thesis_attitude.py"
+T_TRIALS = 16 if FULL else 4
+T_SHOW = [j for j in (1, 3, 6, 7, 10, 16) if j <= T_TRIALS]
+
+
+def trun(**settings):
+    """Run the thesis-setting attitude problem; its history."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return build_problem(THESIS, **{"trials": T_TRIALS, **settings}).run()
+
+
+def cn(h, j):
+    """(||e_theta||, ||e_phi||) of trial j (1-based); NaN past the end of the run."""
+    return tuple(h.records[j - 1].channel_norms[[1, 0]]) if j <= len(h) else (np.nan,) * 2
+
+
+def verdict(ok):
+    return "agrees" if ok else "differs"
+
+
+tb = build_problem(THESIS)
+print("thesis-setting defaults:", {k: v for k, v in tb.settings.items() if k != "trials"})
+
+# %% [markdown]
+# ### Table 5.4: the baselines (PID with the thesis' gains, our PID, backstepping)
+#
+# The thesis' PID (Kp = 5.3, Ki = 0.18, Kd = 0.01 on 1/(0.0732 s^2)) has a damping ratio
+# of 0.008. Sampled at any practical rate it is unstable on the rig: the
+# spectral radius of the closed loop at rest is above one. We therefore learn on the
+# damped PID, and compare it with the backstepping controller, without and with the
+# disturbance.
+
+# %%
+def loop_radius(**settings):
+    """Spectral radius of the closed loop's linearisation at rest (model)."""
+    p = build_problem(THESIS, trials=1, **settings)
+    w = p.model.exog(p.model_exog, p.reference.N)
+    tr = p.model.simulate(p.x0, np.zeros((3, p.model.nu)), w=w[:3])
+    return float(np.abs(np.linalg.eigvals(p.model.linearize(tr).A[0])).max())
+
+
+for kp in (5.3, 9.2):
+    for dt in (0.02, 0.005):
+        print(f"thesis PID Kp = {kp}, dt = {dt}: spectral radius "
+              f"{loop_radius(feedback='pid_thesis', kp_thesis=kp, dt=dt):.5f}")
+print(f"our PID: {loop_radius(feedback='pid'):.5f}, backstepping: "
+      f"{loop_radius(feedback='bct'):.5f}")
+base_rows = {}
+for fb in ("pid", "bct"):
+    for ref in ("sine", "step"):
+        for dist in ("off", "on"):
+            h = trun(feedback=fb, reference=ref, disturbance=dist, law="none", trials=1)
+            base_rows[fb, ref, dist] = cn(h, 1)
+print("\nBaselines without learning: ||e_theta|| / ||e_phi|| (rad)")
+print(f"{'controller':12s} {'reference':9s} {'no disturbance':>16s} {'disturbance':>16s}")
+for fb in ("pid", "bct"):
+    for ref in ("sine", "step"):
+        a, b = base_rows[fb, ref, "off"], base_rows[fb, ref, "on"]
+        print(f"{fb:12s} {ref:9s} {a[0]:8.3f}/{a[1]:.3f} {b[0]:8.3f}/{b[1]:.3f}")
+print("\nthesis | toolkit | verdict")
+bct_better_sine = base_rows["bct", "sine", "off"][1] < base_rows["pid", "sine", "off"][1]
+print(f"table 5.4: BCT below PID (3.82 vs 4.21, 2.33 vs 2.82) | BCT "
+      f"{base_rows['bct', 'sine', 'off'][1]:.3f} vs PID {base_rows['pid', 'sine', 'off'][1]:.3f}"
+      f" (sine, no disturbance) | {verdict(bct_better_sine)}")
+bct_worse_dist = base_rows["bct", "sine", "on"][0] > base_rows["pid", "sine", "on"][0]
+print(f"table 5.7: BCT above PID on theta with the disturbance (7.18 vs 3.39) | BCT "
+      f"{base_rows['bct', 'sine', 'on'][0]:.3f} vs PID {base_rows['pid', 'sine', 'on'][0]:.3f}"
+      f" | {verdict(bct_worse_dist)}")
+
+# %% [markdown]
+# Backstepping feeds the reference's rate and acceleration forward and cancels the
+# Euler-rate coupling, so it tracks the smooth sine an order of magnitude better than
+# the PID. Its integral action is weaker than the PID's (c2 lam Ixx = 0.26 vs
+# 0.30 N m/(rad s), proportional 0.44 vs 0.685 N m/rad), so the disturbance deflects it
+# more, which is the thesis' table 5.7 ordering. On the step, its feed-forward is a
+# one-sample rate pulse and an acceleration doublet that saturate the rotors, which is
+# the thesis' "little efficiency in the case of step response".
+
+# %% [markdown]
+# ### Tables 5.5-5.7: all laws in the thesis' setting
+#
+# Table 5.5 is without the disturbance, tables 5.6 and 5.7 with it. P-, D-, PD- and
+# PID-type use no model. Gradient, NOILC and Newton learn on the closed loop's exact
+# linearisation along each trial.
+
+# %%
+T_LAWS = {
+    "P-ILC": {"law": "ptype"},
+    "D-ILC": {"law": "dtype"},
+    "PD-ILC": {"law": "pdtype"},
+    "PID-ILC": {"law": "pidtype"},
+    "G-ILC": {"law": "gradient"},
+    "G-ILC opt": {"law": "gradient_optimal"},
+    "NOILC": {"law": "noilc"},
+}
+truns = {(name, dist): trun(disturbance=dist, **kw)
+         for dist in ("off", "on") for name, kw in T_LAWS.items()}
+truns["PID", "on"] = trun(disturbance="on", law="none")
+truns["BCT", "on"] = trun(disturbance="on", law="none", feedback="bct")
+print(f"{'law':10s} {'dist':4s}" + "".join(f"{'trial ' + str(j):>16s}" for j in T_SHOW))
+for (name, dist), h in truns.items():
+    print(f"{name:10s} {dist:4s}" + "".join(
+        f"{cn(h, j)[0]:8.3f}/{cn(h, j)[1]:<7.3f}" for j in T_SHOW) + f" {h.status}")
+
+# %%
+THESIS_55 = {"G-ILC": {1: 1.92, 3: 1.38, 6: 0.532, 16: 0.309},
+             "NOILC": {1: 1.92, 3: 1.24, 6: 0.476, 16: 0.121}}
+THESIS_57 = {"PID": {1: 3.392, 10: 3.392}, "BCT": {1: 7.178, 10: 7.178},
+             "P-ILC": {1: 1.205, 3: 1.250, 7: 2.796, 10: 4.933},
+             "D-ILC": {1: 1.315, 3: 0.941, 7: 1.571, 10: 0.631},
+             "G-ILC": {1: 1.277, 3: 0.920, 7: 0.612, 10: 0.534},
+             "NOILC": {1: 1.143, 3: 0.761, 7: 0.540, 10: 0.478}}
+
+
+def compare(title, thesis, dist):
+    """thesis value | toolkit value | rel. to trial 1, both, for ||e_theta||."""
+    print(title)
+    print(f"{'law':8s} {'trial':>5s} {'thesis':>8s} {'toolkit':>8s} {'thesis rel.':>12s} "
+          f"{'toolkit rel.':>13s}")
+    for name, vals in thesis.items():
+        h = truns[name, dist]
+        for j, v in vals.items():
+            if j > T_TRIALS:
+                continue
+            ours = cn(h, j)[0]
+            print(f"{name:8s} {j:5d} {v:8.3f} {ours:8.3f} {v / vals[1]:12.3f} "
+                  f"{ours / cn(h, 1)[0]:13.3f}")
+    print()
+
+
+compare("Table 5.5 (no disturbance), ||e_theta|| (||e_phi|| is equal in both)", THESIS_55,
+        "off")
+compare("Table 5.7 (disturbance), ||e_theta||", THESIS_57, "on")
+
+
+def final(name, dist="on"):
+    return truns[name, dist].error_norms[-1]
+
+
+def rising(name, dist="on"):
+    e = truns[name, dist].error_norms
+    return bool(e[-1] > 1.05 * e.min())
+
+
+claims = [
+    ("NOILC ends below G-ILC (tables 5.5-5.7)", final("NOILC") < final("G-ILC")),
+    ("G-ILC and NOILC end below the PID baseline", max(final("NOILC"), final("G-ILC"))
+     < final("PID")),
+    ("G-ILC, NOILC monotone without disturbance (5.68, 4.27)",
+     all(np.all(np.diff(truns[n, "off"].error_norms) < 0) for n in ("G-ILC", "NOILC"))),
+    ("P-ILC: error grows again (tables 5.7, fig. 5.13)", rising("P-ILC")),
+    ("D-ILC: erratic, not monotone (table 5.7)",
+     not bool(np.all(np.diff(truns["D-ILC", "on"].error_norms) < 0))),
+]
+print("thesis claim | toolkit | verdict")
+for text, ok in claims:
+    print(f"{text:58s} | {'yes' if ok else 'no':3s} | {verdict(ok)}")
+
+# %% [markdown]
+# **Differences, explained.** With beta = 0.1 the gradient law is monotone but slow here:
+# beta = 0.1 is about 0.12 of this loop's bound 2/||G||^2 = 0.82, and ||G|| grows as
+# the sample time shrinks, so the same beta means a different step at the thesis'
+# (unstated) rate. With Q = 0.1 and R = 1, NOILC contracts each singular mode by
+# 1/(1 + 0.1 sigma^2). This is the gradient law's first-order step, and the two end close
+# together, as in tables 5.6 and 5.7. The thesis' P-type diverges within ten trials;
+# ours (gain 0.2, no lead) falls, then grows slowly. The lifted I - gamma G has unit
+# diagonal, so it cannot converge, but the PID keeps the growth slow. D-type with
+# alpha <= 0.2 barely moves on the PID loop: the forward error difference of a 0.02 s
+# grid is small, so we see no erratic behaviour. The thesis' D-type jumps are larger
+# than our runs can produce with this gain and rate. Absolute values differ because the
+# thesis' first-trial errors (1.1-1.9 with 16 ILC trials, 3.4-4.2 for its baselines)
+# belong to its own loop and scaling. The "rel." columns are comparable.
+
+# %% [markdown]
+# ### Sensitivity to the unstated values: dt, NOILC R, the reference, disturbance units
+
+# %%
+SENS = [("dt = 0.01 s", {"dt": 0.01}), ("R = 0.1", {"r_input": 0.1}), ("R = 10", {"r_input": 10.0}),
+        ("reference step", {"reference": "step"}), ("disturbance in N m", {"disturbance_units": "N m"})]
+if not FULL:
+    SENS = SENS[1:3]
+print(f"{'variant':22s} {'G-ILC first -> last':>22s} {'NOILC first -> last':>22s}")
+for label, kw in [("default", {}), *SENS]:
+    g = truns["G-ILC", "on"] if "r_input" in kw or not kw else trun(law="gradient", **kw)
+    n = truns["NOILC", "on"] if not kw else trun(law="noilc", **kw)
+    print(f"{label:22s} {g.error_norms[0]:10.3f} -> {g.error_norms[-1]:<9.3f} "
+          f"{n.error_norms[0]:10.3f} -> {n.error_norms[-1]:<9.3f}")
+
+# %% [markdown]
+# ### Newton ILC: undamped vs damped
+#
+# Newton ILC solves G eps = e each trial (least squares, LSMR) and applies
+# u + s eps. On the smooth sine it converges in two or three trials. On the step
+# (`reference="step"`) the undamped form (lambda = 0, s = 1) does not converge. The step
+# asks for an instantaneous jump of a double integrator, and the minimum-norm inverse of
+# G puts impulses of several N m at the jumps, far beyond the rotors' authority. The
+# saturated plant does not respond, so the same error is inverted again every trial:
+# the ILC input grows by about 10 N m per trial while the error stalls. The damped form
+# (Levenberg lambda > 0) inverts a singular mode sigma as sigma/(sigma^2 + lambda).
+# It leaves the unreachable high-frequency part alone, keeps the input bounded and
+# converges to the reachable error.
+
+# %%
+N_TRIALS = 8 if FULL else 3
+newton_runs = {}
+for label, kw in (("undamped", {"levenberg": 0.0}), ("Levenberg 0.1", {"levenberg": 0.1})):
+    for ref in ("sine", "step"):
+        newton_runs[label, ref] = trun(law="newton", reference=ref, trials=N_TRIALS, **kw)
+for (label, ref), h in newton_runs.items():
+    umax = [np.abs(r.u).max() for r in h.records]
+    print(f"Newton {label:14s} {ref:5s} ||e||: " + " ".join(f"{v:.3f}" for v in h.error_norms)
+          + "   max|u_ILC| [N m]: " + " ".join(f"{v:.2f}" for v in umax))
+
+# %% [markdown]
+# ### Motor dynamics (5.29) and gyroscopic torque
+#
+# The identified motor response (1.763 s + 4.67)/(s^2 + 24 s + 4.62) has a DC gain of 1
+# but passes only 7 % between 2.6 and 24 rad/s, where the attitude loop crosses over.
+# With it the PID of this notebook is unstable (error norm ~200). With four times its
+# derivative gain (kd = 0.48) it is stable but slow. The gyroscopic torque of the rotors
+# (Jp = 47e-6 kg m^2) barely matters on the rig. NOILC learns on the model with the
+# same actuator options.
+
+# %%
+M_TRIALS = 8 if FULL else 3
+for label, kw in (("kd = 0.48, no motors", {"kd": 0.48}),
+                  ("kd = 0.48, motors (5.29)", {"kd": 0.48, "motor_dynamics": "on"}),
+                  ("kd = 0.48, motors + gyroscopic", {"kd": 0.48, "motor_dynamics": "on",
+                                                      "gyroscopic": True}),
+                  ("kd = 0.12, gyroscopic", {"gyroscopic": True})):
+    h = trun(law="noilc", trials=M_TRIALS, **kw)
+    print(f"NOILC {label:32s} ||e||: " + " ".join(f"{v:.3f}" for v in h.error_norms))

@@ -3,7 +3,7 @@
 Each trial solves the linearised tracking equation g'(u_j) eps = e_j in the least-squares
 sense on the tracked entries, optionally Levenberg-regularised:
 
-    eps_j = argmin_eps ||Phi (G eps - e_j)||^2 + lambda ||eps||^2,    u_{j+1} = u_j + eps_j,
+    eps_j = argmin_eps ||Phi (G eps - e_j)||^2 + lambda ||eps||^2,    u_{j+1} = u_j + s eps_j,
 
 with G = g'(u_j) the lifted linearisation along trial j (the trial's LTV) and Phi the
 point-to-point selection. It is solved by LSMR on a ``LinearOperator`` built from
@@ -11,6 +11,13 @@ point-to-point selection. It is solved by LSMR on a ``LinearOperator`` built fro
 eps = 0, so an underdetermined system (point-to-point, D = 0 relative degree) gets the
 minimum-norm solution. With an exact LTI model and invertible G, lambda = 0 and tight
 tolerances, e_{j+1} = e_j - G eps_j ~ 0: convergence in one trial.
+
+Damping: lambda > 0 (Levenberg) shrinks the step most along the directions where G is
+small (a singular mode sigma_i is inverted as sigma_i / (sigma_i^2 + lambda) instead of
+1 / sigma_i), and the step length 0 < s <= 1 scales the whole step (e_{j+1} = (1 - s) e_j
+on an exact model). Undamped (lambda = 0, s = 1) the step inverts every mode, so the
+error of a mismatched or saturating plant along the weakly controllable modes is
+amplified by 1 / sigma_min.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import numpy as np
 from scipy.sparse.linalg import LinearOperator, lsmr
 
 from .._validate import check_positive
+from ..errors import ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
 from .base import LawUpdate, LearningLaw
@@ -28,7 +36,7 @@ __all__ = ["Newton"]
 
 
 class Newton(LearningLaw):
-    """Newton-method ILC ``u+ = u + argmin ||Phi(G eps - e)||^2 + lambda ||eps||^2``.
+    """Newton-method ILC ``u+ = u + s argmin ||Phi(G eps - e)||^2 + lambda ||eps||^2``.
 
     Parameters
     ----------
@@ -40,10 +48,12 @@ class Newton(LearningLaw):
         ||A^T r|| / (||A|| ||r||) is below ``atol`` (least squares). Default 1e-12.
     maxiter : int, optional
         LSMR iteration limit (default: 4 * number of unknowns).
+    step : float in (0, 1]
+        Step length s (1: the full Newton step).
 
     ``info`` holds ``iterations``, ``istop`` (LSMR's reason, 7 = iteration limit),
-    ``residual_norm`` (LSMR's estimate of the predicted residual ||Phi(e - G eps)||) and
-    ``levenberg``.
+    ``residual_norm`` (LSMR's estimate of the predicted residual ||Phi(e - G eps)||),
+    ``levenberg`` and ``step``.
 
     Examples
     --------
@@ -68,6 +78,7 @@ class Newton(LearningLaw):
         atol: float = 1e-12,
         btol: float = 1e-12,
         maxiter: int | None = None,
+        step: float = 1.0,
     ) -> None:
         self.levenberg = check_positive("levenberg", levenberg, allow_zero=True)
         self.atol = check_positive("atol", atol)
@@ -75,6 +86,9 @@ class Newton(LearningLaw):
         if maxiter is not None:
             maxiter = int(check_positive("maxiter", maxiter))
         self.maxiter = maxiter
+        if not (np.isfinite(step) and 0.0 < step <= 1.0):
+            raise ValueRangeError(f"step: expected 0 < step <= 1, got {step!r}")
+        self.step = float(step)
 
     def update(
         self,
@@ -106,5 +120,5 @@ class Newton(LearningLaw):
                    atol=self.atol, btol=self.btol, maxiter=maxiter)
         eps, istop, itn, normr = res[0], int(res[1]), int(res[2]), float(res[3])
         info = {"iterations": itn, "istop": istop, "residual_norm": normr,
-                "levenberg": self.levenberg}
-        return LawUpdate(u + eps.reshape(N, nu), info)
+                "levenberg": self.levenberg, "step": self.step}
+        return LawUpdate(u + self.step * eps.reshape(N, nu), info)
