@@ -442,8 +442,9 @@ for text, ok in claims:
 # ### Sensitivity to the unstated values: dt, NOILC R, the reference, disturbance units
 
 # %%
-SENS = [("dt = 0.01 s", {"dt": 0.01}), ("R = 0.1", {"r_input": 0.1}), ("R = 10", {"r_input": 10.0}),
-        ("reference step", {"reference": "step"}), ("disturbance in N m", {"disturbance_units": "N m"})]
+SENS = [("dt = 0.01 s", {"dt": 0.01}), ("R = 0.1", {"r_input": 0.1}),
+        ("R = 10", {"r_input": 10.0}), ("reference step", {"reference": "step"}),
+        ("disturbance in N m", {"disturbance_units": "N m"})]
 if not FULL:
     SENS = SENS[1:3]
 print(f"{'variant':22s} {'G-ILC first -> last':>22s} {'NOILC first -> last':>22s}")

@@ -23,10 +23,11 @@ states it wherever it does:
   rig's ~0.45 N m roll authority); ``disturbance="off"`` for table 5.5;
 * feedback: ``"pid"`` (default: ``kp`` = 0.685, ``ki_pid`` = 0.30, ``kd`` = 0.12 per
   roll/pitch axis, yaw x Izz/Ixx -- a damped loop, wn = 8 rad/s; with the motor response
-  (5.29) in the loop it needs more derivative action, e.g. kd = 0.48), ``"pid_thesis"`` (the thesis' Kp = 5.3,
-  Ki = 0.18, Kd = 0.01 of 5.32, converted with the same 0.146 N m per unit; ``kp_thesis``
-  = 9.2 is its second tuning) or ``"bct"`` (the integral backstepping controller,
-  :class:`ilc_opt.domains.quadrotor.Backstepping`, gains ``bct_gains`` = (c1, c2, lam));
+  (5.29) in the loop it needs more derivative action, e.g. kd = 0.48), ``"pid_thesis"``
+  (the thesis' Kp = 5.3, Ki = 0.18, Kd = 0.01 of 5.32, converted with the same 0.146 N m
+  per unit; ``kp_thesis`` = 9.2 is its second tuning) or ``"bct"`` (the integral
+  backstepping controller, :class:`ilc_opt.domains.quadrotor.Backstepping`, gains
+  ``bct_gains`` = (c1, c2, lam));
 * actuators: ``motor_dynamics`` = ``"on"`` adds the identified motor response (5.29) to
   each torque channel of model and plant; ``gyroscopic`` the rotor gyroscopic torque;
 * plant: inertias +10 % (``inertia_scale``), rotor speeds clipped to [0, omega_max],
