@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast lint typecheck docs bench clean
+.PHONY: run test test-fast lint typecheck docs bench clean thesis-figures
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,13 @@ docs: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# notebooks 02 and 03 at the thesis' trial counts (table 6.1: 1000 trials); figures in
+# docs/figures/thesis (a few minutes on 2 cores)
+thesis-figures: $(STAMP)
+	mkdir -p build && cd notebooks && for nb in 02_attitude_laws 03_point_to_point; do \
+	  ILC_OPT_NOTEBOOK_SIZE=full ILC_OPT_NOTEBOOK_FIGDIR=../docs/figures/thesis \
+	  MPLBACKEND=Agg ../$(BIN)/python $$nb.py > ../build/$$nb.full.txt || exit 1; done
 
 bench: $(STAMP)
 	$(BIN)/ilc-opt bench

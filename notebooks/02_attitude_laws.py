@@ -370,6 +370,12 @@ for (name, dist), h in truns.items():
         f"{cn(h, j)[0]:8.3f}/{cn(h, j)[1]:<7.3f}" for j in T_SHOW) + f" {h.status}")
 
 # %%
+fig = plot_error_norms(rows_of({k: truns[k, "on"] for k in (*T_LAWS, "PID", "BCT")}),
+                       metrics=[*T_LAWS, "PID", "BCT"], ylabel=r"$\|e_j\|_2$ [rad]",
+                       title="thesis' setting (sine on phi and theta, disturbance)")
+show(fig, "thesis_convergence", prefix="02_")
+
+# %%
 THESIS_55 = {"G-ILC": {1: 1.92, 3: 1.38, 6: 0.532, 16: 0.309},
              "NOILC": {1: 1.92, 3: 1.24, 6: 0.476, 16: 0.121}}
 THESIS_57 = {"PID": {1: 3.392, 10: 3.392}, "BCT": {1: 7.178, 10: 7.178},

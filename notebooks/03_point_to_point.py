@@ -210,3 +210,124 @@ for name in ("Gradient p2p", "NOILC p2p", "Standard gradient"):
 # error surfaces show the p2p roll path leaving the interpolant between the points while
 # it converges at them. That freedom costs ILC torque here (max 0.26 vs 0.20 N m),
 # because the zero-reference LQR resists the excursions.
+
+# %% [markdown]
+# ## Table 6.1 in the thesis' setting
+#
+# Everything above is the toolkit's **fairer comparison**: every law is scored on the
+# same six roll points, and the standard law gets a reference through the targets.
+# `problems/thesis_p2p.py` sets table 6.1 up as the thesis does:
+#
+# - phi, theta and psi are all tracked;
+# - the standard gradient law tracks the whole-trajectory references of fig. 6.1 (the
+#   sine on phi and theta, the 0.35 rad step on psi), which do not pass through the
+#   targets. It is scored by its whole-trajectory norm per channel;
+# - the p2p gradient law tracks the six targets on each channel and is scored at its
+#   points;
+# - 1000 trials, reported at trials 500 and 1000;
+# - feedback none or LQR; 5 % input noise in the thesis' "with disturbance" columns;
+# - optimal step (5.60) for both laws.
+#
+# Not stated in the thesis, so chosen: dt = 0.02 s, the LQR weights above, and the step
+# rule. A fixed step of half the monotone bound is shown as the sensitivity case.
+
+# %%
+THESIS_P2P = ROOT / "problems" / "thesis_p2p.py"
+TT = 1000 if FULL else 6
+AT_T = [TT // 2, TT]
+T61_CONFIGS = [("none", 0.0), ("none", 0.05), ("lqr", 0.0), ("lqr", 0.05)]
+
+
+def t61(points, feedback, noise, **kw):
+    """Per-trial channel norms (phi, theta, psi) of one table 6.1 run, (trials, 3)."""
+    h = build_problem(THESIS_P2P, trials=TT, points=points, feedback=feedback, noise=noise,
+                      **kw).run()
+    assert h.status == "completed", h.message
+    return np.array([r.channel_norms for r in h.records])
+
+
+t61_runs = {(pts, fb, nz): t61(pts, fb, nz) for fb, nz in T61_CONFIGS for pts in (False, True)}
+CH = ("phi", "theta", "psi")
+print(f"trials {AT_T[0]} / {AT_T[1]}; standard: whole-trajectory norm, p2p: norm at its points")
+print(f"{'law':12s} {'ch':6s}" + "".join(
+    f"{(fb if fb == 'lqr' else 'no fb') + f', noise {nz:.0%}':>24s}" for fb, nz in T61_CONFIGS))
+for pts in (False, True):
+    for c, ch in enumerate(CH):
+        cells = "".join(f"{' / '.join(f'{t61_runs[pts, fb, nz][j - 1, c]:.5f}' for j in AT_T):>24s}"
+                        for fb, nz in T61_CONFIGS)
+        print(f"{'p2p' if pts else 'standard':12s} {ch:6s}{cells}")
+
+# %%
+THESIS_61 = {  # (law, channel): {column: (trial 500 value, trial 1000 value)}
+    ("standard", "phi"): {("none", 0.0): (1.048, 0.4928), ("lqr", 0.05): (1.2372, 1.2372)},
+    ("standard", "theta"): {("none", 0.0): (1.051, 0.49846), ("lqr", 0.05): (1.2333, 1.2333)},
+    ("standard", "psi"): {("none", 0.0): (1.046, 1.0771), ("lqr", 0.05): (3.779, 3.7788)},
+    ("p2p", "phi"): {("none", 0.0): (0.2609, 0.15634), ("lqr", 0.05): (0.01044, 0.00805)},
+    ("p2p", "theta"): {("none", 0.0): (0.2432, 0.15799), ("lqr", 0.05): (0.01038, 0.00803)},
+    ("p2p", "psi"): {("none", 0.0): (1.026, 0.9791), ("lqr", 0.05): (0.06559, 0.05005)},
+}
+print(f"table 6.1 at trial {TT}: thesis | toolkit (thesis' setting)")
+print(f"{'law':9s} {'ch':6s} {'column':22s} {'thesis':>9s} {'toolkit':>9s}  verdict")
+for (law, ch), cols in THESIS_61.items():
+    for (fb, nz), (_, v1000) in cols.items():
+        ours = t61_runs[law == "p2p", fb, nz][TT - 1, CH.index(ch)]
+        col = f"{'no feedback' if fb == 'none' else 'LQR'}, noise {nz:.0%}"
+        ratio = ours / v1000
+        word = ("same order (within 3x)" if 1 / 3 <= ratio <= 3 else
+                f"toolkit {'lower' if ratio < 1 else 'higher'} ({ratio:.2g}x)")
+        print(f"{law:9s} {ch:6s} {col:22s} {v1000:9.5f} {ours:9.5f}  {word}")
+
+THESIS_FACTOR = 0.4928 / 0.00805
+std_nofb = t61_runs[False, "none", 0.0][TT - 1, 0]
+print(f"\nthe thesis' factor: 0.4928 / 0.00805 = {THESIS_FACTOR:.1f} (standard, no feedback / "
+      "p2p, LQR with noise)")
+for fb, nz in T61_CONFIGS:
+    std = t61_runs[False, fb, nz][TT - 1, 0]
+    p2p = t61_runs[True, fb, nz][TT - 1, 0]
+    print(f"  ||e_phi|| standard / p2p, {fb:4s} noise {nz:.0%} at trial {TT}: "
+          f"{std:.4g} / {p2p:.4g} = {std / p2p:8.1f}x")
+lead = std_nofb / t61_runs[True, "none", 0.0][TT - 1, 0]
+print(f"  no-feedback column: p2p below the standard law by >= {THESIS_FACTOR:.0f}x: "
+      f"{'yes' if lead >= THESIS_FACTOR else 'no'} ({lead:.0f}x)")
+cross = std_nofb / t61_runs[True, "lqr", 0.05][TT - 1, 0]
+print(f"  the thesis' cross-column ratio (standard no fb / p2p LQR 5 %): {cross:.1f}x")
+
+# %% [markdown]
+# ### Sensitivity: a fixed step of half the monotone bound 2/||Phi G||^2
+
+# %%
+if FULL:
+    for fb, nz in (("none", 0.0), ("lqr", 0.05)):
+        for pts in (False, True):
+            p = build_problem(THESIS_P2P, trials=1, points=pts, feedback=fb)
+            nom = p.model.simulate(p.x0, np.zeros((p.reference.N, p.model.nu)),
+                                   w=p.model.exog(p.model_exog, p.reference.N))
+            bound = gradient_beta_bound(p.model.linearize(nom), p.reference)
+            cnf = t61(pts, fb, nz, beta=0.5 * bound)
+            print(f"{'p2p' if pts else 'standard':9s} {fb:4s} noise {nz:.0%}: beta = "
+                  f"{0.5 * bound:.3g}, ||e_phi|| at trials {AT_T}: "
+                  + " / ".join(f"{cnf[j - 1, 0]:.4f}" for j in AT_T))
+
+# %%
+for fb, nz in (("none", 0.0), ("lqr", 0.05)):
+    series = {f"standard, {ch} (whole trajectory)": t61_runs[False, fb, nz][:, c]
+              for c, ch in enumerate(CH[:2])}
+    series.update({f"p2p, {ch} (at the points)": t61_runs[True, fb, nz][:, c]
+                   for c, ch in enumerate(CH[:2])})
+    fig = plot_error_norms(rows_of(series), metrics=list(series), ylabel="error norm [rad]",
+                           title=f"table 6.1 setting: feedback {fb}, noise {nz:.0%}")
+    show(fig, f"table61_{fb}", prefix="03_")
+
+# %% [markdown]
+# **Comparison with the thesis (full run, 1000 trials).** In the thesis' no-feedback,
+# noise-free column the p2p law's error at the points ends more than 60x below the
+# standard law's whole-trajectory error. This is the thesis' direction, with a larger
+# factor: with the optimal step the p2p law converges to ~4e-5 rad, and the thesis' p2p
+# stalls at 0.156. The standard law ends at 0.13 rad on phi against the thesis' 0.49;
+# with the fixed step of half the bound it ends at 0.63, close to the thesis. With LQR
+# and 5 % input noise, p2p reaches the noise floor (0.017 rad vs the thesis' 0.008).
+# The standard law with LQR converges far better than the thesis' 1.24 (0.14 rad). Its
+# yaw step stays near 0.47, the analogue of the thesis' large psi error. So the thesis'
+# cross-column 60x (standard without feedback vs p2p with LQR and noise) is ~8x here.
+# With noise and no feedback the standard law is also disturbed by 5 % of its larger
+# open-loop input, and the p2p lead is ~12x.
