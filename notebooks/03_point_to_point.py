@@ -293,7 +293,10 @@ cross = std_nofb / t61_runs[True, "lqr", 0.05][TT - 1, 0]
 print(f"  the thesis' cross-column ratio (standard no fb / p2p LQR 5 %): {cross:.1f}x")
 
 # %% [markdown]
-# ### Sensitivity: a fixed step of half the monotone bound 2/||Phi G||^2
+# ### Sensitivity: a fixed step of half the monotone bound 2/||Phi G||^2, the LQR weight, dt
+#
+# The fixed step is beta = 0.5 x 2/||G||^2 for the standard law and
+# 0.5 x 2/||Phi G||^2 for p2p, on the nominal linearisation.
 
 # %%
 if FULL:
@@ -307,6 +310,11 @@ if FULL:
             print(f"{'p2p' if pts else 'standard':9s} {fb:4s} noise {nz:.0%}: beta = "
                   f"{0.5 * bound:.3g}, ||e_phi|| at trials {AT_T}: "
                   + " / ".join(f"{cnf[j - 1, 0]:.4f}" for j in AT_T))
+    for label, kw in (("LQR R x 0.25", {"lqr_r_scale": 0.25}), ("LQR R x 4", {"lqr_r_scale": 4.0}),
+                      ("dt = 0.01 s, no feedback, no noise", {"dt": 0.01})):
+        fb, nz = ("none", 0.0) if "dt" in kw else ("lqr", 0.05)
+        std, p2p = (t61(pts, fb, nz, **kw)[TT - 1, 0] for pts in (False, True))
+        print(f"{label:36s}: ||e_phi|| standard {std:.4f}, p2p {p2p:.5f} ({std / p2p:.0f}x)")
 
 # %%
 for fb, nz in (("none", 0.0), ("lqr", 0.05)):

@@ -17,7 +17,7 @@ it up, so its numbers can be put beside ours:
 * trials: 1000 (the thesis reports trials 500 and 1000);
 * feedback: none (the ILC torque drives the rig) or the hover LQR of
   ``problems/p2p_six_points.py`` (the thesis states no LQR weights; ours are
-  Q = diag(1, 1, 1, 0.02, 0.02, 0.02), R = diag(2, 2, 2));
+  Q = diag(1, 1, 1, 0.02, 0.02, 0.02), R = ``lqr_r_scale`` x diag(2, 2, 2));
 * law: gradient ILC (table 6.1 is gradient only) with the optimal step (5.60), zeta =
   ``zeta``, or a fixed ``beta``; ``law="noilc"`` (Q = ``q_weight``, R = ``r_input``,
   the thesis' p2p NOILC uses Q = R = I) also works;
@@ -55,6 +55,7 @@ DEFAULTS = {
     "dt": 0.02,
     "T": 8.0,
     "feedback": "none",        # "none" or "lqr"
+    "lqr_r_scale": 1.0,        # LQR input weight R = lqr_r_scale x diag(2, 2, 2)
     "law": "gradient",         # a law of ilc_opt.laws.LAWS
     "points": True,            # True: the six points; False: the standard references
     "psi_reference": "step",   # standard law's yaw reference: "step", "sine" or "zero"
@@ -105,7 +106,8 @@ def build(**overrides) -> Problem:
     rig = quadrotor("attitude", params, dt=dt)
     plant_rig = quadrotor("attitude", params, dt=dt, saturate=bool(s["saturate"]))
     if s["feedback"] == "lqr":
-        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q, R=LQR_R)
+        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q,
+                          R=[s["lqr_r_scale"] * v for v in LQR_R])
         model = closed_loop(rig, ctrl, injection="input")
         plant_model = closed_loop(plant_rig, ctrl, injection="input")
         exog = {f"ref_{lab}": np.zeros(N) for lab in rig.state_labels}
