@@ -216,9 +216,10 @@ fig = plot_error_norms(rows_of(q_runs), metrics=list(q_runs), ylabel=r"$\|e_j\|_
 show(fig, "q_sweep", prefix="02_")
 
 # %% [markdown]
-# ## Comparison with the thesis
+# ## Comparison with the thesis (the toolkit's own setting)
 #
-# Measured in the full run (16 trials, total norm over phi, theta, psi). As in the
+# Measured in the full run (16 trials, total norm over phi, theta, psi); the thesis'
+# setting follows in the next section. As in the
 # thesis, the model-based laws dominate and the ordering NOILC < gradient < PID of
 # tables 5.5-5.7 holds. NOILC (Q = 1, R = 0.1) converges monotonically and fastest: from
 # the PID baseline's 2.07 (1.48 without the disturbance) to 0.35 at trial 5 and 0.31 at

@@ -89,7 +89,9 @@ for fb in ("lqr", "none"):
           f"2/||Phi G||^2 = {gradient_beta_bound(lin, pp.reference):.4g}")
 
 # %% [markdown]
-# ## Standard vs point-to-point, with and without LQR and input noise (table 6.1 shape)
+# ## Standard vs point-to-point with and without LQR and noise: the toolkit's fairer comparison
+#
+# In the shape of table 6.1; the thesis' own setting is the last section.
 
 # %%
 LAWS = {"Standard gradient": ("gradient", False), "Gradient p2p": ("gradient", True),
@@ -187,7 +189,7 @@ for name in ("Gradient p2p", "NOILC p2p", "Standard gradient"):
     show(fig, "surface_" + name.lower().replace(" ", "_"), prefix="03_")
 
 # %% [markdown]
-# ## Comparison with the thesis
+# ## Comparison with the thesis (the fairer comparison)
 #
 # Measured in the full run (40 trials, dt = 0.02 s, scored at the six points). Without
 # feedback and with 5 % input noise, we agree with the thesis: the point-to-point laws
