@@ -263,7 +263,8 @@ show(fig, "q_sweep", prefix="02_")
 # Not stated there, so chosen: dt = 0.02 s, NOILC R = 1 (the thesis' p2p NOILC uses
 # R = I), the damped PID of this notebook, backstepping gains (c1, c2, lam) = (6, 6, 4).
 # The thesis' figures are quoted beside ours; "rel." is the error divided by the first
-# trial's, which does not depend on the unstated scaling.
+# trial's, which does not depend on the unstated scaling. Trial numbers in the tables are
+# the thesis' (trial 1 = the first flight, trial 0 of the plots and of the run history).
 
 # %%
 THESIS = ROOT / "problems" / "thesis_attitude.py"
@@ -431,6 +432,17 @@ for text, ok in claims:
     print(f"{text:58s} | {'yes' if ok else 'no':3s} | {verdict(ok)}")
 
 # %% [markdown]
+# D-type over the thesis' gain range 0.01-0.2 and beyond (disturbance on):
+
+# %%
+ALPHAS = (0.01, 0.2, 1.0, 3.0, 10.0) if FULL else (0.2, 10.0)
+for a in ALPHAS:
+    h = trun(law="dtype", alpha=a)
+    mono = bool(np.all(np.diff(h.error_norms) < 0))
+    print(f"D-ILC alpha = {a:5g}: ||e|| " + " ".join(f"{v:.3f}" for v in h.error_norms)
+          + f"  monotone: {mono}")
+
+# %% [markdown]
 # **Differences, explained.** With beta = 0.1 the gradient law is monotone but slow here:
 # beta = 0.1 is about 0.12 of this loop's bound 2/||G||^2 = 0.82, and ||G|| grows as
 # the sample time shrinks, so the same beta means a different step at the thesis'
@@ -440,8 +452,9 @@ for text, ok in claims:
 # ours (gain 0.2, no lead) falls, then grows slowly. The lifted I - gamma G has unit
 # diagonal, so it cannot converge, but the PID keeps the growth slow. D-type with
 # alpha <= 0.2 barely moves on the PID loop: the forward error difference of a 0.02 s
-# grid is small, so we see no erratic behaviour. The thesis' D-type jumps are larger
-# than our runs can produce with this gain and rate. Absolute values differ because the
+# grid is small, so we see no erratic behaviour in the thesis' gain range. The gain must
+# be 50 times larger (alpha = 10) before the error grows and falls back, the erratic
+# pattern of table 5.7. Absolute values differ because the
 # thesis' first-trial errors (1.1-1.9 with 16 ILC trials, 3.4-4.2 for its baselines)
 # belong to its own loop and scaling. The "rel." columns are comparable.
 

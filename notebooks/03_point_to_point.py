@@ -231,7 +231,8 @@ for name in ("Gradient p2p", "NOILC p2p", "Standard gradient"):
 # - optimal step (5.60) for both laws.
 #
 # Not stated in the thesis, so chosen: dt = 0.02 s, the LQR weights above, and the step
-# rule. A fixed step of half the monotone bound is shown as the sensitivity case.
+# rule. Trial 1000 is the thesis' last of 1000 trials (index 999 of the run). A fixed
+# step of half the monotone bound is shown as the sensitivity case.
 
 # %%
 THESIS_P2P = ROOT / "problems" / "thesis_p2p.py"
