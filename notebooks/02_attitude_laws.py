@@ -326,6 +326,10 @@ for fb in ("pid", "bct"):
     for ref in ("sine", "step"):
         a, b = base_rows[fb, ref, "off"], base_rows[fb, ref, "on"]
         print(f"{fb:12s} {ref:9s} {a[0]:8.3f}/{a[1]:.3f} {b[0]:8.3f}/{b[1]:.3f}")
+for gains in ((10.0, 10.0, 6.0),):   # a stiffer tuning, as the thesis' second one
+    a, b = (cn(trun(feedback="bct", bct_gains=gains, disturbance=d, law="none", trials=1), 1)
+            for d in ("off", "on"))
+    print(f"bct {gains} sine {a[0]:8.3f}/{a[1]:.3f} {b[0]:8.3f}/{b[1]:.3f}")
 print("\nthesis | toolkit | verdict")
 bct_better_sine = base_rows["bct", "sine", "off"][1] < base_rows["pid", "sine", "off"][1]
 print(f"table 5.4: BCT below PID (3.82 vs 4.21, 2.33 vs 2.82) | BCT "
@@ -341,9 +345,11 @@ print(f"table 5.7: BCT above PID on theta with the disturbance (7.18 vs 3.39) | 
 # Euler-rate coupling, so it tracks the smooth sine an order of magnitude better than
 # the PID. Its integral action is weaker than the PID's (c2 lam Ixx = 0.26 vs
 # 0.30 N m/(rad s), proportional 0.44 vs 0.685 N m/rad), so the disturbance deflects it
-# more, which is the thesis' table 5.7 ordering. On the step, its feed-forward is a
-# one-sample rate pulse and an acceleration doublet that saturate the rotors, which is
-# the thesis' "little efficiency in the case of step response".
+# more, which is the thesis' table 5.7 ordering. That ordering depends on the tuning:
+# the stiffer backstepping (10, 10, 6) is deflected less than the PID (0.74 vs 1.24).
+# On the step, its feed-forward is a one-sample rate pulse and an acceleration doublet
+# that saturate the rotors, which is the thesis' "little efficiency in the case of step
+# response".
 
 # %% [markdown]
 # ### Tables 5.5-5.7: all laws in the thesis' setting

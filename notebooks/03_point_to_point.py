@@ -289,6 +289,11 @@ for fb, nz in T61_CONFIGS:
     p2p = t61_runs[True, fb, nz][TT - 1, 0]
     print(f"  ||e_phi|| standard / p2p, {fb:4s} noise {nz:.0%} at trial {TT}: "
           f"{std:.4g} / {p2p:.4g} = {std / p2p:8.1f}x")
+tail = slice(TT - max(1, TT // 10), TT)   # the noisy columns: mean of the last 10 %
+for fb in ("none", "lqr"):
+    std, p2p = (t61_runs[pts, fb, 0.05][tail, 0].mean() for pts in (False, True))
+    print(f"  noise 5 %, {fb:4s}, mean over trials {tail.start + 1}-{TT}: {std:.4g} / "
+          f"{p2p:.4g} = {std / p2p:.1f}x")
 lead = std_nofb / t61_runs[True, "none", 0.0][TT - 1, 0]
 print(f"  no-feedback column: p2p below the standard law by >= {THESIS_FACTOR:.0f}x: "
       f"{'yes' if lead >= THESIS_FACTOR else 'no'} ({lead:.0f}x)")
@@ -341,4 +346,7 @@ for fb, nz in (("none", 0.0), ("lqr", 0.05)):
 # yaw step stays near 0.47, the analogue of the thesis' large psi error. So the thesis'
 # cross-column 60x (standard without feedback vs p2p with LQR and noise) is ~8x here.
 # With noise and no feedback the standard law is also disturbed by 5 % of its larger
-# open-loop input, and the p2p lead is ~12x.
+# open-loop input, and the p2p lead is ~12x. The p2p law also learns the yaw targets
+# (8e-4 rad without feedback), which the thesis' does not (0.98). Sensitivity: a four
+# times lighter or heavier LQR input weight gives a p2p lead of 11x or 6x with noise;
+# at dt = 0.01 s the noise-free no-feedback lead grows to ~10^4.

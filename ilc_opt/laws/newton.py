@@ -104,7 +104,7 @@ class Newton(LearningLaw):
         idx = np.flatnonzero(mask.ravel())
         if idx.size == 0:
             return LawUpdate(u.copy(), {"iterations": 0, "istop": 0, "residual_norm": 0.0,
-                                        "levenberg": self.levenberg})
+                                        "levenberg": self.levenberg, "step": self.step})
 
         def matvec(v: np.ndarray) -> np.ndarray:
             return ltv.apply(np.reshape(v, (N, nu))).ravel()[idx]
