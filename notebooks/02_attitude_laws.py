@@ -311,7 +311,7 @@ def loop_radius(**settings):
 for kp in (5.3, 9.2):
     for dt in (0.02, 0.005):
         print(f"thesis PID Kp = {kp}, dt = {dt}: spectral radius "
-              f"{loop_radius(feedback='pid_thesis', kp_thesis=kp, dt=dt):.5f}")
+              f"{loop_radius(feedback='pid_thesis', thesis_kp=kp, dt=dt):.5f}")
 print(f"our PID: {loop_radius(feedback='pid'):.5f}, backstepping: "
       f"{loop_radius(feedback='bct'):.5f}")
 base_rows = {}
@@ -517,9 +517,9 @@ for (label, ref), h in newton_runs.items():
 
 # %%
 M_TRIALS = 8 if FULL else 3
-for label, kw in (("kd = 0.48, no motors", {"kd": 0.48}),
-                  ("kd = 0.48, motors (5.29)", {"kd": 0.48, "motor_dynamics": "on"}),
-                  ("kd = 0.48, motors + gyroscopic", {"kd": 0.48, "motor_dynamics": "on",
+for label, kw in (("kd = 0.48, no motors", {"pid_kd": 0.48}),
+                  ("kd = 0.48, motors (5.29)", {"pid_kd": 0.48, "motor_dynamics": "on"}),
+                  ("kd = 0.48, motors + gyroscopic", {"pid_kd": 0.48, "motor_dynamics": "on",
                                                       "gyroscopic": True}),
                   ("kd = 0.12, gyroscopic", {"gyroscopic": True})):
     h = trun(law="noilc", trials=M_TRIALS, **kw)

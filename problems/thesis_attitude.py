@@ -21,11 +21,12 @@ states it wherever it does:
   loop (5.32) sees the rig as 1/(0.0732 s^2), so one of its input units is
   Ixx / 0.0732 = 0.146 N m here; ``"N m"`` applies it unscaled (0.74 N m peak, beyond the
   rig's ~0.45 N m roll authority); ``disturbance="off"`` for table 5.5;
-* feedback: ``"pid"`` (default: ``kp`` = 0.685, ``ki_pid`` = 0.30, ``kd`` = 0.12 per
-  roll/pitch axis, yaw x Izz/Ixx -- a damped loop, wn = 8 rad/s; with the motor response
-  (5.29) in the loop it needs more derivative action, e.g. kd = 0.48), ``"pid_thesis"``
+* feedback: ``"pid"`` (default: ``pid_kp`` = 0.685, ``pid_ki`` = 0.30, ``pid_kd`` = 0.12
+  per roll/pitch axis, yaw x Izz/Ixx -- a damped loop, wn = 8 rad/s; with the motor
+  response (5.29) in the loop it needs more derivative action, e.g. pid_kd = 0.48),
+  ``"pid_thesis"``
   (the thesis' Kp = 5.3, Ki = 0.18, Kd = 0.01 of 5.32, converted with the same 0.146 N m
-  per unit; ``kp_thesis`` = 9.2 is its second tuning) or ``"bct"`` (the integral
+  per unit; ``thesis_kp`` = 9.2 is its second tuning) or ``"bct"`` (the integral
   backstepping controller, :class:`ilc_opt.domains.quadrotor.Backstepping`, gains
   ``bct_gains`` = (c1, c2, lam));
 * actuators: ``motor_dynamics`` = ``"on"`` adds the identified motor response (5.29) to
@@ -83,12 +84,12 @@ DEFAULTS = {
     "levenberg": 0.0,             # Newton: Levenberg regularisation (0 = undamped)
     "newton_step": 1.0,           # Newton: step length in (0, 1]
     "newton_maxiter": 300,        # Newton: LSMR iteration limit per update
-    "kp": 0.685,                  # the toolkit's PID (feedback="pid") on roll/pitch [N m/rad]
-    "ki_pid": 0.30,               # its integral gain [N m/(rad s)]
-    "kd": 0.12,                   # its derivative gain [N m s/rad]
-    "kp_thesis": 5.3,             # the thesis' PID (feedback="pid_thesis"), 5.32 units
-    "ki_thesis": 0.18,
-    "kd_thesis": 0.01,
+    "pid_kp": 0.685,              # the toolkit's PID (feedback="pid") on roll/pitch [N m/rad]
+    "pid_ki": 0.30,               # its integral gain [N m/(rad s)]
+    "pid_kd": 0.12,               # its derivative gain [N m s/rad]
+    "thesis_kp": 5.3,             # the thesis' PID (feedback="pid_thesis"), 5.32 units
+    "thesis_ki": 0.18,
+    "thesis_kd": 0.01,
     "bct_gains": (6.0, 6.0, 4.0),  # backstepping (c1, c2, lam) per axis
     "motor_dynamics": "off",      # "off" or "on" (5.29, model and plant)
     "gyroscopic": False,
@@ -113,16 +114,13 @@ def thesis_unit(params: QuadrotorParams) -> float:
 
 def controller(s: dict, params: QuadrotorParams) -> PID | Backstepping:
     """The feedback controller of settings ``s`` (see the module docstring)."""
-    yaw = params.Izz / params.Ixx
-    if s["feedback"] == "pid":
-        g = {"kp": s["kp"], "ki": s["ki_pid"], "kd": s["kd"]}
+    if s["feedback"] in ("pid", "pid_thesis"):
+        prefix, unit = (("pid", 1.0) if s["feedback"] == "pid"
+                        else ("thesis", thesis_unit(params)))
+        yaw = params.Izz / params.Ixx
+        gains = {k: s[f"{prefix}_{k}"] * unit for k in ("kp", "ki", "kd")}
         return PID(labels=ANGLES, rates=RATES, inputs=TORQUES,
-                   **{k: [v, v, v * yaw] for k, v in g.items()})
-    if s["feedback"] == "pid_thesis":
-        unit = thesis_unit(params)
-        g = {k: s[f"{k}_thesis"] * unit for k in ("kp", "ki", "kd")}
-        return PID(labels=ANGLES, rates=RATES, inputs=TORQUES,
-                   **{k: [v, v, v * yaw] for k, v in g.items()})
+                   **{k: [v, v, v * yaw] for k, v in gains.items()})
     if s["feedback"] == "bct":
         c1, c2, lam = (float(v) for v in s["bct_gains"])
         return Backstepping(inertia=(params.Ixx, params.Iyy, params.Izz), c1=c1, c2=c2,

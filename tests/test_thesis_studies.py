@@ -59,7 +59,7 @@ def _radius(**settings):
 
 def test_thesis_pid_gains_are_unstable_on_the_sampled_rig():
     for kp in (5.3, 9.2):
-        assert _radius(feedback="pid_thesis", kp_thesis=kp) > 1.0
+        assert _radius(feedback="pid_thesis", thesis_kp=kp) > 1.0
     assert _radius(feedback="pid") < 1.0 and _radius(feedback="bct") < 1.0
 
 
