@@ -294,7 +294,7 @@ print("thesis-setting defaults:", {k: v for k, v in tb.settings.items() if k != 
 # ### Table 5.4: the baselines (PID with the thesis' gains, our PID, backstepping)
 #
 # The thesis' PID (Kp = 5.3, Ki = 0.18, Kd = 0.01 on 1/(0.0732 s^2)) has a damping ratio
-# of 0.008. Sampled at any practical rate it is unstable on the rig: the
+# of 0.008. Sampled at dt = 0.02 s or 0.005 s it is unstable on the rig: the
 # spectral radius of the closed loop at rest is above one. We therefore learn on the
 # damped PID, and compare it with the backstepping controller, without and with the
 # disturbance.
@@ -412,6 +412,11 @@ def compare(title, thesis, dist):
 compare("Table 5.5 (no disturbance), ||e_theta|| (||e_phi|| is equal in both)", THESIS_55,
         "off")
 compare("Table 5.7 (disturbance), ||e_theta||", THESIS_57, "on")
+# table 5.6 (experiment, disturbance): its second column is headed e_psi; with yaw tracked
+# at 0 on the rig we compare its e_theta column
+compare("Table 5.6 (disturbance), ||e_theta||",
+        {"G-ILC": {1: 1.277, 3: 0.920, 7: 0.612, 10: 0.574},
+         "NOILC": {1: 1.283, 3: 0.926, 7: 0.562, 10: 0.434}}, "on")
 
 
 def final(name, dist="on"):
@@ -453,8 +458,10 @@ for a in ALPHAS:
 # beta = 0.1 is about 0.12 of this loop's bound 2/||G||^2 = 0.82, and ||G|| grows as
 # the sample time shrinks, so the same beta means a different step at the thesis'
 # (unstated) rate. With Q = 0.1 and R = 1, NOILC contracts each singular mode by
-# 1/(1 + 0.1 sigma^2). This is the gradient law's first-order step, and the two end close
-# together, as in tables 5.6 and 5.7. The thesis' P-type diverges within ten trials;
+# 1/(1 + 0.1 sigma^2), which for the large singular values of this loop is far more than
+# the gradient step's 1 - 0.1 sigma^2 can do stably. So NOILC ends well below G-ILC here
+# (0.27 vs 1.03 at trial 10 with the disturbance), where the thesis' two are close (0.478
+# vs 0.534); the ordering agrees. The thesis' P-type diverges within ten trials;
 # ours (gain 0.2, no lead) falls, then grows slowly. The lifted I - gamma G has unit
 # diagonal, so it cannot converge, but the PID keeps the growth slow. D-type with
 # alpha <= 0.2 barely moves on the PID loop: the forward error difference of a 0.02 s
