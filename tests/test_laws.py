@@ -21,6 +21,7 @@ from ilc_opt.laws import (
     noilc_riccati,
     riccati_gains,
 )
+from ilc_opt.laws._riccati_c import kernel as riccati_kernel
 from ilc_opt.ltv import LTV
 from ilc_opt.reference import Reference
 from ilc_opt.weights import expand_weight, masked_output_weight
@@ -85,6 +86,42 @@ def test_riccati_equals_lifted(with_d: bool, with_s: bool, p2p: bool) -> None:
     du_f = noilc_feedforward(gains, e, u)
     assert np.linalg.norm(du_f - du_l) <= 1e-9 * max(1.0, np.linalg.norm(du_l))
 
+
+needs_cc = pytest.mark.skipif(riccati_kernel() is None, reason="no working C compiler")
+
+
+@needs_cc
+@pytest.mark.parametrize("with_s", [True, False])
+@pytest.mark.parametrize("p2p", [True, False])
+def test_compiled_riccati_equals_numpy_and_lifted(with_s: bool, p2p: bool) -> None:
+    N, nx, nu, ny = 40, 5, 3, 2  # other sizes than the quadrotor's: one library for all
+    ltv = random_ltv(N, nx, nu, ny, seed=7 + int(with_s))
+    rng = np.random.default_rng(11)
+    L = rng.standard_normal((N, ny, ny))
+    mask = p2p_mask(N, ny, k=8) if p2p else np.ones((N, ny), dtype=bool)
+    Q = masked_output_weight(np.einsum("tij,tkj->tik", L, L) + 0.1 * np.eye(ny), mask)
+    e = np.where(mask, rng.standard_normal((N, ny)), 0.0)
+    u = rng.standard_normal((N, nu))
+    R = expand_weight("R", [1e-2, 3e-2, 2e-2], N, nu) * (1 + np.arange(N))[:, None, None]
+    S = expand_weight("S", 0.05, N, nu) if with_s else None
+    du_c = noilc_riccati(ltv, e, u, Q, R, S, compiled=True)
+    du_n = noilc_riccati(ltv, e, u, Q, R, S, compiled=False)
+    du_l = noilc_lifted(ltv, e, u, Q, R, S)
+    scale = np.linalg.norm(du_l)
+    assert scale > 1e-3
+    assert np.linalg.norm(du_c - du_n) <= 1e-12 * scale
+    assert np.linalg.norm(du_c - du_l) <= 1e-10 * scale
+
+
+@needs_cc
+def test_compiled_riccati_names_the_sample_where_H_is_not_positive_definite() -> None:
+    ltv = random_ltv(10)
+    Q = expand_weight("Q", 1.0, 10, 2)
+    R = expand_weight("R", 0.1, 10, 2)
+    R[6] = -10.0 * np.eye(2)
+    for compiled in (True, False):
+        with pytest.raises(ValueRangeError, match="not positive definite at sample 6"):
+            noilc_riccati(ltv, np.ones((10, 2)), np.zeros((10, 2)), Q, R, compiled=compiled)
 
 def test_lifted_closed_form_matches_definition() -> None:
     ltv = random_ltv(12)

@@ -22,6 +22,9 @@ Implementation: the sweep is run on the augmented vector z = [dx; 1; du] so that
 step is two small matrix products, one Cholesky solve (LAPACK ``dposv``) of H_t with the
 stacked right-hand side [G_t, g_t] and one rank update; all stage terms (C'QC, D'QC,
 D'QD, C'Qe, D'Qe - Su) are formed for every t at once with ``einsum`` before the loop.
+From 1000 samples on (the setting of :func:`ilc_opt._codegen.use_codegen`) the same
+recursion runs as compiled C instead (:mod:`ilc_opt.laws._riccati_c`, about 5x faster at
+N = 8000), where a C compiler works.
 
 The gains K_t and H_t depend only on the model and the weights, not on e or u;
 :func:`riccati_gains` computes them once and :func:`noilc_feedforward` reuses them for a
@@ -36,9 +39,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from .._codegen import use_codegen
 from .._validate import as_array
 from ..errors import ShapeError, ValueRangeError
 from ..ltv import LTV
+from ._riccati_c import kernel, riccati_c
 
 __all__ = ["noilc_riccati", "riccati_gains", "noilc_feedforward", "RiccatiGains"]
 
@@ -96,6 +101,8 @@ def noilc_riccati(
     Q: np.ndarray,
     R: np.ndarray,
     S: np.ndarray | None = None,
+    *,
+    compiled: bool | None = None,
 ) -> np.ndarray:
     """Norm-optimal ILC input change by the Riccati sweep (see the module docstring).
 
@@ -112,6 +119,11 @@ def noilc_riccati(
     R, S : (N, nu, nu) arrays
         Input-change and input-energy weights; R + S must be positive definite.
         ``S=None`` means S = 0 (the thesis' NOILC).
+    compiled : bool, optional
+        Run the sweep in compiled C (:mod:`ilc_opt.laws._riccati_c`; one library per
+        machine, cached on disk) instead of NumPy. None follows ``ILC_OPT_CODEGEN``
+        (:func:`ilc_opt._codegen.use_codegen`: by default from 1000 samples on); without a
+        working C compiler the NumPy sweep runs. Both give the same du to rounding.
 
     Returns
     -------
@@ -137,7 +149,15 @@ def noilc_riccati(
     N, nx, nu, ny = ltv.N, ltv.nx, ltv.nu, ltv.ny
     e = as_array("e", e, (N, ny))
     u = as_array("u", u, (N, nu))
+    no_S = S is None
     Q, R, S = _check_weights(ltv, Q, R, S)
+    fun = kernel() if use_codegen(N, compiled) else None
+    if fun is not None:
+        du, t_bad = riccati_c(fun, ltv.A, ltv.B, ltv.C, ltv.D, Q, R, None if no_S else S,
+                              e, u)
+        if t_bad >= 0:
+            raise _not_pd(t_bad)
+        return du
 
     W = _stage_matrix(ltv, Q, R, S)
     cx, cu = _linear_terms(ltv, e, u, Q, S)
