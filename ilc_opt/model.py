@@ -313,7 +313,8 @@ class Model:
         return self._fn["step"]
 
     def linearization_function(self) -> ca.Function:
-        """The per-sample linearisation ``(x, u, w, p) -> vec(J')`` (see :meth:`linearize`)."""
+        """The per-sample linearisation ``(x, u, w, p) -> (A, B, C, D, Cs, Ds)``, each
+        Jacobian block vectorised row-major (see :meth:`linearize`)."""
         return self._lin_function(0)
 
     def _per_sample(self, which: str, N: int) -> tuple[ca.Function, bool]:
@@ -412,23 +413,33 @@ class Model:
     def _lin_function(self, N: int) -> ca.Function:
         """Mapped Jacobian of ``[F; h; s]`` w.r.t. ``[x; u]`` over N samples.
 
-        The per-sample function returns the dense transposed Jacobian ``J_t'``
-        ``(nx+nu, nx+ny+ns)`` as one column (so the mapped result, read time-major, is
-        ``(N, nx+ny+ns, nx+nu)``). Both forward- and reverse-mode AD are built, common
-        subexpressions are eliminated and the variant with fewer instructions is kept
-        (reverse mode for the closed-loop quadrotor: ~30 % fewer than CasADi's default).
-        The base function is cached under key 0; the map runs on up to 4 threads.
+        The per-sample function returns the blocks A = dF/dx, B = dF/du, C = dh/dx,
+        D = dh/du, Cs = ds/dx, Ds = ds/du, each as one column holding the block row by
+        row (the columns of the transposed Jacobian J_t'), so the mapped outputs, read
+        time-major, are the ``(N, rows, cols)`` arrays of the LTV without a copy. Both
+        forward- and reverse-mode AD are built, common subexpressions are eliminated and
+        the variant with fewer instructions is kept (reverse mode for the closed-loop
+        quadrotor: ~30 % fewer than CasADi's default). The base function is cached under
+        key 0; the map runs on up to 4 threads.
         """
         if 0 not in self._lin:
             args = [self.x, self.u, self.w, self.p]
             out = ca.vertcat(self.x_next, self.y, self.signal_expr)
             inp = ca.vertcat(self.x, self.u)
+            nx, ny = self.nx, self.ny
             cse = getattr(ca, "cse", lambda e: e)
             candidates = [
                 ca.densify(ca.jacobian(out, inp)).T,
                 ca.densify(ca.jtimes(out, inp, ca.DM.eye(out.numel()), True)),
             ]
-            funs = [ca.Function("linearization", args, [cse(ca.vec(Jt))]) for Jt in candidates]
+            funs = []
+            for Jt in candidates:
+                Jt = ca.reshape(cse(ca.vec(Jt)), Jt.shape)  # J_t' (nx + nu, nx + ny + ns)
+                blocks = [Jt[:nx, :nx], Jt[nx:, :nx], Jt[:nx, nx:nx + ny], Jt[nx:, nx:nx + ny],
+                          Jt[:nx, nx + ny:], Jt[nx:, nx + ny:]]
+                funs.append(ca.Function("linearization", args, [ca.vec(b) for b in blocks],
+                                        ["x", "u", "w", "p"],
+                                        ["A", "B", "C", "D", "Cs", "Ds"]))
             self._lin[0] = min(funs, key=lambda f: f.n_instructions())
         if N == 0:
             return self._lin[0]
@@ -459,34 +470,33 @@ class Model:
         p = as_array("traj.p", traj.p, (self.npar,))
         nx, nu, ny, ns = self.nx, self.nu, self.ny, len(self.signal_labels)
         fun = self._lin_function(N)
-        J = np.empty((N, nx + ny + ns, nx + nu))  # J[t] = d[F; h; s]/d[x; u] at sample t
+        A, B = np.empty((N, nx, nx)), np.empty((N, nx, nu))
+        C, D = np.empty((N, ny, nx)), np.empty((N, ny, nu))
+        Cs, Ds = np.empty((N, ns, nx)), np.empty((N, ns, nu))
+        outs = (A, B, C, D, Cs, Ds)
         ins = [np.ascontiguousarray(x[:N], dtype=float), np.ascontiguousarray(u, dtype=float),
                np.ascontiguousarray(w, dtype=float),
                np.ascontiguousarray(np.broadcast_to(p, (N, self.npar)), dtype=float)]
         if hasattr(fun, "buffer"):
-            buf, evaluate = fun.buffer()  # zero-copy evaluation into J
+            buf, evaluate = fun.buffer()  # zero-copy evaluation into the LTV's arrays
             for i, a in enumerate(ins):
                 if a.size:
                     buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
-            buf.set_res(0, J.reshape(-1).data)  # type: ignore[call-arg]
+            for i, a in enumerate(outs):
+                if a.size:
+                    buf.set_res(i, a.reshape(-1).data)  # type: ignore[call-arg]
             evaluate()
         else:  # CasADi without FunctionBuffer
-            J[:] = np.asarray(fun(*(a.T for a in ins))).T.reshape(J.shape)
-        r_y, r_s = nx, nx + ny
-
-        def block(r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-            return np.ascontiguousarray(J[:, r0:r1, c0:c1])
-
+            for a, r in zip(outs, fun(*(a.T for a in ins)), strict=True):
+                a[:] = np.asarray(r).T.reshape(a.shape)
         y = traj.y if traj.y.shape == (N, ny) else None
         sig = {}
         if ns:
             sval = traj.signals if traj.signals.shape == (N, ns) else np.zeros((N, ns))
-            sig = {lab: Signal(sval[:, i], block(r_s + i, r_s + i + 1, 0, nx)[:, 0, :],
-                               block(r_s + i, r_s + i + 1, nx, nx + nu)[:, 0, :])
+            sig = {lab: Signal(sval[:, i], Cs[:, i, :], Ds[:, i, :])
                    for i, lab in enumerate(self.signal_labels)}
         return LTV(
-            block(0, nx, 0, nx), block(0, nx, nx, nx + nu),
-            block(r_y, r_s, 0, nx), block(r_y, r_s, nx, nx + nu),
+            A, B, C, D,
             dt=self.dt, x=x, u=u, y=y, state_labels=self.state_labels,
             input_labels=self.input_labels, output_labels=self.output_labels, signals=sig,
         )
