@@ -11,8 +11,10 @@ compilation fails, the interpreted form is used (the caller caches the result pe
 
 The setting :func:`codegen_mode` reads ``ILC_OPT_CODEGEN``: ``"0"`` (never), ``"1"``
 (always) or ``"auto"`` (default: from :data:`AUTO_MIN_N` samples on, where the
-interpreter's cost outweighs the one-off compile of ~1-2 s). Measured on the closed-loop
-quadrotor at N = 8000, one core: simulate 14 -> 4.4 ms, linearise 71 -> 22 ms.
+interpreter's cost outweighs the one-off compile of ~1-2 s). :class:`~ilc_opt.model.Model`
+compiles the whole trial function (the loop over the samples included), once per model
+and horizon. Measured on the closed-loop quadrotor at N = 8000, one core: simulate 14 ->
+2.5 ms, linearise 71 -> 5 ms.
 """
 
 from __future__ import annotations

@@ -317,20 +317,24 @@ class Model:
         Jacobian block vectorised row-major (see :meth:`linearize`)."""
         return self._lin_function(0)
 
-    def _per_sample(self, which: str, N: int) -> tuple[ca.Function, bool]:
-        """The step or linearisation function for trials of N samples: compiled C (cached
-        on disk by expression hash) when :func:`~ilc_opt._codegen.use_codegen` says so
-        and a compiler works, else interpreted. Returns (function, compiled?)."""
-        from ._codegen import compiled, use_codegen
+    def _codegen(self, N: int) -> bool:
+        """Whether trials of N samples use compiled functions (the ``codegen`` setting,
+        else :func:`~ilc_opt._codegen.use_codegen`)."""
+        from ._codegen import use_codegen
 
-        base = self.step_function() if which == "step" else self.linearization_function()
-        if not use_codegen(N, self.codegen):
-            return base, False
-        key = f"{which}_compiled"
+        return use_codegen(N, self.codegen)
+
+    def _compiled(self, key: str, fun: ca.Function) -> ca.Function:
+        """``fun`` (a function of a whole trial: the mapped step or linearisation) as
+        compiled C, cached on disk by the hash of its generated code, or ``fun`` itself
+        where no compiler works. The loop over the samples is then C too: measured at
+        N = 8000, simulate 5.3 -> 2.5 ms and linearise 6.3 -> 4.7 ms per core, against the
+        CasADi map of the compiled per-sample function."""
+        from ._codegen import compiled
+
         if key not in self._fn:
-            self._fn[key] = compiled(base)
-        fun = self._fn[key]
-        return fun, fun is not base
+            self._fn[key] = compiled(fun)
+        return self._fn[key]
 
     def _sim_function(self, N: int) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Trial simulator for N samples: ``(x0, U', W', p) -> (X' (nx, N+1), Y', S')``.
@@ -342,10 +346,12 @@ class Model:
         into preallocated NumPy arrays (a plain call converting DM <-> NumPy costs as much
         as the simulation itself at N = 8000); the results are returned as transposed views.
         """
-        step, is_c = self._per_sample("step", N)
-        if (N, is_c) not in self._sim:
+        want = self._codegen(N)
+        if (N, want) not in self._sim:
             nx, ny, ns, npar = self.nx, self.ny, len(self.signal_labels), self.npar
-            acc = step.mapaccum("simulate", N)  # input/output 0 accumulated
+            acc = self.step_function().mapaccum("simulate", N)  # input/output 0 accumulated
+            if want:
+                acc = self._compiled(f"simulate_{N}", acc)
 
             def simulate_n(x0: np.ndarray, Ut: np.ndarray, Wt: np.ndarray,
                            p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -379,8 +385,8 @@ class Model:
                 evaluate()
                 return X.T, Y.T, S.T
 
-            self._sim[(N, is_c)] = simulate_n
-        return self._sim[(N, is_c)]
+            self._sim[(N, want)] = simulate_n
+        return self._sim[(N, want)]
 
     def simulate(
         self,
@@ -443,18 +449,27 @@ class Model:
             self._lin[0] = min(funs, key=lambda f: f.n_instructions())
         if N == 0:
             return self._lin[0]
-        J, is_c = self._per_sample("lin", N)
-        if (N, is_c) not in self._lin:
+        want = self._codegen(N)
+        if (N, want) not in self._lin:
             import os
 
             try:
                 cores = len(os.sched_getaffinity(0))
             except AttributeError:  # not on Linux
                 cores = os.cpu_count() or 1
-            threads = min(cores, 4)
-            self._lin[(N, is_c)] = J.map(N, "thread", threads) if threads > 1 and N >= 64 \
-                else J.map(N)
-        return self._lin[(N, is_c)]
+            threads = min(cores, 4) if N >= 64 else 1
+            J = self._lin[0]
+            if not want:
+                fun = J.map(N, "thread", threads) if threads > 1 else J.map(N)
+            elif threads > 1 and N % threads == 0:
+                # compiled blocks of N / threads samples, run on the threads
+                K = N // threads
+                fun = self._compiled(f"linearize_{K}", J.map(K)).map(threads, "thread",
+                                                                      threads)
+            else:
+                fun = self._compiled(f"linearize_{N}", J.map(N))
+            self._lin[(N, want)] = fun
+        return self._lin[(N, want)]
 
     def linearize(self, traj: Trajectory) -> LTV:
         """Exact LTV linearisation along a trajectory (one mapped Jacobian call).

@@ -33,8 +33,10 @@ def test_compiled_simulate_and_linearize_equal_the_interpreter(tmp_path, monkeyp
     cl.codegen = True
     tr1 = cl.simulate(x0, U, w=exog)
     lin1 = cl.linearize(tr1)
-    assert "step_compiled" in cl._fn and cl._fn["step_compiled"].class_name() == "External"
-    assert cl._fn["lin_compiled"].class_name() == "External"
+    # the whole trial (the loop over the samples included) is compiled
+    assert cl._fn[f"simulate_{N}"].class_name() == "External"
+    lin_keys = [k for k in cl._fn if k.startswith("linearize_")]
+    assert len(lin_keys) == 1 and cl._fn[lin_keys[0]].class_name() == "External"
     libs = sorted(p.name for p in tmp_path.glob("*.so"))
     assert len(libs) == 2
     np.testing.assert_allclose(tr1.x, tr0.x, rtol=1e-12, atol=1e-12)
@@ -46,7 +48,7 @@ def test_compiled_simulate_and_linearize_equal_the_interpreter(tmp_path, monkeyp
     cl2.codegen = True
     cl2.simulate(x0, U, w=exog)
     assert sorted(p.name for p in tmp_path.glob("*.so")) == libs
-    assert cl2._fn["step_compiled"].class_name() == "External"
+    assert cl2._fn[f"simulate_{N}"].class_name() == "External"
 
 
 def test_setting_and_missing_compiler_fall_back_to_the_interpreter(tmp_path, monkeypatch):
