@@ -108,13 +108,13 @@ class OcpLayout:
         if m < ndyn:
             raise _unsupported("fewer rows than dynamics rows")
         ar, ac = _coo(A)
-        ak = np.arange(ar.size)
         # ---- dynamics entries
         dmask = ar < ndyn
-        dr, dc, dk = ar[dmask], ac[dmask], ak[dmask]
+        dk = np.flatnonzero(dmask)
+        dr, dc = ar[dk], ac[dk]
         if np.any(dc >= nz):
             raise _unsupported("slack variable in a dynamics row")
-        t, i = dr // nx, dr % nx
+        t, i = np.divmod(dr, nx)
         st, isx, pos = self.col_stage[dc], self.col_isx[dc], self.col_pos[dc]
         ident = (st == t + 1) & isx
         if np.any(ident & (pos != i)):
@@ -125,8 +125,8 @@ class OcpLayout:
             raise _unsupported("dynamics row beyond stages t, t+1")
         self._ident_k = dk[ident]
         # ---- other rows
-        omask = ~dmask
-        orr, occ, okk = ar[omask], ac[omask], ak[omask]
+        okk = np.flatnonzero(~dmask)
+        orr, occ = ar[okk], ac[okk]
         is_sl = occ >= nz
         nstage_r = np.bincount(orr[~is_sl], minlength=m)
         nslack_r = np.bincount(orr[is_sl], minlength=m)
@@ -243,12 +243,13 @@ class OcpLayout:
         ons, oidx = offs(nsk), offs(nbu + nbx + ngk)
         self._ob, self._oq, self._or, self._og = ob, oq, orr_, og
         # ---- dynamics values: A_t[i, pos] = -a, B_t[i, pos] = -a
-        nd = ~ident
-        t_, i_, p_, x_ = t[nd], i[nd], pos[nd], isx[nd]
-        self.dynA_dst = oA[t_[x_]] + p_[x_] * nxk1[t_[x_]] + i_[x_]
-        self.dynA_k = dk[nd][x_]
-        self.dynB_dst = oB[t_[~x_]] + p_[~x_] * nxk1[t_[~x_]] + i_[~x_]
-        self.dynB_k = dk[nd][~x_]
+        ja = np.flatnonzero(isx & ~ident)  # entries of A_t, then of B_t
+        jb = np.flatnonzero(~isx)
+        tA, tB = t[ja], t[jb]
+        self.dynA_dst = oA[tA] + pos[ja] * nxk1[tA] + i[ja]
+        self.dynA_k = dk[ja]
+        self.dynB_dst = oB[tB] + pos[jb] * nxk1[tB] + i[jb]
+        self.dynB_k = dk[jb]
         # augmentation: w_k[slot] = (stage k-1 variable) -> unit entries in A_{k-1}/B_{k-1}
         ws, wc, wsl = aug_stage, aug_col, aug_slot
         wrow = nx + wsl  # row of x_k (stage ws >= 1 so nx base is nx)
