@@ -224,7 +224,8 @@ class _Pattern:
         self, shape: tuple[int, int], upper: bool = False
     ) -> tuple[sp.csc_matrix, np.ndarray]:
         """Return (CSC matrix with zero data, index map) such that for the concatenated
-        generating values ``v``: ``M.data[:] = v[keep][order]`` i.e. ``v[index]``."""
+        generating values ``v``: ``M.data[:] = v[index]`` (entries with a negative row or
+        column, e.g. on dx_0, are dropped)."""
         rows = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
         cols = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
         keep = np.flatnonzero((rows >= 0) & (cols >= 0))
@@ -234,15 +235,15 @@ class _Pattern:
         # COO -> CSC in scipy's compiled code (a counting sort by column, then sorted row
         # indices per column); the data carry each entry's generating position + 1, so the
         # result's data is the refill map. O(nnz), no global sort.
-        tag = np.arange(1, r.size + 1, dtype=np.float64)
+        tag = keep + 1.0  # exact in float64 below 2**53 entries
         M = sp.coo_matrix((tag, (r.astype(np.int32), c.astype(np.int32))), shape=shape).tocsc()
         M.sort_indices()
         if M.nnz != r.size:
             raise RuntimeError("internal: duplicate entries in QP pattern")
-        order = M.data.astype(np.int64) - 1
+        index = M.data.astype(np.int64) - 1
         M.data = np.zeros(M.nnz)
         M.has_sorted_indices = True
-        return M, keep[order]
+        return M, index
 
 
 @dataclass
