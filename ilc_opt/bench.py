@@ -17,7 +17,8 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
     :meth:`~ilc_opt.model.Model.linearize` along the measured trial;
 ``noilc_riccati`` / ``p2p_noilc_riccati``
     :func:`~ilc_opt.laws.riccati.noilc_riccati` with full tracking weights (the nominal
-    outputs as a full reference) / with the task's point-to-point mask;
+    outputs as a full reference) / with the task's point-to-point mask (by default the
+    compiled C sweep from N = 1000 on, as simulate and linearise are compiled);
 ``qp_setup``
     first trial of the constrained law: sparsity pattern, first fill, the backend's setup
     (for HPIPM, the default: the stage layout) and solve (one sample);

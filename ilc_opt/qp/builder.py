@@ -642,7 +642,7 @@ class NormOptimalQP:
         """``P`` values: stage blocks ``H_t = W'QW + blockdiag(0, R + S)``, ``W = [C D]``,
         and ``w l2`` on the slacks."""
         iu_u, iu_x = self._iu
-        Huu = np.einsum("tyi,tyz,tzj->tij", D, Qs, D) + Rs + Ss
+        Huu = np.swapaxes(D, 1, 2) @ (Qs @ D) + Rs + Ss  # (a 3-operand einsum: 5x slower)
         tt = self._tracked_idx
         Ct, Dt, Qt = C[tt], D[tt], Qs[tt]
         QC = np.einsum("tyz,tzi->tyi", Qt, Ct)
