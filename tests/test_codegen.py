@@ -63,3 +63,26 @@ def test_setting_and_missing_compiler_fall_back_to_the_interpreter(tmp_path, mon
     f = cl.step_function()
     assert _codegen.compiled(f) is f
     assert not list(tmp_path.glob("*.so"))
+
+
+def test_riccati_kernel_is_built_once_and_falls_back_without_a_compiler(tmp_path, monkeypatch):
+    from ilc_opt import LTV
+    from ilc_opt.laws import noilc_riccati
+    from ilc_opt.laws._riccati_c import kernel
+
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path))
+    ltv = LTV.random(N=30, nx=4, nu=2, ny=2, seed=4)
+    rng = np.random.default_rng(2)
+    e, u = rng.standard_normal((30, 2)), np.zeros((30, 2))
+    Q = np.broadcast_to(np.eye(2), (30, 2, 2))
+    R = 0.1 * Q
+    assert kernel() is not None
+    libs = sorted(p.name for p in tmp_path.glob("*.so"))
+    assert len(libs) == 1
+    du_c = noilc_riccati(ltv, e, u, Q, R, compiled=True)
+    assert kernel() is not None and sorted(p.name for p in tmp_path.glob("*.so")) == libs
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path / "empty"))
+    assert kernel() is None
+    du_n = noilc_riccati(ltv, e, u, Q, R, compiled=True)  # the NumPy sweep runs instead
+    np.testing.assert_allclose(du_c, du_n, rtol=1e-12, atol=1e-14)
