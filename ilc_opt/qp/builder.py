@@ -209,34 +209,48 @@ def structure_key(
 
 
 class _Pattern:
-    """Accumulates COO segments and turns them into a CSC pattern with a refill map."""
+    """Accumulates COO segments and turns them into a CSC pattern with a refill map.
+
+    Entries with a negative row or column (e.g. on dx_0, which is not a variable) are
+    dropped per segment; ``keep`` records the generating position of every kept entry."""
 
     def __init__(self) -> None:
         self.rows: list[np.ndarray] = []
         self.cols: list[np.ndarray] = []
+        self.keep: list[np.ndarray] = []
+        self._n = 0  # entries generated so far
 
     def add(self, rows: np.ndarray, cols: np.ndarray) -> None:
         rows, cols = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
-        self.rows.append(rows.ravel().astype(np.int64))
-        self.cols.append(cols.ravel().astype(np.int64))
+        r = rows.ravel().astype(np.int32)
+        c = cols.ravel().astype(np.int32)
+        pos = np.arange(self._n, self._n + r.size, dtype=np.int64)
+        self._n += r.size
+        if r.size and (r.min() < 0 or c.min() < 0):
+            ok = np.flatnonzero((r >= 0) & (c >= 0))
+            r, c, pos = r[ok], c[ok], pos[ok]
+        self.rows.append(r)
+        self.cols.append(c)
+        self.keep.append(pos)
 
     def finish(
         self, shape: tuple[int, int], upper: bool = False
     ) -> tuple[sp.csc_matrix, np.ndarray]:
         """Return (CSC matrix with zero data, index map) such that for the concatenated
-        generating values ``v``: ``M.data[:] = v[index]`` (entries with a negative row or
-        column, e.g. on dx_0, are dropped)."""
-        rows = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
-        cols = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
-        keep = np.flatnonzero((rows >= 0) & (cols >= 0))
-        r, c = rows[keep], cols[keep]
+        generating values ``v``: ``M.data[:] = v[index]``."""
+        if max(shape) >= 2**31:
+            raise ShapeError(f"QP of shape {shape}: too large for 32-bit sparse indices")
+
+        def cat(parts: list[np.ndarray], dtype: type) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(0, dtype)
+        r, c, keep = cat(self.rows, np.int32), cat(self.cols, np.int32), cat(self.keep, np.int64)
         if upper and np.any(r > c):
             raise RuntimeError("internal: lower-triangular entry in P pattern")
         # COO -> CSC in scipy's compiled code (a counting sort by column, then sorted row
         # indices per column); the data carry each entry's generating position + 1, so the
         # result's data is the refill map. O(nnz), no global sort.
         tag = keep + 1.0  # exact in float64 below 2**53 entries
-        M = sp.coo_matrix((tag, (r.astype(np.int32), c.astype(np.int32))), shape=shape).tocsc()
+        M = sp.coo_matrix((tag, (r, c)), shape=shape).tocsc()
         M.sort_indices()
         if M.nnz != r.size:
             raise RuntimeError("internal: duplicate entries in QP pattern")
