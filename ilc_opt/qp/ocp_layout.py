@@ -243,7 +243,7 @@ class OcpLayout:
         ons, oidx = offs(nsk), offs(nbu + nbx + ngk)
         self._ob, self._oq, self._or, self._og = ob, oq, orr_, og
         # ---- dynamics values: A_t[i, pos] = -a, B_t[i, pos] = -a
-        ja = np.flatnonzero(isx & ~ident)  # entries of A_t, then of B_t
+        ja = np.flatnonzero(isx & ~ident)  # entries of A_t (ja) and of B_t (jb)
         jb = np.flatnonzero(~isx)
         tA, tB = t[ja], t[jb]
         self.dynA_dst = oA[tA] + pos[ja] * nxk1[tA] + i[ja]
