@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..ltv import LTV
+from ..qp.introspect import QPIntrospection
 from ..qp.solvers import SolveRecord
 from ..reference import Reference
 
@@ -48,6 +49,13 @@ class LawUpdate:
     relaxed : tuple of str
         Hard groups that could not be met from the current trial and were relaxed to exact
         penalties for this update (a recovery step).
+    introspection : QPIntrospection or None
+        The solution of a QP update in full: ``du``, the predicted ``dx``, the slacks, per
+        group the active rows (sample indices) and multipliers, the KKT residuals
+        (:mod:`ilc_opt.qp.introspect`).
+    warnings : list of str
+        What looks wrong with this update (one line each; see
+        :mod:`ilc_opt.qp.introspect` for the rules).
     """
 
     u_next: np.ndarray
@@ -59,6 +67,22 @@ class LawUpdate:
     violation_pred: dict[str, float] = field(default_factory=dict)
     active_rows: dict[str, int] = field(default_factory=dict)
     relaxed: tuple[str, ...] = ()
+    introspection: QPIntrospection | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def __repr__(self) -> str:
+        N, nu = np.shape(self.u_next)
+        parts = [f"u_next ({N}, {nu})"]
+        if self.solve is not None:
+            parts.append(f"{self.solve.solver} {self.solve.status} "
+                         f"{self.solve.iterations} it")
+        if self.active_rows:
+            parts.append("active " + ", ".join(f"{k} {v}" for k, v in self.active_rows.items()))
+        if self.relaxed:
+            parts.append(f"relaxed {list(self.relaxed)}")
+        if self.warnings:
+            parts.append(f"{len(self.warnings)} warning(s)")
+        return f"LawUpdate({'; '.join(parts)})"
 
     def to_info(self) -> dict[str, Any]:
         """Everything as one flat dict for a trial record (arrays stay arrays)."""
@@ -79,6 +103,13 @@ class LawUpdate:
             out["active_rows"] = dict(self.active_rows)
         if self.relaxed:
             out["relaxed"] = list(self.relaxed)
+        if self.introspection is not None:
+            out["qp"] = self.introspection.summary()
+            out["dx_pred"] = self.introspection.dx
+            if self.introspection.slack.size:
+                out["slack"] = self.introspection.slack
+        if self.warnings:
+            out["warnings"] = list(self.warnings)
         return out
 
 

@@ -14,16 +14,24 @@ changes.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any, cast
 
 import numpy as np
 
 from ..constraints import ConstraintGroup, LinearRows, group_violation
-from ..errors import SolverError, ValueRangeError
+from ..errors import ConstraintError, SolverError, ValueRangeError
 from ..ltv import LTV
 from ..qp.builder import NormOptimalQP, QPSplit
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
+from ..qp.introspect import (
+    QPIntrospection,
+    blocking_warning,
+    configuration_warnings,
+    introspect,
+    update_warnings,
+)
 from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
 from ..safety import BackOff, Guard, TrustRegion
@@ -96,6 +104,23 @@ class ConstrainedNormOptimal(LearningLaw):
     True
     >>> sorted(update.violation_pred)
     ['u_box', 'u_rate']
+
+    What the solution did: the active rows per group (sample indices), their multipliers
+    (non-zero only on active rows) and the warnings of the update:
+
+    >>> rate = update.introspection.groups["u_rate"]
+    >>> bool(rate.n_active > 0), bool(np.all(rate.dual[~rate.active] == 0.0) or
+    ...                                np.abs(rate.dual[~rate.active]).max() < 1e-6)
+    (True, True)
+
+    A constraint's values changed and the update solved again on the same data; the QP
+    is refilled, not rebuilt, because only values changed:
+
+    >>> builds = law.builds
+    >>> _ = law.set_constraint("u_rate", max_rate=0.1)
+    >>> again = law.resolve()
+    >>> law.builds == builds, bool(np.abs(np.diff(again.u_next[:, 0])).max() <= 0.1 + 1e-4)
+    (True, True)
     """
 
     name = "constrained"
@@ -135,6 +160,14 @@ class ConstrainedNormOptimal(LearningLaw):
         self._qp: NormOptimalQP | None = None
         self._qp_soft: NormOptimalQP | None = None
         self._qp_relax: NormOptimalQP | None = None
+        self._qp_free: NormOptimalQP | None = None
+        # the update without the groups (the "reference beyond a bound" check) has its own
+        # solver, so that the main QP's backend stays set up on its pattern
+        self._free_solver = QPSolver(solver, fallback=fallback, eps_abs=eps_abs,
+                                     eps_rel=eps_rel, violation_tol=violation_tol,
+                                     osqp_settings=osqp_settings)
+        self._iterations: dict[str, list[int]] = {}
+        self._last: tuple[Any, ...] | None = None
         self.builds = 0
 
     def reset(self) -> None:
@@ -142,7 +175,50 @@ class ConstrainedNormOptimal(LearningLaw):
         self._qp = None
         self._qp_soft = None
         self._qp_relax = None
+        self._qp_free = None
+        self._iterations = {}
+        self._last = None
         self.solver.reset()
+        self._free_solver.reset()
+
+    def set_constraint(self, name: str, **values: Any) -> ConstraintGroup:
+        """Replace fields of the group ``name`` (e.g. ``upper=2.0``, ``max_rate=0.1``,
+        ``soft=True``) and return the new group.
+
+        Changing only values (bounds, rates, coefficients of the same pattern, weights)
+        keeps the live QP: the next :meth:`update` or :meth:`resolve` refills it and the
+        solver is only updated (``builds`` does not change). Changing labels, samples or
+        the coefficient pattern rebuilds it.
+
+        Raises
+        ------
+        ConstraintError
+            No group of that name, or a field the group does not have.
+        """
+        names = [g.name for g in self.constraints]
+        if name not in names:
+            raise ConstraintError(f"set_constraint: no group {name!r}; groups: {names}")
+        k = names.index(name)
+        try:
+            new = dataclasses.replace(self.constraints[k], **values)
+        except TypeError as exc:
+            raise ConstraintError(f"set_constraint({name!r}): {exc}") from None
+        self.constraints = (*self.constraints[:k], new, *self.constraints[k + 1:])
+        return new
+
+    def resolve(self, *, guard: Guard | None = None) -> LawUpdate:
+        """Solve the last update again on the same trial data (after
+        :meth:`set_constraint`, say); ``guard`` defaults to the last update's.
+
+        Raises
+        ------
+        ConstraintError
+            No update has been computed yet.
+        """
+        if self._last is None:
+            raise ConstraintError("resolve: no update computed yet (call update first)")
+        u, e, reference, ltv, last_guard = self._last
+        return self.update(u, e, reference, ltv, guard=last_guard if guard is None else guard)
 
     @property
     def qp(self) -> NormOptimalQP | None:
@@ -179,6 +255,7 @@ class ConstrainedNormOptimal(LearningLaw):
             predicted violation per group (in each group's units) and the active rows.
         """
         u, e, ltv = check_model_trial(u, e, reference, ltv)
+        self._last = (u, e, reference, ltv, guard)
         N = ltv.N
         Qm = output_weight("Q", self.Q, reference)
         input_weight("R + S", expand_weight("R", self.R, N, ltv.nu)
@@ -212,26 +289,70 @@ class ConstrainedNormOptimal(LearningLaw):
                     break
         if not res.ok:
             self._raise_failure(res, ltv, e, u, Qm, tracked, diagnose=not softened)
-        split = qp.split(cast(np.ndarray, res.x))  # accepted: x is set
+        z = cast(np.ndarray, res.x)  # accepted: x is set
+        split = qp.split(z)
         du = split.du
-        signals = _predicted_signals(ltv, split, self.constraints)
+        signals = _predicted_signals(ltv, split, groups)
         pred = {g.name: group_violation(g, signals.__getitem__, N) for g in self.constraints}
         relaxed = tuple(g.name for g in self.constraints
                         if softened and not g.soft and pred[g.name] > 1e-6)
-        # predicted change of the output, C dx + D du
-        dy = np.einsum("tij,tj->ti", ltv.C, split.dx[:N]) + np.einsum("tij,tj->ti", ltv.D, du)
-        e_pred = np.where(reference.mask, e - dy, 0.0)
-        y_pred = None if ltv.y is None else ltv.y + dy
+        e_pred, y_pred = _predicted_error(ltv, split, e, reference)
+        intro = introspect(qp, z, res.y, qp.groups, signals.__getitem__, margins, cap,
+                           solver=res.record.solver, iterations=res.record.iterations)
+        intro.warnings = self._warnings(intro, ltv, e, u, e_pred, Qm, reference, tracked,
+                                        guard)
         info: dict[str, Any] = {
-            "objective": qp.objective(cast(np.ndarray, res.x)),
+            "objective": qp.objective(z),
             "rebuilt": rebuilt,
             "du_norm": float(np.linalg.norm(du)),
         }
+        used = {lab for g in self.constraints for lab in g.labels}
         return LawUpdate(
             u + du, info, solve=res.record, e_pred=e_pred, y_pred=y_pred,
-            signals_pred=signals, violation_pred=pred,
-            active_rows=qp.group_active(cast(np.ndarray, res.x)), relaxed=relaxed,
+            signals_pred={k: v for k, v in signals.items() if k in used},
+            violation_pred=pred, active_rows=intro.active_rows(), relaxed=relaxed,
+            introspection=intro, warnings=list(intro.warnings),
         )
+
+    def _warnings(
+        self, intro: QPIntrospection, ltv: LTV, e: np.ndarray, u: np.ndarray,
+        e_pred: np.ndarray, Qm: np.ndarray, reference: Reference, tracked: np.ndarray,
+        guard: Guard | None,
+    ) -> list[str]:
+        """The warnings of :mod:`ilc_opt.qp.introspect` for this update."""
+        J_now = float(np.einsum("ti,tij,tj->", e, Qm, e))
+        J_pred = float(np.einsum("ti,tij,tj->", e_pred, Qm, e_pred))
+        seen = self._iterations.setdefault(intro.solver, [])
+        typical = float(np.median(seen)) if len(seen) >= 3 else None
+        seen.append(int(intro.iterations))
+        out = configuration_warnings(self.constraints)
+        out += update_warnings(intro, J_now, J_pred, typical, skip=(_STEP_GROUP,))
+        own = [g for g in self.constraints if intro.groups[g.name].n_active]
+        if own and J_now - J_pred < 0.1 * J_now:  # else no free update can be 10x better
+            free = self._free_update(ltv, e, u, Qm, tracked, guard)
+            if free is not None:
+                e_free, _ = _predicted_error(ltv, free, e, reference)
+                sig = _predicted_signals(ltv, free, own)
+                viol = {g.name: group_violation(g, sig.__getitem__, ltv.N) for g in own}
+                J_free = float(np.einsum("ti,tij,tj->", e_free, Qm, e_free))
+                msg = blocking_warning(intro, J_now, J_pred, J_free, viol,
+                                       {g.name: g.unit for g in own})
+                if msg:
+                    out.append(msg)
+        return out
+
+    def _free_update(
+        self, ltv: LTV, e: np.ndarray, u: np.ndarray, Qm: np.ndarray, tracked: np.ndarray,
+        guard: Guard | None,
+    ) -> QPSplit | None:
+        """The same update without the constraint groups (the trust region kept), or None
+        when it is not solved."""
+        groups = ([_step_bounds(ltv, u, guard.radius)]
+                  if guard is not None and self.trust_region is not None else [])
+        qp, rebuilt = self._live_qp("_qp_free", ltv, groups, tracked)
+        qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else groups)
+        res = self._free_solver.solve(qp)
+        return qp.split(res.x) if res.ok and res.x is not None else None
 
     def tracking_cost(self, e: np.ndarray, reference: Reference) -> float:
         """``||e||_Q^2`` with the law's (masked) output weight: the cost whose predicted
@@ -280,6 +401,17 @@ def _step_bounds(ltv: LTV, u: np.ndarray, radius: np.ndarray | None) -> LinearRo
         np.asarray(radius, dtype=float), (nu,))
     return LinearRows(name=_STEP_GROUP, labels=ltv.input_labels, H=np.eye(nu),
                       lower=u - r, upper=u + r, samples=tuple(range(N)))
+
+
+def _predicted_error(
+    ltv: LTV, split: QPSplit, e: np.ndarray, reference: Reference
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Predicted next-trial error ``e - (C dx + D du)`` (tracked entries) and output."""
+    N = ltv.N
+    dy = (np.einsum("tij,tj->ti", ltv.C, split.dx[:N])
+          + np.einsum("tij,tj->ti", ltv.D, split.du))
+    e_pred = np.where(reference.mask, e - dy, 0.0)
+    return e_pred, None if ltv.y is None else ltv.y + dy
 
 
 def _predicted_signals(

@@ -721,6 +721,36 @@ class NormOptimalQP:
             out[group.name] = float(max(0.0, v.max()))
         return out
 
+    def group_multipliers(
+        self, z: np.ndarray, y: np.ndarray | None
+    ) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
+        """Per group (by name): the multipliers and the slacks of its rows, each
+        ``(n_samples, k)``, in the units of the group's rows.
+
+        The multiplier of a row is ``2 c y_i`` with ``y`` the OSQP-convention multiplier
+        of the normalised row (``c`` its scale; a soft row sums its two copies): the
+        sensitivity ``-dJ/db`` of the optimal cost ``J`` to the row's active bound ``b``,
+        positive at an upper bound, negative at a lower one, zero on an inactive row.
+        None without ``y`` (multipliers) or for a hard group (slacks).
+        """
+        out: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
+        z0 = self.N * self.n_stage
+        for spec in self._gspec:
+            gr = spec.rows
+            shape = (gr.samples.size, gr.k)
+            r0, nr = spec.row0, spec.nrows
+            dual = None
+            if y is not None:
+                yy = np.asarray(y, float)[r0:r0 + nr]
+                if spec.slack0 is not None:
+                    yy = yy + np.asarray(y, float)[r0 + nr:r0 + 2 * nr]
+                dual = (2.0 * yy * spec.scale).reshape(shape)
+            slack = None
+            if spec.slack0 is not None:
+                slack = np.asarray(z, float)[z0 + spec.slack0:z0 + spec.slack0 + nr].reshape(shape)
+            out[gr.group.name] = (dual, slack)
+        return out
+
     def group_active(self, z: np.ndarray, tol: float = 1e-6) -> dict[str, int]:
         """Number of rows of each group at (or beyond) a finite bound at ``z``, within
         ``tol * max(1, |bound|)`` in the units of the group's rows."""
