@@ -27,12 +27,13 @@ one is named with ``--problem``.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .domain import ERROR_NORM, UPDATE_SECONDS, MetricRegistry
+from .domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .errors import IlcError
 from .sweep_cli import add_sweep_parser, cmd_sweep
 
@@ -110,18 +111,48 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
-    """One line per finished trial: the trial, every ``brief`` metric of the registry that
-    the row has, and the solver with the update time."""
-    parts = [f"trial {row['trial'] + 1:>3}/{total}"]
+    """One line per finished trial (0-based, with the count): every ``brief`` metric of
+    the registry that the row has, the groups the trial violated (in their units), the
+    active rows per group of the update computed from it, the trust-region radius (as a
+    fraction of the initial one, ``*`` when the step reached it) and the solver with the
+    update time."""
+    j = int(row["trial"])
+    parts = [f"trial {j:>3} [{j + 1}/{total}]"]
     for spec in metrics.brief():
         value = row.get(spec.name)
         if value is not None:
             parts.append(spec.show(value))
         elif spec is ERROR_NORM:
             parts.append(f"{spec.label} non-finite")
+    viol = [f"{spec.label.removesuffix(' violation')} {row[spec.name]:.3g}"
+            + (f" {spec.unit}" if spec.unit else "")
+            for spec in metrics.of_kind("violation")
+            if spec.name.startswith("violation_") and (row.get(spec.name) or 0) > 1e-9]
+    if viol:
+        parts.append("viol " + ", ".join(viol))
+    counts = [(spec.label.removesuffix(" active"), row[spec.name])
+              for spec in metrics.of_kind("activity")
+              if spec.name.startswith("active_") and row.get(spec.name) is not None]
+    if counts:
+        shown = [f"{name} {n}" for name, n in counts if n]
+        parts.append("active " + (", ".join(shown) if shown else "0"))
+    if row.get(TRUST_RADIUS.name) is not None:
+        parts.append(f"trust {row[TRUST_RADIUS.name]:.2g}x"
+                     + ("*" if row.get("trust_active") else ""))
     if row.get(UPDATE_SECONDS.name) is not None:
         parts.append(f"{row['solver']} {row[UPDATE_SECONDS.name]:.2f} s")
     return "  ".join(parts)
+
+
+def _new_warnings(row: dict, seen: set[str]) -> list[str]:
+    """The row's update warnings not shown before (numbers ignored when comparing)."""
+    out = []
+    for w in row.get("warnings") or ():
+        key = re.sub(r"[-+]?\d[\d.e+-]*", "#", str(w))
+        if key not in seen:
+            seen.add(key)
+            out.append(f"ilc-opt: warning: trial {row['trial']}: {w}")
+    return out
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -163,12 +194,15 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
     from .report import plot_files
 
     started = time.perf_counter()
+    warned: set[str] = set()
 
     def on_trial(record, hist) -> None:
         row = trial_metrics(problem, record)
         store.save_trial(record, row)
         if not args.quiet:
             print(_progress(row, trials, registry), flush=True)
+            for line in _new_warnings(row, warned):
+                print(line, file=sys.stderr, flush=True)
 
     try:
         history = problem.run(trials, history=history, callback=on_trial)

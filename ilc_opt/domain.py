@@ -50,12 +50,14 @@ __all__ = [
     "UPDATE_SECONDS",
     "violation_metric",
     "safeguard_metrics",
+    "activity_metric",
+    "TRUST_RADIUS",
 ]
 
 #: ``label -> (N,)`` trajectory of a state, output, auxiliary signal or input of one trial
 SignalLookup = Callable[[str], "np.ndarray"]
 
-_KINDS = ("core", "violation", "domain")
+_KINDS = ("core", "violation", "domain", "activity")
 
 
 @dataclass(frozen=True)
@@ -73,8 +75,8 @@ class MetricSpec:
         sweep report's "worst" over seeds follows it.
     brief : shown on the ``ilc-opt run`` progress line and in the compact sweep table.
     fmt : format spec of the value on the progress line.
-    kind : ``"core"``, ``"violation"`` or ``"domain"`` (which plot of a result directory
-        draws it).
+    kind : ``"core"``, ``"violation"``, ``"domain"`` or ``"activity"`` (which plot of a
+        result directory draws it; activity: active rows of a constrained update).
     """
 
     name: str
@@ -83,7 +85,7 @@ class MetricSpec:
     worse: Literal["max", "min"] = "max"
     brief: bool = False
     fmt: str = ".3g"
-    kind: Literal["core", "violation", "domain"] = "domain"
+    kind: Literal["core", "violation", "domain", "activity"] = "domain"
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.isidentifier():
@@ -183,8 +185,9 @@ UPDATE_SECONDS = MetricSpec("update_seconds", "update time", "s", fmt=".2f", kin
 CORE_METRICS: tuple[MetricSpec, ...] = (ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS)
 
 
-def _slug(group: ConstraintGroup) -> str:
-    return "".join(c if c.isalnum() else "_" for c in group.name)
+def _slug(group: ConstraintGroup | str) -> str:
+    name = group if isinstance(group, str) else group.name
+    return "".join(c if c.isalnum() else "_" for c in name)
 
 
 def violation_metric(group: ConstraintGroup) -> MetricSpec:
@@ -204,6 +207,21 @@ def safeguard_metrics(group: ConstraintGroup) -> tuple[MetricSpec, MetricSpec]:
                        kind="violation"),
             MetricSpec("backoff_" + slug, f"{group.name} back-off", group.unit,
                        kind="violation"))
+
+
+def activity_metric(group: ConstraintGroup | str) -> MetricSpec:
+    """The metric ``active_<name>`` of a constraint group (or of the ``"trust_region"``):
+    the number of its rows at a bound in the update computed from the trial
+    (:mod:`ilc_opt.qp.introspect`)."""
+    name = group if isinstance(group, str) else group.name
+    return MetricSpec("active_" + _slug(group), f"{name} active", "rows", fmt="d",
+                      kind="activity")
+
+
+#: the trust-region radius of the update computed from the trial, as a fraction of the
+#: initial radius (:mod:`ilc_opt.safety`)
+TRUST_RADIUS = MetricSpec("trust_radius", "trust radius", "x initial", fmt=".2g",
+                          kind="activity")
 
 
 @dataclass(frozen=True)

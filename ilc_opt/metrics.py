@@ -17,8 +17,10 @@ from ._json import finite_or_none
 from .constraints import group_violation
 from .domain import (
     CORE_METRICS,
+    TRUST_RADIUS,
     MetricRegistry,
     SignalLookup,
+    activity_metric,
     safeguard_metrics,
     violation_metric,
 )
@@ -57,13 +59,21 @@ def signal_lookup(problem: Problem, record: TrialRecord) -> SignalLookup:
 
 def metric_registry(problem: Problem) -> MetricRegistry:
     """The metrics of ``problem``'s summary rows, in display order: the core metrics,
-    one violation metric per constraint group, then the domain's metrics."""
+    one violation metric per constraint group, for a QP law with safeguards the predicted
+    violation and back-off per group, the active rows per group of the law (and of the
+    trust region, with its radius), then the domain's metrics."""
     domain = problem.domain
     groups = list(problem.constraints or ())
-    guarded = [m for g in groups if getattr(problem.law, "accepts_guard", False)
-               for m in safeguard_metrics(g)]
+    law = problem.law
+    qp_law = bool(getattr(law, "accepts_guard", False))
+    guarded = [m for g in groups if qp_law for m in safeguard_metrics(g)]
+    activity: list = []
+    if qp_law:
+        activity = [activity_metric(g) for g in getattr(law, "constraints", ())]
+        if getattr(law, "trust_region", None) is not None:
+            activity += [activity_metric("trust_region"), TRUST_RADIUS]
     return MetricRegistry([*CORE_METRICS, *map(violation_metric, groups), *guarded,
-                           *(domain.metrics if domain is not None else ())])
+                           *activity, *(domain.metrics if domain is not None else ())])
 
 
 def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:

@@ -48,7 +48,7 @@ from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
 from ._json import finite_or_none, json_safe
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
-from .domain import ERROR_NORM, P2P_ERROR_MAX, UPDATE_SECONDS
+from .domain import ERROR_NORM, P2P_ERROR_MAX, TRUST_RADIUS, UPDATE_SECONDS, activity_metric
 from .errors import IlcError
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
@@ -122,14 +122,29 @@ def _numeric(value: Any) -> bool:
         return False
 
 
+def _trust_fraction(info: Mapping[str, Any]) -> float | None:
+    """Largest ``radius / radius0`` of the trust region of the update (None without one)."""
+    safety = info.get("safety")
+    if not isinstance(safety, Mapping) or safety.get("radius") is None \
+            or safety.get("radius0") is None:
+        return None
+    r = np.asarray(safety["radius"], dtype=float)
+    r0 = np.asarray(safety["radius0"], dtype=float)
+    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
+    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
+
+
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Summary row of one trial (JSON-safe).
 
     Keys: ``trial``, ``error_norm``, ``p2p_error_max``, ``predicted_violation_max``
     and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
-    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status), then
-    every entry of ``metrics`` (which override the computed keys). Not-applicable or
-    non-finite values are None.
+    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status),
+    for a QP update ``qp_iterations``, ``active_<group>`` (active rows of each group,
+    :func:`ilc_opt.domain.activity_metric`), ``trust_radius`` (the trust region as a
+    fraction of its initial radius) and ``trust_active`` (the step reached it), the
+    update's ``warnings`` (a list, when it has any), then every entry of ``metrics``
+    (which override the computed keys). Not-applicable or non-finite values are None.
     """
     info = record.info or {}
     timings = record.timings or {}
@@ -146,6 +161,17 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
         "solver": solver,
         "status": status,
     }
+    qp = info.get("qp")
+    if isinstance(qp, Mapping):
+        row["qp_iterations"] = qp.get("iterations")
+    for name, count in (info.get("active_rows") or {}).items():
+        row[activity_metric(str(name)).name] = int(count)
+    safety = info.get("safety")
+    if isinstance(safety, Mapping):
+        row[TRUST_RADIUS.name] = _trust_fraction(info)
+        row["trust_active"] = bool(safety.get("radius_active", False))
+    if info.get("warnings"):
+        row["warnings"] = [str(w) for w in info["warnings"]]
     row.update(json_safe(dict(metrics or {})))
     return row
 

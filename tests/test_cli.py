@@ -35,7 +35,7 @@ def summary(out: Path) -> dict:
 def test_run_writes_results_plots_and_summary(tmp_path):
     out = tmp_path / "lti"
     proc = ilc_opt("run", LTI, "--trials", "4", "--out", str(out), "--set", "noise=0")
-    assert "trial   4/4" in proc.stdout
+    assert "trial   3 [4/4]" in proc.stdout  # 0-based trial index, then the count
     s = summary(out)
     assert s["status"] == "completed" and len(s["trials"]) == 4
     row = s["trials"][-1]
