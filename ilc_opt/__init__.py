@@ -27,7 +27,7 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
    ``qp``, ``laws``;
 3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
    registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
-   ``logged``, ``logs``, ``plots``, ``report``;
+   ``logged``, ``logs``, ``plots``, ``constraint_plots``, ``report``;
 4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``notebook``, ``bench``;
 5. domains (``domains.quadrotor``) on top of 1-3; no module above imports one (the
    benchmark loads the quadrotor study from its problem file).

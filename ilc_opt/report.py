@@ -3,16 +3,20 @@
 Writes into the result directory: ``error_norms.png`` (log scale per trial),
 ``outputs.png`` (first, middle and last trial against the reference),
 ``error_surface.png`` (time x trial, thesis fig. 6.8), ``metrics.png`` (the domain's
-metrics per trial, one panel per unit) and ``violations.png`` (the measured violation of
-every constraint group per trial, one panel per unit) -- labels and units from the metric
-registry stored in ``summary.json`` -- and, when the problem has a domain, the domain's
-own plots (:meth:`ilc_opt.domain.Domain.draw_plots`).
+metrics per trial, one panel per unit), ``violations.png`` (the measured violation of
+every constraint group per trial, one panel per unit) and ``activity.png`` (active rows
+per group of each update, the trust-region radius) -- labels and units from the metric
+registry stored in ``summary.json`` -- and, with the problem at hand,
+``constraints.png`` (every input and every constraint group against its bounds,
+:func:`ilc_opt.constraint_plots.plot_constraints`) and the domain's own plots
+(:meth:`ilc_opt.domain.Domain.draw_plots`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from .constraint_plots import plot_constraints
 from .domain import MetricRegistry, PlotContext
 from .metrics import metric_registry, signal_lookup
 from .plots import (
@@ -30,7 +34,7 @@ __all__ = ["draw_plots", "plot_files", "CORE_PLOT_FILES"]
 
 #: the files :func:`draw_plots` may write for every problem
 CORE_PLOT_FILES = ("error_norms.png", "outputs.png", "error_surface.png", "metrics.png",
-                   "violations.png")
+                   "violations.png", "activity.png", "constraints.png")
 
 
 def plot_files(problem: Problem | None) -> tuple[str, ...]:
@@ -85,10 +89,18 @@ def draw_plots(
     plot_error_surface(history, dt, labels=labels, path=out("error_surface.png"))
     rows = summary.get("trials") or []
     for name, kind, title in (("metrics.png", "domain", "metrics per trial"),
-                              ("violations.png", "violation", "constraint violations")):
+                              ("violations.png", "violation", "constraint violations"),
+                              ("activity.png", "activity", "active rows per update")):
         if plot_metric_panels(rows, registry.of_kind(kind), directory / name,
                               title=title) is not None:
             written.append(directory / name)
+    if problem is not None and problem.model is not None:
+        plot_constraints(history, list(problem.constraints or ()),
+                         lambda record: signal_lookup(problem, record), dt,
+                         input_labels=problem.model.input_labels, trials=trials,
+                         units=units, path=out("constraints.png"),
+                         title=f"{summary.get('problem') or problem.name}: inputs and "
+                               "constraints")
     if domain is not None and problem is not None:
         domain.draw_plots(PlotContext(
             history=history, reference=reference, dt=dt, trials=trials,

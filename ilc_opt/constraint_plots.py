@@ -1,0 +1,235 @@
+"""Constraint views of any problem: every input and every constrained signal against its
+bounds.
+
+:func:`plot_constraints` draws one panel per input channel that no
+:class:`~ilc_opt.constraints.SignalBounds` group bounds (selected trials and the input
+computed for the next trial) and one panel per constraint group: the group's rows ``H s`` (for an
+:class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per label) of the last
+trial, of the earlier selected trials (thin grey), the rows the last update predicted for
+the next trial (dotted) with its active samples marked, and the bounds -- all in the group's
+own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for
+rotor-speed rows on squared speeds). Like :mod:`ilc_opt.plots` it uses no pyplot state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from .constraints import ConstraintGroup, InputRate, SignalBounds
+from .domain import SignalLookup
+from .errors import IlcError
+from .plots import (
+    FONT,
+    LABEL_FONT,
+    default_trials,
+    new_figure,
+    save_figure,
+    style_axes,
+)
+from .qp.builder import row_values
+from .runner import TrialHistory, TrialRecord
+
+__all__ = ["plot_constraints", "group_rows", "predicted_lookup"]
+
+_BOUND = dict(color="crimson", linestyle="--", linewidth=1.1)
+
+
+def predicted_lookup(record: TrialRecord) -> SignalLookup | None:
+    """``label -> (N,)`` of the next trial as the record's update predicted it (the
+    constrained law's ``signals_pred``), or None when the update predicted none."""
+    info = record.info or {}
+    labels, arr = info.get("signals_pred_labels"), info.get("signals_pred")
+    if labels is None or arr is None:
+        return None
+    arr = np.asarray(arr, dtype=float)
+    cols = {str(lab): arr[:, i] for i, lab in enumerate(labels)}
+
+    def values(label: str) -> np.ndarray:
+        if label in cols:
+            return cols[label]
+        raise IlcError(f"signal {label!r} was not predicted")
+
+    return values
+
+
+def group_rows(
+    group: ConstraintGroup, values: Callable[[str], np.ndarray], N: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(samples, rows, lower, upper)`` of a group along a trajectory, in the group's own
+    units; ``rows``, ``lower`` and ``upper`` are ``(n_samples, k)``."""
+    rows, lo, hi = row_values(group, values, N)
+    lo, hi = np.broadcast_to(lo, rows.shape), np.broadcast_to(hi, rows.shape)
+    samples = group.sample_indices(N)[:rows.shape[0]]
+    conv = group.to_group_units
+    return samples, conv(rows), conv(lo), conv(hi)
+
+
+def _row_names(group: ConstraintGroup, k: int) -> list[str]:
+    labels = list(getattr(group, "labels", ()))
+    if isinstance(group, SignalBounds):
+        return labels
+    if isinstance(group, InputRate):
+        return [f"\N{GREEK CAPITAL LETTER DELTA}{lab}" for lab in labels]
+    return [f"row {i}" for i in range(k)]
+
+
+def _draw_bounds(ax: Any, t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Bounds per row; rows with the same bound share one line, constants are hlines."""
+    for b in (lo, hi):
+        seen: list[np.ndarray] = []
+        for i in range(b.shape[1]):
+            col = b[:, i]
+            if not np.isfinite(col).any() or any(np.array_equal(col, s) for s in seen):
+                continue
+            seen.append(col)
+            if np.all(col == col[0]):
+                ax.axhline(col[0], **_BOUND)
+            else:
+                ax.plot(t, col, drawstyle="steps-mid", **_BOUND)
+
+
+def _sparse(samples: np.ndarray, N: int) -> bool:
+    return samples.size < 0.3 * N or bool(samples.size and np.any(np.diff(samples) > 1))
+
+
+def _active_samples(record: TrialRecord, name: str) -> np.ndarray:
+    qp = (record.info or {}).get("qp")
+    groups = qp.get("groups", {}) if isinstance(qp, Mapping) else {}
+    return np.asarray(groups.get(name, {}).get("samples", []), dtype=int)
+
+
+def plot_constraints(
+    history: TrialHistory | Sequence[TrialRecord],
+    groups: Sequence[ConstraintGroup],
+    values: Callable[[TrialRecord], SignalLookup],
+    dt: float,
+    *,
+    input_labels: Sequence[str] = (),
+    trials: Sequence[int] | None = None,
+    units: Mapping[str, str] | None = None,
+    path: str | Path | None = None,
+    title: str | None = None,
+) -> Figure:
+    """Inputs and constraint groups against their bounds (see the module docstring).
+
+    Parameters
+    ----------
+    history : the trials.
+    groups : the problem's constraint groups.
+    values : ``values(record)`` is the :data:`~ilc_opt.domain.SignalLookup` of a trial
+        (:func:`ilc_opt.metrics.signal_lookup`).
+    dt : sample time [s].
+    input_labels : the inputs to draw (one panel each; default none).
+    trials : indices into ``history`` to draw (default first, middle and last); the last
+        of them is the highlighted one.
+    units : unit per signal label (input panels).
+    path, title : where to save the figure and its title (optional).
+    """
+    records = list(history.records if isinstance(history, TrialHistory) else history)
+    if not records:
+        raise ValueError("history: no trials to plot")
+    idx = default_trials(len(records)) if trials is None else tuple(trials)
+    chosen = [records[i] for i in idx]
+    last = chosen[-1]
+    N = last.u.shape[0]
+    t = np.arange(N) * float(dt)
+    # an input bounded by a SignalBounds group is drawn in the group's panel
+    bounded = {lab for g in groups if isinstance(g, SignalBounds) for lab in g.labels}
+    input_labels = [lab for lab in input_labels if lab not in bounded]
+    n_panels = len(input_labels) + len(groups)
+    if n_panels == 0:
+        raise ValueError("plot_constraints: no inputs and no constraint groups to draw")
+    ncols = 1 if n_panels <= 3 else 2
+    nrows = int(np.ceil(n_panels / ncols))
+    fig = new_figure(max(2.8, 1.3 + 1.55 * nrows))
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, sharex=True, squeeze=False)).ravel()
+    for ax in axes[n_panels:]:
+        ax.set_visible(False)
+    units = units or {}
+    # ---- inputs
+    for ax, lab in zip(axes, input_labels, strict=False):
+        for rec in chosen[:-1]:
+            ax.plot(t, values(rec)(lab), color="0.6", alpha=0.7, linewidth=0.8)
+        ax.plot(t, values(last)(lab), color="C0", linewidth=1.2)
+        if last.u_next is not None and lab in input_labels:
+            k = list(input_labels).index(lab)
+            if k < last.u_next.shape[1]:
+                ax.plot(t, last.u_next[:, k], color="k", linestyle=":", linewidth=1.2)
+        unit = units.get(lab, "")
+        ax.set_ylabel(f"{lab} [{unit}]" if unit else lab)
+        ax.set_title(f"input {lab}", fontsize=FONT)
+    # ---- groups
+    pred = predicted_lookup(last)
+    for ax, g in zip(axes[len(input_labels):], groups, strict=False):
+        unit = g.unit
+        try:
+            samples, rows, lo, hi = group_rows(g, values(last), N)
+        except IlcError as exc:
+            ax.text(0.5, 0.5, f"{g.name}: not measured ({exc})", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=FONT - 1, wrap=True)
+            ax.set_title(g.name, fontsize=FONT)
+            continue
+        ts = samples * float(dt)
+        style = dict(marker="o", markersize=3, linestyle="none") if _sparse(samples, N) \
+            else dict(linewidth=1.2)
+        for rec in chosen[:-1]:
+            try:
+                _, r_old, _, _ = group_rows(g, values(rec), N)
+            except IlcError:
+                continue
+            ax.plot(ts, r_old, color="0.6", alpha=0.7, **{**style, "linewidth": 0.8})
+        names = _row_names(g, rows.shape[1])
+        cyc = [f"C{i % 10}" for i in range(rows.shape[1])]
+        for i in range(rows.shape[1]):
+            ax.plot(ts, rows[:, i], color=cyc[i], label=names[i] if i < 6 else None,
+                    **style)
+        if pred is not None:
+            try:
+                _, r_pred, _, _ = group_rows(g, pred, N)
+            except IlcError:
+                r_pred = None
+            if r_pred is not None:
+                for i in range(r_pred.shape[1]):
+                    ax.plot(ts, r_pred[:, i], color=cyc[i], linestyle=":", linewidth=1.1,
+                            marker="." if _sparse(samples, N) else None)
+                act = np.isin(samples, _active_samples(last, g.name))
+                if act.any():
+                    # mark the row closest to a bound at each active sample
+                    dist = np.minimum(np.abs(r_pred - np.where(np.isfinite(lo), lo, np.inf)),
+                                      np.abs(r_pred - np.where(np.isfinite(hi), hi, np.inf)))
+                    k = np.argmin(dist, axis=1)
+                    yk = r_pred[np.arange(len(samples)), k]
+                    ax.plot(ts[act], yk[act], linestyle="none", marker="x", markersize=4,
+                            color="crimson", markeredgewidth=1.0)
+        _draw_bounds(ax, ts, lo, hi)
+        ax.set_ylabel(f"[{unit}]" if unit else "row value")
+        ax.set_title(g.name + (f" ({len(samples)} samples)" if _sparse(samples, N) else ""),
+                     fontsize=FONT)
+        if rows.shape[1] > 1:
+            ax.legend(fontsize=FONT - 2, loc="best", ncols=min(rows.shape[1], 3))
+    for ax in axes[:n_panels]:
+        ax.grid(True, alpha=0.3)
+        style_axes(ax)
+        ax.title.set_fontsize(FONT)
+    for ax in axes[max(0, n_panels - ncols):n_panels]:
+        ax.set_xlabel("time [s]")
+        style_axes(ax)
+    handles = [Line2D([], [], color="C0", label=f"trial {last.trial} (rows by colour)")]
+    if len(chosen) > 1:
+        handles.insert(0, Line2D([], [], color="0.6", label="trial " + ", ".join(
+            str(r.trial) for r in chosen[:-1])))
+    handles += [Line2D([], [], color="k", linestyle=":", label=f"predicted trial {last.trial + 1}"),
+                Line2D([], [], color="crimson", marker="x", linestyle="none",
+                       label="active (predicted)"),
+                Line2D([], [], **_BOUND, label="bound")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 3),
+               fontsize=FONT - 0.5, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=LABEL_FONT)
+    return save_figure(fig, path)
