@@ -6,8 +6,8 @@ bounds.
 computed for the next trial) and one panel per constraint group: the group's rows ``H s`` (for an
 :class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per label) of the last
 trial, of the earlier selected trials (thin grey), the rows the last update predicted for
-the next trial (dotted) with its active samples marked, and the bounds -- all in the group's
-own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for
+the next trial (dotted) with its active samples marked, and the bounds (a group of
+equality rows, a target, as the deviation from it) -- all in the group's own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for
 rotor-speed rows on squared speeds). Like :mod:`ilc_opt.plots` it uses no pyplot state.
 """
 
@@ -176,6 +176,9 @@ def plot_constraints(
             ax.set_title(g.name, fontsize=FONT)
             continue
         ts = samples * float(dt)
+        target = lo if np.array_equal(lo, hi) else None  # a target group: its deviation
+        if target is not None:
+            rows, lo, hi = rows - target, np.zeros_like(lo), np.zeros_like(hi)
         style = dict(marker="o", markersize=3, linestyle="none") if _sparse(samples, N) \
             else dict(linewidth=1.2)
         for rec in chosen[:-1]:
@@ -183,6 +186,7 @@ def plot_constraints(
                 _, r_old, _, _ = group_rows(g, values(rec), N)
             except IlcError:
                 continue
+            r_old = r_old if target is None else r_old - target
             ax.plot(ts, r_old, color="0.6", alpha=0.7, **{**style, "linewidth": 0.8})
         names = _row_names(g, rows.shape[1])
         cyc = [f"C{i % 10}" for i in range(rows.shape[1])]
@@ -194,6 +198,8 @@ def plot_constraints(
                 _, r_pred, _, _ = group_rows(g, pred, N)
             except IlcError:
                 r_pred = None
+            if r_pred is not None and target is not None:
+                r_pred = r_pred - target
             if r_pred is not None:
                 for i in range(r_pred.shape[1]):
                     ax.plot(ts, r_pred[:, i], color=cyc[i], linestyle=":", linewidth=1.1,
@@ -209,8 +215,8 @@ def plot_constraints(
                             color="crimson", markeredgewidth=1.0)
         _draw_bounds(ax, ts, lo, hi)
         ax.set_ylabel(f"[{unit}]" if unit else "row value")
-        ax.set_title(g.name + (f" ({len(samples)} samples)" if _sparse(samples, N) else ""),
-                     fontsize=FONT)
+        ax.set_title(g.name + (f" ({len(samples)} samples)" if _sparse(samples, N) else "")
+                     + (" - target" if target is not None else ""), fontsize=FONT)
         if rows.shape[1] > 1:
             ax.legend(fontsize=FONT - 2, loc="best", ncols=min(rows.shape[1], 3))
     for ax in axes[:n_panels]:

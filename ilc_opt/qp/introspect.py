@@ -22,7 +22,8 @@ The warning rules (:func:`configuration_warnings`, :func:`update_warnings`) are:
   that :data:`TYPICAL_ITERATIONS` of the solver) and at least 20 more;
 * **predicted growth**: the update predicts a larger tracked cost ``||e||_Q^2`` than the
   current one;
-* **always active**: a group has an active row at every one of its samples;
+* **always active**: a group has an active limit row (``lower < upper``) at every one of
+  its samples;
 * **reference beyond a bound** (:func:`blocking_warning`): the update with the
   constraints predicts less than a tenth of the cost reduction that the same update
   without them (trust region kept) predicts, and the unconstrained prediction violates
@@ -101,8 +102,12 @@ class GroupActivity:
 
     @property
     def always_active(self) -> bool:
-        """Whether every sample of the group has an active row."""
-        return bool(self.samples.size and np.all(np.any(self.active, axis=1)))
+        """Whether every sample of the group has an active limit row (an equality row,
+        ``lower == upper``, is a target and always active: it does not count)."""
+        limit = self.lower < self.upper
+        if not np.any(limit):
+            return False
+        return bool(np.all(np.any(self.active & limit, axis=1)))
 
     def summary(self) -> dict[str, Any]:
         """JSON-safe account: counts, the active samples, the largest multiplier and slack."""
