@@ -3,12 +3,14 @@ bounds.
 
 :func:`plot_constraints` draws one panel per input channel that no
 :class:`~ilc_opt.constraints.SignalBounds` group bounds (selected trials and the input
-computed for the next trial) and one panel per constraint group: the group's rows ``H s`` (for an
-:class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per label) of the last
-trial, of the earlier selected trials (thin grey), the rows the last update predicted for
-the next trial (dotted) with its active samples marked, and the bounds (a group of
-equality rows, a target, as the deviation from it) -- all in the group's own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for
-rotor-speed rows on squared speeds). Like :mod:`ilc_opt.plots` it uses no pyplot state.
+computed for the next trial) and one panel per constraint group: the group's rows
+``H s`` (for an :class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per
+label) of the last trial, of the earlier selected trials (thin grey), the rows the last
+update predicted for the next trial (dotted) with its active samples marked, and the
+bounds (a group of equality rows, a target, as the deviation from it) -- all in the
+group's own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g.
+rad/s for rotor-speed rows on squared speeds). Like :mod:`ilc_opt.plots` it uses no
+pyplot state.
 """
 
 from __future__ import annotations
