@@ -183,7 +183,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             store.prepare_fresh(problem.name, problem.settings, path, force=args.force,
                                 may_write=plot_files(problem))
         store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
-                         problem.dt, metrics=registry.to_list(), problem_file=path)
+                         problem.dt, metrics=registry.to_list(), problem_file=path,
+                         units=problem.signal_units())
         return _run_trials(args, problem, store, trials, history, registry)
 
 

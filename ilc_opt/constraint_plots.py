@@ -228,14 +228,16 @@ def plot_constraints(
     for ax in axes[max(0, n_panels - ncols):n_panels]:
         ax.set_xlabel("time [s]")
         style_axes(ax)
-    handles = [Line2D([], [], color="C0", label=f"trial {last.trial} (rows by colour)")]
+    rows_note = " (rows by colour)" if groups else ""
+    handles = [Line2D([], [], color="C0", label=f"trial {last.trial}{rows_note}")]
     if len(chosen) > 1:
         handles.insert(0, Line2D([], [], color="0.6", label="trial " + ", ".join(
             str(r.trial) for r in chosen[:-1])))
-    handles += [Line2D([], [], color="k", linestyle=":", label=f"predicted trial {last.trial + 1}"),
-                Line2D([], [], color="crimson", marker="x", linestyle="none",
-                       label="active (predicted)"),
-                Line2D([], [], **_BOUND, label="bound")]
+    handles.append(Line2D([], [], color="k", linestyle=":",
+                          label=f"predicted trial {last.trial + 1}"))
+    if groups:
+        handles += [Line2D([], [], color="crimson", marker="x", linestyle="none",
+                           label="active (predicted)"), Line2D([], [], **_BOUND, label="bound")]
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 3),
                fontsize=FONT - 0.5, frameon=False)
     if title:

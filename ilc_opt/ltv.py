@@ -122,6 +122,16 @@ class LTV:
     def ny(self) -> int:
         return self.C.shape[1]
 
+    def __repr__(self) -> str:
+        """Sizes, sample time, the trajectory it carries and its signals, no arrays."""
+        traj = [n for n in ("x", "u", "y") if getattr(self, n) is not None]
+        sig = list(self.signals)
+        shown = ", ".join(sig[:6]) + (f", ... ({len(sig)})" if len(sig) > 6 else "")
+        return (f"LTV(N={self.N}, nx={self.nx}, nu={self.nu}, ny={self.ny}"
+                + (f", dt={self.dt:g}" if self.dt is not None else "")
+                + (f", along {'/'.join(traj)}" if traj else "")
+                + (f", signals [{shown}]" if sig else "") + ")")
+
     @classmethod
     def from_lti(
         cls,

@@ -77,6 +77,9 @@ class Problem:
         each, see :func:`ilc_opt.metrics.metric_registry`); default: the law's.
     domain : the application's metrics and plots (:class:`ilc_opt.domain.Domain`), if any.
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
+    units : unit of each signal label (state, input, output, auxiliary signal), e.g.
+        ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
+        overriding) the domain's ``units``; see :meth:`signal_units`.
     settings : the ``--set`` keys this problem accepts and the values used.
     description : one line for ``ilc-opt list``.
 
@@ -118,6 +121,7 @@ class Problem:
     settings: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
+    units: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.domain is not None and not isinstance(self.domain, Domain):
@@ -149,6 +153,41 @@ class Problem:
         # constraint groups are predicted from (the others are checked on their first trial)
         check_measured_signals(self.model, getattr(self.law, "constraints", ()),
                                plant=self.plant if isinstance(self.plant, Plant) else None)
+
+    def signal_units(self) -> dict[str, str]:
+        """Unit of every label the problem declares one for: the domain's ``units``, then
+        the problem's own ``units`` (which win)."""
+        out = dict(getattr(self.domain, "units", None) or {})
+        out.update({str(k): str(v) for k, v in dict(self.units).items()})
+        return out
+
+    def missing_units(self) -> list[str]:
+        """The model's state, input, output and signal labels without a declared unit."""
+        m = self.model
+        if m is None:
+            return []
+        known = self.signal_units()
+        labels = dict.fromkeys((*m.state_labels, *m.input_labels, *m.output_labels,
+                                *m.signal_labels))
+        return [lab for lab in labels if lab not in known]
+
+    def __repr__(self) -> str:
+        """Name, model sizes, horizon, law, constraint groups, trials and domain."""
+        m = self.model
+        parts = [repr(self.name)]
+        if m is not None:
+            parts.append(f"model {m.name!r} nx={m.nx} nu={m.nu} ny={m.ny}")
+        parts.append(f"N={self.reference.N}, dt={self.dt:g}")
+        parts.append(f"law {self.law.name!r}")
+        groups = [g.name for g in self.constraints or ()]
+        if groups:
+            parts.append(f"{len(groups)} group(s) [{', '.join(groups)}]")
+        parts.append(f"{self.trials} trials")
+        if self.domain is not None:
+            parts.append(f"domain {type(self.domain).__name__}")
+        if self.output_filter is not None:
+            parts.append(f"filter {type(self.output_filter).__name__}")
+        return f"Problem({', '.join(parts)})"
 
     def run(
         self,

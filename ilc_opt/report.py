@@ -73,8 +73,10 @@ def draw_plots(
     if not registry and problem is not None:
         registry = metric_registry(problem)
     domain = problem.domain if problem is not None else None
-    units = dict(domain.units) if domain is not None else {}
+    units = problem.signal_units() if problem is not None else dict(summary.get("units") or {})
     labels = list(reference.labels) or None
+    out_units = {units[lab] for lab in labels or () if lab in units}
+    err_unit = out_units.pop() if len(out_units) == 1 else "output units"
     written: list[Path] = []
 
     def out(name: str) -> Path:
@@ -82,11 +84,13 @@ def draw_plots(
         return directory / name
 
     plot_error_norms(summary, out("error_norms.png"),
-                     point_to_point=reference.is_point_to_point)
+                     point_to_point=reference.is_point_to_point,
+                     ylabel=f"error [{err_unit}]")
     trials = default_trials(len(history))
     plot_outputs(history, reference, dt, trials=trials, labels=labels, path=out("outputs.png"),
                  units=units)
-    plot_error_surface(history, dt, labels=labels, path=out("error_surface.png"))
+    plot_error_surface(history, dt, labels=labels, path=out("error_surface.png"),
+                       unit=err_unit)
     rows = summary.get("trials") or []
     for name, kind, title in (("metrics.png", "domain", "metrics per trial"),
                               ("violations.png", "violation", "constraint violations"),

@@ -11,8 +11,8 @@ A results directory holds
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
-    ``{"format", "problem", "dt", "settings", "labels", "metrics", "status", "message",
-    "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named its file)
+    ``{"format", "problem", "dt", "settings", "labels", "metrics", "units", "status",
+    "message", "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named its file)
     where ``trials`` is one row per finished trial (see :func:`trial_row`) and
     ``metrics`` the problem's metric registry (:meth:`ilc_opt.domain.MetricRegistry.to_list`:
     name, label, unit, ... of every metric in the rows). Non-finite
@@ -411,13 +411,16 @@ class ResultStore:
         dt: float | None = None,
         metrics: Sequence[Mapping[str, Any]] | None = None,
         problem_file: str | Path | None = None,
+        units: Mapping[str, str] | None = None,
     ) -> None:
         """Record what is being run (call at the start of a run, also when resuming).
 
         ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
         "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``;
         ``metrics`` is the metric registry of the rows (``MetricRegistry.to_list()``);
-        ``problem_file`` (its path and content hash) joins the run's identity.
+        ``problem_file`` (its path and content hash) joins the run's identity; ``units``
+        (label -> unit, :meth:`ilc_opt.problem.Problem.signal_units`) label the plots of
+        ``ilc-opt plot`` without the problem file.
         The status becomes ``"running"`` until :meth:`set_status`.
         """
         ident = run_identity(problem_name, settings, problem_file)
@@ -439,6 +442,7 @@ class ResultStore:
             "settings": json_safe(dict(settings or {})),
             "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
             "metrics": json_safe(list(metrics or [])),
+            "units": {str(k): str(v) for k, v in dict(units or {}).items()},
             "status": "running",
             "message": "",
         })

@@ -27,7 +27,15 @@ from .model import Model
 from .plants import Plant, as_plant
 from .reference import Reference
 
-__all__ = ["TrialRecord", "TrialHistory", "run_trials"]
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "run_trials"]
+
+
+def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
+    """(solver, status, iterations) of a QP update's info, else Nones."""
+    rec = info.get("record")
+    if isinstance(rec, Mapping):
+        return rec.get("solver"), rec.get("status"), rec.get("iterations")
+    return None, None, None
 
 
 @dataclass
@@ -46,6 +54,77 @@ class TrialRecord:
     signals: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        """The trial, its error, the array shapes and what the update did, no arrays."""
+        parts = [f"trial {self.trial}", f"error norm {self.error_norm:.3g}",
+                 f"u {np.shape(self.u)}", f"y {np.shape(self.y)}"]
+        if self.x is not None:
+            parts.append(f"x {np.shape(self.x)}")
+        if self.signals is not None and np.size(self.signals):
+            parts.append(f"signals {np.shape(self.signals)}")
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        if self.u_next is None:
+            parts.append("no update")
+        elif solver is not None:
+            parts.append(f"update {solver} {status} {its} it")
+        active = {k: v for k, v in (info.get("active_rows") or {}).items() if v}
+        if active:
+            parts.append("active " + ", ".join(f"{k} {v}" for k, v in active.items()))
+        if info.get("warnings"):
+            parts.append(f"{len(info['warnings'])} warning(s)")
+        return f"TrialRecord({'; '.join(parts)})"
+
+    def summary(self) -> dict[str, Any]:
+        """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
+        of its update, the active rows per group (``active <group>``), the measured
+        violation per group (``violation <group>``, when the safeguards measured it), the
+        trust-region radius and the number of warnings."""
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
+                               "p2p_error_max": self.p2p_error_max, "solver": solver,
+                               "status": status, "iterations": its}
+        for k, v in (info.get("active_rows") or {}).items():
+            row[f"active {k}"] = int(v)
+        safety = info.get("safety")
+        if isinstance(safety, Mapping):
+            for k, v in (safety.get("measured_violation") or {}).items():
+                row[f"violation {k}"] = v
+            if safety.get("radius") is not None:
+                row["trust radius"] = float(np.max(safety["radius"]))
+        row["warnings"] = len(info.get("warnings") or ())
+        return row
+
+
+class HistoryTable:
+    """A plain printable table of a history (what :meth:`TrialHistory.table` returns
+    without pandas): ``rows`` are dicts, ``columns`` their keys in order."""
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        self.rows = rows
+        self.columns: list[str] = list(dict.fromkeys(k for r in rows for k in r))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __repr__(self) -> str:
+        def cell(v: Any) -> str:
+            if v is None:
+                return "-"
+            if isinstance(v, float):
+                return f"{v:.4g}"
+            return str(v)
+
+        body = [[cell(r.get(c)) for c in self.columns] for r in self.rows]
+        widths = [max(len(c), *(len(b[i]) for b in body)) if body else len(c)
+                  for i, c in enumerate(self.columns)]
+        lines = ["  ".join(c.rjust(w) for c, w in zip(self.columns, widths, strict=True))]
+        lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths, strict=True)) for b in body]
+        return "\n".join(lines)
+
+    __str__ = __repr__
 
 
 @dataclass
@@ -72,6 +151,28 @@ class TrialHistory:
 
     def __getitem__(self, k: int) -> TrialRecord:
         return self.records[k]
+
+    def __repr__(self) -> str:
+        """Size, status and the first and last error norms, no arrays."""
+        n = len(self.records)
+        head = f"TrialHistory({n} trial(s), {self.status}"
+        if n:
+            e = self.error_norms
+            head += (f", error norm {e[0]:.3g}" + (f" -> {e[-1]:.3g}" if n > 1 else "")
+                     + f", N={self.records[0].u.shape[0]}, nu={self.records[0].u.shape[1]}")
+        if self.message:
+            head += f": {self.message}"
+        return head + ")"
+
+    def table(self) -> Any:
+        """One row per trial (:meth:`TrialRecord.summary`): a pandas ``DataFrame`` indexed
+        by trial when pandas is installed, else a printable :class:`HistoryTable`."""
+        rows = [r.summary() for r in self.records]
+        try:
+            import pandas as pd
+        except ImportError:
+            return HistoryTable(rows)
+        return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
 
 
 def run_trials(

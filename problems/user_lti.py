@@ -55,5 +55,6 @@ def build(**overrides) -> Problem:
         law=make_law(s["law"], Q=1.0, R=s["R"]),
         trials=s["trials"],
         x0=np.zeros(2),
+        units={"q": "m", "dq": "m/s", "f": "N"},
         settings=s,
     )

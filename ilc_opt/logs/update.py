@@ -221,8 +221,10 @@ def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-4
 
 
 def problem_units(problem: Any) -> dict[str, str]:
-    """Units of the problem's labels that its domain declares (``domain.units``)."""
-    units = getattr(getattr(problem, "domain", None), "units", None) or {}
+    """Units of the problem's labels that the problem or its domain declares
+    (:meth:`ilc_opt.problem.Problem.signal_units`)."""
+    units = problem.signal_units() if hasattr(problem, "signal_units") else (
+        getattr(getattr(problem, "domain", None), "units", None) or {})
     m = problem.model
     labels = (*m.input_labels, *m.output_labels, *m.state_labels, *m.signal_labels)
     return {lab: units[lab] for lab in labels if lab in units}

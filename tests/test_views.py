@@ -1,0 +1,87 @@
+"""Views of a run: short reprs, the history table, declared units, the constraint plots."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_opt import LTV
+from ilc_opt.constraint_plots import plot_constraints
+from ilc_opt.metrics import signal_lookup, trial_metrics
+from ilc_opt.problem import build_problem
+from ilc_opt.report import draw_plots
+from ilc_opt.results import ResultStore
+from ilc_opt.runner import HistoryTable
+
+REPO = Path(__file__).resolve().parents[1]
+ARM = REPO / "tests" / "problems" / "two_link_arm.py"
+
+
+@pytest.fixture(scope="module")
+def arm():
+    problem = build_problem(ARM)
+    return problem, problem.run(3)
+
+
+def test_reprs_are_short_and_carry_shapes_and_status(arm):
+    problem, history = arm
+    ltv = LTV.random(N=400, nx=3, nu=2, ny=2, seed=0)
+    texts = {"ltv": repr(ltv), "record": repr(history[1]), "history": repr(history),
+             "problem": repr(problem), "update": repr(problem.law.resolve()),
+             "introspection": repr(problem.law.resolve().introspection)}
+    for name, text in texts.items():
+        assert len(text) < 300 and "array(" not in text and "\n" not in text, name
+    assert texts["ltv"] == "LTV(N=400, nx=3, nu=2, ny=2)"
+    assert "trial 1" in texts["record"] and "u (150, 2)" in texts["record"]
+    assert "active torque" in texts["record"]
+    assert texts["history"].startswith("TrialHistory(3 trial(s), completed, error norm")
+    assert "nx=4 nu=2 ny=2" in texts["problem"] and "[torque, torque_rate]" in texts["problem"]
+
+
+def test_history_table(arm):
+    _, history = arm
+    table = history.table()
+    pd = pytest.importorskip("pandas")
+    assert isinstance(table, pd.DataFrame)
+    assert list(table.index) == [0, 1, 2]
+    assert table.loc[1, "active torque"] == history[1].info["active_rows"]["torque"]
+    np.testing.assert_allclose(table["error_norm"], history.error_norms)
+    plain = str(HistoryTable([r.summary() for r in history.records]))
+    lines = plain.splitlines()
+    assert len(lines) == 4 and "active torque_rate" in lines[0]
+
+
+def test_declared_units_label_summary_plots_and_csv(tmp_path):
+    from ilc_opt.cli import main
+
+    out = tmp_path / "lti"
+    assert main(["run", str(REPO / "problems" / "user_lti.py"), "--trials", "2", "--out",
+                 str(out), "--quiet"]) == 0
+    units = json.loads((out / "summary.json").read_text())["units"]
+    assert units == {"q": "m", "dq": "m/s", "f": "N"}
+    problem = build_problem(REPO / "problems" / "user_lti.py")
+    assert problem.missing_units() == []
+    assert build_problem(ARM).missing_units() == []
+
+
+def test_constraint_plots_of_the_arm(arm, tmp_path):
+    problem, history = arm
+    store = ResultStore(tmp_path)
+    store.write_meta(problem.name, problem.settings, reference=problem.reference,
+                     dt=problem.dt, units=problem.signal_units())
+    for rec in history.records:
+        store.save_trial(rec, trial_metrics(problem, rec))
+    written = {p.name for p in draw_plots(tmp_path, problem=problem, history=history)}
+    assert {"constraints.png", "activity.png"} <= written
+    fig = plot_constraints(history, problem.constraints,
+                           lambda rec: signal_lookup(problem, rec), problem.dt,
+                           input_labels=problem.model.input_labels)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    # the torque box bounds both inputs: drawn in its panel, not as separate inputs
+    assert titles == ["torque", "torque_rate"]
+    ax = fig.axes[0]
+    bounds = sorted({ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == "--"})
+    assert bounds == [-3.0, 3.0]
