@@ -39,7 +39,7 @@ from .runner import TrialHistory, TrialRecord
 
 __all__ = ["plot_constraints", "group_rows", "predicted_lookup"]
 
-_BOUND = dict(color="crimson", linestyle="--", linewidth=1.1)
+_BOUND: dict[str, Any] = dict(color="crimson", linestyle="--", linewidth=1.1)
 
 
 def predicted_lookup(record: TrialRecord) -> SignalLookup | None:

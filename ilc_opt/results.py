@@ -12,8 +12,8 @@ A results directory holds
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
     ``{"format", "problem", "dt", "settings", "labels", "metrics", "units", "status",
-    "message", "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named its file)
-    where ``trials`` is one row per finished trial (see :func:`trial_row`) and
+    "message", "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named
+    its file) where ``trials`` is one row per finished trial (see :func:`trial_row`) and
     ``metrics`` the problem's metric registry (:meth:`ilc_opt.domain.MetricRegistry.to_list`:
     name, label, unit, ... of every metric in the rows). Non-finite
     numbers are written as ``null``. It is derived data: rows are also kept in the trial

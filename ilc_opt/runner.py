@@ -169,7 +169,7 @@ class TrialHistory:
         by trial when pandas is installed, else a printable :class:`HistoryTable`."""
         rows = [r.summary() for r in self.records]
         try:
-            import pandas as pd
+            import pandas as pd  # type: ignore[import-untyped]
         except ImportError:
             return HistoryTable(rows)
         return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
