@@ -85,3 +85,28 @@ def test_constraint_plots_of_the_arm(arm, tmp_path):
     ax = fig.axes[0]
     bounds = sorted({ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == "--"})
     assert bounds == [-3.0, 3.0]
+
+
+def test_sweep_report_of_the_arm_shows_its_own_columns(tmp_path):
+    from ilc_opt.metrics import metric_registry
+    from ilc_opt.sweep.report import write_report
+    from ilc_opt.sweep.run import run_variant
+
+    source = ARM.read_text()
+    rows = []
+    for tau in (1.5, 3.0):
+        row = run_variant(str(ARM), source, {"tau_max": tau}, trials=3)
+        assert row["status"] == "completed"
+        rows.append({"id": f"t{tau}", "variant": f"tau_max={tau}", "seed": 0,
+                     "tau_max": tau, **row})
+    registry = metric_registry(build_problem(ARM))
+    written = {p.name for p in write_report(tmp_path, rows, registry)}
+    assert "sweep_convergence.png" in written
+    md = (tmp_path / "report.md").read_text()
+    tracking, constraints = md.split("## Constraint groups")
+    assert "tip max [m] med" in tracking and "violation" not in tracking
+    assert "torque violation [N m] med" in constraints
+    assert "torque_rate violation [N m/sample] worst" in constraints
+    assert "torque active [rows] med" in constraints
+    assert "rotor" not in md and "waypoint" not in md  # nothing of another domain
+    assert not any("backoff" in n or "active" in n for n in written)

@@ -1,9 +1,18 @@
-"""Sweep results summarised: aggregation over seeds, tables, the report files and plots."""
+"""Sweep results summarised: aggregation over seeds, tables, the report files and plots.
+
+The report of any problem shows only the metrics the problem declares (its registry,
+stored in ``sweep.json``): a table of the tracking and the domain's metrics, a table of
+the constraint groups (the measured violation of each in its unit, the active rows of the
+updates), the convergence of the error norm per variant (``sweep_convergence.png``) and
+each reported metric against every swept key. The safeguards' predicted violations and
+back-offs and the update time stay in ``report.csv``.
+"""
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol, cast
@@ -17,8 +26,8 @@ from .run import finite_number
 from .storage import REPORT_CSV, REPORT_MD, csv_value, is_standard_column
 from .variants import format_value
 
-__all__ = ["aggregate", "format_table", "write_report", "plot_sweep", "is_number",
-           "registry_of_rows"]
+__all__ = ["aggregate", "format_table", "write_report", "plot_sweep", "plot_convergence",
+           "is_number", "registry_of_rows", "report_sections"]
 
 
 class _SweepLike(Protocol):
@@ -145,13 +154,30 @@ def format_table(
     return "\n".join([fmt(cols), fmt(["-" * w for w in widths]), *(fmt(r) for r in body)])
 
 
+def report_sections(present: Sequence[MetricSpec]) -> dict[str, list[MetricSpec]]:
+    """The metrics of a report by section: ``"tracking"`` (the core error metrics and the
+    domain's), ``"constraints"`` (measured violations and active rows per group) and
+    ``"csv only"`` (predicted violations, back-offs, the trust radius, the update time)."""
+    out: dict[str, list[MetricSpec]] = {"tracking": [], "constraints": [], "csv only": []}
+    for m in present:
+        if m.kind in ("core", "domain") and m.name != UPDATE_SECONDS.name:
+            out["tracking"].append(m)
+        elif (m.kind == "violation" and m.name.startswith("violation_")) or (
+                m.kind == "activity" and m.name.startswith("active_")):
+            out["constraints"].append(m)
+        else:
+            out["csv only"].append(m)
+    return out
+
+
 def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
                  metrics: MetricRegistry | None = None, plots: bool = True) -> list[Path]:
     """Write ``report.csv``, ``report.md`` and (``plots``) the PNGs of a sweep; return paths.
 
     ``metrics`` is the rows' registry (default :func:`registry_of_rows`): every metric of
-    it present in the rows is reported, with its label and unit; the plots show each of
-    them except the update time against every swept key.
+    it present in the rows goes to ``report.csv``; ``report.md`` and the plots show the
+    tracking and constraint sections of :func:`report_sections`, with labels and units,
+    and the convergence of the error norm per variant.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -168,12 +194,24 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
         atomic_write_text(directory / REPORT_CSV, buf.getvalue())
         written.append(directory / REPORT_CSV)
     present = _present(rows, metrics)
-    lower = [m.name for m in present if m.worse == "min"]
+    sections = report_sections(present)
+    shown = sections["tracking"] + sections["constraints"]
+    lower = [m.name for m in shown if m.worse == "min"]
     md = ["# Sweep report", "",
           f"{len(rows)} run(s), {len(agg)} variant(s); final-trial metrics over the seeds "
           "of each variant: median and worst (the max"
-          + (f"; the min for {', '.join(lower)}" if lower else "") + ").", "",
-          format_table(agg, metrics=present, markdown=True), ""]
+          + (f"; the min for {', '.join(lower)}" if lower else "") + ").", ""]
+    if sections["tracking"]:
+        md += ["## Tracking", "", format_table(agg, metrics=sections["tracking"],
+                                               markdown=True), ""]
+    if sections["constraints"]:
+        md += ["## Constraint groups", "",
+               "Measured violation of each group on the final trial (in the group's unit) "
+               "and the active rows of the update computed from it.", "",
+               format_table(agg, metrics=sections["constraints"], markdown=True), ""]
+    if sections["csv only"]:
+        md += [f"Also in `{REPORT_CSV}`: "
+               + ", ".join(m.header for m in sections["csv only"]) + ".", ""]
     failed = [r for r in rows if r.get("status") == "failed"]
     if failed:
         md += ["## Failed runs", ""]
@@ -182,8 +220,12 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
     atomic_write_text(directory / REPORT_MD, "\n".join(md))
     written.append(directory / REPORT_MD)
     if plots:
-        for spec in present:
-            if spec.name == UPDATE_SECONDS.name:
+        if any(_curve(r) for r in rows):
+            fig = plot_convergence(rows, path=directory / "sweep_convergence.png")
+            written.append(directory / "sweep_convergence.png")
+            fig.clear()
+        for spec in shown:
+            if spec.kind == "activity":
                 continue
             metric = f"final_{spec.name}"
             figs = plot_sweep(rows, metric=metric, out_dir=directory, metrics=metrics)
@@ -191,6 +233,60 @@ def write_report(directory: str | Path, rows: Sequence[Mapping[str, Any]],
             for fig in figs.values():
                 fig.clear()
     return written
+
+
+def _curve(row: Mapping[str, Any]) -> list[float]:
+    """The error norm per trial of a run (its ``error_norms`` column), NaN for gaps."""
+    raw = row.get("error_norms")
+    try:
+        vals = json.loads(raw) if isinstance(raw, str) else list(raw or [])
+    except (TypeError, ValueError):
+        return []
+    return [float(v) if finite_number(v) is not None else float("nan") for v in vals]
+
+
+def plot_convergence(
+    result: _SweepLike | Sequence[Mapping[str, Any]],
+    path: str | Path | None = None,
+    max_lines: int = 10,
+) -> Any:
+    """Error norm per trial of every variant: the median over its seeds (line) and the
+    single seeds (thin), log scale; at most ``max_lines`` variants (the first ones)."""
+    from ..plots import new_figure, save_figure, style_axes
+
+    rows = list(cast("Iterable[Mapping[str, Any]]", getattr(result, "rows", result)))
+    by_variant: dict[str, list[list[float]]] = {}
+    for r in rows:
+        curve = _curve(r)
+        if curve:
+            by_variant.setdefault(str(r.get("variant", "")), []).append(curve)
+    fig = new_figure(height=3.8)
+    ax = fig.add_subplot(1, 1, 1)
+    for k, (variant, curves) in enumerate(list(by_variant.items())[:max_lines]):
+        n = max(len(c) for c in curves)
+        M = np.full((len(curves), n), np.nan)
+        for i, c in enumerate(curves):
+            M[i, :len(c)] = c
+        color = f"C{k % 10}"
+        for c in curves:
+            ax.plot(range(len(c)), c, color=color, alpha=0.3, lw=0.8)
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(M, axis=0) if M.size else M
+        ax.plot(range(n), med, "-o", color=color, ms=3, label=variant or "all")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_yscale("log")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("trial $j$")
+    ax.set_ylabel("error norm")
+    ax.set_title("convergence per variant (median over seeds; thin: seeds)")
+    if len(by_variant) > max_lines:
+        ax.text(0.99, 0.01, f"first {max_lines} of {len(by_variant)} variants",
+                transform=ax.transAxes, ha="right", va="bottom", fontsize=8)
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(True, which="both", alpha=0.3)
+    style_axes(ax)
+    return save_figure(fig, path)
 
 
 def is_number(v: Any) -> bool:
