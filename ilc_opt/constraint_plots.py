@@ -7,10 +7,11 @@ computed for the next trial) and one panel per constraint group: the group's row
 ``H s`` (for an :class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per
 label) of the last trial, of the earlier selected trials (thin grey), the rows the last
 update predicted for the next trial (dotted) with its active samples marked, and the
-bounds (a group of equality rows, a target, as the deviation from it) -- all in the
-group's own units (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g.
-rad/s for rotor-speed rows on squared speeds). Like :mod:`ilc_opt.plots` it uses no
-pyplot state.
+bounds -- all in the group's own units
+(:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for rotor-speed
+rows on squared speeds). A group of equality rows (a target) is drawn as the deviation
+from it, plane pairs about different centres (a tube) as the offset from each centre
+(:func:`display_offset`). Like :mod:`ilc_opt.plots` it uses no pyplot state.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from .plots import (
 from .qp.builder import row_values
 from .runner import TrialHistory, TrialRecord
 
-__all__ = ["plot_constraints", "group_rows", "predicted_lookup"]
+__all__ = ["plot_constraints", "group_rows", "display_offset", "predicted_lookup"]
 
 _BOUND: dict[str, Any] = dict(color="crimson", linestyle="--", linewidth=1.1)
 
@@ -70,6 +71,21 @@ def group_rows(
     samples = group.sample_indices(N)[:rows.shape[0]]
     conv = group.to_group_units
     return samples, conv(rows), conv(lo), conv(hi)
+
+
+def display_offset(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """What to subtract from a group's rows to draw them readably, and its name: the
+    target of a group of equality rows (``"target"``), the centre of the band of a group
+    whose rows have finite bands about different centres (a tube's plane pairs,
+    ``"centre"``), else nothing."""
+    if np.array_equal(lo, hi):
+        return np.asarray(lo), "target"
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    if lo.shape[1] > 1 and np.all(finite):
+        centre = 0.5 * (lo + hi)
+        if not np.allclose(centre, centre[:, :1]):
+            return centre, "centre"
+    return None, ""
 
 
 def _row_names(group: ConstraintGroup, k: int) -> list[str]:
@@ -178,9 +194,9 @@ def plot_constraints(
             ax.set_title(g.name, fontsize=FONT)
             continue
         ts = samples * float(dt)
-        target = lo if np.array_equal(lo, hi) else None  # a target group: its deviation
-        if target is not None:
-            rows, lo, hi = rows - target, np.zeros_like(lo), np.zeros_like(hi)
+        offset, what = display_offset(lo, hi)
+        zero = 0.0 if offset is None else offset
+        rows, lo, hi = rows - zero, lo - zero, hi - zero
         style = dict(marker="o", markersize=3, linestyle="none") if _sparse(samples, N) \
             else dict(linewidth=1.2)
         for rec in chosen[:-1]:
@@ -188,7 +204,7 @@ def plot_constraints(
                 _, r_old, _, _ = group_rows(g, values(rec), N)
             except IlcError:
                 continue
-            r_old = r_old if target is None else r_old - target
+            r_old = r_old - zero
             ax.plot(ts, r_old, color="0.6", alpha=0.7, **{**style, "linewidth": 0.8})
         names = _row_names(g, rows.shape[1])
         cyc = [f"C{i % 10}" for i in range(rows.shape[1])]
@@ -200,9 +216,8 @@ def plot_constraints(
                 _, r_pred, _, _ = group_rows(g, pred, N)
             except IlcError:
                 r_pred = None
-            if r_pred is not None and target is not None:
-                r_pred = r_pred - target
             if r_pred is not None:
+                r_pred = r_pred - zero
                 for i in range(r_pred.shape[1]):
                     ax.plot(ts, r_pred[:, i], color=cyc[i], linestyle=":", linewidth=1.1,
                             marker="." if _sparse(samples, N) else None)
@@ -218,7 +233,7 @@ def plot_constraints(
         _draw_bounds(ax, ts, lo, hi)
         ax.set_ylabel(f"[{unit}]" if unit else "row value")
         ax.set_title(g.name + (f" ({len(samples)} samples)" if _sparse(samples, N) else "")
-                     + (" - target" if target is not None else ""), fontsize=FONT)
+                     + (f" - {what}" if what else ""), fontsize=FONT)
         if rows.shape[1] > 1:
             ax.legend(fontsize=FONT - 2, loc="best", ncols=min(rows.shape[1], 3))
     for ax in axes[:n_panels]:
