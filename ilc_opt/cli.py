@@ -167,6 +167,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not 1 <= trials <= MAX_TRIALS:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
     check_problem(problem, trials, dry_update=True)
+    missing = problem.missing_units()
+    if missing and not args.quiet:
+        shown = ", ".join(missing[:6]) + (f", ... ({len(missing)} labels)"
+                                          if len(missing) > 6 else "")
+        print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
+              "Problem(units={...})", file=sys.stderr)
     out = Path(args.out) if args.out else Path("results") / path.stem
     registry = metric_registry(problem)
     if args.resume and not out.is_dir():
