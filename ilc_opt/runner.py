@@ -27,7 +27,16 @@ from .model import Model
 from .plants import Plant, as_plant
 from .reference import Reference
 
-__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "run_trials"]
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "run_trials"]
+
+
+def format_cell(value: Any) -> str:
+    """A table cell: ``-`` for None, floats to 4 significant digits, else ``str``."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
 
 
 def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
@@ -110,14 +119,7 @@ class HistoryTable:
         return len(self.rows)
 
     def __repr__(self) -> str:
-        def cell(v: Any) -> str:
-            if v is None:
-                return "-"
-            if isinstance(v, float):
-                return f"{v:.4g}"
-            return str(v)
-
-        body = [[cell(r.get(c)) for c in self.columns] for r in self.rows]
+        body = [[format_cell(r.get(c)) for c in self.columns] for r in self.rows]
         widths = [max(len(c), *(len(b[i]) for b in body)) if body else len(c)
                   for i, c in enumerate(self.columns)]
         lines = ["  ".join(c.rjust(w) for c, w in zip(self.columns, widths, strict=True))]

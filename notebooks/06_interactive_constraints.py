@@ -50,7 +50,7 @@ SMALL = notebook_size() == "small"
 problem = build_problem(repo_root() / "problems" / "opl_inspection.py", dt=0.04)
 law = problem.law
 N, nu = problem.reference.N, problem.model.nu
-problem
+print(problem)
 
 # %% [markdown]
 # ## 1-2. Fly trial 0, linearise along it, solve the update
@@ -68,7 +68,7 @@ step = learn_step(law, problem.reference, u0, meas0, model=problem.model, x0=pro
 print(step.ltv)
 print({k: f"{v:.2f} s" for k, v in step.timings.items()})
 update = step.update
-update
+print(update)
 
 # %% [markdown]
 # ## 3. The active set, the multipliers, the warnings

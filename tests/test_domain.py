@@ -72,11 +72,14 @@ def test_arm_progress_line_shows_its_brief_metrics(arm_run):
 def test_arm_summary_has_only_its_own_metrics(arm_run):
     out, summ, _ = arm_run
     reg = MetricRegistry.from_list(summ["metrics"])
-    # the constrained law has the safeguards: predicted violation and back-off per group
+    # the constrained law has the safeguards: predicted violation and back-off per group;
+    # its QP updates report the active rows per group and the trust-region radius
     assert list(reg) == ["error_norm", "p2p_error_max", "update_seconds", "violation_torque",
                          "violation_torque_rate", "predicted_violation_torque",
                          "backoff_torque", "predicted_violation_torque_rate",
-                         "backoff_torque_rate", "tip_error_max", "joint_speed_max"]
+                         "backoff_torque_rate", "active_torque", "active_torque_rate",
+                         "active_trust_region", "trust_radius", "tip_error_max",
+                         "joint_speed_max"]
     assert reg["backoff_torque_rate"].unit == "N m/sample"
     assert reg["violation_torque"].unit == "N m"
     assert reg["violation_torque_rate"].unit == "N m/sample"
@@ -93,7 +96,8 @@ def test_arm_summary_has_only_its_own_metrics(arm_run):
         assert np.abs(np.diff(u, axis=0)).max() <= 0.25 + 1e-6
     assert max(r["violation_torque"] for r in summ["trials"]) <= 1e-6
     names = {p.name for p in out.glob("*.png")}
-    assert {"metrics.png", "violations.png", "outputs.png"} <= names
+    assert {"metrics.png", "violations.png", "outputs.png", "constraints.png",
+            "activity.png"} <= names
     assert not names & {"flight_path_3d.png", "rotor_speeds.png"}
 
 
@@ -129,8 +133,9 @@ def test_arm_sweep_report_has_only_its_own_columns(tmp_path):
     assert "torque violation [N m]" in report and "torque_rate violation [N m/sample]" in report
     assert "tip max [m]" in report
     assert not any(w in report for w in QUAD_WORDS)
-    table = [line for line in report.splitlines() if line.startswith("|")]
-    assert len(table) == 4 and len({line.count("|") for line in table}) == 1  # well-formed
+    for section in report.split("## ")[1:3]:  # tracking, constraint groups
+        table = [line for line in section.splitlines() if line.startswith("|")]
+        assert len(table) == 4 and len({line.count("|") for line in table}) == 1
     assert list(read_metrics(tmp_path)) == list(res.metrics)
     assert {r["id"] for r in read_rows(tmp_path)} == {r["id"] for r in res.rows}
 

@@ -110,3 +110,24 @@ def test_sweep_report_of_the_arm_shows_its_own_columns(tmp_path):
     assert "torque active [rows] med" in constraints
     assert "rotor" not in md and "waypoint" not in md  # nothing of another domain
     assert not any("backoff" in n or "active" in n for n in written)
+
+
+def test_progress_line_shows_violations_active_rows_and_the_trust_radius(arm):
+    from ilc_opt.cli import _new_warnings, _progress
+    from ilc_opt.metrics import metric_registry
+
+    problem, history = arm
+    registry = metric_registry(problem)
+    row = trial_metrics(problem, history[1])
+    line = _progress(row, 3, registry)
+    counts = history[1].info["active_rows"]
+    assert line.startswith("trial   1 [2/3]")
+    assert f"active torque {counts['torque']}, torque_rate {counts['torque_rate']}" in line
+    assert "trust 2x" in line and "hpipm" in line
+    row["violation_torque"] = 0.25
+    assert "viol torque 0.25 N m" in _progress(row, 3, registry)
+    seen: set[str] = set()
+    first = _new_warnings({"trial": 0, "warnings": ["group 'a' took 812 iterations"]}, seen)
+    again = _new_warnings({"trial": 1, "warnings": ["group 'a' took 95 iterations"]}, seen)
+    assert first == ["ilc-opt: warning: trial 0: group 'a' took 812 iterations"]
+    assert again == []

@@ -349,7 +349,7 @@ class ConstrainedNormOptimal(LearningLaw):
         when it is not solved."""
         groups = ([_step_bounds(ltv, u, guard.radius)]
                   if guard is not None and self.trust_region is not None else [])
-        qp, rebuilt = self._live_qp("_qp_free", ltv, groups, tracked)
+        qp, rebuilt = self._live_qp("_qp_free", ltv, groups, tracked, count=False)
         qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else groups)
         res = self._free_solver.solve(qp)
         return qp.split(res.x) if res.ok and res.x is not None else None
@@ -361,15 +361,17 @@ class ConstrainedNormOptimal(LearningLaw):
         return float(np.einsum("ti,tij,tj->", e, Qm, e))
 
     def _live_qp(
-        self, slot: str, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray
+        self, slot: str, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray,
+        *, count: bool = True,
     ) -> tuple[NormOptimalQP, bool]:
-        """The QP kept in ``slot``, rebuilt only when the structure changes."""
+        """The QP kept in ``slot``, rebuilt only when the structure changes (``builds``
+        counts the rebuilds of the update's QPs; ``count=False`` for the check QP)."""
         qp = getattr(self, slot)
         if qp is not None and qp.matches(ltv, groups, tracked):
             return qp, False
         qp = NormOptimalQP(ltv, groups, tracked, soft_l1=self.soft_l1, soft_l2=self.soft_l2)
         setattr(self, slot, qp)
-        self.builds += 1
+        self.builds += int(count)
         return qp, True
 
     def _raise_failure(

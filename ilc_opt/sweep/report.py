@@ -21,6 +21,7 @@ import numpy as np
 
 from .._atomic import atomic_write_text
 from ..domain import UPDATE_SECONDS, MetricRegistry, MetricSpec
+from ..runner import format_cell
 from .errors import SweepError
 from .run import finite_number
 from .storage import REPORT_CSV, REPORT_MD, csv_value, is_standard_column
@@ -104,14 +105,6 @@ def aggregate(
     return out
 
 
-def _cell(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
 def format_table(
     agg: Sequence[Mapping[str, Any]],
     metrics: Sequence[MetricSpec] | MetricRegistry | None = None,
@@ -140,10 +133,10 @@ def format_table(
         cols += [f"{m.header} med", f"{m.header} worst"]
     body = []
     for a in agg:
-        line = [format_value(a.get(k)) if k in keys else _cell(a.get(k)) for k in head]
+        line = [format_value(a.get(k)) if k in keys else format_cell(a.get(k)) for k in head]
         for m in specs:
-            line += [_cell(a.get(f"final_{m.name}_median")),
-                     _cell(a.get(f"final_{m.name}_worst"))]
+            line += [format_cell(a.get(f"final_{m.name}_median")),
+                     format_cell(a.get(f"final_{m.name}_worst"))]
         body.append(line)
     if markdown:
         lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
