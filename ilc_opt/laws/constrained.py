@@ -32,6 +32,7 @@ from ..qp.introspect import (
     introspect,
     update_warnings,
 )
+from ..qp.kkt import KKTResiduals
 from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
 from ..safety import BackOff, Guard, TrustRegion
@@ -297,8 +298,11 @@ class ConstrainedNormOptimal(LearningLaw):
         relaxed = tuple(g.name for g in self.constraints
                         if softened and not g.soft and pred[g.name] > 1e-6)
         e_pred, y_pred = _predicted_error(ltv, split, e, reference)
+        rec = res.record
         intro = introspect(qp, z, res.y, qp.groups, signals.__getitem__, margins, cap,
-                           solver=res.record.solver, iterations=res.record.iterations)
+                           solver=rec.solver, iterations=rec.iterations,
+                           kkt=KKTResiduals(rec.rel_violation, rec.dual_res, rec.compl_res,
+                                            rec.max_violation, rec.objective))
         intro.warnings = self._warnings(intro, ltv, e, u, e_pred, Qm, reference, tracked,
                                         guard)
         info: dict[str, Any] = {

@@ -182,6 +182,7 @@ def introspect(
     solver: str = "",
     iterations: int = 0,
     tol: float = ACTIVE_TOL,
+    kkt: KKTResiduals | None = None,
 ) -> QPIntrospection:
     """The :class:`QPIntrospection` of a solution ``(z, y)`` of a filled ``qp``.
 
@@ -195,6 +196,7 @@ def introspect(
         :meth:`NormOptimalQP.fill`), so the bounds are those imposed.
     solver, iterations : from the solve record.
     tol : relative distance to a bound that counts as active.
+    kkt : the residuals the solver front end already measured (default: computed here).
     """
     split = qp.split(z)
     mult = qp.group_multipliers(z, y)
@@ -213,7 +215,8 @@ def introspect(
         samples = g.sample_indices(qp.N)[:rows.shape[0]]
         out[g.name] = GroupActivity(g.name, g.unit, samples, rows,
                                     np.array(lo), np.array(hi), active, dual, slack)
-    kkt = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, z, y)
+    if kkt is None:
+        kkt = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, z, y)
     return QPIntrospection(split.du, split.dx, split.slack, out, kkt, solver, iterations)
 
 
