@@ -51,7 +51,7 @@ from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_i
 from .domain import ERROR_NORM, P2P_ERROR_MAX, TRUST_RADIUS, UPDATE_SECONDS, activity_metric
 from .errors import IlcError
 from .reference import Reference
-from .runner import TrialHistory, TrialRecord
+from .runner import TrialHistory, TrialRecord, trust_fraction
 
 __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
            "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
@@ -122,18 +122,6 @@ def _numeric(value: Any) -> bool:
         return False
 
 
-def _trust_fraction(info: Mapping[str, Any]) -> float | None:
-    """Largest ``radius / radius0`` of the trust region of the update (None without one)."""
-    safety = info.get("safety")
-    if not isinstance(safety, Mapping) or safety.get("radius") is None \
-            or safety.get("radius0") is None:
-        return None
-    r = np.asarray(safety["radius"], dtype=float)
-    r0 = np.asarray(safety["radius0"], dtype=float)
-    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
-    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
-
-
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Summary row of one trial (JSON-safe).
 
@@ -168,7 +156,7 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
         row[activity_metric(str(name)).name] = int(count)
     safety = info.get("safety")
     if isinstance(safety, Mapping):
-        row[TRUST_RADIUS.name] = _trust_fraction(info)
+        row[TRUST_RADIUS.name] = trust_fraction(info)
         row["trust_active"] = bool(safety.get("radius_active", False))
     if info.get("warnings"):
         row["warnings"] = [str(w) for w in info["warnings"]]

@@ -27,7 +27,21 @@ from .model import Model
 from .plants import Plant, as_plant
 from .reference import Reference
 
-__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "run_trials"]
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
+           "run_trials"]
+
+
+def trust_fraction(info: Mapping[str, Any]) -> float | None:
+    """Largest ``radius / radius0`` of the trust region of an update (its trial's
+    ``info["safety"]``), None without one."""
+    safety = info.get("safety")
+    if not isinstance(safety, Mapping) or safety.get("radius") is None \
+            or safety.get("radius0") is None:
+        return None
+    r = np.asarray(safety["radius"], dtype=float)
+    r0 = np.asarray(safety["radius0"], dtype=float)
+    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
+    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
 
 
 def format_cell(value: Any) -> str:
@@ -89,7 +103,8 @@ class TrialRecord:
         """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
         of its update, the active rows per group (``active <group>``), the measured
         violation per group (``violation <group>``, when the safeguards measured it), the
-        trust-region radius and the number of warnings."""
+        trust-region radius (as a fraction of the initial one) and the number of
+        warnings."""
         info = self.info or {}
         solver, status, its = _solver_of(info)
         row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
@@ -101,8 +116,7 @@ class TrialRecord:
         if isinstance(safety, Mapping):
             for k, v in (safety.get("measured_violation") or {}).items():
                 row[f"violation {k}"] = v
-            if safety.get("radius") is not None:
-                row["trust radius"] = float(np.max(safety["radius"]))
+            row["trust radius"] = trust_fraction(info)
         row["warnings"] = len(info.get("warnings") or ())
         return row
 
