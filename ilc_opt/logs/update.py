@@ -17,6 +17,7 @@ law (``update --check-limits``).
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -253,6 +254,11 @@ def run_update(problem: Any, args: argparse.Namespace) -> int:
     parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]
     parts += [f"{k} {solve[k]:.4g}" for k in ("objective", "du_norm") if k in solve]
     print(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
+    active = {k: v for k, v in (solve.get("active_rows") or {}).items() if v}
+    if active:
+        print("active rows: " + ", ".join(f"{k} {v}" for k, v in active.items()))
+    for w in solve.get("warnings") or ():
+        print(f"ilc-opt: warning: {w}", file=sys.stderr)
     if args.check_limits:
         bad = predicted_violations(problem, nt)
         if bad:
