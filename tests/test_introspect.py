@@ -130,3 +130,31 @@ def test_iteration_and_growth_warnings(arm_run):
     slow = dataclasses.replace(intro, iterations=100 * max(intro.iterations, 1))
     out = update_warnings(slow, 1.0, 2.0, typical_iterations=intro.iterations)
     assert any("iterations" in w for w in out) and any("grow" in w for w in out)
+
+
+def test_soft_group_multipliers_and_slacks_on_a_double_integrator():
+    """A soft box met exactly (exact penalty): the summed multipliers of its two row
+    copies are non-zero exactly on the active rows and are the sensitivity -dJ/db; its
+    slacks are zero."""
+    from ilc_opt import LinearModel, Reference
+    from ilc_opt.constraints import SignalBounds
+    from ilc_opt.laws.constrained import ConstrainedNormOptimal
+
+    ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+                      dt=0.1).ltv(60)
+    ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    box = SignalBounds("u_box", labels=("u0",), lower=-0.5, upper=0.5, soft=True,
+                       weight=1e3)
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-4, constraints=[box])
+    u = np.zeros((60, 1))
+    upd = law.update(u, ref.error(ltv.apply(u)), ref, ltv)
+    g = upd.introspection.groups["u_box"]
+    assert g.n_active > 0 and g.slack is not None and g.slack.shape == g.rows.shape
+    assert np.abs(g.slack).max() < 1e-6  # met exactly
+    big = np.abs(g.dual).max()
+    assert np.array_equal(np.abs(g.dual) > 1e-6 * big, g.active)
+    d = 1e-4
+    predicted = -d * g.dual[g.active & (g.rows > 0)].sum()
+    law.set_constraint("u_box", upper=0.5 + d)
+    J1 = law.resolve().info["objective"]
+    assert J1 - upd.info["objective"] == pytest.approx(predicted, rel=0.02)
