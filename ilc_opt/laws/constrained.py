@@ -331,8 +331,10 @@ class ConstrainedNormOptimal(LearningLaw):
         seen.append(int(intro.iterations))
         out = configuration_warnings(self.constraints)
         out += update_warnings(intro, J_now, J_pred, typical, skip=(_STEP_GROUP,))
-        own = [g for g in self.constraints if intro.groups[g.name].n_active]
-        if own and J_now - J_pred < 0.1 * J_now:  # else no free update can be 10x better
+        # limits only (a target group is always active); and only when the update gains
+        # less than a tenth of the cost: else no update without the groups is 10x better
+        own = [g for g in self.constraints if intro.groups[g.name].limit_active]
+        if own and J_now - J_pred < 0.1 * J_now:
             free = self._free_update(ltv, e, u, Qm, tracked, guard)
             if free is not None:
                 e_free, _ = _predicted_error(ltv, free, e, reference)

@@ -27,7 +27,9 @@ The warning rules (:func:`configuration_warnings`, :func:`update_warnings`) are:
 * **reference beyond a bound** (:func:`blocking_warning`): the update with the
   constraints predicts less than a tenth of the cost reduction that the same update
   without them (trust region kept) predicts, and the unconstrained prediction violates
-  an active group -- the bound, not the learning, sets the remaining error.
+  a group with active limit rows -- the bound, not the learning, sets the remaining
+  error. (The check solves that second QP only when a limit row is active and the
+  constrained update predicts less than a tenth of the current cost as reduction.)
 """
 
 from __future__ import annotations
@@ -99,6 +101,11 @@ class GroupActivity:
     def active_samples(self) -> np.ndarray:
         """The samples with at least one active row."""
         return self.samples[np.any(self.active, axis=1)]
+
+    @property
+    def limit_active(self) -> bool:
+        """Whether some active row is a limit (``lower < upper``), not a target."""
+        return bool(np.any(self.active & (self.lower < self.upper)))
 
     @property
     def always_active(self) -> bool:
@@ -285,7 +292,7 @@ def blocking_warning(
     if not (free_gain > 0 and gain < 0.1 * free_gain):
         return None
     blame = [n for n, v in free_violation.items()
-             if v > 0 and n in intro.groups and intro.groups[n].n_active]
+             if v > 0 and n in intro.groups and intro.groups[n].limit_active]
     if not blame:
         return None
     need = ", ".join(f"{n} by {free_violation[n]:.3g}"
