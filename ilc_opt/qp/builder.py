@@ -751,19 +751,6 @@ class NormOptimalQP:
             out[gr.group.name] = (dual, slack)
         return out
 
-    def group_active(self, z: np.ndarray, tol: float = 1e-6) -> dict[str, int]:
-        """Number of rows of each group at (or beyond) a finite bound at ``z``, within
-        ``tol * max(1, |bound|)`` in the units of the group's rows."""
-        out: dict[str, int] = {}
-        for group, a, spec in self._group_rows_at(z):
-            fin_lo, fin_hi = np.isfinite(spec.lo), np.isfinite(spec.hi)
-            lo = np.where(fin_lo, spec.lo, 0.0)
-            hi = np.where(fin_hi, spec.hi, 0.0)
-            at_lo = fin_lo & (a <= lo + tol * np.maximum(1.0, np.abs(lo)))
-            at_hi = fin_hi & (a >= hi - tol * np.maximum(1.0, np.abs(hi)))
-            out[group.name] = int(np.count_nonzero(at_lo | at_hi))
-        return out
-
 
 # ------------------------------------------------------ condensed (dense)
 @dataclass(frozen=True)
