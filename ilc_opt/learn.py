@@ -312,15 +312,17 @@ def _violates_tightened(
 def _relative_margins(
     limits: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
     cand: LawUpdate, margins: Mapping[str, float], kappa: float, cap: float, N: int,
+    inputs: Sequence[str] = (),
 ) -> dict[str, np.ndarray] | None:
     """Row-wise margins ``max(m_g, kappa |predicted row change|)`` of the limit groups whose
     candidate prediction lies outside the bounds they give (None when every group's
-    prediction keeps them: the candidate stands)."""
+    prediction keeps them: the candidate stands). Groups on the ILC inputs alone are
+    skipped: the plant applies the input the update computes, so its change is exact."""
     pred = cand.signals_pred
     out: dict[str, np.ndarray] = {}
     short = False
     for g in limits:
-        if any(lab not in pred for lab in g.labels):
+        if any(lab not in pred for lab in g.labels) or set(g.labels) <= set(inputs):
             continue
         rm, lo, hi = row_values(g, measured, N)
         rp = row_values(g, _lookup(pred), N)[0]
@@ -434,7 +436,8 @@ def _guarded_update(
             cand = law.update(u, e, reference, lin,
                               guard=Guard(radius=r_solve, margins=row_margins, relax=violated))
             if cand is not None and kappa > 0:
-                wider = _relative_margins(limits, measured, cand, margins, kappa, cap, N)
+                wider = _relative_margins(limits, measured, cand, margins, kappa, cap, N,
+                                          lin.input_labels)
                 if wider is not None:
                     row_margins = {**margins, **wider}
                     cand = law.update(u, e, reference, lin,

@@ -11,9 +11,9 @@ A results directory holds
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
-    ``{"format", "problem", "dt", "settings", "labels", "metrics", "status", "message",
-    "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named its file)
-    where ``trials`` is one row per finished trial (see :func:`trial_row`) and
+    ``{"format", "problem", "dt", "settings", "labels", "metrics", "units", "status",
+    "message", "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named
+    its file) where ``trials`` is one row per finished trial (see :func:`trial_row`) and
     ``metrics`` the problem's metric registry (:meth:`ilc_opt.domain.MetricRegistry.to_list`:
     name, label, unit, ... of every metric in the rows). Non-finite
     numbers are written as ``null``. It is derived data: rows are also kept in the trial
@@ -53,11 +53,13 @@ from .domain import (
     LEARNED_ERROR_NORM,
     P2P_ERROR_MAX,
     TRUE_ERROR_NORM,
+    TRUST_RADIUS,
     UPDATE_SECONDS,
+    activity_metric,
 )
 from .errors import IlcError
 from .reference import Reference
-from .runner import TrialHistory, TrialRecord
+from .runner import TrialHistory, TrialRecord, trust_fraction
 
 __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
            "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
@@ -136,9 +138,12 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
     Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``
     (None where the plant or the law gives none), ``p2p_error_max``, ``predicted_violation_max``
     and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
-    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status), then
-    every entry of ``metrics`` (which override the computed keys). Not-applicable or
-    non-finite values are None.
+    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status),
+    for a QP update ``qp_iterations``, ``active_<group>`` (active rows of each group,
+    :func:`ilc_opt.domain.activity_metric`), ``trust_radius`` (the trust region as a
+    fraction of its initial radius) and ``trust_active`` (the step reached it), the
+    update's ``warnings`` (a list, when it has any), then every entry of ``metrics``
+    (which override the computed keys). Not-applicable or non-finite values are None.
     """
     info = record.info or {}
     timings = record.timings or {}
@@ -157,6 +162,17 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
         "solver": solver,
         "status": status,
     }
+    qp = info.get("qp")
+    if isinstance(qp, Mapping):
+        row["qp_iterations"] = qp.get("iterations")
+    for name, count in (info.get("active_rows") or {}).items():
+        row[activity_metric(str(name)).name] = int(count)
+    safety = info.get("safety")
+    if isinstance(safety, Mapping):
+        row[TRUST_RADIUS.name] = trust_fraction(info)
+        row["trust_active"] = bool(safety.get("radius_active", False))
+    if info.get("warnings"):
+        row["warnings"] = [str(w) for w in info["warnings"]]
     row.update(json_safe(dict(metrics or {})))
     return row
 
@@ -396,13 +412,16 @@ class ResultStore:
         dt: float | None = None,
         metrics: Sequence[Mapping[str, Any]] | None = None,
         problem_file: str | Path | None = None,
+        units: Mapping[str, str] | None = None,
     ) -> None:
         """Record what is being run (call at the start of a run, also when resuming).
 
         ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
         "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``;
         ``metrics`` is the metric registry of the rows (``MetricRegistry.to_list()``);
-        ``problem_file`` (its path and content hash) joins the run's identity.
+        ``problem_file`` (its path and content hash) joins the run's identity; ``units``
+        (label -> unit, :meth:`ilc_opt.problem.Problem.signal_units`) label the plots of
+        ``ilc-opt plot`` without the problem file.
         The status becomes ``"running"`` until :meth:`set_status`.
         """
         ident = run_identity(problem_name, settings, problem_file)
@@ -424,6 +443,7 @@ class ResultStore:
             "settings": json_safe(dict(settings or {})),
             "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
             "metrics": json_safe(list(metrics or [])),
+            "units": {str(k): str(v) for k, v in dict(units or {}).items()},
             "status": "running",
             "message": "",
         })

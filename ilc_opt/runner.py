@@ -27,7 +27,38 @@ from .model import Model
 from .plants import Measurement, Plant, as_plant
 from .reference import Reference
 
-__all__ = ["TrialRecord", "TrialHistory", "run_trials"]
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
+           "run_trials"]
+
+
+def trust_fraction(info: Mapping[str, Any]) -> float | None:
+    """Largest ``radius / radius0`` of the trust region of an update (its trial's
+    ``info["safety"]``), None without one."""
+    safety = info.get("safety")
+    if not isinstance(safety, Mapping) or safety.get("radius") is None \
+            or safety.get("radius0") is None:
+        return None
+    r = np.asarray(safety["radius"], dtype=float)
+    r0 = np.asarray(safety["radius0"], dtype=float)
+    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
+    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
+
+
+def format_cell(value: Any) -> str:
+    """A table cell: ``-`` for None, floats to 4 significant digits, else ``str``."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
+    """(solver, status, iterations) of a QP update's info, else Nones."""
+    rec = info.get("record")
+    if isinstance(rec, Mapping):
+        return rec.get("solver"), rec.get("status"), rec.get("iterations")
+    return None, None, None
 
 
 @dataclass
@@ -57,6 +88,70 @@ class TrialRecord:
     true_error_norm: float | None = None
     learned_error_norm: float | None = None
 
+    def __repr__(self) -> str:
+        """The trial, its error, the array shapes and what the update did, no arrays."""
+        parts = [f"trial {self.trial}", f"error norm {self.error_norm:.3g}",
+                 f"u {np.shape(self.u)}", f"y {np.shape(self.y)}"]
+        if self.x is not None:
+            parts.append(f"x {np.shape(self.x)}")
+        if self.signals is not None and np.size(self.signals):
+            parts.append(f"signals {np.shape(self.signals)}")
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        if self.u_next is None:
+            parts.append("no update")
+        elif solver is not None:
+            parts.append(f"update {solver} {status} {its} it")
+        active = {k: v for k, v in (info.get("active_rows") or {}).items() if v}
+        if active:
+            parts.append("active " + ", ".join(f"{k} {v}" for k, v in active.items()))
+        if info.get("warnings"):
+            parts.append(f"{len(info['warnings'])} warning(s)")
+        return f"TrialRecord({'; '.join(parts)})"
+
+    def summary(self) -> dict[str, Any]:
+        """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
+        of its update, the active rows per group (``active <group>``), the measured
+        violation per group (``violation <group>``, when the safeguards measured it), the
+        trust-region radius (as a fraction of the initial one) and the number of
+        warnings."""
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
+                               "p2p_error_max": self.p2p_error_max, "solver": solver,
+                               "status": status, "iterations": its}
+        for k, v in (info.get("active_rows") or {}).items():
+            row[f"active {k}"] = int(v)
+        safety = info.get("safety")
+        if isinstance(safety, Mapping):
+            for k, v in (safety.get("measured_violation") or {}).items():
+                row[f"violation {k}"] = v
+            row["trust radius"] = trust_fraction(info)
+        row["warnings"] = len(info.get("warnings") or ())
+        return row
+
+
+class HistoryTable:
+    """A plain printable table of a history (what :meth:`TrialHistory.table` returns
+    without pandas): ``rows`` are dicts, ``columns`` their keys in order."""
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        self.rows = rows
+        self.columns: list[str] = list(dict.fromkeys(k for r in rows for k in r))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __repr__(self) -> str:
+        body = [[format_cell(r.get(c)) for c in self.columns] for r in self.rows]
+        widths = [max(len(c), *(len(b[i]) for b in body)) if body else len(c)
+                  for i, c in enumerate(self.columns)]
+        lines = ["  ".join(c.rjust(w) for c, w in zip(self.columns, widths, strict=True))]
+        lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths, strict=True)) for b in body]
+        return "\n".join(lines)
+
+    __str__ = __repr__
+
 
 @dataclass
 class TrialHistory:
@@ -82,6 +177,28 @@ class TrialHistory:
 
     def __getitem__(self, k: int) -> TrialRecord:
         return self.records[k]
+
+    def __repr__(self) -> str:
+        """Size, status and the first and last error norms, no arrays."""
+        n = len(self.records)
+        head = f"TrialHistory({n} trial(s), {self.status}"
+        if n:
+            e = self.error_norms
+            head += (f", error norm {e[0]:.3g}" + (f" -> {e[-1]:.3g}" if n > 1 else "")
+                     + f", N={self.records[0].u.shape[0]}, nu={self.records[0].u.shape[1]}")
+        if self.message:
+            head += f": {self.message}"
+        return head + ")"
+
+    def table(self) -> Any:
+        """One row per trial (:meth:`TrialRecord.summary`): a pandas ``DataFrame`` indexed
+        by trial when pandas is installed, else a printable :class:`HistoryTable`."""
+        rows = [r.summary() for r in self.records]
+        try:
+            import pandas as pd  # type: ignore[import-untyped]
+        except ImportError:
+            return HistoryTable(rows)
+        return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
 
 
 def run_trials(

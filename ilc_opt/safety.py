@@ -43,7 +43,8 @@ least
 
 the predicted change of the candidate update (a model with 10-20 % mismatch in mass,
 inertia and thrust mispredicts a change by about that fraction). A candidate that comes
-closer to a bound than this is solved once more with the row-wise margins. The margin of
+closer to a bound than this is solved once more with the row-wise margins (groups on the
+ILC inputs alone get none: the plant applies exactly the input the update computes). The margin of
 a row never exceeds ``max_fraction`` of the row's half-width ``(hi - lo) / 2`` (an
 equality row gets none), so the feasible set never vanishes.
 

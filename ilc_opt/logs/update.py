@@ -17,6 +17,7 @@ law (``update --check-limits``).
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -221,8 +222,10 @@ def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-4
 
 
 def problem_units(problem: Any) -> dict[str, str]:
-    """Units of the problem's labels that its domain declares (``domain.units``)."""
-    units = getattr(getattr(problem, "domain", None), "units", None) or {}
+    """Units of the problem's labels that the problem or its domain declares
+    (:meth:`ilc_opt.problem.Problem.signal_units`)."""
+    units = problem.signal_units() if hasattr(problem, "signal_units") else (
+        getattr(getattr(problem, "domain", None), "units", None) or {})
     m = problem.model
     labels = (*m.input_labels, *m.output_labels, *m.state_labels, *m.signal_labels)
     return {lab: units[lab] for lab in labels if lab in units}
@@ -251,6 +254,11 @@ def run_update(problem: Any, args: argparse.Namespace) -> int:
     parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]
     parts += [f"{k} {solve[k]:.4g}" for k in ("objective", "du_norm") if k in solve]
     print(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
+    active = {k: v for k, v in (solve.get("active_rows") or {}).items() if v}
+    if active:
+        print("active rows: " + ", ".join(f"{k} {v}" for k, v in active.items()))
+    for w in solve.get("warnings") or ():
+        print(f"ilc-opt: warning: {w}", file=sys.stderr)
     if args.check_limits:
         bad = predicted_violations(problem, nt)
         if bad:
