@@ -156,6 +156,32 @@ def test_first_binding_update_keeps_a_fraction_of_its_predicted_change_as_margin
     assert 0.15 < v_max[0.3] <= 0.2 + 1e-6
 
 
+def test_a_backoff_the_trial_cannot_meet_stays_a_penalty_and_the_limit_stays_hard():
+    """A trial at v = 0.19 under a cap of 0.2 with a back-off of 0.05 and a step bound too
+    small to reach 0.15: the tightening becomes an exact penalty, the cap itself stays
+    hard, even for a group whose own penalty weight is too small to hold it."""
+    ltv, ref = _lti()
+    N = 40
+    lin = LTV(ltv.A, ltv.B, ltv.C, ltv.D, dt=0.1, x=np.c_[np.zeros(N + 1), np.full(N + 1, 0.19)],
+              u=np.zeros((N, 1)), y=np.zeros((N, 1)), state_labels=("p", "v"),
+              input_labels=("f",), output_labels=("y",))
+    u, e = np.zeros((N, 1)), ref.error(np.zeros((N, 1)))  # the reference pulls v up
+    v_min = {}
+    for weight in (1e-3, 1e4):
+        cap = SignalBounds("speed", labels=("v",), upper=0.2, weight=weight)
+        law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[cap],
+                                     trust_region=TrustRegion(radius=1e-3), backoff=BackOff())
+        out = law.update(u, e, ref, lin, guard=Guard(radius=np.array([0.05]),
+                                                     margins={"speed": 0.05},
+                                                     relax=("speed",)))
+        v = out.signals_pred["v"][1:]
+        assert v.max() <= 0.2 + 1e-6, weight  # the cap holds
+        assert out.violation_pred["speed"] <= 1e-6 and out.relaxed == ()
+        v_min[weight] = v.min()
+    # a penalty weighted like an exact one pulls the speed down towards 0.15
+    assert v_min[1e4] < 0.19 - 0.01 < v_min[1e-3]
+
+
 # ------------------------------------------------------- measured signals
 def test_a_plant_that_does_not_report_a_needed_signal_is_refused_naming_it():
     problem = build_problem(INSPECTION, trials=1)

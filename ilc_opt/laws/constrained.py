@@ -15,7 +15,7 @@ changes.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
 import numpy as np
@@ -161,6 +161,7 @@ class ConstrainedNormOptimal(LearningLaw):
         self._qp: NormOptimalQP | None = None
         self._qp_soft: NormOptimalQP | None = None
         self._qp_relax: NormOptimalQP | None = None
+        self._qp_backoff: NormOptimalQP | None = None
         self._qp_free: NormOptimalQP | None = None
         # the update without the groups (the "reference beyond a bound" check) has its own
         # solver, so that the main QP's backend stays set up on its pattern
@@ -176,6 +177,7 @@ class ConstrainedNormOptimal(LearningLaw):
         self._qp = None
         self._qp_soft = None
         self._qp_relax = None
+        self._qp_backoff = None
         self._qp_free = None
         self._iterations = {}
         self._last = None
@@ -244,10 +246,11 @@ class ConstrainedNormOptimal(LearningLaw):
             so each group's prediction is ``z_meas + G_z du``).
         guard : Guard, optional
             Trust-region radius and back-off margins imposed by the runner
-            (:mod:`ilc_opt.safety`). With a guard, hard groups that cannot be met from the
-            current trial (or whose solve fails) are relaxed to exact penalties (a recovery
-            step, listed in ``relaxed``) instead of raising
-            :class:`~ilc_opt.errors.InfeasibleError`.
+            (:mod:`ilc_opt.safety`). With a guard, a back-off that cannot be met from the
+            current trial becomes an exact penalty while the groups stay hard at their own
+            bounds; hard groups that cannot be met at all (or whose solve fails) are
+            relaxed to exact penalties (a recovery step, listed in ``relaxed``) instead of
+            raising :class:`~ilc_opt.errors.InfeasibleError`.
 
         Returns
         -------
@@ -277,6 +280,18 @@ class ConstrainedNormOptimal(LearningLaw):
                 margins=margins, margin_cap=cap)
         res = self.solver.solve(qp)
         softened = False
+        if not res.ok and guard is not None and any(
+                np.any(np.asarray(m) > 0) for m in margins.values()):
+            # the back-off cannot be met from this trial: keep every limit hard at its own
+            # bounds and make only the tightening an exact penalty, so the update still
+            # never plans beyond a limit
+            lv, lv_margins = _backoff_as_penalty(groups, margins)
+            qp, rebuilt = self._live_qp("_qp_backoff", ltv, lv, tracked)
+            qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else lv,
+                    margins=lv_margins, margin_cap=cap)
+            res = self.solver.solve(qp)
+            if res.ok:
+                groups, margins = lv, lv_margins
         if not res.ok and guard is not None:
             # recovery: exact penalties on the violated groups first, then on every group
             first = set(guard.relax)
@@ -405,6 +420,28 @@ class ConstrainedNormOptimal(LearningLaw):
 
 #: name of the trust-region rows ``u_t - Delta <= u_t + du_t <= u_t + Delta``
 _STEP_GROUP = "trust_region"
+#: suffix of the soft copy of a group that carries its back-off (see _backoff_as_penalty)
+BACKOFF_SUFFIX = ":backoff"
+
+
+def _backoff_as_penalty(
+    groups: Sequence[ConstraintGroup], margins: Mapping[str, float | np.ndarray]
+) -> tuple[list[ConstraintGroup], dict[str, float | np.ndarray]]:
+    """Groups with a back-off twice: hard at their own bounds (no margin) and as an
+    exact-penalty copy ``<name>:backoff`` at the tightened bounds."""
+    out: list[ConstraintGroup] = []
+    out_margins: dict[str, float | np.ndarray] = {}
+    for g in groups:
+        m = margins.get(g.name, 0.0)
+        out.append(g)
+        if g.soft or g.name == _STEP_GROUP or not np.any(np.asarray(m) > 0):
+            if g.name in margins:
+                out_margins[g.name] = m
+            continue
+        copy = dataclasses.replace(g.softened(), name=g.name + BACKOFF_SUFFIX)
+        out.append(copy)
+        out_margins[copy.name] = m
+    return out, out_margins
 
 
 def _step_bounds(ltv: LTV, u: np.ndarray, radius: np.ndarray | None) -> LinearRows:
