@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -28,7 +29,17 @@ from ._validate import as_array, label_indices
 from .errors import ModelError, ValueRangeError
 from .model import Model
 
-__all__ = ["StateFeedback", "PID", "lqr", "lqr_hover", "closed_loop"]
+__all__ = ["Controller", "StateFeedback", "PID", "lqr", "lqr_hover", "closed_loop"]
+
+
+class Controller(Protocol):
+    """What :func:`closed_loop` needs of a controller: its reference labels and
+    ``build(model, r) -> (u, z, z_next)``, the plant input expression, the controller state
+    symbol and its update, in the model's and the reference symbols."""
+
+    def reference_labels(self, model: Model) -> tuple[str, ...]: ...
+
+    def build(self, model: Model, r: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]: ...
 
 
 @dataclass(frozen=True)
@@ -158,7 +169,7 @@ def lqr_hover(
 
 def closed_loop(
     model: Model,
-    controller: StateFeedback | PID,
+    controller: Controller,
     injection: str = "input",
     correct: Sequence[str] | None = None,
 ) -> Model:
@@ -168,7 +179,7 @@ def closed_loop(
     ----------
     model : the plant model (its parameters stay symbolic, so a plant with mismatched
         parameters uses the same closed-loop structure).
-    controller : StateFeedback or PID.
+    controller : StateFeedback, PID or any :class:`Controller`.
     injection : "input" or "reference".
     correct : reference labels the ILC signal corrects (``injection="reference"``);
         default all controller reference labels.
