@@ -98,10 +98,10 @@ class CascadedPID:
                 raise ValueRangeError(f"CascadedPID.{name}: expected 3 finite gains >= 0, "
                                       f"got {getattr(self, name)!r}")
         for name in ("kp_att", "ki_att", "kd_att"):
-            v = float(getattr(self, name))
-            if not np.isfinite(v) or v < 0:
+            gain = float(getattr(self, name))
+            if not np.isfinite(gain) or gain < 0:
                 raise ValueRangeError(f"CascadedPID.{name}: expected a finite gain >= 0, "
-                                      f"got {v!r}")
+                                      f"got {gain!r}")
         if not 0 < self.max_tilt < np.pi / 2:
             raise ValueRangeError(f"CascadedPID.max_tilt: expected 0 < max_tilt < pi/2, "
                                   f"got {self.max_tilt!r}")
