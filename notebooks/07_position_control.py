@@ -79,10 +79,12 @@ print(f"mode {SIZE!r}: {TRIALS} trials, K = {SEEDS} seeds, fixed {FIXED or 'defa
 started = time.perf_counter()
 grid = {"feedback": FEEDBACK, "law": list(LAWS)}
 with local_client(WORKERS) as client:
-    def sweep(extra=None, seeds=SEEDS, disturbance="on", laws=None):
+    def sweep(extra=None, seeds=SEEDS, disturbance="on", laws=None, feedback=None):
         g = {**grid, **(extra or {})}
         if laws is not None:
             g["law"] = laws
+        if feedback is not None:
+            g["feedback"] = feedback
         res = run_sweep(PROBLEM, g, seeds=seeds, trials=TRIALS, scheduler=client,
                         settings={**FIXED, "disturbance": disturbance}, progress=False)
         for row in res.failed:
@@ -91,8 +93,10 @@ with local_client(WORKERS) as client:
 
     clean = sweep(seeds=1, disturbance="off")
     noisy = sweep()
-    sens = {key: sweep({key: values}, laws=["gradient_optimal", "noilc"])
-            for key, values in SENS.items()}
+    sens = {"noise": sweep({"noise": SENS["noise"]}, laws=["gradient_optimal", "noilc"]),
+            "r_input": sweep({"r_input": SENS["r_input"]}, laws=["noilc"]),
+            "pos_wn": sweep({"pos_wn": SENS["pos_wn"]}, laws=["gradient_optimal", "noilc"],
+                            feedback=["pid"])}
 runs = len(clean.rows) + len(noisy.rows) + sum(len(r.rows) for r in sens.values())
 print(f"{runs} runs in {time.perf_counter() - started:.1f} s")
 
@@ -103,10 +107,14 @@ def select(res, **match):
 
 
 def stats(rows, column):
-    """Mean, SD (ddof 1) and SEM = SD / sqrt(K) of a column over the rows (seeds)."""
-    v = np.array([r[column] for r in rows], dtype=float)
+    """Mean, SD (ddof 1) and SEM = SD / sqrt(K) of a column over the completed rows
+    (seeds), and the number of rows that did not complete (diverged or failed)."""
+    done = [r for r in rows if r["status"] == "completed" and r[column] is not None]
+    v = np.array([r[column] for r in done], dtype=float)
+    if not len(v):
+        return float("nan"), float("nan"), float("nan"), len(rows)
     sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
-    return float(v.mean()), sd, sd / np.sqrt(len(v))
+    return float(v.mean()), sd, sd / np.sqrt(len(v)), len(rows) - len(done)
 
 
 def curves(rows):
@@ -141,7 +149,7 @@ lines = ["| controller | disturbance | axis | thesis mean | toolkit mean | thesi
 for (fb, dist), (t_mean, t_sd) in THESIS_58.items():
     rows = select(clean if dist == "off" else noisy, feedback=fb, law="gradient_optimal")
     for i, ax in enumerate(AXES):
-        mean, sd, sem = stats(rows, f"first_error_norm_{ax}")
+        mean, sd, sem, _ = stats(rows, f"first_error_norm_{ax}")
         base[fb, dist, ax] = (mean, sd)
         sd_t = "—" if t_sd is None else f"{t_sd[i]:.4f}"
         sd_k = "—" if dist == "off" else f"{sd:.4f}"
@@ -229,19 +237,22 @@ display(Markdown("\n".join([
 # %% [markdown]
 # ## Sensitivity to the values the thesis does not state
 #
-# Final error norm (mean ± SD over the seeds, with the disturbance) against the noise
-# level, the NOILC input weight R and the cascaded PID's position-loop bandwidth wn (the
-# LQR rows of the wn sweep do not depend on it).
+# Final error norm (mean ± SD over the completed seeds, with the disturbance) against the
+# noise level, the NOILC input weight R (NOILC only) and the cascaded PID's position-loop
+# bandwidth wn (PID only). A run that diverged (error above the runner's limit) or whose
+# update failed is counted in the last column and left out of the statistics.
 
 # %%
 for key, res in sens.items():
-    lines = [f"| {key} | controller | law | final ‖e‖ mean | SD | SEM |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| {key} | controller | law | final ‖e‖ mean | SD | SEM | not completed |",
+             "|---|---|---|---|---|---|---|"]
     for value in res.grid[key]:
         for fb in FEEDBACK:
             for law in ("gradient_optimal", "noilc"):
                 rows = select(res, feedback=fb, law=law, **{key: value})
-                mean, sd, sem = stats(rows, "final_error_norm")
+                if not rows:
+                    continue
+                mean, sd, sem, bad = stats(rows, "final_error_norm")
                 lines.append(f"| {value} | {fb.upper()} | {LAWS[law]} | {mean:.4f} | "
-                             f"{sd:.4f} | {sem:.4f} |")
+                             f"{sd:.4f} | {sem:.4f} | {bad} of {len(rows)} |")
     display(Markdown("\n".join(lines)))

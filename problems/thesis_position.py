@@ -11,11 +11,12 @@ number of repetitions of this study; the values chosen here (each a ``--set`` ke
 
 * horizon ``T = 8 s`` and ``dt = 0.02 s`` as in the attitude studies of the same chapter,
   16 trials (fig. 5.11's count);
-* reference (NED, from hover at the origin): a single-period sine north
-  ``x = A sin(2 pi t/T)``, a loop east ``y = A (1 - cos(2 pi t/T)) / 2`` and a climb and
-  descent ``z = -h (1 - cos(2 pi t/T)) / 2``, with ``A = amplitude = 1 m``, ``h = climb =
-  0.5 m`` (the sine of fig. 5.11 on x, its non-zero start slope included; y and z start
-  at rest); the controllers get the reference velocity as a feed-forward;
+* reference (NED, from hover at the origin, at rest at both ends): out to the north and
+  back, ``x = A sin^2(pi t/T)``, two excursions east, ``y = A sin^2(2 pi t/T)``, and a
+  climb and descent, ``z = -h sin^2(pi t/T)``, with ``A = amplitude = 1 m``, ``h = climb =
+  0.5 m`` (x and y have equal norms, as the thesis' table 5.8 suggests; unlike the attitude
+  sine of fig. 5.11 the reference starts at rest, so no error is unreachable by
+  construction); the controllers get the reference velocity as a feed-forward;
 * ``feedback="pid"``: the cascaded position PID of :mod:`ilc_opt.domains.quadrotor.cascade`
   (position loop ``wn = 3 rad/s``, ``zeta = 0.8`` with an integral ``ki = 1 /s^3``;
   attitude PID
@@ -29,8 +30,9 @@ number of repetitions of this study; the values chosen here (each a ``--set`` ke
   or ``none``;
 * ``disturbance="on"``: non-repeating force noise on the vehicle, the thesis' "5 % of the
   input" (6.3.1) read as a random force of standard deviation ``noise = 5 %`` of the hover
-  thrust m g on each NED axis, correlated over ``noise_tau = 0.05 s`` (a fresh draw every
-  trial and every repetition ``seed``); ``"off"``: none, so every repetition is the same;
+  thrust m g on each NED axis, white (correlation time ``noise_tau = 0.005 s``, below the
+  sample time; a fresh draw every trial and every repetition ``seed``); ``"off"``: none,
+  so every repetition is the same;
 * the plant is the model (the thesis' simulation) unless ``mass_scale``,
   ``inertia_scale`` or ``thrust_scale`` differ from 1; rotor speeds are clipped to
   ``[0, omega_max]`` on the plant.
@@ -78,7 +80,7 @@ DEFAULTS = {
     "r_input": 0.1,            # NOILC R = r I (Q/R = 1 as in thesis 6.3.2)
     "disturbance": "on",       # "on" / "off": non-repeating force noise
     "noise": 0.05,             # force noise std / (m g)
-    "noise_tau": 0.05,         # its correlation time [s]
+    "noise_tau": 0.005,        # its correlation time [s] (< dt: white)
     "pos_wn": 3.0,             # cascaded PID: position-loop natural frequency [rad/s]
     "pos_zeta": 0.8,           # ... and damping
     "pos_ki": 1.0,             # ... integral gain [1/s^3]
@@ -97,10 +99,11 @@ _POS = ("x", "y", "z")
 def reference(t: np.ndarray, T: float, amplitude: float, climb: float
               ) -> tuple[np.ndarray, np.ndarray]:
     """Reference positions and velocities ``(N, 3)`` each (see the module docstring)."""
-    w = 2 * np.pi / T
-    c, s = np.cos(w * t), np.sin(w * t)
-    pos = np.stack([amplitude * s, amplitude * (1 - c) / 2, -climb * (1 - c) / 2], axis=1)
-    vel = np.stack([amplitude * w * c, amplitude * w * s / 2, -climb * w * s / 2], axis=1)
+    w = np.pi / T
+    s1, s2 = np.sin(w * t) ** 2, np.sin(2 * w * t) ** 2
+    d1, d2 = w * np.sin(2 * w * t), 2 * w * np.sin(4 * w * t)  # d/dt sin^2(k w t)
+    pos = np.stack([amplitude * s1, amplitude * s2, -climb * s1], axis=1)
+    vel = np.stack([amplitude * d1, amplitude * d2, -climb * d1], axis=1)
     return pos, vel
 
 

@@ -2,15 +2,18 @@
 
 * :mod:`.vehicle` -- the quadrotor models (:func:`quadrotor`, :class:`QuadrotorParams`);
 * :mod:`.tasks` -- inspection tasks (segments, compiler, task metrics);
-* :mod:`.constraints` -- rotor-speed limits, conductor line/tube, docking, waypoint holds;
+* :mod:`.constraints` -- rotor-speed limits, conductor line/plane/tube, docking, waypoint holds;
+* :mod:`.cascade` -- :class:`CascadedPID`, the cascaded position/attitude PID feedback;
 * :mod:`.domain` -- :class:`QuadrotorDomain`, the metrics and plots of a flight;
 * :mod:`.plots` -- the 3-D flight path and rotor-speed plots;
 * :mod:`.problem` -- :func:`inspection_problem`, the task problems of ``problems/``.
 """
 
+from .cascade import CascadedPID
 from .constraints import (
     RotorSpeedLimits,
     cable_line,
+    cable_plane,
     cable_tube,
     docking,
     rotor_speed_limits,
@@ -33,6 +36,7 @@ from .vehicle import (
 __all__ = [
     "QuadrotorParams",
     "QuadrotorModel",
+    "CascadedPID",
     "quadrotor",
     "VARIANTS",
     "MOTOR_TF",
@@ -42,6 +46,7 @@ __all__ = [
     "RotorSpeedLimits",
     "rotor_speed_limits",
     "cable_line",
+    "cable_plane",
     "cable_tube",
     "docking",
     "waypoint_hold",

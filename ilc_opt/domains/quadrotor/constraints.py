@@ -1,4 +1,4 @@
-"""Constraint groups of quadrotor flights: rotor-speed limits, conductor line and tube,
+"""Constraint groups of quadrotor flights: rotor-speed limits, conductor line, plane and tube,
 docking at rest and waypoint holds, built from the generic groups of
 :mod:`ilc_opt.constraints` on the quadrotor's labels (NED position ``x, y, z`` [m],
 velocity ``dx, dy, dz`` [m/s], attitude ``phi, theta, psi`` [rad], total wrench
@@ -20,6 +20,7 @@ __all__ = [
     "rotor_speed_limits",
     "cable_line",
     "cable_tube",
+    "cable_plane",
     "docking",
     "waypoint_hold",
 ]
@@ -129,6 +130,45 @@ def cable_tube(
     c = H @ p0
     return LinearRows(name=name, labels=tuple(labels), H=H, lower=c - half, upper=c + half,
                       samples=samples, unit="m", **kw)
+
+
+def cable_plane(
+    p0: Sequence[float] | np.ndarray,
+    p1: Sequence[float] | np.ndarray,
+    tol: float,
+    samples: tuple[int, ...],
+    labels: Sequence[str] = ("x", "y", "z"),
+    normal: Sequence[float] | np.ndarray | None = None,
+    name: str = "cable_plane",
+    **kw: Any,
+) -> LinearRows:
+    """Position within ``tol`` of a plane that contains the line p0 -> p1 (5.3, corrected):
+    one row ``|n . (p - p0)| <= tol``, so the row value minus ``n . p0`` is the signed
+    distance to the plane. ``normal`` (orthogonal to the span) picks the plane; by default
+    the vertical plane through the line, ``n = (-d_y, d_x, 0) / |(d_x, d_y)|`` for the span
+    direction ``d`` (NED; undefined for a vertical span). ``tol = 0``: on the plane."""
+    p0 = np.asarray(p0, dtype=float)
+    d, _ = _line_basis(p0, np.asarray(p1, dtype=float), name)
+    if tol < 0 or not np.isfinite(tol):
+        raise ConstraintError(f"group {name!r}: plane tolerance must be finite and >= 0, "
+                              f"got {tol}")
+    if normal is None:
+        h = np.hypot(d[0], d[1])
+        if h < 1e-9:
+            raise ConstraintError(f"group {name!r}: a vertical span has no vertical plane; "
+                                  "give the plane's normal")
+        n = np.array([-d[1], d[0], 0.0]) / h
+    else:
+        n = np.asarray(normal, dtype=float)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
+            raise ConstraintError(f"group {name!r}: normal must be a non-zero 3-vector")
+        n = n / np.linalg.norm(n)
+        if abs(n @ d) > 1e-9:
+            raise ConstraintError(f"group {name!r}: normal {n.tolist()} is not orthogonal to "
+                                  "the span (the plane must contain the line)")
+    c = float(n @ p0)
+    return LinearRows(name=name, labels=tuple(labels), H=n[None, :], lower=np.array([c - tol]),
+                      upper=np.array([c + tol]), samples=samples, unit="m", **kw)
 
 
 def docking(

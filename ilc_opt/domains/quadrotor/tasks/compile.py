@@ -31,7 +31,7 @@ from ...._validate import check_positive, label_indices
 from ....constraints import ConstraintGroup, samples_in
 from ....errors import LabelError, TaskError
 from ....reference import Reference
-from ..constraints import cable_tube, docking, waypoint_hold
+from ..constraints import cable_line, cable_plane, cable_tube, docking, waypoint_hold
 from ..vehicle import QuadrotorParams
 from .metrics import CableSpec, DockSpec, MetricsSpec, WaypointSpec, task_metrics
 from .segments import Dock, FollowConductor, Hold, Recharge, Segment, Task, Transition
@@ -50,6 +50,7 @@ __all__ = [
     "validate_task",
     "segment_label",
     "EULER_STATE_LABELS",
+    "CABLE_FORMS",
 ]
 
 EULER_STATE_LABELS = ("phi", "theta", "psi", "x", "y", "z",
@@ -57,6 +58,8 @@ EULER_STATE_LABELS = ("phi", "theta", "psi", "x", "y", "z",
 _POS = ("x", "y", "z")
 _VEL = ("dx", "dy", "dz")
 _EPS_D = 1e-9  # [m] distances below this count as "the same point"
+#: the position constraints of a :class:`FollowConductor` (its ``form``)
+CABLE_FORMS = ("tube", "line", "plane")
 
 
 @dataclass(frozen=True)
@@ -280,6 +283,15 @@ def _check_fields(seg: object, where: str, problems: list[str],
                             f"= {a.tolist()})")
         yaw = None if seg.yaw is None else _num(problems, where, "yaw", seg.yaw)
         _count(problems, where, "subsample", seg.subsample)
+        if seg.form not in CABLE_FORMS:
+            problems.append(f"{where}: form must be one of {list(CABLE_FORMS)}, "
+                            f"got {seg.form!r}")
+        elif (seg.form == "plane" and a is not None and b is not None
+              and math.hypot(*(b - a)[:2]) < _EPS_D):
+            problems.append(f"{where}: form 'plane' needs a span that is not vertical "
+                            "(its vertical plane is undefined)")
+        if seg.attitude_tol is not None:
+            _num(problems, where, "attitude_tol", seg.attitude_tol, nonneg=True)
         if seg.profile not in PROFILES[:2]:
             problems.append(f"{where}: profile must be 'min_jerk' or 'cruise', "
                             f"got {seg.profile!r}")
@@ -649,7 +661,16 @@ def compile_task(
             sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
             for t in (sub if seg.track_points else (sub[0], sub[-1])):
                 add_point(t, pos_yaw[t, :3], k.heading, None)
-            groups.append(cable_tube(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
+            if seg.form == "line":
+                groups.append(cable_line(k.p_a, k.p_b, sub, name=k.label))
+            elif seg.form == "plane":
+                groups.append(cable_plane(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
+            else:
+                groups.append(cable_tube(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
+            if seg.attitude_tol is not None:
+                groups.append(waypoint_hold(sub, (), (0.0, 0.0, k.heading),
+                                            tol=float(seg.attitude_tol), position_labels=(),
+                                            name=f"cable_attitude:{seg.name}"))
             cables.append(CableSpec(k.label, S, k.p_a.copy(), k.p_b.copy(), float(seg.tube)))
         elif isinstance(seg, Dock):
             add_point(S[0], k.p_a, k.heading, k.attitude)

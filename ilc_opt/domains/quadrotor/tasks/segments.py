@@ -10,7 +10,7 @@ in s, angles in rad. Each segment occupies a time interval ``[t_a, t_b]``
 * :class:`Transition` -- pass through ``p_{n+1}`` above the pylon/conductor junction at
   ``t_{n+1}``;
 * :class:`FollowConductor` -- fly along the straight conductor span, offset by a stand-off,
-  inside a tube (the corrected (5.3), (5.4));
+  inside a tube, on the line (the corrected (5.4)) or in its vertical plane (5.3);
 * :class:`Dock` -- come to rest at the charging point ``p_{n+3}`` at ``t_{n+3}`` (5.6);
 * :class:`Recharge` -- rest on the dock between sequences.
 
@@ -115,7 +115,23 @@ class FollowConductor:
     ``"cruise"`` (constant speed ``D / (tau - r)`` with smooth quintic speed ramps of length
     ``r = ramp * tau`` at both ends, ``0 < ramp <= 0.5``). With ``track_points`` the
     reference tracks the nominal position every ``subsample``-th sample; otherwise only the
-    end points are tracked and the timing along the line is left free to the tube.
+    end points are tracked and the timing along the line is left free to the constraint
+    (the thesis' "timing t_{n+2} of this movement is arbitrary").
+
+    ``form`` is the position constraint of the group ``"cable:<name>"``:
+
+    * ``"tube"`` (default): inside the tube of radius ``tube`` around the flight line;
+    * ``"line"``: on the flight line, two plane equalities (the corrected (5.4));
+    * ``"plane"``: the single-plane form (5.3): within ``tube`` of the vertical plane that
+      contains the flight line, ``|n . (p - q0)| <= tube`` with ``n`` the horizontal unit
+      normal of the span; the height and the position along the span are free (the
+      thesis' "or more generally to the x-z plane"). Needs a span that is not vertical.
+
+    ``attitude_tol``: if given, the orientation constraint (5.5) on the span, group
+    ``"cable_attitude:<name>"``: ``|phi|, |theta| <= attitude_tol`` and ``|psi - heading|
+    <= attitude_tol`` [rad] every ``subsample``-th sample (a quadrotor cannot hold
+    ``phi = theta = 0`` exactly while it accelerates along the span, so (5.5) is posed as a
+    band: a level camera platform within ``attitude_tol``).
     """
 
     kind: ClassVar[str] = "cable"
@@ -131,6 +147,8 @@ class FollowConductor:
     profile: str = "min_jerk"
     ramp: float = 0.2
     track_points: bool = True
+    form: str = "tube"
+    attitude_tol: float | None = None
 
     def interval(self) -> tuple[float, float]:
         return float(self.start_time), float(self.end_time)
