@@ -27,8 +27,9 @@
 #
 # - Hummingbird `euler` model, RK4, dt = 0.02 s, T = 8 s (N = 400), 16 trials, plant = model
 #   (the thesis' simulation) with rotor speeds clipped to [0, 700] rad/s;
-# - reference from hover at the origin: x = sin(2πt/8) m, y = (1 − cos(2πt/8))/2 m,
-#   z = −0.25 (1 − cos(2πt/8)) m (NED, so a 0.5 m climb and descent); all three tracked;
+# - reference from hover at the origin, at rest at both ends: x = y = sin²(πt/8) m (one
+#   reference on both horizontal axes, as the thesis' equal x and y norms suggest) and
+#   z = −0.5 sin²(πt/8) m (NED: a 0.5 m climb and descent); all three tracked;
 # - PID: the cascaded position PID (position loop wn = 3 rad/s, ζ = 0.8, ki = 0.5; attitude
 #   PID kp = 0.685 N m/rad, kd = 0.12 N m s/rad, ki = 0.3); LQR: the hover LQR of the
 #   inspection problems; the ILC signal is added to the controller's wrench command;
@@ -65,7 +66,7 @@ if SMALL:
     SENS = {"noise": [0.025, 0.1], "r_input": [0.01, 1.0], "pos_wn": [2.0, 4.0]}
 else:
     FIXED, TRIALS, SEEDS, WORKERS = {}, 16, 10, None
-    SENS = {"noise": [0.025, 0.05, 0.1, 0.2], "r_input": [0.01, 0.1, 1.0],
+    SENS = {"noise": [0.01, 0.025, 0.05, 0.1, 0.2], "r_input": [0.01, 0.1, 1.0],
             "pos_wn": [2.0, 3.0, 4.0]}
 print(f"mode {SIZE!r}: {TRIALS} trials, K = {SEEDS} seeds, fixed {FIXED or 'defaults'}")
 
@@ -134,7 +135,8 @@ def curves(rows):
 # input), here from the G-ILC runs. The thesis' absolute values depend on its unstated
 # reference, so the verdict is on what the table shows qualitatively: which controller has
 # the larger error, that the disturbance barely moves the mean, and which has the larger
-# spread.
+# spread. (That z has the smallest error in both follows from the chosen reference, whose
+# z amplitude is half the horizontal one, and is not compared.)
 
 # %%
 THESIS_58 = {  # the thesis' figures: (feedback, disturbance) -> per-axis mean and SD
@@ -168,14 +170,11 @@ pid_larger = all(base["pid", "off", a][0] > base["lqr", "off", a][0] for a in AX
 shift = max(abs(base[fb, "on", a][0] - base[fb, "off", a][0]) / base[fb, "off", a][0]
             for fb in FEEDBACK for a in AXES)
 pid_spread = all(base["pid", "on", a][1] > base["lqr", "on", a][1] for a in AXES)
-z_smallest = all(base[fb, d, "z"][0] < min(base[fb, d, "x"][0], base[fb, d, "y"][0])
-                 for fb in FEEDBACK for d in ("off", "on"))
 checks = [
     ("larger baseline error", "LQR (0.43 vs 0.36 on x)",
      "PID" if pid_larger else "LQR", not pid_larger),
     ("disturbance shifts the mean by", "< 0.2 %", f"{100 * shift:.2f} %", shift < 0.01),
     ("larger spread (SD)", "PID (4x on x)", "PID" if pid_spread else "LQR", pid_spread),
-    ("smallest axis error", "z", "z" if z_smallest else "x or y", z_smallest),
 ]
 display(Markdown("\n".join(
     ["| table 5.8 | thesis | toolkit | verdict |", "|---|---|---|---|"]
@@ -185,7 +184,8 @@ display(Markdown("\n".join(
 # ## Figures 5.26 and 5.27: G-ILC and NOILC with PID and LQR feedback, with the disturbance
 #
 # Error norm ‖e‖ (all three axes) per trial: mean over the K seeds, with a band of ±1 SD
-# and the SEM printed for the final trial. Trial 0 is the controller alone.
+# and the SEM printed for the final trial; dashed, the same without the disturbance. Trial
+# 0 is the controller alone.
 
 # %%
 final = {}
@@ -199,13 +199,16 @@ for law in ("gradient_optimal", "noilc"):
         k = np.arange(c.shape[1])
         ax.plot(k, mean, "o-", color=color, label=f"{LAWS[law]} + {fb.upper()}")
         ax.fill_between(k, mean - sd, mean + sd, color=color, alpha=0.25)
+        ax.plot(k, curves(select(clean, feedback=fb, law=law))[0], "--", color=color,
+                label=f"{LAWS[law]} + {fb.upper()}, no disturbance")
         final[law, fb] = (mean[0], mean[-1], sd[-1], sd[-1] / np.sqrt(len(c)))
     ax.set_yscale("log")
     ax.set_xlabel("trial")
     ax.set_ylabel("error norm ||e|| [m]")
     fig_no = "5.26" if law == "gradient_optimal" else "5.27"
     ax.set_title(f"{LAWS[law]} with PID and LQR feedback, with disturbance "
-                 f"(cf. thesis fig. {fig_no}); mean ± SD over {len(c)} seeds")
+                 f"(cf. thesis fig. {fig_no})\nmean ± SD over {len(c)} seeds", fontsize=10)
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -244,15 +247,16 @@ display(Markdown("\n".join([
 
 # %%
 for key, res in sens.items():
-    lines = [f"| {key} | controller | law | final ‖e‖ mean | SD | SEM | not completed |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [f"| {key} | controller | law | trial 0 ‖e‖ mean | final ‖e‖ mean | SD | SEM | "
+             "not completed |", "|---|---|---|---|---|---|---|---|"]
     for value in res.grid[key]:
         for fb in FEEDBACK:
             for law in ("gradient_optimal", "noilc"):
                 rows = select(res, feedback=fb, law=law, **{key: value})
                 if not rows:
                     continue
+                first = stats(rows, "first_error_norm")[0]
                 mean, sd, sem, bad = stats(rows, "final_error_norm")
-                lines.append(f"| {value} | {fb.upper()} | {LAWS[law]} | {mean:.4f} | "
-                             f"{sd:.4f} | {sem:.4f} | {bad} of {len(rows)} |")
+                lines.append(f"| {value} | {fb.upper()} | {LAWS[law]} | {first:.4f} | "
+                             f"{mean:.4f} | {sd:.4f} | {sem:.4f} | {bad} of {len(rows)} |")
     display(Markdown("\n".join(lines)))

@@ -11,12 +11,13 @@ number of repetitions of this study; the values chosen here (each a ``--set`` ke
 
 * horizon ``T = 8 s`` and ``dt = 0.02 s`` as in the attitude studies of the same chapter,
   16 trials (fig. 5.11's count);
-* reference (NED, from hover at the origin, at rest at both ends): out to the north and
-  back, ``x = A sin^2(pi t/T)``, two excursions east, ``y = A sin^2(2 pi t/T)``, and a
-  climb and descent, ``z = -h sin^2(pi t/T)``, with ``A = amplitude = 1 m``, ``h = climb =
-  0.5 m`` (x and y have equal norms, as the thesis' table 5.8 suggests; unlike the attitude
-  sine of fig. 5.11 the reference starts at rest, so no error is unreachable by
-  construction); the controllers get the reference velocity as a feed-forward;
+* reference (NED, from hover at the origin, at rest at both ends): one excursion to the
+  north-east and back, ``x = y = A sin^2(pi t/T)`` (one reference on both horizontal axes,
+  as the thesis' equal x and y norms of table 5.8 suggest), and a climb and descent
+  ``z = -h sin^2(pi t/T)``, with ``A = amplitude = 1 m``, ``h = climb = 0.5 m``; unlike
+  the attitude sine of fig. 5.11 it starts at rest, so no part of the error is
+  unreachable by construction; the controllers get the reference velocity as a
+  feed-forward;
 * ``feedback="pid"``: the cascaded position PID of :mod:`ilc_opt.domains.quadrotor.cascade`
   (position loop ``wn = 3 rad/s``, ``zeta = 0.8`` with an integral ``ki = 1 /s^3``;
   attitude PID
@@ -100,10 +101,9 @@ def reference(t: np.ndarray, T: float, amplitude: float, climb: float
               ) -> tuple[np.ndarray, np.ndarray]:
     """Reference positions and velocities ``(N, 3)`` each (see the module docstring)."""
     w = np.pi / T
-    s1, s2 = np.sin(w * t) ** 2, np.sin(2 * w * t) ** 2
-    d1, d2 = w * np.sin(2 * w * t), 2 * w * np.sin(4 * w * t)  # d/dt sin^2(k w t)
-    pos = np.stack([amplitude * s1, amplitude * s2, -climb * s1], axis=1)
-    vel = np.stack([amplitude * d1, amplitude * d2, -climb * d1], axis=1)
+    s, ds = np.sin(w * t) ** 2, w * np.sin(2 * w * t)  # sin^2(w t) and its derivative
+    pos = np.stack([amplitude * s, amplitude * s, -climb * s], axis=1)
+    vel = np.stack([amplitude * ds, amplitude * ds, -climb * ds], axis=1)
     return pos, vel
 
 

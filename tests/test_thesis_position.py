@@ -30,7 +30,7 @@ def test_learning_is_monotone_without_disturbance(feedback, law):
     assert hist.status == "completed", hist.message
     e = np.array(hist.error_norms)
     assert np.all(np.diff(e) <= 1e-9), e
-    assert e[-1] < 0.3 * e[0], e
+    assert e[-1] < 0.4 * e[0], e
     for row, norm in zip(rows, e, strict=True):
         axes = [row[f"error_norm_{c}"] for c in ("x", "y", "z")]
         assert np.linalg.norm(axes) == pytest.approx(norm, rel=1e-12)
