@@ -260,3 +260,36 @@ for key, res in sens.items():
                 lines.append(f"| {value} | {fb.upper()} | {LAWS[law]} | {first:.4f} | "
                              f"{mean:.4f} | {sd:.4f} | {sem:.4f} | {bad} of {len(rows)} |")
     display(Markdown("\n".join(lines)))
+
+# %% [markdown]
+# ## Comparison with the thesis, and why the numbers differ
+#
+# Measured in full mode (16 trials, K = 10 seeds, 386 runs, about 6 minutes on two busy
+# cores), against the thesis' figures:
+#
+# - **Table 5.8, mean error norms.** The thesis' 0.36 / 0.35 / 0.22 m (PID) and 0.43 /
+#   0.43 / 0.25 m (LQR) against 0.44 / 0.44 / 0.23 m and 0.43 / 0.43 / 0.07 m here without
+#   the disturbance. The magnitudes are of the same order only because the chosen reference
+#   happens to give them; the thesis' reference is unknown. The thesis' PID beats its LQR;
+#   here the two are within 2 % on x and y and the LQR is better on z: the outcome is a
+#   matter of the gains (with wn = 2 rad/s the PID's baseline error doubles, table above),
+#   neither the thesis nor the toolkit has a controller that is better by design.
+# - **Table 5.8, SD.** The PID's spread is the larger one, as in the thesis (here 0.067 vs
+#   0.065 on x, 0.052 vs 0.016 on z at 5 % noise). The thesis' SDs (0.015 PID, 0.003 LQR)
+#   and its almost unchanged means (+0.03 %) point to a much weaker disturbance than the
+#   5 % force noise read from its chapter 6: at 1 % noise the SD of the final error is
+#   0.011 (PID) and 0.005 to 0.006 (LQR), the thesis' size, while at 5 % the noise raises the
+#   mean baseline error by up to 40 % (LQR, z).
+# - **Figs. 5.26 / 5.27.** Both laws reduce the error with both controllers, and NOILC ends
+#   below G-ILC (by 1 to 10 %), as the thesis says. The disturbance, not the law, sets the
+#   final error: without it the same laws go down to 0.09 to 0.19 m after 16 trials (dashed
+#   curves), with it they stall at 0.27 to 0.52 m, since non-repeating noise cannot be
+#   learned. The LQR loop ends lower than the cascaded PID with both laws.
+# - **Sensitivity.** The final error scales with the noise level (0.10 to 0.23 m at 1 %,
+#   1.0 to 1.9 m at 20 %, where learning no longer helps); NOILC's R matters little for the
+#   PID loop, but R = 1 slows NOILC on the LQR loop (0.52 vs 0.27 m), whose ||G||^2 is
+#   about 40 times smaller; a position loop at wn = 4 rad/s is too close to the attitude
+#   loop's 8 rad/s: G-ILC no longer helps and NOILC diverges in 7 of 10 seeds.
+#
+# The thesis' fairer comparison in the toolkit's sense is the noise-free one (dashed): the
+# laws and controllers are then compared on what learning can remove.
