@@ -42,7 +42,10 @@
 # The sensitivity to the unstated values (noise level, NOILC R, the PID's bandwidth) is
 # shown at the end. `ILC_OPT_NOTEBOOK_SIZE=small` runs 3 trials, 2 seeds and two-point
 # sensitivity sweeps on a 0.04 s grid, so its numbers differ from those quoted in the text;
-# `ILC_OPT_NOTEBOOK_FIGDIR=dir` also saves the figures there.
+# `ILC_OPT_NOTEBOOK_FIGDIR=dir` also saves the figures there. The figures under
+# `docs/figures/07_*.png` are the full-size run of
+# `cd notebooks && ILC_OPT_NOTEBOOK_SIZE=full ILC_OPT_NOTEBOOK_FIGDIR=../docs/figures
+# ../.venv/bin/jupyter execute 07_position_control.ipynb` (about 6 minutes on 2 cores).
 
 # %%
 import json
@@ -281,15 +284,16 @@ for key, res in sens.items():
 #   0.011 (PID) and 0.005 to 0.006 (LQR), the thesis' size, while at 5 % the noise raises the
 #   mean baseline error by up to 40 % (LQR, z).
 # - **Figs. 5.26 / 5.27.** Both laws reduce the error with both controllers, and NOILC ends
-#   below G-ILC (by 1 to 10 %), as the thesis says. The disturbance, not the law, sets the
+#   below G-ILC (by 8 to 10 %), as the thesis says. The disturbance, not the law, sets the
 #   final error: without it the same laws go down to 0.09 to 0.19 m after 16 trials (dashed
 #   curves), with it they stall at 0.27 to 0.52 m, since non-repeating noise cannot be
 #   learned. The LQR loop ends lower than the cascaded PID with both laws.
 # - **Sensitivity.** The final error scales with the noise level (0.10 to 0.23 m at 1 %,
 #   1.0 to 1.9 m at 20 %, where learning no longer helps); NOILC's R matters little for the
 #   PID loop, but R = 1 slows NOILC on the LQR loop (0.52 vs 0.27 m), whose ||G||^2 is
-#   about 40 times smaller; a position loop at wn = 4 rad/s is too close to the attitude
-#   loop's 8 rad/s: G-ILC no longer helps and NOILC diverges in 7 of 10 seeds.
+#   about 30 times smaller (0.24 against 6.9 along the nominal trial); a position loop
+#   at wn = 4 rad/s is too close to the attitude loop's 8 rad/s: G-ILC no longer helps and
+#   NOILC diverges in 7 of 10 seeds.
 #
-# The thesis' fairer comparison in the toolkit's sense is the noise-free one (dashed): the
-# laws and controllers are then compared on what learning can remove.
+# The toolkit's fairer comparison is the noise-free one (the dashed curves): laws and
+# controllers are then compared on what learning can remove.
