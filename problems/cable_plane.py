@@ -7,6 +7,8 @@ constraint (5.3), corrected: height and position along the span are free), and t
 orientation constraint (5.5) is imposed as a band, ``|phi|, |theta| <= attitude_tol`` and
 the heading within ``attitude_tol`` of the span's (a level camera platform while it
 follows the conductor; exact level flight is impossible while the vehicle accelerates).
+Both bind on the first flight (the LQR alone leaves the plane by up to 2.8 cm and tilts by
+up to 0.11 rad on the span) and are met within a few millimetres after a few trials.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from ilc_opt.domains.quadrotor.tasks import FollowConductor
 from ilc_opt.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS,
-            "plane_tol": 0.05,     # half-width of the slab around the span's plane [m]
-            "attitude_tol": 0.12}  # roll/pitch bound and heading band on the span [rad]
+            "plane_tol": 0.02,     # half-width of the slab around the span's plane [m]
+            "attitude_tol": 0.1}   # roll/pitch bound and heading band on the span [rad]
 
 
 def build(**overrides) -> Problem:

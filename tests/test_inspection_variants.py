@@ -21,7 +21,7 @@ import pytest
 
 from ilc_opt.domains.quadrotor import cable_line, cable_plane
 from ilc_opt.domains.quadrotor.tasks import FollowConductor, Task, compile_task
-from ilc_opt.errors import ConstraintError, TaskError
+from ilc_opt.errors import ConstraintError, TaskError, ValueRangeError
 from ilc_opt.metrics import trial_metrics
 from ilc_opt.problem import build_problem
 
@@ -130,9 +130,8 @@ def _plant_run(path, trials, **settings):
 
 @pytest.mark.slow
 def test_plane_and_attitude_band_on_the_plant():
-    tol, att_tol = 0.02, 0.1
-    problem, rows, records = _plant_run(PROBLEMS / "cable_plane.py", 4, plane_tol=tol,
-                                        attitude_tol=att_tol)
+    tol = 0.02
+    problem, rows, records = _plant_run(PROBLEMS / "cable_plane.py", 4, plane_tol=tol)
     plane = next(g for g in problem.constraints if g.name == "cable:span_1")
     att = next(g for g in problem.constraints if g.name == "cable_attitude:span_1")
     labels = problem.model.state_labels
@@ -159,6 +158,17 @@ def test_free_timing_span_stays_in_its_tube_on_the_plant():
     assert rows[-1]["cable_deviation_max"] < 0.1
     assert rows[-1]["violation_cable_span_1"] == 0.0
     assert rows[-1]["waypoint_error_max"] < rows[0]["waypoint_error_max"] / 3
+
+
+@pytest.mark.slow
+def test_three_sequences_compile_and_bad_counts_are_refused():
+    problem = build_problem(PROBLEMS / "inspection_sequences.py", sequences=3)
+    names = [g.name for g in problem.constraints]
+    for k in (1, 2, 3):
+        assert {f"cable:span_{k}", f"dock:charger_{k}", f"recharge:recharge_{k}"} <= set(names)
+    assert problem.reference.N == round(3 * 34.0 / 0.02)
+    with pytest.raises(ValueRangeError, match="sequences=4"):
+        build_problem(PROBLEMS / "inspection_sequences.py", sequences=4)
 
 
 @pytest.mark.slow
