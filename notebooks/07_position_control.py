@@ -56,6 +56,7 @@ from IPython.display import Markdown, display
 from matplotlib.figure import Figure
 
 from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.problem import build_problem
 from ilc_opt.sweep import local_client, run_sweep
 
 SIZE = notebook_size()
@@ -265,6 +266,29 @@ for key, res in sens.items():
     display(Markdown("\n".join(lines)))
 
 # %% [markdown]
+# The thesis' G-ILC starts from a fixed step β = 0.1 chosen on its attitude rig (its
+# ch. 5). A fixed step is scale-dependent: the monotone range 0 < β < 2/‖G‖² is set by the
+# loop's gain, so β = 0.1 is a third of the PID loop's bound here and 1/80 of the LQR
+# loop's. Run without the disturbance, one seed:
+
+# %%
+lines = ["| controller | 2/‖G‖² | ‖e‖ trial 0 | β = 0.1, final | optimal step (5.60), final |",
+         "|---|---|---|---|---|"]
+for fb in FEEDBACK:
+    runs_fb = {}
+    for law in ("gradient", "gradient_optimal"):
+        problem = build_problem(PROBLEM, feedback=fb, law=law, beta=0.1, disturbance="off",
+                                trials=TRIALS, **FIXED)
+        runs_fb[law] = problem.run().error_norms
+    N = problem.reference.N
+    nominal = problem.model.simulate(problem.x0, np.zeros((N, problem.model.nu)),
+                                     w=problem.model.exog(problem.model_exog, N))
+    bound = 2.0 / problem.model.linearize(nominal).norm_estimate() ** 2
+    lines.append(f"| {fb.upper()} | {bound:.3g} | {runs_fb['gradient'][0]:.4f} | "
+                 f"{runs_fb['gradient'][-1]:.4f} | {runs_fb['gradient_optimal'][-1]:.4f} |")
+display(Markdown("\n".join(lines)))
+
+# %% [markdown]
 # ## Comparison with the thesis, and why the numbers differ
 #
 # Measured in full mode (16 trials, K = 10 seeds, 386 runs, about 6 minutes on two busy
@@ -293,7 +317,9 @@ for key, res in sens.items():
 #   PID loop, but R = 1 slows NOILC on the LQR loop (0.52 vs 0.27 m), whose ||G||^2 is
 #   about 30 times smaller (0.24 against 6.9 along the nominal trial); a position loop
 #   at wn = 4 rad/s is too close to the attitude loop's 8 rad/s: G-ILC no longer helps and
-#   NOILC diverges in 7 of 10 seeds.
+#   NOILC diverges in 7 of 10 seeds. The thesis' fixed β = 0.1 learns slowly on both loops
+#   (0.66 → 0.51 m with the PID, 0.61 → 0.60 m with the LQR in 16 trials): the optimal step
+#   is the one that transfers between loops.
 #
 # The toolkit's fairer comparison is the noise-free one (the dashed curves): laws and
 # controllers are then compared on what learning can remove.
