@@ -132,7 +132,8 @@ class QuadrotorDomain:
                 paths, ctx.out("flight_path_3d.png"), pylons=scene["pylons"],
                 conductor=scene["conductor"], flight_lines=scene["flight_lines"],
                 tube_radius=scene["tube_radius"], waypoints=scene["waypoints"],
-                dock=scene["dock"], title=f"{ctx.title or 'flight'}: learned flight paths")
+                dock=np.array(scene["docks"]) if scene["docks"] else None,
+                title=f"{ctx.title or 'flight'}: learned flight paths")
         if self.vehicle is not None and first.signals is not None:
             speeds = {}
             for t in ctx.trials:

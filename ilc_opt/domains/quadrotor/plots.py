@@ -21,8 +21,10 @@ __all__ = ["plot_flight_path_3d", "plot_rotor_speeds", "task_scene"]
 
 
 def task_scene(task: CompiledTask) -> dict[str, Any]:
-    """Pylons, conductor spans, flight-line tube, waypoints and dock of a compiled task."""
+    """Pylons, conductor spans, flight-line tube, waypoints and docks of a compiled task
+    (``"dock"``: the last dock, ``"docks"``: all of them, in task order)."""
     scene: dict[str, Any] = {"pylons": [], "conductor": [], "waypoints": [], "dock": None,
+                             "docks": [],
                              "tube_radius": None, "flight_lines": []}
     for seg in task.task.segments:
         if isinstance(seg, FollowConductor):
@@ -35,6 +37,7 @@ def task_scene(task: CompiledTask) -> dict[str, Any]:
             scene["waypoints"].append(np.asarray(seg.position, float))
         elif isinstance(seg, Dock):
             scene["dock"] = np.asarray(seg.position, float)
+            scene["docks"].append(scene["dock"])
     return scene
 
 
@@ -99,7 +102,7 @@ def plot_flight_path_3d(
     tube_radius: float | None = None,
     flight_lines: Sequence[Any] = (),
     waypoints: Sequence[Sequence[float]] = (),
-    dock: Sequence[float] | None = None,
+    dock: Sequence[float] | np.ndarray | None = None,
     title: str | None = None,
     elev: float = 22.0,
     azim: float = -60.0,
@@ -119,7 +122,7 @@ def plot_flight_path_3d(
         lines are given).
     flight_lines : the lines the vehicle follows (conductor offset by the stand-off),
         ``(p0, p1)`` NED pairs; drawn dashed.
-    waypoints : NED points drawn as markers; ``dock``: the docking point (star).
+    waypoints : NED points drawn as markers; ``dock``: the docking point or points (stars).
     title, elev, azim : title and view angles.
     """
     fig = new_figure(5.0)
@@ -173,7 +176,7 @@ def plot_flight_path_3d(
                                   color="crimson", depthshade=False, label="waypoints"))
         pts.append(w)
     if dock is not None:
-        d = _ned_to_plot(np.reshape(dock, (1, 3)))
+        d = _ned_to_plot(np.reshape(dock, (-1, 3)))
         handles.append(ax.scatter(d[:, 0], d[:, 1], d[:, 2], marker="*", s=140,
                                   color="royalblue", edgecolors="k", depthshade=False,
                                   label="dock"))
