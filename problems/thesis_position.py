@@ -1,4 +1,4 @@
-"""Position control, 8 s 3-D figure: gradient or norm-optimal ILC with a cascaded PID or an LQR.
+"""Position control, 8 s 3-D excursion: gradient or norm-optimal ILC with a cascaded PID or LQR.
 
 The position-control study of thesis 5.9 (figs 5.26, 5.27, table 5.8; docs/theory/tasks.rst):
 the Hummingbird (``euler`` model, outputs the NED position x, y, z) tracks a 3-D
@@ -19,9 +19,9 @@ number of repetitions of this study; the values chosen here (each a ``--set`` ke
   unreachable by construction; the controllers get the reference velocity as a
   feed-forward;
 * ``feedback="pid"``: the cascaded position PID of :mod:`ilc_opt.domains.quadrotor.cascade`
-  (position loop ``wn = 3 rad/s``, ``zeta = 0.8`` with an integral ``ki = 1 /s^3``;
-  attitude PID
-  ``kp = 0.685 N m/rad``, ``kd = 0.12 N m s/rad``, ``ki = 0.3`` as in the attitude study);
+  (position loop ``wn = pos_wn = 3 rad/s``, ``zeta = 0.8``, integral ``ki = 1 /s^3``;
+  attitude PID ``kp = 0.685 N m/rad``, ``kd = 0.12 N m s/rad``, ``ki = 0.3`` as in the
+  attitude study);
   ``feedback="lqr"``: the hover LQR of the inspection problems (position weight
   ``lqr_position = 300``, velocity ``lqr_velocity = 8``; R = diag(1, 40, 40, 40));
 * laws: ``gradient_optimal`` (default; the thesis' G-ILC, whose step is computed by
