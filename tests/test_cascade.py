@@ -5,9 +5,12 @@ translational dynamics; the closed loop holds hover exactly, is asymptotically s
 there, tracks position steps and a heading change on a plant with a heavier mass, weaker
 rotors and a steady wind (the integrals remove the offsets), and its linearisation is the
 finite-difference Jacobian of the closed-loop step. Bad models and gains are refused.
+The inspection problems accept it as their feedback (``--set feedback=pid``).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -17,9 +20,12 @@ from ilc_opt import closed_loop
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 from ilc_opt.domains.quadrotor.cascade import CascadedPID, thrust_attitude_setpoints
 from ilc_opt.errors import ValueRangeError
+from ilc_opt.metrics import trial_metrics
+from ilc_opt.problem import build_problem
 
 P = QuadrotorParams()
 DT = 0.02
+REPO = Path(__file__).resolve().parents[1]
 
 
 def refs(t, x=0.0, y=0.0, z=0.0, psi=0.0):
@@ -113,3 +119,20 @@ def test_bad_model_and_gains_are_refused():
         CascadedPID(P, kp_pos=(1.0, -1.0, 1.0))
     with pytest.raises(ValueRangeError, match="max_tilt"):
         CascadedPID(P, max_tilt=2.0)
+
+
+@pytest.mark.slow
+def test_inspection_problems_take_the_cascade_as_feedback():
+    """``--set feedback=pid``: the docking flight learns with the cascaded PID in the loop
+    (measured on the plant: error, dock position and speed fall, rotor limits hold)."""
+    problem = build_problem(REPO / "problems" / "docking.py", feedback="pid")
+    assert problem.model.nx == 12 + 6 and "ref_dx" in problem.model.exog_labels
+    rows = []
+    hist = problem.run(5, callback=lambda rec, h: rows.append(trial_metrics(problem, rec)))
+    assert hist.status == "completed", hist.message
+    assert hist.error_norms[-1] < 0.25 * hist.error_norms[0]
+    assert rows[-1]["dock_position_error"] < 0.25 * rows[0]["dock_position_error"]
+    assert rows[-1]["dock_speed"] < 0.25 * rows[0]["dock_speed"]
+    assert all(r["violation_rotor_limits"] == 0.0 for r in rows)
+    with pytest.raises(ValueRangeError, match="feedback=mpc"):
+        build_problem(REPO / "problems" / "docking.py", feedback="mpc")

@@ -18,12 +18,13 @@ from typing import Any
 import numpy as np
 
 from ...errors import ValueRangeError
-from ...feedback import closed_loop, lqr_hover
+from ...feedback import StateFeedback, closed_loop, lqr_hover
 from ...filters import ZeroPhaseLowpass
 from ...laws import make_law
 from ...plants import GustModel, SimulatedPlant
 from ...problem import Problem
 from ...safety import BackOff, TrustRegion
+from .cascade import CascadedPID
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
@@ -56,10 +57,13 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "seed": 0,
     "thrust_to_weight": 0.0,     # plant's max thrust / weight from the rotor limit (0: airframe's)
     "safety": "on",              # trust region + back-off of the constrained update ("off")
+    "feedback": "lqr",           # "lqr" (hover LQR) or "pid" (cascaded position PID)
 }
 
 #: Accepted values of the ``safety`` setting.
 SAFETY = ("on", "off")
+#: Accepted values of the ``feedback`` setting.
+FEEDBACK = ("lqr", "pid")
 
 
 def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale: float,
@@ -121,9 +125,11 @@ def inspection_problem(
     Returns
     -------
     Problem
-        Learning model = Euler quadrotor with the LQR about hover in the loop (inputs
-        ``v_U1..v_U4`` added to the LQR's command, exogenous ``ref_<state>`` = the task's
-        nominal trajectory); plant = the same loop with saturation and gyroscopic effects,
+        Learning model = Euler quadrotor with the LQR about hover in the loop, or with
+        ``feedback="pid"`` the cascaded position PID (:class:`~.cascade.CascadedPID`)
+        (inputs ``v_U1..v_U4`` added to the controller's command, exogenous
+        ``ref_<state>`` = the task's nominal trajectory); plant = the same loop with
+        saturation and gyroscopic effects,
         mismatched mass/inertia/thrust, steady wind, gusts and position noise; law =
         :func:`ilc_opt.laws.make_law` of ``settings["law"]`` with ``Q``, ``R``, the
         solver and the constraint groups (the rotor-speed limits and the task's), which
@@ -143,6 +149,9 @@ def inspection_problem(
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     if s["safety"] not in SAFETY:
         raise ValueRangeError(f"--set safety={s['safety']}: expected one of {list(SAFETY)}")
+    if s["feedback"] not in FEEDBACK:
+        raise ValueRangeError(f"--set feedback={s['feedback']}: expected one of "
+                              f"{list(FEEDBACK)}")
     dt = float(s["dt"])
     params = params or QuadrotorParams()
     if s["thrust_to_weight"]:
@@ -153,13 +162,19 @@ def inspection_problem(
     model_quad = quadrotor("euler", params, dt=dt)
     plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
     x0 = model_quad.hover_state(np.asarray(raw.start_position, float), yaw=float(raw.start_yaw))
-    lqr = lqr_hover(model_quad, x0, model_quad.hover_input(),
-                    Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1, *[s["lqr_velocity"]] * 3],
-                    R=[1.0, 40.0, 40.0, 40.0], heading_frame=HEADING_FRAME)
-    model = closed_loop(model_quad, lqr)
-    plant_model = closed_loop(plant_quad, lqr)
+    if s["feedback"] == "pid":
+        ctrl: CascadedPID | StateFeedback = CascadedPID(params)
+    else:
+        ctrl = lqr_hover(model_quad, x0, model_quad.hover_input(),
+                         Q=[20, 20, 5, *[s["lqr_position"]] * 3, 1, 1, 1,
+                            *[s["lqr_velocity"]] * 3],
+                         R=[1.0, 40.0, 40.0, 40.0], heading_frame=HEADING_FRAME)
+    model = closed_loop(model_quad, ctrl)
+    plant_model = closed_loop(plant_quad, ctrl)
     ref_exog = {f"ref_{lab}": compiled.nominal_states[:, i]
-                for i, lab in enumerate(model_quad.state_labels)}
+                for i, lab in enumerate(model_quad.state_labels)
+                if f"ref_{lab}" in model.exog_labels}
+    x0 = np.r_[x0, np.zeros(model.nx - x0.size)]  # controller states (PID integrals) at 0
     plant = SimulatedPlant(
         plant_model, x0=x0,
         params={"m": params.m * s["mass_scale"], "Ixx": params.Ixx * s["inertia_scale"],
