@@ -3,7 +3,8 @@
 * :mod:`.vehicle` -- the quadrotor models (:func:`quadrotor`, :class:`QuadrotorParams`);
 * :mod:`.controllers` -- the integral backstepping attitude controller (:class:`Backstepping`);
 * :mod:`.tasks` -- inspection tasks (segments, compiler, task metrics);
-* :mod:`.constraints` -- rotor-speed limits, conductor line/tube, docking, waypoint holds;
+* :mod:`.constraints` -- rotor-speed limits, conductor line/plane/tube, docking, waypoint holds;
+* :mod:`.cascade` -- :class:`CascadedPID`, the cascaded position/attitude PID feedback;
 * :mod:`.domain` -- :class:`QuadrotorDomain`, the metrics and plots of a flight;
 * :mod:`.plots` -- the 3-D flight path and rotor-speed plots;
 * :mod:`.problem` -- :func:`inspection_problem`, the task problems of ``problems/``;
@@ -12,9 +13,11 @@
   extra).
 """
 
+from .cascade import CascadedPID
 from .constraints import (
     RotorSpeedLimits,
     cable_line,
+    cable_plane,
     cable_tube,
     docking,
     rotor_speed_limits,
@@ -39,6 +42,7 @@ from .vehicle import (
 __all__ = [
     "QuadrotorParams",
     "QuadrotorModel",
+    "CascadedPID",
     "quadrotor",
     "VARIANTS",
     "MOTOR_TF",
@@ -51,6 +55,7 @@ __all__ = [
     "RotorSpeedLimits",
     "rotor_speed_limits",
     "cable_line",
+    "cable_plane",
     "cable_tube",
     "docking",
     "waypoint_hold",
