@@ -124,12 +124,14 @@ def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
             parts.append(spec.show(value))
         elif spec is ERROR_NORM:
             parts.append(f"{spec.label} non-finite")
-    viol = [f"{spec.label.removesuffix(' violation')} {row[spec.name]:.3g}"
-            + (f" {spec.unit}" if spec.unit else "")
-            for spec in metrics.of_kind("violation")
-            if spec.name.startswith("violation_") and (row.get(spec.name) or 0) > 1e-9]
-    if viol:
-        parts.append("viol " + ", ".join(viol))
+    for word, targets in (("viol", False), ("off target", True)):
+        shown = [f"{spec.label.removesuffix(' violation').removesuffix(' off target')} "
+                 f"{row[spec.name]:.3g}" + (f" {spec.unit}" if spec.unit else "")
+                 for spec in metrics.of_kind("violation")
+                 if spec.name.startswith("violation_") and spec.target == targets
+                 and (row.get(spec.name) or 0) > 1e-9]
+        if shown:
+            parts.append(f"{word} " + ", ".join(shown))
     counts = [(spec.label.removesuffix(" active"), row[spec.name])
               for spec in metrics.of_kind("activity")
               if spec.name.startswith("active_") and row.get(spec.name) is not None]

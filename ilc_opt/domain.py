@@ -79,6 +79,9 @@ class MetricSpec:
     fmt : format spec of the value on the progress line.
     kind : ``"core"``, ``"violation"``, ``"domain"`` or ``"activity"`` (which plot of a
         result directory draws it; activity: active rows of a constrained update).
+    target : the violation metric of a target (a group of equality rows, e.g. a docking
+        point): its distance from the target, which noise never makes exactly zero, so the
+        progress line shows it as "off target", not as a violation.
     """
 
     name: str
@@ -88,6 +91,7 @@ class MetricSpec:
     brief: bool = False
     fmt: str = ".3g"
     kind: Literal["core", "violation", "domain", "activity"] = "domain"
+    target: bool = False
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.isidentifier():
@@ -199,11 +203,13 @@ def _slug(group: ConstraintGroup | str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name)
 
 
-def violation_metric(group: ConstraintGroup) -> MetricSpec:
+def violation_metric(group: ConstraintGroup, target: bool = False) -> MetricSpec:
     """The metric ``violation_<name>`` of a constraint group: its largest violation by
-    the trial (:func:`ilc_opt.constraints.group_violation`) in the group's unit."""
-    return MetricSpec("violation_" + _slug(group), f"{group.name} violation", group.unit,
-                      kind="violation")
+    the trial (:func:`ilc_opt.constraints.group_violation`) in the group's unit; for a
+    ``target`` (equality rows) the distance from it, labelled "off target"."""
+    return MetricSpec("violation_" + _slug(group),
+                      f"{group.name} {'off target' if target else 'violation'}", group.unit,
+                      kind="violation", target=target)
 
 
 def safeguard_metrics(group: ConstraintGroup) -> tuple[MetricSpec, MetricSpec]:

@@ -26,6 +26,7 @@ from .domain import (
 )
 from .errors import LabelError
 from .problem import Problem
+from .qp.builder import is_target
 from .results import trial_row
 from .runner import TrialRecord
 
@@ -70,13 +71,19 @@ def metric_registry(problem: Problem) -> MetricRegistry:
     law = problem.law
     qp_law = bool(getattr(law, "accepts_guard", False))
     guarded = [m for g in groups if qp_law for m in safeguard_metrics(g)]
+    N = problem.reference.N
+    targets = {g.name for g in groups if is_target(g, N)}
     activity: list = []
     if qp_law:
-        activity = [activity_metric(g) for g in getattr(law, "constraints", ())]
+        # a target's rows (equalities) are active by definition: no count of them
+        activity = [activity_metric(g) for g in getattr(law, "constraints", ())
+                    if g.name not in targets]
         if getattr(law, "trust_region", None) is not None:
             activity += [activity_metric("trust_region"), TRUST_RADIUS]
-    return MetricRegistry([*CORE_METRICS, *map(violation_metric, groups), *guarded,
-                           *activity, *(domain.metrics if domain is not None else ())])
+    return MetricRegistry([*CORE_METRICS,
+                           *(violation_metric(g, g.name in targets) for g in groups),
+                           *guarded, *activity,
+                           *(domain.metrics if domain is not None else ())])
 
 
 def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
