@@ -21,7 +21,13 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .domain import ERROR_NORM, P2P_ERROR_MAX, MetricSpec
+from .domain import (
+    ERROR_NORM,
+    LEARNED_ERROR_NORM,
+    P2P_ERROR_MAX,
+    TRUE_ERROR_NORM,
+    MetricSpec,
+)
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord
 
@@ -156,15 +162,23 @@ def plot_error_norms(
     path : where to save the figure (optional).
     metrics : the metrics to plot (a :class:`MetricSpec`'s ``name`` is the row key, its
         ``label`` the legend; a string is a row key that is its own label); default the
-        error norm, plus the point-to-point error when ``point_to_point``. Metrics without
-        any positive finite value are skipped.
+        measured error norm, the true one (a plant that knows its noise-free outputs), the
+        learned-from one (when an output filter makes it differ), plus the point-to-point
+        error when ``point_to_point``. Metrics without any positive finite value are
+        skipped.
     point_to_point : add the maximum error at the tracked points to the default metrics.
     ylabel, title : axis label (give the units of the outputs) and optional title.
     """
+    default = metrics is None
     if metrics is None:
-        metrics = (ERROR_NORM, P2P_ERROR_MAX) if point_to_point else (ERROR_NORM,)
+        metrics = (ERROR_NORM, TRUE_ERROR_NORM, LEARNED_ERROR_NORM,
+                   *((P2P_ERROR_MAX,) if point_to_point else ()))
     labels = dict((m, m) if isinstance(m, str) else (m.name, m.label) for m in metrics)
     trials, series = _metric_series(history_or_rows, list(labels))
+    learned, measured = series.get(LEARNED_ERROR_NORM.name), series.get(ERROR_NORM.name)
+    if default and learned is not None and measured is not None and np.allclose(
+            np.nan_to_num(learned, nan=-1.0), np.nan_to_num(measured, nan=-1.0)):
+        del series[LEARNED_ERROR_NORM.name]  # no output filter: the same error
     fig = new_figure(4.0)
     ax = fig.add_subplot()
     markers = "osd^v<>p"
