@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from .constraints import ConstraintGroup, group_violation
-from .errors import ConstraintError, IlcError, ShapeError
+from .errors import ConstraintError, IlcError, ShapeError, ValueRangeError
 from .laws.base import LawUpdate, LearningLaw
 from .ltv import LTV
 from .model import Model, Trajectory
@@ -49,6 +49,7 @@ __all__ = [
     "SafetyReport",
     "LearnResult",
     "learn_step",
+    "repeating_error",
     "linearize_trial",
     "model_signals",
     "check_measured_signals",
@@ -271,6 +272,39 @@ def check_measured_signals(
                               f"does not report; {hint}")
 
 
+# ------------------------------------------------------- the learned error
+def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
+                    gain: float) -> np.ndarray:
+    """Cross-trial estimate of the repeating part of the error,
+    ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``.
+
+    ILC can only correct what repeats from trial to trial; sensor noise and gusts do not.
+    Learning from the measured error ``e_j`` (``beta = 1``) feeds each trial's noise back
+    in full, so the next trial carries two noise realisations. Starting from the error the
+    previous update predicted, ``e_hat_j`` (``info["e_pred"]``), and moving a fraction
+    ``beta`` of the way to the measurement is a steady-state observer of the repeating
+    error across trials (a Kalman filter with constant gain): white measurement noise of
+    variance ``s^2`` enters the estimate with ``beta / (2 - beta) s^2``, and a model error
+    is corrected at the rate ``beta`` per trial. Unlike a low-pass filter of the outputs it
+    removes nothing that repeats, at any frequency. Without a previous prediction (the
+    first trial, a law that predicts none, an update from a single log) ``e`` is returned.
+
+    Raises
+    ------
+    ValueRangeError
+        If ``gain`` is not in (0, 1].
+    """
+    if not (np.isfinite(gain) and 0.0 < gain <= 1.0):
+        raise ValueRangeError(f"trial_gain: must lie in (0, 1], got {gain!r}")
+    e_hat = None if previous_info is None else previous_info.get("e_pred")
+    if gain == 1.0 or e_hat is None:
+        return e
+    e_hat = np.asarray(e_hat, dtype=float)
+    if e_hat.shape != e.shape:
+        return e
+    return e_hat + gain * (e - e_hat)
+
+
 # ------------------------------------------------------------------ guards
 def _lookup(arrays: Mapping[str, np.ndarray]) -> Callable[[str], np.ndarray]:
     return lambda lab: arrays[lab]
@@ -372,8 +406,12 @@ def _guarded_update(
     lin: LTV,
     previous: Any,
     history: Sequence[Any],
+    e_meas: np.ndarray | None = None,
 ) -> tuple[LawUpdate, SafetyReport]:
-    """Constrained update under the trust region, back-off and acceptance test."""
+    """Constrained update under the trust region, back-off and acceptance test.
+
+    ``e`` is the error learned from; ``e_meas`` the measured one (default ``e``) by which
+    the reduction ratio judges the previous prediction."""
     N, nu = u.shape
     tr: TrustRegion | None = law.trust_region
     bo: BackOff | None = law.backoff
@@ -387,7 +425,9 @@ def _guarded_update(
     def measured(lab: str) -> np.ndarray:
         return np.asarray(lin.signal(lab).value, dtype=float)
 
+    e_meas = e if e_meas is None else e_meas
     J_now = law.tracking_cost(e, reference)
+    J_meas = law.tracking_cost(e_meas, reference)
     # a group of equality rows (a docking point, a cable line) is a target that noise never
     # meets exactly: it decides neither recovery nor safety
     limits = [g for g in groups if not is_target(g, N)]
@@ -406,7 +446,7 @@ def _guarded_update(
     if tr is not None:
         if prev is not None and prev.radius0 is not None:
             radius0 = np.asarray(prev.radius0, float)
-            rho = (reduction_ratio(prev.J, prev.J_pred, J_now, max(tr.noise_floor, 1e-12))
+            rho = (reduction_ratio(prev.J, prev.J_pred, J_meas, max(tr.noise_floor, 1e-12))
                    if prev.J_pred is not None else None)
             # a limit group the previous update predicted met but the plant violated is a
             # poor prediction too, whatever the cost did
@@ -449,7 +489,9 @@ def _guarded_update(
         if cand is not None:
             J_cand = law.tracking_cost(cand.e_pred, reference)
             if recovery or J_cand <= J_now * (1.0 + 1e-9):
-                upd, retries, J_pred = cand, attempt, J_cand
+                # the measured error's predicted cost: its change is the update's change
+                J_pred = law.tracking_cost(e_meas - (e - cand.e_pred), reference)
+                upd, retries = cand, attempt
                 break
             reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
                            f"{J_now:.4g}")
@@ -483,7 +525,7 @@ def _guarded_update(
     report = SafetyReport(
         radius=None if radius is None else [float(r) for r in radius],
         radius_action=action_r, rho=rho, margins=margins, prediction_error=pred_err,
-        measured_violation=viol_now, recovery=recovery, action=action, J=J_now,
+        measured_violation=viol_now, recovery=recovery, action=action, J=J_meas,
         J_pred=J_pred, radius0=None if radius0 is None else [float(r) for r in radius0],
         radius_active=active,
         margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
@@ -508,6 +550,7 @@ def learn_step(
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     history: Sequence[Any] = (),
     signal_source: str = "measured",
+    trial_gain: float = 1.0,
 ) -> LearnResult:
     """Compute the next trial's input from a measured trial.
 
@@ -533,6 +576,11 @@ def learn_step(
         safeguard state).
     signal_source : {'measured', 'model'}
         Nominal auxiliary signals from the measurement (default) or the model.
+    trial_gain : float
+        ``beta`` in (0, 1] of the cross-trial estimate of the repeating error the law
+        learns from, ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``, where ``e_hat_j`` is the
+        error the previous update predicted for this trial (:func:`repeating_error`);
+        1 (default): the measured error itself.
 
     Returns
     -------
@@ -541,7 +589,8 @@ def learn_step(
     timings: dict[str, float] = {}
     y = np.asarray(meas.y, dtype=float)
     y_learn = y if output_filter is None else output_filter(y)
-    e = reference.error(y_learn)
+    e_meas = reference.error(y_learn)
+    e = repeating_error(e_meas, history[-1].info if len(history) else None, trial_gain)
     lin = ltv
     if law.needs_model and lin is None:
         if model is None:
@@ -556,7 +605,7 @@ def learn_step(
     safety = None
     if getattr(law, "accepts_guard", False) and lin is not None:
         upd, safety = _guarded_update(law, u, e, reference, lin,
-                                      history[-1] if len(history) else None, history)
+                                      history[-1] if len(history) else None, history, e_meas)
     else:
         upd = law.update(u, e, reference, lin)
     timings["update"] = time.perf_counter() - t2

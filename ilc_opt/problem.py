@@ -77,6 +77,8 @@ class Problem:
         each, see :func:`ilc_opt.metrics.metric_registry`); default: the law's.
     domain : the application's metrics and plots (:class:`ilc_opt.domain.Domain`), if any.
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
+    trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
+        the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
     units : unit of each signal label (state, input, output, auxiliary signal), e.g.
         ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
         overriding) the domain's ``units``; see :meth:`signal_units`.
@@ -122,8 +124,12 @@ class Problem:
     description: str = ""
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
     units: Mapping[str, str] = field(default_factory=dict)
+    trial_gain: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.trial_gain) and 0.0 < self.trial_gain <= 1.0):
+            raise ValueRangeError(f"problem {self.name!r}: trial_gain must lie in (0, 1], "
+                                  f"got {self.trial_gain!r}")
         if self.domain is not None and not isinstance(self.domain, Domain):
             missing = [a for a in ("metrics", "units", "plot_files", "dt", "measure",
                                    "draw_plots") if not hasattr(self.domain, a)]
@@ -206,6 +212,7 @@ class Problem:
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
+            trial_gain=self.trial_gain,
         )
 
 

@@ -217,6 +217,7 @@ def run_trials(
     divergence_factor: float = 1e3,
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     signal_source: str = "measured",
+    trial_gain: float = 1.0,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -243,6 +244,8 @@ def run_trials(
         from: the plant's measurement (default; a plant that does not report a needed
         signal is refused before the first trial, naming the group and the signal) or,
         as an explicit opt-in, the model's simulation with the applied input.
+    trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
+        the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
 
     The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
@@ -319,7 +322,8 @@ def run_trials(
         try:
             res = learn_step(law, reference, u, meas, model=model, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
-                             history=history.records, signal_source=signal_source)
+                             history=history.records, signal_source=signal_source,
+                             trial_gain=trial_gain)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)
