@@ -261,3 +261,38 @@ def test_safeguards_keep_a_binding_rotor_limit_on_the_plant_without_slowing_lear
     assert viol_off.max() > 0.01 * omega_max, viol_off  # more than 1 % over the limit
     assert viol_on.max() <= 1e-6 * omega_max, viol_on
     assert err_on[-1] <= 1.05 * err_off[-1] and err_on[-1] < 0.3 * err_on[0]
+
+
+# ------------------------------------------------------- the learned error
+def test_repeating_error_moves_a_fraction_beta_from_the_prediction_to_the_measurement():
+    from ilc_opt.learn import repeating_error
+
+    e, e_hat = np.array([[1.0], [3.0]]), np.array([[0.0], [1.0]])
+    np.testing.assert_allclose(repeating_error(e, {"e_pred": e_hat}, 0.25), [[0.25], [1.5]])
+    assert repeating_error(e, {"e_pred": e_hat}, 1.0) is e
+    assert repeating_error(e, {}, 0.25) is e  # no prediction (first trial, other laws)
+    with pytest.raises(ValueRangeError, match="trial_gain"):
+        repeating_error(e, None, 0.0)
+
+
+def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_beta():
+    """A static plant y = u + noise learnt by (nearly) inverting NOILC: learning from the
+    measurement feeds each trial's noise back in full (true error variance s^2); the
+    cross-trial estimate with gain beta leaves beta / (2 - beta) s^2 (the observer's
+    stationary variance), so beta = 0.3 removes 82 % of it."""
+    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.plants import SimulatedPlant
+
+    N, s = 50, 0.1
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    plant = SimulatedPlant(model, x0=[0.0], measurement_noise=s, seed=7)
+    ref = Reference.full(np.ones((N, 1)))
+    var = {}
+    for beta in (1.0, 0.3):
+        law = ConstrainedNormOptimal(Q=1.0, R=1e-9, trust_region=None, backoff=None)
+        hist = run_trials(model, plant, ref, law, trials=160, x0=[0.0], trial_gain=beta)
+        assert hist.status == "completed"
+        true_e = np.array([r.true_error_norm for r in hist.records[40:]])
+        var[beta] = float(np.mean(true_e**2)) / N
+    assert var[1.0] == pytest.approx(s**2, rel=0.1)
+    assert var[0.3] == pytest.approx(0.3 / 1.7 * s**2, rel=0.15)
