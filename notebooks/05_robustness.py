@@ -207,3 +207,47 @@ display(Markdown("\n".join(lines)))
 # means. One exception: at 4 cm noise one constrained seed overshot the rotor-speed limit
 # (the QP bounds the *predicted* next trial, and the noise in the learned error makes
 # the measured one differ).
+
+# %% [markdown]
+# ## The error learned from: output filter and cross-trial estimate under noise
+#
+# Sensor noise does not repeat, and learning cannot remove it; what a law *learns from*
+# decides how much of it comes back in the next trial. Two robustness measures, alone and
+# together, for the constrained law: the 1 Hz zero-phase **output filter** (`filter_hz`;
+# it also smooths what it must not: plant behaviour above 1 Hz), and the **cross-trial
+# estimate** of the repeating error (`trial_gain` β: learn from
+# `e_hat + β (e - e_hat)`, where `e_hat` is the error the previous update predicted; with
+# a perfect model it feeds back β/(2-β) of the noise variance and removes nothing that
+# repeats). The problem's defaults are `filter_hz = 1`, `trial_gain = 0.3`. Judged by the
+# **true** error (the plant's noise-free outputs) and by the measured one, over
+# position-noise levels.
+
+# %%
+FILTERS = {"filter_hz": [0.0, 1.0], "trial_gain": [1.0, 0.3]}
+NOISE = [0.01] if SMALL else [0.005, 0.01, 0.02]
+with local_client(WORKERS) as client:
+    filt = run_sweep(PROBLEM, {"position_noise": NOISE, **FILTERS, "law": ["constrained"]},
+                     seeds=SEEDS, trials=TRIALS, scheduler=client, settings=FIXED,
+                     progress=False)
+print(f"{len(filt.rows)} runs, status "
+      f"{ {s: sum(r['status'] == s for r in filt.rows) for s in ('completed', 'failed')} }")
+lines = ["| noise [m] | filter [Hz] | β | final true error (median) | final measured error "
+         "(median) | worst waypoint [m] |", "|---|---|---|---|---|---|"]
+for a in filt.aggregate:
+    cells = [a.get(f"final_{k}_median") for k in ("true_error_norm", "error_norm",
+                                                   "waypoint_error_max")]
+    lines.append(f"| {a['position_noise']} | {a['filter_hz']} | {a['trial_gain']} | "
+                 + " | ".join(f"{v:.4f}" if v is not None else "–" for v in cells) + " |")
+display(Markdown("\n".join(lines)))
+
+# %% [markdown]
+# Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each): the
+# true error after 10 trials is 0.077–0.105 with the filter and β = 0.3, 0.096–0.152 with
+# the filter alone, and the measured error is lower on every seed as well (0.203–0.223
+# against 0.213–0.251). Without the filter the cross-trial estimate alone does about as
+# well on the error; the filter stays on by default because the constraint rows on
+# measured positions (the tube, a dock held at rest) are predicted from the measurement
+# itself, and without smoothing their 1 cm noise makes rest rows look violated and the
+# recovery steps wild. On an independent simulator (RotorPy, different airframe, drag,
+# motor lag), where the filter alone stalled the waypoint error at 9x reduction, the
+# defaults reach 12.1–12.5x by trial 9.
