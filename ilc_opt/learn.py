@@ -551,6 +551,7 @@ def learn_step(
     history: Sequence[Any] = (),
     signal_source: str = "measured",
     trial_gain: float = 1.0,
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> LearnResult:
     """Compute the next trial's input from a measured trial.
 
@@ -571,6 +572,11 @@ def learn_step(
         A fixed linearisation used instead of re-linearising.
     output_filter : callable, optional
         ``F`` applied to the measured output before the learned error is formed.
+    constraint_filter : callable, optional
+        Applied to the measured output to form the nominal values of output signals that
+        constraint rows are predicted from (default: the output filter's result); a
+        smoothing here keeps sensor noise out of the rows without hiding anything from
+        the learned error.
     history : sequence of TrialRecord
         The earlier trials of the run (the last one carries the previous prediction and
         safeguard state).
@@ -589,6 +595,7 @@ def learn_step(
     timings: dict[str, float] = {}
     y = np.asarray(meas.y, dtype=float)
     y_learn = y if output_filter is None else output_filter(y)
+    y_rows = y_learn if constraint_filter is None else constraint_filter(y)
     e_meas = reference.error(y_learn)
     e = repeating_error(e_meas, history[-1].info if len(history) else None, trial_gain)
     lin = ltv
@@ -599,7 +606,7 @@ def learn_step(
         check_measured_signals(model, groups, meas=meas, signal_source=signal_source)
         t1 = time.perf_counter()
         lin = linearize_trial(model, u, meas, np.zeros(model.nx) if x0 is None else x0,
-                              model_exog, y=y_learn, signal_source=signal_source)
+                              model_exog, y=y_rows, signal_source=signal_source)
         timings["linearize"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     safety = None

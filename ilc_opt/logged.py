@@ -140,7 +140,8 @@ def update_from_log(problem: Problem, log_path: str | Path, out_path: str | Path
         signals = np.stack([log[s] for s in model.signal_labels], axis=1)
     res = learn_step(problem.law, problem.reference, u, Measurement(y=y, x=x, signals=signals),
                      model=model, x0=problem.x0, model_exog=problem.model_exog,
-                     output_filter=problem.output_filter)
+                     output_filter=problem.output_filter,
+                     constraint_filter=problem.constraint_filter)
     write_inputs(out_path, log["time"], model.input_labels, res.update.u_next)
     e = problem.reference.error(y)
     return {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,

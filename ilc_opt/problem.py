@@ -79,6 +79,8 @@ class Problem:
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
     trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
+    constraint_filter : smoothing of the measured outputs that constraint rows are predicted
+        from (default: the output filter's result).
     units : unit of each signal label (state, input, output, auxiliary signal), e.g.
         ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
         overriding) the domain's ``units``; see :meth:`signal_units`.
@@ -125,6 +127,7 @@ class Problem:
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
     units: Mapping[str, str] = field(default_factory=dict)
     trial_gain: float = 1.0
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.trial_gain) and 0.0 < self.trial_gain <= 1.0):
@@ -144,7 +147,8 @@ class Problem:
         elif self.dt is None:
             raise ValueRangeError(
                 f"problem {self.name!r}: dt is required when there is no model")
-        for what, other in (("output filter", self.output_filter), ("law", self.law),
+        for what, other in (("output filter", self.output_filter),
+                            ("constraint filter", self.constraint_filter), ("law", self.law),
                             ("domain", self.domain)):
             odt = getattr(other, "dt", None)
             if odt is not None and not _same_dt(odt, self.dt):
@@ -212,7 +216,7 @@ class Problem:
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
-            trial_gain=self.trial_gain,
+            trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
         )
 
 

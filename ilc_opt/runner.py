@@ -218,6 +218,7 @@ def run_trials(
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     signal_source: str = "measured",
     trial_gain: float = 1.0,
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -246,6 +247,8 @@ def run_trials(
         as an explicit opt-in, the model's simulation with the applied input.
     trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
+    constraint_filter : applied to the measured outputs that constraint rows are predicted
+        from (default: the output filter's result), see :func:`ilc_opt.learn.learn_step`.
 
     The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
@@ -323,7 +326,7 @@ def run_trials(
             res = learn_step(law, reference, u, meas, model=model, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
                              history=history.records, signal_source=signal_source,
-                             trial_gain=trial_gain)
+                             trial_gain=trial_gain, constraint_filter=constraint_filter)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)

@@ -161,7 +161,8 @@ def learn_from_trial(
     e = problem.reference.error(trial.y)
     res = learn_step(problem.law, problem.reference, trial.u, meas, model=model,
                      x0=problem.x0, model_exog=problem.model_exog,
-                     output_filter=problem.output_filter, signal_source=signal_source)
+                     output_filter=problem.output_filter, signal_source=signal_source,
+                     constraint_filter=problem.constraint_filter)
     upd, ltv = res.update, res.ltv
     predicted: dict[str, np.ndarray] = {}
     if ltv is not None:

@@ -47,7 +47,8 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "gust_sigma": 0.03,          # gust force std [N] (0: no gusts)
     "gust_tau": 2.0,             # gust correlation time [s]
     "position_noise": 0.01,      # position measurement noise std [m]
-    "filter_hz": 1.0,            # zero-phase low-pass of the measured outputs (0: off)
+    "filter_hz": 0.0,            # zero-phase low-pass of the learned-from outputs (0: off)
+    "rows_filter_hz": 1.0,       # low-pass of the outputs constraint rows start from (0: off)
     "trial_gain": 0.3,           # gain of the cross-trial estimate of the repeating error
     "q_position": 1.0,           # NOILC weight on position errors at the targets
     "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
@@ -223,4 +224,6 @@ def inspection_problem(
         description=description,
         output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
         trial_gain=float(s["trial_gain"]),
+        constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
+                           if s["rows_filter_hz"] > 0 else None),
     )
