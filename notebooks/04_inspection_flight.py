@@ -29,8 +29,10 @@
 # **Settings used** (full mode): the problem file's defaults — `dt = 0.02 s`, `T = 36 s`
 # (N = 1800), 10 trials, LQR about hover in the loop, plant mass +10 %, inertia +15 %,
 # thrust coefficient −5 %, steady wind (0.15, −0.10) N, gusts σ = 0.03 N (τ = 2 s),
-# position noise σ = 1 cm, 1 Hz zero-phase filter on the learned error, Q = (1, 1, 1, 0.1)
-# on (x, y, z, ψ) at the targets, R = 1e-3, OSQP, seed 0. Every variant sees the same
+# position noise σ = 1 cm, learning from the cross-trial estimate (β = 0.3) of the
+# unfiltered error with constraint rows from 1 Hz-smoothed outputs, Q = (1, 1, 1, 0.1)
+# on (x, y, z, ψ) at the targets, R = 1e-3, the `auto` QP solver, seed 0 (figures quoted
+# below were measured with the former defaults: the 1 Hz filter on the learned error). Every variant sees the same
 # seeded disturbances. With `ILC_OPT_NOTEBOOK_SIZE=small` it runs 3 trials on a 0.04 s
 # grid (the task's times cannot be shrunk much: the moves would become unflyable), so the
 # numbers differ from those quoted in the text.

@@ -32,8 +32,9 @@
 # **Settings used.** Everything not swept stays at the problem file's defaults: `dt =
 # 0.02 s`, `T = 36 s`, LQR about hover in the loop, plant mass +10 %, inertia +15 %,
 # thrust coefficient −5 %, steady wind (0.15, −0.10) N, gusts σ = 0.03 N (τ = 2 s),
-# position noise 1 cm, 1 Hz zero-phase filter on the learned error, Q = (1, 1, 1, 0.1),
-# R = 1e-3, OSQP. So the mass sweep, for example, keeps the +15 % inertia and −5 % thrust
+# position noise 1 cm, the law learns from the cross-trial estimate (β = 0.3) of the
+# unfiltered error and predicts its constraint rows from 1 Hz-smoothed outputs,
+# Q = (1, 1, 1, 0.1), R = 1e-3, the `auto` QP solver (HPIPM). So the mass sweep, for example, keeps the +15 % inertia and −5 % thrust
 # mismatch and the default gusts. Full mode: 10 trials, 3 seeds (0, 1, 2) per point.
 # `ILC_OPT_NOTEBOOK_SIZE=small` runs 2 trials, one seed, two values per factor on a 0.04 s
 # grid (the task's times cannot be shrunk much: below `time_scale = 0.7` its moves become
@@ -192,7 +193,8 @@ display(Markdown("\n".join(lines)))
 # copes with model uncertainty, that relaxing the task to point-to-point targets with the
 # task constraints embedded gives more robust inspection flights, and that non-repeating
 # disturbances (gusts, noise) are what learning cannot remove. Measured here (full mode,
-# 10 trials, 3 seeds, 168 runs): model mismatch hardly matters — over mass 0.8–1.3,
+# 10 trials, 3 seeds, 168 runs, with the former defaults: the 1 Hz filter on the learned
+# error and OSQP): model mismatch hardly matters — over mass 0.8–1.3,
 # inertia 0.7–2.0 and thrust 0.85–1.1 the final error norm stays within 0.22–0.25 (from
 # 0.9–0.97 in trial 1) for both laws, and the worst waypoint error within 1.7–4.8 cm —
 # which supports the first claim. The non-repeating inputs dominate: gusts from 0 to
@@ -213,14 +215,15 @@ display(Markdown("\n".join(lines)))
 #
 # Sensor noise does not repeat, and learning cannot remove it; what a law *learns from*
 # decides how much of it comes back in the next trial. Two robustness measures, alone and
-# together, for the constrained law: the 1 Hz zero-phase **output filter** (`filter_hz`;
-# it also smooths what it must not: plant behaviour above 1 Hz), and the **cross-trial
-# estimate** of the repeating error (`trial_gain` β: learn from
+# together, for the constrained law: a 1 Hz zero-phase **output filter** on the learned
+# error (`filter_hz`; it also smooths what it must not: plant behaviour above 1 Hz), and
+# the **cross-trial estimate** of the repeating error (`trial_gain` β: learn from
 # `e_hat + β (e - e_hat)`, where `e_hat` is the error the previous update predicted; with
 # a perfect model it feeds back β/(2-β) of the noise variance and removes nothing that
-# repeats). The problem's defaults are `filter_hz = 1`, `trial_gain = 0.3`. Judged by the
-# **true** error (the plant's noise-free outputs) and by the measured one, over
-# position-noise levels.
+# repeats). The problem's defaults are `filter_hz = 0`, `trial_gain = 0.3`, and a 1 Hz
+# smoothing of only the outputs the constraint rows start from (`rows_filter_hz = 1`).
+# Judged by the **true** error (the plant's noise-free outputs) and by the measured one,
+# over position-noise levels.
 
 # %%
 FILTERS = {"filter_hz": [0.0, 1.0], "trial_gain": [1.0, 0.3]}
@@ -242,12 +245,11 @@ display(Markdown("\n".join(lines)))
 
 # %% [markdown]
 # Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each): the
-# true error after 10 trials is 0.077–0.105 with the filter and β = 0.3, 0.096–0.152 with
-# the filter alone, and the measured error is lower on every seed as well (0.203–0.223
-# against 0.213–0.251). Without the filter the cross-trial estimate alone does about as
-# well on the error; the filter stays on by default because the constraint rows on
-# measured positions (the tube, a dock held at rest) are predicted from the measurement
-# itself, and without smoothing their 1 cm noise makes rest rows look violated and the
-# recovery steps wild. On an independent simulator (RotorPy, different airframe, drag,
-# motor lag), where the filter alone stalled the waypoint error at 9x reduction, the
-# defaults reach 12.1–12.5x by trial 9.
+# true error after 10 trials is 0.084–0.110 with the defaults against 0.096–0.152 with the
+# former default (the 1 Hz filter on the learned error, β = 1), and the measured error is
+# lower on every seed as well (0.205–0.226 against 0.213–0.251). The constraint rows keep
+# their own 1 Hz smoothing: they are predicted from the measurement itself, and without it
+# the 1 cm noise makes rest rows look violated and the recovery steps wild (a dock held at
+# rest: rotor speeds down to −121 rad/s in a trial). On an independent simulator (RotorPy:
+# different airframe, drag, motor lag), where the filtered learned error stalled the
+# waypoint error at a 9x reduction, the defaults reach 12x by trial 9.

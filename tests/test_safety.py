@@ -296,3 +296,30 @@ def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_bet
         var[beta] = float(np.mean(true_e**2)) / N
     assert var[1.0] == pytest.approx(s**2, rel=0.1)
     assert var[0.3] == pytest.approx(0.3 / 1.7 * s**2, rel=0.15)
+
+
+def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
+    from ilc_opt.learn import learn_step
+    from ilc_opt.linear_model import LinearModel
+
+    model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1,
+                        state_labels=("p", "v"), input_labels=("f",), output_labels=("y",))
+    N = 30
+    ref = Reference.full(np.ones((N, 1)), ("y",))
+    u = np.zeros((N, 1))
+    y = 0.05 * np.random.default_rng(0).standard_normal((N, 1))  # a noisy measurement
+    meas = Measurement(y=y)
+    group = SignalBounds("y_cap", labels=("y",), upper=100.0)  # never active
+
+    def step(cf):
+        law = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[group],
+                                     trust_region=None, backoff=None)
+        return learn_step(law, ref, u, meas, model=model, x0=np.zeros(2),
+                          constraint_filter=cf)
+
+    raw, smooth = step(None), step(lambda yy: np.zeros_like(yy))
+    np.testing.assert_allclose(smooth.update.u_next, raw.update.u_next, atol=1e-9)
+    assert smooth.learned_error_norm == raw.learned_error_norm  # learned from raw y
+    # the rows start from the smoothed output: the prediction differs by the measurement
+    np.testing.assert_allclose(raw.update.signals_pred["y"] - smooth.update.signals_pred["y"],
+                               y[:, 0], atol=1e-9)
