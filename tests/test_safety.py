@@ -323,3 +323,23 @@ def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
     # the rows start from the smoothed output: the prediction differs by the measurement
     np.testing.assert_allclose(raw.update.signals_pred["y"] - smooth.update.signals_pred["y"],
                                y[:, 0], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_default_learning_signal_beats_the_former_1hz_output_filter_over_seeds_0_to_4():
+    """The default study's learning signal (unfiltered error through the cross-trial
+    estimate, beta = 0.3; rows from 1 Hz-smoothed outputs) against the former default (the
+    1 Hz filter on the learned error, beta = 1), seeds 0-4, 10 trials: no run diverges or
+    ends above its first error, and the final measured and true errors are lower on
+    average (the true one by at least 10 %)."""
+    final = {"new": [], "old": []}
+    for seed in range(5):
+        for name, kw in (("new", {}), ("old", dict(filter_hz=1.0, trial_gain=1.0))):
+            hist = build_problem(INSPECTION, seed=seed, **kw).run()
+            assert hist.status == "completed", (name, seed, hist.message)
+            err = hist.error_norms
+            assert err.max() <= err[0], (name, seed)
+            final[name].append((err[-1], hist[-1].true_error_norm))
+    new, old = np.array(final["new"]), np.array(final["old"])
+    assert new[:, 0].mean() < old[:, 0].mean()
+    assert new[:, 1].mean() < 0.9 * old[:, 1].mean()
