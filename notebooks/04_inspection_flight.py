@@ -30,9 +30,9 @@
 # (N = 1800), 10 trials, LQR about hover in the loop, plant mass +10 %, inertia +15 %,
 # thrust coefficient −5 %, steady wind (0.15, −0.10) N, gusts σ = 0.03 N (τ = 2 s),
 # position noise σ = 1 cm, learning from the cross-trial estimate (β = 0.3) of the
-# unfiltered error with constraint rows from 1 Hz-smoothed outputs, Q = (1, 1, 1, 0.1)
+# 1 Hz-filtered error, Q = (1, 1, 1, 0.1)
 # on (x, y, z, ψ) at the targets, R = 1e-3, the `auto` QP solver, seed 0 (figures quoted
-# below were measured with the former defaults: the 1 Hz filter on the learned error). Every variant sees the same
+# below were measured with the former defaults: β = 1, OSQP). Every variant sees the same
 # seeded disturbances. With `ILC_OPT_NOTEBOOK_SIZE=small` it runs 3 trials on a 0.04 s
 # grid (the task's times cannot be shrunk much: the moves would become unflyable), so the
 # numbers differ from those quoted in the text.

@@ -33,7 +33,7 @@
 # 0.02 s`, `T = 36 s`, LQR about hover in the loop, plant mass +10 %, inertia +15 %,
 # thrust coefficient −5 %, steady wind (0.15, −0.10) N, gusts σ = 0.03 N (τ = 2 s),
 # position noise 1 cm, the law learns from the cross-trial estimate (β = 0.3) of the
-# unfiltered error and predicts its constraint rows from 1 Hz-smoothed outputs,
+# 1 Hz-filtered error and predicts its constraint rows from 1 Hz-smoothed outputs,
 # Q = (1, 1, 1, 0.1), R = 1e-3, the `auto` QP solver (HPIPM). So the mass sweep, for example, keeps the +15 % inertia and −5 % thrust
 # mismatch and the default gusts. Full mode: 10 trials, 3 seeds (0, 1, 2) per point.
 # `ILC_OPT_NOTEBOOK_SIZE=small` runs 2 trials, one seed, two values per factor on a 0.04 s
@@ -220,8 +220,8 @@ display(Markdown("\n".join(lines)))
 # the **cross-trial estimate** of the repeating error (`trial_gain` β: learn from
 # `e_hat + β (e - e_hat)`, where `e_hat` is the error the previous update predicted; with
 # a perfect model it feeds back β/(2-β) of the noise variance and removes nothing that
-# repeats). The problem's defaults are `filter_hz = 0`, `trial_gain = 0.3`, and a 1 Hz
-# smoothing of only the outputs the constraint rows start from (`rows_filter_hz = 1`).
+# repeats). The problem's defaults are `filter_hz = 1`, `trial_gain = 0.3`; the outputs the
+# constraint rows start from are smoothed at 1 Hz in any case (`rows_filter_hz = 1`).
 # Judged by the **true** error (the plant's noise-free outputs) and by the measured one,
 # over position-noise levels.
 
@@ -245,11 +245,14 @@ display(Markdown("\n".join(lines)))
 
 # %% [markdown]
 # Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each): the
-# true error after 10 trials is 0.084–0.110 with the defaults against 0.096–0.152 with the
-# former default (the 1 Hz filter on the learned error, β = 1), and the measured error is
-# lower on every seed as well (0.205–0.226 against 0.213–0.251). The constraint rows keep
-# their own 1 Hz smoothing: they are predicted from the measurement itself, and without it
-# the 1 cm noise makes rest rows look violated and the recovery steps wild (a dock held at
-# rest: rotor speeds down to −121 rad/s in a trial). On an independent simulator (RotorPy:
-# different airframe, drag, motor lag), where the filtered learned error stalled the
-# waypoint error at a 9x reduction, the defaults reach 12x by trial 9.
+# true error after 10 trials is 0.077–0.105 with the defaults against 0.096–0.152 with the
+# filter alone (β = 1), and the measured error is lower on every seed as well (0.203–0.223
+# against 0.213–0.251). Without the filter on the learned error (rows still smoothed) the
+# error was as low (0.084–0.110), but in the heavy study (mass +20 %, 30 % faster) one
+# seed of five commanded a rotor speed below 0 on one trial, so the filter stays on by
+# default. The rows keep their own smoothing because they are predicted from the
+# measurement itself: without it the 1 cm noise makes rest rows look violated and the
+# recovery steps wild (a dock held at rest: rotor speeds down to −121 rad/s in a trial).
+# On an independent simulator (RotorPy: different airframe, drag, motor lag), where the
+# filter alone stalled the waypoint error at a 9x reduction, the defaults reach 12.1–12.5x
+# by trial 9.

@@ -327,14 +327,14 @@ def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
 
 @pytest.mark.slow
 def test_default_learning_signal_beats_the_former_1hz_output_filter_over_seeds_0_to_4():
-    """The default study's learning signal (unfiltered error through the cross-trial
-    estimate, beta = 0.3; rows from 1 Hz-smoothed outputs) against the former default (the
-    1 Hz filter on the learned error, beta = 1), seeds 0-4, 10 trials: no run diverges or
+    """The default study's learning signal (the cross-trial estimate, beta = 0.3, of the
+    1 Hz-filtered error) against the former default (the filtered error itself,
+    beta = 1), seeds 0-4, 10 trials: no run diverges or
     ends above its first error, and the final measured and true errors are lower on
     average (the true one by at least 10 %)."""
     final = {"new": [], "old": []}
     for seed in range(5):
-        for name, kw in (("new", {}), ("old", dict(filter_hz=1.0, trial_gain=1.0))):
+        for name, kw in (("new", {}), ("old", dict(trial_gain=1.0))):
             hist = build_problem(INSPECTION, seed=seed, **kw).run()
             assert hist.status == "completed", (name, seed, hist.message)
             err = hist.error_norms

@@ -47,7 +47,7 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "gust_sigma": 0.03,          # gust force std [N] (0: no gusts)
     "gust_tau": 2.0,             # gust correlation time [s]
     "position_noise": 0.01,      # position measurement noise std [m]
-    "filter_hz": 0.0,            # zero-phase low-pass of the learned-from outputs (0: off)
+    "filter_hz": 1.0,            # zero-phase low-pass of the learned-from outputs (0: off)
     "rows_filter_hz": 1.0,       # low-pass of the outputs constraint rows start from (0: off)
     "trial_gain": 0.3,           # gain of the cross-trial estimate of the repeating error
     "q_position": 1.0,           # NOILC weight on position errors at the targets
