@@ -35,7 +35,8 @@
 # position noise 1 cm, the law learns from the cross-trial estimate (β = 0.3) of the
 # 1 Hz-filtered error and predicts its constraint rows from 1 Hz-smoothed outputs,
 # Q = (1, 1, 1, 0.1), R = 1e-3, the `auto` QP solver (HPIPM). So the mass sweep, for
-# example, keeps the +15 % inertia and −5 % thrust mismatch and the default gusts. Full mode: 10 trials, 3 seeds (0, 1, 2) per point.
+# example, keeps the +15 % inertia and −5 % thrust mismatch and the default gusts.
+# Full mode: 10 trials, 3 seeds (0, 1, 2) per point.
 # `ILC_OPT_NOTEBOOK_SIZE=small` runs 2 trials, one seed, two values per factor on a 0.04 s
 # grid (the task's times cannot be shrunk much: below `time_scale = 0.7` its moves become
 # unflyable), so its numbers differ from those quoted in the text.
