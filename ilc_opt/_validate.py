@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import LabelError, ShapeError, ValueRangeError
 
-__all__ = ["as_array", "as_trajectory", "check_positive", "label_indices"]
+__all__ = ["as_array", "as_trajectory", "check_positive", "check_range", "label_indices"]
 
 
 def as_array(
@@ -56,6 +56,18 @@ def check_positive(name: str, value: float, *, allow_zero: bool = False) -> floa
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueRangeError(f"{name}: must be finite and {bound}, got {value!r}")
     return v
+
+
+def check_range(name: str, value: float, lo: float, hi: float, *, open_lo: bool = True,
+                open_hi: bool = True) -> None:
+    """Refuse a ``value`` that is not finite or lies outside ``(lo, hi)`` (a closed end with
+    ``open_lo=False`` / ``open_hi=False``), naming ``name`` and the interval."""
+    ok_lo = value > lo if open_lo else value >= lo
+    ok_hi = value < hi if open_hi else value <= hi
+    if not (np.isfinite(value) and ok_lo and ok_hi):
+        lb = "(" if open_lo else "["
+        rb = ")" if open_hi else "]"
+        raise ValueRangeError(f"{name}: must lie in {lb}{lo:g}, {hi:g}{rb}, got {value!r}")
 
 
 def label_indices(kind: str, labels: Sequence[str], wanted: Sequence[str] | str) -> list[int]:

@@ -27,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from ._validate import check_range
 from .constraints import ConstraintGroup, group_violation
-from .errors import ConstraintError, IlcError, ShapeError, ValueRangeError
+from .errors import ConstraintError, IlcError, ShapeError
 from .laws.base import LawUpdate, LearningLaw
 from .ltv import LTV
 from .model import Model, Trajectory
@@ -294,8 +295,7 @@ def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
     ValueRangeError
         If ``gain`` is not in (0, 1].
     """
-    if not (np.isfinite(gain) and 0.0 < gain <= 1.0):
-        raise ValueRangeError(f"trial_gain: must lie in (0, 1], got {gain!r}")
+    check_range("trial_gain", gain, 0.0, 1.0, open_hi=False)
     e_hat = None if previous_info is None else previous_info.get("e_pred")
     if gain == 1.0 or e_hat is None:
         return e

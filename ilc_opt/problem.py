@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validate import check_range
 from .constraints import ConstraintGroup
 from .domain import Domain
 from .errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
@@ -130,9 +131,8 @@ class Problem:
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.trial_gain) and 0.0 < self.trial_gain <= 1.0):
-            raise ValueRangeError(f"problem {self.name!r}: trial_gain must lie in (0, 1], "
-                                  f"got {self.trial_gain!r}")
+        check_range(f"problem {self.name!r}: trial_gain", self.trial_gain, 0.0, 1.0,
+                    open_hi=False)
         if self.domain is not None and not isinstance(self.domain, Domain):
             missing = [a for a in ("metrics", "units", "plot_files", "dt", "measure",
                                    "draw_plots") if not hasattr(self.domain, a)]

@@ -64,21 +64,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import check_range
 from .constraints import ConstraintGroup
 from .errors import ValueRangeError
 
 __all__ = ["TrustRegion", "BackOff", "Guard", "reduction_ratio", "apply_margin",
            "margin_in_group_units"]
-
-
-def _check_range(name: str, value: float, lo: float, hi: float, *, open_lo: bool = True,
-                 open_hi: bool = True) -> None:
-    ok_lo = value > lo if open_lo else value >= lo
-    ok_hi = value < hi if open_hi else value <= hi
-    if not (np.isfinite(value) and ok_lo and ok_hi):
-        lb = "(" if open_lo else "["
-        rb = ")" if open_hi else "]"
-        raise ValueRangeError(f"{name}: must lie in {lb}{lo:g}, {hi:g}{rb}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -129,13 +120,13 @@ class TrustRegion:
     noise_floor: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
-        _check_range("TrustRegion.grow", self.grow, 1.0, np.inf)
-        _check_range("TrustRegion.eta_low", self.eta_low, 0.0, 1.0, open_lo=False)
-        _check_range("TrustRegion.eta_high", self.eta_high, self.eta_low, 1.0, open_hi=False)
-        _check_range("TrustRegion.min_fraction", self.min_fraction, 0.0, 1.0, open_hi=False)
-        _check_range("TrustRegion.noise_floor", self.noise_floor, 0.0, 1.0, open_lo=False)
-        _check_range("TrustRegion.max_fraction", self.max_fraction, 1.0, np.inf,
+        check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
+        check_range("TrustRegion.grow", self.grow, 1.0, np.inf)
+        check_range("TrustRegion.eta_low", self.eta_low, 0.0, 1.0, open_lo=False)
+        check_range("TrustRegion.eta_high", self.eta_high, self.eta_low, 1.0, open_hi=False)
+        check_range("TrustRegion.min_fraction", self.min_fraction, 0.0, 1.0, open_hi=False)
+        check_range("TrustRegion.noise_floor", self.noise_floor, 0.0, 1.0, open_lo=False)
+        check_range("TrustRegion.max_fraction", self.max_fraction, 1.0, np.inf,
                      open_lo=False)
         if int(self.retries) != self.retries or self.retries < 0:
             raise ValueRangeError(f"TrustRegion.retries: must be an integer >= 0, "
@@ -206,9 +197,9 @@ class BackOff:
     relative: float = 0.3
 
     def __post_init__(self) -> None:
-        _check_range("BackOff.forgetting", self.forgetting, 0.0, 1.0)
-        _check_range("BackOff.max_fraction", self.max_fraction, 0.0, 1.0, open_lo=False)
-        _check_range("BackOff.relative", self.relative, 0.0, 1.0, open_lo=False)
+        check_range("BackOff.forgetting", self.forgetting, 0.0, 1.0)
+        check_range("BackOff.max_fraction", self.max_fraction, 0.0, 1.0, open_lo=False)
+        check_range("BackOff.relative", self.relative, 0.0, 1.0, open_lo=False)
 
     def update(self, previous: float, prediction_error: float) -> float:
         """The next margin from the previous one and the last measured prediction error."""
