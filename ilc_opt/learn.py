@@ -427,7 +427,7 @@ def _guarded_update(
 
     e_meas = e if e_meas is None else e_meas
     J_now = law.tracking_cost(e, reference)
-    J_meas = law.tracking_cost(e_meas, reference)
+    J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
     # a group of equality rows (a docking point, a cable line) is a target that noise never
     # meets exactly: it decides neither recovery nor safety
     limits = [g for g in groups if not is_target(g, N)]
@@ -490,7 +490,8 @@ def _guarded_update(
             J_cand = law.tracking_cost(cand.e_pred, reference)
             if recovery or J_cand <= J_now * (1.0 + 1e-9):
                 # the measured error's predicted cost: its change is the update's change
-                J_pred = law.tracking_cost(e_meas - (e - cand.e_pred), reference)
+                J_pred = (J_cand if e_meas is e else
+                          law.tracking_cost(e_meas - (e - cand.e_pred), reference))
                 upd, retries = cand, attempt
                 break
             reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
