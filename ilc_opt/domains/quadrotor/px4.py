@@ -48,7 +48,7 @@ from ...logs.trial_log import Series
 from .vehicle import QuadrotorParams
 
 __all__ = ["PX4Preset", "px4_preset", "quat_to_euler", "body_to_euler_rates",
-           "px4_quad_x_allocation"]
+           "angular_rate_series", "px4_quad_x_allocation", "topic_series"]
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
@@ -71,6 +71,27 @@ def body_to_euler_rates(phi: np.ndarray, theta: np.ndarray, pqr: np.ndarray) -> 
                     axis=1)
 
 
+def angular_rate_series(
+    rates: str, t: np.ndarray, pqr: np.ndarray, t_att: np.ndarray, eul: np.ndarray,
+) -> tuple[tuple[str, str, str], np.ndarray]:
+    """The rate labels and values a preset gives: the body rates ``p, q, r`` as logged
+    (``rates="body"``) or, for the ``euler`` model, the Euler-angle rates ``dphi, dtheta,
+    dpsi`` with the attitude ``eul`` (sampled at ``t_att``) interpolated to the rates'
+    times ``t``."""
+    if rates == "body":
+        return ("p", "q", "r"), pqr
+    phi, theta = (np.interp(t, t_att, eul[:, i]) for i in (0, 1))
+    return ("dphi", "dtheta", "dpsi"), body_to_euler_rates(phi, theta, pqr)
+
+
+def topic_series(series: dict[str, Series], name: str, preset: str) -> Series:
+    """The log's series ``name``; LabelError naming the ``preset`` and the topics present."""
+    if name not in series:
+        raise LabelError(f"{preset}: the log has no {name!r} (topics present: "
+                         f"{sorted({k.split('.')[0] for k in series})})")
+    return series[name]
+
+
 def px4_quad_x_allocation(params: QuadrotorParams | None = None) -> np.ndarray:
     """Allocation ``U = A omega^2`` of PX4's quad-X numbering with arm length ``params.l``
     (rotors at 45 degrees), thrust coefficient b and yaw-moment coefficient d.
@@ -86,10 +107,7 @@ def px4_quad_x_allocation(params: QuadrotorParams | None = None) -> np.ndarray:
 
 
 def _get(series: dict[str, Series], name: str) -> Series:
-    if name not in series:
-        raise LabelError(f"PX4 preset: the log has no {name!r} (topics present: "
-                         f"{sorted({k.split('.')[0] for k in series})})")
-    return series[name]
+    return topic_series(series, name, "PX4 preset")
 
 
 @dataclass(frozen=True)
@@ -133,11 +151,7 @@ class PX4Preset:
             out[lab] = Series(ta, eul[:, i], f"vehicle_attitude.q -> {lab}")
         ws = [_get(series, f"vehicle_angular_velocity.xyz[{i}]") for i in range(3)]
         tw, pqr = ws[0].t, np.stack([s.v for s in ws], axis=1)
-        if self.rates == "body":
-            names, vals = ("p", "q", "r"), pqr
-        else:
-            phi, theta = (np.interp(tw, ta, eul[:, i]) for i in (0, 1))
-            names, vals = ("dphi", "dtheta", "dpsi"), body_to_euler_rates(phi, theta, pqr)
+        names, vals = angular_rate_series(self.rates, tw, pqr, ta, eul)
         for i, lab in enumerate(names):
             out[lab] = Series(tw, vals[:, i], f"vehicle_angular_velocity.xyz -> {lab}")
         if self.motors:

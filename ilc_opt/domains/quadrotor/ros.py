@@ -41,9 +41,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ...errors import LabelError, ValueRangeError
+from ...errors import ValueRangeError
 from ...logs.trial_log import Series
-from .px4 import body_to_euler_rates
+from .px4 import angular_rate_series, topic_series
 from .vehicle import QuadrotorParams
 
 __all__ = ["RosEnuPreset", "ros_enu_preset", "ENU_TO_NED", "FLU_TO_FRD", "enu_flu_to_ned_frd"]
@@ -64,10 +64,7 @@ def enu_flu_to_ned_frd(quat_xyzw: np.ndarray) -> np.ndarray:
 
 
 def _get(series: dict[str, Series], name: str) -> Series:
-    if name not in series:
-        raise LabelError(f"ROS ENU preset: the log has no {name!r} (topics present: "
-                         f"{sorted({k.split('.')[0] for k in series})})")
-    return series[name]
+    return topic_series(series, name, "ROS ENU preset")
 
 
 @dataclass(frozen=True)
@@ -128,11 +125,7 @@ class RosEnuPreset:
         ang = [_get(series, f"{o}.twist.twist.angular.{c}") for c in "xyz"]
         tw = ang[0].t
         pqr = np.stack([s.v for s in ang], axis=1) @ FLU_TO_FRD.T
-        if self.rates == "body":
-            names, vals = ("p", "q", "r"), pqr
-        else:
-            phi, theta = (np.interp(tw, tq, eul[:, i]) for i in (0, 1))
-            names, vals = ("dphi", "dtheta", "dpsi"), body_to_euler_rates(phi, theta, pqr)
+        names, vals = angular_rate_series(self.rates, tw, pqr, tq, eul)
         for i, lab in enumerate(names):
             out[lab] = Series(tw, vals[:, i], f"{o}.twist.twist.angular (FLU) -> {lab}")
         if self.rotors:
