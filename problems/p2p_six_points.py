@@ -41,7 +41,8 @@ from ilc_opt import (
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 
 __all__ = ["DEFAULTS", "TARGET_TIMES", "TARGETS", "CHANNEL", "LQR_Q", "LQR_R",
-           "point_reference", "smooth_reference", "point_errors", "build"]
+           "point_reference", "smooth_reference", "point_errors", "parse_beta",
+           "rig_problem", "build"]
 
 DEFAULTS = {
     "trials": 16,
@@ -95,7 +96,8 @@ def point_errors(y: np.ndarray, dt: float) -> np.ndarray:
     return ref.values[idx, 0] - np.asarray(y)[idx, 0]
 
 
-def _beta(text: object) -> float | str:
+def parse_beta(text: object) -> float | str:
+    """The gradient step setting: ``"optimal"`` or a number > 0."""
     if isinstance(text, str) and text != "optimal":
         try:
             return float(text)
@@ -105,16 +107,18 @@ def _beta(text: object) -> float | str:
     return text  # type: ignore[return-value]
 
 
-def build(**overrides) -> Problem:
-    """The six-point study with ``overrides`` applied to :data:`DEFAULTS`."""
-    s = apply_settings(DEFAULTS, overrides)
+def rig_problem(s: dict, reference: Reference, name: str, description: str,
+                lqr_r: tuple[float, ...] = LQR_R) -> Problem:
+    """The attitude-rig problem of settings ``s`` (``dt``, ``T``, ``feedback``, ``law``,
+    weights, ``noise``, ``inertia_scale``, ``saturate``, ``seed``) tracking ``reference``,
+    with the hover LQR (input weight ``lqr_r``) or no feedback in the loop."""
     dt = s["dt"]
     N = int(round(s["T"] / dt))
     params = QuadrotorParams()
     rig = quadrotor("attitude", params, dt=dt)
     plant_rig = quadrotor("attitude", params, dt=dt, saturate=bool(s["saturate"]))
     if s["feedback"] == "lqr":
-        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q, R=LQR_R)
+        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q, R=lqr_r)
         model = closed_loop(rig, ctrl, injection="input")
         plant_model = closed_loop(plant_rig, ctrl, injection="input")
         exog = {f"ref_{lab}": np.zeros(N) for lab in rig.state_labels}
@@ -122,7 +126,6 @@ def build(**overrides) -> Problem:
         model, plant_model, exog = rig, plant_rig, None
     else:
         raise ValueRangeError(f"--set feedback={s['feedback']}: expected 'lqr' or 'none'")
-    reference = point_reference(N, dt) if s["points"] else smooth_reference(N, dt)
     k = s["inertia_scale"]
     x0 = np.zeros(model.nx)
     plant = SimulatedPlant(
@@ -130,9 +133,18 @@ def build(**overrides) -> Problem:
         params={"Ixx": params.Ixx * k, "Iyy": params.Iyy * k, "Izz": params.Izz * k},
         exog=exog, input_noise=s["noise"], seed=s["seed"])
     return Problem(
-        name="p2p_six_points", model=model, plant=plant, reference=reference,
-        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=_beta(s["beta"]),
+        name=name, model=model, plant=plant, reference=reference,
+        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=parse_beta(s["beta"]),
                      zeta=s["zeta"]),
-        trials=s["trials"], x0=x0, model_exog=exog, settings=s,
-        description=(__doc__ or "").strip().splitlines()[0],
+        trials=s["trials"], x0=x0, model_exog=exog, settings=s, description=description,
     )
+
+
+def build(**overrides) -> Problem:
+    """The six-point study with ``overrides`` applied to :data:`DEFAULTS`."""
+    s = apply_settings(DEFAULTS, overrides)
+    N = int(round(s["T"] / s["dt"]))
+    reference = (point_reference(N, s["dt"]) if s["points"]
+                 else smooth_reference(N, s["dt"]))
+    return rig_problem(s, reference, "p2p_six_points",
+                       (__doc__ or "").strip().splitlines()[0])

@@ -32,20 +32,14 @@ from __future__ import annotations
 
 import numpy as np
 from attitude_sine_step import AMPLITUDE, STEP_OFF, STEP_ON
-from p2p_six_points import LQR_Q, LQR_R, TARGET_TIMES, TARGETS
-from p2p_six_points import _beta as parse_beta
+from p2p_six_points import LQR_R, TARGET_TIMES, TARGETS, rig_problem
 
 from ilc_opt import (
     Problem,
     Reference,
-    SimulatedPlant,
     ValueRangeError,
     apply_settings,
-    closed_loop,
-    lqr_hover,
-    make_law,
 )
-from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 
 __all__ = ["DEFAULTS", "OUTPUTS", "PSI_REFERENCES", "standard_reference", "point_reference",
            "build"]
@@ -102,31 +96,7 @@ def build(**overrides) -> Problem:
     s = apply_settings(DEFAULTS, overrides)
     dt = s["dt"]
     N = int(round(s["T"] / dt))
-    params = QuadrotorParams()
-    rig = quadrotor("attitude", params, dt=dt)
-    plant_rig = quadrotor("attitude", params, dt=dt, saturate=bool(s["saturate"]))
-    if s["feedback"] == "lqr":
-        ctrl = lqr_hover(rig, np.zeros(rig.nx), np.zeros(rig.nu), Q=LQR_Q,
-                          R=[s["lqr_r_scale"] * v for v in LQR_R])
-        model = closed_loop(rig, ctrl, injection="input")
-        plant_model = closed_loop(plant_rig, ctrl, injection="input")
-        exog = {f"ref_{lab}": np.zeros(N) for lab in rig.state_labels}
-    elif s["feedback"] == "none":
-        model, plant_model, exog = rig, plant_rig, None
-    else:
-        raise ValueRangeError(f"--set feedback={s['feedback']}: expected 'lqr' or 'none'")
     reference = (point_reference(N, dt) if s["points"]
                  else standard_reference(N, dt, s["psi_reference"]))
-    k = s["inertia_scale"]
-    x0 = np.zeros(model.nx)
-    plant = SimulatedPlant(
-        plant_model, x0=x0,
-        params={"Ixx": params.Ixx * k, "Iyy": params.Iyy * k, "Izz": params.Izz * k},
-        exog=exog, input_noise=s["noise"], seed=s["seed"])
-    return Problem(
-        name="thesis_p2p", model=model, plant=plant, reference=reference,
-        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=parse_beta(s["beta"]),
-                     zeta=s["zeta"]),
-        trials=s["trials"], x0=x0, model_exog=exog, settings=s,
-        description=(__doc__ or "").strip().splitlines()[0],
-    )
+    return rig_problem(s, reference, "thesis_p2p", (__doc__ or "").strip().splitlines()[0],
+                       lqr_r=tuple(s["lqr_r_scale"] * v for v in LQR_R))
