@@ -275,10 +275,17 @@ class ConstrainedNormOptimal(LearningLaw):
             groups.append(_step_bounds(ltv, u, guard.radius))
         margins = dict(guard.margins) if guard is not None else {}
         cap = self.backoff.max_fraction if self.backoff is not None else 0.0
-        qp, rebuilt = self._live_qp("_qp", ltv, groups, tracked)
-        qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else groups,
-                margins=margins, margin_cap=cap)
-        res = self.solver.solve(qp)
+
+        def solve(slot: str, gs: list[ConstraintGroup],
+                  ms: Mapping[str, float | np.ndarray]) -> tuple[NormOptimalQP, bool, QPResult]:
+            """Refill (or build) the QP kept in ``slot`` for the groups ``gs`` with the
+            margins ``ms`` and solve it."""
+            qp, rebuilt = self._live_qp(slot, ltv, gs, tracked)
+            qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else gs,
+                    margins=ms, margin_cap=cap)
+            return qp, rebuilt, self.solver.solve(qp)
+
+        qp, rebuilt, res = solve("_qp", groups, margins)
         softened = False
         if not res.ok and guard is not None and any(
                 np.any(np.asarray(m) > 0) for m in margins.values()):
@@ -286,10 +293,7 @@ class ConstrainedNormOptimal(LearningLaw):
             # bounds and make only the tightening an exact penalty, so the update still
             # never plans beyond a limit
             lv, lv_margins = _backoff_as_penalty(groups, margins)
-            qp, rebuilt = self._live_qp("_qp_backoff", ltv, lv, tracked)
-            qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else lv,
-                    margins=lv_margins, margin_cap=cap)
-            res = self.solver.solve(qp)
+            qp, rebuilt, res = solve("_qp_backoff", lv, lv_margins)
             if res.ok:
                 groups, margins = lv, lv_margins
         if not res.ok and guard is not None:
@@ -300,11 +304,8 @@ class ConstrainedNormOptimal(LearningLaw):
                 soft = [g if g.soft or g.name == _STEP_GROUP or (tier is not None and
                                                                 g.name not in tier)
                         else g.softened() for g in groups]
-                qp, rebuilt = self._live_qp("_qp_soft" if tier is None else "_qp_relax",
-                                            ltv, soft, tracked)
-                qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else soft,
-                        margins=margins, margin_cap=cap)
-                res = self.solver.solve(qp)
+                qp, rebuilt, res = solve("_qp_soft" if tier is None else "_qp_relax", soft,
+                                         margins)
                 softened = True
                 if res.ok:
                     break
