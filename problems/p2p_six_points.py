@@ -39,6 +39,7 @@ from ilc_opt import (
     make_law,
 )
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
+from ilc_opt.laws import LearningLaw
 
 __all__ = ["DEFAULTS", "TARGET_TIMES", "TARGETS", "CHANNEL", "LQR_Q", "LQR_R",
            "point_reference", "smooth_reference", "point_errors", "parse_beta",
@@ -107,11 +108,11 @@ def parse_beta(text: object) -> float | str:
     return text  # type: ignore[return-value]
 
 
-def rig_problem(s: dict, reference: Reference, name: str, description: str,
-                lqr_r: tuple[float, ...] = LQR_R) -> Problem:
-    """The attitude-rig problem of settings ``s`` (``dt``, ``T``, ``feedback``, ``law``,
-    weights, ``noise``, ``inertia_scale``, ``saturate``, ``seed``) tracking ``reference``,
-    with the hover LQR (input weight ``lqr_r``) or no feedback in the loop."""
+def rig_problem(s: dict, reference: Reference, law: LearningLaw, name: str,
+                description: str, lqr_r: tuple[float, ...] = LQR_R) -> Problem:
+    """The attitude-rig problem of settings ``s`` (``dt``, ``T``, ``feedback``, ``noise``,
+    ``inertia_scale``, ``saturate``, ``seed``, ``trials``) learning with ``law`` to track
+    ``reference``, with the hover LQR (input weight ``lqr_r``) or no feedback in the loop."""
     dt = s["dt"]
     N = int(round(s["T"] / dt))
     params = QuadrotorParams()
@@ -133,9 +134,7 @@ def rig_problem(s: dict, reference: Reference, name: str, description: str,
         params={"Ixx": params.Ixx * k, "Iyy": params.Iyy * k, "Izz": params.Izz * k},
         exog=exog, input_noise=s["noise"], seed=s["seed"])
     return Problem(
-        name=name, model=model, plant=plant, reference=reference,
-        law=make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=parse_beta(s["beta"]),
-                     zeta=s["zeta"]),
+        name=name, model=model, plant=plant, reference=reference, law=law,
         trials=s["trials"], x0=x0, model_exog=exog, settings=s, description=description,
     )
 
@@ -146,5 +145,7 @@ def build(**overrides) -> Problem:
     N = int(round(s["T"] / s["dt"]))
     reference = (point_reference(N, s["dt"]) if s["points"]
                  else smooth_reference(N, s["dt"]))
-    return rig_problem(s, reference, "p2p_six_points",
+    law = make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=parse_beta(s["beta"]),
+                   zeta=s["zeta"])
+    return rig_problem(s, reference, law, "p2p_six_points",
                        (__doc__ or "").strip().splitlines()[0])

@@ -32,13 +32,14 @@ from __future__ import annotations
 
 import numpy as np
 from attitude_sine_step import AMPLITUDE, STEP_OFF, STEP_ON
-from p2p_six_points import LQR_R, TARGET_TIMES, TARGETS, rig_problem
+from p2p_six_points import LQR_R, TARGET_TIMES, TARGETS, parse_beta, rig_problem
 
 from ilc_opt import (
     Problem,
     Reference,
     ValueRangeError,
     apply_settings,
+    make_law,
 )
 
 __all__ = ["DEFAULTS", "OUTPUTS", "PSI_REFERENCES", "standard_reference", "point_reference",
@@ -98,5 +99,8 @@ def build(**overrides) -> Problem:
     N = int(round(s["T"] / dt))
     reference = (point_reference(N, dt) if s["points"]
                  else standard_reference(N, dt, s["psi_reference"]))
-    return rig_problem(s, reference, "thesis_p2p", (__doc__ or "").strip().splitlines()[0],
+    law = make_law(s["law"], Q=s["q_weight"], R=s["r_input"], beta=parse_beta(s["beta"]),
+                   zeta=s["zeta"])
+    return rig_problem(s, reference, law, "thesis_p2p",
+                       (__doc__ or "").strip().splitlines()[0],
                        lqr_r=tuple(s["lqr_r_scale"] * v for v in LQR_R))
