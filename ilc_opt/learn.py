@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from ._validate import check_range
 from .constraints import ConstraintGroup, group_violation
 from .errors import ConstraintError, IlcError, ShapeError
 from .laws.base import LawUpdate, LearningLaw
-from .ltv import LTV
+from .ltv import LTV, Signal
 from .model import Model, Trajectory
 from .plants import Measurement, Plant, SimulatedPlant
 from .qp.builder import is_target, row_values
@@ -51,6 +51,7 @@ __all__ = [
     "LearnResult",
     "learn_step",
     "repeating_error",
+    "repeating_rows",
     "linearize_trial",
     "model_signals",
     "check_measured_signals",
@@ -305,6 +306,41 @@ def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
     return e_hat + gain * (e - e_hat)
 
 
+def repeating_rows(lin: LTV, groups: Sequence[ConstraintGroup],
+                   predicted: Mapping[str, np.ndarray] | None, gain: float) -> LTV:
+    """``lin`` whose nominal values of the signals the groups use are their cross-trial
+    estimate ``s_bar_j = s_hat_j + beta (s_j - s_hat_j)``.
+
+    The rows of a constrained update are predicted as ``s_bar_j + G_s du``. From the
+    measured ``s_j`` alone (``beta = 1``) the prediction carries this trial's gusts and
+    noise, which the next trial does not repeat: the update then corrects a realisation
+    it will not meet again, and its prediction errs by two realisations. From the signal
+    the previous update predicted, ``s_hat_j``, moved a fraction ``beta`` to the
+    measurement, the rows start from the estimate of their repeating part, as the learned
+    error does (:func:`repeating_error`): a target inside a band (a vehicle at rest) is
+    then aimed at without chasing each trial's gusts. The estimate lags a repeating change
+    the model did not predict, so the safeguards keep every *limit* row for the measured
+    baseline as well: its margin grows by ``|H (s_bar_j - s_j)|`` row by row, and
+    ``H (s_bar_j + G_s du) <= hi - m - |H (s_bar_j - s_j)|`` implies
+    ``H (s_j + G_s du) <= hi - m``. The Jacobians stay those of the measured trial.
+    Without a previous prediction, or with ``beta = 1``, ``lin`` is returned.
+    """
+    if gain == 1.0 or not predicted:
+        return lin
+    over: dict[str, Signal] = {}
+    for g in groups:
+        for lab in getattr(g, "labels", ()):
+            if lab in over or lab not in predicted or lab in lin.input_labels:
+                continue
+            sig = lin.signal(lab)
+            s_hat = np.asarray(predicted[lab], dtype=float)
+            if s_hat.shape != np.shape(sig.value):
+                continue
+            over[lab] = Signal(s_hat + gain * (np.asarray(sig.value, float) - s_hat),
+                               sig.Cx, sig.Du)
+    return replace(lin, signals={**lin.signals, **over}) if over else lin
+
+
 # ------------------------------------------------------------------ guards
 def _lookup(arrays: Mapping[str, np.ndarray]) -> Callable[[str], np.ndarray]:
     return lambda lab: arrays[lab]
@@ -345,7 +381,8 @@ def _violates_tightened(
 
 def _relative_margins(
     limits: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
-    cand: LawUpdate, margins: Mapping[str, float], kappa: float, cap: float, N: int,
+    cand: LawUpdate, margins: Mapping[str, float | np.ndarray], kappa: float, cap: float,
+    N: int,
     inputs: Sequence[str] = (),
 ) -> dict[str, np.ndarray] | None:
     """Row-wise margins ``max(m_g, kappa |predicted row change|)`` of the limit groups whose
@@ -360,7 +397,8 @@ def _relative_margins(
             continue
         rm, lo, hi = row_values(g, measured, N)
         rp = row_values(g, _lookup(pred), N)[0]
-        m = np.maximum(float(margins.get(g.name, 0.0)), kappa * np.abs(rp - rm))
+        m = np.maximum(np.asarray(margins.get(g.name, 0.0), dtype=float),
+                       kappa * np.abs(rp - rm))
         out[g.name] = m
         tlo, thi = apply_margin(lo, hi, m, cap)
         tol = 1e-6 * (1.0 + np.abs(np.where(np.isfinite(thi), thi, 0.0)))
@@ -407,11 +445,14 @@ def _guarded_update(
     previous: Any,
     history: Sequence[Any],
     e_meas: np.ndarray | None = None,
+    trial_gain: float = 1.0,
 ) -> tuple[LawUpdate, SafetyReport]:
     """Constrained update under the trust region, back-off and acceptance test.
 
     ``e`` is the error learned from; ``e_meas`` the measured one (default ``e``) by which
-    the reduction ratio judges the previous prediction."""
+    the reduction ratio judges the previous prediction. The QP's rows start from the
+    cross-trial estimate of their repeating part (:func:`repeating_rows`, gain
+    ``trial_gain``); violations and prediction errors are of the measured values."""
     N, nu = u.shape
     tr: TrustRegion | None = law.trust_region
     bo: BackOff | None = law.backoff
@@ -424,6 +465,11 @@ def _guarded_update(
 
     def measured(lab: str) -> np.ndarray:
         return np.asarray(lin.signal(lab).value, dtype=float)
+
+    lin_rows = repeating_rows(lin, groups, _previous_prediction(prev_info), trial_gain)
+
+    def baseline(lab: str) -> np.ndarray:
+        return np.asarray(lin_rows.signal(lab).value, dtype=float)
 
     e_meas = e if e_meas is None else e_meas
     J_now = law.tracking_cost(e, reference)
@@ -464,7 +510,16 @@ def _guarded_update(
     back = (np.abs(_last_safe_input(history, u, viol_now, {g.name for g in limits})[0] - u)
             .max(axis=0) if recovery else np.zeros(nu))
     kappa = bo.relative if bo is not None else 0.0
-    row_margins: dict[str, float | np.ndarray] = dict(margins)
+    # a limit row holds for the measured baseline as for the estimate: its margin grows
+    # by how far the estimate lies from the measurement, so a repeating change the
+    # estimate has not caught up with (a model error) never loosens a limit
+    base_margins: dict[str, float | np.ndarray] = dict(margins)
+    if lin_rows is not lin:
+        for g in limits:
+            gap = np.abs(row_values(g, baseline, N)[0] - row_values(g, measured, N)[0])
+            if np.any(gap > 0):
+                base_margins[g.name] = margins[g.name] + gap
+    row_margins = dict(base_margins)
     reasons: list[str] = []
     upd: LawUpdate | None = None
     attempts = 1 + (tr.retries if tr is not None else 0)
@@ -473,14 +528,14 @@ def _guarded_update(
     for attempt in range(attempts):
         r_solve = None if radius is None else np.maximum(radius, back)
         try:
-            cand = law.update(u, e, reference, lin,
+            cand = law.update(u, e, reference, lin_rows,
                               guard=Guard(radius=r_solve, margins=row_margins, relax=violated))
             if cand is not None and kappa > 0:
-                wider = _relative_margins(limits, measured, cand, margins, kappa, cap, N,
-                                          lin.input_labels)
+                wider = _relative_margins(limits, baseline, cand, base_margins, kappa, cap,
+                                          N, lin.input_labels)
                 if wider is not None:
-                    row_margins = {**margins, **wider}
-                    cand = law.update(u, e, reference, lin,
+                    row_margins = {**base_margins, **wider}
+                    cand = law.update(u, e, reference, lin_rows,
                                       guard=Guard(radius=r_solve, margins=row_margins,
                                                   relax=violated))
         except IlcError as exc:
@@ -613,7 +668,8 @@ def learn_step(
     safety = None
     if getattr(law, "accepts_guard", False) and lin is not None:
         upd, safety = _guarded_update(law, u, e, reference, lin,
-                                      history[-1] if len(history) else None, history, e_meas)
+                                      history[-1] if len(history) else None, history, e_meas,
+                                      trial_gain)
     else:
         upd = law.update(u, e, reference, lin)
     timings["update"] = time.perf_counter() - t2

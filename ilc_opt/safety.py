@@ -221,7 +221,9 @@ def apply_margin(
     if np.all(np.asarray(margin) <= 0):
         return lo, hi
     half = 0.5 * (hi - lo)
-    cap = np.where(np.isfinite(half), max_fraction * half, np.inf)
+    cap = np.full(np.shape(half), np.inf)
+    finite = np.isfinite(half)
+    cap[finite] = max_fraction * half[finite]
     m = np.minimum(margin, cap)
     return lo + np.where(np.isfinite(lo), m, 0.0), hi - np.where(np.isfinite(hi), m, 0.0)
 

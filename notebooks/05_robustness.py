@@ -216,18 +216,20 @@ display(Markdown("\n".join(lines)))
 #
 # Sensor noise does not repeat, and learning cannot remove it; what a law *learns from*
 # decides how much of it comes back in the next trial. Two robustness measures, alone and
-# together, for the constrained law: a 1 Hz zero-phase **output filter** on the learned
-# error (`filter_hz`; it also smooths what it must not: plant behaviour above 1 Hz), and
-# the **cross-trial estimate** of the repeating error (`trial_gain` β: learn from
+# together, for the constrained law: a zero-phase **output filter** on the learned error
+# (`output_filter`: `off`; `lowpass`, a fixed cut-off `filter_hz = 1` Hz that also smooths
+# what it must not, plant behaviour above 1 Hz; or `noise`, a cut-off per output where
+# its noise outweighs its motion, found from the trial's own spectrum), and the
+# **cross-trial estimate** of the repeating error (`trial_gain` β: learn from
 # `e_hat + β (e - e_hat)`, where `e_hat` is the error the previous update predicted; with
 # a perfect model it feeds back β/(2-β) of the noise variance and removes nothing that
-# repeats). The problem's defaults are `filter_hz = 1`, `trial_gain = 0.3`; the outputs the
-# constraint rows start from are smoothed at 1 Hz in any case (`rows_filter_hz = 1`).
-# Judged by the **true** error (the plant's noise-free outputs) and by the measured one,
-# over position-noise levels.
+# repeats). The problem's defaults are `output_filter = noise`, `trial_gain = 0.3`; the
+# outputs the constraint rows start from are smoothed at 1 Hz in any case
+# (`rows_filter_hz = 1`). Judged by the **true** error (the plant's noise-free outputs)
+# and by the measured one, over position-noise levels.
 
 # %%
-FILTERS = {"filter_hz": [0.0, 1.0], "trial_gain": [1.0, 0.3]}
+FILTERS = {"output_filter": ["off", "lowpass", "noise"], "trial_gain": [1.0, 0.3]}
 NOISE = [0.01] if SMALL else [0.005, 0.01, 0.02]
 with local_client(WORKERS) as client:
     filt = run_sweep(PROBLEM, {"position_noise": NOISE, **FILTERS, "law": ["constrained"]},
@@ -235,25 +237,33 @@ with local_client(WORKERS) as client:
                      progress=False)
 print(f"{len(filt.rows)} runs, status "
       f"{ {s: sum(r['status'] == s for r in filt.rows) for s in ('completed', 'failed')} }")
-lines = ["| noise [m] | filter [Hz] | β | final true error (median) | final measured error "
+lines = ["| noise [m] | output filter | β | final true error (median) | final measured error "
          "(median) | worst waypoint [m] |", "|---|---|---|---|---|---|"]
 for a in filt.aggregate:
     cells = [a.get(f"final_{k}_median") for k in ("true_error_norm", "error_norm",
                                                    "waypoint_error_max")]
-    lines.append(f"| {a['position_noise']} | {a['filter_hz']} | {a['trial_gain']} | "
+    lines.append(f"| {a['position_noise']} | {a['output_filter']} | {a['trial_gain']} | "
                  + " | ".join(f"{v:.4f}" if v is not None else "–" for v in cells) + " |")
 display(Markdown("\n".join(lines)))
 
 # %% [markdown]
-# Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each): the
-# true error after 10 trials is 0.077–0.105 with the defaults against 0.096–0.152 with the
-# filter alone (β = 1), and the measured error is lower on every seed as well (0.203–0.223
-# against 0.213–0.251). Without the filter on the learned error (rows still smoothed) the
-# error was as low (0.084–0.110), but in the heavy study (mass +20 %, 30 % faster) one
-# seed of five commanded a rotor speed below 0 on one trial, so the filter stays on by
-# default. The rows keep their own smoothing because they are predicted from the
-# measurement itself: without it the 1 cm noise makes rest rows look violated and the
-# recovery steps wild (a dock held at rest: rotor speeds down to −121 rad/s in a trial).
-# On an independent simulator (RotorPy: different airframe, drag, motor lag), where the
-# filter alone stalled the waypoint error at a 9x reduction, the defaults reach 12.1–12.5x
-# by trial 9.
+# Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each), final
+# measured and true error:
+#
+# | output filter | β | measured | true |
+# |---|---|---|---|
+# | 1 Hz low-pass (the former default) | 1 | 0.213–0.251 | 0.096–0.152 |
+# | 1 Hz low-pass | 0.3 | 0.202–0.223 | 0.076–0.104 |
+# | off | 0.3 | 0.205–0.225 | 0.083–0.109 |
+# | noise-matched (the default) | 0.3 | 0.200–0.221 | 0.073–0.101 |
+#
+# The noise-matched filter is lower than the 1 Hz one on every seed, in both errors: it
+# cuts the positions at about 1.5 Hz (where their spectrum meets three times the noise
+# floor) and leaves the noise-free yaw alone. Without any filter the measured error is
+# higher, and in the heavy study (mass +20 %, 30 % faster) one seed of five commanded a
+# rotor speed below 0 on one trial; with either filter none did. The rows keep their own
+# smoothing because they are predicted from the measurement itself: without it the 1 cm
+# noise makes rest rows look violated and the recovery steps wild (a dock held at rest:
+# rotor speeds down to −121 rad/s in a trial). On an independent simulator (RotorPy:
+# different airframe, drag, motor lag), where the 1 Hz filter alone stalled the waypoint
+# error at a 9x reduction, the estimate with the 1 Hz filter reached 12.1–12.5x by trial 9.

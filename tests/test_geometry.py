@@ -153,12 +153,15 @@ def test_rotor_limit_group_of_an_x_vehicle_holds_on_the_plant():
     flown in 130 % of its time: the constrained update keeps the rotor speeds the plant
     commands of its 'x' rotors (from its measured thrust and torques through the 'x'
     allocation, computed here independently of the group) within the limit on every trial,
-    where unconstrained NOILC on the same flights exceeds it."""
+    where unconstrained NOILC on the same flights exceeds it. Both learn through the fixed
+    1 Hz output filter: with it NOILC crosses this cap by 2.5 rad/s, with the noise-matched
+    default it only reaches it (+0.08 rad/s)."""
     from ilc_opt.problem import build_problem
 
     def speeds(law):
         problem = build_problem("problems/opl_inspection.py", layout="x",
-                                thrust_to_weight=1.2, time_scale=1.3, trials=5, law=law)
+                                thrust_to_weight=1.2, time_scale=1.3, trials=5, law=law,
+                                output_filter="lowpass")
         hist = problem.run()
         assert hist.status == "completed", hist.message
         P = problem.domain.rotors

@@ -275,6 +275,46 @@ def test_repeating_error_moves_a_fraction_beta_from_the_prediction_to_the_measur
         repeating_error(e, None, 0.0)
 
 
+def test_binding_rows_start_from_their_cross_trial_estimate_and_keep_the_measured_one():
+    """A static plant y = u + noise asked for y = 2 under a hard cap y <= 1: every update
+    plans the row at the cap. Predicted from the measured row (beta = 1) the next trial
+    errs by two noise realisations (variance 2 s^2), and the true output scatters about
+    the cap: over it in half the trials, by s / sqrt(2 pi) on average. From the rows'
+    cross-trial estimate (beta = 0.3) the prediction errs by 2 s^2 / (2 - beta), and with
+    the limit kept for the measured baseline as well (the margin grows by the gap between
+    the two) the true output crosses the cap in under a quarter of the trials, by a
+    fifth as much."""
+    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.plants import SimulatedPlant
+
+    N, s = 40, 0.05
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    plant = SimulatedPlant(model, x0=[0.0], measurement_noise=s, seed=11)
+    ref = Reference.full(2.0 * np.ones((N, 1)))
+    cap = SignalBounds("cap", labels=("y0",), upper=1.0)
+    pred_var, over, excess = {}, {}, {}
+    for beta in (1.0, 0.3):
+        law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[cap], trust_region=None,
+                                     backoff=None)
+        hist = run_trials(model, plant, ref, law, trials=150, x0=[0.0], trial_gain=beta)
+        assert hist.status == "completed", hist.message
+        recs = hist.records[30:]
+        for r in recs[:-1]:  # every update planned the row at its (tightened) cap
+            assert r.info["active_rows"]["cap"] == N
+        pe = [r.y[:, 0] - np.asarray(p.info["signals_pred"])[:, 0]
+              for p, r in zip(recs[:-1], recs[1:], strict=True)]
+        pred_var[beta] = float(np.mean(np.square(pe)))
+        true_y = np.array([r.u[:, 0] for r in recs])  # the plant's output before noise
+        over[beta] = float(np.mean(true_y > 1.0 + 1e-9))
+        excess[beta] = float(np.mean(np.maximum(true_y - 1.0, 0.0)))
+    assert pred_var[1.0] == pytest.approx(2 * s**2, rel=0.1)
+    assert pred_var[0.3] == pytest.approx(2 / 1.7 * s**2, rel=0.1)
+    assert over[1.0] == pytest.approx(0.5, abs=0.05)
+    assert excess[1.0] == pytest.approx(s / np.sqrt(2 * np.pi), rel=0.1)
+    assert over[0.3] < 0.25
+    assert excess[0.3] < 0.2 * excess[1.0]
+
+
 def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_beta():
     """A static plant y = u + noise learnt by (nearly) inverting NOILC: learning from the
     measurement feeds each trial's noise back in full (true error variance s^2); the
@@ -327,19 +367,23 @@ def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
 
 @pytest.mark.slow
 def test_default_learning_signal_beats_the_former_1hz_output_filter_over_seeds_0_to_4():
-    """The default study's learning signal (the cross-trial estimate, beta = 0.3, of the
-    1 Hz-filtered error) against the former default (the filtered error itself,
-    beta = 1), seeds 0-4, 10 trials: no run diverges or
-    ends above its first error, and the final measured and true errors are lower on
-    average (the true one by at least 10 %)."""
-    final = {"new": [], "old": []}
+    """The default study's learning signal (the noise-matched output filter and the
+    cross-trial estimate, beta = 0.3) against the 1 Hz output filter with the same estimate
+    and against the former default (the 1 Hz-filtered error itself, beta = 1), seeds 0-4,
+    10 trials: no run diverges or ends above its first error; the final measured and
+    true errors are lower than with the 1 Hz filter on average, and the estimate cuts the
+    true error by at least 10 % against beta = 1."""
+    configs = {"new": {}, "1hz": dict(output_filter="lowpass", filter_hz=1.0),
+               "old": dict(output_filter="lowpass", filter_hz=1.0, trial_gain=1.0)}
+    final: dict[str, list[tuple[float, float]]] = {name: [] for name in configs}
     for seed in range(5):
-        for name, kw in (("new", {}), ("old", dict(trial_gain=1.0))):
+        for name, kw in configs.items():
             hist = build_problem(INSPECTION, seed=seed, **kw).run()
             assert hist.status == "completed", (name, seed, hist.message)
             err = hist.error_norms
             assert err.max() <= err[0], (name, seed)
             final[name].append((err[-1], hist[-1].true_error_norm))
-    new, old = np.array(final["new"]), np.array(final["old"])
-    assert new[:, 0].mean() < old[:, 0].mean()
-    assert new[:, 1].mean() < 0.9 * old[:, 1].mean()
+    new, hz1, old = (np.array(final[k]) for k in ("new", "1hz", "old"))
+    assert new[:, 0].mean() < hz1[:, 0].mean()
+    assert new[:, 1].mean() < hz1[:, 1].mean()
+    assert hz1[:, 1].mean() < 0.9 * old[:, 1].mean()

@@ -216,6 +216,12 @@ def test_hold_and_recharge_groups_with_tolerance():
     r = c.group("recharge:charge_1")
     assert r.labels == ("x", "y", "z", "dx", "dy", "dz")
     assert np.allclose(0.5 * (r.lower + r.upper), (26, 14, -5, 0, 0, 0))
+    # ... and the learner aims at rest inside the band: a soft target, velocity 0
+    still = c.group("recharge:charge_1:still")
+    assert still.soft and still.labels == ("dx", "dy", "dz") and still.samples == r.samples
+    assert np.all(still.lower == 0.0) and np.all(still.upper == 0.0)
+    assert "recharge:charge_1:still" not in [g.name for g in compile_task(make_task(), DT)
+                                             .constraints]  # no band, no target
 
 
 def test_metrics_functions(compiled):

@@ -19,7 +19,7 @@ import numpy as np
 
 from ...errors import ValueRangeError
 from ...feedback import StateFeedback, closed_loop, lqr_hover
-from ...filters import ZeroPhaseLowpass
+from ...filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ...laws import make_law
 from ...plants import GustModel, Plant, SimulatedPlant
 from ...problem import Problem
@@ -47,7 +47,10 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "gust_sigma": 0.03,          # gust force std [N] (0: no gusts)
     "gust_tau": 2.0,             # gust correlation time [s]
     "position_noise": 0.01,      # position measurement noise std [m]
-    "filter_hz": 1.0,            # zero-phase low-pass of the learned-from outputs (0: off)
+    "output_filter": "noise",    # zero-phase low-pass of the learned-from outputs: "noise"
+                                 # (cut-off per output where its noise outweighs its
+                                 # motion), "lowpass" (at filter_hz) or "off"
+    "filter_hz": 1.0,            # cut-off of output_filter="lowpass" [Hz]
     "rows_filter_hz": 1.0,       # low-pass of the outputs constraint rows start from (0: off)
     "trial_gain": 0.3,           # gain of the cross-trial estimate of the repeating error
     "q_position": 1.0,           # NOILC weight on position errors at the targets
@@ -71,6 +74,18 @@ SAFETY = ("on", "off")
 PLANTS = ("model", "rotorpy")
 #: Accepted values of the ``feedback`` setting.
 FEEDBACK = ("lqr", "pid")
+#: Accepted values of the ``output_filter`` setting.
+OUTPUT_FILTERS = ("noise", "lowpass", "off")
+
+
+def _output_filter(s: Mapping[str, Any],
+                   dt: float) -> NoiseMatchedLowpass | ZeroPhaseLowpass | None:
+    """The learned-from outputs' filter of the settings ``output_filter`` and ``filter_hz``."""
+    if s["output_filter"] == "noise":
+        return NoiseMatchedLowpass(dt)
+    if s["output_filter"] == "lowpass" and s["filter_hz"] > 0:
+        return ZeroPhaseLowpass(s["filter_hz"], dt)
+    return None
 
 
 def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale: float,
@@ -161,7 +176,7 @@ def inspection_problem(
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     for key, allowed in (("safety", SAFETY), ("plant", PLANTS), ("layout", LAYOUTS),
-                         ("feedback", FEEDBACK)):
+                         ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS)):
         if s[key] not in allowed:
             raise ValueRangeError(f"--set {key}={s[key]}: expected one of {list(allowed)}")
     dt = float(s["dt"])
@@ -222,7 +237,7 @@ def inspection_problem(
         law=law, trials=s["trials"], x0=x0, model_exog=ref_exog, constraints=groups,
         domain=QuadrotorDomain(task=compiled, vehicle=plant_quad, rotors=rotors), settings=s,
         description=description,
-        output_filter=ZeroPhaseLowpass(s["filter_hz"], dt) if s["filter_hz"] > 0 else None,
+        output_filter=_output_filter(s, dt),
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),

@@ -650,6 +650,12 @@ def compile_task(
                     groups.append(waypoint_hold(sub, np.r_[k.p_a, 0.0, 0.0, 0.0],
                                                 tol=float(seg.tol),
                                                 position_labels=_POS + _VEL, name=k.label))
+                    # ... and aims at rest: without a target inside the band the update
+                    # leaves a resting velocity at the band's edge, where the next gust
+                    # carries it over
+                    groups.append(waypoint_hold(sub, np.zeros(len(_VEL)), tol=0.0,
+                                                position_labels=_VEL, soft=True,
+                                                name=f"{k.label}:still"))
         elif isinstance(seg, Transition):
             add_point(S[0], k.p_a, k.heading, None)
             waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))

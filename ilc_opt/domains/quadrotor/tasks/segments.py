@@ -181,7 +181,9 @@ class Recharge:
     """Rest on the dock over ``[start, start + duration]``: the vehicle stays at rest at
     the position of the preceding :class:`Dock`. With ``tol`` a group ``"recharge:<name>"``
     keeps position within ``tol`` of the dock and velocity within ``tol`` of 0 every
-    ``subsample``-th sample."""
+    ``subsample``-th sample, and a soft target ``"recharge:<name>:still"`` (velocity = 0
+    on the same samples, an exact penalty) makes the learner aim at rest inside that band
+    rather than at its edge."""
 
     kind: ClassVar[str] = "recharge"
     name: str
