@@ -266,4 +266,5 @@ display(Markdown("\n".join(lines)))
 # noise makes rest rows look violated and the recovery steps wild (a dock held at rest:
 # rotor speeds down to −121 rad/s in a trial). On an independent simulator (RotorPy:
 # different airframe, drag, motor lag), where the 1 Hz filter alone stalled the waypoint
-# error at a 9x reduction, the estimate with the 1 Hz filter reached 12.1–12.5x by trial 9.
+# error at a 9x reduction, the estimate with the 1 Hz filter reached 12.5x by trial 9 and
+# with the noise-matched filter 14.2x (seed 0; true error 0.035 against 0.026).
