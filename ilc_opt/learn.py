@@ -420,6 +420,9 @@ def _meets_limits(violation: Mapping[str, float], limits: set[str]) -> bool:
     return max((v for k, v in violation.items() if k in limits), default=0.0) <= 1e-9
 
 
+_FIRST_TRIAL = "the first trial"
+
+
 def _last_safe_input(
     history: Sequence[Any], u_now: np.ndarray, viol_now: Mapping[str, float],
     limits: set[str],
@@ -433,7 +436,7 @@ def _last_safe_input(
         if saf is not None and _meets_limits(saf.get("measured_violation", {}), limits):
             return rec.u, f"trial {rec.trial}"
     first = history[0].u if len(history) else u_now
-    return first, "the first trial"
+    return first, _FIRST_TRIAL
 
 
 def _guarded_update(
@@ -506,9 +509,12 @@ def _guarded_update(
     violated = _violates_tightened(limits, measured, margins, cap, N)
     recovery = bool(violated)
     # a recovery may always step back to the last input the plant flew within limits:
-    # that input is known to be safe, so the region never blocks the way back
-    back = (np.abs(_last_safe_input(history, u, viol_now, {g.name for g in limits})[0] - u)
-            .max(axis=0) if recovery else np.zeros(nu))
+    # that input is known to be safe, so the region never blocks the way back. The first
+    # trial's input, the fallback when no trial met the limits, is no such input: the
+    # region alone bounds the step then (else the allowed step grows with the drift)
+    u_back, which_back = _last_safe_input(history, u, viol_now, {g.name for g in limits})
+    back = (np.abs(u_back - u).max(axis=0)
+            if recovery and which_back != _FIRST_TRIAL else np.zeros(nu))
     kappa = bo.relative if bo is not None else 0.0
     # a limit row holds for the measured baseline as for the estimate: its margin grows
     # by how far the estimate lies from the measurement, so a repeating change the

@@ -51,10 +51,11 @@ equality row gets none), so the feasible set never vanishes.
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
 unless the current trial violated a constraint (then the update is a recovery step and
 may trade tracking for feasibility, and the region always admits the step back to the last
-input the plant flew within its limits); the runner retries with the trust region shrunk
-by ``shrink**2`` up to ``retries`` times and otherwise keeps the last safe input. Under a
-trust region, targets (groups of equality rows: a docking point) are exact penalties, met
-exactly whenever the region can reach them, so the QP stays feasible.
+input the plant flew within its limits, when a trial met them); the runner retries with
+the trust region shrunk by ``shrink**2`` up to ``retries`` times and otherwise keeps the
+last safe input. Under a trust region, targets (groups of equality rows: a docking point)
+are exact penalties, met exactly whenever the region can reach them, so the QP stays
+feasible.
 """
 
 from __future__ import annotations

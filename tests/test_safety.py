@@ -156,6 +156,32 @@ def test_first_binding_update_keeps_a_fraction_of_its_predicted_change_as_margin
     assert 0.15 < v_max[0.3] <= 0.2 + 1e-6
 
 
+def test_a_recovery_with_no_trial_within_the_limits_keeps_to_the_trust_region():
+    """A plant whose output sits 1.5 above the model's, under a cap y <= 1 and a fixed
+    step bound of 0.1: every trial violates, and every recovery step stays within the
+    bound. (A recovery may step back further only to an input that met the limits; the
+    first trial's, which did not, is no such input: stepping back to it let the allowed
+    step grow with the drift from it, and a dock-at-rest study under a 90 % back-off cap
+    flew away.)"""
+    from ilc_opt.linear_model import LinearModel
+
+    N = 20
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    plant = CallablePlant(lambda u: Measurement(y=np.asarray(u, float) + 1.5))
+    ref = Reference.full(2.0 * np.ones((N, 1)))
+    cap = SignalBounds("cap", labels=("y0",), upper=1.0)
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[cap], backoff=None,
+        trust_region=TrustRegion(radius=0.1, min_fraction=1.0, max_fraction=1.0))
+    hist = run_trials(model, plant, ref, law, trials=6, x0=[0.0])
+    assert hist.status == "completed", hist.message
+    steps = [np.abs(b.u - a.u).max() for a, b in zip(hist.records[:-1], hist.records[1:],
+                                                      strict=True)]
+    assert all(r.info["safety"]["recovery"] for r in hist.records[:-1])
+    assert max(steps) <= 0.1 * (1 + 1e-6), steps
+    assert steps[-1] == pytest.approx(0.1, rel=1e-6)  # it does move towards the cap
+
+
 def test_a_backoff_the_trial_cannot_meet_stays_a_penalty_and_the_limit_stays_hard():
     """A trial at v = 0.19 under a cap of 0.2 with a back-off of 0.05 and a step bound too
     small to reach 0.15: the tightening becomes an exact penalty, the cap itself stays
