@@ -4,7 +4,8 @@ The public API, importable from the package root:
 
 * models: :class:`Model`, :class:`LinearModel`, :class:`LTV` (trial linearisations)
 * feedback in the loop: :func:`lqr_hover`, :class:`PID`, :class:`StateFeedback`,
-  :func:`closed_loop`; output smoothing :class:`ZeroPhaseLowpass`
+  :func:`closed_loop`; output smoothing :class:`ZeroPhaseLowpass`,
+  :class:`NoiseMatchedLowpass`
 * references and learning laws: :class:`Reference`, :class:`NormOptimal`,
   :class:`ConstrainedNormOptimal`, :class:`Gradient`, :class:`Newton`, :class:`PType`, ...;
   the registry of laws by name :func:`make_law` / :data:`LAWS`
@@ -47,7 +48,7 @@ _LAZY = {
                      "ModelError", "ProblemFileError", "ShapeError", "SolverError",
                      "TaskError", "ValueRangeError"), "errors"),
     **dict.fromkeys(("PID", "StateFeedback", "closed_loop", "lqr_hover"), "feedback"),
-    "ZeroPhaseLowpass": "filters",
+    **dict.fromkeys(("ZeroPhaseLowpass", "NoiseMatchedLowpass"), "filters"),
     **dict.fromkeys(("LAWS", "ConstrainedNormOptimal", "DType", "Gradient", "LawUpdate",
                      "LearningLaw", "LiftedNormOptimal", "Newton", "NoLearning",
                      "NormOptimal", "PDType", "PIDType", "PType", "law_names", "make_law"),
@@ -87,7 +88,7 @@ __all__ = [
     "ProblemFileError", "ShapeError", "SolverError", "TaskError", "ValueRangeError",
     # models and feedback
     "Model", "Trajectory", "LinearModel", "LTV", "Signal", "PID", "StateFeedback",
-    "closed_loop", "lqr_hover", "ZeroPhaseLowpass",
+    "closed_loop", "lqr_hover", "ZeroPhaseLowpass", "NoiseMatchedLowpass",
     # laws
     "LearningLaw", "LawUpdate", "NormOptimal", "LiftedNormOptimal", "ConstrainedNormOptimal",
     "Gradient", "Newton", "PType", "DType", "PDType", "PIDType", "NoLearning", "LAWS",

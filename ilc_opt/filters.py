@@ -23,7 +23,7 @@ __all__ = ["ZeroPhaseLowpass", "NoiseMatchedLowpass", "noise_matched_cutoffs"]
 class ZeroPhaseLowpass:
     """Butterworth low-pass applied forward and backward (``scipy.signal.sosfiltfilt``).
 
-    The magnitude response is |H(f)|^2 of an ``order``-th order Butterworth filter with
+    The magnitude response is ``|H(f)|^2`` of an ``order``-th order Butterworth filter with
     cut-off ``cutoff`` [Hz] and the phase is zero. ``channels`` selects the filtered
     output columns (default all).
     """
