@@ -20,8 +20,10 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
     outputs as a full reference) / with the task's point-to-point mask (by default the
     compiled C sweep from N = 1000 on, as simulate and linearise are compiled);
 ``qp_setup``
-    first trial of the constrained law: sparsity pattern, first fill, the backend's setup
-    (for HPIPM, the default: the stage layout) and solve (one sample);
+    first update of a fresh constrained law: sparsity pattern, first fill, the backend's
+    setup (for HPIPM, the default: the stage layout) and first solve (median of
+    :data:`SETUP_REPEATS` fresh laws on the same trial; the first solve's and the backend
+    setup's share are printed beside it);
 ``qp_refill``, ``qp_update``, ``qp_solve``
     later trials: :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill` with the new LTV, error
     and input; the backend's ``update`` (HPIPM: refill of its stage buffers; OSQP:
@@ -118,6 +120,7 @@ __all__ = [
     "QUICK_SIZES",
     "TARGETS",
     "UNTARGETED",
+    "SETUP_REPEATS",
     "bench_case",
     "bench_problem",
     "PROBLEM_FILE",
@@ -151,9 +154,10 @@ TARGETS: tuple[tuple[str, str, int | None, float], ...] = (
     ("trial_cycle", "seconds", 2000, 0.12),
 )
 MAX_EXPONENT = 1.15
-#: phases without an exponent target: the O(N^3) baseline and the once-per-problem QP
-#: setup (one sample; pattern build, OSQP symbolic analysis and a cold solve)
+#: phases without an exponent target: the O(N^3) baseline
 UNTARGETED = ("lifted_noilc",)
+#: fresh constrained laws whose first update (``qp_setup``) is timed
+SETUP_REPEATS = 3
 MIN_SPEEDUP = 100.0
 
 #: the study the bench times (a clone's ``problems/`` folder beside the package)
@@ -371,12 +375,24 @@ def _trial_loop(case: BenchCase, timed_trials: int
         scratch.update(u, e0, case.reference, ltv0)
     setup_mem = (mem.peak_mb, mem.rss_delta_mb)
     del scratch
-    t0 = time.perf_counter()
-    _, _, t_upd0, rec0 = one_trial()
-    t_setup = time.perf_counter() - t0
-    records.append(_record("qp_setup", N, [t_upd0], *setup_mem,
-                           trial_seconds=t_setup, iterations=rec0["iterations"],
-                           solver=rec0["solver"], backend_setup=rec0["setup_time"]))
+    # the first update of SETUP_REPEATS fresh laws on the same trial (one sample varied
+    # 0.63-0.96 s between runs at N = 8000); the last law goes on learning
+    t_first: list[float] = []
+    solves: list[float] = []
+    backend: list[float] = []
+    for _ in range(SETUP_REPEATS):
+        law = case.law()
+        t0 = time.perf_counter()
+        upd0 = law.update(u, e0, case.reference, ltv0)
+        t_first.append(time.perf_counter() - t0)
+        rec0 = cast(SolveRecord, upd0.solve).to_dict()
+        solves.append(float(rec0["solve_time"]))
+        backend.append(float(rec0["setup_time"]))
+    u = upd0.u_next
+    records.append(_record("qp_setup", N, t_first, *setup_mem,
+                           iterations=rec0["iterations"], solver=rec0["solver"],
+                           backend_setup=float(np.median(backend)),
+                           first_solve=float(np.median(solves))))
     probe = _Probe(mem)
     qp = law.qp
     if qp is None:  # pragma: no cover - update() always builds the QP
@@ -670,6 +686,12 @@ def format_table(records: Sequence[dict[str, Any]]) -> str:
     if its:
         lines += ["", "QP iterations per timed trial: "
                   + "; ".join(f"N={n}: {v}" for n, v in its)]
+    first = [(r["N"], r["info"]) for r in records
+             if r["phase"] == "qp_setup" and "first_solve" in r.get("info", {})]
+    if first:
+        lines += ["", "qp_setup, of which first solve / backend setup (medians): "
+                  + "; ".join(f"N={n}: {_fmt_s(i['first_solve'])} ({i['iterations']} it) / "
+                              f"{_fmt_s(i['backend_setup'])}" for n, i in first)]
     lines += ["", "targets:"]
     for t in evaluate_targets(records):
         v = t["value"]
