@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import argparse
 import re
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -196,6 +198,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _run_trials(args, problem, store, trials, history, registry)
 
 
+class _SigintLatch:
+    """Ctrl-C during a run, remembered: the handler raises KeyboardInterrupt as Python's
+    default does and also sets a flag that the end of every trial checks. Python drops an
+    exception raised while a ``__del__`` method or a callback of a library runs ("Exception
+    ignored in ..."), so a Ctrl-C landing there would be lost; the flag ends the run after
+    the trial in progress instead. Installed only in the main thread; the previous handler
+    is restored on exit."""
+
+    def __init__(self) -> None:
+        self.pending = False
+        self._previous: object = None
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.pending = True
+        raise KeyboardInterrupt
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if a Ctrl-C arrived (and was swallowed)."""
+        if self.pending:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _SigintLatch:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
+            self._previous = None
+
+
 def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
                 registry: MetricRegistry) -> int:
     """Run the trials into the locked ``store``; record how the run ended, whatever ends it."""
@@ -204,6 +238,7 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
 
     started = time.perf_counter()
     warned: set[str] = set()
+    sigint = _SigintLatch()
 
     def on_trial(record, hist) -> None:
         row = trial_metrics(problem, record)
@@ -212,9 +247,11 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
             print(_progress(row, trials, registry), flush=True)
             for line in _new_warnings(row, warned):
                 print(line, file=sys.stderr, flush=True)
+        sigint.check()
 
     try:
-        history = problem.run(trials, history=history, callback=on_trial)
+        with sigint:
+            history = problem.run(trials, history=history, callback=on_trial)
     except KeyboardInterrupt:
         done = len(store.trial_files())
         store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")

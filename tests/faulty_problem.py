@@ -1,12 +1,17 @@
 """Test problem for the hardening tests: problems/user_lti.py whose plant fails on purpose.
 
 ``--set fail=RuntimeError --set fail_at=2`` makes trial 2 raise that exception type inside
-the plant (``IlcError``, ``KeyboardInterrupt`` and the built-in types by name).
+the plant (``IlcError``, ``KeyboardInterrupt`` and the built-in types by name);
+``fail=swallowed_sigint`` sends the process a SIGINT on that trial and swallows the
+KeyboardInterrupt, as a library's ``__del__`` or an ``except BaseException`` would.
 """
 
 from __future__ import annotations
 
 import builtins
+import os
+import signal
+import time
 from pathlib import Path
 
 from ilc_opt.errors import IlcError
@@ -24,7 +29,13 @@ class FaultyPlant:
         self.plant, self.error, self.at = plant, error, at
 
     def run(self, u, trial):
-        if trial == self.at and self.error != "none":
+        if trial == self.at and self.error == "swallowed_sigint":
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.5)  # the handler runs here
+            except KeyboardInterrupt:
+                pass
+        elif trial == self.at and self.error != "none":
             kind = IlcError if self.error == "IlcError" else getattr(builtins, self.error)
             raise kind(f"rotor 3 lost on trial {trial}")
         return self.plant.run(u, trial)

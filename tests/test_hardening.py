@@ -289,6 +289,18 @@ def test_case05_interrupt_inside_the_plant_is_recorded(tmp_path, cli):
     assert len(ResultStore(out).load_history()) == 2
 
 
+def test_case05_a_ctrl_c_swallowed_inside_a_trial_still_ends_the_run_after_it(tmp_path, cli):
+    """A Ctrl-C whose KeyboardInterrupt is swallowed where it lands (a library's ``__del__``,
+    an ``except BaseException`` in plant code) is not lost: the run ends after that trial,
+    recorded as interrupted, with its trials kept."""
+    out = tmp_path / "run"
+    rc, _, err = cli("run", FAULTY, "--set", "fail=swallowed_sigint", "--set", "fail_at=2",
+                     "--trials", "6", "--out", out, *QUIET)
+    assert rc == 130 and "interrupted" in err
+    assert summary(out)["status"] == "interrupted" and len(summary(out)["trials"]) == 3
+    assert len(ResultStore(out).load_history()) == 3
+
+
 # ------------------------------------------------------------------ case 6
 @pytest.mark.parametrize("problem, setting, bound", [
     (LTI, "noise=-1", ">= 0"),
