@@ -469,7 +469,8 @@ def _guarded_update(
     def measured(lab: str) -> np.ndarray:
         return np.asarray(lin.signal(lab).value, dtype=float)
 
-    lin_rows = repeating_rows(lin, groups, _previous_prediction(prev_info), trial_gain)
+    prev_pred = _previous_prediction(prev_info)
+    lin_rows = repeating_rows(lin, groups, prev_pred, trial_gain)
 
     def baseline(lab: str) -> np.ndarray:
         return np.asarray(lin_rows.signal(lab).value, dtype=float)
@@ -481,7 +482,7 @@ def _guarded_update(
     # meets exactly: it decides neither recovery nor safety
     limits = [g for g in groups if not is_target(g, N)]
     viol_now = {g.name: group_violation(g, measured, N) for g in groups}
-    pred_err = _prediction_errors(groups, measured, _previous_prediction(prev_info), N)
+    pred_err = _prediction_errors(groups, measured, prev_pred, N)
     margins: dict[str, float] = {}
     for g in groups:
         if bo is None:
@@ -512,9 +513,9 @@ def _guarded_update(
     # that input is known to be safe, so the region never blocks the way back. The first
     # trial's input, the fallback when no trial met the limits, is no such input: the
     # region alone bounds the step then (else the allowed step grows with the drift)
-    u_back, which_back = _last_safe_input(history, u, viol_now, {g.name for g in limits})
-    back = (np.abs(u_back - u).max(axis=0)
-            if recovery and which_back != _FIRST_TRIAL else np.zeros(nu))
+    u_safe, which_safe = _last_safe_input(history, u, viol_now, {g.name for g in limits})
+    back = (np.abs(u_safe - u).max(axis=0)
+            if recovery and which_safe != _FIRST_TRIAL else np.zeros(nu))
     kappa = bo.relative if bo is not None else 0.0
     # a limit row holds for the measured baseline as for the estimate: its margin grows
     # by how far the estimate lies from the measurement, so a repeating change the
@@ -575,10 +576,9 @@ def _guarded_update(
         action = ("accepted" if retries == 0
                   else f"accepted after {retries} retries: {reasons[-1]}")
     else:
-        u_safe, which = _last_safe_input(history, u, viol_now, {g.name for g in limits})
         upd = LawUpdate(np.array(u_safe, dtype=float, copy=True),
-                        {"kept_safe_input": which})
-        action = f"kept the input of {which}: {'; '.join(reasons)}"
+                        {"kept_safe_input": which_safe})
+        action = f"kept the input of {which_safe}: {'; '.join(reasons)}"
         active = False
         if tr is not None and radius is not None and prev is not None and prev.radius is not None:
             # the next trial repeats a known input: shrink once from the radius it had

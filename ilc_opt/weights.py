@@ -5,6 +5,7 @@ matrix ``(n, n)`` or a time-varying stack ``(N, n, n)``; :func:`expand_weight` t
 these into the ``(N, n, n)`` stack. :func:`masked_output_weight` applies the tracking mask
 of a reference: Q_t <- M_t Q_t M_t with M_t = diag(mask_t), so untracked samples and
 channels carry no weight (point-to-point tracking in the Riccati sweep).
+:func:`weighted_sq_norm` is the cost ``sum_t w_t' Q_t w_t`` of a trajectory under a stack.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 
 from .errors import ShapeError, ValueRangeError
 
-__all__ = ["expand_weight", "masked_output_weight"]
+__all__ = ["expand_weight", "masked_output_weight", "weighted_sq_norm"]
 
 
 def expand_weight(name: str, W: object, N: int, n: int) -> np.ndarray:
@@ -41,3 +42,8 @@ def masked_output_weight(Q: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Apply a tracking mask ``(N, ny)`` to a ``(N, ny, ny)`` output weight."""
     m = mask.astype(float)
     return Q * m[:, :, None] * m[:, None, :]
+
+
+def weighted_sq_norm(Q: np.ndarray, w: np.ndarray) -> float:
+    """``sum_t w_t' Q_t w_t`` for a ``(N, n, n)`` stack ``Q`` and a ``(N, n)`` trajectory."""
+    return float(np.einsum("ti,tij,tj->", w, Q, w))

@@ -280,25 +280,19 @@ def test_case05_ctrl_c_records_status_interrupted(tmp_path):
     assert s["message"] == f"interrupted by the user after {done} trial(s)"
 
 
-def test_case05_interrupt_inside_the_plant_is_recorded(tmp_path, cli):
+@pytest.mark.parametrize("fail, kept", [
+    ("KeyboardInterrupt", 2),  # raised inside the plant on trial 2: trials 0-1 kept
+    # a Ctrl-C swallowed where it lands (a library's ``__del__``, an ``except
+    # BaseException`` in plant code) is not lost: the run ends after that trial
+    ("swallowed_sigint", 3),
+])
+def test_case05_interrupt_inside_the_plant_is_recorded(tmp_path, cli, fail, kept):
     out = tmp_path / "run"
-    rc, _, err = cli("run", FAULTY, "--set", "fail=KeyboardInterrupt", "--set", "fail_at=2",
-                     "--trials", "4", "--out", out, *QUIET)
-    assert rc == 130 and "interrupted" in err
-    assert summary(out)["status"] == "interrupted" and len(summary(out)["trials"]) == 2
-    assert len(ResultStore(out).load_history()) == 2
-
-
-def test_case05_a_ctrl_c_swallowed_inside_a_trial_still_ends_the_run_after_it(tmp_path, cli):
-    """A Ctrl-C whose KeyboardInterrupt is swallowed where it lands (a library's ``__del__``,
-    an ``except BaseException`` in plant code) is not lost: the run ends after that trial,
-    recorded as interrupted, with its trials kept."""
-    out = tmp_path / "run"
-    rc, _, err = cli("run", FAULTY, "--set", "fail=swallowed_sigint", "--set", "fail_at=2",
+    rc, _, err = cli("run", FAULTY, "--set", f"fail={fail}", "--set", "fail_at=2",
                      "--trials", "6", "--out", out, *QUIET)
     assert rc == 130 and "interrupted" in err
-    assert summary(out)["status"] == "interrupted" and len(summary(out)["trials"]) == 3
-    assert len(ResultStore(out).load_history()) == 3
+    assert summary(out)["status"] == "interrupted" and len(summary(out)["trials"]) == kept
+    assert len(ResultStore(out).load_history()) == kept
 
 
 # ------------------------------------------------------------------ case 6

@@ -36,7 +36,7 @@ from ..qp.kkt import KKTResiduals
 from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
 from ..safety import BackOff, Guard, TrustRegion
-from ..weights import expand_weight
+from ..weights import expand_weight, weighted_sq_norm
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, input_weight, output_weight
 from .norm_optimal import check_weights
@@ -345,8 +345,8 @@ class ConstrainedNormOptimal(LearningLaw):
         guard: Guard | None,
     ) -> list[str]:
         """The warnings of :mod:`ilc_opt.qp.introspect` for this update."""
-        J_now = float(np.einsum("ti,tij,tj->", e, Qm, e))
-        J_pred = float(np.einsum("ti,tij,tj->", e_pred, Qm, e_pred))
+        J_now = weighted_sq_norm(Qm, e)
+        J_pred = weighted_sq_norm(Qm, e_pred)
         seen = self._iterations.setdefault(intro.solver, [])
         typical = float(np.median(seen)) if len(seen) >= 3 else None
         seen.append(int(intro.iterations))
@@ -361,7 +361,7 @@ class ConstrainedNormOptimal(LearningLaw):
                 e_free, _ = _predicted_error(ltv, free, e, reference)
                 sig = _predicted_signals(ltv, free, own)
                 viol = {g.name: group_violation(g, sig.__getitem__, ltv.N) for g in own}
-                J_free = float(np.einsum("ti,tij,tj->", e_free, Qm, e_free))
+                J_free = weighted_sq_norm(Qm, e_free)
                 msg = blocking_warning(intro, J_now, J_pred, J_free, viol,
                                        {g.name: g.unit for g in own})
                 if msg:
@@ -385,7 +385,7 @@ class ConstrainedNormOptimal(LearningLaw):
         """``||e||_Q^2`` with the law's (masked) output weight: the cost whose predicted
         and measured reductions drive the trust region."""
         Qm = output_weight("Q", self.Q, reference)
-        return float(np.einsum("ti,tij,tj->", e, Qm, e))
+        return weighted_sq_norm(Qm, e)
 
     def _live_qp(
         self, slot: str, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray,

@@ -26,15 +26,11 @@ import numpy as np
 from ..errors import ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
+from ..weights import weighted_sq_norm
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, check_weight, output_weight
 
 __all__ = ["Gradient"]
-
-
-def weighted_sq_norm(Q: np.ndarray, w: np.ndarray) -> float:
-    """sum_t w_t' Q_t w_t."""
-    return float(np.einsum("ti,tij,tj->", w, Q, w))
 
 
 class Gradient(LearningLaw):
