@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -66,12 +67,25 @@ def _compiler() -> str | None:
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
+def _cpu_identity() -> str:
+    """What ``-march=native`` compiles for: the machine type and the first CPU's feature
+    flags (``/proc/cpuinfo``; empty where that does not exist)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            flags = next((ln for ln in fh if ln.startswith("flags")), "")
+    except OSError:
+        flags = ""
+    return f"{platform.machine()}|{flags.strip()}"
+
+
 def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
                    libs: Sequence[str] = ()) -> Path | None:
     """Compile the C ``source`` to ``<cache_dir>/<name>_<hash>.so`` once and return its path.
 
-    The hash is the SHA-256 of the source, the compiler command, ``flags`` and ``libs``, so
-    an unchanged source is compiled once per machine and any change builds a new library.
+    The hash is the SHA-256 of the source, the compiler command, ``flags`` and ``libs``
+    (with ``-march=native`` also of the CPU's identity, so a cache shared between machines
+    never hands one the other's instructions), so an unchanged source is compiled once per
+    machine and any change builds a new library.
     Returns None without a compiler or when compilation fails (the caller falls back to its
     interpreted form). The library appears atomically (built in a temporary directory,
     then renamed), so concurrent processes see all of it or nothing.
@@ -82,6 +96,8 @@ def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
     key = hashlib.sha256()
     key.update(source.encode())
     key.update("\0".join((cc, *flags, *libs)).encode())
+    if "-march=native" in flags:
+        key.update(_cpu_identity().encode())
     so = cache_dir() / f"{name}_{key.hexdigest()[:24]}.so"
     if so.exists():
         return so

@@ -21,13 +21,13 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
     compiled C sweep from N = 1000 on, as simulate and linearise are compiled);
 ``qp_setup``
     first update of a fresh constrained law: sparsity pattern, first fill, the backend's
-    setup (for HPIPM, the default: the stage layout) and first solve (median of
+    setup (for the Riccati interior points: the stage layout) and first solve (median of
     :data:`SETUP_REPEATS` fresh laws on the same trial; the first solve's and the backend
     setup's share are printed beside it);
 ``qp_refill``, ``qp_update``, ``qp_solve``
     later trials: :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill` with the new LTV, error
-    and input; the backend's ``update`` (HPIPM: refill of its stage buffers; OSQP:
-    numeric refactorisation); the solve of the constrained point-to-point NOILC
+    and input; the backend's ``update`` (Riccati interior points: refill of the stage
+    buffers; OSQP: numeric refactorisation); the solve of the constrained point-to-point NOILC
     (rotor-speed limits on the total input at every sample, the cable tube, docking at
     rest) by the law's default solver (``solver="auto"``) and tolerances;
 ``constrained_update``

@@ -37,7 +37,8 @@ def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
     assert sorted(r["N"] for r in lifted) == sorted(sizes)
     assert set(doc["exponents"]) == PHASES | {"lifted_noilc"}
     solve = next(r for r in records if r["phase"] == "qp_solve")
-    assert all(s in ("hpipm", "osqp", "clarabel", "piqp") for s in solve["info"]["solvers"])
+    assert all(s in ("riccati_ipm", "hpipm", "osqp", "clarabel", "piqp")
+               for s in solve["info"]["solvers"])
     # every installed backend solved the same QP, side by side
     from ilc_opt.qp import available_solvers
 

@@ -28,4 +28,4 @@ def test_opl_inspection_learns_the_flight_within_its_tolerances():
     omega_max = problem.domain.vehicle.omega_max
     for r in rows:  # commanded rotor speeds inside their limits on every trial
         assert 0.0 <= r["rotor_speed_min"] and r["rotor_speed_max"] <= omega_max
-    assert all(r["solver"] in ("hpipm", "osqp", "clarabel", "piqp") for r in rows)
+    assert all(r["solver"] in ("riccati_ipm", "hpipm", "osqp", "clarabel", "piqp") for r in rows)

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 from test_qp import _random_constrained, cable_line, pm_problem, samples_in
 
 from ilc_opt.constraints import SignalBounds
-from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed, kkt_residuals
+from ilc_opt.qp import NormOptimalQP, QPSolver, available_solvers, build_condensed, kkt_residuals
 from ilc_opt.qp.backends import (
     HPIPMBackend,
     QpsolversBackend,
@@ -74,7 +74,8 @@ def test_every_backend_returns_duals_that_satisfy_stationarity(seed):
                                     ).softened(4.0)]
     qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
     qp.fill(ltv, e, u, Q, R, S)
-    names = ["osqp", "clarabel", "piqp"] + (["hpipm"] if hpipm_available() else [])
+    names = ["osqp", "clarabel", "piqp"] + [n for n in ("hpipm", "riccati_ipm")
+                                            if n in available_solvers()]
     for name in names:
         res = QPSolver(name, fallback=False).solve(qp)
         assert res.ok, res.record

@@ -21,6 +21,7 @@ from ilc_opt.errors import ConstraintError, InfeasibleError, SolverError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.ltv import LTV
 from ilc_opt.qp import NormOptimalQP, QPSolver, available_solvers, build_condensed
+from ilc_opt.qp.solvers import choose_solvers
 from ilc_opt.reference import Reference
 from ilc_opt.weights import expand_weight, masked_output_weight
 
@@ -106,7 +107,7 @@ def _random_noilc_data(N=40, nx=5, nu=2, ny=3, seed=1):
     return ltv, mask, Q, R, S, e, u
 
 
-@pytest.mark.parametrize("solver", ["osqp", "clarabel", "hpipm"])
+@pytest.mark.parametrize("solver", ["osqp", "clarabel", "hpipm", "riccati_ipm"])
 def test_unconstrained_qp_equals_closed_form_and_riccati(solver):
     ltv, mask, Q, R, S, e, u = _random_noilc_data()
     # a bound far away: present in the QP but inactive
@@ -135,9 +136,11 @@ def test_law_without_constraints_matches_riccati_at_default_tolerances():
     du_ref = dense_noilc(ltv, e, u, Q, R, S)
     rel = np.linalg.norm(out.u_next - u - du_ref) / np.linalg.norm(du_ref)
     assert rel < 1e-8
-    # the automatic choice on a stage-ordered QP is HPIPM, accepted on its KKT residuals
-    assert out.solve.solver == "hpipm"
-    assert out.solve.status == "success"
+    # the automatic choice on a stage-ordered QP is a Riccati interior point (the compiled
+    # one where a compiler exists), accepted on its KKT residuals
+    assert out.solve.solver == choose_solvers(law.qp)[0]
+    assert out.solve.solver in ("riccati_ipm", "hpipm")
+    assert out.solve.status in ("solved", "success")
     assert out.solve.dual_res < 1e-8
     # OSQP stays a first-class backend when chosen explicitly
     out_osqp = ConstrainedNormOptimal(Q=Q, R=R, S=S, solver="osqp").update(u, e, ref, ltv)

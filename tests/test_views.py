@@ -123,7 +123,7 @@ def test_progress_line_shows_violations_active_rows_and_the_trust_radius(arm):
     counts = history[1].info["active_rows"]
     assert line.startswith("trial   1 [2/3]")
     assert f"active torque {counts['torque']}, torque_rate {counts['torque_rate']}" in line
-    assert "trust 2x" in line and "hpipm" in line
+    assert "trust 2x" in line and ("riccati_ipm" in line or "hpipm" in line)
     row["violation_torque"] = 0.25
     assert "viol torque 0.25 N m" in _progress(row, 3, registry)
     seen: set[str] = set()

@@ -59,9 +59,10 @@ class ConstrainedNormOptimal(LearningLaw):
     constraints : sequence of ConstraintGroup
         Groups on the predicted next trial (see :mod:`ilc_opt.constraints`).
     solver : str
-        Primary QP solver: ``'auto'`` (HPIPM on this stage-ordered QP, see
-        :func:`~ilc_opt.qp.solvers.choose_solvers`), ``'hpipm'``, ``'osqp'``, ``'clarabel'``,
-        ``'piqp'`` or ``'qpsolvers:<name>'``.
+        Primary QP solver: ``'auto'`` (the compiled Riccati interior point, else HPIPM, on
+        this stage-ordered QP, see
+        :func:`~ilc_opt.qp.solvers.choose_solvers`), ``'riccati_ipm'``, ``'hpipm'``,
+        ``'osqp'``, ``'clarabel'``, ``'piqp'`` or ``'qpsolvers:<name>'``.
     fallback : bool or sequence of str
         Interior-point fallback when the primary fails, is inaccurate (KKT residuals above
         tolerance) or claims infeasibility.

@@ -24,14 +24,14 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from ..errors import SolverError
+from .ocp_data import OcpBuffers, OcpDims
 
-__all__ = ["HPIPM_STATUS", "HpipmLibrary", "OcpDims", "OcpQP", "hpipm_available", "load"]
+__all__ = ["HPIPM_STATUS", "HpipmLibrary", "OcpQP", "hpipm_available", "load"]
 
 #: HPIPM's ``enum hpipm_status``
 HPIPM_STATUS = {0: "success", 1: "max_iter", 2: "min_step", 3: "nan_sol", 4: "incons_eq"}
@@ -152,47 +152,17 @@ def _ptrs(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return (buf.ctypes.data + offsets.astype(np.uint64) * buf.itemsize).astype(np.uint64)
 
 
-@dataclass(frozen=True)
-class OcpDims:
-    """Per-stage sizes (arrays of length N + 1)."""
-
-    nx: np.ndarray
-    nu: np.ndarray
-    nbx: np.ndarray
-    nbu: np.ndarray
-    ng: np.ndarray
-    ns: np.ndarray
-
-    @property
-    def N(self) -> int:
-        return self.nx.size - 1
-
-
-def _offsets(sizes: np.ndarray) -> tuple[np.ndarray, int]:
-    off = np.zeros(sizes.size, dtype=np.int64)
-    np.cumsum(sizes[:-1], out=off[1:])
-    return off, int(sizes.sum())
-
-
-class OcpQP:
-    """HPIPM's dim, qp, sol, ipm_arg and ipm_ws structs for fixed stage sizes, with flat
-    column-major NumPy buffers for every field (fill them, then :meth:`solve`).
-
-    Buffers (attribute: per-stage shape, column-major): ``A`` (nx_{k+1}, nx_k), ``B``
-    (nx_{k+1}, nu_k), ``b`` (nx_{k+1}) for k < N; ``Q`` (nx, nx), ``S`` (nu, nx), ``R``
-    (nu, nu), ``q`` (nx), ``r`` (nu), ``idxbx``/``lbx``/``ubx`` (nbx), ``idxbu``/``lbu``/
-    ``ubu`` (nbu), ``C`` (ng, nx), ``D`` (ng, nu), ``lg``/``ug`` (ng), ``Zl``/``Zu``/``zl``/
-    ``zu``/``lls``/``lus`` (ns), ``idxs_rev`` (nbu + nbx + ng, -1 or the slack index).
-    Offsets of stage k in buffer F are ``off[F][k]``.
-    """
+class OcpQP(OcpBuffers):
+    """HPIPM's dim, qp, sol, ipm_arg and ipm_ws structs for fixed stage sizes, beside the
+    flat buffers of :class:`~ilc_opt.qp.ocp_data.OcpBuffers` (fill them, then
+    :meth:`load_data` and :meth:`solve`)."""
 
     def __init__(self, dims: OcpDims, mode: str = "balance") -> None:
+        super().__init__(dims)
         self.h = h = load()
         lib = h.lib
-        self.dims = dims
         N = dims.N
-        ints = {f: np.ascontiguousarray(getattr(dims, f), dtype=np.int32)
-                for f in ("nx", "nu", "nbx", "nbu", "ng", "ns")}
+        ints = dims.as_int32()
         self._ints = ints
         self._dim_s = _Mem(lib.d_ocp_qp_dim_strsize())
         self._dim_m = _Mem(lib.d_ocp_qp_dim_memsize(N))
@@ -217,44 +187,7 @@ class OcpQP:
                               solver="hpipm")
         lib.d_ocp_qp_ipm_arg_set_default(MODES[mode], self.arg)
         self._ws_s: _Mem | None = None
-        # ---- buffers
-        nx, nu = ints["nx"].astype(np.int64), ints["nu"].astype(np.int64)
-        nbx, nbu = ints["nbx"].astype(np.int64), ints["nbu"].astype(np.int64)
-        ng, ns = ints["ng"].astype(np.int64), ints["ns"].astype(np.int64)
-        nx1 = np.append(nx[1:], 0)
-        sizes = {
-            "A": nx1 * nx, "B": nx1 * nu, "b": nx1, "Q": nx * nx, "S": nu * nx, "R": nu * nu,
-            "q": nx, "r": nu, "lbx": nbx, "ubx": nbx, "lbu": nbu, "ubu": nbu,
-            "C": ng * nx, "D": ng * nu, "lg": ng, "ug": ng, "Zl": ns, "Zu": ns, "zl": ns,
-            "zu": ns, "lls": ns, "lus": ns,
-            # solution buffers
-            "u": nu, "x": nx, "sl": ns, "su": ns, "pi": nx1, "lam_lb": nbx + nbu,
-            "lam_ub": nbx + nbu, "lam_lg": ng, "lam_ug": ng, "lam_ls": ns, "lam_us": ns,
-            # masks (1 = bound active)
-            "m_lb": nbu + nbx, "m_ub": nbu + nbx, "m_lg": ng, "m_ug": ng,
-        }
-        isizes = {"idxbx": nbx, "idxbu": nbu, "idxs_rev": nbu + nbx + ng}
-        self.off: dict[str, np.ndarray] = {}
-        self.buf: dict[str, np.ndarray] = {}
-        self._p: dict[str, np.ndarray] = {}
-        for f, s in sizes.items():
-            o, tot = _offsets(s)
-            self.off[f] = o
-            self.buf[f] = np.zeros(max(tot, 1))
-            self._p[f] = _ptrs(self.buf[f], o)
-        for f, s in isizes.items():
-            o, tot = _offsets(s)
-            self.off[f] = o
-            self.buf[f] = np.full(max(tot, 1), -1 if f == "idxs_rev" else 0, dtype=np.int32)
-            self._p[f] = _ptrs(self.buf[f], o)
-        for f in ("m_lb", "m_ub", "m_lg", "m_ug"):
-            self.buf[f][:] = 1.0
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        buf = self.__dict__.get("buf")
-        if buf is not None and name in buf:
-            return buf[name]
-        raise AttributeError(name)
+        self._p = {f: _ptrs(b, self.off[f]) for f, b in self.buf.items()}
 
     def set_arg(self, reset_workspace: bool = True, **values: float | int) -> None:
         """Set IPM arguments by HPIPM's field names (``iter_max``, ``tol_stat``, ``tol_eq``,

@@ -59,7 +59,7 @@ __all__ = [
 #: relative distance to a bound below which a row counts as active
 ACTIVE_TOL = 1e-5
 #: iteration counts of a well-conditioned update, per solver (before a law has its own)
-TYPICAL_ITERATIONS = {"osqp": 200, "hpipm": 15, "piqp": 15, "clarabel": 15}
+TYPICAL_ITERATIONS = {"osqp": 200, "riccati_ipm": 15, "hpipm": 15, "piqp": 15, "clarabel": 15}
 
 
 @dataclass(frozen=True)

@@ -36,15 +36,19 @@ general rows, and the ``sigma >= 0`` rows from stationarity in ``sigma``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SolverError
-from .hpipm_lib import OcpDims, OcpQP
+from .ocp_data import OcpBuffers, OcpDims
 
 __all__ = ["OcpLayout", "StageInfo"]
+
+B = TypeVar("B", bound=OcpBuffers)
 
 
 def _unsupported(msg: str) -> SolverError:
@@ -364,9 +368,10 @@ class OcpLayout:
         if ca.size != cb.size or np.any(ca != cb) or np.any(pa != pb):
             raise _unsupported("the lower and upper rows of a soft constraint differ")
 
-    def new_ocp(self, mode: str = "balance") -> OcpQP:
-        """HPIPM structs for these stage sizes with the constant entries set."""
-        ocp = OcpQP(self.dims, mode=mode)
+    def new_ocp(self, make: Callable[[OcpDims], B] = OcpBuffers) -> B:  # type: ignore[assignment]
+        """Buffers ``make(dims)`` for these stage sizes with the constant entries set (HPIPM:
+        ``make`` builds :class:`~ilc_opt.qp.hpipm_lib.OcpQP`)."""
+        ocp = make(self.dims)
         ocp.A[self.augA_dst] = 1.0
         ocp.B[self.augB_dst] = 1.0
         ocp.idxbu[: self.idxbu.size] = self.idxbu
@@ -375,8 +380,8 @@ class OcpLayout:
         return ocp
 
     # ------------------------------------------------------------------- fill
-    def fill(self, ocp: OcpQP, qp: object) -> None:
-        """Copy the values of ``qp`` into ``ocp``'s buffers and into HPIPM."""
+    def fill(self, ocp: OcpBuffers, qp: object) -> None:
+        """Copy the values of ``qp`` into ``ocp``'s buffers (and into HPIPM's structs)."""
         A, P = qp.A, qp.P  # type: ignore[attr-defined]
         l, u, q = np.asarray(qp.l), np.asarray(qp.u), np.asarray(qp.q)  # type: ignore
         ad, pd = A.data, P.data
@@ -460,8 +465,8 @@ class OcpLayout:
         ocp.load_data(mask_stages=allst)
 
     # --------------------------------------------------------------- solution
-    def extract(self, ocp: OcpQP, qp: object) -> tuple[np.ndarray, np.ndarray]:
-        """Primal ``z`` and duals ``y`` (OSQP convention) from HPIPM's solution buffers."""
+    def extract(self, ocp: OcpBuffers, qp: object) -> tuple[np.ndarray, np.ndarray]:
+        """Primal ``z`` and duals ``y`` (OSQP convention) from the solution buffers."""
         z = np.zeros(self.n)
         cs, cx, cp = self.col_stage, self.col_isx, self.col_pos
         oq, orr_ = self._oq, self._or

@@ -57,6 +57,8 @@ __all__ = [
 
 _CERTIFYING = ("clarabel", "piqp")  # interior-point solvers with infeasibility certificates
 _INTERIOR_ORDER = ("piqp", "clarabel")  # measured: PIQP ~4x faster than Clarabel at N = 8000
+#: the Riccati interior points for QPs with stage layout (no infeasibility certificate)
+_STAGE_ORDER = ("riccati_ipm", "hpipm")
 
 
 @dataclass
@@ -137,23 +139,26 @@ def _objective(P: sp.csc_matrix, q: np.ndarray, z: np.ndarray) -> float:
 
 
 def has_stage_layout(qp: object) -> bool:
-    """Whether ``qp`` carries the stage layout (``N``, ``nx``, ``nu``) HPIPM needs."""
+    """Whether ``qp`` carries the stage layout (``N``, ``nx``, ``nu``) the Riccati interior
+    points (ours and HPIPM) need."""
     return all(hasattr(qp, a) for a in ("N", "nx", "nu"))
 
 
 def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[str]:
     """The ``solver="auto"`` order for ``qp``.
 
-    Rule: a QP with stage layout goes to HPIPM first (a Riccati-based interior point,
-    linear in N: 5 iterations, ~0.25 s on the N = 8000 bench QP against 1.1 s for PIQP,
-    4.2 s for Clarabel and 2-4.6 s for OSQP); then PIQP, then Clarabel (interior points
-    with infeasibility certificates, accurate on ill-conditioned QPs where ADMM is not).
-    A QP without stage layout starts at PIQP. OSQP is not in the automatic chain: on the
-    ill-conditioned NOILC QPs it reported "solved" 2e-3 away from the optimum; choose it
-    explicitly (``solver="osqp"``) for its warm-started re-solves.
+    Rule: a QP with stage layout goes to the Riccati interior points first, linear in N:
+    the compiled ``riccati_ipm`` (where a C compiler is available), then HPIPM (on the
+    N = 8000 bench QP both take 5 iterations, HPIPM ~0.3 s with the casadi wheel's generic
+    BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s for OSQP); then PIQP,
+    then Clarabel (interior points with infeasibility certificates, accurate on
+    ill-conditioned QPs where ADMM is not). A QP without stage layout starts at PIQP. OSQP
+    is not in the automatic chain: on the ill-conditioned NOILC QPs it reported "solved"
+    2e-3 away from the optimum; choose it explicitly (``solver="osqp"``) for its
+    warm-started re-solves.
     """
     inst = available_solvers() if installed is None else tuple(installed)
-    order = (["hpipm"] if has_stage_layout(qp) else []) + list(_INTERIOR_ORDER)
+    order = (list(_STAGE_ORDER) if has_stage_layout(qp) else []) + list(_INTERIOR_ORDER)
     out = [n for n in order if n in inst]
     return out or [n for n in ("osqp",) if n in inst]
 
@@ -164,12 +169,15 @@ class QPSolver:
     Parameters
     ----------
     solver : str or Backend
-        ``'auto'`` (default, see :func:`choose_solvers`), ``'hpipm'``, ``'osqp'``,
+        ``'auto'`` (default, see :func:`choose_solvers`), ``'riccati_ipm'``, ``'hpipm'``,
+        ``'osqp'``,
         ``'clarabel'``, ``'piqp'`` or ``'qpsolvers:<name>'`` (any installed solver of the
         ``qpsolvers`` package, e.g. ``'qpsolvers:daqp'``); or a backend instance (anything
         with ``name``, ``setup``, ``update`` and ``solve`` returning a :class:`Solution`).
     fallback : bool or sequence of str
-        ``True``: the rest of the automatic order (PIQP, Clarabel) not already primary;
+        ``True``: the rest of the automatic order not already primary (after an explicit
+        primary only the interior points with infeasibility certificates, PIQP and
+        Clarabel);
         ``False``: none; or an explicit list of names.
     eps_abs, eps_rel : float
         OSQP tolerances.
@@ -227,7 +235,7 @@ class QPSolver:
         if self.fallback is True:
             rest = [n for n in auto if n not in first]
             if self.primary_name != "auto":
-                rest = [n for n in rest if n != "hpipm"]
+                rest = [n for n in rest if n not in _STAGE_ORDER]
         elif self.fallback is False or self.fallback is None:
             rest = []
         else:

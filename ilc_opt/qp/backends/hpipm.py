@@ -8,20 +8,18 @@ instead of a sparse factorisation of the whole KKT matrix.
 
 from __future__ import annotations
 
-import time
-from typing import Any, cast
+from typing import Any
 
-import numpy as np
-
-from ...errors import SolverError
-from ..hpipm_lib import HPIPM_STATUS
+from ..hpipm_lib import HPIPM_STATUS, OcpQP
+from ..ocp_data import OcpBuffers
 from ..ocp_layout import OcpLayout
-from .base import QPData, Solution, finite_or_none
+from .base import QPData
+from .stage import StageBackend, stationarity_scale
 
 __all__ = ["HPIPMBackend"]
 
 
-class HPIPMBackend:
+class HPIPMBackend(StageBackend):
     """HPIPM (``d_ocp_qp_ipm``) on a QP with stage layout (``N``, ``nx``, ``nu``).
 
     Parameters
@@ -62,56 +60,23 @@ class HPIPMBackend:
 
     def __init__(self, mode: str = "robust", tol: float = 1e-10, tol_comp: float = 1e-12,
                  mu0: float | None = 1.0, iter_max: int = 60, **args: Any) -> None:
+        super().__init__()
         self.mode = mode
         self.tol = float(tol)
         self.args = {"iter_max": int(iter_max), "tol_eq": tol, "tol_ineq": tol,
                      "tol_comp": tol_comp, **({} if mu0 is None else {"mu0": mu0}), **args}
-        self._layout: OcpLayout | None = None
-        self._ocp: Any = None
-        self._pattern: object = None
-        self._qp: Any = None
 
-    @property
-    def is_setup(self) -> bool:
-        return self._layout is not None
-
-    def setup(self, qp: QPData) -> float:
-        t0 = time.perf_counter()
-        self._layout = None
-        layout = OcpLayout(qp)
-        ocp = layout.new_ocp(self.mode)
+    def _new_ocp(self, layout: OcpLayout) -> OcpBuffers:
+        ocp = layout.new_ocp(lambda dims: OcpQP(dims, mode=self.mode))
         ocp.set_arg(**self.args)
-        layout.fill(ocp, qp)
-        self._layout, self._ocp, self._pattern, self._qp = layout, ocp, qp.pattern, qp
-        self._set_tol_stat(qp)
-        return time.perf_counter() - t0
+        return ocp
 
-    def update(self, qp: QPData) -> float:
-        if self._layout is None or self._pattern is not qp.pattern:
-            raise SolverError("HPIPM backend: update() needs setup() on the same pattern first",
-                              solver=self.name)
-        t0 = time.perf_counter()
-        self._layout.fill(self._ocp, qp)
-        self._qp = qp
-        self._set_tol_stat(qp)
-        return time.perf_counter() - t0
+    def _filled(self, qp: QPData, new: bool) -> None:
+        if "tol_stat" not in self.args:
+            self._ocp.set_arg(reset_workspace=False,
+                              tol_stat=self.tol * stationarity_scale(qp))
 
-    def _set_tol_stat(self, qp: QPData) -> None:
-        if "tol_stat" in self.args:
-            return
-        scale = max(1.0, float(np.abs(qp.q).max(initial=0.0)),
-                    float(np.abs(qp.P.data).max(initial=0.0)))
-        self._ocp.set_arg(reset_workspace=False, tol_stat=self.tol * scale)
-
-    def solve(self) -> Solution:
-        t0 = time.perf_counter()
-        layout = cast(OcpLayout, self._layout)  # after setup()
+    def _run(self) -> tuple[int, str, int, dict[str, Any]]:
         code, it, res = self._ocp.solve()
-        x, y = layout.extract(self._ocp, self._qp)
-        dt = time.perf_counter() - t0
-        status = HPIPM_STATUS.get(code, f"status {code}")
-        solved = code == 0
-        info = {f"res_{k}": v for k, v in res.items()}
-        info["augmented_states"] = int(layout.nw.sum())
-        return Solution(finite_or_none(x) if solved or code == 1 else None, finite_or_none(y),
-                        status, it, dt, solved, False, info)
+        info: dict[str, Any] = {f"res_{k}": v for k, v in res.items()}
+        return code, HPIPM_STATUS.get(code, f"status {code}"), it, info

@@ -1,5 +1,6 @@
-"""HPIPM backend: the stage-ordered QP on HPIPM's Riccati interior point agrees with the
-Riccati NOILC sweep and with Clarabel/PIQP, on every kind of row the builder emits."""
+"""The Riccati interior points (the compiled ``riccati_ipm`` and HPIPM): the stage-ordered
+QP agrees with the Riccati NOILC sweep and with Clarabel/PIQP, on every kind of row the
+builder emits."""
 
 from __future__ import annotations
 
@@ -21,10 +22,17 @@ from ilc_opt.laws.riccati import noilc_riccati
 from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed
 from ilc_opt.qp.hpipm_lib import hpipm_available
 from ilc_opt.qp.ocp_layout import OcpLayout
+from ilc_opt.qp.riccati_ipm import ripm_available
+from ilc_opt.qp.solvers import choose_solvers
 from ilc_opt.reference import Reference
 from ilc_opt.weights import expand_weight, masked_output_weight
 
-pytestmark = pytest.mark.skipif(not hpipm_available(), reason="libhpipm not found in casadi")
+needs_hpipm = pytest.mark.skipif(not hpipm_available(), reason="libhpipm not found in casadi")
+STAGE_SOLVERS = [
+    pytest.param("riccati_ipm", marks=pytest.mark.skipif(not ripm_available(),
+                                                          reason="no C compiler")),
+    pytest.param("hpipm", marks=needs_hpipm),
+]
 
 # reference interior-point solvers at tight tolerances
 CLARABEL_TIGHT = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
@@ -45,21 +53,24 @@ def _rel(a, b):
     return np.linalg.norm(a - b) / np.linalg.norm(b)
 
 
-def test_hpipm_equals_riccati_noilc_without_active_rows():
+@pytest.mark.parametrize("solver", STAGE_SOLVERS)
+def test_stage_ipm_equals_riccati_noilc_without_active_rows(solver):
     ltv, mask, Q, R, S, e, u = _random_noilc_data()
     loose = SignalBounds("loose", labels=("u0", "y1"), lower=-1e3, upper=1e3)
     for groups in ([], [loose]):
         qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
         qp.fill(ltv, e, u, Q, R, S)
-        res = _solve(qp, "hpipm")
+        res = _solve(qp, solver)
         du = qp.split(res.x).du
         assert _rel(du, noilc_riccati(ltv, e, u, Q, R, S)) < 1e-8
         assert _rel(du, dense_noilc(ltv, e, u, Q, R, S)) < 1e-8
 
 
-def test_ill_conditioned_case_at_default_settings_equals_noilc():
-    """Double integrator, N = 472, R + S = 1.1e-4: the default law (solver='auto') is the
-    Riccati update to 1e-8 (OSQP at its default tolerances is ~3e-4 away here)."""
+@pytest.mark.parametrize("solver", ["auto", *STAGE_SOLVERS])
+def test_ill_conditioned_case_at_default_settings_equals_noilc(solver):
+    """Double integrator, N = 472, R + S = 1.1e-4: the default law (solver='auto', and
+    each Riccati interior point chosen explicitly) is the Riccati update to 1e-8 (OSQP at
+    its default tolerances is ~3e-4 away here)."""
     N = 472
     ltv, _, _, u = pm_problem(N)
     ref = Reference.points(N, ltv.output_labels,
@@ -70,17 +81,19 @@ def test_ill_conditioned_case_at_default_settings_equals_noilc():
     Qm = masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask)
     du_ric = noilc_riccati(ltv, e, u, Qm, expand_weight("R", R, N, 3),
                            expand_weight("S", S, N, 3))
-    out = ConstrainedNormOptimal(Q=1.0, R=R, S=S).update(u, e, ref, ltv)
-    assert out.solve.solver == "hpipm"
+    law0 = ConstrainedNormOptimal(Q=1.0, R=R, S=S, solver=solver)
+    out = law0.update(u, e, ref, ltv)
+    used = choose_solvers(law0.qp)[0] if solver == "auto" else solver
+    assert out.solve.solver == used
     assert _rel(out.u_next - u, du_ric) < 1e-8
     # with an active input box the answer is the box-constrained optimum: no higher cost
     # than tight Clarabel's, and the same du to the accuracy this conditioning allows
     # (tight Clarabel and tight PIQP differ by 5e-5 here)
     box = SignalBounds("box", labels=ltv.input_labels, lower=-0.1, upper=0.1)
     assert np.abs(du_ric).max() > 0.12
-    law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=[box])
+    law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=[box], solver=solver)
     out_b = law.update(u, e, ref, ltv)
-    assert out_b.solve.solver == "hpipm"
+    assert out_b.solve.solver == used
     res_cl = _solve(law.qp, "clarabel", **CLARABEL_TIGHT)
     du_cl = law.qp.split(res_cl.x).du
     J, J_cl = out_b.info["objective"], law.qp.objective(res_cl.x)
@@ -118,12 +131,13 @@ def _constrained_variants(seed):
     yield "all_kinds", ltv, mask, Q, R, S, e, u, groups + extra
 
 
+@pytest.mark.parametrize("solver", STAGE_SOLVERS)
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_hpipm_matches_clarabel_and_piqp_on_constrained_cases(seed):
+def test_stage_ipm_matches_clarabel_and_piqp_on_constrained_cases(seed, solver):
     for name, ltv, mask, Q, R, S, e, u, groups in _constrained_variants(seed):
         qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
         qp.fill(ltv, e, u, Q, R, S)
-        res = _solve(qp, "hpipm")
+        res = _solve(qp, solver)
         ref_cl = _solve(qp, "clarabel", **CLARABEL_TIGHT)
         ref_pq = _solve(qp, "piqp", **PIQP_TIGHT)
         J = qp.objective(res.x)
@@ -140,16 +154,17 @@ def test_hpipm_matches_clarabel_and_piqp_on_constrained_cases(seed):
         hard = [g.name for g in groups if not g.soft]
         assert max(viol[n] for n in hard) < 1e-8
         if name == "all_kinds":
-            # the rate rows coupled stages: HPIPM carried the previous stage in its state
+            # the rate rows coupled stages: the previous stage was carried in the state
             assert res.record.extra["augmented_states"] > 0
             assert any(v > 1e-3 for n, v in viol.items() if n.endswith("soft"))
 
 
-def test_hpipm_update_refills_the_same_layout():
+@pytest.mark.parametrize("name", STAGE_SOLVERS)
+def test_stage_ipm_update_refills_the_same_layout(name):
     ltv, mask, Q, R, S, e, u, groups = _random_constrained(0)
     qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
     qp.fill(ltv, e, u, Q, R, S)
-    solver = QPSolver("hpipm", fallback=False)
+    solver = QPSolver(name, fallback=False)
     r1 = solver.solve(qp)
     qp.fill(ltv, 0.5 * e, u + 0.1, Q, R, S)
     r2 = solver.solve(qp)
@@ -159,11 +174,12 @@ def test_hpipm_update_refills_the_same_layout():
     assert r2.ok and _rel(r2.x, fresh.x) < 1e-6
 
 
-def test_docking_equalities_and_point_mass_law_on_hpipm():
+@pytest.mark.parametrize("solver", STAGE_SOLVERS)
+def test_docking_equalities_and_point_mass_law(solver):
     N = 100
     ltv, ref, e, u = pm_problem(N, target=(1.0, 1.0, -1.5), at=50)
     dock = docking(N - 1, (2.0, 0.5, -1.0), name="dock")
-    law = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[dock], solver="hpipm",
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[dock], solver=solver,
                                  fallback=False)
     out = law.update(u, e, ref, ltv)
     x = predicted_states(ltv, out.u_next - u)
@@ -171,6 +187,7 @@ def test_docking_equalities_and_point_mass_law_on_hpipm():
     assert np.abs(x[N - 1, 3:]).max() < 1e-8
 
 
+@needs_hpipm
 def test_qp_without_stage_layout_is_refused_and_falls_back():
     ltv, mask, Q, R, S, e, u, groups = _random_constrained(1)
     qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
@@ -190,6 +207,7 @@ def test_qp_without_stage_layout_is_refused_and_falls_back():
     assert "stage layout" in res.record.attempts[0]["status"]
 
 
+@needs_hpipm
 def test_a_pattern_the_primary_cannot_solve_goes_to_the_fallback_first_afterwards():
     """HPIPM capped at 2 iterations fails, PIQP solves; the next solve of the same
     pattern starts at PIQP, a new pattern at HPIPM again."""

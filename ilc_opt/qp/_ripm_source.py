@@ -1,0 +1,878 @@
+"""C source of the Riccati-based interior point of :mod:`ilc_opt.qp.riccati_ipm`.
+
+Kept apart from the Python binding so that stays readable; the algorithm and its
+conventions are stated in that module's docstring. The data are the flat column-major
+stage buffers of :class:`~ilc_opt.qp.ocp_data.OcpBuffers` (HPIPM's OCP QP form), addressed
+through per-stage pointers built once by ``ripm_create``. :func:`source` fixes the most
+common stage size at compile time (the stage kernels are specialised for it, every other
+stage takes the generic path).
+"""
+
+from __future__ import annotations
+
+__all__ = ["source"]
+
+
+def source(nx: int, nu: int) -> str:
+    """The C source with stages of ``nx`` states, ``nu`` inputs and ``nx`` next states
+    specialised (``nx = nu = 0``: no specialisation)."""
+    return f"#define NXC {int(nx)}\n#define NUC {int(nu)}\n" + _BODY
+
+
+_BODY = r"""
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define INLINE static inline __attribute__((always_inline))
+
+typedef struct {
+    int nx, nu, nx1, nbu, nbx, ng, ns, nr;      /* nr = nbu + nbx + ng rows */
+    const double *A, *B, *b, *Q, *S, *R, *q, *r, *C, *D;
+    const int *idxbu, *idxbx, *idxs;              /* idxs: slack of each row, or -1 */
+    const double *lbu, *ubu, *lbx, *ubx, *lg, *ug, *mlb, *mub, *mlg, *mug;
+    const double *Zl, *Zu, *zl, *zu, *lls, *lus;
+    double *u, *x, *pi, *sl, *su, *lam_ls, *lam_us;       /* solution buffers */
+    double *lam_lb, *lam_ub, *lam_lg, *lam_ug;
+    /* step (one contiguous block over all stages, so refinement can save it) */
+    double *du, *dx, *dpi, *dll, *dlh, *dtl, *dth, *dsl, *dsu, *dlsl, *dlsu, *dtsl, *dtsu;
+    /* row-wise (nr): bounds, sides present (1/0), equality (1/0; its multiplier nu is
+       kept in ll, its step in dll, its residual g - lo in rtl), multipliers, slacks,
+       residuals */
+    double *lo, *hi, *al, *ah, *ae, *ll, *lh, *tl, *th, *rtl, *rth, *rcl, *rch, *ql, *qh;
+    /* slack-wise (ns) */
+    double *tsl, *tsu, *rsl, *rsu, *rtsl, *rtsu, *rcsl, *rcsu, *bl, *bh, *Wl, *Wh;
+    /* stage residuals; the factor M = [L 0; G Lx] of the stage matrix (inputs first,
+       lower triangle; Lx Lx' is the cost-to-go P_k), p_k, lr = L^-1 w_u and the
+       right-hand side wv */
+    double *ru, *rx, *rpi, *p, *lr, *M, *wv;
+} stage_t;
+
+typedef struct { int N; size_t ndir; double delta; stage_t *st; double *mem, *dir, *tmp; } ripm_t;
+
+enum { P_A, P_B, P_b, P_Q, P_S, P_R, P_q, P_r, P_lbx, P_ubx, P_lbu, P_ubu, P_C, P_D, P_lg,
+       P_ug, P_Zl, P_Zu, P_zl, P_zu, P_lls, P_lus, P_idxbx, P_idxbu, P_idxs, P_mlb, P_mub,
+       P_mlg, P_mug, P_u, P_x, P_sl, P_su, P_pi, P_lamlb, P_lamub, P_lamlg, P_lamug,
+       P_lamls, P_lamus, P_COUNT };
+
+int ripm_nptrs(void) { return P_COUNT; }
+
+static size_t dir_doubles(int nx, int nu, int nx1, int nr, int ns)
+{
+    return (size_t)nu + nx + nx1 + 4 * (size_t)nr + 6 * (size_t)ns;
+}
+
+static size_t stage_doubles(int nx, int nu, int nx1, int nr, int ns)
+{
+    size_t n = (size_t)nx + nu;
+    return 15 * (size_t)nr + 12 * (size_t)ns + n + nx1 + nx + nu + n * n + n;
+}
+
+/* dims: nx, nu, nbx, nbu, ng, ns, each N + 1 ints; ptrs: P_COUNT buffer addresses */
+void *ripm_create(int N, const int *dims, void **ptrs)
+{
+    const int *nx = dims, *nu = dims + (N + 1), *nbx = dims + 2 * (N + 1);
+    const int *nbu = dims + 3 * (N + 1), *ng = dims + 4 * (N + 1), *ns = dims + 5 * (N + 1);
+    ripm_t *w = calloc(1, sizeof(ripm_t));
+    if (!w) return NULL;
+    w->N = N;
+    w->st = calloc((size_t)N + 1, sizeof(stage_t));
+    size_t nd = 0, ndir = 0;
+    int maxn = 1;
+    for (int k = 0; k <= N; ++k) {
+        int nx1 = k < N ? nx[k + 1] : 0, n = nx[k] + nu[k], nr = nbu[k] + nbx[k] + ng[k];
+        if (n > maxn) maxn = n;
+        if (nx1 > maxn) maxn = nx1;
+        nd += stage_doubles(nx[k], nu[k], nx1, nr, ns[k]);
+        ndir += dir_doubles(nx[k], nu[k], nx1, nr, ns[k]);
+    }
+    w->ndir = ndir;
+    w->mem = calloc(nd + 2 * ndir + 4 * (size_t)maxn * maxn + 4 * (size_t)maxn, sizeof(double));
+    if (!w->st || !w->mem) { free(w->st); free(w->mem); free(w); return NULL; }
+    double *m = w->mem, *d = w->mem + nd;
+    w->dir = d;
+    w->tmp = d + 2 * ndir;  /* after the step and its saved copy */
+#define TAKE(f, cnt) do { s->f = m; m += (cnt); } while (0)
+#define TAKED(f, cnt) do { s->f = d; d += (cnt); } while (0)
+#define WALK(f, T, idx, cnt) do { s->f = (T)ptrs[idx] + off[idx]; off[idx] += (cnt); } while (0)
+    size_t off[P_COUNT] = {0};
+    for (int k = 0; k <= N; ++k) {
+        stage_t *s = &w->st[k];
+        s->nx = nx[k]; s->nu = nu[k]; s->nx1 = k < N ? nx[k + 1] : 0;
+        s->nbu = nbu[k]; s->nbx = nbx[k]; s->ng = ng[k]; s->ns = ns[k];
+        s->nr = nbu[k] + nbx[k] + ng[k];
+        int n = s->nx + s->nu, nr = s->nr, nsk = s->ns, nb = s->nbu + s->nbx;
+        WALK(A, const double *, P_A, (size_t)s->nx1 * s->nx);
+        WALK(B, const double *, P_B, (size_t)s->nx1 * s->nu);
+        WALK(b, const double *, P_b, s->nx1);
+        WALK(Q, const double *, P_Q, (size_t)s->nx * s->nx);
+        WALK(S, const double *, P_S, (size_t)s->nu * s->nx);
+        WALK(R, const double *, P_R, (size_t)s->nu * s->nu);
+        WALK(q, const double *, P_q, s->nx);
+        WALK(r, const double *, P_r, s->nu);
+        WALK(C, const double *, P_C, (size_t)s->ng * s->nx);
+        WALK(D, const double *, P_D, (size_t)s->ng * s->nu);
+        WALK(idxbu, const int *, P_idxbu, s->nbu);
+        WALK(idxbx, const int *, P_idxbx, s->nbx);
+        WALK(idxs, const int *, P_idxs, nr);
+        WALK(lbu, const double *, P_lbu, s->nbu);
+        WALK(ubu, const double *, P_ubu, s->nbu);
+        WALK(lbx, const double *, P_lbx, s->nbx);
+        WALK(ubx, const double *, P_ubx, s->nbx);
+        WALK(lg, const double *, P_lg, s->ng);
+        WALK(ug, const double *, P_ug, s->ng);
+        WALK(mlb, const double *, P_mlb, nb);
+        WALK(mub, const double *, P_mub, nb);
+        WALK(mlg, const double *, P_mlg, s->ng);
+        WALK(mug, const double *, P_mug, s->ng);
+        WALK(Zl, const double *, P_Zl, nsk);
+        WALK(Zu, const double *, P_Zu, nsk);
+        WALK(zl, const double *, P_zl, nsk);
+        WALK(zu, const double *, P_zu, nsk);
+        WALK(lls, const double *, P_lls, nsk);
+        WALK(lus, const double *, P_lus, nsk);
+        WALK(u, double *, P_u, s->nu);
+        WALK(x, double *, P_x, s->nx);
+        WALK(pi, double *, P_pi, s->nx1);
+        WALK(sl, double *, P_sl, nsk);
+        WALK(su, double *, P_su, nsk);
+        WALK(lam_ls, double *, P_lamls, nsk);
+        WALK(lam_us, double *, P_lamus, nsk);
+        WALK(lam_lb, double *, P_lamlb, nb);
+        WALK(lam_ub, double *, P_lamub, nb);
+        WALK(lam_lg, double *, P_lamlg, s->ng);
+        WALK(lam_ug, double *, P_lamug, s->ng);
+        TAKED(du, s->nu); TAKED(dx, s->nx); TAKED(dpi, s->nx1);
+        TAKED(dll, nr); TAKED(dlh, nr); TAKED(dtl, nr); TAKED(dth, nr);
+        TAKED(dsl, nsk); TAKED(dsu, nsk); TAKED(dlsl, nsk); TAKED(dlsu, nsk);
+        TAKED(dtsl, nsk); TAKED(dtsu, nsk);
+        TAKE(lo, nr); TAKE(hi, nr); TAKE(al, nr); TAKE(ah, nr); TAKE(ae, nr);
+        TAKE(ll, nr); TAKE(lh, nr);
+        TAKE(tl, nr); TAKE(th, nr); TAKE(rtl, nr); TAKE(rth, nr); TAKE(rcl, nr);
+        TAKE(rch, nr); TAKE(ql, nr); TAKE(qh, nr);
+        TAKE(tsl, nsk); TAKE(tsu, nsk); TAKE(rsl, nsk); TAKE(rsu, nsk); TAKE(rtsl, nsk);
+        TAKE(rtsu, nsk); TAKE(rcsl, nsk); TAKE(rcsu, nsk); TAKE(bl, nsk); TAKE(bh, nsk);
+        TAKE(Wl, nsk); TAKE(Wh, nsk);
+        TAKE(ru, s->nu); TAKE(rx, s->nx); TAKE(rpi, s->nx1);
+        TAKE(p, s->nx); TAKE(lr, s->nu); TAKE(M, (size_t)n * n); TAKE(wv, n);
+    }
+#undef TAKE
+#undef TAKED
+#undef WALK
+    return w;
+}
+
+void ripm_free(void *ws)
+{
+    ripm_t *w = ws;
+    if (!w) return;
+    free(w->mem); free(w->st); free(w);
+}
+
+/* stage k has the specialised sizes, and so has stage k + 1's input (whose factor's
+   trailing block is P_{k+1}) */
+static int specialised(const ripm_t *w, int k)
+{
+    const stage_t *s = &w->st[k];
+    return NXC > 0 && k < w->N && s->nx == NXC && s->nu == NUC && s->nx1 == NXC
+        && w->st[k + 1].nu == NUC;
+}
+
+/* ------------------------------------------------------------------ row algebra */
+INLINE double row_dot(const stage_t *s, int i, int nu, int nx, const double *u,
+                      const double *x)
+{
+    if (i < s->nbu) return u[s->idxbu[i]];
+    if (i < s->nbu + s->nbx) return x[s->idxbx[i - s->nbu]];
+    int j = i - s->nbu - s->nbx, ng = s->ng;
+    double v = 0.0;
+    for (int c = 0; c < nu; ++c) v += s->D[j + c * ng] * u[c];
+    for (int c = 0; c < nx; ++c) v += s->C[j + c * ng] * x[c];
+    return v;
+}
+
+INLINE void row_axpy(const stage_t *s, int i, int nu, int nx, double a, double *gu,
+                     double *gx)
+{
+    if (a == 0.0) return;
+    if (i < s->nbu) { gu[s->idxbu[i]] += a; return; }
+    if (i < s->nbu + s->nbx) { gx[s->idxbx[i - s->nbu]] += a; return; }
+    int j = i - s->nbu - s->nbx, ng = s->ng;
+    for (int c = 0; c < nu; ++c) gu[c] += a * s->D[j + c * ng];
+    for (int c = 0; c < nx; ++c) gx[c] += a * s->C[j + c * ng];
+}
+
+/* lower triangle of M (n = nu + nx, inputs first) += d g g' */
+INLINE void row_rank1(const stage_t *s, int i, int nu, int nx, double d, double *M,
+                      double *g)
+{
+    const int n = nu + nx;
+    if (d == 0.0) return;
+    if (i < s->nbu) { int c = s->idxbu[i]; M[c + c * n] += d; return; }
+    if (i < s->nbu + s->nbx) { int c = nu + s->idxbx[i - s->nbu]; M[c + c * n] += d; return; }
+    int j = i - s->nbu - s->nbx, ng = s->ng;
+    for (int c = 0; c < nu; ++c) g[c] = s->D[j + c * ng];
+    for (int c = 0; c < nx; ++c) g[nu + c] = s->C[j + c * ng];
+    for (int c = 0; c < n; ++c) {
+        double a = d * g[c];
+        for (int r = c; r < n; ++r) M[r + c * n] += a * g[r];
+    }
+}
+
+/* ------------------------------------------------------------------ start */
+static void start(ripm_t *w, double mu0, double thr)
+{
+    memset(w->dir, 0, sizeof(double) * w->ndir);
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        int nb = s->nbu + s->nbx;
+        memset(s->u, 0, sizeof(double) * s->nu);
+        memset(s->x, 0, sizeof(double) * s->nx);
+        memset(s->pi, 0, sizeof(double) * s->nx1);
+        for (int j = 0; j < s->ns; ++j) {
+            s->sl[j] = s->lls[j] + 1.0; s->su[j] = s->lus[j] + 1.0;
+            s->tsl[j] = 1.0; s->tsu[j] = 1.0;
+            s->lam_ls[j] = mu0; s->lam_us[j] = mu0;
+        }
+        for (int i = 0; i < s->nr; ++i) {
+            if (i < s->nbu) { s->lo[i] = s->lbu[i]; s->hi[i] = s->ubu[i]; }
+            else if (i < nb) { s->lo[i] = s->lbx[i - s->nbu]; s->hi[i] = s->ubx[i - s->nbu]; }
+            else { s->lo[i] = s->lg[i - nb]; s->hi[i] = s->ug[i - nb]; }
+            s->al[i] = (i < nb ? s->mlb[i] : s->mlg[i - nb]) != 0.0;
+            s->ah[i] = (i < nb ? s->mub[i] : s->mug[i - nb]) != 0.0;
+            int j = s->idxs[i];
+            /* a hard row with lo = hi is an equality, not two opposite inequalities (whose
+               slacks would be forced to 0 together and their weights to infinity) */
+            s->ae[i] = s->al[i] != 0.0 && s->ah[i] != 0.0 && j < 0 && s->lo[i] == s->hi[i];
+            if (s->ae[i] != 0.0) {
+                s->al[i] = 0.0; s->ah[i] = 0.0;
+                s->tl[i] = s->th[i] = 1.0; s->ll[i] = s->lh[i] = 0.0;
+                continue;
+            }
+            /* the row's value at the start point u = x = 0 is 0 */
+            double tl = -s->lo[i] + (j >= 0 ? s->sl[j] : 0.0);
+            double th = s->hi[i] + (j >= 0 ? s->su[j] : 0.0);
+            s->tl[i] = s->al[i] != 0.0 ? fmax(tl, thr) : 1.0;
+            s->th[i] = s->ah[i] != 0.0 ? fmax(th, thr) : 1.0;
+            s->ll[i] = s->al[i] != 0.0 ? mu0 / s->tl[i] : 0.0;
+            s->lh[i] = s->ah[i] != 0.0 ? mu0 / s->th[i] : 0.0;
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ residuals */
+typedef struct { double stat, eq, ineq, comp, sum; long nc; } res_t;
+
+INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx1,
+                      res_t *o)
+{
+    stage_t *s = &w->st[k];
+    for (int i = 0; i < nu; ++i) {
+        double v = s->r[i];
+        for (int c = 0; c < nu; ++c) v += s->R[i + c * nu] * s->u[c];
+        for (int c = 0; c < nx; ++c) v += s->S[i + c * nu] * s->x[c];
+        for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->pi[l];
+        s->ru[i] = v;
+    }
+    const double *pim = k > 0 ? w->st[k - 1].pi : NULL;
+    for (int i = 0; i < nx; ++i) {
+        double v = s->q[i] - pim[i];
+        for (int c = 0; c < nx; ++c) v += s->Q[i + c * nx] * s->x[c];
+        for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->u[c];
+        for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->pi[l];
+        s->rx[i] = v;
+    }
+    for (int j = 0; j < s->ns; ++j) {
+        s->rsl[j] = s->Zl[j] * s->sl[j] + s->zl[j] - s->lam_ls[j];
+        s->rsu[j] = s->Zu[j] * s->su[j] + s->zu[j] - s->lam_us[j];
+        s->rtsl[j] = s->tsl[j] - (s->sl[j] - s->lls[j]);
+        s->rtsu[j] = s->tsu[j] - (s->su[j] - s->lus[j]);
+        o->ineq = fmax(o->ineq, fmax(fabs(s->rtsl[j]), fabs(s->rtsu[j])));
+        double cl = s->lam_ls[j] * s->tsl[j], cu = s->lam_us[j] * s->tsu[j];
+        o->comp = fmax(o->comp, fmax(cl, cu)); o->sum += cl + cu; o->nc += 2;
+    }
+    for (int i = 0; i < s->nr; ++i) {
+        int j = s->idxs[i];
+        double g = row_dot(s, i, nu, nx, s->u, s->x);
+        s->rtl[i] = 0.0; s->rth[i] = 0.0;
+        if (s->ae[i] != 0.0) {
+            s->rtl[i] = g - s->lo[i];
+            o->ineq = fmax(o->ineq, fabs(s->rtl[i]));
+            row_axpy(s, i, nu, nx, s->ll[i], s->ru, s->rx);
+            continue;
+        }
+        if (s->al[i] != 0.0) {
+            s->rtl[i] = s->tl[i] - (g - s->lo[i] + (j >= 0 ? s->sl[j] : 0.0));
+            o->ineq = fmax(o->ineq, fabs(s->rtl[i]));
+            double c = s->ll[i] * s->tl[i];
+            o->comp = fmax(o->comp, c); o->sum += c; ++o->nc;
+            if (j >= 0) s->rsl[j] -= s->ll[i];
+        }
+        if (s->ah[i] != 0.0) {
+            s->rth[i] = s->th[i] - (s->hi[i] - g + (j >= 0 ? s->su[j] : 0.0));
+            o->ineq = fmax(o->ineq, fabs(s->rth[i]));
+            double c = s->lh[i] * s->th[i];
+            o->comp = fmax(o->comp, c); o->sum += c; ++o->nc;
+            if (j >= 0) s->rsu[j] -= s->lh[i];
+        }
+        row_axpy(s, i, nu, nx, s->lh[i] - s->ll[i], s->ru, s->rx);
+    }
+    for (int i = 0; i < nu; ++i) o->stat = fmax(o->stat, fabs(s->ru[i]));
+    for (int i = 0; i < nx; ++i) o->stat = fmax(o->stat, fabs(s->rx[i]));
+    for (int j = 0; j < s->ns; ++j)
+        o->stat = fmax(o->stat, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
+    if (k < w->N) {
+        const double *xn = w->st[k + 1].x;
+        for (int l = 0; l < nx1; ++l) {
+            double v = s->b[l] - xn[l];
+            for (int c = 0; c < nx; ++c) v += s->A[l + c * nx1] * s->x[c];
+            for (int c = 0; c < nu; ++c) v += s->B[l + c * nx1] * s->u[c];
+            s->rpi[l] = v;
+            o->eq = fmax(o->eq, fabs(v));
+        }
+    }
+}
+
+static void res_c(ripm_t *w, int k, res_t *o) { res_stage(w, k, NXC, NUC, NXC, o); }
+static void res_g(ripm_t *w, int k, res_t *o)
+{
+    stage_t *s = &w->st[k];
+    res_stage(w, k, s->nx, s->nu, s->nx1, o);
+}
+
+/* res: max |stationarity|, max |dynamics|, max |inequality|, max lambda t, mean lambda t */
+static void residuals(ripm_t *w, double *res)
+{
+    res_t o = {0.0, 0.0, 0.0, 0.0, 0.0, 0};
+    for (int k = 0; k <= w->N; ++k) {
+        if (specialised(w, k)) res_c(w, k, &o); else res_g(w, k, &o);
+    }
+    res[0] = o.stat; res[1] = o.eq; res[2] = o.ineq; res[3] = o.comp;
+    res[4] = o.nc ? o.sum / o.nc : 0.0;
+}
+
+/* complementarity residuals lambda t (+ the affine step's dt dlambda) - sigma mu */
+static void comp_rhs(ripm_t *w, int corr, double smu)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        for (int i = 0; i < s->nr; ++i) {
+            s->rcl[i] = s->al[i] != 0.0
+                ? s->ll[i] * s->tl[i] + (corr ? s->dll[i] * s->dtl[i] : 0.0) - smu : 0.0;
+            s->rch[i] = s->ah[i] != 0.0
+                ? s->lh[i] * s->th[i] + (corr ? s->dlh[i] * s->dth[i] : 0.0) - smu : 0.0;
+        }
+        for (int j = 0; j < s->ns; ++j) {
+            s->rcsl[j] = s->lam_ls[j] * s->tsl[j] + (corr ? s->dlsl[j] * s->dtsl[j] : 0.0) - smu;
+            s->rcsu[j] = s->lam_us[j] * s->tsu[j] + (corr ? s->dlsu[j] * s->dtsu[j] : 0.0) - smu;
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ Newton step */
+/* One stage of the backward Riccati sweep of the reduced system; factor = 0 reuses the
+   factor (new right-hand side). Returns -1, or k if the input block is not positive
+   definite. */
+INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
+                      const int nx1, const int nu1)
+{
+    stage_t *s = &w->st[k];
+    const int n = nu + nx;
+    double *M = s->M, *wv = s->wv, *tmp = w->tmp;
+    if (factor) {
+        for (int c = 0; c < nu; ++c) {
+            for (int r = c; r < nu; ++r) M[r + c * n] = s->R[r + c * nu];
+            for (int i = 0; i < nx; ++i) M[nu + i + c * n] = s->S[c + i * nu];
+        }
+        for (int c = 0; c < nx; ++c)
+            for (int r = c; r < nx; ++r) M[nu + r + (nu + c) * n] = s->Q[r + c * nx];
+    }
+    for (int c = 0; c < nu; ++c) wv[c] = s->ru[c];
+    for (int c = 0; c < nx; ++c) wv[nu + c] = s->rx[c];
+    for (int i = 0; i < s->nr; ++i) {
+        int j = s->idxs[i];
+        double Dl = 0.0, Dh = 0.0, al = 0.0, ah = 0.0;
+        if (s->ae[i] != 0.0) {
+            /* regularised equality g'dv - delta dnu = -(g - lo): dnu = (g'dv + r) / delta */
+            if (factor) row_rank1(s, i, nu, nx, 1.0 / w->delta, M, tmp);
+            row_axpy(s, i, nu, nx, s->rtl[i] / w->delta, wv, wv + nu);
+            continue;
+        }
+        if (s->al[i] != 0.0) {
+            Dl = s->ll[i] / s->tl[i];
+            al = -s->rcl[i] / s->tl[i] + Dl * s->rtl[i];
+        }
+        if (s->ah[i] != 0.0) {
+            Dh = s->lh[i] / s->th[i];
+            ah = -s->rch[i] / s->th[i] + Dh * s->rth[i];
+        }
+        s->ql[i] = al; s->qh[i] = ah;
+        double Dle = Dl, Dhe = Dh, ale = al, ahe = ah;
+        if (j >= 0) {
+            double Ds = s->lam_ls[j] / s->tsl[j];
+            double bl = -s->rcsl[j] / s->tsl[j] + Ds * s->rtsl[j];
+            double W = s->Zl[j] + Dl + Ds;
+            s->bl[j] = bl; s->Wl[j] = W;
+            ale = al - Dl * (al + bl - s->rsl[j]) / W;
+            Dle = Dl * (1.0 - Dl / W);
+            Ds = s->lam_us[j] / s->tsu[j];
+            double bh = -s->rcsu[j] / s->tsu[j] + Ds * s->rtsu[j];
+            W = s->Zu[j] + Dh + Ds;
+            s->bh[j] = bh; s->Wh[j] = W;
+            ahe = ah - Dh * (ah + bh - s->rsu[j]) / W;
+            Dhe = Dh * (1.0 - Dh / W);
+        }
+        if (factor) row_rank1(s, i, nu, nx, Dle + Dhe, M, tmp);
+        row_axpy(s, i, nu, nx, ahe - ale, wv, wv + nu);
+    }
+    if (k < w->N) {
+        /* P_{k+1} = Lp Lp', Lp the trailing block of the next stage's factor (its upper
+           part is zero: M's upper triangle is never written) */
+        const stage_t *s1 = &w->st[k + 1];
+        const int n1 = nu1 + nx1;
+        const double *Lp = s1->M + nu1 + (size_t)nu1 * n1, *f = s1->p;
+        double *Fb = tmp, *t = tmp + nx1, *W = t + nx1;
+        /* Fb = P_{k+1} r_dyn + p_{k+1}; w += [B A]' Fb */
+        for (int j = 0; j < nx1; ++j) {
+            double v = 0.0;
+            for (int i = 0; i < nx1; ++i) v += Lp[i + j * n1] * s->rpi[i];
+            t[j] = v;
+        }
+        for (int i = 0; i < nx1; ++i) Fb[i] = f[i];
+        for (int j = 0; j < nx1; ++j) {
+            double a = t[j];
+            for (int i = 0; i < nx1; ++i) Fb[i] += Lp[i + j * n1] * a;
+        }
+        for (int c = 0; c < nu; ++c) {
+            double v = 0.0;
+            for (int l = 0; l < nx1; ++l) v += s->B[l + c * nx1] * Fb[l];
+            wv[c] += v;
+        }
+        for (int c = 0; c < nx; ++c) {
+            double v = 0.0;
+            for (int l = 0; l < nx1; ++l) v += s->A[l + c * nx1] * Fb[l];
+            wv[nu + c] += v;
+        }
+        if (factor) {
+            /* W = Lp' [B A] (nx1 x n), then M += W'W (lower triangle) */
+            for (int c = 0; c < n; ++c) {
+                const double *col = c < nu ? s->B + (size_t)c * nx1
+                                           : s->A + (size_t)(c - nu) * nx1;
+                for (int j = 0; j < nx1; ++j) {
+                    double v = 0.0;
+                    for (int i = 0; i < nx1; ++i) v += Lp[i + j * n1] * col[i];
+                    W[j + c * nx1] = v;
+                }
+            }
+            for (int c = 0; c < n; ++c)
+                for (int r = c; r < n; ++r) {
+                    double v = 0.0;
+                    for (int j = 0; j < nx1; ++j) v += W[j + r * nx1] * W[j + c * nx1];
+                    M[r + c * n] += v;
+                }
+        }
+    }
+    if (factor) {
+        /* Cholesky of the whole stage matrix in place (right-looking, lower): [L 0; G Lx]
+           with Lx Lx' = P_k. The QP is convex: an input pivot lost to rounding (huge d_i
+           on active rows) is floored at the rounding level of its diagonal (a
+           non-positive diagonal fails); a state pivot that vanishes (a state without
+           cost) zeroes its column. */
+        double *m0 = tmp;
+        for (int c = 0; c < n; ++c) m0[c] = M[c + c * n];
+        for (int c = 0; c < n; ++c) {
+            double d = M[c + c * n];
+            if (c < nu) {
+                if (!(m0[c] > 0.0)) return k;
+                if (!(d > 1e-15 * m0[c])) d = 1e-15 * m0[c];
+            } else if (!(d > 0.0)) {
+                for (int r = c; r < n; ++r) M[r + c * n] = 0.0;
+                continue;
+            }
+            d = sqrt(d);
+            double inv = 1.0 / d;
+            M[c + c * n] = d;
+            for (int r = c + 1; r < n; ++r) M[r + c * n] *= inv;
+            for (int j = c + 1; j < n; ++j) {
+                double a = M[j + c * n];
+                for (int r = j; r < n; ++r) M[r + j * n] -= a * M[r + c * n];
+            }
+        }
+    }
+    for (int r = 0; r < nu; ++r) {
+        double v = wv[r];
+        for (int c = 0; c < r; ++c) v -= M[r + c * n] * s->lr[c];
+        s->lr[r] = v / M[r + r * n];
+    }
+    for (int i = 0; i < nx; ++i) {
+        double v = wv[nu + i];
+        for (int c = 0; c < nu; ++c) v -= M[nu + i + c * n] * s->lr[c];
+        s->p[i] = v;
+    }
+    return -1;
+}
+
+static int back_c(ripm_t *w, int k, int f) { return back_stage(w, k, f, NXC, NUC, NXC, NUC); }
+static int back_g(ripm_t *w, int k, int f)
+{
+    stage_t *s = &w->st[k];
+    return back_stage(w, k, f, s->nx, s->nu, s->nx1, k < w->N ? w->st[k + 1].nu : 0);
+}
+
+/* ask for the next stage's largest blocks while this one is computed (the sweep reads
+   some twenty arrays, more streams than the hardware prefetcher follows) */
+static void prefetch(const double *p, size_t n)
+{
+    for (size_t i = 0; i < n; i += 8) __builtin_prefetch(p + i, 0, 1);
+}
+
+static void prefetch_stage(const stage_t *s, int factor)
+{
+    prefetch(s->A, (size_t)s->nx1 * s->nx);
+    prefetch(s->B, (size_t)s->nx1 * s->nu);
+    if (factor) {
+        prefetch(s->Q, (size_t)s->nx * s->nx);
+        prefetch(s->M, (size_t)(s->nx + s->nu) * (s->nx + s->nu));
+    }
+}
+
+static int backward(ripm_t *w, int factor)
+{
+    for (int k = w->N; k >= 0; --k) {
+        if (k > 0) prefetch_stage(&w->st[k - 1], factor);
+        int bad = specialised(w, k) ? back_c(w, k, factor) : back_g(w, k, factor);
+        if (bad >= 0) return bad;
+    }
+    return -1;
+}
+
+/* One stage of the forward pass: steps of u, x_{k+1}, pi_k, then of the rows' t and
+   lambda and of the slacks. */
+INLINE void fwd_stage(ripm_t *w, int k, const int nx, const int nu, const int nx1,
+                      const int nu1)
+{
+    stage_t *s = &w->st[k];
+    const int n = nu + nx;
+    const double *Lm = s->M;
+    double *y = w->tmp;
+    for (int c = 0; c < nu; ++c) {
+        double v = s->lr[c];
+        for (int i = 0; i < nx; ++i) v += Lm[nu + i + c * n] * s->dx[i];
+        y[c] = v;
+    }
+    for (int r = nu - 1; r >= 0; --r) {
+        double v = y[r];
+        for (int c = r + 1; c < nu; ++c) v -= Lm[c + r * n] * y[c];
+        y[r] = v / Lm[r + r * n];
+    }
+    for (int c = 0; c < nu; ++c) s->du[c] = -y[c];
+    if (k < w->N) {
+        stage_t *t = &w->st[k + 1];
+        const int n1 = nu1 + nx1;
+        const double *Lp = t->M + nu1 + (size_t)nu1 * n1;
+        double *dxn = t->dx, *z = y + n;
+        for (int l = 0; l < nx1; ++l) dxn[l] = s->rpi[l];
+        for (int c = 0; c < nx; ++c) {
+            double a = s->dx[c];
+            for (int l = 0; l < nx1; ++l) dxn[l] += s->A[l + c * nx1] * a;
+        }
+        for (int c = 0; c < nu; ++c) {
+            double a = s->du[c];
+            for (int l = 0; l < nx1; ++l) dxn[l] += s->B[l + c * nx1] * a;
+        }
+        /* dpi = P_{k+1} dx_{k+1} + p_{k+1} = Lp (Lp' dx_{k+1}) + p_{k+1} */
+        for (int j = 0; j < nx1; ++j) {
+            double v = 0.0;
+            for (int i = 0; i < nx1; ++i) v += Lp[i + j * n1] * dxn[i];
+            z[j] = v;
+        }
+        for (int i = 0; i < nx1; ++i) s->dpi[i] = t->p[i];
+        for (int j = 0; j < nx1; ++j) {
+            double a = z[j];
+            for (int i = 0; i < nx1; ++i) s->dpi[i] += Lp[i + j * n1] * a;
+        }
+    }
+    for (int i = 0; i < s->nr; ++i) {
+        int j = s->idxs[i];
+        double dg = row_dot(s, i, nu, nx, s->du, s->dx);
+        if (s->ae[i] != 0.0) {
+            s->dll[i] = (dg + s->rtl[i]) / w->delta;
+            continue;
+        }
+        double Dl = s->al[i] != 0.0 ? s->ll[i] / s->tl[i] : 0.0;
+        double Dh = s->ah[i] != 0.0 ? s->lh[i] / s->th[i] : 0.0;
+        double dsl = 0.0, dsu = 0.0;
+        if (j >= 0) {
+            dsl = (-s->rsl[j] + s->ql[i] + s->bl[j] - Dl * dg) / s->Wl[j];
+            dsu = (-s->rsu[j] + s->qh[i] + s->bh[j] + Dh * dg) / s->Wh[j];
+            s->dsl[j] = dsl; s->dsu[j] = dsu;
+            s->dlsl[j] = s->bl[j] - s->lam_ls[j] / s->tsl[j] * dsl;
+            s->dlsu[j] = s->bh[j] - s->lam_us[j] / s->tsu[j] * dsu;
+            s->dtsl[j] = dsl - s->rtsl[j];
+            s->dtsu[j] = dsu - s->rtsu[j];
+        }
+        s->dll[i] = 0.0; s->dtl[i] = 0.0; s->dlh[i] = 0.0; s->dth[i] = 0.0;
+        if (s->al[i] != 0.0) {
+            s->dll[i] = s->ql[i] - Dl * dg - Dl * dsl;
+            s->dtl[i] = -s->rtl[i] + dg + dsl;
+        }
+        if (s->ah[i] != 0.0) {
+            s->dlh[i] = s->qh[i] + Dh * dg - Dh * dsu;
+            s->dth[i] = -s->rth[i] - dg + dsu;
+        }
+    }
+}
+
+static void fwd_c(ripm_t *w, int k) { fwd_stage(w, k, NXC, NUC, NXC, NUC); }
+static void fwd_g(ripm_t *w, int k)
+{
+    stage_t *s = &w->st[k];
+    fwd_stage(w, k, s->nx, s->nu, s->nx1, k < w->N ? w->st[k + 1].nu : 0);
+}
+
+static void forward(ripm_t *w)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        if (k < w->N) {
+            const stage_t *t = &w->st[k + 1];
+            prefetch(t->A, (size_t)t->nx1 * t->nx);
+            prefetch(t->M, (size_t)(t->nx + t->nu) * (t->nx + t->nu));
+        }
+        if (specialised(w, k)) fwd_c(w, k); else fwd_g(w, k);
+    }
+}
+
+/* Iterative refinement. Every residual r += J e for a step e (so r becomes the residual
+   r + J step of the Newton system); returns the largest |entry| of the updated residuals. */
+INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int nx1)
+{
+    stage_t *s = &w->st[k];
+    double m = 0.0;
+    for (int i = 0; i < nu; ++i) {
+        double v = 0.0;
+        for (int c = 0; c < nu; ++c) v += s->R[i + c * nu] * s->du[c];
+        for (int c = 0; c < nx; ++c) v += s->S[i + c * nu] * s->dx[c];
+        for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->dpi[l];
+        s->ru[i] += v;
+    }
+    const double *dpim = k > 0 ? w->st[k - 1].dpi : NULL;
+    for (int i = 0; i < nx; ++i) {
+        double v = -dpim[i];
+        for (int c = 0; c < nx; ++c) v += s->Q[i + c * nx] * s->dx[c];
+        for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->du[c];
+        for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->dpi[l];
+        s->rx[i] += v;
+    }
+    for (int j = 0; j < s->ns; ++j) {
+        s->rsl[j] += s->Zl[j] * s->dsl[j] - s->dlsl[j];
+        s->rsu[j] += s->Zu[j] * s->dsu[j] - s->dlsu[j];
+        s->rtsl[j] += s->dtsl[j] - s->dsl[j];
+        s->rtsu[j] += s->dtsu[j] - s->dsu[j];
+        s->rcsl[j] += s->lam_ls[j] * s->dtsl[j] + s->tsl[j] * s->dlsl[j];
+        s->rcsu[j] += s->lam_us[j] * s->dtsu[j] + s->tsu[j] * s->dlsu[j];
+        m = fmax(m, fmax(fabs(s->rtsl[j]), fabs(s->rtsu[j])));
+        m = fmax(m, fmax(fabs(s->rcsl[j]), fabs(s->rcsu[j])));
+    }
+    for (int i = 0; i < s->nr; ++i) {
+        int j = s->idxs[i];
+        double dg = row_dot(s, i, nu, nx, s->du, s->dx);
+        if (s->ae[i] != 0.0) {
+            s->rtl[i] += dg - w->delta * s->dll[i];
+            row_axpy(s, i, nu, nx, s->dll[i], s->ru, s->rx);
+            m = fmax(m, fabs(s->rtl[i]));
+            continue;
+        }
+        if (s->al[i] != 0.0) {
+            s->rtl[i] += s->dtl[i] - dg - (j >= 0 ? s->dsl[j] : 0.0);
+            s->rcl[i] += s->ll[i] * s->dtl[i] + s->tl[i] * s->dll[i];
+            if (j >= 0) s->rsl[j] -= s->dll[i];
+            m = fmax(m, fmax(fabs(s->rtl[i]), fabs(s->rcl[i])));
+        }
+        if (s->ah[i] != 0.0) {
+            s->rth[i] += s->dth[i] + dg - (j >= 0 ? s->dsu[j] : 0.0);
+            s->rch[i] += s->lh[i] * s->dth[i] + s->th[i] * s->dlh[i];
+            if (j >= 0) s->rsu[j] -= s->dlh[i];
+            m = fmax(m, fmax(fabs(s->rth[i]), fabs(s->rch[i])));
+        }
+        row_axpy(s, i, nu, nx, s->dlh[i] - s->dll[i], s->ru, s->rx);
+    }
+    for (int j = 0; j < s->ns; ++j) m = fmax(m, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
+    for (int i = 0; i < nu; ++i) m = fmax(m, fabs(s->ru[i]));
+    for (int i = 0; i < nx; ++i) m = fmax(m, fabs(s->rx[i]));
+    if (k < w->N) {
+        const double *dxn = w->st[k + 1].dx;
+        for (int l = 0; l < nx1; ++l) {
+            double v = -dxn[l];
+            for (int c = 0; c < nx; ++c) v += s->A[l + c * nx1] * s->dx[c];
+            for (int c = 0; c < nu; ++c) v += s->B[l + c * nx1] * s->du[c];
+            s->rpi[l] += v;
+            m = fmax(m, fabs(s->rpi[l]));
+        }
+    }
+    return m;
+}
+
+static double jres_c(ripm_t *w, int k) { return jres_stage(w, k, NXC, NUC, NXC); }
+static double jres_g(ripm_t *w, int k)
+{
+    stage_t *s = &w->st[k];
+    return jres_stage(w, k, s->nx, s->nu, s->nx1);
+}
+
+static double newton_residuals(ripm_t *w)
+{
+    double m = 0.0;
+    for (int k = 0; k <= w->N; ++k)
+        m = fmax(m, specialised(w, k) ? jres_c(w, k) : jres_g(w, k));
+    return m;
+}
+
+/* Up to `rounds` corrections of the step in w->dir by the same factor: solve J e =
+   -(r + J step), keep step + e only while that lowers the Newton residual (a correction
+   computed from a factor spoilt by rounding can raise it). */
+static void refine(ripm_t *w, int rounds)
+{
+    double *saved = w->dir + w->ndir;
+    if (rounds <= 0) return;
+    double res = newton_residuals(w);
+    for (int it = 0; it < rounds; ++it) {
+        memcpy(saved, w->dir, sizeof(double) * w->ndir);
+        backward(w, 0);
+        forward(w);
+        double res1 = newton_residuals(w);  /* r + J (step + e) */
+        for (size_t i = 0; i < w->ndir; ++i) w->dir[i] += saved[i];
+        if (!(res1 < res)) { memcpy(w->dir, saved, sizeof(double) * w->ndir); break; }
+        res = res1;
+    }
+}
+
+/* ------------------------------------------------------------------ step */
+static double max_step(const double *v, const double *dv, const double *on, int n, double a)
+{
+    for (int i = 0; i < n; ++i)
+        if ((on == NULL || on[i] != 0.0) && dv[i] < 0.0 && -v[i] / dv[i] < a) a = -v[i] / dv[i];
+    return a;
+}
+
+/* largest step keeping every t and lambda positive (1e300 if none limits it) */
+static double step_length(ripm_t *w)
+{
+    double a = 1e300;
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        a = max_step(s->tl, s->dtl, s->al, s->nr, a);
+        a = max_step(s->ll, s->dll, s->al, s->nr, a);
+        a = max_step(s->th, s->dth, s->ah, s->nr, a);
+        a = max_step(s->lh, s->dlh, s->ah, s->nr, a);
+        a = max_step(s->tsl, s->dtsl, NULL, s->ns, a);
+        a = max_step(s->lam_ls, s->dlsl, NULL, s->ns, a);
+        a = max_step(s->tsu, s->dtsu, NULL, s->ns, a);
+        a = max_step(s->lam_us, s->dlsu, NULL, s->ns, a);
+    }
+    return a;
+}
+
+/* mean lambda t after a step a (for Mehrotra's centring) */
+static double mu_after(ripm_t *w, double a)
+{
+    double sum = 0.0;
+    long nc = 0;
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        for (int i = 0; i < s->nr; ++i) {
+            if (s->al[i] != 0.0) {
+                sum += (s->ll[i] + a * s->dll[i]) * (s->tl[i] + a * s->dtl[i]); ++nc;
+            }
+            if (s->ah[i] != 0.0) {
+                sum += (s->lh[i] + a * s->dlh[i]) * (s->th[i] + a * s->dth[i]); ++nc;
+            }
+        }
+        for (int j = 0; j < s->ns; ++j) {
+            sum += (s->lam_ls[j] + a * s->dlsl[j]) * (s->tsl[j] + a * s->dtsl[j]);
+            sum += (s->lam_us[j] + a * s->dlsu[j]) * (s->tsu[j] + a * s->dtsu[j]);
+            nc += 2;
+        }
+    }
+    return nc ? sum / nc : 0.0;
+}
+
+static void axpy(double *v, const double *dv, int n, double a)
+{
+    for (int i = 0; i < n; ++i) v[i] += a * dv[i];
+}
+
+static void take_step(ripm_t *w, double a)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        axpy(s->u, s->du, s->nu, a); axpy(s->x, s->dx, s->nx, a);
+        axpy(s->pi, s->dpi, s->nx1, a);
+        axpy(s->tl, s->dtl, s->nr, a); axpy(s->ll, s->dll, s->nr, a);
+        axpy(s->th, s->dth, s->nr, a); axpy(s->lh, s->dlh, s->nr, a);
+        axpy(s->sl, s->dsl, s->ns, a); axpy(s->su, s->dsu, s->ns, a);
+        axpy(s->tsl, s->dtsl, s->ns, a); axpy(s->lam_ls, s->dlsl, s->ns, a);
+        axpy(s->tsu, s->dtsu, s->ns, a); axpy(s->lam_us, s->dlsu, s->ns, a);
+    }
+}
+
+static void write_duals(ripm_t *w)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        int nb = s->nbu + s->nbx;
+        for (int i = 0; i < s->nr; ++i) {
+            double l = s->al[i] != 0.0 ? s->ll[i] : 0.0, h = s->ah[i] != 0.0 ? s->lh[i] : 0.0;
+            if (s->ae[i] != 0.0) { l = fmax(-s->ll[i], 0.0); h = fmax(s->ll[i], 0.0); }
+            if (i < nb) { s->lam_lb[i] = l; s->lam_ub[i] = h; }
+            else { s->lam_lg[i - nb] = l; s->lam_ug[i - nb] = h; }
+        }
+    }
+}
+
+/* arg: tol_stat, tol_eq, tol_ineq, tol_comp, mu0, thr (start slack floor), tau (fraction
+   to the boundary), alpha_min, the regularisation delta of equality rows, refinement
+   rounds, mu below which to refine;
+   out: iterations, res_stat, res_eq, res_ineq, res_comp, last step, stage of a failed
+   factorisation (-1).
+   Returns 0 solved, 1 iteration cap, 2 minimum step, 3 not finite, 4 factorisation. */
+int ripm_solve(void *ws, int iter_max, const double *arg, double *out)
+{
+    ripm_t *w = ws;
+    double res[5] = {0.0, 0.0, 0.0, 0.0, 0.0}, a = 0.0;
+    int it = 0, status = 1, bad = -1;
+    w->delta = arg[8];
+    start(w, arg[4], arg[5]);
+    for (;;) {
+        residuals(w, res);
+        if (!(isfinite(res[0]) && isfinite(res[1]) && isfinite(res[2]) && isfinite(res[3]))) {
+            status = 3; break;
+        }
+        if (res[0] <= arg[0] && res[1] <= arg[1] && res[2] <= arg[2] && res[3] <= arg[3]) {
+            status = 0; break;
+        }
+        if (it >= iter_max) { status = 1; break; }
+        double mu = res[4];
+        comp_rhs(w, 0, 0.0);
+        bad = backward(w, 1);
+        if (bad >= 0) { status = 4; break; }
+        forward(w);
+        double mua = mu_after(w, fmin(1.0, step_length(w)));
+        double sigma = mu > 0.0 ? pow(mua / mu, 3.0) : 0.0;
+        if (sigma > 1.0) sigma = 1.0;
+        /* never aim below a tenth of the complementarity tolerance: beyond it the
+           weights lambda / t of active rows only cost accuracy */
+        comp_rhs(w, 1, fmax(sigma * mu, 0.1 * arg[3]));
+        backward(w, 0);
+        forward(w);
+        if (mu < arg[10]) refine(w, (int)arg[9]);
+        a = fmin(1.0, fmax(arg[6], 1.0 - mu) * step_length(w));
+        take_step(w, a);
+        ++it;
+        if (a < arg[7]) { residuals(w, res); status = 2; break; }
+    }
+    write_duals(w);
+    out[0] = it; out[1] = res[0]; out[2] = res[1]; out[3] = res[2]; out[4] = res[3];
+    out[5] = a; out[6] = bad;
+    return status;
+}
+"""

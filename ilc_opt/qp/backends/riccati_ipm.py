@@ -1,0 +1,66 @@
+"""Riccati-IPM backend: the stage-ordered QP solved by the project's own compiled interior
+point (:mod:`ilc_opt.qp.riccati_ipm`).
+
+The QP is mapped onto stages by :class:`~ilc_opt.qp.ocp_layout.OcpLayout` exactly as for
+HPIPM (set up once per pattern, refilled per solve); the solver reads those buffers in
+place. Each iteration costs one Riccati factorisation and two substitutions,
+``O(N (nx + nu)^3)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, cast
+
+from ..riccati_ipm import RIPM_STATUS, RiccatiIpm
+from .base import QPData
+from .stage import StageBackend, stationarity_scale
+
+__all__ = ["RiccatiIpmBackend"]
+
+
+class RiccatiIpmBackend(StageBackend):
+    """The compiled Riccati interior point on a QP with stage layout (``N``, ``nx``, ``nu``).
+
+    Parameters
+    ----------
+    tol : float
+        Tolerance on the dynamics and inequality residuals (infinity norms, absolute) and,
+        times ``max(1, ||q||_inf, max |P_ij|)``, on the stationarity residual.
+    tol_comp : float
+        Tolerance on the complementarity ``max lambda_i t_i`` (absolute): it decides how
+        closely an active bound is approached. On the ill-conditioned NOILC QP of the tests
+        (R ~ 1e-4, every input boxed, optimal cost 2.3e-4) 1e-12 left the cost 6e-8 above
+        the optimum, 1e-14 reached 3e-10 at one more iteration; on the bench QPs 1e-14
+        costs 0-1 iteration.
+    mu0 : float
+        Initial barrier parameter (``lambda = mu0 / t`` at the start). Measured on the bench
+        QPs (trials 0-2 at N = 120, 240, 500, 2000 and 8000): 1 took 17/12/11, 14/15/13,
+        13/14/16, 6/6/6 and 6/5/5 iterations, 0.01 took 15/11/9, 12/13/12, 11/12/14, 5/5/4
+        and 4/4/4 (1e-3: 3-4 at N = 8000 but 18 at N = 120).
+    iter_max : int
+        Iteration cap (there is no infeasibility certificate: an infeasible QP ends here or
+        at the minimum step, reported as not solved, and the chain falls back).
+    **args
+        Further arguments of :meth:`~ilc_opt.qp.riccati_ipm.RiccatiIpm.solve` (``thr``,
+        ``tau``, ``alpha_min``, ``delta``).
+    """
+
+    name = "riccati_ipm"
+
+    def __init__(self, tol: float = 1e-10, tol_comp: float = 1e-14, mu0: float = 1e-2,
+                 iter_max: int = 60, **args: Any) -> None:
+        super().__init__()
+        self.tol, self.tol_comp = float(tol), float(tol_comp)
+        self.args = {"mu0": float(mu0), "iter_max": int(iter_max), **args}
+        self._ipm: RiccatiIpm | None = None
+
+    def _filled(self, qp: QPData, new: bool) -> None:
+        if new:
+            self._ipm = RiccatiIpm(self._ocp)
+
+    def _run(self) -> tuple[int, str, int, dict[str, Any]]:
+        ipm = cast(RiccatiIpm, self._ipm)  # after setup()
+        code, it, info = ipm.solve(tol_stat=self.tol * stationarity_scale(self._qp),
+                                   tol_eq=self.tol, tol_ineq=self.tol,
+                                   tol_comp=self.tol_comp, **self.args)
+        return code, RIPM_STATUS.get(code, f"status {code}"), it, info
