@@ -36,9 +36,9 @@ typedef struct {
     double *lam_lb, *lam_ub, *lam_lg, *lam_ug;
     /* step (one contiguous block over all stages, so refinement can save it) */
     double *du, *dx, *dpi, *dll, *dlh, *dtl, *dth, *dsl, *dsu, *dlsl, *dlsu, *dtsl, *dtsu;
-    /* row-wise (nr): bounds, sides present (1/0), equality (1/0; its multiplier nu is
-       kept in ll, its step in dll, its residual g - lo in rtl), multipliers, slacks,
-       residuals */
+    /* row-wise (nr): bounds, sides present (1/0), equality (1 hard, 2 softened, 0 not;
+       its multiplier nu is kept in ll, its step in dll, its residual in rtl),
+       multipliers, slacks, residuals */
     double *lo, *hi, *al, *ah, *ae, *ll, *lh, *tl, *th, *rtl, *rth, *rcl, *rch, *ql, *qh;
     /* slack-wise (ns) */
     double *tsl, *tsu, *rsl, *rsu, *rtsl, *rtsu, *rcsl, *rcsu, *bl, *bh, *Wl, *Wh;
@@ -229,10 +229,13 @@ static void start(ripm_t *w, double mu0, double thr)
         memset(s->u, 0, sizeof(double) * s->nu);
         memset(s->x, 0, sizeof(double) * s->nx);
         memset(s->pi, 0, sizeof(double) * s->nx1);
+        /* a slack starts near its bound with the multiplier that balances its cost
+           (lambda = z: an exact penalty's weight is what the multiplier converges to
+           wherever the row is met), lambda t = mu0 */
         for (int j = 0; j < s->ns; ++j) {
-            s->sl[j] = s->lls[j] + 1.0; s->su[j] = s->lus[j] + 1.0;
-            s->tsl[j] = 1.0; s->tsu[j] = 1.0;
-            s->lam_ls[j] = mu0; s->lam_us[j] = mu0;
+            s->lam_ls[j] = fmax(s->zl[j], mu0); s->lam_us[j] = fmax(s->zu[j], mu0);
+            s->tsl[j] = mu0 / s->lam_ls[j]; s->tsu[j] = mu0 / s->lam_us[j];
+            s->sl[j] = s->lls[j] + s->tsl[j]; s->su[j] = s->lus[j] + s->tsu[j];
         }
         for (int i = 0; i < s->nr; ++i) {
             if (i < s->nbu) { s->lo[i] = s->lbu[i]; s->hi[i] = s->ubu[i]; }
@@ -241,9 +244,11 @@ static void start(ripm_t *w, double mu0, double thr)
             s->al[i] = (i < nb ? s->mlb[i] : s->mlg[i - nb]) != 0.0;
             s->ah[i] = (i < nb ? s->mub[i] : s->mug[i - nb]) != 0.0;
             int j = s->idxs[i];
-            /* a hard row with lo = hi is an equality, not two opposite inequalities (whose
-               slacks would be forced to 0 together and their weights to infinity) */
-            s->ae[i] = s->al[i] != 0.0 && s->ah[i] != 0.0 && j < 0 && s->lo[i] == s->hi[i];
+            /* a row with lo = hi is an equality (1; softened: g - lo + sl - su = 0, 2), not
+               two opposite inequalities (whose slacks would be driven to 0 together and
+               their weights to infinity) */
+            int eq = s->al[i] != 0.0 && s->ah[i] != 0.0 && s->lo[i] == s->hi[i];
+            s->ae[i] = eq ? (j < 0 ? 1.0 : 2.0) : 0.0;
             if (s->ae[i] != 0.0) {
                 s->al[i] = 0.0; s->ah[i] = 0.0;
                 s->tl[i] = s->th[i] = 1.0; s->ll[i] = s->lh[i] = 0.0;
@@ -297,6 +302,11 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         s->rtl[i] = 0.0; s->rth[i] = 0.0;
         if (s->ae[i] != 0.0) {
             s->rtl[i] = g - s->lo[i];
+            if (s->ae[i] == 2.0) {
+                s->rtl[i] += s->sl[j] - s->su[j];
+                s->rsl[j] += s->ll[i];
+                s->rsu[j] -= s->ll[i];
+            }
             o->ineq = fmax(o->ineq, fabs(s->rtl[i]));
             row_axpy(s, i, nu, nx, s->ll[i], s->ru, s->rx);
             continue;
@@ -393,9 +403,21 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
         int j = s->idxs[i];
         double Dl = 0.0, Dh = 0.0, al = 0.0, ah = 0.0;
         if (s->ae[i] != 0.0) {
-            /* regularised equality g'dv - delta dnu = -(g - lo): dnu = (g'dv + r) / delta */
-            if (factor) row_rank1(s, i, nu, nx, 1.0 / w->delta, M, tmp);
-            row_axpy(s, i, nu, nx, s->rtl[i] / w->delta, wv, wv + nu);
+            /* regularised equality g'dv (+ dsl - dsu) - delta dnu = -r: with the slacks
+               eliminated, dnu = (g'dv + rho) / de, de = delta (+ 1 / Wl + 1 / Wh) */
+            double de = w->delta, rho = s->rtl[i];
+            if (s->ae[i] == 2.0) {
+                double Dsl = s->lam_ls[j] / s->tsl[j], Dsu = s->lam_us[j] / s->tsu[j];
+                double Wl = s->Zl[j] + Dsl, Wh = s->Zu[j] + Dsu;
+                double bl = -s->rcsl[j] / s->tsl[j] + Dsl * s->rtsl[j];
+                double bh = -s->rcsu[j] / s->tsu[j] + Dsu * s->rtsu[j];
+                s->Wl[j] = Wl; s->Wh[j] = Wh; s->bl[j] = bl; s->bh[j] = bh;
+                de += 1.0 / Wl + 1.0 / Wh;
+                rho += (bl - s->rsl[j]) / Wl - (bh - s->rsu[j]) / Wh;
+            }
+            s->ql[i] = de; s->qh[i] = rho;
+            if (factor) row_rank1(s, i, nu, nx, 1.0 / de, M, tmp);
+            row_axpy(s, i, nu, nx, rho / de, wv, wv + nu);
             continue;
         }
         if (s->al[i] != 0.0) {
@@ -411,16 +433,18 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
         if (j >= 0) {
             double Ds = s->lam_ls[j] / s->tsl[j];
             double bl = -s->rcsl[j] / s->tsl[j] + Ds * s->rtsl[j];
+            /* eliminating the slack: d_eff = d (Z + d_s) / W, written without the
+               cancellation of d (1 - d / W) when d >> Z + d_s */
             double W = s->Zl[j] + Dl + Ds;
             s->bl[j] = bl; s->Wl[j] = W;
-            ale = al - Dl * (al + bl - s->rsl[j]) / W;
-            Dle = Dl * (1.0 - Dl / W);
+            ale = (al * (s->Zl[j] + Ds) - Dl * (bl - s->rsl[j])) / W;
+            Dle = Dl * ((s->Zl[j] + Ds) / W);
             Ds = s->lam_us[j] / s->tsu[j];
             double bh = -s->rcsu[j] / s->tsu[j] + Ds * s->rtsu[j];
             W = s->Zu[j] + Dh + Ds;
             s->bh[j] = bh; s->Wh[j] = W;
-            ahe = ah - Dh * (ah + bh - s->rsu[j]) / W;
-            Dhe = Dh * (1.0 - Dh / W);
+            ahe = (ah * (s->Zu[j] + Ds) - Dh * (bh - s->rsu[j])) / W;
+            Dhe = Dh * ((s->Zu[j] + Ds) / W);
         }
         if (factor) row_rank1(s, i, nu, nx, Dle + Dhe, M, tmp);
         row_axpy(s, i, nu, nx, ahe - ale, wv, wv + nu);
@@ -596,7 +620,17 @@ INLINE void fwd_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         int j = s->idxs[i];
         double dg = row_dot(s, i, nu, nx, s->du, s->dx);
         if (s->ae[i] != 0.0) {
-            s->dll[i] = (dg + s->rtl[i]) / w->delta;
+            double dnu = (dg + s->qh[i]) / s->ql[i];
+            s->dll[i] = dnu;
+            if (s->ae[i] == 2.0) {
+                double dsl = (s->bl[j] - s->rsl[j] - dnu) / s->Wl[j];
+                double dsu = (s->bh[j] - s->rsu[j] + dnu) / s->Wh[j];
+                s->dsl[j] = dsl; s->dsu[j] = dsu;
+                s->dlsl[j] = s->bl[j] - s->lam_ls[j] / s->tsl[j] * dsl;
+                s->dlsu[j] = s->bh[j] - s->lam_us[j] / s->tsu[j] * dsu;
+                s->dtsl[j] = dsl - s->rtsl[j];
+                s->dtsu[j] = dsu - s->rtsu[j];
+            }
             continue;
         }
         double Dl = s->al[i] != 0.0 ? s->ll[i] / s->tl[i] : 0.0;
@@ -678,6 +712,11 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         double dg = row_dot(s, i, nu, nx, s->du, s->dx);
         if (s->ae[i] != 0.0) {
             s->rtl[i] += dg - w->delta * s->dll[i];
+            if (s->ae[i] == 2.0) {
+                s->rtl[i] += s->dsl[j] - s->dsu[j];
+                s->rsl[j] += s->dll[i];
+                s->rsu[j] -= s->dll[i];
+            }
             row_axpy(s, i, nu, nx, s->dll[i], s->ru, s->rx);
             m = fmax(m, fabs(s->rtl[i]));
             continue;
@@ -727,15 +766,16 @@ static double newton_residuals(ripm_t *w)
     return m;
 }
 
-/* Up to `rounds` corrections of the step in w->dir by the same factor: solve J e =
-   -(r + J step), keep step + e only while that lowers the Newton residual (a correction
-   computed from a factor spoilt by rounding can raise it). */
-static void refine(ripm_t *w, int rounds)
+/* Up to `rounds` corrections of the step in w->dir by the same factor while its Newton
+   residual exceeds `good`: solve J e = -(r + J step), keep step + e only while that lowers
+   the Newton residual (a correction computed from a factor spoilt by rounding can raise
+   it). */
+static void refine(ripm_t *w, int rounds, double good)
 {
     double *saved = w->dir + w->ndir;
     if (rounds <= 0) return;
     double res = newton_residuals(w);
-    for (int it = 0; it < rounds; ++it) {
+    for (int it = 0; it < rounds && res > good; ++it) {
         memcpy(saved, w->dir, sizeof(double) * w->ndir);
         backward(w, 0);
         forward(w);
@@ -856,16 +896,34 @@ int ripm_solve(void *ws, int iter_max, const double *arg, double *out)
         bad = backward(w, 1);
         if (bad >= 0) { status = 4; break; }
         forward(w);
-        double mua = mu_after(w, fmin(1.0, step_length(w)));
-        double sigma = mu > 0.0 ? pow(mua / mu, 3.0) : 0.0;
+        double aa = fmin(1.0, step_length(w));
+        double sigma = mu > 0.0 ? pow(mu_after(w, aa) / mu, 3.0) : 0.0;
         if (sigma > 1.0) sigma = 1.0;
         /* never aim below a tenth of the complementarity tolerance: beyond it the
            weights lambda / t of active rows only cost accuracy */
-        comp_rhs(w, 1, fmax(sigma * mu, 0.1 * arg[3]));
+        double smu = fmax(sigma * mu, 0.1 * arg[3]);
+        comp_rhs(w, 1, smu);
         backward(w, 0);
         forward(w);
-        if (mu < arg[10]) refine(w, (int)arg[9]);
-        a = fmin(1.0, fmax(arg[6], 1.0 - mu) * step_length(w));
+        double ac = step_length(w);
+        if (ac < 0.5 * aa) {
+            /* the second-order term spoilt the step (on a nearly flat input between
+               the two sides of its box it flips the input from side to side): try
+               the centred step without it and keep the longer one */
+            double *saved = w->dir + w->ndir;
+            memcpy(saved, w->dir, sizeof(double) * w->ndir);
+            comp_rhs(w, 0, smu);
+            backward(w, 0);
+            forward(w);
+            double ap = step_length(w);
+            if (ap > ac) ac = ap;
+            else memcpy(w->dir, saved, sizeof(double) * w->ndir);
+        }
+        if (mu < arg[10]) {
+            refine(w, (int)arg[9], fmin(arg[0], fmin(arg[1], arg[2])));
+            ac = step_length(w);
+        }
+        a = fmin(1.0, fmax(arg[6], 1.0 - mu) * ac);
         take_step(w, a);
         ++it;
         if (a < arg[7]) { residuals(w, res); status = 2; break; }

@@ -30,10 +30,11 @@ KKT conditions ``lambda_i t_i = sigma mu`` twice with one factorisation:
   ``1 / delta`` in the stage Hessian; the fixed point is the exact solution (``delta``
   1e-9 left the stationarity residual of a bench QP stuck at 1e-8, 1e-8 to 1e-6 took the
   same iterations as HPIPM);
-* below ``mu = refine_below`` the corrector step is improved by up to ``refine`` rounds of
-  iterative refinement (solve ``J e = -(r + J step)`` with the same factor), each kept
-  only if it lowers the Newton residual: where the weights ``d_i`` reach 1e12-1e15 the
-  factor is spoilt by rounding and an unrefined step can stall the iteration.
+* below ``mu = refine_below`` a corrector step whose Newton residual ``r + J step``
+  exceeds the smallest tolerance is improved by up to ``refine`` rounds of iterative
+  refinement (solve ``J e = -(r + J step)`` with the same factor), each kept only if it
+  lowers that residual: where the weights ``d_i`` reach 1e12-1e15 the factor is spoilt by
+  rounding and an unrefined step can stall the iteration.
 
 The stage factor is square-root: ``M = [L 0; G Lx]`` is the Cholesky factor of the whole
 stage matrix, ``Lx Lx' = P_k``, and the next stage forms ``[B A]' P [B A]`` as ``W'W`` with
