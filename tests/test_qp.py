@@ -212,6 +212,37 @@ def test_osqp_update_after_refill_equals_fresh_setup():
     assert abs(sp.linalg.norm(qp.P - fresh_qp.P)) < 1e-14
 
 
+def test_pattern_is_canonical_with_the_dynamics_rows_of_the_ltv():
+    """The dynamics rows (written in column order) are [-B_t, -A_t, I] on (du_t, dx_t,
+    dx_{t+1}); A and P are canonical CSC (sorted, no duplicates), also for a group whose
+    samples come in descending order, which gives the same QP up to its row order."""
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(0)
+    N, nx, nu = ltv.N, ltv.nx, ltv.nu
+    qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    for M in (qp.A, qp.P):
+        fresh = sp.csc_matrix((M.data, M.indices, M.indptr), shape=M.shape)
+        assert fresh.has_canonical_format
+    dyn = qp.A[: N * nx].toarray()
+    want = np.zeros_like(dyn)
+    for t in range(N):
+        rows = slice(t * nx, (t + 1) * nx)
+        want[rows, qp.du_index(t) + np.arange(nu)] = -ltv.B[t]
+        if t >= 1:
+            want[rows, qp.dx_index(t) + np.arange(nx)] = -ltv.A[t]
+        want[rows, qp.dx_index(t + 1) + np.arange(nx)] = np.eye(nx)
+    assert np.array_equal(dyn, want)
+    rate = groups[2]
+    back = InputRate(rate.name, labels=rate.labels, max_rate=rate.max_rate,
+                     samples=tuple(range(N - 2, -1, -1)))
+    qp_back = NormOptimalQP(ltv, [*groups[:2], back], mask.any(axis=1))
+    qp_back.fill(ltv, e, u, Q, R, S)
+    r0 = qp.A.shape[0] - (N - 1)  # the rate rows, one per sample
+    assert np.array_equal(qp_back.A[:r0].toarray(), qp.A[:r0].toarray())
+    assert np.array_equal(qp_back.A[r0:].toarray(), qp.A[r0:].toarray()[::-1])
+    assert np.array_equal(qp_back.l[r0:], qp.l[r0:][::-1])
+
+
 def test_condensed_qp_matches_sparse_qp():
     ltv, mask, Q, R, S, e, u, groups = _random_constrained(1)
     groups[0] = groups[0].softened(50.0)

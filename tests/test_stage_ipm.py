@@ -187,6 +187,46 @@ def test_docking_equalities_and_point_mass_law(solver):
     assert np.abs(x[N - 1, 3:]).max() < 1e-8
 
 
+def _with_dynamics(qp, data, keep=None):
+    """``qp`` with the values ``data`` of A, only the entries ``keep`` stored."""
+    import types
+
+    import scipy.sparse as sp
+
+    A = sp.csc_matrix((data, qp.A.indices, qp.A.indptr), shape=qp.A.shape)
+    if keep is not None:
+        coo = A.tocoo()
+        A = sp.csc_matrix((coo.data[keep], (coo.row[keep], coo.col[keep])), shape=A.shape)
+    return types.SimpleNamespace(N=qp.N, nx=qp.nx, nu=qp.nu, P=qp.P, q=qp.q, A=A, l=qp.l,
+                                 u=qp.u, pattern=object())
+
+
+@pytest.mark.parametrize("solver", STAGE_SOLVERS)
+@pytest.mark.parametrize("rate", [False, True])
+def test_sparse_dynamics_blocks_are_classified_entry_by_entry(solver, rate):
+    """Without the builder's dense A_t, B_t (zeros not stored) the layout classifies every
+    entry and solves the same QP as with the zeros stored (with and without augmented
+    states); a dynamics row without its unit entry is refused."""
+    ltv, mask, Q, R, S, e, u, groups = _random_constrained(0)
+    qp = NormOptimalQP(ltv, groups if rate else groups[:2], mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    ndyn = qp.N * qp.nx
+    rows = qp.A.tocoo().row
+    zero = (rows < ndyn) & (np.abs(qp.A.data) < 0.3) & (qp.A.data != 1.0)
+    assert 0 < np.count_nonzero(zero) < np.count_nonzero(rows < ndyn) // 2
+    data = np.where(zero, 0.0, qp.A.data)
+    stored, sparse = _with_dynamics(qp, data), _with_dynamics(qp, data, ~zero)
+    assert isinstance(OcpLayout(stored).dynA_dst, slice) != rate
+    assert not isinstance(OcpLayout(sparse).dynA_dst, slice)
+    r_stored, r_sparse = _solve(stored, solver), _solve(sparse, solver)
+    assert np.abs(r_sparse.x - r_stored.x).max() < 1e-9 * max(1.0, np.abs(r_stored.x).max())
+    unit = np.flatnonzero((rows < ndyn) & (qp.A.data == 1.0))[:1]
+    no_unit = np.ones(rows.size, bool)
+    no_unit[unit] = False
+    with pytest.raises(SolverError, match="without its dx_"):
+        OcpLayout(_with_dynamics(qp, qp.A.data, no_unit))
+
+
 @needs_hpipm
 def test_qp_without_stage_layout_is_refused_and_falls_back():
     ltv, mask, Q, R, S, e, u, groups = _random_constrained(1)

@@ -36,7 +36,9 @@ units (for a row on one signal with unit coefficient, the signal's unit).
 Sparsity. The pattern is computed once per *structure* (N, sizes, which samples carry
 output weight, the constraint groups and their samples, the kind of each label) and every
 trial only refills ``P.data``, ``A.data``, ``q``, ``l``, ``u`` through a precomputed
-permutation from the generating (COO) order to CSC order. Blocks are kept dense with
+permutation from the generating (COO) order to CSC order (the dynamics rows are laid out
+in column order directly, the other rows go through scipy's COO -> CSC conversion and are
+stacked below them column by column). Blocks are kept dense with
 explicit structural zeros (A_t, B_t, the stage Hessian blocks, output/auxiliary signal
 rows), so a linearisation with a different zero pattern never changes the pattern; state
 and input labels use their exact unit pattern.
@@ -132,7 +134,9 @@ def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
             f"group {name!r}: unsupported constraint type {type(group).__name__}"
         )
     try:
-        smp = np.asarray([int(s) for s in samples], dtype=np.int64)
+        smp = (np.arange(samples.start, samples.stop, samples.step, dtype=np.int64)
+               if isinstance(samples, range)
+               else np.asarray([int(s) for s in samples], dtype=np.int64))
     except (TypeError, ValueError):
         raise ConstraintError(f"group {name!r}: samples must be integers") from None
     if smp.size == 0:
@@ -216,24 +220,80 @@ def structure_key(
     return tuple(parts)
 
 
+def _dynamics_pattern(N: int, nx: int, nu: int, n: int) -> sp.csc_matrix:
+    """CSC pattern of the dynamics rows ``dx_{t+1} - A_t dx_t - B_t du_t`` (``N nx`` rows,
+    ``n`` columns), written in column order. Its data are the generating positions + 1 of
+    the entries in the order :meth:`NormOptimalQP.fill` generates their values: the units
+    on ``dx_{t+1}``, then ``-A_t`` (t >= 1) and ``-B_t``, each raveled in C order.
+
+    Column block t holds du_t, with the column of B_t (rows ``t nx + i``), then dx_{t+1},
+    each component p with its unit entry (row ``t nx + p``) and, for t + 1 < N, the column
+    of A_{t+1} (rows ``(t+1) nx + i``): the blocks t < N-1 are one block shifted by t."""
+    ri, rj = np.arange(nx, dtype=np.int32), np.arange(nu, dtype=np.int32)
+    nb = nu * nx  # entries on du_t
+
+    def block(on_u: np.ndarray, unit: np.ndarray, on_a: np.ndarray) -> np.ndarray:
+        # (nu, nx) on du_t, (nx,) units and (nx, nx) A_{t+1} -> one block in column order
+        on_x = np.column_stack([unit, np.broadcast_to(on_a, (nx, nx))])
+        return np.concatenate([np.broadcast_to(on_u, (nu, nx)).ravel(), on_x.ravel()])
+
+    # rows and generating positions + 1 in block 0, and their increase from block t to
+    # t + 1: -A[1:][t, i, p] is the value at (t nx + i) nx + p after the N nx units,
+    # -B[t, i, j] the one at (t nx + i) nu + j after the units and -A[1:]
+    row0 = block(ri, ri, nx + ri)
+    drow = np.full(row0.size, nx, dtype=np.int32)
+    a0, b0 = N * nx, N * nx + (N - 1) * nx * nx
+    pos0 = block(1 + b0 + ri * nu + rj[:, None], 1 + ri, 1 + a0 + ri * nx + ri[:, None])
+    dpos = block(np.full((nu, nx), nb, dtype=np.int32), np.full(nx, nx, dtype=np.int32),
+                 np.full((nx, nx), nx * nx, dtype=np.int32))
+    last = np.concatenate([np.arange(nb), nb + (1 + nx) * np.arange(nx)])  # dx_N: units
+
+    def column_order(v0: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        out = np.empty((N - 1) * v0.size + last.size, dtype=np.int32)
+        body = out[: (N - 1) * v0.size].reshape(N - 1, v0.size)
+        np.multiply(np.arange(N - 1, dtype=np.int32)[:, None], dv, out=body)
+        body += v0
+        out[(N - 1) * v0.size:] = v0[last] + (N - 1) * dv[last]
+        return out
+
+    count = np.zeros(n, dtype=np.int32)
+    stage_count = count[: N * (nx + nu)].reshape(N, nx + nu)
+    stage_count[:, :nu] = nx
+    stage_count[:, nu:] = 1 + nx
+    stage_count[-1, nu:] = 1
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(count, out=indptr[1:])
+    return sp.csc_matrix((column_order(pos0, dpos), column_order(row0, drow), indptr),
+                         shape=(N * nx, n))
+
+
 class _Pattern:
     """Accumulates COO segments and turns them into a CSC pattern with a refill map.
 
     Entries with a negative row or column (e.g. on dx_0, which is not a variable) are
-    dropped per segment; ``keep`` records the generating position of every kept entry."""
+    dropped per segment; ``keep`` records the generating position + 1 of every kept entry
+    (int32, as the sparse indices). ``first`` entries (of a head block, see
+    :meth:`finish`) are generated before the segments."""
 
-    def __init__(self) -> None:
+    def __init__(self, first: int = 0) -> None:
         self.rows: list[np.ndarray] = []
         self.cols: list[np.ndarray] = []
         self.keep: list[np.ndarray] = []
         self._n = 0  # entries generated so far
+        self._count(first)
+
+    def _count(self, k: int) -> None:
+        self._n += k
+        if self._n >= 2**31:
+            raise ShapeError(f"QP pattern of {self._n} entries: too large for 32-bit indices")
 
     def add(self, rows: np.ndarray, cols: np.ndarray) -> None:
         rows, cols = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
-        r = rows.ravel().astype(np.int32)
-        c = cols.ravel().astype(np.int32)
-        pos = np.arange(self._n, self._n + r.size, dtype=np.int64)
-        self._n += r.size
+        r = rows.astype(np.int32).ravel()
+        c = cols.astype(np.int32).ravel()
+        first = self._n + 1
+        self._count(r.size)
+        pos = np.arange(first, self._n + 1, dtype=np.int32)
         if r.size and (r.min() < 0 or c.min() < 0):
             ok = np.flatnonzero((r >= 0) & (c >= 0))
             r, c, pos = r[ok], c[ok], pos[ok]
@@ -242,29 +302,37 @@ class _Pattern:
         self.keep.append(pos)
 
     def finish(
-        self, shape: tuple[int, int], upper: bool = False
+        self, shape: tuple[int, int], upper: bool = False, head: sp.csc_matrix | None = None
     ) -> tuple[sp.csc_matrix, np.ndarray]:
         """Return (CSC matrix with zero data, index map) such that for the concatenated
-        generating values ``v``: ``M.data[:] = v[index]``."""
+        generating values ``v``: ``M.data[:] = v[index]``.
+
+        ``head`` (CSC, data: generating position + 1, sorted distinct row indices) holds the
+        first ``head.shape[0]`` rows, which no segment enters."""
         if max(shape) >= 2**31:
             raise ShapeError(f"QP of shape {shape}: too large for 32-bit sparse indices")
 
-        def cat(parts: list[np.ndarray], dtype: type) -> np.ndarray:
-            return np.concatenate(parts) if parts else np.zeros(0, dtype)
-        r, c, keep = cat(self.rows, np.int32), cat(self.cols, np.int32), cat(self.keep, np.int64)
+        def cat(parts: list[np.ndarray]) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(0, np.int32)
+        r, c, keep = cat(self.rows), cat(self.cols), cat(self.keep)
         if upper and np.any(r > c):
             raise RuntimeError("internal: lower-triangular entry in P pattern")
+        h = 0 if head is None else head.shape[0]
+        if h:
+            r -= h
         # COO -> CSC in scipy's compiled code (a counting sort by column, then sorted row
-        # indices per column); the data carry each entry's generating position + 1, so the
-        # result's data is the refill map. O(nnz), no global sort.
-        tag = keep + 1.0  # exact in float64 below 2**53 entries
-        M = sp.coo_matrix((tag, (r, c)), shape=shape).tocsc()
+        # indices per column); the data carry each entry's generating position + 1 (never
+        # 0, which summing duplicates would drop), so the result's data is the refill map.
+        # O(nnz), no global sort.
+        M = sp.coo_matrix((keep, (r, c)), shape=(shape[0] - h, shape[1])).tocsc()
         M.sort_indices()
         if M.nnz != r.size:
             raise RuntimeError("internal: duplicate entries in QP pattern")
-        index = M.data.astype(np.int64) - 1
+        if head is not None:
+            M = sp.vstack([head, M], format="csc")  # column by column, compiled
+        index = np.subtract(M.data, 1, dtype=np.int64)
         M.data = np.zeros(M.nnz)
-        M.has_sorted_indices = True
+        M.has_canonical_format = True  # sorted row indices, no duplicates
         return M, index
 
 
@@ -407,18 +475,10 @@ class NormOptimalQP:
     def _build_pattern(self, ltv: LTV) -> None:
         N, nx, nu = self.N, self.nx, self.nu
         t_all = np.arange(N)
-        # ---- A: dynamics rows
-        Ap = _Pattern()
-        r_dyn = (t_all[:, None] * nx + np.arange(nx))  # (N, nx)
-        # +I on dx_{t+1}
-        Ap.add(r_dyn, self.dx_index(t_all + 1)[:, None] + np.arange(nx))
-        # -A_t on dx_t (dense nx x nx), t >= 1
-        t1 = t_all[1:]
-        ax = np.arange(nx)[None, None, :]
-        au = np.arange(nu)[None, None, :]
-        Ap.add(r_dyn[1:, :, None], self.dx_index(t1)[:, None, None] + ax)
-        # -B_t on du_t (dense nx x nu)
-        Ap.add(r_dyn[:, :, None], self.du_index(t_all)[:, None, None] + au)
+        # ---- A: dynamics rows (+I on dx_{t+1}, -A_t on dx_t (t >= 1, dense nx x nx), -B_t
+        # on du_t (dense nx x nu)): built in column order by _dynamics_pattern once the
+        # number of columns is known; the groups' rows follow
+        Ap = _Pattern(first=N * nx * (1 + nu) + (N - 1) * nx * nx)
         row = N * nx
         # ---- groups
         self._gspec: list[_GroupSpec] = []
@@ -460,7 +520,7 @@ class NormOptimalQP:
             self._gspec.append(spec)
         self.n_slack = n_slack
         n = N * self.n_stage + n_slack
-        self.A, self._A_map = Ap.finish((row, n))
+        self.A, self._A_map = Ap.finish((row, n), head=_dynamics_pattern(N, nx, nu, n))
         # ---- P: stage Hessian blocks
         Pp = _Pattern()
         iu_u = np.triu_indices(nu)
@@ -579,15 +639,24 @@ class NormOptimalQP:
         untracked = ~self.tracked
         if np.any(Qs[untracked] != 0):
             raise ShapeError("Q: non-zero weight at samples the QP was built as untracked")
-        A, B = ltv.A, ltv.B
-        # ---- A values, in the generating order of _build_pattern
-        vals = [np.ones(N * nx), -A[1:].ravel(), -B.ravel()]
+        # ---- A values, in the generating order of _build_pattern: the dynamics (1 on
+        # dx_{t+1}, -A_t for t >= 1, -B_t), then the groups'
         sig = self._signals(ltv)
+        vals: list[np.ndarray] = []
         for spec in self._gspec:
             vals += self._fill_group(spec, sig, (margins or {}).get(
                 spec.rows.group.name, 0.0), margin_cap)
-        v = np.concatenate(vals)
-        self.A.data[:] = v[self._A_map]
+        n_a, n_b = (N - 1) * nx * nx, N * nx * nu
+        n_dyn = N * nx + n_a + n_b
+        v = np.empty(n_dyn + sum(x.size for x in vals))
+        v[: N * nx] = 1.0
+        np.negative(ltv.A[1:], out=v[N * nx: N * nx + n_a].reshape(N - 1, nx, nx))
+        np.negative(ltv.B, out=v[n_dyn - n_b: n_dyn].reshape(N, nx, nu))
+        if vals:
+            np.concatenate(vals, out=v[n_dyn:])
+        # the map is in range: mode='clip' gathers straight into the data (mode='raise'
+        # buffers a copy)
+        np.take(v, self._A_map, out=self.A.data, mode="clip")
         self.l[:N * nx] = 0.0
         self.u[:N * nx] = 0.0
         wslack = self._slack_weights()
@@ -678,7 +747,7 @@ class NormOptimalQP:
             Hxu.ravel(),
             wslack * self.soft_l2,
         ])
-        self.P.data[:] = pv[self._P_map]
+        np.take(pv, self._P_map, out=self.P.data, mode="clip")
 
     def _fill_linear(self, C: np.ndarray, D: np.ndarray, Qs: np.ndarray, Ss: np.ndarray,
                      e: np.ndarray, u: np.ndarray, wslack: np.ndarray) -> None:

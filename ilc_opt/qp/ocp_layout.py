@@ -23,10 +23,11 @@ it came from:
   ``1/2 p sigma^2 + c sigma`` becomes ``Zl = Zu = p/s^2``, ``zl = zu = c/s``);
 * the cost must be block diagonal by stage (slacks: diagonal only).
 
-:class:`OcpLayout` is built once per sparsity pattern (vectorised over all entries, no
-per-stage Python loop) and refills HPIPM's buffers from ``P.data``, ``A.data``, ``q``, ``l``,
-``u`` through precomputed index maps. Infinite bounds are masked out. A structure it cannot
-map raises :class:`~ilc_opt.errors.SolverError` (the solver chain then falls back).
+:class:`OcpLayout` is built once per sparsity pattern (vectorised, no per-stage Python
+loop; the builder's dense dynamics pattern is recognised from a few entries per column
+instead of entry by entry) and refills HPIPM's buffers from ``P.data``, ``A.data``, ``q``,
+``l``, ``u`` through precomputed index maps. Infinite bounds are masked out. A structure it
+cannot map raises :class:`~ilc_opt.errors.SolverError` (the solver chain then falls back).
 
 Dual variables are returned in OSQP's convention ``P z + q + A'y = 0``, ``y_i > 0`` where
 row i is at its upper bound and ``y_i < 0`` at its lower bound: ``y = -pi`` on the dynamics
@@ -77,6 +78,123 @@ def _coo(M: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:
     return M.indices.astype(np.int64), cols
 
 
+def _put_negated(buf: np.ndarray, dst: np.ndarray | slice, src: np.ndarray,
+                 k: np.ndarray) -> None:
+    """``buf[dst] = -src[k]``, gathered straight into ``buf`` when ``dst`` is a slice."""
+    if isinstance(dst, slice):
+        view = buf[dst]
+        np.take(src, k, out=view, mode="clip")  # k is in range; 'raise' would buffer
+        np.negative(view, out=view)
+    else:
+        buf[dst] = -src[k]
+
+
+@dataclass(frozen=True)
+class _Dynamics:
+    """The stored entries of the dynamics rows of ``A`` (the first ``N nx`` rows) by data
+    index: the unit entries on ``dx_{t+1}`` and the entries of the blocks ``A_t`` (on the
+    columns of ``dx_t``) and ``B_t`` (on those of ``du_t``), each block's in column order.
+
+    ``a_rows``/``b_rows`` locate the block entries of any pattern: the row of each within
+    its block and the number of entries per column of A; None when every entry of every
+    block is stored, in column order (:meth:`dense`)."""
+
+    N: int
+    nx: int
+    nu: int
+    count: np.ndarray  # (n,) dynamics entries per column of A
+    ident_k: np.ndarray  # (N nx,) the unit entries
+    a_k: np.ndarray
+    b_k: np.ndarray
+    a_rows: tuple[np.ndarray, np.ndarray] | None = None
+    b_rows: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def dense(cls, A: sp.csc_matrix, N: int, nx: int, nu: int) -> _Dynamics | None:
+        """The entries if the dynamics rows have exactly the builder's pattern (every entry
+        of ``A_t`` and ``B_t`` stored) in a canonical ``A`` (sorted row indices, no
+        duplicates), else None.
+
+        With sorted distinct rows per column, the rows of the first, second and last
+        dynamics entry of each column and of the entry after them prove the pattern, so
+        no entry is classified."""
+        ns_, ndyn = nx + nu, N * nx
+        cnt = np.diff(A.indptr)
+        count = np.zeros(A.shape[1], dtype=np.int64)
+        stage_count = count[: N * ns_].reshape(N, ns_)
+        stage_count[:, :nu] = nx  # B_t on du_t
+        stage_count[:, nu:] = 1 + nx  # the unit entry and A_{t+1} on dx_{t+1} ...
+        stage_count[N - 1, nu:] = 1  # ... and only the unit entry on dx_N
+        if not A.has_canonical_format or np.any(cnt < count):
+            return None
+        start = A.indptr[:-1].astype(np.int64)
+        ind = A.indices
+        more = cnt > count
+        if np.any(ind[(start + count)[more]] < ndyn):
+            return None  # a dynamics entry beyond the pattern
+        col = start[: N * ns_].reshape(N, ns_)
+        cu, cx = col[:, :nu], col[:, nu:]  # first entry on du_t and on dx_{t+1}
+        ri = np.arange(nx)
+        t_nx = np.arange(N)[:, None] * nx  # first row of stage t's dynamics
+        if nx and not (np.array_equal(ind[cx], t_nx + ri)  # the unit entries
+                       # B_t: rows t nx .. t nx + nx - 1
+                       and np.all(ind[cu] == t_nx) and np.all(ind[cu + nx - 1] == t_nx + nx - 1)
+                       # A_{t+1}: rows (t+1) nx .. (t+1) nx + nx - 1 after the unit entry
+                       and np.all(ind[cx[:-1] + 1] == t_nx[1:])
+                       and np.all(ind[cx[:-1] + nx] == t_nx[1:] + nx - 1)):
+            return None
+        return cls(N, nx, nu, count, ident_k=cx.ravel(), a_k=(cx[:-1, :, None] + (1 + ri)).ravel(),
+                   b_k=(cu[:, :, None] + ri).ravel())
+
+    @classmethod
+    def classify(cls, A: sp.csc_matrix, col_stage: np.ndarray, col_isx: np.ndarray,
+                 col_pos: np.ndarray, N: int, nx: int, nu: int) -> _Dynamics:
+        """The entries of any pattern, classified entry by entry (SolverError if a row is
+        not ``dx_{t+1} - A_t dx_t - B_t du_t``)."""
+        ndyn, nz = N * nx, col_stage.size
+        ar, ac = _coo(A)
+        dk = np.flatnonzero(ar < ndyn)
+        dr, dc = ar[dk], ac[dk]
+        if np.any(dc >= nz):
+            raise _unsupported("slack variable in a dynamics row")
+        t, i = np.divmod(dr, nx)
+        st, isx, pos = col_stage[dc], col_isx[dc], col_pos[dc]
+        ident = (st == t + 1) & isx
+        if np.any(ident & (pos != i)):
+            raise _unsupported("dynamics row with a non-identity dx_{t+1} block")
+        if np.count_nonzero(ident) != ndyn:
+            raise _unsupported("dynamics row without its dx_{t+1} entry")
+        if np.any(~ident & (st != t)):
+            raise _unsupported("dynamics row beyond stages t, t+1")
+        ja = np.flatnonzero(isx & ~ident)
+        jb = np.flatnonzero(~isx)
+        return cls(N, nx, nu, np.bincount(dc, minlength=A.shape[1]), dk[ident], dk[ja], dk[jb],
+                   a_rows=(i[ja], np.bincount(dc[ja], minlength=nz)),
+                   b_rows=(i[jb], np.bincount(dc[jb], minlength=nz)))
+
+    def targets(self, oA: np.ndarray, oB: np.ndarray, nxk1: np.ndarray,
+                col_stage: np.ndarray, col_pos: np.ndarray
+                ) -> tuple[np.ndarray | slice, np.ndarray | slice]:
+        """Where the entries go in HPIPM's A and B buffers (offsets ``oA``, ``oB`` per
+        stage, ``nxk1[t]`` rows in stage t's blocks): ``A_t[i, pos]`` at
+        ``oA[t] + pos nxk1[t] + i``, likewise ``B_t``. Slices when all blocks are stored
+        and have ``nx`` rows (no augmented state): the entries then fill the buffers in
+        order."""
+        N, nx = self.N, self.nx
+        if self.a_rows is None or self.b_rows is None:
+            if np.all(nxk1[:N] == nx):
+                return slice(0, int(oA[N])), slice(0, int(oB[N]))
+            ri = np.arange(nx)
+            t = np.arange(N)[:, None, None]
+            a_dst = oA[t[1:]] + ri[:, None] * nxk1[t[1:]] + ri  # (t, pos, i), t >= 1
+            b_dst = oB[t] + np.arange(self.nu)[:, None] * nxk1[t] + ri  # (t, j, i)
+            return a_dst.ravel(), b_dst.ravel()
+        (a_i, a_count), (b_i, b_count) = self.a_rows, self.b_rows
+        col_rows = nxk1[col_stage]
+        return (np.repeat(oA[col_stage] + col_pos * col_rows, a_count) + a_i,
+                np.repeat(oB[col_stage] + col_pos * col_rows, b_count) + b_i)
+
+
 class OcpLayout:
     """Row/column classification of one QP pattern and the index maps into HPIPM's buffers.
 
@@ -111,33 +229,23 @@ class OcpLayout:
         self.ndyn = ndyn
         if m < ndyn:
             raise _unsupported("fewer rows than dynamics rows")
-        ar, ac = _coo(A)
-        # ---- dynamics entries
-        dmask = ar < ndyn
-        dk = np.flatnonzero(dmask)
-        dr, dc = ar[dk], ac[dk]
-        if np.any(dc >= nz):
-            raise _unsupported("slack variable in a dynamics row")
-        t, i = np.divmod(dr, nx)
-        st, isx, pos = self.col_stage[dc], self.col_isx[dc], self.col_pos[dc]
-        ident = (st == t + 1) & isx
-        if np.any(ident & (pos != i)):
-            raise _unsupported("dynamics row with a non-identity dx_{t+1} block")
-        if np.count_nonzero(ident) != ndyn:
-            raise _unsupported("dynamics row without its dx_{t+1} entry")
-        if np.any(~ident & (st != t)):
-            raise _unsupported("dynamics row beyond stages t, t+1")
-        self._ident_k = dk[ident]
-        # ---- other rows
-        okk = np.flatnonzero(~dmask)
-        orr, occ = ar[okk], ac[okk]
-        is_sl = occ >= nz
-        nstage_r = np.bincount(orr[~is_sl], minlength=m)
-        nslack_r = np.bincount(orr[is_sl], minlength=m)
+        # ---- dynamics rows: the builder's dense pattern, else classified entry by entry
+        dyn = (_Dynamics.dense(A, N, nx, nu)
+               or _Dynamics.classify(A, self.col_stage, self.col_isx, self.col_pos, N, nx, nu))
+        self._ident_k = dyn.ident_k
+        # ---- other rows: their entries in column order, those on stage variables first
+        below = np.diff(A.indptr) - dyn.count
+        okk = np.flatnonzero(A.indices >= ndyn)
+        orr = A.indices[okk].astype(np.int64)
+        n_st = int(below[:nz].sum())
+        er, ek = orr[:n_st], okk[:n_st]
+        ec = np.repeat(np.arange(nz), below[:nz])
+        nstage_r = np.bincount(er, minlength=m)
+        nslack_r = np.bincount(orr[n_st:], minlength=m)
         if np.any(nslack_r > 1):
             raise _unsupported("row with more than one slack variable")
         # slack entries: row, slack index, data index
-        sr, sj, sk = orr[is_sl], occ[is_sl] - nz, okk[is_sl]
+        sr, sj, sk = orr[n_st:], np.repeat(np.arange(nsl), below[nz:]), okk[n_st:]
         # sign rows: one slack entry, no stage entry, [0, inf), last such row per slack
         cand = (nstage_r[sr] == 0) & (l[sr] == 0) & np.isposinf(u[sr])
         sign_row = np.full(nsl, -1, dtype=np.int64)
@@ -176,8 +284,6 @@ class OcpLayout:
         plain &= ~empty
         single = plain & (nstage_r == 1)
         # the stage entry of each single-entry row
-        st_mask = ~is_sl
-        er, ec, ek = orr[st_mask], occ[st_mask], okk[st_mask]
         sel = single[er]
         br, bc, bk = er[sel], ec[sel], ek[sel]
         # first box per variable stays a box, later ones become general rows
@@ -192,26 +298,29 @@ class OcpLayout:
         # ---- HPIPM general rows: plain general rows and soft representatives
         grow = np.concatenate([np.flatnonzero(general), rep])  # OSQP row of each hrow
         hsoft = np.concatenate([np.full(np.count_nonzero(general), -1), np.arange(nsl)])
-        hid = np.full(m, -1, dtype=np.int64)
-        hid[grow] = np.arange(grow.size)
-        gsel = hid[er] >= 0
-        gh, gc, gk = hid[er[gsel]], ec[gsel], ek[gsel]
-        gst = self.col_stage[gc]
-        kmax = np.full(grow.size, -1, dtype=np.int64)
-        np.maximum.at(kmax, gh, gst)
-        kmin = np.full(grow.size, N + 1, dtype=np.int64)
-        np.minimum.at(kmin, gh, gst)
+        # the stages each row spans, from its stage entries (per OSQP row)
+        est = np.repeat(self.col_stage, below[:nz])  # the stage of each entry's column
+        kmax_r = np.full(m, -1, dtype=np.int64)
+        np.maximum.at(kmax_r, er, est)
+        kmin_r = np.full(m, N + 1, dtype=np.int64)
+        np.minimum.at(kmin_r, er, est)
+        kmax, kmin = kmax_r[grow], kmin_r[grow]
         # soft rows with no stage entry (e.g. a state bound at t = 0): stage 0, zero row
         kmax[kmax < 0] = 0
         kmin[kmin > N] = 0
+        kmax_r[grow] = kmax
         if np.any(kmax - kmin > 1):
             raise _unsupported("a row spans more than two consecutive stages")
         # ---- soft pairs must share their stage part
         if np.any(two):
             self._check_pairs(A, rep[two], other[two], er, ec, ek)
         # ---- state augmentation for rows coupling stages k-1 and k
-        coup = (gst == kmax[gh] - 1)
-        cpl_stage, cpl_col = kmax[gh[coup]], gc[coup]
+        is_g = np.zeros(m, bool)
+        is_g[grow] = True
+        gsel = is_g[er]  # the entries of HPIPM general rows
+        eks = kmax_r[er]  # the stage of each entry's row
+        coup = gsel & (est == eks - 1)
+        cpl_stage, cpl_col = eks[coup], ec[coup]
         key = np.unique(cpl_stage * nz + cpl_col)
         aug_stage, aug_col = key // nz, key % nz
         nw = np.bincount(aug_stage, minlength=N + 1)
@@ -247,13 +356,9 @@ class OcpLayout:
         ons, oidx = offs(nsk), offs(nbu + nbx + ngk)
         self._ob, self._oq, self._or, self._og = ob, oq, orr_, og
         # ---- dynamics values: A_t[i, pos] = -a, B_t[i, pos] = -a
-        ja = np.flatnonzero(isx & ~ident)  # entries of A_t (ja) and of B_t (jb)
-        jb = np.flatnonzero(~isx)
-        tA, tB = t[ja], t[jb]
-        self.dynA_dst = oA[tA] + pos[ja] * nxk1[tA] + i[ja]
-        self.dynA_k = dk[ja]
-        self.dynB_dst = oB[tB] + pos[jb] * nxk1[tB] + i[jb]
-        self.dynB_k = dk[jb]
+        self.dynA_dst, self.dynB_dst = dyn.targets(oA, oB, nxk1, self.col_stage,
+                                                   self.col_pos)
+        self.dynA_k, self.dynB_k = dyn.a_k, dyn.b_k
         # augmentation: w_k[slot] = (stage k-1 variable) -> unit entries in A_{k-1}/B_{k-1}
         ws, wc, wsl = aug_stage, aug_col, aug_slot
         wrow = nx + wsl  # row of x_k (stage ws >= 1 so nx base is nx)
@@ -284,20 +389,20 @@ class OcpLayout:
         hrank[ho] = np.arange(grow.size) - np.searchsorted(kmax[ho], kmax[ho])
         self.g_row, self.g_stage, self.g_rank, self.g_soft = grow, kmax, hrank, hsoft
         self.g_dst = og[kmax] + hrank
-        # entries: stage k (C or D) or stage k-1 through w
-        gk_stage = kmax[gh]
-        same = gst == gk_stage
-        gx = self.col_isx[gc]
-        cx = same & gx
-        cu = same & ~gx
-        self.gC_dst = ogC[gk_stage[cx]] + self.col_pos[gc[cx]] * ngk[gk_stage[cx]] + hrank[gh[cx]]
-        self.gC_k = gk[cx]
-        self.gD_dst = ogD[gk_stage[cu]] + self.col_pos[gc[cu]] * ngk[gk_stage[cu]] + hrank[gh[cu]]
-        self.gD_k = gk[cu]
-        slot = aug_slot[np.searchsorted(key, gk_stage[coup] * nz + gc[coup])]
-        self.gW_dst = (ogC[gk_stage[coup]] + (nx + slot) * ngk[gk_stage[coup]]
-                       + hrank[gh[coup]])
-        self.gW_k = gk[coup]
+        # entries: stage k (C or D, by column) or stage k-1 through w
+        hrank_r = np.zeros(m, dtype=np.int64)
+        hrank_r[grow] = hrank
+        same = gsel & (est == eks)
+        ex = np.repeat(self.col_isx, below[:nz])
+        cx, cu = same & ex, same & ~ex
+        cs = self.col_stage
+        g_dst = (np.where(self.col_isx, ogC[cs], ogD[cs]) + self.col_pos * ngk[cs])[ec]
+        g_dst += hrank_r[er]
+        self.gC_dst, self.gC_k = g_dst[cx], ek[cx]
+        self.gD_dst, self.gD_k = g_dst[cu], ek[cu]
+        slot = aug_slot[np.searchsorted(key, cpl_stage * nz + cpl_col)]
+        self.gW_dst = ogC[cpl_stage] + (nx + slot) * ngk[cpl_stage] + hrank_r[er[coup]]
+        self.gW_k = ek[coup]
         # soft: slack index within the stage, idxs_rev and the Z/z targets
         sidx = np.flatnonzero(hsoft >= 0)
         sj_ = hsoft[sidx]
@@ -310,14 +415,14 @@ class OcpLayout:
         self.g_lam = og[kmax] + hrank  # lam_lg / lam_ug index
         # ---- cost entries
         pr, pc = _coo(P)
-        pk = np.arange(pr.size)
         if np.any(pr > pc):
             raise _unsupported("P is not upper triangular")
-        psl = (pr >= nz) | (pc >= nz)
-        if np.any(psl & (pr != pc)):
+        # upper triangular: the entries on slacks are those of the last (slack) columns
+        k0 = int(P.indptr[nz])
+        if np.any(pr[k0:] != pc[k0:]):
             raise _unsupported("slack variable coupled in the cost")
-        self.Psl_k, self.Psl_j = pk[psl], pr[psl] - nz
-        pr, pc, pk = pr[~psl], pc[~psl], pk[~psl]
+        self.Psl_k, self.Psl_j = np.arange(k0, pr.size), pr[k0:] - nz
+        pr, pc, pk = pr[:k0], pc[:k0], np.arange(k0)
         ps_r, ps_c = self.col_stage[pr], self.col_stage[pc]
         if np.any(ps_r != ps_c):
             raise _unsupported("cost couples different stages")
@@ -390,8 +495,8 @@ class OcpLayout:
         dl, du_ = l[: self.ndyn], u[: self.ndyn]
         if not np.array_equal(dl, du_):
             raise _unsupported("dynamics row that is not an equality")
-        ocp.A[self.dynA_dst] = -ad[self.dynA_k]
-        ocp.B[self.dynB_dst] = -ad[self.dynB_k]
+        _put_negated(ocp.A, self.dynA_dst, ad, self.dynA_k)
+        _put_negated(ocp.B, self.dynB_dst, ad, self.dynB_k)
         ocp.b[self.b_dst] = dl
         # cost
         ocp.R[self.R1] = pd[self.R_k]
