@@ -41,8 +41,10 @@ stage matrix, ``Lx Lx' = P_k``, and the next stage forms ``[B A]' P [B A]`` as `
 ``W = Lx' [B A]``, which stays positive semi-definite in floating point.
 
 It starts cold at ``u = x = 0``, ``pi = 0``, ``t = max(slack, thr)``, ``lambda = mu0 / t``
-and stops when the stationarity, dynamics and inequality residuals (infinity norms) and
-the largest ``lambda_i t_i`` are below their tolerances; at the iteration cap, at a step
+(a soft row's slack bound: ``lambda = max(z, mu0)``, the exact-penalty weight its multiplier
+converges to wherever the row is met, ``t = max(mu0 / lambda, thr)``) and stops when the
+stationarity, dynamics and inequality residuals (infinity norms) and the largest
+``lambda_i t_i`` are below their tolerances; at the iteration cap, at a step
 below ``alpha_min`` (a stalled or infeasible QP: there is no infeasibility certificate),
 on a non-finite iterate, or when an input block ``M_uu`` is not positive definite (stage
 reported), it returns that status and the solver chain falls back.
