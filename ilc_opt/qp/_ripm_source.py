@@ -38,7 +38,8 @@ typedef struct {
     double *du, *dx, *dpi, *dll, *dlh, *dtl, *dth, *dsl, *dsu, *dlsl, *dlsu, *dtsl, *dtsu;
     /* row-wise (nr): bounds, sides present (1/0), equality (1 hard, 2 softened, 0 not;
        its multiplier nu is kept in ll, its step in dll, its residual in rtl),
-       multipliers, slacks, residuals */
+       multipliers, slacks, residuals, and the terms ql/qh of the reduced system (alpha_l,
+       alpha_h; for an equality its de and rho) */
     double *lo, *hi, *al, *ah, *ae, *ll, *lh, *tl, *th, *rtl, *rth, *rcl, *rch, *ql, *qh;
     /* slack-wise (ns) */
     double *tsl, *tsu, *rsl, *rsu, *rtsl, *rtsu, *rcsl, *rcsu, *bl, *bh, *Wl, *Wh;
@@ -545,27 +546,9 @@ static int back_g(ripm_t *w, int k, int f)
     return back_stage(w, k, f, s->nx, s->nu, s->nx1, k < w->N ? w->st[k + 1].nu : 0);
 }
 
-/* ask for the next stage's largest blocks while this one is computed (the sweep reads
-   some twenty arrays, more streams than the hardware prefetcher follows) */
-static void prefetch(const double *p, size_t n)
-{
-    for (size_t i = 0; i < n; i += 8) __builtin_prefetch(p + i, 0, 1);
-}
-
-static void prefetch_stage(const stage_t *s, int factor)
-{
-    prefetch(s->A, (size_t)s->nx1 * s->nx);
-    prefetch(s->B, (size_t)s->nx1 * s->nu);
-    if (factor) {
-        prefetch(s->Q, (size_t)s->nx * s->nx);
-        prefetch(s->M, (size_t)(s->nx + s->nu) * (s->nx + s->nu));
-    }
-}
-
 static int backward(ripm_t *w, int factor)
 {
     for (int k = w->N; k >= 0; --k) {
-        if (k > 0) prefetch_stage(&w->st[k - 1], factor);
         int bad = specialised(w, k) ? back_c(w, k, factor) : back_g(w, k, factor);
         if (bad >= 0) return bad;
     }
@@ -669,11 +652,6 @@ static void fwd_g(ripm_t *w, int k)
 static void forward(ripm_t *w)
 {
     for (int k = 0; k <= w->N; ++k) {
-        if (k < w->N) {
-            const stage_t *t = &w->st[k + 1];
-            prefetch(t->A, (size_t)t->nx1 * t->nx);
-            prefetch(t->M, (size_t)(t->nx + t->nu) * (t->nx + t->nu));
-        }
         if (specialised(w, k)) fwd_c(w, k); else fwd_g(w, k);
     }
 }
