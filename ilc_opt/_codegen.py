@@ -25,13 +25,16 @@ import platform
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import casadi as ca
 
 __all__ = ["AUTO_MIN_N", "cache_dir", "casadi_source", "codegen_mode", "compiled",
-           "shared_library", "use_codegen"]
+           "load_compiled", "shared_library", "use_codegen"]
+
+T = TypeVar("T")
 
 #: ``auto`` mode compiles for trials of at least this many samples
 AUTO_MIN_N = 1000
@@ -115,6 +118,22 @@ def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
     return so
 
 
+def load_compiled(name: str, source: str, opener: Callable[[str], T],
+                  flags: Sequence[str] = _FLAGS, libs: Sequence[str] = (),
+                  errors: tuple[type[BaseException], ...] = (OSError, AttributeError)
+                  ) -> T | None:
+    """``opener(path)`` of the library :func:`shared_library` builds from ``source``, or
+    None without a compiler, when compilation fails or when ``opener`` raises one of
+    ``errors`` (a library that does not load, a missing symbol)."""
+    path = shared_library(name, source, flags, libs)
+    if path is None:
+        return None
+    try:
+        return opener(str(path))
+    except errors:
+        return None
+
+
 def casadi_source(fun: ca.Function) -> str:
     """The C code CasADi generates for ``fun`` (its entry point is named ``fun.name()``)."""
     gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
@@ -124,10 +143,6 @@ def casadi_source(fun: ca.Function) -> str:
 
 def compiled(fun: ca.Function) -> ca.Function:
     """``fun`` as a compiled external function, or ``fun`` itself if that is impossible."""
-    so = shared_library(fun.name(), casadi_source(fun))
-    if so is None:
-        return fun
-    try:
-        return ca.external(fun.name(), str(so))
-    except RuntimeError:
-        return fun
+    ext = load_compiled(fun.name(), casadi_source(fun),
+                        lambda path: ca.external(fun.name(), path), errors=(RuntimeError,))
+    return fun if ext is None else ext

@@ -22,7 +22,7 @@ from typing import cast
 
 import numpy as np
 
-from .._codegen import shared_library
+from .._codegen import load_compiled
 
 __all__ = ["SOURCE", "kernel", "riccati_c"]
 
@@ -200,13 +200,7 @@ def _open(path: str) -> Callable[..., int]:
 def kernel() -> Callable[..., int] | None:
     """The compiled sweep (built on first use, then loaded from the disk cache), or None
     without a working compiler."""
-    path = shared_library("ilc_noilc_riccati", SOURCE, flags=_FLAGS, libs=("-lm",))
-    if path is None:
-        return None
-    try:
-        return _open(str(path))
-    except (OSError, AttributeError):
-        return None
+    return load_compiled("ilc_noilc_riccati", SOURCE, _open, flags=_FLAGS, libs=("-lm",))
 
 
 def _ptr(a: np.ndarray) -> int:

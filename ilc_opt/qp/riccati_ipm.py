@@ -68,7 +68,7 @@ from typing import Any
 
 import numpy as np
 
-from .._codegen import codegen_mode, shared_library
+from .._codegen import codegen_mode, load_compiled
 from ..errors import SolverError
 from ._ripm_source import source
 from .ocp_data import OcpBuffers
@@ -110,13 +110,7 @@ class _Lib:
 def _library(nx: int = 0, nu: int = 0) -> _Lib | None:
     """The library with stages of ``nx`` states and ``nu`` inputs specialised (one build
     per pair and machine, cached on disk)."""
-    path = shared_library("ilc_riccati_ipm", source(nx, nu), flags=_FLAGS, libs=("-lm",))
-    if path is None:
-        return None
-    try:
-        return _Lib(str(path))
-    except (OSError, AttributeError):
-        return None
+    return load_compiled("ilc_riccati_ipm", source(nx, nu), _Lib, flags=_FLAGS, libs=("-lm",))
 
 
 def ripm_available() -> bool:
@@ -167,7 +161,7 @@ class RiccatiIpm:
         self._finalizer = weakref.finalize(self, lib.free, ws)
 
     def solve(self, *, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
-              mu0: float = 1.0, thr: float = 1e-1, tau: float = 0.995,
+              mu0: float = 1e-2, thr: float = 1e-1, tau: float = 0.995,
               alpha_min: float = 1e-12, delta: float = 1e-8, refine: int = 2,
               refine_below: float = 1e-8, iter_max: int = 60) -> tuple[int, int, dict[str, Any]]:
         """Solve from a cold start; return ``(status, iterations, info)`` with the final
