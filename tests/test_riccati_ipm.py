@@ -6,10 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_qp import _random_constrained
+from test_qp import _random_constrained, _random_noilc_data
+from test_stage_ipm import CLARABEL_TIGHT, _constrained_variants, _solve
 
+from ilc_opt.constraints import SignalBounds
+from ilc_opt.laws.riccati import noilc_riccati
 from ilc_opt.qp import NormOptimalQP, QPSolver
 from ilc_opt.qp.backends import RiccatiIpmBackend
+from ilc_opt.qp.kkt import kkt_residuals
 from ilc_opt.qp.ocp_layout import OcpLayout
 from ilc_opt.qp.riccati_ipm import RiccatiIpm, common_stage, ripm_available
 from ilc_opt.qp.solvers import choose_solvers
@@ -17,6 +21,7 @@ from ilc_opt.qp.solvers import choose_solvers
 pytestmark = pytest.mark.skipif(not ripm_available(), reason="no C compiler")
 
 TOLS = {"tol_stat": 1e-10, "tol_eq": 1e-10, "tol_ineq": 1e-10, "tol_comp": 1e-14}
+EQP_TOLS = {k: v for k, v in TOLS.items() if k != "tol_comp"}
 
 
 def _qp(seed=0):
@@ -85,3 +90,95 @@ def test_compiling_switched_off_leaves_auto_at_hpipm(monkeypatch):
     assert "riccati_ipm" not in choose_solvers(qp)
     with pytest.raises(Exception, match="C compiler"):
         QPSolver("riccati_ipm")
+
+
+def _all_kinds(seed):
+    *_, (name, ltv, mask, Q, R, S, e, u, groups) = _constrained_variants(seed)
+    assert name == "all_kinds"
+    qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    layout = OcpLayout(qp)
+    ocp = layout.new_ocp()
+    layout.fill(ocp, qp)
+    return qp, layout, ocp
+
+
+def test_the_interior_points_active_set_reproduces_its_optimum():
+    """Solved on the active set of the interior point's solution (boxes, rate rows, held and
+    free slacks of soft rows, softened equality targets met and missed), the
+    equality-constrained QP is the same optimum: primal and multipliers to 1e-9, in at
+    most 3 substitutions, and the KKT conditions hold."""
+    kinds = set()
+    for seed in (0, 1, 2):
+        qp, layout, ocp = _all_kinds(seed)
+        ipm = RiccatiIpm(ocp)
+        assert ipm.solve(**TOLS)[0] == 0
+        z1, y1 = layout.extract(ocp, qp)
+        act = ipm.active_set()
+        kinds |= set(np.unique(act).tolist())
+        code, it, _ = ipm.solve_on(act, **EQP_TOLS)
+        assert code == 0 and it <= 3
+        z2, y2 = layout.extract(ocp, qp)
+        assert np.linalg.norm(z2 - z1) <= 1e-9 * np.linalg.norm(z1)
+        assert np.linalg.norm(y2 - y1) <= 1e-9 * np.linalg.norm(y1)
+        res = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, z2, y2)
+        assert max(res.primal, res.dual, res.complementarity) < 1e-10
+    # every role occurred: sides held (-1, 1) and sides with a free slack (-3, 3)
+    assert kinds == {-3, -1, 0, 1, 3}
+
+
+def test_a_wrong_active_set_is_refused():
+    """No active rows on a QP whose rows bind: left-out rows are violated (status 5, the
+    rows that fail counted). One input bound 1 away from the optimum and nothing else: held
+    at either side, its multiplier has the wrong sign (exactly that row fails); left out,
+    the optimum is the Riccati NOILC update."""
+    qp, layout, ocp = _all_kinds(0)
+    ipm = RiccatiIpm(ocp)
+    assert ipm.solve(**TOLS)[0] == 0
+    act = ipm.active_set()
+    code, _, info = ipm.solve_on(np.zeros_like(act), **EQP_TOLS)
+    assert code == 5 and info["rows"] > 0
+    ltv, mask, Q, R, S, e, u = _random_noilc_data()
+    k = ltv.N // 2
+    du = noilc_riccati(ltv, e, u, Q, R, S)
+    at = u[k, 0] + du[k, 0]
+    one = SignalBounds("one", labels=("u0",), lower=at - 1.0, upper=at + 1.0, samples=(k,))
+    qp = NormOptimalQP(ltv, [one], mask.any(axis=1))
+    qp.fill(ltv, e, u, Q, R, S)
+    layout = OcpLayout(qp)
+    ocp = layout.new_ocp()
+    layout.fill(ocp, qp)
+    ipm = RiccatiIpm(ocp)
+    assert ipm.n_rows == 1
+    for side in (-1, 1):
+        code, _, info = ipm.solve_on(np.array([side], np.int8), **EQP_TOLS)
+        assert code == 5 and info["rows"] == 1 and info["stage"] == k
+    assert ipm.solve_on(np.zeros(1, np.int8), **EQP_TOLS)[0] == 0
+    assert np.abs(qp.split(layout.extract(ocp, qp)[0]).du - du).max() < 1e-9
+
+
+def test_the_backend_tries_the_last_active_set_first():
+    """First solve of a pattern: the guess (no active rows) is refused and the interior
+    point solves it; the same QP again: solved on its active set; new data whose active set
+    differs: whichever path, the optimum of tight Clarabel. guess=False: always the
+    interior point."""
+    qp, *_ = _all_kinds(1)
+    solver = QPSolver(RiccatiIpmBackend(), fallback=False)
+    r1 = solver.solve(qp)
+    assert r1.ok and r1.record.extra["path"] == "interior_point"
+    assert r1.record.extra["guess_status"] == "guess_not_optimal"
+    r2 = solver.solve(qp)
+    assert r2.ok and r2.record.extra["path"] == "active_set"
+    assert r2.record.iterations <= 3
+    assert np.linalg.norm(r2.x - r1.x) <= 1e-9 * np.linalg.norm(r1.x)
+    ltv, mask, Q, R, S, e, u, _ = _random_constrained(1)
+    qp.fill(ltv, 0.6 * e, u + 0.05, Q, R, S)
+    r3 = solver.solve(qp)
+    ref = _solve(qp, "clarabel", **CLARABEL_TIGHT)
+    assert r3.ok and ref.ok
+    assert np.linalg.norm(r3.x - ref.x) <= 1e-6 * np.linalg.norm(ref.x)
+    plain = QPSolver(RiccatiIpmBackend(guess=False), fallback=False)
+    for _ in range(2):
+        r = plain.solve(qp)
+        assert r.ok and r.record.extra["path"] == "interior_point"
+        assert "guess_status" not in r.record.extra

@@ -39,8 +39,11 @@ typedef struct {
     /* row-wise (nr): bounds, sides present (1/0), equality (1 hard, 2 softened, 0 not;
        its multiplier nu is kept in ll, its step in dll, its residual in rtl),
        multipliers, slacks, residuals, and the terms ql/qh of the reduced system (alpha_l,
-       alpha_h; for an equality its de and rho) */
+       alpha_h; for an equality its de and rho); for a solve on a guessed active set
+       (ripm_eqp) each row's role (-1 lower side active, 1 upper, 2 equality, 0 inactive)
+       and its sides (bit 1 lower, bit 2 upper) */
     double *lo, *hi, *al, *ah, *ae, *ll, *lh, *tl, *th, *rtl, *rth, *rcl, *rch, *ql, *qh;
+    double *role, *sides;
     /* slack-wise (ns) */
     double *tsl, *tsu, *rsl, *rsu, *rtsl, *rtsu, *rcsl, *rcsu, *bl, *bh, *Wl, *Wh;
     /* stage residuals; the factor M = [L 0; G Lx] of the stage matrix (inputs first,
@@ -49,7 +52,17 @@ typedef struct {
     double *ru, *rx, *rpi, *p, *lr, *M, *wv;
 } stage_t;
 
-typedef struct { int N; size_t ndir; double delta; stage_t *st; double *mem, *dir, *tmp; } ripm_t;
+/* eqp: solving on a guessed active set (every slack held at its bound, so the slack
+   terms drop out of every pass) */
+/* pivot_eps: a state pivot below this fraction of its diagonal before elimination is
+   taken as 0 (its column zeroed) */
+typedef struct {
+    int N, eqp; size_t ndir; double delta, pivot_eps; stage_t *st; double *mem, *dir, *tmp;
+} ripm_t;
+
+/* the slack of row i and the number of slacks the passes see */
+#define SLACK(w, s, i) ((w)->eqp ? -1 : (s)->idxs[i])
+#define NSL(w, s) ((w)->eqp ? 0 : (s)->ns)
 
 enum { P_A, P_B, P_b, P_Q, P_S, P_R, P_q, P_r, P_lbx, P_ubx, P_lbu, P_ubu, P_C, P_D, P_lg,
        P_ug, P_Zl, P_Zu, P_zl, P_zu, P_lls, P_lus, P_idxbx, P_idxbu, P_idxs, P_mlb, P_mub,
@@ -66,7 +79,7 @@ static size_t dir_doubles(int nx, int nu, int nx1, int nr, int ns)
 static size_t stage_doubles(int nx, int nu, int nx1, int nr, int ns)
 {
     size_t n = (size_t)nx + nu;
-    return 15 * (size_t)nr + 12 * (size_t)ns + n + nx1 + nx + nu + n * n + n;
+    return 17 * (size_t)nr + 12 * (size_t)ns + n + nx1 + nx + nu + n * n + n;
 }
 
 /* dims: nx, nu, nbx, nbu, ng, ns, each N + 1 ints; ptrs: P_COUNT buffer addresses */
@@ -150,7 +163,7 @@ void *ripm_create(int N, const int *dims, void **ptrs)
         TAKE(lo, nr); TAKE(hi, nr); TAKE(al, nr); TAKE(ah, nr); TAKE(ae, nr);
         TAKE(ll, nr); TAKE(lh, nr);
         TAKE(tl, nr); TAKE(th, nr); TAKE(rtl, nr); TAKE(rth, nr); TAKE(rcl, nr);
-        TAKE(rch, nr); TAKE(ql, nr); TAKE(qh, nr);
+        TAKE(rch, nr); TAKE(ql, nr); TAKE(qh, nr); TAKE(role, nr); TAKE(sides, nr);
         TAKE(tsl, nsk); TAKE(tsu, nsk); TAKE(rsl, nsk); TAKE(rsu, nsk); TAKE(rtsl, nsk);
         TAKE(rtsu, nsk); TAKE(rcsl, nsk); TAKE(rcsu, nsk); TAKE(bl, nsk); TAKE(bh, nsk);
         TAKE(Wl, nsk); TAKE(Wh, nsk);
@@ -221,15 +234,34 @@ INLINE void row_rank1(const stage_t *s, int i, int nu, int nx, double d, double 
 }
 
 /* ------------------------------------------------------------------ start */
-static void start(ripm_t *w, double mu0, double thr)
+/* the start point u = x = pi = 0 and a zero step */
+static void zero_primal(ripm_t *w)
 {
     memset(w->dir, 0, sizeof(double) * w->ndir);
     for (int k = 0; k <= w->N; ++k) {
         stage_t *s = &w->st[k];
-        int nb = s->nbu + s->nbx;
         memset(s->u, 0, sizeof(double) * s->nu);
         memset(s->x, 0, sizeof(double) * s->nx);
         memset(s->pi, 0, sizeof(double) * s->nx1);
+    }
+}
+
+/* row i's bounds and which of its sides exist */
+INLINE void row_bounds(const stage_t *s, int i, double *lo, double *hi, int *hl, int *hh)
+{
+    int nb = s->nbu + s->nbx;
+    if (i < s->nbu) { *lo = s->lbu[i]; *hi = s->ubu[i]; }
+    else if (i < nb) { *lo = s->lbx[i - s->nbu]; *hi = s->ubx[i - s->nbu]; }
+    else { *lo = s->lg[i - nb]; *hi = s->ug[i - nb]; }
+    *hl = (i < nb ? s->mlb[i] : s->mlg[i - nb]) != 0.0;
+    *hh = (i < nb ? s->mub[i] : s->mug[i - nb]) != 0.0;
+}
+
+static void start(ripm_t *w, double mu0, double thr)
+{
+    zero_primal(w);
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
         /* a slack starts with the multiplier that balances its cost (lambda = z: an
            exact penalty's weight is what the multiplier converges to wherever the row
            is met) at max(mu0 / lambda, thr) from its bound (measured on the test and
@@ -241,11 +273,9 @@ static void start(ripm_t *w, double mu0, double thr)
             s->sl[j] = s->lls[j] + s->tsl[j]; s->su[j] = s->lus[j] + s->tsu[j];
         }
         for (int i = 0; i < s->nr; ++i) {
-            if (i < s->nbu) { s->lo[i] = s->lbu[i]; s->hi[i] = s->ubu[i]; }
-            else if (i < nb) { s->lo[i] = s->lbx[i - s->nbu]; s->hi[i] = s->ubx[i - s->nbu]; }
-            else { s->lo[i] = s->lg[i - nb]; s->hi[i] = s->ug[i - nb]; }
-            s->al[i] = (i < nb ? s->mlb[i] : s->mlg[i - nb]) != 0.0;
-            s->ah[i] = (i < nb ? s->mub[i] : s->mug[i - nb]) != 0.0;
+            int hl, hh;
+            row_bounds(s, i, &s->lo[i], &s->hi[i], &hl, &hh);
+            s->al[i] = hl; s->ah[i] = hh;
             int j = s->idxs[i];
             /* a row with lo = hi is an equality (1; softened: g - lo + sl - su = 0, 2), not
                two opposite inequalities (whose slacks would be driven to 0 together and
@@ -290,7 +320,7 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->pi[l];
         s->rx[i] = v;
     }
-    for (int j = 0; j < s->ns; ++j) {
+    for (int j = 0; j < NSL(w, s); ++j) {
         s->rsl[j] = s->Zl[j] * s->sl[j] + s->zl[j] - s->lam_ls[j];
         s->rsu[j] = s->Zu[j] * s->su[j] + s->zu[j] - s->lam_us[j];
         s->rtsl[j] = s->tsl[j] - (s->sl[j] - s->lls[j]);
@@ -300,9 +330,22 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         o->comp = fmax(o->comp, fmax(cl, cu)); o->sum += cl + cu; o->nc += 2;
     }
     for (int i = 0; i < s->nr; ++i) {
-        int j = s->idxs[i];
+        int j = SLACK(w, s, i);
         double g = row_dot(s, i, nu, nx, s->u, s->x);
         s->rtl[i] = 0.0; s->rth[i] = 0.0;
+        if (s->ae[i] == 3.0) {
+            /* (guessed set) a side whose slack is free: ls = c - g (lower) or us = g - c,
+               its multiplier Z s + z */
+            int js = s->idxs[i];
+            if (s->role[i] < 0.0) {
+                s->ll[i] = s->Zl[js] * (s->lo[i] - g) + s->zl[js];
+                row_axpy(s, i, nu, nx, -s->ll[i], s->ru, s->rx);
+            } else {
+                s->lh[i] = s->Zu[js] * (g - s->lo[i]) + s->zu[js];
+                row_axpy(s, i, nu, nx, s->lh[i], s->ru, s->rx);
+            }
+            continue;
+        }
         if (s->ae[i] != 0.0) {
             s->rtl[i] = g - s->lo[i];
             if (s->ae[i] == 2.0) {
@@ -332,7 +375,7 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
     }
     for (int i = 0; i < nu; ++i) o->stat = fmax(o->stat, fabs(s->ru[i]));
     for (int i = 0; i < nx; ++i) o->stat = fmax(o->stat, fabs(s->rx[i]));
-    for (int j = 0; j < s->ns; ++j)
+    for (int j = 0; j < NSL(w, s); ++j)
         o->stat = fmax(o->stat, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
     if (k < w->N) {
         const double *xn = w->st[k + 1].x;
@@ -375,7 +418,7 @@ static void comp_rhs(ripm_t *w, int corr, double smu)
             s->rch[i] = s->ah[i] != 0.0
                 ? s->lh[i] * s->th[i] + (corr ? s->dlh[i] * s->dth[i] : 0.0) - smu : 0.0;
         }
-        for (int j = 0; j < s->ns; ++j) {
+        for (int j = 0; j < NSL(w, s); ++j) {
             s->rcsl[j] = s->lam_ls[j] * s->tsl[j] + (corr ? s->dlsl[j] * s->dtsl[j] : 0.0) - smu;
             s->rcsu[j] = s->lam_us[j] * s->tsu[j] + (corr ? s->dlsu[j] * s->dtsu[j] : 0.0) - smu;
         }
@@ -403,8 +446,16 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
     for (int c = 0; c < nu; ++c) wv[c] = s->ru[c];
     for (int c = 0; c < nx; ++c) wv[nu + c] = s->rx[c];
     for (int i = 0; i < s->nr; ++i) {
-        int j = s->idxs[i];
+        int j = SLACK(w, s, i);
         double Dl = 0.0, Dh = 0.0, al = 0.0, ah = 0.0;
+        if (s->ae[i] == 3.0) {
+            /* a free slack's penalty: Hessian Z g g' (its gradient is in the residual) */
+            int js = s->idxs[i];
+            s->ql[i] = s->qh[i] = 0.0;
+            if (factor)
+                row_rank1(s, i, nu, nx, s->role[i] < 0.0 ? s->Zl[js] : s->Zu[js], M, tmp);
+            continue;
+        }
         if (s->ae[i] != 0.0) {
             /* regularised equality g'dv (+ dsl - dsu) - delta dnu = -r: with the slacks
                eliminated, dnu = (g'dv + rho) / de, de = delta (+ 1 / Wl + 1 / Wh) */
@@ -504,7 +555,7 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
            with Lx Lx' = P_k. The QP is convex: an input pivot lost to rounding (huge d_i
            on active rows) is floored at the rounding level of its diagonal (a
            non-positive diagonal fails); a state pivot that vanishes (a state without
-           cost) zeroes its column. */
+           cost; below pivot_eps of its diagonal) zeroes its column. */
         double *m0 = tmp;
         for (int c = 0; c < n; ++c) m0[c] = M[c + c * n];
         for (int c = 0; c < n; ++c) {
@@ -512,7 +563,7 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
             if (c < nu) {
                 if (!(m0[c] > 0.0)) return k;
                 if (!(d > 1e-15 * m0[c])) d = 1e-15 * m0[c];
-            } else if (!(d > 0.0)) {
+            } else if (!(d > w->pivot_eps * m0[c])) {
                 for (int r = c; r < n; ++r) M[r + c * n] = 0.0;
                 continue;
             }
@@ -602,8 +653,9 @@ INLINE void fwd_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         }
     }
     for (int i = 0; i < s->nr; ++i) {
-        int j = s->idxs[i];
+        int j = SLACK(w, s, i);
         double dg = row_dot(s, i, nu, nx, s->du, s->dx);
+        if (s->ae[i] == 3.0) { s->dll[i] = s->dlh[i] = 0.0; continue; }  /* from g */
         if (s->ae[i] != 0.0) {
             double dnu = (dg + s->qh[i]) / s->ql[i];
             s->dll[i] = dnu;
@@ -677,7 +729,7 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->dpi[l];
         s->rx[i] += v;
     }
-    for (int j = 0; j < s->ns; ++j) {
+    for (int j = 0; j < NSL(w, s); ++j) {
         s->rsl[j] += s->Zl[j] * s->dsl[j] - s->dlsl[j];
         s->rsu[j] += s->Zu[j] * s->dsu[j] - s->dlsu[j];
         s->rtsl[j] += s->dtsl[j] - s->dsl[j];
@@ -688,7 +740,7 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         m = fmax(m, fmax(fabs(s->rcsl[j]), fabs(s->rcsu[j])));
     }
     for (int i = 0; i < s->nr; ++i) {
-        int j = s->idxs[i];
+        int j = SLACK(w, s, i);
         double dg = row_dot(s, i, nu, nx, s->du, s->dx);
         if (s->ae[i] != 0.0) {
             s->rtl[i] += dg - w->delta * s->dll[i];
@@ -715,7 +767,7 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         }
         row_axpy(s, i, nu, nx, s->dlh[i] - s->dll[i], s->ru, s->rx);
     }
-    for (int j = 0; j < s->ns; ++j) m = fmax(m, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
+    for (int j = 0; j < NSL(w, s); ++j) m = fmax(m, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
     for (int i = 0; i < nu; ++i) m = fmax(m, fabs(s->ru[i]));
     for (int i = 0; i < nx; ++i) m = fmax(m, fabs(s->rx[i]));
     if (k < w->N) {
@@ -784,10 +836,10 @@ static double step_length(ripm_t *w)
         a = max_step(s->ll, s->dll, s->al, s->nr, a);
         a = max_step(s->th, s->dth, s->ah, s->nr, a);
         a = max_step(s->lh, s->dlh, s->ah, s->nr, a);
-        a = max_step(s->tsl, s->dtsl, NULL, s->ns, a);
-        a = max_step(s->lam_ls, s->dlsl, NULL, s->ns, a);
-        a = max_step(s->tsu, s->dtsu, NULL, s->ns, a);
-        a = max_step(s->lam_us, s->dlsu, NULL, s->ns, a);
+        a = max_step(s->tsl, s->dtsl, NULL, NSL(w, s), a);
+        a = max_step(s->lam_ls, s->dlsl, NULL, NSL(w, s), a);
+        a = max_step(s->tsu, s->dtsu, NULL, NSL(w, s), a);
+        a = max_step(s->lam_us, s->dlsu, NULL, NSL(w, s), a);
     }
     return a;
 }
@@ -807,7 +859,7 @@ static double mu_after(ripm_t *w, double a)
                 sum += (s->lh[i] + a * s->dlh[i]) * (s->th[i] + a * s->dth[i]); ++nc;
             }
         }
-        for (int j = 0; j < s->ns; ++j) {
+        for (int j = 0; j < NSL(w, s); ++j) {
             sum += (s->lam_ls[j] + a * s->dlsl[j]) * (s->tsl[j] + a * s->dtsl[j]);
             sum += (s->lam_us[j] + a * s->dlsu[j]) * (s->tsu[j] + a * s->dtsu[j]);
             nc += 2;
@@ -829,9 +881,9 @@ static void take_step(ripm_t *w, double a)
         axpy(s->pi, s->dpi, s->nx1, a);
         axpy(s->tl, s->dtl, s->nr, a); axpy(s->ll, s->dll, s->nr, a);
         axpy(s->th, s->dth, s->nr, a); axpy(s->lh, s->dlh, s->nr, a);
-        axpy(s->sl, s->dsl, s->ns, a); axpy(s->su, s->dsu, s->ns, a);
-        axpy(s->tsl, s->dtsl, s->ns, a); axpy(s->lam_ls, s->dlsl, s->ns, a);
-        axpy(s->tsu, s->dtsu, s->ns, a); axpy(s->lam_us, s->dlsu, s->ns, a);
+        axpy(s->sl, s->dsl, NSL(w, s), a); axpy(s->su, s->dsu, NSL(w, s), a);
+        axpy(s->tsl, s->dtsl, NSL(w, s), a); axpy(s->lam_ls, s->dlsl, NSL(w, s), a);
+        axpy(s->tsu, s->dtsu, NSL(w, s), a); axpy(s->lam_us, s->dlsu, NSL(w, s), a);
     }
 }
 
@@ -912,5 +964,192 @@ int ripm_solve(void *ws, int iter_max, const double *arg, double *out)
     out[0] = it; out[1] = res[0]; out[2] = res[1]; out[3] = res[2]; out[4] = res[3];
     out[5] = a; out[6] = bad;
     return status;
+}
+
+/* ------------------------------------------------------------------ guessed active set */
+/* The rows of each stage in order, stages in order; act[r] for a row's side: -1 / 1 lower /
+   upper side active with its slack (if any) at its bound, -3 / 3 active with the slack free
+   (a soft row missed by ls > lls or us > lus), 0 inactive. Roles: -1, 1 and 2 (an equality
+   row, or a softened one met with both slacks at their bounds) are equalities g = target
+   (lg - lls, ug + lus, lg - lls + lus); -3 / 3 keep the slack's penalty as a function of g,
+   ls = c - g or us = g - c (c in lo); inactive rows are left out. */
+static void start_eqp(ripm_t *w, const signed char *act)
+{
+    size_t r = 0;
+    zero_primal(w);
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        for (int i = 0; i < s->nr; ++i, ++r) {
+            double lo, hi;
+            int hl, hh;
+            row_bounds(s, i, &lo, &hi, &hl, &hh);
+            int j = s->idxs[i], eq = hl && hh && lo == hi, a = act[r];
+            double sl0 = j >= 0 ? s->lls[j] : 0.0, su0 = j >= 0 ? s->lus[j] : 0.0;
+            double role = 0.0, c = lo;
+            if (eq && j >= 0 && a == -3) { role = -3.0; c = lo + su0; }
+            else if (eq && j >= 0 && a == 3) { role = 3.0; c = lo - sl0; }
+            else if (eq) { role = 2.0; c = lo - sl0 + su0; }
+            else if (a == -1 && hl) { role = -1.0; c = lo - sl0; }
+            else if (a == 1 && hh) { role = 1.0; c = hi + su0; }
+            else if (a == -3 && hl && j >= 0) role = -3.0;
+            else if (a == 3 && hh && j >= 0) { role = 3.0; c = hi; }
+            s->role[i] = role; s->sides[i] = hl + 2 * hh + 4 * eq;
+            s->lo[i] = role != 0.0 ? c : lo; s->hi[i] = hi;
+            s->ae[i] = role == 0.0 ? 0.0 : fabs(role) == 3.0 ? 3.0 : 1.0;
+            s->al[i] = s->ah[i] = 0.0;
+            s->ll[i] = s->lh[i] = 0.0; s->tl[i] = s->th[i] = 1.0;
+        }
+    }
+}
+
+/* A row's solution on the guessed set at the iterate (g: its value): the multipliers of
+   its sides and, for a soft row, its slacks and their bounds' multipliers in the
+   interior point's conventions (a softened equality g - lg + ls - us = 0 has one
+   multiplier nu on both slacks, its sides max(-nu, 0), max(nu, 0)). */
+typedef struct { double lam_l, lam_h, sl, su, mls, mus; } rowsol_t;
+
+INLINE rowsol_t row_solution(const stage_t *s, int i, double g)
+{
+    rowsol_t o = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    int j = s->idxs[i], eq = ((int)s->sides[i] & 4) != 0;
+    double role = s->role[i], nu = s->ll[i];
+    if (role == -1.0) o.lam_l = -nu;
+    else if (role == 1.0) o.lam_h = nu;
+    else if (role == 2.0) { o.lam_l = fmax(-nu, 0.0); o.lam_h = fmax(nu, 0.0); }
+    if (j < 0) return o;
+    o.sl = s->lls[j]; o.su = s->lus[j];
+    if (role == -3.0) {
+        o.sl = s->lo[i] - g; o.lam_l = s->Zl[j] * o.sl + s->zl[j]; nu = -o.lam_l;
+    } else if (role == 3.0) {
+        o.su = g - s->lo[i]; o.lam_h = s->Zu[j] * o.su + s->zu[j]; nu = o.lam_h;
+    }
+    if (eq) {
+        o.mls = s->Zl[j] * o.sl + s->zl[j] + nu;
+        o.mus = s->Zu[j] * o.su + s->zu[j] - nu;
+        o.lam_l = fmax(-nu, 0.0); o.lam_h = fmax(nu, 0.0);
+    } else {
+        o.mls = s->Zl[j] * o.sl + s->zl[j] - o.lam_l;
+        o.mus = s->Zu[j] * o.su + s->zu[j] - o.lam_h;
+    }
+    return o;
+}
+
+/* Is the solution on the guessed set the QP's optimum? Every left-out side met and every
+   free slack above its bound (within tol_ineq), every active side's multiplier and every
+   slack bound's multiplier >= 0 (within tol_dual). Returns the number of rows that fail;
+   *kbad the first one's stage. */
+static long check_eqp(ripm_t *w, double tol_ineq, double tol_dual, int *kbad)
+{
+    long nbad = 0;
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        for (int i = 0; i < s->nr; ++i) {
+            int j = s->idxs[i], sd = (int)s->sides[i], ok = 1;
+            double role = s->role[i], g = row_dot(s, i, s->nu, s->nx, s->u, s->x);
+            rowsol_t o = row_solution(s, i, g);
+            if (role == 0.0) {
+                double sl0 = j >= 0 ? s->lls[j] : 0.0, su0 = j >= 0 ? s->lus[j] : 0.0;
+                if ((sd & 1) && g - s->lo[i] + sl0 < -tol_ineq) ok = 0;
+                if ((sd & 2) && s->hi[i] - g + su0 < -tol_ineq) ok = 0;
+            }
+            if (o.lam_l < -tol_dual || o.lam_h < -tol_dual) ok = 0;
+            if (j >= 0) {
+                if (o.sl < s->lls[j] - tol_ineq || o.su < s->lus[j] - tol_ineq) ok = 0;
+                if (o.mls < -tol_dual || o.mus < -tol_dual) ok = 0;
+            }
+            if (!ok) { if (!nbad) *kbad = k; ++nbad; }
+        }
+    }
+    return nbad;
+}
+
+static void write_eqp(ripm_t *w)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        int nb = s->nbu + s->nbx;
+        for (int i = 0; i < s->nr; ++i) {
+            int j = s->idxs[i];
+            rowsol_t o = row_solution(s, i, row_dot(s, i, s->nu, s->nx, s->u, s->x));
+            double l = fmax(o.lam_l, 0.0), h = fmax(o.lam_h, 0.0);
+            if (i < nb) { s->lam_lb[i] = l; s->lam_ub[i] = h; }
+            else { s->lam_lg[i - nb] = l; s->lam_ug[i - nb] = h; }
+            if (j >= 0) {
+                s->sl[j] = o.sl; s->su[j] = o.su;
+                s->lam_ls[j] = fmax(o.mls, 0.0); s->lam_us[j] = fmax(o.mus, 0.0);
+            }
+        }
+    }
+}
+
+/* Solve the QP on the guessed set act: Newton steps on that equality-constrained QP (its
+   matrix does not depend on the iterate, so one factorisation; the later steps correct
+   the regularisation delta of the equality rows), then the optimality check. arg and out
+   as ripm_solve (out[7]: rows failing the check). Returns 0 solved and optimal, 5 solved
+   on the guess but not the QP's optimum, else as ripm_solve. */
+int ripm_eqp(void *ws, const signed char *act, int iter_max, const double *arg, double *out)
+{
+    ripm_t *w = ws;
+    double res[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+    int it = 0, status = 1, bad = -1, kbad = -1;
+    long nbad = 0;
+    w->delta = arg[8];
+    /* a pivot below ~50 n eps_mach of its diagonal is rounding: taken as real,
+       1 / sqrt(pivot) amplifies the noise (measured on the bench QP's docking equalities:
+       the steps stalled at rates 0.5-0.9 with the test at 0, at 1e-13 they take 1-3 steps;
+       the interior point keeps 0: 1e-13 ended a test QP at the minimum step) */
+    w->pivot_eps = 1e-13;
+    w->eqp = 1;
+    start_eqp(w, act);
+    for (;;) {
+        residuals(w, res);
+        if (!(isfinite(res[0]) && isfinite(res[1]) && isfinite(res[2]))) { status = 3; break; }
+        if (res[0] <= arg[0] && res[1] <= arg[1] && res[2] <= arg[2]) { status = 0; break; }
+        /* after the first step the iterate is within ~delta |nu| of the guess's optimum:
+           a row failing by more than 1e-5 stays failed (a wrong guess costs one step) */
+        if (it == 1 && (nbad = check_eqp(w, fmax(arg[2], 1e-5), fmax(arg[0], 1e-5), &kbad))) {
+            status = 5; break;
+        }
+        if (it >= iter_max) { status = 1; break; }
+        bad = backward(w, it == 0);
+        if (bad >= 0) { status = 4; break; }
+        forward(w);
+        take_step(w, 1.0);
+        ++it;
+    }
+    if (status == 0) {
+        nbad = check_eqp(w, arg[2], arg[0], &kbad);
+        if (nbad) status = 5;
+        else write_eqp(w);
+    }
+    w->eqp = 0;
+    w->pivot_eps = 0.0;
+    out[0] = it; out[1] = res[0]; out[2] = res[1]; out[3] = res[2]; out[4] = res[3];
+    out[5] = 1.0; out[6] = bad >= 0 ? bad : kbad; out[7] = (double)nbad;
+    return status;
+}
+
+/* The active set at the last ripm_solve's iterate, as act of ripm_eqp: a side is active
+   where its multiplier exceeds its t, its slack free where the slack's t exceeds its
+   bound's multiplier; equality rows 0 (always equalities), a softened equality -3 / 3
+   where a slack is free. */
+void ripm_active(void *ws, signed char *act)
+{
+    ripm_t *w = ws;
+    size_t r = 0;
+    for (int k = 0; k <= w->N; ++k) {
+        const stage_t *s = &w->st[k];
+        for (int i = 0; i < s->nr; ++i, ++r) {
+            int j = s->idxs[i];
+            int freel = j >= 0 && s->tsl[j] > s->lam_ls[j];
+            int freeh = j >= 0 && s->tsu[j] > s->lam_us[j];
+            signed char a = 0;
+            if (s->ae[i] == 2.0) a = freel ? -3 : freeh ? 3 : 0;
+            else if (s->ae[i] != 0.0) a = 0;
+            else if (s->al[i] != 0.0 && s->ll[i] > s->tl[i]) a = freel ? -3 : -1;
+            else if (s->ah[i] != 0.0 && s->lh[i] > s->th[i]) a = freeh ? 3 : 1;
+            act[r] = a;
+        }
+    }
 }
 """

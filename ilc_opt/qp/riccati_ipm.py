@@ -49,6 +49,22 @@ below ``alpha_min`` (a stalled or infeasible QP: there is no infeasibility certi
 on a non-finite iterate, or when an input block ``M_uu`` is not positive definite (stage
 reported), it returns that status and the solver chain falls back.
 
+Solving on a guessed active set (:meth:`RiccatiIpm.solve_on`): trial after trial the QP
+of an ILC update changes little, and so does the set of rows that bind. With the sides
+active at the last solution (:meth:`RiccatiIpm.active_set`) held as equalities (a soft
+row's slack at its bound, or free where it was free: its penalty then a function of the
+row's value) and every other row left out, the QP is equality-constrained: one
+factorisation of the same Riccati form (regularised equality rows, as above) and one to
+three substitutions. If that solution meets every left-out row and every active side's
+and slack bound's multiplier is ``>= 0``, it satisfies the KKT conditions of the whole QP
+and is its optimum (the QP is convex); otherwise (status 5) the interior point solves it.
+A guess whose rows fail by more than 1e-5 after the first step is refused there, so a
+wrong guess costs about one interior-point iteration. Rows whose multipliers are not
+unique (dependent active rows) can make a right guess look wrong: the interior point
+then solves it. Here a state pivot below 1e-13 of its diagonal counts as zero (it is
+rounding; taken as real it stalled the substitutions on the bench QP's docking rows),
+in the interior point only a non-positive one.
+
 The C source (:mod:`ilc_opt.qp._ripm_source`) is compiled with the machine's compiler
 (``cc -O3 -march=native``, reassociation allowed so dot products vectorise) by
 :func:`ilc_opt._codegen.shared_library`, cached on disk by the hash of the source, flags
@@ -77,7 +93,7 @@ __all__ = ["RIPM_STATUS", "RiccatiIpm", "ripm_available"]
 
 #: status codes of ``ripm_solve``
 RIPM_STATUS = {0: "solved", 1: "max_iter", 2: "min_step", 3: "not_finite",
-               4: "factorisation_failed"}
+               4: "factorisation_failed", 5: "guess_not_optimal"}
 
 #: buffer order of the C ``ptrs`` argument (the enum of the C source)
 _FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "ubx", "lbu", "ubu", "C", "D",
@@ -98,12 +114,18 @@ class _Lib:
         lib.ripm_free.argtypes = [_vp]
         lib.ripm_solve.restype = ctypes.c_int
         lib.ripm_solve.argtypes = [_vp, ctypes.c_int, _vp, _vp]
+        lib.ripm_eqp.restype = ctypes.c_int
+        lib.ripm_eqp.argtypes = [_vp, _vp, ctypes.c_int, _vp, _vp]
+        lib.ripm_active.restype = None
+        lib.ripm_active.argtypes = [_vp, _vp]
         lib.ripm_nptrs.restype = ctypes.c_int
         if lib.ripm_nptrs() != len(_FIELDS):
             raise OSError("riccati_ipm: buffer table out of step with the C source")
         self.create: Callable[..., Any] = lib.ripm_create
         self.free: Callable[..., Any] = lib.ripm_free
         self.solve: Callable[..., int] = lib.ripm_solve
+        self.eqp: Callable[..., int] = lib.ripm_eqp
+        self.active: Callable[..., None] = lib.ripm_active
 
 
 @lru_cache(maxsize=8)
@@ -159,6 +181,8 @@ class RiccatiIpm:
                               solver="riccati_ipm")
         self._ws = ws
         self._finalizer = weakref.finalize(self, lib.free, ws)
+        #: rows of all stages in order (boxes on inputs, on states, general rows)
+        self.n_rows = int(sum(int(d[f].sum()) for f in ("nbu", "nbx", "ng")))
 
     def solve(self, *, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
               mu0: float = 1e-2, thr: float = 1e-1, tau: float = 0.995,
@@ -176,4 +200,47 @@ class RiccatiIpm:
                                 "res_comp": out[4], "step": out[5]}
         if code == 4:
             info["stage"] = int(out[6])
+        return code, int(out[0]), info
+
+    def active_set(self) -> np.ndarray:
+        """The sides active at the last :meth:`solve`'s iterate: per row (stages in
+        order; in a stage the input boxes, the state boxes, the general rows) ``-1`` where
+        the lower side's multiplier exceeds its slack ``t``, ``1`` likewise the upper side,
+        ``0`` otherwise and on equality rows."""
+        act = np.zeros(self.n_rows, dtype=np.int8)
+        self._lib.active(self._ws, act.ctypes.data)
+        return act
+
+    def solve_on(self, active: np.ndarray, *, tol_stat: float, tol_eq: float,
+                 tol_ineq: float, delta: float = 1e-8, iter_max: int = 5
+                 ) -> tuple[int, int, dict[str, Any]]:
+        """Solve the QP as if the sides in ``active`` (as :meth:`active_set`) were its
+        only inequalities, all of them binding, and check that the result is its optimum.
+
+        The equality-constrained QP (active sides, equality rows and softened equalities
+        with their slacks at their bounds; every other row left out) is solved by Newton
+        steps with one factorisation (its matrix does not depend on the iterate; the steps
+        after the first correct the regularisation ``delta`` of the equality rows) until
+        the stationarity, dynamics and equality residuals are below their tolerances.
+        The result is the QP's optimum when every left-out side holds
+        (``g >= lg - tol_ineq`` etc.), every active side's multiplier and every held
+        slack's multiplier ``>= -tol_stat``: then ``(status 0)`` the solution and
+        multipliers are written to the buffers; otherwise status 5 and ``info["rows"]``
+        the number of rows that fail (``info["stage"]`` the first one's stage).
+
+        Costs one Riccati factorisation and ``iterations`` substitutions, against two
+        substitutions and one factorisation per interior-point iteration."""
+        act = np.ascontiguousarray(active, dtype=np.int8)
+        if act.shape != (self.n_rows,):
+            raise SolverError(f"riccati_ipm: active set of shape {act.shape}, expected "
+                              f"({self.n_rows},)", solver="riccati_ipm")
+        arg = np.array([tol_stat, tol_eq, tol_ineq, 0.0, 0.0, 0.0, 0.0, 0.0, delta, 0.0, 0.0])
+        out = np.zeros(8)
+        code = int(self._lib.eqp(self._ws, act.ctypes.data, int(iter_max), arg.ctypes.data,
+                                 out.ctypes.data))
+        info: dict[str, Any] = {"res_stat": out[1], "res_eq": out[2], "res_ineq": out[3]}
+        if code in (4, 5):
+            info["stage"] = int(out[6])
+        if code == 5:
+            info["rows"] = int(out[7])
         return code, int(out[0]), info

@@ -4,12 +4,15 @@ point (:mod:`ilc_opt.qp.riccati_ipm`).
 The QP is mapped onto stages by :class:`~ilc_opt.qp.ocp_layout.OcpLayout` exactly as for
 HPIPM (set up once per pattern, refilled per solve); the solver reads those buffers in
 place. Each iteration costs one Riccati factorisation and two substitutions,
-``O(N (nx + nu)^3)``.
+``O(N (nx + nu)^3)``; a solve on the last active set (tried first) one factorisation in
+all.
 """
 
 from __future__ import annotations
 
 from typing import Any, cast
+
+import numpy as np
 
 from ..riccati_ipm import RIPM_STATUS, RiccatiIpm
 from .base import QPData
@@ -40,6 +43,15 @@ class RiccatiIpmBackend(StageBackend):
     iter_max : int
         Iteration cap (there is no infeasibility certificate: an infeasible QP ends here or
         at the minimum step, reported as not solved, and the chain falls back).
+    guess : bool
+        First solve on the active set of this pattern's last interior-point solution
+        (:meth:`~ilc_opt.qp.riccati_ipm.RiccatiIpm.solve_on`; on a new pattern: no row
+        active), accepted only if it is the QP's optimum, else the interior point. The
+        record's ``extra["path"]`` says which (``"active_set"`` or ``"interior_point"``,
+        with ``guess_status`` when a guess was refused). On the bench QP (only the
+        docking equalities bind) an update then costs one factorisation and one or two
+        substitutions; where the binding rows change every trial the refused guess costs
+        about one interior-point iteration.
     **args
         Further arguments of :meth:`~ilc_opt.qp.riccati_ipm.RiccatiIpm.solve` (``thr``,
         ``tau``, ``alpha_min``, ``delta``).
@@ -48,19 +60,35 @@ class RiccatiIpmBackend(StageBackend):
     name = "riccati_ipm"
 
     def __init__(self, tol: float = 1e-10, tol_comp: float = 1e-14, mu0: float = 1e-2,
-                 iter_max: int = 60, **args: Any) -> None:
+                 iter_max: int = 60, guess: bool = True, **args: Any) -> None:
         super().__init__()
         self.tol, self.tol_comp = float(tol), float(tol_comp)
+        self.guess = bool(guess)
         self.args = {"mu0": float(mu0), "iter_max": int(iter_max), **args}
         self._ipm: RiccatiIpm | None = None
+        self._active: np.ndarray | None = None
 
     def _filled(self, qp: QPData, new: bool) -> None:
         if new:
             self._ipm = RiccatiIpm(self._ocp)
+            self._active = np.zeros(self._ipm.n_rows, dtype=np.int8)
 
     def _run(self) -> tuple[int, str, int, dict[str, Any]]:
         ipm = cast(RiccatiIpm, self._ipm)  # after setup()
-        code, it, info = ipm.solve(tol_stat=self.tol * stationarity_scale(self._qp),
-                                   tol_eq=self.tol, tol_ineq=self.tol,
-                                   tol_comp=self.tol_comp, **self.args)
+        tols: dict[str, Any] = {"tol_stat": self.tol * stationarity_scale(self._qp),
+                                "tol_eq": self.tol, "tol_ineq": self.tol}
+        guessed: dict[str, Any] = {}
+        if self.guess and self._active is not None:
+            code, it, info = ipm.solve_on(self._active, delta=self.args.get("delta", 1e-8),
+                                          **tols)
+            if code == 0:
+                info["path"] = "active_set"
+                info["active_rows"] = int(np.count_nonzero(self._active))
+                return code, RIPM_STATUS[0], it, info
+            guessed = {"guess_status": RIPM_STATUS.get(code, f"status {code}"),
+                       "guess_iterations": it, "guess_rows_failed": info.get("rows", 0)}
+        code, it, info = ipm.solve(tol_comp=self.tol_comp, **tols, **self.args)
+        if code == 0:
+            self._active = ipm.active_set()
+        info.update(path="interior_point", **guessed)
         return code, RIPM_STATUS.get(code, f"status {code}"), it, info
