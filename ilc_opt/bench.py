@@ -44,7 +44,13 @@ Phases (the median and minimum wall-clock seconds over the repeats are recorded)
 
 Backends side by side: at every N the QP of the last timed trial is solved afresh by
 every installed backend (setup + solve, the law's tolerances): iterations, seconds,
-objective, largest violation and whether the KKT test accepted it.
+objective, largest violation and whether the KKT test accepted it; ``riccati_ipm`` both
+as the law runs it (guess first) and as the interior point alone (``riccati_ipm/ipm``).
+
+The bench QP's inequality rows do not bind at its optima (only the docking equalities
+carry multipliers), so from the first update on ``riccati_ipm`` solves it on the guessed
+active set (``paths`` of ``qp_solve``); the binding studies' figures in
+docs/performance.md show the interior point at work.
 
 Limits: each phase's time is also shown as a ratio to a limit estimate, its operation
 count divided by a rate measured at start (:func:`machine_rates`: dense ``matmul`` flop
@@ -54,8 +60,9 @@ rate and ``copyto`` memory bandwidth). Counts (per trial, ``n = nx + nu``):
   / linearisation function (``Function.n_instructions``);
 * ``noilc_riccati``: ``N (4 nx^3 + 6 nx^2 nu + 2 nx nu^2 + nu^3/3 + 2 ny nx^2)`` flops (the
   backward sweep's matrix products and factorisation);
-* ``qp_solve``: iterations times ``N (n^3/3 + 2 n^2 nx + 2 ng n^2)`` flops (one Riccati
-  factorisation of the interior-point step per iteration, ``ng`` rows per stage);
+* ``qp_solve``: Riccati factorisations (:func:`factorisations`: one on the guessed
+  active set, one per interior-point iteration) times ``N (n^3/3 + 2 n^2 nx + 2 ng n^2)``
+  flops (``ng`` rows per stage; the substitutions are not counted);
 * ``qp_setup``, ``qp_refill``, ``qp_update``: the bytes of the QP's matrices (16 B per
   stored entry of P and A: value and index) moved once;
 * ``constrained_update`` and ``trial_cycle``: the sums of their phases' limits.
@@ -108,6 +115,7 @@ from .model import Model, Trajectory
 from .plants import SimulatedPlant
 from .problem import Problem, build_problem
 from .qp import NormOptimalQP, QPSolver, SolveRecord, available_solvers
+from .qp.backends import RiccatiIpmBackend
 from .reference import Reference
 from .weights import expand_weight, masked_output_weight
 
@@ -125,6 +133,7 @@ __all__ = [
     "bench_problem",
     "PROBLEM_FILE",
     "compare_backends",
+    "factorisations",
     "evaluate_targets",
     "fit_exponents",
     "format_backends",
@@ -406,34 +415,54 @@ def _trial_loop(case: BenchCase, timed_trials: int
         one_trial()
     cycle_peak = (mem.peak_mb, mem.rss_delta_mb)
     probe.trace = False
-    cycles, updates, iters, solvers = [], [], [], []
+    cycles, updates, iters, solvers, paths, facts = [], [], [], [], [], []
     for _ in range(timed_trials):
         t_sim, t_lin, t_upd, rec = one_trial()
         cycles.append(t_sim + t_lin + t_upd)
         updates.append(t_upd)
         iters.append(int(rec["iterations"]))
         solvers.append(str(rec["solver"]))
+        paths.append(str(rec["extra"].get("path", "")))
+        facts.append(factorisations(rec))
     for phase in ("qp_refill", "qp_update", "qp_solve"):
         times = probe.times.get(phase, [])
         if not times:  # e.g. the fallback solved every trial: no primary update/solve
             continue
         pk = probe.peaks.get(phase, (0.0, 0.0))
-        info = {"iterations": iters, "solvers": solvers} if phase == "qp_solve" else {}
+        info = ({"iterations": iters, "solvers": solvers, "paths": paths,
+                 "factorisations": facts} if phase == "qp_solve" else {})
         records.append(_record(phase, N, times, pk[0], pk[1], **info))
     records.append(_record("constrained_update", N, updates, *cycle_peak))
     records.append(_record("trial_cycle", N, cycles, *cycle_peak))
     return records, qp
 
 
+def factorisations(record: Mapping[str, Any]) -> int:
+    """Riccati factorisations of a stage solver's solve (from its record's dictionary): one
+    on the guessed active set, one per iteration of the interior point (plus one for a
+    refused guess); other solvers: their iterations."""
+    extra = record.get("extra") or {}
+    if extra.get("path") == "active_set":
+        return 1
+    return int(record["iterations"]) + (1 if "guess_status" in extra else 0)
+
+
 def compare_backends(qp: NormOptimalQP, names: Sequence[str] | None = None
                      ) -> list[dict[str, Any]]:
     """Solve ``qp`` afresh with every backend in ``names`` (default: all installed), one
     after the other, no fallback: setup and solve seconds, iterations, objective ``J``,
-    largest violation, KKT residuals and acceptance."""
+    largest violation, KKT residuals and acceptance. ``riccati_ipm`` is run twice: as the
+    law runs it (its first solve tries the guess "no row active") and as the interior point
+    alone (``riccati_ipm/ipm``, ``guess=False``)."""
     out = []
+    runs: list[tuple[str, Any]] = []
     for name in names if names is not None else available_solvers():
+        runs.append((name, name))
+        if name == "riccati_ipm":
+            runs.append(("riccati_ipm/ipm", RiccatiIpmBackend(guess=False)))
+    for name, backend in runs:
         t0 = time.perf_counter()
-        res = QPSolver(name, fallback=False).solve(qp)
+        res = QPSolver(backend, fallback=False).solve(qp)
         wall = time.perf_counter() - t0
         r = res.record
         out.append({"N": qp.N, "solver": name, "status": r.status, "accepted": r.accepted,
@@ -474,7 +503,7 @@ def machine_rates(seconds: float = 0.5) -> dict[str, float]:
     return {"flops_per_s": flops, "bytes_per_s": 2.0 * x.nbytes / best}
 
 
-def phase_counts(case: BenchCase, qp: NormOptimalQP, iterations: float
+def phase_counts(case: BenchCase, qp: NormOptimalQP, factors: float
                  ) -> dict[str, tuple[str, float]]:
     """Operation count of each phase at the case's N: ``(kind, count)`` with kind
     ``'flops'`` or ``'bytes'`` (see the module docstring)."""
@@ -494,8 +523,8 @@ def phase_counts(case: BenchCase, qp: NormOptimalQP, iterations: float
         "qp_setup": ("bytes", qp_bytes),
         "qp_refill": ("bytes", qp_bytes),
         "qp_update": ("bytes", qp_bytes),
-        "qp_solve": ("flops", float(iterations * N * (n**3 / 3 + 2 * n**2 * nx
-                                                      + 2 * ng * n**2))),
+        "qp_solve": ("flops", float(factors * N * (n**3 / 3 + 2 * n**2 * nx
+                                                   + 2 * ng * n**2))),
     }
 
 
@@ -544,8 +573,8 @@ def _phases(case: BenchCase, repeats: int, qp_trials: int,
         loop, qp = _trial_loop(case, qp_trials)
         recs += loop
         if rates is not None:
-            its = [r["info"]["iterations"] for r in loop if r["phase"] == "qp_solve"]
-            add_limits(recs, phase_counts(case, qp, float(np.median(its[0]) if its else 0)),
+            fac = [r["info"]["factorisations"] for r in loop if r["phase"] == "qp_solve"]
+            add_limits(recs, phase_counts(case, qp, float(np.median(fac[0]) if fac else 0)),
                        rates, N)
         if compare:
             backends = compare_backends(qp)
@@ -706,11 +735,11 @@ def format_backends(rows: Sequence[dict[str, Any]]) -> str:
     """The side-by-side table of :func:`compare_backends` results."""
     lines = ["backends on the same QP (fresh setup + solve, no fallback; J = objective, "
              "viol = largest row violation, acc = KKT test passed)",
-             f"{'N':>6} {'solver':<10} {'status':<22} {'it':>5} {'setup':>10} {'solve':>10}"
+             f"{'N':>6} {'solver':<15} {'status':<22} {'it':>5} {'setup':>10} {'solve':>10}"
              f" {'J':>22} {'viol':>9} {'dual':>9} {'acc':>4}"]
     for r in rows:
         J = "-" if r["objective"] is None else f"{r['objective']:.15g}"
-        lines.append(f"{r['N']:>6} {r['solver']:<10} {str(r['status'])[:22]:<22} "
+        lines.append(f"{r['N']:>6} {r['solver']:<15} {str(r['status'])[:22]:<22} "
                      f"{r['iterations']:>5} {_fmt_s(r['setup_s']):>10} "
                      f"{_fmt_s(r['solve_s']):>10} {J:>22} {r['max_violation']:>9.1e} "
                      f"{r['dual_res']:>9.1e} {'yes' if r['accepted'] else 'no':>4}")

@@ -39,12 +39,20 @@ def _check_doc(doc: dict, sizes: tuple[int, ...]) -> None:
     solve = next(r for r in records if r["phase"] == "qp_solve")
     assert all(s in ("riccati_ipm", "hpipm", "osqp", "clarabel", "piqp")
                for s in solve["info"]["solvers"])
+    assert len(solve["info"]["factorisations"]) == len(solve["info"]["solvers"])
     # every installed backend solved the same QP, side by side
     from ilc_opt.qp import available_solvers
 
     for N in sizes:
         rows = [b for b in doc["backends"] if b["N"] == N]
-        assert [b["solver"] for b in rows] == list(available_solvers())
+        expected = [n for s in available_solvers()
+                    for n in ((s, "riccati_ipm/ipm") if s == "riccati_ipm" else (s,))]
+        assert [b["solver"] for b in rows] == expected
+        # both riccati_ipm paths reach the same optimum
+        by = {b["solver"]: b for b in rows}
+        if "riccati_ipm" in by:
+            J1, J2 = by["riccati_ipm"]["objective"], by["riccati_ipm/ipm"]["objective"]
+            assert abs(J1 - J2) <= 1e-8 * max(1.0, abs(J2))
         accepted = [b for b in rows if b["accepted"]]
         assert accepted
         J = [b["objective"] for b in accepted]
@@ -132,3 +140,12 @@ def test_import_and_cli_help_load_no_numerical_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert "HEAVY []" in out
+
+
+def test_factorisations_counts_one_per_interior_point_iteration_and_refused_guess():
+    f = bench.factorisations
+    assert f({"iterations": 2, "extra": {"path": "active_set"}}) == 1
+    assert f({"iterations": 13, "extra": {"path": "interior_point",
+                                          "guess_status": "guess_not_optimal"}}) == 14
+    assert f({"iterations": 13, "extra": {"path": "interior_point"}}) == 13
+    assert f({"iterations": 7, "extra": {}}) == 7
