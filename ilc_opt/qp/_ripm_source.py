@@ -305,17 +305,21 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
                       res_t *o)
 {
     stage_t *s = &w->st[k];
+    /* contiguous columns throughout (R and Q are stored symmetric: R[i, c] = R[c, i]) */
     for (int i = 0; i < nu; ++i) {
         double v = s->r[i];
-        for (int c = 0; c < nu; ++c) v += s->R[i + c * nu] * s->u[c];
-        for (int c = 0; c < nx; ++c) v += s->S[i + c * nu] * s->x[c];
+        for (int c = 0; c < nu; ++c) v += s->R[c + i * nu] * s->u[c];
         for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->pi[l];
         s->ru[i] = v;
+    }
+    for (int c = 0; c < nx; ++c) {
+        double a = s->x[c];
+        for (int i = 0; i < nu; ++i) s->ru[i] += s->S[i + c * nu] * a;
     }
     const double *pim = k > 0 ? w->st[k - 1].pi : NULL;
     for (int i = 0; i < nx; ++i) {
         double v = s->q[i] - pim[i];
-        for (int c = 0; c < nx; ++c) v += s->Q[i + c * nx] * s->x[c];
+        for (int c = 0; c < nx; ++c) v += s->Q[c + i * nx] * s->x[c];
         for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->u[c];
         for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->pi[l];
         s->rx[i] = v;
@@ -379,13 +383,17 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         o->stat = fmax(o->stat, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
     if (k < w->N) {
         const double *xn = w->st[k + 1].x;
-        for (int l = 0; l < nx1; ++l) {
-            double v = s->b[l] - xn[l];
-            for (int c = 0; c < nx; ++c) v += s->A[l + c * nx1] * s->x[c];
-            for (int c = 0; c < nu; ++c) v += s->B[l + c * nx1] * s->u[c];
-            s->rpi[l] = v;
-            o->eq = fmax(o->eq, fabs(v));
+        double *rp = s->rpi;
+        for (int l = 0; l < nx1; ++l) rp[l] = s->b[l] - xn[l];
+        for (int c = 0; c < nx; ++c) {
+            double a = s->x[c];
+            for (int l = 0; l < nx1; ++l) rp[l] += s->A[l + c * nx1] * a;
         }
+        for (int c = 0; c < nu; ++c) {
+            double a = s->u[c];
+            for (int l = 0; l < nx1; ++l) rp[l] += s->B[l + c * nx1] * a;
+        }
+        for (int l = 0; l < nx1; ++l) o->eq = fmax(o->eq, fabs(rp[l]));
     }
 }
 
@@ -716,15 +724,18 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
     double m = 0.0;
     for (int i = 0; i < nu; ++i) {
         double v = 0.0;
-        for (int c = 0; c < nu; ++c) v += s->R[i + c * nu] * s->du[c];
-        for (int c = 0; c < nx; ++c) v += s->S[i + c * nu] * s->dx[c];
+        for (int c = 0; c < nu; ++c) v += s->R[c + i * nu] * s->du[c];
         for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->dpi[l];
         s->ru[i] += v;
+    }
+    for (int c = 0; c < nx; ++c) {
+        double a = s->dx[c];
+        for (int i = 0; i < nu; ++i) s->ru[i] += s->S[i + c * nu] * a;
     }
     const double *dpim = k > 0 ? w->st[k - 1].dpi : NULL;
     for (int i = 0; i < nx; ++i) {
         double v = -dpim[i];
-        for (int c = 0; c < nx; ++c) v += s->Q[i + c * nx] * s->dx[c];
+        for (int c = 0; c < nx; ++c) v += s->Q[c + i * nx] * s->dx[c];
         for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->du[c];
         for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->dpi[l];
         s->rx[i] += v;
@@ -772,13 +783,17 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
     for (int i = 0; i < nx; ++i) m = fmax(m, fabs(s->rx[i]));
     if (k < w->N) {
         const double *dxn = w->st[k + 1].dx;
-        for (int l = 0; l < nx1; ++l) {
-            double v = -dxn[l];
-            for (int c = 0; c < nx; ++c) v += s->A[l + c * nx1] * s->dx[c];
-            for (int c = 0; c < nu; ++c) v += s->B[l + c * nx1] * s->du[c];
-            s->rpi[l] += v;
-            m = fmax(m, fabs(s->rpi[l]));
+        double *rp = s->rpi;
+        for (int l = 0; l < nx1; ++l) rp[l] -= dxn[l];
+        for (int c = 0; c < nx; ++c) {
+            double a = s->dx[c];
+            for (int l = 0; l < nx1; ++l) rp[l] += s->A[l + c * nx1] * a;
         }
+        for (int c = 0; c < nu; ++c) {
+            double a = s->du[c];
+            for (int l = 0; l < nx1; ++l) rp[l] += s->B[l + c * nx1] * a;
+        }
+        for (int l = 0; l < nx1; ++l) m = fmax(m, fabs(rp[l]));
     }
     return m;
 }
