@@ -76,11 +76,19 @@ def test_riccati_kernel_is_built_once_and_falls_back_without_a_compiler(tmp_path
     e, u = rng.standard_normal((30, 2)), np.zeros((30, 2))
     Q = np.broadcast_to(np.eye(2), (30, 2, 2))
     R = 0.1 * Q
-    assert kernel() is not None
+    assert kernel(4, 2, 2) is not None
     libs = sorted(p.name for p in tmp_path.glob("*.so"))
     assert len(libs) == 1
-    du_c = noilc_riccati(ltv, e, u, Q, R, compiled=True)
-    assert kernel() is not None and sorted(p.name for p in tmp_path.glob("*.so")) == libs
+    du_c = noilc_riccati(ltv, e, u, Q, R, compiled=True)  # the library for its sizes
+    assert kernel(4, 2, 2) is not None
+    assert sorted(p.name for p in tmp_path.glob("*.so")) == libs
+    # another size: a library of its own; the generic one gives the same update
+    assert kernel() is not None and len(list(tmp_path.glob("*.so"))) == 2
+    from ilc_opt.laws._riccati_c import riccati_c
+
+    du_g, bad = riccati_c(kernel(), ltv.A, ltv.B, ltv.C, ltv.D, Q, R, None, e, u)
+    assert bad == -1
+    np.testing.assert_allclose(du_g, du_c, rtol=1e-12, atol=1e-14)
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path / "empty"))
     assert kernel() is None

@@ -3,9 +3,11 @@
 The same recursion as :func:`ilc_opt.laws.riccati.noilc_riccati` (backward gains, forward
 input change, docs/theory/riccati.rst), written as plain C loops over row-major stage
 arrays with the dimensions as run-time arguments, so one library serves every model. It
-is built by :func:`ilc_opt._codegen.shared_library` (``cc -O3``, cached on disk by the hash
-of the source) and called through ctypes on the NumPy buffers, without copies of the
-stage arrays. Per stage it forms P A, P B, H, G, g, a Cholesky factorisation of H and the
+is built by :func:`ilc_opt._codegen.shared_library` (``cc -O3 -march=native``, reassociation
+allowed so the row updates vectorise; cached on disk by the hash of the source, flags and
+CPU), with the model's sizes fixed at compile time (one library per size; other sizes
+take the run-time path of the same library), and called through ctypes on the NumPy
+buffers, without copies of the stage arrays. Per stage it forms P A, P B, H, G, g, a Cholesky factorisation of H and the
 two triangular solves for [K k], then P = C'QC + A'PA - G'K (its upper triangle, mirrored) and
 s = C'Qe + A's - G'k; the forward pass is du = k - K dx, dx+ = A dx + B du.
 
@@ -24,20 +26,26 @@ import numpy as np
 
 from .._codegen import load_compiled
 
-__all__ = ["SOURCE", "kernel", "riccati_c"]
+__all__ = ["SOURCE", "kernel", "riccati_c", "source"]
 
 SOURCE = r"""
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
 
+#ifndef NXC
+#define NXC 0
+#define NUC 0
+#define NYC 0
+#endif
+
 /* Returns -1 on success, else the sample t at which H_t is not positive definite.
    S may be NULL (S = 0). work: N nu (nx + 1) + 2 nx nx + nx nu + ny (nx + nu + 1)
    + nu (nu + nx + 1) + 4 nx doubles. */
-int ilc_noilc_riccati(int nx, int nu, int ny, int N, const double *A, const double *B,
-                      const double *C, const double *D, const double *Q, const double *R,
-                      const double *S, const double *e, const double *u, double *du,
-                      double *work)
+static inline __attribute__((always_inline)) int
+sweep(const int nx, const int nu, const int ny, int N, const double *A, const double *B,
+      const double *C, const double *D, const double *Q, const double *R, const double *S,
+      const double *e, const double *u, double *du, double *work)
 {
     double *K = work, *k = K + (size_t)N * nu * nx;
     double *P = k + (size_t)N * nu, *PA = P + nx * nx;
@@ -182,9 +190,22 @@ int ilc_noilc_riccati(int nx, int nu, int ny, int N, const double *A, const doub
     }
     return -1;
 }
+
+/* the sizes NXC, NUC, NYC fixed at compile time (the loops unroll and vectorise), any
+   other sizes at run time */
+int ilc_noilc_riccati(int nx, int nu, int ny, int N, const double *A, const double *B,
+                      const double *C, const double *D, const double *Q, const double *R,
+                      const double *S, const double *e, const double *u, double *du,
+                      double *work)
+{
+    if (NXC > 0 && nx == NXC && nu == NUC && ny == NYC)
+        return sweep(NXC, NUC, NYC, N, A, B, C, D, Q, R, S, e, u, du, work);
+    return sweep(nx, nu, ny, N, A, B, C, D, Q, R, S, e, u, du, work);
+}
 """
 
-_FLAGS = ("-O3", "-fPIC", "-shared")
+_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-fno-signed-zeros",
+          "-fassociative-math", "-fPIC", "-shared")
 _vp = ctypes.c_void_p
 _i = ctypes.c_int
 
@@ -197,10 +218,17 @@ def _open(path: str) -> Callable[..., int]:
     return cast("Callable[..., int]", fun)
 
 
-def kernel() -> Callable[..., int] | None:
-    """The compiled sweep (built on first use, then loaded from the disk cache), or None
-    without a working compiler."""
-    return load_compiled("ilc_noilc_riccati", SOURCE, _open, flags=_FLAGS, libs=("-lm",))
+def source(nx: int = 0, nu: int = 0, ny: int = 0) -> str:
+    """The C source with the sizes ``(nx, nu, ny)`` fixed at compile time (0: none)."""
+    return f"#define NXC {int(nx)}\n#define NUC {int(nu)}\n#define NYC {int(ny)}\n" + SOURCE
+
+
+def kernel(nx: int = 0, nu: int = 0, ny: int = 0) -> Callable[..., int] | None:
+    """The compiled sweep, specialised for ``(nx, nu, ny)`` (every other size runs too, at
+    run-time sizes; one library per size and machine, built on first use, then loaded from
+    the disk cache), or None without a working compiler."""
+    return load_compiled("ilc_noilc_riccati", source(nx, nu, ny), _open, flags=_FLAGS,
+                         libs=("-lm",))
 
 
 def _ptr(a: np.ndarray) -> int:

@@ -151,7 +151,7 @@ def noilc_riccati(
     u = as_array("u", u, (N, nu))
     no_S = S is None
     Q, R, S = _check_weights(ltv, Q, R, S)
-    fun = kernel() if use_codegen(N, compiled) else None
+    fun = kernel(ltv.nx, ltv.nu, ltv.ny) if use_codegen(N, compiled) else None
     if fun is not None:
         du, t_bad = riccati_c(fun, ltv.A, ltv.B, ltv.C, ltv.D, Q, R, None if no_S else S,
                               e, u)

@@ -148,8 +148,9 @@ def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[s
     """The ``solver="auto"`` order for ``qp``.
 
     Rule: a QP with stage layout goes to the Riccati interior points first, linear in N:
-    the compiled ``riccati_ipm`` (where a C compiler is available), then HPIPM (on the
-    N = 8000 bench QP both take 5 iterations, HPIPM ~0.3 s with the casadi wheel's generic
+    the compiled ``riccati_ipm`` (where a C compiler is available; it first tries the last
+    solution's active set, one factorisation), then HPIPM (on the N = 8000 bench QP both
+    take 4-5 iterations as interior points, HPIPM ~0.3 s with the casadi wheel's generic
     BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s for OSQP); then PIQP,
     then Clarabel (interior points with infeasibility certificates, accurate on
     ill-conditioned QPs where ADMM is not). A QP without stage layout starts at PIQP. OSQP
