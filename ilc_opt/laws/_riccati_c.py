@@ -43,15 +43,20 @@ SOURCE = r"""
    S may be NULL (S = 0). work: N nu (nx + 1) + 2 nx nx + nx nu + ny (nx + nu + 1)
    + nu (nu + nx + 1) + 4 nx doubles. */
 static inline __attribute__((always_inline)) int
-sweep(const int nx, const int nu, const int ny, int N, const double *A, const double *B,
-      const double *C, const double *D, const double *Q, const double *R, const double *S,
-      const double *e, const double *u, double *du, double *work)
+sweep(const int nx, const int nu, const int ny, int N, const double *restrict A,
+      const double *restrict B, const double *restrict C, const double *restrict D,
+      const double *restrict Q, const double *restrict R, const double *restrict S,
+      const double *restrict e, const double *restrict u, double *restrict du,
+      double *restrict work)
 {
-    double *K = work, *k = K + (size_t)N * nu * nx;
-    double *P = k + (size_t)N * nu, *PA = P + nx * nx;
-    double *PB = PA + nx * nx, *QC = PB + nx * nu, *QD = QC + ny * nx, *Qe = QD + ny * nu;
-    double *H = Qe + ny, *G = H + nu * nu, *g = G + nu * nx, *s = g + nu, *sn = s + nx;
-    double *dx = sn + nx, *dxn = dx + nx;
+    /* disjoint parts of work (restrict: the compiler may keep and vectorise them) */
+    double *restrict K = work, *restrict k = K + (size_t)N * nu * nx;
+    double *restrict P = k + (size_t)N * nu, *restrict PA = P + nx * nx;
+    double *restrict PB = PA + nx * nx, *restrict QC = PB + nx * nu;
+    double *restrict QD = QC + ny * nx, *restrict Qe = QD + ny * nu;
+    double *restrict H = Qe + ny, *restrict G = H + nu * nu, *restrict g = G + nu * nx;
+    double *restrict s = g + nu, *restrict sn = s + nx;
+    double *restrict dx = sn + nx, *restrict dxn = dx + nx;
     memset(P, 0, sizeof(double) * nx * nx);
     memset(s, 0, sizeof(double) * nx);
     for (int t = N - 1; t >= 0; --t) {
