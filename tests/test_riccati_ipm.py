@@ -92,15 +92,26 @@ def test_compiling_switched_off_leaves_auto_at_hpipm(monkeypatch):
         QPSolver("riccati_ipm")
 
 
-def _all_kinds(seed):
-    *_, (name, ltv, mask, Q, R, S, e, u, groups) = _constrained_variants(seed)
-    assert name == "all_kinds"
+def _buffers(ltv, groups, mask, Q, R, S, e, u):
+    """The QP of the groups, its stage layout and filled buffers."""
     qp = NormOptimalQP(ltv, groups, mask.any(axis=1))
     qp.fill(ltv, e, u, Q, R, S)
     layout = OcpLayout(qp)
     ocp = layout.new_ocp()
     layout.fill(ocp, qp)
     return qp, layout, ocp
+
+
+def _all_kinds(seed):
+    """The all-kinds QP of the seed solved by the interior point: the QP, layout, buffers,
+    solver, its primal and dual solution and its active set."""
+    *_, (name, ltv, mask, Q, R, S, e, u, groups) = _constrained_variants(seed)
+    assert name == "all_kinds"
+    qp, layout, ocp = _buffers(ltv, groups, mask, Q, R, S, e, u)
+    ipm = RiccatiIpm(ocp)
+    assert ipm.solve(**TOLS)[0] == 0
+    z, y = layout.extract(ocp, qp)
+    return qp, layout, ocp, ipm, z, y, ipm.active_set()
 
 
 def test_the_interior_points_active_set_reproduces_its_optimum():
@@ -110,11 +121,7 @@ def test_the_interior_points_active_set_reproduces_its_optimum():
     most 3 substitutions, and the KKT conditions hold."""
     kinds = set()
     for seed in (0, 1, 2):
-        qp, layout, ocp = _all_kinds(seed)
-        ipm = RiccatiIpm(ocp)
-        assert ipm.solve(**TOLS)[0] == 0
-        z1, y1 = layout.extract(ocp, qp)
-        act = ipm.active_set()
+        qp, layout, ocp, ipm, z1, y1, act = _all_kinds(seed)
         kinds |= set(np.unique(act).tolist())
         code, it, _ = ipm.solve_on(act, **EQP_TOLS)
         assert code == 0 and it <= 3
@@ -132,22 +139,13 @@ def test_a_wrong_active_set_is_refused():
     rows that fail counted). One input bound 1 away from the optimum and nothing else: held
     at either side, its multiplier has the wrong sign (exactly that row fails); left out,
     the optimum is the Riccati NOILC update."""
-    qp, layout, ocp = _all_kinds(0)
-    ipm = RiccatiIpm(ocp)
-    assert ipm.solve(**TOLS)[0] == 0
-    act = ipm.active_set()
+    *_, ipm, _, _, act = _all_kinds(0)
     code, _, info = ipm.solve_on(np.zeros_like(act), **EQP_TOLS)
     assert code == 5 and info["rows"] > 0
-    ltv, mask, Q, R, S, e, u = _random_noilc_data()
+    qp, layout, ocp = _one_row_qp(1.0)
+    ltv, _, Q, R, S, e, u = _random_noilc_data()
     k = ltv.N // 2
     du = noilc_riccati(ltv, e, u, Q, R, S)
-    at = u[k, 0] + du[k, 0]
-    one = SignalBounds("one", labels=("u0",), lower=at - 1.0, upper=at + 1.0, samples=(k,))
-    qp = NormOptimalQP(ltv, [one], mask.any(axis=1))
-    qp.fill(ltv, e, u, Q, R, S)
-    layout = OcpLayout(qp)
-    ocp = layout.new_ocp()
-    layout.fill(ocp, qp)
     ipm = RiccatiIpm(ocp)
     assert ipm.n_rows == 1
     for side in (-1, 1):
@@ -162,7 +160,7 @@ def test_the_backend_tries_the_last_active_set_first():
     point solves it; the same QP again: solved on its active set; new data whose active set
     differs: whichever path, the optimum of tight Clarabel. guess=False: always the
     interior point."""
-    qp, *_ = _all_kinds(1)
+    qp = _all_kinds(1)[0]
     solver = QPSolver(RiccatiIpmBackend(), fallback=False)
     r1 = solver.solve(qp)
     assert r1.ok and r1.record.extra["path"] == "interior_point"
@@ -182,3 +180,58 @@ def test_the_backend_tries_the_last_active_set_first():
         r = plain.solve(qp)
         assert r.ok and r.record.extra["path"] == "interior_point"
         assert "guess_status" not in r.record.extra
+
+
+def _one_row_qp(upper_gap):
+    """The NOILC QP with one box on u0 at the middle sample, its upper bound ``upper_gap``
+    from the unconstrained optimum (negative: the bound binds), the lower one 1 below."""
+    ltv, mask, Q, R, S, e, u = _random_noilc_data()
+    k = ltv.N // 2
+    at = u[k, 0] + noilc_riccati(ltv, e, u, Q, R, S)[k, 0]
+    one = SignalBounds("one", labels=("u0",), lower=at - 1.0, upper=at + upper_gap,
+                       samples=(k,))
+    return _buffers(ltv, [one], mask, Q, R, S, e, u)
+
+
+def test_a_refused_guess_is_corrected_by_active_set_steps():
+    """One box binding at its upper side: guessed inactive, the violated side is made
+    active (one correction); guessed at the wrong side, the wrong-signed side is left out,
+    then the violated one made active (two). Every accepted answer is the interior point's
+    optimum."""
+    qp, layout, ocp = _one_row_qp(-0.5)
+    ipm = RiccatiIpm(ocp)
+    assert ipm.solve(**TOLS)[0] == 0
+    z1, _ = layout.extract(ocp, qp)
+    assert ipm.active_set().tolist() == [1]
+    for start, needed in ((0, 1), (-1, 2)):
+        guess = np.array([start], np.int8)
+        assert ipm.solve_on(guess, rounds=needed - 1, **EQP_TOLS)[0] == 5
+        code, _, info = ipm.solve_on(guess, rounds=needed, **EQP_TOLS)
+        assert code == 0 and info["corrections"] == needed
+        assert ipm.last_guess.tolist() == [1]
+        z2, _ = layout.extract(ocp, qp)
+        assert np.linalg.norm(z2 - z1) <= 1e-9 * np.linalg.norm(z1)
+
+
+def test_corrected_guesses_are_accepted_only_at_the_optimum():
+    """Active sets of every row kind with one binding side dropped, one side added, or
+    both, corrected up to four times: whatever is accepted is the interior point's
+    optimum (the corrections change all failing rows at once and need not converge on
+    such QPs; they are a shortcut, the check is what decides)."""
+    accepted = 0
+    for seed in (0, 1, 2):
+        qp, layout, ocp, ipm, z1, _, act = _all_kinds(seed)
+        held = np.flatnonzero(np.isin(act, (-1, 1)))
+        idle = np.flatnonzero(act == 0)
+        for change in ([(held[0], 0)], [(idle[-1], -1)], [(held[0], 0), (idle[-1], -1)]):
+            wrong = act.copy()
+            for i, v in change:
+                wrong[i] = v
+            for rounds in (0, 2, 4):
+                code, _, _ = ipm.solve_on(wrong, rounds=rounds, **EQP_TOLS)
+                assert code in (0, 5)
+                if code == 0:
+                    accepted += 1
+                    z2, _ = layout.extract(ocp, qp)
+                    assert np.linalg.norm(z2 - z1) <= 1e-9 * np.linalg.norm(z1)
+    assert accepted >= 1

@@ -7,12 +7,16 @@ is built by :func:`ilc_opt._codegen.shared_library` (``cc -O3 -march=native``, r
 allowed so the row updates vectorise; cached on disk by the hash of the source, flags and
 CPU), with the model's sizes fixed at compile time (one library per size; other sizes
 take the run-time path of the same library), and called through ctypes on the NumPy
-buffers, without copies of the stage arrays. Per stage it forms P A, P B, H, G, g, a Cholesky factorisation of H and the
-two triangular solves for [K k], then P = C'QC + A'PA - G'K (its upper triangle, mirrored) and
-s = C'Qe + A's - G'k; the forward pass is du = k - K dx, dx+ = A dx + B du.
+buffers, without copies of the stage arrays. Per stage it forms P A, P B, H, G, g, a
+Cholesky factorisation of H and the two triangular solves for [K k], then
+P = C'QC + A'PA - G'K (its upper triangle, mirrored) and s = C'Qe + A's - G'k; the
+forward pass is du = k - K dx, dx+ = A dx + B du.
 
 Measured on the closed-loop quadrotor (nx = 12, nu = ny = 4) at N = 8000, one core of a
-shared 2-core Xeon: 24 ms, against 100-130 ms for the NumPy sweep.
+shared 2-core Xeon: 24 ms with run-time sizes and ``-O3`` (100-130 ms for the NumPy
+sweep); 36 -> 27 ms (median, same process) with the sizes fixed and ``-march=native``.
+The recursion is bound by its chain of dependent stages, not by its flops: other flags
+(``-O2 -ftree-vectorize``, 512-bit vectors, no unrolling) all gave 22-26 ms.
 """
 
 from __future__ import annotations

@@ -1052,27 +1052,39 @@ INLINE rowsol_t row_solution(const stage_t *s, int i, double g)
 /* Is the solution on the guessed set the QP's optimum? Every left-out side met and every
    free slack above its bound (within tol_ineq), every active side's multiplier and every
    slack bound's multiplier >= 0 (within tol_dual). Returns the number of rows that fail;
-   *kbad the first one's stage. */
-static long check_eqp(ripm_t *w, double tol_ineq, double tol_dual, int *kbad)
+   *kbad the first one's stage. With act, each failing row's entry becomes the guess an
+   active-set step makes: a violated side active, a side with the wrong multiplier left
+   out, a held slack with a negative multiplier free, a free slack below its bound held. */
+static long check_eqp(ripm_t *w, double tol_ineq, double tol_dual, int *kbad,
+                      signed char *act)
 {
     long nbad = 0;
+    size_t r = 0;
     for (int k = 0; k <= w->N; ++k) {
         stage_t *s = &w->st[k];
-        for (int i = 0; i < s->nr; ++i) {
+        for (int i = 0; i < s->nr; ++i, ++r) {
             int j = s->idxs[i], sd = (int)s->sides[i], ok = 1;
             double role = s->role[i], g = row_dot(s, i, s->nu, s->nx, s->u, s->x);
             rowsol_t o = row_solution(s, i, g);
+            signed char a = act ? act[r] : 0;
             if (role == 0.0) {
                 double sl0 = j >= 0 ? s->lls[j] : 0.0, su0 = j >= 0 ? s->lus[j] : 0.0;
-                if ((sd & 1) && g - s->lo[i] + sl0 < -tol_ineq) ok = 0;
-                if ((sd & 2) && s->hi[i] - g + su0 < -tol_ineq) ok = 0;
+                if ((sd & 1) && g - s->lo[i] + sl0 < -tol_ineq) { ok = 0; a = -1; }
+                else if ((sd & 2) && s->hi[i] - g + su0 < -tol_ineq) { ok = 0; a = 1; }
             }
-            if (o.lam_l < -tol_dual || o.lam_h < -tol_dual) ok = 0;
-            if (j >= 0) {
-                if (o.sl < s->lls[j] - tol_ineq || o.su < s->lus[j] - tol_ineq) ok = 0;
-                if (o.mls < -tol_dual || o.mus < -tol_dual) ok = 0;
+            if (o.lam_l < -tol_dual || o.lam_h < -tol_dual) { ok = 0; a = 0; }
+            else if (j >= 0) {
+                int eq = (sd & 4) != 0;
+                if (o.sl < s->lls[j] - tol_ineq || o.su < s->lus[j] - tol_ineq) {
+                    ok = 0; a = eq ? 0 : role < 0.0 ? -1 : 1;
+                } else if (o.mls < -tol_dual) { ok = 0; a = -3; }
+                else if (o.mus < -tol_dual) { ok = 0; a = 3; }
             }
-            if (!ok) { if (!nbad) *kbad = k; ++nbad; }
+            if (!ok) {
+                if (!nbad) *kbad = k;
+                ++nbad;
+                if (act) act[r] = a;
+            }
         }
     }
     return nbad;
@@ -1099,48 +1111,72 @@ static void write_eqp(ripm_t *w)
 
 /* Solve the QP on the guessed set act: Newton steps on that equality-constrained QP (its
    matrix does not depend on the iterate, so one factorisation; the later steps correct
-   the regularisation delta of the equality rows), then the optimality check. arg and out
-   as ripm_solve (out[7]: rows failing the check). Returns 0 solved and optimal, 5 solved
-   on the guess but not the QP's optimum, else as ripm_solve. */
-int ripm_eqp(void *ws, const signed char *act, int iter_max, const double *arg, double *out)
+   the regularisation delta of the equality rows), then the optimality check; while it
+   fails and rounds remain, the next guess is act corrected row by row (check_eqp) and act
+   holds the last set tried. arg and out as ripm_solve (out[7]: rows failing the last
+   check, out[8]: the corrections made). Returns 0 solved and optimal, 5 solved on the
+   guess but not the QP's optimum, else as ripm_solve. */
+static int eqp_round(ripm_t *w, signed char *act, int correct, int iter_max,
+                     const double *arg, double *res, int *it, int *bad, int *kbad, long *nbad);
+
+int ripm_eqp(void *ws, signed char *act, int rounds, int iter_max, const double *arg,
+             double *out)
 {
     ripm_t *w = ws;
     double res[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
-    int it = 0, status = 1, bad = -1, kbad = -1;
+    int it = 0, status = 1, bad = -1, kbad = -1, round = 0;
     long nbad = 0;
     w->delta = arg[8];
-    /* a pivot below ~50 n eps_mach of its diagonal is rounding: taken as real,
-       1 / sqrt(pivot) amplifies the noise (measured on the bench QP's docking equalities:
-       the steps stalled at rates 0.5-0.9 with the test at 0, at 1e-13 they take 1-3 steps;
-       the interior point keeps 0: 1e-13 ended a test QP at the minimum step) */
-    w->pivot_eps = 1e-13;
+    w->pivot_eps = 1e-13;  /* see eqp_round */
     w->eqp = 1;
-    start_eqp(w, act);
-    for (;;) {
-        residuals(w, res);
-        if (!(isfinite(res[0]) && isfinite(res[1]) && isfinite(res[2]))) { status = 3; break; }
-        if (res[0] <= arg[0] && res[1] <= arg[1] && res[2] <= arg[2]) { status = 0; break; }
-        /* after the first step the iterate is within ~delta |nu| of the guess's optimum:
-           a row failing by more than 1e-5 stays failed (a wrong guess costs one step) */
-        if (it == 1 && (nbad = check_eqp(w, fmax(arg[2], 1e-5), fmax(arg[0], 1e-5), &kbad))) {
-            status = 5; break;
-        }
-        if (it >= iter_max) { status = 1; break; }
-        bad = backward(w, it == 0);
-        if (bad >= 0) { status = 4; break; }
-        forward(w);
-        take_step(w, 1.0);
-        ++it;
+    for (;; ++round) {
+        status = eqp_round(w, act, round < rounds, iter_max, arg, res, &it, &bad, &kbad,
+                           &nbad);
+        if (status != 5 || round >= rounds) break;
     }
-    if (status == 0) {
-        nbad = check_eqp(w, arg[2], arg[0], &kbad);
-        if (nbad) status = 5;
-        else write_eqp(w);
-    }
+    if (status == 0) write_eqp(w);
     w->eqp = 0;
     w->pivot_eps = 0.0;
     out[0] = it; out[1] = res[0]; out[2] = res[1]; out[3] = res[2]; out[4] = res[3];
-    out[5] = 1.0; out[6] = bad >= 0 ? bad : kbad; out[7] = (double)nbad;
+    out[5] = 1.0; out[6] = bad >= 0 ? bad : kbad; out[7] = (double)nbad; out[8] = round;
+    return status;
+}
+
+/* One guess: its Newton steps (added to *it) and check; correct: let the check write the
+   next guess into act. */
+static int eqp_round(ripm_t *w, signed char *act, int correct, int iter_max,
+                     const double *arg, double *res, int *it, int *bad, int *kbad, long *nbad)
+{
+    int status = 1, steps = 0;
+    signed char *fix = correct ? act : NULL;
+    /* (pivot_eps = 1e-13: a pivot below ~50 n eps_mach of its diagonal is rounding; taken
+       as real, 1 / sqrt(pivot) amplifies the noise: measured on the bench QP's docking
+       equalities, the steps stalled at rates 0.5-0.9 with the test at 0, at 1e-13 they
+       take 1-3 steps; the interior point keeps 0: 1e-13 ended a test QP at the minimum
+       step) */
+    start_eqp(w, act);
+    *bad = -1;
+    for (;;) {
+        residuals(w, res);
+        if (!(isfinite(res[0]) && isfinite(res[1]) && isfinite(res[2]))) { status = 3; break; }
+        if (res[0] <= arg[0] && res[1] <= arg[1] && res[2] <= arg[2]) {
+            *nbad = check_eqp(w, arg[2], arg[0], kbad, fix);
+            status = *nbad ? 5 : 0;
+            break;
+        }
+        /* after the first step the iterate is within ~delta |nu| of the guess's optimum:
+           a row failing by more than 1e-5 stays failed (a wrong guess costs one step) */
+        if (steps == 1 && (*nbad = check_eqp(w, fmax(arg[2], 1e-5), fmax(arg[0], 1e-5), kbad,
+                                             fix))) {
+            status = 5; break;
+        }
+        if (steps >= iter_max) { status = 1; break; }
+        *bad = backward(w, steps == 0);
+        if (*bad >= 0) { status = 4; break; }
+        forward(w);
+        take_step(w, 1.0);
+        ++steps; ++*it;
+    }
     return status;
 }
 

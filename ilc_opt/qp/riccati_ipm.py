@@ -115,7 +115,7 @@ class _Lib:
         lib.ripm_solve.restype = ctypes.c_int
         lib.ripm_solve.argtypes = [_vp, ctypes.c_int, _vp, _vp]
         lib.ripm_eqp.restype = ctypes.c_int
-        lib.ripm_eqp.argtypes = [_vp, _vp, ctypes.c_int, _vp, _vp]
+        lib.ripm_eqp.argtypes = [_vp, _vp, ctypes.c_int, ctypes.c_int, _vp, _vp]
         lib.ripm_active.restype = None
         lib.ripm_active.argtypes = [_vp, _vp]
         lib.ripm_nptrs.restype = ctypes.c_int
@@ -183,6 +183,8 @@ class RiccatiIpm:
         self._finalizer = weakref.finalize(self, lib.free, ws)
         #: rows of all stages in order (boxes on inputs, on states, general rows)
         self.n_rows = int(sum(int(d[f].sum()) for f in ("nbu", "nbx", "ng")))
+        #: the active set :meth:`solve_on` tried last
+        self.last_guess = np.zeros(self.n_rows, dtype=np.int8)
 
     def solve(self, *, tol_stat: float, tol_eq: float, tol_ineq: float, tol_comp: float,
               mu0: float = 1e-2, thr: float = 1e-1, tau: float = 0.995,
@@ -212,7 +214,7 @@ class RiccatiIpm:
         return act
 
     def solve_on(self, active: np.ndarray, *, tol_stat: float, tol_eq: float,
-                 tol_ineq: float, delta: float = 1e-8, iter_max: int = 5
+                 tol_ineq: float, delta: float = 1e-8, iter_max: int = 5, rounds: int = 0
                  ) -> tuple[int, int, dict[str, Any]]:
         """Solve the QP as if the sides in ``active`` (as :meth:`active_set`) were its
         only inequalities, all of them binding, and check that the result is its optimum.
@@ -228,17 +230,26 @@ class RiccatiIpm:
         multipliers are written to the buffers; otherwise status 5 and ``info["rows"]``
         the number of rows that fail (``info["stage"]`` the first one's stage).
 
-        Costs one Riccati factorisation and ``iterations`` substitutions, against two
-        substitutions and one factorisation per interior-point iteration."""
-        act = np.ascontiguousarray(active, dtype=np.int8)
+        With ``rounds > 0``, a refused guess is corrected row by row up to ``rounds``
+        times (an active-set step: a violated side made active, a side with the wrong
+        multiplier left out, a held slack with a negative multiplier freed, a free slack
+        below its bound held) and solved again; :attr:`last_guess` is the set last tried
+        and ``info["corrections"]`` the rounds used.
+
+        Costs one Riccati factorisation per round and ``iterations`` substitutions in
+        all, against one factorisation and two substitutions per interior-point
+        iteration."""
+        act = np.array(active, dtype=np.int8, copy=True)
         if act.shape != (self.n_rows,):
             raise SolverError(f"riccati_ipm: active set of shape {act.shape}, expected "
                               f"({self.n_rows},)", solver="riccati_ipm")
         arg = np.array([tol_stat, tol_eq, tol_ineq, 0.0, 0.0, 0.0, 0.0, 0.0, delta, 0.0, 0.0])
-        out = np.zeros(8)
-        code = int(self._lib.eqp(self._ws, act.ctypes.data, int(iter_max), arg.ctypes.data,
-                                 out.ctypes.data))
-        info: dict[str, Any] = {"res_stat": out[1], "res_eq": out[2], "res_ineq": out[3]}
+        out = np.zeros(9)
+        code = int(self._lib.eqp(self._ws, act.ctypes.data, int(rounds), int(iter_max),
+                                 arg.ctypes.data, out.ctypes.data))
+        self.last_guess = act
+        info: dict[str, Any] = {"res_stat": out[1], "res_eq": out[2], "res_ineq": out[3],
+                                "corrections": int(out[8])}
         if code in (4, 5):
             info["stage"] = int(out[6])
         if code == 5:

@@ -44,14 +44,17 @@ class RiccatiIpmBackend(StageBackend):
         Iteration cap (there is no infeasibility certificate: an infeasible QP ends here or
         at the minimum step, reported as not solved, and the chain falls back).
     guess : bool
-        First solve on the active set of this pattern's last interior-point solution
+        First solve on the active set of this pattern's last solution
         (:meth:`~ilc_opt.qp.riccati_ipm.RiccatiIpm.solve_on`; on a new pattern: no row
         active), accepted only if it is the QP's optimum, else the interior point. The
         record's ``extra["path"]`` says which (``"active_set"`` or ``"interior_point"``,
         with ``guess_status`` when a guess was refused). On the bench QP (only the
         docking equalities bind) an update then costs one factorisation and one or two
         substitutions; where the binding rows change every trial the refused guess costs
-        about one interior-point iteration.
+        about one interior-point iteration per round.
+    corrections : int
+        Refused guesses corrected and solved again, at most this many times (an
+        active-set step each: one factorisation).
     **args
         Further arguments of :meth:`~ilc_opt.qp.riccati_ipm.RiccatiIpm.solve` (``thr``,
         ``tau``, ``alpha_min``, ``delta``).
@@ -60,10 +63,11 @@ class RiccatiIpmBackend(StageBackend):
     name = "riccati_ipm"
 
     def __init__(self, tol: float = 1e-10, tol_comp: float = 1e-14, mu0: float = 1e-2,
-                 iter_max: int = 60, guess: bool = True, **args: Any) -> None:
+                 iter_max: int = 60, guess: bool = True, corrections: int = 2,
+                 **args: Any) -> None:
         super().__init__()
         self.tol, self.tol_comp = float(tol), float(tol_comp)
-        self.guess = bool(guess)
+        self.guess, self.corrections = bool(guess), int(corrections)
         self.args = {"mu0": float(mu0), "iter_max": int(iter_max), **args}
         self._ipm: RiccatiIpm | None = None
         self._active: np.ndarray | None = None
@@ -80,13 +84,15 @@ class RiccatiIpmBackend(StageBackend):
         guessed: dict[str, Any] = {}
         if self.guess and self._active is not None:
             code, it, info = ipm.solve_on(self._active, delta=self.args.get("delta", 1e-8),
-                                          **tols)
+                                          rounds=self.corrections, **tols)
             if code == 0:
+                self._active = ipm.last_guess
                 info["path"] = "active_set"
                 info["active_rows"] = int(np.count_nonzero(self._active))
                 return code, RIPM_STATUS[0], it, info
             guessed = {"guess_status": RIPM_STATUS.get(code, f"status {code}"),
-                       "guess_iterations": it, "guess_rows_failed": info.get("rows", 0)}
+                       "guess_iterations": it, "guess_rows_failed": info.get("rows", 0),
+                       "guess_corrections": info["corrections"]}
         code, it, info = ipm.solve(tol_comp=self.tol_comp, **tols, **self.args)
         if code == 0:
             self._active = ipm.active_set()
