@@ -47,10 +47,11 @@ every installed backend (setup + solve, the law's tolerances): iterations, secon
 objective, largest violation and whether the KKT test accepted it; ``riccati_ipm`` both
 as the law runs it (guess first) and as the interior point alone (``riccati_ipm/ipm``).
 
-The bench QP's inequality rows do not bind at its optima (only the docking equalities
-carry multipliers), so from the first update on ``riccati_ipm`` solves it on the guessed
-active set (``paths`` of ``qp_solve``); the binding studies' figures in
-docs/performance.md show the interior point at work.
+At N = 2000 and 8000 the bench QP's inequality rows do not bind at its optima (only the
+docking equalities carry multipliers), so from the first update on ``riccati_ipm`` solves
+it on the guessed active set (``paths`` of ``qp_solve``); at N = 500 (the geometry shrunk
+fourfold) rows bind and the interior point solves most updates, as in the binding
+studies of docs/performance.md.
 
 Limits: each phase's time is also shown as a ratio to a limit estimate, its operation
 count divided by a rate measured at start (:func:`machine_rates`: dense ``matmul`` flop
@@ -439,12 +440,13 @@ def _trial_loop(case: BenchCase, timed_trials: int
 
 def factorisations(record: Mapping[str, Any]) -> int:
     """Riccati factorisations of a stage solver's solve (from its record's dictionary): one
-    on the guessed active set, one per iteration of the interior point (plus one for a
-    refused guess); other solvers: their iterations."""
+    per guessed active set tried (the guess and its corrections), one per iteration of the
+    interior point; other solvers: their iterations."""
     extra = record.get("extra") or {}
     if extra.get("path") == "active_set":
-        return 1
-    return int(record["iterations"]) + (1 if "guess_status" in extra else 0)
+        return 1 + int(extra.get("corrections", 0))
+    guesses = 1 + int(extra.get("guess_corrections", 0)) if "guess_status" in extra else 0
+    return int(record["iterations"]) + guesses
 
 
 def compare_backends(qp: NormOptimalQP, names: Sequence[str] | None = None

@@ -142,10 +142,12 @@ def test_import_and_cli_help_load_no_numerical_library():
     assert "HEAVY []" in out
 
 
-def test_factorisations_counts_one_per_interior_point_iteration_and_refused_guess():
+def test_factorisations_counts_one_per_interior_point_iteration_and_guess_tried():
     f = bench.factorisations
-    assert f({"iterations": 2, "extra": {"path": "active_set"}}) == 1
+    assert f({"iterations": 2, "extra": {"path": "active_set", "corrections": 0}}) == 1
+    assert f({"iterations": 3, "extra": {"path": "active_set", "corrections": 1}}) == 2
     assert f({"iterations": 13, "extra": {"path": "interior_point",
-                                          "guess_status": "guess_not_optimal"}}) == 14
+                                          "guess_status": "guess_not_optimal",
+                                          "guess_corrections": 2}}) == 16
     assert f({"iterations": 13, "extra": {"path": "interior_point"}}) == 13
     assert f({"iterations": 7, "extra": {}}) == 7

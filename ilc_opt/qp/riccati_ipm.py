@@ -59,7 +59,9 @@ three substitutions. If that solution meets every left-out row and every active 
 and slack bound's multiplier is ``>= 0``, it satisfies the KKT conditions of the whole QP
 and is its optimum (the QP is convex); otherwise (status 5) the interior point solves it.
 A guess whose rows fail by more than 1e-5 after the first step is refused there, so a
-wrong guess costs about one interior-point iteration. Rows whose multipliers are not
+wrong guess costs about one interior-point iteration. A refused guess can be corrected
+row by row and solved again (``rounds``; an active-set step changing every failing row
+at once: it need not converge, and only the check decides). Rows whose multipliers are not
 unique (dependent active rows) can make a right guess look wrong: the interior point
 then solves it. Here a state pivot below 1e-13 of its diagonal counts as zero (it is
 rounding; taken as real it stalled the substitutions on the bench QP's docking rows),
@@ -207,8 +209,10 @@ class RiccatiIpm:
     def active_set(self) -> np.ndarray:
         """The sides active at the last :meth:`solve`'s iterate: per row (stages in
         order; in a stage the input boxes, the state boxes, the general rows) ``-1`` where
-        the lower side's multiplier exceeds its slack ``t``, ``1`` likewise the upper side,
-        ``0`` otherwise and on equality rows."""
+        the lower side's multiplier exceeds its ``t``, ``1`` likewise the upper side,
+        ``-3`` / ``3`` where in addition the row's slack is free (its ``t`` exceeds its
+        bound's multiplier: a soft row missed; a softened equality missed from below /
+        above), ``0`` otherwise and on equality rows (always held)."""
         act = np.zeros(self.n_rows, dtype=np.int8)
         self._lib.active(self._ws, act.ctypes.data)
         return act
