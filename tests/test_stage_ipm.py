@@ -20,6 +20,7 @@ from ilc_opt.errors import SolverError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.laws.riccati import noilc_riccati
 from ilc_opt.qp import NormOptimalQP, QPSolver, build_condensed
+from ilc_opt.qp.backends import RiccatiIpmBackend
 from ilc_opt.qp.hpipm_lib import hpipm_available
 from ilc_opt.qp.ocp_layout import OcpLayout
 from ilc_opt.qp.riccati_ipm import ripm_available
@@ -33,6 +34,10 @@ STAGE_SOLVERS = [
                                                           reason="no C compiler")),
     pytest.param("hpipm", marks=needs_hpipm),
 ]
+# riccati_ipm without its first guess (the active set of the last solve): the interior
+# point alone, whatever the guess would have solved
+IPM_ONLY = pytest.param("riccati_ipm/ipm", marks=pytest.mark.skipif(not ripm_available(),
+                                                                     reason="no C compiler"))
 
 # reference interior-point solvers at tight tolerances
 CLARABEL_TIGHT = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12,
@@ -43,6 +48,8 @@ PIQP_TIGHT = {"eps_abs": 1e-11, "eps_rel": 1e-12}
 def _solve(qp, name, **kw):
     from ilc_opt.qp.backends import make_backend
 
+    if name == "riccati_ipm/ipm":
+        name, kw = "riccati_ipm", {**kw, "guess": False}
     backend = make_backend(name, **kw)
     res = QPSolver(backend, fallback=False).solve(qp)
     assert res.ok, res.record
@@ -66,11 +73,11 @@ def test_stage_ipm_equals_riccati_noilc_without_active_rows(solver):
         assert _rel(du, dense_noilc(ltv, e, u, Q, R, S)) < 1e-8
 
 
-@pytest.mark.parametrize("solver", ["auto", *STAGE_SOLVERS])
+@pytest.mark.parametrize("solver", ["auto", *STAGE_SOLVERS, IPM_ONLY])
 def test_ill_conditioned_case_at_default_settings_equals_noilc(solver):
     """Double integrator, N = 472, R + S = 1.1e-4: the default law (solver='auto', and
-    each Riccati interior point chosen explicitly) is the Riccati update to 1e-8 (OSQP at
-    its default tolerances is ~3e-4 away here)."""
+    each Riccati interior point chosen explicitly, riccati_ipm also without its guess) is
+    the Riccati update to 1e-8 (OSQP at its default tolerances is ~3e-4 away here)."""
     N = 472
     ltv, _, _, u = pm_problem(N)
     ref = Reference.points(N, ltv.output_labels,
@@ -81,9 +88,20 @@ def test_ill_conditioned_case_at_default_settings_equals_noilc(solver):
     Qm = masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask)
     du_ric = noilc_riccati(ltv, e, u, Qm, expand_weight("R", R, N, 3),
                            expand_weight("S", S, N, 3))
-    law0 = ConstrainedNormOptimal(Q=1.0, R=R, S=S, solver=solver)
+    ipm_only = solver == "riccati_ipm/ipm"
+    name = "riccati_ipm" if ipm_only else solver
+
+    def law_of(groups):
+        law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=groups, solver=name)
+        if ipm_only:
+            law.solver = QPSolver(RiccatiIpmBackend(guess=False), fallback=True)
+        return law
+
+    law0 = law_of([])
     out = law0.update(u, e, ref, ltv)
-    used = choose_solvers(law0.qp)[0] if solver == "auto" else solver
+    used = choose_solvers(law0.qp)[0] if solver == "auto" else name
+    if ipm_only:
+        assert out.solve.extra["path"] == "interior_point"
     assert out.solve.solver == used
     assert _rel(out.u_next - u, du_ric) < 1e-8
     # with an active input box the answer is the box-constrained optimum: no higher cost
@@ -91,7 +109,7 @@ def test_ill_conditioned_case_at_default_settings_equals_noilc(solver):
     # (tight Clarabel and tight PIQP differ by 5e-5 here)
     box = SignalBounds("box", labels=ltv.input_labels, lower=-0.1, upper=0.1)
     assert np.abs(du_ric).max() > 0.12
-    law = ConstrainedNormOptimal(Q=1.0, R=R, S=S, constraints=[box], solver=solver)
+    law = law_of([box])
     out_b = law.update(u, e, ref, ltv)
     assert out_b.solve.solver == used
     res_cl = _solve(law.qp, "clarabel", **CLARABEL_TIGHT)
@@ -131,7 +149,7 @@ def _constrained_variants(seed):
     yield "all_kinds", ltv, mask, Q, R, S, e, u, groups + extra
 
 
-@pytest.mark.parametrize("solver", STAGE_SOLVERS)
+@pytest.mark.parametrize("solver", [*STAGE_SOLVERS, IPM_ONLY])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_stage_ipm_matches_clarabel_and_piqp_on_constrained_cases(seed, solver):
     for name, ltv, mask, Q, R, S, e, u, groups in _constrained_variants(seed):
