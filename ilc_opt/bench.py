@@ -480,28 +480,31 @@ def machine_rates(seconds: float = 0.5) -> dict[str, float]:
     """Measured rates: ``flops_per_s`` of a dense 256 x 256 ``matmul`` on one BLAS thread
     (the phases run on one core: HPIPM, the NumPy loops) and ``bytes_per_s`` of
     ``np.copyto`` on 32 MB arrays (read + write), best of repeats within about
-    ``seconds`` each (the best, not the median, so that other jobs on a shared machine
-    lower the rate as little as possible)."""
+    ``seconds`` each and of at least 5 (the best, not the median, so that other jobs on a
+    shared machine lower the rate as little as possible; a stall of the host longer than
+    the window once left a single copy, and a rate 300x too low)."""
     n = 256
     a, b = np.random.default_rng(0).standard_normal((2, n, n))
     c = np.empty((n, n))
     best = np.inf
     with _blas_threads(1):
-        t_end = time.perf_counter() + seconds
-        while time.perf_counter() < t_end or not np.isfinite(best):
+        t_end, reps = time.perf_counter() + seconds, 0
+        while time.perf_counter() < t_end or reps < 5:
             t0 = time.perf_counter()
             for _ in range(4):
                 np.matmul(a, b, out=c)
             best = min(best, (time.perf_counter() - t0) / 4)
+            reps += 1
     flops = 2.0 * n**3 / best
     x = np.ones(4 * 1024**2)
     y = np.empty_like(x)
     best = np.inf
-    t_end = time.perf_counter() + seconds
-    while time.perf_counter() < t_end or not np.isfinite(best):
+    t_end, reps = time.perf_counter() + seconds, 0
+    while time.perf_counter() < t_end or reps < 5:
         t0 = time.perf_counter()
         np.copyto(y, x)
         best = min(best, time.perf_counter() - t0)
+        reps += 1
     return {"flops_per_s": flops, "bytes_per_s": 2.0 * x.nbytes / best}
 
 
