@@ -31,7 +31,7 @@ from typing import TypeVar
 
 import casadi as ca
 
-__all__ = ["AUTO_MIN_N", "cache_dir", "casadi_source", "codegen_mode", "compiled",
+__all__ = ["AUTO_MIN_N", "NATIVE_FLAGS", "cache_dir", "casadi_source", "codegen_mode", "compiled",
            "load_compiled", "shared_library", "use_codegen"]
 
 T = TypeVar("T")
@@ -39,6 +39,10 @@ T = TypeVar("T")
 #: ``auto`` mode compiles for trials of at least this many samples
 AUTO_MIN_N = 1000
 _FLAGS = ("-O2", "-fPIC", "-shared")
+#: flags of the hand-written numerical kernels (the Riccati sweep, the interior point): this
+#: machine's instructions, reassociation allowed so dot products and row updates vectorise
+NATIVE_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
+                "-fno-signed-zeros", "-fassociative-math", "-fPIC", "-shared")
 
 
 def codegen_mode() -> str:

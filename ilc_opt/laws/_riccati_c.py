@@ -28,7 +28,7 @@ from typing import cast
 
 import numpy as np
 
-from .._codegen import load_compiled
+from .._codegen import NATIVE_FLAGS, load_compiled
 
 __all__ = ["SOURCE", "kernel", "riccati_c", "source"]
 
@@ -213,8 +213,6 @@ int ilc_noilc_riccati(int nx, int nu, int ny, int N, const double *A, const doub
 }
 """
 
-_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-fno-signed-zeros",
-          "-fassociative-math", "-fPIC", "-shared")
 _vp = ctypes.c_void_p
 _i = ctypes.c_int
 
@@ -236,7 +234,7 @@ def kernel(nx: int = 0, nu: int = 0, ny: int = 0) -> Callable[..., int] | None:
     """The compiled sweep, specialised for ``(nx, nu, ny)`` (every other size runs too, at
     run-time sizes; one library per size and machine, built on first use, then loaded from
     the disk cache), or None without a working compiler."""
-    return load_compiled("ilc_noilc_riccati", source(nx, nu, ny), _open, flags=_FLAGS,
+    return load_compiled("ilc_noilc_riccati", source(nx, nu, ny), _open, flags=NATIVE_FLAGS,
                          libs=("-lm",))
 
 

@@ -298,6 +298,47 @@ static void start(ripm_t *w, double mu0, double thr)
     }
 }
 
+/* ------------------------------------------------------------------ stage products */
+/* ru += R u + S x + B' pi, rx += Q x + S' u + A' pi - pim: the stage's part of the
+   Lagrangian's gradient without its rows (contiguous columns throughout: R and Q are
+   stored symmetric, R[i, c] = R[c, i]) */
+INLINE void lagrangian_grad(const stage_t *s, const int nx, const int nu, const int nx1,
+                            const double *u, const double *x, const double *pi,
+                            const double *pim, double *ru, double *rx)
+{
+    for (int i = 0; i < nu; ++i) {
+        double v = ru[i];
+        for (int c = 0; c < nu; ++c) v += s->R[c + i * nu] * u[c];
+        for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * pi[l];
+        ru[i] = v;
+    }
+    for (int c = 0; c < nx; ++c) {
+        double a = x[c];
+        for (int i = 0; i < nu; ++i) ru[i] += s->S[i + c * nu] * a;
+    }
+    for (int i = 0; i < nx; ++i) {
+        double v = rx[i] - pim[i];
+        for (int c = 0; c < nx; ++c) v += s->Q[c + i * nx] * x[c];
+        for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * u[c];
+        for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * pi[l];
+        rx[i] = v;
+    }
+}
+
+/* y += A x + B u (nx1 rows) */
+INLINE void dynamics_add(const stage_t *s, const int nx, const int nu, const int nx1,
+                         const double *x, const double *u, double *y)
+{
+    for (int c = 0; c < nx; ++c) {
+        double a = x[c];
+        for (int l = 0; l < nx1; ++l) y[l] += s->A[l + c * nx1] * a;
+    }
+    for (int c = 0; c < nu; ++c) {
+        double a = u[c];
+        for (int l = 0; l < nx1; ++l) y[l] += s->B[l + c * nx1] * a;
+    }
+}
+
 /* ------------------------------------------------------------------ residuals */
 typedef struct { double stat, eq, ineq, comp, sum; long nc; } res_t;
 
@@ -305,25 +346,10 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
                       res_t *o)
 {
     stage_t *s = &w->st[k];
-    /* contiguous columns throughout (R and Q are stored symmetric: R[i, c] = R[c, i]) */
-    for (int i = 0; i < nu; ++i) {
-        double v = s->r[i];
-        for (int c = 0; c < nu; ++c) v += s->R[c + i * nu] * s->u[c];
-        for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->pi[l];
-        s->ru[i] = v;
-    }
-    for (int c = 0; c < nx; ++c) {
-        double a = s->x[c];
-        for (int i = 0; i < nu; ++i) s->ru[i] += s->S[i + c * nu] * a;
-    }
-    const double *pim = k > 0 ? w->st[k - 1].pi : NULL;
-    for (int i = 0; i < nx; ++i) {
-        double v = s->q[i] - pim[i];
-        for (int c = 0; c < nx; ++c) v += s->Q[c + i * nx] * s->x[c];
-        for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->u[c];
-        for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->pi[l];
-        s->rx[i] = v;
-    }
+    const double *pim = k > 0 ? w->st[k - 1].pi : NULL;  /* stage 0 has no state */
+    memcpy(s->ru, s->r, sizeof(double) * nu);
+    memcpy(s->rx, s->q, sizeof(double) * nx);
+    lagrangian_grad(s, nx, nu, nx1, s->u, s->x, s->pi, pim, s->ru, s->rx);
     for (int j = 0; j < NSL(w, s); ++j) {
         s->rsl[j] = s->Zl[j] * s->sl[j] + s->zl[j] - s->lam_ls[j];
         s->rsu[j] = s->Zu[j] * s->su[j] + s->zu[j] - s->lam_us[j];
@@ -385,14 +411,7 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         const double *xn = w->st[k + 1].x;
         double *rp = s->rpi;
         for (int l = 0; l < nx1; ++l) rp[l] = s->b[l] - xn[l];
-        for (int c = 0; c < nx; ++c) {
-            double a = s->x[c];
-            for (int l = 0; l < nx1; ++l) rp[l] += s->A[l + c * nx1] * a;
-        }
-        for (int c = 0; c < nu; ++c) {
-            double a = s->u[c];
-            for (int l = 0; l < nx1; ++l) rp[l] += s->B[l + c * nx1] * a;
-        }
+        dynamics_add(s, nx, nu, nx1, s->x, s->u, rp);
         for (int l = 0; l < nx1; ++l) o->eq = fmax(o->eq, fabs(rp[l]));
     }
 }
@@ -640,14 +659,7 @@ INLINE void fwd_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         const double *Lp = t->M + nu1 + (size_t)nu1 * n1;
         double *dxn = t->dx, *z = y + n;
         for (int l = 0; l < nx1; ++l) dxn[l] = s->rpi[l];
-        for (int c = 0; c < nx; ++c) {
-            double a = s->dx[c];
-            for (int l = 0; l < nx1; ++l) dxn[l] += s->A[l + c * nx1] * a;
-        }
-        for (int c = 0; c < nu; ++c) {
-            double a = s->du[c];
-            for (int l = 0; l < nx1; ++l) dxn[l] += s->B[l + c * nx1] * a;
-        }
+        dynamics_add(s, nx, nu, nx1, s->dx, s->du, dxn);
         /* dpi = P_{k+1} dx_{k+1} + p_{k+1} = Lp (Lp' dx_{k+1}) + p_{k+1} */
         for (int j = 0; j < nx1; ++j) {
             double v = 0.0;
@@ -722,24 +734,8 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
 {
     stage_t *s = &w->st[k];
     double m = 0.0;
-    for (int i = 0; i < nu; ++i) {
-        double v = 0.0;
-        for (int c = 0; c < nu; ++c) v += s->R[c + i * nu] * s->du[c];
-        for (int l = 0; l < nx1; ++l) v += s->B[l + i * nx1] * s->dpi[l];
-        s->ru[i] += v;
-    }
-    for (int c = 0; c < nx; ++c) {
-        double a = s->dx[c];
-        for (int i = 0; i < nu; ++i) s->ru[i] += s->S[i + c * nu] * a;
-    }
     const double *dpim = k > 0 ? w->st[k - 1].dpi : NULL;
-    for (int i = 0; i < nx; ++i) {
-        double v = -dpim[i];
-        for (int c = 0; c < nx; ++c) v += s->Q[c + i * nx] * s->dx[c];
-        for (int c = 0; c < nu; ++c) v += s->S[c + i * nu] * s->du[c];
-        for (int l = 0; l < nx1; ++l) v += s->A[l + i * nx1] * s->dpi[l];
-        s->rx[i] += v;
-    }
+    lagrangian_grad(s, nx, nu, nx1, s->du, s->dx, s->dpi, dpim, s->ru, s->rx);
     for (int j = 0; j < NSL(w, s); ++j) {
         s->rsl[j] += s->Zl[j] * s->dsl[j] - s->dlsl[j];
         s->rsu[j] += s->Zu[j] * s->dsu[j] - s->dlsu[j];
@@ -785,14 +781,7 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         const double *dxn = w->st[k + 1].dx;
         double *rp = s->rpi;
         for (int l = 0; l < nx1; ++l) rp[l] -= dxn[l];
-        for (int c = 0; c < nx; ++c) {
-            double a = s->dx[c];
-            for (int l = 0; l < nx1; ++l) rp[l] += s->A[l + c * nx1] * a;
-        }
-        for (int c = 0; c < nu; ++c) {
-            double a = s->du[c];
-            for (int l = 0; l < nx1; ++l) rp[l] += s->B[l + c * nx1] * a;
-        }
+        dynamics_add(s, nx, nu, nx1, s->dx, s->du, rp);
         for (int l = 0; l < nx1; ++l) m = fmax(m, fabs(rp[l]));
     }
     return m;

@@ -86,7 +86,7 @@ from typing import Any
 
 import numpy as np
 
-from .._codegen import codegen_mode, load_compiled
+from .._codegen import NATIVE_FLAGS, codegen_mode, load_compiled
 from ..errors import SolverError
 from ._ripm_source import source
 from .ocp_data import OcpBuffers
@@ -102,8 +102,6 @@ _FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "ubx", "lbu", "ubu", "
            "lg", "ug", "Zl", "Zu", "zl", "zu", "lls", "lus", "idxbx", "idxbu", "idxs_rev",
            "m_lb", "m_ub", "m_lg", "m_ug", "u", "x", "sl", "su", "pi", "lam_lb", "lam_ub",
            "lam_lg", "lam_ug", "lam_ls", "lam_us")
-_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-fno-signed-zeros",
-          "-fassociative-math", "-fPIC", "-shared")
 _vp = ctypes.c_void_p
 
 
@@ -134,7 +132,7 @@ class _Lib:
 def _library(nx: int = 0, nu: int = 0) -> _Lib | None:
     """The library with stages of ``nx`` states and ``nu`` inputs specialised (one build
     per pair and machine, cached on disk)."""
-    return load_compiled("ilc_riccati_ipm", source(nx, nu), _Lib, flags=_FLAGS, libs=("-lm",))
+    return load_compiled("ilc_riccati_ipm", source(nx, nu), _Lib, flags=NATIVE_FLAGS, libs=("-lm",))
 
 
 def ripm_available() -> bool:
