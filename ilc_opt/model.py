@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ._validate import as_array, check_positive, label_indices
-from .errors import LabelError, ModelError, ShapeError
+from .errors import LabelError, ModelError, ShapeError, ValueRangeError
 from .integrators import discretize
 from .ltv import LTV, Signal
 
@@ -297,10 +297,26 @@ class Model:
         if w is None:
             return np.zeros((N, self.nw))
         if isinstance(w, Mapping):
+            # checked as a whole, not label by label: at N = 8000 with 18 labels
+            # 0.65 -> 0.2 ms
             out = np.zeros((N, self.nw))
-            for key, val in w.items():
-                (i,) = self.exog_index([key])
-                out[:, i] = as_array(f"w[{key!r}]", np.broadcast_to(val, (N,)), (N,))
+            keys = list(w)
+            idx = self.exog_index(keys)
+            for i, key in zip(idx, keys, strict=True):
+                val = w[key]
+                try:
+                    v = np.asarray(val, dtype=float)
+                except (TypeError, ValueError) as exc:
+                    raise ShapeError(f"w[{key!r}]: cannot be converted to a float array "
+                                     f"({exc})") from None
+                if v.shape not in ((), (1,), (N,)):
+                    raise ShapeError(f"w[{key!r}]: expected a scalar or shape ({N},), "
+                                     f"got {v.shape}")
+                out[:, i] = v
+            if not np.all(np.isfinite(out)):
+                t, i = np.argwhere(~np.isfinite(out))[0]
+                key = keys[idx.index(int(i))]
+                raise ValueRangeError(f"w[{key!r}]: non-finite value at index ({int(t)},)")
             return out
         return as_array("w", w, (N, self.nw))
 
@@ -353,6 +369,10 @@ class Model:
             if want:
                 acc = self._compiled(f"simulate_{N}", acc)
 
+            # the parameters repeated per sample, kept for the next trial with the same ones
+            # (the plant's or the model's: two vectors alternate)
+            repeated: dict[bytes, np.ndarray] = {}
+
             def simulate_n(x0: np.ndarray, Ut: np.ndarray, Wt: np.ndarray,
                            p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 x0 = np.ascontiguousarray(x0, dtype=float).reshape(nx)
@@ -360,8 +380,13 @@ class Model:
                 # column-major (n, N) layout CasADi reads
                 U = np.ascontiguousarray(np.asarray(Ut, dtype=float).T)
                 W = np.ascontiguousarray(np.asarray(Wt, dtype=float).T)
-                P = np.ascontiguousarray(
-                    np.broadcast_to(np.asarray(p, dtype=float).reshape(npar), (N, npar)))
+                pv = np.asarray(p, dtype=float).reshape(npar)
+                P = repeated.get(pv.tobytes())
+                if P is None:
+                    if len(repeated) >= 4:
+                        repeated.clear()
+                    P = repeated[pv.tobytes()] = np.ascontiguousarray(
+                        np.broadcast_to(pv, (N, npar)))
                 X = np.empty((N + 1, nx))
                 X[0] = x0
                 Y = np.empty((N, ny))

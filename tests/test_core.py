@@ -147,6 +147,18 @@ def test_wind_exogenous_input_pushes_the_vehicle():
     assert traj.x[-1, quad.state_index("y")[0]] > 0.0
     with pytest.raises(LabelError, match="exogenous"):
         quad.simulate(x0, U, w={"wind": 0.5})
+    # a mapping of scalars and (N,) arrays equals the full array it stands for
+    W = np.zeros((50, quad.nw))
+    W[:, quad.exog_index(["F_wind_y"])[0]] = np.linspace(0.0, 0.5, 50)
+    W[:, quad.exog_index(["F_wind_x"])[0]] = 0.2
+    by_name = quad.simulate(x0, U, w={"F_wind_y": np.linspace(0.0, 0.5, 50), "F_wind_x": 0.2})
+    np.testing.assert_array_equal(by_name.x, quad.simulate(x0, U, w=W).x)
+    with pytest.raises(ShapeError, match=r"w\['F_wind_y'\]: expected a scalar or shape \(50,\)"):
+        quad.simulate(x0, U, w={"F_wind_y": np.zeros(49)})
+    bad = np.zeros(50)
+    bad[7] = np.nan
+    with pytest.raises(ValueRangeError, match=r"w\['F_wind_x'\]: non-finite value at index \(7,\)"):
+        quad.simulate(x0, U, w={"F_wind_y": 0.1, "F_wind_x": bad})
 
 
 def test_rk4_fourth_order_convergence():
