@@ -21,21 +21,23 @@ def expand_weight(name: str, W: object, N: int, n: int) -> np.ndarray:
     """Return weight ``W`` as a symmetric ``(N, n, n)`` stack; see the module docstring."""
     arr = np.asarray(W, dtype=float)
     if arr.ndim == 0:
-        out = np.broadcast_to(float(arr) * np.eye(n), (N, n, n))
+        one = float(arr) * np.eye(n)
     elif arr.ndim == 1 and arr.shape == (n,):
-        out = np.broadcast_to(np.diag(arr), (N, n, n))
+        one = np.diag(arr)
     elif arr.ndim == 2 and arr.shape == (n, n):
-        out = np.broadcast_to(arr, (N, n, n))
+        one = arr
     elif arr.ndim == 3 and arr.shape == (N, n, n):
-        out = arr
+        if not np.all(np.isfinite(arr)):
+            raise ValueRangeError(f"{name}: non-finite weight")
+        return np.ascontiguousarray(0.5 * (arr + np.swapaxes(arr, 1, 2)))
     else:
         raise ShapeError(
             f"{name}: expected a scalar, ({n},), ({n}, {n}) or ({N}, {n}, {n}), got {arr.shape}"
         )
-    if not np.all(np.isfinite(out)):
+    if not np.all(np.isfinite(one)):
         raise ValueRangeError(f"{name}: non-finite weight")
-    out = 0.5 * (out + np.swapaxes(out, 1, 2))
-    return np.ascontiguousarray(out)
+    # a constant weight: symmetrised once, then repeated (one copy of the stack)
+    return np.ascontiguousarray(np.broadcast_to(0.5 * (one + one.T), (N, n, n)))
 
 
 def masked_output_weight(Q: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -363,3 +363,26 @@ def test_bad_input_raises_a_toolkit_error_naming_it(call, error, match) -> None:
     with pytest.raises(error, match=match) as info:
         call()
     assert isinstance(info.value, IlcError)  # catchable as the toolkit's base error
+
+
+def test_expand_weight_forms_agree_and_are_symmetrised():
+    N, n = 7, 3
+    M = np.array([[2.0, 1.0, 0.0], [0.0, 3.0, 0.5], [0.0, 0.0, 1.0]])  # not symmetric
+    sym = 0.5 * (M + M.T)
+    stack = expand_weight("Q", M, N, n)
+    assert stack.shape == (N, n, n) and stack.flags.c_contiguous and stack.flags.writeable
+    np.testing.assert_array_equal(stack, np.broadcast_to(sym, (N, n, n)))
+    np.testing.assert_array_equal(expand_weight("Q", np.broadcast_to(M, (N, n, n)), N, n), stack)
+    np.testing.assert_array_equal(expand_weight("Q", 2.0, N, n)[3], 2.0 * np.eye(n))
+    np.testing.assert_array_equal(expand_weight("Q", [1.0, 2.0, 3.0], N, n)[0],
+                                  np.diag([1.0, 2.0, 3.0]))
+    stack[0, 0, 0] = 9.0  # a copy: the caller's matrix is untouched
+    assert M[0, 0] == 2.0
+    with pytest.raises(ShapeError, match=r"R: expected a scalar, \(3,\), \(3, 3\) or \(7, 3, 3\)"):
+        expand_weight("R", np.ones((2, 2)), N, n)
+    with pytest.raises(ValueRangeError, match="Q: non-finite weight"):
+        expand_weight("Q", [1.0, np.inf, 1.0], N, n)
+    bad = np.ones((N, n, n))
+    bad[4, 1, 2] = np.nan
+    with pytest.raises(ValueRangeError, match="Q: non-finite weight"):
+        expand_weight("Q", bad, N, n)

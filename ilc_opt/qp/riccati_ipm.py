@@ -147,10 +147,11 @@ def common_stage(nx: np.ndarray, nu: np.ndarray) -> tuple[int, int]:
     same = np.flatnonzero((nx[:-1] == nx[1:]) & (nx[:-1] > 0) & (nu[:-1] > 0))
     if same.size == 0:
         return 0, 0
-    pairs, counts = np.unique(np.stack([nx[same], nu[same]], axis=1), axis=0,
-                              return_counts=True)
-    best = pairs[int(np.argmax(counts))]
-    return int(best[0]), int(best[1])
+    # one code per pair, in lexicographic order (a tie goes to the smaller pair); a
+    # bincount, not np.unique(axis=0), which took 5 ms at N = 8000
+    base = int(nu[same].max()) + 1
+    best = int(np.argmax(np.bincount(nx[same].astype(np.int64) * base + nu[same])))
+    return best // base, best % base
 
 
 class RiccatiIpm:
