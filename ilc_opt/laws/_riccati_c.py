@@ -7,16 +7,32 @@ is built by :func:`ilc_opt._codegen.shared_library` (``cc -O3 -march=native``, r
 allowed so the row updates vectorise; cached on disk by the hash of the source, flags and
 CPU), with the model's sizes fixed at compile time (one library per size; other sizes
 take the run-time path of the same library), and called through ctypes on the NumPy
-buffers, without copies of the stage arrays. Per stage it forms P A, P B, H, G, g, a
-Cholesky factorisation of H and the two triangular solves for [K k], then
-P = C'QC + A'PA - G'K (its upper triangle, mirrored) and s = C'Qe + A's - G'k; the
-forward pass is du = k - K dx, dx+ = A dx + B du.
+buffers, without copies of the stage arrays. Per stage it forms P A, P B,
+Z = C'QC + A'PA, H, G, g, the Cholesky factor H = L L' and [Y y] = L^{-1} [G g]; then
+
+    P_t = Z - Y'Y,   s_t = C'Qe + A's - Y'y
+
+(G'H^{-1}G = Y'Y, so P_t needs only the forward solve); off that chain the back
+solve [K k] = L'^{-1} [Y y] gives the gains of the forward pass du = k - K dx,
+dx+ = A dx + B du.
+
+Every matrix product is a sum of rows scaled by scalars (row i of P A is
+sum_l P_il A_l), accumulated in a local row of fixed length at the compiled sizes and
+stored once, and the symmetric Z and P are formed whole. The earlier form accumulated
+each product through the work array and updated only the upper triangle of P
+(``for j = i..nx``); with those variable bounds and stores the compiler emitted scalar
+code (about 3 Gflop/s). The new loops compile to 256-bit FMAs on register
+accumulators (12 = 3 vectors), although the whole Z and P cost about a quarter more
+multiply-adds.
 
 Measured on the closed-loop quadrotor (nx = 12, nu = ny = 4) at N = 8000, one core of a
-shared 2-core Xeon: 24 ms with run-time sizes and ``-O3`` (100-130 ms for the NumPy
-sweep); 36 -> 27 ms (median, same process) with the sizes fixed and ``-march=native``.
-The recursion is bound by its chain of dependent stages, not by its flops: other flags
-(``-O2 -ftree-vectorize``, 512-bit vectors, no unrolling) all gave 22-26 ms.
+shared 2-core AMD EPYC (Zen 3, AVX2), the whole
+:func:`~ilc_opt.laws.riccati.noilc_riccati` call, both kernels in one process,
+interleaved, 60 calls each: 28.9 ms median (27.6 ms min) with the earlier loops,
+11.8 ms median (11.0 ms min) with these; the NumPy sweep takes about 160 ms. That is
+still about 1.3 us per stage, well below the FMA peak; blocking two rows at a time,
+explicit unroll pragmas, software prefetch, and moving P A and Z after the Cholesky
+factorisation (off the chain P -> P B -> H -> L) measured no better.
 """
 
 from __future__ import annotations
@@ -44,8 +60,11 @@ SOURCE = r"""
 #endif
 
 /* Returns -1 on success, else the sample t at which H_t is not positive definite.
-   S may be NULL (S = 0). work: N nu (nx + 1) + 2 nx nx + nx nu + ny (nx + nu + 1)
-   + nu (nu + nx + 1) + 4 nx doubles. */
+   S may be NULL (S = 0). work: N nu (nx + 1) + 3 nx nx + nx nu + ny (nx + nu + 1)
+   + nu (nu + nx + 2) + 4 nx doubles.
+   Every product is a sum of rows scaled by scalars, accumulated in a local row (a
+   fixed-length array at the compiled sizes, held in vector registers) and stored once:
+   no loop has a variable bound or accumulates through memory. */
 static inline __attribute__((always_inline)) int
 sweep(const int nx, const int nu, const int ny, int N, const double *restrict A,
       const double *restrict B, const double *restrict C, const double *restrict D,
@@ -56,10 +75,11 @@ sweep(const int nx, const int nu, const int ny, int N, const double *restrict A,
     /* disjoint parts of work (restrict: the compiler may keep and vectorise them) */
     double *restrict K = work, *restrict k = K + (size_t)N * nu * nx;
     double *restrict P = k + (size_t)N * nu, *restrict PA = P + nx * nx;
-    double *restrict PB = PA + nx * nx, *restrict QC = PB + nx * nu;
-    double *restrict QD = QC + ny * nx, *restrict Qe = QD + ny * nu;
-    double *restrict H = Qe + ny, *restrict G = H + nu * nu, *restrict g = G + nu * nx;
-    double *restrict s = g + nu, *restrict sn = s + nx;
+    double *restrict Z = PA + nx * nx, *restrict PB = Z + nx * nx;
+    double *restrict QC = PB + nx * nu, *restrict QD = QC + ny * nx;
+    double *restrict Qe = QD + ny * nu, *restrict H = Qe + ny;
+    double *restrict G = H + nu * nu, *restrict g = G + nu * nx, *restrict di = g + nu;
+    double *restrict s = di + nu, *restrict sn = s + nx;
     double *restrict dx = sn + nx, *restrict dxn = dx + nx;
     memset(P, 0, sizeof(double) * nx * nx);
     memset(s, 0, sizeof(double) * nx);
@@ -69,114 +89,140 @@ sweep(const int nx, const int nu, const int ny, int N, const double *restrict A,
         const double *Qt = Q + (size_t)t * ny * ny, *Rt = R + (size_t)t * nu * nu;
         const double *et = e + (size_t)t * ny, *ut = u + (size_t)t * nu;
         double *Kt = K + (size_t)t * nu * nx, *kt = k + (size_t)t * nu;
-        /* QC = Q C, QD = Q D, Qe = Q e */
+        /* QC = Q C, QD = Q D, Qe = Q e (independent of P) */
         for (int i = 0; i < ny; ++i) {
-            for (int j = 0; j < nx; ++j) QC[i * nx + j] = 0.0;
-            for (int j = 0; j < nu; ++j) QD[i * nu + j] = 0.0;
-            Qe[i] = 0.0;
+            double qc[nx], qd[nu], qe = 0.0;
+            for (int j = 0; j < nx; ++j) qc[j] = 0.0;
+            for (int j = 0; j < nu; ++j) qd[j] = 0.0;
             for (int l = 0; l < ny; ++l) {
                 double q = Qt[i * ny + l];
-                for (int j = 0; j < nx; ++j) QC[i * nx + j] += q * Ct[l * nx + j];
-                for (int j = 0; j < nu; ++j) QD[i * nu + j] += q * Dt[l * nu + j];
-                Qe[i] += q * et[l];
+                for (int j = 0; j < nx; ++j) qc[j] += q * Ct[l * nx + j];
+                for (int j = 0; j < nu; ++j) qd[j] += q * Dt[l * nu + j];
+                qe += q * et[l];
             }
+            for (int j = 0; j < nx; ++j) QC[i * nx + j] = qc[j];
+            for (int j = 0; j < nu; ++j) QD[i * nu + j] = qd[j];
+            Qe[i] = qe;
         }
-        /* PA = P A, PB = P B (P = P_{t+1}) */
+        /* PA = P A, PB = P B (P = P_{t+1}): row i is sum_l P_il (row l of [A B]) */
         for (int i = 0; i < nx; ++i) {
-            for (int j = 0; j < nx; ++j) PA[i * nx + j] = 0.0;
-            for (int j = 0; j < nu; ++j) PB[i * nu + j] = 0.0;
+            double pa[nx], pb[nu];
+            for (int j = 0; j < nx; ++j) pa[j] = 0.0;
+            for (int j = 0; j < nu; ++j) pb[j] = 0.0;
             for (int l = 0; l < nx; ++l) {
                 double p = P[i * nx + l];
-                for (int j = 0; j < nx; ++j) PA[i * nx + j] += p * At[l * nx + j];
-                for (int j = 0; j < nu; ++j) PB[i * nu + j] += p * Bt[l * nu + j];
+                for (int j = 0; j < nx; ++j) pa[j] += p * At[l * nx + j];
+                for (int j = 0; j < nu; ++j) pb[j] += p * Bt[l * nu + j];
             }
+            for (int j = 0; j < nx; ++j) PA[i * nx + j] = pa[j];
+            for (int j = 0; j < nu; ++j) PB[i * nu + j] = pb[j];
+        }
+        /* Z = C'QC + A'PA, all of it (the triangle's variable bounds cost more than the
+           flops they save) */
+        for (int i = 0; i < nx; ++i) {
+            double z[nx];
+            for (int j = 0; j < nx; ++j) z[j] = 0.0;
+            for (int l = 0; l < ny; ++l) {
+                double c = Ct[l * nx + i];
+                for (int j = 0; j < nx; ++j) z[j] += c * QC[l * nx + j];
+            }
+            for (int l = 0; l < nx; ++l) {
+                double a = At[l * nx + i];
+                for (int j = 0; j < nx; ++j) z[j] += a * PA[l * nx + j];
+            }
+            for (int j = 0; j < nx; ++j) Z[i * nx + j] = z[j];
         }
         /* H = D'QD + R + S + B'PB, G = D'QC + B'PA, g = D'Qe - S u + B's */
         for (int i = 0; i < nu; ++i) {
-            for (int j = 0; j < nu; ++j) H[i * nu + j] = Rt[i * nu + j];
-            for (int j = 0; j < nx; ++j) G[i * nx + j] = 0.0;
-            g[i] = 0.0;
-        }
-        if (S) {
-            const double *St = S + (size_t)t * nu * nu;
-            for (int i = 0; i < nu; ++i)
+            double gr[nx], h[nu], gi = 0.0;
+            for (int j = 0; j < nx; ++j) gr[j] = 0.0;
+            for (int j = 0; j < nu; ++j) h[j] = Rt[i * nu + j];
+            if (S) {
+                const double *St = S + (size_t)t * nu * nu;
                 for (int j = 0; j < nu; ++j) {
-                    H[i * nu + j] += St[i * nu + j];
-                    g[i] -= St[i * nu + j] * ut[j];
+                    h[j] += St[i * nu + j];
+                    gi -= St[i * nu + j] * ut[j];
                 }
-        }
-        for (int l = 0; l < ny; ++l)
-            for (int i = 0; i < nu; ++i) {
+            }
+            for (int l = 0; l < ny; ++l) {
                 double d = Dt[l * nu + i];
-                for (int j = 0; j < nu; ++j) H[i * nu + j] += d * QD[l * nu + j];
-                for (int j = 0; j < nx; ++j) G[i * nx + j] += d * QC[l * nx + j];
-                g[i] += d * Qe[l];
+                for (int j = 0; j < nx; ++j) gr[j] += d * QC[l * nx + j];
+                for (int j = 0; j < nu; ++j) h[j] += d * QD[l * nu + j];
+                gi += d * Qe[l];
             }
-        for (int l = 0; l < nx; ++l)
-            for (int i = 0; i < nu; ++i) {
+            for (int l = 0; l < nx; ++l) {
                 double b = Bt[l * nu + i];
-                for (int j = 0; j < nu; ++j) H[i * nu + j] += b * PB[l * nu + j];
-                for (int j = 0; j < nx; ++j) G[i * nx + j] += b * PA[l * nx + j];
-                g[i] += b * s[l];
+                for (int j = 0; j < nx; ++j) gr[j] += b * PA[l * nx + j];
+                for (int j = 0; j < nu; ++j) h[j] += b * PB[l * nu + j];
+                gi += b * s[l];
             }
-        /* H = L L' (Cholesky, lower triangle in place) */
+            for (int j = 0; j < nx; ++j) G[i * nx + j] = gr[j];
+            for (int j = 0; j < nu; ++j) H[i * nu + j] = h[j];
+            g[i] = gi;
+        }
+        /* sn = C'Qe + A's */
+        {
+            double v[nx];
+            for (int j = 0; j < nx; ++j) v[j] = 0.0;
+            for (int l = 0; l < ny; ++l)
+                for (int j = 0; j < nx; ++j) v[j] += Qe[l] * Ct[l * nx + j];
+            for (int l = 0; l < nx; ++l)
+                for (int j = 0; j < nx; ++j) v[j] += s[l] * At[l * nx + j];
+            for (int j = 0; j < nx; ++j) sn[j] = v[j];
+        }
+        /* H = L L' (Cholesky, lower triangle in place; di = 1 / diag L) */
         for (int j = 0; j < nu; ++j) {
             double d = H[j * nu + j];
             for (int l = 0; l < j; ++l) d -= H[j * nu + l] * H[j * nu + l];
             if (!(d > 0.0)) return t;
-            d = sqrt(d);
-            H[j * nu + j] = d;
+            di[j] = 1.0 / sqrt(d);
             for (int i = j + 1; i < nu; ++i) {
                 double v = H[i * nu + j];
                 for (int l = 0; l < j; ++l) v -= H[i * nu + l] * H[j * nu + l];
-                H[i * nu + j] = v / d;
+                H[i * nu + j] = v * di[j];
             }
         }
-        /* [K k] = L'^{-1} L^{-1} [G g] */
+        /* [Y y] = L^{-1} [G g], in place of [G g] */
         for (int i = 0; i < nu; ++i) {
-            double inv = 1.0 / H[i * nu + i], v = g[i];
-            for (int j = 0; j < nx; ++j) {
-                double w = G[i * nx + j];
-                for (int l = 0; l < i; ++l) w -= H[i * nu + l] * Kt[l * nx + j];
-                Kt[i * nx + j] = w * inv;
+            double y[nx], yi = g[i];
+            for (int j = 0; j < nx; ++j) y[j] = G[i * nx + j];
+            for (int l = 0; l < i; ++l) {
+                double h = H[i * nu + l];
+                for (int j = 0; j < nx; ++j) y[j] -= h * G[l * nx + j];
+                yi -= h * g[l];
             }
-            for (int l = 0; l < i; ++l) v -= H[i * nu + l] * kt[l];
-            kt[i] = v * inv;
+            for (int j = 0; j < nx; ++j) G[i * nx + j] = y[j] * di[i];
+            g[i] = yi * di[i];
         }
+        /* P_t = Z - Y'Y, s_t = sn - Y'y (G'K = G'H^{-1}G = Y'Y, G'k = Y'y) */
+        for (int i = 0; i < nx; ++i) {
+            double p[nx];
+            for (int j = 0; j < nx; ++j) p[j] = Z[i * nx + j];
+            for (int l = 0; l < nu; ++l) {
+                double y = G[l * nx + i];
+                for (int j = 0; j < nx; ++j) p[j] -= y * G[l * nx + j];
+            }
+            for (int j = 0; j < nx; ++j) P[i * nx + j] = p[j];
+        }
+        {
+            double v[nx];
+            for (int j = 0; j < nx; ++j) v[j] = sn[j];
+            for (int l = 0; l < nu; ++l)
+                for (int j = 0; j < nx; ++j) v[j] -= g[l] * G[l * nx + j];
+            for (int j = 0; j < nx; ++j) s[j] = v[j];
+        }
+        /* [K k] = L'^{-1} [Y y] (only the forward pass needs it, not P_t) */
         for (int i = nu - 1; i >= 0; --i) {
-            double inv = 1.0 / H[i * nu + i], v = kt[i];
-            for (int j = 0; j < nx; ++j) {
-                double w = Kt[i * nx + j];
-                for (int l = i + 1; l < nu; ++l) w -= H[l * nu + i] * Kt[l * nx + j];
-                Kt[i * nx + j] = w * inv;
+            double kr[nx], ki = g[i];
+            for (int j = 0; j < nx; ++j) kr[j] = G[i * nx + j];
+            for (int l = i + 1; l < nu; ++l) {
+                double h = H[l * nu + i];
+                for (int j = 0; j < nx; ++j) kr[j] -= h * Kt[l * nx + j];
+                ki -= h * kt[l];
             }
-            for (int l = i + 1; l < nu; ++l) v -= H[l * nu + i] * kt[l];
-            kt[i] = v * inv;
+            for (int j = 0; j < nx; ++j) Kt[i * nx + j] = kr[j] * di[i];
+            kt[i] = ki * di[i];
         }
-        /* P_t = C'QC + A'PA - G'K, s_t = C'Qe + A's - G'k */
-        memset(P, 0, sizeof(double) * nx * nx);
-        memset(sn, 0, sizeof(double) * nx);
-        for (int l = 0; l < ny; ++l)
-            for (int i = 0; i < nx; ++i) {
-                double c = Ct[l * nx + i];
-                for (int j = i; j < nx; ++j) P[i * nx + j] += c * QC[l * nx + j];
-                sn[i] += c * Qe[l];
-            }
-        for (int l = 0; l < nx; ++l)
-            for (int i = 0; i < nx; ++i) {
-                double a = At[l * nx + i];
-                for (int j = i; j < nx; ++j) P[i * nx + j] += a * PA[l * nx + j];
-                sn[i] += a * s[l];
-            }
-        for (int l = 0; l < nu; ++l)
-            for (int i = 0; i < nx; ++i) {
-                double c = G[l * nx + i];
-                for (int j = i; j < nx; ++j) P[i * nx + j] -= c * Kt[l * nx + j];
-                sn[i] -= c * kt[l];
-            }
-        for (int i = 0; i < nx; ++i)
-            for (int j = 0; j < i; ++j) P[i * nx + j] = P[j * nx + i];
-        memcpy(s, sn, sizeof(double) * nx);
     }
     /* forward: du_t = k_t - K_t dx_t, dx_{t+1} = A_t dx_t + B_t du_t, dx_0 = 0 */
     memset(dx, 0, sizeof(double) * nx);
@@ -254,8 +300,8 @@ def riccati_c(fun: Callable[..., int], A: np.ndarray, B: np.ndarray, C: np.ndarr
     arrs = [np.ascontiguousarray(a, dtype=float) for a in (A, B, C, D, Q, R, e, u)]
     Sc = None if S is None else np.ascontiguousarray(S, dtype=float)
     du = np.empty((N, nu))
-    work = np.empty(N * nu * (nx + 1) + 2 * nx * nx + nx * nu + ny * (nx + nu + 1)
-                    + nu * (nu + nx + 1) + 4 * nx)
+    work = np.empty(N * nu * (nx + 1) + 3 * nx * nx + nx * nu + ny * (nx + nu + 1)
+                    + nu * (nu + nx + 2) + 4 * nx)
     pa = [_ptr(a) for a in arrs]
     t_bad = fun(nx, nu, ny, N, *pa[:6], None if Sc is None else _ptr(Sc), pa[6], pa[7],
                 _ptr(du), _ptr(work))
