@@ -21,7 +21,7 @@ Application domains live in :mod:`ilc_opt.domains` (the quadrotor inspection stu
 Layers (a module imports modules of its own layer or of earlier ones only; checked by
 ``tests/test_architecture.py``):
 
-1. foundations: ``errors``, ``_validate``, ``_atomic``, ``_lock``, ``_manifest``,
+1. foundations: ``errors``, ``_validate``, ``_vec``, ``_atomic``, ``_lock``, ``_manifest``,
    ``_codegen``, ``sizing``, ``weights``, ``integrators``;
 2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
    ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``safety``,

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ._validate import check_range
+from ._vec import norm as vec_norm
 from .constraints import ConstraintGroup, group_violation
 from .errors import ConstraintError, IlcError, ShapeError
 from .laws.base import LawUpdate, LearningLaw
@@ -679,4 +680,4 @@ def learn_step(
     else:
         upd = law.update(u, e, reference, lin)
     timings["update"] = time.perf_counter() - t2
-    return LearnResult(upd, safety, timings, lin, float(np.linalg.norm(e)))
+    return LearnResult(upd, safety, timings, lin, vec_norm(e))

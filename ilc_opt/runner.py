@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._validate import as_array
+from ._vec import norm as vec_norm
 from .errors import IlcError, ShapeError
 from .laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
@@ -306,7 +307,7 @@ def run_trials(
         timings["plant"] = time.perf_counter() - t0
         y = as_array(f"trial {j}: measured y", meas.y, (N, ny), finite=False)
         e = reference.error(y)
-        err = float(np.linalg.norm(e))
+        err = vec_norm(e)
         tracked = np.abs(e[reference.mask])
         record = TrialRecord(
             trial=j, u=u, y=y, e=e, error_norm=err,
@@ -345,7 +346,7 @@ def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> flo
         return None
     y_true = as_array(f"trial {trial}: measured y_true", meas.y_true,
                       (reference.N, reference.ny), finite=False)
-    return float(np.linalg.norm(reference.error(y_true)))
+    return vec_norm(reference.error(y_true))
 
 
 def _finish(

@@ -114,7 +114,7 @@ def test_the_module_graph_has_no_cycle():
 
 #: the layers of the package docstring; a module imports modules of its layer or above
 LAYERS = {
-    1: ("errors", "_version", "_validate", "_atomic", "_json", "_lock", "_manifest",
+    1: ("errors", "_version", "_validate", "_vec", "_atomic", "_json", "_lock", "_manifest",
         "_codegen", "sizing", "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
         "plants", "analysis", "safety", "qp", "laws"),

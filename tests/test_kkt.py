@@ -168,3 +168,21 @@ def test_unknown_and_missing_solvers_are_clear_errors():
         QPSolver("gurobi")
     with pytest.raises(SolverError, match="qpsolvers solver 'nonexistent' is not installed"):
         QPSolver("qpsolvers:nonexistent")
+
+
+def test_objective_and_vector_norms_without_blas_equal_the_dense_forms():
+    from ilc_opt._vec import dot, norm
+    from ilc_opt.qp.kkt import objective, upper_matvec
+
+    rng = np.random.default_rng(7)
+    n = 40
+    M = sp.random(n, n, density=0.2, random_state=3, format="csc")
+    Pfull = (M + M.T).toarray() + n * np.eye(n)
+    P = sp.triu(sp.csc_matrix(Pfull), format="csc")  # the upper triangle, as the QPs store it
+    z, q = rng.standard_normal(n), rng.standard_normal(n)
+    np.testing.assert_allclose(upper_matvec(P, z), Pfull @ z, rtol=1e-14)
+    assert objective(P, q, z) == pytest.approx(0.5 * z @ Pfull @ z + q @ z, rel=1e-14)
+    X = rng.standard_normal((30, 4))
+    assert norm(X) == pytest.approx(np.linalg.norm(X), rel=1e-14)
+    assert dot(X, 2 * X) == pytest.approx(2 * np.sum(X * X), rel=1e-14)
+    assert np.isnan(norm(np.array([1.0, np.nan])))

@@ -20,6 +20,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from .._vec import norm as vec_norm
 from ..constraints import ConstraintGroup, LinearRows, group_violation
 from ..errors import ConstraintError, SolverError, ValueRangeError
 from ..ltv import LTV
@@ -330,7 +331,7 @@ class ConstrainedNormOptimal(LearningLaw):
         info: dict[str, Any] = {
             "objective": qp.objective(z),
             "rebuilt": rebuilt,
-            "du_norm": float(np.linalg.norm(du)),
+            "du_norm": vec_norm(du),
         }
         used = {lab for g in self.constraints for lab in g.labels}
         return LawUpdate(

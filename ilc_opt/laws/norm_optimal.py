@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._vec import norm as vec_norm
 from ..errors import ShapeError, ValueRangeError
 from ..ltv import LTV
 from ..reference import Reference
@@ -119,7 +120,7 @@ class NormOptimal(LearningLaw):
         u, e, ltv = check_model_trial(u, e, reference, ltv)
         Q, R, S = self.weights(reference, ltv.nu)
         du = self._solve(ltv, e, u, Q, R, S if np.any(S) else None)
-        return LawUpdate(u + du, {"method": self._method, "du_norm": float(np.linalg.norm(du))})
+        return LawUpdate(u + du, {"method": self._method, "du_norm": vec_norm(du)})
 
 
 class LiftedNormOptimal(NormOptimal):

@@ -22,7 +22,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["KKTResiduals", "accept", "kkt_residuals"]
+from .._vec import dot
+
+__all__ = ["KKTResiduals", "accept", "kkt_residuals", "objective", "upper_matvec"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,20 @@ class KKTResiduals:
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
+
+
+def upper_matvec(P: sp.spmatrix, z: np.ndarray) -> np.ndarray:
+    """``P_full z`` for the symmetric matrix whose upper triangle ``P`` is."""
+    return P @ z + P.T @ z - P.diagonal() * z
+
+
+def objective(P: sp.spmatrix, q: np.ndarray, z: np.ndarray, Pz: np.ndarray | None = None
+              ) -> float:
+    """``1/2 z'Pz + q'z`` (``P`` upper triangular; ``Pz`` if already formed).
+
+    The inner products do not use BLAS (:mod:`ilc_opt._vec`)."""
+    Pz = upper_matvec(P, z) if Pz is None else Pz
+    return 0.5 * dot(z, Pz) + dot(q, z)
 
 
 def _bound_scale(l: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -63,7 +79,7 @@ def kkt_residuals(
     if y is None:
         return KKTResiduals(primal, float("inf"), float("inf"), max_viol)
     y = np.asarray(y, float)
-    Pz = P @ z + P.T @ z - P.diagonal() * z
+    Pz = upper_matvec(P, z)
     Aty = A.T @ y if A.shape[0] else np.zeros_like(z)
     r = Pz + q + Aty
     den = max(np.abs(Pz).max(initial=0.0), np.abs(q).max(initial=0.0),
@@ -81,8 +97,7 @@ def kkt_residuals(
             d_lo = np.where(np.isfinite(l), np.abs(Az - l), scale)
         d = np.where(up, d_up, np.where(y < 0, d_lo, 0.0))
         compl = float((np.abs(y) * d / scale).max() / ymax)
-    obj = float(0.5 * z @ Pz + np.asarray(q) @ z)
-    return KKTResiduals(primal, float(dual), compl, max_viol, obj)
+    return KKTResiduals(primal, float(dual), compl, max_viol, objective(P, q, z, Pz))
 
 
 def accept(res: KKTResiduals, primal_tol: float, dual_tol: float,

@@ -34,7 +34,7 @@ from .backends import (
     available_solvers,
     make_backend,
 )
-from .kkt import accept, kkt_residuals
+from .kkt import accept, kkt_residuals, objective
 
 __all__ = [
     "SolveRecord",
@@ -131,11 +131,6 @@ def max_violation(
                                  np.where(np.isfinite(u), np.abs(u), 0.0))
         v = v / scale
     return float(max(0.0, np.max(v)))
-
-
-def _objective(P: sp.csc_matrix, q: np.ndarray, z: np.ndarray) -> float:
-    Pz = P @ z + P.T @ z - P.diagonal() * z
-    return float(0.5 * z @ Pz + q @ z)
 
 
 def has_stage_layout(qp: object) -> bool:
@@ -281,7 +276,7 @@ class QPSolver:
         if sol.x is not None:
             res = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, sol.x, sol.y)
             rec.objective = (res.objective if np.isfinite(res.objective)
-                             else _objective(qp.P, qp.q, sol.x))
+                             else objective(qp.P, qp.q, sol.x))
             rec.max_violation, rec.rel_violation = res.max_violation, res.primal
             rec.dual_res, rec.compl_res = res.dual, res.complementarity
             why = accept(res, self.violation_tol, self.kkt_tol, self.kkt_tol)
