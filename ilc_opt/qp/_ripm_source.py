@@ -6,6 +6,31 @@ stage buffers of :class:`~ilc_opt.qp.ocp_data.OcpBuffers` (HPIPM's OCP QP form),
 through per-stage pointers built once by ``ripm_create``. :func:`source` fixes the most
 common stage size at compile time (the stage kernels are specialised for it, every other
 stage takes the generic path).
+
+The factorisation forms the stage matrix whole and column by column, each column a sum
+of scaled columns accumulated in 4-wide vector registers (GCC's vector extension where
+``nu + nx`` is a multiple of 4, plain loops otherwise): ``W' = [B A]' Lp`` from the rows
+of ``[B A]`` (transposed once per stage, ahead of their use), ``M = H + sum d_i g_i g_i' +
+W'W`` two columns at a time, then a right-looking Cholesky on whole columns (the rows
+above the diagonal zeroed by a mask). The general rows ``[D_j C_j]`` are gathered into
+contiguous rows at each start, so every row product is a contiguous fixed-length loop;
+running maxima avoid ``fmax`` (a libm call per entry at these flags); the backward and
+forward sweeps prefetch the next stage's data. The earlier form updated the lower
+triangle with variable loop bounds and strided rows, which compiled to scalar code, and
+GCC's loop vectoriser turned some outer loops into shuffles (``W'`` took 1700 cycles a
+stage, 250 now): the specialised stage kernels are compiled without it (``KERNEL``) and
+vectorise as straight-line code.
+
+Measured on the bench QP of the first update at N = 8000 (stages nx = 12, nu = 4, four
+general rows), one core of a shared 2-core AMD EPYC (Zen 3, AVX2), both sources in one
+process, interleaved, 21 calls each: ``solve_on`` (three Newton steps, one
+factorisation) 84.6 -> 63.6 ms median (79.1 -> 59.0 ms min), the interior point
+``solve`` (4 iterations both) 245 -> 189 ms median (234 -> 176 ms min); per pass, 15
+calls: factorisation 35.6 -> 19.9 ms, substitution 10.0 -> 7.3 ms, forward pass 6.3 ->
+5.0 ms, residuals 8.5 -> 7.4 ms. The same iterates to rounding (solutions within
+7e-12 relative, the same iterations on the bench and binding studies); about half of
+each pass is now memory traffic (the factorisation takes 10 ms at N = 200 scaled to
+8000, with the stages in cache).
 """
 
 from __future__ import annotations
@@ -47,9 +72,10 @@ typedef struct {
     /* slack-wise (ns) */
     double *tsl, *tsu, *rsl, *rsu, *rtsl, *rtsu, *rcsl, *rcsu, *bl, *bh, *Wl, *Wh;
     /* stage residuals; the factor M = [L 0; G Lx] of the stage matrix (inputs first,
-       lower triangle; Lx Lx' is the cost-to-go P_k), p_k, lr = L^-1 w_u and the
-       right-hand side wv */
-    double *ru, *rx, *rpi, *p, *lr, *M, *wv;
+       lower triangle, its upper triangle zero; Lx Lx' is the cost-to-go P_k), p_k,
+       lr = L^-1 w_u; the general rows' coefficients [D_j C_j] contiguous, row after row
+       (ng x (nu + nx), gathered from D and C at each start) */
+    double *ru, *rx, *rpi, *p, *lr, *M, *G;
 } stage_t;
 
 /* eqp: solving on a guessed active set (every slack held at its bound, so the slack
@@ -61,6 +87,20 @@ typedef struct {
 } ripm_t;
 
 /* the slack of row i and the number of slacks the passes see */
+/* max(a, b) for a running maximum a (never NaN): b when b > a, so a NaN b is skipped as
+   fmax skips it; fmax itself is a libm call per entry at these flags */
+#define MAXR(a, b) ((b) > (a) ? (b) : (a))
+/* a local row of fixed length at the compiled sizes (held in vector registers) */
+#define LOCAL(name, len) double name[(len) > 0 ? (len) : 1]
+/* the stage kernels at the compiled sizes: their fixed-length inner loops are unrolled
+   and vectorised as straight-line code (SLP); GCC's loop vectoriser instead vectorised
+   some outer loops across the columns, with shuffles (W' = [B A]' Lp took 1700 cycles a
+   stage, 250 without it) */
+#if defined(__GNUC__) && !defined(__clang__)
+#define KERNEL __attribute__((optimize("no-tree-loop-vectorize")))
+#else
+#define KERNEL
+#endif
 #define SLACK(w, s, i) ((w)->eqp ? -1 : (s)->idxs[i])
 #define NSL(w, s) ((w)->eqp ? 0 : (s)->ns)
 
@@ -76,10 +116,10 @@ static size_t dir_doubles(int nx, int nu, int nx1, int nr, int ns)
     return (size_t)nu + nx + nx1 + 4 * (size_t)nr + 6 * (size_t)ns;
 }
 
-static size_t stage_doubles(int nx, int nu, int nx1, int nr, int ns)
+static size_t stage_doubles(int nx, int nu, int nx1, int nr, int ng, int ns)
 {
     size_t n = (size_t)nx + nu;
-    return 17 * (size_t)nr + 12 * (size_t)ns + n + nx1 + nx + nu + n * n + n;
+    return 17 * (size_t)nr + 12 * (size_t)ns + n + nx1 + nx + nu + n * n + (size_t)ng * n;
 }
 
 /* dims: nx, nu, nbx, nbu, ng, ns, each N + 1 ints; ptrs: P_COUNT buffer addresses */
@@ -92,16 +132,18 @@ void *ripm_create(int N, const int *dims, void **ptrs)
     w->N = N;
     w->st = calloc((size_t)N + 1, sizeof(stage_t));
     size_t nd = 0, ndir = 0;
-    int maxn = 1;
+    int maxn = 1, maxr = 1;
     for (int k = 0; k <= N; ++k) {
         int nx1 = k < N ? nx[k + 1] : 0, n = nx[k] + nu[k], nr = nbu[k] + nbx[k] + ng[k];
         if (n > maxn) maxn = n;
         if (nx1 > maxn) maxn = nx1;
-        nd += stage_doubles(nx[k], nu[k], nx1, nr, ns[k]);
+        if (nr > maxr) maxr = nr;
+        nd += stage_doubles(nx[k], nu[k], nx1, nr, ng[k], ns[k]);
         ndir += dir_doubles(nx[k], nu[k], nx1, nr, ns[k]);
     }
     w->ndir = ndir;
-    w->mem = calloc(nd + 2 * ndir + 4 * (size_t)maxn * maxn + 4 * (size_t)maxn, sizeof(double));
+    w->mem = calloc(nd + 2 * ndir + 4 * (size_t)maxn * maxn + 4 * (size_t)maxn + maxr,
+                    sizeof(double));
     if (!w->st || !w->mem) { free(w->st); free(w->mem); free(w); return NULL; }
     double *m = w->mem, *d = w->mem + nd;
     w->dir = d;
@@ -168,7 +210,8 @@ void *ripm_create(int N, const int *dims, void **ptrs)
         TAKE(rtsu, nsk); TAKE(rcsl, nsk); TAKE(rcsu, nsk); TAKE(bl, nsk); TAKE(bh, nsk);
         TAKE(Wl, nsk); TAKE(Wh, nsk);
         TAKE(ru, s->nu); TAKE(rx, s->nx); TAKE(rpi, s->nx1);
-        TAKE(p, s->nx); TAKE(lr, s->nu); TAKE(M, (size_t)n * n); TAKE(wv, n);
+        TAKE(p, s->nx); TAKE(lr, s->nu); TAKE(M, (size_t)n * n);
+        TAKE(G, (size_t)s->ng * n);
     }
 #undef TAKE
 #undef TAKED
@@ -193,43 +236,85 @@ static int specialised(const ripm_t *w, int k)
 }
 
 /* ------------------------------------------------------------------ row algebra */
-INLINE double row_dot(const stage_t *s, int i, int nu, int nx, const double *u,
+/* general row i's coefficients [D_j C_j] (length nu + nx, contiguous) */
+#define GROW(s, i, n) ((s)->G + (size_t)((i) - (s)->nbu - (s)->nbx) * (size_t)(n))
+
+INLINE double row_dot(const stage_t *s, int i, const int nu, const int nx, const double *u,
                       const double *x)
 {
     if (i < s->nbu) return u[s->idxbu[i]];
     if (i < s->nbu + s->nbx) return x[s->idxbx[i - s->nbu]];
-    int j = i - s->nbu - s->nbx, ng = s->ng;
+    const double *g = GROW(s, i, nu + nx);
     double v = 0.0;
-    for (int c = 0; c < nu; ++c) v += s->D[j + c * ng] * u[c];
-    for (int c = 0; c < nx; ++c) v += s->C[j + c * ng] * x[c];
+    for (int c = 0; c < nu; ++c) v += g[c] * u[c];
+    for (int c = 0; c < nx; ++c) v += g[nu + c] * x[c];
     return v;
 }
 
-INLINE void row_axpy(const stage_t *s, int i, int nu, int nx, double a, double *gu,
-                     double *gx)
+INLINE void row_axpy(const stage_t *s, int i, const int nu, const int nx, double a,
+                     double *gu, double *gx)
 {
     if (a == 0.0) return;
     if (i < s->nbu) { gu[s->idxbu[i]] += a; return; }
     if (i < s->nbu + s->nbx) { gx[s->idxbx[i - s->nbu]] += a; return; }
-    int j = i - s->nbu - s->nbx, ng = s->ng;
-    for (int c = 0; c < nu; ++c) gu[c] += a * s->D[j + c * ng];
-    for (int c = 0; c < nx; ++c) gx[c] += a * s->C[j + c * ng];
+    const double *g = GROW(s, i, nu + nx);
+    for (int c = 0; c < nu; ++c) gu[c] += a * g[c];
+    for (int c = 0; c < nx; ++c) gx[c] += a * g[nu + c];
 }
 
-/* lower triangle of M (n = nu + nx, inputs first) += d g g' */
-INLINE void row_rank1(const stage_t *s, int i, int nu, int nx, double d, double *M,
-                      double *g)
+/* row i's weight d in the stage matrix (its term d g g'): a box's on the diagonal dd, a
+   general row's in dr (added when the matrix is formed) */
+INLINE void row_weight(const stage_t *s, int i, int nu, double d, double *dr, double *dd)
 {
-    const int n = nu + nx;
-    if (d == 0.0) return;
-    if (i < s->nbu) { int c = s->idxbu[i]; M[c + c * n] += d; return; }
-    if (i < s->nbu + s->nbx) { int c = nu + s->idxbx[i - s->nbu]; M[c + c * n] += d; return; }
-    int j = i - s->nbu - s->nbx, ng = s->ng;
-    for (int c = 0; c < nu; ++c) g[c] = s->D[j + c * ng];
-    for (int c = 0; c < nx; ++c) g[nu + c] = s->C[j + c * ng];
-    for (int c = 0; c < n; ++c) {
-        double a = d * g[c];
-        for (int r = c; r < n; ++r) M[r + c * n] += a * g[r];
+    if (i < s->nbu) dd[s->idxbu[i]] += d;
+    else if (i < s->nbu + s->nbx) dd[nu + s->idxbx[i - s->nbu]] += d;
+    else dr[i - s->nbu - s->nbx] = d;
+}
+
+/* every stage's general rows as contiguous rows [D_j C_j] (D and C are column-major
+   ng x nu, ng x nx: a row is strided there) */
+static void gather_rows(ripm_t *w)
+{
+    for (int k = 0; k <= w->N; ++k) {
+        stage_t *s = &w->st[k];
+        const int ng = s->ng, nu = s->nu, nx = s->nx, n = nu + nx;
+        for (int j = 0; j < ng; ++j) {
+            double *g = s->G + (size_t)j * n;
+            for (int c = 0; c < nu; ++c) g[c] = s->D[j + c * ng];
+            for (int c = 0; c < nx; ++c) g[nu + c] = s->C[j + c * ng];
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ prefetch */
+/* Software prefetch of a stage's data a pass will read: the stage's buffers are a few
+   dozen separate streams to the hardware prefetcher (and the backward sweep walks them
+   downwards); n doubles from p */
+INLINE void prefetch(const double *p, size_t n)
+{
+    const char *c = (const char *)p, *e = (const char *)(p + n);
+    for (; c < e; c += 64) __builtin_prefetch(c, 0, 3);
+}
+
+#define PF_AHEAD 1  /* stages ahead (2 measured no better) */
+
+/* stage k's own workspace block (rows, slacks, residuals, factor, general rows) */
+INLINE void prefetch_work(const stage_t *s)
+{
+    prefetch(s->lo, (size_t)(s->G + (size_t)s->ng * (s->nu + s->nx) - s->lo));
+}
+
+/* what the sweeps read of stage q: its workspace block and dynamics, with cost its cost
+   matrices too (measured at N = 8000: backward factorisation and forward pass about
+   10 % and 20 % faster; the residual passes, which the hardware prefetcher serves
+   better, no faster) */
+INLINE void prefetch_stage(const stage_t *q, int cost)
+{
+    prefetch_work(q);
+    prefetch(q->A, (size_t)q->nx1 * q->nx); prefetch(q->B, (size_t)q->nx1 * q->nu);
+    if (cost) {
+        prefetch(q->Q, (size_t)q->nx * q->nx); prefetch(q->S, (size_t)q->nu * q->nx);
+        prefetch(q->R, (size_t)q->nu * q->nu);
     }
 }
 
@@ -260,6 +345,7 @@ INLINE void row_bounds(const stage_t *s, int i, double *lo, double *hi, int *hl,
 static void start(ripm_t *w, double mu0, double thr)
 {
     zero_primal(w);
+    gather_rows(w);
     for (int k = 0; k <= w->N; ++k) {
         stage_t *s = &w->st[k];
         /* a slack starts with the multiplier that balances its cost (lambda = z: an
@@ -355,9 +441,9 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
         s->rsu[j] = s->Zu[j] * s->su[j] + s->zu[j] - s->lam_us[j];
         s->rtsl[j] = s->tsl[j] - (s->sl[j] - s->lls[j]);
         s->rtsu[j] = s->tsu[j] - (s->su[j] - s->lus[j]);
-        o->ineq = fmax(o->ineq, fmax(fabs(s->rtsl[j]), fabs(s->rtsu[j])));
+        o->ineq = MAXR(MAXR(o->ineq, fabs(s->rtsl[j])), fabs(s->rtsu[j]));
         double cl = s->lam_ls[j] * s->tsl[j], cu = s->lam_us[j] * s->tsu[j];
-        o->comp = fmax(o->comp, fmax(cl, cu)); o->sum += cl + cu; o->nc += 2;
+        o->comp = MAXR(MAXR(o->comp, cl), cu); o->sum += cl + cu; o->nc += 2;
     }
     for (int i = 0; i < s->nr; ++i) {
         int j = SLACK(w, s, i);
@@ -383,40 +469,40 @@ INLINE void res_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
                 s->rsl[j] += s->ll[i];
                 s->rsu[j] -= s->ll[i];
             }
-            o->ineq = fmax(o->ineq, fabs(s->rtl[i]));
+            o->ineq = MAXR(o->ineq, fabs(s->rtl[i]));
             row_axpy(s, i, nu, nx, s->ll[i], s->ru, s->rx);
             continue;
         }
         if (s->al[i] != 0.0) {
             s->rtl[i] = s->tl[i] - (g - s->lo[i] + (j >= 0 ? s->sl[j] : 0.0));
-            o->ineq = fmax(o->ineq, fabs(s->rtl[i]));
+            o->ineq = MAXR(o->ineq, fabs(s->rtl[i]));
             double c = s->ll[i] * s->tl[i];
-            o->comp = fmax(o->comp, c); o->sum += c; ++o->nc;
+            o->comp = MAXR(o->comp, c); o->sum += c; ++o->nc;
             if (j >= 0) s->rsl[j] -= s->ll[i];
         }
         if (s->ah[i] != 0.0) {
             s->rth[i] = s->th[i] - (s->hi[i] - g + (j >= 0 ? s->su[j] : 0.0));
-            o->ineq = fmax(o->ineq, fabs(s->rth[i]));
+            o->ineq = MAXR(o->ineq, fabs(s->rth[i]));
             double c = s->lh[i] * s->th[i];
-            o->comp = fmax(o->comp, c); o->sum += c; ++o->nc;
+            o->comp = MAXR(o->comp, c); o->sum += c; ++o->nc;
             if (j >= 0) s->rsu[j] -= s->lh[i];
         }
         row_axpy(s, i, nu, nx, s->lh[i] - s->ll[i], s->ru, s->rx);
     }
-    for (int i = 0; i < nu; ++i) o->stat = fmax(o->stat, fabs(s->ru[i]));
-    for (int i = 0; i < nx; ++i) o->stat = fmax(o->stat, fabs(s->rx[i]));
+    for (int i = 0; i < nu; ++i) o->stat = MAXR(o->stat, fabs(s->ru[i]));
+    for (int i = 0; i < nx; ++i) o->stat = MAXR(o->stat, fabs(s->rx[i]));
     for (int j = 0; j < NSL(w, s); ++j)
-        o->stat = fmax(o->stat, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
+        o->stat = MAXR(MAXR(o->stat, fabs(s->rsl[j])), fabs(s->rsu[j]));
     if (k < w->N) {
         const double *xn = w->st[k + 1].x;
         double *rp = s->rpi;
         for (int l = 0; l < nx1; ++l) rp[l] = s->b[l] - xn[l];
         dynamics_add(s, nx, nu, nx1, s->x, s->u, rp);
-        for (int l = 0; l < nx1; ++l) o->eq = fmax(o->eq, fabs(rp[l]));
+        for (int l = 0; l < nx1; ++l) o->eq = MAXR(o->eq, fabs(rp[l]));
     }
 }
 
-static void res_c(ripm_t *w, int k, res_t *o) { res_stage(w, k, NXC, NUC, NXC, o); }
+KERNEL static void res_c(ripm_t *w, int k, res_t *o) { res_stage(w, k, NXC, NUC, NXC, o); }
 static void res_g(ripm_t *w, int k, res_t *o)
 {
     stage_t *s = &w->st[k];
@@ -455,23 +541,187 @@ static void comp_rhs(ripm_t *w, int corr, double smu)
 /* ------------------------------------------------------------------ Newton step */
 /* One stage of the backward Riccati sweep of the reduced system; factor = 0 reuses the
    factor (new right-hand side). Returns -1, or k if the input block is not positive
-   definite. */
+   definite.
+   Every product is a sum of scaled columns accumulated in a local column of fixed length
+   at the compiled sizes (vector registers), stored once: W' = [B A]' Lp as the columns of
+   Lp scaling the rows of [B A] (transposed into tmp once), the stage matrix column by
+   column (H, the rows' weights d g g', W'W) and at once its Cholesky column
+   (left-looking: the same subtractions in the same order as the right-looking
+   elimination), and the substitution L^-1 w by columns of L. */
+/* y += a x and y = a x s (entrywise) over n entries: in 4-wide vectors (GCC's vector
+   extension, also Clang's) when n is a multiple of 4 (GCC 12 left these loops scalar at
+   the compiled sizes) */
+typedef double v4d __attribute__((vector_size(32), aligned(8), may_alias));
+#define NVMAX 8  /* vector paths up to n = 32 */
+
+INLINE void vaxpy(double *y, double a, const double *x, const int n)
+{
+    if (n % 4 == 0) {
+        for (int r = 0; r < n; r += 4) *(v4d *)(y + r) += a * *(const v4d *)(x + r);
+    } else {
+        for (int r = 0; r < n; ++r) y[r] += a * x[r];
+    }
+}
+
+INLINE void vmul3(double *y, const double *x, double a, const double *s, const int n)
+{
+    if (n % 4 == 0) {
+        for (int r = 0; r < n; r += 4)
+            *(v4d *)(y + r) = *(const v4d *)(x + r) * a * *(const v4d *)(s + r);
+    } else {
+        for (int r = 0; r < n; ++r) y[r] = x[r] * a * s[r];
+    }
+}
+
+#define MAXSTEP 64
+/* STEP + MAXSTEP - c: the mask (r >= c), r < n <= MAXSTEP */
+static const double STEP[2 * MAXSTEP] = {[MAXSTEP ... 2 * MAXSTEP - 1] = 1.0};
+
+/* The Cholesky factor [L 0; G Lx] (lower, Lx Lx' = P_k) of the stage matrix M (n x n,
+   inputs first) in place, right-looking, whole columns (the zeros above the diagonal of
+   column c leave the rows above c of the later columns alone; their upper parts are
+   zeroed when they are scaled). The QP is convex: an input pivot lost to rounding (huge
+   d_i on active rows) is floored at the rounding level of its diagonal m0 (a
+   non-positive diagonal fails: returns 1); a state pivot that vanishes (a state without
+   cost; below pivot_eps of its diagonal) zeroes its column. */
+INLINE int chol_stage(double *M, const double *m0, double pivot_eps, const int n,
+                      const int nu)
+{
+    for (int c = 0; c < n; ++c) {
+        double *col = M + (size_t)c * n, d = col[c];
+        if (c < nu) {
+            if (!(m0[c] > 0.0)) return 1;
+            if (!(d > 1e-15 * m0[c])) d = 1e-15 * m0[c];
+        } else if (!(d > pivot_eps * m0[c])) {
+            for (int r = 0; r < n; ++r) col[r] = 0.0;
+            continue;
+        }
+        d = sqrt(d);
+        double inv = 1.0 / d;
+        /* the scaled column, its rows above c zeroed by a multiplication by the mask
+           (r >= c) (a select on r < c did not vectorise) */
+        if (n <= MAXSTEP) vmul3(col, col, inv, STEP + MAXSTEP - c, n);
+        else for (int r = 0; r < n; ++r) col[r] = r < c ? 0.0 : col[r] * inv;
+        for (int jj = c + 1; jj < n; ++jj) vaxpy(M + (size_t)jj * n, -col[jj], col, n);
+        col[c] = d;
+    }
+    return 0;
+}
+
+/* (a function of its own: with the loop vectoriser it took 6400 cycles a stage, KERNEL
+   as scalar code 2500, in vectors 1100) */
+KERNEL static __attribute__((noinline)) int chol_c(double *M, const double *m0, double pivot_eps)
+{
+    return chol_stage(M, m0, pivot_eps, NXC + NUC, NUC);
+}
+
+static __attribute__((noinline)) int chol_g(double *M, const double *m0, double pivot_eps,
+                                            int n, int nu)
+{
+    return chol_stage(M, m0, pivot_eps, n, nu);
+}
+
+/* columns j .. j + cnt - 1 (cnt 1 or 2: two share the loads) of the stage matrix
+   M = H + sum_i d_i g_i g_i' + W'W, whole columns (Hf: H whole with the boxes' weights on
+   its diagonal, n x n; dr the general rows' weights; Wt = W', n x nxw), and their
+   diagonal entries m0 */
+INLINE void stage_cols(const stage_t *s, const int n, const int nxw, int j, const int cnt,
+                       const double *Hf, const double *dr, const double *Wt, double *M,
+                       double *m0)
+{
+    const double *h0 = Hf + (size_t)j * n, *h1 = h0 + n;
+    double *c0 = M + (size_t)j * n, *c1 = c0 + n;
+    if (n % 4 == 0 && n <= 4 * NVMAX) {
+        /* 4-wide vectors held in registers at the compiled sizes */
+        const int nv = n / 4;
+        v4d acc0[NVMAX], acc1[NVMAX], ww0[NVMAX], ww1[NVMAX];
+        for (int v = 0; v < nv; ++v) {
+            acc0[v] = *(const v4d *)(h0 + 4 * v);
+            acc1[v] = cnt > 1 ? *(const v4d *)(h1 + 4 * v) : acc0[v];
+            ww0[v] = ww1[v] = (v4d){0.0, 0.0, 0.0, 0.0};
+        }
+        for (int m = 0; m < s->ng; ++m) {
+            if (dr[m] == 0.0) continue;
+            const double *g = s->G + (size_t)m * n;
+            double a0 = dr[m] * g[j], a1 = cnt > 1 ? dr[m] * g[j + 1] : 0.0;
+            for (int v = 0; v < nv; ++v) {
+                v4d gv = *(const v4d *)(g + 4 * v);
+                acc0[v] += a0 * gv;
+                if (cnt > 1) acc1[v] += a1 * gv;
+            }
+        }
+        for (int l = 0; l < nxw; ++l) {
+            const double *wl = Wt + (size_t)l * n;
+            double a0 = wl[j], a1 = cnt > 1 ? wl[j + 1] : 0.0;
+            for (int v = 0; v < nv; ++v) {
+                v4d x = *(const v4d *)(wl + 4 * v);
+                ww0[v] += a0 * x;
+                if (cnt > 1) ww1[v] += a1 * x;
+            }
+        }
+        for (int v = 0; v < nv; ++v) {
+            *(v4d *)(c0 + 4 * v) = acc0[v] + ww0[v];
+            if (cnt > 1) *(v4d *)(c1 + 4 * v) = acc1[v] + ww1[v];
+        }
+    } else {
+        for (int q = 0; q < cnt; ++q) {
+            const double *h = q ? h1 : h0;
+            double *col = q ? c1 : c0;
+            int jq = j + q;
+            for (int c = 0; c < n; ++c) col[c] = h[c];
+            for (int m = 0; m < s->ng; ++m) {
+                if (dr[m] == 0.0) continue;
+                const double *g = s->G + (size_t)m * n;
+                double a = dr[m] * g[jq];
+                for (int c = 0; c < n; ++c) col[c] += a * g[c];
+            }
+            LOCAL(ww, n);
+            for (int c = 0; c < n; ++c) ww[c] = 0.0;
+            for (int l = 0; l < nxw; ++l) {
+                const double *wl = Wt + (size_t)l * n;
+                double a = wl[jq];
+                for (int c = 0; c < n; ++c) ww[c] += a * wl[c];
+            }
+            for (int c = 0; c < n; ++c) col[c] += ww[c];
+        }
+    }
+    m0[j] = c0[j];
+    if (cnt > 1) m0[j + 1] = c1[j + 1];
+}
+
 INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
                       const int nx1, const int nu1)
 {
     stage_t *s = &w->st[k];
-    const int n = nu + nx;
-    double *M = s->M, *wv = s->wv, *tmp = w->tmp;
+    const int n = nu + nx, ng = s->ng;
+    double *M = s->M;
+    /* tmp: the right-hand side wv (n), the boxes' weights dd (n, on the diagonal), the
+       general rows' weights dr (ng), [B A]' and W' (n x nx1 each) */
+    double *wv = w->tmp, *dd = wv + n, *dr = dd + n, *BAt = dr + ng, *Wt = BAt + (size_t)n * nx1;
+    double *m0 = Wt + (size_t)n * nx1, *Hf = m0 + n;
     if (factor) {
-        for (int c = 0; c < nu; ++c) {
-            for (int r = c; r < nu; ++r) M[r + c * n] = s->R[r + c * nu];
-            for (int i = 0; i < nx; ++i) M[nu + i + c * n] = s->S[c + i * nu];
+        /* [B A]' (column i: row i of [B A]) and H whole (its columns: [R; S] and [S'; Q]),
+           written first: read back as vectors only after the rows' pass, once the scalar
+           stores have left the store buffer (read at once, every load waited for them) */
+        for (int i = 0; i < nx1 && k < w->N; ++i) {
+            double *col = BAt + (size_t)i * n;
+            for (int c = 0; c < nu; ++c) col[c] = s->B[i + c * nx1];
+            for (int c = 0; c < nx; ++c) col[nu + c] = s->A[i + c * nx1];
         }
-        for (int c = 0; c < nx; ++c)
-            for (int r = c; r < nx; ++r) M[nu + r + (nu + c) * n] = s->Q[r + c * nx];
-    }
+        for (int j = 0; j < nu; ++j) {
+            double *col = Hf + (size_t)j * n;
+            for (int c = 0; c < nu; ++c) col[c] = s->R[c + j * nu];
+            for (int c = 0; c < nx; ++c) col[nu + c] = s->S[j + c * nu];
+        }
+        for (int j = 0; j < nx; ++j) {
+            double *col = Hf + (size_t)(nu + j) * n;
+            for (int c = 0; c < nu; ++c) col[c] = s->S[c + j * nu];
+            for (int c = 0; c < nx; ++c) col[nu + c] = s->Q[c + j * nx];
+        }    }
+
     for (int c = 0; c < nu; ++c) wv[c] = s->ru[c];
     for (int c = 0; c < nx; ++c) wv[nu + c] = s->rx[c];
+    if (factor) for (int c = 0; c < n; ++c) dd[c] = 0.0;
     for (int i = 0; i < s->nr; ++i) {
         int j = SLACK(w, s, i);
         double Dl = 0.0, Dh = 0.0, al = 0.0, ah = 0.0;
@@ -480,7 +730,7 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
             int js = s->idxs[i];
             s->ql[i] = s->qh[i] = 0.0;
             if (factor)
-                row_rank1(s, i, nu, nx, s->role[i] < 0.0 ? s->Zl[js] : s->Zu[js], M, tmp);
+                row_weight(s, i, nu, s->role[i] < 0.0 ? s->Zl[js] : s->Zu[js], dr, dd);
             continue;
         }
         if (s->ae[i] != 0.0) {
@@ -497,7 +747,7 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
                 rho += (bl - s->rsl[j]) / Wl - (bh - s->rsu[j]) / Wh;
             }
             s->ql[i] = de; s->qh[i] = rho;
-            if (factor) row_rank1(s, i, nu, nx, 1.0 / de, M, tmp);
+            if (factor) row_weight(s, i, nu, 1.0 / de, dr, dd);
             row_axpy(s, i, nu, nx, rho / de, wv, wv + nu);
             continue;
         }
@@ -527,97 +777,86 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
             ahe = (ah * (s->Zu[j] + Ds) - Dh * (bh - s->rsu[j])) / W;
             Dhe = Dh * ((s->Zu[j] + Ds) / W);
         }
-        if (factor) row_rank1(s, i, nu, nx, Dle + Dhe, M, tmp);
+        if (factor) row_weight(s, i, nu, Dle + Dhe, dr, dd);
         row_axpy(s, i, nu, nx, ahe - ale, wv, wv + nu);
     }
+    /* the boxes' weights first, then the general rows', then W'W: the order of the sums
+       the stage matrix had before (added last, the box weights took a test QP's
+       specialised and generic libraries to 24 and 21 iterations) */
+    if (factor) for (int j = 0; j < n; ++j) Hf[j + (size_t)j * n] += dd[j];
     if (k < w->N) {
         /* P_{k+1} = Lp Lp', Lp the trailing block of the next stage's factor (its upper
-           part is zero: M's upper triangle is never written) */
+           part is zero) */
         const stage_t *s1 = &w->st[k + 1];
         const int n1 = nu1 + nx1;
         const double *Lp = s1->M + nu1 + (size_t)nu1 * n1, *f = s1->p;
-        double *Fb = tmp, *t = tmp + nx1, *W = t + nx1;
-        /* Fb = P_{k+1} r_dyn + p_{k+1}; w += [B A]' Fb */
+        /* Fb = P_{k+1} r_dyn + p_{k+1} = Lp (Lp' r_dyn) + p_{k+1}; w += [B A]' Fb */
+        LOCAL(t, nx1);
+        LOCAL(fb, nx1);
         for (int j = 0; j < nx1; ++j) {
             double v = 0.0;
             for (int i = 0; i < nx1; ++i) v += Lp[i + j * n1] * s->rpi[i];
             t[j] = v;
         }
-        for (int i = 0; i < nx1; ++i) Fb[i] = f[i];
+        for (int i = 0; i < nx1; ++i) fb[i] = f[i];
         for (int j = 0; j < nx1; ++j) {
             double a = t[j];
-            for (int i = 0; i < nx1; ++i) Fb[i] += Lp[i + j * n1] * a;
+            for (int i = 0; i < nx1; ++i) fb[i] += Lp[i + j * n1] * a;
         }
         for (int c = 0; c < nu; ++c) {
             double v = 0.0;
-            for (int l = 0; l < nx1; ++l) v += s->B[l + c * nx1] * Fb[l];
+            for (int l = 0; l < nx1; ++l) v += s->B[l + c * nx1] * fb[l];
             wv[c] += v;
         }
         for (int c = 0; c < nx; ++c) {
             double v = 0.0;
-            for (int l = 0; l < nx1; ++l) v += s->A[l + c * nx1] * Fb[l];
+            for (int l = 0; l < nx1; ++l) v += s->A[l + c * nx1] * fb[l];
             wv[nu + c] += v;
         }
         if (factor) {
-            /* W = Lp' [B A] (nx1 x n), then M += W'W (lower triangle) */
-            for (int c = 0; c < n; ++c) {
-                const double *col = c < nu ? s->B + (size_t)c * nx1
-                                           : s->A + (size_t)(c - nu) * nx1;
-                for (int j = 0; j < nx1; ++j) {
-                    double v = 0.0;
-                    for (int i = 0; i < nx1; ++i) v += Lp[i + j * n1] * col[i];
-                    W[j + c * nx1] = v;
+            /* W' = [B A]' Lp (n x nx1): column l is the sum of the rows i >= l of [B A]
+               scaled by Lp[i, l] */
+            for (int l = 0; l < nx1; ++l) {
+                LOCAL(acc, n);
+                for (int c = 0; c < n; ++c) acc[c] = 0.0;
+                for (int i = l; i < nx1; ++i) {
+                    double a = Lp[i + l * n1];
+                    for (int c = 0; c < n; ++c) acc[c] += a * BAt[c + (size_t)i * n];
                 }
+                for (int c = 0; c < n; ++c) Wt[c + (size_t)l * n] = acc[c];
             }
-            for (int c = 0; c < n; ++c)
-                for (int r = c; r < n; ++r) {
-                    double v = 0.0;
-                    for (int j = 0; j < nx1; ++j) v += W[j + r * nx1] * W[j + c * nx1];
-                    M[r + c * n] += v;
-                }
         }
     }
     if (factor) {
-        /* Cholesky of the whole stage matrix in place (right-looking, lower): [L 0; G Lx]
-           with Lx Lx' = P_k. The QP is convex: an input pivot lost to rounding (huge d_i
-           on active rows) is floored at the rounding level of its diagonal (a
-           non-positive diagonal fails); a state pivot that vanishes (a state without
-           cost; below pivot_eps of its diagonal) zeroes its column. */
-        double *m0 = tmp;
-        for (int c = 0; c < n; ++c) m0[c] = M[c + c * n];
-        for (int c = 0; c < n; ++c) {
-            double d = M[c + c * n];
-            if (c < nu) {
-                if (!(m0[c] > 0.0)) return k;
-                if (!(d > 1e-15 * m0[c])) d = 1e-15 * m0[c];
-            } else if (!(d > w->pivot_eps * m0[c])) {
-                for (int r = c; r < n; ++r) M[r + c * n] = 0.0;
-                continue;
-            }
-            d = sqrt(d);
-            double inv = 1.0 / d;
-            M[c + c * n] = d;
-            for (int r = c + 1; r < n; ++r) M[r + c * n] *= inv;
-            for (int j = c + 1; j < n; ++j) {
-                double a = M[j + c * n];
-                for (int r = j; r < n; ++r) M[r + j * n] -= a * M[r + c * n];
-            }
+        /* M = H + sum_i d_i g_i g_i' + W'W, whole, two columns at a time (independent
+           of each other: no chain of latencies) */
+        const int nxw = k < w->N ? nx1 : 0;
+        int j = 0;
+        for (; j + 1 < n; j += 2) stage_cols(s, n, nxw, j, 2, Hf, dr, Wt, M, m0);
+        if (j < n) stage_cols(s, n, nxw, j, 1, Hf, dr, Wt, M, m0);
+        /* and its Cholesky factor in place */
+        int bad = NXC > 0 && n == NUC + NXC && nu == NUC ? chol_c(M, m0, w->pivot_eps)
+                                                            : chol_g(M, m0, w->pivot_eps, n, nu);
+        if (bad) return k;
+    }
+    {
+        /* lr = L^-1 w_u, p = w_x - G lr: the columns of L subtracted in turn */
+        LOCAL(y, n);
+        for (int r = 0; r < n; ++r) y[r] = wv[r];
+        for (int c = 0; c < nu; ++c) {
+            double l = y[c] / M[c + c * n];
+            s->lr[c] = l;
+            for (int r = 0; r < n; ++r) y[r] -= l * M[r + c * n];
         }
-    }
-    for (int r = 0; r < nu; ++r) {
-        double v = wv[r];
-        for (int c = 0; c < r; ++c) v -= M[r + c * n] * s->lr[c];
-        s->lr[r] = v / M[r + r * n];
-    }
-    for (int i = 0; i < nx; ++i) {
-        double v = wv[nu + i];
-        for (int c = 0; c < nu; ++c) v -= M[nu + i + c * n] * s->lr[c];
-        s->p[i] = v;
+        for (int i = 0; i < nx; ++i) s->p[i] = y[nu + i];
     }
     return -1;
 }
 
-static int back_c(ripm_t *w, int k, int f) { return back_stage(w, k, f, NXC, NUC, NXC, NUC); }
+KERNEL static int back_c(ripm_t *w, int k, int f)
+{
+    return back_stage(w, k, f, NXC, NUC, NXC, NUC);
+}
 static int back_g(ripm_t *w, int k, int f)
 {
     stage_t *s = &w->st[k];
@@ -627,6 +866,7 @@ static int back_g(ripm_t *w, int k, int f)
 static int backward(ripm_t *w, int factor)
 {
     for (int k = w->N; k >= 0; --k) {
+        if (k - PF_AHEAD >= 0) prefetch_stage(&w->st[k - PF_AHEAD], factor);
         int bad = specialised(w, k) ? back_c(w, k, factor) : back_g(w, k, factor);
         if (bad >= 0) return bad;
     }
@@ -714,7 +954,7 @@ INLINE void fwd_stage(ripm_t *w, int k, const int nx, const int nu, const int nx
     }
 }
 
-static void fwd_c(ripm_t *w, int k) { fwd_stage(w, k, NXC, NUC, NXC, NUC); }
+KERNEL static void fwd_c(ripm_t *w, int k) { fwd_stage(w, k, NXC, NUC, NXC, NUC); }
 static void fwd_g(ripm_t *w, int k)
 {
     stage_t *s = &w->st[k];
@@ -724,6 +964,7 @@ static void fwd_g(ripm_t *w, int k)
 static void forward(ripm_t *w)
 {
     for (int k = 0; k <= w->N; ++k) {
+        if (k + PF_AHEAD <= w->N) prefetch_stage(&w->st[k + PF_AHEAD], 0);
         if (specialised(w, k)) fwd_c(w, k); else fwd_g(w, k);
     }
 }
@@ -743,8 +984,8 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
         s->rtsu[j] += s->dtsu[j] - s->dsu[j];
         s->rcsl[j] += s->lam_ls[j] * s->dtsl[j] + s->tsl[j] * s->dlsl[j];
         s->rcsu[j] += s->lam_us[j] * s->dtsu[j] + s->tsu[j] * s->dlsu[j];
-        m = fmax(m, fmax(fabs(s->rtsl[j]), fabs(s->rtsu[j])));
-        m = fmax(m, fmax(fabs(s->rcsl[j]), fabs(s->rcsu[j])));
+        m = MAXR(MAXR(m, fabs(s->rtsl[j])), fabs(s->rtsu[j]));
+        m = MAXR(MAXR(m, fabs(s->rcsl[j])), fabs(s->rcsu[j]));
     }
     for (int i = 0; i < s->nr; ++i) {
         int j = SLACK(w, s, i);
@@ -757,37 +998,37 @@ INLINE double jres_stage(ripm_t *w, int k, const int nx, const int nu, const int
                 s->rsu[j] -= s->dll[i];
             }
             row_axpy(s, i, nu, nx, s->dll[i], s->ru, s->rx);
-            m = fmax(m, fabs(s->rtl[i]));
+            m = MAXR(m, fabs(s->rtl[i]));
             continue;
         }
         if (s->al[i] != 0.0) {
             s->rtl[i] += s->dtl[i] - dg - (j >= 0 ? s->dsl[j] : 0.0);
             s->rcl[i] += s->ll[i] * s->dtl[i] + s->tl[i] * s->dll[i];
             if (j >= 0) s->rsl[j] -= s->dll[i];
-            m = fmax(m, fmax(fabs(s->rtl[i]), fabs(s->rcl[i])));
+            m = MAXR(MAXR(m, fabs(s->rtl[i])), fabs(s->rcl[i]));
         }
         if (s->ah[i] != 0.0) {
             s->rth[i] += s->dth[i] + dg - (j >= 0 ? s->dsu[j] : 0.0);
             s->rch[i] += s->lh[i] * s->dth[i] + s->th[i] * s->dlh[i];
             if (j >= 0) s->rsu[j] -= s->dlh[i];
-            m = fmax(m, fmax(fabs(s->rth[i]), fabs(s->rch[i])));
+            m = MAXR(MAXR(m, fabs(s->rth[i])), fabs(s->rch[i]));
         }
         row_axpy(s, i, nu, nx, s->dlh[i] - s->dll[i], s->ru, s->rx);
     }
-    for (int j = 0; j < NSL(w, s); ++j) m = fmax(m, fmax(fabs(s->rsl[j]), fabs(s->rsu[j])));
-    for (int i = 0; i < nu; ++i) m = fmax(m, fabs(s->ru[i]));
-    for (int i = 0; i < nx; ++i) m = fmax(m, fabs(s->rx[i]));
+    for (int j = 0; j < NSL(w, s); ++j) m = MAXR(MAXR(m, fabs(s->rsl[j])), fabs(s->rsu[j]));
+    for (int i = 0; i < nu; ++i) m = MAXR(m, fabs(s->ru[i]));
+    for (int i = 0; i < nx; ++i) m = MAXR(m, fabs(s->rx[i]));
     if (k < w->N) {
         const double *dxn = w->st[k + 1].dx;
         double *rp = s->rpi;
         for (int l = 0; l < nx1; ++l) rp[l] -= dxn[l];
         dynamics_add(s, nx, nu, nx1, s->dx, s->du, rp);
-        for (int l = 0; l < nx1; ++l) m = fmax(m, fabs(rp[l]));
+        for (int l = 0; l < nx1; ++l) m = MAXR(m, fabs(rp[l]));
     }
     return m;
 }
 
-static double jres_c(ripm_t *w, int k) { return jres_stage(w, k, NXC, NUC, NXC); }
+KERNEL static double jres_c(ripm_t *w, int k) { return jres_stage(w, k, NXC, NUC, NXC); }
 static double jres_g(ripm_t *w, int k)
 {
     stage_t *s = &w->st[k];
@@ -798,7 +1039,7 @@ static double newton_residuals(ripm_t *w)
 {
     double m = 0.0;
     for (int k = 0; k <= w->N; ++k)
-        m = fmax(m, specialised(w, k) ? jres_c(w, k) : jres_g(w, k));
+        m = MAXR(m, specialised(w, k) ? jres_c(w, k) : jres_g(w, k));
     return m;
 }
 
@@ -981,6 +1222,7 @@ static void start_eqp(ripm_t *w, const signed char *act)
 {
     size_t r = 0;
     zero_primal(w);
+    gather_rows(w);
     for (int k = 0; k <= w->N; ++k) {
         stage_t *s = &w->st[k];
         for (int i = 0; i < s->nr; ++i, ++r) {
