@@ -235,3 +235,33 @@ def test_corrected_guesses_are_accepted_only_at_the_optimum():
                     z2, _ = layout.extract(ocp, qp)
                     assert np.linalg.norm(z2 - z1) <= 1e-9 * np.linalg.norm(z1)
     assert accepted >= 1
+
+
+@pytest.mark.parametrize("nx, nu", [(31, 5), (66, 3)])
+def test_large_stages_take_the_plain_loop_paths_and_reach_clarabels_optimum(nx, nu):
+    """Stages of 36 and 69 variables: beyond the vector-register paths of the factorisation
+    (up to 32) and of the masked Cholesky (up to 64), on a QP whose input boxes and rate
+    rows bind. The interior point alone and the default path (guess, then interior point)
+    reach Clarabel's optimum."""
+    from ilc_opt import LTV
+    from ilc_opt.constraints import InputRate
+    from ilc_opt.weights import expand_weight
+
+    N, ny = 12, 3
+    rng = np.random.default_rng(nx)
+    ltv = LTV.random(N, nx, nu, ny, spread=0.02, seed=nx, labelled=True)
+    Q = expand_weight("Q", 1.0, N, ny)
+    R = expand_weight("R", 1e-3, N, nu)
+    e, u = 3.0 * rng.standard_normal((N, ny)), np.zeros((N, nu))
+    groups = [SignalBounds("box", labels=("u0", "u1"), lower=-0.05, upper=0.05),
+              InputRate("rate", labels=("u2",), max_rate=0.02)]
+    qp = NormOptimalQP(ltv, groups)
+    qp.fill(ltv, e, u, Q, R)
+    ref = _solve(qp, "clarabel", **CLARABEL_TIGHT)
+    J = qp.objective(ref.x)
+    assert np.count_nonzero(np.abs(ref.y[N * nx:]) > 1e-6) >= 4  # rows bind
+    for name in ("riccati_ipm/ipm", "riccati_ipm"):
+        res = _solve(qp, name)
+        assert abs(qp.objective(res.x) - J) <= 1e-8 * abs(J), name
+        du, du_ref = qp.split(res.x).du, qp.split(ref.x).du
+        assert np.linalg.norm(du - du_ref) <= 1e-6 * np.linalg.norm(du_ref), name
