@@ -85,11 +85,15 @@ def test_gradient_beta_bound(p2p: bool) -> None:
     assert gradient_beta_bound(G, ref) == pytest.approx(exact, rel=1e-12)
     assert gradient_beta_bound(ltv, ref) == pytest.approx(exact, rel=1e-6)
     assert operator_norm(ltv, ref) == pytest.approx(np.linalg.norm(Gp, 2), rel=1e-6)
-    # the bound is where the induced norm of I - beta Phi G G^T Phi^T crosses 1
+    # the bound is where the induced norm of I - beta Phi G G^T Phi^T crosses 1: its
+    # singular values are |1 - beta sigma_i^2|, so below the bound they are <= 1 (G's
+    # smallest singular value, 8e-10, gives 1 - 4e-21: 1 to rounding, on either side of
+    # it by machine) and above it the largest is |1 - 1.01 * 2| = 1.02
     rref = ref if p2p else Reference.full(np.zeros((20, 2)))
     below = learning_matrix(Gradient(beta=0.99 * exact), ltv, rref)
     above = learning_matrix(Gradient(beta=1.01 * exact), ltv, rref)
-    assert induced_norm(ltv, below, ref) < 1.0 < induced_norm(ltv, above, ref)
+    assert induced_norm(ltv, below, ref) <= 1.0 + 1e-12
+    assert induced_norm(ltv, above, ref) == pytest.approx(1.02, rel=1e-9)
 
 
 @pytest.mark.parametrize("p2p", [False, True])
