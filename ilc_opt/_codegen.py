@@ -5,7 +5,7 @@ cached on disk.
 are cached under ``$ILC_OPT_CACHE`` (default ``~/.cache/ilc_opt/codegen``), named by the
 SHA-256 of the source text, the compiler command and its flags. :func:`compiled` turns a
 CasADi ``Function`` into an ``external`` one loaded from the library of the C code CasADi
-generates for it (``cc -O2 -shared``); the Riccati sweep of
+generates for it (``cc -O3 -shared``); the Riccati sweep of
 :mod:`ilc_opt.laws._riccati_c` is built the same way. Without a compiler, or when
 compilation fails, the interpreted form is used (the caller caches the result per model).
 
@@ -38,7 +38,10 @@ T = TypeVar("T")
 
 #: ``auto`` mode compiles for trials of at least this many samples
 AUTO_MIN_N = 1000
-_FLAGS = ("-O2", "-fPIC", "-shared")
+#: flags of CasADi's generated code: -O3 evaluates the quadrotor's trial simulation 8 %
+#: faster than -O2 (2.42 -> 2.23 ms at N = 8000, same process) with bit-identical results
+#: (no -march=native or reassociation here: those change the rounding)
+_FLAGS = ("-O3", "-fPIC", "-shared")
 #: flags of the hand-written numerical kernels (the Riccati sweep, the interior point): this
 #: machine's instructions, reassociation allowed so dot products and row updates vectorise
 NATIVE_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
