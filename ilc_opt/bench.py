@@ -301,13 +301,22 @@ def _record(phase: str, N: int, times: Sequence[float], peak_mb: float, rss_mb: 
     return rec
 
 
+#: a fast phase is repeated (beyond ``repeats``) until its timed runs span this many seconds,
+#: at most :data:`MAX_REPEATS` times: 7 runs of a 3 ms phase span 21 ms, and a stall of a
+#: shared host that long moved their median (simulate at N = 8000 once: median 5.1 ms,
+#: minimum 2.9 ms over 7 runs)
+MIN_SPAN = 0.25
+MAX_REPEATS = 60
+
+
 def _measure(phase: str, N: int, fn: Callable[[], object], repeats: int) -> dict[str, Any]:
-    """One untimed run under tracemalloc (memory, warm-up), then ``repeats`` timed runs."""
+    """One untimed run under tracemalloc (memory, warm-up), then at least ``repeats`` timed
+    runs (more for fast phases, see :data:`MIN_SPAN`)."""
     mem = _Memory()
     with mem:
         fn()
     times: list[float] = []
-    for _ in range(repeats):
+    while len(times) < repeats or (sum(times) < MIN_SPAN and len(times) < MAX_REPEATS):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
