@@ -298,7 +298,7 @@ class Model:
             return np.zeros((N, self.nw))
         if isinstance(w, Mapping):
             # checked as a whole, not label by label: at N = 8000 with 18 labels
-            # 0.65 -> 0.2 ms
+            # 0.65 -> 0.3 ms
             out = np.zeros((N, self.nw))
             keys = list(w)
             idx = self.exog_index(keys)

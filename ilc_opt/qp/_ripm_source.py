@@ -717,8 +717,8 @@ INLINE int back_stage(ripm_t *w, int k, int factor, const int nx, const int nu,
             double *col = Hf + (size_t)(nu + j) * n;
             for (int c = 0; c < nu; ++c) col[c] = s->S[c + j * nu];
             for (int c = 0; c < nx; ++c) col[nu + c] = s->Q[c + j * nx];
-        }    }
-
+        }
+    }
     for (int c = 0; c < nu; ++c) wv[c] = s->ru[c];
     for (int c = 0; c < nx; ++c) wv[nu + c] = s->rx[c];
     if (factor) for (int c = 0; c < n; ++c) dd[c] = 0.0;

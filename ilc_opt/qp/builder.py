@@ -57,7 +57,7 @@ from ..errors import ConstraintError, LabelError, ShapeError
 from ..ltv import LTV, Signal
 from ..safety import apply_margin
 from ..weights import expand_weight
-from .kkt import objective
+from .kkt import objective as qp_objective
 
 __all__ = [
     "NormOptimalQP",
@@ -786,7 +786,7 @@ class NormOptimalQP:
 
     def objective(self, z: np.ndarray) -> float:
         """The cost ``J`` (norm-optimal cost plus slack penalties) at ``z``."""
-        return 2.0 * (objective(self.P, self.q, np.asarray(z, float)) + self._const)
+        return 2.0 * (qp_objective(self.P, self.q, np.asarray(z, float)) + self._const)
 
     def max_violation(self, z: np.ndarray) -> float:
         """Largest violation of any row ``l <= Az <= u`` (dynamics included) at ``z``."""
