@@ -1,0 +1,257 @@
+"""PX4 as a plant: one trial = one flight of a fresh PX4 SITL instance, read from its ULog.
+
+:class:`PX4SitlPlant` flies the ILC input of a PX4 problem: the learning model's inputs
+``v_<l>`` are offsets of the offboard setpoint ``l`` in :data:`~.cascade.SETPOINT_LABELS`
+(position, velocity, acceleration feed-forward, yaw) from its nominal value, the model's
+exogenous input ``ref_<l>``; PX4 receives ``ref + v``. Each trial
+
+1. boots a fresh PX4 SITL instance (so every trial starts from the same state: the same
+   parameters, a new estimator) in a new working directory whose ``parameters.bson`` holds
+   the vehicle's parameters (:attr:`PX4SitlPlant.params`, set once on a first boot and
+   kept by PX4's own parameter file: the logger profile, a weaker vehicle, the
+   positioning source are read at boot);
+2. flies :func:`~.flight.fly_setpoints` (take-off, settle at the start, the setpoints paced
+   by the vehicle's clock, landing);
+3. stops the instance by its pid (also on Ctrl-C and on any error), keeps its ULog (as
+   ``flight_NNN.ulg`` in the result directory of ``ilc-opt run``, else in ``log_dir``) and
+   reads it onto the trial grid (:func:`~.flight_log.read_flight_log`).
+
+The measurement: outputs ``x, y, z, psi`` from PX4's own estimate (EKF2's
+``vehicle_local_position``), their truth (``vehicle_local_position_groundtruth``, SIH's
+state) as ``y_true``; the auxiliary signals PX4 logs at the trial's rate are measured
+(the motor commands ``m1..m4`` from ``actuator_motors``, the setpoint as flown
+``sp_<l>``); the signals PX4 does not log at that rate are the model's along its own
+simulation of the trial (the model's states are not all measurable: its motor states and
+controller integrators are PX4-internal, so the trial is linearised along the model's
+simulation, ``x = None``). Extras: ``true_x, true_y, true_z``, ``est_error`` (EKF2's
+position error [m]), ``motor1..4`` (PX4's motor outputs), ``motor_max``,
+``unallocated_thrust`` and ``unallocated_torque`` (``control_allocator_status``).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ....errors import ShapeError, ValueRangeError
+from ....learn import model_signals
+from ....plants import Measurement
+from .flight import FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
+from .flight_log import FlightLog, read_flight_log
+from .link import Px4Link
+from .sitl import SitlError, start_sitl
+
+__all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE"]
+
+#: the offboard setpoint's fields, in the order of :class:`~.flight.FlightPlan`
+SETPOINT_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw")
+#: PX4's logger profile for a trial: default (1) + estimator replay (2) + high rate (16:
+#: motor outputs, thrust/torque and attitude setpoints at their full rate) + vision (128)
+LOGGER_PROFILE = 1 | 2 | 16 | 128
+
+
+@dataclass(frozen=True)
+class PX4Trial:
+    """One flown trial: its measurement, the flight's record and its log on the grid."""
+
+    measurement: Measurement
+    flight: FlightRecord
+    log: FlightLog
+
+
+@dataclass
+class PX4SitlPlant:
+    """PX4 SITL (SIH) as the plant of a PX4 problem (see the module docstring).
+
+    Parameters
+    ----------
+    model : the learning model (:func:`~.cascade.px4_closed_loop`: inputs ``v_<l>``,
+        exogenous ``ref_<l>``, outputs ``x, y, z, psi``).
+    x0 : the model's initial state (at rest at the start).
+    exog : the model's exogenous inputs ``{ref_<l>: (N,)}`` (the nominal setpoint).
+    start, start_yaw : where the vehicle settles before sample 0 (NED [m], [rad]).
+    params : PX4 parameters of the vehicle (``int`` values as INT32 parameters), set before
+        the first flight and kept for every trial (e.g. ``{"SIH_T_MAX": 3.2}``).
+    run_sitl : PX4 SITL's ``run-sitl`` (default: :func:`~.sitl.find_run_sitl`).
+    speed : simulated-time speed-up (changes wall time only).
+    instance : SITL instance index (MAVLink port offset; one per sweep worker).
+    settle : the settling criterion at the start.
+    log_dir : where the flight logs go without a result directory (default: a temporary
+        directory, named in each trial's ``flight_log`` info).
+    """
+
+    model: Any
+    x0: np.ndarray
+    exog: Mapping[str, np.ndarray]
+    start: np.ndarray
+    start_yaw: float = 0.0
+    params: Mapping[str, float | int] = field(default_factory=dict)
+    run_sitl: str | None = None
+    speed: float = 4.0
+    instance: int = 0
+    settle: SettleCriterion = field(default_factory=SettleCriterion)
+    log_dir: Path | None = None
+    _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
+    _param_file: Path | None = field(default=None, repr=False)
+    last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        missing = [f"v_{f}" for f in SETPOINT_FIELDS if f"v_{f}" not in self.model.input_labels]
+        if missing:
+            raise ValueRangeError(f"PX4 plant: model {self.model.name!r} lacks the setpoint "
+                                  f"inputs {missing}")
+        self.start = np.asarray(self.start, dtype=float).reshape(3)
+        self.x0 = np.asarray(self.x0, dtype=float)
+
+    @property
+    def measures(self) -> tuple[str, ...]:
+        """The labels a trial reports besides the outputs: every auxiliary signal."""
+        return tuple(self.model.signal_labels)
+
+    def attach_results(self, directory: Path, claim: Callable[[Iterable[str]], None]) -> None:
+        """Keep each trial's flight log in ``directory`` (``flight_NNN.ulg``), recording
+        each name with ``claim`` before it is written (the result store's ownership)."""
+        self.log_dir, self._claim = Path(directory), claim
+
+    # ----------------------------------------------------------------- the flight
+    def setpoints(self, u: np.ndarray) -> np.ndarray:
+        """The setpoints ``(N, 10)`` PX4 receives for the ILC input ``u``: ``ref + v``."""
+        model = self.model
+        N = u.shape[0]
+        W = model.exog(self.exog, N)
+        ref = np.column_stack([W[:, model.exog_labels.index(f"ref_{f}")]
+                               for f in SETPOINT_FIELDS])
+        v = np.column_stack([u[:, model.input_labels.index(f"v_{f}")]
+                             for f in SETPOINT_FIELDS])
+        return ref + v
+
+    def _prepared_params(self) -> Path:
+        """PX4's parameter file with :attr:`params` and the logger profile, written by
+        PX4 itself on a first boot (PX4 reads its logger profile and estimator sources at
+        boot)."""
+        if self._param_file is not None and self._param_file.is_file():
+            return self._param_file
+        work = Path(tempfile.mkdtemp(prefix="ilc-opt-px4-params-"))
+        with start_sitl(self.run_sitl, instance=self.instance, speed=self.speed,
+                        workdir=work) as sitl:
+            link = Px4Link(sitl.url)
+            try:
+                link.set_param("SDLOG_PROFILE", LOGGER_PROFILE, integer=True)
+                for name, value in self.params.items():
+                    link.set_param(name, value, integer=isinstance(value, int))
+            finally:
+                link.close()
+            bson = work / "parameters.bson"
+            before = bson.stat().st_mtime_ns if bson.exists() else 0
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end:  # PX4 saves its parameters shortly after a change
+                time.sleep(0.2)
+                if bson.exists() and bson.stat().st_mtime_ns != before:
+                    time.sleep(0.5)
+                    break
+        self._param_file = bson
+        return bson
+
+    def run_trial(self, u: np.ndarray, trial: int = 0) -> PX4Trial:
+        """Fly one trial with ILC input ``u`` ``(N, nu)`` (see the module docstring).
+
+        Raises
+        ------
+        SitlError
+            SITL missing or not starting, offboard/arming refused, link lost, no landing
+            (the run then stops as failed and keeps every finished trial).
+        """
+        model = self.model
+        u = np.asarray(u, dtype=float)
+        if u.ndim != 2 or u.shape[1] != model.nu:
+            raise ShapeError(f"PX4 plant: u has shape {u.shape}, expected (N, {model.nu})")
+        N, dt = u.shape[0], float(model.dt)
+        plan = FlightPlan(self.setpoints(u), dt, self.start, self.start_yaw)
+        bson = self._prepared_params()
+        work = Path(tempfile.mkdtemp(prefix=f"ilc-opt-px4-trial{trial}-"))
+        shutil.copy2(bson, work / "parameters.bson")
+        try:
+            with start_sitl(self.run_sitl, instance=self.instance, speed=self.speed,
+                            workdir=work) as sitl:
+                link = Px4Link(sitl.url)
+                try:
+                    record = fly_setpoints(link, plan, settle=self.settle)
+                finally:
+                    link.close()
+                sitl.stop()
+                logs = sitl.flight_logs()
+            if not logs:
+                raise SitlError(f"PX4 wrote no flight log in {work / 'log'}")
+            kept = self._keep(logs[-1], trial)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        log = read_flight_log(kept, record.t0_us, N, dt)
+        trial_record = PX4Trial(self._measurement(u, log, plan), record, log)
+        self.last_trial = trial_record
+        return trial_record
+
+    def _keep(self, ulog: Path, trial: int) -> Path:
+        if self.log_dir is None:
+            self.log_dir = Path(tempfile.mkdtemp(prefix="ilc-opt-px4-logs-"))
+        name = f"flight_{trial:03d}.ulg"
+        if self._claim is not None:
+            self._claim([name])
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        target = self.log_dir / name
+        tmp = target.with_name(f".{name}.tmp")
+        shutil.copyfile(ulog, tmp)
+        tmp.replace(target)
+        return target
+
+    def _measurement(self, u: np.ndarray, log: FlightLog, plan: FlightPlan) -> Measurement:
+        model = self.model
+        N = u.shape[0]
+        W = model.exog(self.exog, N)
+        yaw0 = plan.setpoints[0, 9]
+        y = _outputs(model.output_labels, log.position, _near(log.yaw, yaw0))
+        y_true = None
+        if log.true_position is not None and log.true_euler is not None:
+            y_true = _outputs(model.output_labels, log.true_position,
+                              _near(log.true_euler[:, 2], yaw0))
+        sim = model.simulate(self.x0, u, w=W)
+        S = model_signals(model, sim.x, u, W)
+        measured = {f"m{i + 1}": log.motors[:, i] for i in range(4)}
+        measured.update({f"sp_{f}": plan.setpoints[:, i] for i, f in enumerate(SETPOINT_FIELDS)})
+        for lab, values in measured.items():
+            if lab in model.signal_labels:
+                S[:, model.signal_labels.index(lab)] = values
+        extras: dict[str, np.ndarray] = {f"motor{i + 1}": log.motors[:, i] for i in range(4)}
+        extras["motor_max"] = log.motors.max(axis=1)
+        if log.true_position is not None:
+            extras.update({f"true_{a}": log.true_position[:, i] for i, a in enumerate("xyz")})
+            extras["est_error"] = np.linalg.norm(log.position - log.true_position, axis=1)
+        if log.unallocated is not None:
+            extras["unallocated_thrust"] = np.abs(log.unallocated[:, 0])
+            extras["unallocated_torque"] = np.linalg.norm(log.unallocated[:, 1:], axis=1)
+        return Measurement(y=y, x=None, signals=S, u=u, w=W, y_true=y_true, extras=extras)
+
+    def run(self, u: np.ndarray, trial: int) -> Measurement:
+        """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
+        return self.run_trial(u, trial).measurement
+
+
+def _near(yaw: np.ndarray, target: float) -> np.ndarray:
+    """The unwrapped ``yaw`` shifted by whole turns so that it starts within pi of
+    ``target`` (the setpoint's heading at sample 0)."""
+    return yaw - 2 * np.pi * np.round((yaw[0] - target) / (2 * np.pi))
+
+
+def _outputs(labels: tuple[str, ...], position: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    cols = {"x": position[:, 0], "y": position[:, 1], "z": position[:, 2], "psi": yaw}
+    missing = [lab for lab in labels if lab not in cols]
+    if missing:
+        raise ValueRangeError(f"PX4 plant: outputs {missing} are not measured by PX4's "
+                              "local position (x, y, z, psi)")
+    return np.column_stack([cols[lab] for lab in labels])

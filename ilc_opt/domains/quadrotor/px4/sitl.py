@@ -1,0 +1,235 @@
+"""PX4 SITL instances: start one, find its flight log, stop it by its pid.
+
+PX4 SITL with its built-in quadrotor simulator (SIH) is started by the ``run-sitl`` script
+of a PX4 SITL installation (``run-sitl [-i INSTANCE] [-s SPEED] [-w WORKDIR] [-t
+TIMEOUT_S]``, which prints ``KEY=VALUE`` lines ``PX4_PID``, ``PX4_WORKDIR``,
+``MAVLINK_API`` once PX4 reports ready). The script is found, in this order, from
+
+1. an explicit path (the problems' ``--set px4_sitl=PATH``),
+2. the environment variable ``ILC_OPT_PX4_SITL`` (the script or its directory),
+3. ``../shared/px4-sitl/run-sitl`` above the current directory or the package.
+
+Every instance runs in its own session (``setsid``), so stopping it means signalling its
+process group: :meth:`SitlInstance.stop` sends SIGTERM, waits, then SIGKILL, and is called
+on every exit path (a context manager; ``atexit`` as the last resort), so no PX4 process
+outlives the run that started it. Instance ``i`` offsets PX4's MAVLink ports by ``i``
+(offboard/API link: PX4 sends to UDP ``14540 + i``), so several instances fly side by side.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import signal
+import subprocess
+import tempfile
+import time
+import weakref
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ....errors import IlcError, ValueRangeError
+
+__all__ = ["SitlError", "SitlInstance", "find_run_sitl", "start_sitl", "SITL_HELP"]
+
+#: how to get PX4 SITL, in every "not found" message
+SITL_HELP = ("PX4 SITL with SIH is needed: give --set px4_sitl=/path/to/run-sitl or set "
+             "ILC_OPT_PX4_SITL (a PX4 SITL installation with its run-sitl script, e.g. "
+             "../shared/px4-sitl, rebuilt from PX4's source by its build.sh)")
+
+
+class SitlError(IlcError, RuntimeError):
+    """PX4 SITL could not be started, or the vehicle refused or lost a flight."""
+
+
+def find_run_sitl(path: str | os.PathLike[str] | None = None) -> Path:
+    """The ``run-sitl`` script (see the module docstring for the search order).
+
+    Raises
+    ------
+    SitlError
+        If no executable script is found; the message says how to get one.
+    """
+    candidates: list[Path] = []
+    if path:
+        candidates.append(Path(path))
+    elif os.environ.get("ILC_OPT_PX4_SITL"):
+        candidates.append(Path(os.environ["ILC_OPT_PX4_SITL"]))
+    else:
+        for base in (Path.cwd(), Path(__file__).resolve()):
+            candidates += [p / "shared" / "px4-sitl" for p in base.parents]
+    for c in candidates:
+        script = c / "run-sitl" if c.is_dir() else c
+        if script.is_file() and os.access(script, os.X_OK):
+            return script
+    where = str(candidates[0]) if path or os.environ.get("ILC_OPT_PX4_SITL") else \
+        "../shared/px4-sitl/run-sitl"
+    raise SitlError(f"PX4 SITL: no run-sitl script at {where}; {SITL_HELP}")
+
+
+_LIVE: weakref.WeakSet[SitlInstance] = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all() -> None:  # pragma: no cover - runs at interpreter exit
+    for inst in list(_LIVE):
+        inst.stop()
+
+
+@dataclass(eq=False)
+class SitlInstance:
+    """A running PX4 SITL instance (from :func:`start_sitl`).
+
+    Attributes
+    ----------
+    pid : PX4's process id (the leader of its own process group).
+    workdir : PX4's working directory; its flight logs lie in ``workdir/log/DATE/*.ulg``.
+    api_port : the UDP port PX4's offboard/API link sends to (listen on it).
+    instance, speed : the instance index and the simulated-time speed-up.
+    """
+
+    pid: int
+    workdir: Path
+    api_port: int
+    instance: int = 0
+    speed: float = 1.0
+    stopped: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        _LIVE.add(self)
+
+    @property
+    def url(self) -> str:
+        """The pymavlink connection string of the offboard/API link."""
+        return f"udpin:127.0.0.1:{self.api_port}"
+
+    def alive(self) -> bool:
+        """Whether PX4's process still runs."""
+        if self.stopped:
+            return False
+        try:
+            os.kill(self.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # pragma: no cover - someone else's process
+            return True
+        return True
+
+    def flight_logs(self) -> list[Path]:
+        """The ULog files PX4 wrote so far, oldest first."""
+        return sorted((self.workdir / "log").glob("*/*.ulg"), key=lambda p: p.stat().st_mtime)
+
+    def output_tail(self, lines: int = 5) -> str:
+        """The last lines PX4 printed (its console), for error messages."""
+        out = self.workdir / "px4.out"
+        try:
+            text = out.read_text(encoding="utf-8", errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop PX4: SIGTERM to its process group, SIGKILL after ``timeout`` seconds."""
+        if self.stopped:
+            return
+        self.stopped = True
+        _LIVE.discard(self)
+        for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, 2.0)):
+            try:
+                os.killpg(self.pid, sig)
+            except ProcessLookupError:
+                break
+            except PermissionError:  # pragma: no cover - not our group: the process only
+                try:
+                    os.kill(self.pid, sig)
+                except ProcessLookupError:
+                    break
+            end = time.monotonic() + wait
+            while time.monotonic() < end:
+                try:
+                    done, _ = os.waitpid(self.pid, os.WNOHANG)
+                except ChildProcessError:  # not our child (run-sitl started it)
+                    done = 0
+                    try:
+                        os.kill(self.pid, 0)
+                    except ProcessLookupError:
+                        done = self.pid
+                if done:
+                    return
+                time.sleep(0.05)
+
+    def __enter__(self) -> SitlInstance:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _alias_dir(script: Path) -> Path:
+    """A directory of PX4's command aliases (``px4-param``, ``px4-commander``, ...) as
+    links to the ``px4`` binary, first on the PATH of PX4's start script.
+
+    PX4's start script calls its modules through these aliases, which an installation
+    keeps as symbolic links to ``bin/px4``; an installation copied without links holds
+    them as plain text files that cannot run ("px4-param: Permission denied", and PX4
+    exits). The links made here are private to this user and process.
+    """
+    binary = script.parent / "bin" / "px4"
+    target = Path(tempfile.gettempdir()) / f"ilc-opt-px4-aliases-{os.getuid()}-{os.getpid()}"
+    if not target.is_dir():
+        target.mkdir(mode=0o700, exist_ok=True)
+        for alias in (script.parent / "bin").glob("px4-*"):
+            if alias.suffix == ".sh":
+                continue
+            link = target / alias.name
+            if not link.is_symlink():
+                link.symlink_to(binary)
+    return target
+
+
+def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *, instance: int = 0,
+               speed: float = 4.0, workdir: str | os.PathLike[str] | None = None,
+               timeout: float = 60.0) -> SitlInstance:
+    """Start a fresh PX4 SITL instance with SIH and wait until PX4 reports ready.
+
+    Parameters
+    ----------
+    run_sitl : the ``run-sitl`` script or its directory (default: :func:`find_run_sitl`).
+    instance : instance index ``i >= 0`` (MAVLink ports offset by ``i``).
+    speed : simulated time runs ``speed`` times faster than wall time (lockstep: the
+        controllers see simulated time only, so it changes nothing but wall time).
+    workdir : PX4's working directory (default: a new temporary directory).
+    timeout : seconds to wait for PX4 to report ready.
+
+    Raises
+    ------
+    SitlError
+        If the script is missing, PX4 exits or is not ready in time (PX4's last console
+        lines quoted).
+    ValueRangeError
+        If ``instance`` or ``speed`` is out of range.
+    """
+    if not (isinstance(instance, int) and 0 <= instance < 100):
+        raise ValueRangeError(f"PX4 SITL instance {instance!r}: expected an integer 0..99")
+    if not (speed > 0 and speed <= 50):
+        raise ValueRangeError(f"PX4 SITL speed {speed!r}: expected 0 < speed <= 50")
+    script = find_run_sitl(run_sitl)
+    cmd = [str(script), "-i", str(instance), "-s", f"{speed:g}", "-t", str(int(timeout))]
+    if workdir is not None:
+        Path(workdir).mkdir(parents=True, exist_ok=True)
+        cmd += ["-w", str(Path(workdir).resolve())]
+    env = {**os.environ, "PATH": f"{_alias_dir(script)}{os.pathsep}{os.environ.get('PATH', '')}"}
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout + 15,
+                              stdin=subprocess.DEVNULL, env=env)
+    except subprocess.TimeoutExpired as exc:
+        raise SitlError(f"PX4 SITL ({script}): not ready after {timeout + 15:g} s") from exc
+    values = dict(line.split("=", 1) for line in done.stdout.splitlines() if "=" in line)
+    if done.returncode != 0 or "PX4_PID" not in values:
+        msg = (done.stderr or done.stdout).strip().replace("\n", " | ")
+        if "PX4_PID" in values:  # pragma: no cover - started, then the script failed
+            SitlInstance(int(values["PX4_PID"]), Path(values["PX4_WORKDIR"]), 0).stop()
+        raise SitlError(f"PX4 SITL ({script}) did not start (exit {done.returncode}): {msg}")
+    return SitlInstance(pid=int(values["PX4_PID"]), workdir=Path(values["PX4_WORKDIR"]),
+                        api_port=int(values["MAVLINK_API"]), instance=instance,
+                        speed=float(speed))
