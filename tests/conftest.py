@@ -25,3 +25,17 @@ def repo_root() -> Path:
 def double_integrator() -> LinearModel:
     """A sampled double integrator (dt = 0.1 s, position output, no feed-through)."""
     return LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
+
+
+@pytest.fixture(scope="session")
+def run_sitl() -> Path:
+    """PX4 SITL's ``run-sitl`` (``ILC_OPT_PX4_SITL`` or ``../shared/px4-sitl``); the test
+    is skipped, saying why, where PX4 SITL or pymavlink is not installed."""
+    pytest.importorskip("pymavlink", reason="flying PX4 needs pymavlink (the px4 extra)")
+    pytest.importorskip("pyulog", reason="reading PX4's flight logs needs pyulog")
+    from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl
+
+    try:
+        return find_run_sitl()
+    except SitlError as exc:
+        pytest.skip(f"PX4 SITL not found: {exc}")

@@ -1,0 +1,139 @@
+"""PX4 SITL flown over real MAVLink: instances, the link, one flight, its ULog on the grid.
+
+The tests marked ``px4`` start real PX4 SITL instances (SIH) and are skipped, saying why,
+where ``run-sitl`` is not found (see :func:`conftest.run_sitl`).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from ilc_opt.domains.quadrotor.px4.flight import FlightPlan, fly_setpoints
+from ilc_opt.domains.quadrotor.px4.flight_log import read_flight_log
+from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl, start_sitl
+
+pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
+from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402
+
+DT = 0.02
+START = np.array([-2.0, 1.0, -2.5])
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_missing_sitl_says_where_it_looked_and_how_to_get_it(tmp_path):
+    with pytest.raises(SitlError, match=r"no run-sitl script at .*nothing.*ILC_OPT_PX4_SITL"):
+        find_run_sitl(tmp_path / "nothing")
+
+
+def test_no_heartbeat_names_the_endpoint():
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    t = time.monotonic()
+    with pytest.raises(SitlError, match=f"MAVLink {url}: no heartbeat from PX4 within 1 s"):
+        Px4Link(url, heartbeat_timeout=1.0)
+    assert time.monotonic() - t < 5
+
+
+def _plan(n: int = 300) -> FlightPlan:
+    t = np.arange(n) * DT
+    sp = np.zeros((n, 10))
+    sp[:, :3] = START
+    sp[:, 0] += 1.5 * np.sin(0.8 * t)
+    sp[:, 3] = 1.2 * np.cos(0.8 * t)
+    sp[:, 6] = -0.96 * np.sin(0.8 * t)
+    sp[:, 9] = 0.3
+    return FlightPlan(sp, DT, START, start_yaw=0.3)
+
+
+@pytest.fixture(scope="module")
+def flight(run_sitl, tmp_path_factory):
+    """One real flight of :func:`_plan` at 8x: (plan, record, ULog path, PX4's pid)."""
+    plan = _plan()
+    with start_sitl(run_sitl, speed=8, instance=1,
+                    workdir=tmp_path_factory.mktemp("sitl")) as sitl:
+        link = Px4Link(sitl.url)
+        try:
+            record = fly_setpoints(link, plan)
+        finally:
+            link.close()
+    return plan, record, sitl.flight_logs()[-1], sitl.pid
+
+
+@pytest.mark.px4
+def test_no_px4_process_outlives_its_instance(flight):
+    assert _gone(flight[3])
+
+
+@pytest.mark.px4
+def test_setpoints_reach_px4_on_the_vehicle_clock(flight):
+    """Each logged ``trajectory_setpoint`` (PX4's own record of what it flew) equals the
+    sample of the plan due at its timestamp on the vehicle's clock, whatever the speed-up."""
+    from pyulog import ULog
+
+    plan, record, path, _ = flight
+    ts = ULog(str(path), message_name_filter_list=["trajectory_setpoint"]).get_dataset(
+        "trajectory_setpoint").data
+    t = ts["timestamp"].astype(np.int64)
+    inside = (t >= record.t0_us + 20_000) & (t < record.t_end_us)
+    k = (t[inside] - record.t0_us) // int(DT * 1e6)
+    x = ts["position[0]"][inside]
+    assert inside.sum() >= 8  # logged at 5 Hz over 6 s
+    match = np.isclose(x, plan.setpoints[k, 0].astype(np.float32), atol=1e-6)
+    late = np.isclose(x, plan.setpoints[k - 1, 0].astype(np.float32), atol=1e-6)
+    assert np.all(match | late) and match.mean() >= 0.75, (match, late)
+
+
+@pytest.mark.px4
+def test_the_flight_log_on_the_grid_follows_the_plan(flight):
+    plan, record, path, _ = flight
+    log = read_flight_log(path, record.t0_us, plan.N, DT)
+    assert log.true_position is not None and log.setpoints is not None
+    assert np.allclose(np.diff(log.time), DT)
+    err = np.linalg.norm(log.true_position - plan.setpoints[:, :3], axis=1)
+    assert np.sqrt(np.mean(err**2)) < 1.0
+    assert np.all((log.motors >= 0) & (log.motors <= 1))
+    assert np.isclose(np.median(log.yaw), 0.3, atol=0.1)
+
+
+@pytest.mark.px4
+def test_a_log_without_a_needed_topic_is_refused_naming_it(flight, tmp_path):
+    from pyulog import ULog
+
+    _, record, path, _ = flight
+    names = {d.name for d in ULog(str(path)).data_list} - {"actuator_motors"}
+    log = ULog(str(path), message_name_filter_list=sorted(names))
+    cut = tmp_path / "cut.ulg"
+    log.write_ulog(str(cut))
+    with pytest.raises(Exception, match=r"cut\.ulg.*lacks the topic 'actuator_motors'"):
+        read_flight_log(cut, record.t0_us, 100, DT)
+
+
+@pytest.mark.px4
+def test_a_lost_link_is_reported(run_sitl, tmp_path):
+    with start_sitl(run_sitl, speed=8, instance=2, workdir=tmp_path) as sitl:
+        link = Px4Link(sitl.url, link_timeout=1.0)
+        link.pump(0.1)
+        os.killpg(sitl.pid, 9)
+        with pytest.raises(SitlError, match="link lost"):
+            end = time.monotonic() + 10
+            while time.monotonic() < end:
+                link.pump(0.05)
+        link.close()
+    assert _gone(sitl.pid)
