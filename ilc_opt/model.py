@@ -264,6 +264,32 @@ class Model:
                 f"nw={self.nw}, npar={self.npar}, dt={self.dt})")
 
     # ------------------------------------------------------- label helpers
+    def with_signals(self, signals: Mapping[str, ca.SX]) -> Model:
+        """This model with the auxiliary ``signals`` (label -> scalar SX of its symbols
+        ``x, u, w, p``) appended to its own.
+
+        A plant that measures a state but reports no state vector (a flight stack's log:
+        the model's internal states are not measured) reports it as a signal; constraint
+        groups on that label are then predicted from the measured values.
+
+        Raises
+        ------
+        ModelError
+            If a label is already a signal of the model.
+        """
+        clash = sorted(set(signals) & set(self.signal_labels))
+        if clash:
+            raise ModelError(f"model {self.name!r}: signals {clash} exist already")
+        own = {lab: self.signal_expr[i] for i, lab in enumerate(self.signal_labels)}
+        out = type(self).__new__(type(self))
+        Model.__init__(out, self.x, self.u, self.x_next, self.y, dt=self.dt, w=self.w,
+                       p=self.p, p_values=self.p_values, state_labels=self.state_labels,
+                       input_labels=self.input_labels, output_labels=self.output_labels,
+                       exog_labels=self.exog_labels, param_labels=self.param_labels,
+                       signals={**own, **signals}, name=self.name, ode=self.ode)
+        out.codegen = self.codegen
+        return out
+
     def state_index(self, labels: Sequence[str] | str) -> list[int]:
         return label_indices("state", self.state_labels, labels)
 

@@ -19,17 +19,19 @@ exogenous input ``ref_<l>``; PX4 receives ``ref + v``. Each trial
 The measurement: outputs ``x, y, z, psi`` from PX4's own estimate (EKF2's
 ``vehicle_local_position``), their truth (``vehicle_local_position_groundtruth``, SIH's
 state) as ``y_true``; the auxiliary signals PX4 logs at the trial's rate are measured
-(the motor commands ``m1..m4`` from ``actuator_motors``, the setpoint as flown
-``sp_<l>``); the signals PX4 does not log at that rate are the model's along its own
-simulation of the trial (the model's states are not all measurable: its motor states and
-controller integrators are PX4-internal, so the trial is linearised along the model's
-simulation, ``x = None``). Extras: ``true_x, true_y, true_z``, ``est_error`` (EKF2's
-position error [m]), ``motor1..4`` (PX4's motor outputs), ``motor_max``,
+(the motor commands ``m1..m4`` from ``actuator_motors``, the setpoint as flown ``sp_<l>``,
+the estimated velocity ``dx, dy, dz``); the signals PX4 does not log at that rate are the
+model's along its own simulation of the trial (the model's states are not all measurable:
+its motor states and controller integrators are PX4-internal, so the trial is linearised
+along the model's simulation, ``x = None``). Extras: ``true_x, true_y, true_z``,
+``true_dx, true_dy, true_dz``, ``est_error`` (EKF2's position error [m]), ``motor1..4``
+(PX4's motor outputs), ``motor_max``,
 ``unallocated_thrust`` and ``unallocated_torque`` (``control_allocator_status``).
 """
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 import time
@@ -46,15 +48,64 @@ from ....plants import Measurement
 from .flight import FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
 from .flight_log import FlightLog, read_flight_log
 from .link import Px4Link
+from .preset import quat_to_euler
 from .sitl import SitlError, start_sitl
 
-__all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE"]
+__all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE",
+           "PRECISE_POSITIONING", "VisionFeed"]
 
 #: the offboard setpoint's fields, in the order of :class:`~.flight.FlightPlan`
 SETPOINT_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw")
 #: PX4's logger profile for a trial: default (1) + estimator replay (2) + high rate (16:
 #: motor outputs, thrust/torque and attitude setpoints at their full rate) + vision (128)
 LOGGER_PROFILE = 1 | 2 | 16 | 128
+
+
+def PRECISE_POSITIONING(noise: float) -> dict[str, float | int]:  # noqa: N802
+    """EKF2's parameters for an external position source of std ``noise`` [m]: vision
+    horizontal and vertical position and heading fused (``EKF2_EV_CTRL`` 1 + 2 + 8), height
+    from vision (``EKF2_HGT_REF`` 3), GPS, barometer and magnetometer off, the vision
+    position noise floor at ``noise``."""
+    return {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_BARO_CTRL": 0,
+            "EKF2_MAG_TYPE": 5, "EKF2_EVP_NOISE": float(max(noise, 0.01)),
+            "EKF2_EVA_NOISE": 0.02, "EKF2_EV_DELAY": 0.0}
+
+
+_EARTH_RADIUS = 6_371_000.0  # [m], flat-earth conversion over a few hundred metres
+
+
+@dataclass
+class VisionFeed:
+    """SITL's ground truth with noise, sent back to PX4 as an external position fix.
+
+    On every ``HIL_STATE_QUATERNION`` (requested at 50 Hz) the true position -- latitude,
+    longitude and altitude relative to the first message (the vehicle at rest where it
+    booted), flat earth -- plus white noise of std ``noise`` [m] and the true attitude go
+    out as ``VISION_POSITION_ESTIMATE`` stamped with the vehicle's own time.
+    """
+
+    link: Px4Link
+    noise: float
+    rng: np.random.Generator
+    origin: tuple[float, float, float] | None = None
+
+    def start(self) -> None:
+        """Request the ground truth and feed every message back."""
+        self.link.add_handler(self._on)
+        self.link.set_message_interval(115, 50.0)  # HIL_STATE_QUATERNION
+
+    def _on(self, msg: Any) -> None:
+        if msg.get_type() != "HIL_STATE_QUATERNION":
+            return
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        if self.origin is None:
+            self.origin = (lat, lon, alt)
+        lat0, lon0, alt0 = self.origin
+        north = math.radians(lat - lat0) * _EARTH_RADIUS
+        east = math.radians(lon - lon0) * _EARTH_RADIUS * math.cos(math.radians(lat0))
+        pos = np.array([north, east, alt0 - alt]) + self.noise * self.rng.standard_normal(3)
+        euler = quat_to_euler(np.asarray(msg.attitude_quaternion, float)[None, :])[0]
+        self.link.send_vision_position(int(msg.time_usec), pos, euler, self.noise**2)
 
 
 @dataclass(frozen=True)
@@ -84,7 +135,14 @@ class PX4SitlPlant:
     instance : SITL instance index (MAVLink port offset; one per sweep worker).
     settle : the settling criterion at the start.
     log_dir : where the flight logs go without a result directory (default: a temporary
-        directory, named in each trial's ``flight_log`` info).
+        directory).
+    precise_noise : None: PX4 positions itself (EKF2 on SIH's GPS-grade sensors). A std
+        [m]: SITL's ground truth (``HIL_STATE_QUATERNION``, 50 Hz) plus white noise of that
+        std, drawn from ``default_rng((seed, trial))``, is fed to EKF2 as an external vision
+        position and heading (``VISION_POSITION_ESTIMATE``), with GPS, barometer and
+        magnetometer fusion off (:data:`PRECISE_POSITIONING`): the positioning of RTK or
+        motion capture.
+    seed : seed of the precise position's noise.
     """
 
     model: Any
@@ -98,6 +156,8 @@ class PX4SitlPlant:
     instance: int = 0
     settle: SettleCriterion = field(default_factory=SettleCriterion)
     log_dir: Path | None = None
+    precise_noise: float | None = None
+    seed: int = 0
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
     last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
@@ -144,7 +204,8 @@ class PX4SitlPlant:
             link = Px4Link(sitl.url)
             try:
                 link.set_param("SDLOG_PROFILE", LOGGER_PROFILE, integer=True)
-                for name, value in self.params.items():
+                extra = PRECISE_POSITIONING(self.precise_noise) if self.precise_noise else {}
+                for name, value in {**self.params, **extra}.items():
                     link.set_param(name, value, integer=isinstance(value, int))
             finally:
                 link.close()
@@ -182,6 +243,9 @@ class PX4SitlPlant:
                             workdir=work) as sitl:
                 link = Px4Link(sitl.url)
                 try:
+                    if self.precise_noise:
+                        VisionFeed(link, self.precise_noise,
+                                   np.random.default_rng((self.seed, trial))).start()
                     record = fly_setpoints(link, plan, settle=self.settle)
                 finally:
                     link.close()
@@ -224,6 +288,7 @@ class PX4SitlPlant:
         S = model_signals(model, sim.x, u, W)
         measured = {f"m{i + 1}": log.motors[:, i] for i in range(4)}
         measured.update({f"sp_{f}": plan.setpoints[:, i] for i, f in enumerate(SETPOINT_FIELDS)})
+        measured.update({lab: log.velocity[:, i] for i, lab in enumerate(("dx", "dy", "dz"))})
         for lab, values in measured.items():
             if lab in model.signal_labels:
                 S[:, model.signal_labels.index(lab)] = values
@@ -231,6 +296,8 @@ class PX4SitlPlant:
         extras["motor_max"] = log.motors.max(axis=1)
         if log.true_position is not None:
             extras.update({f"true_{a}": log.true_position[:, i] for i, a in enumerate("xyz")})
+        if log.true_velocity is not None:
+            extras.update({f"true_d{a}": log.true_velocity[:, i] for i, a in enumerate("xyz")})
             extras["est_error"] = np.linalg.norm(log.position - log.true_position, axis=1)
         if log.unallocated is not None:
             extras["unallocated_thrust"] = np.abs(log.unallocated[:, 0])
