@@ -85,6 +85,9 @@ def _parser() -> argparse.ArgumentParser:
     upd.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
     upd.add_argument("--applied", default=None,
                      help="CSV of the input flown in the trial, when the log lacks it")
+    upd.add_argument("--flight", default=None,
+                     help="flight record (NAME.json: sample 0 and the input flown) of a "
+                          "ULog; default NAME.json beside NAME.ulg")
     upd.add_argument("--time-unit", default=None, choices=("s", "ms", "us", "ns"),
                      help="unit of a CSV log's time column (default s)")
     upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
@@ -195,6 +198,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
                          problem.dt, metrics=registry.to_list(), problem_file=path,
                          units=problem.signal_units())
+        attach = getattr(problem.plant, "attach_results", None)
+        if callable(attach):  # a plant that keeps files of its own (flight logs)
+            attach(store.directory, store.claim)
         return _run_trials(args, problem, store, trials, history, registry)
 
 

@@ -254,7 +254,8 @@ def check_measured_signals(
         if meas.x is not None:
             reported |= set(model.state_labels)
         if meas.signals is not None:
-            reported |= set(model.signal_labels)
+            reported |= set(model.signal_labels if meas.measured_signals is None
+                            else meas.measured_signals) | set(model.input_signal_labels)
     elif isinstance(plant, SimulatedPlant):
         return
     elif plant is not None and (measures := getattr(plant, "measures", None)) is not None:

@@ -264,6 +264,14 @@ class Model:
                 f"nw={self.nw}, npar={self.npar}, dt={self.dt})")
 
     # ------------------------------------------------------- label helpers
+    @property
+    def input_signal_labels(self) -> tuple[str, ...]:
+        """The auxiliary signals that depend on no state: functions of the input, the
+        exogenous inputs and the parameters only, so a trial's input gives them exactly
+        (a setpoint ``ref + v``), measured or not."""
+        return tuple(lab for i, lab in enumerate(self.signal_labels)
+                     if not ca.depends_on(self.signal_expr[i], self.x))
+
     def with_signals(self, signals: Mapping[str, ca.SX]) -> Model:
         """This model with the auxiliary ``signals`` (label -> scalar SX of its symbols
         ``x, u, w, p``) appended to its own.

@@ -43,6 +43,12 @@ class Measurement:
     speeds, clipping flags, battery voltage): not learnt from, but kept with the trial for
     the domain's metrics and plots. A name must not be one of the model's labels.
 
+    ``measured_signals`` names the columns of ``signals`` that were measured when only some
+    were (a flight log that has the motor commands but not the model's internal signals:
+    the others are the model's values along the trial); None: every column is measured.
+    A constraint group is predicted only from a measured signal (or with the explicit
+    ``signal_source="model"``).
+
     Raises
     ------
     ShapeError
@@ -56,6 +62,7 @@ class Measurement:
     w: np.ndarray | None = None
     y_true: np.ndarray | None = None
     extras: Mapping[str, np.ndarray] = field(default_factory=dict)
+    measured_signals: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = np.shape(self.y)[0] if np.ndim(self.y) else 0

@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 
 from ilc_opt.domains.quadrotor.px4.flight import FlightPlan, fly_setpoints
-from ilc_opt.domains.quadrotor.px4.flight_log import read_flight_log
+from ilc_opt.domains.quadrotor.px4.flight_log import read_px4_trial
+from ilc_opt.logs.trial_log import TrialLayout
 from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl, start_sitl
+from ilc_opt.errors import ValueRangeError
 
 pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
 from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402
@@ -64,9 +66,9 @@ def _plan(n: int = 300) -> FlightPlan:
 
 @pytest.fixture(scope="module")
 def flight(run_sitl, tmp_path_factory):
-    """One real flight of :func:`_plan` at 8x: (plan, record, ULog path, PX4's pid)."""
+    """One real flight of :func:`_plan` at 4x: (plan, record, ULog path, PX4's pid)."""
     plan = _plan()
-    with start_sitl(run_sitl, speed=8, instance=1,
+    with start_sitl(run_sitl, speed=4, instance=1,
                     workdir=tmp_path_factory.mktemp("sitl")) as sitl:
         link = Px4Link(sitl.url)
         try:
@@ -100,16 +102,28 @@ def test_setpoints_reach_px4_on_the_vehicle_clock(flight):
     assert np.all(match | late) and match.mean() >= 0.75, (match, late)
 
 
+def _layout(n: int) -> TrialLayout:
+    return TrialLayout(N=n, dt=DT, input_labels=tuple(f"v_{i}" for i in range(10)),
+                       output_labels=("x", "y", "z", "psi"),
+                       signal_labels=("m1", "m2", "m3", "m4", "dx", "dy", "dz", "tilt"))
+
+
 @pytest.mark.px4
 def test_the_flight_log_on_the_grid_follows_the_plan(flight):
     plan, record, path, _ = flight
-    log = read_flight_log(path, record.t0_us, plan.N, DT)
-    assert log.true_position is not None and log.setpoints is not None
-    assert np.allclose(np.diff(log.time), DT)
-    err = np.linalg.norm(log.true_position - plan.setpoints[:, :3], axis=1)
-    assert np.sqrt(np.mean(err**2)) < 1.0
-    assert np.all((log.motors >= 0) & (log.motors <= 1))
-    assert np.isclose(np.median(log.yaw), 0.3, atol=0.1)
+    log = read_px4_trial(path, _layout(plan.N), np.zeros((plan.N, 10)), record.t0_us)
+    assert {"true_x", "true_y", "true_z", "true_psi", "motor1"} <= set(log.extras)
+    # PX4 tracks its own (GPS-grade) estimate; the truth differs from it by a bias that
+    # changes from boot to boot (0.3-1.3 m seen) and a slowly varying rest
+    err = np.linalg.norm(log.y[:, :3] - plan.setpoints[:, :3], axis=1)
+    assert np.sqrt(np.mean(err**2)) < 1.0, np.sqrt(np.mean(err**2))
+    truth = np.stack([log.extras[f"true_{a}"] for a in "xyz"], axis=1)
+    est_error = truth - log.y[:, :3]
+    assert np.all(np.std(est_error, axis=0) < 0.3), np.std(est_error, axis=0)
+    motors = np.stack([log.signals[f"m{i}"] for i in range(1, 5)], axis=1)
+    assert np.all((motors >= 0) & (motors <= 1))
+    assert np.isclose(np.median(log.y[:, 3]), 0.3, atol=0.1)
+    assert np.median(log.signals["tilt"]) < 0.3
 
 
 @pytest.mark.px4
@@ -121,8 +135,8 @@ def test_a_log_without_a_needed_topic_is_refused_naming_it(flight, tmp_path):
     log = ULog(str(path), message_name_filter_list=sorted(names))
     cut = tmp_path / "cut.ulg"
     log.write_ulog(str(cut))
-    with pytest.raises(Exception, match=r"cut\.ulg.*lacks the topic 'actuator_motors'"):
-        read_flight_log(cut, record.t0_us, 100, DT)
+    with pytest.raises(ValueRangeError, match=r"cut\.ulg.*lacks the topic 'actuator_motors'"):
+        read_px4_trial(cut, _layout(100), np.zeros((100, 10)), record.t0_us)
 
 
 @pytest.mark.px4

@@ -44,11 +44,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import LabelError, ShapeError, ValueRangeError
+
+if TYPE_CHECKING:
+    from ..plants import Measurement
 
 __all__ = [
     "TIME_UNITS",
@@ -150,6 +153,37 @@ class TrialData:
     @property
     def N(self) -> int:
         return self.u.shape[0]
+
+    def measurement(self, model: Any, x0: np.ndarray | None,
+                    exog: np.ndarray | Mapping[str, Any] | None) -> Measurement:
+        """The trial as the plant protocol's :class:`~ilc_opt.plants.Measurement`.
+
+        Outputs, states (when all are logged) and input as logged; the auxiliary signals
+        the log has are measured, the others are the model's values along the logged
+        states, else along the model's simulation from ``x0`` driven by the input
+        (``Measurement.measured_signals`` names the logged ones); extras as logged, and
+        ``true_<output>`` extras (a simulator's ground truth) as the true outputs
+        ``y_true``.
+        """
+        from ..learn import model_signals
+        from ..plants import Measurement
+
+        labels = tuple(model.signal_labels)
+        logged = tuple(lab for lab in labels if lab in self.signals)
+        sig = self.signal_array(labels)
+        if labels and sig is None and logged:
+            w = model.exog(exog, self.N)
+            x = self.x if self.x is not None else model.simulate(x0, self.u, w=w).x
+            sig = model_signals(model, x, self.u, w)
+            for lab in logged:
+                sig[:, labels.index(lab)] = self.signals[lab]
+        truth = [f"true_{lab}" for lab in self.output_labels]
+        y_true = (np.stack([self.extras[k] for k in truth], axis=1)
+                  if all(k in self.extras for k in truth) else None)
+        return Measurement(y=self.y, x=self.x, signals=sig, u=self.u, y_true=y_true,
+                           extras=dict(self.extras),
+                           measured_signals=logged if sig is not None and
+                           len(logged) < len(labels) else None)
 
     def signal_array(self, labels: Sequence[str]) -> np.ndarray | None:
         """``(N, len(labels))`` of the logged signals ``labels``, None unless all are logged."""

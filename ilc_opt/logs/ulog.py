@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ValueRangeError
 from .trial_log import Series, to_seconds
 
-__all__ = ["read_ulog_series"]
+__all__ = ["read_ulog_series", "ulog_start_us"]
 
 
 def _pyulog():
@@ -54,3 +54,13 @@ def read_ulog_series(path: str | Path) -> dict[str, Series]:
                                             f"{topic}.{name}")
     return out
 
+
+
+def ulog_start_us(path: str | Path) -> int:
+    """The ULog's start stamp [us]: the origin of :func:`read_ulog_series`' times (PX4's
+    boot clock)."""
+    ULog = _pyulog()
+    try:
+        return int(ULog(str(path), message_name_filter_list=[]).start_timestamp)
+    except Exception as exc:  # pyulog raises plain exceptions on a corrupt file
+        raise ValueRangeError(f"ULog {str(path)!r}: cannot be parsed ({exc})") from None

@@ -25,8 +25,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..errors import ConstraintError, ValueRangeError
+from ..errors import ConstraintError, IlcError, ValueRangeError
 from .export import NextTrial, export_next
+from .flight_record import read_flight_record, record_beside
 from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
 __all__ = ["trial_format", "read_trial", "complete_controller_states", "learn_from_trial",
@@ -103,7 +104,10 @@ def read_trial(
     else:
         raise ValueRangeError(f"--format {fmt!r}: expected csv, ulog or bag")
     if pre is not None:
-        series = {**series, **pre(series)}
+        try:
+            series = {**series, **pre(series)}
+        except IlcError as exc:  # the preset knows the topics, not the file
+            raise type(exc)(f"trial log {str(path)!r}: {exc}") from None
     data = assemble_trial(series, layout, cmap, start=start, jitter_tol=jitter_tol,
                           applied_input=u_applied, extras=getattr(pre, "extras", ()),
                           source=str(path), trial=trial)
@@ -152,12 +156,10 @@ def learn_from_trial(
     the law, its solve record (``law_info``) and the linearisation mode and reason.
     """
     from ..learn import learn_step
-    from ..plants import Measurement
 
     model = problem.model
     N = trial.N
-    meas = Measurement(y=trial.y, x=trial.x, signals=trial.signal_array(model.signal_labels),
-                       u=trial.u)
+    meas = trial.measurement(model, problem.x0, problem.model_exog)
     e = problem.reference.error(trial.y)
     res = learn_step(problem.law, problem.reference, trial.u, meas, model=model,
                      x0=problem.x0, model_exog=problem.model_exog,
@@ -236,16 +238,32 @@ def uses_log_options(args: argparse.Namespace) -> bool:
     """Whether ``ilc-opt update`` was given any option of the log readers."""
     given = [getattr(args, name, None) for name in
              ("map", "format", "time_unit", "export", "check_limits", "preset", "applied",
-              "model_signals")]
+              "model_signals", "flight")]
     return any(given) or any(getattr(args, name, None) is not None
                              for name in ("jitter_tol", "start"))
 
 
 def run_update(problem: Any, args: argparse.Namespace) -> int:
     """``ilc-opt update`` with the log readers: read, learn, check, write, export."""
-    trial = read_trial(args.trial, problem, fmt=args.format, column_map=args.map,
+    start, applied = args.start, args.applied
+    fmt = args.format or trial_format(args.trial)
+    record_path = getattr(args, "flight", None)
+    if record_path is None and fmt == "ulog" and start is None and applied is None:
+        record_path = record_beside(args.trial)
+    if record_path is not None:
+        if fmt != "ulog":
+            raise ValueRangeError(f"--flight {record_path}: a flight record dates a ULog "
+                                  f"(vehicle clock), not a {fmt} log")
+        from .ulog import ulog_start_us
+
+        rec, input_file = read_flight_record(record_path)
+        start = (rec.t0_us - ulog_start_us(args.trial)) * 1e-6 if start is None else start
+        applied = input_file if applied is None else applied
+        print(f"flight record {record_path}: sample 0 at {start:.6f} s of the log, input "
+              f"from {applied}")
+    trial = read_trial(args.trial, problem, fmt=fmt, column_map=args.map,
                        preset=args.preset, time_unit=args.time_unit or "s",
-                       jitter_tol=args.jitter_tol, start=args.start, applied=args.applied)
+                       jitter_tol=args.jitter_tol, start=start, applied=applied)
     print(f"read {args.trial}: {trial.N} samples; linearisation: {trial.linearisation} "
           f"({trial.reason})")
     nt, info = learn_from_trial(problem, trial, signal_source="model" if getattr(

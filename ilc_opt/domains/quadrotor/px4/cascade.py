@@ -799,12 +799,17 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
     sig.update({f"sp_{lab}": sp[lab] for lab in SETPOINT_LABELS})
     signals = {lab: sig[lab] for lab in PX4_SIGNAL_LABELS}
     y = ca.vertcat(S["x"], S["y"], S["z"], S["psi"])
-    return Model(x, u, x_next, y, dt=dt, w=w, p=p, p_values=P.param_values(),
-                 state_labels=PX4_STATE_LABELS,
-                 input_labels=tuple(f"v_{lab}" for lab in SETPOINT_LABELS),
-                 exog_labels=tuple(f"ref_{lab}" for lab in SETPOINT_LABELS),
-                 output_labels=("x", "y", "z", "psi"), param_labels=PX4_PARAM_LABELS,
-                 signals=signals, name=name)
+    model = Model(x, u, x_next, y, dt=dt, w=w, p=p, p_values=P.param_values(),
+                  state_labels=PX4_STATE_LABELS,
+                  input_labels=tuple(f"v_{lab}" for lab in SETPOINT_LABELS),
+                  exog_labels=tuple(f"ref_{lab}" for lab in SETPOINT_LABELS),
+                  output_labels=("x", "y", "z", "psi"), param_labels=PX4_PARAM_LABELS,
+                  signals=signals, name=name)
+    # the per-sample Jacobian has ~2.6e5 instructions: compiled C took 5 min to build and
+    # linearised N = 1500 no faster than the interpreter (2.8 vs 2.5 s), so interpreted by
+    # default (set model.codegen = True for the 6x faster compiled simulation)
+    model.codegen = False
+    return model
 
 
 def px4_initial_state(

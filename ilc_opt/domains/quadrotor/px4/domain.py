@@ -21,10 +21,10 @@ task's scene) and ``motor_outputs.png`` (PX4's motor outputs against [0, 1]).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from ....domain import MetricSpec, PlotContext, SignalLookup
 from ....runner import TrialRecord
 from ..plots import plot_flight_path_3d, task_scene
 from ..tasks import CompiledTask, task_metric_specs, task_metrics
+from .flight_log import px4_flight_preset
 
 __all__ = ["PX4Domain", "ESTIMATOR_ERROR", "MOTOR_MAX", "MOTOR_SATURATED", "UNALLOCATED_MAX",
            "SATURATION_LEVEL", "PX4_UNITS"]
@@ -81,7 +82,9 @@ class PX4Domain:
     metrics: tuple[MetricSpec, ...] = field(init=False)
     plot_files: ClassVar[tuple[str, ...]] = ("flight_path_3d.png", "motor_outputs.png")
     units: ClassVar[Mapping[str, str]] = PX4_UNITS
-    log_presets: ClassVar[Mapping[str, object]] = MappingProxyType({})
+    #: log topic presets of ``ilc-opt update --preset NAME``
+    log_presets: ClassVar[Mapping[str, Callable[[Any], Any]]] = MappingProxyType(
+        {"px4": px4_flight_preset})
 
     def __post_init__(self) -> None:
         specs = task_metric_specs(self.task.metrics_spec)

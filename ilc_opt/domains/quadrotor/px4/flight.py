@@ -30,7 +30,12 @@ from ....errors import ShapeError
 from .link import PX4_OFFBOARD_MODE, Px4Link
 from .sitl import SitlError
 
-__all__ = ["FlightPlan", "SettleCriterion", "FlightRecord", "fly_setpoints"]
+__all__ = ["FlightPlan", "SettleCriterion", "FlightRecord", "fly_setpoints", "SitlStall"]
+
+
+class SitlStall(SitlError):
+    """The setpoint stream fell behind the simulated vehicle's clock (a starved process: a
+    simulator does not wait for its ground station); flying the trial again may succeed."""
 
 
 @dataclass(frozen=True)
@@ -83,13 +88,16 @@ class SettleCriterion:
 class FlightRecord:
     """What a flight reports besides its log: the vehicle time of sample 0 and of the
     last sample [us since PX4's boot], the wall time of the whole flight and of the trial
-    [s], the settle time [s of vehicle time] and PX4's status texts."""
+    [s], the settle time [s of vehicle time], the latest a setpoint was sent after it was
+    due [s of vehicle time; the clock's messages arrive every 10 ms] and PX4's status
+    texts."""
 
     t0_us: int
     t_end_us: int
     wall_s: float
     trial_wall_s: float
     settle_s: float
+    late_max_s: float
     status: tuple[str, ...]
 
 
@@ -165,7 +173,7 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
                   params: Mapping[str, float | int] | None = None,
                   settle: SettleCriterion | None = None, transfer_speed: float = 1.0,
                   tail_s: float = 1.0, arm_attempts: int = 40,
-                  land_timeout_s: float = 60.0) -> FlightRecord:
+                  land_timeout_s: float = 60.0, max_late_s: float = 0.5) -> FlightRecord:
     """Fly ``plan`` on the vehicle behind ``link`` (see the module docstring).
 
     Parameters
@@ -178,12 +186,16 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     tail_s : seconds the last setpoint's position is held before landing.
     arm_attempts : offboard + arm requests before giving up.
     land_timeout_s : vehicle seconds to wait for PX4 to land and disarm.
+    max_late_s : a setpoint sent this many vehicle seconds after it was due ends the trial
+        (:class:`SitlStall`): the trial would not be the one planned.
 
     Raises
     ------
     SitlError
         Offboard or arming refused (PX4's status text quoted), no settling, link lost,
         no landing.
+    SitlStall
+        The setpoint stream fell behind the vehicle's clock.
     """
     wall0 = time.monotonic()
     settle = settle or SettleCriterion()
@@ -216,11 +228,22 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     t0 = link.state.time_ms
     dt_ms = plan.dt * 1000.0
     sp = plan.setpoints
+    late_max = 0.0
     for k in range(plan.N):
-        link.wait_vehicle_time(t0 + k * dt_ms)
+        due = t0 + k * dt_ms
+        link.wait_vehicle_time(due)
+        late = link.state.time_ms - due
+        late_max = max(late_max, late)
+        if late > max_late_s * 1000:
+            raise SitlStall(f"the setpoint stream fell {late / 1000:.2f} s behind the vehicle "
+                            f"clock at sample {k} (this process was not scheduled in time; "
+                            "fly SITL at a lower speed-up, or on a less loaded machine)")
         link.send_setpoint(sp[k, 0:3], sp[k, 3:6], sp[k, 6:9], sp[k, 9])
         if link.state.main_mode != PX4_OFFBOARD_MODE:
-            raise SitlError(f"PX4 left offboard mode at sample {k}: {link.status_text()}")
+            raise SitlError(f"PX4 left offboard mode at sample {k} (main mode "
+                            f"{link.state.main_mode}, armed {link.state.armed}, position "
+                            f"{np.round(link.state.position, 2).tolist()}): "
+                            f"{link.status_text()}")
     t_end = t0 + plan.N * dt_ms
     link.wait_vehicle_time(t_end)
     trial_wall = time.monotonic() - wall_trial
@@ -238,4 +261,5 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
                             f"{link.status_text()}")
     return FlightRecord(t0_us=int(t0 * 1000), t_end_us=int(t_end * 1000),
                         wall_s=time.monotonic() - wall0, trial_wall_s=trial_wall,
-                        settle_s=settle_s, status=tuple(link.state.status))
+                        settle_s=settle_s, late_max_s=late_max / 1000.0,
+                        status=tuple(link.state.status))

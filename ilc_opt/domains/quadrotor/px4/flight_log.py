@@ -1,88 +1,128 @@
-"""A PX4 flight log (ULog) cut onto a trial's grid.
+"""A PX4 flight log (ULog) read as a trial of a PX4 problem, the same way for every caller.
 
-:func:`read_flight_log` reads the ULog of one flight (pyulog, through
-:func:`ilc_opt.logs.ulog.read_ulog_series`) and resamples, onto the grid
-``t_k = t0 + k dt`` (``t0`` the vehicle time of sample 0, microseconds since PX4's boot,
-the clock of its log), what a PX4 trial measures:
+:class:`PX4FlightPreset` is the ``--preset px4`` of the PX4 problems: it derives, from the
+topics of a PX4 ULog, the labels of the PX4 cascade model and the plant-side extras
 
 =========================================  ===============================================
-PX4 topic.field                            :class:`FlightLog` field
+PX4 topic.field                            label / extra
 =========================================  ===============================================
-``vehicle_local_position.x, y, z``         ``position`` (EKF2's estimate, NED) [m]
-``vehicle_local_position.vx, vy, vz``      ``velocity`` [m/s]
-``vehicle_local_position.heading``         ``yaw`` [rad], unwrapped
-``vehicle_local_position_groundtruth``     ``true_position``, ``true_velocity`` (SIH's
-                                           truth; None in a real vehicle's log)
-``vehicle_attitude_groundtruth.q``         ``true_euler`` (Z-Y-X) [rad]
-``vehicle_attitude.q``                     ``euler`` (EKF2's attitude, Z-Y-X) [rad]
-``vehicle_angular_velocity.xyz``           ``rates`` body rates FRD [rad/s]
-``actuator_motors.control[0..3]``          ``motors`` PX4's normalised motor commands
-                                           (after its allocator's clipping to [0, 1])
-``vehicle_thrust_setpoint.xyz[2]``         ``thrust_sp`` (normalised, negative up)
-``trajectory_setpoint``                    ``setpoints`` ``(N, 10)`` the setpoint PX4 used
-                                           over each sample, held
-``control_allocator_status``               ``unallocated`` ``(N, 4)`` thrust z and the
-                                           torques PX4 could not allocate, held
+``vehicle_local_position.x, y, z``         outputs ``x, y, z`` (EKF2's estimate, NED) [m]
+``vehicle_local_position.heading``         output ``psi`` [rad], unwrapped
+``vehicle_local_position.vx, vy, vz``      signals ``dx, dy, dz`` [m/s]
+``vehicle_attitude_setpoint.q_d``          signal ``tilt`` [rad] of the thrust setpoint
+``actuator_motors.control[0..3]``          signals ``m1..m4`` and extras ``motor1..4``
+                                           (PX4's normalised motor commands, clipped to
+                                           [0, 1] by its allocator)
+``vehicle_local_position_groundtruth``     extras ``true_x, true_y, true_z``,
+                                           ``true_dx, true_dy, true_dz`` (SIH's truth; not
+                                           in a real vehicle's log)
+``vehicle_attitude_groundtruth.q``         extra ``true_psi`` [rad]
+``control_allocator_status``               extras ``unallocated_thrust`` (z) and
+                                           ``unallocated_torque`` (norm), normalised, held
+                                           between their 5 Hz samples
 =========================================  ===============================================
 
-Estimates and truths are interpolated linearly at ``t_k``; commands and setpoints are the
-last value at or before the middle of the sample (what acted over it). A topic a trial
-needs and the log lacks is refused, naming the topic and the file.
+:func:`read_px4_trial` cuts a flight onto a trial's grid with the toolkit's log pipeline
+(:func:`ilc_opt.logs.trial_log.assemble_trial`: estimates interpolated at ``t_k``), the
+input being the one flown (``trajectory_setpoint`` is logged at 5 Hz only, so it comes
+from the plan, not the log), and sample 0 at the vehicle time ``t0`` [us since PX4's
+boot, the clock of its log]. :class:`~.plant.PX4SitlPlant` and ``ilc-opt update --preset
+px4`` both read flights this way, so both learn the same next setpoints from one log.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ....errors import ValueRangeError
-from ....logs.trial_log import Series, resample
-from ....logs.ulog import read_ulog_series
+from ....logs.trial_log import Series, TrialData, TrialLayout, assemble_trial
+from ....logs.ulog import read_ulog_series, ulog_start_us
 from .preset import quat_to_euler
 
-__all__ = ["FlightLog", "read_flight_log", "REQUIRED_TOPICS"]
+__all__ = ["PX4FlightPreset", "read_px4_trial", "REQUIRED_TOPICS", "px4_flight_preset"]
 
 #: topics every PX4 trial log must hold
-REQUIRED_TOPICS = ("vehicle_local_position", "actuator_motors", "vehicle_attitude",
-                   "vehicle_angular_velocity")
+REQUIRED_TOPICS = ("vehicle_local_position", "actuator_motors")
 
 
-@dataclass(frozen=True)
-class FlightLog:
-    """One flight on the trial grid (see the module docstring); every array has ``N``
-    rows; ``time`` [s] is the vehicle time of each sample."""
+@dataclass
+class PX4FlightPreset:
+    """The PX4 problems' topic preset (see the module docstring).
 
-    path: Path
-    time: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
-    yaw: np.ndarray
-    euler: np.ndarray
-    rates: np.ndarray
-    motors: np.ndarray
-    thrust_sp: np.ndarray
-    setpoints: np.ndarray | None
-    unallocated: np.ndarray | None
-    true_position: np.ndarray | None
-    true_velocity: np.ndarray | None
-    true_euler: np.ndarray | None
+    Attributes
+    ----------
+    extras : the plant-side series the last call derived (the truth only where the log
+        has SITL's ground truth).
+    """
 
-    @property
-    def N(self) -> int:
-        """Number of samples."""
-        return int(self.time.size)
+    extras: tuple[str, ...] = field(default=(), init=False)
+
+    def __call__(self, series: dict[str, Series]) -> dict[str, Series]:
+        topics = {name.split(".", 1)[0] for name in series}
+        missing = [t for t in REQUIRED_TOPICS if t not in topics]
+        if missing:
+            raise ValueRangeError(f"lacks the topic {missing[0]!r} a PX4 trial needs")
+        out: dict[str, Series] = {}
+        lp = "vehicle_local_position"
+        for lab, f in (("x", "x"), ("y", "y"), ("z", "z"), ("dx", "vx"), ("dy", "vy"),
+                       ("dz", "vz")):
+            out[lab] = series[f"{lp}.{f}"]
+        h = series[f"{lp}.heading"]
+        out["psi"] = Series(h.t, np.unwrap(h.v), h.source)
+        sp = "vehicle_attitude_setpoint"
+        if sp in topics:  # the tilt of the thrust setpoint: cos = 1 - 2 (qx^2 + qy^2)
+            qx, qy = series[f"{sp}.q_d[1]"], series[f"{sp}.q_d[2]"]
+            c = np.clip(1.0 - 2.0 * (qx.v**2 + qy.v**2), -1.0, 1.0)
+            out["tilt"] = Series(qx.t, np.arccos(c), f"{sp}.q_d -> tilt")
+        extras: list[str] = []
+        for i in range(4):
+            s = series[f"actuator_motors.control[{i}]"]
+            out[f"m{i + 1}"] = out[f"motor{i + 1}"] = s
+            extras.append(f"motor{i + 1}")
+        gt = "vehicle_local_position_groundtruth"
+        if gt in topics:
+            for lab, f in (("x", "x"), ("y", "y"), ("z", "z"), ("dx", "vx"), ("dy", "vy"),
+                           ("dz", "vz")):
+                out[f"true_{lab}"] = series[f"{gt}.{f}"]
+                extras.append(f"true_{lab}")
+        att = "vehicle_attitude_groundtruth"
+        if att in topics:
+            q = [series[f"{att}.q[{i}]"] for i in range(4)]
+            psi = np.unwrap(quat_to_euler(np.stack([s.v for s in q], axis=1))[:, 2])
+            out["true_psi"] = Series(q[0].t, psi, f"{att}.q -> psi")
+            extras.append("true_psi")
+        ca = "control_allocator_status"
+        if ca in topics:
+            th = series[f"{ca}.unallocated_thrust[2]"]
+            tq = np.linalg.norm(np.stack([series[f"{ca}.unallocated_torque[{i}]"].v
+                                          for i in range(3)], axis=1), axis=1)
+            out["unallocated_thrust"] = _held(Series(th.t, np.abs(th.v), th.source))
+            out["unallocated_torque"] = _held(Series(th.t, tq, f"{ca}.unallocated_torque"))
+            extras += ["unallocated_thrust", "unallocated_torque"]
+        self.extras = tuple(extras)
+        return out
 
 
-def _unwrap_euler(e: np.ndarray) -> np.ndarray:
-    e = e.copy()
-    e[:, 2] = np.unwrap(e[:, 2])
-    return e
+def _held(s: Series, step: float = 0.01) -> Series:
+    """A slowly logged series (``control_allocator_status``: 5 Hz) held between its
+    samples, as a series every ``step`` seconds (so the trial grid reads the last value)."""
+    t = np.arange(s.t[0], s.t[-1] + 0.5 * step, step)
+    idx = np.searchsorted(s.t, t, side="right") - 1
+    return Series(t, s.v[np.clip(idx, 0, None)], f"{s.source} (held)")
 
 
-def read_flight_log(path: str | Path, t0_us: int, N: int, dt: float) -> FlightLog:
-    """The flight log ``path`` on the grid ``t0 + k dt``, ``k = 0..N-1`` (module docstring).
+def px4_flight_preset(layout: object) -> PX4FlightPreset:
+    """The preset factory of :attr:`~.domain.PX4Domain.log_presets`."""
+    return PX4FlightPreset()
+
+
+def read_px4_trial(path: str | Path, layout: TrialLayout, u: np.ndarray, t0_us: int,
+                   *, trial: int | None = None) -> TrialData:
+    """The flight log ``path`` as a trial of ``layout`` flown with the input ``u``, sample 0
+    at the vehicle time ``t0_us`` (module docstring).
 
     Raises
     ------
@@ -90,69 +130,12 @@ def read_flight_log(path: str | Path, t0_us: int, N: int, dt: float) -> FlightLo
         The file cannot be read, lacks a needed topic (named with the file), or does not
         cover the trial.
     """
-    path = Path(path)
     series = read_ulog_series(path)
-    topics = {name.split(".", 1)[0] for name in series}
-    missing = [t for t in REQUIRED_TOPICS if t not in topics]
-    if missing:
-        raise ValueRangeError(f"ULog {str(path)!r}: lacks the topic {missing[0]!r} a PX4 "
-                              "trial needs")
-    from pyulog import ULog  # read_ulog_series has checked that pyulog is there
-
-    origin = int(ULog(str(path), message_name_filter_list=[]).start_timestamp)
-    grid = (int(t0_us) - origin) * 1e-6 + np.arange(N) * dt
-    mid = grid + 0.5 * dt
-    tol = 0.25 * dt
-
-    def get(name: str, method: str = "linear", at: np.ndarray = grid,
-            max_gap: float = 10 * dt) -> np.ndarray:
-        if name not in series:
-            raise ValueRangeError(f"ULog {str(path)!r}: lacks {name!r}")
-        return resample(series[name], at, method, tol, max_gap)[0]
-
-    def has(topic: str) -> bool:
-        return topic in topics
-
-    def many(topic: str, fields: tuple[str, ...], method: str = "linear",
-             at: np.ndarray = grid, max_gap: float = 10 * dt) -> np.ndarray:
-        return np.column_stack([get(f"{topic}.{f}", method, at, max_gap) for f in fields])
-
-    def euler_of(topic: str) -> np.ndarray:
-        q = [series[f"{topic}.q[{i}]"] for i in range(4)]
-        t = q[0].t
-        e = _unwrap_euler(quat_to_euler(np.column_stack([s.v for s in q])))
-        return np.column_stack([resample(Series(t, e[:, i], f"{topic}.q"), grid, "linear",
-                                         tol, 10 * dt)[0] for i in range(3)])
-
-    lp = "vehicle_local_position"
-    heading = series[f"{lp}.heading"]
-    yaw = resample(Series(heading.t, np.unwrap(heading.v), heading.source), grid, "linear",
-                   tol, 10 * dt)[0]
-    setpoints = unallocated = None
-    slow = max(0.5, 10 * dt)  # logged at 5 Hz in PX4's default profile
-    if has("trajectory_setpoint"):
-        ts = "trajectory_setpoint"
-        setpoints = many(ts, (*(f"position[{i}]" for i in range(3)),
-                              *(f"velocity[{i}]" for i in range(3)),
-                              *(f"acceleration[{i}]" for i in range(3)), "yaw"),
-                         "zoh", mid, slow)
-    if has("control_allocator_status"):
-        unallocated = many("control_allocator_status",
-                           ("unallocated_thrust[2]", *(f"unallocated_torque[{i}]"
-                                                        for i in range(3))), "zoh", mid, slow)
-    gt = "vehicle_local_position_groundtruth"
-    truth = has(gt)
-    return FlightLog(
-        path=path, time=grid,
-        position=many(lp, ("x", "y", "z")), velocity=many(lp, ("vx", "vy", "vz")), yaw=yaw,
-        euler=euler_of("vehicle_attitude"),
-        rates=many("vehicle_angular_velocity", ("xyz[0]", "xyz[1]", "xyz[2]")),
-        motors=many("actuator_motors", tuple(f"control[{i}]" for i in range(4)), "zoh", mid),
-        thrust_sp=(get("vehicle_thrust_setpoint.xyz[2]", "zoh", mid)
-                   if has("vehicle_thrust_setpoint") else np.full(N, np.nan)),
-        setpoints=setpoints, unallocated=unallocated,
-        true_position=many(gt, ("x", "y", "z")) if truth else None,
-        true_velocity=many(gt, ("vx", "vy", "vz")) if truth else None,
-        true_euler=(euler_of("vehicle_attitude_groundtruth")
-                    if has("vehicle_attitude_groundtruth") else None),
-    )
+    preset = PX4FlightPreset()
+    try:
+        series = {**series, **preset(series)}
+    except ValueRangeError as exc:
+        raise ValueRangeError(f"ULog {str(path)!r}: {exc}") from None
+    start = (int(t0_us) - ulog_start_us(path)) * 1e-6
+    return assemble_trial(series, layout, start=start, applied_input=u,
+                          extras=preset.extras, source=str(path), trial=trial)

@@ -36,17 +36,18 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ....errors import ShapeError, ValueRangeError
-from ....learn import model_signals
+from ....logs.flight_record import FlightRecordFile, write_flight_record
+from ....logs.trial_log import TrialData, TrialLayout
 from ....plants import Measurement
-from .flight import FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
-from .flight_log import FlightLog, read_flight_log
+from .flight import FlightPlan, FlightRecord, SettleCriterion, SitlStall, fly_setpoints
+from .flight_log import read_px4_trial
 from .link import Px4Link
 from .preset import quat_to_euler
 from .sitl import SitlError, start_sitl
@@ -114,7 +115,7 @@ class PX4Trial:
 
     measurement: Measurement
     flight: FlightRecord
-    log: FlightLog
+    log: TrialData
 
 
 @dataclass
@@ -143,6 +144,7 @@ class PX4SitlPlant:
         magnetometer fusion off (:data:`PRECISE_POSITIONING`): the positioning of RTK or
         motion capture.
     seed : seed of the precise position's noise.
+    stall_retries : flights flown again when the setpoint stream fell behind the clock.
     """
 
     model: Any
@@ -158,6 +160,7 @@ class PX4SitlPlant:
     log_dir: Path | None = None
     precise_noise: float | None = None
     seed: int = 0
+    stall_retries: int = 2
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
     last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
@@ -221,7 +224,10 @@ class PX4SitlPlant:
         return bson
 
     def run_trial(self, u: np.ndarray, trial: int = 0) -> PX4Trial:
-        """Fly one trial with ILC input ``u`` ``(N, nu)`` (see the module docstring).
+        """Fly one trial with ILC input ``u`` ``(N, nu)`` (see the module docstring); a
+        flight whose setpoint stream fell behind the simulated clock
+        (:class:`~.flight.SitlStall`) is flown again on a fresh instance, up to
+        :attr:`stall_retries` times.
 
         Raises
         ------
@@ -229,6 +235,15 @@ class PX4SitlPlant:
             SITL missing or not starting, offboard/arming refused, link lost, no landing
             (the run then stops as failed and keeps every finished trial).
         """
+        for attempt in range(self.stall_retries + 1):
+            try:
+                return self._fly_trial(u, trial)
+            except SitlStall:
+                if attempt == self.stall_retries:
+                    raise
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def _fly_trial(self, u: np.ndarray, trial: int) -> PX4Trial:
         model = self.model
         u = np.asarray(u, dtype=float)
         if u.ndim != 2 or u.shape[1] != model.nu:
@@ -247,24 +262,40 @@ class PX4SitlPlant:
                         VisionFeed(link, self.precise_noise,
                                    np.random.default_rng((self.seed, trial))).start()
                     record = fly_setpoints(link, plan, settle=self.settle)
+                except SitlError as exc:
+                    sitl.stop()
+                    raise type(exc)(f"{exc}{self._keep_failed(sitl.flight_logs(), trial)}"
+                                    ) from None
                 finally:
                     link.close()
                 sitl.stop()
                 logs = sitl.flight_logs()
             if not logs:
                 raise SitlError(f"PX4 wrote no flight log in {work / 'log'}")
-            kept = self._keep(logs[-1], trial)
+            kept = self._keep(logs[-1], trial, u, record)
         finally:
             shutil.rmtree(work, ignore_errors=True)
-        log = read_flight_log(kept, record.t0_us, N, dt)
-        trial_record = PX4Trial(self._measurement(u, log, plan), record, log)
+        layout = TrialLayout(N=N, dt=dt, input_labels=tuple(model.input_labels),
+                             output_labels=tuple(model.output_labels),
+                             state_labels=tuple(model.state_labels),
+                             signal_labels=tuple(model.signal_labels))
+        data = read_px4_trial(kept, layout, u, record.t0_us, trial=trial)
+        meas = replace(data.measurement(model, self.x0, self.exog),
+                       w=model.exog(self.exog, N))
+        trial_record = PX4Trial(meas, record, data)
         self.last_trial = trial_record
         return trial_record
 
-    def _keep(self, ulog: Path, trial: int) -> Path:
+    def _keep_failed(self, logs: list[Path], trial: int) -> str:
+        """Keep a failed flight's ULog as ``flight_NNN.failed.ulg``; the message tail."""
+        if not logs:
+            return ""
+        target = self._copy(logs[-1], f"flight_{trial:03d}.failed.ulg")
+        return f" (the flight's log: {target})"
+
+    def _copy(self, ulog: Path, name: str) -> Path:
         if self.log_dir is None:
             self.log_dir = Path(tempfile.mkdtemp(prefix="ilc-opt-px4-logs-"))
-        name = f"flight_{trial:03d}.ulg"
         if self._claim is not None:
             self._claim([name])
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -274,51 +305,22 @@ class PX4SitlPlant:
         tmp.replace(target)
         return target
 
-    def _measurement(self, u: np.ndarray, log: FlightLog, plan: FlightPlan) -> Measurement:
-        model = self.model
-        N = u.shape[0]
-        W = model.exog(self.exog, N)
-        yaw0 = plan.setpoints[0, 9]
-        y = _outputs(model.output_labels, log.position, _near(log.yaw, yaw0))
-        y_true = None
-        if log.true_position is not None and log.true_euler is not None:
-            y_true = _outputs(model.output_labels, log.true_position,
-                              _near(log.true_euler[:, 2], yaw0))
-        sim = model.simulate(self.x0, u, w=W)
-        S = model_signals(model, sim.x, u, W)
-        measured = {f"m{i + 1}": log.motors[:, i] for i in range(4)}
-        measured.update({f"sp_{f}": plan.setpoints[:, i] for i, f in enumerate(SETPOINT_FIELDS)})
-        measured.update({lab: log.velocity[:, i] for i, lab in enumerate(("dx", "dy", "dz"))})
-        for lab, values in measured.items():
-            if lab in model.signal_labels:
-                S[:, model.signal_labels.index(lab)] = values
-        extras: dict[str, np.ndarray] = {f"motor{i + 1}": log.motors[:, i] for i in range(4)}
-        extras["motor_max"] = log.motors.max(axis=1)
-        if log.true_position is not None:
-            extras.update({f"true_{a}": log.true_position[:, i] for i, a in enumerate("xyz")})
-        if log.true_velocity is not None:
-            extras.update({f"true_d{a}": log.true_velocity[:, i] for i, a in enumerate("xyz")})
-            extras["est_error"] = np.linalg.norm(log.position - log.true_position, axis=1)
-        if log.unallocated is not None:
-            extras["unallocated_thrust"] = np.abs(log.unallocated[:, 0])
-            extras["unallocated_torque"] = np.linalg.norm(log.unallocated[:, 1:], axis=1)
-        return Measurement(y=y, x=None, signals=S, u=u, w=W, y_true=y_true, extras=extras)
+    def _keep(self, ulog: Path, trial: int, u: np.ndarray, record: FlightRecord) -> Path:
+        """Keep the flight's ULog as ``flight_NNN.ulg`` beside its flight record (the input
+        flown and the vehicle time of sample 0, :mod:`ilc_opt.logs.flight_record`)."""
+        stem = f"flight_{trial:03d}"
+        names = [f"{stem}.ulg", f"{stem}.json", f"{stem}_input.csv"]
+        if self._claim is not None:
+            self._claim(names)
+        target = self._copy(ulog, names[0])
+        assert self.log_dir is not None
+        write_flight_record(self.log_dir / names[1], FlightRecordFile(
+            t0_us=record.t0_us, input=names[2], trial=trial, wall_s=record.wall_s,
+            trial_wall_s=record.trial_wall_s, settle_s=record.settle_s,
+            late_max_s=record.late_max_s, speed=self.speed),
+            u, tuple(self.model.input_labels), float(self.model.dt))
+        return target
 
     def run(self, u: np.ndarray, trial: int) -> Measurement:
         """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
         return self.run_trial(u, trial).measurement
-
-
-def _near(yaw: np.ndarray, target: float) -> np.ndarray:
-    """The unwrapped ``yaw`` shifted by whole turns so that it starts within pi of
-    ``target`` (the setpoint's heading at sample 0)."""
-    return yaw - 2 * np.pi * np.round((yaw[0] - target) / (2 * np.pi))
-
-
-def _outputs(labels: tuple[str, ...], position: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    cols = {"x": position[:, 0], "y": position[:, 1], "z": position[:, 2], "psi": yaw}
-    missing = [lab for lab in labels if lab not in cols]
-    if missing:
-        raise ValueRangeError(f"PX4 plant: outputs {missing} are not measured by PX4's "
-                              "local position (x, y, z, psi)")
-    return np.column_stack([cols[lab] for lab in labels])

@@ -65,7 +65,7 @@ PX4_DEFAULTS: dict[str, Any] = {
     "plant": "sitl",             # "sitl" (PX4 SITL with SIH) or "model" (the PX4 model)
     "px4_sitl": "",              # run-sitl (default: ILC_OPT_PX4_SITL, ../shared/px4-sitl)
     "px4_params": "",            # a ULog whose parameters the model takes (default: PX4's)
-    "speed": 8.0,                # SITL's simulated-time speed-up (wall time only)
+    "speed": 4.0,                # SITL's simulated-time speed-up (wall time only)
     "instance": 0,               # SITL instance index (MAVLink port offset)
     "positioning": "px4",        # "px4" (EKF2 on GPS-grade sensors) or "precise"
     "precise_noise": 0.01,       # std [m] of the precise position fed to EKF2
@@ -184,6 +184,9 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     # the estimated velocity: measured, not a state PX4's log gives with the rest
     model = model.with_signals({lab: model.x[model.state_index(lab)[0]]
                                 for lab in ("dx", "dy", "dz")})
+    # interpreted CasADi: gcc -O3 on the generated linearisation of this 41-state map with
+    # its substeps unrolled took minutes and 5 GB; interpreted it is seconds per trial
+    model.codegen = False
     ref = nominal_setpoints(compiled)
     start = np.asarray(raw.start_position, float)
     x0 = px4_hover_state(params, tuple(start), yaw=float(raw.start_yaw))
