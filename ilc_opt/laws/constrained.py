@@ -63,7 +63,8 @@ class ConstrainedNormOptimal(LearningLaw):
         Primary QP solver: ``'auto'`` (the compiled Riccati interior point, else HPIPM, on
         this stage-ordered QP, see
         :func:`~ilc_opt.qp.solvers.choose_solvers`), ``'riccati_ipm'``, ``'hpipm'``,
-        ``'osqp'``, ``'clarabel'``, ``'piqp'`` or ``'qpsolvers:<name>'``.
+        ``'osqp'``, ``'clarabel'``, ``'piqp'``, any other registered backend
+        (:func:`~ilc_opt.qp.register_backend`) or ``'qpsolvers:<name>'``.
     fallback : bool or sequence of str
         Interior-point fallback when the primary fails, is inaccurate (KKT residuals above
         tolerance) or claims infeasibility.

@@ -5,16 +5,18 @@
 primary backend and an automatic fallback chain (backends in
 :mod:`ilc_opt.qp.backends`). Every solution a backend returns is checked by its scaled KKT
 residuals (:mod:`ilc_opt.qp.kkt`) before it is accepted: a "solved" status above tolerance
-is rejected and the next backend tried. Persistent backends (OSQP, HPIPM) are set up once
-per sparsity pattern and afterwards only updated. Every solve returns a
-:class:`SolveRecord` saying which backend produced the result, its residuals, and why the
-earlier ones in the chain were rejected.
+is rejected and the next backend tried. Which backends exist, which are available, their
+order in ``solver="auto"`` and which infeasibility verdicts end the chain all come from
+the backend registry (:data:`~ilc_opt.qp.backends.BACKENDS`). Persistent backends (OSQP,
+HPIPM) are set up once per sparsity pattern and afterwards only updated. Every solve
+returns a :class:`SolveRecord` saying which backend produced the result, its residuals,
+and why the earlier ones in the chain were rejected.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -23,6 +25,7 @@ import scipy.sparse as sp
 
 from ..errors import SolverError
 from .backends import (
+    BACKENDS,
     Backend,
     ClarabelBackend,
     HPIPMBackend,
@@ -50,15 +53,12 @@ __all__ = [
     "QPSolver",
     "available_solvers",
     "choose_solvers",
+    "has_inequalities",
     "has_stage_layout",
     "make_backend",
     "max_violation",
 ]
 
-_CERTIFYING = ("clarabel", "piqp")  # interior-point solvers with infeasibility certificates
-_INTERIOR_ORDER = ("piqp", "clarabel")  # measured: PIQP ~4x faster than Clarabel at N = 8000
-#: the Riccati interior points for QPs with stage layout (no infeasibility certificate)
-_STAGE_ORDER = ("riccati_ipm", "hpipm")
 
 
 @dataclass
@@ -139,24 +139,38 @@ def has_stage_layout(qp: object) -> bool:
     return all(hasattr(qp, a) for a in ("N", "nx", "nu"))
 
 
-def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[str]:
-    """The ``solver="auto"`` order for ``qp``.
+def has_inequalities(qp: object) -> bool:
+    """Whether ``qp`` has a row with ``l < u`` and a finite bound (an object without
+    ``l``/``u`` counts as having them)."""
+    l, u = getattr(qp, "l", None), getattr(qp, "u", None)
+    if l is None or u is None:
+        return True
+    l, u = np.asarray(l), np.asarray(u)
+    return bool(np.any((np.isfinite(l) | np.isfinite(u)) & (l != u)))
 
-    Rule: a QP with stage layout goes to the Riccati interior points first, linear in N:
-    the compiled ``riccati_ipm`` (where a C compiler is available; it first tries the last
-    solution's active set, one factorisation), then HPIPM (on the N = 8000 bench QP both
-    take 4-5 iterations as interior points, HPIPM ~0.3 s with the casadi wheel's generic
-    BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s for OSQP); then PIQP,
-    then Clarabel (interior points with infeasibility certificates, accurate on
-    ill-conditioned QPs where ADMM is not). A QP without stage layout starts at PIQP. OSQP
-    is not in the automatic chain: on the ill-conditioned NOILC QPs it reported "solved"
-    2e-3 away from the optimum; choose it explicitly (``solver="osqp"``) for its
-    warm-started re-solves.
+
+def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[str]:
+    """The ``solver="auto"`` order for ``qp``: the ranked backends of the registry
+    (:meth:`~ilc_opt.qp.backends.BackendRegistry.auto_order`) that are installed (or in
+    ``installed``), the stage-only ones only for a QP with stage layout, the
+    equality-only ones only for a QP without inequality rows.
+
+    With the built-in backends: a QP with stage layout goes to the Riccati interior points
+    first, linear in N: the compiled ``riccati_ipm`` (where a C compiler is available; it
+    first tries the last solution's active set, one factorisation), then HPIPM (on the
+    N = 8000 bench QP both take 4-5 iterations as interior points, HPIPM ~0.3 s with the
+    casadi wheel's generic BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s
+    for OSQP); then PIQP, then Clarabel (interior points with infeasibility certificates,
+    accurate on ill-conditioned QPs where ADMM is not). A QP without stage layout starts at
+    PIQP. OSQP is not ranked (``last_resort``: only when nothing ranked is installed): on
+    the ill-conditioned NOILC QPs it reported "solved" 2e-3 away from the optimum; choose
+    it explicitly (``solver="osqp"``) for its warm-started re-solves.
     """
     inst = available_solvers() if installed is None else tuple(installed)
-    order = (list(_STAGE_ORDER) if has_stage_layout(qp) else []) + list(_INTERIOR_ORDER)
-    out = [n for n in order if n in inst]
-    return out or [n for n in ("osqp",) if n in inst]
+    ineq = True
+    if BACKENDS.equality_only():  # only then is the QP's row kind looked at
+        ineq = has_inequalities(qp)
+    return BACKENDS.auto_order(has_stage_layout(qp), inst, ineq)
 
 
 class QPSolver:
@@ -165,15 +179,15 @@ class QPSolver:
     Parameters
     ----------
     solver : str or Backend
-        ``'auto'`` (default, see :func:`choose_solvers`), ``'riccati_ipm'``, ``'hpipm'``,
-        ``'osqp'``,
-        ``'clarabel'``, ``'piqp'`` or ``'qpsolvers:<name>'`` (any installed solver of the
-        ``qpsolvers`` package, e.g. ``'qpsolvers:daqp'``); or a backend instance (anything
-        with ``name``, ``setup``, ``update`` and ``solve`` returning a :class:`Solution`).
+        ``'auto'`` (default, see :func:`choose_solvers`), any registered backend name
+        (``'riccati_ipm'``, ``'hpipm'``, ``'osqp'``, ``'clarabel'``, ``'piqp'``, or one
+        added by :func:`~ilc_opt.qp.backends.register_backend`) or ``'qpsolvers:<name>'``
+        (any installed solver of the ``qpsolvers`` package, e.g. ``'qpsolvers:daqp'``); or
+        a backend instance (anything with ``name``, ``setup``, ``update`` and ``solve``
+        returning a :class:`Solution`).
     fallback : bool or sequence of str
         ``True``: the rest of the automatic order not already primary (after an explicit
-        primary only the interior points with infeasibility certificates, PIQP and
-        Clarabel);
+        primary only the backends with an infeasibility certificate, PIQP and Clarabel);
         ``False``: none; or an explicit list of names.
     eps_abs, eps_rel : float
         OSQP tolerances.
@@ -186,6 +200,9 @@ class QPSolver:
         Extra OSQP settings (e.g. ``max_iter``, ``polish``, ``progress_chunk``).
     hpipm_settings : dict, optional
         Extra HPIPM settings (``mode``, ``tol``, ``iter_max``, ...).
+    backend_settings : mapping, optional
+        Constructor settings by backend name, for any registered backend
+        (``osqp_settings`` and ``hpipm_settings`` take precedence for those two).
     """
 
     def __init__(
@@ -198,6 +215,7 @@ class QPSolver:
         osqp_settings: dict[str, Any] | None = None,
         kkt_tol: float = 1e-4,
         hpipm_settings: dict[str, Any] | None = None,
+        backend_settings: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
         self._backends: dict[str, Backend] = {}
         self._sticky: tuple[object, str] | None = None  # (pattern, backend that solved it)
@@ -207,8 +225,10 @@ class QPSolver:
         self.primary_name = solver.lower()
         self.fallback = fallback
         self.eps_abs, self.eps_rel = float(eps_abs), float(eps_rel)
-        self._settings = {"osqp": dict(osqp_settings or {}),
-                          "hpipm": dict(hpipm_settings or {})}
+        self._settings: dict[str, dict[str, Any]] = {
+            str(k).lower(): dict(v) for k, v in (backend_settings or {}).items()}
+        for key, own in (("osqp", osqp_settings), ("hpipm", hpipm_settings)):
+            self._settings[key] = {**self._settings.get(key, {}), **(own or {})}
         self.violation_tol = (max(1e-4, 10 * eps_abs) if violation_tol is None
                               else float(violation_tol))
         self.kkt_tol = float(kkt_tol)
@@ -231,7 +251,8 @@ class QPSolver:
         if self.fallback is True:
             rest = [n for n in auto if n not in first]
             if self.primary_name != "auto":
-                rest = [n for n in rest if n not in _STAGE_ORDER]
+                certifying = BACKENDS.certifying()
+                rest = [n for n in rest if n in certifying]
         elif self.fallback is False or self.fallback is None:
             rest = []
         else:
@@ -314,6 +335,7 @@ class QPSolver:
         if not names:
             raise SolverError("no QP solver is installed", solver=self.primary_name)
         attempts: list[SolveRecord] = []
+        certifying = BACKENDS.certifying()
         for name in names:
             t0 = time.perf_counter()
             rec, sol = self._run(name, qp)
@@ -325,11 +347,11 @@ class QPSolver:
                     self._sticky = (qp.pattern, name)
                 return QPResult(sol.x, rec, sol.y)
             attempts.append(rec)
-            if rec.infeasible and name in _CERTIFYING:
+            if rec.infeasible and name in certifying:
                 break  # an interior-point infeasibility certificate is trusted
         last = attempts[-1]
         last.attempts = [a.to_dict() for a in attempts[:-1]]
         last.infeasible = all(a.infeasible for a in attempts) or (
-            attempts[-1].infeasible and attempts[-1].solver in _CERTIFYING)
+            attempts[-1].infeasible and attempts[-1].solver in certifying)
         return QPResult(None, last)
 

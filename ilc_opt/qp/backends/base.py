@@ -8,17 +8,36 @@ with ``P`` the upper triangle (CSC), and return a :class:`Solution` whose dual `
 OSQP's convention: ``P z + q + A'y = 0`` at the optimum, ``y_i >= 0`` when row i is at its
 upper bound, ``y_i <= 0`` at its lower bound, ``y_i = 0`` when inactive (equality rows any
 sign). Backends whose solver uses another form convert their multipliers to this one.
+
+Each backend module also states what the registry (:mod:`ilc_opt.qp.backends.registry`)
+needs to know about it in a :class:`BackendEntry`: its name, how to build it, when it is
+unavailable and why, what its answers certify (:class:`Certifies`) and its rank in
+``solver="auto"``.
 """
 
 from __future__ import annotations
 
+import importlib.util
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Backend", "QPData", "Solution", "finite_or_none", "split_rows"]
+from ...errors import ValueRangeError
+
+__all__ = [
+    "Backend",
+    "BackendEntry",
+    "Certifies",
+    "QPData",
+    "Solution",
+    "always_available",
+    "finite_or_none",
+    "needs_module",
+    "split_rows",
+]
 
 
 class QPData(Protocol):
@@ -97,3 +116,136 @@ def finite_or_none(x: object) -> np.ndarray | None:
         return None
     a = np.array(x, dtype=float)
     return a if a.size == 0 or np.all(np.isfinite(a)) else None
+
+
+@dataclass(frozen=True)
+class Certifies:
+    """What a backend's answers certify; the conformance suite
+    (``tests/test_backend_conformance.py``) holds every registered backend to it.
+
+    Every answer is in any case accepted only after :class:`~ilc_opt.qp.solvers.QPSolver`
+    has checked its scaled KKT residuals (:mod:`ilc_opt.qp.kkt`), whatever status the
+    backend reported; this record says what else the backend's word is worth.
+
+    Attributes
+    ----------
+    structure : {'general', 'stage'}
+        ``'general'``: any QP of the OSQP form; ``'stage'``: only a QP with stage layout
+        (``N``, ``nx``, ``nu``, :func:`~ilc_opt.qp.solvers.has_stage_layout`) whose rows
+        :class:`~ilc_opt.qp.ocp_layout.OcpLayout` maps onto stages (the stage-structured
+        OCP form). A ``'stage'`` backend is not in the ``solver="auto"`` order of a QP
+        without that layout.
+    inequalities : bool
+        Handles inequality rows (boxes and general rows); False: equality-constrained QPs
+        only (not in the ``solver="auto"`` order of a QP with inequality rows).
+    infeasibility : bool
+        A reported primal infeasibility is a certificate: the fallback chain stops there
+        and the QP is declared infeasible (the interior points with a certificate).
+    accepted : bool
+        Its answers at default settings pass the front end's KKT acceptance (which needs
+        the multipliers ``y``) on small well-conditioned QPs. False for a backend whose
+        "solved" is coarser (qpsolvers' OSQP at its own 1e-3 tolerances): it is then
+        rejected with the reason in the record and the chain falls back.
+    tolerance : float
+        Accuracy at default settings on a small well-conditioned QP:
+        ``||x - x*||_inf <= tolerance * (1 + ||x*||_inf)``.
+    """
+
+    structure: Literal["general", "stage"] = "general"
+    inequalities: bool = True
+    infeasibility: bool = False
+    accepted: bool = True
+    tolerance: float = 1e-6
+
+    @property
+    def stage_only(self) -> bool:
+        """Whether only QPs with stage layout are handled."""
+        return self.structure == "stage"
+
+
+def always_available() -> str | None:
+    """The availability check of a backend that needs nothing installed: None."""
+    return None
+
+
+def needs_module(module: str, name: str | None = None) -> Callable[[], str | None]:
+    """An availability check: None when ``module`` is importable, else the reason
+    ``"QP solver '<name>' is not installed"`` (``name`` defaults to ``module``)."""
+
+    def check() -> str | None:
+        if importlib.util.find_spec(module) is not None:
+            return None
+        return f"QP solver {name or module!r} is not installed"
+
+    check.__doc__ = f"None when {module!r} is importable, else why not."
+    return check
+
+
+@dataclass(frozen=True)
+class BackendEntry:
+    """A backend as the registry knows it.
+
+    Attributes
+    ----------
+    name : str
+        The ``solver=`` name (lower case, no ``':'``); for a family (``variants``) the
+        prefix of ``'<name>:<variant>'``.
+    factory : callable
+        Builds the backend: ``factory(**settings)``; with ``tolerances`` also
+        ``eps_abs=``, ``eps_rel=`` (the front end's); for a family
+        ``factory(variant, **settings)``.
+    unavailable : callable
+        ``unavailable()`` is None when the backend can be built here, else the reason it
+        cannot (the message of the :class:`~ilc_opt.errors.SolverError` that
+        ``make_backend`` raises); never raises.
+    certifies : Certifies
+        What its answers certify (problem structure, inequality rows, infeasibility
+        certificate, tolerance).
+    rank : int or None
+        Position in ``solver="auto"`` (lower first; ties in registration order); None:
+        only when named.
+    last_resort : bool
+        In ``solver="auto"`` only when no ranked backend is available.
+    tolerances : bool
+        The factory takes the front end's ``eps_abs``/``eps_rel`` (OSQP).
+    variants : callable or None
+        For a family of backends reached as ``'<name>:<variant>'`` (the ``qpsolvers``
+        solvers): ``variants()`` lists the installed variants. A family is not in
+        :func:`~ilc_opt.qp.backends.available_solvers` nor in ``solver="auto"``.
+    variant_certifies : mapping
+        A family's certificates of particular variants (the others have ``certifies``).
+    """
+
+    name: str
+    factory: Callable[..., Backend]
+    unavailable: Callable[[], str | None] = always_available
+    certifies: Certifies = field(default_factory=Certifies)
+    rank: int | None = None
+    last_resort: bool = False
+    tolerances: bool = False
+    variants: Callable[[], tuple[str, ...]] | None = None
+    variant_certifies: Mapping[str, Certifies] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.name or self.name != self.name.lower() or ":" in self.name:
+            raise ValueRangeError(f"backend name {self.name!r}: lower case, non-empty, no ':'")
+
+    @property
+    def family(self) -> bool:
+        """Whether the entry is a family ``'<name>:<variant>'``."""
+        return self.variants is not None
+
+    def certificate(self, variant: str | None = None) -> Certifies:
+        """What the backend (a family's ``variant``) certifies."""
+        if variant is None:
+            return self.certifies
+        return self.variant_certifies.get(variant.lower(), self.certifies)
+
+    def why_unavailable(self) -> str | None:
+        """None when available, else the reason (the ``unavailable`` check)."""
+        return self.unavailable()
+
+    @property
+    def available(self) -> bool:
+        """Whether the backend can be built here."""
+        return self.unavailable() is None

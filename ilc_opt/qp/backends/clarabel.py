@@ -8,9 +8,17 @@ from typing import Any, cast
 import numpy as np
 import scipy.sparse as sp
 
-from .base import QPData, Solution, finite_or_none, split_rows
+from .base import (
+    BackendEntry,
+    Certifies,
+    QPData,
+    Solution,
+    finite_or_none,
+    needs_module,
+    split_rows,
+)
 
-__all__ = ["ClarabelBackend"]
+__all__ = ["ENTRY", "ClarabelBackend"]
 
 
 class ClarabelBackend:
@@ -72,3 +80,8 @@ class ClarabelBackend:
             y[lo] -= w[ne + nu_:]
         return Solution(x, y, str(sol.status), int(sol.iterations), dt, solved, infeasible,
                         {"almost": sol.status == S.AlmostSolved})
+
+
+#: the last interior point of ``solver="auto"``, with an infeasibility certificate
+ENTRY = BackendEntry("clarabel", ClarabelBackend, needs_module("clarabel"),
+                     Certifies(infeasibility=True, tolerance=1e-7), rank=3)

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..hpipm_lib import HPIPM_STATUS, OcpQP
+from ...errors import SolverError
+from ..hpipm_lib import HPIPM_STATUS, OcpQP, load
 from ..ocp_data import OcpBuffers
 from ..ocp_layout import OcpLayout
-from .base import QPData
+from .base import BackendEntry, Certifies, QPData
 from .stage import StageBackend, stationarity_scale
 
-__all__ = ["HPIPMBackend"]
+__all__ = ["ENTRY", "HPIPMBackend"]
 
 
 class HPIPMBackend(StageBackend):
@@ -80,3 +81,17 @@ class HPIPMBackend(StageBackend):
         code, it, res = self._ocp.solve()
         info: dict[str, Any] = {f"res_{k}": v for k, v in res.items()}
         return code, HPIPM_STATUS.get(code, f"status {code}"), it, info
+
+
+def unavailable() -> str | None:
+    """None when HPIPM's library loads from the installed casadi, else why not."""
+    try:
+        load()
+    except SolverError as exc:
+        return str(exc)
+    return None
+
+
+#: after ``riccati_ipm`` for a QP with stage layout; no infeasibility detection
+ENTRY = BackendEntry("hpipm", HPIPMBackend, unavailable,
+                     Certifies(structure="stage", tolerance=1e-8), rank=1)

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from ...errors import SolverError
-from .base import QPData, Solution, finite_or_none
+from .base import BackendEntry, Certifies, QPData, Solution, finite_or_none, needs_module
 
-__all__ = ["OSQPBackend"]
+__all__ = ["ENTRY", "OSQPBackend"]
 
 
 class OSQPBackend:
@@ -153,3 +153,9 @@ class OSQPBackend:
                 "prim_res": float(res.info.prim_res), "dual_res": float(res.info.dual_res)}
         return Solution(finite_or_none(res.x), finite_or_none(res.y), status, total, dt,
                         solved, infeasible, info)
+
+
+#: not ranked in ``solver="auto"`` (on the ill-conditioned NOILC QPs it reported "solved"
+#: 2e-3 away from the optimum): only when named, or when nothing ranked is installed
+ENTRY = BackendEntry("osqp", OSQPBackend, needs_module("osqp"),
+                     Certifies(tolerance=1e-4), last_resort=True, tolerances=True)

@@ -9,9 +9,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from ...errors import SolverError
-from .base import QPData, Solution, finite_or_none, split_rows
+from .base import (
+    BackendEntry,
+    Certifies,
+    QPData,
+    Solution,
+    finite_or_none,
+    needs_module,
+    split_rows,
+)
 
-__all__ = ["QpsolversBackend", "qpsolvers_installed"]
+__all__ = ["ENTRY", "QpsolversBackend", "qpsolvers_installed"]
 
 
 def qpsolvers_installed() -> tuple[str, ...]:
@@ -84,3 +92,12 @@ class QpsolversBackend:
         return Solution(x, y, "found" if found else "not found",
                         int(sol.extras.get("iter", 0) or 0) if isinstance(sol.extras, dict) else 0,
                         dt, found, False, {})
+
+
+#: the family ``'qpsolvers:<solver>'`` (the constructor checks the solver is installed);
+#: qpsolvers reports no infeasibility. Its OSQP at qpsolvers' defaults (OSQP's own 1e-3
+#: tolerances) returns points the KKT acceptance rejects (residuals 2e-4 to 1e-3 on the
+#: conformance QPs).
+ENTRY = BackendEntry("qpsolvers", QpsolversBackend, needs_module("qpsolvers"),
+                     Certifies(tolerance=1e-4), variants=qpsolvers_installed,
+                     variant_certifies={"osqp": Certifies(accepted=False, tolerance=1e-2)})

@@ -14,11 +14,11 @@ from typing import Any, cast
 
 import numpy as np
 
-from ..riccati_ipm import RIPM_STATUS, RiccatiIpm
-from .base import QPData
+from ..riccati_ipm import RIPM_STATUS, RiccatiIpm, ripm_available
+from .base import BackendEntry, Certifies, QPData
 from .stage import StageBackend, stationarity_scale
 
-__all__ = ["RiccatiIpmBackend"]
+__all__ = ["ENTRY", "RiccatiIpmBackend"]
 
 
 class RiccatiIpmBackend(StageBackend):
@@ -98,3 +98,16 @@ class RiccatiIpmBackend(StageBackend):
             self._active = ipm.active_set()
         info.update(path="interior_point", **guessed)
         return code, RIPM_STATUS.get(code, f"status {code}"), it, info
+
+
+def unavailable() -> str | None:
+    """None when the solver compiles and loads here and compiling is allowed
+    (:func:`~ilc_opt.qp.riccati_ipm.ripm_available`), else why not."""
+    if ripm_available():
+        return None
+    return "QP solver 'riccati_ipm' needs a C compiler (and ILC_OPT_CODEGEN not 0)"
+
+
+#: first in ``solver="auto"`` for a QP with stage layout; no infeasibility certificate
+ENTRY = BackendEntry("riccati_ipm", RiccatiIpmBackend, unavailable,
+                     Certifies(structure="stage", tolerance=1e-8), rank=0)
