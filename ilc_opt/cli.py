@@ -5,8 +5,9 @@
     ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume] [--force]
     ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
                    [--format csv|ulog|bag] [--map label=source ...] [--preset px4|ros_enu]
-                   [--applied INPUT.csv] [--time-unit us] [--jitter-tol S] [--start S]
-                   [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
+                   [--applied INPUT.csv] [--flight RECORD] [--time-unit us] [--jitter-tol S]
+                   [--start S] [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
+    ilc-opt fly PROBLEM --input NEXT.csv [--url MAVLINK] [--dry-run] [--record FLIGHT.json]
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
     ilc-opt bench [--quick] [--json FILE]
@@ -72,6 +73,22 @@ def _parser() -> argparse.ArgumentParser:
                           "changed settings")
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument("--quiet", action="store_true", help="no progress display")
+    fly = sub.add_parser("fly", help="fly an input file on a vehicle (a PX4 problem: MAVLink)")
+    fly.add_argument("problem")
+    fly.add_argument("--input", required=True,
+                     help="CSV of the ILC input to fly (what update --out wrote)")
+    fly.add_argument("--url", default="udpin:0.0.0.0:14550",
+                     help="MAVLink endpoint of the vehicle (pymavlink connection string)")
+    fly.add_argument("--dry-run", action="store_true",
+                     help="check and print what would be flown; send nothing")
+    fly.add_argument("--record", default=None,
+                     help="write the flight record (sample 0, the input flown) here")
+    fly.add_argument("--corridor", type=float, default=2.0, metavar="METRES",
+                     help="largest distance of a setpoint from the task's path")
+    fly.add_argument("--min-altitude", type=float, default=0.5, metavar="METRES",
+                     help="lowest setpoint altitude above the take-off point")
+    fly.add_argument("--set", dest="settings", action="append", default=[],
+                     metavar="KEY=VALUE")
     upd = sub.add_parser("update", help="one learning update from a logged trial (CSV)")
     upd.add_argument("problem")
     upd.add_argument("--trial", required=True, help="logged trial CSV (time + labels)")
@@ -308,6 +325,32 @@ def cmd_update(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fly(args: argparse.Namespace) -> int:
+    from ._validate import check_positive
+    from .logs.csv_log import read_csv_series
+    from .problem import build_problem, parse_settings, resolve_problem
+
+    path = resolve_problem(args.problem)
+    problem = build_problem(path, **parse_settings(args.settings))
+    fly = getattr(problem.domain, "fly", None)
+    if not callable(fly):
+        raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
+                       "defines no fly)")
+    import numpy as np
+
+    check_positive("--corridor", args.corridor)
+    check_positive("--min-altitude", args.min_altitude)
+    cols = read_csv_series(args.input)
+    assert problem.model is not None  # a domain that flies has a model
+    labels = problem.model.input_labels
+    absent = [lab for lab in labels if lab not in cols]
+    if absent:
+        raise IlcError(f"--input {args.input}: no column(s) {absent}")
+    u = np.stack([cols[lab].v for lab in labels], axis=1)
+    return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
+                   corridor=args.corridor, min_altitude=args.min_altitude))
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     from .problem import problem_description
 
@@ -352,8 +395,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "update": cmd_update, "list": cmd_list, "plot": cmd_plot,
-            "bench": cmd_bench, "sweep": cmd_sweep}
+COMMANDS = {"run": cmd_run, "update": cmd_update, "fly": cmd_fly, "list": cmd_list,
+            "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -15,9 +15,9 @@ import pytest
 
 from ilc_opt.domains.quadrotor.px4.flight import FlightPlan, fly_setpoints
 from ilc_opt.domains.quadrotor.px4.flight_log import read_px4_trial
-from ilc_opt.logs.trial_log import TrialLayout
 from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl, start_sitl
 from ilc_opt.errors import ValueRangeError
+from ilc_opt.logs.trial_log import TrialLayout
 
 pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
 from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402

@@ -125,6 +125,14 @@ class PX4Domain:
             out[UNALLOCATED_MAX.name] = float(np.max(ex["unallocated_thrust"][:N]))
         return out
 
+    def fly(self, problem: Any, u: np.ndarray, **options: Any) -> int:
+        """``ilc-opt fly``: check and fly the input ``u`` of ``problem`` on a PX4 vehicle
+        (:func:`~.fly.fly_input`; ``options``: ``url``, ``dry_run``, ``record``,
+        ``corridor``, ``min_altitude``)."""
+        from .fly import fly_input
+
+        return fly_input(problem, u, **options)
+
     def draw_plots(self, ctx: PlotContext) -> None:
         """``flight_path_3d.png`` and ``motor_outputs.png`` of the selected trials."""
         history = ctx.history

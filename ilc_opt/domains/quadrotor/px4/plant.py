@@ -53,7 +53,7 @@ from .preset import quat_to_euler
 from .sitl import SitlError, start_sitl
 
 __all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE",
-           "PRECISE_POSITIONING", "VisionFeed"]
+           "PRECISE_POSITIONING", "VisionFeed", "setpoints_of"]
 
 #: the offboard setpoint's fields, in the order of :class:`~.flight.FlightPlan`
 SETPOINT_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw")
@@ -107,6 +107,16 @@ class VisionFeed:
         pos = np.array([north, east, alt0 - alt]) + self.noise * self.rng.standard_normal(3)
         euler = quat_to_euler(np.asarray(msg.attitude_quaternion, float)[None, :])[0]
         self.link.send_vision_position(int(msg.time_usec), pos, euler, self.noise**2)
+
+
+def setpoints_of(model: Any, exog: Any, u: np.ndarray) -> np.ndarray:
+    """The offboard setpoints ``(N, 10)`` (:data:`SETPOINT_FIELDS`) of the ILC input ``u``
+    of a PX4 model: ``ref_<l> + v_<l>``."""
+    N = u.shape[0]
+    W = model.exog(exog, N)
+    ref = np.column_stack([W[:, model.exog_labels.index(f"ref_{f}")] for f in SETPOINT_FIELDS])
+    v = np.column_stack([u[:, model.input_labels.index(f"v_{f}")] for f in SETPOINT_FIELDS])
+    return ref + v
 
 
 @dataclass(frozen=True)
@@ -186,14 +196,7 @@ class PX4SitlPlant:
     # ----------------------------------------------------------------- the flight
     def setpoints(self, u: np.ndarray) -> np.ndarray:
         """The setpoints ``(N, 10)`` PX4 receives for the ILC input ``u``: ``ref + v``."""
-        model = self.model
-        N = u.shape[0]
-        W = model.exog(self.exog, N)
-        ref = np.column_stack([W[:, model.exog_labels.index(f"ref_{f}")]
-                               for f in SETPOINT_FIELDS])
-        v = np.column_stack([u[:, model.input_labels.index(f"v_{f}")]
-                             for f in SETPOINT_FIELDS])
-        return ref + v
+        return setpoints_of(self.model, self.exog, u)
 
     def _prepared_params(self) -> Path:
         """PX4's parameter file with :attr:`params` and the logger profile, written by

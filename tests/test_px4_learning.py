@@ -1,0 +1,77 @@
+"""Learning through PX4 SITL: a run of the PX4 inspection problem, and the same update from
+its flight log with ``ilc-opt update --preset px4`` (marked ``px4``; skipped, saying why,
+without PX4 SITL)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymavlink", reason="flying PX4 needs pymavlink (the px4 extra)")
+
+SHORT = ["--set", "variant=short", "--set", "positioning=precise"]
+
+
+def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "ilc_opt.cli", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def px4_run(run_sitl, repo_root, tmp_path_factory):
+    """Two trials of the short PX4 inspection with precise positioning, through the CLI."""
+    out = tmp_path_factory.mktemp("px4_run")
+    os.environ["ILC_OPT_PX4_SITL"] = str(run_sitl)
+    done = _cli("run", str(repo_root / "problems" / "px4_inspection.py"), "--trials", "2",
+                "--out", str(out), "--quiet", *SHORT, cwd=repo_root)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return out
+
+
+@pytest.mark.px4
+@pytest.mark.slow
+def test_a_run_keeps_every_flight_log_and_learns(px4_run):
+    from ilc_opt.results import ResultStore
+
+    names = {p.name for p in px4_run.iterdir()}
+    for k in (0, 1):
+        assert {f"flight_{k:03d}.ulg", f"flight_{k:03d}.json",
+                f"flight_{k:03d}_input.csv"} <= names
+    assert {"flight_path_3d.png", "motor_outputs.png"} <= names
+    history = ResultStore(px4_run).load_history()
+    assert len(history) == 2
+    # trial 0 flies PX4's plain reference: no offset
+    assert np.all(history[0].u == 0.0)
+    assert np.any(history[1].u != 0.0)
+    # the truth (SITL's ground truth) is recorded beside PX4's estimate
+    assert history[0].y_true is not None
+    est = np.abs(history[0].y_true[:, :3] - history[0].y[:, :3]).max()
+    assert est < 0.2  # precise positioning: EKF2 on the fed-back truth
+
+
+@pytest.mark.px4
+@pytest.mark.slow
+def test_update_from_the_flight_log_gives_the_runs_next_setpoints(px4_run, repo_root, tmp_path):
+    from ilc_opt.results import ResultStore
+
+    nxt = tmp_path / "next.csv"
+    done = _cli("update", str(repo_root / "problems" / "px4_inspection.py"), "--trial",
+                str(px4_run / "flight_000.ulg"), "--preset", "px4", "--out", str(nxt), *SHORT,
+                cwd=repo_root)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "flight record" in done.stdout
+    run = ResultStore(px4_run).load_history()[0].u_next
+    with nxt.open(newline="") as fh:
+        rows = [r for r in csv.reader(ln for ln in fh if not ln.startswith("#"))]
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    labels = [f"v_{f}" for f in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw")]
+    logged = body[:, [header.index(lab) for lab in labels]]
+    scale = np.abs(run).max()
+    assert scale > 0
+    assert np.abs(logged - run).max() <= 1e-9 * scale
