@@ -87,6 +87,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="largest distance of a setpoint from the task's path")
     fly.add_argument("--min-altitude", type=float, default=0.5, metavar="METRES",
                      help="lowest setpoint altitude above the take-off point")
+    fly.add_argument("--timeout", type=float, default=30.0, metavar="SECONDS",
+                     help="how long to wait for the vehicle's heartbeat")
     fly.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
     upd = sub.add_parser("update", help="one learning update from a logged trial (CSV)")
@@ -347,8 +349,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if absent:
         raise IlcError(f"--input {args.input}: no column(s) {absent}")
     u = np.stack([cols[lab].v for lab in labels], axis=1)
+    check_positive("--timeout", args.timeout)
     return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
-                   corridor=args.corridor, min_altitude=args.min_altitude))
+                   corridor=args.corridor, min_altitude=args.min_altitude,
+                   heartbeat_timeout=args.timeout))
 
 
 def cmd_list(args: argparse.Namespace) -> int:

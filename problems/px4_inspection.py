@@ -9,7 +9,7 @@ flight's ULog. Trial 0 is PX4 flying the plain reference with its own feed-forwa
 
 Settings (``--set key=value``; ``ilc_opt.domains.quadrotor.px4.PX4_DEFAULTS`` lists all):
 
-* ``variant=full|short`` -- the 36 s inspection, or a 15 s one (a hold, a 6 m span, the
+* ``variant=full|short`` -- the 39 s inspection, or a 17 s one (a hold, a 6 m span, the
   dock) for tests and sweeps;
 * ``positioning=px4|precise`` -- PX4's own GPS-grade estimate (about 0.5 m off, mostly a
   bias that changes between boots), or a precise external position (SITL's truth with
@@ -32,7 +32,7 @@ from ilc_opt.problem import apply_settings
 
 DEFAULTS = {
     **PX4_DEFAULTS,
-    "variant": "full",   # "full" (36 s) or "short" (15 s)
+    "variant": "full",   # "full" (39 s) or "short" (17 s)
     "tube": 0.3,         # conductor tube radius [m]
 }
 
@@ -44,10 +44,11 @@ START = np.array([-3.0, -3.0, -1.0]) + LIFT
 
 
 def inspection_task(time_scale: float = 1.0, tube: float = 0.3) -> Task:
-    """The full inspection flight (36 s times ``time_scale``)."""
+    """The full inspection flight (39 s times ``time_scale``): the default inspection's
+    holds and span, the descent to the charger slowed to PX4's ``MPC_Z_VEL_MAX_DN``."""
     s = time_scale
     task = Task(
-        name="px4_inspection", T=36.0 * s, start_position=START, start_yaw=0.0,
+        name="px4_inspection", T=39.0 * s, start_position=START, start_yaw=0.0,
         segments=[
             Hold("insulator_1", position=np.array([-0.8, -1.5, -6.0]) + LIFT, yaw=np.pi / 2,
                  start=6.0 * s, duration=3.0 * s),
@@ -57,25 +58,25 @@ def inspection_task(time_scale: float = 1.0, tube: float = 0.3) -> Task:
             FollowConductor("span_1", start_point=PYLON_1, end_point=PYLON_2,
                             start_time=18.0 * s, end_time=28.0 * s, standoff=1.0,
                             subsample=10),
-            Dock("charger", position=CHARGER, time=34.0 * s),
+            Dock("charger", position=CHARGER, time=37.0 * s),
         ],
     )
     return with_tube(task, tube)
 
 
 def short_task(time_scale: float = 1.0, tube: float = 0.3) -> Task:
-    """A 15 s inspection: climb to an insulator, hold, follow 6 m of the span, dock."""
+    """A 17 s inspection: climb to an insulator, hold, follow 6 m of the span, dock."""
     s = time_scale
     end = PYLON_1 + (PYLON_2 - PYLON_1) * 6.0 / np.linalg.norm(PYLON_2 - PYLON_1)
     task = Task(
-        name="px4_inspection_short", T=15.0 * s, start_position=START, start_yaw=0.0,
+        name="px4_inspection_short", T=17.0 * s, start_position=START, start_yaw=0.0,
         segments=[
             Hold("insulator_1", position=np.array([-0.8, -1.5, -6.0]) + LIFT, yaw=np.pi / 2,
-                 start=3.0 * s, duration=2.0 * s),
+                 start=4.0 * s, duration=2.0 * s),
             FollowConductor("span_1", start_point=PYLON_1, end_point=end,
-                            start_time=7.5 * s, end_time=11.0 * s, standoff=1.0,
+                            start_time=8.5 * s, end_time=12.0 * s, standoff=1.0,
                             subsample=10),
-            Dock("charger", position=end + np.array([1.0, -1.0, 2.0]), time=14.0 * s),
+            Dock("charger", position=end + np.array([1.0, -1.0, 2.0]), time=16.0 * s),
         ],
     )
     return with_tube(task, tube)

@@ -68,7 +68,7 @@ def _plan(n: int = 300) -> FlightPlan:
 def flight(run_sitl, tmp_path_factory):
     """One real flight of :func:`_plan` at 4x: (plan, record, ULog path, PX4's pid)."""
     plan = _plan()
-    with start_sitl(run_sitl, speed=4, instance=1,
+    with start_sitl(run_sitl, speed=4,
                     workdir=tmp_path_factory.mktemp("sitl")) as sitl:
         link = Px4Link(sitl.url)
         try:
@@ -141,7 +141,7 @@ def test_a_log_without_a_needed_topic_is_refused_naming_it(flight, tmp_path):
 
 @pytest.mark.px4
 def test_a_lost_link_is_reported(run_sitl, tmp_path):
-    with start_sitl(run_sitl, speed=8, instance=2, workdir=tmp_path) as sitl:
+    with start_sitl(run_sitl, speed=4, workdir=tmp_path) as sitl:
         link = Px4Link(sitl.url, link_timeout=1.0)
         link.pump(0.1)
         os.killpg(sitl.pid, 9)
@@ -151,3 +151,16 @@ def test_a_lost_link_is_reported(run_sitl, tmp_path):
                 link.pump(0.05)
         link.close()
     assert _gone(sitl.pid)
+
+
+@pytest.mark.px4
+def test_instances_side_by_side_take_their_own_ports(run_sitl, tmp_path):
+    with start_sitl(run_sitl, workdir=tmp_path / "a") as a, \
+            start_sitl(run_sitl, workdir=tmp_path / "b") as b:
+        assert a.instance != b.instance and a.api_port != b.api_port
+        with pytest.raises(SitlError, match=f"instance {a.instance} is in use"):
+            start_sitl(run_sitl, instance=a.instance, workdir=tmp_path / "c")
+        for inst in (a, b):  # each answers on its own port
+            link = Px4Link(inst.url, heartbeat_timeout=20)
+            link.close()
+    assert _gone(a.pid) and _gone(b.pid)

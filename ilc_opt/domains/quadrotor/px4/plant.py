@@ -143,7 +143,8 @@ class PX4SitlPlant:
         the first flight and kept for every trial (e.g. ``{"SIH_T_MAX": 3.2}``).
     run_sitl : PX4 SITL's ``run-sitl`` (default: :func:`~.sitl.find_run_sitl`).
     speed : simulated-time speed-up (changes wall time only).
-    instance : SITL instance index (MAVLink port offset; one per sweep worker).
+    instance : SITL instance index (MAVLink port offset); None: the lowest free one, so
+        the workers of a sweep fly side by side.
     settle : the settling criterion at the start.
     log_dir : where the flight logs go without a result directory (default: a temporary
         directory).
@@ -165,7 +166,7 @@ class PX4SitlPlant:
     params: Mapping[str, float | int] = field(default_factory=dict)
     run_sitl: str | None = None
     speed: float = 4.0
-    instance: int = 0
+    instance: int | None = None
     settle: SettleCriterion = field(default_factory=SettleCriterion)
     log_dir: Path | None = None
     precise_noise: float | None = None

@@ -66,7 +66,7 @@ PX4_DEFAULTS: dict[str, Any] = {
     "px4_sitl": "",              # run-sitl (default: ILC_OPT_PX4_SITL, ../shared/px4-sitl)
     "px4_params": "",            # a ULog whose parameters the model takes (default: PX4's)
     "speed": 4.0,                # SITL's simulated-time speed-up (wall time only)
-    "instance": 0,               # SITL instance index (MAVLink port offset)
+    "instance": -1,              # SITL instance index (MAVLink port offset; -1: a free one)
     "positioning": "px4",        # "px4" (EKF2 on GPS-grade sensors) or "precise"
     "precise_noise": 0.01,       # std [m] of the precise position fed to EKF2
     "t_max": 0.0,                # SIH_T_MAX: thrust per rotor [N] (0: PX4's default)
@@ -198,7 +198,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     if s["plant"] == "sitl":
         plant = PX4SitlPlant(model, x0, ref, start, float(raw.start_yaw), params=vehicle,
                              run_sitl=s["px4_sitl"] or None, speed=float(s["speed"]),
-                             instance=int(s["instance"]),
+                             instance=None if int(s["instance"]) < 0 else int(s["instance"]),
                              precise_noise=noise if s["positioning"] == "precise" else None,
                              seed=int(s["seed"]))
     else:

@@ -19,6 +19,7 @@ outlives the run that started it. Instance ``i`` offsets PX4's MAVLink ports by 
 from __future__ import annotations
 
 import atexit
+import fcntl
 import os
 import signal
 import subprocess
@@ -94,6 +95,7 @@ class SitlInstance:
     instance: int = 0
     speed: float = 1.0
     stopped: bool = field(default=False, init=False)
+    _slot: int | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         _LIVE.add(self)
@@ -134,6 +136,13 @@ class SitlInstance:
             return
         self.stopped = True
         _LIVE.discard(self)
+        try:
+            self._signal(timeout)
+        finally:
+            _release(self._slot)
+            self._slot = None
+
+    def _signal(self, timeout: float) -> None:
         for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, 2.0)):
             try:
                 os.killpg(self.pid, sig)
@@ -187,7 +196,47 @@ def _alias_dir(script: Path) -> Path:
     return target
 
 
-def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *, instance: int = 0,
+#: instances :func:`start_sitl` picks from when none is given
+AUTO_INSTANCES = range(0, 32)
+
+
+def _lock_instance(i: int) -> int | None:
+    """The descriptor of the lock of instance ``i`` (an ``flock`` on a file per index,
+    released when the instance stops or the process ends), None if another holds it."""
+    base = Path(tempfile.gettempdir()) / f"ilc-opt-px4-instances-{os.getuid()}"
+    base.mkdir(mode=0o700, exist_ok=True)
+    fd = os.open(base / f"{i}.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def _claim_instance(instance: int | None) -> tuple[int, int]:
+    """``instance`` (or, for None, the lowest index no process of this user holds) and
+    its lock, so parallel runs (sweep workers) fly side by side on their own ports."""
+    if instance is not None:
+        fd = _lock_instance(instance)
+        if fd is None:
+            raise SitlError(f"PX4 SITL instance {instance} is in use by another run of "
+                            "this user (leave the instance unset to take a free one)")
+        return instance, fd
+    for i in AUTO_INSTANCES:
+        fd = _lock_instance(i)
+        if fd is not None:
+            return i, fd
+    raise SitlError(f"PX4 SITL: all {len(AUTO_INSTANCES)} instance slots are taken")
+
+
+def _release(fd: int | None) -> None:
+    if fd is not None:
+        os.close(fd)  # closing the descriptor releases the flock
+
+
+def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *,
+               instance: int | None = None,
                speed: float = 4.0, workdir: str | os.PathLike[str] | None = None,
                timeout: float = 60.0) -> SitlInstance:
     """Start a fresh PX4 SITL instance with SIH and wait until PX4 reports ready.
@@ -195,7 +244,8 @@ def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *, instance: int 
     Parameters
     ----------
     run_sitl : the ``run-sitl`` script or its directory (default: :func:`find_run_sitl`).
-    instance : instance index ``i >= 0`` (MAVLink ports offset by ``i``).
+    instance : instance index ``i >= 0`` (MAVLink ports offset by ``i``; refused while
+        another run of this user holds it); None: the lowest index no other holds.
     speed : simulated time runs ``speed`` times faster than wall time (lockstep: the
         controllers see simulated time only, so it changes nothing but wall time).
     workdir : PX4's working directory (default: a new temporary directory).
@@ -209,11 +259,22 @@ def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *, instance: int 
     ValueRangeError
         If ``instance`` or ``speed`` is out of range.
     """
-    if not (isinstance(instance, int) and 0 <= instance < 100):
+    if instance is not None and not (isinstance(instance, int) and 0 <= instance < 100):
         raise ValueRangeError(f"PX4 SITL instance {instance!r}: expected an integer 0..99")
     if not (speed > 0 and speed <= 50):
         raise ValueRangeError(f"PX4 SITL speed {speed!r}: expected 0 < speed <= 50")
     script = find_run_sitl(run_sitl)
+    instance, slot = _claim_instance(instance)
+    try:
+        return _start(script, instance, speed, workdir, timeout, slot)
+    except BaseException:
+        _release(slot)
+        raise
+
+
+def _start(script: Path, instance: int, speed: float,
+           workdir: str | os.PathLike[str] | None, timeout: float,
+           slot: int) -> SitlInstance:
     cmd = [str(script), "-i", str(instance), "-s", f"{speed:g}", "-t", str(int(timeout))]
     if workdir is not None:
         Path(workdir).mkdir(parents=True, exist_ok=True)
@@ -232,4 +293,4 @@ def start_sitl(run_sitl: str | os.PathLike[str] | None = None, *, instance: int 
         raise SitlError(f"PX4 SITL ({script}) did not start (exit {done.returncode}): {msg}")
     return SitlInstance(pid=int(values["PX4_PID"]), workdir=Path(values["PX4_WORKDIR"]),
                         api_port=int(values["MAVLINK_API"]), instance=instance,
-                        speed=float(speed))
+                        speed=float(speed), _slot=slot)
