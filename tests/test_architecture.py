@@ -119,6 +119,7 @@ LAYERS = {
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
         "plants", "analysis", "safety", "qp", "laws"),
     3: ("learn", "runner", "domain", "problem", "results", "metrics", "logged", "logs",
+        "repeatability",
         "plots", "constraint_plots", "report"),
     4: ("sweep", "sweep_cli", "cli", "notebook", "bench"),
     5: ("domains",),

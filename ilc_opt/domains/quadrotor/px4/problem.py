@@ -51,6 +51,7 @@ from ....safety import BackOff, TrustRegion
 from ..tasks import CompiledTask, FollowConductor, Task, VehicleLimits, compile_task
 from .cascade import SETPOINT_LABELS, PX4Params, px4_closed_loop, px4_hover_state
 from .domain import PX4Domain
+from .flight import SettleCriterion
 from .plant import PX4SitlPlant
 
 __all__ = ["PX4_DEFAULTS", "px4_problem", "px4_limit_groups", "nominal_setpoints",
@@ -86,6 +87,11 @@ PX4_DEFAULTS: dict[str, Any] = {
     "time_scale": 1.0,           # stretch every task time
 }
 
+#: when the vehicle counts as settled at the start, per positioning: PX4's GPS-grade
+#: estimate wanders by decimetres at rest, a precise one by millimetres; every trial should
+#: start from the same state, so as tight as the estimate allows
+SETTLE = {"px4": SettleCriterion(position_tol=0.3, speed_tol=0.3, hold_s=1.0),
+          "precise": SettleCriterion(position_tol=0.03, speed_tol=0.05, hold_s=1.5)}
 #: accepted values of ``positioning``, ``plant``
 POSITIONING = ("px4", "precise")
 _PLANTS = ("sitl", "model")
@@ -197,6 +203,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     plant: Plant
     if s["plant"] == "sitl":
         plant = PX4SitlPlant(model, x0, ref, start, float(raw.start_yaw), params=vehicle,
+                             settle=SETTLE[s["positioning"]],
                              run_sitl=s["px4_sitl"] or None, speed=float(s["speed"]),
                              instance=None if int(s["instance"]) < 0 else int(s["instance"]),
                              precise_noise=noise if s["positioning"] == "precise" else None,
