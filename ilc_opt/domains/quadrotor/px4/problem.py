@@ -72,6 +72,8 @@ PX4_DEFAULTS: dict[str, Any] = {
     "precise_noise": 0.01,       # std [m] of the precise position fed to EKF2
     "t_max": 0.0,                # SIH_T_MAX: thrust per rotor [N] (0: PX4's default)
     "motor_margin": 0.05,        # motor commands kept in [margin, 1 - margin]
+    "accel_margin": 0.5,         # the task's nominal path may ask this share of the
+                                 # acceleration the vehicle's thrust leaves beyond hover
     "tilt_fraction": 0.9,        # predicted tilt kept within this share of MPC_TILTMAX_AIR
     "q_position": 1.0,           # NOILC weight on position errors at the targets
     "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
@@ -87,11 +89,13 @@ PX4_DEFAULTS: dict[str, Any] = {
     "time_scale": 1.0,           # stretch every task time
 }
 
-#: when the vehicle counts as settled at the start, per positioning: PX4's GPS-grade
-#: estimate wanders by decimetres at rest, a precise one by millimetres; every trial should
-#: start from the same state, so as tight as the estimate allows
+#: when the vehicle counts as settled at the start, per positioning: every trial should
+#: start from the same state, so as tight as the vehicle holds still. Hovering in SIH, PX4
+#: wanders by 0.2-0.3 m about its setpoint even on a precise position (its tilt estimate
+#: errs by 1-2 degrees, which its velocity integrator follows), and its GPS-grade estimate
+#: wanders as much again
 SETTLE = {"px4": SettleCriterion(position_tol=0.3, speed_tol=0.3, hold_s=1.0),
-          "precise": SettleCriterion(position_tol=0.03, speed_tol=0.05, hold_s=1.5)}
+          "precise": SettleCriterion(position_tol=0.1, speed_tol=0.1, hold_s=0.5)}
 #: accepted values of ``positioning``, ``plant``
 POSITIONING = ("px4", "precise")
 _PLANTS = ("sitl", "model")
@@ -180,10 +184,14 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
         if not (np.isfinite(s["t_max"]) and s["t_max"] > 0):
             raise ValueRangeError(f"--set t_max={s['t_max']}: expected a thrust > 0 [N]")
         params = replace(params, SIH_T_MAX=float(s["t_max"]))
-        vehicle["SIH_T_MAX"] = float(s["t_max"])
+        # PX4 starts from the weaker vehicle's hover thrust (its estimator refines it)
+        params = replace(params, MPC_THR_HOVER=round(params.hover_thrust(), 4))
+        vehicle.update(SIH_T_MAX=float(s["t_max"]), MPC_THR_HOVER=params.MPC_THR_HOVER)
     lift = 4 * params.SIH_T_MAX / (params.SIH_MASS * params.gravity())
-    limits = VehicleLimits(max_speed=float(params.MPC_XY_VEL_MAX),
-                           max_accel=max(0.5 * min(lift - 1.0, 1.0) * params.gravity(), 0.1))
+    if not 0.0 < float(s["accel_margin"]) <= 1.0:
+        raise ValueRangeError(f"--set accel_margin={s['accel_margin']}: expected 0 < m <= 1")
+    limits = VehicleLimits(max_speed=float(params.MPC_XY_VEL_MAX), max_accel=max(
+        float(s["accel_margin"]) * min(lift - 1.0, 1.0) * params.gravity(), 0.1))
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=limits)
     raw = compiled.task
     model = px4_closed_loop(params, dt=dt)
