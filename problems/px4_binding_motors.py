@@ -4,9 +4,10 @@ The short PX4 inspection (``px4_inspection.py``, ``variant=short``) on an SIH ve
 whose rotors give 3.2 N each instead of 5 N (``SIH_T_MAX``; thrust/weight 1.3, hover at
 77 % of full thrust): PX4 flying the plain reference saturates its motors in the climbs
 and the decelerations (the task's check lets its path ask all the acceleration the thrust
-leaves beyond hover, ``accel_margin=1``, where the other problems keep half). The learner plans the setpoints so that the predicted motor
-commands stay within ``[motor_margin, 1 - motor_margin]``, judged on the motor outputs
-PX4 logs (PX4's allocator clips them at 1, so saturation shows as outputs at 1).
+leaves beyond hover, ``accel_margin=1``, where the other problems keep half). The learner
+plans the setpoints so that the predicted motor commands stay within
+``[motor_margin, 1 - motor_margin]``, judged on the motor outputs PX4 logs (PX4's
+allocator clips them at 1, so saturation shows as outputs at 1).
 """
 
 from __future__ import annotations
