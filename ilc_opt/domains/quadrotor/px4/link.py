@@ -237,17 +237,26 @@ class Px4Link:
             SETPOINT_TYPE_MASK, *_three(position), *_three(velocity), *_three(acceleration),
             float(yaw), 0.0)
 
-    def send_vision_position(self, time_us: int, position: ArrayLike, euler: ArrayLike,
-                             variance: float) -> None:
-        """An external position and attitude fix (``VISION_POSITION_ESTIMATE``, NED, the
-        Z-Y-X Euler angles) with position variance ``variance`` [m^2]."""
-        cov = [0.0] * 21
+    def send_odometry(self, time_us: int, position: ArrayLike, quaternion: ArrayLike,
+                      velocity: ArrayLike, position_variance: float,
+                      velocity_variance: float) -> None:
+        """An external position, attitude and velocity fix (``ODOMETRY``, pose and
+        velocity in the local NED frame, the attitude quaternion ``w, x, y, z`` of the body
+        FRD frame, as a vision or motion-capture system sends it; PX4 fuses it as vision
+        only with the estimator type VISION) with the given variances [m^2],
+        [m^2/s^2]."""
+        pose = [0.0] * 21
         for i in (0, 6, 11):  # the upper triangle's x, y, z diagonal entries
-            cov[i] = float(variance)
+            pose[i] = float(position_variance)
         for i in (15, 18, 20):
-            cov[i] = 1e-4
-        self._m.mav.vision_position_estimate_send(int(time_us), *_three(position),
-                                                  *_three(euler), cov)
+            pose[i] = 1e-4
+        twist = [0.0] * 21
+        for i in (0, 6, 11):
+            twist[i] = float(velocity_variance)
+        q = [float(a) for a in np.asarray(quaternion, dtype=float).reshape(4)]
+        self._m.mav.odometry_send(int(time_us), 1, 1, *_three(position), q,  # LOCAL_NED
+                                  *_three(velocity), float("nan"), float("nan"),
+                                  float("nan"), pose, twist, 0, 2)  # MAV_ESTIMATOR_TYPE_VISION
 
     def close(self) -> None:
         """Close the connection."""

@@ -49,7 +49,6 @@ from ....plants import Measurement
 from .flight import FlightPlan, FlightRecord, SettleCriterion, SitlStall, fly_setpoints
 from .flight_log import read_px4_trial
 from .link import Px4Link
-from .preset import quat_to_euler
 from .sitl import SitlError, start_sitl
 
 __all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE",
@@ -64,12 +63,13 @@ LOGGER_PROFILE = 1 | 2 | 16 | 128
 
 def PRECISE_POSITIONING(noise: float) -> dict[str, float | int]:  # noqa: N802
     """EKF2's parameters for an external position source of std ``noise`` [m]: vision
-    horizontal and vertical position and heading fused (``EKF2_EV_CTRL`` 1 + 2 + 8), height
-    from vision (``EKF2_HGT_REF`` 3), GPS, barometer and magnetometer off, the vision
-    position noise floor at ``noise``."""
-    return {"EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_BARO_CTRL": 0,
+    horizontal and vertical position, velocity and heading fused (``EKF2_EV_CTRL``
+    1 + 2 + 4 + 8), height from vision (``EKF2_HGT_REF`` 3), GPS, barometer and
+    magnetometer off, the vision noise floors at ``noise`` [m] and ``noise`` [m/s]."""
+    return {"EKF2_EV_CTRL": 15, "EKF2_HGT_REF": 3, "EKF2_GPS_CTRL": 0, "EKF2_BARO_CTRL": 0,
             "EKF2_MAG_TYPE": 5, "EKF2_EVP_NOISE": float(max(noise, 0.01)),
-            "EKF2_EVA_NOISE": 0.02, "EKF2_EV_DELAY": 0.0}
+            "EKF2_EVV_NOISE": 0.05, "EKF2_EVA_NOISE": 0.02,
+            "EKF2_EV_DELAY": 0.0}
 
 
 _EARTH_RADIUS = 6_371_000.0  # [m], flat-earth conversion over a few hundred metres
@@ -81,8 +81,10 @@ class VisionFeed:
 
     On every ``HIL_STATE_QUATERNION`` (requested at 50 Hz) the true position -- latitude,
     longitude and altitude relative to the first message (the vehicle at rest where it
-    booted), flat earth -- plus white noise of std ``noise`` [m] and the true attitude go
-    out as ``VISION_POSITION_ESTIMATE`` stamped with the vehicle's own time.
+    booted), flat earth -- plus white noise of std ``noise`` [m], the true velocity plus
+    white noise of std ``noise`` [m/s] and the true attitude go out as ``ODOMETRY``, stamped
+    with the vehicle's own time. (With the position alone, EKF2's tilt estimate wandered
+    by 1-2 degrees and the hovering vehicle with it by 0.2-0.3 m.)
     """
 
     link: Px4Link
@@ -104,9 +106,11 @@ class VisionFeed:
         lat0, lon0, alt0 = self.origin
         north = math.radians(lat - lat0) * _EARTH_RADIUS
         east = math.radians(lon - lon0) * _EARTH_RADIUS * math.cos(math.radians(lat0))
-        pos = np.array([north, east, alt0 - alt]) + self.noise * self.rng.standard_normal(3)
-        euler = quat_to_euler(np.asarray(msg.attitude_quaternion, float)[None, :])[0]
-        self.link.send_vision_position(int(msg.time_usec), pos, euler, self.noise**2)
+        noise = self.noise * self.rng.standard_normal(6)
+        pos = np.array([north, east, alt0 - alt]) + noise[:3]
+        vel = np.array([msg.vx, msg.vy, msg.vz]) * 0.01 + noise[3:]  # [cm/s] NED
+        self.link.send_odometry(int(msg.time_usec), pos, msg.attitude_quaternion, vel,
+                                self.noise**2, 0.05**2)
 
 
 def setpoints_of(model: Any, exog: Any, u: np.ndarray) -> np.ndarray:
@@ -147,7 +151,7 @@ class PX4SitlPlant:
         the workers of a sweep fly side by side.
     settle : the settling criterion at the start.
     log_dir : where the flight logs go without a result directory (default: a temporary
-        directory).
+        directory, removed with the plant: a sweep keeps its rows, not its logs).
     precise_noise : None: PX4 positions itself (EKF2 on SIH's GPS-grade sensors). A std
         [m]: SITL's ground truth (``HIL_STATE_QUATERNION``, 50 Hz) plus white noise of that
         std, drawn from ``default_rng((seed, trial))``, is fed to EKF2 as an external vision
@@ -175,6 +179,8 @@ class PX4SitlPlant:
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
     last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
+    _tmp: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
+                                                          repr=False)
 
     def __post_init__(self) -> None:
         missing = [f"v_{f}" for f in SETPOINT_FIELDS if f"v_{f}" not in self.model.input_labels]
@@ -298,8 +304,9 @@ class PX4SitlPlant:
         return f" (the flight's log: {target})"
 
     def _copy(self, ulog: Path, name: str) -> Path:
-        if self.log_dir is None:
-            self.log_dir = Path(tempfile.mkdtemp(prefix="ilc-opt-px4-logs-"))
+        if self.log_dir is None:  # no result directory (a sweep): removed with the plant
+            self._tmp = tempfile.TemporaryDirectory(prefix="ilc-opt-px4-logs-")
+            self.log_dir = Path(self._tmp.name)
         if self._claim is not None:
             self._claim([name])
         self.log_dir.mkdir(parents=True, exist_ok=True)
