@@ -26,13 +26,15 @@ import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable, Sequence
+from functools import cache
+from importlib import resources
 from pathlib import Path
 from typing import TypeVar
 
 import casadi as ca
 
-__all__ = ["AUTO_MIN_N", "NATIVE_FLAGS", "cache_dir", "casadi_source", "codegen_mode", "compiled",
-           "load_compiled", "shared_library", "use_codegen"]
+__all__ = ["AUTO_MIN_N", "NATIVE_FLAGS", "c_source", "cache_dir", "casadi_source", "codegen_mode",
+           "compiled", "load_compiled", "shared_library", "use_codegen"]
 
 T = TypeVar("T")
 
@@ -71,6 +73,13 @@ def cache_dir() -> Path:
     """Where compiled libraries are kept."""
     base = os.environ.get("ILC_OPT_CACHE")
     return Path(base) if base else Path.home() / ".cache" / "ilc_opt" / "codegen"
+
+
+@cache
+def c_source(package: str, name: str) -> str:
+    """The text of the C file ``name`` shipped with ``package`` (package data, e.g.
+    ``c_source("ilc_opt.qp", "riccati_ipm.c")``), read once per process."""
+    return resources.files(package).joinpath(name).read_text(encoding="utf-8")
 
 
 def _compiler() -> str | None:

@@ -67,7 +67,8 @@ then solves it. Here a state pivot below 1e-13 of its diagonal counts as zero (i
 rounding; taken as real it stalled the substitutions on the bench QP's docking rows),
 in the interior point only a non-positive one.
 
-The C source (:mod:`ilc_opt.qp._ripm_source`) is compiled with the machine's compiler
+The C source (``ilc_opt/qp/riccati_ipm.c``, shipped as package data; its implementation
+notes are in its header comment) is compiled with the machine's compiler
 (``cc -O3 -march=native``, reassociation allowed so dot products vectorise) by
 :func:`ilc_opt._codegen.shared_library`, cached on disk by the hash of the source, flags
 and CPU, with the most common stage size ``(nx, nu)`` fixed at compile time (one library
@@ -86,9 +87,8 @@ from typing import Any
 
 import numpy as np
 
-from .._codegen import NATIVE_FLAGS, codegen_mode, load_compiled
+from .._codegen import NATIVE_FLAGS, c_source, codegen_mode, load_compiled
 from ..errors import SolverError
-from ._ripm_source import source
 from .ocp_data import OcpBuffers
 
 __all__ = ["RIPM_STATUS", "RiccatiIpm", "ripm_available"]
@@ -126,6 +126,13 @@ class _Lib:
         self.solve: Callable[..., int] = lib.ripm_solve
         self.eqp: Callable[..., int] = lib.ripm_eqp
         self.active: Callable[..., None] = lib.ripm_active
+
+
+def source(nx: int, nu: int) -> str:
+    """The C source (``riccati_ipm.c``) with stages of ``nx`` states, ``nu`` inputs and
+    ``nx`` next states specialised (``nx = nu = 0``: no specialisation)."""
+    return (f"#define NXC {int(nx)}\n#define NUC {int(nu)}\n"
+            + c_source("ilc_opt.qp", "riccati_ipm.c"))
 
 
 @lru_cache(maxsize=8)

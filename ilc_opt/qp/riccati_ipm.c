@@ -1,50 +1,4 @@
-"""C source of the Riccati-based interior point of :mod:`ilc_opt.qp.riccati_ipm`.
 
-Kept apart from the Python binding so that stays readable; the algorithm and its
-conventions are stated in that module's docstring. The data are the flat column-major
-stage buffers of :class:`~ilc_opt.qp.ocp_data.OcpBuffers` (HPIPM's OCP QP form), addressed
-through per-stage pointers built once by ``ripm_create``. :func:`source` fixes the most
-common stage size at compile time (the stage kernels are specialised for it, every other
-stage takes the generic path).
-
-The factorisation forms the stage matrix whole and column by column, each column a sum
-of scaled columns accumulated in 4-wide vector registers (GCC's vector extension where
-``nu + nx`` is a multiple of 4, plain loops otherwise): ``W' = [B A]' Lp`` from the rows
-of ``[B A]`` (transposed once per stage, ahead of their use), ``M = H + sum d_i g_i g_i' +
-W'W`` two columns at a time, then a right-looking Cholesky on whole columns (the rows
-above the diagonal zeroed by a mask). The general rows ``[D_j C_j]`` are gathered into
-contiguous rows at each start, so every row product is a contiguous fixed-length loop;
-running maxima avoid ``fmax`` (a libm call per entry at these flags); the backward and
-forward sweeps prefetch the next stage's data. The earlier form updated the lower
-triangle with variable loop bounds and strided rows, which compiled to scalar code, and
-GCC's loop vectoriser turned some outer loops into shuffles (``W'`` took 1700 cycles a
-stage, 250 now): the specialised stage kernels are compiled without it (``KERNEL``) and
-vectorise as straight-line code.
-
-Measured on the bench QP of the first update at N = 8000 (stages nx = 12, nu = 4, four
-general rows), one core of a shared 2-core AMD EPYC (Zen 3, AVX2), both sources in one
-process, interleaved, 21 calls each: ``solve_on`` (three Newton steps, one
-factorisation) 84.6 -> 63.6 ms median (79.1 -> 59.0 ms min), the interior point
-``solve`` (4 iterations both) 245 -> 189 ms median (234 -> 176 ms min); per pass, 15
-calls: factorisation 35.6 -> 19.9 ms, substitution 10.0 -> 7.3 ms, forward pass 6.3 ->
-5.0 ms, residuals 8.5 -> 7.4 ms. The same iterates to rounding (solutions within
-7e-12 relative, the same iterations on the bench and binding studies); about half of
-each pass is now memory traffic (the factorisation takes 10 ms at N = 200 scaled to
-8000, with the stages in cache).
-"""
-
-from __future__ import annotations
-
-__all__ = ["source"]
-
-
-def source(nx: int, nu: int) -> str:
-    """The C source with stages of ``nx`` states, ``nu`` inputs and ``nx`` next states
-    specialised (``nx = nu = 0``: no specialisation)."""
-    return f"#define NXC {int(nx)}\n#define NUC {int(nu)}\n" + _BODY
-
-
-_BODY = r"""
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -1434,4 +1388,3 @@ void ripm_active(void *ws, signed char *act)
         }
     }
 }
-"""
