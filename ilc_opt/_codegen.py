@@ -11,10 +11,12 @@ compilation fails, the interpreted form is used (the caller caches the result pe
 
 The setting :func:`codegen_mode` reads ``ILC_OPT_CODEGEN``: ``"0"`` (never), ``"1"``
 (always) or ``"auto"`` (default: from :data:`AUTO_MIN_N` samples on, where the
-interpreter's cost outweighs the one-off compile of ~1-2 s). :class:`~ilc_opt.model.Model`
-compiles the whole trial function (the loop over the samples included), once per model
-and horizon. Measured on the closed-loop quadrotor at N = 8000, one core: simulate 14 ->
-2.5 ms, linearise 71 -> 5 ms.
+interpreter's cost outweighs the one-off compile of a second or two).
+:class:`~ilc_opt.model.Model` compiles the whole trial function (the loop over the samples
+included), once per model and horizon (timings: docs/performance.md).
+
+The hand-written kernels are C files shipped as package data (``*.c`` beside the modules
+that bind them), read by :func:`c_source`.
 """
 
 from __future__ import annotations
@@ -40,9 +42,9 @@ T = TypeVar("T")
 
 #: ``auto`` mode compiles for trials of at least this many samples
 AUTO_MIN_N = 1000
-#: flags of CasADi's generated code: -O3 evaluates the quadrotor's trial simulation 8 %
-#: faster than -O2 (2.42 -> 2.23 ms at N = 8000, same process) with bit-identical results
-#: (no -march=native or reassociation here: those change the rounding)
+#: flags of CasADi's generated code: -O3 evaluates the quadrotor's trial simulation faster
+#: than -O2 with bit-identical results (no -march=native or reassociation here: those
+#: change the rounding)
 _FLAGS = ("-O3", "-fPIC", "-shared")
 #: flags of the hand-written numerical kernels (the Riccati sweep, the interior point): this
 #: machine's instructions, reassociation allowed so dot products and row updates vectorise

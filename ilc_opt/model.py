@@ -297,8 +297,8 @@ class Model:
         if w is None:
             return np.zeros((N, self.nw))
         if isinstance(w, Mapping):
-            # checked as a whole, not label by label: at N = 8000 with 18 labels
-            # 0.65 -> 0.3 ms
+            # checked as a whole, not label by label (faster with many labels; the
+            # timing in docs/performance.md)
             out = np.zeros((N, self.nw))
             keys = list(w)
             idx = self.exog_index(keys)
@@ -343,9 +343,8 @@ class Model:
     def _compiled(self, key: str, fun: ca.Function) -> ca.Function:
         """``fun`` (a function of a whole trial: the mapped step or linearisation) as
         compiled C, cached on disk by the hash of its generated code, or ``fun`` itself
-        where no compiler works. The loop over the samples is then C too: measured at
-        N = 8000, simulate 5.3 -> 2.5 ms and linearise 6.3 -> 4.7 ms per core, against the
-        CasADi map of the compiled per-sample function."""
+        where no compiler works. The loop over the samples is then C too, faster than the
+        CasADi map of the compiled per-sample function (timings: docs/performance.md)."""
         from ._codegen import compiled
 
         if key not in self._fn:

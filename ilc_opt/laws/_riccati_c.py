@@ -1,4 +1,5 @@
-"""The NOILC Riccati sweep in C: generated once, compiled with the machine's compiler.
+"""The NOILC Riccati sweep in C (``noilc_riccati.c``, package data), compiled with the
+machine's compiler.
 
 The same recursion as :func:`ilc_opt.laws.riccati.noilc_riccati` (backward gains, forward
 input change, docs/theory/riccati.rst), written as plain C loops over row-major stage
@@ -21,18 +22,14 @@ sum_l P_il A_l), accumulated in a local row of fixed length at the compiled size
 stored once, and the symmetric Z and P are formed whole. The earlier form accumulated
 each product through the work array and updated only the upper triangle of P
 (``for j = i..nx``); with those variable bounds and stores the compiler emitted scalar
-code (about 3 Gflop/s). The new loops compile to 256-bit FMAs on register
-accumulators (12 = 3 vectors), although the whole Z and P cost about a quarter more
-multiply-adds.
-
-Measured on the closed-loop quadrotor (nx = 12, nu = ny = 4) at N = 8000, one core of a
-shared 2-core AMD EPYC (Zen 3, AVX2), the whole
-:func:`~ilc_opt.laws.riccati.noilc_riccati` call, both kernels in one process,
-interleaved, 60 calls each: 28.9 ms median (27.6 ms min) with the earlier loops,
-11.8 ms median (11.0 ms min) with these; the NumPy sweep takes about 160 ms. That is
-still about 1.3 us per stage, well below the FMA peak; blocking two rows at a time,
-explicit unroll pragmas, software prefetch, and moving P A and Z after the Cholesky
-factorisation (off the chain P -> P B -> H -> L) measured no better.
+code. The new loops compile to 256-bit FMAs on register accumulators (12 = 3 vectors),
+although the whole Z and P cost about a quarter more multiply-adds, and run the whole
+:func:`~ilc_opt.laws.riccati.noilc_riccati` call in well under half the time of the
+earlier loops (an order of magnitude below the NumPy sweep). That is still well below
+the FMA peak; blocking two rows at a time, explicit unroll pragmas, software prefetch,
+and moving P A and Z after the Cholesky factorisation (off the chain P -> P B -> H -> L)
+measured no better. The timings: docs/performance.md, "Timings behind the code's
+comments".
 """
 
 from __future__ import annotations

@@ -1,3 +1,7 @@
+/* The NOILC Riccati sweep of ilc_opt.laws._riccati_c (the Python binding; the recursion
+   and the form of its loops are stated in that module's docstring). Compiled by
+   ilc_opt._codegen.shared_library from the text _riccati_c.source() returns: this file
+   with NXC, NUC and NYC defined ahead of it (the sizes fixed at compile time; 0: none). */
 
 #include <math.h>
 #include <stddef.h>

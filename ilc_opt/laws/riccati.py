@@ -23,8 +23,8 @@ step is two small matrix products, one Cholesky solve (LAPACK ``dposv``) of H_t 
 stacked right-hand side [G_t, g_t] and one rank update; all stage terms (C'QC, D'QC,
 D'QD, C'Qe, D'Qe - Su) are formed for every t at once with ``einsum`` before the loop.
 From 1000 samples on (the setting of :func:`ilc_opt._codegen.use_codegen`) the same
-recursion runs as compiled C instead (:mod:`ilc_opt.laws._riccati_c`, about 12x faster at
-N = 8000), where a C compiler works.
+recursion runs as compiled C instead (:mod:`ilc_opt.laws._riccati_c`, an order of
+magnitude faster at N = 8000), where a C compiler works.
 
 The gains K_t and H_t depend only on the model and the weights, not on e or u;
 :func:`riccati_gains` computes them once and :func:`noilc_feedforward` reuses them for a

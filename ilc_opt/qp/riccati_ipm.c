@@ -1,3 +1,35 @@
+/* The Riccati-based interior point of ilc_opt.qp.riccati_ipm (the Python binding; the
+   algorithm and its conventions are stated in that module's docstring). Compiled by
+   ilc_opt._codegen.shared_library from the text riccati_ipm.source() returns: this file
+   with NXC and NUC defined ahead of it.
+
+   The data are the flat column-major stage buffers of ilc_opt.qp.ocp_data.OcpBuffers
+   (HPIPM's OCP QP form), addressed through per-stage pointers built once by ripm_create.
+   NXC, NUC fix the most common stage size at compile time (the stage kernels are
+   specialised for it, every other stage takes the generic path; 0: no specialisation).
+
+   The factorisation forms the stage matrix whole and column by column, each column a sum
+   of scaled columns accumulated in 4-wide vector registers (GCC's vector extension where
+   nu + nx is a multiple of 4, plain loops otherwise): W' = [B A]' Lp from the rows of
+   [B A] (transposed once per stage, ahead of their use), M = H + sum d_i g_i g_i' + W'W
+   two columns at a time, then a right-looking Cholesky on whole columns (the rows above
+   the diagonal zeroed by a mask). The general rows [D_j C_j] are gathered into contiguous
+   rows at each start, so every row product is a contiguous fixed-length loop; running
+   maxima avoid fmax (a libm call per entry at these flags); the backward and forward
+   sweeps prefetch the next stage's data. The earlier form updated the lower triangle with
+   variable loop bounds and strided rows, which compiled to scalar code, and GCC's loop
+   vectoriser turned some outer loops into shuffles (W' took several times the cycles it
+   takes now): the specialised stage kernels are compiled without it (KERNEL) and
+   vectorise as straight-line code. Against the earlier form the iterates are the same to
+   rounding (solutions within 7e-12 relative, the same iterations on the bench and binding
+   studies); at large N about half of each pass is memory traffic (the stages are out of
+   cache). The measurements behind these choices: docs/performance.md, "Timings behind
+   the code's comments". */
+
+#ifndef NXC
+#define NXC 0
+#define NUC 0
+#endif
 
 #include <math.h>
 #include <stdlib.h>
@@ -48,8 +80,8 @@ typedef struct {
 #define LOCAL(name, len) double name[(len) > 0 ? (len) : 1]
 /* the stage kernels at the compiled sizes: their fixed-length inner loops are unrolled
    and vectorised as straight-line code (SLP); GCC's loop vectoriser instead vectorised
-   some outer loops across the columns, with shuffles (W' = [B A]' Lp took 1700 cycles a
-   stage, 250 without it) */
+   some outer loops across the columns, with shuffles (W' = [B A]' Lp took several times
+   the cycles it takes without it) */
 #if defined(__GNUC__) && !defined(__clang__)
 #define KERNEL __attribute__((optimize("no-tree-loop-vectorize")))
 #else
@@ -259,9 +291,9 @@ INLINE void prefetch_work(const stage_t *s)
 }
 
 /* what the sweeps read of stage q: its workspace block and dynamics, with cost its cost
-   matrices too (measured at N = 8000: backward factorisation and forward pass about
-   10 % and 20 % faster; the residual passes, which the hardware prefetcher serves
-   better, no faster) */
+   matrices too (measured at N = 8000: the backward factorisation and the forward pass
+   faster with it; the residual passes, which the hardware prefetcher serves better, no
+   faster) */
 INLINE void prefetch_stage(const stage_t *q, int cost)
 {
     prefetch_work(q);
@@ -562,8 +594,8 @@ INLINE int chol_stage(double *M, const double *m0, double pivot_eps, const int n
     return 0;
 }
 
-/* (a function of its own: with the loop vectoriser it took 6400 cycles a stage, KERNEL
-   as scalar code 2500, in vectors 1100) */
+/* (a function of its own: with the loop vectoriser it was slower than as scalar code
+   (KERNEL), and in vectors faster than both) */
 KERNEL static __attribute__((noinline)) int chol_c(double *M, const double *m0, double pivot_eps)
 {
     return chol_stage(M, m0, pivot_eps, NXC + NUC, NUC);

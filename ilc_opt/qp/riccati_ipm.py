@@ -155,7 +155,7 @@ def common_stage(nx: np.ndarray, nu: np.ndarray) -> tuple[int, int]:
     if same.size == 0:
         return 0, 0
     # one code per pair, in lexicographic order (a tie goes to the smaller pair); a
-    # bincount, not np.unique(axis=0), which took 5 ms at N = 8000
+    # bincount, not np.unique(axis=0), which is slow at N = 8000 (it sorts the rows)
     base = int(nu[same].max()) + 1
     best = int(np.argmax(np.bincount(nx[same].astype(np.int64) * base + nu[same])))
     return best // base, best % base
