@@ -41,16 +41,19 @@ def _solve_buffers(qp, specialise):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_specialised_library_equals_the_generic_one(seed):
-    """The stage kernels compiled for fixed (nx, nu) take the same steps as the run-time
-    sized ones: same iterations, the same cost to 1e-12 and the same solution to the
-    accuracy the QP's conditioning allows (only the rounding order differs)."""
+    """The stage kernels compiled for fixed (nx, nu) reach the run-time sized ones'
+    answer: the same cost to 1e-12 and the same solution to 1e-9 (only the rounding order
+    differs). The rounding order can move the stopping test across its tolerance: on an
+    AVX-512 host (AMD EPYC, 2026-12-24) the specialised build took 22 and 18 iterations
+    where the generic one took 20 and 16, for solutions 1.4e-12 and 5.4e-13 apart; on an
+    AVX2 host both took the same. So the counts may differ by a couple of iterations."""
     qp = _qp(seed)
     c1, it1, (z1, y1) = _solve_buffers(qp, True)
     c2, it2, (z2, y2) = _solve_buffers(qp, False)
-    assert c1 == c2 == 0 and it1 == it2
+    assert c1 == c2 == 0 and abs(it1 - it2) <= 2
     J1, J2 = qp.objective(z1), qp.objective(z2)
     assert abs(J1 - J2) <= 1e-12 * max(1.0, abs(J2))
-    assert np.linalg.norm(z1 - z2) <= 1e-5 * np.linalg.norm(z2)
+    assert np.linalg.norm(z1 - z2) <= 1e-9 * np.linalg.norm(z2)
 
 
 def test_common_stage_is_the_most_frequent_size():
