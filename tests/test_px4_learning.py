@@ -75,3 +75,24 @@ def test_update_from_the_flight_log_gives_the_runs_next_setpoints(px4_run, repo_
     scale = np.abs(run).max()
     assert scale > 0
     assert np.abs(logged - run).max() <= 1e-9 * scale
+
+
+@pytest.mark.px4
+@pytest.mark.slow
+def test_the_model_of_px4_predicts_the_flight(px4_run, repo_root):
+    """PX4's cascade model, fed the setpoints of trial 0 from the start, against SITL's
+    ground truth (precise positioning: the estimator is not what differs)."""
+    import warnings
+
+    from ilc_opt.problem import build_problem
+    from ilc_opt.results import ResultStore
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        problem = build_problem(repo_root / "problems" / "px4_inspection.py",
+                                variant="short", positioning="precise")
+    rec = ResultStore(px4_run).load_history()[0]
+    sim = problem.model.simulate(problem.x0, rec.u, w=problem.model_exog)
+    truth = np.stack([rec.extras[f"true_{a}"] for a in "xyz"], axis=1)
+    rms = np.sqrt(np.mean((sim.y[:, :3] - truth) ** 2, axis=0))
+    assert np.all(rms < 0.25), rms

@@ -82,7 +82,9 @@ class VisionFeed:
     On every ``HIL_STATE_QUATERNION`` (requested at 50 Hz) the true position -- latitude,
     longitude and altitude relative to the first message (the vehicle at rest where it
     booted), flat earth -- plus white noise of std ``noise`` [m], the true velocity plus
-    white noise of std ``noise`` [m/s] and the true attitude go out as ``ODOMETRY``, stamped
+    white noise of std ``noise`` [m/s] (variance stated as 5 cm/s: EKF2 refused the
+    vehicle as "horizontal velocity unstable" at 1 cm/s) and the true attitude go out as
+    ``ODOMETRY``, stamped
     with the vehicle's own time. (With the position alone, EKF2's tilt estimate wandered
     by 1-2 degrees and the hovering vehicle with it by 0.2-0.3 m.)
     """
@@ -154,10 +156,10 @@ class PX4SitlPlant:
         directory, removed with the plant: a sweep keeps its rows, not its logs).
     precise_noise : None: PX4 positions itself (EKF2 on SIH's GPS-grade sensors). A std
         [m]: SITL's ground truth (``HIL_STATE_QUATERNION``, 50 Hz) plus white noise of that
-        std, drawn from ``default_rng((seed, trial))``, is fed to EKF2 as an external vision
-        position and heading (``VISION_POSITION_ESTIMATE``), with GPS, barometer and
-        magnetometer fusion off (:data:`PRECISE_POSITIONING`): the positioning of RTK or
-        motion capture.
+        std (its velocity with 5 cm/s), drawn from ``default_rng((seed, trial))``, is fed to
+        EKF2 as an external vision position, velocity and heading (``ODOMETRY``,
+        :class:`VisionFeed`), with GPS, barometer and magnetometer fusion off
+        (:func:`PRECISE_POSITIONING`): the positioning of RTK or motion capture.
     seed : seed of the precise position's noise.
     stall_retries : flights flown again when the setpoint stream fell behind the clock.
     """
@@ -181,6 +183,8 @@ class PX4SitlPlant:
     last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
     _tmp: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
                                                           repr=False)
+    _params_dir: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
+                                                                 repr=False)
 
     def __post_init__(self) -> None:
         missing = [f"v_{f}" for f in SETPOINT_FIELDS if f"v_{f}" not in self.model.input_labels]
@@ -211,7 +215,8 @@ class PX4SitlPlant:
         boot)."""
         if self._param_file is not None and self._param_file.is_file():
             return self._param_file
-        work = Path(tempfile.mkdtemp(prefix="ilc-opt-px4-params-"))
+        self._params_dir = tempfile.TemporaryDirectory(prefix="ilc-opt-px4-params-")
+        work = Path(self._params_dir.name)
         with start_sitl(self.run_sitl, instance=self.instance, speed=self.speed,
                         workdir=work) as sitl:
             link = Px4Link(sitl.url)
