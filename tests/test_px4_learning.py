@@ -96,3 +96,50 @@ def test_the_model_of_px4_predicts_the_flight(px4_run, repo_root):
     truth = np.stack([rec.extras[f"true_{a}"] for a in "xyz"], axis=1)
     rms = np.sqrt(np.mean((sim.y[:, :3] - truth) ** 2, axis=0))
     assert np.all(rms < 0.25), rms
+
+
+def _px4_pids() -> set[int]:
+    out = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/cmdline", "rb") as fh:
+                    cmd = fh.read().split(b"\0")
+            except OSError:
+                continue
+            if cmd and cmd[0].endswith(b"/bin/px4"):
+                out.add(int(d))
+    return out
+
+
+@pytest.mark.px4
+@pytest.mark.slow
+def test_ctrl_c_mid_flight_stops_px4_and_keeps_the_finished_trials(run_sitl, repo_root,
+                                                                    tmp_path):
+    import json
+    import signal
+    import time
+
+    before = _px4_pids()
+    out = tmp_path / "run"
+    env = {**os.environ, "MPLBACKEND": "Agg", "ILC_OPT_PX4_SITL": str(run_sitl)}
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run",
+                             str(repo_root / "problems" / "px4_inspection.py"), "--trials", "3",
+                             "--out", str(out), *SHORT], cwd=repo_root, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # wait for the second flight's PX4 (the first trial is finished then)
+    end = time.monotonic() + 600
+    while time.monotonic() < end and not (out / "flight_000.json").exists():
+        time.sleep(0.5)
+    while time.monotonic() < end and not (_px4_pids() - before):
+        time.sleep(0.2)
+    time.sleep(3.0)  # in the air
+    assert _px4_pids() - before, "no PX4 flying the second trial"
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    time.sleep(1.0)
+    assert not (_px4_pids() - before), "a PX4 process outlived the run"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert len(summary["trials"]) >= 1 and (out / "flight_000.ulg").is_file()

@@ -17,6 +17,9 @@ PX4 topic.field                            label / extra
                                            ``true_dx, true_dy, true_dz`` (SIH's truth; not
                                            in a real vehicle's log)
 ``vehicle_attitude_groundtruth.q``         extra ``true_psi`` [rad]
+``vehicle_thrust_setpoint.xyz``            extras ``thrust_setpoint_x, _y, _z``
+``vehicle_torque_setpoint.xyz``            extras ``torque_setpoint_x, _y, _z``
+                                           (PX4's normalised thrust and torques, FRD)
 ``control_allocator_status``               extras ``unallocated_thrust`` (z) and
                                            ``unallocated_torque`` (norm), normalised, held
                                            between their 5 Hz samples
@@ -94,6 +97,12 @@ class PX4FlightPreset:
             psi = np.unwrap(quat_to_euler(np.stack([s.v for s in q], axis=1))[:, 2])
             out["true_psi"] = Series(q[0].t, psi, f"{att}.q -> psi")
             extras.append("true_psi")
+        for topic, name in (("vehicle_thrust_setpoint", "thrust_setpoint"),
+                            ("vehicle_torque_setpoint", "torque_setpoint")):
+            if topic in topics:  # PX4's normalised thrust (body z) and torques (FRD)
+                for i, axis in enumerate("xyz"):
+                    out[f"{name}_{axis}"] = series[f"{topic}.xyz[{i}]"]
+                    extras.append(f"{name}_{axis}")
         ca = "control_allocator_status"
         if ca in topics:
             th = series[f"{ca}.unallocated_thrust[2]"]
