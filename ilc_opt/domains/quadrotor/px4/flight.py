@@ -173,7 +173,7 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
                   params: Mapping[str, float | int] | None = None,
                   settle: SettleCriterion | None = None, transfer_speed: float = 1.0,
                   tail_s: float = 1.0, arm_attempts: int = 40,
-                  land_timeout_s: float = 60.0, max_late_s: float = 0.5) -> FlightRecord:
+                  land_timeout_s: float = 60.0, max_late_s: float = 0.1) -> FlightRecord:
     """Fly ``plan`` on the vehicle behind ``link`` (see the module docstring).
 
     Parameters
@@ -187,7 +187,9 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     arm_attempts : offboard + arm requests before giving up.
     land_timeout_s : vehicle seconds to wait for PX4 to land and disarm.
     max_late_s : a setpoint sent this many vehicle seconds after it was due ends the trial
-        (:class:`SitlStall`): the trial would not be the one planned.
+        (:class:`SitlStall`): the trial would not be the one planned (a stall of 0.45 s on
+        a loaded machine doubled a trial's error; the vehicle clock's messages come every
+        10 ms, so 0.1 s is five samples).
 
     Raises
     ------

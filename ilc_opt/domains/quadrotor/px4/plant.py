@@ -177,7 +177,7 @@ class PX4SitlPlant:
     log_dir: Path | None = None
     precise_noise: float | None = None
     seed: int = 0
-    stall_retries: int = 2
+    stall_retries: int = 3
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
     last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
