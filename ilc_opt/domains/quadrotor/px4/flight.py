@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ....errors import ShapeError
 from .link import PX4_OFFBOARD_MODE, Px4Link
@@ -101,6 +102,22 @@ class FlightRecord:
     status: tuple[str, ...]
 
 
+#: the longest gap [s of vehicle time] between two setpoints before the trial; PX4 counts
+#: offboard control as lost after COM_OF_LOSS_T (1 s by default)
+MAX_SETPOINT_GAP_S = 0.5
+
+
+def _hold_stream(link: Px4Link, position: np.ndarray, velocity: ArrayLike, yaw: float,
+                 phase: str) -> None:
+    """Send one setpoint of a phase before the trial; a stream that stalled for longer
+    than :data:`MAX_SETPOINT_GAP_S` would lose offboard mode: :class:`SitlStall`."""
+    link.send_setpoint(position, velocity, (0.0, 0.0, 0.0), yaw)
+    if link.setpoint_gap_ms > MAX_SETPOINT_GAP_S * 1000:
+        raise SitlStall(f"the setpoint stream stalled for {link.setpoint_gap_ms / 1000:.2f} s "
+                        f"of vehicle time during {phase} (this process was not scheduled in "
+                        "time; fly SITL at a lower speed-up, or on a less loaded machine)")
+
+
 def _offboard_and_arm(link: Px4Link, hold: np.ndarray, yaw: float, attempts: int) -> None:
     zero = (0.0, 0.0, 0.0)
 
@@ -142,7 +159,8 @@ def _fly_to(link: Px4Link, target: np.ndarray, yaw: float, speed: float) -> None
         s = (link.state.time_ms - t0) / 1000.0
         if s >= duration:
             break
-        link.send_setpoint(start + direction * speed * s, direction * speed, (0, 0, 0), yaw)
+        _hold_stream(link, start + direction * speed * s, direction * speed, yaw,
+                     "the move to the start")
         link.pump(0.01)
 
 
@@ -150,7 +168,7 @@ def _settle(link: Px4Link, target: np.ndarray, yaw: float, crit: SettleCriterion
     t0 = link.state.time_ms
     since: int | None = None
     while True:
-        link.send_setpoint(target, (0, 0, 0), (0, 0, 0), yaw)
+        _hold_stream(link, target, (0.0, 0.0, 0.0), yaw, "settling")
         link.pump(0.01)
         st = link.state
         assert st.position is not None and st.velocity is not None
@@ -216,7 +234,7 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     _offboard_and_arm(link, climb, plan.start_yaw, arm_attempts)
     t_climb = link.state.time_ms
     while abs(link.state.position[2] - plan.start[2]) > 0.3:
-        link.send_setpoint(climb, (0, 0, 0), (0, 0, 0), plan.start_yaw)
+        _hold_stream(link, climb, (0.0, 0.0, 0.0), plan.start_yaw, "take-off")
         link.pump(0.01)
         if link.state.time_ms - t_climb > settle.timeout_s * 1000:
             raise SitlError(f"PX4 did not climb to {-plan.start[2]:.2f} m within "

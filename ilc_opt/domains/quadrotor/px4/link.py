@@ -105,6 +105,9 @@ class Px4Link:
         self._last_gcs = 0.0
         self._acks: list[Any] = []
         self._params: dict[str, float] = {}
+        self._last_setpoint_ms = -1
+        #: vehicle time [ms] between the last two setpoints sent
+        self.setpoint_gap_ms = 0
         self._handlers: list[Callable[[Any], None]] = []
         end = time.monotonic() + heartbeat_timeout
         while time.monotonic() < end:
@@ -231,7 +234,11 @@ class Px4Link:
     def send_setpoint(self, position: ArrayLike, velocity: ArrayLike,
                       acceleration: ArrayLike, yaw: float) -> None:
         """One offboard setpoint (NED position [m], velocity [m/s], acceleration feed-forward
-        [m/s^2], yaw [rad]) as ``SET_POSITION_TARGET_LOCAL_NED``."""
+        [m/s^2], yaw [rad]) as ``SET_POSITION_TARGET_LOCAL_NED``; :attr:`setpoint_gap_ms`
+        is the vehicle time since the previous one."""
+        now = self.state.time_ms
+        self.setpoint_gap_ms = now - self._last_setpoint_ms if self._last_setpoint_ms >= 0 else 0
+        self._last_setpoint_ms = now
         self._m.mav.set_position_target_local_ned_send(
             max(self.state.time_ms, 0) & 0xFFFFFFFF, *self.target, 1,  # MAV_FRAME_LOCAL_NED
             SETPOINT_TYPE_MASK, *_three(position), *_three(velocity), *_three(acceleration),
