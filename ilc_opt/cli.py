@@ -234,6 +234,7 @@ class _SigintLatch:
     def __init__(self) -> None:
         self.pending = False
         self._previous: object = None
+        self._previous_term: object = None
 
     def _handler(self, signum: int, frame: object) -> None:
         self.pending = True
@@ -247,11 +248,15 @@ class _SigintLatch:
     def __enter__(self) -> _SigintLatch:
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, self._handler)
+            # a termination request (kill, a scheduler) ends the run as Ctrl-C does: the
+            # finished trials are kept and a plant's processes stopped
+            self._previous_term = signal.signal(signal.SIGTERM, self._handler)
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
+            signal.signal(signal.SIGTERM, self._previous_term)  # type: ignore[arg-type]
             self._previous = None
 
 

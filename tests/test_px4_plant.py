@@ -164,3 +164,22 @@ def test_instances_side_by_side_take_their_own_ports(run_sitl, tmp_path):
             link = Px4Link(inst.url, heartbeat_timeout=20)
             link.close()
     assert _gone(a.pid) and _gone(b.pid)
+
+
+@pytest.mark.px4
+def test_px4_dies_with_the_process_that_started_it_even_by_sigkill(run_sitl, tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys, time; from ilc_opt.domains.quadrotor.px4.sitl import start_sitl; "
+            f"s = start_sitl({str(run_sitl)!r}, workdir={str(tmp_path / 'w')!r}); "
+            "print(s.pid, flush=True); time.sleep(600)")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pid = int(proc.stdout.readline())
+    assert not _gone(pid)
+    proc.kill()  # SIGKILL: no atexit, no finally
+    proc.wait()
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not _gone(pid):
+        time.sleep(0.2)
+    assert _gone(pid)

@@ -11,9 +11,12 @@ TIMEOUT_S]``, which prints ``KEY=VALUE`` lines ``PX4_PID``, ``PX4_WORKDIR``,
 
 Every instance runs in its own session (``setsid``), so stopping it means signalling its
 process group: :meth:`SitlInstance.stop` sends SIGTERM, waits, then SIGKILL, and is called
-on every exit path (a context manager; ``atexit`` as the last resort), so no PX4 process
-outlives the run that started it. Instance ``i`` offsets PX4's MAVLink ports by ``i``
-(offboard/API link: PX4 sends to UDP ``14540 + i``), so several instances fly side by side.
+on every exit path (a context manager; ``atexit`` as the last resort). A process killed
+outright runs neither, so each instance also has a watchdog (a shell loop started with
+it) that stops PX4's process group within a second of the process that started it ending,
+however it ends: no PX4 process outlives the run that started it. Instance ``i`` offsets
+PX4's MAVLink ports by ``i`` (offboard/API link: PX4 sends to UDP ``14540 + i``), so
+several instances fly side by side.
 """
 
 from __future__ import annotations
@@ -174,6 +177,19 @@ class SitlInstance:
         self.stop()
 
 
+_WATCHDOG = ("while kill -0 {parent} 2>/dev/null && kill -0 {px4} 2>/dev/null; do sleep 0.5; "
+             "done; kill -TERM -{px4} 2>/dev/null; sleep 2; kill -KILL -{px4} 2>/dev/null; "
+             "exit 0")
+
+
+def _watchdog(px4: int) -> None:
+    """Stop PX4's process group ``px4`` when this process ends, however it ends (a shell
+    loop in its own session; it exits when PX4 does)."""
+    subprocess.Popen(["/bin/sh", "-c", _WATCHDOG.format(parent=os.getpid(), px4=px4)],
+                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, start_new_session=True)
+
+
 def _alias_dir(script: Path) -> Path:
     """A directory of PX4's command aliases (``px4-param``, ``px4-commander``, ...) as
     links to the ``px4`` binary, first on the PATH of PX4's start script.
@@ -286,6 +302,8 @@ def _start(script: Path, instance: int, speed: float,
     except subprocess.TimeoutExpired as exc:
         raise SitlError(f"PX4 SITL ({script}): not ready after {timeout + 15:g} s") from exc
     values = dict(line.split("=", 1) for line in done.stdout.splitlines() if "=" in line)
+    if "PX4_PID" in values:
+        _watchdog(int(values["PX4_PID"]))
     if done.returncode != 0 or "PX4_PID" not in values:
         msg = (done.stderr or done.stdout).strip().replace("\n", " | ")
         if "PX4_PID" in values:  # pragma: no cover - started, then the script failed
