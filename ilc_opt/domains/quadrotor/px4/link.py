@@ -158,13 +158,19 @@ class Px4Link:
         for h in self._handlers:
             h(msg)
 
-    def pump(self, wait: float = 0.0) -> None:
-        """Handle every message waiting (blocking up to ``wait`` s for the first one),
-        send the ground-station heartbeat when due; a silent link raises."""
+    def pump(self, wait: float = 0.0, budget: float = 0.005) -> None:
+        """Handle the messages waiting (blocking up to ``wait`` s for the first one) for at
+        most ``budget`` s of wall time, send the ground-station heartbeat when due; a silent
+        link raises. The budget keeps the caller's own sending going when messages arrive
+        faster than they are handled (a simulator at a speed-up on a loaded machine: an
+        unbounded drain once starved the setpoint stream for 4 s of vehicle time)."""
         self._send_gcs_heartbeat()
         msg = self._m.recv_match(blocking=wait > 0, timeout=wait if wait > 0 else None)
+        end = time.monotonic() + budget
         while msg is not None:
             self._on(msg)
+            if time.monotonic() > end:
+                break
             msg = self._m.recv_match(blocking=False)
         if time.monotonic() - self.state.last_message_wall > self.link_timeout:
             raise SitlError(f"MAVLink {self.url}: link lost (no message for "
