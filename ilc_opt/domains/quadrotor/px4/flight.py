@@ -221,6 +221,7 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     settle = settle or SettleCriterion()
     for name, value in (params or {}).items():
         link.set_param(name, value, integer=isinstance(value, int))
+    link.quiet()
     link.set_message_interval(32, 50.0)   # LOCAL_POSITION_NED
     link.set_message_interval(30, 100.0)  # ATTITUDE: the pacing clock
     link.set_message_interval(245, 5.0)   # EXTENDED_SYS_STATE: landed state

@@ -27,7 +27,7 @@ from ....errors import ValueRangeError
 from .sitl import SitlError
 
 __all__ = ["Px4Link", "VehicleState", "PX4_OFFBOARD_MODE", "SETPOINT_TYPE_MASK",
-           "mavlink_module"]
+           "UNUSED_STREAMS", "mavlink_module"]
 
 #: PX4's custom main mode number of offboard control
 PX4_OFFBOARD_MODE = 6
@@ -35,6 +35,10 @@ PX4_OFFBOARD_MODE = 6
 #: yaw rate ignored (bit 11), acceleration as acceleration, not force (bit 9 clear)
 SETPOINT_TYPE_MASK = 2048
 _LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
+#: message ids a flight does not read: HIGHRES_IMU, ATTITUDE_QUATERNION,
+#: GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE, DISTANCE_SENSOR, ATTITUDE_TARGET,
+#: POSITION_TARGET_LOCAL_NED, SERVO_OUTPUT_RAW, VFR_HUD, GPS_RAW_INT, SCALED_PRESSURE
+UNUSED_STREAMS = (105, 31, 33, 331, 141, 132, 83, 85, 36, 74, 24, 29)
 
 
 def mavlink_module() -> Any:
@@ -209,8 +213,16 @@ class Px4Link:
         return None
 
     def set_message_interval(self, message_id: int, rate_hz: float) -> int | None:
-        """Ask PX4 to stream a message at ``rate_hz`` on this link."""
-        return self.command(511, message_id, 1e6 / rate_hz)  # MAV_CMD_SET_MESSAGE_INTERVAL
+        """Ask PX4 to stream a message at ``rate_hz`` on this link (0: not at all)."""
+        interval = 1e6 / rate_hz if rate_hz > 0 else -1  # -1: MAVLink's "disable"
+        return self.command(511, message_id, interval)  # MAV_CMD_SET_MESSAGE_INTERVAL
+
+    def quiet(self) -> None:
+        """Stop the streams a flight does not use (:data:`UNUSED_STREAMS`): PX4's
+        offboard link sends about 500 messages per second of vehicle time, which at a
+        speed-up outruns the handling of what is needed."""
+        for mid in UNUSED_STREAMS:
+            self.set_message_interval(mid, 0.0)
 
     def set_param(self, name: str, value: float, *, integer: bool = False,
                   timeout: float = 3.0) -> None:
