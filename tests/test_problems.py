@@ -24,6 +24,9 @@ REDUCED = {
     "user_lti": {"T": 1.0},
     "attitude_sine_step": {"dt": 0.04},  # the step ends at 7 s: T cannot shrink
     "p2p_six_points": {"dt": 0.04},
+    # PX4 problems against the model of PX4's cascade (tests marked px4 fly the real SITL)
+    "px4_inspection": {"plant": "model", "variant": "short"},
+    "px4_binding_motors": {"plant": "model"},
 }
 
 
