@@ -44,7 +44,10 @@ def nominal_ltv(p):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=lambda f: f.stem)
 def test_every_problem_file_builds_and_runs_two_trials(path):
-    p, h = run(path, trials=2)
+    defaults = dict(getattr(load_problem_module(path), "DEFAULTS", {}) or {})
+    # PX4 problems against the model of PX4's cascade (the px4 tests fly SITL)
+    offline = {"plant": "model", "variant": "short"} if defaults.get("plant") == "sitl" else {}
+    p, h = run(path, trials=2, **offline)
     assert p.description
     assert h.status == "completed", h.message
     assert len(h) == 2 and np.all(np.isfinite(h.error_norms))
