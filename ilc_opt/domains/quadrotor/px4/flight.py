@@ -103,7 +103,7 @@ class FlightRecord:
 
 
 #: the longest gap [s of vehicle time] between two setpoints before the trial; PX4 counts
-#: offboard control as lost after COM_OF_LOSS_T (1 s by default)
+#: offboard control as lost after COM_OF_LOSS_T (4 s in the SITL build's parameters)
 MAX_SETPOINT_GAP_S = 0.5
 
 
