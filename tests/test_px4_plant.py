@@ -15,7 +15,12 @@ import pytest
 
 from ilc_opt.domains.quadrotor.px4.flight import FlightPlan, fly_setpoints
 from ilc_opt.domains.quadrotor.px4.flight_log import read_px4_trial
-from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl, start_sitl
+from ilc_opt.domains.quadrotor.px4.sitl import (
+    SitlError,
+    find_run_sitl,
+    px4_running,
+    start_sitl,
+)
 from ilc_opt.errors import ValueRangeError
 from ilc_opt.logs.trial_log import TrialLayout
 
@@ -160,6 +165,7 @@ def test_instances_side_by_side_take_their_own_ports(run_sitl, tmp_path):
         assert a.instance != b.instance and a.api_port != b.api_port
         with pytest.raises(SitlError, match=f"instance {a.instance} is in use"):
             start_sitl(run_sitl, instance=a.instance, workdir=tmp_path / "c")
+        assert px4_running(a.instance) and px4_running(b.instance)
         for inst in (a, b):  # each answers on its own port
             link = Px4Link(inst.url, heartbeat_timeout=20)
             link.close()

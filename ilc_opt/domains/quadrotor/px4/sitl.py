@@ -34,7 +34,8 @@ from pathlib import Path
 
 from ....errors import IlcError, ValueRangeError
 
-__all__ = ["SitlError", "SitlInstance", "find_run_sitl", "start_sitl", "SITL_HELP"]
+__all__ = ["SitlError", "SitlInstance", "find_run_sitl", "start_sitl", "px4_running",
+           "SITL_HELP"]
 
 #: how to get PX4 SITL, in every "not found" message
 SITL_HELP = ("PX4 SITL with SIH is needed: give --set px4_sitl=/path/to/run-sitl or set "
@@ -230,19 +231,47 @@ def _lock_instance(i: int) -> int | None:
     return fd
 
 
+def px4_running(instance: int) -> bool:
+    """Whether a PX4 server runs as ``instance`` on this machine, started by anyone: PX4
+    holds a POSIX record lock on ``/tmp/px4_lock-<instance>`` while it runs."""
+    path = f"/tmp/px4_lock-{instance}"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW)
+    except OSError:
+        return False
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.lockf(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
 def _claim_instance(instance: int | None) -> tuple[int, int]:
-    """``instance`` (or, for None, the lowest index no process of this user holds) and
-    its lock, so parallel runs (sweep workers) fly side by side on their own ports."""
+    """``instance`` (or, for None, the lowest index neither a run of this user nor any
+    other PX4 holds) and its lock, so parallel runs (sweep workers) fly side by side on
+    their own ports."""
     if instance is not None:
         fd = _lock_instance(instance)
         if fd is None:
             raise SitlError(f"PX4 SITL instance {instance} is in use by another run of "
                             "this user (leave the instance unset to take a free one)")
+        if px4_running(instance):
+            _release(fd)
+            raise SitlError(f"PX4 SITL instance {instance}: a PX4 already runs as that "
+                            "instance (see /tmp/px4_lock-*); stop it or take a free one")
         return instance, fd
     for i in AUTO_INSTANCES:
         fd = _lock_instance(i)
-        if fd is not None:
-            return i, fd
+        if fd is None:
+            continue
+        if px4_running(i):
+            _release(fd)
+            continue
+        return i, fd
     raise SitlError(f"PX4 SITL: all {len(AUTO_INSTANCES)} instance slots are taken")
 
 
