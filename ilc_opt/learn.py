@@ -40,10 +40,11 @@ from .reference import Reference
 from .safety import (
     BackOff,
     Guard,
+    TrustMemory,
     TrustRegion,
+    TrustStep,
     apply_margin,
     margin_in_group_units,
-    reduction_ratio,
 )
 
 __all__ = [
@@ -441,6 +442,223 @@ def _last_safe_input(
     return first, _FIRST_TRIAL
 
 
+@dataclass(frozen=True)
+class _TrialView:
+    """What a guarded update starts from: this trial, the previous update's record and the
+    baseline the QP's rows start from.
+
+    ``e`` is the error learned from and ``e_meas`` the measured one; ``J_now = J(e)`` and
+    ``J_meas = J(e_meas)`` their tracked costs ``||e||_Q^2``; ``lin_rows`` is ``lin``
+    whose nominal row signals are the cross-trial estimate of their repeating part
+    (:func:`repeating_rows`); ``limits`` are the groups that are no targets;
+    ``viol_now`` the measured violation per group and ``predicted_viol`` the violation
+    of this trial that the previous update predicted (both in the groups' units).
+    """
+
+    law: Any
+    u: np.ndarray
+    e: np.ndarray
+    e_meas: np.ndarray
+    reference: Reference
+    lin: LTV
+    lin_rows: LTV
+    prev: SafetyReport | None
+    prev_pred: dict[str, np.ndarray] | None
+    predicted_viol: dict[str, float]
+    J_now: float
+    J_meas: float
+    limits: list[ConstraintGroup]
+    viol_now: dict[str, float]
+
+    @property
+    def N(self) -> int:
+        """Samples of the trial."""
+        return int(self.u.shape[0])
+
+    def measured(self, lab: str) -> np.ndarray:
+        """The measured nominal value ``s_j`` of the signal ``lab``."""
+        return _signal_values(self.lin)(lab)
+
+    def baseline(self, lab: str) -> np.ndarray:
+        """The nominal value ``s_bar_j`` the QP's rows start from."""
+        return _signal_values(self.lin_rows)(lab)
+
+
+def _signal_values(lin: LTV) -> Callable[[str], np.ndarray]:
+    """The nominal values of ``lin``'s signals by label."""
+    return lambda lab: np.asarray(lin.signal(lab).value, dtype=float)
+
+
+def _view_trial(
+    law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV, previous: Any,
+    e_meas: np.ndarray | None, trial_gain: float,
+) -> _TrialView:
+    """Read the trial and the previous update's record (step 1 of :func:`_guarded_update`).
+
+    A group of equality rows (a docking point, a cable line) is a target that noise never
+    meets exactly: it decides neither recovery nor safety, so it is no limit."""
+    N = u.shape[0]
+    groups: Sequence[ConstraintGroup] = law.constraints
+    prev_info = previous.info if previous is not None else {}
+    prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
+    predicted_viol = {k: float(v) for k, v in (prev_info.get("violation") or {}).items()}
+    prev_pred = _previous_prediction(prev_info)
+    lin_rows = repeating_rows(lin, groups, prev_pred, trial_gain)
+    e_meas = e if e_meas is None else e_meas
+    J_now = law.tracking_cost(e, reference)
+    J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
+    viol_now = {g.name: group_violation(g, _signal_values(lin), N) for g in groups}
+    return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
+                      predicted_viol, J_now, J_meas,
+                      limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now)
+
+
+def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
+                     prev: SafetyReport | None, pred_err: Mapping[str, float]
+                     ) -> dict[str, float]:
+    """The back-off per group, ``m_{g,j} = max(lambda m_{g,j-1}, prediction error)``
+    (:meth:`~ilc_opt.safety.BackOff.update`; 0 without a back-off)."""
+    margins: dict[str, float] = {}
+    for g in groups:
+        if bo is None:
+            margins[g.name] = 0.0
+        else:
+            before = prev.margins.get(g.name, 0.0) if prev is not None else 0.0
+            margins[g.name] = bo.update(before, pred_err[g.name])
+    return margins
+
+
+def _missed_limit(view: _TrialView) -> bool:
+    """Whether the plant violated a limit group the previous update predicted met (a poor
+    prediction, whatever the cost did)."""
+    return any(view.viol_now[g.name] > view.predicted_viol.get(g.name, 0.0) + 1e-9
+               for g in view.limits)
+
+
+def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
+    """The trust-region state the previous update recorded (None: no previous update)."""
+    if prev is None:
+        return None
+    return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred)
+
+
+def _baseline_margins(view: _TrialView, margins: Mapping[str, float]
+                      ) -> dict[str, float | np.ndarray]:
+    """The margins for rows that start from the estimate ``s_bar_j``: a limit row holds for
+    the measured baseline as for the estimate, so its margin grows row by row by
+    ``|H (s_bar_j - s_j)|`` (a repeating change the estimate has not caught up with, a
+    model error, never loosens a limit)."""
+    out: dict[str, float | np.ndarray] = dict(margins)
+    if view.lin_rows is not view.lin:
+        N = view.N
+        for g in view.limits:
+            gap = np.abs(row_values(g, view.baseline, N)[0]
+                         - row_values(g, view.measured, N)[0])
+            if np.any(gap > 0):
+                out[g.name] = margins[g.name] + gap
+    return out
+
+
+def _candidate(
+    view: _TrialView, bound: np.ndarray | None, base_margins: Mapping[str, float | np.ndarray],
+    row_margins: dict[str, float | np.ndarray], relax: tuple[str, ...], kappa: float,
+    cap: float,
+) -> tuple[LawUpdate | None, dict[str, float | np.ndarray], str | None]:
+    """One candidate update under the bound ``bound`` and the margins ``row_margins``.
+
+    A candidate whose predicted rows come closer to a bound than ``kappa`` times their
+    predicted change is solved once more with those row-wise margins
+    (:func:`_relative_margins`), which then stay for later solves. Returns the candidate
+    (None when the law failed), the margins in force and the failure's message."""
+    law = view.law
+    try:
+        cand = law.update(view.u, view.e, view.reference, view.lin_rows,
+                          guard=Guard(radius=bound, margins=row_margins, relax=relax))
+        if cand is not None and kappa > 0:
+            wider = _relative_margins(view.limits, view.baseline, cand, base_margins, kappa,
+                                      cap, view.N, view.lin.input_labels)
+            if wider is not None:
+                row_margins = {**base_margins, **wider}
+                cand = law.update(view.u, view.e, view.reference, view.lin_rows,
+                                  guard=Guard(radius=bound, margins=row_margins, relax=relax))
+    except IlcError as exc:
+        return None, row_margins, str(exc)
+    return cand, row_margins, None
+
+
+@dataclass
+class _Search:
+    """The outcome of the solves of one update: the accepted candidate (None: every one
+    was rejected), its retries and predicted cost, the trust region's last word, the
+    margins in force and the reasons of the rejections."""
+
+    trust: TrustStep
+    row_margins: dict[str, float | np.ndarray]
+    upd: LawUpdate | None = None
+    retries: int = 0
+    J_pred: float | None = None
+    reasons: list[str] = field(default_factory=list)
+
+
+def _search(
+    view: _TrialView, tr: TrustRegion | None, trust: TrustStep,
+    base_margins: dict[str, float | np.ndarray], relax: tuple[str, ...], kappa: float,
+    cap: float,
+) -> _Search:
+    """Solve, test and re-solve under a shrinking trust region (the acceptance test).
+
+    A candidate is accepted when its predicted tracked cost ``J(\\hat e)`` does not exceed
+    the current ``J(e)`` (relative tolerance 1e-9) or the update is a recovery (``relax``
+    not empty); after a rejection the trust region decides the re-solve
+    (:meth:`~ilc_opt.safety.TrustRegion.after_rejection`), at most ``retries`` times."""
+    out = _Search(trust, dict(base_margins))
+    recovery = bool(relax)
+    law, u, e, e_meas, reference = view.law, view.u, view.e, view.e_meas, view.reference
+    for attempt in range(1 if tr is None else tr.attempts):
+        cand, out.row_margins, failure = _candidate(view, out.trust.bound(), base_margins,
+                                                    out.row_margins, relax, kappa, cap)
+        if failure is not None:
+            out.reasons.append(failure)
+        if cand is not None:
+            J_cand = law.tracking_cost(cand.e_pred, reference)
+            if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
+                # the measured error's predicted cost: its change is the update's change
+                out.J_pred = (J_cand if e_meas is e else
+                              law.tracking_cost(e_meas - (e - cand.e_pred), reference))
+                out.upd, out.retries = cand, attempt
+                return out
+            out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
+                               f"{view.J_now:.4g}")
+        if tr is None:
+            break
+        shrunk = tr.after_rejection(out.trust, u.shape[1],
+                                    None if cand is None else cand.u_next - u)
+        if shrunk is None:
+            break
+        out.trust = shrunk
+    return out
+
+
+def _report(view: _TrialView, found: _Search, margins: dict[str, float],
+            pred_err: dict[str, float], recovery: bool, action: str, cap: float
+            ) -> SafetyReport:
+    """The record of the safeguards' decisions (stored with the trial)."""
+    trust, N = found.trust, view.N
+    groups: Sequence[ConstraintGroup] = view.law.constraints
+    return SafetyReport(
+        radius=None if trust.radius is None else [float(r) for r in trust.radius],
+        radius_action=trust.action, rho=trust.rho, margins=margins,
+        prediction_error=pred_err, measured_violation=view.viol_now, recovery=recovery,
+        action=action, J=view.J_meas, J_pred=found.J_pred,
+        radius0=None if trust.radius0 is None else [float(r) for r in trust.radius0],
+        radius_active=trust.active,
+        margins_group={g.name: margin_in_group_units(g, *row_values(g, view.measured, N)[1:],
+                                                     found.row_margins.get(g.name, 0.0), cap)
+                       for g in groups},
+        predicted_violation=view.predicted_viol,
+    )
+
+
 def _guarded_update(
     law: Any,
     u: np.ndarray,
@@ -457,147 +675,50 @@ def _guarded_update(
     ``e`` is the error learned from; ``e_meas`` the measured one (default ``e``) by which
     the reduction ratio judges the previous prediction. The QP's rows start from the
     cross-trial estimate of their repeating part (:func:`repeating_rows`, gain
-    ``trial_gain``); violations and prediction errors are of the measured values."""
+    ``trial_gain``); violations and prediction errors are of the measured values.
+
+    The steps: read the trial (:func:`_view_trial`); the back-off per group from the
+    previous prediction error; the groups whose tightened bounds the trial violates (a
+    recovery); the trust region's radius (:meth:`~ilc_opt.safety.TrustRegion.begin`),
+    which a recovery widens to reach the last input flown within the limits; the solves
+    with the acceptance test (:func:`_search`); the accepted update, or the last safe
+    input when every candidate was rejected; the report."""
     N, nu = u.shape
     tr: TrustRegion | None = law.trust_region
     bo: BackOff | None = law.backoff
-    groups: Sequence[ConstraintGroup] = law.constraints
     cap = bo.max_fraction if bo is not None else 0.0
-    prev_info = previous.info if previous is not None else {}
-    prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
-    # the violation of this trial that the previous update predicted, per group
-    predicted_viol = {k: float(v) for k, v in (prev_info.get("violation") or {}).items()}
-
-    def measured(lab: str) -> np.ndarray:
-        return np.asarray(lin.signal(lab).value, dtype=float)
-
-    prev_pred = _previous_prediction(prev_info)
-    lin_rows = repeating_rows(lin, groups, prev_pred, trial_gain)
-
-    def baseline(lab: str) -> np.ndarray:
-        return np.asarray(lin_rows.signal(lab).value, dtype=float)
-
-    e_meas = e if e_meas is None else e_meas
-    J_now = law.tracking_cost(e, reference)
-    J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
-    # a group of equality rows (a docking point, a cable line) is a target that noise never
-    # meets exactly: it decides neither recovery nor safety
-    limits = [g for g in groups if not is_target(g, N)]
-    viol_now = {g.name: group_violation(g, measured, N) for g in groups}
-    pred_err = _prediction_errors(groups, measured, prev_pred, N)
-    margins: dict[str, float] = {}
-    for g in groups:
-        if bo is None:
-            margins[g.name] = 0.0
-        else:
-            before = prev.margins.get(g.name, 0.0) if prev is not None else 0.0
-            margins[g.name] = bo.update(before, pred_err[g.name])
-    rho = None
-    radius0 = radius = None
-    action_r = "initial"
-    if tr is not None:
-        if prev is not None and prev.radius0 is not None:
-            radius0 = np.asarray(prev.radius0, float)
-            rho = (reduction_ratio(prev.J, prev.J_pred, J_meas, max(tr.noise_floor, 1e-12))
-                   if prev.J_pred is not None else None)
-            # a limit group the previous update predicted met but the plant violated is a
-            # poor prediction too, whatever the cost did
-            missed = [g.name for g in limits
-                      if viol_now[g.name] > predicted_viol.get(g.name, 0.0) + 1e-9]
-            rho_r = 0.0 if missed else rho
-            radius, action_r = tr.adapt(np.asarray(prev.radius, float), rho_r,
-                                        prev.radius_active and not missed, radius0)
-        else:
-            radius0 = radius = tr.initial(nu)
-    violated = _violates_tightened(limits, measured, margins, cap, N)
+    kappa = bo.relative if bo is not None else 0.0
+    view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain)
+    pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
+    margins = _learned_margins(bo, law.constraints, view.prev, pred_err)
+    violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
     recovery = bool(violated)
     # a recovery may always step back to the last input the plant flew within limits:
     # that input is known to be safe, so the region never blocks the way back. The first
     # trial's input, the fallback when no trial met the limits, is no such input: the
     # region alone bounds the step then (else the allowed step grows with the drift)
-    u_safe, which_safe = _last_safe_input(history, u, viol_now, {g.name for g in limits})
-    back = (np.abs(u_safe - u).max(axis=0)
-            if recovery and which_safe != _FIRST_TRIAL else np.zeros(nu))
-    kappa = bo.relative if bo is not None else 0.0
-    # a limit row holds for the measured baseline as for the estimate: its margin grows
-    # by how far the estimate lies from the measurement, so a repeating change the
-    # estimate has not caught up with (a model error) never loosens a limit
-    base_margins: dict[str, float | np.ndarray] = dict(margins)
-    if lin_rows is not lin:
-        for g in limits:
-            gap = np.abs(row_values(g, baseline, N)[0] - row_values(g, measured, N)[0])
-            if np.any(gap > 0):
-                base_margins[g.name] = margins[g.name] + gap
-    row_margins = dict(base_margins)
-    reasons: list[str] = []
-    upd: LawUpdate | None = None
-    attempts = 1 + (tr.retries if tr is not None else 0)
-    retries = 0
-    J_pred: float | None = None
-    for attempt in range(attempts):
-        r_solve = None if radius is None else np.maximum(radius, back)
-        try:
-            cand = law.update(u, e, reference, lin_rows,
-                              guard=Guard(radius=r_solve, margins=row_margins, relax=violated))
-            if cand is not None and kappa > 0:
-                wider = _relative_margins(limits, baseline, cand, base_margins, kappa, cap,
-                                          N, lin.input_labels)
-                if wider is not None:
-                    row_margins = {**base_margins, **wider}
-                    cand = law.update(u, e, reference, lin_rows,
-                                      guard=Guard(radius=r_solve, margins=row_margins,
-                                                  relax=violated))
-        except IlcError as exc:
-            reasons.append(str(exc))
-            cand = None
-        if cand is not None:
-            J_cand = law.tracking_cost(cand.e_pred, reference)
-            if recovery or J_cand <= J_now * (1.0 + 1e-9):
-                # the measured error's predicted cost: its change is the update's change
-                J_pred = (J_cand if e_meas is e else
-                          law.tracking_cost(e_meas - (e - cand.e_pred), reference))
-                upd, retries = cand, attempt
-                break
-            reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
-                           f"{J_now:.4g}")
-        if tr is None:
-            break
-        if radius is None and cand is not None:
-            radius = tr.initial(nu, first_step=cand.u_next - u)
-            radius0 = radius
-        if radius is None:
-            break
-        radius = np.maximum(radius * tr.shrink**2, tr.min_fraction * np.asarray(radius0))
-    if upd is not None:
-        du = upd.u_next - u
-        if tr is not None and radius0 is None:
-            radius0 = radius = tr.initial(nu, first_step=du)
-            action_r = "initial"
-        active = bool(radius is not None and np.any(
-            np.abs(du) >= (1.0 - 1e-6) * np.asarray(radius)[None, :]))
-        action = ("accepted" if retries == 0
-                  else f"accepted after {retries} retries: {reasons[-1]}")
+    u_safe, which_safe = _last_safe_input(history, u, view.viol_now,
+                                          {g.name for g in view.limits})
+    reach = (np.abs(u_safe - u).max(axis=0)
+             if recovery and which_safe != _FIRST_TRIAL else None)
+    memory = _trust_memory(view.prev)
+    trust = (TrustStep(reach=reach) if tr is None else
+             tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach))
+    found = _search(view, tr, trust, _baseline_margins(view, margins), violated, kappa, cap)
+    if found.upd is not None:
+        upd = found.upd
+        if tr is not None:
+            found.trust = tr.accepted(found.trust, nu, upd.u_next - u)
+        action = ("accepted" if found.retries == 0
+                  else f"accepted after {found.retries} retries: {found.reasons[-1]}")
     else:
         upd = LawUpdate(np.array(u_safe, dtype=float, copy=True),
                         {"kept_safe_input": which_safe})
-        action = f"kept the input of {which_safe}: {'; '.join(reasons)}"
-        active = False
-        if tr is not None and radius is not None and prev is not None and prev.radius is not None:
+        action = f"kept the input of {which_safe}: {'; '.join(found.reasons)}"
+        if tr is not None:
             # the next trial repeats a known input: shrink once from the radius it had
-            radius = np.maximum(np.asarray(prev.radius, float) * tr.shrink,
-                                tr.min_fraction * np.asarray(radius0))
-    report = SafetyReport(
-        radius=None if radius is None else [float(r) for r in radius],
-        radius_action=action_r, rho=rho, margins=margins, prediction_error=pred_err,
-        measured_violation=viol_now, recovery=recovery, action=action, J=J_meas,
-        J_pred=J_pred, radius0=None if radius0 is None else [float(r) for r in radius0],
-        radius_active=active,
-        margins_group={g.name: margin_in_group_units(g, *row_values(g, measured, N)[1:],
-                                                     row_margins.get(g.name, 0.0), cap)
-                       for g in groups},
-        predicted_violation=predicted_viol,
-    )
-    return upd, report
+            found.trust = tr.after_fallback(found.trust, memory)
+    return upd, _report(view, found, margins, pred_err, recovery, action, cap)
 
 
 # --------------------------------------------------------------- the step

@@ -61,7 +61,7 @@ feasible.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -69,13 +69,108 @@ from ._validate import check_range
 from .constraints import ConstraintGroup
 from .errors import ValueRangeError
 
-__all__ = ["TrustRegion", "BackOff", "Guard", "reduction_ratio", "apply_margin",
-           "margin_in_group_units"]
+__all__ = ["TrustRegion", "TrustMemory", "TrustStep", "BackOff", "Guard", "reduction_ratio",
+           "apply_margin", "margin_in_group_units"]
+
+
+def _floats(values: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
+    """``values`` as a float array (None stays None)."""
+    return None if values is None else np.asarray(values, dtype=float)
+
+
+@dataclass(frozen=True)
+class TrustMemory:
+    """What the trust region of the previous update left for this one.
+
+    Attributes
+    ----------
+    radius, radius0 : (nu,) array or None
+        The radius ``Delta_{j-1}`` of the previous update and ``Delta_0`` (None: not known
+        yet, the previous updates were unbounded).
+    active : bool
+        Whether the previous step reached the bound on some channel and sample.
+    J, J_pred : float, float or None
+        The tracked cost ``J(e_{j-1})`` the previous update started from and the one
+        ``J(\\hat e_j)`` it predicted for this trial (None: it predicted none).
+    """
+
+    radius: np.ndarray | None
+    radius0: np.ndarray | None
+    active: bool
+    J: float
+    J_pred: float | None
+
+    @classmethod
+    def of(cls, radius: Sequence[float] | np.ndarray | None,
+           radius0: Sequence[float] | np.ndarray | None, active: bool, J: float,
+           J_pred: float | None) -> TrustMemory:
+        """The memory from recorded values (lists of floats as stored with a trial)."""
+        return cls(_floats(radius), _floats(radius0), bool(active), J, J_pred)
+
+
+@dataclass(frozen=True)
+class TrustStep:
+    """What the trust region decided for one update (see :class:`TrustRegion`).
+
+    The default is the record of an update without a trust region.
+
+    Attributes
+    ----------
+    radius : (nu,) array or None
+        ``Delta_j``, the bound of the next solve (after the update: of the accepted one,
+        or the radius the next trial starts from); None: unbounded.
+    radius0 : (nu,) array or None
+        ``Delta_0``, the scale of the clip ``[min_fraction, max_fraction] * Delta_0``.
+    action : str
+        How ``Delta_j`` came from ``Delta_{j-1}``: ``"shrink"``, ``"grow"``, ``"keep"`` or
+        ``"initial"``.
+    rho : float or None
+        The reduction ratio of the previous update (None: not measured).
+    active : bool
+        Whether the accepted step reaches the bound, ``|du_{t,i}| >= (1 - 1e-6) Delta_i``
+        for some ``t, i`` (a condition of growth after the next trial).
+    reach : (nu,) array or None
+        The step back to the last input the plant flew within its limits,
+        ``max_t |u^safe_{t,i} - u_{t,i}|``, which a recovery's bound always admits
+        (None: no such step).
+    """
+
+    radius: np.ndarray | None = None
+    radius0: np.ndarray | None = None
+    action: str = "initial"
+    rho: float | None = None
+    active: bool = False
+    reach: np.ndarray | None = None
+
+    def bound(self) -> np.ndarray | None:
+        """The bound a solve imposes, ``max(Delta_j, reach)`` per channel (None:
+        unbounded)."""
+        if self.radius is None:
+            return None
+        reach = np.zeros(self.radius.shape) if self.reach is None else self.reach
+        return np.maximum(self.radius, reach)
 
 
 @dataclass(frozen=True)
 class TrustRegion:
     """Adaptive per-channel bound on the update ``|du_{t,i}| <= Delta_i``.
+
+    The whole policy of the radius lives here; the learning step asks one question per
+    decision and records the :class:`TrustStep` it gets:
+
+    1. :meth:`begin`: ``Delta_j`` from ``Delta_{j-1}`` and the reduction ratio ``rho_j``
+       of the previous update (:meth:`adapt`; ``rho_j`` is not used when the predicted
+       reduction lies below the noise floor, and counts as 0 when the plant violated a
+       limit the previous update predicted met), or ``Delta_0`` on the first update;
+    2. :meth:`TrustStep.bound`: the bound of a solve, which a recovery widens to reach the
+       last input flown within the limits;
+    3. :meth:`after_rejection`: after a rejected candidate, the radius of the next solve,
+       ``max(shrink^2 Delta, min_fraction Delta_0)`` (``Delta_0`` from the candidate's
+       step when the solve was unbounded), or None when no re-solve can help;
+    4. :meth:`accepted`: ``Delta_0`` from the accepted step when it was unbounded, and
+       whether the step is active;
+    5. :meth:`after_fallback`: when every candidate was rejected and the last safe input
+       is repeated, ``max(shrink Delta_{j-1}, min_fraction Delta_0)``.
 
     Parameters
     ----------
@@ -172,6 +267,100 @@ class TrustRegion:
             return radius.copy(), "keep"
         r0 = np.asarray(radius0, dtype=float)
         return np.clip(new, self.min_fraction * r0, self.max_fraction * r0), action
+
+    @property
+    def attempts(self) -> int:
+        """Solves per update: the first one and ``retries`` re-solves."""
+        return 1 + self.retries
+
+    def begin(
+        self,
+        nu: int,
+        previous: TrustMemory | None,
+        J_now: float,
+        *,
+        missed: bool = False,
+        reach: np.ndarray | None = None,
+    ) -> TrustStep:
+        """The radius of this update's first solve.
+
+        With a previous radius, ``Delta_j`` is :meth:`adapt` of ``Delta_{j-1}`` by
+
+        .. math::
+
+            \\rho_j = \\frac{J_{j-1} - J_j}{J_{j-1} - \\hat J_j}
+
+        (:func:`reduction_ratio`, None when ``J_{j-1} - \\hat J_j`` is at most
+        ``max(noise_floor, 1e-12) J_{j-1}``); a ``missed`` limit (a group the previous
+        update predicted met and the plant violated) makes ``rho = 0`` and forbids growth,
+        whatever the cost did. Without one, ``Delta_0`` from :meth:`initial` (None: the
+        first solve is unbounded).
+
+        Parameters
+        ----------
+        nu : int
+            Input channels.
+        previous : TrustMemory or None
+            What the previous update left (None: this is the first update).
+        J_now : float
+            The measured tracked cost ``J_j`` of this trial.
+        missed : bool
+            Whether this trial violated a limit the previous update predicted met.
+        reach : (nu,) array, optional
+            The step back to the last input flown within the limits (see
+            :attr:`TrustStep.reach`).
+        """
+        if previous is None or previous.radius0 is None:
+            r = self.initial(nu)
+            return TrustStep(radius=r, radius0=r, action="initial", reach=reach)
+        radius0 = previous.radius0
+        rho = (reduction_ratio(previous.J, previous.J_pred, J_now,
+                               max(self.noise_floor, 1e-12))
+               if previous.J_pred is not None else None)
+        radius, action = self.adapt(np.asarray(previous.radius, float),
+                                    0.0 if missed else rho,
+                                    previous.active and not missed, radius0)
+        return TrustStep(radius=radius, radius0=radius0, action=action, rho=rho, reach=reach)
+
+    def after_rejection(self, step: TrustStep, nu: int,
+                        candidate_step: np.ndarray | None) -> TrustStep | None:
+        """The radius of the re-solve after a rejected candidate (shrink and resolve).
+
+        ``Delta <- max(shrink^2 Delta, min_fraction Delta_0)``; an unbounded solve first
+        takes ``Delta_0`` from the rejected candidate's step ``(N, nu)``
+        (:meth:`initial`). None when there is nothing to shrink (an unbounded solve that
+        gave no candidate, or a candidate that did not move): a re-solve would repeat it.
+        """
+        radius, radius0 = step.radius, step.radius0
+        if radius is None and candidate_step is not None:
+            radius = self.initial(nu, first_step=candidate_step)
+            radius0 = radius
+        if radius is None:
+            return None
+        radius = np.maximum(radius * self.shrink**2, self.min_fraction * np.asarray(radius0))
+        return replace(step, radius=radius, radius0=radius0)
+
+    def accepted(self, step: TrustStep, nu: int, du: np.ndarray) -> TrustStep:
+        """The record of an accepted step ``du`` ``(N, nu)``: ``Delta_0`` (and the radius)
+        from ``du`` when the solve was unbounded, and whether the step is active,
+        ``|du_{t,i}| >= (1 - 1e-6) Delta_i`` for some ``t, i``."""
+        if step.radius0 is None:
+            r = self.initial(nu, first_step=du)
+            step = replace(step, radius=r, radius0=r, action="initial")
+        active = bool(step.radius is not None and np.any(
+            np.abs(du) >= (1.0 - 1e-6) * np.asarray(step.radius)[None, :]))
+        return replace(step, active=active)
+
+    def after_fallback(self, step: TrustStep, previous: TrustMemory | None) -> TrustStep:
+        """The record when every candidate was rejected and the next trial repeats the last
+        safe input: the radius shrinks once from the previous one,
+        ``max(shrink Delta_{j-1}, min_fraction Delta_0)`` (kept as it is when either is
+        unknown); the step is not active."""
+        radius = step.radius
+        if radius is not None and previous is not None and previous.radius is not None:
+            radius = np.maximum(np.asarray(previous.radius, float) * self.shrink,
+                                self.min_fraction * np.asarray(step.radius0))
+        return replace(step, radius=radius, active=False)
 
 
 @dataclass(frozen=True)
