@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, cast
 
 import numpy as np
@@ -47,6 +48,53 @@ __all__ = ["ConstrainedNormOptimal"]
 #: the safeguards a constrained law has unless told otherwise (immutable)
 _DEFAULT_TRUST_REGION = TrustRegion()
 _DEFAULT_BACKOFF = BackOff()
+
+
+@dataclass
+class _KeptQP:
+    """One QP kept alive across trials: refilled while its structure stays, rebuilt when
+    it changes (``None`` before the first solve)."""
+
+    qp: NormOptimalQP | None = None
+
+    def refresh(
+        self, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray,
+        soft_l1: float, soft_l2: float,
+    ) -> tuple[NormOptimalQP, bool]:
+        """The kept QP if it matches the structure (N, sizes, ``groups``, ``tracked``),
+        else a new one, which is kept; and whether it was rebuilt."""
+        if self.qp is not None and self.qp.matches(ltv, groups, tracked):
+            return self.qp, False
+        self.qp = NormOptimalQP(ltv, groups, tracked, soft_l1=soft_l1, soft_l2=soft_l2)
+        return self.qp, True
+
+
+@dataclass
+class _LiveQPs:
+    """The QPs a constrained law keeps alive, one per way it poses an update (each keeps
+    its own pattern, so switching between them refills instead of rebuilding).
+
+    Attributes
+    ----------
+    update : _KeptQP
+        The update as posed: the groups with their back-off (and the trust region).
+    backoff_penalty : _KeptQP
+        The groups hard at their own bounds, their back-off as exact-penalty copies (a
+        back-off the trial cannot meet).
+    relax_violated : _KeptQP
+        The groups the trial violates as exact penalties (the first recovery tier).
+    relax_all : _KeptQP
+        Every hard group as an exact penalty (the last recovery tier).
+    unconstrained : _KeptQP
+        The update without the groups (the trust region kept): the check whether the
+        groups block the reference.
+    """
+
+    update: _KeptQP = field(default_factory=_KeptQP)
+    backoff_penalty: _KeptQP = field(default_factory=_KeptQP)
+    relax_violated: _KeptQP = field(default_factory=_KeptQP)
+    relax_all: _KeptQP = field(default_factory=_KeptQP)
+    unconstrained: _KeptQP = field(default_factory=_KeptQP)
 
 
 class ConstrainedNormOptimal(LearningLaw):
@@ -161,11 +209,7 @@ class ConstrainedNormOptimal(LearningLaw):
                                violation_tol=violation_tol, osqp_settings=osqp_settings)
         self.trust_region = trust_region
         self.backoff = backoff
-        self._qp: NormOptimalQP | None = None
-        self._qp_soft: NormOptimalQP | None = None
-        self._qp_relax: NormOptimalQP | None = None
-        self._qp_backoff: NormOptimalQP | None = None
-        self._qp_free: NormOptimalQP | None = None
+        self._qps = _LiveQPs()
         # the update without the groups (the "reference beyond a bound" check) has its own
         # solver, so that the main QP's backend stays set up on its pattern
         self._free_solver = QPSolver(solver, fallback=fallback, eps_abs=eps_abs,
@@ -177,11 +221,7 @@ class ConstrainedNormOptimal(LearningLaw):
 
     def reset(self) -> None:
         """Drop the QP and the solver state (next update rebuilds)."""
-        self._qp = None
-        self._qp_soft = None
-        self._qp_relax = None
-        self._qp_backoff = None
-        self._qp_free = None
+        self._qps = _LiveQPs()
         self._iterations = {}
         self._last = None
         self.solver.reset()
@@ -229,7 +269,7 @@ class ConstrainedNormOptimal(LearningLaw):
     @property
     def qp(self) -> NormOptimalQP | None:
         """The live QP (after the first update)."""
-        return self._qp
+        return self._qps.update.qp
 
     def update(
         self,
@@ -279,16 +319,16 @@ class ConstrainedNormOptimal(LearningLaw):
         margins = dict(guard.margins) if guard is not None else {}
         cap = self.backoff.max_fraction if self.backoff is not None else 0.0
 
-        def solve(slot: str, gs: list[ConstraintGroup],
+        def solve(kept: _KeptQP, gs: list[ConstraintGroup],
                   ms: Mapping[str, float | np.ndarray]) -> tuple[NormOptimalQP, bool, QPResult]:
-            """Refill (or build) the QP kept in ``slot`` for the groups ``gs`` with the
-            margins ``ms`` and solve it."""
-            qp, rebuilt = self._live_qp(slot, ltv, gs, tracked)
+            """Refill (or build) the QP ``kept`` for the groups ``gs`` with the margins
+            ``ms`` and solve it."""
+            qp, rebuilt = self._live_qp(kept, ltv, gs, tracked)
             qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else gs,
                     margins=ms, margin_cap=cap)
             return qp, rebuilt, self.solver.solve(qp)
 
-        qp, rebuilt, res = solve("_qp", groups, margins)
+        qp, rebuilt, res = solve(self._qps.update, groups, margins)
         softened = False
         if not res.ok and guard is not None and any(
                 np.any(np.asarray(m) > 0) for m in margins.values()):
@@ -296,7 +336,7 @@ class ConstrainedNormOptimal(LearningLaw):
             # bounds and make only the tightening an exact penalty, so the update still
             # never plans beyond a limit
             lv, lv_margins = _backoff_as_penalty(groups, margins)
-            qp, rebuilt, res = solve("_qp_backoff", lv, lv_margins)
+            qp, rebuilt, res = solve(self._qps.backoff_penalty, lv, lv_margins)
             if res.ok:
                 groups, margins = lv, lv_margins
         if not res.ok and guard is not None:
@@ -307,8 +347,8 @@ class ConstrainedNormOptimal(LearningLaw):
                 soft = [g if g.soft or g.name == _STEP_GROUP or (tier is not None and
                                                                 g.name not in tier)
                         else g.softened() for g in groups]
-                qp, rebuilt, res = solve("_qp_soft" if tier is None else "_qp_relax", soft,
-                                         margins)
+                kept = self._qps.relax_all if tier is None else self._qps.relax_violated
+                qp, rebuilt, res = solve(kept, soft, margins)
                 softened = True
                 if res.ok:
                     break
@@ -379,7 +419,8 @@ class ConstrainedNormOptimal(LearningLaw):
         when it is not solved."""
         groups = ([_step_bounds(ltv, u, guard.radius)]
                   if guard is not None and self.trust_region is not None else [])
-        qp, rebuilt = self._live_qp("_qp_free", ltv, groups, tracked, count=False)
+        qp, rebuilt = self._live_qp(self._qps.unconstrained, ltv, groups, tracked,
+                                   count=False)
         qp.fill(ltv, e, u, Qm, self.R, self.S, groups=None if rebuilt else groups)
         res = self._free_solver.solve(qp)
         return qp.split(res.x) if res.ok and res.x is not None else None
@@ -391,18 +432,14 @@ class ConstrainedNormOptimal(LearningLaw):
         return weighted_sq_norm(Qm, e)
 
     def _live_qp(
-        self, slot: str, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray,
+        self, kept: _KeptQP, ltv: LTV, groups: Sequence[ConstraintGroup], tracked: np.ndarray,
         *, count: bool = True,
     ) -> tuple[NormOptimalQP, bool]:
-        """The QP kept in ``slot``, rebuilt only when the structure changes (``builds``
-        counts the rebuilds of the update's QPs; ``count=False`` for the check QP)."""
-        qp = getattr(self, slot)
-        if qp is not None and qp.matches(ltv, groups, tracked):
-            return qp, False
-        qp = NormOptimalQP(ltv, groups, tracked, soft_l1=self.soft_l1, soft_l2=self.soft_l2)
-        setattr(self, slot, qp)
-        self.builds += int(count)
-        return qp, True
+        """The QP ``kept``, rebuilt only when the structure changes (``builds`` counts the
+        rebuilds of the update's QPs; ``count=False`` for the check QP)."""
+        qp, rebuilt = kept.refresh(ltv, groups, tracked, self.soft_l1, self.soft_l2)
+        self.builds += int(count and rebuilt)
+        return qp, rebuilt
 
     def _raise_failure(
         self, res: QPResult, ltv: LTV, e: np.ndarray, u: np.ndarray, Qm: np.ndarray,
