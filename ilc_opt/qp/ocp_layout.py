@@ -195,6 +195,101 @@ class _Dynamics:
                 np.repeat(oB[col_stage] + col_pos * col_rows, b_count) + b_i)
 
 
+def _offsets(sizes: np.ndarray) -> np.ndarray:
+    """Offsets of consecutive blocks of the given sizes, ``o_k = sum_{i<k} size_i``."""
+    o = np.zeros(sizes.size, dtype=np.int64)
+    np.cumsum(sizes[:-1], out=o[1:])
+    return o
+
+
+@dataclass(frozen=True)
+class _Entries:
+    """The entries of ``A`` beyond the dynamics rows: per column the count ``below`` (of
+    every column); of those on stage variables the row ``er``, column ``ec``, data index
+    ``ek`` and column stage ``est``; stage entries per row ``nstage_r``; the rows and data
+    indices of the slack entries (in slack order)."""
+
+    below: np.ndarray
+    er: np.ndarray
+    ec: np.ndarray
+    ek: np.ndarray
+    est: np.ndarray
+    nstage_r: np.ndarray
+    slack_rows: np.ndarray
+    slack_k: np.ndarray
+
+
+@dataclass(frozen=True)
+class _SoftRows:
+    """The slacks' rows: the sign-row mask (per row), the soft rows (sorted by slack),
+    the representative and the second soft row per slack (-1: none) and which slacks
+    have two."""
+
+    is_sign: np.ndarray
+    rows: np.ndarray
+    rep: np.ndarray
+    other: np.ndarray
+    two: np.ndarray
+
+
+@dataclass(frozen=True)
+class _GeneralRows:
+    """HPIPM's general rows: their OSQP rows ``grow``, slack index ``hsoft`` (-1: hard),
+    stage ``kmax``, and the stage of every OSQP row ``kmax_r`` (-1: none)."""
+
+    grow: np.ndarray
+    hsoft: np.ndarray
+    kmax: np.ndarray
+    kmax_r: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Augmentation:
+    """The coupling entries (``coup``: of a general row on a stage k-1 variable; ``gsel``
+    the entries of general rows, ``eks`` each entry's row stage), their stages and
+    columns, and the augmented components: ``key = stage nz + column`` (sorted), their
+    stage, column and slot within ``w_k``, and ``nw_k``."""
+
+    gsel: np.ndarray
+    eks: np.ndarray
+    coup: np.ndarray
+    cpl_stage: np.ndarray
+    cpl_col: np.ndarray
+    key: np.ndarray
+    aug_stage: np.ndarray
+    aug_col: np.ndarray
+    aug_slot: np.ndarray
+    nw: np.ndarray
+
+
+@dataclass(frozen=True)
+class _StageSizes:
+    """Stage sizes and the offsets of each stage's blocks in HPIPM's flat buffers."""
+
+    nxk: np.ndarray
+    nuk: np.ndarray
+    nxk1: np.ndarray
+    nbu: np.ndarray
+    nbx: np.ndarray
+    ngk: np.ndarray
+    nsk: np.ndarray
+    oA: np.ndarray
+    oB: np.ndarray
+    ob: np.ndarray
+    oQ: np.ndarray
+    oS: np.ndarray
+    oR: np.ndarray
+    oq: np.ndarray
+    or_: np.ndarray
+    ogC: np.ndarray
+    ogD: np.ndarray
+    og: np.ndarray
+    onbu: np.ndarray
+    onbx: np.ndarray
+    ons: np.ndarray
+    oidx: np.ndarray
+
+
 class OcpLayout:
     """Row/column classification of one QP pattern and the index maps into HPIPM's buffers.
 
@@ -207,33 +302,56 @@ class OcpLayout:
 
     def __init__(self, qp: object) -> None:
         info = StageInfo.of(qp)
-        N, nx, nu = info.N, info.nx, info.nu
-        self.N, self.nxb, self.nu = N, nx, nu
         P: sp.csc_matrix = qp.P  # type: ignore[attr-defined]
         A: sp.csc_matrix = qp.A  # type: ignore[attr-defined]
         l, u = np.asarray(qp.l), np.asarray(qp.u)  # type: ignore[attr-defined]
+        self._classify_columns(info, A, P)
+        # ---- dynamics rows: the builder's dense pattern, else classified entry by entry
+        N, nx, nu = info.N, info.nx, info.nu
+        dyn = (_Dynamics.dense(A, N, nx, nu)
+               or _Dynamics.classify(A, self.col_stage, self.col_isx, self.col_pos, N, nx, nu))
+        self._ident_k = dyn.ident_k
+        ent = self._entries(A, dyn)
+        soft = self._classify_slacks(l, u, ent)
+        general = self._classify_plain_rows(ent, soft)
+        rows = self._general_rows(A, ent, soft, general)
+        aug = self._augmentation(ent, rows)
+        sizes = self._stage_sizes(rows, aug)
+        self._dynamics_targets(dyn, sizes, aug)
+        self._box_targets(sizes)
+        self._general_targets(ent, rows, aug, sizes)
+        self._cost_targets(P, sizes)
+        self._mask_stages_all: np.ndarray | None = None
+
+    # ---------------------------------------------------------- classification
+    def _classify_columns(self, info: StageInfo, A: sp.csc_matrix, P: sp.csc_matrix) -> None:
+        """Sizes and the column map: column ``c < N (nx + nu)`` of ``z`` is position
+        ``c mod (nx + nu)`` of stage ``c div (nx + nu)``, ``du`` first (positions
+        ``< nu``), then ``dx`` of the next stage; the ``n - N (nx + nu)`` columns after
+        them are slacks."""
+        N, nx, nu = info.N, info.nx, info.nu
+        self.N, self.nxb, self.nu = N, nx, nu
         ns_ = nx + nu
         nz = N * ns_
         n, m = A.shape[1], A.shape[0]
         if n < nz or P.shape != (n, n):
             raise _unsupported(f"{n} columns for N(nx+nu) = {nz}")
         self.n, self.m, self.nz = n, m, nz
-        nsl = n - nz
+        self.nsl = n - nz
         # ---- columns: stage, is-state, position within u or x
         c = np.arange(nz)
         cp = c % ns_
         self.col_isx = cp >= nu
         self.col_stage = c // ns_ + self.col_isx
         self.col_pos = np.where(self.col_isx, cp - nu, cp)
-        ndyn = N * nx
-        self.ndyn = ndyn
-        if m < ndyn:
+        self.ndyn = N * nx
+        if m < self.ndyn:
             raise _unsupported("fewer rows than dynamics rows")
-        # ---- dynamics rows: the builder's dense pattern, else classified entry by entry
-        dyn = (_Dynamics.dense(A, N, nx, nu)
-               or _Dynamics.classify(A, self.col_stage, self.col_isx, self.col_pos, N, nx, nu))
-        self._ident_k = dyn.ident_k
-        # ---- other rows: their entries in column order, those on stage variables first
+
+    def _entries(self, A: sp.csc_matrix, dyn: _Dynamics) -> _Entries:
+        """The entries of ``A`` beyond the dynamics rows, in column order, those on stage
+        variables first (SolverError for a row with more than one slack)."""
+        nz, m, ndyn = self.nz, self.m, self.ndyn
         below = np.diff(A.indptr) - dyn.count
         okk = np.flatnonzero(A.indices >= ndyn)
         orr = A.indices[okk].astype(np.int64)
@@ -244,10 +362,21 @@ class OcpLayout:
         nslack_r = np.bincount(orr[n_st:], minlength=m)
         if np.any(nslack_r > 1):
             raise _unsupported("row with more than one slack variable")
+        # the stage of each entry's column
+        est = np.repeat(self.col_stage, below[:nz])
+        return _Entries(below, er, ec, ek, est, nstage_r, orr[n_st:], okk[n_st:])
+
+    def _classify_slacks(self, l: np.ndarray, u: np.ndarray, ent: _Entries) -> _SoftRows:
+        """The rows of the slacks: per slack ``j`` one sign row ``sigma_j >= 0`` (no stage
+        entry, bounds ``[0, inf)``) and one or two soft rows ``a'z +- s sigma_j``; sets
+        ``sign_row``, ``soft_rep`` (the representative soft row), ``soft_other`` (the
+        second one, -1 if none) and ``soft_coef_k`` (the data index of each one's slack
+        coefficient)."""
+        m, nsl = self.m, self.nsl
         # slack entries: row, slack index, data index
-        sr, sj, sk = orr[n_st:], np.repeat(np.arange(nsl), below[nz:]), okk[n_st:]
+        sr, sj, sk = ent.slack_rows, np.repeat(np.arange(nsl), ent.below[self.nz:]), ent.slack_k
         # sign rows: one slack entry, no stage entry, [0, inf), last such row per slack
-        cand = (nstage_r[sr] == 0) & (l[sr] == 0) & np.isposinf(u[sr])
+        cand = (ent.nstage_r[sr] == 0) & (l[sr] == 0) & np.isposinf(u[sr])
         sign_row = np.full(nsl, -1, dtype=np.int64)
         np.maximum.at(sign_row, sj[cand], sr[cand])
         if np.any(sign_row < 0):
@@ -274,18 +403,25 @@ class OcpLayout:
         self.soft_coef_k = np.full((nsl, 2), -1, dtype=np.int64)
         self.soft_coef_k[:, 0] = sfk[first[:-1]]
         self.soft_coef_k[two, 1] = sfk[first[:-1][two] + 1]
-        # ---- plain rows: box or general
+        return _SoftRows(is_sign, sfr, rep, other, two)
+
+    def _classify_plain_rows(self, ent: _Entries, soft: _SoftRows) -> np.ndarray:
+        """The rows that are neither dynamics, sign nor soft rows: without a stage entry
+        (``empty_rows``, checked in :meth:`fill`), boxes (one stage entry, the first box
+        on each variable: ``box_row``, ``box_col``, ``box_k``) and general rows (the
+        mask returned)."""
+        m = self.m
         plain = np.ones(m, bool)
-        plain[:ndyn] = False
-        plain[is_sign] = False
-        plain[sfr] = False
-        empty = plain & (nstage_r == 0)
+        plain[: self.ndyn] = False
+        plain[soft.is_sign] = False
+        plain[soft.rows] = False
+        empty = plain & (ent.nstage_r == 0)
         self.empty_rows = np.flatnonzero(empty)
         plain &= ~empty
-        single = plain & (nstage_r == 1)
+        single = plain & (ent.nstage_r == 1)
         # the stage entry of each single-entry row
-        sel = single[er]
-        br, bc, bk = er[sel], ec[sel], ek[sel]
+        sel = single[ent.er]
+        br, bc, bk = ent.er[sel], ent.ec[sel], ent.ek[sel]
         # first box per variable stays a box, later ones become general rows
         o = np.lexsort((br, bc))
         br, bc, bk = br[o], bc[o], bk[o]
@@ -294,12 +430,18 @@ class OcpLayout:
         self.box_row, self.box_col, self.box_k = br[firstvar], bc[firstvar], bk[firstvar]
         is_box = np.zeros(m, bool)
         is_box[self.box_row] = True
-        general = plain & ~is_box
-        # ---- HPIPM general rows: plain general rows and soft representatives
-        grow = np.concatenate([np.flatnonzero(general), rep])  # OSQP row of each hrow
+        return plain & ~is_box
+
+    def _general_rows(self, A: sp.csc_matrix, ent: _Entries, soft: _SoftRows,
+                      general: np.ndarray) -> _GeneralRows:
+        """HPIPM's general rows: the plain general rows, then the soft representatives,
+        each of the stage ``k`` of its last stage entry; a row may span stages ``k-1``
+        and ``k`` only, and the two soft rows of a slack must share their stage part."""
+        N, m, nsl = self.N, self.m, self.nsl
+        grow = np.concatenate([np.flatnonzero(general), soft.rep])  # OSQP row of each hrow
         hsoft = np.concatenate([np.full(np.count_nonzero(general), -1), np.arange(nsl)])
         # the stages each row spans, from its stage entries (per OSQP row)
-        est = np.repeat(self.col_stage, below[:nz])  # the stage of each entry's column
+        er, est = ent.er, ent.est
         kmax_r = np.full(m, -1, dtype=np.int64)
         np.maximum.at(kmax_r, er, est)
         kmin_r = np.full(m, N + 1, dtype=np.int64)
@@ -312,63 +454,88 @@ class OcpLayout:
         if np.any(kmax - kmin > 1):
             raise _unsupported("a row spans more than two consecutive stages")
         # ---- soft pairs must share their stage part
+        two = soft.two
         if np.any(two):
-            self._check_pairs(A, rep[two], other[two], er, ec, ek)
-        # ---- state augmentation for rows coupling stages k-1 and k
-        is_g = np.zeros(m, bool)
-        is_g[grow] = True
-        gsel = is_g[er]  # the entries of HPIPM general rows
-        eks = kmax_r[er]  # the stage of each entry's row
-        coup = gsel & (est == eks - 1)
-        cpl_stage, cpl_col = eks[coup], ec[coup]
+            self._check_pairs(A, soft.rep[two], soft.other[two], er, ent.ec, ent.ek)
+        return _GeneralRows(grow, hsoft, kmax, kmax_r)
+
+    def _augmentation(self, ent: _Entries, rows: _GeneralRows) -> _Augmentation:
+        """The state augmentation for rows coupling stages ``k-1`` and ``k``: each stage
+        ``k-1`` variable such a row uses is carried in a component ``w_k`` of ``x_k``
+        (``nw_k`` of them, in the order of their columns)."""
+        N, nz = self.N, self.nz
+        is_g = np.zeros(self.m, bool)
+        is_g[rows.grow] = True
+        gsel = is_g[ent.er]  # the entries of HPIPM general rows
+        eks = rows.kmax_r[ent.er]  # the stage of each entry's row
+        coup = gsel & (ent.est == eks - 1)
+        cpl_stage, cpl_col = eks[coup], ent.ec[coup]
         key = np.unique(cpl_stage * nz + cpl_col)
         aug_stage, aug_col = key // nz, key % nz
         nw = np.bincount(aug_stage, minlength=N + 1)
         aug_first = np.zeros(N + 2, dtype=np.int64)
         np.cumsum(nw, out=aug_first[1:])
         aug_slot = np.arange(key.size) - aug_first[aug_stage]
-        # ---- stage sizes
+        return _Augmentation(gsel, eks, coup, cpl_stage, cpl_col, key, aug_stage, aug_col,
+                             aug_slot, nw)
+
+    def _stage_sizes(self, rows: _GeneralRows, aug: _Augmentation) -> _StageSizes:
+        """HPIPM's stage sizes (``dims``: ``nx_k = nx + nw_k`` for ``k >= 1``, ``nx_0 =
+        0``; ``nu_k = nu`` for ``k < N``; boxes, general rows and slacks per stage) and the
+        offsets of each stage's block in the flat buffers (as OcpQP's)."""
+        N, nx, nu = self.N, self.nxb, self.nu
         nxk = np.full(N + 1, nx, dtype=np.int64)
         nxk[0] = 0
-        nxk += nw
+        nxk += aug.nw
         nuk = np.full(N + 1, nu, dtype=np.int64)
         nuk[N] = 0
         bst = self.col_stage[self.box_col]
         bisx = self.col_isx[self.box_col]
         nbu = np.bincount(bst[~bisx], minlength=N + 1)
         nbx = np.bincount(bst[bisx], minlength=N + 1)
-        ngk = np.bincount(kmax, minlength=N + 1)
-        nsk = np.bincount(kmax[hsoft >= 0], minlength=N + 1)
+        ngk = np.bincount(rows.kmax, minlength=N + 1)
+        nsk = np.bincount(rows.kmax[rows.hsoft >= 0], minlength=N + 1)
         self.dims = OcpDims(nxk, nuk, nbx, nbu, ngk, nsk)
-        self.nw = nw
+        self.nw = aug.nw
         self._nxk, self._nuk = nxk, nuk
         nxk1 = np.append(nxk[1:], 0)
-        # offsets of each stage's block in the flat buffers (same as OcpQP's)
-        def offs(sizes: np.ndarray) -> np.ndarray:
-            o = np.zeros(sizes.size, dtype=np.int64)
-            np.cumsum(sizes[:-1], out=o[1:])
-            return o
-        oA, oB, ob = offs(nxk1 * nxk), offs(nxk1 * nuk), offs(nxk1)
-        oQ, oS, oR = offs(nxk * nxk), offs(nuk * nxk), offs(nuk * nuk)
-        oq, orr_ = offs(nxk), offs(nuk)
-        ogC, ogD, og = offs(ngk * nxk), offs(ngk * nuk), offs(ngk)
-        onbu, onbx = offs(nbu), offs(nbx)
-        ons, oidx = offs(nsk), offs(nbu + nbx + ngk)
-        self._ob, self._oq, self._or, self._og = ob, oq, orr_, og
-        # ---- dynamics values: A_t[i, pos] = -a, B_t[i, pos] = -a
+        sizes = _StageSizes(nxk, nuk, nxk1, nbu, nbx, ngk, nsk,
+                            oA=_offsets(nxk1 * nxk), oB=_offsets(nxk1 * nuk),
+                            ob=_offsets(nxk1), oQ=_offsets(nxk * nxk),
+                            oS=_offsets(nuk * nxk), oR=_offsets(nuk * nuk),
+                            oq=_offsets(nxk), or_=_offsets(nuk), ogC=_offsets(ngk * nxk),
+                            ogD=_offsets(ngk * nuk), og=_offsets(ngk), onbu=_offsets(nbu),
+                            onbx=_offsets(nbx), ons=_offsets(nsk),
+                            oidx=_offsets(nbu + nbx + ngk))
+        self._ob, self._oq, self._or, self._og = sizes.ob, sizes.oq, sizes.or_, sizes.og
+        return sizes
+
+    # -------------------------------------------------------------- index maps
+    def _dynamics_targets(self, dyn: _Dynamics, sizes: _StageSizes,
+                          aug: _Augmentation) -> None:
+        """Where the dynamics values go: ``A_t[i, pos] = -a``, ``B_t[i, pos] = -a``; the
+        unit entries ``w_k[slot] = (stage k-1 variable)`` of the augmentation in
+        ``A_{k-1}``/``B_{k-1}``; the row of ``b`` of each dynamics row."""
+        nx, oA, oB, nxk1 = self.nxb, sizes.oA, sizes.oB, sizes.nxk1
         self.dynA_dst, self.dynB_dst = dyn.targets(oA, oB, nxk1, self.col_stage,
                                                    self.col_pos)
         self.dynA_k, self.dynB_k = dyn.a_k, dyn.b_k
         # augmentation: w_k[slot] = (stage k-1 variable) -> unit entries in A_{k-1}/B_{k-1}
-        ws, wc, wsl = aug_stage, aug_col, aug_slot
+        ws, wc, wsl = aug.aug_stage, aug.aug_col, aug.aug_slot
         wrow = nx + wsl  # row of x_k (stage ws >= 1 so nx base is nx)
         wx = self.col_isx[wc]
         self.augA_dst = oA[ws[wx] - 1] + self.col_pos[wc[wx]] * nxk1[ws[wx] - 1] + wrow[wx]
         self.augB_dst = oB[ws[~wx] - 1] + self.col_pos[wc[~wx]] * nxk1[ws[~wx] - 1] + wrow[~wx]
         # the row index of b per dynamics row
-        td, id_ = np.arange(ndyn) // nx, np.arange(ndyn) % nx
-        self.b_dst = ob[td] + id_
-        # ---- boxes
+        td, id_ = np.arange(self.ndyn) // nx, np.arange(self.ndyn) % nx
+        self.b_dst = sizes.ob[td] + id_
+
+    def _box_targets(self, sizes: _StageSizes) -> None:
+        """The boxes ordered per stage, ``u`` boxes then ``x`` boxes, and their places in
+        ``lbu/ubu``, ``lbx/ubx``, ``idxbu/idxbx`` and the multipliers ``[bu, bx]``."""
+        onbu, onbx, nbu = sizes.onbu, sizes.onbx, sizes.nbu
+        bst = self.col_stage[self.box_col]
+        bisx = self.col_isx[self.box_col]
         bpos = self.col_pos[self.box_col]
         o = np.lexsort((bpos, bisx, bst))  # per stage: u boxes then x boxes
         self.box_row, self.box_col, self.box_k = self.box_row[o], self.box_col[o], self.box_k[o]
@@ -383,37 +550,54 @@ class OcpLayout:
         self.box_stage = bst
         self.box_lam = np.where(bisx, onbu[bst] + onbx[bst] + nbu[bst] + rank,
                                 onbu[bst] + onbx[bst] + rank)
-        # ---- general rows, ordered by stage; soft ones numbered within the stage
+
+    def _general_targets(self, ent: _Entries, rows: _GeneralRows, aug: _Augmentation,
+                         sizes: _StageSizes) -> None:
+        """The general rows ordered by stage (soft ones last, numbered within the stage)
+        and the places of their entries in ``C`` (stage k states, and stage k-1 variables
+        through ``w_k``) and ``D`` (stage k inputs), of their bounds and multipliers, and
+        of the slacks (``idxs_rev``, ``Z``/``z``)."""
+        nx, nz = self.nxb, self.nz
+        grow, hsoft, kmax = rows.grow, rows.hsoft, rows.kmax
+        og, ogC, ogD, ngk, nsk = sizes.og, sizes.ogC, sizes.ogD, sizes.ngk, sizes.nsk
+        er, ec, ek = ent.er, ent.ec, ent.ek
         ho = np.lexsort((hsoft >= 0, kmax))
         hrank = np.empty(grow.size, dtype=np.int64)
         hrank[ho] = np.arange(grow.size) - np.searchsorted(kmax[ho], kmax[ho])
         self.g_row, self.g_stage, self.g_rank, self.g_soft = grow, kmax, hrank, hsoft
         self.g_dst = og[kmax] + hrank
         # entries: stage k (C or D, by column) or stage k-1 through w
-        hrank_r = np.zeros(m, dtype=np.int64)
+        hrank_r = np.zeros(self.m, dtype=np.int64)
         hrank_r[grow] = hrank
-        same = gsel & (est == eks)
-        ex = np.repeat(self.col_isx, below[:nz])
+        same = aug.gsel & (ent.est == aug.eks)
+        ex = np.repeat(self.col_isx, ent.below[:nz])
         cx, cu = same & ex, same & ~ex
         cs = self.col_stage
         g_dst = (np.where(self.col_isx, ogC[cs], ogD[cs]) + self.col_pos * ngk[cs])[ec]
         g_dst += hrank_r[er]
         self.gC_dst, self.gC_k = g_dst[cx], ek[cx]
         self.gD_dst, self.gD_k = g_dst[cu], ek[cu]
-        slot = aug_slot[np.searchsorted(key, cpl_stage * nz + cpl_col)]
-        self.gW_dst = ogC[cpl_stage] + (nx + slot) * ngk[cpl_stage] + hrank_r[er[coup]]
-        self.gW_k = ek[coup]
+        cpl_stage = aug.cpl_stage
+        slot = aug.aug_slot[np.searchsorted(aug.key, cpl_stage * nz + aug.cpl_col)]
+        self.gW_dst = ogC[cpl_stage] + (nx + slot) * ngk[cpl_stage] + hrank_r[er[aug.coup]]
+        self.gW_k = ek[aug.coup]
         # soft: slack index within the stage, idxs_rev and the Z/z targets
         sidx = np.flatnonzero(hsoft >= 0)
         sj_ = hsoft[sidx]
         s_stage = kmax[sidx]
         s_rank = hrank[sidx] - (ngk[s_stage] - nsk[s_stage])  # soft rows sort last
         self.s_slack = sj_
-        self.s_dst = ons[s_stage] + s_rank
-        self.s_idxrev = oidx[s_stage] + nbu[s_stage] + nbx[s_stage] + hrank[sidx]
+        self.s_dst = sizes.ons[s_stage] + s_rank
+        self.s_idxrev = (sizes.oidx[s_stage] + sizes.nbu[s_stage] + sizes.nbx[s_stage]
+                         + hrank[sidx])
         self.s_rank = s_rank
         self.g_lam = og[kmax] + hrank  # lam_lg / lam_ug index
-        # ---- cost entries
+
+    def _cost_targets(self, P: sp.csc_matrix, sizes: _StageSizes) -> None:
+        """The places of the cost entries: ``P`` must be upper triangular and block
+        diagonal by stage (``R``, ``Q``, ``S`` of each stage; on slacks diagonal only,
+        ``Psl``), ``q`` splits into ``q`` (states) and ``r`` (inputs)."""
+        nz = self.nz
         pr, pc = _coo(P)
         if np.any(pr > pc):
             raise _unsupported("P is not upper triangular")
@@ -429,7 +613,8 @@ class OcpLayout:
         kq = ps_r
         xr, xc = self.col_isx[pr], self.col_isx[pc]
         posr, posc = self.col_pos[pr], self.col_pos[pc]
-        nxq, nuq = nxk[kq], nuk[kq]
+        nxq, nuq = sizes.nxk[kq], sizes.nuk[kq]
+        oQ, oS, oR = sizes.oQ, sizes.oS, sizes.oR
         uu, xx = ~xr & ~xc, xr & xc
         ux = xr != xc
         self.R1 = oR[kq[uu]] + posc[uu] * nuq[uu] + posr[uu]
@@ -444,12 +629,10 @@ class OcpLayout:
         self.S_k = pk[ux]
         cz = np.arange(nz)
         cx_ = self.col_isx
-        self.qx_dst = oq[self.col_stage[cx_]] + self.col_pos[cx_]
+        self.qx_dst = sizes.oq[self.col_stage[cx_]] + self.col_pos[cx_]
         self.qx_src = cz[cx_]
-        self.qu_dst = orr_[self.col_stage[~cx_]] + self.col_pos[~cx_]
+        self.qu_dst = sizes.or_[self.col_stage[~cx_]] + self.col_pos[~cx_]
         self.qu_src = cz[~cx_]
-        self.nsl = nsl
-        self._mask_stages_all: np.ndarray | None = None
 
     # ------------------------------------------------------------------ setup
     @staticmethod
