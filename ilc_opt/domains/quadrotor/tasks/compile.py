@@ -547,6 +547,173 @@ def _path(knots: list[_Knot], task: Task, T: float) -> list[PathPiece]:
     return pieces
 
 
+def _nominal_states(state_labels: tuple[str, ...], pos_yaw: np.ndarray,
+                    vel_rate: np.ndarray) -> np.ndarray:
+    """The nominal states ``(N, nx)``: position and velocity from the path, ``psi`` and
+    ``dpsi`` from its heading when the model has them, every other state 0."""
+    X = np.zeros((pos_yaw.shape[0], len(state_labels)))
+    X[:, label_indices("state", state_labels, _POS)] = pos_yaw[:, :3]
+    X[:, label_indices("state", state_labels, _VEL)] = vel_rate[:, :3]
+    for lab, col in (("psi", pos_yaw[:, 3]), ("dpsi", vel_rate[:, 3])):
+        if lab in state_labels:
+            X[:, state_labels.index(lab)] = col
+    return X
+
+
+def _nominal_outputs(X: np.ndarray, state_labels: tuple[str, ...],
+                     output_labels: tuple[str, ...]) -> np.ndarray:
+    """The nominal outputs ``(N, ny)``: the nominal state of each output label that is a
+    state label, NaN for the others."""
+    Y = np.full((X.shape[0], len(output_labels)), np.nan)
+    for j, lab in enumerate(output_labels):
+        if lab in state_labels:
+            Y[:, j] = X[:, state_labels.index(lab)]
+    return Y
+
+
+@dataclass
+class _Targets:
+    """The point targets of the reference, ``(sample, output label) -> value`` (a later
+    target of the same entry replaces an earlier one), with what they are set from: the
+    path's velocities and heading rate ``vel_rate`` (N, 4) and the labels the model has."""
+
+    output_labels: tuple[str, ...]
+    known: set[str]
+    vel_rate: np.ndarray
+    points: dict[tuple[int, str], float] = field(default_factory=dict)
+
+    def add(self, t: int, p: np.ndarray, yaw: float, att: np.ndarray | None) -> None:
+        """Targets at sample ``t``: position ``p``, heading ``yaw``, the path's velocity
+        and heading rate, level attitude (``phi = theta = 0``) unless ``att`` gives it."""
+        vals = dict(zip(_POS, p, strict=True))
+        vals.update(zip(_VEL, self.vel_rate[t, :3], strict=True))
+        vals.update(psi=yaw, dpsi=self.vel_rate[t, 3], phi=0.0, theta=0.0)
+        if att is not None:
+            vals.update(phi=att[0], theta=att[1])
+        for lab in self.output_labels:
+            if lab in vals:
+                self.points[(t, lab)] = float(vals[lab])
+
+    def yaw_part(self, k: _Knot,
+                 given: bool) -> tuple[tuple[float, ...] | None, tuple[str, ...]]:
+        """The attitude a group of ``k`` holds and its labels: the full attitude when the
+        segment gives one, else the heading when it is ``given`` and the model has
+        ``psi``, else none."""
+        if k.attitude is not None:
+            return tuple(k.attitude), ("phi", "theta", "psi")
+        if given and "psi" in self.known:
+            return (k.heading,), ("psi",)
+        return None, ("phi", "theta", "psi")
+
+    def reference(self, N: int) -> Reference:
+        """The point-to-point reference of the targets, in (sample, label) order."""
+        return Reference.points(N, self.output_labels,
+                                [(t, lab, v) for (t, lab), v in sorted(self.points.items())])
+
+
+@dataclass
+class _Parts:
+    """What the segments compile to: constraint groups, metrics items and each segment's
+    samples (appended in segment order)."""
+
+    groups: list[ConstraintGroup] = field(default_factory=list)
+    waypoints: list[WaypointSpec] = field(default_factory=list)
+    cables: list[CableSpec] = field(default_factory=list)
+    docks: list[DockSpec] = field(default_factory=list)
+    samples: dict[str, tuple[int, ...]] = field(default_factory=dict)
+
+
+def _segment_samples(k: _Knot, dt: float, N: int) -> tuple[int, ...]:
+    """The samples of a segment: those in ``[t_a, t_b]``, or the one nearest an instant."""
+    if k.t_b > k.t_a:
+        return samples_in(k.t_a, k.t_b, dt, N)
+    return (int(round(k.t_a / dt)),)
+
+
+def _compile_rest(k: _Knot, seg: Hold | Recharge, S: tuple[int, ...], dt: float, N: int,
+                  targets: _Targets, parts: _Parts) -> None:
+    """A hold or a recharge: targets at every ``subsample``-th sample; with ``tol`` a
+    waypoint band (a recharge: on position and velocity, and a soft target at rest)."""
+    for t in samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample):
+        targets.add(t, k.p_a, k.heading, k.attitude)
+    parts.waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
+    if seg.tol is None:
+        return
+    sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
+    if isinstance(seg, Hold):
+        att, att_labels = targets.yaw_part(k, True)
+        parts.groups.append(waypoint_hold(sub, k.p_a, att, tol=float(seg.tol),
+                                          attitude_labels=att_labels, name=k.label))
+        return
+    parts.groups.append(waypoint_hold(sub, np.r_[k.p_a, 0.0, 0.0, 0.0], tol=float(seg.tol),
+                                      position_labels=_POS + _VEL, name=k.label))
+    # ... and aims at rest: without a target inside the band the update leaves a resting
+    # velocity at the band's edge, where the next gust carries it over
+    parts.groups.append(waypoint_hold(sub, np.zeros(len(_VEL)), tol=0.0,
+                                      position_labels=_VEL, soft=True,
+                                      name=f"{k.label}:still"))
+
+
+def _compile_transition(k: _Knot, seg: Transition, S: tuple[int, ...], targets: _Targets,
+                        parts: _Parts) -> None:
+    """A transition: a target at its instant; with ``tol`` a waypoint band there."""
+    targets.add(S[0], k.p_a, k.heading, None)
+    parts.waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
+    if seg.tol is not None:
+        att, att_labels = targets.yaw_part(k, seg.yaw is not None)
+        parts.groups.append(waypoint_hold(S, k.p_a, att, tol=float(seg.tol),
+                                          attitude_labels=att_labels, name=k.label))
+
+
+def _compile_follow(k: _Knot, seg: FollowConductor, S: tuple[int, ...], dt: float, N: int,
+                    pos_yaw: np.ndarray, targets: _Targets, parts: _Parts) -> None:
+    """A conductor span: targets on the path (every ``subsample``-th sample, or its ends
+    only), the cable group of its ``form`` and, with ``attitude_tol``, a level-attitude
+    band."""
+    sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
+    for t in (sub if seg.track_points else (sub[0], sub[-1])):
+        targets.add(t, pos_yaw[t, :3], k.heading, None)
+    if seg.form == "line":
+        parts.groups.append(cable_line(k.p_a, k.p_b, sub, name=k.label))
+    elif seg.form == "plane":
+        parts.groups.append(cable_plane(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
+    else:
+        parts.groups.append(cable_tube(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
+    if seg.attitude_tol is not None:
+        parts.groups.append(waypoint_hold(sub, (), (0.0, 0.0, k.heading),
+                                          tol=float(seg.attitude_tol), position_labels=(),
+                                          name=f"cable_attitude:{seg.name}"))
+    parts.cables.append(CableSpec(k.label, S, k.p_a.copy(), k.p_b.copy(), float(seg.tube)))
+
+
+def _compile_dock(k: _Knot, seg: Dock, S: tuple[int, ...], targets: _Targets,
+                  parts: _Parts) -> None:
+    """A dock: a target and the docking group (at rest at the point) at its instant."""
+    targets.add(S[0], k.p_a, k.heading, k.attitude)
+    att, att_labels = targets.yaw_part(k, seg.yaw is not None)
+    parts.groups.append(docking(S[0], k.p_a, att, attitude_labels=att_labels, name=k.label))
+    parts.docks.append(DockSpec(k.label, S[0], k.p_a.copy()))
+
+
+def _compile_segments(knots: list[_Knot], dt: float, N: int, pos_yaw: np.ndarray,
+                      targets: _Targets) -> _Parts:
+    """Every checked segment's targets, groups and metrics items, in segment order."""
+    parts = _Parts()
+    for k in knots:
+        seg = k.seg
+        S = _segment_samples(k, dt, N)
+        parts.samples[k.label] = S
+        if isinstance(seg, Hold | Recharge):
+            _compile_rest(k, seg, S, dt, N, targets, parts)
+        elif isinstance(seg, Transition):
+            _compile_transition(k, seg, S, targets, parts)
+        elif isinstance(seg, FollowConductor):
+            _compile_follow(k, seg, S, dt, N, pos_yaw, targets, parts)
+        elif isinstance(seg, Dock):
+            _compile_dock(k, seg, S, targets, parts)
+    return parts
+
+
 def compile_task(
     task: Task,
     dt: float,
@@ -591,106 +758,16 @@ def compile_task(
         raise TaskError(problems)
     T, dt = float(task.T), float(dt)
     time = np.arange(N) * dt
-
     pos_yaw, vel_rate, acc = evaluate_path(_path(knots, task, T), time)
-    X = np.zeros((N, len(state_labels)))
-    X[:, label_indices("state", state_labels, _POS)] = pos_yaw[:, :3]
-    X[:, label_indices("state", state_labels, _VEL)] = vel_rate[:, :3]
-    for lab, col in (("psi", pos_yaw[:, 3]), ("dpsi", vel_rate[:, 3])):
-        if lab in state_labels:
-            X[:, state_labels.index(lab)] = col
-    Y = np.full((N, len(output_labels)), np.nan)
-    for j, lab in enumerate(output_labels):
-        if lab in state_labels:
-            Y[:, j] = X[:, state_labels.index(lab)]
-
-    known = set(state_labels) | set(output_labels)
-    points: dict[tuple[int, str], float] = {}
-
-    def add_point(t: int, p: np.ndarray, yaw: float, att: np.ndarray | None) -> None:
-        vals = dict(zip(_POS, p, strict=True))
-        vals.update(zip(_VEL, vel_rate[t, :3], strict=True))
-        vals.update(psi=yaw, dpsi=vel_rate[t, 3], phi=0.0, theta=0.0)
-        if att is not None:
-            vals.update(phi=att[0], theta=att[1])
-        for lab in output_labels:
-            if lab in vals:
-                points[(t, lab)] = float(vals[lab])
-
-    def yaw_part(k: _Knot, given: bool) -> tuple[tuple[float, ...] | None, tuple[str, ...]]:
-        if k.attitude is not None:
-            return tuple(k.attitude), ("phi", "theta", "psi")
-        if given and "psi" in known:
-            return (k.heading,), ("psi",)
-        return None, ("phi", "theta", "psi")
-
-    groups: list[ConstraintGroup] = []
-    waypoints: list[WaypointSpec] = []
-    cables: list[CableSpec] = []
-    docks: list[DockSpec] = []
-    seg_samples: dict[str, tuple[int, ...]] = {}
-    for k in knots:
-        seg = k.seg
-        if k.t_b > k.t_a:
-            S = samples_in(k.t_a, k.t_b, dt, N)
-        else:
-            S = (int(round(k.t_a / dt)),)
-        seg_samples[k.label] = S
-        if isinstance(seg, Hold | Recharge):
-            for t in samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample):
-                add_point(t, k.p_a, k.heading, k.attitude)
-            waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
-            if seg.tol is not None:
-                sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
-                if isinstance(seg, Hold):
-                    att, att_labels = yaw_part(k, True)
-                    groups.append(waypoint_hold(sub, k.p_a, att, tol=float(seg.tol),
-                                                attitude_labels=att_labels, name=k.label))
-                else:
-                    groups.append(waypoint_hold(sub, np.r_[k.p_a, 0.0, 0.0, 0.0],
-                                                tol=float(seg.tol),
-                                                position_labels=_POS + _VEL, name=k.label))
-                    # ... and aims at rest: without a target inside the band the update
-                    # leaves a resting velocity at the band's edge, where the next gust
-                    # carries it over
-                    groups.append(waypoint_hold(sub, np.zeros(len(_VEL)), tol=0.0,
-                                                position_labels=_VEL, soft=True,
-                                                name=f"{k.label}:still"))
-        elif isinstance(seg, Transition):
-            add_point(S[0], k.p_a, k.heading, None)
-            waypoints.append(WaypointSpec(k.label, seg.kind, S, k.p_a.copy()))
-            if seg.tol is not None:
-                att, att_labels = yaw_part(k, seg.yaw is not None)
-                groups.append(waypoint_hold(S, k.p_a, att, tol=float(seg.tol),
-                                            attitude_labels=att_labels, name=k.label))
-        elif isinstance(seg, FollowConductor):
-            sub = samples_in(k.t_a, k.t_b, dt, N, every=seg.subsample)
-            for t in (sub if seg.track_points else (sub[0], sub[-1])):
-                add_point(t, pos_yaw[t, :3], k.heading, None)
-            if seg.form == "line":
-                groups.append(cable_line(k.p_a, k.p_b, sub, name=k.label))
-            elif seg.form == "plane":
-                groups.append(cable_plane(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
-            else:
-                groups.append(cable_tube(k.p_a, k.p_b, float(seg.tube), sub, name=k.label))
-            if seg.attitude_tol is not None:
-                groups.append(waypoint_hold(sub, (), (0.0, 0.0, k.heading),
-                                            tol=float(seg.attitude_tol), position_labels=(),
-                                            name=f"cable_attitude:{seg.name}"))
-            cables.append(CableSpec(k.label, S, k.p_a.copy(), k.p_b.copy(), float(seg.tube)))
-        elif isinstance(seg, Dock):
-            add_point(S[0], k.p_a, k.heading, k.attitude)
-            att, att_labels = yaw_part(k, seg.yaw is not None)
-            groups.append(docking(S[0], k.p_a, att, attitude_labels=att_labels, name=k.label))
-            docks.append(DockSpec(k.label, S[0], k.p_a.copy()))
-
-    reference = Reference.points(N, output_labels,
-                                 [(t, lab, v) for (t, lab), v in sorted(points.items())])
-    spec = MetricsSpec(N, tuple(waypoints), tuple(cables), tuple(docks))
+    X = _nominal_states(state_labels, pos_yaw, vel_rate)
+    Y = _nominal_outputs(X, state_labels, output_labels)
+    targets = _Targets(output_labels, set(state_labels) | set(output_labels), vel_rate)
+    parts = _compile_segments(knots, dt, N, pos_yaw, targets)
+    spec = MetricsSpec(N, tuple(parts.waypoints), tuple(parts.cables), tuple(parts.docks))
     return CompiledTask(
         task=task, dt=dt, N=N, time=time, state_labels=state_labels,
         output_labels=output_labels, nominal_states=X, nominal_outputs=Y,
-        nominal_acceleration=acc[:, :3], reference=reference, constraints=groups,
-        metrics_spec=spec, segment_samples=seg_samples,
+        nominal_acceleration=acc[:, :3], reference=targets.reference(N),
+        constraints=parts.groups, metrics_spec=spec, segment_samples=parts.samples,
         yaw={k.label: float(k.heading) for k in knots},
     )
