@@ -18,7 +18,15 @@ from ilc_opt.plants import CallablePlant, Measurement
 from ilc_opt.problem import Problem, build_problem
 from ilc_opt.reference import Reference
 from ilc_opt.runner import run_trials
-from ilc_opt.safety import BackOff, Guard, TrustRegion, apply_margin, reduction_ratio
+from ilc_opt.safety import (
+    BackOff,
+    Guard,
+    TrustMemory,
+    TrustRegion,
+    TrustStep,
+    apply_margin,
+    reduction_ratio,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 INSPECTION = REPO / "problems" / "opl_inspection.py"
@@ -43,6 +51,46 @@ def test_trust_region_radius_rule():
     # without a radius the first step sets it; an unmoved channel gets the largest
     first = TrustRegion().initial(3, first_step=np.array([[0.5, 0.0, -2.0], [0.1, 0.0, 1.0]]))
     np.testing.assert_array_equal(first, [0.5, 2.0, 2.0])
+
+
+def test_trust_region_policy_one_decision_at_a_time():
+    """begin / bound / after_rejection / accepted / after_fallback: the whole radius rule."""
+    tr = TrustRegion(radius=None, shrink=0.5, grow=2.0, min_fraction=0.1, noise_floor=0.05)
+    first = tr.begin(2, None, 10.0)
+    assert first == TrustStep(action="initial") and first.bound() is None  # unbounded
+    # an unbounded rejected candidate sets Delta_0 from its step, then shrinks by shrink^2
+    step = np.array([[0.4, 0.0], [-1.0, 0.2]])
+    retry = tr.after_rejection(first, 2, step)
+    np.testing.assert_array_equal(retry.radius0, [1.0, 0.2])
+    np.testing.assert_array_equal(retry.radius, [0.25, 0.05])
+    assert tr.after_rejection(first, 2, None) is None  # nothing to shrink: no re-solve
+    floor = tr.after_rejection(tr.after_rejection(retry, 2, None), 2, None)
+    np.testing.assert_array_equal(floor.radius, 0.1 * retry.radius0)  # min_fraction Delta_0
+    # accepted unbounded: Delta_0 from the step, which then reaches the bound
+    acc = tr.accepted(first, 2, step)
+    assert acc.action == "initial" and acc.active
+    np.testing.assert_array_equal(acc.radius, [1.0, 0.2])
+    assert not tr.accepted(acc, 2, 0.5 * step).active
+    # the next update: rho from the previous prediction, below the noise floor not used
+    r = np.array([1.0, 0.2])
+    good = TrustMemory.of(r, r, True, 10.0, 4.0)
+    nxt = tr.begin(2, good, 4.5)
+    assert nxt.action == "grow" and nxt.rho == pytest.approx(11 / 12)
+    missed = tr.begin(2, good, 4.5, missed=True)  # a limit the prediction missed
+    assert missed.action == "shrink" and missed.rho == pytest.approx(11 / 12)
+    assert tr.begin(2, TrustMemory.of(r, r, True, 10.0, 9.8), 1.0).action == "keep"
+    assert tr.begin(2, TrustMemory.of(r, r, True, 10.0, None), 1.0).rho is None
+    # a recovery's bound admits the step back to the last safe input
+    wide = TrustStep(radius=r, radius0=r, reach=np.array([0.5, 0.1]))
+    np.testing.assert_array_equal(wide.bound(), [1.0, 0.2])
+    np.testing.assert_array_equal(TrustStep(radius=r, reach=np.array([2.0, 0.0])).bound(),
+                                  [2.0, 0.2])
+    # every candidate rejected: shrink once from the previous radius
+    kept = tr.after_fallback(floor, good)
+    np.testing.assert_array_equal(kept.radius, [0.5, 0.1])
+    assert not kept.active
+    assert tr.after_fallback(first, good).radius is None  # still unbounded
+    assert tr.attempts == 1 + tr.retries
 
 
 @pytest.mark.parametrize("kw", [dict(shrink=1.0), dict(grow=0.9), dict(eta_low=0.8,
