@@ -29,8 +29,9 @@ def double_integrator() -> LinearModel:
 
 @pytest.fixture(scope="session")
 def run_sitl() -> Path:
-    """PX4 SITL's ``run-sitl`` (``ILC_OPT_PX4_SITL`` or ``../shared/px4-sitl``); the test
-    is skipped, saying why, where PX4 SITL or pymavlink is not installed."""
+    """PX4 SITL's ``run-sitl`` (``ILC_OPT_PX4_SITL``, which ``.ci/run`` sets, or the
+    ``PATH``); the test is skipped, saying why, where PX4 SITL or pymavlink is not
+    installed."""
     pytest.importorskip("pymavlink", reason="flying PX4 needs pymavlink (the px4 extra)")
     pytest.importorskip("pyulog", reason="reading PX4's flight logs needs pyulog")
     from ilc_opt.domains.quadrotor.px4.sitl import SitlError, find_run_sitl

@@ -256,7 +256,8 @@ def test_no_silent_sample_time_defaults():
 def test_every_problem_file_takes_its_law_from_the_registry(path):
     mod = load_problem_module(path)
     assert not hasattr(mod, "LAWS") or mod.LAWS is LAWS
-    assert "make_law" in path.read_text() or "inspection_problem" in path.read_text()
+    text = path.read_text()
+    assert any(name in text for name in ("make_law", "inspection_problem", "px4_problem"))
     p = build_problem(path, trials=1)
     assert p.law.name in LAWS
     with pytest.raises(ValueRangeError, match="law=bogus") as err:

@@ -64,7 +64,7 @@ PX4_DEFAULTS: dict[str, Any] = {
     "law": "constrained",
     "solver": "auto",
     "plant": "sitl",             # "sitl" (PX4 SITL with SIH) or "model" (the PX4 model)
-    "px4_sitl": "",              # run-sitl (default: ILC_OPT_PX4_SITL, ../shared/px4-sitl)
+    "px4_sitl": "",              # run-sitl (default: ILC_OPT_PX4_SITL, else the PATH)
     "px4_params": "",            # a ULog whose parameters the model takes (default: PX4's)
     "speed": 4.0,                # SITL's simulated-time speed-up (wall time only)
     "instance": -1,              # SITL instance index (MAVLink port offset; -1: a free one)

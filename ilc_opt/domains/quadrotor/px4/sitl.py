@@ -7,7 +7,7 @@ TIMEOUT_S]``, which prints ``KEY=VALUE`` lines ``PX4_PID``, ``PX4_WORKDIR``,
 
 1. an explicit path (the problems' ``--set px4_sitl=PATH``),
 2. the environment variable ``ILC_OPT_PX4_SITL`` (the script or its directory),
-3. ``../shared/px4-sitl/run-sitl`` above the current directory or the package.
+3. a ``run-sitl`` on the ``PATH``.
 
 Every instance runs in its own session (``setsid``), so stopping it means signalling its
 process group: :meth:`SitlInstance.stop` sends SIGTERM, waits, then SIGKILL, and is called
@@ -24,6 +24,7 @@ from __future__ import annotations
 import atexit
 import fcntl
 import os
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -39,8 +40,8 @@ __all__ = ["SitlError", "SitlInstance", "find_run_sitl", "start_sitl", "px4_runn
 
 #: how to get PX4 SITL, in every "not found" message
 SITL_HELP = ("PX4 SITL with SIH is needed: give --set px4_sitl=/path/to/run-sitl or set "
-             "ILC_OPT_PX4_SITL (a PX4 SITL installation with its run-sitl script, e.g. "
-             "../shared/px4-sitl, rebuilt from PX4's source by its build.sh)")
+             "ILC_OPT_PX4_SITL (a PX4 SITL build, px4_sitl_default with the sihsim_quadx "
+             "airframe, and its run-sitl start script; see docs/px4.md)")
 
 
 class SitlError(IlcError, RuntimeError):
@@ -55,20 +56,18 @@ def find_run_sitl(path: str | os.PathLike[str] | None = None) -> Path:
     SitlError
         If no executable script is found; the message says how to get one.
     """
-    candidates: list[Path] = []
-    if path:
-        candidates.append(Path(path))
-    elif os.environ.get("ILC_OPT_PX4_SITL"):
-        candidates.append(Path(os.environ["ILC_OPT_PX4_SITL"]))
-    else:
-        for base in (Path.cwd(), Path(__file__).resolve()):
-            candidates += [p / "shared" / "px4-sitl" for p in base.parents]
-    for c in candidates:
+    given = path or os.environ.get("ILC_OPT_PX4_SITL")
+    if given:
+        c = Path(given)
         script = c / "run-sitl" if c.is_dir() else c
         if script.is_file() and os.access(script, os.X_OK):
             return script
-    where = str(candidates[0]) if path or os.environ.get("ILC_OPT_PX4_SITL") else \
-        "../shared/px4-sitl/run-sitl"
+        where = str(c)
+    else:
+        found = shutil.which("run-sitl")
+        if found:
+            return Path(found)
+        where = "the PATH"
     raise SitlError(f"PX4 SITL: no run-sitl script at {where}; {SITL_HELP}")
 
 
