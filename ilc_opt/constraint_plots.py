@@ -4,8 +4,10 @@ bounds.
 :func:`plot_constraints` draws one panel per input channel that no
 :class:`~ilc_opt.constraints.SignalBounds` group bounds (selected trials and the input
 computed for the next trial) and one panel per constraint group: the group's rows
-``H s`` (for an :class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per
-label) of the last trial, of the earlier selected trials (thin grey), the rows the last
+``H s`` (:meth:`~ilc_opt.constraints.ConstraintGroup.rows`, named by its
+:meth:`~ilc_opt.constraints.ConstraintGroup.row_names`; for an
+:class:`~ilc_opt.constraints.InputRate` the change ``s_{t+1} - s_t`` per label) of the
+last trial, of the earlier selected trials (thin grey), the rows the last
 update predicted for the next trial (dotted) with its active samples marked, and the
 bounds -- all in the group's own units
 (:meth:`~ilc_opt.constraints.ConstraintGroup.to_group_units`, e.g. rad/s for rotor-speed
@@ -24,7 +26,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .constraints import ConstraintGroup, InputRate, SignalBounds
+from .constraints import ConstraintGroup
 from .domain import SignalLookup
 from .errors import IlcError
 from .plots import (
@@ -35,7 +37,6 @@ from .plots import (
     save_figure,
     style_axes,
 )
-from .qp.builder import row_values
 from .runner import TrialHistory, TrialRecord
 
 __all__ = ["plot_constraints", "group_rows", "display_offset", "predicted_lookup"]
@@ -66,11 +67,11 @@ def group_rows(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(samples, rows, lower, upper)`` of a group along a trajectory, in the group's own
     units; ``rows``, ``lower`` and ``upper`` are ``(n_samples, k)``."""
-    rows, lo, hi = row_values(group, values, N)
-    lo, hi = np.broadcast_to(lo, rows.shape), np.broadcast_to(hi, rows.shape)
-    samples = group.sample_indices(N)[:rows.shape[0]]
+    gr = group.rows(N)
+    rows = gr.evaluate(values)
+    lo, hi = np.broadcast_to(gr.lower, rows.shape), np.broadcast_to(gr.upper, rows.shape)
     conv = group.to_group_units
-    return samples, conv(rows), conv(lo), conv(hi)
+    return gr.samples, conv(rows), conv(lo), conv(hi)
 
 
 def display_offset(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray | None, str]:
@@ -86,15 +87,6 @@ def display_offset(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray | None, s
         if not np.allclose(centre, centre[:, :1]):
             return centre, "centre"
     return None, ""
-
-
-def _row_names(group: ConstraintGroup, k: int) -> list[str]:
-    labels = list(getattr(group, "labels", ()))
-    if isinstance(group, SignalBounds):
-        return labels
-    if isinstance(group, InputRate):
-        return [f"\N{GREEK CAPITAL LETTER DELTA}{lab}" for lab in labels]
-    return [f"row {i}" for i in range(k)]
 
 
 def _draw_bounds(ax: Any, t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -157,8 +149,8 @@ def plot_constraints(
     last = chosen[-1]
     N = last.u.shape[0]
     t = np.arange(N) * float(dt)
-    # an input bounded by a SignalBounds group is drawn in the group's panel
-    bounded = {lab for g in groups if isinstance(g, SignalBounds) for lab in g.labels}
+    # an input a group bounds on its own (a SignalBounds) is drawn in the group's panel
+    bounded = {lab for g in groups for lab in g.bounded_labels}
     input_labels = [lab for lab in input_labels if lab not in bounded]
     n_panels = len(input_labels) + len(groups)
     if n_panels == 0:
@@ -206,7 +198,7 @@ def plot_constraints(
                 continue
             r_old = r_old - zero
             ax.plot(ts, r_old, color="0.6", alpha=0.7, **{**style, "linewidth": 0.8})
-        names = _row_names(g, rows.shape[1])
+        names = g.row_names(rows.shape[1])
         cyc = [f"C{i % 10}" for i in range(rows.shape[1])]
         for i in range(rows.shape[1]):
             ax.plot(ts, rows[:, i], color=cyc[i], label=names[i] if i < 6 else None,

@@ -29,13 +29,12 @@ import numpy as np
 
 from ._validate import check_range
 from ._vec import norm as vec_norm
-from .constraints import ConstraintGroup, group_violation
+from .constraints import ConstraintGroup, group_violation, is_target, row_values
 from .errors import ConstraintError, IlcError, ShapeError
 from .laws.base import LawUpdate, LearningLaw
 from .ltv import LTV, Signal
 from .model import Model, Trajectory
 from .plants import Measurement, Plant, SimulatedPlant
-from .qp.builder import is_target, row_values
 from .reference import Reference
 from .safety import (
     BackOff,

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from ._json import finite_or_none
-from .constraints import group_violation
+from .constraints import group_violation, is_target
 from .domain import (
     CORE_METRICS,
     TRUST_RADIUS,
@@ -26,7 +26,6 @@ from .domain import (
 )
 from .errors import LabelError
 from .problem import Problem
-from .qp.builder import is_target
 from .results import trial_row
 from .runner import TrialRecord
 

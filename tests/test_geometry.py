@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ilc_opt.constraints import row_values
 from ilc_opt.domains.quadrotor import (
     HEADING_FRAME,
     QuadrotorParams,
@@ -14,7 +15,6 @@ from ilc_opt.domains.quadrotor import (
 )
 from ilc_opt.errors import ConstraintError, ValueRangeError
 from ilc_opt.feedback import closed_loop, lqr_hover
-from ilc_opt.qp.builder import row_values
 
 rng = np.random.default_rng(7)
 

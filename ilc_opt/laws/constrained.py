@@ -21,10 +21,10 @@ from typing import Any, cast
 import numpy as np
 
 from .._vec import norm as vec_norm
-from ..constraints import ConstraintGroup, LinearRows, group_violation
+from ..constraints import ConstraintGroup, LinearRows, group_violation, is_target
 from ..errors import ConstraintError, SolverError, ValueRangeError
 from ..ltv import LTV
-from ..qp.builder import NormOptimalQP, QPSplit, is_target
+from ..qp.builder import NormOptimalQP, QPSplit
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
 from ..qp.introspect import (
     QPIntrospection,

@@ -26,9 +26,12 @@ with ``1/2 z'Pz + q'z = J/2 - const``; :meth:`NormOptimalQP.objective` returns `
 
 Constraint rows. A group imposes, at each of its samples t, ``lo <= sum_k H_k s_k(t+o_k)
 <= hi`` with ``s`` the affine prediction ``value + Cx dx + Du du`` of a labelled signal
-(``LTV.signal``): :class:`~ilc_opt.constraints.SignalBounds` (H = I), ``LinearRows``
-(cable line/tube, docking, waypoint holds, rotor polytopes) and ``InputRate``
-(``s(t+1) - s(t)``, offsets 0 and 1). Each row is divided by its largest coefficient
+(``LTV.signal``). The builder only assembles: every group states its own terms
+``(label, offset)``, row matrix ``H``, samples and bounds through
+:meth:`~ilc_opt.constraints.ConstraintGroup.rows` (e.g.
+:class:`~ilc_opt.constraints.SignalBounds`: H = I; ``LinearRows``: cable line/tube,
+docking, waypoint holds, rotor polytopes; ``InputRate``: ``s(t+1) - s(t)``, offsets 1 and
+0), whatever its kind. Each row is divided by its largest coefficient
 ``c`` (row normalisation); a soft row becomes two rows ``a'z/c + sigma >= lo/c``,
 ``a'z/c - sigma <= hi/c`` plus ``sigma >= 0``, so ``sigma`` is in the normalised row's
 units (for a row on one signal with unit coefficient, the signal's unit).
@@ -46,13 +49,13 @@ and input labels use their exact unit pattern.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..constraints import ConstraintGroup, InputRate, LinearRows, SignalBounds
+from ..constraints import ConstraintGroup, GroupRows
 from ..errors import ConstraintError, LabelError, ShapeError
 from ..ltv import LTV, Signal
 from ..safety import apply_margin
@@ -65,8 +68,6 @@ __all__ = [
     "CondensedQP",
     "build_condensed",
     "structure_key",
-    "row_values",
-    "is_target",
 ]
 
 
@@ -86,109 +87,41 @@ def _label_kind(ltv: LTV, label: str) -> str:
 
 @dataclass(frozen=True)
 class _GroupRows:
-    """A constraint group normalised to ``lo <= Hm @ [s_l(t + o_l)]_terms <= hi``."""
+    """A constraint group with its rows ``lo <= Hm @ [s_l(t + o_l)]_terms <= hi``
+    (:meth:`~ilc_opt.constraints.ConstraintGroup.rows`)."""
 
     group: ConstraintGroup
-    terms: tuple[tuple[str, int], ...]  # (label, sample offset)
-    Hm: np.ndarray  # (k, nterms)
-    samples: np.ndarray  # (ns,) int
-    lo: np.ndarray  # (ns, k) bounds on the signal combination
-    hi: np.ndarray  # (ns, k)
+    rows: GroupRows
+
+    @property
+    def terms(self) -> tuple[tuple[str, int], ...]:
+        return self.rows.terms
+
+    @property
+    def Hm(self) -> np.ndarray:  # (k, nterms)
+        return self.rows.H
+
+    @property
+    def samples(self) -> np.ndarray:  # (ns,) int
+        return self.rows.samples
+
+    @property
+    def lo(self) -> np.ndarray:  # (ns, k) bounds on the signal combination
+        return self.rows.lower
+
+    @property
+    def hi(self) -> np.ndarray:  # (ns, k)
+        return self.rows.upper
 
     @property
     def k(self) -> int:
-        return self.Hm.shape[0]
+        return self.rows.k
 
 
 def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
-    """Turn a declarative group into generic rows; raise ConstraintError naming it."""
-    name = group.name
-    if isinstance(group, InputRate):
-        labels = tuple(group.labels)
-        if not labels:
-            raise ConstraintError(f"group {name!r}: no labels given")
-        n = len(labels)
-        terms = tuple((lab, 1) for lab in labels) + tuple((lab, 0) for lab in labels)
-        Hm = np.hstack([np.eye(n), -np.eye(n)])
-        samples = range(N - 1) if group.samples is None else group.samples
-        r = np.asarray(group.max_rate, dtype=float)
-        lo, hi = -r, r
-        max_off = 1
-    elif isinstance(group, SignalBounds):
-        labels = tuple(group.labels)
-        terms = tuple((lab, 0) for lab in labels)
-        Hm = np.eye(len(labels))
-        samples = range(N) if group.samples is None else group.samples
-        lo, hi = np.asarray(group.lower, float), np.asarray(group.upper, float)
-        max_off = 0
-    elif isinstance(group, LinearRows):
-        labels = tuple(group.labels)
-        if not labels or group.H.size == 0:
-            raise ConstraintError(f"group {name!r}: no labels/rows given")
-        terms = tuple((lab, 0) for lab in labels)
-        Hm = np.asarray(group.H, dtype=float)
-        samples = range(N) if group.samples is None else group.samples
-        lo, hi = np.asarray(group.lower, float), np.asarray(group.upper, float)
-        max_off = 0
-    else:
-        raise ConstraintError(
-            f"group {name!r}: unsupported constraint type {type(group).__name__}"
-        )
-    try:
-        smp = (np.arange(samples.start, samples.stop, samples.step, dtype=np.int64)
-               if isinstance(samples, range)
-               else np.asarray([int(s) for s in samples], dtype=np.int64))
-    except (TypeError, ValueError):
-        raise ConstraintError(f"group {name!r}: samples must be integers") from None
-    if smp.size == 0:
-        raise ConstraintError(f"group {name!r}: no samples")
-    if smp.min() < 0 or smp.max() + max_off > N - 1:
-        raise ConstraintError(
-            f"group {name!r}: samples must lie in 0..{N - 1 - max_off} for N = {N}, "
-            f"got {int(smp.min())}..{int(smp.max())}"
-        )
-    if np.unique(smp).size != smp.size:
-        raise ConstraintError(f"group {name!r}: repeated samples")
-    k = Hm.shape[0]
-    if not np.all(np.isfinite(Hm)):
-        raise ConstraintError(f"group {name!r}: non-finite coefficients")
-    out = []
-    for which, v in (("lower", lo), ("upper", hi)):
-        if v.shape in ((), (k,)):
-            v = np.broadcast_to(v, (smp.size, k))
-        elif v.shape != (smp.size, k):
-            raise ConstraintError(
-                f"group {name!r}: {which} bound has shape {v.shape}, expected ({k},) "
-                f"or ({smp.size}, {k})"
-            )
-        if np.any(np.isnan(v)):
-            raise ConstraintError(f"group {name!r}: NaN in {which} bound")
-        out.append(np.ascontiguousarray(v, dtype=float))
-    if np.any(out[0] > out[1] + 1e-12):
-        raise ConstraintError(f"group {name!r}: lower > upper in some row")
-    return _GroupRows(group, terms, Hm, smp, out[0], out[1])
-
-
-def row_values(
-    group: ConstraintGroup, values: Callable[[str], np.ndarray], N: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The rows ``H [s_l(t + o_l)]`` of a group along a trajectory, with their bounds.
-
-    ``values(label)`` returns the ``(N,)`` trajectory of a labelled signal (measured or
-    predicted). Returns ``(rows, lo, hi)``, each ``(n_samples, k)``, in the units the QP
-    uses for the group (e.g. squared rotor speeds for rotor-speed rows).
-    """
-    gr = _normalise(group, N)
-    cols = [np.asarray(values(lab), dtype=float)[gr.samples + o] for lab, o in gr.terms]
-    rows = np.stack(cols, axis=1) @ gr.Hm.T
-    return rows, gr.lo, gr.hi
-
-
-def is_target(group: ConstraintGroup, N: int) -> bool:
-    """Whether every row of ``group`` is an equality (``lo == hi``: a docking point, a
-    cable line): a target to reach rather than a region to stay in."""
-    _, lo, hi = row_values(group, lambda lab: np.zeros(N), N)
-    return not bool(np.any(hi > lo))
+    """A group's rows (its own :meth:`~ilc_opt.constraints.ConstraintGroup.rows`, which
+    raise ConstraintError naming it), beside the group."""
+    return _GroupRows(group, group.rows(N))
 
 
 def structure_key(

@@ -4,8 +4,9 @@
 :class:`~ilc_opt.qp.builder.NormOptimalQP` into a :class:`QPIntrospection`: the step
 ``du``, the predicted state change ``dx``, the slacks, the KKT residuals and, per
 constraint group, a :class:`GroupActivity` with the group's rows ``H s`` along the
-predicted next trial, the bounds imposed on them (after back-off), which rows are active
-and their multipliers.
+predicted next trial (the group's own
+:meth:`~ilc_opt.constraints.ConstraintGroup.rows`), the bounds imposed on them (after
+back-off), which rows are active and their multipliers.
 
 A row is **active** when its predicted value lies within ``tol * (1 + |b|)`` of a finite
 bound ``b`` (or beyond it), in the units of the group's rows. Its multiplier is the
@@ -14,9 +15,11 @@ bound, negative at a lower one); by complementarity it is non-zero only on activ
 
 The warning rules (:func:`configuration_warnings`, :func:`update_warnings`) are:
 
-* **zero-width limits**: an :class:`~ilc_opt.constraints.InputRate` with ``max_rate = 0``
-  or a :class:`~ilc_opt.constraints.SignalBounds` with ``lower = upper`` on some label
-  freezes that signal (to a constant, or to the bound) -- learning cannot shape it;
+* **zero-width limits** (each group's
+  :meth:`~ilc_opt.constraints.ConstraintGroup.configuration_warnings`): an
+  :class:`~ilc_opt.constraints.InputRate` with ``max_rate = 0`` or a
+  :class:`~ilc_opt.constraints.SignalBounds` with ``lower = upper`` on some label freezes
+  that signal (to a constant, or to the bound) -- learning cannot shape it;
 * **iterations**: the solve took more than ten times the typical iteration count (the
   median of the law's earlier solves with the same solver, at least three of them; before
   that :data:`TYPICAL_ITERATIONS` of the solver) and at least 20 more;
@@ -40,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import ConstraintGroup, InputRate, SignalBounds
+from ..constraints import ConstraintGroup
 from ..safety import apply_margin
-from .builder import NormOptimalQP, row_values
+from .builder import NormOptimalQP
 from .kkt import KKTResiduals, kkt_residuals
 
 __all__ = [
@@ -209,8 +212,9 @@ def introspect(
     mult = qp.group_multipliers(z, y)
     out: dict[str, GroupActivity] = {}
     for g in groups:
-        rows, lo, hi = row_values(g, signals, qp.N)
-        lo, hi = apply_margin(lo, hi, (margins or {}).get(g.name, 0.0), margin_cap)
+        gr = g.rows(qp.N)
+        rows = gr.evaluate(signals)
+        lo, hi = apply_margin(gr.lower, gr.upper, (margins or {}).get(g.name, 0.0), margin_cap)
         lo, hi = np.broadcast_to(lo, rows.shape), np.broadcast_to(hi, rows.shape)
         active = np.zeros(rows.shape, dtype=bool)
         for b, beyond in ((lo, rows <= lo), (hi, rows >= hi)):
@@ -218,9 +222,7 @@ def introspect(
             bb = np.where(fin, b, 0.0)
             active |= fin & (beyond | (np.abs(rows - bb) <= tol * (1.0 + np.abs(bb))))
         dual, slack = mult.get(g.name, (None, None))
-        # the first rows.shape[0] indices: a rate group on every sample stops at N - 2
-        samples = g.sample_indices(qp.N)[:rows.shape[0]]
-        out[g.name] = GroupActivity(g.name, g.unit, samples, rows,
+        out[g.name] = GroupActivity(g.name, g.unit, gr.samples, rows,
                                     np.array(lo), np.array(hi), active, dual, slack)
     if kkt is None:
         kkt = kkt_residuals(qp.P, qp.q, qp.A, qp.l, qp.u, z, y)
@@ -229,23 +231,9 @@ def introspect(
 
 # ------------------------------------------------------------------ warnings
 def configuration_warnings(groups: Sequence[ConstraintGroup]) -> list[str]:
-    """Warnings about groups that freeze a signal (zero-width limits)."""
-    out = []
-    for g in groups:
-        if isinstance(g, InputRate):
-            rate = np.broadcast_to(np.asarray(g.max_rate, float), (len(g.labels),))
-            frozen = [lab for lab, r in zip(g.labels, rate, strict=True) if r == 0]
-            if frozen:
-                out.append(f"group {g.name!r}: max_rate = 0 for {', '.join(frozen)} holds "
-                           "them constant over the trial; learning cannot shape them")
-        elif isinstance(g, SignalBounds):
-            lo = np.asarray(g.lower, float)
-            hi = np.asarray(g.upper, float)
-            frozen = [lab for lab, a, b in zip(g.labels, lo, hi, strict=True) if a == b]
-            if frozen:
-                out.append(f"group {g.name!r}: lower = upper for {', '.join(frozen)} fixes "
-                           "them to one value; learning cannot change them")
-    return out
+    """Warnings about groups that freeze a signal (zero-width limits): each group's own
+    :meth:`~ilc_opt.constraints.ConstraintGroup.configuration_warnings`, in order."""
+    return [w for g in groups for w in g.configuration_warnings()]
 
 
 def update_warnings(
