@@ -27,14 +27,13 @@ auxiliary signal of the linearisation (e.g. the total plant input ``U1``..``U4``
 feedback in the loop). Samples are integer indices 0..N-1; ``None`` means every sample. A
 group's ``unit`` names the unit of its rows (and so of its violation), e.g. ``"N m"``.
 
-Adding a kind
--------------
-Subclass :class:`ConstraintGroup` as a frozen dataclass with a ``labels`` field (the
-signals its rows act on) and implement :meth:`~ConstraintGroup.rows` with
-:meth:`~ConstraintGroup.make_rows`; optionally :meth:`~ConstraintGroup.row_names`,
+**Adding a kind.** Subclass :class:`ConstraintGroup` as a frozen dataclass with a
+``labels`` field (the signals its rows act on) and implement :meth:`~ConstraintGroup.rows`
+with :meth:`~ConstraintGroup.make_rows`; optionally :meth:`~ConstraintGroup.row_names`,
 :meth:`~ConstraintGroup.violation`, :meth:`~ConstraintGroup.to_group_units` /
 :meth:`~ConstraintGroup.from_group_units`, :meth:`~ConstraintGroup.configuration_warnings`
-and :attr:`~ConstraintGroup.bounded_labels`.
+and :attr:`~ConstraintGroup.bounded_labels`. Nothing else changes: the builder, the law and
+its safeguards, the introspection, the metrics and the plots take it as it is.
 """
 
 from __future__ import annotations

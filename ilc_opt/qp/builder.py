@@ -121,7 +121,11 @@ class _GroupRows:
 def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
     """A group's rows (its own :meth:`~ilc_opt.constraints.ConstraintGroup.rows`, which
     raise ConstraintError naming it), beside the group."""
-    return _GroupRows(group, group.rows(N))
+    rows = group.rows(N)
+    if not isinstance(rows, GroupRows):
+        raise ConstraintError(f"group {group.name!r}: rows() returned {type(rows).__name__}, "
+                              "not GroupRows (build them with make_rows)")
+    return _GroupRows(group, rows)
 
 
 def structure_key(
@@ -629,9 +633,10 @@ class NormOptimalQP:
         rowmax = np.zeros((ns, k))
         for i, o, dxc, duc in spec.segs:
             vx = Mx[o][:, i, :][:, dxc]
-            if o == 0 and np.any(gr.samples == 0):
+            at0 = gr.samples + o == 0
+            if np.any(at0):
                 vx = vx.copy()
-                vx[gr.samples == 0] = 0.0  # dx_0 is not a variable
+                vx[at0] = 0.0  # dx_0 is not a variable
             vu = Mu[o][:, i, :][:, duc]
             raw.append((i, vx, vu))
             for v_ in (vx, vu):
