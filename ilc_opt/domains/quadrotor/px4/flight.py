@@ -224,7 +224,6 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
     link.quiet()
     link.set_message_interval(32, 50.0)   # LOCAL_POSITION_NED
     link.set_message_interval(30, 100.0)  # ATTITUDE: the pacing clock
-    link.set_message_interval(245, 5.0)   # EXTENDED_SYS_STATE: landed state
     end = time.monotonic() + 30.0
     while link.state.position is None:
         if time.monotonic() > end:

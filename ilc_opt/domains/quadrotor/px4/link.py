@@ -1,8 +1,8 @@
 """A MAVLink link to a PX4 vehicle (SITL or real): what a ground station does, no more.
 
 :class:`Px4Link` connects (pymavlink), waits for PX4's heartbeat, sends a ground-station
-heartbeat once a second, keeps the vehicle's state from its messages (armed, mode, landed
-state, local position, the vehicle's clock, PX4's status texts) and sends commands with
+heartbeat once a second, keeps the vehicle's state from its messages (armed, mode, local
+position, the vehicle's clock, PX4's status texts) and sends commands with
 their acknowledgement, parameters, and offboard setpoints (``SET_POSITION_TARGET_LOCAL_NED``,
 NED, metres). The vehicle's clock is the ``time_boot_ms`` of its own messages: a flight
 paced by it is the same flight at any simulated-time speed-up.
@@ -34,7 +34,6 @@ PX4_OFFBOARD_MODE = 6
 #: SET_POSITION_TARGET_LOCAL_NED type mask: position, velocity, acceleration and yaw used,
 #: yaw rate ignored (bit 11), acceleration as acceleration, not force (bit 9 clear)
 SETPOINT_TYPE_MASK = 2048
-_LANDED_ON_GROUND = 1  # MAV_LANDED_STATE_ON_GROUND
 #: message ids a flight does not read: HIGHRES_IMU, ATTITUDE_QUATERNION,
 #: GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE, DISTANCE_SENSOR, ATTITUDE_TARGET,
 #: POSITION_TARGET_LOCAL_NED, SERVO_OUTPUT_RAW, VFR_HUD, GPS_RAW_INT, SCALED_PRESSURE
@@ -60,14 +59,13 @@ class VehicleState:
     """What the link knows of the vehicle, from its latest messages.
 
     ``time_ms`` is the vehicle's clock (``time_boot_ms`` of its latest timed message),
-    ``position``/``velocity`` its estimate (``LOCAL_POSITION_NED``), ``landed`` PX4's landed
-    state, ``status`` its last status texts (newest last).
+    ``position``/``velocity`` its estimate (``LOCAL_POSITION_NED``), ``status`` its last
+    status texts (newest last).
     """
 
     time_ms: int = -1
     armed: bool = False
     custom_mode: int = 0
-    landed: int = 0
     position: np.ndarray | None = None
     velocity: np.ndarray | None = None
     status: deque[str] = field(default_factory=lambda: deque(maxlen=8))
@@ -151,8 +149,6 @@ class Px4Link:
         elif kind == "LOCAL_POSITION_NED":
             st.position = np.array([msg.x, msg.y, msg.z])
             st.velocity = np.array([msg.vx, msg.vy, msg.vz])
-        elif kind == "EXTENDED_SYS_STATE":
-            st.landed = int(msg.landed_state)
         elif kind == "STATUSTEXT":
             st.status.append(str(msg.text))
         elif kind == "COMMAND_ACK":

@@ -180,7 +180,6 @@ class PX4SitlPlant:
     stall_retries: int = 3
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
-    last_trial: PX4Trial | None = field(default=None, init=False, repr=False)
     _tmp: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
                                                           repr=False)
     _params_dir: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
@@ -297,9 +296,7 @@ class PX4SitlPlant:
         data = read_px4_trial(kept, layout, u, record.t0_us, trial=trial)
         meas = replace(data.measurement(model, self.x0, self.exog),
                        w=model.exog(self.exog, N))
-        trial_record = PX4Trial(meas, record, data)
-        self.last_trial = trial_record
-        return trial_record
+        return PX4Trial(meas, record, data)
 
     def _keep_failed(self, logs: list[Path], trial: int) -> str:
         """Keep a failed flight's ULog as ``flight_NNN.failed.ulg``; the message tail."""
