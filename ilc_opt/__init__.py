@@ -28,8 +28,9 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
    ``qp``, ``laws``;
 3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
    registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
-   ``logged``, ``logs``, ``plots``, ``constraint_plots``, ``report``;
-4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``notebook``, ``bench``;
+   ``logs`` (logged trials and ``ilc-opt update``), ``plots``, ``constraint_plots``,
+   ``report``;
+4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``cli_update``, ``notebook``, ``bench``;
 5. domains (``domains.quadrotor``) on top of 1-3; no module above imports one (the
    benchmark loads the quadrotor study from its problem file).
 """

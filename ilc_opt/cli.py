@@ -7,6 +7,7 @@
                    [--format csv|ulog|bag] [--map label=source ...] [--preset px4|ros_enu]
                    [--applied INPUT.csv] [--flight RECORD] [--time-unit us] [--jitter-tol S]
                    [--start S] [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
+                   [--model-signals]  (ilc_opt.cli_update)
     ilc-opt fly PROBLEM --input NEXT.csv [--url MAVLINK] [--dry-run] [--record FLIGHT.json]
     ilc-opt list [--dir problems]
     ilc-opt plot DIR [--problem PROBLEM]
@@ -36,6 +37,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from .cli_update import add_update_parser, cmd_update
 from .domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .errors import IlcError
 from .sweep_cli import add_sweep_parser, cmd_sweep
@@ -91,35 +93,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="how long to wait for the vehicle's heartbeat")
     fly.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
-    upd = sub.add_parser("update", help="one learning update from a logged trial (CSV)")
-    upd.add_argument("problem")
-    upd.add_argument("--trial", required=True, help="logged trial CSV (time + labels)")
-    upd.add_argument("--out", required=True, help="CSV for the next trial's ILC input")
-    upd.add_argument("--set", dest="settings", action="append", default=[],
-                     metavar="KEY=VALUE")
-    upd.add_argument("--format", choices=("csv", "ulog", "bag"), default=None,
-                     help="log format (default from the suffix: .ulg, bag directory, .csv)")
-    upd.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
-                     help="take LABEL from a log column/topic field (repeatable)")
-    upd.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
-    upd.add_argument("--applied", default=None,
-                     help="CSV of the input flown in the trial, when the log lacks it")
-    upd.add_argument("--flight", default=None,
-                     help="flight record (NAME.json: sample 0 and the input flown) of a "
-                          "ULog; default NAME.json beside NAME.ulg")
-    upd.add_argument("--time-unit", default=None, choices=("s", "ms", "us", "ns"),
-                     help="unit of a CSV log's time column (default s)")
-    upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
-                     help="timestamp-jitter tolerance (default dt/4)")
-    upd.add_argument("--start", type=float, default=None, metavar="SECONDS",
-                     help="log time of the trial's first sample (default: see the docs)")
-    upd.add_argument("--export", action="append", default=[], metavar="PATH",
-                     help="also export the next input + prediction (.csv, .npz, bag dir)")
-    upd.add_argument("--check-limits", action="store_true",
-                     help="refuse to write an input whose prediction breaks a constraint")
-    upd.add_argument("--model-signals", action="store_true",
-                     help="take auxiliary signals a constraint needs but the log lacks "
-                          "(e.g. U1..U4) from the model along the logged states")
+    add_update_parser(sub)
     lst = sub.add_parser("list", help="list the problem files")
     lst.add_argument("--dir", default="problems")
     plot = sub.add_parser("plot", help="re-draw the plots of a result directory")
@@ -308,23 +282,6 @@ def _labels(problem) -> dict:
         return {"outputs": list(problem.reference.labels)}
     return {"states": list(m.state_labels), "inputs": list(m.input_labels),
             "outputs": list(m.output_labels), "signals": list(m.signal_labels)}
-
-
-def cmd_update(args: argparse.Namespace) -> int:
-    from ._atomic import check_not_input
-    from .logged import update_from_log
-    from .logs.update import run_update, uses_log_options
-    from .problem import build_problem, parse_settings, resolve_problem
-
-    path = resolve_problem(args.problem)
-    check_not_input(args.out, {"the trial log": args.trial, "the problem file": path})
-    problem = build_problem(path, **parse_settings(args.settings))
-    if uses_log_options(args):
-        return run_update(problem, args)
-    info = update_from_log(problem, args.trial, args.out)
-    print(f"wrote {args.out}: next-trial input for {info['N']} samples "
-          f"(error norm of the logged trial {info['error_norm']:.3e}, law {info['law']})")
-    return 0
 
 
 def cmd_fly(args: argparse.Namespace) -> int:

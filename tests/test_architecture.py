@@ -118,10 +118,10 @@ LAYERS = {
         "_codegen", "sizing", "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
         "plants", "analysis", "safety", "qp", "laws"),
-    3: ("learn", "runner", "domain", "problem", "results", "metrics", "logged", "logs",
+    3: ("learn", "runner", "domain", "problem", "results", "metrics", "logs",
         "repeatability",
         "plots", "constraint_plots", "report"),
-    4: ("sweep", "sweep_cli", "cli", "notebook", "bench"),
+    4: ("sweep", "sweep_cli", "cli", "cli_update", "notebook", "bench"),
     5: ("domains",),
 }
 

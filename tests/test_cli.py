@@ -79,20 +79,63 @@ def test_update_from_logged_csv_matches_in_process_update(tmp_path):
             w.writerow([t * dt, repr(float(u[t, 0])), repr(float(meas.y[t, 0]))])
     nxt = tmp_path / "next.csv"
     ilc_opt("update", LTI, "--trial", str(log), "--out", str(nxt), "--set", "noise=0")
-    data = np.genfromtxt(nxt, delimiter=",", names=True)
-    assert data.dtype.names == ("time", "f")
+    from ilc_opt.logs.export import read_export
+
+    data = read_export(nxt)  # provenance comment lines, time, input, predicted outputs
+    assert data.input_labels == ("f",) and set(data.predicted) == {"q", "dq"}
+    assert data.metadata["problem"] == "user_lti" and data.metadata["source"] == str(log)
     from ilc_opt.learn import linearize_trial
 
     e = problem.reference.error(meas.y)
     ltv = linearize_trial(problem.model, u, meas.__class__(y=meas.y), problem.x0, None)
     expected = problem.law.update(u, e, problem.reference, ltv).u_next[:, 0]
-    np.testing.assert_allclose(data["f"], expected, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(data.u_next[:, 0], expected, rtol=1e-7, atol=1e-10)
     # a log with a missing column is rejected with a one-line error naming it
     bad = tmp_path / "bad.csv"
     bad.write_text("time,f\n0,0\n")
     proc = ilc_opt("update", LTI, "--trial", str(bad), "--out", str(nxt), check=False)
-    assert proc.returncode == 2 and "missing column(s) ['q']" in proc.stderr
+    assert proc.returncode == 2 and "no signal for ['q']" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_update_takes_one_path_and_writes_the_documented_next_input_file(tmp_path, capsys):
+    """With or without log options, ``update`` writes the same file (docs/plant_protocol.md,
+    "The next-input file"): provenance and units comments, header, ``k dt`` and %.17g rows;
+    it reads back as ``--applied`` bit for bit, whatever ``--out`` is called."""
+    from ilc_opt.cli import main
+    from ilc_opt.logs.csv_log import read_csv_series
+    from ilc_opt.logs.update import read_trial, update_from_log
+    from ilc_opt.problem import build_problem
+
+    problem = build_problem(LTI, noise=0.0)
+    N, dt = problem.reference.N, problem.dt
+    u = 0.5 * np.random.default_rng(0).standard_normal((N, 1))
+    y = problem.plant.run(u, 0).y
+    log = tmp_path / "flight.csv"
+    with log.open("w", newline="") as fh:  # stamps from 5 s: the export counts from 0
+        csv.writer(fh).writerows([["time", "f", "q"]] + [
+            [repr(5.0 + k * dt), repr(float(u[k, 0])), repr(float(y[k, 0]))] for k in range(N)])
+    files = {}
+    for name, opts in (("bare", []), ("opts", ["--jitter-tol", "0.0025"]),
+                       ("nosuffix", [])):
+        out = tmp_path / (f"{name}.csv" if name != "nosuffix" else name)
+        assert main(["update", LTI, "--trial", str(log), "--out", str(out), "--set",
+                     "noise=0", *opts]) == 0
+        files[name] = out.read_bytes()
+    assert "linearisation: model simulation" in capsys.readouterr().out
+    assert files["bare"] == files["opts"] == files["nosuffix"]
+    lines = files["bare"].decode().splitlines()
+    meta = json.loads(lines[0].removeprefix("# ilc_opt: "))
+    assert meta["problem"] == "user_lti" and meta["source"] == str(log) and meta["dt"] == dt
+    assert json.loads(lines[1].removeprefix("# units: ")) == {"time": "s", "f": "N",
+                                                             "q": "m", "dq": "m/s"}
+    assert lines[2] == "time,f,predicted.q,predicted.dq" and len(lines) == 3 + N
+    assert [r.split(",")[0] for r in lines[3:6]] == ["0.000000", "0.010000", "0.020000"]
+    lib = update_from_log(build_problem(LTI, noise=0.0), log, None)
+    col = read_csv_series(tmp_path / "bare.csv")
+    np.testing.assert_array_equal(col["f"].v, lib.next_trial.u_next[:, 0])
+    again = read_trial(log, problem, applied=tmp_path / "bare.csv")
+    np.testing.assert_array_equal(again.u, lib.next_trial.u_next)
 
 
 def test_list_shows_problems_with_descriptions():

@@ -205,8 +205,8 @@ def test_problem_dt_is_the_models_everywhere(tmp_path):
     fig = plot_outputs(store.load_history(), store.load_reference(),
                        store.summary()["dt"])
     assert fig.axes[0].get_xlim()[1] == pytest.approx(2.9, rel=0.1)
-    # a log is checked against the model's spacing
-    from ilc_opt.logged import update_from_log
+    # a log is read on the model's spacing: one at another rate does not cover the trial
+    from ilc_opt.logs.update import update_from_log
 
     N = p.reference.N
     for spacing, ok in ((0.1, True), (0.02, False)):
@@ -217,7 +217,7 @@ def test_problem_dt_is_the_models_everywhere(tmp_path):
         if ok:
             update_from_log(p, log, tmp_path / "next.csv")
         else:
-            with pytest.raises(ValueRangeError, match="dt = 0.1"):
+            with pytest.raises(ValueRangeError, match="covers .* the trial needs"):
                 update_from_log(p, log, tmp_path / "next.csv")
 
 

@@ -258,10 +258,12 @@ def test_update_from_a_logged_default_trial_equals_the_runs_next_input(tmp_path)
     out = tmp_path / "next.csv"
     assert main(["update", str(INSPECTION), "--trial", str(log), "--out", str(out),
                  "--set", "trials=1", "--set", "position_noise=0"]) == 0
-    data = np.genfromtxt(out, delimiter=",", names=True)
-    u_next = np.stack([data[lab] for lab in m.input_labels], axis=1)
-    scale = np.abs(rec.u_next).max()
-    np.testing.assert_allclose(u_next, rec.u_next, rtol=0, atol=1e-7 * scale)
+    from ilc_opt.logs.export import read_export
+
+    nxt = read_export(out)
+    assert nxt.input_labels == m.input_labels
+    # the file carries 17 significant digits: the run's own next input, bit for bit
+    np.testing.assert_array_equal(nxt.u_next, rec.u_next)
 
 
 # ----------------------------------------------------------------- the A/B

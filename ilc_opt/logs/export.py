@@ -6,10 +6,14 @@ auxiliary signals of that trial (``y_{j+1} ~ y_j + G (u_{j+1} - u_j)`` from the 
 trial and the LTV along it), the units of every column, and the metadata: problem name,
 settings, index of the trial learnt from, toolkit version, law and solve record.
 
-* **CSV** -- ``# ilc_opt: {metadata JSON}`` and ``# units: {label: unit}`` comment lines,
-  then a header ``time, <inputs>, predicted.<label>, ...`` and one row per sample. The
-  toolkit's CSV reader skips the comments, so the file is also the ``--applied`` input of
-  the trial flown with it.
+* **CSV** (always the ``ilc-opt update --out`` file; this module is its only writer) --
+  UTF-8, ``\n`` line ends: the comment line ``# ilc_opt: {metadata JSON}`` (keys sorted),
+  the comment line ``# units: {column label: unit}`` (``time`` in ``s``, ``""`` where no
+  unit is declared), the header ``time,<input labels>,predicted.<label>,...``, then one row
+  per sample k = 0..N-1: ``time`` = ``k dt`` with 6 decimals, every other cell with 17
+  significant digits (``%.17g``: the float64 exactly). The toolkit's CSV reader
+  (:mod:`ilc_opt.logs.csv_log`) skips the comments, so the file is also the ``--applied``
+  input of the trial flown with it and the ``ilc-opt fly --input`` file.
 * **npz** -- arrays ``time``, ``u_next``, ``predicted`` (N, k), string arrays
   ``input_labels``, ``predicted_labels`` and ``metadata`` / ``units`` as JSON strings.
 * **ROS 2 bag** (a directory; MCAP storage) -- ``/ilc/next_input`` and ``/ilc/predicted``

@@ -11,15 +11,16 @@ from the *measured* trial, with dx the linearised state response to du (auxiliar
 s that the log lacks are evaluated by the model along the logged states, or the
 simulation; states likewise come from the log or the simulation).
 :func:`predicted_violations` checks the prediction against every constraint group of the
-law (``update --check-limits``).
+law (``update --check-limits``). :func:`update_from_log` is the whole of ``ilc-opt
+update``: sample 0 and the input flown (:func:`flight_timing`, from a flight record when
+there is one), read, learn, check, and write the next input (the CSV of
+:mod:`ilc_opt.logs.export`) and the exports.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
-from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -31,8 +32,8 @@ from .flight_record import read_flight_record, record_beside
 from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
 __all__ = ["trial_format", "read_trial", "complete_controller_states", "learn_from_trial",
-           "predicted_violations", "problem_units", "uses_log_options", "run_update",
-]
+           "predicted_violations", "problem_units", "FlightTiming", "flight_timing",
+           "check_prediction", "LogUpdate", "update_from_log"]
 
 
 def trial_format(path: str | Path) -> str:
@@ -234,60 +235,149 @@ def problem_units(problem: Any) -> dict[str, str]:
     return {lab: units[lab] for lab in labels if lab in units}
 
 
-def uses_log_options(args: argparse.Namespace) -> bool:
-    """Whether ``ilc-opt update`` was given any option of the log readers."""
-    given = [getattr(args, name, None) for name in
-             ("map", "format", "time_unit", "export", "check_limits", "preset", "applied",
-              "model_signals", "flight")]
-    return any(given) or any(getattr(args, name, None) is not None
-                             for name in ("jitter_tol", "start"))
+@dataclass(frozen=True)
+class FlightTiming:
+    """Where sample 0 of a trial is in its log and which input was flown: ``start`` [s of
+    the log] and ``applied`` (None: from the log or its default), and the flight record
+    they were taken from (None: given, or no record)."""
+
+    start: float | None
+    applied: str | Path | np.ndarray | None
+    record: Path | None = None
 
 
-def run_update(problem: Any, args: argparse.Namespace) -> int:
-    """``ilc-opt update`` with the log readers: read, learn, check, write, export."""
-    start, applied = args.start, args.applied
-    fmt = args.format or trial_format(args.trial)
-    record_path = getattr(args, "flight", None)
-    if record_path is None and fmt == "ulog" and start is None and applied is None:
-        record_path = record_beside(args.trial)
-    if record_path is not None:
-        if fmt != "ulog":
-            raise ValueRangeError(f"--flight {record_path}: a flight record dates a ULog "
-                                  f"(vehicle clock), not a {fmt} log")
-        from .ulog import ulog_start_us
+def flight_timing(
+    log: str | Path,
+    *,
+    fmt: str | None = None,
+    flight: str | Path | None = None,
+    start: float | None = None,
+    applied: str | Path | np.ndarray | None = None,
+) -> FlightTiming:
+    """Sample 0 and the input flown of a logged trial, from its flight record if it has one.
 
-        rec, input_file = read_flight_record(record_path)
-        start = (rec.t0_us - ulog_start_us(args.trial)) * 1e-6 if start is None else start
-        applied = input_file if applied is None else applied
-        print(f"flight record {record_path}: sample 0 at {start:.6f} s of the log, input "
-              f"from {applied}")
-    trial = read_trial(args.trial, problem, fmt=fmt, column_map=args.map,
-                       preset=args.preset, time_unit=args.time_unit or "s",
-                       jitter_tol=args.jitter_tol, start=start, applied=applied)
-    print(f"read {args.trial}: {trial.N} samples; linearisation: {trial.linearisation} "
-          f"({trial.reason})")
-    nt, info = learn_from_trial(problem, trial, signal_source="model" if getattr(
-        args, "model_signals", False) else "measured")
+    A flight record (``ilc-opt fly --record``, the PX4 plant's ``flight_NNN.json``) dates a
+    ULog: sample 0 at its ``t0_us`` on the vehicle clock, the input flown in the file beside
+    it. ``flight`` names the record; without it a ULog given neither ``start`` nor
+    ``applied`` uses ``NAME.json`` beside ``NAME.ulg`` when there is one. An explicit
+    ``start`` or ``applied`` takes precedence over the record's.
+
+    Raises
+    ------
+    ValueRangeError
+        A record given for a log that is not a ULog, or a record that cannot be read.
+    """
+    fmt = fmt or trial_format(log)
+    record = None if flight is None else Path(flight)
+    if record is None and fmt == "ulog" and start is None and applied is None:
+        record = record_beside(log)
+    if record is None:
+        return FlightTiming(start, applied)
+    if fmt != "ulog":
+        raise ValueRangeError(f"--flight {record}: a flight record dates a ULog (vehicle "
+                              f"clock), not a {fmt} log")
+    from .ulog import ulog_start_us
+
+    rec, input_file = read_flight_record(record)
+    if start is None:
+        start = (rec.t0_us - ulog_start_us(log)) * 1e-6
+    return FlightTiming(start, input_file if applied is None else applied, record)
+
+
+def check_prediction(problem: Any, nt: NextTrial) -> None:
+    """Refuse a next input whose predicted trajectory breaks a constraint group.
+
+    Raises
+    ------
+    ConstraintError
+        Naming every broken group and its largest predicted violation.
+    """
+    bad = predicted_violations(problem, nt)
+    if bad:
+        worst = ", ".join(f"{g} by {v:.4g}" for g, v in bad.items())
+        raise ConstraintError(f"--check-limits: the next input's predicted trajectory "
+                              f"breaks {worst}; nothing written")
+
+
+@dataclass(frozen=True)
+class LogUpdate:
+    """What :func:`update_from_log` did: the trial read, the next trial learnt from it
+    (input and prediction), the info of :func:`learn_from_trial`, how sample 0 and the
+    input flown were found, and the files written (``out`` first)."""
+
+    trial: TrialData
+    next_trial: NextTrial
+    info: dict[str, Any]
+    timing: FlightTiming
+    written: tuple[Path, ...]
+
+
+def update_from_log(
+    problem: Any,
+    log: str | Path,
+    out: str | Path | None,
+    *,
+    exports: Sequence[str | Path] = (),
+    fmt: str | None = None,
+    column_map: Sequence[str] | Mapping[str, str] | None = None,
+    preset: str | None = None,
+    time_unit: str = "s",
+    jitter_tol: float | None = None,
+    start: float | None = None,
+    applied: str | Path | np.ndarray | None = None,
+    flight: str | Path | None = None,
+    check_limits: bool = False,
+    signal_source: str = "measured",
+    report: Callable[[str], None] | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> LogUpdate:
+    """One learning update from a logged trial: the whole of ``ilc-opt update``.
+
+    Reads the log (:func:`flight_timing`, :func:`read_trial`), learns the next input
+    (:func:`learn_from_trial`), with ``check_limits`` refuses one whose prediction breaks a
+    constraint group (:func:`check_prediction`; nothing is written then), and writes the next
+    input with its prediction to ``out`` -- always the CSV of
+    :mod:`ilc_opt.logs.export`, the file ``--applied`` and ``ilc-opt fly`` read -- and to
+    every path of ``exports`` in the format of its suffix (``.csv``, ``.npz``, a bag
+    directory). ``report`` receives one line per step (what was read, the solve, the files
+    written), ``warn`` the law's warnings; both default to nothing.
+
+    The reading options are those of :func:`read_trial`; ``signal_source="model"`` is the
+    opt-in of :func:`learn_from_trial` to take the auxiliary signals the log lacks from
+    the model.
+    """
+    say = report or (lambda line: None)
+    timing = flight_timing(log, fmt=fmt, flight=flight, start=start, applied=applied)
+    if timing.record is not None:
+        say(f"flight record {timing.record}: sample 0 at {timing.start:.6f} s of the log, "
+            f"input from {timing.applied}")
+    trial = read_trial(log, problem, fmt=fmt, column_map=column_map, preset=preset,
+                       time_unit=time_unit, jitter_tol=jitter_tol, start=timing.start,
+                       applied=timing.applied)
+    say(f"read {log}: {trial.N} samples; linearisation: {trial.linearisation} "
+        f"({trial.reason})")
+    nt, info = learn_from_trial(problem, trial, signal_source=signal_source)
     solve = info["law_info"]
     rec = solve.get("record", {})
     parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]
     parts += [f"{k} {solve[k]:.4g}" for k in ("objective", "du_norm") if k in solve]
-    print(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
+    say(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
     active = {k: v for k, v in (solve.get("active_rows") or {}).items() if v}
     if active:
-        print("active rows: " + ", ".join(f"{k} {v}" for k, v in active.items()))
+        say("active rows: " + ", ".join(f"{k} {v}" for k, v in active.items()))
     for w in solve.get("warnings") or ():
-        print(f"ilc-opt: warning: {w}", file=sys.stderr)
-    if args.check_limits:
-        bad = predicted_violations(problem, nt)
-        if bad:
-            worst = ", ".join(f"{g} by {v:.4g}" for g, v in bad.items())
-            raise ConstraintError(f"--check-limits: the next input's predicted trajectory "
-                                  f"breaks {worst}; nothing written")
-        print("check-limits: every constraint group holds on the predicted trajectory")
-    for path in [args.out, *(args.export or [])]:
-        export_next(path, nt)
-        print(f"wrote {path}")
-    print(f"next-trial input for {info['N']} samples (error norm of the logged trial "
-          f"{info['error_norm']:.3e}, law {info['law']})")
-    return 0
+        if warn is not None:
+            warn(str(w))
+    if check_limits:
+        check_prediction(problem, nt)
+        say("check-limits: every constraint group holds on the predicted trajectory")
+    written = []
+    if out is not None:
+        written.append(export_next(out, nt, fmt="csv"))
+        say(f"wrote {out}")
+    for path in exports:
+        written.append(export_next(path, nt))
+        say(f"wrote {path}")
+    say(f"next-trial input for {info['N']} samples (error norm of the logged trial "
+        f"{info['error_norm']:.3e}, law {info['law']})")
+    return LogUpdate(trial, nt, info, timing, tuple(written))
