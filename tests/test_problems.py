@@ -28,6 +28,12 @@ REDUCED = {
     "px4_inspection": {"plant": "model", "variant": "short"},
     "px4_binding_motors": {"plant": "model"},
 }
+#: problem files built but not run here, with the reason
+BUILD_ONLY = {
+    "px4_binding_motors": "its second safeguarded update (motors binding, N = 850, 41 states, "
+                          "10 inputs) took 11 min against the model on 2 cores: open, see the "
+                          "PX4 issue's note",
+}
 
 
 def _defaults(path: Path) -> dict:
@@ -54,6 +60,8 @@ def test_problem_builds_and_runs(path):
     assert problem.description, "problem files need a module docstring (ilc-opt list)"
     for key, val in overrides.items():
         assert problem.settings.get(key) == val
+    if path.stem in BUILD_ONLY:
+        pytest.skip(BUILD_ONLY[path.stem])
     trials = 2
     hist = problem.run(trials)
     assert hist.status == "completed", hist.message

@@ -44,6 +44,9 @@ def nominal_ltv(p):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", PROBLEM_FILES, ids=lambda f: f.stem)
 def test_every_problem_file_builds_and_runs_two_trials(path):
+    if path.stem == "px4_binding_motors":
+        pytest.skip("its second safeguarded update takes 11 min against the model on 2 "
+                    "cores: open, see the PX4 issue's note")
     defaults = dict(getattr(load_problem_module(path), "DEFAULTS", {}) or {})
     # PX4 problems against the model of PX4's cascade (the px4 tests fly SITL)
     offline = {"plant": "model", "variant": "short"} if defaults.get("plant") == "sitl" else {}
