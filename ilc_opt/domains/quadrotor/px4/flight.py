@@ -31,12 +31,18 @@ from ....errors import ShapeError
 from .link import PX4_OFFBOARD_MODE, Px4Link
 from .sitl import SitlError
 
-__all__ = ["FlightPlan", "SettleCriterion", "FlightRecord", "fly_setpoints", "SitlStall"]
+__all__ = ["FlightPlan", "SettleCriterion", "FlightRecord", "fly_setpoints", "SitlStall",
+           "FlightAborted"]
 
 
-class SitlStall(SitlError):
+class FlightAborted(SitlError):
+    """The flight ended before its trial could be flown as planned (PX4 left offboard mode
+    during take-off or settling, the stream stalled); flying it again may succeed."""
+
+
+class SitlStall(FlightAborted):
     """The setpoint stream fell behind the simulated vehicle's clock (a starved process: a
-    simulator does not wait for its ground station); flying the trial again may succeed."""
+    simulator does not wait for its ground station)."""
 
 
 @dataclass(frozen=True)
@@ -240,7 +246,8 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
             raise SitlError(f"PX4 did not climb to {-plan.start[2]:.2f} m within "
                             f"{settle.timeout_s:g} s: {link.status_text()}")
         if link.state.main_mode != PX4_OFFBOARD_MODE:
-            raise SitlError(f"PX4 left offboard mode during take-off: {link.status_text()}")
+            raise FlightAborted(f"PX4 left offboard mode during take-off: "
+                                f"{link.status_text()}")
     _fly_to(link, plan.start, plan.start_yaw, transfer_speed)
     settle_s = _settle(link, plan.start, plan.start_yaw, settle)
     # the trial, paced by the vehicle's clock

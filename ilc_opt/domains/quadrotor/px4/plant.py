@@ -46,7 +46,7 @@ from ....errors import ShapeError, ValueRangeError
 from ....logs.flight_record import FlightRecordFile, write_flight_record
 from ....logs.trial_log import TrialData, TrialLayout
 from ....plants import Measurement
-from .flight import FlightPlan, FlightRecord, SettleCriterion, SitlStall, fly_setpoints
+from .flight import FlightAborted, FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
 from .flight_log import read_px4_trial
 from .link import Px4Link
 from .sitl import SitlError, start_sitl
@@ -161,7 +161,8 @@ class PX4SitlPlant:
         :class:`VisionFeed`), with GPS, barometer and magnetometer fusion off
         (:func:`PRECISE_POSITIONING`): the positioning of RTK or motion capture.
     seed : seed of the precise position's noise.
-    stall_retries : flights flown again when the setpoint stream fell behind the clock.
+    stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) is
+        flown again.
     """
 
     model: Any
@@ -239,9 +240,10 @@ class PX4SitlPlant:
 
     def run_trial(self, u: np.ndarray, trial: int = 0) -> PX4Trial:
         """Fly one trial with ILC input ``u`` ``(N, nu)`` (see the module docstring); a
-        flight whose setpoint stream fell behind the simulated clock
-        (:class:`~.flight.SitlStall`) is flown again on a fresh instance, up to
-        :attr:`stall_retries` times.
+        flight aborted before its trial was flown as planned (:class:`~.flight.FlightAborted`:
+        PX4 left offboard mode during take-off, as when SITL booted without its barometer,
+        or the setpoint stream fell behind the simulated clock) is flown again on a fresh
+        instance, up to :attr:`stall_retries` times.
 
         Raises
         ------
@@ -252,7 +254,7 @@ class PX4SitlPlant:
         for attempt in range(self.stall_retries + 1):
             try:
                 return self._fly_trial(u, trial)
-            except SitlStall:
+            except FlightAborted:
                 if attempt == self.stall_retries:
                     raise
         raise AssertionError("unreachable")  # pragma: no cover
