@@ -98,8 +98,8 @@ def test_a_run_keeps_every_flight_log_and_learns(px4_run, repo_root):
     assert np.all(history[0].u == 0.0)
     assert np.any(history[1].u != 0.0)
     # the truth (SITL's ground truth) is recorded beside PX4's estimate
-    assert history[0].y_true is not None
-    est = np.abs(history[0].y_true[:, :3] - history[0].y[:, :3]).max()
+    truth = np.stack([history[0].extras[f"true_{a}"] for a in "xyz"], axis=1)
+    est = np.abs(truth - history[0].y[:, :3]).max()
     assert est < 0.2  # precise positioning: EKF2 on the fed-back truth
 
 
