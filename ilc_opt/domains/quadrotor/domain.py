@@ -31,7 +31,7 @@ import numpy as np
 from ...domain import MetricSpec, PlotContext, SignalLookup
 from ...errors import LabelError, ValueRangeError
 from ...runner import TrialRecord
-from .plots import plot_flight_path_3d, plot_rotor_speeds, task_scene
+from .plots import plot_rotor_speeds, plot_task_paths
 from .px4 import px4_preset
 from .ros import ros_enu_preset
 from .tasks import CompiledTask, task_metric_specs, task_metrics
@@ -156,13 +156,8 @@ class QuadrotorDomain:
             for t in ctx.trials:
                 values = ctx.values(history[t])
                 paths[history[t].trial] = np.stack([values(c)[:N] for c in _POSITION], axis=1)
-            scene = task_scene(self.task)
-            plot_flight_path_3d(
-                paths, ctx.out("flight_path_3d.png"), pylons=scene["pylons"],
-                conductor=scene["conductor"], flight_lines=scene["flight_lines"],
-                tube_radius=scene["tube_radius"], waypoints=scene["waypoints"],
-                dock=np.array(scene["docks"]) if scene["docks"] else None,
-                title=f"{ctx.title or 'flight'}: learned flight paths")
+            plot_task_paths(self.task, paths, ctx.out("flight_path_3d.png"),
+                            title=f"{ctx.title or 'flight'}: learned flight paths")
         if self.rotors is not None:
             speeds = {}
             for t in ctx.trials:

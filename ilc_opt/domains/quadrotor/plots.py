@@ -17,7 +17,7 @@ from matplotlib.ticker import MaxNLocator
 from ...plots import FONT, LABEL_FONT, new_figure, save_figure, style_axes, trial_colors
 from .tasks import CompiledTask, Dock, FollowConductor, Hold, Transition, flight_line
 
-__all__ = ["plot_flight_path_3d", "plot_rotor_speeds", "task_scene"]
+__all__ = ["plot_flight_path_3d", "plot_task_paths", "plot_rotor_speeds", "task_scene"]
 
 
 def task_scene(task: CompiledTask) -> dict[str, Any]:
@@ -196,6 +196,18 @@ def plot_flight_path_3d(
 
 
 # ------------------------------------------------------------------ rotor speeds
+def plot_task_paths(task: CompiledTask, positions_by_trial: Mapping[int, np.ndarray],
+                    path: str | Path, title: str) -> None:
+    """:func:`plot_flight_path_3d` of the trials' paths in the scene of ``task``
+    (:func:`task_scene`: pylons, conductor, flight lines and tube, waypoints, docks)."""
+    scene = task_scene(task)
+    plot_flight_path_3d(
+        positions_by_trial, path, pylons=scene["pylons"], conductor=scene["conductor"],
+        flight_lines=scene["flight_lines"], tube_radius=scene["tube_radius"],
+        waypoints=scene["waypoints"],
+        dock=np.array(scene["docks"]) if scene["docks"] else None, title=title)
+
+
 def plot_rotor_speeds(
     times: np.ndarray,
     speeds: np.ndarray | Mapping[int, np.ndarray],

@@ -30,7 +30,7 @@ import numpy as np
 
 from ....domain import MetricSpec, PlotContext, SignalLookup
 from ....runner import TrialRecord
-from ..plots import plot_flight_path_3d, task_scene
+from ..plots import plot_task_paths
 from ..tasks import CompiledTask, task_metric_specs, task_metrics
 from .flight_log import px4_flight_preset
 
@@ -148,14 +148,9 @@ class PX4Domain:
             else:
                 values = ctx.values(rec)
                 paths[rec.trial] = np.stack([values(c)[:N] for c in ("x", "y", "z")], axis=1)
-        scene = task_scene(self.task)
-        plot_flight_path_3d(
-            paths, ctx.out("flight_path_3d.png"), pylons=scene["pylons"],
-            conductor=scene["conductor"], flight_lines=scene["flight_lines"],
-            tube_radius=scene["tube_radius"], waypoints=scene["waypoints"],
-            dock=np.array(scene["docks"]) if scene["docks"] else None,
-            title=f"{ctx.title or 'flight'}: flight paths "
-                  f"({'true, SITL ground truth' if truth else 'PX4 estimate'})")
+        plot_task_paths(self.task, paths, ctx.out("flight_path_3d.png"),
+                        title=f"{ctx.title or 'flight'}: flight paths "
+                              f"({'true, SITL ground truth' if truth else 'PX4 estimate'})")
         if all(k in history[0].extras for k in _MOTORS):
             _plot_motors(ctx, N)
 
