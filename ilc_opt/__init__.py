@@ -25,7 +25,7 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
    ``_codegen``, ``sizing``, ``weights``, ``integrators``;
 2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
    ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``safety``,
-   ``qp``, ``laws``;
+   ``qp``, ``laws``, ``estimation`` (fitting a model's parameters to trials);
 3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
    registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
    ``logs`` (logged trials and ``ilc-opt update``), ``plots``, ``constraint_plots``,

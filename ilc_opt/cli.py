@@ -113,7 +113,7 @@ def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
     the registry that the row has, the groups the trial violated (in their units), the
     active rows per group of the update computed from it, the trust-region radius (as a
     fraction of the initial one, ``*`` when the step reached it) and the solver with the
-    update time."""
+    update time; with parameter estimation, the estimates (``(prior)``: not identified)."""
     j = int(row["trial"])
     parts = [f"trial {j:>3} [{j + 1}/{total}]"]
     for spec in metrics.brief():
@@ -139,6 +139,11 @@ def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
     if row.get(TRUST_RADIUS.name) is not None:
         parts.append(f"trust {row[TRUST_RADIUS.name]:.2g}x"
                      + ("*" if row.get("trust_active") else ""))
+    est = row.get("estimate")
+    if isinstance(est, dict):
+        parts.append("fit " + " ".join(
+            f"{lab} {e['value']:.4g}" + ("" if e["identified"] else "(prior)")
+            for lab, e in est["parameters"].items()))
     if row.get(UPDATE_SECONDS.name) is not None:
         parts.append(f"{row['solver']} {row[UPDATE_SECONDS.name]:.2f} s")
     return "  ".join(parts)

@@ -17,6 +17,7 @@ linearised with one mapped Jacobian call; see :meth:`Model.simulate` and
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Self
@@ -324,6 +325,17 @@ class Model:
                 base[self.param_labels.index(key)] = float(val)
             return as_array("p", base, (self.npar,))
         return as_array("p", values, (self.npar,))
+
+    def with_params(self, values: Mapping[str, float]) -> Self:
+        """A copy of the model with other nominal parameter values ``{label: value}``.
+
+        The copy shares the CasADi functions and compiled caches (parameters are an
+        argument of every one of them), so it costs nothing to build; the original is
+        unchanged (a plant built on it keeps its own values).
+        """
+        other = copy.copy(self)
+        other.p_values = self.params(values)
+        return other
 
     def exog(self, w: np.ndarray | Mapping[str, np.ndarray | float] | None, N: int) -> np.ndarray:
         """Exogenous input trajectory ``(N, nw)`` from an array, a mapping

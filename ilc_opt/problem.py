@@ -34,6 +34,7 @@ from ._validate import check_range
 from .constraints import ConstraintGroup
 from .domain import Domain
 from .errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
+from .estimation import Estimation
 from .laws.base import LearningLaw
 from .learn import check_measured_signals
 from .model import Model
@@ -43,7 +44,7 @@ from .runner import TrialHistory, TrialRecord, run_trials
 
 __all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
            "parse_settings", "apply_settings", "problem_description", "SETTING_RULES",
-           "check_setting", "check_problem"]
+           "MODEL_FROM", "PRELEARN", "check_setting", "check_problem"]
 
 
 #: the exogenous inputs a model is given: an ``(N, nw)`` array or ``{label: (N,) or scalar}``
@@ -82,6 +83,8 @@ class Problem:
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
     constraint_filter : smoothing of the measured outputs that constraint rows are predicted
         from (default: the output filter's result).
+    estimation : model parameters to fit after every trial (:mod:`ilc_opt.estimation`);
+        None: the model is trusted as given.
     units : unit of each signal label (state, input, output, auxiliary signal), e.g.
         ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
         overriding) the domain's ``units``; see :meth:`signal_units`.
@@ -129,6 +132,7 @@ class Problem:
     units: Mapping[str, str] = field(default_factory=dict)
     trial_gain: float = 1.0
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
+    estimation: Estimation | None = None
 
     def __post_init__(self) -> None:
         check_range(f"problem {self.name!r}: trial_gain", self.trial_gain, 0.0, 1.0,
@@ -155,6 +159,10 @@ class Problem:
                 raise ValueRangeError(
                     f"problem {self.name!r}: the {what} is built for dt={odt}, "
                     f"the model has dt={self.dt}")
+        if self.estimation is not None:
+            if self.model is None:
+                raise ValueRangeError(f"problem {self.name!r}: estimation needs a model")
+            self.estimation.check_model(self.model.param_labels, self.model.params())
         if self.constraints is None:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
@@ -217,6 +225,7 @@ class Problem:
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
+            estimation=self.estimation,
         )
 
 
@@ -427,8 +436,26 @@ def apply_settings(defaults: Mapping[str, Any], overrides: Mapping[str, Any]) ->
     return merged
 
 
+#: the setting every problem accepts: start the model from an earlier run's estimate
+MODEL_FROM = "model_from"
+#: the setting every problem with a model accepts: learn the first input on the model
+PRELEARN = "prelearn"
+
+
 def build_problem(path: str | Path, **overrides: Any) -> Problem:
-    """Load a problem file and call its ``build(**overrides)``."""
+    """Load a problem file and call its ``build(**overrides)``.
+
+    ``model_from=DIR`` (accepted by every problem) starts the model from the parameters
+    estimated in the last trial of the run in result directory ``DIR``
+    (:func:`ilc_opt.results.estimated_parameters`): ``problem.model`` becomes
+    ``model.with_params(...)``, so the learner (and the prior of any further estimation)
+    starts from the corrected model; the plant is untouched. ``prelearn=K`` (K > 0) then
+    learns the first trial's input on the model itself: ``K`` trials of the problem's law
+    with the model as the plant (noise-free, from ``u0``), the last computed input becoming
+    ``problem.u0`` -- a model-based feed-forward, as good as the model is.
+    """
+    model_from = overrides.pop(MODEL_FROM, None)
+    prelearn = overrides.pop(PRELEARN, 0)
     module = load_problem_module(path)
     try:
         problem = module.build(**overrides)
@@ -442,7 +469,53 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
             "expected ilc_opt.Problem")
     if not problem.description:
         problem.description = problem_description(path)
+    if model_from is not None:
+        _start_from_estimate(problem, Path(str(model_from)))
+    trials = _convert(PRELEARN, str(prelearn), 0) if isinstance(prelearn, str) else prelearn
+    if not isinstance(trials, int) or trials < 0:
+        raise ValueRangeError(f"--set {PRELEARN}={prelearn}: expected a trial count >= 0")
+    if trials:
+        _prelearn(problem, trials)
     return problem
+
+
+def _prelearn(problem: Problem, trials: int) -> None:
+    from .plants import SimulatedPlant
+
+    model = problem.model
+    if model is None:
+        raise ValueRangeError(f"{PRELEARN}: problem {problem.name!r} has no model")
+    x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
+    twin = SimulatedPlant(model, x0=x0, exog=problem.model_exog)
+    history = run_trials(model, twin, problem.reference, problem.law, trials=trials,
+                         u0=problem.u0, x0=x0, model_exog=problem.model_exog)
+    last = history.records[-1] if history.records else None
+    if last is None or last.u_next is None:
+        raise ValueRangeError(f"{PRELEARN}={trials}: learning on the model stopped: "
+                              f"{history.message}")
+    problem.u0 = last.u_next
+    problem.settings[PRELEARN] = trials
+
+
+def _start_from_estimate(problem: Problem, directory: Path) -> None:
+    from .results import ResultStore, estimated_parameters
+
+    if problem.model is None:
+        raise ValueRangeError(f"{MODEL_FROM}: problem {problem.name!r} has no model")
+    try:
+        summary = ResultStore(directory).summary()
+    except IlcError as exc:
+        raise ValueRangeError(f"{MODEL_FROM}={directory}: {exc}") from None
+    values = estimated_parameters(summary)
+    if not values:
+        raise ValueRangeError(f"{MODEL_FROM}={directory}: the run holds no parameter "
+                              "estimate (run it with estimation on)")
+    unknown = sorted(set(values) - set(problem.model.param_labels))
+    if unknown:
+        raise ValueRangeError(f"{MODEL_FROM}={directory}: parameters {unknown} are not the "
+                              f"model's {list(problem.model.param_labels)}")
+    problem.model = problem.model.with_params(values)
+    problem.settings[MODEL_FROM] = str(directory)
 
 
 def resolve_problem(name: str) -> Path:

@@ -58,10 +58,12 @@ from .domain import (
     activity_metric,
 )
 from .errors import IlcError
+from .estimation import ParameterFit
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, trust_fraction
 
-__all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
+__all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "estimate_row",
+           "estimated_parameters", "SUMMARY_FILE",
            "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
 
 SUMMARY_FILE = "summary.json"
@@ -132,6 +134,33 @@ def _numeric(value: Any) -> bool:
         return False
 
 
+def estimate_row(fit: ParameterFit) -> dict[str, Any]:
+    """The ``estimate`` entry of a trial row: per parameter ``{"value", "std", "prior",
+    "identified"}`` and, for one kept at its prior, ``"reason"``; plus the fit's
+    ``condition`` and the trials it used (``fit_trials``)."""
+    reasons = {u.label: u.reason for u in fit.unidentified}
+    out: dict[str, Any] = {}
+    for lab, v, sd, pr in zip(fit.labels, fit.values, fit.std, fit.prior, strict=True):
+        entry: dict[str, Any] = {"value": float(v), "std": float(sd), "prior": float(pr),
+                                 "identified": lab in fit.identified}
+        if lab in reasons:
+            entry["reason"] = reasons[lab]
+        out[lab] = entry
+    return {"parameters": out, "condition": finite_or_none(fit.condition),
+            "fit_trials": int(fit.trials)}
+
+
+def estimated_parameters(summary: Mapping[str, Any]) -> dict[str, float]:
+    """``{label: value}`` of the last trial's parameter estimate in a ``summary.json``
+    body (the corrected model a later run can start from); empty when it has none."""
+    for row in reversed(list(summary.get("trials") or [])):
+        est = row.get("estimate") if isinstance(row, Mapping) else None
+        if isinstance(est, Mapping) and isinstance(est.get("parameters"), Mapping):
+            return {str(k): float(v["value"]) for k, v in est["parameters"].items()
+                    if isinstance(v, Mapping) and _numeric(v.get("value"))}
+    return {}
+
+
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Summary row of one trial (JSON-safe).
 
@@ -173,6 +202,8 @@ def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> 
         row["trust_active"] = bool(safety.get("radius_active", False))
     if info.get("warnings"):
         row["warnings"] = [str(w) for w in info["warnings"]]
+    if record.estimate is not None:
+        row["estimate"] = estimate_row(record.estimate)
     row.update(json_safe(dict(metrics or {})))
     return row
 
@@ -701,6 +732,8 @@ def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) 
     for key in data:
         if key.startswith(_INFO_ARRAY):
             info[key[len(_INFO_ARRAY):]] = data[key]
+    optional: dict[str, Any] = {name: float(data[name]) for name in _SCALARS_OPTIONAL
+                                if name in data}
     return TrialRecord(
         trial=stored, u=u, y=y, e=e,
         error_norm=float(data["error_norm"]),
@@ -709,6 +742,6 @@ def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) 
         u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
         info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
                             .items() if v is not None},
-        **{name: float(data[name]) for name in _SCALARS_OPTIONAL if name in data},
+        **optional,
         extras={k[len(_EXTRA_ARRAY):]: data[k] for k in data if k.startswith(_EXTRA_ARRAY)},
     )

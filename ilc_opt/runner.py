@@ -21,6 +21,7 @@ import numpy as np
 from ._validate import as_array
 from ._vec import norm as vec_norm
 from .errors import IlcError, ShapeError
+from .estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
 from .laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
 from .ltv import LTV
@@ -88,6 +89,8 @@ class TrialRecord:
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     true_error_norm: float | None = None
     learned_error_norm: float | None = None
+    #: the parameter fit the update's model used (runs with an ``estimation``), else None
+    estimate: ParameterFit | None = None
 
     def __repr__(self) -> str:
         """The trial, its error, the array shapes and what the update did, no arrays."""
@@ -220,6 +223,7 @@ def run_trials(
     signal_source: str = "measured",
     trial_gain: float = 1.0,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    estimation: Estimation | None = None,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -250,6 +254,10 @@ def run_trials(
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
     constraint_filter : applied to the measured outputs that constraint rows are predicted
         from (default: the output filter's result), see :func:`ilc_opt.learn.learn_step`.
+    estimation : parameters of ``model`` to fit after every trial
+        (:func:`ilc_opt.estimation.fit_parameters`, from the nominal model over the last
+        ``estimation.window`` trials); the update then linearises the corrected model and
+        the fit is stored as ``record.estimate``. None: the model is trusted as given.
 
     The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
@@ -293,6 +301,10 @@ def run_trials(
         x0 = np.zeros(model.nx)
     check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
                            signal_source=signal_source)
+    if estimation is not None and model is None:
+        raise ShapeError("estimation: needs a model whose parameters it fits")
+    fits = [_fit_data(model, r, x0, model_exog) for r in history.records] \
+        if estimation is not None and model is not None else []
     history.status, history.message = "completed", ""
     first = history.records[0].error_norm if history.records else None
     for j in range(len(history.records), trials):
@@ -323,8 +335,15 @@ def run_trials(
                                f"{divergence_factor:g} x the first trial's {first:.3e}")
             _finish(history, record, callback)
             break
+        learner = model
         try:
-            res = learn_step(law, reference, u, meas, model=model, x0=x0,
+            if estimation is not None and model is not None:
+                t1 = time.perf_counter()
+                fits.append(_fit_data(model, record, x0, model_exog))
+                record.estimate = fit_parameters(model, fits, estimation)
+                learner = model.with_params(record.estimate.as_dict())
+                timings["estimate"] = time.perf_counter() - t1
+            res = learn_step(law, reference, u, meas, model=learner, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
                              history=history.records, signal_source=signal_source,
                              trial_gain=trial_gain, constraint_filter=constraint_filter)
@@ -338,6 +357,16 @@ def run_trials(
         _finish(history, record, callback)
         u = res.update.u_next
     return history
+
+
+def _fit_data(model: Model | None, record: TrialRecord, x0: np.ndarray | None,
+              model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None) -> FitTrial:
+    """The parameter fit's view of a finished trial: its input, outputs and states (the
+    same from a live trial and from a resumed run's stored records)."""
+    if model is None or x0 is None:
+        raise ShapeError("estimation: needs a model and its initial state")
+    return fit_trial(model, record.u, record.y, x0=x0, w=model.exog(model_exog, len(record.u)),
+                     x=record.x)
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

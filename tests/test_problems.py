@@ -20,6 +20,7 @@ PROBLEM_FILES = sorted((ROOT / "problems").glob("*.py"))
 # any other problem file gets ``trials=2`` (if it accepts it) at its own horizon
 REDUCED = {
     "opl_inspection": {"dt": 0.04},   # the task's times cannot shrink much (reachability)
+    "opl_inspection_span2": {"dt": 0.04},
     "docking": {"dt": 0.04},
     "user_lti": {"T": 1.0},
     "attitude_sine_step": {"dt": 0.04},  # the step ends at 7 s: T cannot shrink

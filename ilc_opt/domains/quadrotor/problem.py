@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import ValueRangeError
+from ...estimation import ESTIMATE_MODES, EstimatedParameter, Estimation
 from ...feedback import StateFeedback, closed_loop, lqr_hover
 from ...filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ...laws import make_law
@@ -31,6 +32,7 @@ from .tasks import CompiledTask, FollowConductor, Task, compile_task
 from .vehicle import HEADING_FRAME, LAYOUTS, WIND_FORCES, QuadrotorParams, quadrotor
 
 __all__ = ["QUADROTOR_DEFAULTS", "SAFETY", "PLANTS", "inspection_problem", "with_tube",
+           "airframe_estimation",
            "rotor_limit_for", "wrench_authority"]
 
 #: Settings every quadrotor task problem accepts (``--set key=value``).
@@ -67,6 +69,8 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
                                  # Hummingbird; the mismatch, wind and gust settings are
                                  # the toolkit plant's and do not apply to it)
     "feedback": "lqr",           # "lqr" (hover LQR) or "pid" (cascaded position PID)
+    "estimate": "off",           # "params": fit mass, inertias and thrust gain after every
+                                 # trial (ilc_opt.estimation) and learn on the corrected model
 }
 
 #: Accepted values of the ``safety`` and ``plant`` settings.
@@ -86,6 +90,21 @@ def _output_filter(s: Mapping[str, Any],
     if s["output_filter"] == "lowpass" and s["filter_hz"] > 0:
         return ZeroPhaseLowpass(s["filter_hz"], dt)
     return None
+
+
+def airframe_estimation(params: QuadrotorParams) -> Estimation:
+    """What a quadrotor flight can correct in its model (``--set estimate=params``): mass,
+    the three inertias and the thrust gain, in this priority order, with priors at the
+    nominal airframe (std 20 % of the mass and the thrust gain, 50 % of an inertia) and
+    bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5). The motion sees the thrust gain
+    only through ``thrust_scale / m`` and ``thrust_scale / I``: the fit then keeps it at its
+    prior (1) and the mass and inertias absorb it (what the closed loop needs). Measured
+    states are fitted by one-step prediction over the last two trials."""
+    inertia = [EstimatedParameter(lab, 0.1 * v, 10.0 * v, 0.5 * v)
+               for lab, v in (("Ixx", params.Ixx), ("Iyy", params.Iyy), ("Izz", params.Izz))]
+    return Estimation([EstimatedParameter("m", 0.2 * params.m, 5.0 * params.m, 0.2 * params.m),
+                       *inertia, EstimatedParameter("thrust_scale", 0.5, 1.5, 0.2)],
+                      segment=1, window=2)
 
 
 def rotor_limit_for(params: QuadrotorParams, thrust_to_weight: float, mass_scale: float,
@@ -176,7 +195,8 @@ def inspection_problem(
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     for key, allowed in (("safety", SAFETY), ("plant", PLANTS), ("layout", LAYOUTS),
-                         ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS)):
+                         ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS),
+                         ("estimate", ESTIMATE_MODES)):
         if s[key] not in allowed:
             raise ValueRangeError(f"--set {key}={s[key]}: expected one of {list(allowed)}")
     dt = float(s["dt"])
@@ -241,4 +261,5 @@ def inspection_problem(
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),
+        estimation=airframe_estimation(params) if s["estimate"] == "params" else None,
     )

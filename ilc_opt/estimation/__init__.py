@@ -1,0 +1,15 @@
+"""Parameter estimation: correct a model's parameters from the trials it is learning on.
+
+:class:`EstimatedParameter` and :class:`Estimation` declare what may be estimated;
+:func:`fit_trial` turns a plant's measurement into the data of a fit; :func:`fit_parameters`
+fits by regularised Gauss-Newton / Levenberg-Marquardt with CasADi's exact sensitivities and
+returns a :class:`ParameterFit` (estimates, standard deviations, what the data do not
+identify and why).
+"""
+
+from .fit import ParameterFit, Unidentified, fit_parameters
+from .residuals import FitTrial, ResidualModel, TrialResiduals, fit_trial
+from .spec import ESTIMATE_MODES, EstimatedParameter, Estimation
+
+__all__ = ["EstimatedParameter", "Estimation", "ESTIMATE_MODES", "FitTrial", "fit_trial",
+           "ResidualModel", "TrialResiduals", "ParameterFit", "Unidentified", "fit_parameters"]
