@@ -37,6 +37,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from .cli_identify import add_identify_parser, cmd_identify
 from .cli_update import add_update_parser, cmd_update
 from .domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .errors import IlcError
@@ -94,6 +95,7 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
     add_update_parser(sub)
+    add_identify_parser(sub)
     lst = sub.add_parser("list", help="list the problem files")
     lst.add_argument("--dir", default="problems")
     plot = sub.add_parser("plot", help="re-draw the plots of a result directory")
@@ -366,8 +368,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "update": cmd_update, "fly": cmd_fly, "list": cmd_list,
-            "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
+COMMANDS = {"run": cmd_run, "update": cmd_update, "identify": cmd_identify, "fly": cmd_fly,
+            "list": cmd_list, "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -21,7 +21,35 @@ import argparse
 import sys
 from typing import Any
 
-__all__ = ["add_update_parser", "cmd_update"]
+__all__ = ["add_update_parser", "cmd_update", "add_log_reading_options", "log_reading"]
+
+
+def add_log_reading_options(parser: argparse.ArgumentParser) -> None:
+    """The options that say how to read a logged trial (``update`` and ``identify``)."""
+    parser.add_argument("--format", choices=("csv", "ulog", "bag"), default=None,
+                        help="log format (default from the suffix: .ulg, bag directory, .csv)")
+    parser.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
+                        help="take LABEL from a log column/topic field (repeatable)")
+    parser.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
+    parser.add_argument("--applied", default=None,
+                        help="CSV of the input flown in the trial, when the log lacks it")
+    parser.add_argument("--flight", default=None,
+                        help="flight record (NAME.json: sample 0 and the input flown) of a "
+                             "ULog; default NAME.json beside NAME.ulg")
+    parser.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
+                        help="unit of a CSV log's time column (default s)")
+    parser.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
+                        help="timestamp-jitter tolerance (default dt/4)")
+    parser.add_argument("--start", type=float, default=None, metavar="SECONDS",
+                        help="log time of the trial's first sample (default: see the docs)")
+
+
+def log_reading(args: argparse.Namespace) -> dict[str, Any]:
+    """The reading options of :func:`add_log_reading_options` as keyword arguments of
+    :func:`ilc_opt.logs.update.read_trial` and :func:`~ilc_opt.logs.update.flight_timing`."""
+    return {"column_map": args.map, "preset": args.preset, "time_unit": args.time_unit,
+            "jitter_tol": args.jitter_tol, "start": args.start, "applied": args.applied,
+            "flight": args.flight}
 
 
 def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -34,22 +62,7 @@ def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
                      help="CSV for the next trial's ILC input (with its prediction)")
     upd.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
-    upd.add_argument("--format", choices=("csv", "ulog", "bag"), default=None,
-                     help="log format (default from the suffix: .ulg, bag directory, .csv)")
-    upd.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
-                     help="take LABEL from a log column/topic field (repeatable)")
-    upd.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
-    upd.add_argument("--applied", default=None,
-                     help="CSV of the input flown in the trial, when the log lacks it")
-    upd.add_argument("--flight", default=None,
-                     help="flight record (NAME.json: sample 0 and the input flown) of a "
-                          "ULog; default NAME.json beside NAME.ulg")
-    upd.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
-                     help="unit of a CSV log's time column (default s)")
-    upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
-                     help="timestamp-jitter tolerance (default dt/4)")
-    upd.add_argument("--start", type=float, default=None, metavar="SECONDS",
-                     help="log time of the trial's first sample (default: see the docs)")
+    add_log_reading_options(upd)
     upd.add_argument("--export", action="append", default=[], metavar="PATH",
                      help="also export the next input + prediction (.csv, .npz, bag dir)")
     upd.add_argument("--check-limits", action="store_true",
@@ -74,9 +87,7 @@ def cmd_update(args: argparse.Namespace) -> int:
     problem = build_problem(path, **parse_settings(args.settings))
     update_from_log(
         problem, args.trial, args.out, exports=args.export, fmt=args.format,
-        column_map=args.map, preset=args.preset, time_unit=args.time_unit,
-        jitter_tol=args.jitter_tol, start=args.start, applied=args.applied,
-        flight=args.flight, check_limits=args.check_limits,
+        **log_reading(args), check_limits=args.check_limits,
         signal_source="model" if args.model_signals else "measured",
         report=lambda line: print(line, flush=True),
         warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr))

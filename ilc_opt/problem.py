@@ -446,13 +446,14 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
     """Load a problem file and call its ``build(**overrides)``.
 
     ``model_from=DIR`` (accepted by every problem) starts the model from the parameters
-    estimated in the last trial of the run in result directory ``DIR``
-    (:func:`ilc_opt.results.estimated_parameters`): ``problem.model`` becomes
-    ``model.with_params(...)``, so the learner (and the prior of any further estimation)
-    starts from the corrected model; the plant is untouched. ``prelearn=K`` (K > 0) then
-    learns the first trial's input on the model itself: ``K`` trials of the problem's law
-    with the model as the plant (noise-free, from ``u0``), the last computed input becoming
-    ``problem.u0`` -- a model-based feed-forward, as good as the model is.
+    estimated in the last trial of the run in result directory ``DIR``, or from a
+    parameter file of ``ilc-opt identify`` (:func:`ilc_opt.results.estimated_parameters`):
+    ``problem.model`` becomes ``model.with_params(...)``, so the learner (and the prior of
+    any further estimation) starts from the corrected model; the plant is untouched.
+    ``prelearn=K`` (K > 0) then learns the first trial's input on the model itself: ``K``
+    trials of the problem's law with the model as the plant (noise-free, from ``u0``), the
+    last computed input becoming ``problem.u0`` -- a model-based feed-forward, as good as
+    the model is.
     """
     model_from = overrides.pop(MODEL_FROM, None)
     prelearn = overrides.pop(PRELEARN, 0)
@@ -497,25 +498,24 @@ def _prelearn(problem: Problem, trials: int) -> None:
     problem.settings[PRELEARN] = trials
 
 
-def _start_from_estimate(problem: Problem, directory: Path) -> None:
-    from .results import ResultStore, estimated_parameters
+def _start_from_estimate(problem: Problem, source: Path) -> None:
+    from .results import estimated_parameters
 
     if problem.model is None:
         raise ValueRangeError(f"{MODEL_FROM}: problem {problem.name!r} has no model")
     try:
-        summary = ResultStore(directory).summary()
+        values = estimated_parameters(source)
     except IlcError as exc:
-        raise ValueRangeError(f"{MODEL_FROM}={directory}: {exc}") from None
-    values = estimated_parameters(summary)
+        raise ValueRangeError(f"{MODEL_FROM}={source}: {exc}") from None
     if not values:
-        raise ValueRangeError(f"{MODEL_FROM}={directory}: the run holds no parameter "
+        raise ValueRangeError(f"{MODEL_FROM}={source}: the run holds no parameter "
                               "estimate (run it with estimation on)")
     unknown = sorted(set(values) - set(problem.model.param_labels))
     if unknown:
-        raise ValueRangeError(f"{MODEL_FROM}={directory}: parameters {unknown} are not the "
+        raise ValueRangeError(f"{MODEL_FROM}={source}: parameters {unknown} are not the "
                               f"model's {list(problem.model.param_labels)}")
     problem.model = problem.model.with_params(values)
-    problem.settings[MODEL_FROM] = str(directory)
+    problem.settings[MODEL_FROM] = str(source)
 
 
 def resolve_problem(name: str) -> Path:

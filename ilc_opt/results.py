@@ -150,15 +150,40 @@ def estimate_row(fit: ParameterFit) -> dict[str, Any]:
             "fit_trials": int(fit.trials)}
 
 
-def estimated_parameters(summary: Mapping[str, Any]) -> dict[str, float]:
-    """``{label: value}`` of the last trial's parameter estimate in a ``summary.json``
-    body (the corrected model a later run can start from); empty when it has none."""
-    for row in reversed(list(summary.get("trials") or [])):
-        est = row.get("estimate") if isinstance(row, Mapping) else None
-        if isinstance(est, Mapping) and isinstance(est.get("parameters"), Mapping):
-            return {str(k): float(v["value"]) for k, v in est["parameters"].items()
-                    if isinstance(v, Mapping) and _numeric(v.get("value"))}
-    return {}
+def _estimate_values(est: Any) -> dict[str, float]:
+    if not (isinstance(est, Mapping) and isinstance(est.get("parameters"), Mapping)):
+        return {}
+    return {str(k): float(v["value"]) for k, v in est["parameters"].items()
+            if isinstance(v, Mapping) and isinstance(v.get("value"), int | float)
+            and np.isfinite(float(v["value"]))}
+
+
+def estimated_parameters(source: str | Path) -> dict[str, float]:
+    """``{label: value}`` of a parameter estimate: the last trial's of the run in result
+    directory ``source`` (its ``summary.json``), or that of a parameter file
+    (``ilc-opt identify --out FILE``); empty when the run holds none.
+
+    Raises
+    ------
+    ResultsError
+        If ``source`` is neither a result directory nor a readable parameter file.
+    """
+    path = Path(source)
+    if path.is_dir():
+        rows = ResultStore(path).summary().get("trials") or []
+        for row in reversed(rows):
+            values = _estimate_values(row.get("estimate") if isinstance(row, Mapping) else None)
+            if values:
+                return values
+        return {}
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ResultsError(f"{path}: neither a result directory nor a readable parameter "
+                           f"file ({exc})") from None
+    if not isinstance(body, Mapping) or "estimate" not in body:
+        raise ResultsError(f"{path}: not a parameter file (no 'estimate' entry)")
+    return _estimate_values(body["estimate"])
 
 
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -121,7 +121,7 @@ LAYERS = {
     3: ("learn", "runner", "domain", "problem", "results", "metrics", "logs",
         "repeatability",
         "plots", "constraint_plots", "report"),
-    4: ("sweep", "sweep_cli", "cli", "cli_update", "notebook", "bench"),
+    4: ("sweep", "sweep_cli", "cli", "cli_update", "cli_identify", "notebook", "bench"),
     5: ("domains",),
 }
 

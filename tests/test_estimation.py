@@ -175,3 +175,40 @@ def test_a_run_records_its_estimates_and_a_later_run_starts_from_them(tmp_path, 
         assert main(["run", str(MSD), "--out", str(nominal_dir), "--no-plots",
                      "--set", "estimate=off"]) == 0
         build_problem(MSD, model_from=str(nominal_dir))
+
+
+def _log(path: Path, problem, u: np.ndarray, trial: int) -> Path:
+    """A CSV flight log of one trial of ``problem`` flown with ``u``: time, f, q, dq."""
+    meas = problem.plant.run(u, trial)
+    t = np.arange(len(u)) * problem.dt
+    rows = ["time,f,q,dq"] + [f"{t[k]:.17g},{u[k, 0]:.17g},{meas.y[k, 0]:.17g},"
+                              f"{meas.x[k, 1]:.17g}" for k in range(len(u))]
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    return path
+
+
+def test_identify_fits_logged_trials_and_a_run_starts_from_the_file(tmp_path, capsys):
+    problem = build_problem(MSD, noise=0.0)  # noisy logged states bias one-step residuals
+    N = problem.reference.N
+    logs = [_log(tmp_path / f"flight_{j}.csv", problem,
+                 (j + 1) * np.sin(np.linspace(0.0, 9.0, N))[:, None], j) for j in range(2)]
+    params = tmp_path / "params.json"
+    argv = ["identify", str(MSD), "--out", str(params), "--set", "noise=0"]
+    for log in logs:
+        argv += ["--trial", str(log)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "fit of 2 trial(s)" in out and f"wrote {params}" in out
+    body = json.loads(params.read_text())
+    assert body["format"] == "ilc_opt.parameters/1" and len(body["sources"]) == 2
+    fitted = body["estimate"]["parameters"]
+    for lab, v in TRUE.items():  # every state logged: one-step residuals
+        assert fitted[lab]["value"] == pytest.approx(v, rel=1e-6), lab
+    started = build_problem(MSD, model_from=str(params))
+    assert started.model.params() == pytest.approx([fitted[k]["value"] for k in "mkc"])
+    # refusing to overwrite a log, and a problem that declares nothing to estimate
+    assert main(["identify", str(MSD), "--trial", str(logs[0]), "--out", str(logs[0])]) == 2
+    assert "refusing to overwrite an input" in capsys.readouterr().err
+    assert main(["identify", str(MSD), "--trial", str(logs[0]), "--out",
+                 str(tmp_path / "p.json"), "--set", "estimate=off"]) == 2
+    assert "declares no parameters to estimate" in capsys.readouterr().err
