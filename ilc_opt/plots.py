@@ -36,6 +36,7 @@ __all__ = [
     "plot_metric_panels",
     "plot_outputs",
     "plot_error_surface",
+    "plot_estimates",
     "default_trials",
     "save_figure",
     "new_figure",
@@ -248,6 +249,60 @@ def plot_metric_panels(
     style_axes(axes[-1])
     if title:
         fig.suptitle(title, fontsize=LABEL_FONT)
+    return save_figure(fig, path)
+
+
+def plot_estimates(
+    rows: Sequence[Mapping[str, Any]] | Mapping[str, Any],
+    path: str | Path | None = None,
+    *,
+    title: str | None = None,
+) -> Figure | None:
+    """The parameter estimate of every trial, one panel per parameter: the estimate with
+    its standard deviation (filled: identified; hollow: kept at its prior), the prior and
+    its standard deviation as a band. From the ``estimate`` entries of summary rows;
+    returns None (and writes nothing) when no row has one."""
+    body = rows.get("trials", []) if isinstance(rows, Mapping) else rows
+    found = [(int(r["trial"]), r["estimate"]["parameters"]) for r in body
+             if isinstance(r.get("estimate"), Mapping)]
+    if not found:
+        return None
+    labels = list(found[-1][1])
+    ncol = 2 if len(labels) > 3 else 1
+    nrow = -(-len(labels) // ncol)
+    fig = new_figure(max(2.6, 0.8 + 1.7 * nrow))
+    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True, squeeze=False)).ravel()
+    for ax, lab in zip(axes, labels, strict=False):
+        pts = [(j, p[lab]) for j, p in found if lab in p]
+        j = np.array([t for t, _ in pts], dtype=float)
+        v = np.array([e["value"] for _, e in pts], dtype=float)
+        sd = np.array([e["std"] for _, e in pts], dtype=float)
+        ident = np.array([bool(e["identified"]) for _, e in pts])
+        prior, prior_sd = float(pts[-1][1]["prior"]), float(pts[-1][1]["std"])
+        prior_sd = max((float(e["std"]) for _, e in pts if not e["identified"]),
+                       default=prior_sd)
+        ax.axhline(prior, color="0.4", linestyle="--", linewidth=1.0, label="prior")
+        if not ident.all():
+            ax.axhspan(prior - prior_sd, prior + prior_sd, color="0.85", alpha=0.6)
+        if not ident.any():
+            ax.set_title("not identified: kept at its prior (band: prior std)",
+                         fontsize=FONT - 1)
+        for mask, face in ((ident, "C0"), (~ident, "none")):
+            if mask.any():
+                ax.errorbar(j[mask], v[mask], yerr=sd[mask], fmt="o", markersize=4,
+                            color="C0", markerfacecolor=face, capsize=2, linewidth=1.0,
+                            label="estimate ± std" if face == "C0" else "kept at prior")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        style_axes(ax)
+    for ax in axes[len(labels):]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=FONT - 1, loc="best")
+    for ax in axes[max(0, len(labels) - ncol):len(labels)]:  # the lowest panel per column
+        ax.set_xlabel("trial $j$")
+        ax.tick_params(labelbottom=True)
+    fig.suptitle(title or "parameter estimates per trial", fontsize=LABEL_FONT)
     return save_figure(fig, path)
 
 

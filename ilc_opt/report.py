@@ -6,9 +6,10 @@ Writes into the result directory: ``error_norms.png`` (log scale per trial),
 metrics per trial, one panel per unit), ``violations.png`` (the measured violation of
 every constraint group per trial, one panel per unit) and ``activity.png`` (active rows
 per group of each update, the trust-region radius) -- labels and units from the metric
-registry stored in ``summary.json`` -- and, with the problem at hand,
-``constraints.png`` (every input and every constraint group against its bounds,
-:func:`ilc_opt.constraint_plots.plot_constraints`) and the domain's own plots
+registry stored in ``summary.json`` --, ``estimates.png`` (the parameter estimates per
+trial, when the run estimated any: :func:`ilc_opt.plots.plot_estimates`) and, with the
+problem at hand, ``constraints.png`` (every input and every constraint group against its
+bounds, :func:`ilc_opt.constraint_plots.plot_constraints`) and the domain's own plots
 (:meth:`ilc_opt.domain.Domain.draw_plots`).
 """
 
@@ -23,6 +24,7 @@ from .plots import (
     default_trials,
     plot_error_norms,
     plot_error_surface,
+    plot_estimates,
     plot_metric_panels,
     plot_outputs,
 )
@@ -34,7 +36,7 @@ __all__ = ["draw_plots", "plot_files", "CORE_PLOT_FILES"]
 
 #: the files :func:`draw_plots` may write for every problem
 CORE_PLOT_FILES = ("error_norms.png", "outputs.png", "error_surface.png", "metrics.png",
-                   "violations.png", "activity.png", "constraints.png")
+                   "violations.png", "activity.png", "estimates.png", "constraints.png")
 
 
 def plot_files(problem: Problem | None) -> tuple[str, ...]:
@@ -98,6 +100,9 @@ def draw_plots(
         if plot_metric_panels(rows, registry.of_kind(kind), directory / name,
                               title=title) is not None:
             written.append(directory / name)
+    if plot_estimates(rows, directory / "estimates.png",
+                      title=f"{summary.get('problem') or ''}: parameter estimates") is not None:
+        written.append(directory / "estimates.png")
     if problem is not None and problem.model is not None:
         plot_constraints(history, list(problem.constraints or ()),
                          lambda record: signal_lookup(problem, record), dt,
