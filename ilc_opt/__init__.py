@@ -18,21 +18,29 @@ The public API, importable from the package root:
 Application domains live in :mod:`ilc_opt.domains` (the quadrotor inspection study:
 :mod:`ilc_opt.domains.quadrotor`) and are imported from there.
 
-Layers (a module imports modules of its own layer or of earlier ones only; checked by
-``tests/test_architecture.py``):
+The package is laid out by layer; a module imports modules of its own layer or of earlier
+ones only (checked by ``tests/test_architecture.py``, which maps each package prefix to its
+layer):
 
-1. foundations: ``errors``, ``_validate``, ``_vec``, ``_atomic``, ``_lock``, ``_manifest``,
-   ``_codegen``, ``sizing``, ``weights``, ``integrators``;
-2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
-   ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``safety``,
-   ``qp``, ``laws``;
-3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
-   registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
-   ``logs`` (logged trials and ``ilc-opt update``), ``plots``, ``constraint_plots``,
-   ``report``;
-4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``cli_update``, ``notebook``, ``bench``;
-5. domains (``domains.quadrotor``) on top of 1-3; no module above imports one (the
-   benchmark loads the quadrotor study from its problem file).
+1. foundations at the root: :mod:`ilc_opt.errors` and the private helpers ``_validate``
+   (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C) and
+   ``_version``;
+2. :mod:`ilc_opt.core` -- the modelling layer: models, linearisations, references, weights,
+   feedback, filters, plants, constraints and the safeguards of a constrained update;
+3. :mod:`ilc_opt.qp` -- constrained updates as sparse QPs;
+4. :mod:`ilc_opt.laws` -- the learning laws and their registry;
+5. :mod:`ilc_opt.learning` -- one learning step, the trial runner, repeatability and
+   convergence analysis;
+6. :mod:`ilc_opt.problems` -- problems, problem files and the :class:`Domain` protocol with
+   the metric registry;
+7. :mod:`ilc_opt.io` -- the result store, the summary rows of a run and logged trials;
+8. :mod:`ilc_opt.plots` -- the plots of a run, of its constraints and a result directory's
+   standard set;
+9. :mod:`ilc_opt.sweep` -- parameter sweeps and Monte Carlo runs;
+10. :mod:`ilc_opt.commands` -- the ``ilc-opt`` command, its subcommands, the benchmark and
+    the notebooks' helpers;
+11. :mod:`ilc_opt.domains` -- application domains, on top of the generic layers; no generic
+    module imports one (the benchmark loads the quadrotor study from its problem file).
 """
 
 from importlib import import_module
@@ -43,25 +51,26 @@ from typing import Any
 #: and ``ilc-opt --help`` do not pay for NumPy, SciPy and CasADi
 _LAZY = {
     **dict.fromkeys(("ConstraintGroup", "InputRate", "LinearRows", "SignalBounds",
-                     "group_violation"), "constraints"),
-    **dict.fromkeys(("Domain", "MetricRegistry", "MetricSpec", "PlotContext"), "domain"),
+                     "group_violation"), "core.constraints"),
+    **dict.fromkeys(("Domain", "MetricRegistry", "MetricSpec", "PlotContext"),
+                    "problems.domain"),
     **dict.fromkeys(("ConstraintError", "IlcError", "InfeasibleError", "LabelError",
                      "ModelError", "ProblemFileError", "ShapeError", "SolverError",
                      "TaskError", "ValueRangeError"), "errors"),
-    **dict.fromkeys(("PID", "StateFeedback", "closed_loop", "lqr_hover"), "feedback"),
-    **dict.fromkeys(("ZeroPhaseLowpass", "NoiseMatchedLowpass"), "filters"),
+    **dict.fromkeys(("PID", "StateFeedback", "closed_loop", "lqr_hover"), "core.feedback"),
+    **dict.fromkeys(("ZeroPhaseLowpass", "NoiseMatchedLowpass"), "core.filters"),
     **dict.fromkeys(("LAWS", "ConstrainedNormOptimal", "DType", "Gradient", "LawUpdate",
                      "LearningLaw", "LiftedNormOptimal", "Newton", "NoLearning",
                      "NormOptimal", "PDType", "PIDType", "PType", "law_names", "make_law"),
                     "laws"),
-    "LinearModel": "linear_model",
-    **dict.fromkeys(("LTV", "Signal"), "ltv"),
-    **dict.fromkeys(("metric_registry", "trial_metrics"), "metrics"),
-    **dict.fromkeys(("Model", "Trajectory"), "model"),
-    **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant"), "plants"),
-    **dict.fromkeys(("Problem", "apply_settings", "build_problem"), "problem"),
-    "Reference": "reference",
-    **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "runner"),
+    "LinearModel": "core.linear_model",
+    **dict.fromkeys(("LTV", "Signal"), "core.ltv"),
+    **dict.fromkeys(("metric_registry", "trial_metrics"), "io.metrics"),
+    **dict.fromkeys(("Model", "Trajectory"), "core.model"),
+    **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant"), "core.plants"),
+    **dict.fromkeys(("Problem", "apply_settings", "build_problem"), "problems.problem"),
+    "Reference": "core.reference",
+    **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "learning.runner"),
 }
 
 

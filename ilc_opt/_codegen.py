@@ -12,7 +12,7 @@ compilation fails, the interpreted form is used (the caller caches the result pe
 The setting :func:`codegen_mode` reads ``ILC_OPT_CODEGEN``: ``"0"`` (never), ``"1"``
 (always) or ``"auto"`` (default: from :data:`AUTO_MIN_N` samples on, where the
 interpreter's cost outweighs the one-off compile of a second or two).
-:class:`~ilc_opt.model.Model` compiles the whole trial function (the loop over the samples
+:class:`~ilc_opt.core.model.Model` compiles the whole trial function (the loop over the samples
 included), once per model and horizon (timings: docs/performance.md).
 
 The hand-written kernels are C files shipped as package data (``*.c`` beside the modules

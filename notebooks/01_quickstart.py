@@ -37,6 +37,7 @@ import numpy as np
 
 import ilc_opt
 from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, run_trials
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
 from ilc_opt.domains.quadrotor import (
     HEADING_FRAME,
     WIND_FORCES,
@@ -46,7 +47,6 @@ from ilc_opt.domains.quadrotor import (
 )
 from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, compile_task
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import plot_error_norms, plot_outputs
 
 SIZE = notebook_size()

@@ -41,10 +41,10 @@
 # %%
 import numpy as np
 
-from ilc_opt.analysis import gradient_beta_bound
-from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
+from ilc_opt.learning.analysis import gradient_beta_bound
 from ilc_opt.plots import plot_error_norms, plot_outputs
-from ilc_opt.problem import build_problem
+from ilc_opt.problems.problem import build_problem
 
 ROOT = repo_root()
 PROBLEM = ROOT / "problems" / "attitude_sine_step.py"

@@ -43,10 +43,10 @@ import dataclasses
 
 import numpy as np
 
-from ilc_opt.analysis import gradient_beta_bound
-from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
+from ilc_opt.learning.analysis import gradient_beta_bound
 from ilc_opt.plots import plot_error_norms, plot_error_surface, plot_outputs
-from ilc_opt.problem import build_problem, load_problem_module
+from ilc_opt.problems.problem import build_problem, load_problem_module
 
 ROOT = repo_root()
 PROBLEM = ROOT / "problems" / "p2p_six_points.py"

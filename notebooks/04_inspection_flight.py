@@ -45,19 +45,19 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ilc_opt.constraints import group_violation
-from ilc_opt.domain import ERROR_NORM
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
+from ilc_opt.core.constraints import group_violation
 from ilc_opt.domains.quadrotor import (
     plot_flight_path_3d,
     plot_rotor_speeds,
     rotor_speed_limits,
     task_scene,
 )
+from ilc_opt.io.metrics import signal_lookup, trial_metrics
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.metrics import signal_lookup, trial_metrics
-from ilc_opt.notebook import notebook_size, repo_root, show
 from ilc_opt.plots import default_trials, plot_error_norms
-from ilc_opt.problem import build_problem
+from ilc_opt.problems.domain import ERROR_NORM
+from ilc_opt.problems.problem import build_problem
 
 SIZE = notebook_size()
 SMALL = SIZE == "small"

@@ -50,7 +50,7 @@ import time
 
 from IPython.display import Markdown, display
 
-from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
 from ilc_opt.sweep import format_table, local_client, plot_sweep, run_sweep
 
 SIZE = notebook_size()

@@ -38,13 +38,13 @@
 # %%
 import numpy as np
 
-from ilc_opt.constraint_plots import display_offset, group_rows, plot_constraints
-from ilc_opt.constraints import group_violation
-from ilc_opt.learn import learn_step
-from ilc_opt.metrics import signal_lookup
-from ilc_opt.notebook import notebook_size, repo_root, show
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
+from ilc_opt.core.constraints import group_violation
+from ilc_opt.io.metrics import signal_lookup
+from ilc_opt.learning.learn import learn_step
 from ilc_opt.plots import new_figure, style_axes
-from ilc_opt.problem import build_problem
+from ilc_opt.plots.constraints import display_offset, group_rows, plot_constraints
+from ilc_opt.problems.problem import build_problem
 
 SMALL = notebook_size() == "small"
 problem = build_problem(repo_root() / "problems" / "opl_inspection.py", dt=0.04)

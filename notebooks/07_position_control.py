@@ -55,8 +55,8 @@ import numpy as np
 from IPython.display import Markdown, display
 from matplotlib.figure import Figure
 
-from ilc_opt.notebook import notebook_size, repo_root, show
-from ilc_opt.problem import build_problem
+from ilc_opt.commands.notebook import notebook_size, repo_root, show
+from ilc_opt.problems.problem import build_problem
 from ilc_opt.sweep import local_client, run_sweep
 
 SIZE = notebook_size()

@@ -13,7 +13,7 @@ import opl_inspection
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import inspection_problem
 from ilc_opt.domains.quadrotor.tasks import Recharge
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS, "trials": 15,
             "rest": 1.5,        # time at rest on the charger after docking [s]

@@ -11,7 +11,7 @@ import opl_inspection
 
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import inspection_problem
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS, "mass_scale": 1.2, "time_scale": 0.7, "trials": 15}
 

@@ -14,7 +14,7 @@ import opl_inspection
 
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import inspection_problem
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS, "thrust_to_weight": 1.3, "trials": 15}
 

@@ -12,7 +12,7 @@ import opl_inspection
 
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import inspection_problem
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS, "tube": 0.03, "trials": 15}
 

@@ -20,7 +20,7 @@ import opl_inspection
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import inspection_problem
 from ilc_opt.domains.quadrotor.tasks import FollowConductor
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**opl_inspection.DEFAULTS,
             "plane_tol": 0.02,     # half-width of the slab around the span's plane [m]

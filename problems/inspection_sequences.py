@@ -30,7 +30,7 @@ from ilc_opt.domains.quadrotor.tasks import (
     Task,
     Transition,
 )
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {
     **QUADROTOR_DEFAULTS,

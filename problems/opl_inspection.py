@@ -18,7 +18,7 @@ import numpy as np
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import QUADROTOR_DEFAULTS, inspection_problem, with_tube
 from ilc_opt.domains.quadrotor.tasks import Dock, FollowConductor, Hold, Task, Transition
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {
     **QUADROTOR_DEFAULTS,

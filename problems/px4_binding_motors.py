@@ -16,7 +16,7 @@ import px4_inspection
 
 from ilc_opt import Problem
 from ilc_opt.domains.quadrotor.px4 import px4_problem
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {**px4_inspection.DEFAULTS, "variant": "short", "t_max": 3.2,
             "positioning": "precise", "accel_margin": 1.0}

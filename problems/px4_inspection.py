@@ -28,7 +28,7 @@ from ilc_opt import Problem
 from ilc_opt.domains.quadrotor import with_tube
 from ilc_opt.domains.quadrotor.px4 import PX4_DEFAULTS, px4_problem
 from ilc_opt.domains.quadrotor.tasks import Dock, FollowConductor, Hold, Task, Transition
-from ilc_opt.problem import apply_settings
+from ilc_opt.problems.problem import apply_settings
 
 DEFAULTS = {
     **PX4_DEFAULTS,

@@ -60,10 +60,10 @@ from ilc_opt import (
     lqr_hover,
     make_law,
 )
-from ilc_opt.domain import MetricSpec, PlotContext, SignalLookup
 from ilc_opt.domains.quadrotor import WIND_FORCES, QuadrotorParams, quadrotor
 from ilc_opt.domains.quadrotor.cascade import CascadedPID
-from ilc_opt.runner import TrialRecord
+from ilc_opt.learning.runner import TrialRecord
+from ilc_opt.problems.domain import MetricSpec, PlotContext, SignalLookup
 
 __all__ = ["DEFAULTS", "FEEDBACK", "reference", "build", "AxisErrorNorms"]
 

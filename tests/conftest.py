@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from ilc_opt.linear_model import LinearModel
+from ilc_opt.core.linear_model import LinearModel
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

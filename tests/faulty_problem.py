@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from ilc_opt.errors import IlcError
-from ilc_opt.problem import apply_settings, load_problem_module
+from ilc_opt.problems.problem import apply_settings, load_problem_module
 
 _LTI = load_problem_module(Path(__file__).resolve().parents[1] / "problems" / "user_lti.py")
 

@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_opt.analysis import (
+from ilc_opt.core.ltv import LTV
+from ilc_opt.core.reference import Reference
+from ilc_opt.errors import ShapeError, ValueRangeError
+from ilc_opt.laws import DType, Gradient, Newton, NormOptimal, PType
+from ilc_opt.learning.analysis import (
     error_transition,
     gradient_beta_bound,
     induced_norm,
@@ -14,10 +18,6 @@ from ilc_opt.analysis import (
     operator_norm,
     spectral_radius,
 )
-from ilc_opt.errors import ShapeError, ValueRangeError
-from ilc_opt.laws import DType, Gradient, Newton, NormOptimal, PType
-from ilc_opt.ltv import LTV
-from ilc_opt.reference import Reference
 
 
 def random_ltv(N: int = 15) -> LTV:

@@ -4,9 +4,11 @@
   inside functions and under ``TYPE_CHECKING``);
 * no module imports a ``_private`` name of another module (package-internal helper
   *modules* such as ``ilc_opt._validate`` are allowed);
-* no module outside ``ilc_opt.domains.quadrotor`` imports it, except the benchmark
-  (``ilc_opt.bench``, whose case is the quadrotor study); importing every generic module
-  leaves the quadrotor domain unimported; no generic module spells a quadrotor metric name.
+* every module's layer is that of its longest matching package prefix in :data:`LAYERS`;
+  it imports modules of its own layer or of earlier ones only;
+* no module outside ``ilc_opt.domains.quadrotor`` imports it (the benchmark loads the
+  quadrotor study from its problem file); importing every generic module leaves the
+  quadrotor domain unimported; no generic module spells a quadrotor metric name.
 """
 
 from __future__ import annotations
@@ -112,27 +114,44 @@ def test_the_module_graph_has_no_cycle():
     assert _cycles(graph) == []
 
 
-#: the layers of the package docstring; a module imports modules of its layer or above
-LAYERS = {
-    1: ("errors", "_version", "_validate", "_vec", "_atomic", "_json", "_lock", "_manifest",
-        "_codegen", "sizing", "weights", "integrators"),
-    2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
-        "plants", "analysis", "safety", "qp", "laws"),
-    3: ("learn", "runner", "domain", "problem", "results", "metrics", "logs",
-        "repeatability",
-        "plots", "constraint_plots", "report"),
-    4: ("sweep", "sweep_cli", "cli", "cli_update", "notebook", "bench"),
-    5: ("domains",),
-}
+#: the layers of the package docstring, lowest first: a module imports modules of its own
+#: layer or of earlier ones; a layer is a tuple of package prefixes (add a subpackage by
+#: adding its prefix to a layer, or a new tuple where it belongs)
+ORDER: tuple[tuple[str, ...], ...] = (
+    ("ilc_opt.errors", "ilc_opt._version", "ilc_opt._validate", "ilc_opt._vec",
+     "ilc_opt._codegen"),
+    ("ilc_opt.core",),
+    ("ilc_opt.qp",),
+    ("ilc_opt.laws",),
+    ("ilc_opt.learning",),
+    ("ilc_opt.problems",),
+    ("ilc_opt.io",),
+    ("ilc_opt.plots",),
+    ("ilc_opt.sweep",),
+    ("ilc_opt.commands",),
+    ("ilc_opt.domains",),
+)
+#: package prefix -> layer (1 = lowest)
+LAYERS: dict[str, int] = {prefix: k for k, group in enumerate(ORDER, 1) for prefix in group}
 
 
 def _layer(module: str) -> int:
+    """The layer of a module: that of its longest matching package prefix."""
     if module == "ilc_opt":
-        return 6  # the package root re-exports the public API of layers 1-3
-    top = module.split(".")[1]
-    found = [k for k, names in LAYERS.items() if top in names]
-    assert found, f"{module}: give ilc_opt.{top} a layer in LAYERS (and the package docstring)"
-    return found[0]
+        return len(ORDER) + 1  # the package root re-exports the public API of the layers
+    found = [p for p in LAYERS if module == p or module.startswith(p + ".")]
+    assert found, f"{module}: give it a layer in ORDER (and the package docstring)"
+    return LAYERS[max(found, key=len)]
+
+
+def test_every_module_has_a_layer():
+    assert {_layer(m) for m in MODULES} == set(range(1, len(ORDER) + 2))
+
+
+def test_the_longest_prefix_gives_the_layer():
+    assert _layer("ilc_opt.core.model") == LAYERS["ilc_opt.core"]
+    assert _layer("ilc_opt.io.logs.ulog") == LAYERS["ilc_opt.io"]
+    assert _layer("ilc_opt.errors") == 1
 
 
 def test_modules_import_only_their_layer_or_the_ones_above():
@@ -161,7 +180,7 @@ def test_only_the_domain_imports_the_quadrotor_domain():
 
 def test_generic_modules_do_not_spell_quadrotor_metric_names():
     from ilc_opt.domains.quadrotor import QuadrotorDomain, inspection_problem  # noqa: F401
-    from ilc_opt.problem import build_problem
+    from ilc_opt.problems.problem import build_problem
 
     problem = build_problem(REPO / "problems" / "opl_inspection.py")
     names = {m.name for m in problem.domain.metrics}

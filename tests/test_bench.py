@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ilc_opt import bench
-from ilc_opt.cli import main
+from ilc_opt.commands import bench
+from ilc_opt.commands.cli import main
 
 TINY = (120, 240)
 PHASES = {"simulate", "linearize", "noilc_riccati", "p2p_noilc_riccati", "qp_setup",
@@ -131,8 +131,8 @@ def test_import_and_cli_help_load_no_numerical_library():
     import subprocess
     import sys
 
-    code = ("import sys, ilc_opt, ilc_opt.cli\n"
-            "try:\n    ilc_opt.cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
+    code = ("import sys, ilc_opt, ilc_opt.commands.cli\n"
+            "try:\n    ilc_opt.commands.cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
             "heavy = [m for m in ('numpy', 'scipy', 'casadi', 'matplotlib') if m in sys.modules]\n"
             "print('HEAVY', heavy)\n"
             "assert ilc_opt.Reference.__name__ == 'Reference'\n"

@@ -20,8 +20,8 @@ from ilc_opt import closed_loop
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 from ilc_opt.domains.quadrotor.cascade import CascadedPID, thrust_attitude_setpoints
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.problems.problem import build_problem
 
 P = QuadrotorParams()
 DT = 0.02

@@ -20,7 +20,7 @@ LTI = str(REPO / "problems" / "user_lti.py")
 
 def ilc_opt(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", "ilc_opt.cli", *args], cwd=REPO, env=env,
+    proc = subprocess.run([sys.executable, "-m", "ilc_opt.commands.cli", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
@@ -64,7 +64,7 @@ def test_run_writes_results_plots_and_summary(tmp_path):
 
 @pytest.mark.slow
 def test_update_from_logged_csv_matches_in_process_update(tmp_path):
-    from ilc_opt.problem import build_problem
+    from ilc_opt.problems.problem import build_problem
 
     problem = build_problem(LTI, noise=0.0)
     N, dt = problem.reference.N, problem.dt
@@ -79,12 +79,12 @@ def test_update_from_logged_csv_matches_in_process_update(tmp_path):
             w.writerow([t * dt, repr(float(u[t, 0])), repr(float(meas.y[t, 0]))])
     nxt = tmp_path / "next.csv"
     ilc_opt("update", LTI, "--trial", str(log), "--out", str(nxt), "--set", "noise=0")
-    from ilc_opt.logs.export import read_export
+    from ilc_opt.io.logs.export import read_export
 
     data = read_export(nxt)  # provenance comment lines, time, input, predicted outputs
     assert data.input_labels == ("f",) and set(data.predicted) == {"q", "dq"}
     assert data.metadata["problem"] == "user_lti" and data.metadata["source"] == str(log)
-    from ilc_opt.learn import linearize_trial
+    from ilc_opt.learning.learn import linearize_trial
 
     e = problem.reference.error(meas.y)
     ltv = linearize_trial(problem.model, u, meas.__class__(y=meas.y), problem.x0, None)
@@ -102,10 +102,10 @@ def test_update_takes_one_path_and_writes_the_documented_next_input_file(tmp_pat
     """With or without log options, ``update`` writes the same file (docs/plant_protocol.md,
     "The next-input file"): provenance and units comments, header, ``k dt`` and %.17g rows;
     it reads back as ``--applied`` bit for bit, whatever ``--out`` is called."""
-    from ilc_opt.cli import main
-    from ilc_opt.logs.csv_log import read_csv_series
-    from ilc_opt.logs.update import read_trial, update_from_log
-    from ilc_opt.problem import build_problem
+    from ilc_opt.commands.cli import main
+    from ilc_opt.io.logs.csv_log import read_csv_series
+    from ilc_opt.io.logs.update import read_trial, update_from_log
+    from ilc_opt.problems.problem import build_problem
 
     problem = build_problem(LTI, noise=0.0)
     N, dt = problem.reference.N, problem.dt
@@ -147,9 +147,9 @@ def test_list_shows_problems_with_descriptions():
 
 def _start(out: Path, *args: str) -> subprocess.Popen:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run", LTI, "--out", str(out),
-                             *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen([sys.executable, "-m", "ilc_opt.commands.cli", "run", LTI,
+                             "--out", str(out), *args], cwd=REPO, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def _wait(condition, what: str, timeout: float = 120) -> None:
@@ -167,7 +167,7 @@ def test_concurrent_writers_kill_and_resume_equal_an_uninterrupted_run(tmp_path)
     the end: the trials equal those of an uninterrupted run."""
     full, part = tmp_path / "full", tmp_path / "part"
     common = ["--set", "T=20", "--set", "seed=5", "--no-plots", "--quiet"]
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     assert main(["run", LTI, "--trials", "12", "--out", str(full), *common]) == 0
     trials = lambda: len(list(part.glob("trial_*.npz")))  # noqa: E731

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from ilc_opt import _codegen
+from ilc_opt.core.feedback import closed_loop, lqr_hover
 from ilc_opt.domains.quadrotor import quadrotor
-from ilc_opt.feedback import closed_loop, lqr_hover
 
 pytestmark = pytest.mark.skipif(_codegen._compiler() is None, reason="no C compiler")
 

@@ -1,7 +1,7 @@
 """A new constraint kind is one class: the kinds below are defined here and nowhere else,
 and the QP builder, the constrained law with its safeguards, the introspection of an
 update, the metrics and the constraint plots take them through the protocol of
-:class:`~ilc_opt.constraints.ConstraintGroup` alone."""
+:class:`~ilc_opt.core.constraints.ConstraintGroup` alone."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt.constraint_plots import plot_constraints
-from ilc_opt.constraints import ConstraintGroup, GroupRows, group_violation
+from ilc_opt.core.constraints import ConstraintGroup, GroupRows, group_violation
 from ilc_opt.errors import ConstraintError
+from ilc_opt.io.metrics import metric_registry, signal_lookup, trial_metrics
 from ilc_opt.laws import make_law
-from ilc_opt.metrics import metric_registry, signal_lookup, trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.plots.constraints import plot_constraints
+from ilc_opt.problems.problem import build_problem
 from ilc_opt.qp.builder import NormOptimalQP
 from ilc_opt.qp.introspect import configuration_warnings
 

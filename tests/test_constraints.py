@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import InputRate, LinearRows, SignalBounds, group_violation
+from ilc_opt.core.constraints import InputRate, LinearRows, SignalBounds, group_violation
 from ilc_opt.domains.quadrotor import QuadrotorParams, cable_tube, rotor_speed_limits
 from ilc_opt.errors import ConstraintError
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from ilc_opt.core.linear_model import LinearModel
+from ilc_opt.core.ltv import LTV
+from ilc_opt.core.model import Model
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
 from ilc_opt.errors import IlcError, LabelError, ShapeError, ValueRangeError
-from ilc_opt.linear_model import LinearModel
-from ilc_opt.ltv import LTV
-from ilc_opt.model import Model
 
 rng = np.random.default_rng(1234)
 

@@ -25,10 +25,11 @@ MODULES = _modules_with_examples()
 
 
 def test_main_objects_have_examples() -> None:
-    for name in ("ilc_opt.model", "ilc_opt.linear_model", "ilc_opt.ltv", "ilc_opt.reference",
+    for name in ("ilc_opt.core.model", "ilc_opt.core.linear_model", "ilc_opt.core.ltv",
+                 "ilc_opt.core.reference",
                  "ilc_opt.laws.norm_optimal", "ilc_opt.laws.gradient", "ilc_opt.laws.newton",
-                 "ilc_opt.laws.riccati", "ilc_opt.laws.constrained", "ilc_opt.runner",
-                 "ilc_opt.problem", "ilc_opt.plants", "ilc_opt.feedback"):
+                 "ilc_opt.laws.riccati", "ilc_opt.laws.constrained", "ilc_opt.learning.runner",
+                 "ilc_opt.problems.problem", "ilc_opt.core.plants", "ilc_opt.core.feedback"):
         assert name in MODULES, f"{name} has no Examples section"
 
 

@@ -39,12 +39,12 @@ from ilc_opt import (
     SimulatedPlant,
     ValueRangeError,
     ZeroPhaseLowpass,
-    cli,
     law_names,
     make_law,
     metric_registry,
 )
-from ilc_opt.problem import build_problem, load_problem_module
+from ilc_opt.commands import cli
+from ilc_opt.problems.problem import build_problem, load_problem_module
 
 REPO = Path(__file__).resolve().parents[1]
 ARM = REPO / "tests" / "problems" / "two_link_arm.py"
@@ -105,7 +105,7 @@ def test_arm_summary_has_only_its_own_metrics(arm_run):
 def test_arm_violation_is_measured_in_the_groups_units():
     """A trial beyond the limits shows its violation in N m and N m/sample."""
     from ilc_opt import trial_metrics
-    from ilc_opt.runner import TrialRecord
+    from ilc_opt.learning.runner import TrialRecord
 
     p = build_problem(ARM)
     N = p.reference.N
@@ -198,15 +198,15 @@ def test_problem_dt_is_the_models_everywhere(tmp_path):
     assert cli.main(["run", str(src), "--trials", "2", "--out", str(out), "--quiet"]) == 0
     assert json.loads((out / "summary.json").read_text())["dt"] == 0.1
     # the plots' time axis spans N * dt = 3 s
+    from ilc_opt.io.results import ResultStore
     from ilc_opt.plots import plot_outputs
-    from ilc_opt.results import ResultStore
 
     store = ResultStore(out)
     fig = plot_outputs(store.load_history(), store.load_reference(),
                        store.summary()["dt"])
     assert fig.axes[0].get_xlim()[1] == pytest.approx(2.9, rel=0.1)
     # a log is read on the model's spacing: one at another rate does not cover the trial
-    from ilc_opt.logs.update import update_from_log
+    from ilc_opt.io.logs.update import update_from_log
 
     N = p.reference.N
     for spacing, ok in ((0.1, True), (0.02, False)):

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ilc_opt.core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass, noise_matched_cutoffs
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.filters import NoiseMatchedLowpass, ZeroPhaseLowpass, noise_matched_cutoffs
 
 DT = 0.02
 T = np.arange(1500) * DT
@@ -60,7 +60,7 @@ def test_fixed_lowpass_has_zero_phase_and_rejects_a_cutoff_at_nyquist():
 def test_inspection_problems_take_the_output_filter_setting_and_name_a_bad_one():
     from pathlib import Path
 
-    from ilc_opt.problem import build_problem
+    from ilc_opt.problems.problem import build_problem
 
     path = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
     assert isinstance(build_problem(path).output_filter, NoiseMatchedLowpass)

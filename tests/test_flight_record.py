@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.logs.csv_log import read_csv_series
-from ilc_opt.logs.flight_record import (
+from ilc_opt.io.logs.csv_log import read_csv_series
+from ilc_opt.io.logs.flight_record import (
     FlightRecordFile,
     read_flight_record,
     record_beside,

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import row_values
+from ilc_opt.core.constraints import row_values
+from ilc_opt.core.feedback import closed_loop, lqr_hover
 from ilc_opt.domains.quadrotor import (
     HEADING_FRAME,
     QuadrotorParams,
@@ -14,7 +15,6 @@ from ilc_opt.domains.quadrotor import (
     rotor_speed_limits,
 )
 from ilc_opt.errors import ConstraintError, ValueRangeError
-from ilc_opt.feedback import closed_loop, lqr_hover
 
 rng = np.random.default_rng(7)
 
@@ -116,8 +116,8 @@ def test_rotor_limit_rows_jacobian_by_finite_differences_on_an_x_vehicle():
 
 @pytest.mark.parametrize("layout", ["+", "x"])
 def test_layout_setting_reaches_the_group_the_metrics_and_the_plant(layout):
-    from ilc_opt.metrics import trial_metrics
-    from ilc_opt.problem import build_problem
+    from ilc_opt.io.metrics import trial_metrics
+    from ilc_opt.problems.problem import build_problem
 
     problem = build_problem("problems/docking.py", trials=1, layout=layout)
     P = problem.domain.rotors
@@ -136,7 +136,7 @@ def test_layout_setting_reaches_the_group_the_metrics_and_the_plant(layout):
 def test_plant_setting_is_checked_and_names_the_missing_extra(monkeypatch):
     import sys
 
-    from ilc_opt.problem import build_problem
+    from ilc_opt.problems.problem import build_problem
 
     with pytest.raises(ValueRangeError, match="plant=gazebo"):
         build_problem("problems/docking.py", trials=1, plant="gazebo")
@@ -156,7 +156,7 @@ def test_rotor_limit_group_of_an_x_vehicle_holds_on_the_plant():
     where unconstrained NOILC on the same flights exceeds it. Both learn through the fixed
     1 Hz output filter: with it NOILC crosses this cap by 2.5 rad/s, with the noise-matched
     default it only reaches it (+0.08 rad/s)."""
-    from ilc_opt.problem import build_problem
+    from ilc_opt.problems.problem import build_problem
 
     def speeds(law):
         problem = build_problem("problems/opl_inspection.py", layout="x",
@@ -184,14 +184,14 @@ def test_plant_side_extras_are_checked_kept_stored_and_looked_up(tmp_path):
     """Generic path of ``Measurement.extras``: a series of the wrong length is refused with
     its name; the runner keeps them per trial, the store writes and reads them back and the
     metrics' signal lookup finds them by name."""
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import Measurement, SimulatedPlant
+    from ilc_opt.core.reference import Reference
     from ilc_opt.errors import ShapeError
+    from ilc_opt.io.metrics import signal_lookup
+    from ilc_opt.io.results import ResultStore
     from ilc_opt.laws import NormOptimal
-    from ilc_opt.linear_model import LinearModel
-    from ilc_opt.metrics import signal_lookup
-    from ilc_opt.plants import Measurement, SimulatedPlant
-    from ilc_opt.problem import Problem
-    from ilc_opt.reference import Reference
-    from ilc_opt.results import ResultStore
+    from ilc_opt.problems.problem import Problem
 
     with pytest.raises(ShapeError, match="extra 'volt'.*\\(5,\\)"):
         Measurement(y=np.zeros((5, 1)), extras={"volt": np.zeros(6)})

@@ -6,7 +6,7 @@ anywhere is "interrupted"; 6 settings checked by name; 7 the first trial's real 
 8 Dask on loopback; 9 duplicated CSV columns; 10 memory estimate; 11 only the run's own
 files are removed; 12 plant exceptions of any type; 13 the sweep's problem copy; 14
 operating-system errors and derived data. Property-based tests (hypothesis) cover the CSV
-reader and the ``--set`` parser. CLI cases run in-process (``ilc_opt.cli.main``) unless a
+reader and the ``--set`` parser. CLI cases run in-process (``ilc_opt.commands.cli.main``) unless a
 real signal or a second process is the point.
 """
 
@@ -34,12 +34,12 @@ import scipy.sparse as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ilc_opt.cli import main
+from ilc_opt.commands.cli import main
 from ilc_opt.errors import IlcError, LabelError, ShapeError, ValueRangeError
-from ilc_opt.logs.csv_log import read_csv_series, read_csv_table
-from ilc_opt.logs.export import NextTrial, export_next
-from ilc_opt.problem import apply_settings, build_problem, check_problem, parse_settings
-from ilc_opt.results import LOCK_FILE, MANIFEST_FILE, ResultStore
+from ilc_opt.io.logs.csv_log import read_csv_series, read_csv_table
+from ilc_opt.io.logs.export import NextTrial, export_next
+from ilc_opt.io.results import LOCK_FILE, MANIFEST_FILE, ResultStore
+from ilc_opt.problems.problem import apply_settings, build_problem, check_problem, parse_settings
 
 REPO = Path(__file__).resolve().parents[1]
 LTI = str(REPO / "problems" / "user_lti.py")
@@ -126,7 +126,7 @@ def test_case01_failed_output_write_leaves_the_old_file(tmp_path):
     out.write_text("time,f\n0,1\n")
     script = f"""
 import resource, signal, numpy as np
-from ilc_opt.logs.export import NextTrial, export_next
+from ilc_opt.io.logs.export import NextTrial, export_next
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (4096, resource.RLIM_INFINITY))
 try:
@@ -265,7 +265,7 @@ def test_case05_ctrl_c_inside_an_osqp_solve_is_not_swallowed(level):
 def test_case05_ctrl_c_records_status_interrupted(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run", LTI, "--trials",
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.commands.cli", "run", LTI, "--trials",
                              "400", "--set", "T=20", "--out", str(out), *QUIET], cwd=REPO,
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
@@ -397,8 +397,8 @@ def test_case10_api_refuses_before_the_first_trial():
 def test_memory_estimate_covers_the_arrays_of_a_run():
     """The estimate is at least the bytes of a real trial's LTV and kept records, and
     within a small factor of them (it is a working-set model, not a bound)."""
-    from ilc_opt.learn import linearize_trial
-    from ilc_opt.sizing import available_memory, estimate_run_memory
+    from ilc_opt.core.sizing import available_memory, estimate_run_memory
+    from ilc_opt.learning.learn import linearize_trial
 
     problem = build_problem(LTI, T=2.0)
     history = problem.run(2)
@@ -463,9 +463,9 @@ def test_case12_plant_exceptions_of_any_type_keep_the_trials(tmp_path, cli, erro
 
 
 def test_case12_api_callable_plant_raising_keeps_the_history():
+    from ilc_opt.core.reference import Reference
     from ilc_opt.laws import PType
-    from ilc_opt.reference import Reference
-    from ilc_opt.runner import run_trials
+    from ilc_opt.learning.runner import run_trials
 
     ref = Reference.full(np.linspace(0.0, 1.0, 20)[:, None], labels=("y",))
     calls = []
@@ -693,7 +693,7 @@ def test_case14_weights_are_checked_before_the_first_trial(tmp_path, cli):
 
 
 def test_case14_constraint_groups_are_checked_before_the_first_trial():
-    from ilc_opt.constraints import SignalBounds
+    from ilc_opt.core.constraints import SignalBounds
     from ilc_opt.errors import ProblemFileError
     from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
@@ -718,7 +718,7 @@ def test_case14_a_full_disk_ends_in_one_line_and_keeps_the_finished_trials(tmp_p
     out = tmp_path / "run"
     script = f"""
 import resource, signal, sys
-from ilc_opt.cli import main
+from ilc_opt.commands.cli import main
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (28_000, resource.RLIM_INFINITY))
 sys.exit(main(["run", {LTI!r}, "--trials", "200", "--out", {str(out)!r}, "--no-plots",

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.problems.problem import build_problem
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
 

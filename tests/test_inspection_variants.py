@@ -22,8 +22,8 @@ import pytest
 from ilc_opt.domains.quadrotor import cable_line, cable_plane
 from ilc_opt.domains.quadrotor.tasks import FollowConductor, Task, compile_task
 from ilc_opt.errors import ConstraintError, TaskError, ValueRangeError
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.problems.problem import build_problem
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 P0, P1 = np.array([1.0, -2.0, -6.0]), np.array([13.0, 3.0, -8.5])  # tilted span

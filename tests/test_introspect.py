@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.io.results import ResultStore
+from ilc_opt.problems.problem import build_problem
 from ilc_opt.qp.introspect import ACTIVE_TOL, update_warnings
-from ilc_opt.results import ResultStore
 
 ARM = Path(__file__).resolve().parent / "problems" / "two_link_arm.py"
 
@@ -104,7 +104,7 @@ def test_zero_rate_limit_warns_naming_the_group():
 
 
 def test_zero_rate_limit_warning_on_the_console(tmp_path, capsys):
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     code = main(["run", str(ARM), "--trials", "3", "--out", str(tmp_path / "r"),
                  "--set", "rate_max=0", "--no-plots"])
@@ -137,7 +137,7 @@ def test_soft_group_multipliers_and_slacks_on_a_double_integrator():
     copies are non-zero exactly on the active rows and are the sensitivity -dJ/db; its
     slacks are zero."""
     from ilc_opt import LinearModel, Reference
-    from ilc_opt.constraints import SignalBounds
+    from ilc_opt.core.constraints import SignalBounds
     from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
     ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],

@@ -10,7 +10,9 @@ import pytest
 import scipy.sparse as sp
 from test_qp import _random_constrained, cable_line, pm_problem, samples_in
 
-from ilc_opt.constraints import SignalBounds
+from ilc_opt.core.constraints import SignalBounds
+from ilc_opt.core.reference import Reference
+from ilc_opt.core.weights import expand_weight, masked_output_weight
 from ilc_opt.qp import NormOptimalQP, QPSolver, available_solvers, build_condensed, kkt_residuals
 from ilc_opt.qp.backends import (
     HPIPMBackend,
@@ -20,8 +22,6 @@ from ilc_opt.qp.backends import (
     qpsolvers_installed,
 )
 from ilc_opt.qp.hpipm_lib import hpipm_available
-from ilc_opt.reference import Reference
-from ilc_opt.weights import expand_weight, masked_output_weight
 
 # qpsolvers passes OSQP's loose defaults (its answers here fail the KKT test, rightly)
 TIGHT = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}}

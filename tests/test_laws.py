@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ilc_opt.core.ltv import LTV
+from ilc_opt.core.reference import Reference
+from ilc_opt.core.weights import expand_weight, masked_output_weight
 from ilc_opt.errors import IlcError, ShapeError, ValueRangeError
 from ilc_opt.laws import (
     DType,
@@ -22,9 +25,6 @@ from ilc_opt.laws import (
     riccati_gains,
 )
 from ilc_opt.laws._riccati_c import kernel as riccati_kernel
-from ilc_opt.ltv import LTV
-from ilc_opt.reference import Reference
-from ilc_opt.weights import expand_weight, masked_output_weight
 
 
 def random_ltv(N: int = 30, nx: int = 3, nu: int = 2, ny: int = 2, *, with_d: bool = True,

@@ -14,10 +14,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ilc_opt.errors import ConstraintError, LabelError, ValueRangeError
-from ilc_opt.logs.export import export_next, jsonable, read_export
-from ilc_opt.logs.trial_log import Series, TrialLayout, assemble_trial, resample
-from ilc_opt.logs.update import learn_from_trial, predicted_violations, read_trial
-from ilc_opt.problem import build_problem, load_problem_module
+from ilc_opt.io.logs.export import export_next, jsonable, read_export
+from ilc_opt.io.logs.trial_log import Series, TrialLayout, assemble_trial, resample
+from ilc_opt.io.logs.update import learn_from_trial, predicted_violations, read_trial
+from ilc_opt.problems.problem import build_problem, load_problem_module
 
 pytest.importorskip("pyulog")
 pytest.importorskip("rosbags")
@@ -449,7 +449,7 @@ def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(stu
 
 
 def test_update_command_reads_a_ulog_and_writes_checked_exports(study, tmp_path, capsys):
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     problem, u, meas = study
     ulg = tmp_path / "flight.ulg"
@@ -470,7 +470,7 @@ def test_update_command_reads_a_ulog_and_writes_checked_exports(study, tmp_path,
 
 
 def test_update_command_names_a_missing_signal(study, tmp_path, capsys):
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     problem, u, meas = study
     ulg = tmp_path / "flight.ulg"
@@ -487,7 +487,7 @@ def test_update_command_names_a_missing_signal(study, tmp_path, capsys):
 
 
 def test_problem_files_import_modules_beside_them(tmp_path):
-    body = ("import helper\nfrom ilc_opt.problem import Problem\n"
+    body = ("import helper\nfrom ilc_opt.problems.problem import Problem\n"
             "VALUE = helper.VALUE\ndef build(**kw):\n    raise RuntimeError\n")
     for name, value in (("a", 1), ("b", 2)):
         d = tmp_path / name
@@ -523,7 +523,7 @@ def test_pid_controller_states_are_reconstructed_from_the_logged_plant_states(tm
 
 def test_check_limits_refuses_an_unconstrained_update_that_breaks_the_docking(
         tmp_path, capsys):
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     problem = build_problem(PROBLEM, law="noilc")
     N = problem.reference.N

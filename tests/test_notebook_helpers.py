@@ -1,4 +1,4 @@
-"""The notebook helpers in ilc_opt.notebook: repo_root, notebook_size and show."""
+"""The notebook helpers in ilc_opt.commands.notebook: repo_root, notebook_size and show."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ilc_opt.commands.notebook import FIGDIR_ENV, SIZE_ENV, notebook_size, repo_root, show
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.notebook import FIGDIR_ENV, SIZE_ENV, notebook_size, repo_root, show
 
 
 def _figure() -> Figure:

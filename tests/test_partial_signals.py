@@ -7,11 +7,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import SignalBounds
+from ilc_opt.core.constraints import SignalBounds
+from ilc_opt.core.model import Model
 from ilc_opt.errors import ConstraintError, ModelError
-from ilc_opt.learn import check_measured_signals, model_signals
-from ilc_opt.logs.trial_log import TrialData
-from ilc_opt.model import Model
+from ilc_opt.io.logs.trial_log import TrialData
+from ilc_opt.learning.learn import check_measured_signals, model_signals
 
 
 def _model() -> Model:

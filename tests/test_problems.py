@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from ilc_opt.errors import IlcError, ProblemFileError, ValueRangeError
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import Problem, build_problem, load_problem_module
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.problems.problem import Problem, build_problem, load_problem_module
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM_FILES = sorted((ROOT / "problems").glob("*.py"))

@@ -24,7 +24,7 @@ def _input_csv(path, u: np.ndarray) -> str:
 
 
 def _fly(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ilc_opt.cli", "fly",
+    return subprocess.run([sys.executable, "-m", "ilc_opt.commands.cli", "fly",
                            str(cwd / "problems" / "px4_inspection.py"), *args, *SHORT],
                           cwd=cwd, capture_output=True, text=True, timeout=600,
                           env={**os.environ, "MPLBACKEND": "Agg"})

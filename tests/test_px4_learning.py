@@ -22,7 +22,7 @@ SHORT = ["--set", "variant=short", "--set", "positioning=precise"]
 
 def _cli(*args: str, cwd) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "ilc_opt.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "ilc_opt.commands.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=900)
 
 
@@ -48,7 +48,7 @@ def px4_run(run_sitl, repo_root, tmp_path_factory):
     before = _px4_pids()
     out = tmp_path_factory.mktemp("px4_run")
     env = {**os.environ, "MPLBACKEND": "Agg", "ILC_OPT_PX4_SITL": str(run_sitl)}
-    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", "run",
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.commands.cli", "run",
                              str(repo_root / "problems" / "px4_inspection.py"), "--trials", "3",
                              "--out", str(out), *SHORT], cwd=repo_root, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -79,7 +79,7 @@ def test_ctrl_c_mid_flight_stops_px4_and_keeps_the_finished_trials(px4_run):
 @pytest.mark.px4
 @pytest.mark.slow
 def test_a_run_keeps_every_flight_log_and_learns(px4_run, repo_root):
-    from ilc_opt.results import ResultStore
+    from ilc_opt.io.results import ResultStore
 
     px4_run = px4_run[0]
 
@@ -106,7 +106,7 @@ def test_a_run_keeps_every_flight_log_and_learns(px4_run, repo_root):
 @pytest.mark.px4
 @pytest.mark.slow
 def test_update_from_the_flight_log_gives_the_runs_next_setpoints(px4_run, repo_root, tmp_path):
-    from ilc_opt.results import ResultStore
+    from ilc_opt.io.results import ResultStore
 
     px4_run = px4_run[0]
 
@@ -134,8 +134,8 @@ def test_the_model_of_px4_predicts_the_flight(px4_run, repo_root):
     ground truth (precise positioning: the estimator is not what differs)."""
     import warnings
 
-    from ilc_opt.problem import build_problem
-    from ilc_opt.results import ResultStore
+    from ilc_opt.io.results import ResultStore
+    from ilc_opt.problems.problem import build_problem
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

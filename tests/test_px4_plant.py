@@ -22,7 +22,7 @@ from ilc_opt.domains.quadrotor.px4.sitl import (
     start_sitl,
 )
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.logs.trial_log import TrialLayout
+from ilc_opt.io.logs.trial_log import TrialLayout
 
 pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
 from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402

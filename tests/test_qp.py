@@ -9,7 +9,10 @@ import pytest
 import scipy.linalg as sl
 import scipy.sparse as sp
 
-from ilc_opt.constraints import InputRate, LinearRows, SignalBounds, samples_in
+from ilc_opt.core.constraints import InputRate, LinearRows, SignalBounds, samples_in
+from ilc_opt.core.ltv import LTV
+from ilc_opt.core.reference import Reference
+from ilc_opt.core.weights import expand_weight, masked_output_weight
 from ilc_opt.domains.quadrotor import (
     cable_line,
     cable_tube,
@@ -19,11 +22,8 @@ from ilc_opt.domains.quadrotor import (
 )
 from ilc_opt.errors import ConstraintError, InfeasibleError, SolverError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.ltv import LTV
 from ilc_opt.qp import NormOptimalQP, QPSolver, available_solvers, build_condensed
 from ilc_opt.qp.solvers import choose_solvers
-from ilc_opt.reference import Reference
-from ilc_opt.weights import expand_weight, masked_output_weight
 
 # ------------------------------------------------------------------ models
 POS = ("x", "y", "z")
@@ -336,8 +336,8 @@ def test_docking_gives_rest_at_the_docking_point_and_holds_are_kept():
 def quad_hover():
     """Quadrotor (ilc_opt.domains.quadrotor, euler) with an LQR in the loop, linearised along a
     hover trial; the total input U1..U4 is an auxiliary signal of the LTV."""
+    from ilc_opt.core.feedback import closed_loop, lqr_hover
     from ilc_opt.domains.quadrotor import HEADING_FRAME, quadrotor
-    from ilc_opt.feedback import closed_loop, lqr_hover
 
     quad = quadrotor(dt=0.02)
     x0 = quad.hover_state([0.0, 0.0, -1.0])

@@ -7,7 +7,7 @@ import pytest
 
 from ilc_opt import LinearModel, Reference, SimulatedPlant
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.repeatability import floor_of, repeatability
+from ilc_opt.learning.repeatability import floor_of, repeatability
 
 
 def test_the_floor_of_white_noise_is_its_std_over_root_two():

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from ilc_opt import plots
-from ilc_opt.domain import ERROR_NORM
+from ilc_opt.core.reference import Reference
 from ilc_opt.domains.quadrotor import UNITS, plot_flight_path_3d, plot_rotor_speeds
 from ilc_opt.domains.quadrotor.tasks import WAYPOINT_ERROR_MAX
 from ilc_opt.errors import IlcError
+from ilc_opt.io.results import ResultsError, ResultStore, json_safe, trial_filename
 from ilc_opt.laws import PType
-from ilc_opt.reference import Reference
-from ilc_opt.results import ResultsError, ResultStore, json_safe, trial_filename
-from ilc_opt.runner import TrialRecord, run_trials
+from ilc_opt.learning.runner import TrialRecord, run_trials
+from ilc_opt.problems.domain import ERROR_NORM
 
 N, NU, NY, NX, DT = 60, 4, 3, 12, 0.05
 REQUIRED = ("trial", "error_norm", "p2p_error_max", "update_seconds", "solver", "status")
@@ -248,7 +248,7 @@ def test_manifest_lists_what_the_store_wrote(saved) -> None:
 def test_long_runs_rewrite_the_summary_less_often(tmp_path: Path, monkeypatch) -> None:
     """Past SUMMARY_EVERY_TRIAL rows the summary is rewritten every k-th trial (k = rows //
     SUMMARY_EVERY_TRIAL): its lag stays below k, set_status catches up from the files."""
-    from ilc_opt import results
+    from ilc_opt.io import results
 
     monkeypatch.setattr(results, "SUMMARY_EVERY_TRIAL", 4)
     ref = make_reference()
@@ -286,7 +286,7 @@ def test_lock_is_exclusive_and_dies_with_its_holder(tmp_path: Path) -> None:
     import sys
 
     d = tmp_path / "run"
-    code = ("import sys, time; from ilc_opt._lock import directory_lock\n"
+    code = ("import sys, time; from ilc_opt.io._lock import directory_lock\n"
             f"with directory_lock({str(d)!r}):\n    print('held', flush=True); time.sleep(120)")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:

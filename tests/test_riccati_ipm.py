@@ -9,7 +9,7 @@ import pytest
 from test_qp import _random_constrained, _random_noilc_data
 from test_stage_ipm import CLARABEL_TIGHT, _constrained_variants, _solve
 
-from ilc_opt.constraints import SignalBounds
+from ilc_opt.core.constraints import SignalBounds
 from ilc_opt.laws.riccati import noilc_riccati
 from ilc_opt.qp import NormOptimalQP, QPSolver
 from ilc_opt.qp.backends import RiccatiIpmBackend
@@ -247,8 +247,8 @@ def test_large_stages_take_the_plain_loop_paths_and_reach_clarabels_optimum(nx, 
     rows bind. The interior point alone and the default path (guess, then interior point)
     reach Clarabel's optimum."""
     from ilc_opt import LTV
-    from ilc_opt.constraints import InputRate
-    from ilc_opt.weights import expand_weight
+    from ilc_opt.core.constraints import InputRate
+    from ilc_opt.core.weights import expand_weight
 
     N, ny = 12, 3
     rng = np.random.default_rng(nx)

@@ -9,6 +9,7 @@ pytest.importorskip("rotorpy")
 
 from rotorpy.vehicles.multirotor import Multirotor  # noqa: E402
 
+from ilc_opt.core.feedback import closed_loop, lqr_hover  # noqa: E402
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor  # noqa: E402
 from ilc_opt.domains.quadrotor.rotorpy_plant import (  # noqa: E402
     RotorPyPlant,
@@ -16,7 +17,6 @@ from ilc_opt.domains.quadrotor.rotorpy_plant import (  # noqa: E402
     rotorpy_to_ned,
     toolkit_airframe,
 )
-from ilc_opt.feedback import closed_loop, lqr_hover  # noqa: E402
 
 
 def test_frame_conversion_round_trips_and_keeps_the_physics_signs():
@@ -113,9 +113,9 @@ def test_rotorpys_x_allocation_is_the_toolkits_x_layout():
 
 
 def test_plant_setting_flies_rotorpy_with_its_own_rotors_in_group_metrics_and_plot(tmp_path):
-    from ilc_opt.metrics import trial_metrics
-    from ilc_opt.problem import build_problem
-    from ilc_opt.results import ResultStore
+    from ilc_opt.io.metrics import trial_metrics
+    from ilc_opt.io.results import ResultStore
+    from ilc_opt.problems.problem import build_problem
 
     problem = build_problem("problems/docking.py", trials=2, plant="rotorpy")
     assert problem.plant.vehicle["k_eta"] == 5.57e-06  # RotorPy's own X-layout Hummingbird

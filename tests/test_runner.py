@@ -6,15 +6,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from ilc_opt.core.feedback import PID, closed_loop, lqr_hover
+from ilc_opt.core.linear_model import LinearModel
+from ilc_opt.core.model import Model
+from ilc_opt.core.plants import GustModel, SimulatedPlant
+from ilc_opt.core.reference import Reference
 from ilc_opt.domains.quadrotor import HEADING_FRAME, quadrotor, thesis_disturbance_torque
 from ilc_opt.errors import ShapeError
-from ilc_opt.feedback import PID, closed_loop, lqr_hover
 from ilc_opt.laws import DType, Gradient, NormOptimal, PType
-from ilc_opt.linear_model import LinearModel
-from ilc_opt.model import Model
-from ilc_opt.plants import GustModel, SimulatedPlant
-from ilc_opt.reference import Reference
-from ilc_opt.runner import run_trials
+from ilc_opt.learning.runner import run_trials
 
 
 def two_mass_model(dt: float = 0.01) -> Model:

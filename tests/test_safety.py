@@ -9,16 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import SignalBounds
-from ilc_opt.errors import ConstraintError, ValueRangeError
-from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.learn import check_measured_signals
-from ilc_opt.ltv import LTV
-from ilc_opt.plants import CallablePlant, Measurement
-from ilc_opt.problem import Problem, build_problem
-from ilc_opt.reference import Reference
-from ilc_opt.runner import run_trials
-from ilc_opt.safety import (
+from ilc_opt.core.constraints import SignalBounds
+from ilc_opt.core.ltv import LTV
+from ilc_opt.core.plants import CallablePlant, Measurement
+from ilc_opt.core.reference import Reference
+from ilc_opt.core.safety import (
     BackOff,
     Guard,
     TrustMemory,
@@ -27,6 +22,11 @@ from ilc_opt.safety import (
     apply_margin,
     reduction_ratio,
 )
+from ilc_opt.errors import ConstraintError, ValueRangeError
+from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.learning.learn import check_measured_signals
+from ilc_opt.learning.runner import run_trials
+from ilc_opt.problems.problem import Problem, build_problem
 
 REPO = Path(__file__).resolve().parents[1]
 INSPECTION = REPO / "problems" / "opl_inspection.py"
@@ -174,8 +174,8 @@ def test_margin_tightens_the_bound_and_relaxes_when_the_trial_violates():
 def _integrator_run(gain: float, kappa: float, trials: int = 2):
     """Learn a unit step of a double integrator under a speed cap ``v <= 0.2``, on a plant
     whose input gain is ``gain`` times the model's (the model underpredicts every change)."""
-    from ilc_opt.linear_model import LinearModel
-    from ilc_opt.plants import SimulatedPlant
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import SimulatedPlant
 
     A, B = [[1.0, 0.1], [0.0, 1.0]], np.array([[0.005], [0.1]])
     kw = dict(state_labels=("p", "v"), input_labels=("f",), output_labels=("y",))
@@ -211,7 +211,7 @@ def test_a_recovery_with_no_trial_within_the_limits_keeps_to_the_trust_region():
     first trial's, which did not, is no such input: stepping back to it let the allowed
     step grow with the drift from it, and a dock-at-rest study under a 90 % back-off cap
     flew away.)"""
-    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.core.linear_model import LinearModel
 
     N = 20
     model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
@@ -283,7 +283,7 @@ def test_a_plant_that_does_not_report_a_needed_signal_is_refused_naming_it():
 def test_update_from_a_logged_default_trial_equals_the_runs_next_input(tmp_path):
     """``ilc-opt update`` on the default inspection study's trial (output filter and the
     safeguards included) gives the input ``ilc-opt run`` computed after that trial."""
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     # without position noise the logged position is the plant's state, as in the run
     problem = build_problem(INSPECTION, trials=1, position_noise=0.0)
@@ -306,7 +306,7 @@ def test_update_from_a_logged_default_trial_equals_the_runs_next_input(tmp_path)
     out = tmp_path / "next.csv"
     assert main(["update", str(INSPECTION), "--trial", str(log), "--out", str(out),
                  "--set", "trials=1", "--set", "position_noise=0"]) == 0
-    from ilc_opt.logs.export import read_export
+    from ilc_opt.io.logs.export import read_export
 
     nxt = read_export(out)
     assert nxt.input_labels == m.input_labels
@@ -321,7 +321,7 @@ def test_safeguards_keep_a_binding_rotor_limit_on_the_plant_without_slowing_lear
     130 % of its time: without the safeguards the plant's commanded rotor speeds exceed
     the limit on some trials; with them (measured-signal prediction is on in both) no
     trial exceeds it, and the error falls as far."""
-    from ilc_opt.metrics import trial_metrics
+    from ilc_opt.io.metrics import trial_metrics
 
     def run(safety: str) -> tuple[np.ndarray, np.ndarray, float]:
         problem = build_problem(INSPECTION, thrust_to_weight=1.2, time_scale=1.3, trials=8,
@@ -341,7 +341,7 @@ def test_safeguards_keep_a_binding_rotor_limit_on_the_plant_without_slowing_lear
 
 # ------------------------------------------------------- the learned error
 def test_repeating_error_moves_a_fraction_beta_from_the_prediction_to_the_measurement():
-    from ilc_opt.learn import repeating_error
+    from ilc_opt.learning.learn import repeating_error
 
     e, e_hat = np.array([[1.0], [3.0]]), np.array([[0.0], [1.0]])
     np.testing.assert_allclose(repeating_error(e, {"e_pred": e_hat}, 0.25), [[0.25], [1.5]])
@@ -360,8 +360,8 @@ def test_binding_rows_start_from_their_cross_trial_estimate_and_keep_the_measure
     the limit kept for the measured baseline as well (the margin grows by the gap between
     the two) the true output crosses the cap in under a quarter of the trials, by a
     fifth as much."""
-    from ilc_opt.linear_model import LinearModel
-    from ilc_opt.plants import SimulatedPlant
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import SimulatedPlant
 
     N, s = 40, 0.05
     model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
@@ -396,8 +396,8 @@ def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_bet
     measurement feeds each trial's noise back in full (true error variance s^2); the
     cross-trial estimate with gain beta leaves beta / (2 - beta) s^2 (the observer's
     stationary variance), so beta = 0.3 removes 82 % of it."""
-    from ilc_opt.linear_model import LinearModel
-    from ilc_opt.plants import SimulatedPlant
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import SimulatedPlant
 
     N, s = 50, 0.1
     model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
@@ -415,8 +415,8 @@ def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_bet
 
 
 def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
-    from ilc_opt.learn import learn_step
-    from ilc_opt.linear_model import LinearModel
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.learning.learn import learn_step
 
     model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1,
                         state_labels=("p", "v"), input_labels=("f",), output_labels=("y",))

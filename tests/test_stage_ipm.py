@@ -14,7 +14,9 @@ from test_qp import (
     predicted_states,
 )
 
-from ilc_opt.constraints import InputRate, LinearRows, SignalBounds
+from ilc_opt.core.constraints import InputRate, LinearRows, SignalBounds
+from ilc_opt.core.reference import Reference
+from ilc_opt.core.weights import expand_weight, masked_output_weight
 from ilc_opt.domains.quadrotor.constraints import docking
 from ilc_opt.errors import SolverError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
@@ -25,8 +27,6 @@ from ilc_opt.qp.hpipm_lib import hpipm_available
 from ilc_opt.qp.ocp_layout import OcpLayout
 from ilc_opt.qp.riccati_ipm import ripm_available
 from ilc_opt.qp.solvers import choose_solvers
-from ilc_opt.reference import Reference
-from ilc_opt.weights import expand_weight, masked_output_weight
 
 needs_hpipm = pytest.mark.skipif(not hpipm_available(), reason="libhpipm not found in casadi")
 STAGE_SOLVERS = [

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from ilc_opt import PType
-from ilc_opt.analysis import error_transition, gradient_beta_bound, learning_matrix
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.problem import build_problem, load_problem_module
+from ilc_opt.learning.analysis import error_transition, gradient_beta_bound, learning_matrix
+from ilc_opt.problems.problem import build_problem, load_problem_module
 
 REPO = Path(__file__).resolve().parents[1]
 ATTITUDE = REPO / "problems" / "attitude_sine_step.py"

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt import cli
+from ilc_opt.commands import cli
 from ilc_opt.errors import IlcError
 from ilc_opt.sweep import (
     ROWS_FILE,
@@ -173,7 +173,7 @@ def test_kill_then_resume(client, tmp_path, capsys):
     args = ["sweep", str(TEST_PROBLEM), "--grid", "plant_mass=1.0,1.1,1.2,1.3,1.4,1.5",
             "--seeds", "2", "--trials", "2", "--set", "delay=0.3", "--out", str(out),
             "--quiet", "--no-plots"]
-    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.cli", *args, "--workers", "1"],
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_opt.commands.cli", *args, "--workers", "1"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True,
                             env={**os.environ, "MPLBACKEND": "Agg"})

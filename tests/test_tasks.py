@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ilc_opt.constraints import LinearRows
+from ilc_opt.core.constraints import LinearRows
 from ilc_opt.domains.quadrotor import QuadrotorParams
 from ilc_opt.domains.quadrotor.tasks import (
     Dock,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.metrics import trial_metrics
-from ilc_opt.problem import build_problem
+from ilc_opt.io.metrics import trial_metrics
+from ilc_opt.problems.problem import build_problem
 
 PROBLEM = Path(__file__).resolve().parents[1] / "problems" / "thesis_position.py"
 

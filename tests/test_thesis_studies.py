@@ -18,7 +18,7 @@ import pytest
 
 from ilc_opt import LTV, Newton, Reference
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.problem import build_problem
+from ilc_opt.problems.problem import build_problem
 
 REPO = Path(__file__).resolve().parents[1]
 P2P = REPO / "problems" / "thesis_p2p.py"

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from ilc_opt import LTV
-from ilc_opt.constraint_plots import plot_constraints
-from ilc_opt.metrics import signal_lookup, trial_metrics
-from ilc_opt.problem import build_problem
-from ilc_opt.report import draw_plots
-from ilc_opt.results import ResultStore
-from ilc_opt.runner import HistoryTable
+from ilc_opt.io.metrics import signal_lookup, trial_metrics
+from ilc_opt.io.results import ResultStore
+from ilc_opt.learning.runner import HistoryTable
+from ilc_opt.plots.constraints import plot_constraints
+from ilc_opt.plots.report import draw_plots
+from ilc_opt.problems.problem import build_problem
 
 REPO = Path(__file__).resolve().parents[1]
 ARM = REPO / "tests" / "problems" / "two_link_arm.py"
@@ -55,7 +55,7 @@ def test_history_table(arm):
 
 
 def test_declared_units_label_summary_plots_and_csv(tmp_path):
-    from ilc_opt.cli import main
+    from ilc_opt.commands.cli import main
 
     out = tmp_path / "lti"
     assert main(["run", str(REPO / "problems" / "user_lti.py"), "--trials", "2", "--out",
@@ -88,7 +88,7 @@ def test_constraint_plots_of_the_arm(arm, tmp_path):
 
 
 def test_sweep_report_of_the_arm_shows_its_own_columns(tmp_path):
-    from ilc_opt.metrics import metric_registry
+    from ilc_opt.io.metrics import metric_registry
     from ilc_opt.sweep.report import write_report
     from ilc_opt.sweep.run import run_variant
 
@@ -113,8 +113,8 @@ def test_sweep_report_of_the_arm_shows_its_own_columns(tmp_path):
 
 
 def test_progress_line_shows_violations_active_rows_and_the_trust_radius(arm):
-    from ilc_opt.cli import _new_warnings, _progress
-    from ilc_opt.metrics import metric_registry
+    from ilc_opt.commands.cli import _new_warnings, _progress
+    from ilc_opt.io.metrics import metric_registry
 
     problem, history = arm
     registry = metric_registry(problem)

@@ -30,7 +30,7 @@ from ilc_opt import (
     closed_loop,
     run_trials,
 )
-from ilc_opt.constraints import InputRate, SignalBounds, group_violation
+from ilc_opt.core.constraints import InputRate, SignalBounds, group_violation
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
 # link masses [kg] (m2 includes the payload), lengths [m], joint friction [N m s/rad]

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ..ltv import LTV
+from ..core.ltv import LTV
+from ..core.reference import Reference
 from ..qp.introspect import QPIntrospection
 from ..qp.solvers import SolveRecord
-from ..reference import Reference
 
 __all__ = ["LearningLaw", "LawUpdate"]
 
@@ -120,7 +120,7 @@ class LearningLaw(ABC):
     name: str = "law"
     #: whether the runner must linearise the model along the trial before ``update``
     needs_model: bool = True
-    #: whether ``update`` takes ``guard=`` (trust region and back-off, :mod:`ilc_opt.safety`)
+    #: whether ``update`` takes ``guard=`` (trust region and back-off, :mod:`ilc_opt.core.safety`)
     accepts_guard: bool = False
 
     @abstractmethod

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import as_array
+from ..core.ltv import LTV
+from ..core.reference import Reference
+from ..core.weights import expand_weight, masked_output_weight
 from ..errors import ShapeError, ValueRangeError
-from ..ltv import LTV
-from ..reference import Reference
-from ..weights import expand_weight, masked_output_weight
 
 __all__ = ["check_model_trial", "output_weight", "input_weight", "check_weight"]
 

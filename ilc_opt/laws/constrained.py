@@ -22,9 +22,12 @@ from typing import Any, cast
 import numpy as np
 
 from .._vec import norm as vec_norm
-from ..constraints import ConstraintGroup, LinearRows, group_violation, is_target
+from ..core.constraints import ConstraintGroup, LinearRows, group_violation, is_target
+from ..core.ltv import LTV
+from ..core.reference import Reference
+from ..core.safety import BackOff, Guard, TrustRegion
+from ..core.weights import expand_weight, weighted_sq_norm
 from ..errors import ConstraintError, SolverError, ValueRangeError
-from ..ltv import LTV
 from ..qp.builder import NormOptimalQP, QPSplit
 from ..qp.diagnose import diagnose_infeasibility, raise_infeasible
 from ..qp.introspect import (
@@ -36,9 +39,6 @@ from ..qp.introspect import (
 )
 from ..qp.kkt import KKTResiduals
 from ..qp.solvers import QPResult, QPSolver
-from ..reference import Reference
-from ..safety import BackOff, Guard, TrustRegion
-from ..weights import expand_weight, weighted_sq_norm
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, input_weight, output_weight
 from .norm_optimal import check_weights
@@ -106,7 +106,7 @@ class ConstrainedNormOptimal(LearningLaw):
         Output, input-change and input weights (scalar, vector, matrix or ``(N, n, n)``);
         Q is masked by the reference each trial (point-to-point), ``S=0`` is plain NOILC.
     constraints : sequence of ConstraintGroup
-        Groups on the predicted next trial (see :mod:`ilc_opt.constraints`).
+        Groups on the predicted next trial (see :mod:`ilc_opt.core.constraints`).
     solver : str
         Primary QP solver: ``'auto'`` (the compiled Riccati interior point, else HPIPM, on
         this stage-ordered QP, see
@@ -128,7 +128,7 @@ class ConstrainedNormOptimal(LearningLaw):
     osqp_settings : dict, optional
         Further OSQP settings (``max_iter``, ``polish``, ...).
     trust_region : TrustRegion or None
-        The adaptive bound on the step that the runner imposes (:mod:`ilc_opt.safety`);
+        The adaptive bound on the step that the runner imposes (:mod:`ilc_opt.core.safety`);
         None: no bound.
     backoff : BackOff or None
         How the runner tightens each group by its learned prediction error; None: none.
@@ -140,7 +140,7 @@ class ConstrainedNormOptimal(LearningLaw):
 
     >>> import numpy as np
     >>> from ilc_opt import LinearModel, Reference
-    >>> from ilc_opt.constraints import InputRate, SignalBounds
+    >>> from ilc_opt.core.constraints import InputRate, SignalBounds
     >>> from ilc_opt.laws.constrained import ConstrainedNormOptimal
     >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
     ...                   dt=0.1).ltv(60)
@@ -289,7 +289,7 @@ class ConstrainedNormOptimal(LearningLaw):
             so each group's prediction is ``z_meas + G_z du``).
         guard : Guard, optional
             Trust-region radius and back-off margins imposed by the runner
-            (:mod:`ilc_opt.safety`). With a guard, a back-off that cannot be met from the
+            (:mod:`ilc_opt.core.safety`). With a guard, a back-off that cannot be met from the
             current trial becomes an exact penalty while the groups stay hard at their own
             bounds; hard groups that cannot be met at all (or whose solve fails) are
             relaxed to exact penalties (a recovery step, listed in ``relaxed``) instead of

@@ -6,7 +6,7 @@ Update, with G the lifted trial model and Q the masked output weight
     u_{j+1} = u_j + beta G^T Q e_j,        e_{j+1} = (I - beta G G^T Q) e_j (exact model).
 
 Fixed beta: monotone in the Q-norm for 0 < beta < 2 / ||Q^{1/2} G||^2 (2/||G||^2 for
-Q = I, see :func:`ilc_opt.analysis.gradient_beta_bound`).
+Q = I, see :func:`ilc_opt.learning.analysis.gradient_beta_bound`).
 
 Optimal beta ("optimal", 5.60, Q-weighted form): with v = G^T Q e,
 
@@ -23,10 +23,10 @@ from typing import Literal
 
 import numpy as np
 
+from ..core.ltv import LTV
+from ..core.reference import Reference
+from ..core.weights import weighted_sq_norm
 from ..errors import ValueRangeError
-from ..ltv import LTV
-from ..reference import Reference
-from ..weights import weighted_sq_norm
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, check_weight, output_weight
 

@@ -15,8 +15,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .._validate import as_array
+from ..core.ltv import LTV
 from ..errors import ValueRangeError
-from ..ltv import LTV
 
 __all__ = ["noilc_lifted", "block_diag_stack"]
 

@@ -26,9 +26,9 @@ import numpy as np
 from scipy.sparse.linalg import LinearOperator, lsmr
 
 from .._validate import check_positive
+from ..core.ltv import LTV
+from ..core.reference import Reference
 from ..errors import ValueRangeError
-from ..ltv import LTV
-from ..reference import Reference
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial
 

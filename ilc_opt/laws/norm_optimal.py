@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._vec import norm as vec_norm
+from ..core.ltv import LTV
+from ..core.reference import Reference
 from ..errors import ShapeError, ValueRangeError
-from ..ltv import LTV
-from ..reference import Reference
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, check_weight, input_weight, output_weight
 from .lifted import noilc_lifted

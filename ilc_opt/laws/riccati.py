@@ -1,6 +1,6 @@
 """Riccati sweep for norm-optimal ILC (Amann-Owens-Rogers feedback + feed-forward form).
 
-For the LTV trial model of :mod:`ilc_opt.ltv` (outputs y_0..y_{N-1},
+For the LTV trial model of :mod:`ilc_opt.core.ltv` (outputs y_0..y_{N-1},
 dy_t = C_t dx_t + D_t du_t, dx_{t+1} = A_t dx_t + B_t du_t, dx_0 = 0) the change
 du = u_{j+1} - u_j of norm-optimal ILC minimises
 
@@ -41,8 +41,8 @@ from scipy.linalg import lapack
 
 from .._codegen import use_codegen
 from .._validate import as_array
+from ..core.ltv import LTV
 from ..errors import ShapeError, ValueRangeError
-from ..ltv import LTV
 from ._riccati_c import kernel, riccati_c
 
 __all__ = ["noilc_riccati", "riccati_gains", "noilc_feedforward", "RiccatiGains"]

@@ -31,9 +31,9 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import as_array
+from ..core.ltv import LTV
+from ..core.reference import Reference
 from ..errors import ShapeError, ValueRangeError
-from ..ltv import LTV
-from ..reference import Reference
 from .base import LawUpdate, LearningLaw
 
 __all__ = ["PType", "DType", "PDType", "PIDType", "NoLearning", "forward_difference",

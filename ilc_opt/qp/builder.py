@@ -28,8 +28,8 @@ Constraint rows. A group imposes, at each of its samples t, ``lo <= sum_k H_k s_
 <= hi`` with ``s`` the affine prediction ``value + Cx dx + Du du`` of a labelled signal
 (``LTV.signal``). The builder only assembles: every group states its own terms
 ``(label, offset)``, row matrix ``H``, samples and bounds through
-:meth:`~ilc_opt.constraints.ConstraintGroup.rows` (e.g.
-:class:`~ilc_opt.constraints.SignalBounds`: H = I; ``LinearRows``: cable line/tube,
+:meth:`~ilc_opt.core.constraints.ConstraintGroup.rows` (e.g.
+:class:`~ilc_opt.core.constraints.SignalBounds`: H = I; ``LinearRows``: cable line/tube,
 docking, waypoint holds, rotor polytopes; ``InputRate``: ``s(t+1) - s(t)``, offsets 1 and
 0), whatever its kind. Each row is divided by its largest coefficient
 ``c`` (row normalisation); a soft row becomes two rows ``a'z/c + sigma >= lo/c``,
@@ -55,11 +55,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..constraints import ConstraintGroup, GroupRows
+from ..core.constraints import ConstraintGroup, GroupRows
+from ..core.ltv import LTV, Signal
+from ..core.safety import apply_margin
+from ..core.weights import expand_weight
 from ..errors import ConstraintError, LabelError, ShapeError
-from ..ltv import LTV, Signal
-from ..safety import apply_margin
-from ..weights import expand_weight
 from .kkt import objective as qp_objective
 
 __all__ = [
@@ -88,7 +88,7 @@ def _label_kind(ltv: LTV, label: str) -> str:
 @dataclass(frozen=True)
 class _GroupRows:
     """A constraint group with its rows ``lo <= Hm @ [s_l(t + o_l)]_terms <= hi``
-    (:meth:`~ilc_opt.constraints.ConstraintGroup.rows`)."""
+    (:meth:`~ilc_opt.core.constraints.ConstraintGroup.rows`)."""
 
     group: ConstraintGroup
     rows: GroupRows
@@ -119,7 +119,7 @@ class _GroupRows:
 
 
 def _normalise(group: ConstraintGroup, N: int) -> _GroupRows:
-    """A group's rows (its own :meth:`~ilc_opt.constraints.ConstraintGroup.rows`, which
+    """A group's rows (its own :meth:`~ilc_opt.core.constraints.ConstraintGroup.rows`, which
     raise ConstraintError naming it), beside the group."""
     rows = group.rows(N)
     if not isinstance(rows, GroupRows):
@@ -312,7 +312,7 @@ class NormOptimalQP:
         Any linearisation with the problem's structure (sizes and labels); values are
         filled by :meth:`fill`.
     groups : sequence of ConstraintGroup
-        Constraint groups (unique names), see :mod:`ilc_opt.constraints`.
+        Constraint groups (unique names), see :mod:`ilc_opt.core.constraints`.
     tracked : (N,) bool array
         Samples whose output weight ``Q_t`` may be non-zero (the reference mask's rows).
         Untracked samples get no output terms in P (a structural choice).
@@ -543,7 +543,7 @@ class NormOptimalQP:
             Back-off per group (one value or one per row) in the units of its rows
             (squared speeds for rotor-speed rows): each row's bounds become
             ``[lo + m, hi - m]``, with ``m`` capped at ``margin_cap`` times the row's
-            half-width (:func:`ilc_opt.safety.apply_margin`).
+            half-width (:func:`ilc_opt.core.safety.apply_margin`).
         margin_cap : float
             Largest margin as a fraction of a row's half-width.
         """

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..constraints import ConstraintGroup
+from ..core.constraints import ConstraintGroup
+from ..core.ltv import LTV
 from ..errors import InfeasibleError, SolverError
-from ..ltv import LTV
 from .builder import NormOptimalQP
 from .solvers import QPSolver, SolveRecord, available_solvers
 

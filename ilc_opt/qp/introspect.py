@@ -5,7 +5,7 @@
 ``du``, the predicted state change ``dx``, the slacks, the KKT residuals and, per
 constraint group, a :class:`GroupActivity` with the group's rows ``H s`` along the
 predicted next trial (the group's own
-:meth:`~ilc_opt.constraints.ConstraintGroup.rows`), the bounds imposed on them (after
+:meth:`~ilc_opt.core.constraints.ConstraintGroup.rows`), the bounds imposed on them (after
 back-off), which rows are active and their multipliers.
 
 A row is **active** when its predicted value lies within ``tol * (1 + |b|)`` of a finite
@@ -16,9 +16,9 @@ bound, negative at a lower one); by complementarity it is non-zero only on activ
 The warning rules (:func:`configuration_warnings`, :func:`update_warnings`) are:
 
 * **zero-width limits** (each group's
-  :meth:`~ilc_opt.constraints.ConstraintGroup.configuration_warnings`): an
-  :class:`~ilc_opt.constraints.InputRate` with ``max_rate = 0`` or a
-  :class:`~ilc_opt.constraints.SignalBounds` with ``lower = upper`` on some label freezes
+  :meth:`~ilc_opt.core.constraints.ConstraintGroup.configuration_warnings`): an
+  :class:`~ilc_opt.core.constraints.InputRate` with ``max_rate = 0`` or a
+  :class:`~ilc_opt.core.constraints.SignalBounds` with ``lower = upper`` on some label freezes
   that signal (to a constant, or to the bound) -- learning cannot shape it;
 * **iterations**: the solve took more than ten times the typical iteration count (the
   median of the law's earlier solves with the same solver, at least three of them; before
@@ -43,8 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import ConstraintGroup
-from ..safety import apply_margin
+from ..core.constraints import ConstraintGroup
+from ..core.safety import apply_margin
 from .builder import NormOptimalQP
 from .kkt import KKTResiduals, kkt_residuals
 
@@ -232,7 +232,7 @@ def introspect(
 # ------------------------------------------------------------------ warnings
 def configuration_warnings(groups: Sequence[ConstraintGroup]) -> list[str]:
     """Warnings about groups that freeze a signal (zero-width limits): each group's own
-    :meth:`~ilc_opt.constraints.ConstraintGroup.configuration_warnings`, in order."""
+    :meth:`~ilc_opt.core.constraints.ConstraintGroup.configuration_warnings`, in order."""
     return [w for g in groups for w in g.configuration_warnings()]
 
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..domain import ERROR_NORM, MetricRegistry, MetricSpec
+from ..problems.domain import ERROR_NORM, MetricRegistry, MetricSpec
 from .cluster import open_client
 from .errors import SweepError
 from .report import aggregate, format_table, is_number, write_report
@@ -146,8 +146,8 @@ def run_sweep(
     """
     from distributed import as_completed
 
-    from ..metrics import metric_registry
-    from ..problem import build_problem
+    from ..io.metrics import metric_registry
+    from ..problems.problem import build_problem
 
     started = time.perf_counter()
     path = Path(problem_path)

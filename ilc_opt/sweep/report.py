@@ -19,9 +19,9 @@ from typing import Any, Protocol, cast
 
 import numpy as np
 
-from .._atomic import atomic_write_text
-from ..domain import UPDATE_SECONDS, MetricRegistry, MetricSpec
-from ..runner import format_cell
+from ..io._atomic import atomic_write_text
+from ..learning.runner import format_cell
+from ..problems.domain import UPDATE_SECONDS, MetricRegistry, MetricSpec
 from .errors import SweepError
 from .run import finite_number
 from .storage import REPORT_CSV, REPORT_MD, csv_value, is_standard_column

@@ -19,9 +19,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from .._atomic import atomic_write_text
-from ..domain import ERROR_NORM
 from ..errors import ValueRangeError
+from ..io._atomic import atomic_write_text
+from ..problems.domain import ERROR_NORM
 
 __all__ = ["run_variant", "one_line", "finite_number"]
 
@@ -88,8 +88,9 @@ def run_variant(
 ) -> dict[str, Any]:
     """Run one sweep variant (the Dask task); never raises.
 
-    The computation of ``ilc-opt run``: :func:`~ilc_opt.problem.build_problem`,
-    :func:`~ilc_opt.runner.run_trials` and :func:`~ilc_opt.metrics.trial_metrics` per trial.
+    The computation of ``ilc-opt run``: :func:`~ilc_opt.problems.problem.build_problem`,
+    :func:`~ilc_opt.learning.runner.run_trials` and :func:`~ilc_opt.io.metrics.trial_metrics`
+    per trial.
 
     Parameters
     ----------
@@ -102,12 +103,12 @@ def run_variant(
     -------
     The result columns of the row (``status``, ``error``, ``trials_run``, ``first_<m>`` and
     ``final_<m>`` for every metric ``m`` of the problem's
-    :func:`~ilc_opt.metrics.metric_registry`, ``error_norms``, ``elapsed_seconds``,
+    :func:`~ilc_opt.io.metrics.metric_registry`, ``error_norms``, ``elapsed_seconds``,
     ``worker``, ``finished_at``).
     """
-    from .._json import json_safe
-    from ..metrics import metric_registry, trial_metrics
-    from ..problem import build_problem
+    from ..io._json import json_safe
+    from ..io.metrics import metric_registry, trial_metrics
+    from ..problems.problem import build_problem
 
     started = time.perf_counter()
     row: dict[str, Any] = {"status": "failed", "error": "", "trials_run": 0,

@@ -13,9 +13,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .._atomic import atomic_write_text
-from ..domain import MetricRegistry
 from ..errors import IlcError
+from ..io._atomic import atomic_write_text
+from ..problems.domain import MetricRegistry
 from .errors import SweepError
 from .variants import convert_value, format_value
 

@@ -61,7 +61,7 @@ class Variant:
 
 def problem_defaults(path: str | Path) -> dict[str, Any]:
     """The settings a problem file accepts: its ``DEFAULTS`` (else ``build().settings``)."""
-    from ..problem import build_problem, load_problem_module
+    from ..problems.problem import build_problem, load_problem_module
 
     module = load_problem_module(path)
     defaults = getattr(module, "DEFAULTS", None)
@@ -72,7 +72,7 @@ def problem_defaults(path: str | Path) -> dict[str, Any]:
 
 def convert_value(defaults: Mapping[str, Any], key: str, value: Any) -> Any:
     """``value`` of setting ``key`` converted like a ``--set`` value (to the default's type)."""
-    from ..problem import apply_settings
+    from ..problems.problem import apply_settings
 
     return apply_settings(defaults, {key: value})[key]
 

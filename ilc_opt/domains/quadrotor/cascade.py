@@ -1,7 +1,7 @@
 """Cascaded position PID of a quadrotor: position loop -> attitude and thrust setpoints ->
 attitude PID (docs/theory/models.rst).
 
-:class:`CascadedPID` is a feedback controller for :func:`ilc_opt.feedback.closed_loop` on
+:class:`CascadedPID` is a feedback controller for :func:`ilc_opt.core.feedback.closed_loop` on
 the ``euler`` and ``full`` quadrotor models (NED, states ``x, y, z, dx, dy, dz``, Euler
 angles ``phi, theta, psi`` and their rates or body rates). Per sample, with the
 reference ``r = (x, y, z, psi, dx, dy, dz)_ref``:
@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ...core.model import Model
 from ...errors import ValueRangeError
-from ...model import Model
 from .vehicle import QuadrotorParams
 
 __all__ = ["CascadedPID", "REFERENCE_LABELS", "thrust_attitude_setpoints"]

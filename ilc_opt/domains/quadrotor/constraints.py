@@ -1,6 +1,6 @@
 """Constraint groups of quadrotor flights: rotor-speed limits, conductor line, plane and tube,
 docking at rest and waypoint holds, built from the generic groups of
-:mod:`ilc_opt.constraints` on the quadrotor's labels (NED position ``x, y, z`` [m],
+:mod:`ilc_opt.core.constraints` on the quadrotor's labels (NED position ``x, y, z`` [m],
 velocity ``dx, dy, dz`` [m/s], attitude ``phi, theta, psi`` [rad], total wrench
 ``U1..U4``)."""
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ...constraints import LinearRows
+from ...core.constraints import LinearRows
 from ...errors import ConstraintError
 from .vehicle import QuadrotorParams
 

@@ -1,4 +1,4 @@
-"""Quadrotor attitude controllers for :func:`ilc_opt.feedback.closed_loop`.
+"""Quadrotor attitude controllers for :func:`ilc_opt.core.feedback.closed_loop`.
 
 :class:`Backstepping` is the integral backstepping attitude controller of thesis 5.6
 (the "BCT" baseline of tables 5.4 and 5.7), derived here for the Euler-rate attitude
@@ -43,8 +43,8 @@ import casadi as ca
 import numpy as np
 
 from ..._validate import label_indices
+from ...core.model import Model
 from ...errors import ModelError, ValueRangeError
-from ...model import Model
 
 __all__ = ["ANGLES", "RATES", "ACCELERATIONS", "BACKSTEPPING_GAINS", "Backstepping",
            "reference_derivatives"]

@@ -1,7 +1,7 @@
 """The quadrotor flight domain: what a quadrotor task problem measures and plots.
 
 :class:`QuadrotorDomain` plugs a compiled inspection task and the plant's vehicle into the
-generic core (:class:`ilc_opt.domain.Domain`). It declares
+generic core (:class:`ilc_opt.problems.domain.Domain`). It declares
 
 * the task metrics of :mod:`.tasks.metrics` the task has (waypoint error, cable-tube
   deviation, dock position error and speed, all measured on the plant's true positions
@@ -28,9 +28,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ...domain import MetricSpec, PlotContext, SignalLookup
 from ...errors import LabelError, ValueRangeError
-from ...runner import TrialRecord
+from ...learning.runner import TrialRecord
+from ...problems.domain import MetricSpec, PlotContext, SignalLookup
 from .plots import plot_rotor_speeds, plot_task_paths
 from .px4 import px4_preset
 from .ros import ros_enu_preset

@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from ...core.feedback import StateFeedback, closed_loop, lqr_hover
+from ...core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
+from ...core.plants import GustModel, Plant, SimulatedPlant
+from ...core.safety import BackOff, TrustRegion
 from ...errors import ValueRangeError
-from ...feedback import StateFeedback, closed_loop, lqr_hover
-from ...filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ...laws import make_law
-from ...plants import GustModel, Plant, SimulatedPlant
-from ...problem import Problem
-from ...safety import BackOff, TrustRegion
+from ...problems.problem import Problem
 from .cascade import CascadedPID
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
@@ -135,7 +135,7 @@ def inspection_problem(
         The flight; a :class:`Task` is compiled on ``settings["dt"]``. The vehicle starts
         hovering at ``task.start_position`` with heading ``task.start_yaw``.
     settings : mapping
-        The merged settings (:func:`ilc_opt.problem.apply_settings` of a dict extending
+        The merged settings (:func:`ilc_opt.problems.problem.apply_settings` of a dict extending
         :data:`QUADROTOR_DEFAULTS`); every key of :data:`QUADROTOR_DEFAULTS` except
         ``time_scale`` is used here. Stored in ``Problem.settings``.
     name, description : str
@@ -169,7 +169,7 @@ def inspection_problem(
         If ``settings["law"]`` is not a registered law, settings are missing or out of
         range, ``plant="rotorpy"`` without RotorPy installed, or a
         compiled ``task`` has another sample time than ``settings["dt"]`` (the
-        :class:`~ilc_opt.problem.Problem` checks its domain against its model).
+        :class:`~ilc_opt.problems.problem.Problem` checks its domain against its model).
     """
     s = dict(settings)
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))

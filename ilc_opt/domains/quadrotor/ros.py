@@ -42,7 +42,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ...errors import ValueRangeError
-from ...logs.trial_log import Series
+from ...io.logs.trial_log import Series
 from .px4 import angular_rate_series, topic_series
 from .vehicle import QuadrotorParams
 

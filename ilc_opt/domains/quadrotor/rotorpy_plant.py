@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ...core.plants import Measurement
 from ...errors import ShapeError, ValueRangeError
-from ...plants import Measurement
 from .px4 import body_to_euler_rates
 from .vehicle import QuadrotorParams
 
@@ -289,5 +289,5 @@ class RotorPyPlant:
         return RotorPyTrial(meas, speeds, cmds)
 
     def run(self, u: np.ndarray, trial: int) -> Measurement:
-        """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
+        """The plant protocol: one trial's :class:`~ilc_opt.core.plants.Measurement`."""
         return self.run_trial(u, trial).measurement

@@ -43,8 +43,8 @@ import casadi as ca
 import numpy as np
 
 from ..._validate import check_positive
+from ...core.model import Model
 from ...errors import ValueRangeError
-from ...model import Model
 
 __all__ = [
     "QuadrotorParams",
@@ -65,7 +65,7 @@ VARIANTS = ("euler", "full", "attitude")
 #: exogenous wind-force inputs [N] of the ``euler`` and ``full`` variants (NED)
 WIND_FORCES = ("F_wind_x", "F_wind_y", "F_wind_z")
 #: horizontal position, velocity and heading states: the ``heading_frame`` of a hover LQR
-#: (:func:`ilc_opt.feedback.lqr_hover`) of the ``euler`` and ``full`` variants
+#: (:func:`ilc_opt.core.feedback.lqr_hover`) of the ``euler`` and ``full`` variants
 HEADING_FRAME = ("x", "y", "dx", "dy", "psi")
 
 #: identified motor response (5.29): (1.763 s + 4.67) / (s^2 + 24 s + 4.62)

@@ -73,8 +73,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ....core.model import Model
 from ....errors import ModelError, ValueRangeError
-from ....model import Model
 
 __all__ = [
     "PX4Params",

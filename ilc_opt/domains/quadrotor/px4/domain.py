@@ -28,8 +28,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ....domain import MetricSpec, PlotContext, SignalLookup
-from ....runner import TrialRecord
+from ....learning.runner import TrialRecord
+from ....problems.domain import MetricSpec, PlotContext, SignalLookup
 from ..plots import plot_task_paths
 from ..tasks import CompiledTask, task_metric_specs, task_metrics
 from .flight_log import px4_flight_preset

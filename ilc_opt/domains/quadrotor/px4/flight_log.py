@@ -26,7 +26,7 @@ PX4 topic.field                            label / extra
 =========================================  ===============================================
 
 :func:`read_px4_trial` cuts a flight onto a trial's grid with the toolkit's log pipeline
-(:func:`ilc_opt.logs.trial_log.assemble_trial`: estimates interpolated at ``t_k``), the
+(:func:`ilc_opt.io.logs.trial_log.assemble_trial`: estimates interpolated at ``t_k``), the
 input being the one flown (``trajectory_setpoint`` is logged at 5 Hz only, so it comes
 from the plan, not the log), and sample 0 at the vehicle time ``t0`` [us since PX4's
 boot, the clock of its log]. :class:`~.plant.PX4SitlPlant` and ``ilc-opt update --preset
@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from ....errors import ValueRangeError
-from ....logs.trial_log import Series, TrialData, TrialLayout, assemble_trial
-from ....logs.ulog import read_ulog_series, ulog_start_us
+from ....io.logs.trial_log import Series, TrialData, TrialLayout, assemble_trial
+from ....io.logs.ulog import read_ulog_series, ulog_start_us
 from .preset import quat_to_euler
 
 __all__ = ["PX4FlightPreset", "read_px4_trial", "REQUIRED_TOPICS", "px4_flight_preset"]

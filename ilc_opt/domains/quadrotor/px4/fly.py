@@ -16,7 +16,7 @@
 vehicle's clock, landing. A lost link ends the flight at once: this program stops sending,
 and PX4's own offboard-loss failsafe (``COM_OF_LOSS_T``, ``COM_OBL_RC_ACT``) takes over.
 The vehicle time of sample 0 and the input flown are written as a flight record
-(:mod:`ilc_opt.logs.flight_record`), with which ``ilc-opt update --trial FLIGHT.ulg
+(:mod:`ilc_opt.io.logs.flight_record`), with which ``ilc-opt update --trial FLIGHT.ulg
 --flight RECORD --preset px4`` learns from the vehicle's ULog.
 """
 
@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from ....constraints import group_violation
+from ....core.constraints import group_violation
 from ....errors import ShapeError, ValueRangeError
-from ....logs.flight_record import FlightRecordFile, write_flight_record
+from ....io.logs.flight_record import FlightRecordFile, write_flight_record
 from .flight import FlightPlan, fly_setpoints
 from .link import Px4Link
 from .plant import SETPOINT_FIELDS, setpoints_of

@@ -42,10 +42,10 @@ from typing import Any
 
 import numpy as np
 
+from ....core.plants import Measurement
 from ....errors import ShapeError, ValueRangeError
-from ....logs.flight_record import FlightRecordFile, write_flight_record
-from ....logs.trial_log import TrialData, TrialLayout
-from ....plants import Measurement
+from ....io.logs.flight_record import FlightRecordFile, write_flight_record
+from ....io.logs.trial_log import TrialData, TrialLayout
 from .flight import FlightAborted, FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
 from .flight_log import read_px4_trial
 from .link import Px4Link
@@ -322,7 +322,7 @@ class PX4SitlPlant:
 
     def _keep(self, ulog: Path, trial: int, u: np.ndarray, record: FlightRecord) -> Path:
         """Keep the flight's ULog as ``flight_NNN.ulg`` beside its flight record (the input
-        flown and the vehicle time of sample 0, :mod:`ilc_opt.logs.flight_record`)."""
+        flown and the vehicle time of sample 0, :mod:`ilc_opt.io.logs.flight_record`)."""
         stem = f"flight_{trial:03d}"
         names = [f"{stem}.ulg", f"{stem}.json", f"{stem}_input.csv"]
         if self._claim is not None:
@@ -337,5 +337,5 @@ class PX4SitlPlant:
         return target
 
     def run(self, u: np.ndarray, trial: int) -> Measurement:
-        """The plant protocol: one trial's :class:`~ilc_opt.plants.Measurement`."""
+        """The plant protocol: one trial's :class:`~ilc_opt.core.plants.Measurement`."""
         return self.run_trial(u, trial).measurement

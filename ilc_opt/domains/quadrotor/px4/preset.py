@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from ....errors import LabelError
-from ....logs.trial_log import Series
+from ....io.logs.trial_log import Series
 from ..vehicle import QuadrotorParams
 
 __all__ = ["PX4Preset", "px4_preset", "quat_to_euler", "body_to_euler_rates",

@@ -41,13 +41,13 @@ from typing import Any
 
 import numpy as np
 
-from ....constraints import ConstraintGroup, LinearRows, SignalBounds
+from ....core.constraints import ConstraintGroup, LinearRows, SignalBounds
+from ....core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
+from ....core.plants import Plant, SimulatedPlant
+from ....core.safety import BackOff, TrustRegion
 from ....errors import ValueRangeError
-from ....filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ....laws import make_law
-from ....plants import Plant, SimulatedPlant
-from ....problem import Problem
-from ....safety import BackOff, TrustRegion
+from ....problems.problem import Problem
 from ..tasks import CompiledTask, FollowConductor, Task, VehicleLimits, compile_task
 from .cascade import SETPOINT_LABELS, PX4Params, px4_closed_loop, px4_hover_state
 from .domain import PX4Domain

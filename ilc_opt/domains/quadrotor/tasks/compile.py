@@ -9,7 +9,7 @@
   along the flight line over a follow segment, with analytic velocities; the heading is
   interpolated the same way after unwrapping (every heading is taken within pi of the
   previous one, so the vehicle turns the short way and ``psi`` has no 2 pi jumps);
-* a point-to-point :class:`~ilc_opt.reference.Reference` on the output labels;
+* a point-to-point :class:`~ilc_opt.core.reference.Reference` on the output labels;
 * the constraint groups of docs/theory/qp.rst, each named ``"<kind>:<segment name>"``;
 * a :class:`~ilc_opt.tasks.metrics.MetricsSpec` for the result summary.
 
@@ -28,9 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...._validate import check_positive, label_indices
-from ....constraints import ConstraintGroup, samples_in
+from ....core.constraints import ConstraintGroup, samples_in
+from ....core.reference import Reference
 from ....errors import LabelError, TaskError
-from ....reference import Reference
 from ..constraints import cable_line, cable_plane, cable_tube, docking, waypoint_hold
 from ..vehicle import QuadrotorParams
 from .metrics import CableSpec, DockSpec, MetricsSpec, WaypointSpec, task_metrics

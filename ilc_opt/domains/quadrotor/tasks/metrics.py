@@ -14,7 +14,7 @@ velocities ``v_t`` ``(N, 3)`` (NED, m and m/s):
 
 :func:`task_metrics` reduces these to the summary metrics :data:`WAYPOINT_ERROR_MAX`,
 :data:`CABLE_DEVIATION_MAX`, :data:`DOCK_POSITION_ERROR` and :data:`DOCK_SPEED` (maxima
-over segments), declared here once as :class:`~ilc_opt.domain.MetricSpec`.
+over segments), declared here once as :class:`~ilc_opt.problems.domain.MetricSpec`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...._validate import as_array
-from ....domain import MetricSpec
 from ....errors import ShapeError
+from ....problems.domain import MetricSpec
 
 __all__ = [
     "WaypointSpec",

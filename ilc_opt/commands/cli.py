@@ -1,0 +1,387 @@
+"""The ``ilc-opt`` command.
+
+::
+
+    ilc-opt run PROBLEM [--trials K] [--out DIR] [--set key=value ...] [--resume] [--force]
+    ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
+                   [--format csv|ulog|bag] [--map label=source ...] [--preset px4|ros_enu]
+                   [--applied INPUT.csv] [--flight RECORD] [--time-unit us] [--jitter-tol S]
+                   [--start S] [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
+                   [--model-signals]  (ilc_opt.commands.update)
+    ilc-opt fly PROBLEM --input NEXT.csv [--url MAVLINK] [--dry-run] [--record FLIGHT.json]
+    ilc-opt list [--dir problems]
+    ilc-opt plot DIR [--problem PROBLEM]
+    ilc-opt bench [--quick] [--json FILE]
+    ilc-opt sweep PROBLEM --grid key=v1,v2 [--grid ...] [--seeds K] [--workers W | --scheduler A]
+
+``PROBLEM`` is a path to a problem file or the name of one in ``./problems``. Bad
+options, unknown ``--set`` keys and bad values give a one-line error and exit code 2;
+a run that diverges or whose solver fails exits with 1 after saving every finished trial;
+Ctrl-C records the status ``"interrupted"`` and exits with 130.
+
+``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there
+or the results of a different run (``--force`` to replace), and ``--resume`` refuses to
+continue a run recorded with another problem or other settings (``--force`` to continue
+anyway). ``plot`` reads a results directory as data: it imports a problem file only when
+one is named with ``--problem``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..errors import IlcError
+from ..problems.domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
+from .sweep import add_sweep_parser, cmd_sweep
+from .update import add_update_parser, cmd_update
+
+__all__ = ["main"]
+
+EXIT_USAGE = 2
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+#: largest ``--trials`` (every trial rewrites the summary)
+MAX_TRIALS = 100_000
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"ilc-opt: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="ilc-opt", description="Model-based iterative learning control studies.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    run = sub.add_parser("run", help="run the trials of a problem and write results + plots")
+    run.add_argument("problem")
+    run.add_argument("--trials", type=int, default=None, help="number of trials")
+    run.add_argument("--out", default=None, help="result directory (default results/<name>)")
+    run.add_argument("--set", dest="settings", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a problem setting (repeatable)")
+    run.add_argument("--resume", action="store_true",
+                     help="continue an interrupted run from its last finished trial")
+    run.add_argument("--force", action="store_true",
+                     help="replace files or a different run in --out; resume despite "
+                          "changed settings")
+    run.add_argument("--no-plots", action="store_true", help="skip the plots")
+    run.add_argument("--quiet", action="store_true", help="no progress display")
+    fly = sub.add_parser("fly", help="fly an input file on a vehicle (a PX4 problem: MAVLink)")
+    fly.add_argument("problem")
+    fly.add_argument("--input", required=True,
+                     help="CSV of the ILC input to fly (what update --out wrote)")
+    fly.add_argument("--url", default="udpin:0.0.0.0:14550",
+                     help="MAVLink endpoint of the vehicle (pymavlink connection string)")
+    fly.add_argument("--dry-run", action="store_true",
+                     help="check and print what would be flown; send nothing")
+    fly.add_argument("--record", default=None,
+                     help="write the flight record (sample 0, the input flown) here")
+    fly.add_argument("--corridor", type=float, default=2.0, metavar="METRES",
+                     help="largest distance of a setpoint from the task's path")
+    fly.add_argument("--min-altitude", type=float, default=0.5, metavar="METRES",
+                     help="lowest setpoint altitude above the take-off point")
+    fly.add_argument("--timeout", type=float, default=30.0, metavar="SECONDS",
+                     help="how long to wait for the vehicle's heartbeat")
+    fly.add_argument("--set", dest="settings", action="append", default=[],
+                     metavar="KEY=VALUE")
+    add_update_parser(sub)
+    lst = sub.add_parser("list", help="list the problem files")
+    lst.add_argument("--dir", default="problems")
+    plot = sub.add_parser("plot", help="re-draw the plots of a result directory")
+    plot.add_argument("directory")
+    plot.add_argument("--problem", default=None,
+                      help="problem file to import for the task geometry plots (code: "
+                           "name only files you trust)")
+    bench = sub.add_parser("bench", help="performance benchmark (per-phase timings)")
+    bench.add_argument("--quick", action="store_true")
+    bench.add_argument("--json", default=None)
+    add_sweep_parser(sub)
+    return p
+
+
+def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
+    """One line per finished trial (0-based, with the count): every ``brief`` metric of
+    the registry that the row has, the groups the trial violated (in their units), the
+    active rows per group of the update computed from it, the trust-region radius (as a
+    fraction of the initial one, ``*`` when the step reached it) and the solver with the
+    update time."""
+    j = int(row["trial"])
+    parts = [f"trial {j:>3} [{j + 1}/{total}]"]
+    for spec in metrics.brief():
+        value = row.get(spec.name)
+        if value is not None:
+            parts.append(spec.show(value))
+        elif spec is ERROR_NORM:
+            parts.append(f"{spec.label} non-finite")
+    for word, targets in (("viol", False), ("off target", True)):
+        shown = [f"{spec.label.removesuffix(' violation').removesuffix(' off target')} "
+                 f"{row[spec.name]:.3g}" + (f" {spec.unit}" if spec.unit else "")
+                 for spec in metrics.of_kind("violation")
+                 if spec.name.startswith("violation_") and spec.target == targets
+                 and (row.get(spec.name) or 0) > 1e-9]
+        if shown:
+            parts.append(f"{word} " + ", ".join(shown))
+    counts = [(spec.label.removesuffix(" active"), row[spec.name])
+              for spec in metrics.of_kind("activity")
+              if spec.name.startswith("active_") and row.get(spec.name) is not None]
+    if counts:
+        shown = [f"{name} {n}" for name, n in counts if n]
+        parts.append("active " + (", ".join(shown) if shown else "0"))
+    if row.get(TRUST_RADIUS.name) is not None:
+        parts.append(f"trust {row[TRUST_RADIUS.name]:.2g}x"
+                     + ("*" if row.get("trust_active") else ""))
+    if row.get(UPDATE_SECONDS.name) is not None:
+        parts.append(f"{row['solver']} {row[UPDATE_SECONDS.name]:.2f} s")
+    return "  ".join(parts)
+
+
+def _new_warnings(row: dict, seen: set[str]) -> list[str]:
+    """The row's update warnings not shown before (numbers ignored when comparing)."""
+    out = []
+    for w in row.get("warnings") or ():
+        key = re.sub(r"[-+]?\d[\d.e+-]*", "#", str(w))
+        if key not in seen:
+            seen.add(key)
+            out.append(f"ilc-opt: warning: trial {row['trial']}: {w}")
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..io.metrics import metric_registry
+    from ..io.results import ResultStore
+    from ..plots.report import plot_files
+    from ..problems.problem import build_problem, check_problem, parse_settings, resolve_problem
+
+    path = resolve_problem(args.problem)
+    problem = build_problem(path, **parse_settings(args.settings))
+    trials = args.trials if args.trials is not None else problem.trials
+    if not 1 <= trials <= MAX_TRIALS:
+        raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
+    check_problem(problem, trials, dry_update=True)
+    missing = problem.missing_units()
+    if missing and not args.quiet:
+        shown = ", ".join(missing[:6]) + (f", ... ({len(missing)} labels)"
+                                          if len(missing) > 6 else "")
+        print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
+              "Problem(units={...})", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("results") / path.stem
+    registry = metric_registry(problem)
+    if args.resume and not out.is_dir():
+        raise IlcError(f"{out}: nothing to resume (no such directory)")
+    store = ResultStore(out)
+    with store.locked():
+        history = None
+        if args.resume:
+            changed = store.check_resume(problem.name, problem.settings, path, force=args.force)
+            history = store.load_history()
+            print(f"resuming {out}: {len(history)} finished trial(s)"
+                  + (f" (--force: {'; '.join(changed)})" if changed else ""))
+        else:
+            store.prepare_fresh(problem.name, problem.settings, path, force=args.force,
+                                may_write=plot_files(problem))
+        store.write_meta(problem.name, problem.settings, _labels(problem), problem.reference,
+                         problem.dt, metrics=registry.to_list(), problem_file=path,
+                         units=problem.signal_units())
+        attach = getattr(problem.plant, "attach_results", None)
+        if callable(attach):  # a plant that keeps files of its own (flight logs)
+            attach(store.directory, store.claim)
+        return _run_trials(args, problem, store, trials, history, registry)
+
+
+class _SigintLatch:
+    """Ctrl-C during a run, remembered: the handler raises KeyboardInterrupt as Python's
+    default does and also sets a flag that the end of every trial checks. Python drops an
+    exception raised while a ``__del__`` method or a callback of a library runs ("Exception
+    ignored in ..."), so a Ctrl-C landing there would be lost; the flag ends the run after
+    the trial in progress instead. Installed only in the main thread; the previous handler
+    is restored on exit."""
+
+    def __init__(self) -> None:
+        self.pending = False
+        self._previous: object = None
+        self._previous_term: object = None
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.pending = True
+        raise KeyboardInterrupt
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if a Ctrl-C arrived (and was swallowed)."""
+        if self.pending:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> _SigintLatch:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+            # a termination request (kill, a scheduler) ends the run as Ctrl-C does: the
+            # finished trials are kept and a plant's processes stopped
+            self._previous_term = signal.signal(signal.SIGTERM, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
+            signal.signal(signal.SIGTERM, self._previous_term)  # type: ignore[arg-type]
+            self._previous = None
+
+
+def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
+                registry: MetricRegistry) -> int:
+    """Run the trials into the locked ``store``; record how the run ended, whatever ends it."""
+    from ..io.metrics import trial_metrics
+    from ..plots.report import plot_files
+
+    started = time.perf_counter()
+    warned: set[str] = set()
+    sigint = _SigintLatch()
+
+    def on_trial(record, hist) -> None:
+        row = trial_metrics(problem, record)
+        store.save_trial(record, row)
+        if not args.quiet:
+            print(_progress(row, trials, registry), flush=True)
+            for line in _new_warnings(row, warned):
+                print(line, file=sys.stderr, flush=True)
+        sigint.check()
+
+    try:
+        with sigint:
+            history = problem.run(trials, history=history, callback=on_trial)
+    except KeyboardInterrupt:
+        done = len(store.trial_files())
+        store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")
+        raise
+    except BaseException as exc:  # record the cause, keep the trials, then report it
+        store.set_status("failed", f"{type(exc).__name__}: {exc}")
+        raise
+    store.set_status(history.status, history.message)
+    out = store.directory
+    if not args.no_plots and len(history):
+        from ..plots.report import draw_plots
+
+        store.claim(plot_files(problem))
+        try:
+            draw_plots(out, problem=problem, history=history)
+        except (IlcError, ValueError) as exc:  # the run's status is what matters
+            print(f"ilc-opt: warning: plots not drawn ({exc})", file=sys.stderr)
+    elapsed = time.perf_counter() - started
+    print(f"{history.status}: {len(history)} trial(s) in {elapsed:.1f} s; results in {out}")
+    if history.status != "completed":
+        print(f"ilc-opt: {history.message}", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _labels(problem) -> dict:
+    m = problem.model
+    if m is None:
+        return {"outputs": list(problem.reference.labels)}
+    return {"states": list(m.state_labels), "inputs": list(m.input_labels),
+            "outputs": list(m.output_labels), "signals": list(m.signal_labels)}
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from .._validate import check_positive
+    from ..io.logs.csv_log import read_csv_series
+    from ..problems.problem import build_problem, parse_settings, resolve_problem
+
+    path = resolve_problem(args.problem)
+    problem = build_problem(path, **parse_settings(args.settings))
+    fly = getattr(problem.domain, "fly", None)
+    if not callable(fly):
+        raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
+                       "defines no fly)")
+    import numpy as np
+
+    check_positive("--corridor", args.corridor)
+    check_positive("--min-altitude", args.min_altitude)
+    cols = read_csv_series(args.input)
+    assert problem.model is not None  # a domain that flies has a model
+    labels = problem.model.input_labels
+    absent = [lab for lab in labels if lab not in cols]
+    if absent:
+        raise IlcError(f"--input {args.input}: no column(s) {absent}")
+    u = np.stack([cols[lab].v for lab in labels], axis=1)
+    check_positive("--timeout", args.timeout)
+    return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
+                   corridor=args.corridor, min_altitude=args.min_altitude,
+                   heartbeat_timeout=args.timeout))
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from ..problems.problem import problem_description
+
+    files = sorted(Path(args.dir).glob("*.py"))
+    if not files:
+        raise IlcError(f"no problem files in {args.dir!r}")
+    width = max(len(f.stem) for f in files)
+    for f in files:
+        if f.stem.startswith("_"):
+            continue
+        print(f"{f.stem:<{width}}  {problem_description(f)}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ..io.results import ResultStore
+    from ..plots.report import draw_plots, plot_files
+    from ..problems.problem import build_problem, resolve_problem
+
+    store = ResultStore(args.directory)
+    summary = store.summary()
+    problem = None
+    if args.problem:  # only a file the user names is imported: a results directory is data
+        path = resolve_problem(args.problem)
+        recorded = summary.get("settings") or {}
+        try:
+            problem = build_problem(path, **dict(recorded))
+        except IlcError as exc:
+            raise IlcError(f"{store.summary_path}: its recorded settings do not build "
+                           f"{str(path)!r}: {exc}") from None
+    with store.locked():
+        store.claim(plot_files(problem))
+        written = draw_plots(Path(args.directory), problem=problem)
+    print(f"wrote {len(written)} plot(s) in {args.directory}")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+
+    run_bench(quick=args.quick, json_path=args.json)
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "update": cmd_update, "fly": cmd_fly, "list": cmd_list,
+            "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ilc-opt`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except IlcError as exc:
+        msg = str(exc).strip().replace("\n", "; ")
+        print(f"ilc-opt: error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("ilc-opt: interrupted; finished trials are saved (use --resume)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except OSError as exc:  # full or read-only disk, a file where a directory should be, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ilc-opt: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,83 @@
+"""``ilc-opt update``: one learning update from a logged trial (the command-line layer).
+
+::
+
+    ilc-opt update PROBLEM --trial LOG --out NEXT.csv [--set key=value ...]
+                   [--format csv|ulog|bag] [--map label=source ...] [--preset px4|ros_enu]
+                   [--applied INPUT.csv] [--flight RECORD] [--time-unit us] [--jitter-tol S]
+                   [--start S] [--export NEXT.npz|NEXT_BAG ...] [--check-limits]
+                   [--model-signals]
+
+Every invocation, with or without log options, is
+:func:`ilc_opt.io.logs.update.update_from_log` (typed arguments; this module only maps the
+options onto them and prints its report). ``--out`` is always the CSV of
+:mod:`ilc_opt.io.logs.export` (``#`` provenance lines, header, one row per sample); the file
+format is described in ``docs/plant_protocol.md`` ("Logged flights").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_update_parser", "cmd_update"]
+
+
+def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``update`` subcommand to ``subparsers``."""
+    upd = subparsers.add_parser("update", help="one learning update from a logged trial")
+    upd.add_argument("problem")
+    upd.add_argument("--trial", required=True,
+                     help="logged trial: CSV (time + labels), PX4 ULog or ROS 2 bag")
+    upd.add_argument("--out", required=True,
+                     help="CSV for the next trial's ILC input (with its prediction)")
+    upd.add_argument("--set", dest="settings", action="append", default=[],
+                     metavar="KEY=VALUE")
+    upd.add_argument("--format", choices=("csv", "ulog", "bag"), default=None,
+                     help="log format (default from the suffix: .ulg, bag directory, .csv)")
+    upd.add_argument("--map", action="append", default=[], metavar="LABEL=SOURCE",
+                     help="take LABEL from a log column/topic field (repeatable)")
+    upd.add_argument("--preset", default=None, help="topic preset of the log (px4, ros_enu)")
+    upd.add_argument("--applied", default=None,
+                     help="CSV of the input flown in the trial, when the log lacks it")
+    upd.add_argument("--flight", default=None,
+                     help="flight record (NAME.json: sample 0 and the input flown) of a "
+                          "ULog; default NAME.json beside NAME.ulg")
+    upd.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
+                     help="unit of a CSV log's time column (default s)")
+    upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
+                     help="timestamp-jitter tolerance (default dt/4)")
+    upd.add_argument("--start", type=float, default=None, metavar="SECONDS",
+                     help="log time of the trial's first sample (default: see the docs)")
+    upd.add_argument("--export", action="append", default=[], metavar="PATH",
+                     help="also export the next input + prediction (.csv, .npz, bag dir)")
+    upd.add_argument("--check-limits", action="store_true",
+                     help="refuse to write an input whose prediction breaks a constraint")
+    upd.add_argument("--model-signals", action="store_true",
+                     help="take auxiliary signals a constraint needs but the log lacks "
+                          "(e.g. U1..U4) from the model along the logged states")
+    return upd
+
+
+def cmd_update(args: argparse.Namespace) -> int:
+    """Run ``ilc-opt update`` (see the module docstring)."""
+    from ..io._atomic import check_not_input
+    from ..io.logs.update import update_from_log
+    from ..problems.problem import build_problem, parse_settings, resolve_problem
+
+    path = resolve_problem(args.problem)
+    inputs = {"the trial log": args.trial, "the problem file": path,
+              "the applied input": args.applied, "the flight record": args.flight}
+    for option, out in [("--out", args.out), *(("--export", e) for e in args.export)]:
+        check_not_input(out, inputs, option=option)
+    problem = build_problem(path, **parse_settings(args.settings))
+    update_from_log(
+        problem, args.trial, args.out, exports=args.export, fmt=args.format,
+        column_map=args.map, preset=args.preset, time_unit=args.time_unit,
+        jitter_tol=args.jitter_tol, start=args.start, applied=args.applied,
+        flight=args.flight, check_limits=args.check_limits,
+        signal_source="model" if args.model_signals else "measured",
+        report=lambda line: print(line, flush=True),
+        warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr))
+    return 0

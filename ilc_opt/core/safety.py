@@ -1,0 +1,463 @@
+"""Safeguards of a constrained learning update: trust region, back-off margins, acceptance.
+
+A model-based update is only as good as the model's prediction of the next trial. Three
+mechanisms keep a constrained update safe on a plant the model does not describe exactly:
+
+**Trust region.** The step is bounded per input channel, ``|du_{t,i}| <= Delta_i`` for
+every sample ``t``. After each trial the bound adapts by the ratio of the measured to the
+predicted reduction of the tracked cost ``J(e) = ||e||_Q^2``,
+
+.. math::
+
+    \\rho_j = \\frac{J(e_{j-1}) - J(e_j)}{J(e_{j-1}) - J(\\hat e_j)},
+
+where :math:`\\hat e_j` is the error the previous update predicted for trial j:
+``rho < eta_low`` (or a limit group that the update predicted met and the plant violated)
+shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
+the bound active on the previous step grows it (``Delta <- grow * Delta``), within
+``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
+A predicted reduction below ``noise_floor`` times the cost leaves the radius as it is
+(measurement noise alone moves the measured cost by that much).
+
+**Back-off.** Per constraint group g, the bounds are tightened by a margin learned from
+the measured prediction error of the group's rows ``H s``, in the units of those rows (the
+squared speeds of rotor-speed rows: the linear prediction is wrong by about as many rad²/s²
+near 0 as near the top, so the lower bound gets the wider margin in rad/s),
+
+.. math::
+
+    m_{g,j} = \\max\\big(\\lambda\\, m_{g,j-1},\\;
+              \\max_{t,k} |(H s^{meas}_j)_{t,k} - (H \\hat s_j)_{t,k}|\\big),
+    \\qquad 0 < \\lambda < 1,
+
+so that a plant which behaves differently from the model's prediction by ``m`` still meets
+the bound; the forgetting factor ``lambda`` lets the margin relax once the predictions are
+good. Before any prediction error has been measured (the first update) and whenever a step
+is larger than the steps the margin was learned from, the linear prediction of a row's
+*change* is trusted only to within a fraction ``kappa`` of itself: row ``(t, k)`` gets at
+least
+
+.. math::
+
+    m_{g,t,k} \\ge \\kappa\\, |(H \\hat s_{j+1})_{t,k} - (H s^{meas}_j)_{t,k}|,
+
+the predicted change of the candidate update (a model with 10-20 % mismatch in mass,
+inertia and thrust mispredicts a change by about that fraction). A candidate that comes
+closer to a bound than this is solved once more with the row-wise margins (groups on the
+ILC inputs alone get none: the plant applies exactly the input the update computes). The margin of
+a row never exceeds ``max_fraction`` of the row's half-width ``(hi - lo) / 2`` (an
+equality row gets none), so the feasible set never vanishes.
+
+**Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
+unless the current trial violated a constraint (then the update is a recovery step and
+may trade tracking for feasibility, and the region always admits the step back to the last
+input the plant flew within its limits, when a trial met them); the runner retries with
+the trust region shrunk by ``shrink**2`` up to ``retries`` times and otherwise keeps the
+last safe input. Under a trust region, targets (groups of equality rows: a docking point)
+are exact penalties, met exactly whenever the region can reach them, so the QP stays
+feasible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .._validate import check_range
+from ..errors import ValueRangeError
+from .constraints import ConstraintGroup
+
+__all__ = ["TrustRegion", "TrustMemory", "TrustStep", "BackOff", "Guard", "reduction_ratio",
+           "apply_margin", "margin_in_group_units"]
+
+
+def _floats(values: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
+    """``values`` as a float array (None stays None)."""
+    return None if values is None else np.asarray(values, dtype=float)
+
+
+@dataclass(frozen=True)
+class TrustMemory:
+    """What the trust region of the previous update left for this one.
+
+    Attributes
+    ----------
+    radius, radius0 : (nu,) array or None
+        The radius ``Delta_{j-1}`` of the previous update and ``Delta_0`` (None: not known
+        yet, the previous updates were unbounded).
+    active : bool
+        Whether the previous step reached the bound on some channel and sample.
+    J, J_pred : float, float or None
+        The tracked cost ``J(e_{j-1})`` the previous update started from and the one
+        ``J(\\hat e_j)`` it predicted for this trial (None: it predicted none).
+    """
+
+    radius: np.ndarray | None
+    radius0: np.ndarray | None
+    active: bool
+    J: float
+    J_pred: float | None
+
+    @classmethod
+    def of(cls, radius: Sequence[float] | np.ndarray | None,
+           radius0: Sequence[float] | np.ndarray | None, active: bool, J: float,
+           J_pred: float | None) -> TrustMemory:
+        """The memory from recorded values (lists of floats as stored with a trial)."""
+        return cls(_floats(radius), _floats(radius0), bool(active), J, J_pred)
+
+
+@dataclass(frozen=True)
+class TrustStep:
+    """What the trust region decided for one update (see :class:`TrustRegion`).
+
+    The default is the record of an update without a trust region.
+
+    Attributes
+    ----------
+    radius : (nu,) array or None
+        ``Delta_j``, the bound of the next solve (after the update: of the accepted one,
+        or the radius the next trial starts from); None: unbounded.
+    radius0 : (nu,) array or None
+        ``Delta_0``, the scale of the clip ``[min_fraction, max_fraction] * Delta_0``.
+    action : str
+        How ``Delta_j`` came from ``Delta_{j-1}``: ``"shrink"``, ``"grow"``, ``"keep"`` or
+        ``"initial"``.
+    rho : float or None
+        The reduction ratio of the previous update (None: not measured).
+    active : bool
+        Whether the accepted step reaches the bound, ``|du_{t,i}| >= (1 - 1e-6) Delta_i``
+        for some ``t, i`` (a condition of growth after the next trial).
+    reach : (nu,) array or None
+        The step back to the last input the plant flew within its limits,
+        ``max_t |u^safe_{t,i} - u_{t,i}|``, which a recovery's bound always admits
+        (None: no such step).
+    """
+
+    radius: np.ndarray | None = None
+    radius0: np.ndarray | None = None
+    action: str = "initial"
+    rho: float | None = None
+    active: bool = False
+    reach: np.ndarray | None = None
+
+    def bound(self) -> np.ndarray | None:
+        """The bound a solve imposes, ``max(Delta_j, reach)`` per channel (None:
+        unbounded)."""
+        if self.radius is None:
+            return None
+        reach = np.zeros(self.radius.shape) if self.reach is None else self.reach
+        return np.maximum(self.radius, reach)
+
+
+@dataclass(frozen=True)
+class TrustRegion:
+    """Adaptive per-channel bound on the update ``|du_{t,i}| <= Delta_i``.
+
+    The whole policy of the radius lives here; the learning step asks one question per
+    decision and records the :class:`TrustStep` it gets:
+
+    1. :meth:`begin`: ``Delta_j`` from ``Delta_{j-1}`` and the reduction ratio ``rho_j``
+       of the previous update (:meth:`adapt`; ``rho_j`` is not used when the predicted
+       reduction lies below the noise floor, and counts as 0 when the plant violated a
+       limit the previous update predicted met), or ``Delta_0`` on the first update;
+    2. :meth:`TrustStep.bound`: the bound of a solve, which a recovery widens to reach the
+       last input flown within the limits;
+    3. :meth:`after_rejection`: after a rejected candidate, the radius of the next solve,
+       ``max(shrink^2 Delta, min_fraction Delta_0)`` (``Delta_0`` from the candidate's
+       step when the solve was unbounded), or None when no re-solve can help;
+    4. :meth:`accepted`: ``Delta_0`` from the accepted step when it was unbounded, and
+       whether the step is active;
+    5. :meth:`after_fallback`: when every candidate was rejected and the last safe input
+       is repeated, ``max(shrink Delta_{j-1}, min_fraction Delta_0)``.
+
+    Parameters
+    ----------
+    radius : float, sequence of float or None
+        Initial radius ``Delta_0`` per input channel, in the inputs' units (a scalar applies
+        to every channel). ``None``: the first update is unbounded and its largest step per
+        channel becomes ``Delta_0`` (channels that did not move get the largest of the
+        others, so no channel is frozen).
+    shrink, grow : float
+        Factors applied after a poor (``rho < eta_low``) or a good prediction with the bound
+        active (``rho > eta_high``); ``0 < shrink < 1 < grow``.
+    eta_low, eta_high : float
+        Thresholds on the reduction ratio, ``0 <= eta_low < eta_high <= 1``.
+    min_fraction, max_fraction : float
+        The radius stays within ``[min_fraction, max_fraction] * Delta_0``.
+    retries : int
+        Re-solves with the radius times ``shrink**2`` after a rejected update.
+    noise_floor : float
+        The radius keeps its size (``rho`` is not used) when the previous update predicted
+        a reduction of the tracked cost below ``noise_floor`` times the cost: with noisy
+        measurements the measured cost moves by several percent from trial to trial (the
+        default inspection study: ±15 % near convergence), so a small predicted reduction
+        cannot tell a good prediction from a bad one. 0: every predicted reduction counts.
+
+    Examples
+    --------
+    >>> tr = TrustRegion(radius=2.0)
+    >>> r0 = tr.initial(2)
+    >>> tr.adapt(r0, rho=0.1, active=True, radius0=r0)[0]
+    array([1., 1.])
+    >>> tr.adapt(r0, rho=0.9, active=True, radius0=r0)[0]
+    array([4., 4.])
+    """
+
+    radius: float | Sequence[float] | np.ndarray | None = None
+    shrink: float = 0.5
+    grow: float = 2.0
+    eta_low: float = 0.25
+    eta_high: float = 0.75
+    min_fraction: float = 1e-3
+    max_fraction: float = 10.0
+    retries: int = 2
+    noise_floor: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
+        check_range("TrustRegion.grow", self.grow, 1.0, np.inf)
+        check_range("TrustRegion.eta_low", self.eta_low, 0.0, 1.0, open_lo=False)
+        check_range("TrustRegion.eta_high", self.eta_high, self.eta_low, 1.0, open_hi=False)
+        check_range("TrustRegion.min_fraction", self.min_fraction, 0.0, 1.0, open_hi=False)
+        check_range("TrustRegion.noise_floor", self.noise_floor, 0.0, 1.0, open_lo=False)
+        check_range("TrustRegion.max_fraction", self.max_fraction, 1.0, np.inf,
+                     open_lo=False)
+        if int(self.retries) != self.retries or self.retries < 0:
+            raise ValueRangeError(f"TrustRegion.retries: must be an integer >= 0, "
+                                  f"got {self.retries!r}")
+        if self.radius is not None:
+            r = np.asarray(self.radius, dtype=float)
+            if r.ndim > 1 or not np.all(np.isfinite(r)) or np.any(r <= 0):
+                raise ValueRangeError(f"TrustRegion.radius: must be finite and > 0 (a scalar "
+                                      f"or one value per input), got {self.radius!r}")
+
+    def initial(self, nu: int, first_step: np.ndarray | None = None) -> np.ndarray | None:
+        """``Delta_0`` for ``nu`` inputs: the given radius, else from the first step
+        ``(N, nu)`` (None when neither is known yet: the first update is unbounded)."""
+        if self.radius is not None:
+            r = np.broadcast_to(np.asarray(self.radius, dtype=float), (nu,))
+            if r.shape != (nu,):
+                raise ValueRangeError(f"TrustRegion.radius: expected 1 or {nu} values")
+            return r.copy()
+        if first_step is None:
+            return None
+        r = np.abs(np.asarray(first_step, dtype=float)).max(axis=0)
+        if not np.any(r > 0):
+            return None
+        return np.where(r > 0, r, r.max())
+
+    def adapt(
+        self,
+        radius: np.ndarray,
+        rho: float | None,
+        active: bool,
+        radius0: np.ndarray,
+    ) -> tuple[np.ndarray, str]:
+        """New radius and the action taken (``"shrink"``, ``"grow"`` or ``"keep"``)."""
+        radius = np.asarray(radius, dtype=float)
+        if rho is None:
+            return radius.copy(), "keep"
+        if rho < self.eta_low:
+            new, action = radius * self.shrink, "shrink"
+        elif rho > self.eta_high and active:
+            new, action = radius * self.grow, "grow"
+        else:
+            return radius.copy(), "keep"
+        r0 = np.asarray(radius0, dtype=float)
+        return np.clip(new, self.min_fraction * r0, self.max_fraction * r0), action
+
+    @property
+    def attempts(self) -> int:
+        """Solves per update: the first one and ``retries`` re-solves."""
+        return 1 + self.retries
+
+    def begin(
+        self,
+        nu: int,
+        previous: TrustMemory | None,
+        J_now: float,
+        *,
+        missed: bool = False,
+        reach: np.ndarray | None = None,
+    ) -> TrustStep:
+        """The radius of this update's first solve.
+
+        With a previous radius, ``Delta_j`` is :meth:`adapt` of ``Delta_{j-1}`` by
+
+        .. math::
+
+            \\rho_j = \\frac{J_{j-1} - J_j}{J_{j-1} - \\hat J_j}
+
+        (:func:`reduction_ratio`, None when ``J_{j-1} - \\hat J_j`` is at most
+        ``max(noise_floor, 1e-12) J_{j-1}``); a ``missed`` limit (a group the previous
+        update predicted met and the plant violated) makes ``rho = 0`` and forbids growth,
+        whatever the cost did. Without one, ``Delta_0`` from :meth:`initial` (None: the
+        first solve is unbounded).
+
+        Parameters
+        ----------
+        nu : int
+            Input channels.
+        previous : TrustMemory or None
+            What the previous update left (None: this is the first update).
+        J_now : float
+            The measured tracked cost ``J_j`` of this trial.
+        missed : bool
+            Whether this trial violated a limit the previous update predicted met.
+        reach : (nu,) array, optional
+            The step back to the last input flown within the limits (see
+            :attr:`TrustStep.reach`).
+        """
+        if previous is None or previous.radius0 is None:
+            r = self.initial(nu)
+            return TrustStep(radius=r, radius0=r, action="initial", reach=reach)
+        radius0 = previous.radius0
+        rho = (reduction_ratio(previous.J, previous.J_pred, J_now,
+                               max(self.noise_floor, 1e-12))
+               if previous.J_pred is not None else None)
+        radius, action = self.adapt(np.asarray(previous.radius, float),
+                                    0.0 if missed else rho,
+                                    previous.active and not missed, radius0)
+        return TrustStep(radius=radius, radius0=radius0, action=action, rho=rho, reach=reach)
+
+    def after_rejection(self, step: TrustStep, nu: int,
+                        candidate_step: np.ndarray | None) -> TrustStep | None:
+        """The radius of the re-solve after a rejected candidate (shrink and resolve).
+
+        ``Delta <- max(shrink^2 Delta, min_fraction Delta_0)``; an unbounded solve first
+        takes ``Delta_0`` from the rejected candidate's step ``(N, nu)``
+        (:meth:`initial`). None when there is nothing to shrink (an unbounded solve that
+        gave no candidate, or a candidate that did not move): a re-solve would repeat it.
+        """
+        radius, radius0 = step.radius, step.radius0
+        if radius is None and candidate_step is not None:
+            radius = self.initial(nu, first_step=candidate_step)
+            radius0 = radius
+        if radius is None:
+            return None
+        radius = np.maximum(radius * self.shrink**2, self.min_fraction * np.asarray(radius0))
+        return replace(step, radius=radius, radius0=radius0)
+
+    def accepted(self, step: TrustStep, nu: int, du: np.ndarray) -> TrustStep:
+        """The record of an accepted step ``du`` ``(N, nu)``: ``Delta_0`` (and the radius)
+        from ``du`` when the solve was unbounded, and whether the step is active,
+        ``|du_{t,i}| >= (1 - 1e-6) Delta_i`` for some ``t, i``."""
+        if step.radius0 is None:
+            r = self.initial(nu, first_step=du)
+            step = replace(step, radius=r, radius0=r, action="initial")
+        active = bool(step.radius is not None and np.any(
+            np.abs(du) >= (1.0 - 1e-6) * np.asarray(step.radius)[None, :]))
+        return replace(step, active=active)
+
+    def after_fallback(self, step: TrustStep, previous: TrustMemory | None) -> TrustStep:
+        """The record when every candidate was rejected and the next trial repeats the last
+        safe input: the radius shrinks once from the previous one,
+        ``max(shrink Delta_{j-1}, min_fraction Delta_0)`` (kept as it is when either is
+        unknown); the step is not active."""
+        radius = step.radius
+        if radius is not None and previous is not None and previous.radius is not None:
+            radius = np.maximum(np.asarray(previous.radius, float) * self.shrink,
+                                self.min_fraction * np.asarray(step.radius0))
+        return replace(step, radius=radius, active=False)
+
+
+@dataclass(frozen=True)
+class BackOff:
+    """Constraint back-off learned from prediction errors (see the module docstring).
+
+    Parameters
+    ----------
+    forgetting : float
+        ``lambda`` in ``m_j = max(lambda m_{j-1}, max |H s_meas - H s_pred|)``, in (0, 1).
+    max_fraction : float
+        Largest margin as a fraction of a row's half-width, in [0, 1).
+    relative : float
+        ``kappa``, the relative error assumed of a predicted row change, in [0, 1) (0: off).
+
+    Examples
+    --------
+    >>> BackOff(forgetting=0.5).update(0.2, 0.04)
+    0.1
+    """
+
+    forgetting: float = 0.8
+    max_fraction: float = 0.5
+    relative: float = 0.3
+
+    def __post_init__(self) -> None:
+        check_range("BackOff.forgetting", self.forgetting, 0.0, 1.0)
+        check_range("BackOff.max_fraction", self.max_fraction, 0.0, 1.0, open_lo=False)
+        check_range("BackOff.relative", self.relative, 0.0, 1.0, open_lo=False)
+
+    def update(self, previous: float, prediction_error: float) -> float:
+        """The next margin from the previous one and the last measured prediction error."""
+        err = float(prediction_error) if np.isfinite(prediction_error) else 0.0
+        return max(self.forgetting * float(previous), err)
+
+
+def apply_margin(
+    lo: np.ndarray, hi: np.ndarray, margin: float | np.ndarray, max_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds tightened by ``margin`` (a scalar or one value per row), capped per row at
+    ``max_fraction`` of the half-width.
+
+    A one-sided row (the other bound infinite) moves by the full margin; an equality row
+    does not move.
+    """
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    if np.all(np.asarray(margin) <= 0):
+        return lo, hi
+    half = 0.5 * (hi - lo)
+    cap = np.full(np.shape(half), np.inf)
+    finite = np.isfinite(half)
+    cap[finite] = max_fraction * half[finite]
+    m = np.minimum(margin, cap)
+    return lo + np.where(np.isfinite(lo), m, 0.0), hi - np.where(np.isfinite(hi), m, 0.0)
+
+
+def margin_in_group_units(
+    group: ConstraintGroup, lo: np.ndarray, hi: np.ndarray, margin: float | np.ndarray,
+    max_fraction: float,
+) -> float:
+    """How far the limits of ``group`` move by ``margin`` (given in the units of its rows,
+    as applied by :func:`apply_margin`), in the group's own units: the largest move of a
+    finite upper bound (of a lower bound where the group has no upper one). For rotor-speed
+    rows in squared speeds this is the rad/s the top limit comes down by; the lower limit,
+    at 0, rises by far more rad/s for the same margin in squared speeds."""
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    tlo, thi = apply_margin(lo, hi, margin, max_fraction)
+    for t, b in ((thi, hi), (tlo, lo)):
+        f = np.isfinite(b)
+        if np.any(f):
+            return float(np.max(np.abs(group.to_group_units(t[f]) - group.to_group_units(b[f]))))
+    return 0.0
+
+
+def reduction_ratio(J_before: float, J_predicted: float, J_after: float,
+                    floor: float = 1e-12) -> float | None:
+    """``rho = (J_before - J_after) / (J_before - J_predicted)``; None when the update
+    predicted no reduction worth measuring (``J_before - J_predicted <= floor J_before``)."""
+    predicted = J_before - J_predicted
+    if not (np.isfinite(predicted) and np.isfinite(J_after)) or predicted <= floor * J_before:
+        return None
+    return float((J_before - J_after) / predicted)
+
+
+@dataclass(frozen=True)
+class Guard:
+    """What the runner imposes on one constrained update.
+
+    ``radius``: the trust-region bound per input channel (None: unbounded); ``margins``:
+    the back-off per constraint group name in the units of its rows, one value or one per
+    row (see :meth:`~ilc_opt.qp.builder.NormOptimalQP.fill`); ``relax``: the groups
+    the current trial violates, relaxed first when the hard problem cannot be solved (the
+    others only if that is not enough).
+    """
+
+    radius: np.ndarray | None = None
+    margins: Mapping[str, float | np.ndarray] = field(default_factory=dict)
+    relax: tuple[str, ...] = ()

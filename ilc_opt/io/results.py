@@ -1,0 +1,715 @@
+"""Result storage: the trial history on disk, written atomically, read back for resume/plots.
+
+A results directory holds
+
+``trial_000.npz``, ``trial_001.npz``, ...
+    One file per finished trial: the arrays ``u``, ``y``, ``e``, ``channel_norms`` and, when
+    present, ``u_next``, ``x`` and ``signals``; scalar fields; numeric array entries of the
+    law's ``info`` as ``info.<key>``; the plant-side extras as ``extra.<name>``; the rest of
+    ``info``, the timings and the summary row as JSON strings (made JSON-safe). Only numeric
+    arrays and strings are stored, so files load with ``allow_pickle=False``.
+``reference.npz``
+    The reference ``values``, ``mask`` and ``labels`` of the run.
+``summary.json``
+    ``{"format", "problem", "dt", "settings", "labels", "metrics", "units", "status",
+    "message", "trials"}`` (plus ``problem_file`` and ``problem_sha256`` when the run named
+    its file) where ``trials`` is one row per finished trial (see :func:`trial_row`) and
+    ``metrics`` the problem's metric registry
+    (:meth:`ilc_opt.problems.domain.MetricRegistry.to_list`: name, label, unit, ... of every
+    metric in the rows). Non-finite
+    numbers are written as ``null``. It is derived data: rows are also kept in the trial
+    files, so the summary is rebuilt correctly after any interruption.
+``manifest.json``
+    The files the store wrote here and the identity of the run (problem, file hash,
+    settings): the store deletes only listed files, and :meth:`ResultStore.prepare_fresh` /
+    :meth:`ResultStore.check_resume` compare a new run with the recorded one.
+``.ilc-opt.lock``
+    The lock file of :meth:`ResultStore.locked` (one writer per directory).
+
+A results directory is data: nothing here is ever imported or executed.
+
+Every file is written to a temporary file in the same directory, flushed and fsync'ed, then
+moved into place with :func:`os.replace`; a run killed mid-trial therefore leaves trial
+files ``0..k-1`` complete and at most an ignored temporary file (``.tmp-*``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+import zipfile
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.reference import Reference
+from ..errors import IlcError
+from ..learning.runner import TrialHistory, TrialRecord, trust_fraction
+from ..problems.domain import (
+    ERROR_NORM,
+    LEARNED_ERROR_NORM,
+    P2P_ERROR_MAX,
+    TRUE_ERROR_NORM,
+    TRUST_RADIUS,
+    UPDATE_SECONDS,
+    activity_metric,
+)
+from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
+from ._json import finite_or_none, json_safe
+from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
+from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
+
+__all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
+           "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
+
+SUMMARY_FILE = "summary.json"
+REFERENCE_FILE = "reference.npz"
+FORMAT_VERSION = 1
+#: the summary is rewritten after every trial up to this many trials (see save_trial)
+SUMMARY_EVERY_TRIAL = 1000
+_TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
+_ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
+_ARRAYS_OPTIONAL = ("u_next", "x", "signals")
+_SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
+_INFO_ARRAY = "info."
+_EXTRA_ARRAY = "extra."
+
+
+class ResultsError(IlcError, ValueError):
+    """A results directory is missing, empty or inconsistent; the message names the file."""
+
+
+def trial_filename(trial: int) -> str:
+    """File name of trial ``trial`` (``trial_007.npz``)."""
+    return f"trial_{int(trial):03d}.npz"
+
+
+def _dumps(obj: Any, **kwargs: Any) -> str:
+    return json.dumps(json_safe(obj), allow_nan=False, **kwargs)
+
+
+# ------------------------------------------------------------------ rows
+def _solver_fields(info: Mapping[str, Any]) -> tuple[Any, Any, Any]:
+    """(solver name, solver status, QP max violation) from a law's ``info``, or None."""
+    name, status, viol = None, info.get("status"), None
+    solver = info.get("solver")
+    record = info.get("record")
+    for rec in (solver, record):
+        if isinstance(rec, Mapping):
+            name = name if name is not None else rec.get("solver")
+            status = status if status is not None else rec.get("status")
+            viol = viol if viol is not None else rec.get("max_violation")
+        elif rec is not None and not isinstance(rec, str) and hasattr(rec, "solver"):
+            name = name if name is not None else getattr(rec, "solver", None)
+            status = status if status is not None else getattr(rec, "status", None)
+            viol = viol if viol is not None else getattr(rec, "max_violation", None)
+    if isinstance(solver, str):
+        name = solver
+    return (None if name is None else str(name), None if status is None else str(status),
+            finite_or_none(viol))
+
+
+def _predicted_violation(info: Mapping[str, Any]) -> float | None:
+    """Largest predicted next-trial group violation (constrained laws' ``violation``)."""
+    viol = info.get("violation")
+    vals: list[float] = []
+    if isinstance(viol, Mapping):
+        for v in viol.values():
+            arr = np.asarray(v, dtype=float) if _numeric(v) else np.empty(0)
+            vals.extend(arr[np.isfinite(arr)].ravel().tolist())
+    elif _numeric(viol):
+        arr = np.asarray(viol, dtype=float)
+        vals.extend(arr[np.isfinite(arr)].ravel().tolist())
+    return max(vals) if vals else None
+
+
+def _numeric(value: Any) -> bool:
+    try:
+        return np.asarray(value).dtype.kind in "biuf"
+    except (TypeError, ValueError):
+        return False
+
+
+def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Summary row of one trial (JSON-safe).
+
+    Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``
+    (None where the plant or the law gives none), ``p2p_error_max``, ``predicted_violation_max``
+    and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
+    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status),
+    for a QP update ``qp_iterations``, ``active_<group>`` (active rows of each group,
+    :func:`ilc_opt.problems.domain.activity_metric`), ``trust_radius`` (the trust region as a
+    fraction of its initial radius) and ``trust_active`` (the step reached it), the
+    update's ``warnings`` (a list, when it has any), then every entry of ``metrics``
+    (which override the computed keys). Not-applicable or non-finite values are None.
+    """
+    info = record.info or {}
+    timings = record.timings or {}
+    solver, status, qp_viol = _solver_fields(info)
+    row: dict[str, Any] = {
+        "trial": int(record.trial),
+        ERROR_NORM.name: finite_or_none(record.error_norm),
+        TRUE_ERROR_NORM.name: finite_or_none(record.true_error_norm),
+        LEARNED_ERROR_NORM.name: finite_or_none(record.learned_error_norm),
+        P2P_ERROR_MAX.name: finite_or_none(record.p2p_error_max),
+        "predicted_violation_max": _predicted_violation(info),
+        "qp_max_violation": qp_viol,
+        "plant_seconds": finite_or_none(timings.get("plant")),
+        "linearize_seconds": finite_or_none(timings.get("linearize")),
+        UPDATE_SECONDS.name: finite_or_none(timings.get("update")),
+        "solver": solver,
+        "status": status,
+    }
+    qp = info.get("qp")
+    if isinstance(qp, Mapping):
+        row["qp_iterations"] = qp.get("iterations")
+    for name, count in (info.get("active_rows") or {}).items():
+        row[activity_metric(str(name)).name] = int(count)
+    safety = info.get("safety")
+    if isinstance(safety, Mapping):
+        row[TRUST_RADIUS.name] = trust_fraction(info)
+        row["trust_active"] = bool(safety.get("radius_active", False))
+    if info.get("warnings"):
+        row["warnings"] = [str(w) for w in info["warnings"]]
+    row.update(json_safe(dict(metrics or {})))
+    return row
+
+
+# ------------------------------------------------------------------ atomic I/O
+def _write_npz(path: Path, arrays: Mapping[str, Any]) -> None:
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, _dumps(obj, indent=1) + "\n")
+
+
+def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays ``keys`` (default all) of an npz file, or ResultsError naming the file."""
+    try:  # open the file here: np.load leaks its handle when the zip is corrupt
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files if keys is None or k in keys}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError,
+            AttributeError) as exc:
+        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
+
+
+def _json_field(path: Path, data: Mapping[str, np.ndarray], key: str) -> Any:
+    if key not in data:
+        return {}
+    try:
+        return json.loads(str(data[key][()]))
+    except (json.JSONDecodeError, ValueError) as exc:
+        raise ResultsError(f"{path}: field {key!r} is not valid JSON ({exc})") from None
+
+
+# ------------------------------------------------------------------ the store
+class ResultStore:
+    """A results directory: save trials as they finish, load them back.
+
+    Parameters
+    ----------
+    directory : str or Path
+        Created (with parents) on the first write; reading a missing directory raises
+        :class:`ResultsError`.
+
+    Notes
+    -----
+    The store deletes only files it wrote (listed in ``manifest.json``) and only in
+    :meth:`clear`. A run should hold :meth:`locked` while it writes, and start with
+    :meth:`prepare_fresh` (refuses to replace other files or a different run) or
+    :meth:`check_resume` (refuses to continue a different run).
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self._meta: dict[str, Any] | None = None
+        self._rows: dict[int, dict[str, Any]] | None = None
+        self._files: set[str] | None = None
+        self._trials_owned = 0
+        self._run: dict[str, Any] | None = None
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self.directory)!r})"
+
+    # ---------------------------------------------------------- paths
+    @property
+    def summary_path(self) -> Path:
+        return self.directory / SUMMARY_FILE
+
+    @property
+    def reference_path(self) -> Path:
+        return self.directory / REFERENCE_FILE
+
+    def trial_path(self, trial: int) -> Path:
+        """Path of the file of trial ``trial``."""
+        return self.directory / trial_filename(trial)
+
+    def trial_files(self) -> dict[int, Path]:
+        """Finished trial files by trial index (temporary files are ignored)."""
+        if not self.directory.is_dir():
+            return {}
+        found: dict[int, Path] = {}
+        for p in self.directory.iterdir():
+            m = _TRIAL_RE.match(p.name)
+            if m and p.is_file():
+                found[int(m.group(1))] = p
+        return dict(sorted(found.items()))
+
+    def has_results(self) -> bool:
+        """True when the directory holds a summary or at least one trial file."""
+        return self.summary_path.is_file() or bool(self.trial_files())
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.directory / MANIFEST_FILE
+
+    def owned_files(self) -> set[str]:
+        """Names of the files the store's runs wrote here (from ``manifest.json``: the
+        listed ``files`` and the trial files ``0..trials-1``)."""
+        if self._files is None:
+            man = read_manifest(self.directory) or {}
+            self._files = {str(f) for f in man.get("files", []) if _plain_name(str(f))}
+            count = man.get("trials", 0)
+            self._trials_owned = count if isinstance(count, int) and count > 0 else 0
+            run = man.get("run")
+            self._run = dict(run) if isinstance(run, Mapping) else None
+        return self._files | {trial_filename(j) for j in range(self._trials_owned)}
+
+    def recorded_identity(self) -> dict[str, Any] | None:
+        """The recorded run identity (manifest, else the summary of an older store)."""
+        self.owned_files()
+        if self._run is not None:
+            return dict(self._run)
+        summ = self._summary_or_none()
+        if summ is None or summ.get("problem") is None:
+            return None
+        return {k: summ[k] for k in ("problem", "settings", "problem_file", "problem_sha256")
+                if k in summ}
+
+    # ---------------------------------------------------------- locking and guards
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[ResultStore]:
+        """Hold the directory's exclusive lock (one writing run at a time).
+
+        Raises
+        ------
+        ResultsError
+            Another process holds it; the message names its process id. The lock is
+            released by the system however the holder ends (also ``kill -9``).
+        """
+        if self.directory.exists() and not self.directory.is_dir():
+            raise ResultsError(f"{self.directory}: exists and is not a directory")
+        try:
+            with directory_lock(self.directory):
+                yield self
+        except DirectoryLocked as exc:
+            raise ResultsError(
+                f"{self.directory}: in use by another run (process {exc.holder or '?'}); "
+                "wait for it to end or choose another --out") from None
+
+    def prepare_fresh(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        problem_file: str | Path | None = None,
+        *,
+        force: bool = False,
+        may_write: Iterable[str] = (),
+    ) -> None:
+        """Make the directory ready for a new run, or refuse.
+
+        Refuses (unless ``force``) when the directory holds files with the names the run
+        writes (trial files, summary, reference and ``may_write``, e.g. plots) that no run
+        of the store wrote, or the results of a run of another problem, another problem
+        file content or other settings; the message names the files or the differences.
+        A previous run with the same identity is replaced. Then :meth:`clear`.
+        """
+        names = {SUMMARY_FILE, REFERENCE_FILE, *may_write}
+        present = {p.name for p in self._entries() if _TRIAL_RE.match(p.name) or p.name in names}
+        owned = self.owned_files()
+        foreign = sorted(present - owned)
+        if foreign and not force:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more"
+                                              if len(foreign) > 5 else "")
+            raise ResultsError(
+                f"{self.directory}: holds {shown}, not written by a run recorded in "
+                f"{MANIFEST_FILE}; refusing to replace them (choose another --out, or "
+                "--force)")
+        old = self.recorded_identity() if present & owned else None
+        if old is not None and not force:
+            diffs = identity_differences(
+                old, run_identity(problem_name, settings, problem_file))
+            if diffs:
+                raise ResultsError(
+                    f"{self.directory}: holds {self._describe()} that differs from this one "
+                    f"({'; '.join(diffs)}); choose another --out, --resume it with its "
+                    "settings, or --force to replace it")
+        self.clear(also=foreign)
+
+    def check_resume(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        problem_file: str | Path | None = None,
+        *,
+        force: bool = False,
+    ) -> list[str]:
+        """Check that a resume continues the recorded run; return the differences.
+
+        Raises
+        ------
+        ResultsError
+            Nothing to resume, or (unless ``force``) the recorded problem, problem file
+            content or settings differ from these; the message names every difference.
+        """
+        self._require_dir()
+        if not self.trial_files():
+            raise ResultsError(f"{self.directory}: nothing to resume (no trial_*.npz files)")
+        old = self.recorded_identity()
+        if old is None:
+            if not force:
+                raise ResultsError(
+                    f"{self.directory}: no record of the run's problem and settings "
+                    f"({MANIFEST_FILE} and {SUMMARY_FILE} unreadable); --force to resume "
+                    "anyway")
+            return []
+        diffs = identity_differences(old, run_identity(problem_name, settings, problem_file))
+        if diffs and not force:
+            raise ResultsError(
+                f"{self.directory}: --resume of {self._describe()} with a different setup "
+                f"({'; '.join(diffs)}); resume with the recorded problem and settings, or "
+                "--force to continue with these")
+        return diffs
+
+    def claim(self, names: Iterable[str]) -> None:
+        """Record ``names`` as written by this store (call before writing them).
+
+        Trial files are recorded as a count (``trial_000`` up to the highest claimed), so
+        the manifest stays small however many trials a run has.
+        """
+        owned = self.owned_files()
+        new = {str(n) for n in names} - owned
+        if not new:
+            return
+        for name in list(new):
+            m = _TRIAL_RE.match(name)
+            if m:
+                self._trials_owned = max(self._trials_owned, int(m.group(1)) + 1)
+                new.discard(name)
+        self._files = (self._files or set()) | new
+        self._write_manifest()
+
+    # ---------------------------------------------------------- writing
+    def write_meta(
+        self,
+        problem_name: str,
+        settings: Mapping[str, Any] | None = None,
+        labels: Mapping[str, Sequence[str]] | None = None,
+        reference: Reference | None = None,
+        dt: float | None = None,
+        metrics: Sequence[Mapping[str, Any]] | None = None,
+        problem_file: str | Path | None = None,
+        units: Mapping[str, str] | None = None,
+    ) -> None:
+        """Record what is being run (call at the start of a run, also when resuming).
+
+        ``labels`` maps kinds to label lists, e.g. ``{"inputs": [...], "outputs": [...],
+        "states": [...], "signals": [...]}``; ``reference`` goes to ``reference.npz``;
+        ``metrics`` is the metric registry of the rows (``MetricRegistry.to_list()``);
+        ``problem_file`` (its path and content hash) joins the run's identity; ``units``
+        (label -> unit, :meth:`ilc_opt.problems.problem.Problem.signal_units`) label the plots of
+        ``ilc-opt plot`` without the problem file.
+        The status becomes ``"running"`` until :meth:`set_status`.
+        """
+        ident = run_identity(problem_name, settings, problem_file)
+        self.owned_files()
+        self._run = ident
+        self.claim([SUMMARY_FILE] + ([REFERENCE_FILE] if reference is not None else []))
+        if reference is not None:
+            labs = np.array(list(reference.labels), dtype=str) if reference.labels else (
+                np.zeros(0, dtype="<U1"))
+            _write_npz(self.reference_path, {
+                "values": np.asarray(reference.values, dtype=float),
+                "mask": np.asarray(reference.mask, dtype=bool),
+                "labels": labs,
+            })
+        meta = self._load_meta()
+        meta.update({
+            **{k: v for k, v in ident.items() if k != "settings"},
+            "dt": finite_or_none(dt),
+            "settings": json_safe(dict(settings or {})),
+            "labels": json_safe({k: list(v) for k, v in (labels or {}).items()}),
+            "metrics": json_safe(list(metrics or [])),
+            "units": {str(k): str(v) for k, v in dict(units or {}).items()},
+            "status": "running",
+            "message": "",
+        })
+        self._write_summary()
+
+    def set_status(self, status: str, message: str = "") -> None:
+        """Record how the run ended (``completed``/``diverged``/``failed``/...).
+
+        The rows are re-read from the trial files, so a run interrupted between writing a
+        trial file and its summary row still ends with a summary of every trial on disk.
+        """
+        meta = self._load_meta()
+        meta["status"], meta["message"] = str(status), str(message)
+        self._rows = None
+        self._write_summary()
+
+    def save_trial(self, record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> None:
+        """Write ``trial_{j:03d}.npz`` atomically, then rewrite ``summary.json``.
+
+        ``metrics`` are extra per-trial values for the summary row (see :func:`trial_row`).
+        Saving a trial index again replaces it. Beyond :data:`SUMMARY_EVERY_TRIAL` trials
+        the summary is rewritten every ``k``-th trial, ``k = trials // SUMMARY_EVERY_TRIAL``
+        (and by :meth:`set_status`), so a long run's cost stays linear in its length; the
+        trial files are authoritative either way.
+        """
+        row = trial_row(record, metrics)
+        self.claim([trial_filename(record.trial)])
+        _write_npz(self.trial_path(record.trial), _record_arrays(record, row))
+        rows = self._load_rows()
+        rows[int(record.trial)] = row
+        n = len(rows)
+        if n <= SUMMARY_EVERY_TRIAL or n % (n // SUMMARY_EVERY_TRIAL) == 0:
+            self._write_summary()
+
+    def callback(
+        self, metrics: Callable[[TrialRecord], Mapping[str, Any]] | None = None,
+    ) -> Callable[[TrialRecord, TrialHistory], None]:
+        """A :func:`~ilc_opt.learning.runner.run_trials` callback saving every finished trial."""
+
+        def save(record: TrialRecord, history: TrialHistory) -> None:
+            self.save_trial(record, metrics(record) if metrics is not None else None)
+
+        return save
+
+    def clear(self, also: Iterable[str] = ()) -> None:
+        """Delete the files the store wrote (``manifest.json`` lists them), leftover
+        temporary files and the manifest; other files are kept unless named in ``also``."""
+        if not self.directory.is_dir():
+            return
+        doomed = self.owned_files() | {str(n) for n in also}
+        for p in self._entries():
+            if p.name in doomed or p.name.startswith(TMP_PREFIX):
+                p.unlink(missing_ok=True)
+        self.manifest_path.unlink(missing_ok=True)
+        self._meta, self._rows, self._files, self._run = None, None, set(), None
+        self._trials_owned = 0
+
+    # ---------------------------------------------------------- reading
+    def summary(self) -> dict[str, Any]:
+        """The parsed ``summary.json``."""
+        self._require_dir()
+        if not self.summary_path.is_file():
+            raise ResultsError(f"{self.summary_path}: no summary (not a results directory?)")
+        try:
+            data = json.loads(self.summary_path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ResultsError(f"{self.summary_path}: cannot be read ({exc})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("trials", []), list):
+            raise ResultsError(f"{self.summary_path}: not a results summary")
+        return data
+
+    def load_reference(self) -> Reference:
+        """The run's :class:`~ilc_opt.core.reference.Reference` from ``reference.npz``."""
+        self._require_dir()
+        if not self.reference_path.is_file():
+            raise ResultsError(f"{self.reference_path}: no reference saved for this run")
+        data = _read_npz(self.reference_path)
+        missing = [k for k in ("values", "mask") if k not in data]
+        if missing:
+            raise ResultsError(f"{self.reference_path}: missing arrays {missing}")
+        try:
+            return Reference(data["values"], data["mask"],
+                             tuple(str(s) for s in data.get("labels", [])))
+        except IlcError as exc:
+            raise ResultsError(f"{self.reference_path}: inconsistent reference ({exc})") from None
+
+    def load_record(self, trial: int) -> TrialRecord:
+        """One trial read back from its file."""
+        path = self.trial_path(trial)
+        if not path.is_file():
+            raise ResultsError(f"{path}: trial {trial} has no results file")
+        return _record_from_arrays(path, _read_npz(path), trial)
+
+    def load_history(self, *, allow_empty: bool = False) -> TrialHistory:
+        """All finished trials in order, with the status and message of the summary.
+
+        Raises
+        ------
+        ResultsError
+            The directory is missing or has no trial files (unless ``allow_empty``), a
+            trial file of ``0..k-1`` is missing, a file is unreadable, or shapes differ
+            between trials or from the saved reference. The message names the file.
+        """
+        self._require_dir()
+        files = self.trial_files()
+        if not files and not allow_empty:
+            raise ResultsError(f"{self.directory}: no results (no trial_*.npz files)")
+        expected = list(range(len(files)))
+        if list(files) != expected:
+            gap = min(set(expected) - set(files))
+            raise ResultsError(
+                f"{self.trial_path(gap)}: missing, but later trials exist "
+                f"(found trials {', '.join(map(str, files))})"
+            )
+        records = [_record_from_arrays(p, _read_npz(p), j) for j, p in files.items()]
+        self._check_consistent(records)
+        status, message = "completed", ""
+        if self.summary_path.is_file():
+            summ = self._summary_or_none()
+            if summ is None:  # derived data: the trials above are what counts
+                status, message = "unknown", f"{SUMMARY_FILE} unreadable"
+            else:
+                status = str(summ.get("status") or "completed")
+                message = str(summ.get("message") or "")
+        return TrialHistory(records=records, status=status, message=message)
+
+    # ---------------------------------------------------------- internals
+    def _entries(self) -> list[Path]:
+        if not self.directory.is_dir():
+            return []
+        return [p for p in self.directory.iterdir() if p.is_file() or p.is_symlink()]
+
+    def _summary_or_none(self) -> dict[str, Any] | None:
+        try:
+            return self.summary()
+        except ResultsError:
+            return None
+
+    def _describe(self) -> str:
+        old = self.recorded_identity() or {}
+        summ = self._summary_or_none() or {}
+        status = summ.get("status") or "unfinished"
+        return (f"a {status} run of {old.get('problem')!r} with {len(self.trial_files())} "
+                "trial(s)")
+
+    def _write_manifest(self) -> None:
+        _write_json(self.manifest_path, {"format": FORMAT_VERSION, "run": self._run,
+                                         "files": sorted(self._files or ()),
+                                         "trials": self._trials_owned})
+
+    def _require_dir(self) -> None:
+        if not self.directory.is_dir():
+            raise ResultsError(f"{self.directory}: results directory does not exist")
+
+    def _check_consistent(self, records: list[TrialRecord]) -> None:
+        if not records:
+            return
+        first = records[0]
+        for rec in records[1:]:
+            for name in ("u", "y", "e"):
+                a, b = getattr(first, name), getattr(rec, name)
+                if a.shape != b.shape:
+                    raise ResultsError(
+                        f"{self.trial_path(rec.trial)}: {name} has shape {b.shape}, but "
+                        f"{trial_filename(first.trial)} has {a.shape} (files of different runs?)"
+                    )
+        if self.reference_path.is_file():
+            ref = self.load_reference()
+            if ref.mask.shape != first.y.shape:
+                raise ResultsError(
+                    f"{self.reference_path}: shape {ref.mask.shape} does not match the trials' "
+                    f"y shape {first.y.shape} ({trial_filename(first.trial)})"
+                )
+
+    def _load_meta(self) -> dict[str, Any]:
+        if self._meta is None:
+            meta: dict[str, Any] = {"format": FORMAT_VERSION, "problem": None, "dt": None,
+                                    "settings": {}, "labels": {}, "metrics": [],
+                                    "status": "running", "message": ""}
+            old = self._summary_or_none() if self.summary_path.is_file() else None
+            if old is not None:
+                meta.update({k: v for k, v in old.items() if k != "trials"})
+            else:  # missing or unreadable summary: rebuilt from the manifest + trial files
+                meta.update(self.recorded_identity() or {})
+            self._meta = meta
+        return self._meta
+
+    def _load_rows(self) -> dict[int, dict[str, Any]]:
+        """Rows of the trials on disk (from the trial files, which are authoritative)."""
+        if self._rows is None:
+            rows: dict[int, dict[str, Any]] = {}
+            for j, p in self.trial_files().items():
+                row = _json_field(p, _read_npz(p, ("row_json",)), "row_json")
+                rows[j] = row if row else {"trial": j}
+            self._rows = rows
+        return self._rows
+
+    def _write_summary(self) -> None:
+        meta = self._load_meta()
+        rows = self._load_rows()
+        body = {**meta, "trials": [rows[j] for j in sorted(rows)]}
+        _write_json(self.summary_path, body)
+
+
+# ------------------------------------------------------------------ record <-> arrays
+def _plain_name(name: str) -> bool:
+    """A file name without directory parts (a manifest never points outside its directory)."""
+    return bool(name) and name not in (".", "..") and "/" not in name and "\\" not in name
+
+
+def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    arrays: dict[str, np.ndarray] = {
+        "trial": np.array(int(record.trial)),
+        "error_norm": np.array(float(record.error_norm)),
+        "p2p_error_max": np.array(float(record.p2p_error_max)),
+        "u": np.asarray(record.u, dtype=float),
+        "y": np.asarray(record.y, dtype=float),
+        "e": np.asarray(record.e, dtype=float),
+        "channel_norms": np.asarray(record.channel_norms, dtype=float),
+    }
+    for name in _ARRAYS_OPTIONAL:
+        value = getattr(record, name)
+        if value is not None:
+            arrays[name] = np.asarray(value, dtype=float)
+    for name in _SCALARS_OPTIONAL:
+        value = getattr(record, name)
+        if value is not None:
+            arrays[name] = np.array(float(value))
+    for key, value in (record.extras or {}).items():
+        arrays[_EXTRA_ARRAY + str(key)] = np.asarray(value, dtype=float)
+    info_rest: dict[str, Any] = {}
+    for key, value in (record.info or {}).items():
+        if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
+            arrays[_INFO_ARRAY + str(key)] = value
+        else:
+            info_rest[str(key)] = value
+    arrays["info_json"] = np.array(_dumps(info_rest))
+    arrays["timings_json"] = np.array(_dumps(dict(record.timings or {})))
+    arrays["row_json"] = np.array(_dumps(dict(row)))
+    return arrays
+
+
+def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) -> TrialRecord:
+    missing = [k for k in (*_ARRAYS_REQUIRED, "trial", "error_norm", "p2p_error_max")
+               if k not in data]
+    if missing:
+        raise ResultsError(f"{path}: missing arrays {missing} (incomplete or foreign file)")
+    stored = int(data["trial"])
+    if stored != trial:
+        raise ResultsError(f"{path}: holds trial {stored}, expected {trial}")
+    u, y, e = data["u"], data["y"], data["e"]
+    if u.ndim != 2 or y.ndim != 2 or e.shape != y.shape or u.shape[0] != y.shape[0]:
+        raise ResultsError(f"{path}: inconsistent shapes u {u.shape}, y {y.shape}, e {e.shape}")
+    info = _json_field(path, data, "info_json")
+    for key in data:
+        if key.startswith(_INFO_ARRAY):
+            info[key[len(_INFO_ARRAY):]] = data[key]
+    return TrialRecord(
+        trial=stored, u=u, y=y, e=e,
+        error_norm=float(data["error_norm"]),
+        channel_norms=data["channel_norms"],
+        p2p_error_max=float(data["p2p_error_max"]),
+        u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
+        info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
+                            .items() if v is not None},
+        **{name: float(data[name]) for name in _SCALARS_OPTIONAL if name in data},
+        extras={k[len(_EXTRA_ARRAY):]: data[k] for k in data if k.startswith(_EXTRA_ARRAY)},
+    )

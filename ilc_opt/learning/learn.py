@@ -1,0 +1,804 @@
+"""One learning step: from a measured trial to the next trial's input.
+
+The same step serves :func:`ilc_opt.learning.runner.run_trials` and ``ilc-opt update`` (a logged
+trial), so both compute the same next input from the same data:
+
+1. the error the law learns from, ``e = r - F(y)``, with the problem's output filter F
+   (identity when there is none);
+2. the LTV linearisation along the *measured* trial: the plant's states when it reports
+   them (``x_0..x_N``; ``x_N`` may be omitted, it enters no Jacobian), otherwise a
+   simulation of the model with the applied input; the nominal output is ``F(y)`` and the
+   nominal auxiliary signals are the plant's measured ones, so every constraint group is
+   predicted as ``z_{j+1} = z_j^meas + G_z du`` exactly like the error;
+3. for laws that accept a guard (constrained NOILC), the safeguards of
+   :mod:`ilc_opt.core.safety`: the trust-region radius adapted by the reduction ratio of the
+   previous update, the back-off per group from the previous prediction error, the
+   acceptance test with retries, and, when every retry is rejected, the last safe input.
+
+What was decided is returned as a :class:`SafetyReport` and stored with the trial.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_range
+from .._vec import norm as vec_norm
+from ..core.constraints import ConstraintGroup, group_violation, is_target, row_values
+from ..core.ltv import LTV, Signal
+from ..core.model import Model, Trajectory
+from ..core.plants import Measurement, Plant, SimulatedPlant
+from ..core.reference import Reference
+from ..core.safety import (
+    BackOff,
+    Guard,
+    TrustMemory,
+    TrustRegion,
+    TrustStep,
+    apply_margin,
+    margin_in_group_units,
+)
+from ..errors import ConstraintError, IlcError, ShapeError
+from ..laws.base import LawUpdate, LearningLaw
+
+__all__ = [
+    "SIGNAL_SOURCES",
+    "SafetyReport",
+    "LearnResult",
+    "learn_step",
+    "repeating_error",
+    "repeating_rows",
+    "linearize_trial",
+    "model_signals",
+    "check_measured_signals",
+]
+
+#: where the nominal values of auxiliary signals come from: the plant's measurement, or
+#: (explicit opt-in) the model's simulation with the applied input
+SIGNAL_SOURCES = ("measured", "model")
+
+
+@dataclass
+class SafetyReport:
+    """The safeguards' decisions for one update (all violations in each group's units).
+
+    Attributes
+    ----------
+    radius : list of float or None
+        Trust-region radius per input channel used for the accepted update.
+    radius_action : str
+        ``"shrink"``, ``"grow"``, ``"keep"`` or ``"initial"``.
+    rho : float or None
+        Reduction ratio of the previous update (measured / predicted cost reduction).
+    margins : dict
+        Back-off per group applied to this update, in the units of its QP rows.
+    margins_group : dict
+        The same back-off in each group's own units (how far its limits move: rad/s for
+        rotor speeds, m, m/s).
+    predicted_violation : dict
+        The violation of this trial that the previous update predicted (group units).
+    prediction_error : dict
+        Largest ``|measured - predicted|`` row value per group on this trial (row units).
+    measured_violation : dict
+        Violation of each group by this trial's measured signals.
+    recovery : bool
+        This trial violated a (tightened) group, so the update may trade tracking for
+        feasibility.
+    action : str
+        ``"accepted"``, ``"accepted after N retries"`` or ``"kept the input of trial K"``
+        (with the reason).
+    J, J_pred : float
+        Tracked cost ``||e||_Q^2`` of this trial and the one predicted for the next.
+    """
+
+    radius: list[float] | None
+    radius_action: str
+    rho: float | None
+    margins: dict[str, float]
+    prediction_error: dict[str, float]
+    measured_violation: dict[str, float]
+    recovery: bool
+    action: str
+    J: float
+    J_pred: float | None
+    radius0: list[float] | None = None
+    radius_active: bool = False
+    margins_group: dict[str, float] = field(default_factory=dict)
+    predicted_violation: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> SafetyReport:
+        """Inverse of :meth:`to_dict` (missing keys get neutral values)."""
+        return cls(
+            radius=d.get("radius"), radius_action=str(d.get("radius_action", "keep")),
+            rho=d.get("rho"), margins=dict(d.get("margins") or {}),
+            prediction_error=dict(d.get("prediction_error") or {}),
+            measured_violation=dict(d.get("measured_violation") or {}),
+            recovery=bool(d.get("recovery", False)), action=str(d.get("action", "")),
+            J=float(d.get("J", np.nan)), J_pred=d.get("J_pred"), radius0=d.get("radius0"),
+            radius_active=bool(d.get("radius_active", False)),
+            margins_group=dict(d.get("margins_group") or {}),
+            predicted_violation=dict(d.get("predicted_violation") or {}),
+        )
+
+
+@dataclass
+class LearnResult:
+    """The outcome of :func:`learn_step`: the update, its safeguards, the linearisation it
+    was computed on (None for model-free laws) and timings."""
+
+    update: LawUpdate
+    safety: SafetyReport | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    ltv: LTV | None = None
+    learned_error_norm: float | None = None
+
+    def info(self) -> dict[str, Any]:
+        """The trial record's ``info``: the update's fields plus ``safety``."""
+        out = self.update.to_info()
+        if self.safety is not None:
+            out["safety"] = self.safety.to_dict()
+        return out
+
+
+# ------------------------------------------------------------ measurement
+def _measured_states(model: Model, meas: Measurement, N: int) -> np.ndarray | None:
+    if meas.x is None:
+        return None
+    x = np.asarray(meas.x, dtype=float)
+    if x.shape == (N + 1, model.nx):
+        return x
+    if x.shape == (N, model.nx):  # x_N enters no Jacobian of samples 0..N-1
+        return np.vstack([x, x[-1:]])
+    raise ShapeError(f"measurement: states x have shape {x.shape}, expected ({N + 1}, "
+                     f"{model.nx}) (x_0..x_N) or ({N}, {model.nx})")
+
+
+def linearize_trial(
+    model: Model,
+    u: np.ndarray,
+    meas: Measurement,
+    x0: np.ndarray,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None,
+    *,
+    y: np.ndarray | None = None,
+    signal_source: str = "measured",
+) -> LTV:
+    """LTV linearisation of ``model`` along a measured trial (see the module docstring).
+
+    ``y`` is the nominal output (default the measured one); ``signal_source="model"``
+    takes the auxiliary signals' nominal values from the model instead of the measurement
+    (for plants that cannot report them): evaluated along the measured states, or from a
+    simulation with the applied input when the states are not measured either.
+    """
+    if signal_source not in SIGNAL_SOURCES:
+        raise ConstraintError(f"signal_source: expected one of {list(SIGNAL_SOURCES)}, "
+                              f"got {signal_source!r}")
+    N = u.shape[0]
+    w = model.exog(model_exog, N)
+    y_nom = meas.y if y is None else y
+    x = _measured_states(model, meas, N)
+    ns = len(model.signal_labels)
+    sig = meas.signals if signal_source == "measured" else None
+    if sig is not None and np.shape(sig) != (N, ns):
+        raise ShapeError(f"measurement: signals have shape {np.shape(sig)}, expected "
+                         f"({N}, {ns}) for {list(model.signal_labels)}")
+    if x is None:
+        sim = model.simulate(x0, u, w=w)
+        x = sim.x
+        if ns and sig is None:
+            sig = sim.signals
+    elif ns and sig is None:  # the model's signals along the measured states
+        sig = model_signals(model, x, u, w)
+    traj = Trajectory(x=x, u=u, w=w, y=y_nom, p=model.params(),
+                      signals=sig if sig is not None else np.zeros((N, 0)))
+    return model.linearize(traj)
+
+
+def model_signals(model: Model, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The model's auxiliary signals ``(N, ns)`` evaluated along given states and inputs."""
+    N = u.shape[0]
+    h = model.h.map(N)
+    p = np.broadcast_to(model.params(), (N, model.npar))
+    return np.asarray(h(x[:N].T, u.T, w.T, p.T)[1]).T.reshape(N, len(model.signal_labels))
+
+
+def _needed_signals(model: Model, groups: Sequence[ConstraintGroup]) -> list[tuple[str, str]]:
+    """(group, label) pairs whose label is an auxiliary signal or a state (not an output
+    and not an input, which every measurement has)."""
+    out = []
+    for g in groups:
+        for lab in getattr(g, "labels", ()):
+            if lab in model.output_labels or lab in model.input_labels:
+                continue
+            if lab in model.signal_labels or lab in model.state_labels:
+                out.append((g.name, lab))
+    return out
+
+
+def check_measured_signals(
+    model: Model | None,
+    groups: Sequence[ConstraintGroup],
+    *,
+    plant: Plant | None = None,
+    meas: Measurement | None = None,
+    signal_source: str = "measured",
+) -> None:
+    """Refuse a plant (or a measurement) that lacks a signal a constraint group needs.
+
+    A group on an auxiliary signal (e.g. the total thrust ``U1``) needs the plant to report
+    ``signals``; a group on a state that is not an output needs ``x``. The plant is judged
+    by its ``measures`` attribute (the labels it reports; :class:`SimulatedPlant` reports
+    everything) and a measurement by what it holds. ``signal_source="model"`` is the
+    explicit opt-in to predict missing auxiliary signals from the model.
+
+    Raises
+    ------
+    ConstraintError
+        Naming the group and the signal.
+    """
+    if model is None:
+        return
+    reported: set[str] | None = None
+    if meas is not None:
+        reported = set(model.output_labels)
+        if meas.x is not None:
+            reported |= set(model.state_labels)
+        if meas.signals is not None:
+            reported |= set(model.signal_labels if meas.measured_signals is None
+                            else meas.measured_signals) | set(model.input_signal_labels)
+    elif isinstance(plant, SimulatedPlant):
+        return
+    elif plant is not None and (measures := getattr(plant, "measures", None)) is not None:
+        reported = set(model.output_labels) | set(measures)
+    if reported is None:
+        return
+    for gname, lab in _needed_signals(model, groups):
+        if lab in reported:
+            continue
+        if lab in model.signal_labels and signal_source == "model":
+            continue
+        if lab in model.state_labels and lab not in model.signal_labels:
+            hint = "report the states x (x_0..x_N) from the plant"
+        else:
+            hint = ("report it in Measurement.signals, or opt in to the model's prediction "
+                    "with signal_source='model'")
+        raise ConstraintError(f"group {gname!r}: needs the signal {lab!r}, which the plant "
+                              f"does not report; {hint}")
+
+
+# ------------------------------------------------------- the learned error
+def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
+                    gain: float) -> np.ndarray:
+    """Cross-trial estimate of the repeating part of the error,
+    ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``.
+
+    ILC can only correct what repeats from trial to trial; sensor noise and gusts do not.
+    Learning from the measured error ``e_j`` (``beta = 1``) feeds each trial's noise back
+    in full, so the next trial carries two noise realisations. Starting from the error the
+    previous update predicted, ``e_hat_j`` (``info["e_pred"]``), and moving a fraction
+    ``beta`` of the way to the measurement is a steady-state observer of the repeating
+    error across trials (a Kalman filter with constant gain): white measurement noise of
+    variance ``s^2`` enters the estimate with ``beta / (2 - beta) s^2``, and a model error
+    is corrected at the rate ``beta`` per trial. Unlike a low-pass filter of the outputs it
+    removes nothing that repeats, at any frequency. Without a previous prediction (the
+    first trial, a law that predicts none, an update from a single log) ``e`` is returned.
+
+    Raises
+    ------
+    ValueRangeError
+        If ``gain`` is not in (0, 1].
+    """
+    check_range("trial_gain", gain, 0.0, 1.0, open_hi=False)
+    e_hat = None if previous_info is None else previous_info.get("e_pred")
+    if gain == 1.0 or e_hat is None:
+        return e
+    e_hat = np.asarray(e_hat, dtype=float)
+    if e_hat.shape != e.shape:
+        return e
+    return e_hat + gain * (e - e_hat)
+
+
+def repeating_rows(lin: LTV, groups: Sequence[ConstraintGroup],
+                   predicted: Mapping[str, np.ndarray] | None, gain: float) -> LTV:
+    """``lin`` whose nominal values of the signals the groups use are their cross-trial
+    estimate ``s_bar_j = s_hat_j + beta (s_j - s_hat_j)``.
+
+    The rows of a constrained update are predicted as ``s_bar_j + G_s du``. From the
+    measured ``s_j`` alone (``beta = 1``) the prediction carries this trial's gusts and
+    noise, which the next trial does not repeat: the update then corrects a realisation
+    it will not meet again, and its prediction errs by two realisations. From the signal
+    the previous update predicted, ``s_hat_j``, moved a fraction ``beta`` to the
+    measurement, the rows start from the estimate of their repeating part, as the learned
+    error does (:func:`repeating_error`): a target inside a band (a vehicle at rest) is
+    then aimed at without chasing each trial's gusts. The estimate lags a repeating change
+    the model did not predict, so the safeguards keep every *limit* row for the measured
+    baseline as well: its margin grows by ``|H (s_bar_j - s_j)|`` row by row, and
+    ``H (s_bar_j + G_s du) <= hi - m - |H (s_bar_j - s_j)|`` implies
+    ``H (s_j + G_s du) <= hi - m``. The Jacobians stay those of the measured trial.
+    Without a previous prediction, or with ``beta = 1``, ``lin`` is returned.
+    """
+    if gain == 1.0 or not predicted:
+        return lin
+    over: dict[str, Signal] = {}
+    for g in groups:
+        for lab in getattr(g, "labels", ()):
+            if lab in over or lab not in predicted or lab in lin.input_labels:
+                continue
+            sig = lin.signal(lab)
+            s_hat = np.asarray(predicted[lab], dtype=float)
+            if s_hat.shape != np.shape(sig.value):
+                continue
+            over[lab] = Signal(s_hat + gain * (np.asarray(sig.value, float) - s_hat),
+                               sig.Cx, sig.Du)
+    return replace(lin, signals={**lin.signals, **over}) if over else lin
+
+
+# ------------------------------------------------------------------ guards
+def _lookup(arrays: Mapping[str, np.ndarray]) -> Callable[[str], np.ndarray]:
+    return lambda lab: arrays[lab]
+
+
+def _prediction_errors(
+    groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    predicted: Mapping[str, np.ndarray] | None, N: int,
+) -> dict[str, float]:
+    """Largest ``|H s_meas - H s_pred|`` per group, in the units of its rows (0 without a
+    prediction)."""
+    out: dict[str, float] = {}
+    for g in groups:
+        if predicted is None or any(lab not in predicted for lab in g.labels):
+            out[g.name] = 0.0
+            continue
+        rm, _, _ = row_values(g, measured, N)
+        rp, _, _ = row_values(g, _lookup(predicted), N)
+        d = np.abs(rm - rp)
+        out[g.name] = float(np.max(d[np.isfinite(d)], initial=0.0))
+    return out
+
+
+def _violates_tightened(
+    groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    margins: Mapping[str, float], cap: float, N: int,
+) -> tuple[str, ...]:
+    """The groups whose tightened bounds the measured trial lies outside of."""
+    out = []
+    for g in groups:
+        rows, lo, hi = row_values(g, measured, N)
+        lo, hi = apply_margin(lo, hi, float(margins.get(g.name, 0.0)), cap)
+        tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+        if np.any(rows < lo - tol) or np.any(rows > hi + tol):
+            out.append(g.name)
+    return tuple(out)
+
+
+def _relative_margins(
+    limits: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
+    cand: LawUpdate, margins: Mapping[str, float | np.ndarray], kappa: float, cap: float,
+    N: int,
+    inputs: Sequence[str] = (),
+) -> dict[str, np.ndarray] | None:
+    """Row-wise margins ``max(m_g, kappa |predicted row change|)`` of the limit groups whose
+    candidate prediction lies outside the bounds they give (None when every group's
+    prediction keeps them: the candidate stands). Groups on the ILC inputs alone are
+    skipped: the plant applies the input the update computes, so its change is exact."""
+    pred = cand.signals_pred
+    out: dict[str, np.ndarray] = {}
+    short = False
+    for g in limits:
+        if any(lab not in pred for lab in g.labels) or set(g.labels) <= set(inputs):
+            continue
+        rm, lo, hi = row_values(g, measured, N)
+        rp = row_values(g, _lookup(pred), N)[0]
+        m = np.maximum(np.asarray(margins.get(g.name, 0.0), dtype=float),
+                       kappa * np.abs(rp - rm))
+        out[g.name] = m
+        tlo, thi = apply_margin(lo, hi, m, cap)
+        tol = 1e-6 * (1.0 + np.abs(np.where(np.isfinite(thi), thi, 0.0)))
+        short = short or bool(np.any(rp < tlo - tol) or np.any(rp > thi + tol))
+    return out if short else None
+
+
+def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    labels = info.get("signals_pred_labels")
+    arr = info.get("signals_pred")
+    if labels is None or arr is None:
+        return None
+    arr = np.asarray(arr, dtype=float)
+    return {lab: arr[:, i] for i, lab in enumerate(labels)}
+
+
+def _meets_limits(violation: Mapping[str, float], limits: set[str]) -> bool:
+    """Whether measured violations (by group) leave every limit group met."""
+    return max((v for k, v in violation.items() if k in limits), default=0.0) <= 1e-9
+
+
+_FIRST_TRIAL = "the first trial"
+
+
+def _last_safe_input(
+    history: Sequence[Any], u_now: np.ndarray, viol_now: Mapping[str, float],
+    limits: set[str],
+) -> tuple[np.ndarray, str]:
+    """The input of the latest trial that violated no limit group (this one included);
+    the first trial's input (the user's starting point) when there is none."""
+    if _meets_limits(viol_now, limits):
+        return u_now, "this trial"
+    for rec in reversed(list(history)):
+        saf = (rec.info or {}).get("safety")
+        if saf is not None and _meets_limits(saf.get("measured_violation", {}), limits):
+            return rec.u, f"trial {rec.trial}"
+    first = history[0].u if len(history) else u_now
+    return first, _FIRST_TRIAL
+
+
+@dataclass(frozen=True)
+class _TrialView:
+    """What a guarded update starts from: this trial, the previous update's record and the
+    baseline the QP's rows start from.
+
+    ``e`` is the error learned from and ``e_meas`` the measured one; ``J_now = J(e)`` and
+    ``J_meas = J(e_meas)`` their tracked costs ``||e||_Q^2``; ``lin_rows`` is ``lin``
+    whose nominal row signals are the cross-trial estimate of their repeating part
+    (:func:`repeating_rows`); ``limits`` are the groups that are no targets;
+    ``viol_now`` the measured violation per group and ``predicted_viol`` the violation
+    of this trial that the previous update predicted (both in the groups' units).
+    """
+
+    law: Any
+    u: np.ndarray
+    e: np.ndarray
+    e_meas: np.ndarray
+    reference: Reference
+    lin: LTV
+    lin_rows: LTV
+    prev: SafetyReport | None
+    prev_pred: dict[str, np.ndarray] | None
+    predicted_viol: dict[str, float]
+    J_now: float
+    J_meas: float
+    limits: list[ConstraintGroup]
+    viol_now: dict[str, float]
+
+    @property
+    def N(self) -> int:
+        """Samples of the trial."""
+        return int(self.u.shape[0])
+
+    def measured(self, lab: str) -> np.ndarray:
+        """The measured nominal value ``s_j`` of the signal ``lab``."""
+        return _signal_values(self.lin)(lab)
+
+    def baseline(self, lab: str) -> np.ndarray:
+        """The nominal value ``s_bar_j`` the QP's rows start from."""
+        return _signal_values(self.lin_rows)(lab)
+
+
+def _signal_values(lin: LTV) -> Callable[[str], np.ndarray]:
+    """The nominal values of ``lin``'s signals by label."""
+    return lambda lab: np.asarray(lin.signal(lab).value, dtype=float)
+
+
+def _view_trial(
+    law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV, previous: Any,
+    e_meas: np.ndarray | None, trial_gain: float,
+) -> _TrialView:
+    """Read the trial and the previous update's record (step 1 of :func:`_guarded_update`).
+
+    A group of equality rows (a docking point, a cable line) is a target that noise never
+    meets exactly: it decides neither recovery nor safety, so it is no limit."""
+    N = u.shape[0]
+    groups: Sequence[ConstraintGroup] = law.constraints
+    prev_info = previous.info if previous is not None else {}
+    prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
+    predicted_viol = {k: float(v) for k, v in (prev_info.get("violation") or {}).items()}
+    prev_pred = _previous_prediction(prev_info)
+    lin_rows = repeating_rows(lin, groups, prev_pred, trial_gain)
+    e_meas = e if e_meas is None else e_meas
+    J_now = law.tracking_cost(e, reference)
+    J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
+    viol_now = {g.name: group_violation(g, _signal_values(lin), N) for g in groups}
+    return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
+                      predicted_viol, J_now, J_meas,
+                      limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now)
+
+
+def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
+                     prev: SafetyReport | None, pred_err: Mapping[str, float]
+                     ) -> dict[str, float]:
+    """The back-off per group, ``m_{g,j} = max(lambda m_{g,j-1}, prediction error)``
+    (:meth:`~ilc_opt.core.safety.BackOff.update`; 0 without a back-off)."""
+    margins: dict[str, float] = {}
+    for g in groups:
+        if bo is None:
+            margins[g.name] = 0.0
+        else:
+            before = prev.margins.get(g.name, 0.0) if prev is not None else 0.0
+            margins[g.name] = bo.update(before, pred_err[g.name])
+    return margins
+
+
+def _missed_limit(view: _TrialView) -> bool:
+    """Whether the plant violated a limit group the previous update predicted met (a poor
+    prediction, whatever the cost did)."""
+    return any(view.viol_now[g.name] > view.predicted_viol.get(g.name, 0.0) + 1e-9
+               for g in view.limits)
+
+
+def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
+    """The trust-region state the previous update recorded (None: no previous update)."""
+    if prev is None:
+        return None
+    return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred)
+
+
+def _baseline_margins(view: _TrialView, margins: Mapping[str, float]
+                      ) -> dict[str, float | np.ndarray]:
+    """The margins for rows that start from the estimate ``s_bar_j``: a limit row holds for
+    the measured baseline as for the estimate, so its margin grows row by row by
+    ``|H (s_bar_j - s_j)|`` (a repeating change the estimate has not caught up with, a
+    model error, never loosens a limit)."""
+    out: dict[str, float | np.ndarray] = dict(margins)
+    if view.lin_rows is not view.lin:
+        N = view.N
+        for g in view.limits:
+            gap = np.abs(row_values(g, view.baseline, N)[0]
+                         - row_values(g, view.measured, N)[0])
+            if np.any(gap > 0):
+                out[g.name] = margins[g.name] + gap
+    return out
+
+
+def _candidate(
+    view: _TrialView, bound: np.ndarray | None, base_margins: Mapping[str, float | np.ndarray],
+    row_margins: dict[str, float | np.ndarray], relax: tuple[str, ...], kappa: float,
+    cap: float,
+) -> tuple[LawUpdate | None, dict[str, float | np.ndarray], str | None]:
+    """One candidate update under the bound ``bound`` and the margins ``row_margins``.
+
+    A candidate whose predicted rows come closer to a bound than ``kappa`` times their
+    predicted change is solved once more with those row-wise margins
+    (:func:`_relative_margins`), which then stay for later solves. Returns the candidate
+    (None when the law failed), the margins in force and the failure's message."""
+    law = view.law
+    try:
+        cand = law.update(view.u, view.e, view.reference, view.lin_rows,
+                          guard=Guard(radius=bound, margins=row_margins, relax=relax))
+        if cand is not None and kappa > 0:
+            wider = _relative_margins(view.limits, view.baseline, cand, base_margins, kappa,
+                                      cap, view.N, view.lin.input_labels)
+            if wider is not None:
+                row_margins = {**base_margins, **wider}
+                cand = law.update(view.u, view.e, view.reference, view.lin_rows,
+                                  guard=Guard(radius=bound, margins=row_margins, relax=relax))
+    except IlcError as exc:
+        return None, row_margins, str(exc)
+    return cand, row_margins, None
+
+
+@dataclass
+class _Search:
+    """The outcome of the solves of one update: the accepted candidate (None: every one
+    was rejected), its retries and predicted cost, the trust region's last word, the
+    margins in force and the reasons of the rejections."""
+
+    trust: TrustStep
+    row_margins: dict[str, float | np.ndarray]
+    upd: LawUpdate | None = None
+    retries: int = 0
+    J_pred: float | None = None
+    reasons: list[str] = field(default_factory=list)
+
+
+def _search(
+    view: _TrialView, tr: TrustRegion | None, trust: TrustStep,
+    base_margins: dict[str, float | np.ndarray], relax: tuple[str, ...], kappa: float,
+    cap: float,
+) -> _Search:
+    """Solve, test and re-solve under a shrinking trust region (the acceptance test).
+
+    A candidate is accepted when its predicted tracked cost ``J(\\hat e)`` does not exceed
+    the current ``J(e)`` (relative tolerance 1e-9) or the update is a recovery (``relax``
+    not empty); after a rejection the trust region decides the re-solve
+    (:meth:`~ilc_opt.core.safety.TrustRegion.after_rejection`), at most ``retries`` times."""
+    out = _Search(trust, dict(base_margins))
+    recovery = bool(relax)
+    law, u, e, e_meas, reference = view.law, view.u, view.e, view.e_meas, view.reference
+    for attempt in range(1 if tr is None else tr.attempts):
+        cand, out.row_margins, failure = _candidate(view, out.trust.bound(), base_margins,
+                                                    out.row_margins, relax, kappa, cap)
+        if failure is not None:
+            out.reasons.append(failure)
+        if cand is not None:
+            J_cand = law.tracking_cost(cand.e_pred, reference)
+            if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
+                # the measured error's predicted cost: its change is the update's change
+                out.J_pred = (J_cand if e_meas is e else
+                              law.tracking_cost(e_meas - (e - cand.e_pred), reference))
+                out.upd, out.retries = cand, attempt
+                return out
+            out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
+                               f"{view.J_now:.4g}")
+        if tr is None:
+            break
+        shrunk = tr.after_rejection(out.trust, u.shape[1],
+                                    None if cand is None else cand.u_next - u)
+        if shrunk is None:
+            break
+        out.trust = shrunk
+    return out
+
+
+def _report(view: _TrialView, found: _Search, margins: dict[str, float],
+            pred_err: dict[str, float], recovery: bool, action: str, cap: float
+            ) -> SafetyReport:
+    """The record of the safeguards' decisions (stored with the trial)."""
+    trust, N = found.trust, view.N
+    groups: Sequence[ConstraintGroup] = view.law.constraints
+    return SafetyReport(
+        radius=None if trust.radius is None else [float(r) for r in trust.radius],
+        radius_action=trust.action, rho=trust.rho, margins=margins,
+        prediction_error=pred_err, measured_violation=view.viol_now, recovery=recovery,
+        action=action, J=view.J_meas, J_pred=found.J_pred,
+        radius0=None if trust.radius0 is None else [float(r) for r in trust.radius0],
+        radius_active=trust.active,
+        margins_group={g.name: margin_in_group_units(g, *row_values(g, view.measured, N)[1:],
+                                                     found.row_margins.get(g.name, 0.0), cap)
+                       for g in groups},
+        predicted_violation=view.predicted_viol,
+    )
+
+
+def _guarded_update(
+    law: Any,
+    u: np.ndarray,
+    e: np.ndarray,
+    reference: Reference,
+    lin: LTV,
+    previous: Any,
+    history: Sequence[Any],
+    e_meas: np.ndarray | None = None,
+    trial_gain: float = 1.0,
+) -> tuple[LawUpdate, SafetyReport]:
+    """Constrained update under the trust region, back-off and acceptance test.
+
+    ``e`` is the error learned from; ``e_meas`` the measured one (default ``e``) by which
+    the reduction ratio judges the previous prediction. The QP's rows start from the
+    cross-trial estimate of their repeating part (:func:`repeating_rows`, gain
+    ``trial_gain``); violations and prediction errors are of the measured values.
+
+    The steps: read the trial (:func:`_view_trial`); the back-off per group from the
+    previous prediction error; the groups whose tightened bounds the trial violates (a
+    recovery); the trust region's radius (:meth:`~ilc_opt.core.safety.TrustRegion.begin`),
+    which a recovery widens to reach the last input flown within the limits; the solves
+    with the acceptance test (:func:`_search`); the accepted update, or the last safe
+    input when every candidate was rejected; the report."""
+    N, nu = u.shape
+    tr: TrustRegion | None = law.trust_region
+    bo: BackOff | None = law.backoff
+    cap = bo.max_fraction if bo is not None else 0.0
+    kappa = bo.relative if bo is not None else 0.0
+    view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain)
+    pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
+    margins = _learned_margins(bo, law.constraints, view.prev, pred_err)
+    violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
+    recovery = bool(violated)
+    # a recovery may always step back to the last input the plant flew within limits:
+    # that input is known to be safe, so the region never blocks the way back. The first
+    # trial's input, the fallback when no trial met the limits, is no such input: the
+    # region alone bounds the step then (else the allowed step grows with the drift)
+    u_safe, which_safe = _last_safe_input(history, u, view.viol_now,
+                                          {g.name for g in view.limits})
+    reach = (np.abs(u_safe - u).max(axis=0)
+             if recovery and which_safe != _FIRST_TRIAL else None)
+    memory = _trust_memory(view.prev)
+    trust = (TrustStep(reach=reach) if tr is None else
+             tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach))
+    found = _search(view, tr, trust, _baseline_margins(view, margins), violated, kappa, cap)
+    if found.upd is not None:
+        upd = found.upd
+        if tr is not None:
+            found.trust = tr.accepted(found.trust, nu, upd.u_next - u)
+        action = ("accepted" if found.retries == 0
+                  else f"accepted after {found.retries} retries: {found.reasons[-1]}")
+    else:
+        upd = LawUpdate(np.array(u_safe, dtype=float, copy=True),
+                        {"kept_safe_input": which_safe})
+        action = f"kept the input of {which_safe}: {'; '.join(found.reasons)}"
+        if tr is not None:
+            # the next trial repeats a known input: shrink once from the radius it had
+            found.trust = tr.after_fallback(found.trust, memory)
+    return upd, _report(view, found, margins, pred_err, recovery, action, cap)
+
+
+# --------------------------------------------------------------- the step
+def learn_step(
+    law: LearningLaw,
+    reference: Reference,
+    u: np.ndarray,
+    meas: Measurement,
+    *,
+    model: Model | None = None,
+    x0: np.ndarray | None = None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
+    ltv: LTV | None = None,
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    history: Sequence[Any] = (),
+    signal_source: str = "measured",
+    trial_gain: float = 1.0,
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> LearnResult:
+    """Compute the next trial's input from a measured trial.
+
+    Parameters
+    ----------
+    law : LearningLaw
+        The learning law; a law with ``accepts_guard`` gets the safeguards.
+    reference : Reference
+        Targets and tracked entries.
+    u : (N, nu) array
+        The input applied in the trial.
+    meas : Measurement
+        What the plant measured (``y``; ``x`` and ``signals`` when it has them).
+    model, x0, model_exog :
+        The learning model, its initial state and known exogenous inputs (for
+        linearising; not needed with a fixed ``ltv`` or a model-free law).
+    ltv : LTV, optional
+        A fixed linearisation used instead of re-linearising.
+    output_filter : callable, optional
+        ``F`` applied to the measured output before the learned error is formed.
+    constraint_filter : callable, optional
+        Applied to the measured output to form the nominal values of output signals that
+        constraint rows are predicted from (default: the output filter's result); a
+        smoothing here keeps sensor noise out of the rows without hiding anything from
+        the learned error.
+    history : sequence of TrialRecord
+        The earlier trials of the run (the last one carries the previous prediction and
+        safeguard state).
+    signal_source : {'measured', 'model'}
+        Nominal auxiliary signals from the measurement (default) or the model.
+    trial_gain : float
+        ``beta`` in (0, 1] of the cross-trial estimate of the repeating error the law
+        learns from, ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``, where ``e_hat_j`` is the
+        error the previous update predicted for this trial (:func:`repeating_error`);
+        1 (default): the measured error itself.
+
+    Returns
+    -------
+    LearnResult
+    """
+    timings: dict[str, float] = {}
+    y = np.asarray(meas.y, dtype=float)
+    y_learn = y if output_filter is None else output_filter(y)
+    y_rows = y_learn if constraint_filter is None else constraint_filter(y)
+    e_meas = reference.error(y_learn)
+    e = repeating_error(e_meas, history[-1].info if len(history) else None, trial_gain)
+    lin = ltv
+    if law.needs_model and lin is None:
+        if model is None:
+            raise ShapeError(f"law {law.name!r} needs a model (or a fixed ltv) to learn from")
+        groups = getattr(law, "constraints", ())
+        check_measured_signals(model, groups, meas=meas, signal_source=signal_source)
+        t1 = time.perf_counter()
+        lin = linearize_trial(model, u, meas, np.zeros(model.nx) if x0 is None else x0,
+                              model_exog, y=y_rows, signal_source=signal_source)
+        timings["linearize"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    safety = None
+    if getattr(law, "accepts_guard", False) and lin is not None:
+        upd, safety = _guarded_update(law, u, e, reference, lin,
+                                      history[-1] if len(history) else None, history, e_meas,
+                                      trial_gain)
+    else:
+        upd = law.update(u, e, reference, lin)
+    timings["update"] = time.perf_counter() - t2
+    return LearnResult(upd, safety, timings, lin, vec_norm(e))

@@ -1,0 +1,360 @@
+"""The trial runner: run a trial, measure, linearise, learn, repeat.
+
+Trial j applies ``u_j``, measures ``y_j`` on the plant, forms ``e_j = r - y_j`` (tracked
+entries only) and computes ``u_{j+1}`` with the learning law; model-based laws get the
+exact LTV linearisation of the model along the measured trial, recomputed every trial
+(one step, :func:`ilc_opt.learning.learn.learn_step`, shared with ``ilc-opt update``). Every
+finished trial is kept: divergence (non-finite error or growth
+past ``divergence_factor`` times the first error), a plant failure or a solver failure
+stops the run with a status and a message instead of losing the history.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validate import as_array
+from .._vec import norm as vec_norm
+from ..core.ltv import LTV
+from ..core.model import Model
+from ..core.plants import Measurement, Plant, as_plant
+from ..core.reference import Reference
+from ..errors import IlcError, ShapeError
+from ..laws.base import LearningLaw
+from .learn import check_measured_signals, learn_step
+
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
+           "run_trials"]
+
+
+def trust_fraction(info: Mapping[str, Any]) -> float | None:
+    """Largest ``radius / radius0`` of the trust region of an update (its trial's
+    ``info["safety"]``), None without one."""
+    safety = info.get("safety")
+    if not isinstance(safety, Mapping) or safety.get("radius") is None \
+            or safety.get("radius0") is None:
+        return None
+    r = np.asarray(safety["radius"], dtype=float)
+    r0 = np.asarray(safety["radius0"], dtype=float)
+    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
+    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
+
+
+def format_cell(value: Any) -> str:
+    """A table cell: ``-`` for None, floats to 4 significant digits, else ``str``."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
+    """(solver, status, iterations) of a QP update's info, else Nones."""
+    rec = info.get("record")
+    if isinstance(rec, Mapping):
+        return rec.get("solver"), rec.get("status"), rec.get("iterations")
+    return None, None, None
+
+
+@dataclass
+class TrialRecord:
+    """One finished trial and the update computed from it.
+
+    ``error_norm`` is ``||r - y||`` of the measured outputs; ``learned_error_norm`` that
+    of the error the law learned from (after the output filter, when there is one; None
+    before an update); ``true_error_norm`` that of the plant's outputs before measurement
+    noise, when the plant reports them (:attr:`~ilc_opt.core.plants.Measurement.y_true`).
+    """
+
+    trial: int
+    u: np.ndarray
+    y: np.ndarray
+    e: np.ndarray
+    error_norm: float
+    channel_norms: np.ndarray
+    p2p_error_max: float
+    u_next: np.ndarray | None = None
+    x: np.ndarray | None = None
+    signals: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    #: the plant-side series of the measurement (``Measurement.extras``), ``{name: (N,)}``
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+    true_error_norm: float | None = None
+    learned_error_norm: float | None = None
+
+    def __repr__(self) -> str:
+        """The trial, its error, the array shapes and what the update did, no arrays."""
+        parts = [f"trial {self.trial}", f"error norm {self.error_norm:.3g}",
+                 f"u {np.shape(self.u)}", f"y {np.shape(self.y)}"]
+        if self.x is not None:
+            parts.append(f"x {np.shape(self.x)}")
+        if self.signals is not None and np.size(self.signals):
+            parts.append(f"signals {np.shape(self.signals)}")
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        if self.u_next is None:
+            parts.append("no update")
+        elif solver is not None:
+            parts.append(f"update {solver} {status} {its} it")
+        active = {k: v for k, v in (info.get("active_rows") or {}).items() if v}
+        if active:
+            parts.append("active " + ", ".join(f"{k} {v}" for k, v in active.items()))
+        if info.get("warnings"):
+            parts.append(f"{len(info['warnings'])} warning(s)")
+        return f"TrialRecord({'; '.join(parts)})"
+
+    def summary(self) -> dict[str, Any]:
+        """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
+        of its update, the active rows per group (``active <group>``), the measured
+        violation per group (``violation <group>``, when the safeguards measured it), the
+        trust-region radius (as a fraction of the initial one) and the number of
+        warnings."""
+        info = self.info or {}
+        solver, status, its = _solver_of(info)
+        row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
+                               "p2p_error_max": self.p2p_error_max, "solver": solver,
+                               "status": status, "iterations": its}
+        for k, v in (info.get("active_rows") or {}).items():
+            row[f"active {k}"] = int(v)
+        safety = info.get("safety")
+        if isinstance(safety, Mapping):
+            for k, v in (safety.get("measured_violation") or {}).items():
+                row[f"violation {k}"] = v
+            row["trust radius"] = trust_fraction(info)
+        row["warnings"] = len(info.get("warnings") or ())
+        return row
+
+
+class HistoryTable:
+    """A plain printable table of a history (what :meth:`TrialHistory.table` returns
+    without pandas): ``rows`` are dicts, ``columns`` their keys in order."""
+
+    def __init__(self, rows: list[dict[str, Any]]) -> None:
+        self.rows = rows
+        self.columns: list[str] = list(dict.fromkeys(k for r in rows for k in r))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __repr__(self) -> str:
+        body = [[format_cell(r.get(c)) for c in self.columns] for r in self.rows]
+        widths = [max(len(c), *(len(b[i]) for b in body)) if body else len(c)
+                  for i, c in enumerate(self.columns)]
+        lines = ["  ".join(c.rjust(w) for c, w in zip(self.columns, widths, strict=True))]
+        lines += ["  ".join(v.rjust(w) for v, w in zip(b, widths, strict=True)) for b in body]
+        return "\n".join(lines)
+
+    __str__ = __repr__
+
+
+@dataclass
+class TrialHistory:
+    """All finished trials of a run, with how the run ended.
+
+    ``status`` is ``"completed"``, ``"diverged"`` or ``"failed"``; ``message`` explains.
+    """
+
+    records: list[TrialRecord] = field(default_factory=list)
+    status: str = "completed"
+    message: str = ""
+
+    @property
+    def error_norms(self) -> np.ndarray:
+        return np.array([r.error_norm for r in self.records])
+
+    @property
+    def p2p_error_max(self) -> np.ndarray:
+        return np.array([r.p2p_error_max for r in self.records])
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __getitem__(self, k: int) -> TrialRecord:
+        return self.records[k]
+
+    def __repr__(self) -> str:
+        """Size, status and the first and last error norms, no arrays."""
+        n = len(self.records)
+        head = f"TrialHistory({n} trial(s), {self.status}"
+        if n:
+            e = self.error_norms
+            head += (f", error norm {e[0]:.3g}" + (f" -> {e[-1]:.3g}" if n > 1 else "")
+                     + f", N={self.records[0].u.shape[0]}, nu={self.records[0].u.shape[1]}")
+        if self.message:
+            head += f": {self.message}"
+        return head + ")"
+
+    def table(self) -> Any:
+        """One row per trial (:meth:`TrialRecord.summary`): a pandas ``DataFrame`` indexed
+        by trial when pandas is installed, else a printable :class:`HistoryTable`."""
+        rows = [r.summary() for r in self.records]
+        try:
+            import pandas as pd  # type: ignore[import-untyped]
+        except ImportError:
+            return HistoryTable(rows)
+        return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
+
+
+def run_trials(
+    model: Model | None,
+    plant: Plant | Callable[[np.ndarray], object],
+    reference: Reference,
+    law: LearningLaw,
+    trials: int = 10,
+    u0: np.ndarray | None = None,
+    *,
+    x0: np.ndarray | None = None,
+    model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
+    ltv: LTV | None = None,
+    history: TrialHistory | None = None,
+    callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
+    divergence_factor: float = 1e3,
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    signal_source: str = "measured",
+    trial_gain: float = 1.0,
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> TrialHistory:
+    """Run ``trials`` ILC trials and return their history.
+
+    Parameters
+    ----------
+    model : the learning model (None for model-free laws or when ``ltv`` is given).
+    plant : a :class:`Plant` or a callable ``u -> y``.
+    reference : targets and tracked entries, ``(N, ny)``.
+    law : the learning law.
+    trials : number of trials to run (including those already in ``history``).
+    u0 : first-trial input ``(N, nu)`` (default zeros).
+    x0 : model initial state for linearising when the plant returns no states.
+    model_exog : the model's known exogenous inputs (e.g. the controller reference).
+    ltv : a fixed linear model to use every trial instead of re-linearising.
+    history : a previous, unfinished run to continue (resume): its last ``u_next`` is
+        applied next.
+    callback : called after every finished trial (saving, progress display).
+    divergence_factor : stop when the error norm exceeds this times the first one.
+    output_filter : applied to the measured outputs before the error the law learns from
+        is formed (e.g. :class:`~ilc_opt.core.filters.ZeroPhaseLowpass`); the recorded ``y``
+        and error norms are those of the raw measurement.
+    signal_source : {'measured', 'model'}
+        Where the nominal values of the auxiliary signals that constraint groups use come
+        from: the plant's measurement (default; a plant that does not report a needed
+        signal is refused before the first trial, naming the group and the signal) or,
+        as an explicit opt-in, the model's simulation with the applied input.
+    trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
+        the law learns from (:func:`ilc_opt.learning.learn.repeating_error`); 1: the measured error.
+    constraint_filter : applied to the measured outputs that constraint rows are predicted
+        from (default: the output filter's result), see :func:`ilc_opt.learning.learn.learn_step`.
+
+    The update itself is :func:`ilc_opt.learning.learn.learn_step` (the same step ``ilc-opt
+    update`` uses), including the safeguards of constrained laws; its
+    :class:`~ilc_opt.learning.learn.SafetyReport` is stored as ``record.info["safety"]``.
+
+    Examples
+    --------
+    Six trials of norm-optimal ILC on a simulated plant (here the model itself):
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, NormOptimal, Reference, SimulatedPlant, run_trials
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> ref = Reference.full(np.sin(np.linspace(0.0, np.pi, 60))[:, None])
+    >>> plant = SimulatedPlant(model, x0=[0.0, 0.0])
+    >>> history = run_trials(model, plant, ref, NormOptimal(Q=1.0, R=1e-4), trials=6)
+    >>> history.status, len(history)
+    ('completed', 6)
+    >>> bool(history.error_norms[-1] < 0.01 * history.error_norms[0])
+    True
+    """
+    plant = as_plant(plant)
+    N, ny = reference.N, reference.ny
+    nu = model.nu if model is not None else (ltv.nu if ltv is not None else None)
+    if nu is None and history is not None and history.records:
+        nu = history.records[-1].u.shape[1]
+    if nu is None:
+        if u0 is None:
+            raise ShapeError("u0: required when neither a model nor an ltv is given")
+        nu = np.asarray(u0).shape[1]
+    if law.needs_model and model is None and ltv is None:
+        raise ShapeError(f"law {law.name!r} needs a model (or a fixed ltv) to learn from")
+    history = history if history is not None else TrialHistory()
+    if history.records:
+        u = history.records[-1].u_next
+        if u is None:
+            raise ShapeError("history: the last trial has no computed next input to resume")
+    else:
+        u = np.zeros((N, nu)) if u0 is None else as_array("u0", u0, (N, nu))
+    if x0 is None and model is not None:
+        x0 = np.zeros(model.nx)
+    check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
+                           signal_source=signal_source)
+    history.status, history.message = "completed", ""
+    first = history.records[0].error_norm if history.records else None
+    for j in range(len(history.records), trials):
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        try:
+            meas = plant.run(u, j)
+        except Exception as exc:  # noqa: BLE001 - any plant error ends the run, trials kept
+            kind = "" if isinstance(exc, IlcError) else f"{type(exc).__name__}: "
+            history.status, history.message = "failed", f"trial {j}: plant failed: {kind}{exc}"
+            break
+        timings["plant"] = time.perf_counter() - t0
+        y = as_array(f"trial {j}: measured y", meas.y, (N, ny), finite=False)
+        e = reference.error(y)
+        err = vec_norm(e)
+        tracked = np.abs(e[reference.mask])
+        record = TrialRecord(
+            trial=j, u=u, y=y, e=e, error_norm=err,
+            channel_norms=reference.channel_norms(e),
+            p2p_error_max=float(tracked.max()) if tracked.size else 0.0,
+            x=meas.x, signals=meas.signals, timings=timings, extras=dict(meas.extras),
+            true_error_norm=_true_error_norm(reference, meas, j),
+        )
+        first = err if first is None else first
+        if not np.isfinite(err) or err > divergence_factor * max(first, 1e-300):
+            history.status = "diverged"
+            history.message = (f"trial {j}: error norm {err:.3e} is non-finite or exceeds "
+                               f"{divergence_factor:g} x the first trial's {first:.3e}")
+            _finish(history, record, callback)
+            break
+        try:
+            res = learn_step(law, reference, u, meas, model=model, x0=x0,
+                             model_exog=model_exog, ltv=ltv, output_filter=output_filter,
+                             history=history.records, signal_source=signal_source,
+                             trial_gain=trial_gain, constraint_filter=constraint_filter)
+        except IlcError as exc:
+            history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
+            _finish(history, record, callback)
+            break
+        timings.update(res.timings)
+        record.u_next, record.info = res.update.u_next, res.info()
+        record.learned_error_norm = res.learned_error_norm
+        _finish(history, record, callback)
+        u = res.update.u_next
+    return history
+
+
+def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:
+    """``||r - y_true||`` when the plant reports its noise-free outputs, else None."""
+    if meas.y_true is None:
+        return None
+    y_true = as_array(f"trial {trial}: measured y_true", meas.y_true,
+                      (reference.N, reference.ny), finite=False)
+    return vec_norm(reference.error(y_true))
+
+
+def _finish(
+    history: TrialHistory,
+    record: TrialRecord,
+    callback: Callable[[TrialRecord, TrialHistory], None] | None,
+) -> None:
+    """Keep a finished trial and hand it to the callback (saving, progress)."""
+    history.records.append(record)
+    if callback is not None:
+        callback(record, history)

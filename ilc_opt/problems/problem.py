@@ -1,0 +1,456 @@
+"""Problems: everything needed to run a study, and loading them from problem files.
+
+A problem file is a Python file (``problems/*.py``) defining ``build(**overrides)`` that
+returns a :class:`Problem`, and optionally a module docstring whose first line is the
+one-line description shown by ``ilc-opt list``. ``overrides`` are the ``--set key=value``
+options of the command line; a problem declares the keys it accepts with their defaults
+in ``Problem.settings`` (values given as strings are converted to the default's type).
+A problem file may import modules that sit beside it (``import my_task``) at its top
+level: its directory is on ``sys.path`` only while the file is imported, and the sibling
+modules it imported are dropped from ``sys.modules`` afterwards (the problem module keeps
+them), so two problem directories with same-named helpers do not see each other's.
+
+Settings are checked by name before anything runs (:data:`SETTING_RULES`): noise levels,
+standard deviations, weights, filter frequencies and seeds (``*noise*``, ``*sigma*``,
+``*std*``, ``q_*``/``r_*``, ``*_hz``, ``seed``) must be >= 0; sample times, durations,
+time constants and trial counts (``dt``, ``T``, ``trials``, ``*tau``) must be > 0. A
+problem file is Python code run with the user's rights: load only files you trust.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_range
+from ..core.constraints import ConstraintGroup
+from ..core.model import Model
+from ..core.plants import Plant
+from ..core.reference import Reference
+from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
+from ..laws.base import LearningLaw
+from ..learning.learn import check_measured_signals
+from ..learning.runner import TrialHistory, TrialRecord, run_trials
+from .domain import Domain
+
+__all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
+           "parse_settings", "apply_settings", "problem_description", "SETTING_RULES",
+           "check_setting", "check_problem"]
+
+
+#: the exogenous inputs a model is given: an ``(N, nw)`` array or ``{label: (N,) or scalar}``
+Exog = np.ndarray | Mapping[str, np.ndarray | float]
+
+#: (name pattern, lower bound, strict) checks of numeric settings by their name
+SETTING_RULES: tuple[tuple[re.Pattern[str], float, bool], ...] = (
+    (re.compile(r"noise|sigma|std|(^|_)seed$|_hz$|^[qrQR](_|$)"), 0.0, False),
+    (re.compile(r"^(dt|T|trials)$|tau$"), 0.0, True),
+)
+
+
+@dataclass
+class Problem:
+    """A complete, runnable ILC study.
+
+    Attributes
+    ----------
+    name : problem name (file stem).
+    model : the learning model (closed loop when a controller is in it); None for a
+        model-free study (then ``dt`` must be given).
+    plant : the plant that runs the trials.
+    reference : targets and tracked entries.
+    law : the learning law.
+    trials : default number of trials.
+    dt : sample time [s]. The model's: it may be omitted when there is a model, and a
+        value that differs from ``model.dt`` is refused, as is an output filter, a law or
+        a domain built for another sample time.
+    x0 : model initial state; ``model_exog``: the model's known exogenous inputs.
+    u0 : first-trial ILC input (default zeros).
+    constraints : the constraint groups a trial is judged against (one violation metric
+        each, see :func:`ilc_opt.io.metrics.metric_registry`); default: the law's.
+    domain : the application's metrics and plots (:class:`ilc_opt.problems.domain.Domain`), if any.
+    output_filter : optional zero-phase smoothing of the measured outputs before learning.
+    trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
+        the law learns from (:func:`ilc_opt.learning.learn.repeating_error`); 1: the measured error.
+    constraint_filter : smoothing of the measured outputs that constraint rows are predicted
+        from (default: the output filter's result).
+    units : unit of each signal label (state, input, output, auxiliary signal), e.g.
+        ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
+        overriding) the domain's ``units``; see :meth:`signal_units`.
+    settings : the ``--set`` keys this problem accepts and the values used.
+    description : one line for ``ilc-opt list``.
+
+    Raises
+    ------
+    ValueRangeError
+        If ``dt`` is missing (no model) or disagrees with the model, the output filter,
+        the law or the domain, or the domain lacks a member of the protocol.
+
+    Examples
+    --------
+    What a problem file's ``build(**overrides)`` returns, run directly:
+
+    >>> import numpy as np
+    >>> from ilc_opt import LinearModel, NormOptimal, Problem, Reference, SimulatedPlant
+    >>> model = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+    ...                     dt=0.1)
+    >>> problem = Problem(name="demo", model=model,
+    ...                   plant=SimulatedPlant(model, x0=[0.0, 0.0]),
+    ...                   reference=Reference.full(np.ones((40, 1))),
+    ...                   law=NormOptimal(Q=1.0, R=1e-4), trials=4)
+    >>> history = problem.run()
+    >>> len(history), bool(np.all(np.diff(history.error_norms) < 0))
+    (4, True)
+    """
+
+    name: str
+    model: Model | None
+    plant: Plant | Callable[[np.ndarray], object]
+    reference: Reference
+    law: LearningLaw
+    trials: int = 10
+    dt: float | None = None
+    x0: np.ndarray | None = None
+    model_exog: Exog | None = None
+    u0: np.ndarray | None = None
+    constraints: Sequence[ConstraintGroup] | None = None
+    domain: Domain | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    description: str = ""
+    output_filter: Callable[[np.ndarray], np.ndarray] | None = None
+    units: Mapping[str, str] = field(default_factory=dict)
+    trial_gain: float = 1.0
+    constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        check_range(f"problem {self.name!r}: trial_gain", self.trial_gain, 0.0, 1.0,
+                    open_hi=False)
+        if self.domain is not None and not isinstance(self.domain, Domain):
+            missing = [a for a in ("metrics", "units", "plot_files", "dt", "measure",
+                                   "draw_plots") if not hasattr(self.domain, a)]
+            raise ValueRangeError(f"problem {self.name!r}: domain {type(self.domain).__name__} "
+                                  f"lacks {missing} (see ilc_opt.problems.domain.Domain)")
+        if self.model is not None:
+            if self.dt is not None and not _same_dt(self.dt, self.model.dt):
+                raise ValueRangeError(
+                    f"problem {self.name!r}: dt={self.dt} differs from the model's "
+                    f"dt={self.model.dt}")
+            self.dt = float(self.model.dt)
+        elif self.dt is None:
+            raise ValueRangeError(
+                f"problem {self.name!r}: dt is required when there is no model")
+        for what, other in (("output filter", self.output_filter),
+                            ("constraint filter", self.constraint_filter), ("law", self.law),
+                            ("domain", self.domain)):
+            odt = getattr(other, "dt", None)
+            if odt is not None and not _same_dt(odt, self.dt):
+                raise ValueRangeError(
+                    f"problem {self.name!r}: the {what} is built for dt={odt}, "
+                    f"the model has dt={self.dt}")
+        if self.constraints is None:
+            self.constraints = list(getattr(self.law, "constraints", None) or [])
+        else:
+            self.constraints = list(self.constraints)
+        # a plant that declares what it measures must report every signal the law's
+        # constraint groups are predicted from (the others are checked on their first trial)
+        check_measured_signals(self.model, getattr(self.law, "constraints", ()),
+                               plant=self.plant if isinstance(self.plant, Plant) else None)
+
+    def signal_units(self) -> dict[str, str]:
+        """Unit of every label the problem declares one for: the domain's ``units``, then
+        the problem's own ``units`` (which win)."""
+        out = dict(getattr(self.domain, "units", None) or {})
+        out.update({str(k): str(v) for k, v in dict(self.units).items()})
+        return out
+
+    def missing_units(self) -> list[str]:
+        """The model's state, input, output and signal labels without a declared unit."""
+        m = self.model
+        if m is None:
+            return []
+        known = self.signal_units()
+        labels = dict.fromkeys((*m.state_labels, *m.input_labels, *m.output_labels,
+                                *m.signal_labels))
+        return [lab for lab in labels if lab not in known]
+
+    def __repr__(self) -> str:
+        """Name, model sizes, horizon, law, constraint groups, trials and domain."""
+        m = self.model
+        parts = [repr(self.name)]
+        if m is not None:
+            parts.append(f"model {m.name!r} nx={m.nx} nu={m.nu} ny={m.ny}")
+        parts.append(f"N={self.reference.N}, dt={self.dt:g}")
+        parts.append(f"law {self.law.name!r}")
+        groups = [g.name for g in self.constraints or ()]
+        if groups:
+            parts.append(f"{len(groups)} group(s) [{', '.join(groups)}]")
+        parts.append(f"{self.trials} trials")
+        if self.domain is not None:
+            parts.append(f"domain {type(self.domain).__name__}")
+        if self.output_filter is not None:
+            parts.append(f"filter {type(self.output_filter).__name__}")
+        return f"Problem({', '.join(parts)})"
+
+    def run(
+        self,
+        trials: int | None = None,
+        *,
+        history: TrialHistory | None = None,
+        callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
+        divergence_factor: float = 1e3,
+    ) -> TrialHistory:
+        """Run the problem's trials (default ``self.trials``) with
+        :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`; ``history``
+        resumes an unfinished run."""
+        check_problem(self, trials)
+        return run_trials(
+            self.model, self.plant, self.reference, self.law,
+            trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
+            model_exog=self.model_exog, history=history, callback=callback,
+            divergence_factor=divergence_factor, output_filter=self.output_filter,
+            trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
+        )
+
+
+def _same_dt(a: float, b: float) -> bool:
+    return abs(float(a) - float(b)) <= 1e-12 * max(1.0, abs(float(b)))
+
+
+def _module_name(path: Path) -> str:
+    return "ilc_opt_problem_" + re.sub(r"\W", "_", path.stem)
+
+
+def load_problem_module(path: str | Path) -> ModuleType:
+    """Import a problem file by path and check it has ``build``; modules beside it are
+    importable while it loads (see the module docstring), no ``sys.path`` change remains."""
+    path = Path(path)
+    if not path.is_file():
+        raise ProblemFileError(f"problem file {str(path)!r} does not exist")
+    spec = importlib.util.spec_from_file_location(_module_name(path), path)
+    if spec is None or spec.loader is None:
+        raise ProblemFileError(f"problem file {str(path)!r} cannot be imported")
+    module = importlib.util.module_from_spec(spec)
+    # registered under its own name while it runs, as an import would (dataclasses and
+    # pickling look the module up there); replaced by a later load of the same file
+    sys.modules[spec.name] = module
+    folder = str(path.resolve().parent)
+    before = set(sys.modules)
+    sys.path.insert(0, folder)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # user code: report the file and the error
+        sys.modules.pop(spec.name, None)
+        raise ProblemFileError(f"problem file {str(path)!r} failed to import: {exc!r}") from exc
+    finally:
+        sys.path.remove(folder)
+        for name in set(sys.modules) - before:  # siblings only: new top-level packages
+            origin = getattr(sys.modules[name], "__file__", None) or ""
+            if (name.partition(".")[0] not in before and origin
+                    and Path(origin).resolve().is_relative_to(folder)):
+                del sys.modules[name]
+    if not callable(getattr(module, "build", None)):
+        raise ProblemFileError(f"problem file {str(path)!r} defines no build(**overrides)")
+    return module
+
+
+def problem_description(path: str | Path) -> str:
+    """First line of the problem file's docstring (without importing dependencies)."""
+    import ast
+
+    try:
+        doc = ast.get_docstring(ast.parse(Path(path).read_text()))
+    except (OSError, SyntaxError) as exc:
+        return f"(unreadable: {exc})"
+    return (doc or "").strip().splitlines()[0] if doc else ""
+
+
+def _convert(key: str, text: str, default: Any) -> Any:
+    """Convert a ``--set`` string to the type of the default value."""
+    try:
+        if isinstance(default, bool):
+            low = text.strip().lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if isinstance(default, int):
+            return int(text)
+        if isinstance(default, float):
+            val = float(text)
+            if not np.isfinite(val):
+                raise ValueError(text)
+            return val
+        if isinstance(default, tuple | list):
+            return type(default)(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueRangeError(
+            f"--set {key}={text}: expected {type(default).__name__} "
+            f"(default {default!r})") from None
+    return text
+
+
+def check_setting(key: str, value: Any, *, source: str = "--set", text: str | None = None
+                  ) -> Any:
+    """Check ``value`` of setting ``key`` against :data:`SETTING_RULES`; return it.
+
+    Raises
+    ------
+    ValueRangeError
+        A numeric value (or entry of a sequence) below the bound of its name; the
+        message names ``source`` (``--set``, or where recorded settings came from), the
+        key and the bound.
+    """
+    for pattern, bound, strict in SETTING_RULES:
+        if not pattern.search(key):
+            continue
+        values = value if isinstance(value, tuple | list) else [value]
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+                continue
+            if not np.isfinite(v) or v < bound or (strict and v == bound):
+                rel = ">" if strict else ">="
+                shown = repr(value) if text is None else text
+                raise ValueRangeError(
+                    f"{source} {key}={shown}: must be finite and {rel} {bound:g}")
+    return value
+
+
+def check_problem(problem: Problem, trials: int | None = None, *,
+                  dry_update: bool = False) -> None:
+    """Check a problem before its first trial runs (on hardware: before a flight).
+
+    The reference, ``u0`` and ``x0`` must fit the model, and the memory the run will need
+    (:func:`ilc_opt.core.sizing.estimate_run_memory` from N, the model sizes, the law and the
+    number of trials) must fit the memory available. With ``dry_update`` a copy of the
+    law also computes one update on the model's own trial driven by ``u0`` (no plant), so
+    weights, constraint groups and labels are checked by the code that uses them; a
+    solver that does not converge there is left for the real trials to report.
+
+    Raises
+    ------
+    ShapeError
+        A size does not match; the message names the item.
+    ValueRangeError
+        The memory estimate exceeds the available memory; the message gives both.
+    ProblemFileError
+        The dry update failed on the problem's configuration; the message has the cause.
+    """
+    from .._validate import as_array
+    from ..core.sizing import check_memory, estimate_run_memory
+    from ..laws.norm_optimal import LiftedNormOptimal
+
+    trials = problem.trials if trials is None else int(trials)
+    ref, model = problem.reference, problem.model
+    N, ny = ref.N, ref.ny
+    nx, nu, ns = 0, 0, 0
+    if model is not None:
+        nx, nu, ns = model.nx, model.nu, len(getattr(model, "signal_labels", ()))
+        if model.ny != ny:
+            raise ShapeError(f"problem {problem.name!r}: reference has {ny} outputs, the "
+                             f"model {model.ny}")
+        if problem.x0 is not None:
+            as_array("x0", problem.x0, (nx,))
+        if problem.u0 is not None:
+            as_array("u0", problem.u0, (N, nu))
+    elif problem.u0 is not None:
+        nu = as_array("u0", problem.u0, (N, None)).shape[1]
+    check_memory(
+        estimate_run_memory(N, nx, nu, ny, ns, trials,
+                            lifted=isinstance(problem.law, LiftedNormOptimal)),
+        f"problem {problem.name!r} (N = {N}, nx = {nx}, nu = {nu}, ny = {ny}, "
+        f"{trials} trial(s))")
+    if dry_update:
+        _dry_update(problem, nu)
+
+
+def _dry_update(problem: Problem, nu: int) -> None:
+    """One update of a copy of the law on the model's nominal trial (see check_problem)."""
+    import copy
+
+    from ..core.plants import Measurement
+    from ..errors import SolverError
+    from ..learning.learn import linearize_trial
+
+    model, ref, law = problem.model, problem.reference, copy.deepcopy(problem.law)
+    if model is None and (law.needs_model or problem.u0 is None):
+        return  # nothing to check it against without a model (or a first input)
+    u0 = np.zeros((ref.N, nu)) if problem.u0 is None else np.asarray(problem.u0, dtype=float)
+    ltv, y = None, np.zeros((ref.N, ref.ny))
+    try:
+        if model is not None:
+            x0 = np.zeros(model.nx) if problem.x0 is None else problem.x0
+            sim = model.simulate(x0, u0, w=model.exog(problem.model_exog, ref.N))
+            y = sim.y
+            if law.needs_model:
+                meas = Measurement(y=sim.y, x=sim.x, signals=sim.signals)
+                ltv = linearize_trial(model, u0, meas, x0, problem.model_exog)
+        law.update(u0, ref.error(y), ref, ltv)
+    except SolverError:
+        return
+    except IlcError as exc:
+        msg = str(exc).strip().replace("\n", "; ")
+        raise ProblemFileError(f"problem {problem.name!r}: the learning law {law.name!r} fails "
+                               f"on the model's own trial, before any trial runs: {msg}"
+                               ) from None
+
+
+def parse_settings(pairs: list[str]) -> dict[str, str]:
+    """``["k=v", ...]`` -> ``{k: v}`` (values stay strings until the problem converts)."""
+    out = {}
+    for item in pairs:
+        if "=" not in item:
+            raise ValueRangeError(f"--set {item!r}: expected key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def apply_settings(defaults: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge overrides into a problem's defaults; unknown keys and bad values raise."""
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise ValueRangeError(f"unknown setting(s) {unknown}; known: {sorted(defaults)}")
+    merged = dict(defaults)
+    for key, val in overrides.items():
+        merged[key] = _convert(key, val, defaults[key]) if isinstance(val, str) else val
+        check_setting(key, merged[key], source="--set" if isinstance(val, str) else "setting",
+                      text=val if isinstance(val, str) else None)
+    return merged
+
+
+def build_problem(path: str | Path, **overrides: Any) -> Problem:
+    """Load a problem file and call its ``build(**overrides)``."""
+    module = load_problem_module(path)
+    try:
+        problem = module.build(**overrides)
+    except IlcError:
+        raise
+    except Exception as exc:  # user code: name the file
+        raise ProblemFileError(f"problem file {str(path)!r}: build() failed: {exc!r}") from exc
+    if not isinstance(problem, Problem):
+        raise ProblemFileError(
+            f"problem file {str(path)!r}: build() returned {type(problem).__name__}, "
+            "expected ilc_opt.Problem")
+    if not problem.description:
+        problem.description = problem_description(path)
+    return problem
+
+
+def resolve_problem(name: str) -> Path:
+    """A problem file path from a path or a bare name in ``./problems``."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    for cand in (Path("problems") / name, Path("problems") / f"{name}.py"):
+        if cand.is_file():
+            return cand
+    raise IlcError(f"problem {name!r} not found (no such file, nor problems/{name}.py)")
