@@ -34,7 +34,14 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-MODULES = {_module_name(p): p for p in sorted(PKG.rglob("*.py"))}
+def _in_a_package(path: Path) -> bool:
+    """Whether every folder from the package root to ``path`` is a package (a ``.py`` file
+    elsewhere is package data, e.g. the bench's problem file, not a module)."""
+    return all((d / "__init__.py").is_file()
+               for d in [path.parent, *path.parent.parents] if d.is_relative_to(PKG))
+
+
+MODULES = {_module_name(p): p for p in sorted(PKG.rglob("*.py")) if _in_a_package(p)}
 
 
 def _is_package(name: str) -> bool:

@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import ilc_opt
 from ilc_opt.commands import bench
 from ilc_opt.commands.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
 
 TINY = (120, 240)
 PHASES = {"simulate", "linearize", "noilc_riccati", "p2p_noilc_riccati", "qp_setup",
@@ -114,6 +122,36 @@ def test_bench_problem_is_the_study_file_stretched_to_the_horizon():
     assert {g.name for g in case.groups} >= {"rotor_limits", "cable:span_1", "dock:charger"}
     traj = case.plant(np.zeros((150, case.model.nu)))
     assert np.all(np.isfinite(traj.y))
+
+
+def test_the_bench_case_comes_from_the_package_not_the_repository(tmp_path):
+    """A copy of the package alone, away from the repository (no ``problems/`` beside it or
+    in the working directory), builds the bench case from the problem file it ships."""
+    site = tmp_path / "site"
+    shutil.copytree(Path(ilc_opt.__file__).parent, site / "ilc_opt",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    work = tmp_path / "work"
+    work.mkdir()
+    code = ("import ilc_opt\n"
+            "from ilc_opt.commands import bench\n"
+            "case = bench.bench_case(120)\n"
+            "print(ilc_opt.__file__)\n"
+            "print(case.N, int(case.reference.mask.sum()), sorted(g.name for g in case.groups))\n")
+    env = {**os.environ, "PYTHONPATH": str(site), "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=work, env=env, capture_output=True,
+                          text=True, check=False, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    where, found = proc.stdout.strip().splitlines()
+    assert Path(where).is_relative_to(site) and not (work / "problems").exists()
+    here = bench.bench_case(120)
+    assert found == (f"{here.N} {int(here.reference.mask.sum())} "
+                     f"{sorted(g.name for g in here.groups)}")
+
+
+def test_the_repository_study_is_the_bench_study():
+    """``problems/opl_inspection.py`` is the file the bench ships, not a copy of it."""
+    link = REPO / "problems" / "opl_inspection.py"
+    assert link.resolve() == Path(str(bench.PROBLEM_FILE)).resolve()
 
 
 def test_blas_threads_restores_the_setting():

@@ -5,8 +5,11 @@ trial of the default study — the closed-loop quadrotor (Hummingbird, euler mod
 hover with the heading frame) flying a power-line inspection task (two insulator holds,
 a junction, a conductor span in a 0.1 m tube, docking at rest) — at several horizons N
 with a fixed sample time ``dt = 0.02`` s. The task's times are stretched to ``T = N dt``;
-for ``T`` shorter than the 36 s of ``problems/opl_inspection.py`` the geometry shrinks with
-the square of the time scale, so the nominal accelerations stay those of the 36 s task.
+for ``T`` shorter than the 36 s of the study the geometry shrinks with the square of the
+time scale, so the nominal accelerations stay those of the 36 s task. The study's problem
+file ships with the package (:data:`PROBLEM_FILE`, read with :mod:`importlib.resources`;
+the repository's ``problems/opl_inspection.py`` links to it), so the bench runs the same
+case from a clone and from an installed wheel.
 
 Phases (the median and minimum wall-clock seconds over the repeats are recorded):
 
@@ -100,8 +103,11 @@ import sys
 import time
 import tracemalloc
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from importlib import metadata
+from importlib.resources import as_file, files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any, cast
 
@@ -170,8 +176,9 @@ UNTARGETED = ("lifted_noilc",)
 SETUP_REPEATS = 3
 MIN_SPEEDUP = 100.0
 
-#: the study the bench times (a clone's ``problems/`` folder beside the package)
-PROBLEM_FILE = Path(__file__).resolve().parents[1] / "problems" / "opl_inspection.py"
+#: the study the bench times: package data of :mod:`ilc_opt.commands` (in a clone,
+#: ``problems/opl_inspection.py`` is a link to it)
+PROBLEM_FILE: Traversable = files(__package__) / "bench_problems" / "opl_inspection.py"
 _T_NOMINAL = 36.0  # horizon of the study at time_scale = 1 [s]
 
 
@@ -181,12 +188,13 @@ def bench_problem(N: int, dt: float = DT, problem_file: str | Path | None = None
     horizons shorter than the study's, ``space_scale = time_scale**2`` (the geometry
     shrinks about the start so the nominal accelerations stay those of the study)."""
     s = N * dt / _T_NOMINAL
-    path = Path(problem_file) if problem_file is not None else PROBLEM_FILE
-    if not path.is_file():
-        raise ProblemFileError(f"bench: problem file {str(path)!r} does not exist (run the "
-                               "bench from a clone of ilc_opt, or name the file)")
-    problem = build_problem(path, dt=dt, law="constrained", time_scale=s,
-                            space_scale=min(1.0, s) ** 2)
+    with ExitStack() as stack:
+        path = (Path(problem_file) if problem_file is not None
+                else stack.enter_context(as_file(PROBLEM_FILE)))
+        if not path.is_file():
+            raise ProblemFileError(f"bench: problem file {str(path)!r} does not exist")
+        problem = build_problem(path, dt=dt, law="constrained", time_scale=s,
+                                space_scale=min(1.0, s) ** 2)
     if problem.reference.N != N:  # pragma: no cover - T = N dt always rounds back to N
         raise RuntimeError(f"bench task compiled to N = {problem.reference.N}, expected {N}")
     return problem
