@@ -27,6 +27,22 @@ def double_integrator() -> LinearModel:
     return LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
 
 
+@pytest.fixture
+def cli(capsys):
+    """Run ``ilc-opt ARGS`` in-process: (exit code, stdout, stderr)."""
+    from ilc_opt.commands.cli import main
+
+    def run(*args: object) -> tuple[int, str, str]:
+        try:
+            rc = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse errors
+            rc = int(exc.code)
+        out, err = capsys.readouterr()
+        return rc, out, err
+
+    return run
+
+
 @pytest.fixture(scope="session")
 def run_sitl() -> Path:
     """PX4 SITL's ``run-sitl`` (``ILC_OPT_PX4_SITL``, which ``.ci/run`` sets, or the

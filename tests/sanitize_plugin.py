@@ -1,4 +1,5 @@
-"""pytest plugin of the sanitizer run in ``tests/test_c_sources.py`` (``-p sanitize_plugin``).
+"""pytest plugin of the sanitizer run in ``tests/test_codegen_c_sources.py``
+(``-p sanitize_plugin``).
 
 Before collection (the test modules build the C libraries on import) it appends the flags
 in ``ILC_OPT_TEST_SANITIZE_FLAGS`` to the flags the compiled solvers are built with

@@ -28,7 +28,7 @@ the angle error with reference feed-forward and coupling cancellation,
 
 so its continuous error polynomial is ``s^3 + (c1 + c2) s^2 + (1 + lam + c1 c2) s +
 c2 lam``. The controller is sampled (zero-order hold at ``model.dt``), so the discrete
-closed loop must be checked for a chosen dt (``tests/test_controllers.py`` does).
+closed loop must be checked for a chosen dt (``tests/domains/quadrotor/test_controllers.py`` does).
 
 The thesis' tuning values (alpha, beta, gamma of its (5.44)) belong to a law that is
 not fully written out there; :data:`BACKSTEPPING_GAINS` is this toolkit's choice.

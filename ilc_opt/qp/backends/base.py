@@ -121,7 +121,7 @@ def finite_or_none(x: object) -> np.ndarray | None:
 @dataclass(frozen=True)
 class Certifies:
     """What a backend's answers certify; the conformance suite
-    (``tests/test_backend_conformance.py``) holds every registered backend to it.
+    (``tests/qp/backends/test_backends_conformance.py``) holds every registered backend to it.
 
     Every answer is in any case accepted only after :class:`~ilc_opt.qp.solvers.QPSolver`
     has checked its scaled KKT residuals (:mod:`ilc_opt.qp.kkt`), whatever status the
