@@ -6,6 +6,10 @@ notebooks), returns it, and saves it as a 150 dpi PNG (or any format matplotlib 
 the suffix) when ``path`` is given. Figures are sized for a page width (7 in) with fonts of
 at least 9 pt. The names, labels and units of metrics come from their
 :class:`~ilc_opt.problems.domain.MetricSpec`.
+
+The package holds the plots of runs (this module), the constraint views of any problem
+(:mod:`.constraints`) and the standard set of a result directory (:mod:`.report`); it
+imports :mod:`ilc_opt.io` and the layers below it.
 """
 
 from __future__ import annotations
