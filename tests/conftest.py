@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from ilc_opt.linear_model import LinearModel
+from ilc_opt.core.linear_model import LinearModel
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,6 +25,22 @@ def repo_root() -> Path:
 def double_integrator() -> LinearModel:
     """A sampled double integrator (dt = 0.1 s, position output, no feed-through)."""
     return LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]], dt=0.1)
+
+
+@pytest.fixture
+def cli(capsys):
+    """Run ``ilc-opt ARGS`` in-process: (exit code, stdout, stderr)."""
+    from ilc_opt.commands.cli import main
+
+    def run(*args: object) -> tuple[int, str, str]:
+        try:
+            rc = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse errors
+            rc = int(exc.code)
+        out, err = capsys.readouterr()
+        return rc, out, err
+
+    return run
 
 
 @pytest.fixture(scope="session")

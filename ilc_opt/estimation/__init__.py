@@ -8,8 +8,10 @@ identify and why).
 """
 
 from .fit import ParameterFit, Unidentified, fit_parameters
+from .record import PARAMETERS_FORMAT, estimate_entry, read_estimate
 from .residuals import FitTrial, ResidualModel, TrialResiduals, fit_trial
 from .spec import ESTIMATE_MODES, EstimatedParameter, Estimation
 
 __all__ = ["EstimatedParameter", "Estimation", "ESTIMATE_MODES", "FitTrial", "fit_trial",
-           "ResidualModel", "TrialResiduals", "ParameterFit", "Unidentified", "fit_parameters"]
+           "ResidualModel", "TrialResiduals", "ParameterFit", "Unidentified", "fit_parameters",
+           "estimate_entry", "read_estimate", "PARAMETERS_FORMAT"]

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.model import Model
 from ..errors import ShapeError
-from ..model import Model
 from .residuals import FitTrial, ResidualModel, TrialResiduals
 from .spec import Estimation
 

@@ -24,8 +24,8 @@ import casadi as ca
 import numpy as np
 
 from .._validate import as_array
+from ..core.model import Model
 from ..errors import ShapeError
-from ..model import Model
 
 __all__ = ["FitTrial", "fit_trial", "TrialResiduals", "ResidualModel"]
 

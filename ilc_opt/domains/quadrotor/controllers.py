@@ -1,4 +1,4 @@
-"""Quadrotor attitude controllers for :func:`ilc_opt.feedback.closed_loop`.
+"""Quadrotor attitude controllers for :func:`ilc_opt.core.feedback.closed_loop`.
 
 :class:`Backstepping` is the integral backstepping attitude controller of thesis 5.6
 (the "BCT" baseline of tables 5.4 and 5.7), derived here for the Euler-rate attitude
@@ -28,7 +28,7 @@ the angle error with reference feed-forward and coupling cancellation,
 
 so its continuous error polynomial is ``s^3 + (c1 + c2) s^2 + (1 + lam + c1 c2) s +
 c2 lam``. The controller is sampled (zero-order hold at ``model.dt``), so the discrete
-closed loop must be checked for a chosen dt (``tests/test_controllers.py`` does).
+closed loop must be checked for a chosen dt (``tests/domains/quadrotor/test_controllers.py`` does).
 
 The thesis' tuning values (alpha, beta, gamma of its (5.44)) belong to a law that is
 not fully written out there; :data:`BACKSTEPPING_GAINS` is this toolkit's choice.
@@ -43,8 +43,8 @@ import casadi as ca
 import numpy as np
 
 from ..._validate import label_indices
+from ...core.model import Model
 from ...errors import ModelError, ValueRangeError
-from ...model import Model
 
 __all__ = ["ANGLES", "RATES", "ACCELERATIONS", "BACKSTEPPING_GAINS", "Backstepping",
            "reference_derivatives"]
