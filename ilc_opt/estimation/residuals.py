@@ -12,7 +12,8 @@ segment from the model's initial state and the residuals are the outputs' and si
 ``r_t = [h(x^_t, u_t, w_t, p) - y_t ; s(x^_t, ...) - s_t]``. ``K = 1`` is the one-step
 (equation-error) residual, ``K = N`` the output (simulation) error. The Jacobian
 ``dr/dp`` is CasADi's forward-mode sensitivity of the segment map, one call per trial
-(O(N) work per parameter, no finite differences).
+(O(N) work per parameter, no finite differences), compiled to C like the model's own trial
+functions (:func:`ilc_opt._codegen.use_codegen`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .._codegen import compiled, use_codegen
 from .._validate import as_array
 from ..core.model import Model
 from ..errors import ShapeError
@@ -105,6 +107,14 @@ class ResidualModel:
 
     def _segment_function(self, K: int) -> ca.Function:
         """``(x_s, U (nu, K), W (nw, K), p) -> (pred (nc, K), d vec(pred) / dp)``."""
+        if K not in self._funs and K == 1:  # one step: the model's own SX expressions
+            m = self.model
+            rows = [m.x_next if self.states else m.y]
+            if self.signal_idx:
+                rows.append(m.signal_expr[self.signal_idx])
+            pred1 = ca.vertcat(*rows)
+            self._funs[K] = ca.Function("residual_segment_1", [m.x, m.u, m.w, m.p],
+                                        [pred1, ca.densify(ca.jacobian(pred1, m.p))])
         if K not in self._funs:
             m = self.model
             x0 = ca.MX.sym("x0", m.nx)
@@ -128,7 +138,10 @@ class ResidualModel:
         key = (k, n)
         if key not in self._maps:
             fun = self._segment_function(k)
-            self._maps[key] = fun.map(n, "thread", 2) if n >= 64 else fun.map(n)
+            if use_codegen(n * k, self.model.codegen):  # as the model's own trial functions
+                self._maps[key] = compiled(fun.map(n))
+            else:
+                self._maps[key] = fun.map(n, "thread", 2) if n >= 64 else fun.map(n)
         return self._maps[key]
 
     def measured(self, trial: FitTrial) -> np.ndarray:

@@ -46,6 +46,7 @@ from ....core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ....core.plants import Plant, SimulatedPlant
 from ....core.safety import BackOff, TrustRegion
 from ....errors import ValueRangeError
+from ....estimation import ESTIMATE_MODES, EstimatedParameter, Estimation
 from ....laws import make_law
 from ....problems.problem import Problem
 from ..tasks import CompiledTask, FollowConductor, Task, VehicleLimits, compile_task
@@ -55,7 +56,7 @@ from .flight import SettleCriterion
 from .plant import PX4SitlPlant
 
 __all__ = ["PX4_DEFAULTS", "px4_problem", "px4_limit_groups", "nominal_setpoints",
-           "POSITIONING"]
+           "POSITIONING", "sih_estimation"]
 
 #: settings every PX4 task problem accepts (``--set key=value``)
 PX4_DEFAULTS: dict[str, Any] = {
@@ -87,6 +88,8 @@ PX4_DEFAULTS: dict[str, Any] = {
     "position_noise": 0.02,      # plant=model: position measurement noise std [m]
     "seed": 0,
     "time_scale": 1.0,           # stretch every task time
+    "estimate": "off",           # "params": fit SIH's mass, inertias, drag, motor lag and
+                                 # thrust after every trial and learn on the corrected model
 }
 
 #: when the vehicle counts as settled at the start, per positioning: every trial should
@@ -174,6 +177,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     for key, allowed in (("positioning", POSITIONING), ("plant", _PLANTS),
+                         ("estimate", ESTIMATE_MODES),
                          ("safety", ("on", "off")), ("output_filter", ("noise", "off"))):
         if s[key] not in allowed:
             raise ValueRangeError(f"--set {key}={s[key]}: expected one of {list(allowed)}")
@@ -237,7 +241,24 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
         output_filter=NoiseMatchedLowpass(dt) if s["output_filter"] == "noise" else None,
         trial_gain=float(s["trial_gain"]),
         constraint_filter=ZeroPhaseLowpass(1.0, dt),
+        estimation=sih_estimation(params) if s["estimate"] == "params" else None,
     )
+
+
+def sih_estimation(params: PX4Params) -> Estimation:
+    """What a flight through PX4 can correct in the model (``--set estimate=params``): SIH's
+    mass, inertias, linear drag, motor time constant and thrust, in this priority order,
+    priors at ``params`` (std 20 %; the motor lag 50 %), bounds 0.2-5x. The motion sees the
+    thrust only relative to the mass and the inertias (gravity alone is absolute), so the
+    fit keeps ``SIH_T_MAX`` at its prior unless the trial tells them apart. PX4's
+    controller gains are PX4's parameters, known from the log: never estimated."""
+    def par(label: str, rel: float = 0.2) -> EstimatedParameter:
+        v = float(getattr(params, label))
+        return EstimatedParameter(label, 0.2 * v, 5.0 * v, rel * v)
+
+    return Estimation([par("SIH_MASS"), par("SIH_IXX"), par("SIH_IYY"), par("SIH_IZZ"),
+                       par("SIH_KDV"), par("SIH_T_TAU", 0.5), par("SIH_T_MAX")],
+                      segment=1, window=2)
 
 
 #: RMS of EKF2's position error on SIH's GPS-grade sensors, measured (docs/px4.md)
