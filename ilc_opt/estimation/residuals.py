@@ -109,10 +109,10 @@ class ResidualModel:
         """``(x_s, U (nu, K), W (nw, K), p) -> (pred (nc, K), d vec(pred) / dp)``."""
         if K not in self._funs and K == 1:  # one step: the model's own SX expressions
             m = self.model
-            rows = [m.x_next if self.states else m.y]
+            step = [m.x_next if self.states else m.y]
             if self.signal_idx:
-                rows.append(m.signal_expr[self.signal_idx])
-            pred1 = ca.vertcat(*rows)
+                step.append(m.signal_expr[self.signal_idx])
+            pred1 = ca.vertcat(*step)
             self._funs[K] = ca.Function("residual_segment_1", [m.x, m.u, m.w, m.p],
                                         [pred1, ca.densify(ca.jacobian(pred1, m.p))])
         if K not in self._funs:
