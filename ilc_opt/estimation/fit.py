@@ -14,17 +14,19 @@ the bounds.
 
 **Identifiability** is decided from the data's information matrix ``H_d = J' W J`` (in
 prior scales) after a first fit of all parameters (the prior keeps it well posed; at the
-prior itself the model error would inflate the noise levels ``sigma_c``): a parameter
-whose information alone cannot shrink its prior standard deviation by ``min_shrink`` (``1 + H_d,ii <
-min_shrink^2``) is not informed by the trials; then, while ``cond(H_d) > max_condition``
-over the remaining ones, the lowest-priority parameter of the least-informed eigenvector
-is not separable from the others of that direction; both kinds are named and kept at
-their prior. **Uncertainty**: the posterior covariance ``scale H^{-1} scale`` at the
-estimate, with each channel's weight divided by ``(1 + rho_c) / (1 - rho_c)``, ``rho_c``
-the lag-one autocorrelation of its fitted residuals (the effective sample size of AR(1)
-residuals): unmodelled dynamics make residuals coloured, and white-noise standard
-deviations would then be far too small. It remains a local, model-conditional figure:
-a bias from dynamics the model lacks is not in it.
+prior itself the model error would inflate the noise levels ``sigma_c``): while
+``cond(H_d) > max_condition`` over the parameters the data touch at all, the
+lowest-priority parameter of the least-informed eigenvector is not separable from the
+others of that direction; then a parameter whose information alone cannot shrink its prior
+standard deviation by ``min_shrink`` (``1 + H_d,ii < min_shrink^2``) is not informed by
+the trials; both kinds are named and kept at their prior.
+
+**Uncertainty**: the posterior covariance ``scale H^{-1} scale`` at the estimate, with
+each channel's weight divided by ``(1 + rho_c) / (1 - rho_c)``, ``rho_c`` the lag-one
+autocorrelation of its fitted residuals (the effective sample size of AR(1) residuals):
+unmodelled dynamics make residuals coloured, and white-noise standard deviations would then
+be far too small. It remains a local, model-conditional figure: a bias from dynamics the
+model lacks is not in it.
 """
 
 from __future__ import annotations
@@ -189,17 +191,25 @@ class _Problem:
 def _select(H: np.ndarray, labels: tuple[str, ...], est: Estimation
             ) -> tuple[list[int], list[Unidentified], float]:
     """Identified parameter indices (priority order), the others with reasons, and the
-    condition number over the identified ones (see the module docstring)."""
+    condition number over the identified ones (see the module docstring): first the
+    parameters the data do not touch at all, then the separability of the rest (so a
+    parameter seen only together with a weakly informed one is not pinned by the weak
+    one's prior), then the information each adds on its own."""
     free = list(range(len(labels)))
     out: list[Unidentified] = []
     need = est.min_shrink**2 - 1.0
+    scale = float(np.max(np.diag(H), initial=0.0))
+
+    def uninformed(i: int) -> None:
+        shrink = float(np.sqrt(1.0 + max(H[i, i], 0.0)))
+        out.append(Unidentified(labels[i], f"the trials hardly inform it (they shrink its "
+                                           f"prior std {shrink:.3g}x, {est.min_shrink:g}x "
+                                           "needed)"))
+        free.remove(i)
+
     for i in list(free):
-        if H[i, i] < need:
-            shrink = float(np.sqrt(1.0 + max(H[i, i], 0.0)))
-            out.append(Unidentified(labels[i], f"the trials hardly inform it (they shrink "
-                                               f"its prior std {shrink:.3g}x, "
-                                               f"{est.min_shrink:g}x needed)"))
-            free.remove(i)
+        if H[i, i] <= 1e-12 * scale or H[i, i] <= 0.0:
+            uninformed(i)
     cond = 1.0
     while free:
         ev, V = np.linalg.eigh(H[np.ix_(free, free)])
@@ -215,7 +225,13 @@ def _select(H: np.ndarray, labels: tuple[str, ...], est: Estimation
                                 + f" by these trials (condition {cond:.2g} > "
                                   f"{est.max_condition:g})"))
         free.remove(drop)
-    if not free:
+    for i in list(free):
+        if H[i, i] < need:
+            uninformed(i)
+    if free:
+        ev = np.linalg.eigvalsh(H[np.ix_(free, free)])
+        cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
+    else:
         cond = 1.0
     return free, out, cond
 
