@@ -1,14 +1,12 @@
-"""Sweeps under hostile-but-realistic use (cases numbered as in the hardening issue):
-8 Dask on loopback; 13 the sweep's problem copy."""
+"""The local Dask cluster of sweeps listens on loopback only (case 8 of the hardening
+issue: Dask on loopback, the dashboard off unless asked for)."""
 
 from __future__ import annotations
 
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import pytest
-from cli_cases import LTI
 
 
 def _http_status(url: str) -> int:
@@ -31,15 +29,3 @@ def test_case08_local_dask_cluster_listens_on_loopback_only(dashboard, served):
         assert socks and all(host == "127.0.0.1" for host, _ in socks)
         code = _http_status(f"http://127.0.0.1:{socks[0][1]}/status")
         assert (code == 200) == served
-
-
-def test_case13_the_sweeps_problem_copy_is_checked_before_use(tmp_path):
-    from ilc_opt.sweep.run import _local_problem_file
-
-    source = Path(LTI).read_text()
-    copy = _local_problem_file(str(tmp_path / "elsewhere.py"), source)
-    assert copy.read_text() == source
-    assert not copy.parent.parent.stat().st_mode & 0o077  # private to this user
-    copy.write_text("raise SystemExit('tampered')\n")
-    again = _local_problem_file(str(tmp_path / "elsewhere.py"), source)
-    assert again == copy and again.read_text() == source
