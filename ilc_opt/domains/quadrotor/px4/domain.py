@@ -56,6 +56,17 @@ PX4_UNITS: Mapping[str, str] = MappingProxyType({
     **{k: "rad" for k in ("phi", "theta", "psi", "v_yaw", "sp_yaw", "tilt")},
     **{k: "rad/s" for k in ("p", "q", "r")},
     **{f"m{i}": "1" for i in range(1, 5)}, "thrust_sp": "1",
+    # the cascade's internal states and signals: motor states and normalised commands,
+    # filtered gyro and its derivative, integrators, setpoints
+    **{f"u{i}": "1" for i in range(1, 5)},
+    **{f"{k}_{a}": "rad/s" for k in ("gyro_lp1", "gyro_lp2", "gyro_prev", "rate_sp")
+       for a in "pqr"},
+    **{f"dgyro_{a}": "rad/s^2" for a in "pqr"},
+    **{f"{k}_{a}": "1" for k in ("rate_int", "torque_sp") for a in "pqr"},
+    **{f"{k}_{a}": "1" for k in ("thr_sp",) for a in "xyz"},
+    **{f"vel_int_{a}": "m/s^2" for a in "xyz"}, **{f"vel_prev_{a}": "m/s" for a in "xyz"},
+    **{f"vel_deriv_{a}": "m/s^2" for a in "xyz"},
+    "yaw_torque_lp": "1", "cos_tilt": "1", "tilt_att": "rad",
 })
 
 _TRUE_POS = ("true_x", "true_y", "true_z")
