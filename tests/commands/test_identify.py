@@ -77,3 +77,18 @@ def test_identify_fits_logged_trials_and_a_run_starts_from_the_file(tmp_path, ca
     assert main(["identify", str(MSD), "--trial", str(logs[0]), "--out",
                  str(tmp_path / "p.json"), "--set", "estimate=off"]) == 2
     assert "declares no parameters to estimate" in capsys.readouterr().err
+
+
+def test_prelearn_starts_from_the_input_learnt_on_the_model(tmp_path):
+    plain = build_problem(MSD, estimate="off")
+    pre = build_problem(MSD, estimate="off", prelearn="3")
+    assert plain.u0 is None and pre.u0 is not None and pre.settings["prelearn"] == 3
+    first = [p.run(1).error_norms[0] for p in (plain, pre)]
+    # the model's mass is 1.0 against the plant's 1.3: a feed-forward as good as the model
+    assert first[1] < 0.5 * first[0]
+    with pytest.raises(ValueRangeError, match="prelearn=-1: expected a trial count"):
+        build_problem(MSD, prelearn="-1")
+    assert main(["run", str(MSD), "--out", str(tmp_path / "r"), "--no-plots", "--quiet",
+                 "--set", "prelearn=2", "--set", "trials=1"]) == 0
+    rows = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert rows["settings"]["prelearn"] == 2
