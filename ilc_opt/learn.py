@@ -39,12 +39,14 @@ from .reference import Reference
 from .safety import (
     BackOff,
     Guard,
+    KeepBest,
     TrustMemory,
     TrustRegion,
     TrustStep,
     apply_margin,
     margin_in_group_units,
 )
+from .saturation import Saturation, saturation_violation
 
 __all__ = [
     "SIGNAL_SOURCES",
@@ -56,6 +58,10 @@ __all__ = [
     "linearize_trial",
     "model_signals",
     "check_measured_signals",
+    "violation_warning",
+    "first_radius",
+    "FIRST_STEP_SHARE",
+    "PERSISTENT_TRIALS",
 ]
 
 #: where the nominal values of auxiliary signals come from: the plant's measurement, or
@@ -94,6 +100,14 @@ class SafetyReport:
         (with the reason).
     J, J_pred : float
         Tracked cost ``||e||_Q^2`` of this trial and the one predicted for the next.
+    best_trial : int or None
+        The best trial so far (:class:`~ilc_opt.safety.KeepBest`; None without it).
+    failures : int
+        Trials worse than the best one since it was flown.
+    held : bool
+        The law holds the best trial's input for the rest of the run.
+    violated_for : dict
+        Per limit group, the trials in a row (this one included) that violated it.
     """
 
     radius: list[float] | None
@@ -110,6 +124,10 @@ class SafetyReport:
     radius_active: bool = False
     margins_group: dict[str, float] = field(default_factory=dict)
     predicted_violation: dict[str, float] = field(default_factory=dict)
+    best_trial: int | None = None
+    failures: int = 0
+    held: bool = False
+    violated_for: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
@@ -128,6 +146,9 @@ class SafetyReport:
             radius_active=bool(d.get("radius_active", False)),
             margins_group=dict(d.get("margins_group") or {}),
             predicted_violation=dict(d.get("predicted_violation") or {}),
+            best_trial=d.get("best_trial"), failures=int(d.get("failures", 0)),
+            held=bool(d.get("held", False)),
+            violated_for={k: int(v) for k, v in (d.get("violated_for") or {}).items()},
         )
 
 
@@ -450,8 +471,10 @@ class _TrialView:
     ``J_meas = J(e_meas)`` their tracked costs ``||e||_Q^2``; ``lin_rows`` is ``lin``
     whose nominal row signals are the cross-trial estimate of their repeating part
     (:func:`repeating_rows`); ``limits`` are the groups that are no targets;
-    ``viol_now`` the measured violation per group and ``predicted_viol`` the violation
-    of this trial that the previous update predicted (both in the groups' units).
+    ``viol_now`` the measured violation per group (of its rows, or what the plant clipped
+    itself, ``saturated``, whichever is larger) and ``predicted_viol`` the violation of
+    this trial that the previous update predicted (all in the groups' units); ``trial``
+    the number of this trial.
     """
 
     law: Any
@@ -468,6 +491,8 @@ class _TrialView:
     J_meas: float
     limits: list[ConstraintGroup]
     viol_now: dict[str, float]
+    trial: int = 0
+    saturated: dict[str, float] = field(default_factory=dict)
 
     @property
     def N(self) -> int:
@@ -490,7 +515,8 @@ def _signal_values(lin: LTV) -> Callable[[str], np.ndarray]:
 
 def _view_trial(
     law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV, previous: Any,
-    e_meas: np.ndarray | None, trial_gain: float,
+    e_meas: np.ndarray | None, trial_gain: float, saturated: Mapping[str, float],
+    trial: int,
 ) -> _TrialView:
     """Read the trial and the previous update's record (step 1 of :func:`_guarded_update`).
 
@@ -506,10 +532,12 @@ def _view_trial(
     e_meas = e if e_meas is None else e_meas
     J_now = law.tracking_cost(e, reference)
     J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
-    viol_now = {g.name: group_violation(g, _signal_values(lin), N) for g in groups}
+    viol_now = {g.name: max(group_violation(g, _signal_values(lin), N),
+                            saturated.get(g.name, 0.0)) for g in groups}
     return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
                       predicted_viol, J_now, J_meas,
-                      limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now)
+                      limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now,
+                      trial=trial, saturated=dict(saturated))
 
 
 def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
@@ -639,8 +667,8 @@ def _search(
 
 
 def _report(view: _TrialView, found: _Search, margins: dict[str, float],
-            pred_err: dict[str, float], recovery: bool, action: str, cap: float
-            ) -> SafetyReport:
+            pred_err: dict[str, float], recovery: bool, action: str, cap: float,
+            keep: _Keep) -> SafetyReport:
     """The record of the safeguards' decisions (stored with the trial)."""
     trust, N = found.trust, view.N
     groups: Sequence[ConstraintGroup] = view.law.constraints
@@ -655,7 +683,204 @@ def _report(view: _TrialView, found: _Search, margins: dict[str, float],
                                                      found.row_margins.get(g.name, 0.0), cap)
                        for g in groups},
         predicted_violation=view.predicted_viol,
+        best_trial=None if keep.best is None else keep.best.trial, failures=keep.failures,
+        held=keep.held, violated_for=keep.violated_for,
     )
+
+
+#: the share of a limit row's half-width by which the model predicts a first step of the
+#: default radius may move it at most (:func:`first_radius`)
+FIRST_STEP_SHARE = 0.5
+
+
+def _signal_changes(lin: LTV, du: np.ndarray, labels: Sequence[str]) -> dict[str, np.ndarray]:
+    """The predicted change of each labelled signal, ``Cx_t dx_t + Du_t du_t`` along
+    ``dx_{t+1} = A_t dx_t + B_t du_t`` from ``dx_0 = 0``."""
+    N = lin.N
+    dx = np.zeros((N, lin.nx))
+    x = np.zeros(lin.nx)
+    for t in range(N):
+        dx[t] = x
+        x = lin.A[t] @ x + lin.B[t] @ du[t]
+    out = {}
+    for lab in labels:
+        sig = lin.signal(lab)
+        out[lab] = (np.einsum("ti,ti->t", np.asarray(sig.Cx), dx)
+                    + np.einsum("ti,ti->t", np.asarray(sig.Du), du))
+    return out
+
+
+def first_radius(lin: LTV, limits: Sequence[ConstraintGroup],
+                 share: float = FIRST_STEP_SHARE) -> np.ndarray | None:
+    """A first trust radius from the problem itself, for a trust region given none.
+
+    For input channel ``i`` and each row ``r`` of a limit group with finite bounds, the
+    model's gain ``g_{r,i}`` is the largest change of the row that a unit step of the
+    input predicts, over two steps: ``du_i = 1`` throughout and ``du_i = (-1)^t`` (the
+    static and the sample-to-sample gain, which bound level and rate rows). Then
+
+    .. math::
+
+        \\Delta_{0,i} = \\text{share} \\cdot \\min_r \\frac{w_r}{g_{r,i}},
+
+    with ``w_r = (hi_r - lo_r) / 2`` the row's half-width (its distance to its one bound
+    for a one-sided row), so a first step within the radius moves no limit row by more than
+    ``share`` of its half-width as the model predicts. None when no row bounds any input.
+    """
+    N, nu = lin.N, lin.nu
+    rows = [(g, g.rows(N)) for g in limits]
+    labels = sorted({lab for _, gr in rows for lab, _ in gr.terms})
+    if not labels:
+        return None
+    signs = np.where(np.arange(N) % 2 == 0, 1.0, -1.0)
+    radius = np.full(nu, np.inf)
+    values = _signal_values(lin)
+    for i in range(nu):
+        for pattern in (np.ones(N), signs):
+            du = np.zeros((N, nu))
+            du[:, i] = pattern
+            change = _signal_changes(lin, du, labels)
+            for _g, gr in rows:
+                gain = np.abs(gr.evaluate(change.__getitem__))
+                now = gr.evaluate(values)
+                width = np.where(np.isfinite(gr.upper) & np.isfinite(gr.lower),
+                                 0.5 * (gr.upper - gr.lower),
+                                 np.where(np.isfinite(gr.upper), gr.upper - now,
+                                          now - gr.lower))
+                ok = (gain > 1e-12) & np.isfinite(width) & (width > 0)
+                if np.any(ok):
+                    radius[i] = min(radius[i], float(np.min(width[ok] / gain[ok])))
+    if not np.any(np.isfinite(radius)):
+        return None
+    finite = np.isfinite(radius)
+    return share * np.where(finite, radius, np.max(radius[finite]))
+
+
+#: trials in a row that violate a limit group before it is reported as not met
+PERSISTENT_TRIALS = 3
+
+
+@dataclass(frozen=True)
+class _Best:
+    """A trial as :class:`~ilc_opt.safety.KeepBest` ranks it: within the limits first,
+    then by the tracked cost ``J`` of its measured error."""
+
+    trial: int
+    u: np.ndarray
+    J: float
+    meets: bool
+    violation: dict[str, float]
+
+
+@dataclass
+class _Keep:
+    """What the best-trial rule decided for this update: the best trial, the trials worse
+    than it since it was flown, whether this trial is one (``worse``: undo the update that
+    led to it) and whether the law holds the best input; the trials in a row each limit
+    group was violated; and the warnings to add."""
+
+    best: _Best | None = None
+    failures: int = 0
+    worse: bool = False
+    held: bool = False
+    violated_for: dict[str, int] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _best_trial(history: Sequence[Any], view: _TrialView) -> _Best:
+    """The best of the earlier trials (their recorded cost and violation) and this one."""
+    limits = {g.name for g in view.limits}
+    cands = []
+    for rec in history:
+        saf = (rec.info or {}).get("safety")
+        if saf is None or not np.isfinite(float(saf.get("J", np.nan))):
+            continue
+        viol = {k: float(v) for k, v in (saf.get("measured_violation") or {}).items()}
+        cands.append(_Best(int(rec.trial), rec.u, float(saf["J"]),
+                           _meets_limits(viol, limits), viol))
+    cands.append(_Best(view.trial, view.u, view.J_meas, _meets_limits(view.viol_now, limits),
+                       view.viol_now))
+    return min(cands, key=lambda b: (not b.meets, b.J))
+
+
+def _sample_ranges(samples: np.ndarray, most: int = 4) -> str:
+    """``"210-260, 400-420"``: sorted sample indices as ranges (the first ``most``)."""
+    if samples.size == 0:
+        return "none"
+    breaks = np.flatnonzero(np.diff(samples) > 1)
+    starts = np.r_[samples[0], samples[breaks + 1]]
+    ends = np.r_[samples[breaks], samples[-1]]
+    parts = [f"{a}" if a == b else f"{a}-{b}" for a, b in zip(starts, ends, strict=True)]
+    return ", ".join(parts[:most]) + (f" and {len(parts) - most} more" if len(parts) > most
+                                      else "")
+
+
+def _violated_samples(group: ConstraintGroup, view: _TrialView,
+                      clipped: np.ndarray | None) -> np.ndarray:
+    """The samples at which this trial violates ``group``: its rows outside their bounds,
+    or the plant clipped a series of it (``clipped``: a mask ``(N,)``)."""
+    N = view.N
+    rows, lo, hi = row_values(group, view.measured, N)
+    tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
+    out = np.asarray(group.rows(N).samples)[np.any((rows > hi + tol) | (rows < lo - tol),
+                                                   axis=1)]
+    if clipped is not None:
+        out = np.union1d(out, np.flatnonzero(clipped))
+    return np.unique(out)
+
+
+def violation_warning(group: ConstraintGroup, trials: int, amount: float,
+                      samples: np.ndarray, N: int) -> str:
+    """The warning of a limit group that stayed violated: the group, the trials, the
+    amount and the samples (a task that cannot be flown within the limit as it is)."""
+    unit = f" {group.unit}" if getattr(group, "unit", "") else ""
+    return (f"group {group.name!r} violated on {trials} trials in a row, on the last by up "
+            f"to {amount:.4g}{unit} at samples {_sample_ranges(samples)} "
+            f"({samples.size / max(N, 1):.0%} of the trial): the task cannot be flown "
+            "within this limit as it is (a slower task or a wider limit would be needed)")
+
+
+def _closer_to_limits(view: _TrialView, best: _Best, progress: float) -> bool:
+    """Whether this trial (outside its limits, as the best one is) violates every limit
+    group by at most ``1 - progress`` times the best trial's violation and some by less
+    than that: a recovery that trades tracking for feasibility."""
+    pairs = [(view.viol_now[g.name], best.violation.get(g.name, 0.0)) for g in view.limits]
+    if best.meets or not pairs:
+        return False
+    return all(v <= b for v, b in pairs) and any(v < (1.0 - progress) * b for v, b in pairs)
+
+
+def _keep_best(kb: KeepBest | None, history: Sequence[Any], view: _TrialView,
+               clipped: Mapping[str, np.ndarray]) -> _Keep:
+    """The best-trial rule (:class:`~ilc_opt.safety.KeepBest`) and the persistence of each
+    limit group's violation for this update."""
+    prev = view.prev
+    out = _Keep()
+    for g in view.limits:
+        before = prev.violated_for.get(g.name, 0) if prev is not None else 0
+        out.violated_for[g.name] = before + 1 if view.viol_now[g.name] > 1e-9 else 0
+    stuck = [g for g in view.limits if out.violated_for[g.name] == PERSISTENT_TRIALS]
+    if kb is not None:
+        best = _best_trial(history, view)
+        same = prev is not None and prev.best_trial == best.trial
+        out.best = best
+        outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
+        out.worse = (outside and best.trial != view.trial and kb.worse(view.J_meas, best.J)
+                     and not _closer_to_limits(view, best, kb.progress))
+        out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
+        was_held = prev is not None and prev.held
+        out.held = was_held or out.failures >= kb.patience
+        if out.held and not was_held:
+            out.warnings.append(
+                f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
+                f"{out.failures} trials since it flew worse than {kb.tolerance:g} x its "
+                "cost, so the law stops learning")
+            stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
+    for g in stuck:
+        out.warnings.append(violation_warning(
+            g, out.violated_for[g.name], view.viol_now[g.name],
+            _violated_samples(g, view, clipped.get(g.name)), view.N))
+    return out
 
 
 def _guarded_update(
@@ -668,6 +893,8 @@ def _guarded_update(
     history: Sequence[Any],
     e_meas: np.ndarray | None = None,
     trial_gain: float = 1.0,
+    saturated: Mapping[str, float] | None = None,
+    clipped: Mapping[str, np.ndarray] | None = None,
 ) -> tuple[LawUpdate, SafetyReport]:
     """Constrained update under the trust region, back-off and acceptance test.
 
@@ -681,13 +908,24 @@ def _guarded_update(
     recovery); the trust region's radius (:meth:`~ilc_opt.safety.TrustRegion.begin`),
     which a recovery widens to reach the last input flown within the limits; the solves
     with the acceptance test (:func:`_search`); the accepted update, or the last safe
-    input when every candidate was rejected; the report."""
+    input when every candidate was rejected; the report.
+
+    With the law's :class:`~ilc_opt.safety.KeepBest`, a trial worse than the best one
+    undoes the update that led to it (the best input is flown again, under a shrunk
+    region), and after ``patience`` of them the best input is held; ``saturated`` is
+    what the plant clipped itself per group (:mod:`ilc_opt.saturation`), counted as a
+    violation, and ``clipped`` the samples it clipped (masks ``(N,)``, for the
+    warnings)."""
     N, nu = u.shape
     tr: TrustRegion | None = law.trust_region
     bo: BackOff | None = law.backoff
     cap = bo.max_fraction if bo is not None else 0.0
     kappa = bo.relative if bo is not None else 0.0
-    view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain)
+    trial = int(history[-1].trial) + 1 if len(history) else 0
+    view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain,
+                       saturated or {}, trial)
+    kb: KeepBest | None = getattr(law, "keep_best", None)
+    keep = _keep_best(kb, history, view, clipped or {})
     pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
     margins = _learned_margins(bo, law.constraints, view.prev, pred_err)
     violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
@@ -701,9 +939,25 @@ def _guarded_update(
     reach = (np.abs(u_safe - u).max(axis=0)
              if recovery and which_safe != _FIRST_TRIAL else None)
     memory = _trust_memory(view.prev)
+    first = (first_radius(view.lin, view.limits)
+             if tr is not None and tr.radius is None and memory is None else None)
     trust = (TrustStep(reach=reach) if tr is None else
-             tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach))
-    found = _search(view, tr, trust, _baseline_margins(view, margins), violated, kappa, cap)
+             tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach,
+                      first=first))
+    base = _baseline_margins(view, margins)
+    if keep.best is not None and (keep.worse or keep.held):
+        best = keep.best
+        found = _Search(trust, dict(base))
+        upd = LawUpdate(np.array(best.u, dtype=float, copy=True),
+                        {"kept_safe_input": f"trial {best.trial}"}, warnings=keep.warnings)
+        action = (f"held at the input of trial {best.trial}" if keep.held else
+                  f"undone: this trial's tracked cost {view.J_meas:.4g} is worse than "
+                  f"{kb.tolerance if kb is not None else 0:g} x {best.J:.4g} of trial "
+                  f"{best.trial}, whose input is flown again")
+        if tr is not None:
+            found.trust = tr.after_fallback(found.trust, memory)
+        return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
+    found = _search(view, tr, trust, base, violated, kappa, cap)
     if found.upd is not None:
         upd = found.upd
         if tr is not None:
@@ -717,7 +971,8 @@ def _guarded_update(
         if tr is not None:
             # the next trial repeats a known input: shrink once from the radius it had
             found.trust = tr.after_fallback(found.trust, memory)
-    return upd, _report(view, found, margins, pred_err, recovery, action, cap)
+    upd.warnings = [*upd.warnings, *keep.warnings]
+    return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
 
 
 # --------------------------------------------------------------- the step
@@ -736,6 +991,7 @@ def learn_step(
     signal_source: str = "measured",
     trial_gain: float = 1.0,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    saturation: Sequence[Saturation] = (),
 ) -> LearnResult:
     """Compute the next trial's input from a measured trial.
 
@@ -771,6 +1027,9 @@ def learn_step(
         learns from, ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``, where ``e_hat_j`` is the
         error the previous update predicted for this trial (:func:`repeating_error`);
         1 (default): the measured error itself.
+    saturation : sequence of Saturation
+        Plant-side series (``meas.extras``) that show limits the plant enforced itself:
+        what they clip counts as a violation of their group (:mod:`ilc_opt.saturation`).
 
     Returns
     -------
@@ -795,9 +1054,14 @@ def learn_step(
     t2 = time.perf_counter()
     safety = None
     if getattr(law, "accepts_guard", False) and lin is not None:
+        clipped: dict[str, np.ndarray] = {}
+        for sat in saturation:
+            mask = sat.excess(meas.extras) > 0
+            clipped[sat.group] = mask | clipped[sat.group] if sat.group in clipped else mask
         upd, safety = _guarded_update(law, u, e, reference, lin,
                                       history[-1] if len(history) else None, history, e_meas,
-                                      trial_gain)
+                                      trial_gain, saturation_violation(saturation, meas.extras),
+                                      clipped)
     else:
         upd = law.update(u, e, reference, lin)
     timings["update"] = time.perf_counter() - t2

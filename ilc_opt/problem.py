@@ -40,6 +40,7 @@ from .model import Model
 from .plants import Plant
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
+from .saturation import Saturation
 
 __all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
            "parse_settings", "apply_settings", "problem_description", "SETTING_RULES",
@@ -82,6 +83,9 @@ class Problem:
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
     constraint_filter : smoothing of the measured outputs that constraint rows are predicted
         from (default: the output filter's result).
+    saturation : the plant-side series (``Measurement.extras``) that show limits the plant
+        enforces itself, each belonging to a constraint group
+        (:class:`~ilc_opt.saturation.Saturation`).
     units : unit of each signal label (state, input, output, auxiliary signal), e.g.
         ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
         overriding) the domain's ``units``; see :meth:`signal_units`.
@@ -129,6 +133,7 @@ class Problem:
     units: Mapping[str, str] = field(default_factory=dict)
     trial_gain: float = 1.0
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
+    saturation: Sequence[Saturation] = ()
 
     def __post_init__(self) -> None:
         check_range(f"problem {self.name!r}: trial_gain", self.trial_gain, 0.0, 1.0,
@@ -217,6 +222,7 @@ class Problem:
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
+            saturation=self.saturation,
         )
 
 

@@ -12,7 +12,7 @@ stops the run with a status and a message instead of losing the history.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +27,7 @@ from .ltv import LTV
 from .model import Model
 from .plants import Measurement, Plant, as_plant
 from .reference import Reference
+from .saturation import Saturation
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
            "run_trials"]
@@ -158,7 +159,8 @@ class HistoryTable:
 class TrialHistory:
     """All finished trials of a run, with how the run ended.
 
-    ``status`` is ``"completed"``, ``"diverged"`` or ``"failed"``; ``message`` explains.
+    ``status`` is ``"completed"``, ``"held"`` (the law held its best trial's input, see
+    :func:`run_trials`), ``"diverged"`` or ``"failed"``; ``message`` explains.
     """
 
     records: list[TrialRecord] = field(default_factory=list)
@@ -220,6 +222,7 @@ def run_trials(
     signal_source: str = "measured",
     trial_gain: float = 1.0,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
+    saturation: Sequence[Saturation] = (),
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -250,6 +253,12 @@ def run_trials(
         the law learns from (:func:`ilc_opt.learn.repeating_error`); 1: the measured error.
     constraint_filter : applied to the measured outputs that constraint rows are predicted
         from (default: the output filter's result), see :func:`ilc_opt.learn.learn_step`.
+    saturation : the plant-side series that show limits the plant enforced itself
+        (:class:`~ilc_opt.saturation.Saturation`), counted as violations of their groups.
+
+    A constrained law that keeps to its best trial (:class:`~ilc_opt.safety.KeepBest`)
+    and ends the run holding the best input leaves the status ``"held"``, the message
+    saying at which trial's input and why.
 
     The update itself is :func:`ilc_opt.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
@@ -327,7 +336,8 @@ def run_trials(
             res = learn_step(law, reference, u, meas, model=model, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
                              history=history.records, signal_source=signal_source,
-                             trial_gain=trial_gain, constraint_filter=constraint_filter)
+                             trial_gain=trial_gain, constraint_filter=constraint_filter,
+                             saturation=saturation)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)
@@ -337,7 +347,22 @@ def run_trials(
         record.learned_error_norm = res.learned_error_norm
         _finish(history, record, callback)
         u = res.update.u_next
+    if history.status == "completed":
+        _held(history)
     return history
+
+
+def _held(history: TrialHistory) -> None:
+    """Status ``"held"`` when the last update held the best trial's input, the message
+    its action and warnings."""
+    saf = (history.records[-1].info or {}).get("safety") if history.records else None
+    if not isinstance(saf, Mapping) or not saf.get("held"):
+        return
+    start = next(r for r in history.records
+                 if ((r.info or {}).get("safety") or {}).get("held"))
+    history.status = "held"
+    history.message = "; ".join([f"trial {start.trial}: {saf.get('action', '')}",
+                                 *(start.info.get("warnings") or ())])
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

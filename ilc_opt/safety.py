@@ -56,6 +56,25 @@ the trust region shrunk by ``shrink**2`` up to ``retries`` times and otherwise k
 last safe input. Under a trust region, targets (groups of equality rows: a docking point)
 are exact penalties, met exactly whenever the region can reach them, so the QP stays
 feasible.
+
+**Best trial.** The update never walks away from the best trial flown so far: the trial of
+least tracked cost among those within the limits (among all trials while none is), its
+measured violation counting what the plant clipped itself (:mod:`ilc_opt.saturation`).
+Within the limits the trust region judges each step by its reduction ratio; outside them
+a recovery step is accepted whatever it predicts for tracking, and so it is judged by its
+outcome: a trial ``j`` outside the limits whose cost exceeds the best one's by more than
+the noise allows,
+
+.. math::
+
+    J(e_j) > \\tau \\, J(e_{best}),
+
+unless both lie outside the limits and trial ``j`` comes materially closer to them (no
+group violated more than by the best, one by less than ``1 - progress`` times it: a
+recovery trading tracking for feasibility), undoes the update that led to it: the next
+trial flies the best trial's input again, under a shrunk trust region. After ``patience``
+such trials since the best one the law holds the best input for the rest of the run and
+says so: a limit the task cannot be flown within is no reason to fly it ever worse.
 """
 
 from __future__ import annotations
@@ -69,8 +88,8 @@ from ._validate import check_range
 from .constraints import ConstraintGroup
 from .errors import ValueRangeError
 
-__all__ = ["TrustRegion", "TrustMemory", "TrustStep", "BackOff", "Guard", "reduction_ratio",
-           "apply_margin", "margin_in_group_units"]
+__all__ = ["TrustRegion", "TrustMemory", "TrustStep", "BackOff", "KeepBest", "Guard",
+           "reduction_ratio", "apply_margin", "margin_in_group_units"]
 
 
 def _floats(values: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
@@ -176,9 +195,10 @@ class TrustRegion:
     ----------
     radius : float, sequence of float or None
         Initial radius ``Delta_0`` per input channel, in the inputs' units (a scalar applies
-        to every channel). ``None``: the first update is unbounded and its largest step per
-        channel becomes ``Delta_0`` (channels that did not move get the largest of the
-        others, so no channel is frozen).
+        to every channel). ``None``: derived from the problem's limit rows and the model's
+        gain (:func:`ilc_opt.learn.first_radius`); without limits the first update is
+        unbounded and its largest step per channel becomes ``Delta_0`` (channels that did
+        not move get the largest of the others, so no channel is frozen).
     shrink, grow : float
         Factors applied after a poor (``rho < eta_low``) or a good prediction with the bound
         active (``rho > eta_high``); ``0 < shrink < 1 < grow``.
@@ -281,6 +301,7 @@ class TrustRegion:
         *,
         missed: bool = False,
         reach: np.ndarray | None = None,
+        first: np.ndarray | None = None,
     ) -> TrustStep:
         """The radius of this update's first solve.
 
@@ -309,9 +330,14 @@ class TrustRegion:
         reach : (nu,) array, optional
             The step back to the last input flown within the limits (see
             :attr:`TrustStep.reach`).
+        first : (nu,) array, optional
+            ``Delta_0`` derived from the problem (:func:`ilc_opt.learn.first_radius`) when
+            the region has no ``radius`` of its own (None: the first solve is unbounded).
         """
         if previous is None or previous.radius0 is None:
             r = self.initial(nu)
+            if r is None and first is not None:
+                r = np.asarray(first, dtype=float).copy()
             return TrustStep(radius=r, radius0=r, action="initial", reach=reach)
         radius0 = previous.radius0
         rho = (reduction_ratio(previous.J, previous.J_pred, J_now,
@@ -395,6 +421,48 @@ class BackOff:
         """The next margin from the previous one and the last measured prediction error."""
         err = float(prediction_error) if np.isfinite(prediction_error) else 0.0
         return max(self.forgetting * float(previous), err)
+
+
+@dataclass(frozen=True)
+class KeepBest:
+    """Never walk away from the best trial (see the module docstring).
+
+    Parameters
+    ----------
+    tolerance : float
+        ``tau > 1``: a trial is worse than the best when its tracked cost exceeds
+        ``tau J(e_best)`` (1.44: 20 % in the error norm, beyond the trial-to-trial scatter
+        of noisy measurements); it also caps the cost a relaxed recovery step may predict.
+    patience : int
+        Trials worse than the best (since it was flown) after which the law holds the best
+        input, >= 1.
+    progress : float
+        The fraction in [0, 1) by which a costlier trial outside the limits must cut a
+        group's violation (against the best trial's, also outside them) to count as a
+        recovery rather than as worse.
+
+    Examples
+    --------
+    >>> KeepBest().worse(1.5, 1.0)
+    True
+    >>> KeepBest().worse(1.3, 1.0)
+    False
+    """
+
+    tolerance: float = 1.44
+    patience: int = 2
+    progress: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_range("KeepBest.tolerance", self.tolerance, 1.0, np.inf)
+        check_range("KeepBest.progress", self.progress, 0.0, 1.0, open_lo=False)
+        if int(self.patience) != self.patience or self.patience < 1:
+            raise ValueRangeError(f"KeepBest.patience: must be an integer >= 1, "
+                                  f"got {self.patience!r}")
+
+    def worse(self, J: float, J_best: float) -> bool:
+        """Whether the cost ``J`` is worse than ``J_best`` by more than the tolerance."""
+        return bool(J > self.tolerance * J_best)
 
 
 def apply_margin(

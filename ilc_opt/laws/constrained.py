@@ -37,7 +37,7 @@ from ..qp.introspect import (
 from ..qp.kkt import KKTResiduals
 from ..qp.solvers import QPResult, QPSolver
 from ..reference import Reference
-from ..safety import BackOff, Guard, TrustRegion
+from ..safety import BackOff, Guard, KeepBest, TrustRegion
 from ..weights import expand_weight, weighted_sq_norm
 from .base import LawUpdate, LearningLaw
 from .checks import check_model_trial, input_weight, output_weight
@@ -48,6 +48,7 @@ __all__ = ["ConstrainedNormOptimal"]
 #: the safeguards a constrained law has unless told otherwise (immutable)
 _DEFAULT_TRUST_REGION = TrustRegion()
 _DEFAULT_BACKOFF = BackOff()
+_DEFAULT_KEEP_BEST = KeepBest()
 
 
 @dataclass
@@ -132,6 +133,9 @@ class ConstrainedNormOptimal(LearningLaw):
         None: no bound.
     backoff : BackOff or None
         How the runner tightens each group by its learned prediction error; None: none.
+    keep_best : KeepBest or None
+        How the runner keeps to the best trial (undoes an update whose trial is worse than
+        it, holds its input after repeated ones); None: never.
 
     Examples
     --------
@@ -196,6 +200,7 @@ class ConstrainedNormOptimal(LearningLaw):
         osqp_settings: dict[str, Any] | None = None,
         trust_region: TrustRegion | None = _DEFAULT_TRUST_REGION,
         backoff: BackOff | None = _DEFAULT_BACKOFF,
+        keep_best: KeepBest | None = _DEFAULT_KEEP_BEST,
     ) -> None:
         check_weights(Q, R, S)
         for nm, v in (("eps_abs", eps_abs), ("eps_rel", eps_rel)):
@@ -209,6 +214,7 @@ class ConstrainedNormOptimal(LearningLaw):
                                violation_tol=violation_tol, osqp_settings=osqp_settings)
         self.trust_region = trust_region
         self.backoff = backoff
+        self.keep_best = keep_best
         self._qps = _LiveQPs()
         # the update without the groups (the "reference beyond a bound" check) has its own
         # solver, so that the main QP's backend stays set up on its pattern

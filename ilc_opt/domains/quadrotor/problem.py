@@ -23,7 +23,8 @@ from ...filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ...laws import make_law
 from ...plants import GustModel, Plant, SimulatedPlant
 from ...problem import Problem
-from ...safety import BackOff, TrustRegion
+from ...safety import BackOff, KeepBest, TrustRegion
+from ...saturation import Saturation
 from .cascade import CascadedPID
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
@@ -231,13 +232,17 @@ def inspection_problem(
                    trust_region=TrustRegion(radius=0.25 * wrench_authority(rotors),
                                             max_fraction=2.0, min_fraction=0.05,
                                             noise_floor=0.1) if safe else None,
-                   backoff=BackOff() if safe else None)
+                   backoff=BackOff() if safe else None,
+                   keep_best=KeepBest() if safe else None)
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
         law=law, trials=s["trials"], x0=x0, model_exog=ref_exog, constraints=groups,
         domain=QuadrotorDomain(task=compiled, vehicle=plant_quad, rotors=rotors), settings=s,
         description=description,
         output_filter=_output_filter(s, dt),
+        saturation=() if vehicle is None else (
+            Saturation("rotor_limits", tuple(f"omega_cmd{i}" for i in range(1, 5)),
+                       lower=rotors.omega_min, upper=rotors.omega_max),),
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),

@@ -1,0 +1,86 @@
+"""The best-trial rule, measured saturation and the first trust radius (issue 27)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_opt import Reference, SignalBounds, run_trials
+from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.linear_model import LinearModel
+from ilc_opt.plants import CallablePlant, Measurement
+from ilc_opt.safety import TrustRegion
+from ilc_opt.saturation import Saturation, saturated_share, saturation_violation
+
+sys.path.insert(0, str(Path(__file__).parent / "problems"))
+
+
+def _static(N: int = 10) -> LinearModel:
+    return LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+
+
+def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial():
+    """The model says y = u, the plant y = 1.5 - u, under a cap y <= 1 with the reference
+    at 0: every recovery step raises y, so its trial is worse than trial 0 in cost and
+    violation alike (beyond 1.2 x in the error norm); trial 1's is undone (trial 0's input
+    flown again, the region shrunk), and after the second (trial 4) the law holds trial
+    0's input and says so."""
+    N = 10
+    plant = CallablePlant(lambda u: Measurement(y=1.5 - np.asarray(u, float)))
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[SignalBounds("cap", labels=("y0",), upper=1.0)],
+        backoff=None, trust_region=TrustRegion(radius=1.0))
+    hist = run_trials(_static(), plant, Reference.full(np.zeros((N, 1))), law, trials=7,
+                      x0=[0.0])
+    e = hist.error_norms
+    assert hist.status == "held", hist.message
+    assert "trial 0" in hist.message and "'cap' violated" in hist.message
+    assert e[1] > 1.2 * e[0] and e[4] > 1.2 * e[0]  # the two trials worse than the best
+    np.testing.assert_allclose(e[[2, 5, 6]], e[0])  # the best input flown again
+    assert hist[1].info["safety"]["action"].startswith("undone")
+    assert hist[4].info["safety"]["held"] and not hist[3].info["safety"]["held"]
+
+
+def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
+    """The model's rows see no violation (the model knows no clipping), the plant clips
+    its command at 1 and reports it: the group's measured violation is the excess."""
+    N = 10
+    plant = CallablePlant(lambda u: Measurement(y=np.minimum(np.asarray(u, float), 1.0),
+                                                extras={"cmd": np.asarray(u, float)[:, 0]}))
+    sat = Saturation("actuator", ("cmd",), upper=1.0)
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[SignalBounds("actuator", labels=("u0",), upper=10.0)])
+    hist = run_trials(_static(), plant, Reference.full(np.full((N, 1), 2.0)), law, trials=3,
+                      x0=[0.0], saturation=(sat,))
+    u1 = hist[1].u[:, 0]
+    assert u1.max() > 1.0
+    assert hist[1].info["safety"]["measured_violation"]["actuator"] == pytest.approx(
+        u1.max() - 1.0)
+    assert saturation_violation((sat,), hist[1].extras)["actuator"] == pytest.approx(
+        u1.max() - 1.0)
+    assert saturated_share((sat,), hist[1].extras, "actuator") == 1.0
+    assert hist[0].info["safety"]["measured_violation"]["actuator"] == 0.0
+    with pytest.raises(Exception, match="no extras"):
+        sat.excess({})
+
+
+def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
+    """Motor and link through a spring, gravity on the link; the plant's spring 15 %
+    stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
+    hardware values (no margin) and no radius given, the first trust radius comes from
+    the bounds and the model's gain: no trial breaks either bound (an unbounded first
+    step broke the rate bound, 0.213 over 0.2 N m per sample)."""
+    import flexible_joint as fj
+
+    problem = fj.build(trials=10)
+    hist = problem.run()
+    assert hist.status == "completed", hist.message
+    i = problem.model.signal_labels.index("tau")
+    for rec in hist.records:
+        tau = rec.signals[:, i]
+        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, rec.trial
+        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, rec.trial
+    assert hist.error_norms[-1] < 1e-3 * hist.error_norms[0]
