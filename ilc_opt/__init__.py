@@ -24,8 +24,8 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
 1. foundations: ``errors``, ``_validate``, ``_vec``, ``_atomic``, ``_lock``, ``_manifest``,
    ``_codegen``, ``sizing``, ``weights``, ``integrators``;
 2. the mathematical core: ``model``, ``ltv``, ``linear_model``, ``reference``,
-   ``feedback``, ``filters``, ``constraints``, ``plants``, ``analysis``, ``safety``,
-   ``qp``, ``laws``;
+   ``feedback``, ``filters``, ``constraints``, ``plants``, ``saturation``, ``analysis``,
+   ``safety``, ``qp``, ``laws``;
 3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
    registry and the :class:`Domain` protocol), ``problem``, ``results``, ``metrics``,
    ``logs`` (logged trials and ``ilc-opt update``), ``plots``, ``constraint_plots``,

@@ -850,6 +850,15 @@ def _closer_to_limits(view: _TrialView, best: _Best, progress: float) -> bool:
     return all(v <= b for v, b in pairs) and any(v < (1.0 - progress) * b for v, b in pairs)
 
 
+def _further_from_limits(view: _TrialView, best: _Best, progress: float) -> bool:
+    """Whether this trial violates some limit group by more than ``1 + progress`` times
+    the best trial's violation, both outside the limits (a recovery the plant answered
+    the other way)."""
+    return not best.meets and any(
+        view.viol_now[g.name] > (1.0 + progress) * best.violation.get(g.name, 0.0)
+        for g in view.limits)
+
+
 def _keep_best(kb: KeepBest | None, history: Sequence[Any], view: _TrialView,
                clipped: Mapping[str, np.ndarray]) -> _Keep:
     """The best-trial rule (:class:`~ilc_opt.safety.KeepBest`) and the persistence of each
@@ -865,7 +874,9 @@ def _keep_best(kb: KeepBest | None, history: Sequence[Any], view: _TrialView,
         same = prev is not None and prev.best_trial == best.trial
         out.best = best
         outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
-        out.worse = (outside and best.trial != view.trial and kb.worse(view.J_meas, best.J)
+        out.worse = (outside and best.trial != view.trial
+                     and (kb.worse(view.J_meas, best.J)
+                          or _further_from_limits(view, best, kb.progress))
                      and not _closer_to_limits(view, best, kb.progress))
         out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
         was_held = prev is not None and prev.held
@@ -873,8 +884,9 @@ def _keep_best(kb: KeepBest | None, history: Sequence[Any], view: _TrialView,
         if out.held and not was_held:
             out.warnings.append(
                 f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
-                f"{out.failures} trials since it flew worse than {kb.tolerance:g} x its "
-                "cost, so the law stops learning")
+                f"{out.failures} trials since it flew outside the limits and worse "
+                f"(cost above {kb.tolerance:g} x its, or a violation above "
+                f"{1 + kb.progress:g} x its), so the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:
         out.warnings.append(violation_warning(
@@ -951,9 +963,9 @@ def _guarded_update(
         upd = LawUpdate(np.array(best.u, dtype=float, copy=True),
                         {"kept_safe_input": f"trial {best.trial}"}, warnings=keep.warnings)
         action = (f"held at the input of trial {best.trial}" if keep.held else
-                  f"undone: this trial's tracked cost {view.J_meas:.4g} is worse than "
-                  f"{kb.tolerance if kb is not None else 0:g} x {best.J:.4g} of trial "
-                  f"{best.trial}, whose input is flown again")
+                  f"undone: this trial (tracked cost {view.J_meas:.4g}, outside the "
+                  f"limits) is worse than trial {best.trial} ({best.J:.4g}), whose input "
+                  "is flown again")
         if tr is not None:
             found.trust = tr.after_fallback(found.trust, memory)
         return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)

@@ -361,8 +361,7 @@ def _held(history: TrialHistory) -> None:
     start = next(r for r in history.records
                  if ((r.info or {}).get("safety") or {}).get("held"))
     history.status = "held"
-    history.message = "; ".join([f"trial {start.trial}: {saf.get('action', '')}",
-                                 *(start.info.get("warnings") or ())])
+    history.message = "; ".join([f"trial {start.trial}", *(start.info.get("warnings") or ())])
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

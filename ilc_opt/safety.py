@@ -69,9 +69,11 @@ the noise allows,
 
     J(e_j) > \\tau \\, J(e_{best}),
 
-unless both lie outside the limits and trial ``j`` comes materially closer to them (no
-group violated more than by the best, one by less than ``1 - progress`` times it: a
-recovery trading tracking for feasibility), undoes the update that led to it: the next
+or, both outside the limits, whose violation of a group exceeds the best one's by more
+than the factor ``1 + progress`` (a recovery the plant answered the other way), unless
+trial ``j`` comes materially closer to the limits (no group violated more than by the
+best, one by less than ``1 - progress`` times it: a recovery trading tracking for
+feasibility), undoes the update that led to it: the next
 trial flies the best trial's input again, under a shrunk trust region. After ``patience``
 such trials since the best one the law holds the best input for the rest of the run and
 says so: a limit the task cannot be flown within is no reason to fly it ever worse.
@@ -431,25 +433,25 @@ class KeepBest:
     ----------
     tolerance : float
         ``tau > 1``: a trial is worse than the best when its tracked cost exceeds
-        ``tau J(e_best)`` (1.44: 20 % in the error norm, beyond the trial-to-trial scatter
-        of noisy measurements); it also caps the cost a relaxed recovery step may predict.
+        ``tau J(e_best)`` (1.3: 14 % in the error norm, beyond the trial-to-trial scatter
+        of the same input flown again under measurement noise).
     patience : int
         Trials worse than the best (since it was flown) after which the law holds the best
         input, >= 1.
     progress : float
         The fraction in [0, 1) by which a costlier trial outside the limits must cut a
         group's violation (against the best trial's, also outside them) to count as a
-        recovery rather than as worse.
+        recovery rather than as worse, and beyond which a larger violation is worse.
 
     Examples
     --------
     >>> KeepBest().worse(1.5, 1.0)
     True
-    >>> KeepBest().worse(1.3, 1.0)
+    >>> KeepBest().worse(1.2, 1.0)
     False
     """
 
-    tolerance: float = 1.44
+    tolerance: float = 1.3
     patience: int = 2
     progress: float = 0.1
 

@@ -117,7 +117,7 @@ LAYERS = {
     1: ("errors", "_version", "_validate", "_vec", "_atomic", "_json", "_lock", "_manifest",
         "_codegen", "sizing", "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
-        "plants", "analysis", "safety", "qp", "laws"),
+        "plants", "saturation", "analysis", "safety", "qp", "laws"),
     3: ("learn", "runner", "domain", "problem", "results", "metrics", "logs",
         "repeatability",
         "plots", "constraint_plots", "report"),

@@ -25,9 +25,8 @@ def _static(N: int = 10) -> LinearModel:
 def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial():
     """The model says y = u, the plant y = 1.5 - u, under a cap y <= 1 with the reference
     at 0: every recovery step raises y, so its trial is worse than trial 0 in cost and
-    violation alike (beyond 1.2 x in the error norm); trial 1's is undone (trial 0's input
-    flown again, the region shrunk), and after the second (trial 4) the law holds trial
-    0's input and says so."""
+    violation alike; trial 1's is undone (trial 0's input flown again, the region
+    shrunk), and after the second (trial 3) the law holds trial 0's input and says so."""
     N = 10
     plant = CallablePlant(lambda u: Measurement(y=1.5 - np.asarray(u, float)))
     law = ConstrainedNormOptimal(
@@ -38,10 +37,10 @@ def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial
     e = hist.error_norms
     assert hist.status == "held", hist.message
     assert "trial 0" in hist.message and "'cap' violated" in hist.message
-    assert e[1] > 1.2 * e[0] and e[4] > 1.2 * e[0]  # the two trials worse than the best
-    np.testing.assert_allclose(e[[2, 5, 6]], e[0])  # the best input flown again
+    assert e[1] > 1.2 * e[0] and e[3] > 1.1 * e[0]  # the two trials worse than the best
+    np.testing.assert_allclose(e[[2, 4, 5, 6]], e[0])  # the best input flown again
     assert hist[1].info["safety"]["action"].startswith("undone")
-    assert hist[4].info["safety"]["held"] and not hist[3].info["safety"]["held"]
+    assert hist[3].info["safety"]["held"] and not hist[2].info["safety"]["held"]
 
 
 def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
