@@ -194,7 +194,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         attach = getattr(problem.plant, "attach_results", None)
         if callable(attach):  # a plant that keeps files of its own (flight logs)
             attach(store.directory, store.claim)
-        return _run_trials(args, problem, store, trials, history, registry)
+        return _run_trials(args, problem, store, trials, history, registry,
+                           rebuild=lambda s: build_problem(
+                               path, **{**parse_settings(args.settings), "time_scale": s}))
 
 
 class _SigintLatch:
@@ -235,8 +237,13 @@ class _SigintLatch:
 
 
 def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
-                registry: MetricRegistry) -> int:
-    """Run the trials into the locked ``store``; record how the run ended, whatever ends it."""
+                registry: MetricRegistry, rebuild=None) -> int:
+    """Run the trials into the locked ``store``; record how the run ended, whatever ends it.
+
+    When limit groups stayed violated (:func:`ilc_opt.feasibility.persistently_violated`)
+    and the problem has a ``time_scale`` setting, the time scale at which the model meets
+    them (``rebuild(s)``: the problem at scale ``s``) is added to the message, which
+    ``summary.json`` keeps."""
     from .metrics import trial_metrics
     from .report import plot_files
 
@@ -263,6 +270,10 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
     except BaseException as exc:  # record the cause, keep the trials, then report it
         store.set_status("failed", f"{type(exc).__name__}: {exc}")
         raise
+    note = _feasibility_note(problem, history, rebuild)
+    if note:
+        history.message = f"{history.message}; {note}" if history.message else note
+        print(f"ilc-opt: warning: {note}", file=sys.stderr)
     store.set_status(history.status, history.message)
     out = store.directory
     if not args.no_plots and len(history):
@@ -279,6 +290,19 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
         print(f"ilc-opt: {history.message}", file=sys.stderr)
         return EXIT_FAILED
     return 0
+
+
+def _feasibility_note(problem, history, rebuild) -> str:
+    """The time scale at which the model meets the persistently violated limit groups
+    ("" when none is, or the problem has no ``time_scale`` setting)."""
+    from .feasibility import feasible_time_scale, persistently_violated, time_scale_note
+
+    groups = persistently_violated(history)
+    if not groups or rebuild is None or "time_scale" not in problem.settings:
+        return ""
+    start = float(problem.settings["time_scale"])
+    return time_scale_note(groups, feasible_time_scale(rebuild, groups, start=start,
+                                                       stop=4.0 * start), 4.0 * start)
 
 
 def _labels(problem) -> dict:

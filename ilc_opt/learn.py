@@ -834,7 +834,8 @@ def violation_warning(group: ConstraintGroup, trials: int, amount: float,
     """The warning of a limit group that stayed violated: the group, the trials, the
     amount and the samples (a task that cannot be flown within the limit as it is)."""
     unit = f" {group.unit}" if getattr(group, "unit", "") else ""
-    return (f"group {group.name!r} violated on {trials} trials in a row, on the last by up "
+    return (f"group {group.name!r} violated on {trials} trial{'s' * (trials != 1)} in a "
+            f"row, on the last by up "
             f"to {amount:.4g}{unit} at samples {_sample_ranges(samples)} "
             f"({samples.size / max(N, 1):.0%} of the trial): the task cannot be flown "
             "within this limit as it is (a slower task or a wider limit would be needed)")

@@ -118,7 +118,7 @@ LAYERS = {
         "_codegen", "sizing", "weights", "integrators"),
     2: ("model", "ltv", "linear_model", "reference", "feedback", "filters", "constraints",
         "plants", "saturation", "analysis", "safety", "qp", "laws"),
-    3: ("learn", "runner", "domain", "problem", "results", "metrics", "logs",
+    3: ("learn", "runner", "domain", "problem", "feasibility", "results", "metrics", "logs",
         "repeatability",
         "plots", "constraint_plots", "report"),
     4: ("sweep", "sweep_cli", "cli", "cli_update", "notebook", "bench"),

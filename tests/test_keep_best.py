@@ -83,3 +83,41 @@ def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
         assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, rec.trial
         assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, rec.trial
     assert hist.error_norms[-1] < 1e-3 * hist.error_norms[0]
+
+
+def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_one():
+    """A minimum-jerk move of 1 m in 0.6 T s needs a peak force 5.77 m / (0.6 T s)^2,
+    4.0 N at s = 1: under a 3 N bound the model meets it from s = sqrt(4 / 3) = 1.155."""
+    import timed_move
+
+    from ilc_opt.feasibility import feasible_time_scale, model_violation
+
+    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(1.0,
+                                                                                   abs=0.05)
+    s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"])
+    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert model_violation(timed_move.build(time_scale=s), ["force"])["force"] == 0.0
+    assert feasible_time_scale(lambda s: timed_move.build(time_scale=s, f_max=0.1),
+                               ["force"], stop=2.0) is None
+
+
+def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_would_do(
+        tmp_path):
+    """The plant clips the force at 2 N, a limit the law (3 N) does not know: the trials
+    that lean on the clipped force are undone, the law holds the best trial, and the run's
+    summary names the group and the time scale at which the model meets its limit."""
+    import json
+    import os
+    import subprocess
+
+    out = tmp_path / "run"
+    problem = str(Path(__file__).parent / "problems" / "timed_move.py")
+    proc = subprocess.run(
+        [sys.executable, "-m", "ilc_opt.cli", "run", problem, "--out", str(out),
+         "--no-plots", "--quiet"], capture_output=True, text=True, timeout=300,
+        env={**os.environ, "MPLBACKEND": "Agg"}, cwd=Path(__file__).parents[1])
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["status"] == "held", (proc.stdout, proc.stderr)
+    assert "'force' violated" in summ["message"]
+    assert "time_scale >= 1.16" in summ["message"]
+    assert "time_scale >= 1.16" in proc.stderr

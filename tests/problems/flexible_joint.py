@@ -27,6 +27,7 @@ from ilc_opt import (
     Reference,
     SignalBounds,
     SimulatedPlant,
+    apply_settings,
     closed_loop,
 )
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
@@ -54,24 +55,35 @@ def joint_model(dt: float) -> Model:
         output_labels=("ql",), name="flexible_joint")
 
 
-def build(trials: int = 10, dt: float = 0.02, T: float = 3.0, margin: float = 0.0
-          ) -> Problem:
-    """The link swings from hanging (0) to 1 rad in the first 40 % of the trial and holds;
-    ``margin`` is the fraction of each limit the law keeps in reserve (0: the hardware's).
-    """
+DEFAULTS = {
+    "trials": 10,
+    "dt": 0.02,
+    "T": 3.0,             # trial length at time_scale 1 [s]
+    "time_scale": 1.0,    # stretch the trial (and its swing) in time
+    "margin": 0.0,        # fraction of each limit the law keeps in reserve (0: hardware's)
+    "tau_max": TAU_MAX,   # motor torque bound [N m]
+    "rate_max": RATE_MAX,  # torque-rate bound [N m per sample]
+}
+
+
+def build(**overrides: object) -> Problem:
+    """The link swings from hanging (0) to 1.5 rad in the first 30 % of the trial and
+    holds (times stretched by ``time_scale``)."""
+    s = apply_settings(DEFAULTS, overrides)
+    dt, T, margin = s["dt"], s["T"] * s["time_scale"], s["margin"]
     N = int(round(T / dt))
     pd = PID(labels=("qm",), rates=("dqm",), inputs=("tau",), kp=(2.0,), ki=(0.0,),
              kd=(0.1,))
     model = closed_loop(joint_model(dt), pd, injection="input")
     t = np.arange(N) * dt
-    s = np.clip(t / (0.3 * T), 0.0, 1.0)
-    r = 1.5 * s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+    a = np.clip(t / (0.3 * T), 0.0, 1.0)
+    r = 1.5 * a**3 * (10.0 - 15.0 * a + 6.0 * a**2)
     exog = {"ref_qm": r}
     x0 = np.zeros(model.nx)
     groups = [
-        SignalBounds("torque", labels=("tau",), lower=-(1 - margin) * TAU_MAX,
-                     upper=(1 - margin) * TAU_MAX, unit="N m"),
-        InputRate("torque_rate", labels=("tau",), max_rate=(1 - margin) * RATE_MAX,
+        SignalBounds("torque", labels=("tau",), lower=-(1 - margin) * s["tau_max"],
+                     upper=(1 - margin) * s["tau_max"], unit="N m"),
+        InputRate("torque_rate", labels=("tau",), max_rate=(1 - margin) * s["rate_max"],
                   unit="N m"),
     ]
     return Problem(
@@ -79,6 +91,6 @@ def build(trials: int = 10, dt: float = 0.02, T: float = 3.0, margin: float = 0.
         plant=SimulatedPlant(model, x0=x0, params=PLANT, exog=exog),
         reference=Reference.full(r[:, None], model.output_labels),
         law=ConstrainedNormOptimal(Q=100.0, R=1e-3, constraints=groups),
-        trials=trials, x0=x0, model_exog=exog,
+        trials=s["trials"], x0=x0, model_exog=exog, settings=s,
         units={"qm": "rad", "ql": "rad", "dqm": "rad/s", "dql": "rad/s", "tau": "N m"},
     )

@@ -1,0 +1,125 @@
+"""What would make a task feasible: the time scale at which the model meets the limits.
+
+When a limit group stays violated over trials (:data:`ilc_opt.learn.PERSISTENT_TRIALS`
+in a row, or the law ended holding its best trial while outside the limits), the task may
+ask for more than the plant can give within the limit. For a timed task, flying it slower
+asks for less: stretched by the factor ``s`` in time, its accelerations scale by
+``1 / s^2``. :func:`feasible_time_scale` finds the smallest ``s >= start`` at which the
+model, flown with the input that tracks the task on the model (:func:`model_violation`),
+meets every named group
+
+.. math::
+
+    s^* = \\min \\{ s \\ge s_0 : v_g(\\text{model at } s) = 0 \\;\\forall g \\},
+
+by bisection on ``[start, stop]`` (the violation is taken to fall as the task slows); the
+problem is rebuilt at each scale by a callable (a problem file's ``time_scale`` setting).
+It is the model's prediction: the plant, which differs from it, may need a little more.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .constraints import group_violation
+from .errors import ConstraintError
+from .laws.norm_optimal import NormOptimal
+from .learn import PERSISTENT_TRIALS, linearize_trial
+from .plants import Measurement
+from .problem import Problem
+from .runner import TrialHistory
+
+#: trials of unconstrained NOILC on the model that give the input the task needs
+MODEL_ITERATIONS = 4
+
+__all__ = ["MODEL_ITERATIONS", "model_violation", "feasible_time_scale", "persistently_violated",
+           "time_scale_note"]
+
+
+def model_violation(problem: Problem, groups: Sequence[str],
+                    iterations: int = MODEL_ITERATIONS) -> dict[str, float]:
+    """The violation of each named group (in its unit) by the model tracking the task: the
+    input that unconstrained norm-optimal ILC learns in ``iterations`` trials on the model
+    itself (from ``u0``, with the weights ``Q``, ``R`` of the problem's law when it has
+    them), the model simulated from ``x0`` with its exogenous inputs, its auxiliary
+    signals its own. This is the input the task needs, as the model sees it.
+
+    Raises
+    ------
+    ConstraintError
+        A name that is no constraint group of the problem, or a problem without a model.
+    """
+    model = problem.model
+    if model is None:
+        raise ConstraintError(f"problem {problem.name!r}: no model to predict the limits")
+    by_name = {g.name: g for g in problem.constraints or ()}
+    unknown = [g for g in groups if g not in by_name]
+    if unknown:
+        raise ConstraintError(f"problem {problem.name!r}: no constraint groups {unknown}")
+    N = problem.reference.N
+    u = np.zeros((N, model.nu)) if problem.u0 is None else np.asarray(problem.u0, float)
+    x0 = np.zeros(model.nx) if problem.x0 is None else np.asarray(problem.x0, float)
+    w = model.exog(problem.model_exog, N)
+    law = NormOptimal(Q=getattr(problem.law, "Q", 1.0), R=getattr(problem.law, "R", 1e-3))
+    for k in range(iterations + 1):
+        sim = model.simulate(x0, u, w=w)
+        lin = linearize_trial(model, u, Measurement(y=sim.y), x0, problem.model_exog,
+                              signal_source="model")
+        if k < iterations:
+            u = law.update(u, problem.reference.error(sim.y), problem.reference, lin).u_next
+
+    def values(lab: str) -> np.ndarray:
+        return np.asarray(lin.signal(lab).value, dtype=float)
+
+    return {name: group_violation(by_name[name], values, N) for name in groups}
+
+
+def feasible_time_scale(
+    build: Callable[[float], Problem],
+    groups: Sequence[str],
+    *,
+    start: float = 1.0,
+    stop: float = 4.0,
+    tol: float = 0.01,
+) -> float | None:
+    """The smallest time scale in ``[start, stop]`` (to ``tol``) at which the model meets
+    the named groups (:func:`model_violation` of ``build(s)``); ``start`` itself when it
+    already does, None when even ``stop`` does not."""
+    def meets(s: float) -> bool:
+        return max(model_violation(build(s), groups).values(), default=0.0) <= 1e-9
+
+    if meets(start):
+        return float(start)
+    if not meets(stop):
+        return None
+    lo, hi = float(start), float(stop)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if meets(mid) else (mid, hi)
+    return hi
+
+
+def persistently_violated(history: TrialHistory) -> list[str]:
+    """The limit groups the last update found violated on ``PERSISTENT_TRIALS`` trials
+    in a row, and, when the law ended holding its best trial, those the trial that
+    started the hold violated."""
+    safeties = [(r.info or {}).get("safety") or {} for r in history.records]
+    out = [g for g, n in ((safeties[-1].get("violated_for") or {}).items() if safeties
+                          else ()) if n >= PERSISTENT_TRIALS]
+    start = next((s for s in safeties if s.get("held")), None)
+    if safeties and safeties[-1].get("held") and start is not None:
+        out += [g for g, n in (start.get("violated_for") or {}).items()
+                if n >= 1 and g not in out]
+    return out
+
+
+def time_scale_note(groups: Sequence[str], scale: float | None, stop: float = 4.0) -> str:
+    """The sentence for the warning and ``summary.json``."""
+    names = ", ".join(repr(g) for g in groups)
+    if scale is None:
+        return (f"{names}: the model predicts the limits not met even at time_scale "
+                f"{stop:g}")
+    return (f"{names}: the model predicts the limits met at time_scale >= {scale:.3g} "
+            "(--set time_scale)")
