@@ -28,7 +28,8 @@ Layers (a module imports modules of its own layer or of earlier ones only; check
    ``safety``, ``qp``, ``laws``;
 3. trials and problems: ``learn`` (one learning step), ``runner``, ``domain`` (the metric
    registry and the :class:`Domain` protocol), ``problem``, ``feasibility`` (the time
-   scale at which the model meets the limits), ``results``, ``metrics``,
+   scale at which the model meets the limits), ``time_scaling`` (learn slow, then speed
+   up), ``results``, ``metrics``,
    ``logs`` (logged trials and ``ilc-opt update``), ``plots``, ``constraint_plots``,
    ``report``;
 4. commands: ``sweep``, ``sweep_cli``, ``cli``, ``cli_update``, ``notebook``, ``bench``;

@@ -13,7 +13,11 @@ trial), so both compute the same next input from the same data:
 3. for laws that accept a guard (constrained NOILC), the safeguards of
    :mod:`ilc_opt.safety`: the trust-region radius adapted by the reduction ratio of the
    previous update, the back-off per group from the previous prediction error, the
-   acceptance test with retries, and, when every retry is rejected, the last safe input.
+   acceptance test with retries, and, when every retry is rejected, the last safe input;
+   the best trial so far, to which a worse trial outside the limits is undone and which
+   is held after repeated ones (:class:`~ilc_opt.safety.KeepBest`), what the plant clipped
+   itself counting as a violation (:mod:`ilc_opt.saturation`); a first trust radius from
+   the problem when the region has none (:func:`first_radius`).
 
 What was decided is returned as a :class:`SafetyReport` and stored with the trial.
 """

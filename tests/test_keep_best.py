@@ -94,7 +94,7 @@ def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_o
 
     assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(1.0,
                                                                                    abs=0.05)
-    s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"])
+    s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"], stop=2.0)
     assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
     assert model_violation(timed_move.build(time_scale=s), ["force"])["force"] == 0.0
     assert feasible_time_scale(lambda s: timed_move.build(time_scale=s, f_max=0.1),
@@ -114,10 +114,29 @@ def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_w
     problem = str(Path(__file__).parent / "problems" / "timed_move.py")
     proc = subprocess.run(
         [sys.executable, "-m", "ilc_opt.cli", "run", problem, "--out", str(out),
-         "--no-plots", "--quiet"], capture_output=True, text=True, timeout=300,
+         "--no-plots", "--quiet", "--trials", "5"], capture_output=True, text=True, timeout=300,
         env={**os.environ, "MPLBACKEND": "Agg"}, cwd=Path(__file__).parents[1])
     summ = json.loads((out / "summary.json").read_text())
     assert summ["status"] == "held", (proc.stdout, proc.stderr)
     assert "'force' violated" in summ["message"]
     assert "time_scale >= 1.16" in summ["message"]
     assert "time_scale >= 1.16" in proc.stderr
+
+
+def test_learning_slow_then_faster_stops_at_the_fastest_scale_the_plant_flies_within():
+    """The plant clips at 2 N, so the move is feasible on it from s = sqrt(4 / 2) = 1.414:
+    from s = 1.6 by the factor 0.9 the stages are 1.6, 1.44 (within the limits, the input
+    carried time-warped) and 1.296 (clipped): the fastest is 1.44."""
+    import timed_move
+
+    from ilc_opt.time_scaling import run_time_scaled, warp_input
+
+    run = run_time_scaled(lambda s: timed_move.build(time_scale=s), 1.6, 1.0, factor=0.9,
+                          trials_per_scale=3)
+    assert [round(st.time_scale, 3) for st in run.stages] == [1.6, 1.44, 1.296]
+    assert [st.within_limits for st in run.stages] == [True, True, False]
+    assert run.fastest == pytest.approx(1.44)
+    # the carried input starts the second stage far closer than zeros did the first
+    assert run.stages[1].history.error_norms[0] < 0.3 * run.stages[0].history.error_norms[0]
+    np.testing.assert_allclose(warp_input(np.arange(4.0)[:, None], 8)[:, 0],
+                               [0, 0.5, 1, 1.5, 2, 2.5, 3, 3])

@@ -1,0 +1,128 @@
+"""Learn slow, then speed up: a timed task learned at a feasible pace, then tightened.
+
+A task the plant cannot fly within its limits at the requested pace may be learned at a
+slower one first and brought towards the requested pace stage by stage (the time-scaling
+idea of Hehn and D'Andrea for quadrotor manoeuvres): the task stretched in time by ``s``
+asks for accelerations scaled by ``1 / s^2``. :func:`run_time_scaled` flies
+``trials_per_scale`` trials at each scale of
+
+.. math::
+
+    s_0 = \\text{start}, \\qquad s_{k+1} = \\max(\\text{target},\\; \\text{factor}\\; s_k),
+
+carrying the input learned at ``s_k`` to ``s_{k+1}`` time-warped: with ``tau = t / T_s``
+the normalised time of the trial, ``u_{k+1}(tau) = u_k(tau)`` (linear interpolation onto
+the new samples, :func:`warp_input`). It stops at the requested scale, or at the first
+stage whose last trial leaves the limits (the plant's clipping counted,
+:mod:`ilc_opt.saturation`): the fastest scale flown within the limits is the one before.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ._validate import check_range
+from .errors import ValueRangeError
+from .problem import Problem
+from .runner import TrialHistory, TrialRecord
+
+__all__ = ["warp_input", "ScaledStage", "ScaledRun", "run_time_scaled"]
+
+
+def warp_input(u: np.ndarray, N: int) -> np.ndarray:
+    """``u`` ``(M, nu)`` on ``N`` samples at the same normalised times ``k / N``
+    (linear interpolation, held at the ends)."""
+    u = np.asarray(u, dtype=float)
+    src = np.arange(u.shape[0]) / u.shape[0]
+    dst = np.arange(N) / N
+    return np.stack([np.interp(dst, src, u[:, i]) for i in range(u.shape[1])], axis=1)
+
+
+def _within_limits(record: TrialRecord) -> bool:
+    """Whether the safeguards found the trial within every limit group (no group counted
+    as violated on it); False without their record."""
+    saf = (record.info or {}).get("safety")
+    if not isinstance(saf, Mapping):
+        return False
+    counts: Mapping[str, Any] = saf.get("violated_for") or {}
+    return all(int(n) == 0 for n in counts.values())
+
+
+@dataclass
+class ScaledStage:
+    """The trials flown at one time scale and whether its last one met the limits."""
+
+    time_scale: float
+    history: TrialHistory
+    within_limits: bool
+
+
+@dataclass
+class ScaledRun:
+    """The stages of :func:`run_time_scaled`; ``fastest`` is the fastest scale whose last
+    trial met the limits (None: not even the first)."""
+
+    stages: list[ScaledStage] = field(default_factory=list)
+    fastest: float | None = None
+
+    @property
+    def error_norms(self) -> list[tuple[float, np.ndarray]]:
+        """Per stage, its time scale and the error norms of its trials."""
+        return [(st.time_scale, st.history.error_norms) for st in self.stages]
+
+
+def run_time_scaled(
+    build: Callable[[float], Problem],
+    start: float,
+    target: float = 1.0,
+    *,
+    factor: float = 0.9,
+    trials_per_scale: int = 3,
+) -> ScaledRun:
+    """Learn a timed task from the scale ``start`` towards ``target`` (module docstring).
+
+    Parameters
+    ----------
+    build : callable
+        The problem at a time scale (a problem file's ``time_scale`` setting).
+    start, target : float
+        The scale to start at (e.g. :func:`ilc_opt.feasibility.feasible_time_scale`) and
+        the requested one, ``start >= target > 0``.
+    factor : float
+        The scale's factor from stage to stage, in (0, 1).
+    trials_per_scale : int
+        Trials flown at each scale, >= 1.
+
+    Raises
+    ------
+    ValueRangeError
+        On a parameter out of range (naming it).
+    """
+    check_range("run_time_scaled: factor", factor, 0.0, 1.0)
+    if not 0 < target <= start:
+        raise ValueRangeError(f"run_time_scaled: need start >= target > 0, got start="
+                              f"{start}, target={target}")
+    if int(trials_per_scale) != trials_per_scale or trials_per_scale < 1:
+        raise ValueRangeError(f"run_time_scaled: trials_per_scale must be an integer >= 1, "
+                              f"got {trials_per_scale!r}")
+    out = ScaledRun()
+    s, u = float(start), None
+    while True:
+        problem = build(s)
+        if u is not None:
+            problem = replace(problem, u0=warp_input(u, problem.reference.N))
+        hist = problem.run(trials_per_scale)
+        within = bool(hist.records) and _within_limits(hist.records[-1])
+        out.stages.append(ScaledStage(s, hist, within))
+        if not within:
+            return out
+        out.fastest = s
+        last = hist.records[-1]
+        u = last.u_next if last.u_next is not None else last.u
+        if s <= target:
+            return out
+        s = max(float(target), factor * s)
