@@ -164,6 +164,11 @@ class Problem:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
             self.constraints = list(self.constraints)
+        names = [g.name for g in self.constraints]
+        for sat in self.saturation:
+            if sat.group not in names:
+                raise ValueRangeError(f"problem {self.name!r}: saturation of group "
+                                      f"{sat.group!r}: no such constraint group {names}")
         # a plant that declares what it measures must report every signal the law's
         # constraint groups are predicted from (the others are checked on their first trial)
         check_measured_signals(self.model, getattr(self.law, "constraints", ()),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -64,6 +65,10 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
     assert hist[0].info["safety"]["measured_violation"]["actuator"] == 0.0
     with pytest.raises(Exception, match="no extras"):
         sat.excess({})
+    import timed_move
+
+    with pytest.raises(Exception, match="saturation of group 'forse': no such constraint"):
+        dataclasses.replace(timed_move.build(), saturation=(Saturation("forse", ("f_cmd",)),))
 
 
 def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
