@@ -720,8 +720,7 @@ def first_radius(lin: LTV, limits: Sequence[ConstraintGroup],
 
     For input channel ``i`` and each row ``r`` of a limit group with finite bounds, the
     model's gain ``g_{r,i}`` is the largest change of the row that a unit step of the
-    input predicts, over two steps: ``du_i = 1`` throughout and ``du_i = (-1)^t`` (the
-    static and the sample-to-sample gain, which bound level and rate rows). Then
+    input, ``du_i = 1`` throughout the trial, predicts (its step response). Then
 
     .. math::
 
@@ -732,28 +731,25 @@ def first_radius(lin: LTV, limits: Sequence[ConstraintGroup],
     ``share`` of its half-width as the model predicts. None when no row bounds any input.
     """
     N, nu = lin.N, lin.nu
-    rows = [(g, g.rows(N)) for g in limits]
-    labels = sorted({lab for _, gr in rows for lab, _ in gr.terms})
+    rows = [g.rows(N) for g in limits]
+    labels = sorted({lab for gr in rows for lab, _ in gr.terms})
     if not labels:
         return None
-    signs = np.where(np.arange(N) % 2 == 0, 1.0, -1.0)
     radius = np.full(nu, np.inf)
     values = _signal_values(lin)
     for i in range(nu):
-        for pattern in (np.ones(N), signs):
-            du = np.zeros((N, nu))
-            du[:, i] = pattern
-            change = _signal_changes(lin, du, labels)
-            for _g, gr in rows:
-                gain = np.abs(gr.evaluate(change.__getitem__))
-                now = gr.evaluate(values)
-                width = np.where(np.isfinite(gr.upper) & np.isfinite(gr.lower),
-                                 0.5 * (gr.upper - gr.lower),
-                                 np.where(np.isfinite(gr.upper), gr.upper - now,
-                                          now - gr.lower))
-                ok = (gain > 1e-12) & np.isfinite(width) & (width > 0)
-                if np.any(ok):
-                    radius[i] = min(radius[i], float(np.min(width[ok] / gain[ok])))
+        du = np.zeros((N, nu))
+        du[:, i] = 1.0
+        change = _signal_changes(lin, du, labels)
+        for gr in rows:
+            gain = np.abs(gr.evaluate(change.__getitem__))
+            now = gr.evaluate(values)
+            width = np.where(np.isfinite(gr.upper) & np.isfinite(gr.lower),
+                             0.5 * (gr.upper - gr.lower),
+                             np.where(np.isfinite(gr.upper), gr.upper - now, now - gr.lower))
+            ok = (gain > 1e-12) & np.isfinite(width) & (width > 0)
+            if np.any(ok):
+                radius[i] = min(radius[i], float(np.min(width[ok] / gain[ok])))
     if not np.any(np.isfinite(radius)):
         return None
     finite = np.isfinite(radius)
