@@ -17,7 +17,7 @@ trial), so both compute the same next input from the same data:
    the best trial so far, to which a worse trial outside the limits is undone and which
    is held after repeated ones (:class:`~ilc_opt.safety.KeepBest`), what the plant clipped
    itself counting as a violation (:mod:`ilc_opt.saturation`); a first trust radius from
-   the problem when the region has none (:func:`first_radius`).
+   the problem when the region asks for it (:func:`first_radius`).
 
 What was decided is returned as a :class:`SafetyReport` and stored with the trial.
 """
@@ -953,7 +953,8 @@ def _guarded_update(
              if recovery and which_safe != _FIRST_TRIAL else None)
     memory = _trust_memory(view.prev)
     first = (first_radius(view.lin, view.limits)
-             if tr is not None and tr.radius is None and memory is None else None)
+             if tr is not None and tr.protect_first and tr.radius is None and memory is None
+             else None)
     trust = (TrustStep(reach=reach) if tr is None else
              tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach,
                       first=first))

@@ -197,10 +197,13 @@ class TrustRegion:
     ----------
     radius : float, sequence of float or None
         Initial radius ``Delta_0`` per input channel, in the inputs' units (a scalar applies
-        to every channel). ``None``: derived from the problem's limit rows and the model's
-        gain (:func:`ilc_opt.learn.first_radius`); without limits the first update is
-        unbounded and its largest step per channel becomes ``Delta_0`` (channels that did
-        not move get the largest of the others, so no channel is frozen).
+        to every channel). ``None``: with ``protect_first``, derived from the problem's
+        limit rows and the model's gain (:func:`ilc_opt.learn.first_radius`); otherwise (or
+        without limits) the first update is unbounded and its largest step per channel
+        becomes ``Delta_0`` (channels that did not move get the largest of the others, so
+        no channel is frozen).
+    protect_first : bool
+        Derive the first radius from the problem when ``radius`` is None (see above).
     shrink, grow : float
         Factors applied after a poor (``rho < eta_low``) or a good prediction with the bound
         active (``rho > eta_high``); ``0 < shrink < 1 < grow``.
@@ -236,6 +239,7 @@ class TrustRegion:
     max_fraction: float = 10.0
     retries: int = 2
     noise_floor: float = 0.0
+    protect_first: bool = False
 
     def __post_init__(self) -> None:
         check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)

@@ -74,9 +74,9 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
 def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
     """Motor and link through a spring, gravity on the link; the plant's spring 15 %
     stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
-    hardware values (no margin) and no radius given, the first trust radius comes from
-    the bounds and the model's gain: no trial breaks either bound (an unbounded first
-    step broke the rate bound, 0.213 over 0.2 N m per sample)."""
+    hardware values (no margin) and the trust region's first radius derived from the
+    bounds and the model's gain (``protect_first``): no trial breaks either bound (an
+    unbounded first step broke the rate bound, 0.213 over 0.2 N m per sample)."""
     import flexible_joint as fj
 
     problem = fj.build(trials=10)

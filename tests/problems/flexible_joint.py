@@ -31,6 +31,7 @@ from ilc_opt import (
     closed_loop,
 )
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
+from ilc_opt.safety import TrustRegion
 
 NOMINAL = {"Jm": 0.01, "Jl": 0.02, "k": 2.0, "bm": 0.02, "bl": 0.01, "m": 0.5, "l": 0.2,
            "g": 9.81}
@@ -90,7 +91,8 @@ def build(**overrides: object) -> Problem:
         name="flexible_joint", model=model,
         plant=SimulatedPlant(model, x0=x0, params=PLANT, exog=exog),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=ConstrainedNormOptimal(Q=100.0, R=1e-3, constraints=groups),
+        law=ConstrainedNormOptimal(Q=100.0, R=1e-3, constraints=groups,
+                                   trust_region=TrustRegion(protect_first=True)),
         trials=s["trials"], x0=x0, model_exog=exog, settings=s,
         units={"qm": "rad", "ql": "rad", "dqm": "rad/s", "dql": "rad/s", "tau": "N m"},
     )
