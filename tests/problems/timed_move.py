@@ -17,6 +17,7 @@ import scipy.signal
 from ilc_opt import LinearModel, Problem, Reference, SignalBounds, apply_settings
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 from ilc_opt.plants import Measurement
+from ilc_opt.safety import TrustRegion
 from ilc_opt.saturation import Saturation
 
 DEFAULTS = {
@@ -58,7 +59,8 @@ def build(**overrides: object) -> Problem:
     return Problem(
         name="timed_move", model=model, plant=ClippingPlant(model, s["f_clip"]),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force]),
+        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force],
+                                   trust_region=TrustRegion(protect_first=True)),
         trials=s["trials"], x0=np.zeros(2), settings=s,
         saturation=(Saturation("force", ("f_cmd",), lower=-s["f_clip"], upper=s["f_clip"]),),
         units={"p": "m", "v": "m/s", "f": "N"},
