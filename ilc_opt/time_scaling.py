@@ -69,11 +69,6 @@ class ScaledRun:
     stages: list[ScaledStage] = field(default_factory=list)
     fastest: float | None = None
 
-    @property
-    def error_norms(self) -> list[tuple[float, np.ndarray]]:
-        """Per stage, its time scale and the error norms of its trials."""
-        return [(st.time_scale, st.history.error_norms) for st in self.stages]
-
 
 def run_time_scaled(
     build: Callable[[float], Problem],
