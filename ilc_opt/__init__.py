@@ -26,14 +26,16 @@ layer):
    (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C) and
    ``_version``;
 2. :mod:`ilc_opt.core` -- the modelling layer: models, linearisations, references, weights,
-   feedback, filters, plants, constraints and the safeguards of a constrained update;
+   feedback, filters, plants, constraints, plant-side saturation and the safeguards of a
+   constrained update;
 3. :mod:`ilc_opt.qp` -- constrained updates as sparse QPs;
 4. :mod:`ilc_opt.laws` -- the learning laws and their registry;
 5. :mod:`ilc_opt.estimation` -- fitting a model's parameters to measured trials;
 6. :mod:`ilc_opt.learning` -- one learning step, the trial runner, repeatability and
    convergence analysis;
 7. :mod:`ilc_opt.problems` -- problems, problem files and the :class:`Domain` protocol with
-   the metric registry;
+   the metric registry, the time scale at which a task meets its limits, learning slow
+   then speeding up;
 8. :mod:`ilc_opt.io` -- the result store, the summary rows of a run and logged trials;
 9. :mod:`ilc_opt.plots` -- the plots of a run, of its constraints and a result directory's
    standard set;

@@ -12,7 +12,7 @@ stops the run with a status and a message instead of losing the history.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +24,7 @@ from ..core.ltv import LTV
 from ..core.model import Model
 from ..core.plants import Measurement, Plant, as_plant
 from ..core.reference import Reference
+from ..core.saturation import Saturation
 from ..errors import IlcError, ShapeError
 from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
 from ..laws.base import LearningLaw
@@ -161,7 +162,8 @@ class HistoryTable:
 class TrialHistory:
     """All finished trials of a run, with how the run ended.
 
-    ``status`` is ``"completed"``, ``"diverged"`` or ``"failed"``; ``message`` explains.
+    ``status`` is ``"completed"``, ``"held"`` (the law held its best trial's input, see
+    :func:`run_trials`), ``"diverged"`` or ``"failed"``; ``message`` explains.
     """
 
     records: list[TrialRecord] = field(default_factory=list)
@@ -224,6 +226,7 @@ def run_trials(
     trial_gain: float = 1.0,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     estimation: Estimation | None = None,
+    saturation: Sequence[Saturation] = (),
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -258,6 +261,12 @@ def run_trials(
         (:func:`ilc_opt.estimation.fit_parameters`, from the nominal model over the last
         ``estimation.window`` trials); the update then linearises the corrected model and
         the fit is stored as ``record.estimate``. None: the model is trusted as given.
+    saturation : the plant-side series that show limits the plant enforced itself
+        (:class:`~ilc_opt.core.saturation.Saturation`), counted as violations of their groups.
+
+    A constrained law that keeps to its best trial (:class:`~ilc_opt.core.safety.KeepBest`)
+    and ends the run holding the best input leaves the status ``"held"``, the message
+    saying at which trial's input and why.
 
     The update itself is :func:`ilc_opt.learning.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
@@ -346,7 +355,8 @@ def run_trials(
             res = learn_step(law, reference, u, meas, model=learner, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
                              history=history.records, signal_source=signal_source,
-                             trial_gain=trial_gain, constraint_filter=constraint_filter)
+                             trial_gain=trial_gain, constraint_filter=constraint_filter,
+                             saturation=saturation)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)
@@ -356,6 +366,8 @@ def run_trials(
         record.learned_error_norm = res.learned_error_norm
         _finish(history, record, callback)
         u = res.update.u_next
+    if history.status == "completed":
+        _held(history)
     return history
 
 
@@ -367,6 +379,18 @@ def _fit_data(model: Model | None, record: TrialRecord, x0: np.ndarray | None,
         raise ShapeError("estimation: needs a model and its initial state")
     return fit_trial(model, record.u, record.y, x0=x0, w=model.exog(model_exog, len(record.u)),
                      x=record.x)
+
+
+def _held(history: TrialHistory) -> None:
+    """Status ``"held"`` when the last update held the best trial's input, the message
+    its action and warnings."""
+    saf = (history.records[-1].info or {}).get("safety") if history.records else None
+    if not isinstance(saf, Mapping) or not saf.get("held"):
+        return
+    start = next(r for r in history.records
+                 if ((r.info or {}).get("safety") or {}).get("held"))
+    history.status = "held"
+    history.message = "; ".join([f"trial {start.trial}", *(start.info.get("warnings") or ())])
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

@@ -35,6 +35,7 @@ from ..core.constraints import ConstraintGroup
 from ..core.model import Model
 from ..core.plants import Plant
 from ..core.reference import Reference
+from ..core.saturation import Saturation
 from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
 from ..estimation import Estimation
 from ..laws.base import LearningLaw
@@ -85,6 +86,9 @@ class Problem:
         from (default: the output filter's result).
     estimation : model parameters to fit after every trial (:mod:`ilc_opt.estimation`);
         None: the model is trusted as given.
+    saturation : the plant-side series (``Measurement.extras``) that show limits the plant
+        enforces itself, each belonging to a constraint group
+        (:class:`~ilc_opt.core.saturation.Saturation`).
     units : unit of each signal label (state, input, output, auxiliary signal), e.g.
         ``{"q": "m", "f": "N"}``; they label plots, CSV headers and reports. Added to (and
         overriding) the domain's ``units``; see :meth:`signal_units`.
@@ -133,6 +137,7 @@ class Problem:
     trial_gain: float = 1.0
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
     estimation: Estimation | None = None
+    saturation: Sequence[Saturation] = ()
 
     def __post_init__(self) -> None:
         check_range(f"problem {self.name!r}: trial_gain", self.trial_gain, 0.0, 1.0,
@@ -167,6 +172,11 @@ class Problem:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
             self.constraints = list(self.constraints)
+        names = [g.name for g in self.constraints]
+        for sat in self.saturation:
+            if sat.group not in names:
+                raise ValueRangeError(f"problem {self.name!r}: saturation of group "
+                                      f"{sat.group!r}: no such constraint group {names}")
         # a plant that declares what it measures must report every signal the law's
         # constraint groups are predicted from (the others are checked on their first trial)
         check_measured_signals(self.model, getattr(self.law, "constraints", ()),
@@ -226,6 +236,7 @@ class Problem:
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
             estimation=self.estimation,
+            saturation=self.saturation,
         )
 
 

@@ -20,7 +20,8 @@ import numpy as np
 from ...core.feedback import StateFeedback, closed_loop, lqr_hover
 from ...core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ...core.plants import GustModel, Plant, SimulatedPlant
-from ...core.safety import BackOff, TrustRegion
+from ...core.safety import BackOff, KeepBest, TrustRegion
+from ...core.saturation import Saturation
 from ...errors import ValueRangeError
 from ...estimation import ESTIMATE_MODES, EstimatedParameter, Estimation
 from ...laws import make_law
@@ -251,13 +252,17 @@ def inspection_problem(
                    trust_region=TrustRegion(radius=0.25 * wrench_authority(rotors),
                                             max_fraction=2.0, min_fraction=0.05,
                                             noise_floor=0.1) if safe else None,
-                   backoff=BackOff() if safe else None)
+                   backoff=BackOff() if safe else None,
+                   keep_best=KeepBest() if safe else None)
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference,
         law=law, trials=s["trials"], x0=x0, model_exog=ref_exog, constraints=groups,
         domain=QuadrotorDomain(task=compiled, vehicle=plant_quad, rotors=rotors), settings=s,
         description=description,
         output_filter=_output_filter(s, dt),
+        saturation=() if vehicle is None else (
+            Saturation("rotor_limits", tuple(f"omega_cmd{i}" for i in range(1, 5)),
+                       lower=rotors.omega_min, upper=rotors.omega_max),),
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),

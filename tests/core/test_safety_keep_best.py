@@ -1,0 +1,147 @@
+"""The best-trial rule, measured saturation and the first trust radius (issue 27)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_opt import Reference, SignalBounds, run_trials
+from ilc_opt.core.linear_model import LinearModel
+from ilc_opt.core.plants import CallablePlant, Measurement
+from ilc_opt.core.safety import TrustRegion
+from ilc_opt.core.saturation import Saturation, saturated_share, saturation_violation
+from ilc_opt.laws.constrained import ConstrainedNormOptimal
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+
+
+def _static(N: int = 10) -> LinearModel:
+    return LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+
+
+def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial():
+    """The model says y = u, the plant y = 1.5 - u, under a cap y <= 1 with the reference
+    at 0: every recovery step raises y, so its trial is worse than trial 0 in cost and
+    violation alike; trial 1's is undone (trial 0's input flown again, the region
+    shrunk), and after the second (trial 3) the law holds trial 0's input and says so."""
+    N = 10
+    plant = CallablePlant(lambda u: Measurement(y=1.5 - np.asarray(u, float)))
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[SignalBounds("cap", labels=("y0",), upper=1.0)],
+        backoff=None, trust_region=TrustRegion(radius=1.0))
+    hist = run_trials(_static(), plant, Reference.full(np.zeros((N, 1))), law, trials=7,
+                      x0=[0.0])
+    e = hist.error_norms
+    assert hist.status == "held", hist.message
+    assert "trial 0" in hist.message and "'cap' violated" in hist.message
+    assert e[1] > 1.2 * e[0] and e[3] > 1.1 * e[0]  # the two trials worse than the best
+    np.testing.assert_allclose(e[[2, 4, 5, 6]], e[0])  # the best input flown again
+    assert hist[1].info["safety"]["action"].startswith("undone")
+    assert hist[3].info["safety"]["held"] and not hist[2].info["safety"]["held"]
+
+
+def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
+    """The model's rows see no violation (the model knows no clipping), the plant clips
+    its command at 1 and reports it: the group's measured violation is the excess."""
+    N = 10
+    plant = CallablePlant(lambda u: Measurement(y=np.minimum(np.asarray(u, float), 1.0),
+                                                extras={"cmd": np.asarray(u, float)[:, 0]}))
+    sat = Saturation("actuator", ("cmd",), upper=1.0)
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[SignalBounds("actuator", labels=("u0",), upper=10.0)])
+    hist = run_trials(_static(), plant, Reference.full(np.full((N, 1), 2.0)), law, trials=3,
+                      x0=[0.0], saturation=(sat,))
+    u1 = hist[1].u[:, 0]
+    assert u1.max() > 1.0
+    assert hist[1].info["safety"]["measured_violation"]["actuator"] == pytest.approx(
+        u1.max() - 1.0)
+    assert saturation_violation((sat,), hist[1].extras)["actuator"] == pytest.approx(
+        u1.max() - 1.0)
+    assert saturated_share((sat,), hist[1].extras, "actuator") == 1.0
+    assert hist[0].info["safety"]["measured_violation"]["actuator"] == 0.0
+    with pytest.raises(Exception, match="no extras"):
+        sat.excess({})
+    import timed_move
+
+    with pytest.raises(Exception, match="saturation of group 'forse': no such constraint"):
+        dataclasses.replace(timed_move.build(), saturation=(Saturation("forse", ("f_cmd",)),))
+
+
+def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
+    """Motor and link through a spring, gravity on the link; the plant's spring 15 %
+    stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
+    hardware values (no margin) and the trust region's first radius derived from the
+    bounds and the model's gain (``protect_first``): no trial breaks either bound (an
+    unbounded first step broke the rate bound, 0.213 over 0.2 N m per sample)."""
+    import flexible_joint as fj
+
+    problem = fj.build(trials=10)
+    hist = problem.run()
+    assert hist.status == "completed", hist.message
+    i = problem.model.signal_labels.index("tau")
+    for rec in hist.records:
+        tau = rec.signals[:, i]
+        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, rec.trial
+        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, rec.trial
+    assert hist.error_norms[-1] < 1e-3 * hist.error_norms[0]
+
+
+def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_one():
+    """A minimum-jerk move of 1 m in 0.6 T s needs a peak force 5.77 m / (0.6 T s)^2,
+    4.0 N at s = 1: under a 3 N bound the model meets it from s = sqrt(4 / 3) = 1.155."""
+    import timed_move
+
+    from ilc_opt.problems.feasibility import feasible_time_scale, model_violation
+
+    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(1.0,
+                                                                                   abs=0.05)
+    s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"], stop=2.0)
+    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert model_violation(timed_move.build(time_scale=s), ["force"])["force"] == 0.0
+    assert feasible_time_scale(lambda s: timed_move.build(time_scale=s, f_max=0.1),
+                               ["force"], stop=2.0) is None
+
+
+def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_would_do(
+        tmp_path):
+    """The plant clips the force at 2 N, a limit the law (3 N) does not know: the trials
+    that lean on the clipped force are undone, the law holds the best trial, and the run's
+    summary names the group and the time scale at which the model meets its limit."""
+    import json
+    import os
+    import subprocess
+
+    out = tmp_path / "run"
+    problem = str(Path(__file__).parents[1] / "data" / "timed_move.py")
+    proc = subprocess.run(
+        [sys.executable, "-m", "ilc_opt.commands.cli", "run", problem, "--out", str(out),
+         "--no-plots", "--quiet", "--trials", "5"], capture_output=True, text=True, timeout=300,
+        env={**os.environ, "MPLBACKEND": "Agg"}, cwd=Path(__file__).parents[2])
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["status"] == "held", (proc.stdout, proc.stderr)
+    assert "'force' violated" in summ["message"]
+    assert "time_scale >= 1.16" in summ["message"]
+    assert "time_scale >= 1.16" in proc.stderr
+
+
+def test_learning_slow_then_faster_stops_at_the_fastest_scale_the_plant_flies_within():
+    """The plant clips at 2 N, so the move is feasible on it from s = sqrt(4 / 2) = 1.414:
+    from s = 1.6 by the factor 0.9 the stages are 1.6, 1.44 (within the limits, the input
+    carried time-warped) and 1.296 (clipped): the fastest is 1.44."""
+    import timed_move
+
+    from ilc_opt.problems.time_scaling import run_time_scaled, warp_input
+
+    run = run_time_scaled(lambda s: timed_move.build(time_scale=s), 1.6, 1.0, factor=0.9,
+                          trials_per_scale=3)
+    assert [round(st.time_scale, 3) for st in run.stages] == [1.6, 1.44, 1.296]
+    assert [st.within_limits for st in run.stages] == [True, True, False]
+    assert run.fastest == pytest.approx(1.44)
+    # the carried input starts the second stage far closer than zeros did the first
+    assert run.stages[1].history.error_norms[0] < 0.3 * run.stages[0].history.error_norms[0]
+    np.testing.assert_allclose(warp_input(np.arange(4.0)[:, None], 8)[:, 0],
+                               [0, 0.5, 1, 1.5, 2, 2.5, 3, 3])
