@@ -107,6 +107,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from ._atomic import atomic_write_text, check_output_file
 from .constraints import ConstraintGroup
 from .errors import ProblemFileError
 from .laws.constrained import ConstrainedNormOptimal
@@ -842,6 +843,8 @@ def run_bench(
     list of dict
         The records (see the module docstring).
     """
+    if json_path is not None:  # refused before the bench, not after it
+        check_output_file(json_path, "--json")
     sizes = tuple(sizes if sizes is not None else (QUICK_SIZES if quick else FULL_SIZES))
     if lifted_sizes is None:
         lifted_sizes = tuple(n for n in sizes if n <= LIFTED_MAX_N)
@@ -902,8 +905,7 @@ def run_bench(
                "records": records, "exponents": exps, "targets": targets,
                "backends": backends}
         doc["settings"]["compare"] = bool(compare)
-        with open(json_path, "w") as fh:
-            json.dump(doc, fh, indent=1, default=_json_default)
+        atomic_write_text(Path(json_path), json.dumps(doc, indent=1, default=_json_default))
         say(f"wrote {json_path}")
     return records
 

@@ -21,6 +21,7 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from ._atomic import atomic_write
 from .domain import (
     ERROR_NORM,
     LEARNED_ERROR_NORM,
@@ -71,11 +72,14 @@ def style_axes(ax: Any) -> None:
 
 
 def save_figure(fig: Figure, path: str | Path | None) -> Figure:
-    """Save ``fig`` to ``path`` (parents created, 150 dpi) when a path is given."""
+    """Save ``fig`` to ``path`` (parents created, 150 dpi) when a path is given.
+
+    The file is written atomically (:func:`ilc_opt._atomic.atomic_write`): a symbolic link
+    at ``path`` is replaced, its target never written."""
     if path is not None:
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=DPI)  # format from the suffix (PNG by default)
+        fmt = path.suffix.lstrip(".").lower() or "png"  # format from the suffix
+        atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=DPI))
     return fig
 
 

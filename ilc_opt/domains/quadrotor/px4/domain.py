@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ...._atomic import atomic_write
 from ....domain import MetricSpec, PlotContext, SignalLookup
 from ....runner import TrialRecord
 from ..plots import plot_task_paths
@@ -174,5 +175,6 @@ def _plot_motors(ctx: PlotContext, N: int) -> None:
     fig.suptitle(f"{ctx.title or 'flight'}: PX4 motor outputs (clipped at 1; "
                  f"dotted: {SATURATION_LEVEL} counts as saturated)")
     fig.tight_layout()
-    fig.savefig(ctx.out("motor_outputs.png"), dpi=110)
+    atomic_write(ctx.out("motor_outputs.png"),  # never through a link at that name
+                 lambda fh: fig.savefig(fh, format="png", dpi=110))
     plt.close(fig)
