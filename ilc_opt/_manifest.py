@@ -22,6 +22,8 @@ __all__ = ["MANIFEST_FILE", "run_identity", "identity_differences", "read_manife
            "canonical"]
 
 MANIFEST_FILE = "manifest.json"
+#: a manifest larger than this is treated as unreadable (a real one is a few kB)
+MAX_MANIFEST_BYTES = 1 << 20
 
 
 def canonical(obj: Any) -> Any:
@@ -67,9 +69,12 @@ def identity_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list
 
 
 def read_manifest(directory: Path) -> dict[str, Any] | None:
-    """The parsed manifest of ``directory``, or None when it is missing or unreadable."""
+    """The parsed manifest of ``directory``, or None when it is missing, unreadable or
+    larger than :data:`MAX_MANIFEST_BYTES`."""
     path = Path(directory) / MANIFEST_FILE
     try:
+        if path.stat().st_size > MAX_MANIFEST_BYTES:  # untrusted: never parse a huge one
+            return None
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None

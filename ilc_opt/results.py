@@ -268,19 +268,37 @@ class ResultStore:
 
     def owned_files(self) -> set[str]:
         """Names of the files the store's runs wrote here (from ``manifest.json``: the
-        listed ``files`` and the trial files ``0..trials-1``)."""
+        listed ``files`` and the trial files ``0..trials-1`` that exist).
+
+        The manifest is untrusted data: its trial count only bounds the indices of the
+        trial files found in the directory, so a hand-edited count (``10**9``) costs
+        nothing.
+        """
+        self._load_manifest()
+        return (self._files or set()) | {p.name for j, p in self.trial_files().items()
+                                         if j < self._trials_owned}
+
+    def _load_manifest(self) -> None:
         if self._files is None:
             man = read_manifest(self.directory) or {}
             self._files = {str(f) for f in man.get("files", []) if _plain_name(str(f))}
             count = man.get("trials", 0)
-            self._trials_owned = count if isinstance(count, int) and count > 0 else 0
+            self._trials_owned = (count if isinstance(count, int) and not isinstance(count, bool)
+                                  and count > 0 else 0)
             run = man.get("run")
             self._run = dict(run) if isinstance(run, Mapping) else None
-        return self._files | {trial_filename(j) for j in range(self._trials_owned)}
+
+    def _owns(self, name: str) -> bool:
+        """Whether a run of the store wrote ``name`` (see :meth:`owned_files`)."""
+        self._load_manifest()
+        m = _TRIAL_RE.match(name)
+        if m:
+            return int(m.group(1)) < self._trials_owned
+        return name in (self._files or set())
 
     def recorded_identity(self) -> dict[str, Any] | None:
         """The recorded run identity (manifest, else the summary of an older store)."""
-        self.owned_files()
+        self._load_manifest()
         if self._run is not None:
             return dict(self._run)
         summ = self._summary_or_none()
@@ -325,11 +343,13 @@ class ResultStore:
         writes (trial files, summary, reference and ``may_write``, e.g. plots) that no run
         of the store wrote, or the results of a run of another problem, another problem
         file content or other settings; the message names the files or the differences.
-        A previous run with the same identity is replaced. Then :meth:`clear`.
+        A previous run with the same identity is refused too when it has trials (they
+        would be lost; the message says how many): ``--resume`` continues it, ``force``
+        replaces it. Then :meth:`clear`.
         """
         names = {SUMMARY_FILE, REFERENCE_FILE, *may_write}
         present = {p.name for p in self._entries() if _TRIAL_RE.match(p.name) or p.name in names}
-        owned = self.owned_files()
+        owned = {name for name in present if self._owns(name)}
         foreign = sorted(present - owned)
         if foreign and not force:
             shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more"
@@ -338,7 +358,7 @@ class ResultStore:
                 f"{self.directory}: holds {shown}, not written by a run recorded in "
                 f"{MANIFEST_FILE}; refusing to replace them (choose another --out, or "
                 "--force)")
-        old = self.recorded_identity() if present & owned else None
+        old = self.recorded_identity() if owned else None
         if old is not None and not force:
             diffs = identity_differences(
                 old, run_identity(problem_name, settings, problem_file))
@@ -347,6 +367,12 @@ class ResultStore:
                     f"{self.directory}: holds {self._describe()} that differs from this one "
                     f"({'; '.join(diffs)}); choose another --out, --resume it with its "
                     "settings, or --force to replace it")
+        trials = sum(1 for name in owned if _TRIAL_RE.match(name))
+        if trials and not force:
+            raise ResultsError(
+                f"{self.directory}: holds {self._describe()}; a fresh run would delete its "
+                f"{trials} trial(s): --resume to continue it, choose another --out, or "
+                "--force to replace it")
         self.clear(also=foreign)
 
     def check_resume(
@@ -390,8 +416,7 @@ class ResultStore:
         Trial files are recorded as a count (``trial_000`` up to the highest claimed), so
         the manifest stays small however many trials a run has.
         """
-        owned = self.owned_files()
-        new = {str(n) for n in names} - owned
+        new = {str(n) for n in names if not self._owns(str(n))}
         if not new:
             return
         for name in list(new):
@@ -425,7 +450,7 @@ class ResultStore:
         The status becomes ``"running"`` until :meth:`set_status`.
         """
         ident = run_identity(problem_name, settings, problem_file)
-        self.owned_files()
+        self._load_manifest()
         self._run = ident
         self.claim([SUMMARY_FILE] + ([REFERENCE_FILE] if reference is not None else []))
         if reference is not None:
@@ -493,9 +518,9 @@ class ResultStore:
         temporary files and the manifest; other files are kept unless named in ``also``."""
         if not self.directory.is_dir():
             return
-        doomed = self.owned_files() | {str(n) for n in also}
+        also = {str(n) for n in also}
         for p in self._entries():
-            if p.name in doomed or p.name.startswith(TMP_PREFIX):
+            if self._owns(p.name) or p.name in also or p.name.startswith(TMP_PREFIX):
                 p.unlink(missing_ok=True)
         self.manifest_path.unlink(missing_ok=True)
         self._meta, self._rows, self._files, self._run = None, None, set(), None

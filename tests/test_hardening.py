@@ -443,8 +443,8 @@ def test_case11_another_runs_results_are_not_replaced(tmp_path, cli):
     rc, _, err = cli("run", LTI, "--trials", "2", "--out", out, "--set", "R=0.01", *QUIET)
     assert rc == 2 and "holds a completed run of 'user_lti' with 3 trial(s)" in one_line(err)
     assert "R: recorded 1e-06, now 0.01" in err and snapshot(out) == before
-    # the same problem and settings again: a re-run replaces its own files only
-    assert cli("run", LTI, "--trials", "2", "--out", out, *QUIET)[0] == 0
+    # the same problem and settings again: a forced re-run replaces its own files only
+    assert cli("run", LTI, "--trials", "2", "--out", out, "--force", *QUIET)[0] == 0
     assert sorted(p.name for p in out.glob("trial_*.npz")) == ["trial_000.npz", "trial_001.npz"]
     assert (out / "notes.txt").read_text() == "keep me"
 

@@ -276,7 +276,9 @@ def test_prepare_fresh_and_check_resume_compare_the_run(saved) -> None:
     assert ResultStore(store.directory).check_resume("fake", {}, force=True) == [
         "bad: recorded None, not a setting now", "gain: recorded 0.5, not a setting now"]
     assert len(ResultStore(store.directory).load_history()) == 3  # refusals changed nothing
-    ResultStore(store.directory).prepare_fresh(*same)  # same run: replaced
+    with pytest.raises(ResultsError, match=r"would delete its 3 trial\(s\)"):
+        ResultStore(store.directory).prepare_fresh(*same)  # same run: its trials would go
+    ResultStore(store.directory).prepare_fresh(*same, force=True)  # replaced
     assert not store.has_results()
 
 
