@@ -3,15 +3,17 @@
 ::
 
     ilc-opt sweep PROBLEM --grid key=v1,v2,... [--grid ...] [--seeds K] [--trials T]
-                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume]
+                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume | --force]
                   [--retry-failed] [--set key=value ...] [--no-plots] [--quiet]
 
 Every combination of the ``--grid`` values times ``K`` seeds is one full run of the problem
 (what ``ilc-opt run`` computes) on a local Dask cluster sized to the machine, or on the
 existing cluster at ``--scheduler``. Rows go to ``DIR/rows.csv`` as runs finish (default
 ``results/<problem>_sweep``); ``--resume`` continues a killed sweep without recomputing
-finished runs. The report (median and worst over seeds per variant) is printed and written
-to ``DIR/report.csv``/``report.md`` with plots of the final metrics vs each swept key.
+finished runs. ``--out`` is locked while the sweep runs, and a fresh sweep refuses to
+replace files no sweep wrote or a sweep's finished rows (``--force`` replaces them). The
+report (median and worst over seeds per variant) is printed and written to
+``DIR/report.csv``/``report.md`` with plots of the final metrics vs each swept key.
 Exit code 0 when every run finished (converged or diverged), 1 when some run raised (its
 row has ``status=failed`` and the message), 2 for bad options.
 """
@@ -47,6 +49,8 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                     help="result directory (default results/<problem>_sweep)")
     sw.add_argument("--resume", action="store_true",
                     help="continue an interrupted sweep; finished runs are not recomputed")
+    sw.add_argument("--force", action="store_true",
+                    help="without --resume: replace the files or the finished sweep in --out")
     sw.add_argument("--retry-failed", action="store_true",
                     help="with --resume: recompute runs that failed before")
     sw.add_argument("--set", dest="settings", action="append", default=[],
@@ -86,7 +90,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                        workers=args.workers, scheduler=args.scheduler, out=out,
                        resume=args.resume, settings=parse_settings(args.settings),
                        retry_failed=args.retry_failed, progress=not args.quiet,
-                       plots=not args.no_plots)
+                       plots=not args.no_plots, force=args.force)
     print()
     print(result.table())
     failed = result.failed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import sys
@@ -14,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._lock import DirectoryLocked, directory_lock
 from ..domain import ERROR_NORM, MetricRegistry, MetricSpec
 from .cluster import open_client
 from .errors import SweepError
@@ -109,6 +111,7 @@ def run_sweep(
     progress: bool | Callable[..., None] = True,
     report: bool = True,
     plots: bool = True,
+    force: bool = False,
 ) -> SweepResult:
     """Run a parameter sweep / Monte Carlo study of a problem file on Dask.
 
@@ -131,6 +134,9 @@ def run_sweep(
     progress : print one line per finished run (done/total, failures, elapsed), or a
         callable ``(row, done, failed, elapsed)``; False for silence.
     report, plots : with ``out``, write ``report.csv``/``report.md`` and the PNGs.
+    force : replace the files of ``out`` that no sweep wrote, or a finished sweep, when
+        not resuming (refused otherwise). ``out`` is locked for the whole sweep: a second
+        sweep into it is refused while the first runs.
 
     Returns
     -------
@@ -139,13 +145,12 @@ def run_sweep(
     Raises
     ------
     SweepError, ValueRangeError
-        Bad grid, seeds or settings (before anything runs); resume of a different sweep.
+        Bad grid, seeds or settings (before anything runs); resume of a different sweep;
+        ``out`` in use by another sweep, or holding results a fresh sweep would delete.
     ProblemFileError
         The problem does not build with its defaults and the fixed ``settings`` (it is
         built once before the runs, for the metric registry that names the row columns).
     """
-    from distributed import as_completed
-
     from ..metrics import metric_registry
     from ..problem import build_problem
 
@@ -157,26 +162,51 @@ def run_sweep(
         raise SweepError("give either workers (a local cluster) or scheduler, not both")
     if trials is not None and int(trials) < 1:
         raise SweepError(f"--trials: must be >= 1, got {trials}")
-    source = path.read_text()
+    source = path.read_bytes()  # as it is: the file's own coding line decodes it
     defaults = problem_defaults(path)
     variants, typed_grid, fixed = expand_variants(defaults, grid, seeds, settings)
     seed_list = list(dict.fromkeys(v.seed for v in variants))
-    grid_keys = list(typed_grid)
     registry = metric_registry(build_problem(path, **fixed))
-    columns = row_columns(grid_keys, registry)
     result = SweepResult(problem=str(path), grid=typed_grid, seeds=seed_list,
                          settings=fixed, trials=trials, metrics=registry,
                          out=Path(out) if out else None)
 
-    done: dict[str, dict[str, Any]] = {}
-    writer: RowWriter | None = None
     out_dir = Path(out) if out is not None else None
     if resume and out_dir is None:
         raise SweepError("resume needs an output directory (out=/--out)")
+    with contextlib.ExitStack() as stack:
+        if out_dir is not None:
+            if out_dir.exists() and not out_dir.is_dir():
+                raise SweepError(f"{out_dir}: exists and is not a directory")
+            try:
+                stack.enter_context(directory_lock(out_dir))
+            except DirectoryLocked as exc:
+                raise SweepError(f"{out_dir}: in use by another sweep or run (process "
+                                 f"{exc.holder or '?'}); wait for it to end or choose "
+                                 "another --out") from None
+        _sweep_into(result, path, source, variants, fixed, trials, workers, scheduler,
+                    out_dir, resume, retry_failed, force, progress, report, plots,
+                    registry, defaults, started)
+    return result
+
+
+def _sweep_into(result: SweepResult, path: Path, source: bytes, variants: list[Any],
+                fixed: dict[str, Any], trials: int | None, workers: int | None,
+                scheduler: Any, out_dir: Path | None, resume: bool, retry_failed: bool,
+                force: bool, progress: bool | Callable[..., None], report: bool,
+                plots: bool, registry: MetricRegistry, defaults: dict[str, Any],
+                started: float) -> None:
+    """The body of :func:`run_sweep` once the directory is locked: fills ``result``."""
+    from distributed import as_completed
+
+    seed_list, grid_keys = result.seeds, list(result.grid)
+    columns = row_columns(grid_keys, registry)
+    done: dict[str, dict[str, Any]] = {}
+    writer: RowWriter | None = None
     if out_dir is not None:
         meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
         done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
-                                     announce=bool(progress))
+                                     announce=bool(progress), force=force)
 
     todo = [v for v in variants if v.id not in done]
     result.reused = len(variants) - len(todo)
@@ -236,4 +266,3 @@ def run_sweep(
     if out_dir is not None and report:
         write_report(out_dir, result.rows, registry, plots=plots)
     result.elapsed = time.perf_counter() - started
-    return result

@@ -19,31 +19,35 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from .._atomic import atomic_write_text
+from .._atomic import atomic_write
 from ..domain import ERROR_NORM
 from ..errors import ValueRangeError
 
 __all__ = ["run_variant", "one_line", "finite_number"]
 
-def _local_problem_file(path: str, source: str) -> Path:
-    """The problem file on this worker: ``path`` if it holds ``source``, else a private copy."""
+def _local_problem_file(path: str, source: bytes | str) -> Path:
+    """The problem file on this worker: ``path`` if it holds ``source`` (its bytes, which
+    the file's PEP 263 coding line decodes; a ``str`` is taken as UTF-8), else a private
+    copy."""
+    if isinstance(source, str):
+        source = source.encode("utf-8")
     p = Path(path)
     try:
-        if p.is_file() and p.read_text() == source:
+        if p.is_file() and p.read_bytes() == source:
             return p
     except OSError:
         pass
     # the copy's path is derived from the content, so no cache of written copies is needed;
     # it lives in a directory private to this user and is checked before every use (a
     # file found there is code about to be imported)
-    digest = hashlib.sha256(source.encode()).hexdigest()[:16]
+    digest = hashlib.sha256(source).hexdigest()[:16]
     target = _private_dir() / digest / p.name
     try:
-        same = target.is_file() and target.read_text(encoding="utf-8") == source
-    except (OSError, UnicodeDecodeError):
+        same = target.is_file() and target.read_bytes() == source
+    except OSError:
         same = False
     if not same:
-        atomic_write_text(target, source)
+        atomic_write(target, lambda fh: fh.write(source))
     return target
 
 
@@ -82,7 +86,7 @@ def finite_number(value: Any) -> float | None:
 
 def run_variant(
     problem_file: str,
-    source: str,
+    source: bytes | str,
     settings: Mapping[str, Any],
     trials: int | None = None,
 ) -> dict[str, Any]:
@@ -94,7 +98,8 @@ def run_variant(
     Parameters
     ----------
     problem_file : path of the problem file (used when it holds ``source`` on this worker).
-    source : the problem file's text (a worker without the file runs a private copy).
+    source : the problem file's bytes (a ``str``: its UTF-8 text); a worker without the
+        file runs a private copy.
     settings : ``build(**settings)``.
     trials : number of trials (default: the problem's).
 

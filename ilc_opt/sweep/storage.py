@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .._atomic import atomic_write_text
+from .._atomic import atomic_write_text, open_append
 from ..domain import MetricRegistry
 from ..errors import IlcError
 from .errors import SweepError
@@ -131,7 +131,7 @@ class RowWriter:
         self.path = path
         self.columns = list(columns)
         new = not path.is_file() or path.stat().st_size == 0
-        self._fh = open(path, "a", encoding="utf-8", newline="")  # noqa: SIM115
+        self._fh = open_append(path)
         self._writer = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="ignore")
         if new:
             self._writer.writeheader()
@@ -158,13 +158,13 @@ def _rewrite_rows(path: Path, columns: Sequence[str], rows: Iterable[Mapping[str
     atomic_write_text(path, buf.getvalue())
 
 
-def sweep_meta(problem: Path, source: str, grid_keys: Sequence[str],
+def sweep_meta(problem: Path, source: bytes, grid_keys: Sequence[str],
                fixed: Mapping[str, Any], trials: int | None,
                metrics: MetricRegistry) -> dict[str, Any]:
     """The content of ``sweep.json``: what the sweep is (checked on resume) and the
     metric registry of its rows (labels and units for reports)."""
     return {"format": FORMAT_VERSION, "problem": str(problem),
-            "problem_sha256": hashlib.sha256(source.encode()).hexdigest(),
+            "problem_sha256": hashlib.sha256(source).hexdigest(),
             "grid_keys": list(grid_keys),
             "settings": {k: format_value(v) for k, v in sorted(fixed.items())},
             "trials": trials, "metrics": metrics.to_list()}
@@ -195,15 +195,49 @@ def _check_meta(path: Path, expected: Mapping[str, Any]) -> None:
                              "use a new --out or run without --resume")
 
 
+def _sweep_files(out_dir: Path) -> list[str]:
+    """Names of the files a sweep writes that are present in ``out_dir``."""
+    named = [n for n in (ROWS_FILE, META_FILE, REPORT_CSV, REPORT_MD, "sweep_convergence.png")
+             if (out_dir / n).is_file() or (out_dir / n).is_symlink()]
+    return named + sorted(p.name for p in out_dir.glob("sweep_*_vs_*.png"))
+
+
+def _check_fresh(out_dir: Path, force: bool) -> None:
+    """Refuse (unless ``force``) a fresh sweep into ``out_dir`` that would delete files no
+    sweep wrote (no readable ``sweep.json`` records one) or a sweep's finished rows."""
+    present = _sweep_files(out_dir)
+    if force or not present:
+        return
+    meta_path = out_dir / META_FILE
+    try:
+        recorded = isinstance(json.loads(meta_path.read_text(encoding="utf-8")), dict)
+    except (OSError, ValueError):
+        recorded = False
+    if not recorded:
+        shown = ", ".join(present[:5]) + (f" and {len(present) - 5} more"
+                                          if len(present) > 5 else "")
+        raise SweepError(f"{out_dir}: holds {shown}, not written by a sweep recorded in "
+                         f"{META_FILE}; refusing to replace them (choose another --out, or "
+                         "--force)")
+    rows, _, _ = _load_rows(out_dir / ROWS_FILE, None, None)
+    if rows:
+        raise SweepError(f"{out_dir}: holds a sweep with {len(rows)} finished run(s); a fresh "
+                         "sweep would delete them: --resume to continue it, choose another "
+                         "--out, or --force to replace it")
+
+
 def open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
                  defaults: Mapping[str, Any], resume: bool, retry_failed: bool,
-                 announce: bool) -> tuple[dict[str, dict[str, Any]], RowWriter]:
+                 announce: bool, force: bool = False,
+                 ) -> tuple[dict[str, dict[str, Any]], RowWriter]:
     """Prepare a result directory; returns (finished rows by id, writer of new rows).
 
-    With ``resume`` and an existing ``sweep.json`` (which must match ``meta``) the finished
-    rows are kept (the failed ones dropped with ``retry_failed``) and ``rows.csv`` is
-    rewritten if a row was dropped or unreadable; otherwise the previous results are
-    removed (``announce``: say so when nothing was there to resume).
+    The caller holds the directory's lock. With ``resume`` and an existing ``sweep.json``
+    (which must match ``meta``) the finished rows are kept (the failed ones dropped with
+    ``retry_failed``) and ``rows.csv`` is rewritten if a row was dropped or unreadable;
+    otherwise the previous results are removed (``announce``: say so when nothing was
+    there to resume) -- unless that would delete files no sweep wrote or a sweep's
+    finished rows, which is refused without ``force``.
     """
     done: dict[str, dict[str, Any]] = {}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -216,11 +250,10 @@ def open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
             _rewrite_rows(rows_path, columns, keep)
         done = {r["id"]: r for r in keep}
     else:
+        _check_fresh(out_dir, force)
         if resume and announce:
             print(f"nothing to resume in {out_dir}: starting the sweep", flush=True)
-        for name in (ROWS_FILE, META_FILE, REPORT_CSV, REPORT_MD):
+        for name in _sweep_files(out_dir):
             (out_dir / name).unlink(missing_ok=True)
-        for png in out_dir.glob("sweep_*_vs_*.png"):
-            png.unlink()
     atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return done, RowWriter(rows_path, columns)
