@@ -18,10 +18,23 @@ format is described in ``docs/plant_protocol.md`` ("Logged flights").
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Any
 
-__all__ = ["add_update_parser", "cmd_update"]
+__all__ = ["add_update_parser", "cmd_update", "finite_float"]
+
+
+def finite_float(text: str) -> float:
+    """The argparse type of every float option: a finite number (``nan``/``inf`` are
+    refused, as ``--set`` refuses them), else a one-line usage error naming the value."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
 
 
 def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -46,9 +59,9 @@ def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
                           "ULog; default NAME.json beside NAME.ulg")
     upd.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
                      help="unit of a CSV log's time column (default s)")
-    upd.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
+    upd.add_argument("--jitter-tol", type=finite_float, default=None, metavar="SECONDS",
                      help="timestamp-jitter tolerance (default dt/4)")
-    upd.add_argument("--start", type=float, default=None, metavar="SECONDS",
+    upd.add_argument("--start", type=finite_float, default=None, metavar="SECONDS",
                      help="log time of the trial's first sample (default: see the docs)")
     upd.add_argument("--export", action="append", default=[], metavar="PATH",
                      help="also export the next input + prediction (.csv, .npz, bag dir)")
@@ -62,15 +75,10 @@ def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_update(args: argparse.Namespace) -> int:
     """Run ``ilc-opt update`` (see the module docstring)."""
-    from ._atomic import check_not_input
     from .logs.update import update_from_log
     from .problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
-    inputs = {"the trial log": args.trial, "the problem file": path,
-              "the applied input": args.applied, "the flight record": args.flight}
-    for option, out in [("--out", args.out), *(("--export", e) for e in args.export)]:
-        check_not_input(out, inputs, option=option)
     problem = build_problem(path, **parse_settings(args.settings))
     update_from_log(
         problem, args.trial, args.out, exports=args.export, fmt=args.format,
@@ -79,5 +87,6 @@ def cmd_update(args: argparse.Namespace) -> int:
         flight=args.flight, check_limits=args.check_limits,
         signal_source="model" if args.model_signals else "measured",
         report=lambda line: print(line, flush=True),
-        warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr))
+        warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr),
+        protect={"the problem file": path})
     return 0

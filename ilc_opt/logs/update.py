@@ -26,8 +26,9 @@ from typing import Any, cast
 
 import numpy as np
 
+from .._atomic import check_output_file, check_outputs
 from ..errors import ConstraintError, IlcError, ValueRangeError
-from .export import NextTrial, export_next
+from .export import NextTrial, export_format, export_next
 from .flight_record import read_flight_record, record_beside
 from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
@@ -312,6 +313,18 @@ class LogUpdate:
     written: tuple[Path, ...]
 
 
+def _check_export(option: str, path: str | Path, fmt: str | None) -> None:
+    """Refuse, before any work, an output ``path`` that :func:`export_next` could not write
+    in ``fmt`` (default from the suffix): not a file name, or a bag directory that exists."""
+    fmt = fmt or export_format(path)
+    if fmt == "bag":
+        if str(path).strip() == "" or Path(path).exists() or Path(path).is_symlink():
+            raise ValueRangeError(f"{option} {str(path)!r}: a bag directory of that name "
+                                  "exists already (or the name is empty)")
+    else:
+        check_output_file(path, option)
+
+
 def update_from_log(
     problem: Any,
     log: str | Path,
@@ -330,6 +343,7 @@ def update_from_log(
     signal_source: str = "measured",
     report: Callable[[str], None] | None = None,
     warn: Callable[[str], None] | None = None,
+    protect: Mapping[str, str | Path | None] | None = None,
 ) -> LogUpdate:
     """One learning update from a logged trial: the whole of ``ilc-opt update``.
 
@@ -345,9 +359,23 @@ def update_from_log(
     The reading options are those of :func:`read_trial`; ``signal_source="model"`` is the
     opt-in of :func:`learn_from_trial` to take the auxiliary signals the log lacks from
     the model.
+
+    Before anything is read, every output is checked (:func:`ilc_opt._atomic.check_outputs`)
+    against every input -- the log, the input flown and the flight record as resolved
+    (also the record found beside a ULog and the input file it names), and ``protect``
+    (description -> path, e.g. the problem file) -- and against the other outputs, and
+    each must be writable in its format (:func:`_check_export`): no file is written when
+    one of them would fail.
     """
     say = report or (lambda line: None)
     timing = flight_timing(log, fmt=fmt, flight=flight, start=start, applied=applied)
+    outputs = ([("--out", out)] if out is not None else []) + [("--export", e)
+                                                               for e in exports]
+    applied_file = None if isinstance(timing.applied, np.ndarray) else timing.applied
+    check_outputs(outputs, {"the trial log": log, "the applied input": applied_file,
+                            "the flight record": timing.record, **dict(protect or {})})
+    for option, path in outputs:
+        _check_export(option, path, "csv" if option == "--out" else None)
     if timing.record is not None:
         say(f"flight record {timing.record}: sample 0 at {timing.start:.6f} s of the log, "
             f"input from {timing.applied}")
