@@ -37,7 +37,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .cli_update import add_update_parser, cmd_update
+from .cli_update import add_update_parser, cmd_update, finite_float
 from .domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .errors import IlcError
 from .sweep_cli import add_sweep_parser, cmd_sweep
@@ -85,11 +85,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="check and print what would be flown; send nothing")
     fly.add_argument("--record", default=None,
                      help="write the flight record (sample 0, the input flown) here")
-    fly.add_argument("--corridor", type=float, default=2.0, metavar="METRES",
+    fly.add_argument("--corridor", type=finite_float, default=2.0, metavar="METRES",
                      help="largest distance of a setpoint from the task's path")
-    fly.add_argument("--min-altitude", type=float, default=0.5, metavar="METRES",
+    fly.add_argument("--min-altitude", type=finite_float, default=0.5, metavar="METRES",
                      help="lowest setpoint altitude above the take-off point")
-    fly.add_argument("--timeout", type=float, default=30.0, metavar="SECONDS",
+    fly.add_argument("--timeout", type=finite_float, default=30.0, metavar="SECONDS",
                      help="how long to wait for the vehicle's heartbeat")
     fly.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")

@@ -325,6 +325,10 @@ def assemble_trial(
         raise ValueRangeError(f"jitter tolerance {tol:g} s: must be in [0, dt/2) = "
                               f"[0, {dt / 2:g}) s")
     gap = 10 * dt if max_gap is None else float(max_gap)
+    if not (np.isfinite(gap) and gap > 0):
+        raise ValueRangeError(f"max gap {gap:g} s: must be finite and > 0")
+    if start is not None and not np.isfinite(start):
+        raise ValueRangeError(f"start {start!r}: the log time of sample 0 must be finite")
 
     def find(label: str) -> Series | None:
         s = _lookup(series, cmap.get(label, label))
