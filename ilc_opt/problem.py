@@ -155,6 +155,7 @@ class Problem:
                 raise ValueRangeError(
                     f"problem {self.name!r}: the {what} is built for dt={odt}, "
                     f"the model has dt={self.dt}")
+        self._check_plant()
         if self.constraints is None:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
@@ -163,6 +164,26 @@ class Problem:
         # constraint groups are predicted from (the others are checked on their first trial)
         check_measured_signals(self.model, getattr(self.law, "constraints", ()),
                                plant=self.plant if isinstance(self.plant, Plant) else None)
+
+    def _check_plant(self) -> None:
+        """A plant that simulates a model (``plant.model``) is checked like the filters and
+        the law: its sample time must be the problem's and its input and output labels the
+        learning model's (it is driven by the model's inputs and measured in its outputs)."""
+        plant_model = getattr(self.plant, "model", None)
+        if plant_model is None or self.model is None:
+            return
+        pdt = getattr(plant_model, "dt", None)
+        if pdt is not None and not _same_dt(pdt, self.dt):  # type: ignore[arg-type]
+            raise ValueRangeError(
+                f"problem {self.name!r}: the plant is built for dt={pdt}, the model has "
+                f"dt={self.dt}")
+        for kind in ("input_labels", "output_labels"):
+            theirs = tuple(getattr(plant_model, kind, None) or ())
+            ours = tuple(getattr(self.model, kind))
+            if theirs and theirs != ours:
+                raise ValueRangeError(
+                    f"problem {self.name!r}: the plant's {kind.replace('_', ' ')} "
+                    f"{list(theirs)} differ from the model's {list(ours)}")
 
     def signal_units(self) -> dict[str, str]:
         """Unit of every label the problem declares one for: the domain's ``units``, then
@@ -350,6 +371,7 @@ def check_problem(problem: Problem, trials: int | None = None, *,
 
     trials = problem.trials if trials is None else int(trials)
     ref, model = problem.reference, problem.model
+    ref.check_trackable(f"problem {problem.name!r}: reference")
     N, ny = ref.N, ref.ny
     nx, nu, ns = 0, 0, 0
     if model is not None:

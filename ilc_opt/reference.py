@@ -75,6 +75,21 @@ class Reference:
     def ny(self) -> int:
         return self.mask.shape[1]
 
+    def check_trackable(self, name: str = "reference") -> None:
+        """Refuse a reference a run cannot learn from: no sample (``N = 0``) or no tracked
+        entry (an all-false mask: every error would be zero, the run a fake success).
+
+        Raises
+        ------
+        ShapeError, ValueRangeError
+            The message names ``name`` and the remedy.
+        """
+        if self.N == 0:
+            raise ShapeError(f"{name}: has no sample (N = 0); a trial needs T >= dt")
+        if not self.mask.any():
+            raise ValueRangeError(f"{name}: tracks nothing (its mask is false everywhere); "
+                                  "mark the tracked samples and channels")
+
     @property
     def is_point_to_point(self) -> bool:
         """True when some tracked channel is not tracked at every sample."""

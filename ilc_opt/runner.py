@@ -20,7 +20,7 @@ import numpy as np
 
 from ._validate import as_array
 from ._vec import norm as vec_norm
-from .errors import IlcError, ShapeError
+from .errors import IlcError, ShapeError, ValueRangeError
 from .laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
 from .ltv import LTV
@@ -229,7 +229,8 @@ def run_trials(
     plant : a :class:`Plant` or a callable ``u -> y``.
     reference : targets and tracked entries, ``(N, ny)``.
     law : the learning law.
-    trials : number of trials to run (including those already in ``history``).
+    trials : number of trials to run (including those already in ``history``), >= 1; the
+        reference must track something (:meth:`Reference.check_trackable`).
     u0 : first-trial input ``(N, nu)`` (default zeros).
     x0 : model initial state for linearising when the plant returns no states.
     model_exog : the model's known exogenous inputs (e.g. the controller reference).
@@ -272,6 +273,9 @@ def run_trials(
     True
     """
     plant = as_plant(plant)
+    if isinstance(trials, bool) or not isinstance(trials, int | np.integer) or trials < 1:
+        raise ValueRangeError(f"trials: must be an integer >= 1, got {trials!r}")
+    reference.check_trackable()
     N, ny = reference.N, reference.ny
     nu = model.nu if model is not None else (ltv.nu if ltv is not None else None)
     if nu is None and history is not None and history.records:
