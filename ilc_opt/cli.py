@@ -17,7 +17,8 @@
 ``PROBLEM`` is a path to a problem file or the name of one in ``./problems``. Bad
 options, unknown ``--set`` keys and bad values give a one-line error and exit code 2;
 a run that diverges or whose solver fails exits with 1 after saving every finished trial;
-Ctrl-C records the status ``"interrupted"`` and exits with 130.
+Ctrl-C records the status ``"interrupted"`` and exits with 130, saying how many finished
+trials (or sweep runs) were saved.
 
 ``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there
 or the results of a different run (``--force`` to replace), and ``--resume`` refuses to
@@ -29,6 +30,7 @@ one is named with ``--problem``.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -39,7 +41,7 @@ from pathlib import Path
 
 from .cli_update import add_update_parser, cmd_update, finite_float
 from .domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
-from .errors import IlcError
+from .errors import IlcError, Interrupted
 from .sweep_cli import add_sweep_parser, cmd_sweep
 
 __all__ = ["main"]
@@ -259,7 +261,8 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
     except KeyboardInterrupt:
         done = len(store.trial_files())
         store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")
-        raise
+        raise Interrupted(f"interrupted; {done} finished trial(s) saved in {store.directory}"
+                          + (" (use --resume)" if done else "")) from None
     except BaseException as exc:  # record the cause, keep the trials, then report it
         store.set_status("failed", f"{type(exc).__name__}: {exc}")
         raise
@@ -361,6 +364,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _usable_matplotlib_backend() -> str | None:
+    """Make an unknown ``MPLBACKEND`` harmless: matplotlib refuses to import under it (a
+    traceback even when nothing is drawn), so it is replaced by ``Agg`` -- the toolkit
+    draws files only -- before anything imports matplotlib; returns the note to show."""
+    name = os.environ.get("MPLBACKEND")
+    if not name or "matplotlib" in sys.modules:
+        return None
+    try:
+        import matplotlib  # noqa: F401
+    except ValueError:
+        for mod in [m for m in sys.modules if m.partition(".")[0] == "matplotlib"]:
+            del sys.modules[mod]  # the failed import's partial modules
+        os.environ["MPLBACKEND"] = "Agg"
+        return f"MPLBACKEND={name!r} is not a matplotlib backend; drawing with 'Agg'"
+    return None
+
+
 COMMANDS = {"run": cmd_run, "update": cmd_update, "fly": cmd_fly, "list": cmd_list,
             "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
@@ -368,14 +388,18 @@ COMMANDS = {"run": cmd_run, "update": cmd_update, "fly": cmd_fly, "list": cmd_li
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-opt`` console script."""
     args = _parser().parse_args(argv)
+    note = _usable_matplotlib_backend()
+    if note and not getattr(args, "no_plots", False):
+        print(f"ilc-opt: warning: {note}", file=sys.stderr)
     try:
         return COMMANDS[args.command](args)
     except IlcError as exc:
         msg = str(exc).strip().replace("\n", "; ")
         print(f"ilc-opt: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("ilc-opt: interrupted; finished trials are saved (use --resume)", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # what was saved is said by the command that saved it
+        print(f"ilc-opt: {exc if isinstance(exc, Interrupted) else 'interrupted'}",
+              file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as exc:  # full or read-only disk, a file where a directory should be, ...
         where = f"{exc.filename}: " if exc.filename else ""

@@ -8,6 +8,7 @@ argument (and its shape, label or segment) so the fix is obvious without a trace
 from __future__ import annotations
 
 __all__ = [
+    "Interrupted",
     "IlcError",
     "ShapeError",
     "LabelError",
@@ -84,3 +85,8 @@ class ProblemFileError(IlcError):
 
 class OutputPathError(IlcError, ValueError):
     """An output path cannot be used: it resolves to an input, or is not writable."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C ended a command after it saved something; the message says what and where
+    (a plain KeyboardInterrupt: nothing was saved)."""

@@ -267,7 +267,10 @@ def load_problem_module(path: str | Path) -> ModuleType:
     sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:  # user code: report the file and the error
+    except KeyboardInterrupt:
+        sys.modules.pop(spec.name, None)
+        raise
+    except BaseException as exc:  # user code (also sys.exit()): report the file and the error
         sys.modules.pop(spec.name, None)
         raise ProblemFileError(f"problem file {str(path)!r} failed to import: {exc!r}") from exc
     finally:
@@ -283,12 +286,16 @@ def load_problem_module(path: str | Path) -> ModuleType:
 
 
 def problem_description(path: str | Path) -> str:
-    """First line of the problem file's docstring (without importing dependencies)."""
+    """First line of the problem file's docstring (without importing dependencies).
+
+    The file is read as Python reads it: UTF-8 unless a PEP 263 coding line says otherwise;
+    a file that does not decode, or does not parse, is described as unreadable with the
+    reason."""
     import ast
 
     try:
-        doc = ast.get_docstring(ast.parse(Path(path).read_text()))
-    except (OSError, SyntaxError) as exc:
+        doc = ast.get_docstring(ast.parse(Path(path).read_bytes()))
+    except (OSError, SyntaxError, ValueError) as exc:  # ValueError: e.g. a NUL byte
         return f"(unreadable: {exc})"
     return (doc or "").strip().splitlines()[0] if doc else ""
 
@@ -454,9 +461,9 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
     module = load_problem_module(path)
     try:
         problem = module.build(**overrides)
-    except IlcError:
+    except (IlcError, KeyboardInterrupt):
         raise
-    except Exception as exc:  # user code: name the file
+    except BaseException as exc:  # user code (also sys.exit()): name the file
         raise ProblemFileError(f"problem file {str(path)!r}: build() failed: {exc!r}") from exc
     if not isinstance(problem, Problem):
         raise ProblemFileError(

@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import ValueRangeError
+from .errors import Interrupted, ValueRangeError
 
 __all__ = ["add_sweep_parser", "cmd_sweep", "parse_grid"]
 
@@ -86,11 +86,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("results") / f"{path.stem}_sweep"
     if args.retry_failed and not args.resume:
         raise ValueRangeError("--retry-failed needs --resume")
-    result = run_sweep(path, parse_grid(args.grid), seeds=args.seeds, trials=args.trials,
-                       workers=args.workers, scheduler=args.scheduler, out=out,
-                       resume=args.resume, settings=parse_settings(args.settings),
-                       retry_failed=args.retry_failed, progress=not args.quiet,
-                       plots=not args.no_plots, force=args.force)
+    try:
+        result = run_sweep(path, parse_grid(args.grid), seeds=args.seeds, trials=args.trials,
+                           workers=args.workers, scheduler=args.scheduler, out=out,
+                           resume=args.resume, settings=parse_settings(args.settings),
+                           retry_failed=args.retry_failed, progress=not args.quiet,
+                           plots=not args.no_plots, force=args.force)
+    except KeyboardInterrupt:
+        from .sweep.storage import ROWS_FILE, read_rows
+
+        done = len(read_rows(out)) if (out / ROWS_FILE).is_file() else 0
+        raise Interrupted(f"interrupted; {done} finished run(s) in {out / ROWS_FILE}"
+                          + (" (--resume continues)" if done else "")) from None
     print()
     print(result.table())
     failed = result.failed
