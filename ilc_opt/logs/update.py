@@ -316,13 +316,14 @@ class LogUpdate:
 def _check_export(option: str, path: str | Path, fmt: str | None) -> None:
     """Refuse, before any work, an output ``path`` that :func:`export_next` could not write
     in ``fmt`` (default from the suffix): not a file name, or a bag directory that exists."""
+    if str(path).strip() == "":
+        check_output_file(path, option)  # refuses the empty name
     fmt = fmt or export_format(path)
-    if fmt == "bag":
-        if str(path).strip() == "" or Path(path).exists() or Path(path).is_symlink():
-            raise ValueRangeError(f"{option} {str(path)!r}: a bag directory of that name "
-                                  "exists already (or the name is empty)")
-    else:
+    if fmt != "bag":
         check_output_file(path, option)
+    elif Path(path).exists() or Path(path).is_symlink():
+        raise ValueRangeError(f"{option} {str(path)!r}: a bag directory of that name exists "
+                              "already")
 
 
 def update_from_log(
