@@ -24,7 +24,8 @@ from pathlib import Path
 from .errors import OutputPathError
 
 __all__ = ["TMP_PREFIX", "atomic_write", "atomic_write_text", "open_append",
-           "check_output_file", "check_not_input", "check_outputs", "same_file"]
+           "check_output_file", "check_output_dir", "check_not_input", "check_outputs",
+           "same_file"]
 
 #: prefix of the temporary files (readers skip files that start with it)
 TMP_PREFIX = ".tmp-"
@@ -113,6 +114,17 @@ def check_output_file(path: str | Path, option: str = "--out") -> Path:
         raise OutputPathError(f"{option} {str(p)!r}: {str(parent)!r} is a file, not a "
                               "directory")
     return p
+
+
+def check_output_dir(text: str | None, default: Path, option: str = "--out") -> Path:
+    """The output directory ``text`` (``default`` when None); an empty name, which would
+    mean the current directory, is refused."""
+    if text is None:
+        return default
+    if str(text).strip() == "":
+        raise OutputPathError(f"{option} '': empty directory name (use {option} . for the "
+                              "current directory)")
+    return Path(text)
 
 
 def same_file(a: str | Path, b: str | Path) -> bool:

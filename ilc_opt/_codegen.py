@@ -35,6 +35,8 @@ from typing import TypeVar
 
 import casadi as ca
 
+from .errors import ValueRangeError
+
 __all__ = ["AUTO_MIN_N", "NATIVE_FLAGS", "c_source", "cache_dir", "casadi_source", "codegen_mode",
            "compiled", "load_compiled", "shared_library", "use_codegen"]
 
@@ -53,9 +55,15 @@ NATIVE_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
 
 
 def codegen_mode() -> str:
-    """``'0'``, ``'1'`` or ``'auto'`` from ``ILC_OPT_CODEGEN`` (default ``'auto'``)."""
-    v = os.environ.get("ILC_OPT_CODEGEN", "auto").strip().lower()
-    return {"off": "0", "false": "0", "no": "0", "on": "1", "true": "1", "yes": "1"}.get(v, v)
+    """``'0'``, ``'1'`` or ``'auto'`` from ``ILC_OPT_CODEGEN`` (default ``'auto'``; also
+    ``off/false/no`` and ``on/true/yes``); any other value raises ValueRangeError."""
+    text = os.environ.get("ILC_OPT_CODEGEN", "auto")
+    v = text.strip().lower()
+    mode = {"off": "0", "false": "0", "no": "0", "on": "1", "true": "1", "yes": "1"}.get(v, v)
+    if mode not in ("0", "1", "auto"):
+        raise ValueRangeError(f"ILC_OPT_CODEGEN={text[:40]!r}: expected 0, 1 or auto "
+                              "(or off/on)")
+    return mode
 
 
 def use_codegen(N: int, setting: bool | None = None) -> bool:

@@ -158,6 +158,7 @@ def _new_warnings(row: dict, seen: set[str]) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from ._atomic import check_output_dir
     from .metrics import metric_registry
     from .problem import build_problem, check_problem, parse_settings, resolve_problem
     from .report import plot_files
@@ -175,7 +176,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                                           if len(missing) > 6 else "")
         print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
               "Problem(units={...})", file=sys.stderr)
-    out = Path(args.out) if args.out else Path("results") / path.stem
+    out = check_output_dir(args.out, Path("results") / path.stem)
     registry = metric_registry(problem)
     if args.resume and not out.is_dir():
         raise IlcError(f"{out}: nothing to resume (no such directory)")
@@ -294,7 +295,7 @@ def _labels(problem) -> dict:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from ._validate import check_positive
-    from .logs.csv_log import read_csv_series
+    from .logs.csv_log import read_csv_inputs
     from .problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
@@ -303,17 +304,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if not callable(fly):
         raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
                        "defines no fly)")
-    import numpy as np
-
     check_positive("--corridor", args.corridor)
     check_positive("--min-altitude", args.min_altitude)
-    cols = read_csv_series(args.input)
     assert problem.model is not None  # a domain that flies has a model
-    labels = problem.model.input_labels
-    absent = [lab for lab in labels if lab not in cols]
-    if absent:
-        raise IlcError(f"--input {args.input}: no column(s) {absent}")
-    u = np.stack([cols[lab].v for lab in labels], axis=1)
+    u = read_csv_inputs(args.input, problem.model.input_labels, "--input")
     check_positive("--timeout", args.timeout)
     return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
                    corridor=args.corridor, min_altitude=args.min_altitude,
@@ -335,11 +329,12 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    from ._atomic import check_output_dir
     from .problem import build_problem, resolve_problem
     from .report import draw_plots, plot_files
     from .results import ResultStore
 
-    store = ResultStore(args.directory)
+    store = ResultStore(check_output_dir(args.directory, Path("."), "plot"))
     summary = store.summary()
     problem = None
     if args.problem:  # only a file the user names is imported: a results directory is data
@@ -392,6 +387,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if note and not getattr(args, "no_plots", False):
         print(f"ilc-opt: warning: {note}", file=sys.stderr)
     try:
+        if "ILC_OPT_CODEGEN" in os.environ:  # a bad value is named before any work
+            from ._codegen import codegen_mode
+
+            codegen_mode()
         return COMMANDS[args.command](args)
     except IlcError as exc:
         msg = str(exc).strip().replace("\n", "; ")

@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ._validate import as_array, check_positive
-from .errors import ShapeError
+from .errors import ShapeError, ValueRangeError
 from .model import Model
 
 __all__ = [
@@ -198,6 +198,9 @@ class SimulatedPlant:
         self.x0 = as_array("x0", self.x0, (self.model.nx,))
         self._p = self.model.params(dict(self.params))
         check_positive("input_noise", self.input_noise, allow_zero=True)
+        if (isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer)
+                or self.seed < 0):  # numpy refuses it only at the first trial otherwise
+            raise ValueRangeError(f"seed: must be an integer >= 0, got {self.seed!r}")
 
     def exogenous(self, N: int, trial: int) -> np.ndarray:
         """Exogenous inputs of trial ``trial``: the repeating part plus gusts."""

@@ -300,6 +300,11 @@ def problem_description(path: str | Path) -> str:
     return (doc or "").strip().splitlines()[0] if doc else ""
 
 
+def _shown(text: str, limit: int = 60) -> str:
+    """``text`` for a one-line message: cut after ``limit`` characters, saying how long."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def _convert(key: str, text: str, default: Any) -> Any:
     """Convert a ``--set`` string to the type of the default value."""
     try:
@@ -321,7 +326,7 @@ def _convert(key: str, text: str, default: Any) -> Any:
             return type(default)(float(v) for v in text.split(","))
     except ValueError:
         raise ValueRangeError(
-            f"--set {key}={text}: expected {type(default).__name__} "
+            f"--set {key}={_shown(text)}: expected {type(default).__name__} "
             f"(default {default!r})") from None
     return text
 
@@ -346,7 +351,7 @@ def check_setting(key: str, value: Any, *, source: str = "--set", text: str | No
                 continue
             if not np.isfinite(v) or v < bound or (strict and v == bound):
                 rel = ">" if strict else ">="
-                shown = repr(value) if text is None else text
+                shown = _shown(repr(value) if text is None else text)
                 raise ValueRangeError(
                     f"{source} {key}={shown}: must be finite and {rel} {bound:g}")
     return value
@@ -437,7 +442,7 @@ def parse_settings(pairs: list[str]) -> dict[str, str]:
     out = {}
     for item in pairs:
         if "=" not in item:
-            raise ValueRangeError(f"--set {item!r}: expected key=value")
+            raise ValueRangeError(f"--set {_shown(item)!r}: expected key=value")
         k, v = item.split("=", 1)
         out[k.strip()] = v.strip()
     return out

@@ -79,11 +79,12 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``ilc-opt sweep``; returns the exit code (see the module docstring)."""
+    from ._atomic import check_output_dir
     from .problem import parse_settings, resolve_problem
     from .sweep import run_sweep
 
     path = resolve_problem(args.problem)
-    out = Path(args.out) if args.out else Path("results") / f"{path.stem}_sweep"
+    out = check_output_dir(args.out, Path("results") / f"{path.stem}_sweep")
     if args.retry_failed and not args.resume:
         raise ValueRangeError("--retry-failed needs --resume")
     try:

@@ -21,16 +21,17 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LabelError, ShapeError, ValueRangeError
-from .trial_log import Series, to_seconds
+from .trial_log import Series, check_log_file, to_seconds
 
-__all__ = ["CsvTable", "read_csv_table", "read_csv_columns", "read_csv_series"]
+__all__ = ["CsvTable", "read_csv_table", "read_csv_columns", "read_csv_series",
+           "read_csv_inputs"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ def _where(path: Path) -> str:
 
 def _decode(path: Path) -> str:
     where = _where(path)
+    check_log_file(path, where)
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -71,6 +73,12 @@ def _decode(path: Path) -> str:
 
 
 def _check_header(where: str, header: list[str]) -> None:
+    if len(header) == 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if sep in header[0]:
+                raise ValueRangeError(
+                    f"{where}: the header {header[0][:60]!r} is separated by {name}; the log "
+                    "format is comma-separated with a decimal point (re-export it as CSV)")
     empty = [j + 1 for j, h in enumerate(header) if not h]
     if empty:
         raise LabelError(f"{where}: header column(s) {empty} have no name")
@@ -178,10 +186,13 @@ def _stamps(table: CsvTable, column: str) -> np.ndarray:
 
 
 def read_csv_series(path: str | Path, time_column: str = "time", time_unit: str = "s",
-                    max_rows: int | None = None) -> dict[str, Series]:
-    """Every column of a CSV as a :class:`Series` on the time column [s from the first
-    stamp], in header order; empty cells are dropped per column (the module docstring has
-    the format, :func:`read_csv_table` the errors and ``max_rows``)."""
+                    max_rows: int | None = None, columns: Collection[str] | None = None,
+                    ) -> dict[str, Series]:
+    """Every column of a CSV (only those named in ``columns``, when given: a column the
+    caller does not use may hold anything, e.g. notes) as a :class:`Series` on the time
+    column [s from the first stamp], in header order; empty cells are dropped per column
+    (the module docstring has the format, :func:`read_csv_table` the errors and
+    ``max_rows``)."""
     table = read_csv_table(path, max_rows=max_rows)
     if time_column not in table.columns:
         raise LabelError(f"{table.where}: no time column {time_column!r}; columns: "
@@ -189,9 +200,34 @@ def read_csv_series(path: str | Path, time_column: str = "time", time_unit: str 
     t = to_seconds(_stamps(table, time_column), time_unit)
     out = {}
     for name, cells in table.columns.items():
-        if name == time_column:
+        if name == time_column or (columns is not None and name not in columns):
             continue
         v = _numbers(table, name)
         keep = np.array([c != "" for c in cells], dtype=bool)
         out[name] = Series(t[keep], v[keep], name)
+    return out
+
+
+def read_csv_inputs(path: str | Path, labels: Sequence[str], option: str) -> np.ndarray:
+    """The input file ``path`` (``--applied``, ``fly --input``: what ``update --out``
+    wrote) as an ``(N, len(labels))`` array in ``labels`` order.
+
+    Every label needs a column with a finite number in every row (an input is flown as it
+    is: nothing is interpolated); the message names ``option``, the file and the cell.
+    """
+    table = read_csv_table(path)
+    where = f"{option} {str(path)!r}"
+    absent = [lab for lab in labels if lab not in table.columns]
+    if absent:
+        raise LabelError(f"{where}: no column(s) {absent}; columns: {list(table.columns)}")
+    out = np.empty((len(table.lines), len(labels)))
+    for j, lab in enumerate(labels):
+        v = _numbers(table, lab)
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.argmax(bad))
+            cell = table.columns[lab][i]
+            raise ValueRangeError(f"{where}: line {table.lines[i]}, column {lab!r}: "
+                                  f"{cell or 'an empty cell'!r} is not a finite input")
+        out[:, j] = v
     return out

@@ -42,8 +42,11 @@ missing states (for instance the internal states ``ctrl_z*`` of a PID in the loo
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -56,6 +59,7 @@ if TYPE_CHECKING:
 __all__ = [
     "TIME_UNITS",
     "DEFAULT_JITTER_FRACTION",
+    "check_log_file",
     "Series",
     "TrialLayout",
     "TrialData",
@@ -190,6 +194,48 @@ class TrialData:
         if not labels or any(lab not in self.signals for lab in labels):
             return None
         return np.stack([self.signals[lab] for lab in labels], axis=1)
+
+
+def check_log_file(path: str | Path, where: str) -> Path:
+    """Return ``Path(path)`` if it is a regular file, else raise ValueRangeError naming
+    ``where`` and what it is (missing, a directory, a FIFO, ...): a FIFO would block the
+    reader forever, a directory is not "no such file"."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise ValueRangeError(f"{where}: no such file") from None
+    except OSError as exc:
+        raise ValueRangeError(f"{where}: cannot be read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(mode):
+        kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)"
+                if stat.S_ISFIFO(mode) else "not a regular file")
+        raise ValueRangeError(f"{where}: is {kind}; give a log file")
+    return path
+
+
+def _names(series: Mapping[str, Series], limit: int = 12) -> str:
+    """The first ``limit`` signal names of a log, for a message."""
+    names = list(series)
+    shown = ", ".join(names[:limit]) + (f", ... ({len(names)} signals)"
+                                        if len(names) > limit else "")
+    return shown or "none"
+
+
+def _time_unit_hint(series: Sequence[Series], dt: float) -> None:
+    """Refuse signals sampled about 1e3, 1e6 or 1e9 times more slowly than ``dt``: stamps
+    in ms, us or ns read as seconds (the gap check would fail without naming the cause)."""
+    for s in series:
+        steps = np.diff(np.asarray(s.t, float))
+        if steps.size == 0:
+            continue
+        step = float(np.median(steps))
+        for unit in ("ms", "us", "ns"):
+            ratio = step * TIME_UNITS[unit] / dt
+            if 0.5 <= ratio <= 2.0:
+                raise ValueRangeError(
+                    f"log signal {s.source!r}: a sample every {step:g} time units, but the "
+                    f"trial's dt is {dt:g} s: are the stamps in {unit}? (--time-unit {unit})")
 
 
 def to_seconds(stamps: np.ndarray, unit: str, origin: int | float | None = None
@@ -350,8 +396,10 @@ def assemble_trial(
     if missing:
         named = [f"{lab} (as {cmap[lab]!r})" if lab in cmap else lab for lab in missing]
         raise LabelError(f"trial log {source!r}: no signal for {named}; map them with "
-                         "--map label=source (inputs may come from --applied)")
+                         "--map label=source (inputs may come from --applied); the log has "
+                         f"{_names(series)}")
     required = [*in_series.values(), *out_series.values()]
+    _time_unit_hint(required, dt)
     if start is None:
         start = max(float(s.t[0]) for s in required) if required else 0.0
     grid = start + dt * np.arange(N)
@@ -392,7 +440,7 @@ def assemble_trial(
             s = find(name)
             if s is None:
                 raise LabelError(f"trial log {source!r}: --map {name}={cmap[name]}: no such "
-                                 "signal in the log")
+                                 f"signal in the log; it has {_names(series)}")
             extra[name] = on_grid(name, s, "linear")
     absent = [lab for lab in layout.state_labels if lab not in states]
     if layout.state_labels and not absent:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ValueRangeError
-from .trial_log import Series, to_seconds
+from .trial_log import Series, check_log_file, to_seconds
 
 __all__ = ["read_ulog_series", "ulog_start_us"]
 
@@ -33,9 +33,7 @@ def _pyulog():
 def read_ulog_series(path: str | Path) -> dict[str, Series]:
     """Every numeric topic field of a ULog file as a Series (see the module docstring)."""
     ULog = _pyulog()
-    path = Path(path)
-    if not path.is_file():
-        raise ValueRangeError(f"ULog {str(path)!r}: no such file")
+    path = check_log_file(path, f"ULog {str(path)!r}")
     try:
         log = ULog(str(path))
     except Exception as exc:  # pyulog raises plain exceptions on a corrupt file
@@ -60,6 +58,7 @@ def ulog_start_us(path: str | Path) -> int:
     """The ULog's start stamp [us]: the origin of :func:`read_ulog_series`' times (PX4's
     boot clock)."""
     ULog = _pyulog()
+    check_log_file(path, f"ULog {str(path)!r}")
     try:
         return int(ULog(str(path), message_name_filter_list=[]).start_timestamp)
     except Exception as exc:  # pyulog raises plain exceptions on a corrupt file

@@ -77,23 +77,23 @@ def read_trial(
     or a CSV with the input labels (e.g. the ``update`` export the trial flew).
     ``time_unit`` applies to CSV logs (ULog stamps are microseconds, bags nanoseconds).
     """
-    from .csv_log import read_csv_series
+    from .csv_log import read_csv_inputs, read_csv_series
 
     layout = TrialLayout.from_problem(problem)
     cmap = parse_column_map(column_map)
     fmt = fmt or trial_format(path)
     u_applied = None
     if applied is not None and not isinstance(applied, np.ndarray):
-        cols = read_csv_series(applied)
-        absent = [lab for lab in layout.input_labels if lab not in cols]
-        if absent:
-            raise ValueRangeError(f"--applied {str(applied)!r}: no column(s) {absent}")
-        u_applied = np.stack([cols[lab].v for lab in layout.input_labels], axis=1)
+        u_applied = read_csv_inputs(applied, layout.input_labels, "--applied")
     elif applied is not None:
         u_applied = np.asarray(applied, dtype=float)
     pre = _preset(preset, layout, problem)
     if fmt == "csv":
-        series = read_csv_series(path, time_unit=time_unit)
+        # only the columns the trial can use are numbers; a preset may use any column
+        used = None if pre is not None else {
+            *layout.input_labels, *layout.output_labels, *layout.state_labels,
+            *layout.signal_labels, *(src.removeprefix("-") for src in cmap.values())}
+        series = read_csv_series(path, time_unit=time_unit, columns=used)
         start = 0.0 if start is None else start  # sample 0 at the first stamp
     elif fmt == "ulog":
         from .ulog import read_ulog_series
