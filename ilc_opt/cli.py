@@ -307,7 +307,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     check_positive("--corridor", args.corridor)
     check_positive("--min-altitude", args.min_altitude)
     assert problem.model is not None  # a domain that flies has a model
-    u = read_csv_inputs(args.input, problem.model.input_labels, "--input")
+    u = read_csv_inputs(args.input, problem.model.input_labels, "--input",
+                        units=problem.signal_units())
     check_positive("--timeout", args.timeout)
     return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
                    corridor=args.corridor, min_altitude=args.min_altitude,
@@ -330,15 +331,27 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from ._atomic import check_output_dir
+    from ._manifest import run_identity
     from .problem import build_problem, resolve_problem
-    from .report import draw_plots, plot_files
-    from .results import ResultStore
+    from .report import CORE_PLOT_FILES, draw_plots, plot_files
+    from .results import ResultsError, ResultStore
 
     store = ResultStore(check_output_dir(args.directory, Path("."), "plot"))
-    summary = store.summary()
+    try:
+        summary = store.summary()
+    except ResultsError as exc:
+        if not store.trial_files():
+            raise
+        raise ResultsError(f"{exc}; its trials are intact: `ilc-opt run PROBLEM --out "
+                           f"{store.directory} --resume` rebuilds it") from None
     problem = None
     if args.problem:  # only a file the user names is imported: a results directory is data
         path = resolve_problem(args.problem)
+        recorded_sha = (store.recorded_identity() or {}).get("problem_sha256")
+        if recorded_sha and run_identity("", {}, path)["problem_sha256"] != recorded_sha:
+            raise IlcError(f"--problem {str(path)!r}: not the problem file the run in "
+                           f"{store.directory} was recorded with (its content differs); "
+                           "name that file, or plot without --problem")
         recorded = summary.get("settings") or {}
         try:
             problem = build_problem(path, **dict(recorded))
@@ -348,7 +361,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
     with store.locked():
         store.claim(plot_files(problem))
         written = draw_plots(Path(args.directory), problem=problem)
+        names = {p.name for p in written}
+        # the problem's own plots (constraints, the domain's) of an earlier draw
+        stale = [n for n in sorted(store.owned_files()) if n.endswith(".png")
+                 and n not in names and (n == "constraints.png" or n not in CORE_PLOT_FILES)
+                 and (store.directory / n).is_file()]
     print(f"wrote {len(written)} plot(s) in {args.directory}")
+    if stale and problem is None:
+        print(f"ilc-opt: note: {', '.join(stale)} not redrawn (drawn from the problem: plot "
+              "with --problem PROBLEM)", file=sys.stderr)
     return 0
 
 

@@ -439,3 +439,25 @@ def test_property_the_csv_reader_on_encodings_separators_and_comments(names, dat
         if len(names) > 0:
             with pytest.raises(IlcError, match="separated by semicolons"):
                 read_csv_series(path)
+
+
+def test_comment_lines_are_read_alike_on_every_path(tmp_path, cli, lti_trial):
+    log = write_log(tmp_path / "log.csv", lti_trial, prefix="# flight 3\n")
+    lines = log.read_text().splitlines()
+    lines.insert(50, "# a note in the middle of the data")
+    log.write_text("\n".join(lines) + "\n")
+    for options in ([], ["--map", "q=q"]):
+        rc, _, err = cli("update", LTI, "--trial", log, "--out", tmp_path / "n.csv", *options)
+        assert rc == 0, err
+
+
+def test_the_units_line_of_an_input_file_is_checked(tmp_path, cli, lti_trial):
+    log = write_log(tmp_path / "log.csv", lti_trial)
+    assert cli("update", LTI, "--trial", log, "--out", tmp_path / "a.csv")[0] == 0
+    text = (tmp_path / "a.csv").read_text()
+    assert '"f": "N"' in text  # the toolkit's own units line
+    (tmp_path / "a.csv").write_text(text.replace('"f": "N"', '"f": "kN"'))
+    rc, _, err = cli("update", LTI, "--trial", log, "--applied", tmp_path / "a.csv",
+                     "--out", tmp_path / "n.csv")
+    assert rc == 2 and "column 'f' is in 'kN' (its '# units:' line), the problem's 'f' in 'N'" \
+        in one_line(err)

@@ -317,3 +317,33 @@ def test_a_huge_manifest_is_not_parsed(tmp_path, cli, finished):
     man["files"] = [f"f{i}" for i in range(MAX_MANIFEST_BYTES // 4)]
     (out / MANIFEST_FILE).write_text(json.dumps(man))
     assert read_manifest(out) is None
+
+
+# ------------------------------------------------------------------ plot (confusing cases)
+def test_plot_names_the_problem_drawn_plots_it_did_not_redraw(tmp_path, cli, finished):
+    out = copy_dir(finished, tmp_path / "out")
+    assert cli("plot", out, "--problem", LTI)[0] == 0  # constraints.png: needs the problem
+    rc, _, err = cli("plot", out)
+    assert rc == 0 and one_line(err) == ("ilc-opt: note: constraints.png not redrawn (drawn "
+                                         "from the problem: plot with --problem PROBLEM)")
+
+
+def test_plot_refuses_a_problem_file_other_than_the_recorded_one(tmp_path, cli, finished):
+    out = copy_dir(finished, tmp_path / "out")
+    other = tmp_path / "user_lti.py"
+    other.write_text(Path(LTI).read_text() + "\n# edited since the run\n")
+    before = snapshot(out)
+    rc, _, err = cli("plot", out, "--problem", other)
+    assert rc == 2 and "not the problem file the run in" in one_line(err)
+    assert snapshot(out) == before
+
+
+def test_plot_of_a_truncated_summary_names_the_resume_that_rebuilds_it(tmp_path, cli,
+                                                                         finished):
+    out = copy_dir(finished, tmp_path / "out")
+    (out / "summary.json").write_bytes((out / "summary.json").read_bytes()[:100])
+    rc, _, err = cli("plot", out)
+    assert rc == 2 and "--resume` rebuilds it" in one_line(err)
+    rc, _, err = cli("run", LTI, "--trials", "2", "--out", out, "--resume", *QUIET)
+    assert rc == 0, err
+    assert cli("plot", out)[0] == 0

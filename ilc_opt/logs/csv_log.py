@@ -2,15 +2,16 @@
 
 Format: UTF-8 text (a leading byte-order mark is ignored); optional comment lines starting
 with ``#`` (metadata: the toolkit's exports carry their provenance there; skipped by the
-table) and blank lines anywhere; one header row of distinct, non-empty column names; then
-one row per time stamp with as many fields as the header. The time column (default
-``time``) holds floats or integers in ``time_unit``; an **empty cell** means "no sample of
-this column at this time", so a merge of per-topic CSVs at different rates reads as it is
-(each column keeps its own stamps). Any other cell is a number (``nan`` and ``inf`` are
-kept as such: a non-finite sample inside the trial's window is refused when the log is
-resampled, one outside it is ignored). Columns are mapped to the problem's labels with
-``--map label=column`` (a label without a map is looked up under its own name); see
-:mod:`ilc_opt.logs.trial_log` for resampling.
+table; a ``# units: {JSON}`` line declares the columns' units, which must match the
+problem's where a reader is given them) and blank lines anywhere; one header row of
+distinct, non-empty column names; then one row per time stamp with as many fields as the
+header. The time column (default ``time``) holds floats or integers in ``time_unit``; an
+**empty cell** means "no sample of this column at this time", so a merge of per-topic CSVs
+at different rates reads as it is (each column keeps its own stamps). Any other cell is a
+number (``nan`` and ``inf`` are kept as such: a non-finite sample inside the trial's window
+is refused when the log is resampled, one outside it is ignored). Columns are mapped to the
+problem's labels with ``--map label=column`` (a label without a map is looked up under its
+own name); see :mod:`ilc_opt.logs.trial_log` for resampling.
 
 Every error is an :class:`~ilc_opt.errors.IlcError` whose one-line message names the file
 and, where it applies, the line (counted in the file, comments included), the column or
@@ -21,9 +22,11 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Collection, Iterator, Sequence
+import json
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -146,6 +149,28 @@ def read_csv_table(path: str | Path, max_rows: int | None = None) -> CsvTable:
     return CsvTable(path=path, columns=columns, lines=lines, comments=comments)
 
 
+def _check_units(table: CsvTable, units: Mapping[str, str] | None, where: str) -> None:
+    """Refuse a column whose unit, declared in the file's ``# units: {JSON}`` line (the
+    toolkit's exports carry one), differs from ``units`` (label -> the problem's unit);
+    a column or a label without a declared unit is not checked."""
+    if not units:
+        return
+    declared: dict[str, Any] = {}
+    for comment in table.comments:
+        if comment.startswith("units:"):
+            try:
+                parsed = json.loads(comment.split(":", 1)[1])
+            except ValueError:
+                raise ValueRangeError(f"{where}: its '# units:' line is not a JSON object"
+                                      ) from None
+            declared = parsed if isinstance(parsed, dict) else {}
+    for name in table.columns:
+        have, want = declared.get(name), units.get(name)
+        if have and want and have != want:
+            raise ValueRangeError(f"{where}: column {name!r} is in {have!r} (its '# units:' "
+                                  f"line), the problem's {name!r} in {want!r}; convert it")
+
+
 def read_csv_columns(path: str | Path) -> tuple[dict[str, list[str]], list[str]]:
     """The raw cells of a CSV ``{column: [cell, ...]}`` and its ``#`` comment lines."""
     table = read_csv_table(path)
@@ -187,13 +212,15 @@ def _stamps(table: CsvTable, column: str) -> np.ndarray:
 
 def read_csv_series(path: str | Path, time_column: str = "time", time_unit: str = "s",
                     max_rows: int | None = None, columns: Collection[str] | None = None,
-                    ) -> dict[str, Series]:
+                    units: Mapping[str, str] | None = None) -> dict[str, Series]:
     """Every column of a CSV (only those named in ``columns``, when given: a column the
     caller does not use may hold anything, e.g. notes) as a :class:`Series` on the time
     column [s from the first stamp], in header order; empty cells are dropped per column
     (the module docstring has the format, :func:`read_csv_table` the errors and
-    ``max_rows``)."""
+    ``max_rows``). With ``units`` (label -> unit) a column whose ``# units:`` line
+    declares another unit is refused."""
     table = read_csv_table(path, max_rows=max_rows)
+    _check_units(table, units, table.where)
     if time_column not in table.columns:
         raise LabelError(f"{table.where}: no time column {time_column!r}; columns: "
                          f"{list(table.columns)}")
@@ -208,15 +235,19 @@ def read_csv_series(path: str | Path, time_column: str = "time", time_unit: str 
     return out
 
 
-def read_csv_inputs(path: str | Path, labels: Sequence[str], option: str) -> np.ndarray:
+def read_csv_inputs(path: str | Path, labels: Sequence[str], option: str,
+                    units: Mapping[str, str] | None = None) -> np.ndarray:
     """The input file ``path`` (``--applied``, ``fly --input``: what ``update --out``
     wrote) as an ``(N, len(labels))`` array in ``labels`` order.
 
     Every label needs a column with a finite number in every row (an input is flown as it
     is: nothing is interpolated); the message names ``option``, the file and the cell.
+    With ``units`` (label -> unit) a column whose ``# units:`` line declares another unit
+    is refused.
     """
     table = read_csv_table(path)
     where = f"{option} {str(path)!r}"
+    _check_units(table, units, where)
     absent = [lab for lab in labels if lab not in table.columns]
     if absent:
         raise LabelError(f"{where}: no column(s) {absent}; columns: {list(table.columns)}")

@@ -84,7 +84,8 @@ def read_trial(
     fmt = fmt or trial_format(path)
     u_applied = None
     if applied is not None and not isinstance(applied, np.ndarray):
-        u_applied = read_csv_inputs(applied, layout.input_labels, "--applied")
+        u_applied = read_csv_inputs(applied, layout.input_labels, "--applied",
+                                    units=problem_units(problem))
     elif applied is not None:
         u_applied = np.asarray(applied, dtype=float)
     pre = _preset(preset, layout, problem)
@@ -93,7 +94,8 @@ def read_trial(
         used = None if pre is not None else {
             *layout.input_labels, *layout.output_labels, *layout.state_labels,
             *layout.signal_labels, *(src.removeprefix("-") for src in cmap.values())}
-        series = read_csv_series(path, time_unit=time_unit, columns=used)
+        series = read_csv_series(path, time_unit=time_unit, columns=used,
+                                 units=problem_units(problem))
         start = 0.0 if start is None else start  # sample 0 at the first stamp
     elif fmt == "ulog":
         from .ulog import read_ulog_series
