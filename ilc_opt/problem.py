@@ -14,7 +14,8 @@ Settings are checked by name before anything runs (:data:`SETTING_RULES`): noise
 standard deviations, weights, filter frequencies and seeds (``*noise*``, ``*sigma*``,
 ``*std*``, ``q_*``/``r_*``, ``*_hz``, ``seed``) must be >= 0; sample times, durations,
 time constants and trial counts (``dt``, ``T``, ``trials``, ``*tau``) must be > 0. A
-problem file is Python code run with the user's rights: load only files you trust.
+problem file is Python code run with the user's rights: load only files you trust. The
+format, with a complete example, is described in ``docs/problem_files.md``.
 """
 
 from __future__ import annotations
@@ -92,7 +93,8 @@ class Problem:
     ------
     ValueRangeError
         If ``dt`` is missing (no model) or disagrees with the model, the output filter,
-        the law or the domain, or the domain lacks a member of the protocol.
+        the law, the domain or the plant's model (whose input and output labels must be
+        the model's), or the domain lacks a member of the protocol.
 
     Examples
     --------
