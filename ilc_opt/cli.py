@@ -51,6 +51,8 @@ EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130
 #: largest ``--trials`` (every trial rewrites the summary)
 MAX_TRIALS = 100_000
+#: a run whose trial files exceed this size is announced with its estimate
+NOTE_BYTES = 1 << 30
 
 
 class _Parser(argparse.ArgumentParser):
@@ -177,6 +179,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
               "Problem(units={...})", file=sys.stderr)
     out = check_output_dir(args.out, Path("results") / path.stem)
+    _check_result_size(problem, trials, out, quiet=args.quiet)
     registry = metric_registry(problem)
     if args.resume and not out.is_dir():
         raise IlcError(f"{out}: nothing to resume (no such directory)")
@@ -198,6 +201,25 @@ def cmd_run(args: argparse.Namespace) -> int:
         if callable(attach):  # a plant that keeps files of its own (flight logs)
             attach(store.directory, store.claim)
         return _run_trials(args, problem, store, trials, history, registry)
+
+
+def _check_result_size(problem, trials: int, out: Path, *, quiet: bool) -> None:
+    """Refuse a run whose trial files cannot fit on the disk of ``out``; note one above
+    :data:`NOTE_BYTES` (the size is said before the first trial, not found at the end)."""
+    import numpy as np
+
+    from .sizing import check_disk, estimate_result_bytes, format_bytes
+
+    m, ref = problem.model, problem.reference
+    if m is not None:
+        size = estimate_result_bytes(ref.N, m.nx, m.nu, m.ny, len(m.signal_labels), trials)
+    else:
+        nu = 0 if problem.u0 is None else np.shape(problem.u0)[1]
+        size = estimate_result_bytes(ref.N, 0, nu, ref.ny, 0, trials)
+    check_disk(size, out, f"--trials {trials}")
+    if size > NOTE_BYTES and not quiet:
+        print(f"ilc-opt: note: {trials} trial(s) will write about {format_bytes(size)} to "
+              f"{out}", file=sys.stderr)
 
 
 class _SigintLatch:

@@ -29,7 +29,10 @@ from pathlib import Path
 from .errors import ValueRangeError
 
 __all__ = ["WORK_COPIES", "estimate_run_memory", "available_memory", "check_memory",
-           "format_bytes"]
+           "format_bytes", "estimate_result_bytes", "check_disk"]
+
+#: bytes of a trial file besides its arrays (zip headers, the JSON of info and row)
+TRIAL_FILE_OVERHEAD = 8192
 
 #: copies of one sample's Jacobians held during an update (measured, see the module notes)
 WORK_COPIES = 20
@@ -45,6 +48,37 @@ def estimate_run_memory(N: int, nx: int, nu: int, ny: int, ns: int = 0, trials: 
     if lifted:
         total += 8 * ((N * ny) * (N * nu) + 2 * (N * nu) ** 2)
     return int(total)
+
+
+def estimate_result_bytes(N: int, nx: int, nu: int, ny: int, ns: int = 0,
+                          trials: int = 1) -> int:
+    """Estimated size [bytes] of the trial files of a run: per trial the float64 arrays
+    ``u, u_next, y, e, x`` and the signals, :math:`8 N (2 n_u + 2 n_y + n_x + n_s)`, plus
+    :data:`TRIAL_FILE_OVERHEAD`."""
+    per_trial = 8 * int(N) * (2 * nu + 2 * ny + nx + ns) + TRIAL_FILE_OVERHEAD
+    return int(trials) * per_trial
+
+
+def check_disk(estimate: int, directory: str | Path, what: str,
+               free: int | None = None) -> None:
+    """Raise :class:`~ilc_opt.errors.ValueRangeError` if ``estimate`` bytes exceed the free
+    space of the file system of ``directory`` (its nearest existing parent; ``free``
+    default: :func:`shutil.disk_usage`; unknown: no check)."""
+    import shutil
+
+    if free is None:
+        here = Path(directory).absolute()
+        while not here.exists() and here != here.parent:
+            here = here.parent
+        try:
+            free = shutil.disk_usage(here).free
+        except OSError:
+            return
+    if estimate > free:
+        raise ValueRangeError(
+            f"{what}: writes about {format_bytes(estimate)} of trial files, "
+            f"{format_bytes(free)} are free on {directory}; run fewer trials or choose "
+            "another --out")
 
 
 def _meminfo_available(path: Path = Path("/proc/meminfo")) -> int | None:

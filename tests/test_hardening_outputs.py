@@ -22,6 +22,7 @@ import pytest
 
 from ilc_opt._lock import directory_lock
 from ilc_opt.cli import main
+from ilc_opt.errors import IlcError
 from ilc_opt.logs.flight_record import FlightRecordFile, write_flight_record
 from ilc_opt.problem import build_problem
 from ilc_opt.results import LOCK_FILE, MANIFEST_FILE
@@ -347,3 +348,25 @@ def test_plot_of_a_truncated_summary_names_the_resume_that_rebuilds_it(tmp_path,
     rc, _, err = cli("run", LTI, "--trials", "2", "--out", out, "--resume", *QUIET)
     assert rc == 0, err
     assert cli("plot", out)[0] == 0
+
+
+# ------------------------------------------------------------------ the size of a run
+def test_a_run_says_how_much_it_will_write_before_the_first_trial(tmp_path, cli, monkeypatch):
+    import ilc_opt.cli as cli_module
+
+    monkeypatch.setattr(cli_module, "NOTE_BYTES", 10_000)  # a small threshold, a real run
+    rc, _, err = cli("run", LTI, "--trials", "2", "--out", tmp_path / "r", "--no-plots")
+    assert rc == 0, err
+    assert "ilc-opt: note: 2 trial(s) will write about 53.5 kB to" in err
+    written = sum(p.stat().st_size for p in (tmp_path / "r").glob("trial_*.npz"))
+    assert 0.5 < written / 54784 < 2  # the estimate is of the right size
+
+
+def test_a_run_that_cannot_fit_on_the_disk_is_refused():
+    from ilc_opt.sizing import check_disk, estimate_result_bytes
+
+    size = estimate_result_bytes(400, 2, 1, 1, 0, trials=100_000)
+    assert size > 2e9
+    with pytest.raises(IlcError, match=r"--trials 100000: writes about 2\.6 GB of trial "
+                                       r"files, 1\.0 GB are free on out"):
+        check_disk(size, "out", "--trials 100000", free=2**30)
