@@ -468,7 +468,11 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
     module = load_problem_module(path)
     try:
         problem = module.build(**overrides)
-    except (IlcError, KeyboardInterrupt):
+    except KeyboardInterrupt:
+        raise
+    except IlcError as exc:  # kept as it is (its type), naming the file it came from
+        if str(path) not in str(exc):
+            exc.args = (f"problem file {str(path)!r}: {exc}", *exc.args[1:])
         raise
     except BaseException as exc:  # user code (also sys.exit()): name the file
         raise ProblemFileError(f"problem file {str(path)!r}: build() failed: {exc!r}") from exc

@@ -461,3 +461,12 @@ def test_the_units_line_of_an_input_file_is_checked(tmp_path, cli, lti_trial):
                      "--out", tmp_path / "n.csv")
     assert rc == 2 and "column 'f' is in 'kN' (its '# units:' line), the problem's 'f' in 'N'" \
         in one_line(err)
+
+
+def test_an_error_inside_build_names_the_problem_file(tmp_path, cli):
+    path = problem_file(tmp_path, (
+        "    values = p.reference.values.copy()\n    values[5, 0] = np.nan\n"
+        "    return dataclasses.replace(p, reference=Reference(values, p.reference.mask))\n"))
+    rc, _, err = cli("run", path, "--out", tmp_path / "r", *QUIET)
+    assert rc == 2 and one_line(err) == (f"ilc-opt: error: problem file {str(path)!r}: values: "
+                                         "non-finite target at sample 5, channel 0")
