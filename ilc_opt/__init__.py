@@ -59,7 +59,8 @@ _LAZY = {
     **dict.fromkeys(("metric_registry", "trial_metrics"), "metrics"),
     **dict.fromkeys(("Model", "Trajectory"), "model"),
     **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant"), "plants"),
-    **dict.fromkeys(("Problem", "apply_settings", "build_problem"), "problem"),
+    **dict.fromkeys(("Problem", "apply_settings", "build_problem", "horizon_samples"),
+                    "problem"),
     "Reference": "reference",
     **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "runner"),
 }
@@ -99,6 +100,7 @@ __all__ = [
     # plants, trials, problems
     "GustModel", "Measurement", "SimulatedPlant", "Reference",
     "TrialHistory", "TrialRecord", "run_trials", "Problem", "build_problem", "apply_settings",
+    "horizon_samples",
     # domains and metrics
     "Domain", "MetricSpec", "MetricRegistry", "PlotContext", "metric_registry",
     "trial_metrics",

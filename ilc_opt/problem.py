@@ -42,9 +42,9 @@ from .plants import Plant
 from .reference import Reference
 from .runner import TrialHistory, TrialRecord, run_trials
 
-__all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
-           "parse_settings", "apply_settings", "problem_description", "SETTING_RULES",
-           "check_setting", "check_problem"]
+__all__ = ["Problem", "Exog", "horizon_samples", "resolve_problem", "load_problem_module",
+           "build_problem", "parse_settings", "apply_settings", "problem_description",
+           "SETTING_RULES", "check_setting", "check_problem"]
 
 
 #: the exogenous inputs a model is given: an ``(N, nw)`` array or ``{label: (N,) or scalar}``
@@ -241,6 +241,24 @@ class Problem:
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
         )
+
+
+def horizon_samples(T: float, dt: float) -> int:
+    """The number of samples ``N = T / dt`` of a trial of duration ``T`` [s].
+
+    Raises
+    ------
+    ValueRangeError
+        ``T`` is not a whole multiple of ``dt`` (within 1e-9 of a sample), so the trial
+        would silently be shorter or longer than ``T``, or shorter than one sample.
+    """
+    check_range("dt", dt, 0.0, np.inf)
+    check_range("T", T, 0.0, np.inf)
+    N = int(round(T / dt))
+    if N < 1 or abs(N * dt - T) > 1e-9 * dt * max(N, 1):
+        raise ValueRangeError(f"T={T:g} s is not a whole number of samples of dt={dt:g} s "
+                              f"(T / dt = {T / dt:g}); choose T = k dt, k >= 1")
+    return N
 
 
 def _same_dt(a: float, b: float) -> bool:

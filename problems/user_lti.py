@@ -10,7 +10,15 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-from ilc_opt import LinearModel, Problem, Reference, SimulatedPlant, apply_settings, make_law
+from ilc_opt import (
+    LinearModel,
+    Problem,
+    Reference,
+    SimulatedPlant,
+    apply_settings,
+    horizon_samples,
+    make_law,
+)
 
 DEFAULTS = {
     "trials": 10,
@@ -38,7 +46,7 @@ def mass_spring_damper(m: float, k: float, c: float):
 
 def build(**overrides) -> Problem:
     s = apply_settings(DEFAULTS, overrides)
-    dt, N = s["dt"], int(round(s["T"] / s["dt"]))
+    dt, N = s["dt"], horizon_samples(s["T"], s["dt"])  # T must be a multiple of dt
     discrete = lambda m: scipy.signal.cont2discrete(  # noqa: E731
         mass_spring_damper(m, s["stiffness"], s["damping"]), dt)
     labels = dict(state_labels=("q", "dq"), input_labels=("f",), output_labels=("q",))

@@ -152,9 +152,18 @@ def test_a_reference_that_tracks_nothing_is_refused(tmp_path, cli):
     assert not (tmp_path / "r").exists()
 
 
-def test_an_empty_trial_is_refused_naming_the_horizon(tmp_path, cli):
-    rc, _, err = cli("run", LTI, "--set", "T=0.004", "--out", tmp_path / "r", *QUIET)
-    assert rc == 2 and "reference: has no sample (N = 0); a trial needs T >= dt" in one_line(err)
+@pytest.mark.parametrize("T", ["0.004", "3.995", "0.405"])
+def test_a_horizon_that_is_not_a_whole_number_of_samples_is_refused(tmp_path, cli, T):
+    rc, _, err = cli("run", LTI, "--set", f"T={T}", "--out", tmp_path / "r", *QUIET)
+    assert rc == 2 and f"T={T} s is not a whole number of samples of dt=0.01 s" in one_line(
+        err)
+
+
+def test_an_empty_trial_is_refused_naming_the_horizon():
+    p = build_problem(LTI)
+    empty = Reference(np.zeros((0, 1)), np.ones((0, 1), dtype=bool))
+    with pytest.raises(IlcError, match=r"reference: has no sample \(N = 0\)"):
+        run_trials(p.model, p.plant, empty, p.law, trials=1)
 
 
 @pytest.mark.parametrize("trials", [0, -1, 2.5, True])
