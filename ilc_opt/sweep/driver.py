@@ -7,7 +7,7 @@ import hashlib
 import os
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -96,6 +96,23 @@ def _progress_printer(total: int, stream: Any = None) -> Callable[..., None]:
     return show
 
 
+@contextlib.contextmanager
+def _locked(out_dir: Path | None) -> Iterator[None]:
+    """Hold the lock of the sweep's result directory (nothing without one)."""
+    if out_dir is None:
+        yield
+        return
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SweepError(f"{out_dir}: exists and is not a directory")
+    try:
+        with directory_lock(out_dir):
+            yield
+    except DirectoryLocked as exc:
+        raise SweepError(f"{out_dir}: in use by another sweep or run (process "
+                         f"{exc.holder or '?'}); wait for it to end or choose another "
+                         "--out") from None
+
+
 def run_sweep(
     problem_path: str | Path,
     grid: Mapping[str, Sequence[Any]],
@@ -151,6 +168,8 @@ def run_sweep(
         The problem does not build with its defaults and the fixed ``settings`` (it is
         built once before the runs, for the metric registry that names the row columns).
     """
+    from distributed import as_completed
+
     from ..metrics import metric_registry
     from ..problem import build_problem
 
@@ -166,7 +185,9 @@ def run_sweep(
     defaults = problem_defaults(path)
     variants, typed_grid, fixed = expand_variants(defaults, grid, seeds, settings)
     seed_list = list(dict.fromkeys(v.seed for v in variants))
+    grid_keys = list(typed_grid)
     registry = metric_registry(build_problem(path, **fixed))
+    columns = row_columns(grid_keys, registry)
     result = SweepResult(problem=str(path), grid=typed_grid, seeds=seed_list,
                          settings=fixed, trials=trials, metrics=registry,
                          out=Path(out) if out else None)
@@ -174,95 +195,71 @@ def run_sweep(
     out_dir = Path(out) if out is not None else None
     if resume and out_dir is None:
         raise SweepError("resume needs an output directory (out=/--out)")
-    with contextlib.ExitStack() as stack:
+    with _locked(out_dir):
+        done: dict[str, dict[str, Any]] = {}
+        writer: RowWriter | None = None
         if out_dir is not None:
-            if out_dir.exists() and not out_dir.is_dir():
-                raise SweepError(f"{out_dir}: exists and is not a directory")
-            try:
-                stack.enter_context(directory_lock(out_dir))
-            except DirectoryLocked as exc:
-                raise SweepError(f"{out_dir}: in use by another sweep or run (process "
-                                 f"{exc.holder or '?'}); wait for it to end or choose "
-                                 "another --out") from None
-        _sweep_into(result, path, source, variants, fixed, trials, workers, scheduler,
-                    out_dir, resume, retry_failed, force, progress, report, plots,
-                    registry, defaults, started)
+            meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
+            done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
+                                             announce=bool(progress), force=force)
+
+        todo = [v for v in variants if v.id not in done]
+        result.reused = len(variants) - len(todo)
+        show = progress if callable(progress) else (_progress_printer(len(variants))
+                                                   if progress else None)
+        new_rows: dict[str, dict[str, Any]] = {}
+        failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
+        try:
+            if todo:
+                client, cluster, desc, close = open_client(workers, scheduler, len(todo))
+                result.scheduler = desc
+                if progress is True:
+                    print(f"sweep {path.name}: {len(variants)} run(s) "
+                          f"({len(variants) // max(1, len(seed_list))} variant(s) x "
+                          f"{len(seed_list)} seed(s)), {len(todo)} to compute"
+                          f"{f', {result.reused} finished before' if result.reused else ''}; "
+                          f"{desc}", flush=True)
+                futures = {}
+                try:
+                    for v in todo:
+                        tag = hashlib.sha1(v.id.encode()).hexdigest()[:10]
+                        fut = client.submit(run_variant, str(path.resolve()), source,
+                                            v.settings(fixed), trials, pure=False,
+                                            key=f"ilc_sweep-{tag}-{os.urandom(4).hex()}")
+                        futures[fut] = v
+                    count = result.reused
+                    for fut in as_completed(list(futures)):
+                        v = futures.pop(fut)
+                        try:
+                            res = fut.result()
+                        except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
+                            res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
+                                   "error_norms": "[]", "worker": "",
+                                   "finished_at": datetime.now(UTC).isoformat()}
+                        row: dict[str, Any] = {c: None for c in columns}
+                        row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values,
+                                    **res})
+                        if writer is not None:
+                            writer.write(row)
+                        new_rows[v.id] = row
+                        count += 1
+                        failed += row["status"] == "failed"
+                        if show is not None:
+                            show(row, count, failed, time.perf_counter() - started)
+                finally:
+                    for fut in futures:
+                        fut.cancel()
+                    if close:
+                        client.close()
+                    if cluster is not None:
+                        cluster.close()
+        finally:
+            if writer is not None:
+                writer.close()
+        result.computed = len(new_rows)
+        result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
+        result.aggregate = aggregate(result.rows, registry)
+        if out_dir is not None and report:
+            write_report(out_dir, result.rows, registry, plots=plots)
+        result.elapsed = time.perf_counter() - started
     return result
-
-
-def _sweep_into(result: SweepResult, path: Path, source: bytes, variants: list[Any],
-                fixed: dict[str, Any], trials: int | None, workers: int | None,
-                scheduler: Any, out_dir: Path | None, resume: bool, retry_failed: bool,
-                force: bool, progress: bool | Callable[..., None], report: bool,
-                plots: bool, registry: MetricRegistry, defaults: dict[str, Any],
-                started: float) -> None:
-    """The body of :func:`run_sweep` once the directory is locked: fills ``result``."""
-    from distributed import as_completed
-
-    seed_list, grid_keys = result.seeds, list(result.grid)
-    columns = row_columns(grid_keys, registry)
-    done: dict[str, dict[str, Any]] = {}
-    writer: RowWriter | None = None
-    if out_dir is not None:
-        meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
-        done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
-                                     announce=bool(progress), force=force)
-
-    todo = [v for v in variants if v.id not in done]
-    result.reused = len(variants) - len(todo)
-    show = progress if callable(progress) else (_progress_printer(len(variants))
-                                               if progress else None)
-    new_rows: dict[str, dict[str, Any]] = {}
-    failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
-    try:
-        if todo:
-            client, cluster, desc, close = open_client(workers, scheduler, len(todo))
-            result.scheduler = desc
-            if progress is True:
-                print(f"sweep {path.name}: {len(variants)} run(s) "
-                      f"({len(variants) // max(1, len(seed_list))} variant(s) x "
-                      f"{len(seed_list)} seed(s)), {len(todo)} to compute"
-                      f"{f', {result.reused} finished before' if result.reused else ''}; "
-                      f"{desc}", flush=True)
-            futures = {}
-            try:
-                for v in todo:
-                    tag = hashlib.sha1(v.id.encode()).hexdigest()[:10]
-                    fut = client.submit(run_variant, str(path.resolve()), source,
-                                        v.settings(fixed), trials, pure=False,
-                                        key=f"ilc_sweep-{tag}-{os.urandom(4).hex()}")
-                    futures[fut] = v
-                count = result.reused
-                for fut in as_completed(list(futures)):
-                    v = futures.pop(fut)
-                    try:
-                        res = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
-                        res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
-                               "error_norms": "[]", "worker": "",
-                               "finished_at": datetime.now(UTC).isoformat()}
-                    row: dict[str, Any] = {c: None for c in columns}
-                    row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values, **res})
-                    if writer is not None:
-                        writer.write(row)
-                    new_rows[v.id] = row
-                    count += 1
-                    failed += row["status"] == "failed"
-                    if show is not None:
-                        show(row, count, failed, time.perf_counter() - started)
-            finally:
-                for fut in futures:
-                    fut.cancel()
-                if close:
-                    client.close()
-                if cluster is not None:
-                    cluster.close()
-    finally:
-        if writer is not None:
-            writer.close()
-    result.computed = len(new_rows)
-    result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
-    result.aggregate = aggregate(result.rows, registry)
-    if out_dir is not None and report:
-        write_report(out_dir, result.rows, registry, plots=plots)
-    result.elapsed = time.perf_counter() - started
