@@ -20,11 +20,15 @@ a run that diverges or whose solver fails exits with 1 after saving every finish
 Ctrl-C records the status ``"interrupted"`` and exits with 130, saying how many finished
 trials (or sweep runs) were saved.
 
-``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there
-or the results of a different run (``--force`` to replace), and ``--resume`` refuses to
-continue a run recorded with another problem or other settings (``--force`` to continue
-anyway). ``plot`` reads a results directory as data: it imports a problem file only when
-one is named with ``--problem``.
+``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there,
+the results of a different run or the trials of the same one (``--force`` to replace), and
+``--resume`` refuses to continue a run recorded with another problem or other settings
+(``--force`` to continue anyway); it says before the first trial how much a large run will
+write, and refuses one that the disk cannot hold. ``plot`` reads a results directory as
+data: it imports a problem file only when one is named with ``--problem`` (which must be
+the recorded file). No command writes through a symbolic link or into one of its inputs
+(``ilc_opt._atomic``). Every float option is finite; an unknown ``MPLBACKEND`` is replaced
+by ``Agg``.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 ::
 
     ilc-opt sweep PROBLEM --grid key=v1,v2,... [--grid ...] [--seeds K] [--trials T]
-                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume | --force]
+                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume] [--force]
                   [--retry-failed] [--set key=value ...] [--no-plots] [--quiet]
 
 Every combination of the ``--grid`` values times ``K`` seeds is one full run of the problem
