@@ -172,10 +172,10 @@ class Problem:
         the law: its sample time must be the problem's and its input and output labels the
         learning model's (it is driven by the model's inputs and measured in its outputs)."""
         plant_model = getattr(self.plant, "model", None)
-        if plant_model is None or self.model is None:
+        if plant_model is None or self.model is None or self.dt is None:
             return
         pdt = getattr(plant_model, "dt", None)
-        if pdt is not None and not _same_dt(pdt, self.dt):  # type: ignore[arg-type]
+        if pdt is not None and not _same_dt(pdt, self.dt):
             raise ValueRangeError(
                 f"problem {self.name!r}: the plant is built for dt={pdt}, the model has "
                 f"dt={self.dt}")
