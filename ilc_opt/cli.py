@@ -320,11 +320,16 @@ def _labels(problem) -> dict:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    from ._atomic import check_output_file, check_outputs
     from ._validate import check_positive
     from .logs.csv_log import read_csv_inputs
     from .problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
+    if args.record is not None:  # the record (and the input copy beside it) is an output
+        check_outputs([("--record", args.record)],
+                      {"the input": args.input, "the problem file": path})
+        check_output_file(args.record, "--record")
     problem = build_problem(path, **parse_settings(args.settings))
     fly = getattr(problem.domain, "fly", None)
     if not callable(fly):

@@ -370,3 +370,11 @@ def test_a_run_that_cannot_fit_on_the_disk_is_refused():
     with pytest.raises(IlcError, match=r"--trials 100000: writes about 2\.6 GB of trial "
                                        r"files, 1\.0 GB are free on out"):
         check_disk(size, "out", "--trials 100000", free=2**30)
+
+
+def test_fly_refuses_a_record_that_is_its_input(tmp_path, cli):
+    flown = tmp_path / "next.csv"
+    flown.write_text("time,f\n0,1\n")
+    rc, _, err = cli("fly", LTI, "--input", flown, "--record", flown, "--dry-run")
+    assert rc == 2 and "--record" in one_line(err) and "is the input" in err
+    assert flown.read_text() == "time,f\n0,1\n"
