@@ -378,17 +378,17 @@ def cmd_plot(args: argparse.Namespace) -> int:
     problem = None
     if args.problem:  # only a file the user names is imported: a results directory is data
         path = resolve_problem(args.problem)
-        recorded_sha = (store.recorded_identity() or {}).get("problem_sha256")
-        if recorded_sha and run_identity("", {}, path)["problem_sha256"] != recorded_sha:
-            raise IlcError(f"--problem {str(path)!r}: not the problem file the run in "
-                           f"{store.directory} was recorded with (its content differs); "
-                           "name that file, or plot without --problem")
         recorded = summary.get("settings") or {}
         try:
             problem = build_problem(path, **dict(recorded))
         except IlcError as exc:
             raise IlcError(f"{store.summary_path}: its recorded settings do not build "
                            f"{str(path)!r}: {exc}") from None
+        recorded_sha = (store.recorded_identity() or {}).get("problem_sha256")
+        if recorded_sha and run_identity("", {}, path)["problem_sha256"] != recorded_sha:
+            raise IlcError(f"--problem {str(path)!r}: not the problem file the run in "
+                           f"{store.directory} was recorded with (its content differs); "
+                           "name that file, or plot without --problem")
     with store.locked():
         store.claim(plot_files(problem))
         written = draw_plots(Path(args.directory), problem=problem)

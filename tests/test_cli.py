@@ -225,7 +225,8 @@ def test_run_into_an_existing_directory_keeps_unrelated_files(tmp_path):
     out.mkdir()
     (out / "notes.txt").write_text("keep me")
     ilc_opt("run", LTI, "--trials", "3", "--out", str(out), "--no-plots", "--quiet")
-    ilc_opt("run", LTI, "--trials", "2", "--out", str(out), "--no-plots", "--quiet")
+    # replacing the finished run needs --force (without it its 3 trials are kept)
+    ilc_opt("run", LTI, "--trials", "2", "--out", str(out), "--no-plots", "--quiet", "--force")
     assert (out / "notes.txt").read_text() == "keep me"
     assert sorted(p.name for p in out.glob("trial_*.npz")) == ["trial_000.npz", "trial_001.npz"]
     assert len(summary(out)["trials"]) == 2
