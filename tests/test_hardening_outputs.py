@@ -298,8 +298,6 @@ def test_a_hand_edited_trial_count_in_the_manifest_costs_nothing(tmp_path, cli, 
     (out / MANIFEST_FILE).write_text(json.dumps(man))
     args = (["plot", out] if command == "plot"
             else ["run", LTI, "--trials", "1", "--out", out, "--force", *QUIET])
-    warm = copy_dir(finished, tmp_path / "warm")  # the imports happen before measuring
-    assert cli(*[warm if a == out else a for a in args])[0] == 0
     tracemalloc.start()
     try:
         rc, _, err = cli(*args)
@@ -307,7 +305,7 @@ def test_a_hand_edited_trial_count_in_the_manifest_costs_nothing(tmp_path, cli, 
     finally:
         tracemalloc.stop()
     assert rc == 0, err
-    assert peak < 40e6, f"{peak / 1e6:.0f} MB"  # 10**6 trial names alone: > 100 MB
+    assert peak < 40e6, f"{peak / 1e6:.0f} MB"  # 5 MB; 10**6 trial names alone: > 100 MB
 
 
 def test_a_huge_manifest_is_not_parsed(tmp_path, cli, finished):
