@@ -71,7 +71,8 @@ _LAZY = {
     **dict.fromkeys(("metric_registry", "trial_metrics"), "io.metrics"),
     **dict.fromkeys(("Model", "Trajectory"), "core.model"),
     **dict.fromkeys(("GustModel", "Measurement", "SimulatedPlant"), "core.plants"),
-    **dict.fromkeys(("Problem", "apply_settings", "build_problem"), "problems.problem"),
+    **dict.fromkeys(("Problem", "apply_settings", "build_problem", "horizon_samples"),
+                    "problems.problem"),
     "Reference": "core.reference",
     **dict.fromkeys(("TrialHistory", "TrialRecord", "run_trials"), "learning.runner"),
 }
@@ -111,6 +112,7 @@ __all__ = [
     # plants, trials, problems
     "GustModel", "Measurement", "SimulatedPlant", "Reference",
     "TrialHistory", "TrialRecord", "run_trials", "Problem", "build_problem", "apply_settings",
+    "horizon_samples",
     # domains and metrics
     "Domain", "MetricSpec", "MetricRegistry", "PlotContext", "metric_registry",
     "trial_metrics",

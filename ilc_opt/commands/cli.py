@@ -17,18 +17,24 @@
 ``PROBLEM`` is a path to a problem file or the name of one in ``./problems``. Bad
 options, unknown ``--set`` keys and bad values give a one-line error and exit code 2;
 a run that diverges or whose solver fails exits with 1 after saving every finished trial;
-Ctrl-C records the status ``"interrupted"`` and exits with 130.
+Ctrl-C records the status ``"interrupted"`` and exits with 130, saying how many finished
+trials (or sweep runs) were saved.
 
-``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there
-or the results of a different run (``--force`` to replace), and ``--resume`` refuses to
-continue a run recorded with another problem or other settings (``--force`` to continue
-anyway). ``plot`` reads a results directory as data: it imports a problem file only when
-one is named with ``--problem``.
+``run`` holds an exclusive lock on ``--out``, refuses to replace files no run wrote there,
+the results of a different run or the trials of the same one (``--force`` to replace), and
+``--resume`` refuses to continue a run recorded with another problem or other settings
+(``--force`` to continue anyway); it says before the first trial how much a large run will
+write, and refuses one that the disk cannot hold. ``plot`` reads a results directory as
+data: it imports a problem file only when one is named with ``--problem`` (which must be
+the recorded file). No command writes through a symbolic link or into one of its inputs
+(``ilc_opt.io._atomic``). Every float option is finite; an unknown ``MPLBACKEND`` is replaced
+by ``Agg``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import signal
 import sys
@@ -37,11 +43,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..errors import IlcError
+from ..errors import IlcError, Interrupted
 from ..problems.domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .identify import add_identify_parser, cmd_identify
 from .sweep import add_sweep_parser, cmd_sweep
-from .update import add_update_parser, cmd_update
+from .update import add_update_parser, cmd_update, finite_float
 
 __all__ = ["main"]
 
@@ -50,6 +56,8 @@ EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130
 #: largest ``--trials`` (every trial rewrites the summary)
 MAX_TRIALS = 100_000
+#: a run whose trial files exceed this size is announced with its estimate
+NOTE_BYTES = 1 << 30
 
 
 class _Parser(argparse.ArgumentParser):
@@ -86,11 +94,11 @@ def _parser() -> argparse.ArgumentParser:
                      help="check and print what would be flown; send nothing")
     fly.add_argument("--record", default=None,
                      help="write the flight record (sample 0, the input flown) here")
-    fly.add_argument("--corridor", type=float, default=2.0, metavar="METRES",
+    fly.add_argument("--corridor", type=finite_float, default=2.0, metavar="METRES",
                      help="largest distance of a setpoint from the task's path")
-    fly.add_argument("--min-altitude", type=float, default=0.5, metavar="METRES",
+    fly.add_argument("--min-altitude", type=finite_float, default=0.5, metavar="METRES",
                      help="lowest setpoint altitude above the take-off point")
-    fly.add_argument("--timeout", type=float, default=30.0, metavar="SECONDS",
+    fly.add_argument("--timeout", type=finite_float, default=30.0, metavar="SECONDS",
                      help="how long to wait for the vehicle's heartbeat")
     fly.add_argument("--set", dest="settings", action="append", default=[],
                      metavar="KEY=VALUE")
@@ -163,6 +171,7 @@ def _new_warnings(row: dict, seen: set[str]) -> list[str]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from ..io._atomic import check_output_dir
     from ..io.metrics import metric_registry
     from ..io.results import ResultStore
     from ..plots.report import plot_files
@@ -180,7 +189,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                           if len(missing) > 6 else "")
         print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
               "Problem(units={...})", file=sys.stderr)
-    out = Path(args.out) if args.out else Path("results") / path.stem
+    out = check_output_dir(args.out, Path("results") / path.stem)
+    _check_result_size(problem, trials, out, quiet=args.quiet)
     registry = metric_registry(problem)
     if args.resume and not out.is_dir():
         raise IlcError(f"{out}: nothing to resume (no such directory)")
@@ -204,6 +214,25 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _run_trials(args, problem, store, trials, history, registry,
                            rebuild=lambda s: build_problem(
                                path, **{**parse_settings(args.settings), "time_scale": s}))
+
+
+def _check_result_size(problem, trials: int, out: Path, *, quiet: bool) -> None:
+    """Refuse a run whose trial files cannot fit on the disk of ``out``; note one above
+    :data:`NOTE_BYTES` (the size is said before the first trial, not found at the end)."""
+    import numpy as np
+
+    from ..core.sizing import check_disk, estimate_result_bytes, format_bytes
+
+    m, ref = problem.model, problem.reference
+    if m is not None:
+        size = estimate_result_bytes(ref.N, m.nx, m.nu, m.ny, len(m.signal_labels), trials)
+    else:
+        nu = 0 if problem.u0 is None else np.shape(problem.u0)[1]
+        size = estimate_result_bytes(ref.N, 0, nu, ref.ny, 0, trials)
+    check_disk(size, out, f"--trials {trials}")
+    if size > NOTE_BYTES and not quiet:
+        print(f"ilc-opt: note: {trials} trial(s) will write about {format_bytes(size)} to "
+              f"{out}", file=sys.stderr)
 
 
 class _SigintLatch:
@@ -273,7 +302,8 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
     except KeyboardInterrupt:
         done = len(store.trial_files())
         store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")
-        raise
+        raise Interrupted(f"interrupted; {done} finished trial(s) saved in {store.directory}"
+                          + (" (use --resume)" if done else "")) from None
     except BaseException as exc:  # record the cause, keep the trials, then report it
         store.set_status("failed", f"{type(exc).__name__}: {exc}")
         raise
@@ -322,26 +352,25 @@ def _labels(problem) -> dict:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from .._validate import check_positive
-    from ..io.logs.csv_log import read_csv_series
+    from ..io._atomic import check_output_file, check_outputs
+    from ..io.logs.csv_log import read_csv_inputs
     from ..problems.problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
+    if args.record is not None:  # the record (and the input copy beside it) is an output
+        check_outputs([("--record", args.record)],
+                      {"the input": args.input, "the problem file": path})
+        check_output_file(args.record, "--record")
     problem = build_problem(path, **parse_settings(args.settings))
     fly = getattr(problem.domain, "fly", None)
     if not callable(fly):
         raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
                        "defines no fly)")
-    import numpy as np
-
     check_positive("--corridor", args.corridor)
     check_positive("--min-altitude", args.min_altitude)
-    cols = read_csv_series(args.input)
     assert problem.model is not None  # a domain that flies has a model
-    labels = problem.model.input_labels
-    absent = [lab for lab in labels if lab not in cols]
-    if absent:
-        raise IlcError(f"--input {args.input}: no column(s) {absent}")
-    u = np.stack([cols[lab].v for lab in labels], axis=1)
+    u = read_csv_inputs(args.input, problem.model.input_labels, "--input",
+                        units=problem.signal_units())
     check_positive("--timeout", args.timeout)
     return int(fly(problem, u, url=args.url, dry_run=args.dry_run, record=args.record,
                    corridor=args.corridor, min_altitude=args.min_altitude,
@@ -363,12 +392,20 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from ..io.results import ResultStore
-    from ..plots.report import draw_plots, plot_files
+    from ..io._atomic import check_output_dir
+    from ..io._manifest import run_identity
+    from ..io.results import ResultsError, ResultStore
+    from ..plots.report import CORE_PLOT_FILES, draw_plots, plot_files
     from ..problems.problem import build_problem, resolve_problem
 
-    store = ResultStore(args.directory)
-    summary = store.summary()
+    store = ResultStore(check_output_dir(args.directory, Path("."), "plot"))
+    try:
+        summary = store.summary()
+    except ResultsError as exc:
+        if not store.trial_files():
+            raise
+        raise ResultsError(f"{exc}; its trials are intact: `ilc-opt run PROBLEM --out "
+                           f"{store.directory} --resume` rebuilds it") from None
     problem = None
     if args.problem:  # only a file the user names is imported: a results directory is data
         path = resolve_problem(args.problem)
@@ -378,10 +415,23 @@ def cmd_plot(args: argparse.Namespace) -> int:
         except IlcError as exc:
             raise IlcError(f"{store.summary_path}: its recorded settings do not build "
                            f"{str(path)!r}: {exc}") from None
+        recorded_sha = (store.recorded_identity() or {}).get("problem_sha256")
+        if recorded_sha and run_identity("", {}, path)["problem_sha256"] != recorded_sha:
+            raise IlcError(f"--problem {str(path)!r}: not the problem file the run in "
+                           f"{store.directory} was recorded with (its content differs); "
+                           "name that file, or plot without --problem")
     with store.locked():
         store.claim(plot_files(problem))
         written = draw_plots(Path(args.directory), problem=problem)
+        names = {p.name for p in written}
+        # the problem's own plots (constraints, the domain's) of an earlier draw
+        stale = [n for n in sorted(store.owned_files()) if n.endswith(".png")
+                 and n not in names and (n == "constraints.png" or n not in CORE_PLOT_FILES)
+                 and (store.directory / n).is_file()]
     print(f"wrote {len(written)} plot(s) in {args.directory}")
+    if stale and problem is None:
+        print(f"ilc-opt: note: {', '.join(stale)} not redrawn (drawn from the problem: plot "
+              "with --problem PROBLEM)", file=sys.stderr)
     return 0
 
 
@@ -392,6 +442,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _usable_matplotlib_backend() -> str | None:
+    """Make an unknown ``MPLBACKEND`` harmless: matplotlib refuses to import under it (a
+    traceback even when nothing is drawn), so it is replaced by ``Agg`` -- the toolkit
+    draws files only -- before anything imports matplotlib; returns the note to show."""
+    name = os.environ.get("MPLBACKEND")
+    if not name or "matplotlib" in sys.modules:
+        return None
+    try:
+        import matplotlib  # noqa: F401
+    except ValueError:
+        for mod in [m for m in sys.modules if m.partition(".")[0] == "matplotlib"]:
+            del sys.modules[mod]  # the failed import's partial modules
+        os.environ["MPLBACKEND"] = "Agg"
+        return f"MPLBACKEND={name!r} is not a matplotlib backend; drawing with 'Agg'"
+    return None
+
+
 COMMANDS = {"run": cmd_run, "update": cmd_update, "identify": cmd_identify, "fly": cmd_fly,
             "list": cmd_list, "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
@@ -399,14 +466,22 @@ COMMANDS = {"run": cmd_run, "update": cmd_update, "identify": cmd_identify, "fly
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-opt`` console script."""
     args = _parser().parse_args(argv)
+    note = _usable_matplotlib_backend()
+    if note and not getattr(args, "no_plots", False):
+        print(f"ilc-opt: warning: {note}", file=sys.stderr)
     try:
+        if "ILC_OPT_CODEGEN" in os.environ:  # a bad value is named before any work
+            from .._codegen import codegen_mode
+
+            codegen_mode()
         return COMMANDS[args.command](args)
     except IlcError as exc:
         msg = str(exc).strip().replace("\n", "; ")
         print(f"ilc-opt: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("ilc-opt: interrupted; finished trials are saved (use --resume)", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # what was saved is said by the command that saved it
+        print(f"ilc-opt: {exc if isinstance(exc, Interrupted) else 'interrupted'}",
+              file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as exc:  # full or read-only disk, a file where a directory should be, ...
         where = f"{exc.filename}: " if exc.filename else ""

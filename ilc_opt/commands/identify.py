@@ -6,7 +6,7 @@
                      [--set key=value ...] [the log-reading options of ``update``]
 
 Reads every log as ``ilc-opt update`` does, fits the parameters the problem declares
-(:func:`ilc_opt.logs.identify.identify_from_logs`), prints each estimate with its standard
+(:func:`ilc_opt.io.logs.identify.identify_from_logs`), prints each estimate with its standard
 deviation against its prior (and why a parameter was kept at its prior), and writes the
 parameter file ``--set model_from=PARAMS.json`` starts a model from.
 """

@@ -3,15 +3,17 @@
 ::
 
     ilc-opt sweep PROBLEM --grid key=v1,v2,... [--grid ...] [--seeds K] [--trials T]
-                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume]
+                  [--workers W | --scheduler ADDRESS] [--out DIR] [--resume] [--force]
                   [--retry-failed] [--set key=value ...] [--no-plots] [--quiet]
 
 Every combination of the ``--grid`` values times ``K`` seeds is one full run of the problem
 (what ``ilc-opt run`` computes) on a local Dask cluster sized to the machine, or on the
 existing cluster at ``--scheduler``. Rows go to ``DIR/rows.csv`` as runs finish (default
 ``results/<problem>_sweep``); ``--resume`` continues a killed sweep without recomputing
-finished runs. The report (median and worst over seeds per variant) is printed and written
-to ``DIR/report.csv``/``report.md`` with plots of the final metrics vs each swept key.
+finished runs. ``--out`` is locked while the sweep runs, and a fresh sweep refuses to
+replace files no sweep wrote or a sweep's finished rows (``--force`` replaces them). The
+report (median and worst over seeds per variant) is printed and written to
+``DIR/report.csv``/``report.md`` with plots of the final metrics vs each swept key.
 Exit code 0 when every run finished (converged or diverged), 1 when some run raised (its
 row has ``status=failed`` and the message), 2 for bad options.
 """
@@ -23,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..errors import ValueRangeError
+from ..errors import Interrupted, ValueRangeError
 
 __all__ = ["add_sweep_parser", "cmd_sweep", "parse_grid"]
 
@@ -47,6 +49,8 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                     help="result directory (default results/<problem>_sweep)")
     sw.add_argument("--resume", action="store_true",
                     help="continue an interrupted sweep; finished runs are not recomputed")
+    sw.add_argument("--force", action="store_true",
+                    help="without --resume: replace the files or the finished sweep in --out")
     sw.add_argument("--retry-failed", action="store_true",
                     help="with --resume: recompute runs that failed before")
     sw.add_argument("--set", dest="settings", action="append", default=[],
@@ -75,18 +79,26 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``ilc-opt sweep``; returns the exit code (see the module docstring)."""
+    from ..io._atomic import check_output_dir
     from ..problems.problem import parse_settings, resolve_problem
     from ..sweep import run_sweep
 
     path = resolve_problem(args.problem)
-    out = Path(args.out) if args.out else Path("results") / f"{path.stem}_sweep"
+    out = check_output_dir(args.out, Path("results") / f"{path.stem}_sweep")
     if args.retry_failed and not args.resume:
         raise ValueRangeError("--retry-failed needs --resume")
-    result = run_sweep(path, parse_grid(args.grid), seeds=args.seeds, trials=args.trials,
-                       workers=args.workers, scheduler=args.scheduler, out=out,
-                       resume=args.resume, settings=parse_settings(args.settings),
-                       retry_failed=args.retry_failed, progress=not args.quiet,
-                       plots=not args.no_plots)
+    try:
+        result = run_sweep(path, parse_grid(args.grid), seeds=args.seeds, trials=args.trials,
+                           workers=args.workers, scheduler=args.scheduler, out=out,
+                           resume=args.resume, settings=parse_settings(args.settings),
+                           retry_failed=args.retry_failed, progress=not args.quiet,
+                           plots=not args.no_plots, force=args.force)
+    except KeyboardInterrupt:
+        from ..sweep.storage import ROWS_FILE, read_rows
+
+        done = len(read_rows(out)) if (out / ROWS_FILE).is_file() else 0
+        raise Interrupted(f"interrupted; {done} finished run(s) in {out / ROWS_FILE}"
+                          + (" (--resume continues)" if done else "")) from None
     print()
     print(result.table())
     failed = result.failed

@@ -18,10 +18,25 @@ format is described in ``docs/plant_protocol.md`` ("Logged flights").
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Any
 
-__all__ = ["add_update_parser", "cmd_update", "add_log_reading_options", "log_reading"]
+__all__ = ["add_update_parser", "cmd_update", "add_log_reading_options", "log_reading",
+           "finite_float"]
+
+
+
+def finite_float(text: str) -> float:
+    """The argparse type of every float option: a finite number (``nan``/``inf`` are
+    refused, as ``--set`` refuses them), else a one-line usage error naming the value."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
 
 
 def add_log_reading_options(parser: argparse.ArgumentParser) -> None:
@@ -38,15 +53,15 @@ def add_log_reading_options(parser: argparse.ArgumentParser) -> None:
                              "ULog; default NAME.json beside NAME.ulg")
     parser.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
                         help="unit of a CSV log's time column (default s)")
-    parser.add_argument("--jitter-tol", type=float, default=None, metavar="SECONDS",
+    parser.add_argument("--jitter-tol", type=finite_float, default=None, metavar="SECONDS",
                         help="timestamp-jitter tolerance (default dt/4)")
-    parser.add_argument("--start", type=float, default=None, metavar="SECONDS",
+    parser.add_argument("--start", type=finite_float, default=None, metavar="SECONDS",
                         help="log time of the trial's first sample (default: see the docs)")
 
 
 def log_reading(args: argparse.Namespace) -> dict[str, Any]:
     """The reading options of :func:`add_log_reading_options` as keyword arguments of
-    :func:`ilc_opt.logs.update.read_trial` and :func:`~ilc_opt.logs.update.flight_timing`."""
+    :func:`ilc_opt.io.logs.update.read_trial` and :func:`~ilc_opt.io.logs.update.flight_timing`."""
     return {"column_map": args.map, "preset": args.preset, "time_unit": args.time_unit,
             "jitter_tol": args.jitter_tol, "start": args.start, "applied": args.applied,
             "flight": args.flight}
@@ -75,20 +90,16 @@ def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_update(args: argparse.Namespace) -> int:
     """Run ``ilc-opt update`` (see the module docstring)."""
-    from ..io._atomic import check_not_input
     from ..io.logs.update import update_from_log
     from ..problems.problem import build_problem, parse_settings, resolve_problem
 
     path = resolve_problem(args.problem)
-    inputs = {"the trial log": args.trial, "the problem file": path,
-              "the applied input": args.applied, "the flight record": args.flight}
-    for option, out in [("--out", args.out), *(("--export", e) for e in args.export)]:
-        check_not_input(out, inputs, option=option)
     problem = build_problem(path, **parse_settings(args.settings))
     update_from_log(
         problem, args.trial, args.out, exports=args.export, fmt=args.format,
         **log_reading(args), check_limits=args.check_limits,
         signal_source="model" if args.model_signals else "measured",
         report=lambda line: print(line, flush=True),
-        warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr))
+        warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr),
+        protect={"the problem file": path})
     return 0

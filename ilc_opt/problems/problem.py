@@ -14,7 +14,8 @@ Settings are checked by name before anything runs (:data:`SETTING_RULES`): noise
 standard deviations, weights, filter frequencies and seeds (``*noise*``, ``*sigma*``,
 ``*std*``, ``q_*``/``r_*``, ``*_hz``, ``seed``) must be >= 0; sample times, durations,
 time constants and trial counts (``dt``, ``T``, ``trials``, ``*tau``) must be > 0. A
-problem file is Python code run with the user's rights: load only files you trust.
+problem file is Python code run with the user's rights: load only files you trust. The
+format, with a complete example, is described in ``docs/problem_files.md``.
 """
 
 from __future__ import annotations
@@ -43,9 +44,9 @@ from ..learning.learn import check_measured_signals
 from ..learning.runner import TrialHistory, TrialRecord, run_trials
 from .domain import Domain
 
-__all__ = ["Problem", "Exog", "resolve_problem", "load_problem_module", "build_problem",
-           "parse_settings", "apply_settings", "problem_description", "SETTING_RULES",
-           "MODEL_FROM", "PRELEARN", "check_setting", "check_problem"]
+__all__ = ["Problem", "Exog", "horizon_samples", "resolve_problem", "load_problem_module",
+           "build_problem", "parse_settings", "apply_settings", "problem_description",
+           "SETTING_RULES", "MODEL_FROM", "PRELEARN", "check_setting", "check_problem"]
 
 
 #: the exogenous inputs a model is given: an ``(N, nw)`` array or ``{label: (N,) or scalar}``
@@ -99,7 +100,8 @@ class Problem:
     ------
     ValueRangeError
         If ``dt`` is missing (no model) or disagrees with the model, the output filter,
-        the law or the domain, or the domain lacks a member of the protocol.
+        the law, the domain or the plant's model (whose input and output labels must be
+        the model's), or the domain lacks a member of the protocol.
 
     Examples
     --------
@@ -168,6 +170,7 @@ class Problem:
             if self.model is None:
                 raise ValueRangeError(f"problem {self.name!r}: estimation needs a model")
             self.estimation.check_model(self.model.param_labels, self.model.params())
+        self._check_plant()
         if self.constraints is None:
             self.constraints = list(getattr(self.law, "constraints", None) or [])
         else:
@@ -181,6 +184,26 @@ class Problem:
         # constraint groups are predicted from (the others are checked on their first trial)
         check_measured_signals(self.model, getattr(self.law, "constraints", ()),
                                plant=self.plant if isinstance(self.plant, Plant) else None)
+
+    def _check_plant(self) -> None:
+        """A plant that simulates a model (``plant.model``) is checked like the filters and
+        the law: its sample time must be the problem's and its input and output labels the
+        learning model's (it is driven by the model's inputs and measured in its outputs)."""
+        plant_model = getattr(self.plant, "model", None)
+        if plant_model is None or self.model is None or self.dt is None:
+            return
+        pdt = getattr(plant_model, "dt", None)
+        if pdt is not None and not _same_dt(pdt, self.dt):
+            raise ValueRangeError(
+                f"problem {self.name!r}: the plant is built for dt={pdt}, the model has "
+                f"dt={self.dt}")
+        for kind in ("input_labels", "output_labels"):
+            theirs = tuple(getattr(plant_model, kind, None) or ())
+            ours = tuple(getattr(self.model, kind))
+            if theirs and theirs != ours:
+                raise ValueRangeError(
+                    f"problem {self.name!r}: the plant's {kind.replace('_', ' ')} "
+                    f"{list(theirs)} differ from the model's {list(ours)}")
 
     def signal_units(self) -> dict[str, str]:
         """Unit of every label the problem declares one for: the domain's ``units``, then
@@ -240,6 +263,24 @@ class Problem:
         )
 
 
+def horizon_samples(T: float, dt: float) -> int:
+    """The number of samples ``N = T / dt`` of a trial of duration ``T`` [s].
+
+    Raises
+    ------
+    ValueRangeError
+        ``T`` is not a whole multiple of ``dt`` (within 1e-9 of a sample), so the trial
+        would silently be shorter or longer than ``T``, or shorter than one sample.
+    """
+    check_range("dt", dt, 0.0, np.inf)
+    check_range("T", T, 0.0, np.inf)
+    N = int(round(T / dt))
+    if N < 1 or abs(N * dt - T) > 1e-9 * dt * max(N, 1):
+        raise ValueRangeError(f"T={T:g} s is not a whole number of samples of dt={dt:g} s "
+                              f"(T / dt = {T / dt:g}); choose T = k dt, k >= 1")
+    return N
+
+
 def _same_dt(a: float, b: float) -> bool:
     return abs(float(a) - float(b)) <= 1e-12 * max(1.0, abs(float(b)))
 
@@ -266,7 +307,10 @@ def load_problem_module(path: str | Path) -> ModuleType:
     sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:  # user code: report the file and the error
+    except KeyboardInterrupt:
+        sys.modules.pop(spec.name, None)
+        raise
+    except BaseException as exc:  # user code (also sys.exit()): report the file and the error
         sys.modules.pop(spec.name, None)
         raise ProblemFileError(f"problem file {str(path)!r} failed to import: {exc!r}") from exc
     finally:
@@ -282,14 +326,23 @@ def load_problem_module(path: str | Path) -> ModuleType:
 
 
 def problem_description(path: str | Path) -> str:
-    """First line of the problem file's docstring (without importing dependencies)."""
+    """First line of the problem file's docstring (without importing dependencies).
+
+    The file is read as Python reads it: UTF-8 unless a PEP 263 coding line says otherwise;
+    a file that does not decode, or does not parse, is described as unreadable with the
+    reason."""
     import ast
 
     try:
-        doc = ast.get_docstring(ast.parse(Path(path).read_text()))
-    except (OSError, SyntaxError) as exc:
+        doc = ast.get_docstring(ast.parse(Path(path).read_bytes()))
+    except (OSError, SyntaxError, ValueError) as exc:  # ValueError: e.g. a NUL byte
         return f"(unreadable: {exc})"
     return (doc or "").strip().splitlines()[0] if doc else ""
+
+
+def _shown(text: str, limit: int = 60) -> str:
+    """``text`` for a one-line message: cut after ``limit`` characters, saying how long."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 def _convert(key: str, text: str, default: Any) -> Any:
@@ -313,7 +366,7 @@ def _convert(key: str, text: str, default: Any) -> Any:
             return type(default)(float(v) for v in text.split(","))
     except ValueError:
         raise ValueRangeError(
-            f"--set {key}={text}: expected {type(default).__name__} "
+            f"--set {key}={_shown(text)}: expected {type(default).__name__} "
             f"(default {default!r})") from None
     return text
 
@@ -338,7 +391,7 @@ def check_setting(key: str, value: Any, *, source: str = "--set", text: str | No
                 continue
             if not np.isfinite(v) or v < bound or (strict and v == bound):
                 rel = ">" if strict else ">="
-                shown = repr(value) if text is None else text
+                shown = _shown(repr(value) if text is None else text)
                 raise ValueRangeError(
                     f"{source} {key}={shown}: must be finite and {rel} {bound:g}")
     return value
@@ -370,6 +423,7 @@ def check_problem(problem: Problem, trials: int | None = None, *,
 
     trials = problem.trials if trials is None else int(trials)
     ref, model = problem.reference, problem.model
+    ref.check_trackable(f"problem {problem.name!r}: reference")
     N, ny = ref.N, ref.ny
     nx, nu, ns = 0, 0, 0
     if model is not None:
@@ -428,7 +482,7 @@ def parse_settings(pairs: list[str]) -> dict[str, str]:
     out = {}
     for item in pairs:
         if "=" not in item:
-            raise ValueRangeError(f"--set {item!r}: expected key=value")
+            raise ValueRangeError(f"--set {_shown(item)!r}: expected key=value")
         k, v = item.split("=", 1)
         out[k.strip()] = v.strip()
     return out
@@ -471,9 +525,13 @@ def build_problem(path: str | Path, **overrides: Any) -> Problem:
     module = load_problem_module(path)
     try:
         problem = module.build(**overrides)
-    except IlcError:
+    except KeyboardInterrupt:
         raise
-    except Exception as exc:  # user code: name the file
+    except IlcError as exc:  # kept as it is (its type), naming the file it came from
+        if str(path) not in str(exc):
+            exc.args = (f"problem file {str(path)!r}: {exc}", *exc.args[1:])
+        raise
+    except BaseException as exc:  # user code (also sys.exit()): name the file
         raise ProblemFileError(f"problem file {str(path)!r}: build() failed: {exc!r}") from exc
     if not isinstance(problem, Problem):
         raise ProblemFileError(

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -14,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io._lock import DirectoryLocked, directory_lock
 from ..problems.domain import ERROR_NORM, MetricRegistry, MetricSpec
 from .cluster import open_client
 from .errors import SweepError
@@ -94,6 +96,23 @@ def _progress_printer(total: int, stream: Any = None) -> Callable[..., None]:
     return show
 
 
+@contextlib.contextmanager
+def _locked(out_dir: Path | None) -> Iterator[None]:
+    """Hold the lock of the sweep's result directory (nothing without one)."""
+    if out_dir is None:
+        yield
+        return
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SweepError(f"{out_dir}: exists and is not a directory")
+    try:
+        with directory_lock(out_dir):
+            yield
+    except DirectoryLocked as exc:
+        raise SweepError(f"{out_dir}: in use by another sweep or run (process "
+                         f"{exc.holder or '?'}); wait for it to end or choose another "
+                         "--out") from None
+
+
 def run_sweep(
     problem_path: str | Path,
     grid: Mapping[str, Sequence[Any]],
@@ -109,6 +128,7 @@ def run_sweep(
     progress: bool | Callable[..., None] = True,
     report: bool = True,
     plots: bool = True,
+    force: bool = False,
 ) -> SweepResult:
     """Run a parameter sweep / Monte Carlo study of a problem file on Dask.
 
@@ -131,6 +151,9 @@ def run_sweep(
     progress : print one line per finished run (done/total, failures, elapsed), or a
         callable ``(row, done, failed, elapsed)``; False for silence.
     report, plots : with ``out``, write ``report.csv``/``report.md`` and the PNGs.
+    force : replace the files of ``out`` that no sweep wrote, or a finished sweep, when
+        not resuming (refused otherwise). ``out`` is locked for the whole sweep: a second
+        sweep into it is refused while the first runs.
 
     Returns
     -------
@@ -139,7 +162,8 @@ def run_sweep(
     Raises
     ------
     SweepError, ValueRangeError
-        Bad grid, seeds or settings (before anything runs); resume of a different sweep.
+        Bad grid, seeds or settings (before anything runs); resume of a different sweep;
+        ``out`` in use by another sweep, or holding results a fresh sweep would delete.
     ProblemFileError
         The problem does not build with its defaults and the fixed ``settings`` (it is
         built once before the runs, for the metric registry that names the row columns).
@@ -157,7 +181,7 @@ def run_sweep(
         raise SweepError("give either workers (a local cluster) or scheduler, not both")
     if trials is not None and int(trials) < 1:
         raise SweepError(f"--trials: must be >= 1, got {trials}")
-    source = path.read_text()
+    source = path.read_bytes()  # as it is: the file's own coding line decodes it
     defaults = problem_defaults(path)
     variants, typed_grid, fixed = expand_variants(defaults, grid, seeds, settings)
     seed_list = list(dict.fromkeys(v.seed for v in variants))
@@ -168,72 +192,74 @@ def run_sweep(
                          settings=fixed, trials=trials, metrics=registry,
                          out=Path(out) if out else None)
 
-    done: dict[str, dict[str, Any]] = {}
-    writer: RowWriter | None = None
     out_dir = Path(out) if out is not None else None
     if resume and out_dir is None:
         raise SweepError("resume needs an output directory (out=/--out)")
-    if out_dir is not None:
-        meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
-        done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
-                                     announce=bool(progress))
+    with _locked(out_dir):
+        done: dict[str, dict[str, Any]] = {}
+        writer: RowWriter | None = None
+        if out_dir is not None:
+            meta = sweep_meta(path.resolve(), source, grid_keys, fixed, trials, registry)
+            done, writer = open_out_dir(out_dir, meta, columns, defaults, resume, retry_failed,
+                                             announce=bool(progress), force=force)
 
-    todo = [v for v in variants if v.id not in done]
-    result.reused = len(variants) - len(todo)
-    show = progress if callable(progress) else (_progress_printer(len(variants))
-                                               if progress else None)
-    new_rows: dict[str, dict[str, Any]] = {}
-    failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
-    try:
-        if todo:
-            client, cluster, desc, close = open_client(workers, scheduler, len(todo))
-            result.scheduler = desc
-            if progress is True:
-                print(f"sweep {path.name}: {len(variants)} run(s) "
-                      f"({len(variants) // max(1, len(seed_list))} variant(s) x "
-                      f"{len(seed_list)} seed(s)), {len(todo)} to compute"
-                      f"{f', {result.reused} finished before' if result.reused else ''}; "
-                      f"{desc}", flush=True)
-            futures = {}
-            try:
-                for v in todo:
-                    tag = hashlib.sha1(v.id.encode()).hexdigest()[:10]
-                    fut = client.submit(run_variant, str(path.resolve()), source,
-                                        v.settings(fixed), trials, pure=False,
-                                        key=f"ilc_sweep-{tag}-{os.urandom(4).hex()}")
-                    futures[fut] = v
-                count = result.reused
-                for fut in as_completed(list(futures)):
-                    v = futures.pop(fut)
-                    try:
-                        res = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
-                        res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
-                               "error_norms": "[]", "worker": "",
-                               "finished_at": datetime.now(UTC).isoformat()}
-                    row: dict[str, Any] = {c: None for c in columns}
-                    row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values, **res})
-                    if writer is not None:
-                        writer.write(row)
-                    new_rows[v.id] = row
-                    count += 1
-                    failed += row["status"] == "failed"
-                    if show is not None:
-                        show(row, count, failed, time.perf_counter() - started)
-            finally:
-                for fut in futures:
-                    fut.cancel()
-                if close:
-                    client.close()
-                if cluster is not None:
-                    cluster.close()
-    finally:
-        if writer is not None:
-            writer.close()
-    result.computed = len(new_rows)
-    result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
-    result.aggregate = aggregate(result.rows, registry)
-    if out_dir is not None and report:
-        write_report(out_dir, result.rows, registry, plots=plots)
-    result.elapsed = time.perf_counter() - started
+        todo = [v for v in variants if v.id not in done]
+        result.reused = len(variants) - len(todo)
+        show = progress if callable(progress) else (_progress_printer(len(variants))
+                                                   if progress else None)
+        new_rows: dict[str, dict[str, Any]] = {}
+        failed = sum(1 for v in variants if done.get(v.id, {}).get("status") == "failed")
+        try:
+            if todo:
+                client, cluster, desc, close = open_client(workers, scheduler, len(todo))
+                result.scheduler = desc
+                if progress is True:
+                    print(f"sweep {path.name}: {len(variants)} run(s) "
+                          f"({len(variants) // max(1, len(seed_list))} variant(s) x "
+                          f"{len(seed_list)} seed(s)), {len(todo)} to compute"
+                          f"{f', {result.reused} finished before' if result.reused else ''}; "
+                          f"{desc}", flush=True)
+                futures = {}
+                try:
+                    for v in todo:
+                        tag = hashlib.sha1(v.id.encode()).hexdigest()[:10]
+                        fut = client.submit(run_variant, str(path.resolve()), source,
+                                            v.settings(fixed), trials, pure=False,
+                                            key=f"ilc_sweep-{tag}-{os.urandom(4).hex()}")
+                        futures[fut] = v
+                    count = result.reused
+                    for fut in as_completed(list(futures)):
+                        v = futures.pop(fut)
+                        try:
+                            res = fut.result()
+                        except Exception as exc:  # noqa: BLE001 - e.g. a killed worker
+                            res = {"status": "failed", "error": one_line(exc), "trials_run": 0,
+                                   "error_norms": "[]", "worker": "",
+                                   "finished_at": datetime.now(UTC).isoformat()}
+                        row: dict[str, Any] = {c: None for c in columns}
+                        row.update({"id": v.id, "variant": v.key, "seed": v.seed, **v.values,
+                                    **res})
+                        if writer is not None:
+                            writer.write(row)
+                        new_rows[v.id] = row
+                        count += 1
+                        failed += row["status"] == "failed"
+                        if show is not None:
+                            show(row, count, failed, time.perf_counter() - started)
+                finally:
+                    for fut in futures:
+                        fut.cancel()
+                    if close:
+                        client.close()
+                    if cluster is not None:
+                        cluster.close()
+        finally:
+            if writer is not None:
+                writer.close()
+        result.computed = len(new_rows)
+        result.rows = [new_rows.get(v.id) or done[v.id] for v in variants]
+        result.aggregate = aggregate(result.rows, registry)
+        if out_dir is not None and report:
+            write_report(out_dir, result.rows, registry, plots=plots)
+        result.elapsed = time.perf_counter() - started
     return result

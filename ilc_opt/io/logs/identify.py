@@ -1,7 +1,7 @@
 """From logged trials to a corrected model: ``ilc-opt identify``.
 
 :func:`identify_from_logs` reads each log as ``ilc-opt update`` does
-(:func:`~ilc_opt.logs.update.flight_timing`, :func:`~ilc_opt.logs.update.read_trial`),
+(:func:`~ilc_opt.io.logs.update.flight_timing`, :func:`~ilc_opt.io.logs.update.read_trial`),
 fits the parameters the problem declares (``Problem.estimation``) to all of them with
 :func:`ilc_opt.estimation.fit_parameters` -- logged states when every state is in the
 log (one-step residuals), else the outputs (output error from the problem's ``x0``) -- and
@@ -40,9 +40,9 @@ def identify_from_logs(problem: Any, logs: Sequence[str | Path], *,
     """Fit ``problem.estimation``'s parameters to the logged trials ``logs`` (oldest
     first; all of them are used, whatever the estimation's ``window``).
 
-    ``reading`` are the keyword options of :func:`~ilc_opt.logs.update.read_trial`
+    ``reading`` are the keyword options of :func:`~ilc_opt.io.logs.update.read_trial`
     (``column_map``, ``preset``, ``time_unit``, ``jitter_tol``) plus ``start``,
-    ``applied`` and ``flight`` of :func:`~ilc_opt.logs.update.flight_timing`, applied to
+    ``applied`` and ``flight`` of :func:`~ilc_opt.io.logs.update.flight_timing`, applied to
     every log.
 
     Raises

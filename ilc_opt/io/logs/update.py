@@ -27,7 +27,8 @@ from typing import Any, cast
 import numpy as np
 
 from ...errors import ConstraintError, IlcError, ValueRangeError
-from .export import NextTrial, export_next
+from .._atomic import check_output_file, check_outputs
+from .export import NextTrial, export_format, export_next
 from .flight_record import read_flight_record, record_beside
 from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
@@ -76,23 +77,25 @@ def read_trial(
     or a CSV with the input labels (e.g. the ``update`` export the trial flew).
     ``time_unit`` applies to CSV logs (ULog stamps are microseconds, bags nanoseconds).
     """
-    from .csv_log import read_csv_series
+    from .csv_log import read_csv_inputs, read_csv_series
 
     layout = TrialLayout.from_problem(problem)
     cmap = parse_column_map(column_map)
     fmt = fmt or trial_format(path)
     u_applied = None
     if applied is not None and not isinstance(applied, np.ndarray):
-        cols = read_csv_series(applied)
-        absent = [lab for lab in layout.input_labels if lab not in cols]
-        if absent:
-            raise ValueRangeError(f"--applied {str(applied)!r}: no column(s) {absent}")
-        u_applied = np.stack([cols[lab].v for lab in layout.input_labels], axis=1)
+        u_applied = read_csv_inputs(applied, layout.input_labels, "--applied",
+                                    units=problem_units(problem))
     elif applied is not None:
         u_applied = np.asarray(applied, dtype=float)
     pre = _preset(preset, layout, problem)
     if fmt == "csv":
-        series = read_csv_series(path, time_unit=time_unit)
+        # only the columns the trial can use are numbers; a preset may use any column
+        used = None if pre is not None else {
+            *layout.input_labels, *layout.output_labels, *layout.state_labels,
+            *layout.signal_labels, *(src.removeprefix("-") for src in cmap.values())}
+        series = read_csv_series(path, time_unit=time_unit, columns=used,
+                                 units=problem_units(problem))
         start = 0.0 if start is None else start  # sample 0 at the first stamp
     elif fmt == "ulog":
         from .ulog import read_ulog_series
@@ -312,6 +315,19 @@ class LogUpdate:
     written: tuple[Path, ...]
 
 
+def _check_export(option: str, path: str | Path, fmt: str | None) -> None:
+    """Refuse, before any work, an output ``path`` that :func:`export_next` could not write
+    in ``fmt`` (default from the suffix): not a file name, or a bag directory that exists."""
+    if str(path).strip() == "":
+        check_output_file(path, option)  # refuses the empty name
+    fmt = fmt or export_format(path)
+    if fmt != "bag":
+        check_output_file(path, option)
+    elif Path(path).exists() or Path(path).is_symlink():
+        raise ValueRangeError(f"{option} {str(path)!r}: a bag directory of that name exists "
+                              "already")
+
+
 def update_from_log(
     problem: Any,
     log: str | Path,
@@ -330,6 +346,7 @@ def update_from_log(
     signal_source: str = "measured",
     report: Callable[[str], None] | None = None,
     warn: Callable[[str], None] | None = None,
+    protect: Mapping[str, str | Path | None] | None = None,
 ) -> LogUpdate:
     """One learning update from a logged trial: the whole of ``ilc-opt update``.
 
@@ -345,9 +362,23 @@ def update_from_log(
     The reading options are those of :func:`read_trial`; ``signal_source="model"`` is the
     opt-in of :func:`learn_from_trial` to take the auxiliary signals the log lacks from
     the model.
+
+    Before anything is read, every output is checked (:func:`ilc_opt.io._atomic.check_outputs`)
+    against every input -- the log, the input flown and the flight record as resolved
+    (also the record found beside a ULog and the input file it names), and ``protect``
+    (description -> path, e.g. the problem file) -- and against the other outputs, and
+    each must be writable in its format (:func:`_check_export`): no file is written when
+    one of them would fail.
     """
     say = report or (lambda line: None)
     timing = flight_timing(log, fmt=fmt, flight=flight, start=start, applied=applied)
+    outputs = ([("--out", out)] if out is not None else []) + [("--export", e)
+                                                               for e in exports]
+    applied_file = None if isinstance(timing.applied, np.ndarray) else timing.applied
+    check_outputs(outputs, {"the trial log": log, "the applied input": applied_file,
+                            "the flight record": timing.record, **dict(protect or {})})
+    for option, path in outputs:
+        _check_export(option, path, "csv" if option == "--out" else None)
     if timing.record is not None:
         say(f"flight record {timing.record}: sample 0 at {timing.start:.6f} s of the log, "
             f"input from {timing.applied}")
