@@ -37,7 +37,7 @@ def add_identify_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_identify(args: argparse.Namespace) -> int:
     """Run ``ilc-opt identify`` (see the module docstring)."""
-    from ..io._atomic import check_not_input
+    from ..io._atomic import check_not_input, check_output_file
     from ..io.logs.identify import identify_from_logs, write_parameters
     from ..problems.problem import build_problem, parse_settings, resolve_problem
 
@@ -45,6 +45,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     inputs = {**{f"the trial log {t}": t for t in args.trial}, "the problem file": path,
               "the applied input": args.applied, "the flight record": args.flight}
     check_not_input(args.out, inputs, option="--out")
+    check_output_file(args.out, "--out")
     problem = build_problem(path, **parse_settings(args.settings))
     fit = identify_from_logs(problem, args.trial, fmt=args.format, **log_reading(args))
     reasons = {u.label: u.reason for u in fit.unidentified}

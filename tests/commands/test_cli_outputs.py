@@ -29,6 +29,7 @@ from ilc_opt.problems.problem import build_problem
 
 REPO = Path(__file__).resolve().parents[2]
 LTI = str(REPO / "problems" / "user_lti.py")
+MSD = str(REPO / "tests" / "data" / "estimated_msd.py")  # a problem that estimates
 QUIET = ("--no-plots", "--quiet")
 SWEEP = ("sweep", LTI, "--grid", "R=1e-6", "--trials", "1", "--workers", "1", *QUIET)
 VICTIM = b"precious bytes\n"
@@ -157,6 +158,9 @@ def _output_link(command: str, tmp_path: Path, finished: Path, swept: Path
         out = copy_dir(swept, tmp_path / "out")
         return out / "report.md", [*SWEEP, "--out", out, "--resume"]
     log = lti_log(tmp_path)
+    if command == "identify":  # the same labels as the LTI's log: f, q, dq
+        return tmp_path / "params.json", ["identify", MSD, "--trial", log, "--out",
+                                          tmp_path / "params.json"]
     if command == "update --out":
         return tmp_path / "next.csv", ["update", LTI, "--trial", log, "--out",
                                        tmp_path / "next.csv"]
@@ -165,7 +169,7 @@ def _output_link(command: str, tmp_path: Path, finished: Path, swept: Path
 
 
 @pytest.mark.parametrize("command", ["run", "plot", "sweep", "update --out",
-                                     "update --export"])
+                                     "update --export", "identify"])
 def test_a_link_at_an_output_is_replaced_never_written_through(tmp_path, cli, finished,
                                                                swept, command):
     target = victim(tmp_path)
@@ -190,7 +194,8 @@ def test_rows_are_never_appended_through_a_link(tmp_path, swept):
 
 
 @pytest.mark.parametrize("name", ["", "a directory"])
-@pytest.mark.parametrize("command", ["bench --json", "update --out", "update --export"])
+@pytest.mark.parametrize("command", ["bench --json", "update --out", "update --export",
+                                     "identify"])
 def test_an_output_that_cannot_be_a_file_is_refused_before_any_work(tmp_path, cli, command,
                                                                     name):
     bad = tmp_path / "dir.csv"
@@ -200,11 +205,13 @@ def test_an_output_that_cannot_be_a_file_is_refused_before_any_work(tmp_path, cl
     args = {"bench --json": ["bench", "--quick", "--json", given],
             "update --out": ["update", LTI, "--trial", log, "--out", given],
             "update --export": ["update", LTI, "--trial", log, "--out", tmp_path / "n.csv",
-                                "--export", given]}[command]
+                                "--export", given],
+            "identify": ["identify", MSD, "--trial", log, "--out", given]}[command]
     rc, out, err = cli(*args)
     assert rc == 2, err
     message = one_line(err)
-    assert message.startswith(f"ilc-opt: error: {command.split()[1]} ")
+    option = "--out" if command == "identify" else command.split()[1]
+    assert message.startswith(f"ilc-opt: error: {option} ")
     assert ("empty file name" if name == "" else "is a directory; give a file name") in message
     assert "wrote" not in out and not (tmp_path / "n.csv").exists()  # before any work
 
