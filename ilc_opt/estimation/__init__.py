@@ -4,7 +4,8 @@
 :func:`fit_trial` turns a plant's measurement into the data of a fit; :func:`fit_parameters`
 fits by regularised Gauss-Newton / Levenberg-Marquardt with CasADi's exact sensitivities and
 returns a :class:`ParameterFit` (estimates, standard deviations, what the data do not
-identify and why).
+identify and why); :func:`estimate_entry` and :func:`read_estimate` are its stored form (a
+trial row's ``estimate``, a parameter file) and reading it back (``model_from``).
 """
 
 from .fit import ParameterFit, Unidentified, fit_parameters

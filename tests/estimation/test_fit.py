@@ -124,3 +124,10 @@ def test_bad_declarations_are_named():
         fit_parameters(model, [trial], Estimation([EstimatedParameter("m", 2.0, 3.0, 0.1)]))
     with pytest.raises(ShapeError, match="no trial"):
         fit_parameters(model, [], _est())
+
+
+def test_the_estimate_reader_looks_for_the_result_stores_summary_file():
+    from ilc_opt.estimation.record import SUMMARY_NAME
+    from ilc_opt.io.results import SUMMARY_FILE
+
+    assert SUMMARY_NAME == SUMMARY_FILE
