@@ -316,7 +316,7 @@ def run_trials(
                            signal_source=signal_source)
     if estimation is not None and model is None:
         raise ShapeError("estimation: needs a model whose parameters it fits")
-    fits = [_fit_data(model, r, x0, model_exog) for r in history.records] \
+    fits = [_fit_data(model, r, x0, model_exog) for r in history.records[-estimation.window:]] \
         if estimation is not None and model is not None else []
     history.status, history.message = "completed", ""
     first = history.records[0].error_norm if history.records else None
@@ -352,7 +352,7 @@ def run_trials(
         try:
             if estimation is not None and model is not None:
                 t1 = time.perf_counter()
-                fits.append(_fit_data(model, record, x0, model_exog))
+                fits = [*fits, _fit_data(model, record, x0, model_exog)][-estimation.window:]
                 record.estimate = fit_parameters(model, fits, estimation)
                 learner = model.with_params(record.estimate.as_dict())
                 timings["estimate"] = time.perf_counter() - t1
