@@ -36,7 +36,7 @@ def cli(capsys):
         try:
             rc = main([str(a) for a in args])
         except SystemExit as exc:  # argparse errors
-            rc = int(exc.code)
+            rc = int(exc.code or 0)
         out, err = capsys.readouterr()
         return rc, out, err
 

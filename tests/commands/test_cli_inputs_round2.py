@@ -24,7 +24,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ilc_opt import Reference, SimulatedPlant, run_trials
-from ilc_opt.commands.cli import main
 from ilc_opt.errors import IlcError, ValueRangeError
 from ilc_opt.io.logs.csv_log import read_csv_series
 from ilc_opt.io.logs.update import read_trial
@@ -33,24 +32,6 @@ from ilc_opt.problems.problem import build_problem
 REPO = Path(__file__).resolve().parents[2]
 LTI = str(REPO / "problems" / "user_lti.py")
 QUIET = ("--no-plots", "--quiet")
-
-Cli = Callable[..., tuple[int, str, str]]
-
-
-@pytest.fixture
-def cli(capsys) -> Cli:
-    """Run ``ilc-opt ARGS`` in-process: (exit code, stdout, stderr)."""
-
-    def run(*args: object) -> tuple[int, str, str]:
-        try:
-            rc = main([str(a) for a in args])
-        except SystemExit as exc:  # argparse errors
-            rc = int(exc.code or 0)
-        out, err = capsys.readouterr()
-        return rc, out, err
-
-    return run
-
 
 def ilc_opt(*args: object, env: dict[str, str] | None = None, cwd: Path = REPO
             ) -> subprocess.CompletedProcess:

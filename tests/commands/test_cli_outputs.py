@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import tracemalloc
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,24 +32,6 @@ MSD = str(REPO / "tests" / "data" / "estimated_msd.py")  # a problem that estima
 QUIET = ("--no-plots", "--quiet")
 SWEEP = ("sweep", LTI, "--grid", "R=1e-6", "--trials", "1", "--workers", "1", *QUIET)
 VICTIM = b"precious bytes\n"
-
-Cli = Callable[..., tuple[int, str, str]]
-
-
-@pytest.fixture
-def cli(capsys) -> Cli:
-    """Run ``ilc-opt ARGS`` in-process: (exit code, stdout, stderr)."""
-
-    def run(*args: object) -> tuple[int, str, str]:
-        try:
-            rc = main([str(a) for a in args])
-        except SystemExit as exc:  # argparse errors
-            rc = int(exc.code or 0)
-        out, err = capsys.readouterr()
-        return rc, out, err
-
-    return run
-
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory) -> Path:
