@@ -236,11 +236,11 @@ def _select(H: np.ndarray, labels: tuple[str, ...], est: Estimation
     return free, out, cond
 
 
-def _lm(problem: _Problem, theta: np.ndarray, free: list[int], inv_var: np.ndarray,
-        max_iter: int) -> tuple[np.ndarray, int]:
-    """Levenberg-Marquardt on the free parameters within the bounds."""
+def _lm(problem: _Problem, theta: np.ndarray, data: _Data, free: list[int],
+        inv_var: np.ndarray, max_iter: int) -> tuple[np.ndarray, _Data, int]:
+    """Levenberg-Marquardt on the free parameters within the bounds, from ``theta`` whose
+    residuals are ``data``; returns the estimate, its residuals and the iterations."""
     mu, its = 1e-3, 0
-    data = problem.data(theta)
     H, g, c = _normal(data, inv_var, free)
     cost = c + float(theta @ theta)
     while its < max_iter:
@@ -256,14 +256,15 @@ def _lm(problem: _Problem, theta: np.ndarray, free: list[int], inv_var: np.ndarr
         if new_cost < cost:
             done = (cost - new_cost <= 1e-12 * max(cost, 1e-300)
                     or float(np.abs(trial - theta).max()) < 1e-10)
-            theta, H, g, cost, mu = trial, H2, g2, new_cost, max(mu / 10.0, 1e-12)
+            theta, data, H, g, cost = trial, new_data, H2, g2, new_cost
+            mu = max(mu / 10.0, 1e-12)
             if done:
                 break
         else:
             mu *= 10.0
             if mu > 1e8:
                 break
-    return theta, its
+    return theta, data, its
 
 
 def fit_parameters(model: Model, trials: Sequence[FitTrial], estimation: Estimation
@@ -296,19 +297,25 @@ def fit_parameters(model: Model, trials: Sequence[FitTrial], estimation: Estimat
     theta = np.zeros(k)
     data0 = problem.data(theta)
     live = np.any(data0.J != 0.0, axis=(0, 2))  # channels the parameters move at all
-    inv_var = np.where(live, 1.0 / _sigma(data0, live)**2, 0.0)
+
+    def inverse_variances(d: _Data) -> np.ndarray:
+        return np.where(live, 1.0 / _sigma(d, live)**2, 0.0)
+
     # a first fit of every parameter (the prior keeps it well posed) sets the noise levels
     # the identifiability is judged with: at the prior, model error inflates them
-    theta, its = _lm(problem, theta, list(range(k)), inv_var, estimation.max_iterations)
-    inv_var = np.where(live, 1.0 / _sigma(problem.data(theta), live)**2, 0.0)
-    H1 = _normal(problem.data(theta), inv_var, list(range(k)))[0]
-    free, unidentified, cond = _select(H1, estimation.labels, estimation)
-    theta = np.where(np.isin(np.arange(k), free), theta, 0.0)
+    every = list(range(k))
+    theta, data, its = _lm(problem, theta, data0, every, inverse_variances(data0),
+                           estimation.max_iterations)
+    inv_var = inverse_variances(data)
+    free, unidentified, cond = _select(_normal(data, inv_var, every)[0], estimation.labels,
+                                       estimation)
+    if len(free) < k:  # the unidentified ones back at their prior
+        theta = np.where(np.isin(np.arange(k), free), theta, 0.0)
+        data = problem.data(theta)
     for _ in range(_ROUNDS if free else 0):
-        theta, n = _lm(problem, theta, free, inv_var, estimation.max_iterations)
+        theta, data, n = _lm(problem, theta, data, free, inv_var, estimation.max_iterations)
         its += n
-        inv_var = np.where(live, 1.0 / _sigma(problem.data(theta), live)**2, 0.0)
-    data = problem.data(theta)
+        inv_var = inverse_variances(data)
     c = _normal(data, inv_var, free)[2]
     c0 = _normal(data0, inv_var, free)[2]
     std = problem.scale.copy()
