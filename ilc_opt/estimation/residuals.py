@@ -106,32 +106,37 @@ class ResidualModel:
         self._maps: dict[tuple[int, int], ca.Function] = {}
 
     def _segment_function(self, K: int) -> ca.Function:
-        """``(x_s, U (nu, K), W (nw, K), p) -> (pred (nc, K), d vec(pred) / dp)``."""
-        if K not in self._funs and K == 1:  # one step: the model's own SX expressions
-            m = self.model
-            step = [m.x_next if self.states else m.y]
-            if self.signal_idx:
-                step.append(m.signal_expr[self.signal_idx])
-            pred1 = ca.vertcat(*step)
-            self._funs[K] = ca.Function("residual_segment_1", [m.x, m.u, m.w, m.p],
-                                        [pred1, ca.densify(ca.jacobian(pred1, m.p))])
+        """``(x_s, U (nu, K), W (nw, K), p) -> (pred (nc, K), d vec(pred) / dp)`` (cached)."""
         if K not in self._funs:
-            m = self.model
-            x0 = ca.MX.sym("x0", m.nx)
-            U, W = ca.MX.sym("U", m.nu, K), ca.MX.sym("W", m.nw, K)
-            p = ca.MX.sym("p", m.npar)
-            P = ca.repmat(p, 1, K)
-            X_next = m.F.mapaccum(K)(x0, U, W, P)          # x^_{s+1} .. x^_{s+K}
-            X = ca.horzcat(x0, X_next[:, :K - 1])          # x^_s .. x^_{s+K-1}
-            Y, S = m.h.map(K)(X, U, W, P)
-            rows = [X_next if self.states else Y]
-            if self.signal_idx:
-                rows.append(S[self.signal_idx, :])
-            pred = ca.vertcat(*rows)
-            jac = ca.jacobian(ca.vec(pred), p)
-            self._funs[K] = ca.Function(f"residual_segment_{K}", [x0, U, W, p],
-                                        [pred, ca.densify(jac)])
+            self._funs[K] = self._one_step() if K == 1 else self._shooting(K)
         return self._funs[K]
+
+    def _one_step(self) -> ca.Function:
+        """The one-step segment from the model's own SX expressions."""
+        m = self.model
+        step = [m.x_next if self.states else m.y]
+        if self.signal_idx:
+            step.append(m.signal_expr[self.signal_idx])
+        pred = ca.vertcat(*step)
+        return ca.Function("residual_segment_1", [m.x, m.u, m.w, m.p],
+                           [pred, ca.densify(ca.jacobian(pred, m.p))])
+
+    def _shooting(self, K: int) -> ca.Function:
+        """A segment of ``K`` steps simulated from its first state (MX, mapaccum)."""
+        m = self.model
+        x0 = ca.MX.sym("x0", m.nx)
+        U, W = ca.MX.sym("U", m.nu, K), ca.MX.sym("W", m.nw, K)
+        p = ca.MX.sym("p", m.npar)
+        P = ca.repmat(p, 1, K)
+        X_next = m.F.mapaccum(K)(x0, U, W, P)          # x^_{s+1} .. x^_{s+K}
+        X = ca.horzcat(x0, X_next[:, :K - 1])          # x^_s .. x^_{s+K-1}
+        Y, S = m.h.map(K)(X, U, W, P)
+        rows = [X_next if self.states else Y]
+        if self.signal_idx:
+            rows.append(S[self.signal_idx, :])
+        pred = ca.vertcat(*rows)
+        return ca.Function(f"residual_segment_{K}", [x0, U, W, p],
+                           [pred, ca.densify(ca.jacobian(ca.vec(pred), p))])
 
     def _mapped(self, k: int, n: int) -> ca.Function:
         """The segment function of length ``k`` mapped over ``n`` segments (cached)."""
