@@ -56,6 +56,21 @@ class Trajectory:
         return self.u.shape[0]
 
 
+def _evaluate_into(fun: ca.Function, ins: Sequence[np.ndarray],
+                   outs: Sequence[np.ndarray]) -> None:
+    """Evaluate ``fun`` reading the contiguous arrays ``ins`` and writing into ``outs`` in
+    place (CasADi's FunctionBuffer: no copies; empty arrays are skipped)."""
+    # (casadi's stub wants a byte size that the binding reads from the view)
+    buf, evaluate = fun.buffer()
+    for i, a in enumerate(ins):
+        if a.size:
+            buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
+    for i, a in enumerate(outs):
+        if a.size:
+            buf.set_res(i, a.reshape(-1).data)  # type: ignore[call-arg]
+    evaluate()
+
+
 def _labels(kind: str, labels: Sequence[str] | None, n: int, prefix: str) -> tuple[str, ...]:
     if labels is None:
         return tuple(f"{prefix}{i}" for i in range(n))
@@ -442,17 +457,7 @@ class Model:
                     Y[:] = np.asarray(Yd).T.reshape(N, ny)
                     S[:] = np.asarray(Sd).T.reshape(N, ns)
                     return X.T, Y.T, S.T
-                # (casadi's stub wants a byte size that the binding reads from the view)
-                buf, evaluate = acc.buffer()
-                ins = (x0, U, W, P)
-                outs = (X[1:], Y, S)
-                for i, a in enumerate(ins):
-                    if a.size:
-                        buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
-                for i, a in enumerate(outs):
-                    if a.size:
-                        buf.set_res(i, a.reshape(-1).data)  # type: ignore[call-arg]
-                evaluate()
+                _evaluate_into(acc, (x0, U, W, P), (X[1:], Y, S))
                 return X.T, Y.T, S.T
 
             self._sim[(N, want)] = simulate_n
@@ -562,15 +567,8 @@ class Model:
         ins = [np.ascontiguousarray(x[:N], dtype=float), np.ascontiguousarray(u, dtype=float),
                np.ascontiguousarray(w, dtype=float),
                np.ascontiguousarray(np.broadcast_to(p, (N, self.npar)), dtype=float)]
-        if hasattr(fun, "buffer"):
-            buf, evaluate = fun.buffer()  # zero-copy evaluation into the LTV's arrays
-            for i, a in enumerate(ins):
-                if a.size:
-                    buf.set_arg(i, a.reshape(-1).data)  # type: ignore[call-arg]
-            for i, a in enumerate(outs):
-                if a.size:
-                    buf.set_res(i, a.reshape(-1).data)  # type: ignore[call-arg]
-            evaluate()
+        if hasattr(fun, "buffer"):  # zero-copy evaluation into the LTV's arrays
+            _evaluate_into(fun, ins, outs)
         else:  # CasADi without FunctionBuffer
             for a, r in zip(outs, fun(*(a.T for a in ins)), strict=True):
                 a[:] = np.asarray(r).T.reshape(a.shape)
