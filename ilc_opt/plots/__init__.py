@@ -286,11 +286,10 @@ def plot_estimates(
         v = np.array([e["value"] for _, e in pts], dtype=float)
         sd = np.array([e["std"] for _, e in pts], dtype=float)
         ident = np.array([bool(e["identified"]) for _, e in pts])
-        prior, prior_sd = float(pts[-1][1]["prior"]), float(pts[-1][1]["std"])
-        prior_sd = max((float(e["std"]) for _, e in pts if not e["identified"]),
-                       default=prior_sd)
+        prior = float(pts[-1][1]["prior"])
         ax.axhline(prior, color="0.4", linestyle="--", linewidth=1.0, label="prior")
-        if not ident.all():
+        if not ident.all():  # a parameter kept at its prior reports the prior's std
+            prior_sd = float(sd[~ident].max())
             ax.axhspan(prior - prior_sd, prior + prior_sd, color="0.85", alpha=0.6)
         if not ident.any():
             ax.set_title("not identified: kept at its prior (band: prior std)",
