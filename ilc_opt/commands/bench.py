@@ -94,8 +94,6 @@ over the sizes at which it was measured.
 from __future__ import annotations
 
 import datetime as _dt
-import json
-import math
 import os
 import platform
 import resource
@@ -113,6 +111,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from .._json import json_text
 from ..core.constraints import ConstraintGroup
 from ..core.model import Model, Trajectory
 from ..core.plants import SimulatedPlant
@@ -903,7 +902,7 @@ def run_bench(
     if backends:
         say("")
         say(format_backends(backends))
-    say(f"\nmachine: {json.dumps(machine)}")
+    say(f"\nmachine: {json_text(machine)}")
     if json_path is not None:
         doc: dict[str, Any]
         doc = {"machine": machine,
@@ -913,17 +912,9 @@ def run_bench(
                "records": records, "exponents": exps, "targets": targets,
                "backends": backends}
         doc["settings"]["compare"] = bool(compare)
-        atomic_write_text(Path(json_path), json.dumps(doc, indent=1, default=_json_default))
+        atomic_write_text(Path(json_path), json_text(doc, indent=1))
         say(f"wrote {json_path}")
     return records
-
-
-def _json_default(obj: object) -> object:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 class _blas_threads:

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ._json import json_safe
+from .._json import json_text
 
 __all__ = ["MANIFEST_FILE", "run_identity", "identity_differences", "read_manifest",
            "canonical"]
@@ -28,7 +28,7 @@ MAX_MANIFEST_BYTES = 1 << 20
 
 def canonical(obj: Any) -> Any:
     """``obj`` as it reads back from JSON (tuples become lists, non-finite numbers None)."""
-    return json.loads(json.dumps(json_safe(obj), allow_nan=False))
+    return json.loads(json_text(obj))
 
 
 def run_identity(problem: str, settings: Mapping[str, Any] | None,

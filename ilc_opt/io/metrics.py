@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from .._json import finite_or_none
 from ..core.constraints import group_violation, is_target
 from ..errors import LabelError
 from ..learning.runner import TrialRecord
@@ -26,7 +27,6 @@ from ..problems.domain import (
     violation_metric,
 )
 from ..problems.problem import Problem
-from ._json import finite_or_none
 from .results import trial_row
 
 __all__ = ["trial_metrics", "signal_lookup", "metric_registry"]

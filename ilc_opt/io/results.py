@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from .._json import finite_or_none, json_safe, json_text
 from ..core.reference import Reference
 from ..errors import IlcError
 from ..estimation import estimate_entry
@@ -59,7 +60,6 @@ from ..problems.domain import (
     activity_metric,
 )
 from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
-from ._json import finite_or_none, json_safe
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
 
@@ -86,10 +86,6 @@ class ResultsError(IlcError, ValueError):
 def trial_filename(trial: int) -> str:
     """File name of trial ``trial`` (``trial_007.npz``)."""
     return f"trial_{int(trial):03d}.npz"
-
-
-def _dumps(obj: Any, **kwargs: Any) -> str:
-    return json.dumps(json_safe(obj), allow_nan=False, **kwargs)
 
 
 # ------------------------------------------------------------------ rows
@@ -187,7 +183,7 @@ def _write_npz(path: Path, arrays: Mapping[str, Any]) -> None:
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, _dumps(obj, indent=1) + "\n")
+    atomic_write_text(path, json_text(obj, indent=1) + "\n")
 
 
 def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
@@ -709,9 +705,9 @@ def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.
             arrays[_INFO_ARRAY + str(key)] = value
         else:
             info_rest[str(key)] = value
-    arrays["info_json"] = np.array(_dumps(info_rest))
-    arrays["timings_json"] = np.array(_dumps(dict(record.timings or {})))
-    arrays["row_json"] = np.array(_dumps(dict(row)))
+    arrays["info_json"] = np.array(json_text(info_rest))
+    arrays["timings_json"] = np.array(json_text(dict(record.timings or {})))
+    arrays["row_json"] = np.array(json_text(dict(row)))
     return arrays
 
 

@@ -7,7 +7,6 @@ function of an importable module (``ilc_opt.sweep.run.run_variant``).
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 import socket
@@ -111,7 +110,7 @@ def run_variant(
     :func:`~ilc_opt.io.metrics.metric_registry`, ``error_norms``, ``elapsed_seconds``,
     ``worker``, ``finished_at``).
     """
-    from ..io._json import json_safe
+    from .._json import json_text
     from ..io.metrics import metric_registry, trial_metrics
     from ..problems.problem import build_problem
 
@@ -142,7 +141,7 @@ def run_variant(
             for key in names:
                 row[f"{tag}_{key}"] = finite_number(m.get(key))
     row["trials_run"] = len(metrics)
-    row["error_norms"] = json.dumps(json_safe([m.get(ERROR_NORM.name) for m in metrics]))
+    row["error_norms"] = json_text([m.get(ERROR_NORM.name) for m in metrics])
     row["error"] = str(row["error"]).replace("\n", "; ")
     row["elapsed_seconds"] = time.perf_counter() - started
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"

@@ -13,6 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from .._json import json_text
 from ..errors import IlcError
 from ..io._atomic import atomic_write_text, open_append
 from ..problems.domain import MetricRegistry
@@ -255,5 +256,5 @@ def open_out_dir(out_dir: Path, meta: Mapping[str, Any], columns: Sequence[str],
             print(f"nothing to resume in {out_dir}: starting the sweep", flush=True)
         for name in _sweep_files(out_dir):
             (out_dir / name).unlink(missing_ok=True)
-    atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
+    atomic_write_text(meta_path, json_text(meta, indent=2) + "\n")
     return done, RowWriter(rows_path, columns)

@@ -26,17 +26,17 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..._json import json_text
 from ...errors import ValueRangeError
 from .._atomic import atomic_write, atomic_write_text
 
-__all__ = ["NextTrial", "export_next", "read_export", "export_format", "jsonable"]
+__all__ = ["NextTrial", "export_next", "read_export", "export_format"]
 
 _PRED = "predicted."
 
@@ -56,23 +56,6 @@ class NextTrial:
         return self.units.get(label, "")
 
 
-def jsonable(value: Any) -> Any:
-    """``value`` with numpy scalars/arrays and tuples made JSON-serialisable."""
-    if isinstance(value, Mapping):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return str(value)
-    if value is None or isinstance(value, bool | int | float | str):
-        return value
-    return str(value)
-
-
 def export_format(path: str | Path) -> str:
     """``"csv"``, ``"npz"`` or ``"bag"`` from a path's suffix (a bag has none or ``.bag``)."""
     suffix = Path(path).suffix.lower()
@@ -89,8 +72,8 @@ def export_format(path: str | Path) -> str:
 def _csv_text(nt: NextTrial) -> str:
     pred = list(nt.predicted)
     units = {"time": "s", **{lab: nt.unit(lab) for lab in (*nt.input_labels, *pred)}}
-    lines = [f"# ilc_opt: {json.dumps(jsonable(nt.metadata), sort_keys=True)}",
-             f"# units: {json.dumps(units)}",
+    lines = [f"# ilc_opt: {json_text(nt.metadata, sort_keys=True)}",
+             f"# units: {json_text(units)}",
              ",".join(["time", *nt.input_labels, *[_PRED + p for p in pred]])]
     cols = [nt.time, *nt.u_next.T, *[nt.predicted[p] for p in pred]]
     for k in range(nt.time.size):
@@ -112,8 +95,8 @@ def export_next(path: str | Path, nt: NextTrial, fmt: str | None = None) -> Path
             predicted=(np.stack([nt.predicted[p] for p in pred], axis=1) if pred
                        else np.zeros((nt.time.size, 0))),
             predicted_labels=np.array(pred, dtype=str),
-            metadata=np.array(json.dumps(jsonable(nt.metadata), sort_keys=True)),
-            units=np.array(json.dumps(nt.units)))
+            metadata=np.array(json_text(nt.metadata, sort_keys=True)),
+            units=np.array(json_text(nt.units)))
 
         def write(fh) -> None:
             buf = io.BytesIO()
@@ -132,8 +115,8 @@ def export_next(path: str | Path, nt: NextTrial, fmt: str | None = None) -> Path
         if pred:
             topics["/ilc/predicted"] = (tuple(pred), np.stack([nt.predicted[p] for p in pred],
                                                               axis=1))
-        meta = json.dumps({"metadata": jsonable(nt.metadata), "units": nt.units},
-                          sort_keys=True)
+        meta = json_text({"metadata": nt.metadata, "units": nt.units},
+                         sort_keys=True)
         write_series_bag(path, np.round(nt.time * 1e9).astype(np.int64), topics, meta)
     else:
         raise ValueRangeError(f"export format {fmt!r}: expected csv, npz or bag")

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..._json import json_text
 from ...errors import ShapeError, ValueRangeError
 from .._atomic import atomic_write_text
 
@@ -62,7 +63,7 @@ def write_flight_record(path: str | Path, record: FlightRecordFile, u: np.ndarra
     for k, row in enumerate(u):
         w.writerow([repr(k * float(dt)), *(repr(float(v)) for v in row)])
     atomic_write_text(path.with_name(record.input), buf.getvalue())
-    atomic_write_text(path, json.dumps({"format": _FORMAT, **asdict(record)}, indent=1))
+    atomic_write_text(path, json_text({"format": _FORMAT, **asdict(record)}, indent=1))
 
 
 def read_flight_record(path: str | Path) -> tuple[FlightRecordFile, Path]:

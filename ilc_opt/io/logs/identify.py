@@ -11,7 +11,6 @@ log (one-step residuals), else the outputs (output error from the problem's ``x0
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..._json import json_text
 from ...errors import ValueRangeError
 from ...estimation import (
     PARAMETERS_FORMAT,
@@ -29,7 +29,6 @@ from ...estimation import (
     fit_trial,
 )
 from .._atomic import atomic_write_text
-from .._json import json_safe
 from .update import flight_timing, read_trial
 
 __all__ = ["identify_from_logs", "write_parameters"]
@@ -79,5 +78,5 @@ def write_parameters(path: str | Path, fit: ParameterFit, *, problem: str,
     out = Path(path)
     body = {"format": PARAMETERS_FORMAT, "problem": problem,
             "sources": [str(s) for s in sources], "estimate": estimate_entry(fit)}
-    atomic_write_text(out, json.dumps(json_safe(body), indent=1) + "\n")
+    atomic_write_text(out, json_text(body, indent=1) + "\n")
     return out

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from ilc_opt._json import json_safe
 from ilc_opt.errors import ConstraintError, LabelError, ValueRangeError
-from ilc_opt.io.logs.export import export_next, jsonable, read_export
+from ilc_opt.io.logs.export import export_next, read_export
 from ilc_opt.io.logs.trial_log import Series, TrialLayout, assemble_trial, resample
 from ilc_opt.io.logs.update import learn_from_trial, predicted_violations, read_trial
 from ilc_opt.problems.problem import build_problem, load_problem_module
@@ -328,7 +329,7 @@ def test_ros2_bag_round_trip_with_header_stamps_and_receive_times(study, tmp_pat
     nt, _ = learn_from_trial(problem, trial, signal_source="model")
     back = read_export(export_next(tmp_path / "next_bag", nt))
     np.testing.assert_array_equal(back.u_next, nt.u_next)
-    assert back.metadata["settings"] == jsonable(problem.settings)
+    assert back.metadata["settings"] == json_safe(problem.settings)
 
 
 def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(study, tmp_path):

@@ -1,8 +1,16 @@
-"""Plain JSON values from NumPy and Python objects (results, manifests, sweep rows)."""
+"""The one JSON converter of the toolkit: plain JSON values and text from NumPy and Python
+objects (result summaries, trial files, manifests, sweep metadata, exports, parameter files,
+bench reports).
+
+JSON has no NaN or infinity: every non-finite number is written as ``null`` (an unbounded
+limit, a residual that was never computed and a failed measurement all read back as
+``None``). Nothing writes ``Infinity``, ``NaN`` or the strings ``"inf"``/``"nan"``.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -10,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["json_safe", "json_float", "finite_or_none"]
+__all__ = ["json_safe", "json_text", "json_float", "finite_or_none"]
 
 #: nesting depth beyond which an object is written as its ``str``
 _MAX_DEPTH = 32
@@ -67,3 +75,12 @@ def json_safe(obj: Any, _depth: int = 0) -> Any:
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: json_safe(getattr(obj, f.name), nxt) for f in dataclasses.fields(obj)}
     return str(obj)
+
+
+def json_text(obj: Any, *, indent: int | None = None, sort_keys: bool = False) -> str:
+    """``obj`` as JSON text (:func:`json_safe` first, so non-finite numbers are ``null``).
+
+    >>> json_text({"upper": float("inf"), "x": np.arange(2)})
+    '{"upper": null, "x": [0, 1]}'
+    """
+    return json.dumps(json_safe(obj), allow_nan=False, indent=indent, sort_keys=sort_keys)
