@@ -24,7 +24,8 @@ layer):
 
 1. foundations at the root: :mod:`ilc_opt.errors` and the private helpers ``_validate``
    (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C),
-   ``_json`` (the one JSON converter: non-finite numbers are ``null``) and ``_version``;
+   ``_json`` (the one JSON converter: non-finite numbers are ``null``), ``_names``
+   (identifiers from group names) and ``_version``;
 2. :mod:`ilc_opt.core` -- the modelling layer: models, linearisations, references, weights,
    feedback, filters, plants, constraints, plant-side saturation and the safeguards of a
    constrained update;

@@ -200,7 +200,7 @@ print(f"tracked error: predicted {np.linalg.norm(tight.e_pred):.4f}, measured "
 # The rows follow the prediction where the linearisation is good; where the plant differs
 # (mass, thrust coefficient, wind) the measured rows leave the predicted ones, and a bound
 # the prediction just met can be exceeded on the plant. That prediction error is what the
-# back-off of the next update learns from (`info["safety"]["margins_group"]` of a run).
+# back-off of the next update learns from (`record.safety.margins_group` of a run).
 
 # %%
 groups = {g.name: g for g in law.constraints}  # the tightened groups

@@ -126,7 +126,7 @@ def test_the_module_graph_has_no_cycle():
 #: adding its prefix to a layer, or a new tuple where it belongs)
 ORDER: tuple[tuple[str, ...], ...] = (
     ("ilc_opt.errors", "ilc_opt._version", "ilc_opt._validate", "ilc_opt._vec",
-     "ilc_opt._codegen", "ilc_opt._json"),
+     "ilc_opt._codegen", "ilc_opt._json", "ilc_opt._names"),
     ("ilc_opt.core",),
     ("ilc_opt.qp",),
     ("ilc_opt.laws",),

@@ -500,3 +500,4 @@ def is_target(group: ConstraintGroup, N: int) -> bool:
     cable line): a target to reach rather than a region to stay in
     (:meth:`ConstraintGroup.is_target`)."""
     return group.is_target(N)
+

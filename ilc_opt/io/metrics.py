@@ -10,7 +10,6 @@ in the group's unit) and the metrics of the problem's domain.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from .._json import finite_or_none
@@ -103,10 +102,9 @@ def trial_metrics(problem: Problem, record: TrialRecord) -> dict[str, Any]:
         except LabelError:
             viol = None
         row[violation_metric(group).name] = viol
-    safety = (record.info or {}).get("safety")
-    if isinstance(safety, Mapping) and getattr(problem.law, "accepts_guard", False):
-        predicted = safety.get("predicted_violation") or {}
-        backoff = safety.get("margins_group") or {}
+    safety = record.safety
+    if safety is not None and getattr(problem.law, "accepts_guard", False):
+        predicted, backoff = safety.predicted_violation, safety.margins_group
         for group in problem.constraints or ():
             pred_spec, back_spec = safeguard_metrics(group)
             row[pred_spec.name] = finite_or_none(predicted.get(group.name))

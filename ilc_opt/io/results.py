@@ -3,11 +3,10 @@
 A results directory holds
 
 ``trial_000.npz``, ``trial_001.npz``, ...
-    One file per finished trial: the arrays ``u``, ``y``, ``e``, ``channel_norms`` and, when
-    present, ``u_next``, ``x`` and ``signals``; scalar fields; numeric array entries of the
-    law's ``info`` as ``info.<key>``; the plant-side extras as ``extra.<name>``; the rest of
-    ``info``, the timings and the summary row as JSON strings (made JSON-safe). Only numeric
-    arrays and strings are stored, so files load with ``allow_pickle=False``.
+    One file per finished trial: its arrays, the update computed from it and the
+    safeguards' report, typed fields read back as they were written
+    (:mod:`ilc_opt.io.trial_file`). Only numeric and boolean arrays and strings are
+    stored, so files load with ``allow_pickle=False``.
 ``reference.npz``
     The reference ``values``, ``mask`` and ``labels`` of the run.
 ``summary.json``
@@ -48,20 +47,11 @@ import numpy as np
 from .._json import finite_or_none, json_safe, json_text
 from ..core.reference import Reference
 from ..errors import IlcError
-from ..estimation import estimate_entry
-from ..learning.runner import TrialHistory, TrialRecord, trust_fraction
-from ..problems.domain import (
-    ERROR_NORM,
-    LEARNED_ERROR_NORM,
-    P2P_ERROR_MAX,
-    TRUE_ERROR_NORM,
-    TRUST_RADIUS,
-    UPDATE_SECONDS,
-    activity_metric,
-)
+from ..learning.runner import TrialHistory, TrialRecord
 from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
+from .trial_file import ResultsError, json_entry, record_arrays, record_from_arrays
 
 __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
            "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
@@ -72,15 +62,6 @@ FORMAT_VERSION = 1
 #: the summary is rewritten after every trial up to this many trials (see save_trial)
 SUMMARY_EVERY_TRIAL = 1000
 _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
-_ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
-_ARRAYS_OPTIONAL = ("u_next", "x", "signals")
-_SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
-_INFO_ARRAY = "info."
-_EXTRA_ARRAY = "extra."
-
-
-class ResultsError(IlcError, ValueError):
-    """A results directory is missing, empty or inconsistent; the message names the file."""
 
 
 def trial_filename(trial: int) -> str:
@@ -89,90 +70,11 @@ def trial_filename(trial: int) -> str:
 
 
 # ------------------------------------------------------------------ rows
-def _solver_fields(info: Mapping[str, Any]) -> tuple[Any, Any, Any]:
-    """(solver name, solver status, QP max violation) from a law's ``info``, or None."""
-    name, status, viol = None, info.get("status"), None
-    solver = info.get("solver")
-    record = info.get("record")
-    for rec in (solver, record):
-        if isinstance(rec, Mapping):
-            name = name if name is not None else rec.get("solver")
-            status = status if status is not None else rec.get("status")
-            viol = viol if viol is not None else rec.get("max_violation")
-        elif rec is not None and not isinstance(rec, str) and hasattr(rec, "solver"):
-            name = name if name is not None else getattr(rec, "solver", None)
-            status = status if status is not None else getattr(rec, "status", None)
-            viol = viol if viol is not None else getattr(rec, "max_violation", None)
-    if isinstance(solver, str):
-        name = solver
-    return (None if name is None else str(name), None if status is None else str(status),
-            finite_or_none(viol))
-
-
-def _predicted_violation(info: Mapping[str, Any]) -> float | None:
-    """Largest predicted next-trial group violation (constrained laws' ``violation``)."""
-    viol = info.get("violation")
-    vals: list[float] = []
-    if isinstance(viol, Mapping):
-        for v in viol.values():
-            arr = np.asarray(v, dtype=float) if _numeric(v) else np.empty(0)
-            vals.extend(arr[np.isfinite(arr)].ravel().tolist())
-    elif _numeric(viol):
-        arr = np.asarray(viol, dtype=float)
-        vals.extend(arr[np.isfinite(arr)].ravel().tolist())
-    return max(vals) if vals else None
-
-
-def _numeric(value: Any) -> bool:
-    try:
-        return np.asarray(value).dtype.kind in "biuf"
-    except (TypeError, ValueError):
-        return False
-
-
 def trial_row(record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Summary row of one trial (JSON-safe).
-
-    Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``
-    (None where the plant or the law gives none), ``p2p_error_max``, ``predicted_violation_max``
-    and ``qp_max_violation`` (from a constrained law's info), ``plant_seconds``,
-    ``linearize_seconds``, ``update_seconds``, ``solver``, ``status`` (solver status),
-    for a QP update ``qp_iterations``, ``active_<group>`` (active rows of each group,
-    :func:`ilc_opt.problems.domain.activity_metric`), ``trust_radius`` (the trust region as a
-    fraction of its initial radius) and ``trust_active`` (the step reached it), the
-    update's ``warnings`` (a list, when it has any), then every entry of ``metrics``
-    (which override the computed keys). Not-applicable or non-finite values are None.
-    """
-    info = record.info or {}
-    timings = record.timings or {}
-    solver, status, qp_viol = _solver_fields(info)
-    row: dict[str, Any] = {
-        "trial": int(record.trial),
-        ERROR_NORM.name: finite_or_none(record.error_norm),
-        TRUE_ERROR_NORM.name: finite_or_none(record.true_error_norm),
-        LEARNED_ERROR_NORM.name: finite_or_none(record.learned_error_norm),
-        P2P_ERROR_MAX.name: finite_or_none(record.p2p_error_max),
-        "predicted_violation_max": _predicted_violation(info),
-        "qp_max_violation": qp_viol,
-        "plant_seconds": finite_or_none(timings.get("plant")),
-        "linearize_seconds": finite_or_none(timings.get("linearize")),
-        UPDATE_SECONDS.name: finite_or_none(timings.get("update")),
-        "solver": solver,
-        "status": status,
-    }
-    qp = info.get("qp")
-    if isinstance(qp, Mapping):
-        row["qp_iterations"] = qp.get("iterations")
-    for name, count in (info.get("active_rows") or {}).items():
-        row[activity_metric(str(name)).name] = int(count)
-    safety = info.get("safety")
-    if isinstance(safety, Mapping):
-        row[TRUST_RADIUS.name] = trust_fraction(info)
-        row["trust_active"] = bool(safety.get("radius_active", False))
-    if info.get("warnings"):
-        row["warnings"] = [str(w) for w in info["warnings"]]
-    if record.estimate is not None:
-        row["estimate"] = estimate_entry(record.estimate)
+    """Summary row of one trial (JSON-safe): the record's own row
+    (:meth:`~ilc_opt.learning.runner.TrialRecord.row`), then every entry of ``metrics``
+    (which override its keys). Not-applicable or non-finite values are None."""
+    row = record.row()
     row.update(json_safe(dict(metrics or {})))
     return row
 
@@ -194,15 +96,6 @@ def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.nda
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError,
             AttributeError) as exc:
         raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
-
-
-def _json_field(path: Path, data: Mapping[str, np.ndarray], key: str) -> Any:
-    if key not in data:
-        return {}
-    try:
-        return json.loads(str(data[key][()]))
-    except (json.JSONDecodeError, ValueError) as exc:
-        raise ResultsError(f"{path}: field {key!r} is not valid JSON ({exc})") from None
 
 
 # ------------------------------------------------------------------ the store
@@ -496,7 +389,7 @@ class ResultStore:
         """
         row = trial_row(record, metrics)
         self.claim([trial_filename(record.trial)])
-        _write_npz(self.trial_path(record.trial), _record_arrays(record, row))
+        _write_npz(self.trial_path(record.trial), record_arrays(record, row))
         rows = self._load_rows()
         rows[int(record.trial)] = row
         n = len(rows)
@@ -560,7 +453,7 @@ class ResultStore:
         path = self.trial_path(trial)
         if not path.is_file():
             raise ResultsError(f"{path}: trial {trial} has no results file")
-        return _record_from_arrays(path, _read_npz(path), trial)
+        return record_from_arrays(path, _read_npz(path), trial)
 
     def load_history(self, *, allow_empty: bool = False) -> TrialHistory:
         """All finished trials in order, with the status and message of the summary.
@@ -583,7 +476,7 @@ class ResultStore:
                 f"{self.trial_path(gap)}: missing, but later trials exist "
                 f"(found trials {', '.join(map(str, files))})"
             )
-        records = [_record_from_arrays(p, _read_npz(p), j) for j, p in files.items()]
+        records = [record_from_arrays(p, _read_npz(p), j) for j, p in files.items()]
         self._check_consistent(records)
         status, message = "completed", ""
         if self.summary_path.is_file():
@@ -661,7 +554,7 @@ class ResultStore:
         if self._rows is None:
             rows: dict[int, dict[str, Any]] = {}
             for j, p in self.trial_files().items():
-                row = _json_field(p, _read_npz(p, ("row_json",)), "row_json")
+                row = json_entry(p, _read_npz(p, ("row_json",)), "row_json")
                 rows[j] = row if row else {"trial": j}
             self._rows = rows
         return self._rows
@@ -677,65 +570,3 @@ class ResultStore:
 def _plain_name(name: str) -> bool:
     """A file name without directory parts (a manifest never points outside its directory)."""
     return bool(name) and name not in (".", "..") and "/" not in name and "\\" not in name
-
-
-def _record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    arrays: dict[str, np.ndarray] = {
-        "trial": np.array(int(record.trial)),
-        "error_norm": np.array(float(record.error_norm)),
-        "p2p_error_max": np.array(float(record.p2p_error_max)),
-        "u": np.asarray(record.u, dtype=float),
-        "y": np.asarray(record.y, dtype=float),
-        "e": np.asarray(record.e, dtype=float),
-        "channel_norms": np.asarray(record.channel_norms, dtype=float),
-    }
-    for name in _ARRAYS_OPTIONAL:
-        value = getattr(record, name)
-        if value is not None:
-            arrays[name] = np.asarray(value, dtype=float)
-    for name in _SCALARS_OPTIONAL:
-        value = getattr(record, name)
-        if value is not None:
-            arrays[name] = np.array(float(value))
-    for key, value in (record.extras or {}).items():
-        arrays[_EXTRA_ARRAY + str(key)] = np.asarray(value, dtype=float)
-    info_rest: dict[str, Any] = {}
-    for key, value in (record.info or {}).items():
-        if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim >= 1:
-            arrays[_INFO_ARRAY + str(key)] = value
-        else:
-            info_rest[str(key)] = value
-    arrays["info_json"] = np.array(json_text(info_rest))
-    arrays["timings_json"] = np.array(json_text(dict(record.timings or {})))
-    arrays["row_json"] = np.array(json_text(dict(row)))
-    return arrays
-
-
-def _record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) -> TrialRecord:
-    missing = [k for k in (*_ARRAYS_REQUIRED, "trial", "error_norm", "p2p_error_max")
-               if k not in data]
-    if missing:
-        raise ResultsError(f"{path}: missing arrays {missing} (incomplete or foreign file)")
-    stored = int(data["trial"])
-    if stored != trial:
-        raise ResultsError(f"{path}: holds trial {stored}, expected {trial}")
-    u, y, e = data["u"], data["y"], data["e"]
-    if u.ndim != 2 or y.ndim != 2 or e.shape != y.shape or u.shape[0] != y.shape[0]:
-        raise ResultsError(f"{path}: inconsistent shapes u {u.shape}, y {y.shape}, e {e.shape}")
-    info = _json_field(path, data, "info_json")
-    for key in data:
-        if key.startswith(_INFO_ARRAY):
-            info[key[len(_INFO_ARRAY):]] = data[key]
-    optional: dict[str, Any] = {name: float(data[name]) for name in _SCALARS_OPTIONAL
-                                if name in data}
-    return TrialRecord(
-        trial=stored, u=u, y=y, e=e,
-        error_norm=float(data["error_norm"]),
-        channel_norms=data["channel_norms"],
-        p2p_error_max=float(data["p2p_error_max"]),
-        u_next=data.get("u_next"), x=data.get("x"), signals=data.get("signals"),
-        info=info, timings={k: float(v) for k, v in _json_field(path, data, "timings_json")
-                            .items() if v is not None},
-        **optional,
-        extras={k[len(_EXTRA_ARRAY):]: data[k] for k in data if k.startswith(_EXTRA_ARRAY)},
-    )

@@ -32,7 +32,8 @@ class LawUpdate:
     u_next : (N, nu) array
         The input of the next trial.
     info : dict
-        Law-specific diagnostics (e.g. the gradient law's ``beta``), JSON-safe or arrays.
+        Law-specific diagnostics (e.g. the gradient law's ``beta``): numbers, strings,
+        lists or numeric arrays (the result store keeps them as such).
     solve : SolveRecord or None
         The QP solve that produced the update (constrained laws).
     e_pred : (N, ny) array or None
@@ -83,34 +84,6 @@ class LawUpdate:
         if self.warnings:
             parts.append(f"{len(self.warnings)} warning(s)")
         return f"LawUpdate({'; '.join(parts)})"
-
-    def to_info(self) -> dict[str, Any]:
-        """Everything as one flat dict for a trial record (arrays stay arrays)."""
-        out: dict[str, Any] = dict(self.info)
-        if self.solve is not None:
-            out["solver"] = self.solve.solver
-            out["record"] = self.solve.to_dict()
-        if self.e_pred is not None:
-            out["e_pred"] = self.e_pred
-        if self.y_pred is not None:
-            out["y_pred"] = self.y_pred
-        if self.signals_pred:
-            out["signals_pred_labels"] = list(self.signals_pred)
-            out["signals_pred"] = np.stack(list(self.signals_pred.values()), axis=1)
-        if self.violation_pred:
-            out["violation"] = dict(self.violation_pred)
-        if self.active_rows:
-            out["active_rows"] = dict(self.active_rows)
-        if self.relaxed:
-            out["relaxed"] = list(self.relaxed)
-        if self.introspection is not None:
-            out["qp"] = self.introspection.summary()
-            out["dx_pred"] = self.introspection.dx
-            if self.introspection.slack.size:
-                out["slack"] = self.introspection.slack
-        if self.warnings:
-            out["warnings"] = list(self.warnings)
-        return out
 
 
 class LearningLaw(ABC):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -55,6 +55,7 @@ from ..laws.base import LawUpdate, LearningLaw
 __all__ = [
     "SIGNAL_SOURCES",
     "SafetyReport",
+    "FlownTrial",
     "LearnResult",
     "learn_step",
     "repeating_error",
@@ -133,27 +134,15 @@ class SafetyReport:
     held: bool = False
     violated_for: dict[str, int] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-safe dict (stored as ``info["safety"]`` of the trial)."""
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> SafetyReport:
-        """Inverse of :meth:`to_dict` (missing keys get neutral values)."""
-        return cls(
-            radius=d.get("radius"), radius_action=str(d.get("radius_action", "keep")),
-            rho=d.get("rho"), margins=dict(d.get("margins") or {}),
-            prediction_error=dict(d.get("prediction_error") or {}),
-            measured_violation=dict(d.get("measured_violation") or {}),
-            recovery=bool(d.get("recovery", False)), action=str(d.get("action", "")),
-            J=float(d.get("J", np.nan)), J_pred=d.get("J_pred"), radius0=d.get("radius0"),
-            radius_active=bool(d.get("radius_active", False)),
-            margins_group=dict(d.get("margins_group") or {}),
-            predicted_violation=dict(d.get("predicted_violation") or {}),
-            best_trial=d.get("best_trial"), failures=int(d.get("failures", 0)),
-            held=bool(d.get("held", False)),
-            violated_for={k: int(v) for k, v in (d.get("violated_for") or {}).items()},
-        )
+    def trust_fraction(self) -> float | None:
+        """Largest ``radius / radius0`` of the trust region over the inputs (None without
+        one, or where neither is finite)."""
+        if self.radius is None or self.radius0 is None:
+            return None
+        r = np.asarray(self.radius, dtype=float)
+        r0 = np.asarray(self.radius0, dtype=float)
+        ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
+        return float(np.max(r[ok] / r0[ok])) if ok.any() else None
 
 
 @dataclass
@@ -167,12 +156,20 @@ class LearnResult:
     ltv: LTV | None = None
     learned_error_norm: float | None = None
 
-    def info(self) -> dict[str, Any]:
-        """The trial record's ``info``: the update's fields plus ``safety``."""
-        out = self.update.to_info()
-        if self.safety is not None:
-            out["safety"] = self.safety.to_dict()
-        return out
+
+class FlownTrial(Protocol):
+    """What the safeguards read of an earlier trial (a
+    :class:`~ilc_opt.learning.runner.TrialRecord`): its number and input, the update
+    computed from it and that update's safeguard report."""
+
+    @property
+    def trial(self) -> int: ...
+    @property
+    def u(self) -> np.ndarray: ...
+    @property
+    def update(self) -> LawUpdate | None: ...
+    @property
+    def safety(self) -> SafetyReport | None: ...
 
 
 # ------------------------------------------------------------ measurement
@@ -302,15 +299,14 @@ def check_measured_signals(
 
 
 # ------------------------------------------------------- the learned error
-def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
-                    gain: float) -> np.ndarray:
+def repeating_error(e: np.ndarray, previous: LawUpdate | None, gain: float) -> np.ndarray:
     """Cross-trial estimate of the repeating part of the error,
     ``e_bar_j = e_hat_j + beta (e_j - e_hat_j)``.
 
     ILC can only correct what repeats from trial to trial; sensor noise and gusts do not.
     Learning from the measured error ``e_j`` (``beta = 1``) feeds each trial's noise back
     in full, so the next trial carries two noise realisations. Starting from the error the
-    previous update predicted, ``e_hat_j`` (``info["e_pred"]``), and moving a fraction
+    previous update predicted, ``e_hat_j`` (``previous.e_pred``), and moving a fraction
     ``beta`` of the way to the measurement is a steady-state observer of the repeating
     error across trials (a Kalman filter with constant gain): white measurement noise of
     variance ``s^2`` enters the estimate with ``beta / (2 - beta) s^2``, and a model error
@@ -324,7 +320,7 @@ def repeating_error(e: np.ndarray, previous_info: Mapping[str, Any] | None,
         If ``gain`` is not in (0, 1].
     """
     check_range("trial_gain", gain, 0.0, 1.0, open_hi=False)
-    e_hat = None if previous_info is None else previous_info.get("e_pred")
+    e_hat = None if previous is None else previous.e_pred
     if gain == 1.0 or e_hat is None:
         return e
     e_hat = np.asarray(e_hat, dtype=float)
@@ -433,15 +429,6 @@ def _relative_margins(
     return out if short else None
 
 
-def _previous_prediction(info: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
-    labels = info.get("signals_pred_labels")
-    arr = info.get("signals_pred")
-    if labels is None or arr is None:
-        return None
-    arr = np.asarray(arr, dtype=float)
-    return {lab: arr[:, i] for i, lab in enumerate(labels)}
-
-
 def _meets_limits(violation: Mapping[str, float], limits: set[str]) -> bool:
     """Whether measured violations (by group) leave every limit group met."""
     return max((v for k, v in violation.items() if k in limits), default=0.0) <= 1e-9
@@ -451,7 +438,7 @@ _FIRST_TRIAL = "the first trial"
 
 
 def _last_safe_input(
-    history: Sequence[Any], u_now: np.ndarray, viol_now: Mapping[str, float],
+    history: Sequence[FlownTrial], u_now: np.ndarray, viol_now: Mapping[str, float],
     limits: set[str],
 ) -> tuple[np.ndarray, str]:
     """The input of the latest trial that violated no limit group (this one included);
@@ -459,8 +446,7 @@ def _last_safe_input(
     if _meets_limits(viol_now, limits):
         return u_now, "this trial"
     for rec in reversed(list(history)):
-        saf = (rec.info or {}).get("safety")
-        if saf is not None and _meets_limits(saf.get("measured_violation", {}), limits):
+        if rec.safety is not None and _meets_limits(rec.safety.measured_violation, limits):
             return rec.u, f"trial {rec.trial}"
     first = history[0].u if len(history) else u_now
     return first, _FIRST_TRIAL
@@ -518,9 +504,9 @@ def _signal_values(lin: LTV) -> Callable[[str], np.ndarray]:
 
 
 def _view_trial(
-    law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV, previous: Any,
-    e_meas: np.ndarray | None, trial_gain: float, saturated: Mapping[str, float],
-    trial: int,
+    law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV,
+    previous: FlownTrial | None, e_meas: np.ndarray | None, trial_gain: float,
+    saturated: Mapping[str, float], trial: int,
 ) -> _TrialView:
     """Read the trial and the previous update's record (step 1 of :func:`_guarded_update`).
 
@@ -528,10 +514,11 @@ def _view_trial(
     meets exactly: it decides neither recovery nor safety, so it is no limit."""
     N = u.shape[0]
     groups: Sequence[ConstraintGroup] = law.constraints
-    prev_info = previous.info if previous is not None else {}
-    prev = SafetyReport.from_dict(prev_info["safety"]) if "safety" in prev_info else None
-    predicted_viol = {k: float(v) for k, v in (prev_info.get("violation") or {}).items()}
-    prev_pred = _previous_prediction(prev_info)
+    prev = previous.safety if previous is not None else None
+    prev_upd: LawUpdate | None = previous.update if previous is not None else None
+    predicted_viol = dict(prev_upd.violation_pred) if prev_upd is not None else {}
+    prev_pred = dict(prev_upd.signals_pred) if prev_upd is not None and prev_upd.signals_pred \
+        else None
     lin_rows = repeating_rows(lin, groups, prev_pred, trial_gain)
     e_meas = e if e_meas is None else e_meas
     J_now = law.tracking_cost(e, reference)
@@ -787,16 +774,16 @@ class _Keep:
     warnings: list[str] = field(default_factory=list)
 
 
-def _best_trial(history: Sequence[Any], view: _TrialView) -> _Best:
+def _best_trial(history: Sequence[FlownTrial], view: _TrialView) -> _Best:
     """The best of the earlier trials (their recorded cost and violation) and this one."""
     limits = {g.name for g in view.limits}
     cands = []
     for rec in history:
-        saf = (rec.info or {}).get("safety")
-        if saf is None or not np.isfinite(float(saf.get("J", np.nan))):
+        saf = rec.safety
+        if saf is None or not np.isfinite(saf.J):
             continue
-        viol = {k: float(v) for k, v in (saf.get("measured_violation") or {}).items()}
-        cands.append(_Best(int(rec.trial), rec.u, float(saf["J"]),
+        viol = dict(saf.measured_violation)
+        cands.append(_Best(int(rec.trial), rec.u, float(saf.J),
                            _meets_limits(viol, limits), viol))
     cands.append(_Best(view.trial, view.u, view.J_meas, _meets_limits(view.viol_now, limits),
                        view.viol_now))
@@ -860,7 +847,7 @@ def _further_from_limits(view: _TrialView, best: _Best, progress: float) -> bool
         for g in view.limits)
 
 
-def _keep_best(kb: KeepBest | None, history: Sequence[Any], view: _TrialView,
+def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialView,
                clipped: Mapping[str, np.ndarray]) -> _Keep:
     """The best-trial rule (:class:`~ilc_opt.core.safety.KeepBest`) and the persistence of each
     limit group's violation for this update."""
@@ -902,8 +889,8 @@ def _guarded_update(
     e: np.ndarray,
     reference: Reference,
     lin: LTV,
-    previous: Any,
-    history: Sequence[Any],
+    previous: FlownTrial | None,
+    history: Sequence[FlownTrial],
     e_meas: np.ndarray | None = None,
     trial_gain: float = 1.0,
     saturated: Mapping[str, float] | None = None,
@@ -1001,7 +988,7 @@ def learn_step(
     model_exog: np.ndarray | Mapping[str, np.ndarray | float] | None = None,
     ltv: LTV | None = None,
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
-    history: Sequence[Any] = (),
+    history: Sequence[FlownTrial] = (),
     signal_source: str = "measured",
     trial_gain: float = 1.0,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
@@ -1054,7 +1041,7 @@ def learn_step(
     y_learn = y if output_filter is None else output_filter(y)
     y_rows = y_learn if constraint_filter is None else constraint_filter(y)
     e_meas = reference.error(y_learn)
-    e = repeating_error(e_meas, history[-1].info if len(history) else None, trial_gain)
+    e = repeating_error(e_meas, history[-1].update if len(history) else None, trial_gain)
     lin = ltv
     if law.needs_model and lin is None:
         if model is None:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .._json import finite_or_none
+from .._names import group_slug
 from .._validate import as_array
 from .._vec import norm as vec_norm
 from ..core.ltv import LTV
@@ -26,25 +28,18 @@ from ..core.plants import Measurement, Plant, as_plant
 from ..core.reference import Reference
 from ..core.saturation import Saturation
 from ..errors import IlcError, ShapeError, ValueRangeError
-from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
-from ..laws.base import LearningLaw
-from .learn import check_measured_signals, learn_step
+from ..estimation import (
+    Estimation,
+    FitTrial,
+    ParameterFit,
+    estimate_entry,
+    fit_parameters,
+    fit_trial,
+)
+from ..laws.base import LawUpdate, LearningLaw
+from .learn import SafetyReport, check_measured_signals, learn_step
 
-__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
-           "run_trials"]
-
-
-def trust_fraction(info: Mapping[str, Any]) -> float | None:
-    """Largest ``radius / radius0`` of the trust region of an update (its trial's
-    ``info["safety"]``), None without one."""
-    safety = info.get("safety")
-    if not isinstance(safety, Mapping) or safety.get("radius") is None \
-            or safety.get("radius0") is None:
-        return None
-    r = np.asarray(safety["radius"], dtype=float)
-    r0 = np.asarray(safety["radius0"], dtype=float)
-    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
-    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "run_trials"]
 
 
 def format_cell(value: Any) -> str:
@@ -56,14 +51,6 @@ def format_cell(value: Any) -> str:
     return str(value)
 
 
-def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
-    """(solver, status, iterations) of a QP update's info, else Nones."""
-    rec = info.get("record")
-    if isinstance(rec, Mapping):
-        return rec.get("solver"), rec.get("status"), rec.get("iterations")
-    return None, None, None
-
-
 @dataclass
 class TrialRecord:
     """One finished trial and the update computed from it.
@@ -72,6 +59,10 @@ class TrialRecord:
     of the error the law learned from (after the output filter, when there is one; None
     before an update); ``true_error_norm`` that of the plant's outputs before measurement
     noise, when the plant reports them (:attr:`~ilc_opt.core.plants.Measurement.y_true`).
+    ``update`` is what the law computed from the trial (its solve record, predictions,
+    active rows and warnings) and ``safety`` what the safeguards of a constrained law
+    decided (None for other laws); ``u_next`` is the input the next trial flies
+    (``update.u_next``).
     """
 
     trial: int
@@ -84,7 +75,8 @@ class TrialRecord:
     u_next: np.ndarray | None = None
     x: np.ndarray | None = None
     signals: np.ndarray | None = None
-    info: dict[str, Any] = field(default_factory=dict)
+    update: LawUpdate | None = None
+    safety: SafetyReport | None = None
     timings: dict[str, float] = field(default_factory=dict)
     #: the plant-side series of the measurement (``Measurement.extras``), ``{name: (N,)}``
     extras: dict[str, np.ndarray] = field(default_factory=dict)
@@ -101,38 +93,68 @@ class TrialRecord:
             parts.append(f"x {np.shape(self.x)}")
         if self.signals is not None and np.size(self.signals):
             parts.append(f"signals {np.shape(self.signals)}")
-        info = self.info or {}
-        solver, status, its = _solver_of(info)
+        solve = self.update.solve if self.update is not None else None
         if self.u_next is None:
             parts.append("no update")
-        elif solver is not None:
-            parts.append(f"update {solver} {status} {its} it")
-        active = {k: v for k, v in (info.get("active_rows") or {}).items() if v}
+        elif solve is not None:
+            parts.append(f"update {solve.solver} {solve.status} {solve.iterations} it")
+        active = {k: v for k, v in self.update.active_rows.items() if v} \
+            if self.update is not None else {}
         if active:
             parts.append("active " + ", ".join(f"{k} {v}" for k, v in active.items()))
-        if info.get("warnings"):
-            parts.append(f"{len(info['warnings'])} warning(s)")
+        if self.update is not None and self.update.warnings:
+            parts.append(f"{len(self.update.warnings)} warning(s)")
         return f"TrialRecord({'; '.join(parts)})"
 
-    def summary(self) -> dict[str, Any]:
-        """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
-        of its update, the active rows per group (``active <group>``), the measured
-        violation per group (``violation <group>``, when the safeguards measured it), the
-        trust-region radius (as a fraction of the initial one) and the number of
-        warnings."""
-        info = self.info or {}
-        solver, status, its = _solver_of(info)
-        row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
-                               "p2p_error_max": self.p2p_error_max, "solver": solver,
-                               "status": status, "iterations": its}
-        for k, v in (info.get("active_rows") or {}).items():
-            row[f"active {k}"] = int(v)
-        safety = info.get("safety")
-        if isinstance(safety, Mapping):
-            for k, v in (safety.get("measured_violation") or {}).items():
-                row[f"violation {k}"] = v
-            row["trust radius"] = trust_fraction(info)
-        row["warnings"] = len(info.get("warnings") or ())
+    def row(self) -> dict[str, Any]:
+        """The trial's summary row (JSON-safe; not-applicable or non-finite values None).
+
+        Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``,
+        ``p2p_error_max``, ``predicted_violation_max`` (the largest next-trial group
+        violation the update predicted), ``qp_max_violation`` (of its QP solution),
+        ``plant_seconds``, ``linearize_seconds``, ``update_seconds``, ``solver`` and
+        ``status`` (of the QP solve); for a QP update ``qp_iterations`` and
+        ``active_<group>`` (its rows at a bound,
+        ``group_slug`` of its name); with the safeguards
+        ``violation_<group>`` (the trial's violation as they measured it, clipping by the
+        plant included), ``trust_radius`` (as a fraction of the initial radius) and
+        ``trust_active`` (the step reached it); the update's ``warnings`` (a list, when
+        it has any) and, in runs that estimate parameters, ``estimate``. Every table of
+        trials (:meth:`TrialHistory.table`, ``summary.json`` through
+        :func:`ilc_opt.io.results.trial_row`) is made of these rows.
+        """
+        upd, saf = self.update, self.safety
+        solve = upd.solve if upd is not None else None
+        timings = self.timings or {}
+        predicted = [v for v in (upd.violation_pred.values() if upd is not None else ())
+                     if np.isfinite(v)]
+        row: dict[str, Any] = {
+            "trial": int(self.trial),
+            "error_norm": finite_or_none(self.error_norm),
+            "true_error_norm": finite_or_none(self.true_error_norm),
+            "learned_error_norm": finite_or_none(self.learned_error_norm),
+            "p2p_error_max": finite_or_none(self.p2p_error_max),
+            "predicted_violation_max": float(max(predicted)) if predicted else None,
+            "qp_max_violation": finite_or_none(solve.max_violation) if solve else None,
+            "plant_seconds": finite_or_none(timings.get("plant")),
+            "linearize_seconds": finite_or_none(timings.get("linearize")),
+            "update_seconds": finite_or_none(timings.get("update")),
+            "solver": solve.solver if solve is not None else None,
+            "status": solve.status if solve is not None else None,
+        }
+        if upd is not None and upd.introspection is not None:
+            row["qp_iterations"] = int(upd.introspection.iterations)
+        for name, count in (upd.active_rows if upd is not None else {}).items():
+            row["active_" + group_slug(name)] = int(count)
+        if saf is not None:
+            for name, viol in saf.measured_violation.items():
+                row["violation_" + group_slug(name)] = finite_or_none(viol)
+            row["trust_radius"] = saf.trust_fraction()
+            row["trust_active"] = bool(saf.radius_active)
+        if upd is not None and upd.warnings:
+            row["warnings"] = [str(w) for w in upd.warnings]
+        if self.estimate is not None:
+            row["estimate"] = estimate_entry(self.estimate)
         return row
 
 
@@ -197,9 +219,9 @@ class TrialHistory:
         return head + ")"
 
     def table(self) -> Any:
-        """One row per trial (:meth:`TrialRecord.summary`): a pandas ``DataFrame`` indexed
+        """One row per trial (:meth:`TrialRecord.row`): a pandas ``DataFrame`` indexed
         by trial when pandas is installed, else a printable :class:`HistoryTable`."""
-        rows = [r.summary() for r in self.records]
+        rows = [r.row() for r in self.records]
         try:
             import pandas as pd  # type: ignore[import-untyped]
         except ImportError:
@@ -271,7 +293,7 @@ def run_trials(
 
     The update itself is :func:`ilc_opt.learning.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
-    :class:`~ilc_opt.learning.learn.SafetyReport` is stored as ``record.info["safety"]``.
+    :class:`~ilc_opt.learning.learn.SafetyReport` is stored as ``record.safety``.
 
     Examples
     --------
@@ -366,7 +388,7 @@ def run_trials(
             _finish(history, record, callback)
             break
         timings.update(res.timings)
-        record.u_next, record.info = res.update.u_next, res.info()
+        record.u_next, record.update, record.safety = res.update.u_next, res.update, res.safety
         record.learned_error_norm = res.learned_error_norm
         _finish(history, record, callback)
         u = res.update.u_next
@@ -388,13 +410,13 @@ def _fit_data(model: Model | None, record: TrialRecord, x0: np.ndarray | None,
 def _held(history: TrialHistory) -> None:
     """Status ``"held"`` when the last update held the best trial's input, the message
     its action and warnings."""
-    saf = (history.records[-1].info or {}).get("safety") if history.records else None
-    if not isinstance(saf, Mapping) or not saf.get("held"):
+    last = history.records[-1].safety if history.records else None
+    if last is None or not last.held:
         return
-    start = next(r for r in history.records
-                 if ((r.info or {}).get("safety") or {}).get("held"))
+    start = next(r for r in history.records if r.safety is not None and r.safety.held)
+    warnings = start.update.warnings if start.update is not None else []
     history.status = "held"
-    history.message = "; ".join([f"trial {start.trial}", *(start.info.get("warnings") or ())])
+    history.message = "; ".join([f"trial {start.trial}", *warnings])
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

@@ -47,12 +47,9 @@ _BOUND: dict[str, Any] = dict(color="crimson", linestyle="--", linewidth=1.1)
 def predicted_lookup(record: TrialRecord) -> SignalLookup | None:
     """``label -> (N,)`` of the next trial as the record's update predicted it (the
     constrained law's ``signals_pred``), or None when the update predicted none."""
-    info = record.info or {}
-    labels, arr = info.get("signals_pred_labels"), info.get("signals_pred")
-    if labels is None or arr is None:
+    if record.update is None or not record.update.signals_pred:
         return None
-    arr = np.asarray(arr, dtype=float)
-    cols = {str(lab): arr[:, i] for i, lab in enumerate(labels)}
+    cols = record.update.signals_pred
 
     def values(label: str) -> np.ndarray:
         if label in cols:
@@ -109,9 +106,10 @@ def _sparse(samples: np.ndarray, N: int) -> bool:
 
 
 def _active_samples(record: TrialRecord, name: str) -> np.ndarray:
-    qp = (record.info or {}).get("qp")
-    groups = qp.get("groups", {}) if isinstance(qp, Mapping) else {}
-    return np.asarray(groups.get(name, {}).get("samples", []), dtype=int)
+    intro = record.update.introspection if record.update is not None else None
+    if intro is None or name not in intro.groups:
+        return np.zeros(0, dtype=int)
+    return np.asarray(intro.groups[name].active_samples, dtype=int)
 
 
 def plot_constraints(

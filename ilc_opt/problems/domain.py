@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
+from .._names import group_slug
 from ..errors import ValueRangeError
 
 if TYPE_CHECKING:
@@ -198,16 +199,11 @@ CORE_METRICS: tuple[MetricSpec, ...] = (ERROR_NORM, TRUE_ERROR_NORM, LEARNED_ERR
                                         P2P_ERROR_MAX, UPDATE_SECONDS)
 
 
-def _slug(group: ConstraintGroup | str) -> str:
-    name = group if isinstance(group, str) else group.name
-    return "".join(c if c.isalnum() else "_" for c in name)
-
-
 def violation_metric(group: ConstraintGroup, target: bool = False) -> MetricSpec:
     """The metric ``violation_<name>`` of a constraint group: its largest violation by
     the trial (:func:`ilc_opt.core.constraints.group_violation`) in the group's unit; for a
     ``target`` (equality rows) the distance from it, labelled "off target"."""
-    return MetricSpec("violation_" + _slug(group),
+    return MetricSpec("violation_" + group_slug(group.name),
                       f"{group.name} {'off target' if target else 'violation'}", group.unit,
                       kind="violation", target=target)
 
@@ -217,7 +213,7 @@ def safeguard_metrics(group: ConstraintGroup) -> tuple[MetricSpec, MetricSpec]:
     previous update predicted) and ``backoff_<name>`` (the margin the update after the
     trial tightened the group by) in the group's unit, drawn beside the measured violation;
     problems whose law takes a trust region and back-off (:mod:`ilc_opt.core.safety`) have them."""
-    slug = _slug(group)
+    slug = group_slug(group.name)
     return (MetricSpec("predicted_violation_" + slug, f"{group.name} predicted", group.unit,
                        kind="violation"),
             MetricSpec("backoff_" + slug, f"{group.name} back-off", group.unit,
@@ -229,7 +225,7 @@ def activity_metric(group: ConstraintGroup | str) -> MetricSpec:
     the number of its rows at a bound in the update computed from the trial
     (:mod:`ilc_opt.qp.introspect`)."""
     name = group if isinstance(group, str) else group.name
-    return MetricSpec("active_" + _slug(group), f"{name} active", "rows", fmt="d",
+    return MetricSpec("active_" + group_slug(name), f"{name} active", "rows", fmt="d",
                       kind="activity")
 
 

@@ -105,13 +105,14 @@ def persistently_violated(history: TrialHistory) -> list[str]:
     """The limit groups the last update found violated on ``PERSISTENT_TRIALS`` trials
     in a row, and, when the law ended holding its best trial, those the trial that
     started the hold violated."""
-    safeties = [(r.info or {}).get("safety") or {} for r in history.records]
-    out = [g for g, n in ((safeties[-1].get("violated_for") or {}).items() if safeties
-                          else ()) if n >= PERSISTENT_TRIALS]
-    start = next((s for s in safeties if s.get("held")), None)
-    if safeties and safeties[-1].get("held") and start is not None:
-        out += [g for g, n in (start.get("violated_for") or {}).items()
-                if n >= 1 and g not in out]
+    last = history.records[-1].safety if history.records else None
+    if last is None:
+        return []
+    out = [g for g, n in last.violated_for.items() if n >= PERSISTENT_TRIALS]
+    start = next((r.safety for r in history.records if r.safety is not None and r.safety.held),
+                 None)
+    if last.held and start is not None:
+        out += [g for g, n in start.violated_for.items() if n >= 1 and g not in out]
     return out
 
 

@@ -19,9 +19,8 @@ stage whose last trial leaves the limits (the plant's clipping counted,
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
@@ -45,11 +44,9 @@ def warp_input(u: np.ndarray, N: int) -> np.ndarray:
 def _within_limits(record: TrialRecord) -> bool:
     """Whether the safeguards found the trial within every limit group (no group counted
     as violated on it); False without their record."""
-    saf = (record.info or {}).get("safety")
-    if not isinstance(saf, Mapping):
+    if record.safety is None:
         return False
-    counts: Mapping[str, Any] = saf.get("violated_for") or {}
-    return all(int(n) == 0 for n in counts.values())
+    return all(int(n) == 0 for n in record.safety.violated_for.values())
 
 
 @dataclass

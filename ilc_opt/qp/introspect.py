@@ -39,7 +39,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -119,19 +118,6 @@ class GroupActivity:
             return False
         return bool(np.all(np.any(self.active & limit, axis=1)))
 
-    def summary(self) -> dict[str, Any]:
-        """JSON-safe account: counts, the active samples, the largest multiplier and slack."""
-        return {
-            "unit": self.unit,
-            "active": self.n_active,
-            "rows": self.n_rows,
-            "samples": [int(s) for s in self.active_samples],
-            "dual_max": None if self.dual is None else float(np.max(np.abs(self.dual),
-                                                                     initial=0.0)),
-            "slack_max": None if self.slack is None else float(np.max(self.slack,
-                                                                      initial=0.0)),
-        }
-
     def __repr__(self) -> str:
         k = self.rows.shape[1] if self.rows.ndim == 2 else 0
         return (f"GroupActivity({self.name!r}, {self.samples.size} samples x {k} rows, "
@@ -165,13 +151,6 @@ class QPIntrospection:
     def active_rows(self) -> dict[str, int]:
         """Active-row count per group."""
         return {name: g.n_active for name, g in self.groups.items()}
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-safe account (stored as ``info["qp"]`` of a trial)."""
-        return {"solver": self.solver, "iterations": int(self.iterations),
-                "kkt": self.kkt.to_dict(),
-                "groups": {n: g.summary() for n, g in self.groups.items()},
-                "warnings": list(self.warnings)}
 
     def __repr__(self) -> str:
         act = ", ".join(f"{n} {g.n_active}/{g.n_rows}" for n, g in self.groups.items())

@@ -17,7 +17,7 @@ A solution is accepted when each is at most its tolerance (:func:`accept`).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -37,9 +37,6 @@ class KKTResiduals:
     complementarity: float
     max_violation: float
     objective: float = float("nan")
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 def upper_matvec(P: sp.spmatrix, z: np.ndarray) -> np.ndarray:

@@ -143,7 +143,7 @@ def test_a_constrained_law_holds_a_new_kind_on_the_plant(arm_new_kinds):
         assert row["violation_torque_curvature"] == pytest.approx(0.0, abs=1e-9)
     # the learning still works within the limits, and the ball's rows are active
     assert history.error_norms[-1] < 0.5 * history.error_norms[0]
-    act = [rec.info["qp"]["groups"]["joint_speed"]["active"] for rec in history.records]
+    act = [rec.update.introspection.groups["joint_speed"].n_active for rec in history.records]
     assert max(act) > 0
 
 

@@ -225,7 +225,7 @@ def test_a_recovery_with_no_trial_within_the_limits_keeps_to_the_trust_region():
     assert hist.status == "completed", hist.message
     steps = [np.abs(b.u - a.u).max() for a, b in zip(hist.records[:-1], hist.records[1:],
                                                       strict=True)]
-    assert all(r.info["safety"]["recovery"] for r in hist.records[:-1])
+    assert all(r.safety.recovery for r in hist.records[:-1])
     assert max(steps) <= 0.1 * (1 + 1e-6), steps
     assert steps[-1] == pytest.approx(0.1, rel=1e-6)  # it does move towards the cap
 
@@ -341,12 +341,15 @@ def test_safeguards_keep_a_binding_rotor_limit_on_the_plant_without_slowing_lear
 
 # ------------------------------------------------------- the learned error
 def test_repeating_error_moves_a_fraction_beta_from_the_prediction_to_the_measurement():
+    from ilc_opt.laws.base import LawUpdate
     from ilc_opt.learning.learn import repeating_error
 
     e, e_hat = np.array([[1.0], [3.0]]), np.array([[0.0], [1.0]])
-    np.testing.assert_allclose(repeating_error(e, {"e_pred": e_hat}, 0.25), [[0.25], [1.5]])
-    assert repeating_error(e, {"e_pred": e_hat}, 1.0) is e
-    assert repeating_error(e, {}, 0.25) is e  # no prediction (first trial, other laws)
+    predicted = LawUpdate(np.zeros((2, 1)), e_pred=e_hat)
+    np.testing.assert_allclose(repeating_error(e, predicted, 0.25), [[0.25], [1.5]])
+    assert repeating_error(e, predicted, 1.0) is e
+    # no prediction (first trial, other laws)
+    assert repeating_error(e, LawUpdate(np.zeros((2, 1))), 0.25) is e
     with pytest.raises(ValueRangeError, match="trial_gain"):
         repeating_error(e, None, 0.0)
 
@@ -376,8 +379,8 @@ def test_binding_rows_start_from_their_cross_trial_estimate_and_keep_the_measure
         assert hist.status == "completed", hist.message
         recs = hist.records[30:]
         for r in recs[:-1]:  # every update planned the row at its (tightened) cap
-            assert r.info["active_rows"]["cap"] == N
-        pe = [r.y[:, 0] - np.asarray(p.info["signals_pred"])[:, 0]
+            assert r.update.active_rows["cap"] == N
+        pe = [r.y[:, 0] - p.update.signals_pred["y0"]
               for p, r in zip(recs[:-1], recs[1:], strict=True)]
         pred_var[beta] = float(np.mean(np.square(pe)))
         true_y = np.array([r.u[:, 0] for r in recs])  # the plant's output before noise

@@ -40,8 +40,8 @@ def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial
     assert "trial 0" in hist.message and "'cap' violated" in hist.message
     assert e[1] > 1.2 * e[0] and e[3] > 1.1 * e[0]  # the two trials worse than the best
     np.testing.assert_allclose(e[[2, 4, 5, 6]], e[0])  # the best input flown again
-    assert hist[1].info["safety"]["action"].startswith("undone")
-    assert hist[3].info["safety"]["held"] and not hist[2].info["safety"]["held"]
+    assert hist[1].safety.action.startswith("undone")
+    assert hist[3].safety.held and not hist[2].safety.held
 
 
 def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
@@ -57,12 +57,12 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
                       x0=[0.0], saturation=(sat,))
     u1 = hist[1].u[:, 0]
     assert u1.max() > 1.0
-    assert hist[1].info["safety"]["measured_violation"]["actuator"] == pytest.approx(
+    assert hist[1].safety.measured_violation["actuator"] == pytest.approx(
         u1.max() - 1.0)
     assert saturation_violation((sat,), hist[1].extras)["actuator"] == pytest.approx(
         u1.max() - 1.0)
     assert saturated_share((sat,), hist[1].extras, "actuator") == 1.0
-    assert hist[0].info["safety"]["measured_violation"]["actuator"] == 0.0
+    assert hist[0].safety.measured_violation["actuator"] == 0.0
     with pytest.raises(Exception, match="no extras"):
         sat.excess({})
     import timed_move

@@ -17,8 +17,10 @@ from ilc_opt.domains.quadrotor.tasks import WAYPOINT_ERROR_MAX
 from ilc_opt.errors import IlcError
 from ilc_opt.io.results import ResultsError, ResultStore, json_safe, trial_filename
 from ilc_opt.laws import PType
+from ilc_opt.laws.base import LawUpdate
 from ilc_opt.learning.runner import TrialRecord, run_trials
 from ilc_opt.problems.domain import ERROR_NORM
+from ilc_opt.qp.solvers import SolveRecord
 
 N, NU, NY, NX, DT = 60, 4, 3, 12, 0.05
 REQUIRED = ("trial", "error_norm", "p2p_error_max", "update_seconds", "solver", "status")
@@ -39,22 +41,19 @@ def make_records(ref: Reference, n: int = 3, seed: int = 0) -> list[TrialRecord]
     for j in range(n):
         y = ref.values + 0.5**j * rng.standard_normal((N, NY))
         e = ref.error(y)
-        info = {
-            "solver": "osqp",
-            "record": {"solver": "osqp", "status": "solved", "max_violation": np.float64(1e-7),
-                       "objective": np.nan},
-            "violation": {"rotor_speed": np.float32(0.01 * j)},
-            "y_pred": y + 0.1,
-            "rebuilt": np.bool_(j == 0),
-            "weird": object(),
-        }
+        u_next = rng.standard_normal((N, NU))
+        update = LawUpdate(
+            u_next, {"rebuilt": np.bool_(j == 0), "weird": object(), "gain": np.arange(3.0)},
+            solve=SolveRecord("osqp", "solved", max_violation=float(np.float64(1e-7)),
+                              objective=np.nan),
+            violation_pred={"rotor_speed": float(np.float32(0.01 * j))}, y_pred=y + 0.1)
         out.append(TrialRecord(
             trial=j, u=rng.standard_normal((N, NU)), y=y, e=e,
             error_norm=float(np.linalg.norm(e)), channel_norms=ref.channel_norms(e),
             p2p_error_max=float(np.abs(e[ref.mask]).max()),
-            u_next=rng.standard_normal((N, NU)), x=rng.standard_normal((N + 1, NX)),
+            u_next=u_next, x=rng.standard_normal((N + 1, NX)),
             signals=rng.standard_normal((N, 4)) if j != 1 else None,
-            info=info, timings={"plant": 0.01, "linearize": 0.002, "update": 0.003 * (j + 1)},
+            update=update, timings={"plant": 0.01, "linearize": 0.002, "update": 0.003 * (j + 1)},
             true_error_norm=0.9 * float(np.linalg.norm(e)) if j != 2 else None,
             learned_error_norm=0.8 * float(np.linalg.norm(e)),
         ))
@@ -90,9 +89,12 @@ def test_round_trip_exact(saved) -> None:
         assert b.error_norm == a.error_norm and b.p2p_error_max == a.p2p_error_max
         assert b.true_error_norm == a.true_error_norm  # None stays None
         assert b.learned_error_norm == a.learned_error_norm
-        np.testing.assert_array_equal(b.info["y_pred"], a.info["y_pred"])
-        assert b.info["solver"] == "osqp" and isinstance(b.info["weird"], str)
-        assert b.info["record"]["objective"] is None
+        np.testing.assert_array_equal(b.update.y_pred, a.update.y_pred)
+        np.testing.assert_array_equal(b.update.info["gain"], a.update.info["gain"])
+        assert b.update.solve.solver == "osqp" and isinstance(b.update.info["weird"], str)
+        assert np.isnan(b.update.solve.objective)  # null in the file
+        assert b.update.violation_pred == a.update.violation_pred
+        assert b.update.u_next is b.u_next and b.safety is None
         assert b.timings == a.timings
     r2 = store.load_reference()
     np.testing.assert_array_equal(r2.values, ref.values)

@@ -47,11 +47,11 @@ def test_history_table(arm):
     pd = pytest.importorskip("pandas")
     assert isinstance(table, pd.DataFrame)
     assert list(table.index) == [0, 1, 2]
-    assert table.loc[1, "active torque"] == history[1].info["active_rows"]["torque"]
+    assert table.loc[1, "active_torque"] == history[1].update.active_rows["torque"]
     np.testing.assert_allclose(table["error_norm"], history.error_norms)
-    plain = str(HistoryTable([r.summary() for r in history.records]))
+    plain = str(HistoryTable([r.row() for r in history.records]))
     lines = plain.splitlines()
-    assert len(lines) == 4 and "active torque_rate" in lines[0]
+    assert len(lines) == 4 and "active_torque_rate" in lines[0]
 
 
 def test_declared_units_label_summary_plots_and_csv(tmp_path):
@@ -120,7 +120,7 @@ def test_progress_line_shows_violations_active_rows_and_the_trust_radius(arm):
     registry = metric_registry(problem)
     row = trial_metrics(problem, history[1])
     line = _progress(row, 3, registry)
-    counts = history[1].info["active_rows"]
+    counts = history[1].update.active_rows
     assert line.startswith("trial   1 [2/3]")
     assert f"active torque {counts['torque']}, torque_rate {counts['torque_rate']}" in line
     assert "trust 2x" in line and ("riccati_ipm" in line or "hpipm" in line)

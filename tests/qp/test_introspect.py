@@ -35,12 +35,12 @@ def test_active_counts_match_the_stored_next_input(arm_run, tmp_path):
     for rec in history.records:
         store.save_trial(rec, trial_metrics(problem, rec))
     rec = store.load_record(1)
-    counts = rec.info["active_rows"]
+    counts = rec.update.active_rows
     assert counts["torque"] > 0 and counts["torque_rate"] > 0
     s = problem.settings
     # the rows act on the inputs, whose prediction is exact: no back-off on them
-    assert rec.info["safety"]["margins"]["torque"] == 0.0
-    assert rec.info["safety"]["margins"]["torque_rate"] == 0.0
+    assert rec.safety.margins["torque"] == 0.0
+    assert rec.safety.margins["torque_rate"] == 0.0
     u = rec.u_next
     tol = lambda b: ACTIVE_TOL * (1.0 + abs(b))  # noqa: E731
     n_torque = int(np.count_nonzero(np.abs(u) >= s["tau_max"] - tol(s["tau_max"])))
@@ -51,7 +51,7 @@ def test_active_counts_match_the_stored_next_input(arm_run, tmp_path):
     assert (row["active_torque"], row["active_torque_rate"]) == (n_torque, n_rate)
     # the stored active samples are those where some row is at its bound
     at = np.flatnonzero(np.any(np.abs(u) >= s["tau_max"] - tol(s["tau_max"]), axis=1))
-    assert rec.info["qp"]["groups"]["torque"]["samples"] == at.tolist()
+    assert rec.update.introspection.groups["torque"].active_samples.tolist() == at.tolist()
 
 
 def test_multipliers_are_nonzero_exactly_on_active_rows_and_are_sensitivities(arm_run):
@@ -98,9 +98,9 @@ def test_set_constraint_keeps_the_qp_alive(arm_run):
 def test_zero_rate_limit_warns_naming_the_group():
     history = _arm(rate_max=0.0).run(2)
     for rec in history.records:
-        assert any("group 'torque_rate': max_rate = 0" in w for w in rec.info["warnings"])
+        assert any("group 'torque_rate': max_rate = 0" in w for w in rec.update.warnings)
     # the frozen input reaches the torque limit at every sample of the first update
-    assert any("'torque' is active at every" in w for w in history[0].info["warnings"])
+    assert any("'torque' is active at every" in w for w in history[0].update.warnings)
 
 
 def test_zero_rate_limit_warning_on_the_console(tmp_path, capsys):
@@ -116,11 +116,11 @@ def test_zero_rate_limit_warning_on_the_console(tmp_path, capsys):
 
 def test_a_torque_limit_below_the_reference_needs_is_named():
     blocked = _arm(tau_max=1.0).run(3)
-    msgs = [w for rec in blocked.records for w in rec.info.get("warnings", [])]
+    msgs = [w for rec in blocked.records for w in rec.update.warnings]
     assert any("reference needs more" in w and "torque by" in w for w in msgs)
     free = _arm().run(6)
     assert not any("reference needs more" in w for rec in free.records
-                   for w in rec.info.get("warnings", []))
+                   for w in rec.update.warnings)
 
 
 def test_iteration_and_growth_warnings(arm_run):

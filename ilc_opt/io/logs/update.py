@@ -27,6 +27,7 @@ from typing import Any, cast
 import numpy as np
 
 from ...errors import ConstraintError, IlcError, ValueRangeError
+from ...learning.learn import LearnResult, learn_step
 from .._atomic import check_output_file, check_outputs
 from .export import NextTrial, export_format, export_next
 from .flight_record import read_flight_record, record_beside
@@ -149,22 +150,21 @@ def complete_controller_states(problem: Any, trial: TrialData) -> TrialData:
 
 def learn_from_trial(
     problem: Any, trial: TrialData, *, signal_source: str = "measured"
-) -> tuple[NextTrial, dict[str, Any]]:
+) -> tuple[NextTrial, LearnResult]:
     """The next input of ``problem`` learnt from ``trial`` and its prediction.
 
     The update is :func:`ilc_opt.learning.learn.learn_step`, the step ``ilc-opt run`` takes after
     every trial. ``signal_source="model"`` is the explicit opt-in to take auxiliary signals
     the log lacks (e.g. the total thrust ``U1``) from the model along the logged states.
 
-    Returns ``(next trial, info)`` with ``info`` holding the error norm of the logged trial,
-    the law, its solve record (``law_info``) and the linearisation mode and reason.
+    Returns ``(next trial, result)``: the input and its predicted trajectory (with the
+    update's solve record and the safeguards' report in its metadata) and the step's
+    typed result (the update, the report, the linearisation and timings).
     """
-    from ...learning.learn import learn_step
 
     model = problem.model
     N = trial.N
     meas = trial.measurement(model, problem.x0, problem.model_exog)
-    e = problem.reference.error(trial.y)
     res = learn_step(problem.law, problem.reference, trial.u, meas, model=model,
                      x0=problem.x0, model_exog=problem.model_exog,
                      output_filter=problem.output_filter, signal_source=signal_source,
@@ -187,20 +187,18 @@ def learn_from_trial(
             base = trial.signals.get(lab, s.value)
             predicted[lab] = base + np.einsum("ti,ti->t", s.Cx, dx) + np.einsum(
                 "ti,ti->t", s.Du, du)
-    solve = {k: v for k, v in res.info().items() if not isinstance(v, np.ndarray)}
-    info = {"N": N, "error_norm": float(np.linalg.norm(e)), "law": problem.law.name,
-            "law_info": solve, "linearisation": trial.linearisation,
-            "reason": trial.reason}
     from ..._version import __version__
 
+    law_info = {k: v for k, v in upd.info.items() if not isinstance(v, np.ndarray)}
     meta = {"problem": problem.name, "settings": dict(problem.settings),
             "trial": trial.trial, "source": trial.source, "toolkit": "ilc_opt",
-            "version": __version__, "law": problem.law.name, "solve": solve,
-            "linearisation": trial.linearisation, "dt": trial.dt}
+            "version": __version__, "law": problem.law.name, "solve": upd.solve,
+            "law_info": law_info, "active_rows": upd.active_rows, "warnings": upd.warnings,
+            "safety": res.safety, "linearisation": trial.linearisation, "dt": trial.dt}
     nt = NextTrial(time=trial.time.copy(), input_labels=trial.input_labels,
                    u_next=np.asarray(upd.u_next, float), predicted=predicted,
                    units=problem_units(problem), metadata=meta)
-    return nt, info
+    return nt, res
 
 
 def predicted_violations(problem: Any, nt: NextTrial, tol: float = 1e-4
@@ -305,12 +303,14 @@ def check_prediction(problem: Any, nt: NextTrial) -> None:
 @dataclass(frozen=True)
 class LogUpdate:
     """What :func:`update_from_log` did: the trial read, the next trial learnt from it
-    (input and prediction), the info of :func:`learn_from_trial`, how sample 0 and the
-    input flown were found, and the files written (``out`` first)."""
+    (input and prediction), the step's result (:func:`learn_from_trial`), the error norm
+    of the logged trial, how sample 0 and the input flown were found, and the files
+    written (``out`` first)."""
 
     trial: TrialData
     next_trial: NextTrial
-    info: dict[str, Any]
+    result: LearnResult
+    error_norm: float
     timing: FlightTiming
     written: tuple[Path, ...]
 
@@ -387,16 +387,16 @@ def update_from_log(
                        applied=timing.applied)
     say(f"read {log}: {trial.N} samples; linearisation: {trial.linearisation} "
         f"({trial.reason})")
-    nt, info = learn_from_trial(problem, trial, signal_source=signal_source)
-    solve = info["law_info"]
-    rec = solve.get("record", {})
-    parts = [f"{k} {rec[k]}" for k in ("solver", "status", "iterations") if k in rec]
-    parts += [f"{k} {solve[k]:.4g}" for k in ("objective", "du_norm") if k in solve]
-    say(f"law {info['law']}: {', '.join(parts) or 'no solve record'}")
-    active = {k: v for k, v in (solve.get("active_rows") or {}).items() if v}
+    nt, res = learn_from_trial(problem, trial, signal_source=signal_source)
+    upd, law = res.update, problem.law.name
+    parts = ([f"solver {upd.solve.solver}", f"status {upd.solve.status}",
+              f"iterations {upd.solve.iterations}"] if upd.solve is not None else [])
+    parts += [f"{k} {upd.info[k]:.4g}" for k in ("objective", "du_norm") if k in upd.info]
+    say(f"law {law}: {', '.join(parts) or 'no solve record'}")
+    active = {k: v for k, v in upd.active_rows.items() if v}
     if active:
         say("active rows: " + ", ".join(f"{k} {v}" for k, v in active.items()))
-    for w in solve.get("warnings") or ():
+    for w in upd.warnings:
         if warn is not None:
             warn(str(w))
     if check_limits:
@@ -409,6 +409,7 @@ def update_from_log(
     for path in exports:
         written.append(export_next(path, nt))
         say(f"wrote {path}")
-    say(f"next-trial input for {info['N']} samples (error norm of the logged trial "
-        f"{info['error_norm']:.3e}, law {info['law']})")
-    return LogUpdate(trial, nt, info, timing, tuple(written))
+    error_norm = float(np.linalg.norm(problem.reference.error(trial.y)))
+    say(f"next-trial input for {trial.N} samples (error norm of the logged trial "
+        f"{error_norm:.3e}, law {law})")
+    return LogUpdate(trial, nt, res, error_norm, timing, tuple(written))

@@ -225,9 +225,9 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
     assert set(trial.extras) == {"omega1", "omega2", "omega3", "omega4"}
 
     problem.law.reset()
-    nt, info = learn_from_trial(problem, trial)
-    assert info["linearisation"] == "logged states"
-    assert info["law_info"]["record"]["status"] in ("success", "solved")  # HPIPM / OSQP
+    nt, res = learn_from_trial(problem, trial)
+    assert trial.linearisation == "logged states"
+    assert res.update.solve.status in ("success", "solved")  # HPIPM / OSQP
     for name in ("next.csv", "next.npz", "next_bag"):
         path = export_next(tmp_path / name, nt)
         back = read_export(path)
@@ -241,7 +241,7 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
         md = back.metadata
         assert md["problem"] == "opl_inspection" and md["trial"] == 3
         assert md["version"] and md["settings"]["mass_scale"] == 1.10
-        assert md["solve"]["record"]["status"] in ("success", "solved")
+        assert md["solve"]["status"] in ("success", "solved")
     # the exported CSV is the --applied input of the next flight
     again = read_trial(ulg, problem, preset="px4", applied=tmp_path / "next.csv",
                        start=start)
@@ -416,8 +416,7 @@ def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(stu
     problem.law.reset()
     ref, _ = learn_from_trial(problem, read_trial(csv, problem, column_map=cmap_csv))
     problem.law.reset()
-    nt, info = learn_from_trial(problem, trial)
-    assert info["linearisation"] == "logged states"
+    nt, _ = learn_from_trial(problem, trial)
     assert np.linalg.norm(nt.u_next - ref.u_next) <= 1e-6 * np.linalg.norm(ref.u_next)
     back = read_export(export_next(tmp_path / "next_bag", nt))
     np.testing.assert_array_equal(back.u_next, nt.u_next)
