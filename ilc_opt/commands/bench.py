@@ -378,7 +378,7 @@ def _trial_loop(case: BenchCase, timed_trials: int
     u = np.zeros((N, case.model.nu))
     records: list[dict[str, Any]] = []
 
-    def one_trial() -> tuple[float, float, float, dict[str, Any]]:
+    def one_trial() -> tuple[float, float, float, SolveRecord]:
         nonlocal u
         t0 = time.perf_counter()
         meas = case.plant(u)
@@ -389,7 +389,7 @@ def _trial_loop(case: BenchCase, timed_trials: int
         upd = law.update(u, e, case.reference, ltv)
         t3 = time.perf_counter()
         u = upd.u_next
-        return t1 - t0, t2 - t1, t3 - t2, cast(SolveRecord, upd.solve).to_dict()
+        return t1 - t0, t2 - t1, t3 - t2, cast(SolveRecord, upd.solve)
 
     # trial 0: pattern, first fill, backend setup + solve. Memory from a discarded law's first
     # update (traced); the timing from the real law's, untraced (tracemalloc slows the
@@ -412,12 +412,12 @@ def _trial_loop(case: BenchCase, timed_trials: int
         t0 = time.perf_counter()
         upd0 = law.update(u, e0, case.reference, ltv0)
         t_first.append(time.perf_counter() - t0)
-        rec0 = cast(SolveRecord, upd0.solve).to_dict()
-        solves.append(float(rec0["solve_time"]))
-        backend.append(float(rec0["setup_time"]))
+        rec0 = cast(SolveRecord, upd0.solve)
+        solves.append(rec0.solve_time)
+        backend.append(rec0.setup_time)
     u = upd0.u_next
     records.append(_record("qp_setup", N, t_first, *setup_mem,
-                           iterations=rec0["iterations"], solver=rec0["solver"],
+                           iterations=rec0.iterations, solver=rec0.solver,
                            backend_setup=float(np.median(backend)),
                            first_solve=float(np.median(solves))))
     probe = _Probe(mem)
@@ -438,9 +438,9 @@ def _trial_loop(case: BenchCase, timed_trials: int
         t_sim, t_lin, t_upd, rec = one_trial()
         cycles.append(t_sim + t_lin + t_upd)
         updates.append(t_upd)
-        iters.append(int(rec["iterations"]))
-        solvers.append(str(rec["solver"]))
-        paths.append(str(rec["extra"].get("path", "")))
+        iters.append(int(rec.iterations))
+        solvers.append(rec.solver)
+        paths.append(str(rec.extra.get("path", "")))
         facts.append(factorisations(rec))
     for phase in ("qp_refill", "qp_update", "qp_solve"):
         times = probe.times.get(phase, [])
@@ -455,15 +455,15 @@ def _trial_loop(case: BenchCase, timed_trials: int
     return records, qp
 
 
-def factorisations(record: Mapping[str, Any]) -> int:
-    """Riccati factorisations of a stage solver's solve (from its record's dictionary): one
-    per guessed active set tried (the guess and its corrections), one per iteration of the
-    interior point; other solvers: their iterations."""
-    extra = record.get("extra") or {}
+def factorisations(record: SolveRecord) -> int:
+    """Riccati factorisations of a stage solver's solve (from its record's backend
+    details): one per guessed active set tried (the guess and its corrections), one per
+    iteration of the interior point; other solvers: their iterations."""
+    extra = record.extra
     if extra.get("path") == "active_set":
         return 1 + int(extra.get("corrections", 0))
     guesses = 1 + int(extra.get("guess_corrections", 0)) if "guess_status" in extra else 0
-    return int(record["iterations"]) + guesses
+    return int(record.iterations) + guesses
 
 
 def compare_backends(qp: NormOptimalQP, names: Sequence[str] | None = None

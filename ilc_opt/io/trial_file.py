@@ -203,7 +203,7 @@ def _update_from(path: Path, data: Mapping[str, np.ndarray],
     solve = doc.get("solve")
     return LawUpdate(
         u_next=u_next, info=info,
-        solve=_typed(SolveRecord, solve) if solve is not None else None,
+        solve=_solve_record(solve) if solve is not None else None,
         e_pred=data.get(_UPDATE + "e_pred"), y_pred=data.get(_UPDATE + "y_pred"),
         signals_pred=signals_pred,
         violation_pred={str(k): _float(v) for k, v in (doc.get("violation_pred") or {}).items()},
@@ -226,6 +226,13 @@ def _introspection(data: Mapping[str, np.ndarray], doc: Mapping[str, Any]) -> QP
         du=data[_QP + "du"], dx=data[_QP + "dx"], slack=data[_QP + "slack"], groups=groups,
         kkt=_typed(KKTResiduals, doc["kkt"]), solver=str(doc["solver"]),
         iterations=int(doc["iterations"]), warnings=[str(w) for w in doc["warnings"]])
+
+
+def _solve_record(doc: Mapping[str, Any]) -> SolveRecord:
+    """A stored solve record, the rejected attempts before it included."""
+    rec = _typed(SolveRecord, {k: v for k, v in doc.items() if k != "attempts"})
+    rec.attempts = [_typed(SolveRecord, a) for a in doc.get("attempts") or ()]
+    return rec
 
 
 def _float(value: Any) -> float:

@@ -456,8 +456,8 @@ class ConstrainedNormOptimal(LearningLaw):
                 ltv, e, u, Qm, self.R, self.S, self.constraints, tracked,
             )
             raise_infeasible(diag, res.record)
-        tried = [res.record.to_dict(), *res.record.attempts]
-        desc = "; ".join(f"{a['solver']}: {a['status']} ({a['reason']})" for a in tried)
+        tried = [res.record, *res.record.attempts]
+        desc = "; ".join(f"{a.solver}: {a.status} ({a.reason})" for a in tried)
         raise SolverError(
             f"{self.name}: no QP solver produced an acceptable update ({desc})",
             solver=res.record.solver, status=res.record.status,

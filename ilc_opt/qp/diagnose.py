@@ -108,8 +108,8 @@ def raise_infeasible(diagnosis: Diagnosis, record: SolveRecord | None = None) ->
                       for n in diagnosis.conflicting)
     verdicts = ""
     if record is not None:
-        chain = [*record.attempts, record.to_dict()]
-        verdicts = " [solvers: " + ", ".join(f"{a['solver']}: {a['status']}" for a in chain) + "]"
+        chain = [*record.attempts, record]
+        verdicts = " [solvers: " + ", ".join(f"{a.solver}: {a.status}" for a in chain) + "]"
     raise InfeasibleError(
         f"the hard constraint groups cannot all be met; conflicting: {parts}. "
         f"Relax them or make them soft (group.softened()).{verdicts}",

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -91,11 +91,7 @@ class SolveRecord:
     reason: str = ""
     chain: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
-    attempts: list[dict[str, Any]] = field(default_factory=list)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python dictionary (JSON-serialisable)."""
-        return asdict(self)
+    attempts: list[SolveRecord] = field(default_factory=list)
 
 
 @dataclass
@@ -342,7 +338,7 @@ class QPSolver:
             rec.chain = list(names)
             rec.extra.setdefault("wall_time", time.perf_counter() - t0)
             if rec.accepted and sol is not None:
-                rec.attempts = [a.to_dict() for a in attempts]
+                rec.attempts = list(attempts)
                 if attempts:
                     self._sticky = (qp.pattern, name)
                 return QPResult(sol.x, rec, sol.y)
@@ -350,7 +346,7 @@ class QPSolver:
             if rec.infeasible and name in certifying:
                 break  # an interior-point infeasibility certificate is trusted
         last = attempts[-1]
-        last.attempts = [a.to_dict() for a in attempts[:-1]]
+        last.attempts = attempts[:-1]
         last.infeasible = all(a.infeasible for a in attempts) or (
             attempts[-1].infeasible and attempts[-1].solver in certifying)
         return QPResult(None, last)

@@ -181,11 +181,15 @@ def test_import_and_cli_help_load_no_numerical_library():
 
 
 def test_factorisations_counts_one_per_interior_point_iteration_and_guess_tried():
-    f = bench.factorisations
-    assert f({"iterations": 2, "extra": {"path": "active_set", "corrections": 0}}) == 1
-    assert f({"iterations": 3, "extra": {"path": "active_set", "corrections": 1}}) == 2
-    assert f({"iterations": 13, "extra": {"path": "interior_point",
-                                          "guess_status": "guess_not_optimal",
-                                          "guess_corrections": 2}}) == 16
-    assert f({"iterations": 13, "extra": {"path": "interior_point"}}) == 13
-    assert f({"iterations": 7, "extra": {}}) == 7
+    from ilc_opt.qp.solvers import SolveRecord
+
+    def f(iterations: int, **extra) -> int:
+        return bench.factorisations(SolveRecord("riccati_ipm", "solved", iterations,
+                                                extra=extra))
+
+    assert f(2, path="active_set", corrections=0) == 1
+    assert f(3, path="active_set", corrections=1) == 2
+    assert f(13, path="interior_point", guess_status="guess_not_optimal",
+             guess_corrections=2) == 16
+    assert f(13, path="interior_point") == 13
+    assert f(7) == 7

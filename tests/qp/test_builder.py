@@ -385,7 +385,7 @@ def test_every_sample_cable_equality_at_long_horizon_is_solved_correctly():
     cable = cable_line(p0, p1, smp, name="cable")
     law = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable])
     out = law.update(u, e, ref, ltv)
-    rec = out.solve.to_dict()
+    rec = out.solve
     direct = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable], solver="clarabel")
     ref_out = direct.update(u, e, ref, ltv)
     du, du_ip = out.u_next - u, ref_out.u_next - u
@@ -423,10 +423,10 @@ def test_fallback_rescues_a_stalled_osqp_on_the_long_cable_equality():
     stalled = ConstrainedNormOptimal(Q=1.0, R=1e-2, constraints=[cable], solver="osqp",
                                      osqp_settings={"max_iter": 10, "polish": False})
     out = stalled.update(u, e, ref, ltv)
-    rec = out.solve.to_dict()
-    assert rec["solver"] in ("clarabel", "piqp")
-    assert rec["attempts"][0]["solver"] == "osqp"
-    assert "maximum iterations" in rec["attempts"][0]["status"]
+    rec = out.solve
+    assert rec.solver in ("clarabel", "piqp")
+    assert rec.attempts[0].solver == "osqp"
+    assert "maximum iterations" in rec.attempts[0].status
     x = predicted_states(ltv, out.u_next - u)
     assert dist_to_line(x[list(smp), :3], p0, p1).max() < 1e-6
     # without fallback the failure is an error that says which solver failed and how

@@ -105,8 +105,8 @@ def test_a_solved_status_with_large_residuals_is_not_accepted():
     res = QPSolver(_PerturbedHPIPM(), fallback=["piqp", "clarabel"]).solve(qp)
     assert res.ok and res.record.solver == "piqp"
     first = res.record.attempts[0]
-    assert first["solver"] == "hpipm_perturbed" and first["status"] == "success"
-    assert "reported 'success' but" in first["reason"] and first["dual_res"] > 1e-4
+    assert first.solver == "hpipm_perturbed" and first.status == "success"
+    assert "reported 'success' but" in first.reason and first.dual_res > 1e-4
     assert res.record.chain == ["hpipm_perturbed", "piqp", "clarabel"]
     alone = QPSolver(_PerturbedHPIPM(), fallback=False).solve(qp)
     assert not alone.ok and alone.x is None
@@ -129,10 +129,10 @@ def test_a_real_false_success_is_caught():
     fast = HPIPMBackend(mode="speed_abs", tol_comp=1e-10, mu0=None)
     res = QPSolver(fast, fallback=["clarabel"]).solve(qp)
     first = res.record.attempts[0]
-    assert first["status"] == "success" and not first["accepted"]
-    assert first["dual_res"] > 1e-2
+    assert first.status == "success" and not first.accepted
+    assert first.dual_res > 1e-2
     assert res.ok and res.record.solver == "clarabel"
-    assert first["objective"] > res.record.objective + 1.0
+    assert first.objective > res.record.objective + 1.0
 
 
 def test_every_installed_qpsolvers_solver_agrees_on_small_qps():

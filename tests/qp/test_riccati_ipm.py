@@ -83,7 +83,7 @@ def test_a_non_convex_input_block_fails_with_its_stage_and_falls_back():
     bad.P.data[j] = -1e6
     res = QPSolver(RiccatiIpmBackend(), fallback=["piqp"]).solve(bad)
     first = res.record.attempts[0]
-    assert first["solver"] == "riccati_ipm" and first["status"] == "factorisation_failed"
+    assert first.solver == "riccati_ipm" and first.status == "factorisation_failed"
 
 
 def test_compiling_switched_off_leaves_auto_at_hpipm(monkeypatch):

@@ -261,8 +261,8 @@ def test_qp_without_stage_layout_is_refused_and_falls_back():
         OcpLayout(dense)
     res = QPSolver("hpipm", fallback=["clarabel"]).solve(dense)
     assert res.ok and res.record.solver == "clarabel"
-    assert res.record.attempts[0]["solver"] == "hpipm"
-    assert "stage layout" in res.record.attempts[0]["status"]
+    assert res.record.attempts[0].solver == "hpipm"
+    assert "stage layout" in res.record.attempts[0].status
 
 
 @needs_hpipm
@@ -277,7 +277,7 @@ def test_a_pattern_the_primary_cannot_solve_goes_to_the_fallback_first_afterward
     solver = QPSolver(HPIPMBackend(iter_max=2), fallback=["piqp"])
     r1 = solver.solve(qp)
     assert r1.ok and r1.record.solver == "piqp"
-    assert r1.record.attempts[0]["status"] == "max_iter"
+    assert r1.record.attempts[0].status == "max_iter"
     qp.fill(ltv, 0.9 * e, u, Q, R, S)
     r2 = solver.solve(qp)
     assert r2.ok and r2.record.chain == ["piqp", "hpipm"] and not r2.record.attempts

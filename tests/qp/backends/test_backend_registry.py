@@ -179,7 +179,7 @@ def test_a_new_backend_is_one_class_and_one_entry(dense_enum):
     # its settings through the front end, and the fallback after it (certifying ones)
     solver = QPSolver("Dense_Enum", backend_settings={"dense_enum": {"max_rows": 0}})
     res = solver.solve(STAGE_QP)
-    assert res.record.attempts[0]["status"] == "too many inequality rows"
+    assert res.record.attempts[0].status == "too many inequality rows"
     assert res.record.chain == ["dense_enum", *(n for n in ("piqp", "clarabel")
                                                 if n in available_solvers())]
     # not ranked: solver="auto" is unchanged
