@@ -176,9 +176,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..io.results import ResultStore
     from ..plots.report import plot_files
     from ..problems.problem import build_problem, check_problem, parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings), quiet=args.quiet)
     trials = args.trials if args.trials is not None else problem.trials
     if not 1 <= trials <= MAX_TRIALS:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
@@ -354,14 +355,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from .._validate import check_positive
     from ..io._atomic import check_output_file, check_outputs
     from ..io.logs.csv_log import read_csv_inputs
-    from ..problems.problem import build_problem, parse_settings, resolve_problem
+    from ..problems.problem import parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
     if args.record is not None:  # the record (and the input copy beside it) is an output
         check_outputs([("--record", args.record)],
                       {"the input": args.input, "the problem file": path})
         check_output_file(args.record, "--record")
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings))
     fly = getattr(problem.domain, "fly", None)
     if not callable(fly):
         raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
@@ -396,7 +398,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from ..io._manifest import run_identity
     from ..io.results import ResultsError, ResultStore
     from ..plots.report import CORE_PLOT_FILES, draw_plots, plot_files
-    from ..problems.problem import build_problem, resolve_problem
+    from ..problems.problem import resolve_problem
+    from .loading import load_problem
 
     store = ResultStore(check_output_dir(args.directory, Path("."), "plot"))
     try:
@@ -411,7 +414,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         path = resolve_problem(args.problem)
         recorded = summary.get("settings") or {}
         try:
-            problem = build_problem(path, **dict(recorded))
+            problem = load_problem(path, dict(recorded))
         except IlcError as exc:
             raise IlcError(f"{store.summary_path}: its recorded settings do not build "
                            f"{str(path)!r}: {exc}") from None

@@ -39,14 +39,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
     """Run ``ilc-opt identify`` (see the module docstring)."""
     from ..io._atomic import check_not_input, check_output_file
     from ..io.logs.identify import identify_from_logs, write_parameters
-    from ..problems.problem import build_problem, parse_settings, resolve_problem
+    from ..problems.problem import parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
     inputs = {**{f"the trial log {t}": t for t in args.trial}, "the problem file": path,
               "the applied input": args.applied, "the flight record": args.flight}
     check_not_input(args.out, inputs, option="--out")
     check_output_file(args.out, "--out")
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings))
     fit = identify_from_logs(problem, args.trial, fmt=args.format, **log_reading(args))
     reasons = {u.label: u.reason for u in fit.unidentified}
     for lab, v, sd, pr in zip(fit.labels, fit.values, fit.std, fit.prior, strict=True):

@@ -91,10 +91,11 @@ def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
 def cmd_update(args: argparse.Namespace) -> int:
     """Run ``ilc-opt update`` (see the module docstring)."""
     from ..io.logs.update import update_from_log
-    from ..problems.problem import build_problem, parse_settings, resolve_problem
+    from ..problems.problem import parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings))
     update_from_log(
         problem, args.trial, args.out, exports=args.export, fmt=args.format,
         **log_reading(args), check_limits=args.check_limits,
