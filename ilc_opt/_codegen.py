@@ -27,6 +27,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import warnings
 from collections.abc import Callable, Sequence
 from functools import cache
 from importlib import resources
@@ -35,7 +36,7 @@ from typing import TypeVar
 
 import casadi as ca
 
-from .errors import ValueRangeError
+from .errors import CompileNote, ValueRangeError
 
 __all__ = ["AUTO_MIN_N", "NATIVE_FLAGS", "c_source", "cache_dir", "casadi_source", "codegen_mode",
            "compiled", "load_compiled", "shared_library", "use_codegen"]
@@ -108,8 +109,12 @@ def _cpu_identity() -> str:
 
 
 def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
-                   libs: Sequence[str] = ()) -> Path | None:
+                   libs: Sequence[str] = (), what: str = "") -> Path | None:
     """Compile the C ``source`` to ``<cache_dir>/<name>_<hash>.so`` once and return its path.
+
+    A compile that runs is announced first, once, as a :class:`~ilc_opt.errors.CompileNote`
+    warning naming ``what`` is compiled (default ``name``), so the seconds it takes are
+    not spent in silence; a library found in the cache is loaded without a word.
 
     The hash is the SHA-256 of the source, the compiler command, ``flags`` and ``libs``
     (with ``-march=native`` also of the CPU's identity, so a cache shared between machines
@@ -130,6 +135,8 @@ def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
     so = cache_dir() / f"{name}_{key.hexdigest()[:24]}.so"
     if so.exists():
         return so
+    warnings.warn(f"compiling {what or name} with {cc} (a few seconds, once per machine: "
+                  f"the library is kept in {so.parent})", CompileNote, stacklevel=2)
     try:
         so.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
@@ -146,12 +153,13 @@ def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
 
 def load_compiled(name: str, source: str, opener: Callable[[str], T],
                   flags: Sequence[str] = _FLAGS, libs: Sequence[str] = (),
-                  errors: tuple[type[BaseException], ...] = (OSError, AttributeError)
-                  ) -> T | None:
-    """``opener(path)`` of the library :func:`shared_library` builds from ``source``, or
-    None without a compiler, when compilation fails or when ``opener`` raises one of
-    ``errors`` (a library that does not load, a missing symbol)."""
-    path = shared_library(name, source, flags, libs)
+                  errors: tuple[type[BaseException], ...] = (OSError, AttributeError),
+                  what: str = "") -> T | None:
+    """``opener(path)`` of the library :func:`shared_library` builds from ``source``
+    (``what`` names it in the compile note), or None without a compiler, when compilation
+    fails or when ``opener`` raises one of ``errors`` (a library that does not load, a
+    missing symbol)."""
+    path = shared_library(name, source, flags, libs, what)
     if path is None:
         return None
     try:
@@ -170,5 +178,6 @@ def casadi_source(fun: ca.Function) -> str:
 def compiled(fun: ca.Function) -> ca.Function:
     """``fun`` as a compiled external function, or ``fun`` itself if that is impossible."""
     ext = load_compiled(fun.name(), casadi_source(fun),
-                        lambda path: ca.external(fun.name(), path), errors=(RuntimeError,))
+                        lambda path: ca.external(fun.name(), path), errors=(RuntimeError,),
+                        what=f"the CasADi function {fun.name()!r}")
     return fun if ext is None else ext

@@ -1,8 +1,13 @@
-"""Exception types raised by ilc_opt.
+"""Exception and warning types of ilc_opt.
 
 Every error a user can trigger with bad input derives from :class:`IlcError`, so a
 caller can catch the toolkit's errors in one place. Messages name the offending
 argument (and its shape, label or segment) so the fix is obvious without a traceback.
+
+What the toolkit reports without stopping goes through :mod:`warnings` as an
+:class:`IlcWarning` (a result that needs a look, e.g. a learned input that collapses at
+the end of the trial) or a :class:`CompileNote` (a one-off compile of a few seconds is
+under way); ``ilc-opt`` prints them as ``ilc-opt: warning: ...`` and ``ilc-opt: note: ...``.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ __all__ = [
     "TaskError",
     "ProblemFileError",
     "OutputPathError",
+    "IlcWarning",
+    "CompileNote",
 ]
 
 
@@ -90,3 +97,12 @@ class OutputPathError(IlcError, ValueError):
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C ended a command after it saved something; the message says what and where
     (a plain KeyboardInterrupt: nothing was saved)."""
+
+
+class IlcWarning(UserWarning):
+    """Something in a result needs a look (the message says what and the remedy)."""
+
+
+class CompileNote(IlcWarning):
+    """A C library is being compiled (a few seconds, once per machine: it is cached on
+    disk, :func:`ilc_opt._codegen.shared_library`)."""

@@ -94,3 +94,21 @@ def test_riccati_kernel_is_built_once_and_falls_back_without_a_compiler(tmp_path
     assert kernel() is None
     du_n = noilc_riccati(ltv, e, u, Q, R, compiled=True)  # the NumPy sweep runs instead
     np.testing.assert_allclose(du_c, du_n, rtol=1e-12, atol=1e-14)
+
+
+def test_a_compile_is_announced_once_and_a_cached_library_is_not(tmp_path, monkeypatch):
+    import warnings
+
+    from ilc_opt.errors import CompileNote
+
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path))
+    source = "int ilc_probe(void) { return 7; }\n"
+    with pytest.warns(CompileNote) as notes:
+        assert _codegen.shared_library("ilc_probe", source, what="a probe") is not None
+    assert [str(n.message) for n in notes] == [
+        f"compiling a probe with {_codegen._compiler()} (a few seconds, once per machine: "
+        f"the library is kept in {tmp_path})"]
+    with warnings.catch_warnings(record=True) as again:
+        warnings.simplefilter("always")
+        assert _codegen.shared_library("ilc_probe", source, what="a probe") is not None
+    assert again == []  # found in the cache: loaded without a word

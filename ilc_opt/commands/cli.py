@@ -40,10 +40,12 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TextIO
 
-from ..errors import IlcError, Interrupted
+from ..errors import CompileNote, IlcError, IlcWarning, Interrupted
 from ..problems.domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .identify import add_identify_parser, cmd_identify
 from .sweep import add_sweep_parser, cmd_sweep
@@ -466,12 +468,38 @@ COMMANDS = {"run": cmd_run, "update": cmd_update, "identify": cmd_identify, "fly
             "list": cmd_list, "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
 
+def _toolkit_warnings_as_lines(show: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints the toolkit's own warnings as one line on
+    stderr, ``ilc-opt: note: ...`` for a :class:`~ilc_opt.errors.CompileNote` and
+    ``ilc-opt: warning: ...`` for another :class:`~ilc_opt.errors.IlcWarning`, and hands
+    every other warning to ``show``."""
+
+    def show_warning(message: Warning | str, category: type[Warning], filename: str,
+                     lineno: int, file: TextIO | None = None, line: str | None = None
+                     ) -> None:
+        if not issubclass(category, IlcWarning):
+            show(message, category, filename, lineno, file, line)
+            return
+        kind = "note" if issubclass(category, CompileNote) else "warning"
+        text = str(message).strip().replace("\n", "; ")
+        print(f"ilc-opt: {kind}: {text}", file=sys.stderr, flush=True)
+
+    return show_warning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-opt`` console script."""
     args = _parser().parse_args(argv)
     note = _usable_matplotlib_backend()
     if note and not getattr(args, "no_plots", False):
         print(f"ilc-opt: warning: {note}", file=sys.stderr)
+    with warnings.catch_warnings():
+        warnings.showwarning = _toolkit_warnings_as_lines(warnings.showwarning)
+        return _dispatch(args)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the command, its errors as one line on stderr and an exit code."""
     try:
         if "ILC_OPT_CODEGEN" in os.environ:  # a bad value is named before any work
             from .._codegen import codegen_mode

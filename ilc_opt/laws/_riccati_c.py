@@ -68,7 +68,8 @@ def kernel(nx: int = 0, nu: int = 0, ny: int = 0) -> Callable[..., int] | None:
     run-time sizes; one library per size and machine, built on first use, then loaded from
     the disk cache), or None without a working compiler."""
     return load_compiled("ilc_noilc_riccati", source(nx, nu, ny), _open, flags=NATIVE_FLAGS,
-                         libs=("-lm",))
+                         libs=("-lm",), what="the NOILC Riccati sweep in C "
+                         + (f"for nx={nx}, nu={nu}, ny={ny}" if nx or nu or ny else "(any size)"))
 
 
 def _ptr(a: np.ndarray) -> int:

@@ -139,7 +139,11 @@ def source(nx: int, nu: int) -> str:
 def _library(nx: int = 0, nu: int = 0) -> _Lib | None:
     """The library with stages of ``nx`` states and ``nu`` inputs specialised (one build
     per pair and machine, cached on disk)."""
-    return load_compiled("ilc_riccati_ipm", source(nx, nu), _Lib, flags=NATIVE_FLAGS, libs=("-lm",))
+    what = ("the riccati_ipm QP solver "
+            + (f"for stages of {nx} state{'s' * (nx != 1)} and {nu} input{'s' * (nu != 1)}"
+               if nx or nu else "(any stage size)"))
+    return load_compiled("ilc_riccati_ipm", source(nx, nu), _Lib, flags=NATIVE_FLAGS,
+                         libs=("-lm",), what=what)
 
 
 def ripm_available() -> bool:
