@@ -87,7 +87,8 @@ class TaskError(IlcError, ValueError):
 
 
 class ProblemFileError(IlcError):
-    """A problem file cannot be loaded or its ``build`` failed."""
+    """A problem file cannot be loaded or its ``build`` failed, or the study fails the
+    check before its first trial (:func:`ilc_opt.learning.precheck.check_first_update`)."""
 
 
 class OutputPathError(IlcError, ValueError):

@@ -14,6 +14,7 @@ changes.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -215,23 +216,39 @@ class ConstrainedNormOptimal(LearningLaw):
         self.trust_region = trust_region
         self.backoff = backoff
         self.keep_best = keep_best
-        self._qps = _LiveQPs()
         # the update without the groups (the "reference beyond a bound" check) has its own
         # solver, so that the main QP's backend stays set up on its pattern
         self._free_solver = QPSolver(solver, fallback=fallback, eps_abs=eps_abs,
                                      eps_rel=eps_rel, violation_tol=violation_tol,
                                      osqp_settings=osqp_settings)
+        self._clear_live()
+        self.builds = 0
+
+    def _clear_live(self) -> None:
+        """No live QP, no solver statistics, no last update (a new law's state)."""
+        self._qps = _LiveQPs()
         self._iterations: dict[str, list[int]] = {}
         self._last: tuple[Any, ...] | None = None
-        self.builds = 0
 
     def reset(self) -> None:
         """Drop the QP and the solver state (next update rebuilds)."""
-        self._qps = _LiveQPs()
-        self._iterations = {}
-        self._last = None
+        self._clear_live()
         self.solver.reset()
         self._free_solver.reset()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> ConstrainedNormOptimal:
+        """A law of the same configuration (weights, groups, solver settings, safeguards)
+        without the live QPs and solver set-ups, which hold the solvers' native workspaces
+        and cannot be copied: the copy builds its own at its first update, as a new law
+        does (``builds`` starts at 0)."""
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        live = ("_qps", "_iterations", "_last")
+        new.__dict__.update({k: copy.deepcopy(v, memo) for k, v in vars(self).items()
+                             if k not in live})
+        new._clear_live()
+        new.builds = 0
+        return new
 
     def set_constraint(self, name: str, **values: Any) -> ConstraintGroup:
         """Replace fields of the group ``name`` (e.g. ``upper=2.0``, ``max_rate=0.1``,

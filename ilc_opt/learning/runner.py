@@ -29,6 +29,7 @@ from ..errors import IlcError, ShapeError, ValueRangeError
 from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
 from ..laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
+from .precheck import check_first_update
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
            "run_trials"]
@@ -237,7 +238,10 @@ def run_trials(
     reference : targets and tracked entries, ``(N, ny)``.
     law : the learning law.
     trials : number of trials to run (including those already in ``history``), >= 1; the
-        reference must track something (:meth:`Reference.check_trackable`).
+        reference must track something (:meth:`Reference.check_trackable`). Before the
+        first trial runs, a copy of the law computes one update on the model's own trial
+        (:func:`ilc_opt.learning.precheck.check_first_update`), so a configuration error
+        is raised before the plant runs instead of failing trial 0.
     u0 : first-trial input ``(N, nu)`` (default zeros).
     x0 : model initial state for linearising when the plant returns no states.
     model_exog : the model's known exogenous inputs (e.g. the controller reference).
@@ -314,6 +318,9 @@ def run_trials(
         x0 = np.zeros(model.nx)
     check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
                            signal_source=signal_source)
+    if len(history.records) < trials:
+        check_first_update(law, reference, model=model, ltv=ltv, u0=u0, x0=x0,
+                           model_exog=model_exog)
     if estimation is not None and model is None:
         raise ShapeError("estimation: needs a model whose parameters it fits")
     fits = [_fit_data(model, r, x0, model_exog) for r in history.records[-estimation.window:]] \

@@ -41,6 +41,7 @@ from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
 from ..estimation import Estimation
 from ..laws.base import LearningLaw
 from ..learning.learn import check_measured_signals
+from ..learning.precheck import check_first_update
 from ..learning.runner import TrialHistory, TrialRecord, run_trials
 from .domain import Domain
 
@@ -250,7 +251,10 @@ class Problem:
     ) -> TrialHistory:
         """Run the problem's trials (default ``self.trials``) with
         :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`; ``history``
-        resumes an unfinished run."""
+        continues an earlier run. Before the first trial a copy of the law computes one
+        update on the model's own trial, as ``ilc-opt run`` does, so a constraint on an
+        unknown label or exogenous inputs of another length than the reference raise here
+        instead of failing trial 0 on the plant."""
         check_problem(self, trials)
         return run_trials(
             self.model, self.plant, self.reference, self.law,
@@ -443,38 +447,8 @@ def check_problem(problem: Problem, trials: int | None = None, *,
         f"problem {problem.name!r} (N = {N}, nx = {nx}, nu = {nu}, ny = {ny}, "
         f"{trials} trial(s))")
     if dry_update:
-        _dry_update(problem, nu)
-
-
-def _dry_update(problem: Problem, nu: int) -> None:
-    """One update of a copy of the law on the model's nominal trial (see check_problem)."""
-    import copy
-
-    from ..core.plants import Measurement
-    from ..errors import SolverError
-    from ..learning.learn import linearize_trial
-
-    model, ref, law = problem.model, problem.reference, copy.deepcopy(problem.law)
-    if model is None and (law.needs_model or problem.u0 is None):
-        return  # nothing to check it against without a model (or a first input)
-    u0 = np.zeros((ref.N, nu)) if problem.u0 is None else np.asarray(problem.u0, dtype=float)
-    ltv, y = None, np.zeros((ref.N, ref.ny))
-    try:
-        if model is not None:
-            x0 = np.zeros(model.nx) if problem.x0 is None else problem.x0
-            sim = model.simulate(x0, u0, w=model.exog(problem.model_exog, ref.N))
-            y = sim.y
-            if law.needs_model:
-                meas = Measurement(y=sim.y, x=sim.x, signals=sim.signals)
-                ltv = linearize_trial(model, u0, meas, x0, problem.model_exog)
-        law.update(u0, ref.error(y), ref, ltv)
-    except SolverError:
-        return
-    except IlcError as exc:
-        msg = str(exc).strip().replace("\n", "; ")
-        raise ProblemFileError(f"problem {problem.name!r}: the learning law {law.name!r} fails "
-                               f"on the model's own trial, before any trial runs: {msg}"
-                               ) from None
+        check_first_update(problem.law, ref, model=model, u0=problem.u0, x0=problem.x0,
+                           model_exog=problem.model_exog, name=problem.name)
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:

@@ -15,6 +15,7 @@ and why the earlier ones in the chain were rejected.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -219,8 +220,10 @@ class QPSolver:
     ) -> None:
         self._backends: dict[str, Backend] = {}
         self._sticky: tuple[object, str] | None = None  # (pattern, backend that solved it)
+        self._given: frozenset[str] = frozenset()  # backends passed in (not made by name)
         if not isinstance(solver, str):
             self._backends[solver.name.lower()] = solver
+            self._given = frozenset({solver.name.lower()})
             solver = solver.name
         self.primary_name = solver.lower()
         self.fallback = fallback
@@ -270,6 +273,19 @@ class QPSolver:
         """Forget every set-up backend (the next solve sets up afresh)."""
         self._patterns.clear()
         self._sticky = None
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> QPSolver:
+        """A solver of the same settings that sets its backends up afresh: the backends
+        this one made by name are not copied (their native workspaces cannot be; the copy
+        makes its own), a backend instance it was given is."""
+        new = copy.copy(self)
+        memo[id(self)] = new
+        new._backends = {k: copy.deepcopy(b, memo) for k, b in self._backends.items()
+                         if k in self._given}
+        new._settings = copy.deepcopy(self._settings, memo)
+        new.fallback = copy.deepcopy(self.fallback, memo)
+        new._patterns, new._sticky = {}, None
+        return new
 
     # --------------------------------------------------------------- solve
     def _run(self, name: str, qp: QPData) -> tuple[SolveRecord, Solution | None]:
