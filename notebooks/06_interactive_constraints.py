@@ -247,3 +247,21 @@ show(plot_constraints(history, law.constraints, lambda rec: signal_lookup(proble
                       problem.dt, input_labels=problem.model.input_labels,
                       units=problem.signal_units(), title="tightened tube and rotor cap"),
      "constraints", prefix="06_")
+
+# %% [markdown]
+# ## Carry a re-solved update into the next trials
+#
+# After the run, `law.resolve()` re-solves the update of its last trial, here with the
+# tube tightened further. Passed on with the history, `problem.run(K, history=history,
+# resolved=update)` makes it that trial's update: the next trial flies exactly its
+# `u_next`, and the next update judges its prediction (the trust region's reduction ratio,
+# the back-off) as if the run had computed it.
+
+# %%
+law.set_constraint(tube0.name, lower=centre - 0.3 * half, upper=centre + 0.3 * half)
+retightened = law.resolve()
+print(retightened)
+history = problem.run(len(history) + 1, history=history, resolved=retightened)
+print(history)
+print("the last trial flew the re-solved update:",
+      bool(np.array_equal(history[-1].u, retightened.u_next)))

@@ -66,6 +66,7 @@ __all__ = [
     "first_radius",
     "FIRST_STEP_SHARE",
     "PERSISTENT_TRIALS",
+    "predicted_cost",
 ]
 
 #: where the nominal values of auxiliary signals come from: the plant's measurement, or
@@ -653,9 +654,7 @@ def _search(
         if cand is not None:
             J_cand = law.tracking_cost(cand.e_pred, reference)
             if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
-                # the measured error's predicted cost: its change is the update's change
-                out.J_pred = (J_cand if e_meas is e else
-                              law.tracking_cost(e_meas - (e - cand.e_pred), reference))
+                out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference)
                 out.upd, out.retries = cand, attempt
                 return out
             out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
@@ -668,6 +667,19 @@ def _search(
             break
         out.trust = shrunk
     return out
+
+
+def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarray | None,
+                   reference: Reference) -> float:
+    """The tracked cost an update predicts for the *measured* error of the next trial,
+    ``J(e_meas - (e - e_pred))`` (it changes the measured error as much as the error ``e``
+    it learned from, predicted to become ``e_pred``); ``J(e_pred)`` when it learned from
+    the measured error itself; NaN for an update that predicts no error."""
+    if e_pred is None:
+        return float("nan")
+    if e_meas is e:
+        return float(law.tracking_cost(e_pred, reference))
+    return float(law.tracking_cost(e_meas - (e - e_pred), reference))
 
 
 def _report(view: _TrialView, found: _Search, margins: dict[str, float],

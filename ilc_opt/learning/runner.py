@@ -27,9 +27,10 @@ from ..core.reference import Reference
 from ..core.saturation import Saturation
 from ..errors import IlcError, ShapeError, ValueRangeError
 from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
-from ..laws.base import LearningLaw
+from ..laws.base import LawUpdate, LearningLaw
 from .learn import check_measured_signals, learn_step
 from .precheck import check_first_update
+from .resolved import carry_resolved
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
            "run_trials"]
@@ -228,6 +229,7 @@ def run_trials(
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     estimation: Estimation | None = None,
     saturation: Sequence[Saturation] = (),
+    resolved: LawUpdate | None = None,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -268,6 +270,9 @@ def run_trials(
         the fit is stored as ``record.estimate``. None: the model is trusted as given.
     saturation : the plant-side series that show limits the plant enforced itself
         (:class:`~ilc_opt.core.saturation.Saturation`), counted as violations of their groups.
+    resolved : the last update of ``history`` solved again (``law.resolve()`` after
+        ``law.set_constraint``): it replaces that trial's update, so its ``u_next`` is the
+        input the next trial flies (:func:`ilc_opt.learning.resolved.carry_resolved`).
 
     A constrained law that keeps to its best trial (:class:`~ilc_opt.core.safety.KeepBest`)
     and ends the run holding the best input leaves the status ``"held"``, the message
@@ -308,6 +313,9 @@ def run_trials(
     if law.needs_model and model is None and ltv is None:
         raise ShapeError(f"law {law.name!r} needs a model (or a fixed ltv) to learn from")
     history = history if history is not None else TrialHistory()
+    if resolved is not None:
+        carry_resolved(history.records, resolved, law, reference,
+                       output_filter=output_filter, trial_gain=trial_gain)
     if history.records:
         u = history.records[-1].u_next
         if u is None:

@@ -39,7 +39,7 @@ from ..core.reference import Reference
 from ..core.saturation import Saturation
 from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
 from ..estimation import Estimation
-from ..laws.base import LearningLaw
+from ..laws.base import LawUpdate, LearningLaw
 from ..learning.learn import check_measured_signals
 from ..learning.precheck import check_first_update
 from ..learning.runner import TrialHistory, TrialRecord, run_trials
@@ -248,13 +248,18 @@ class Problem:
         history: TrialHistory | None = None,
         callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
         divergence_factor: float = 1e3,
+        resolved: LawUpdate | None = None,
     ) -> TrialHistory:
         """Run the problem's trials (default ``self.trials``) with
-        :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`; ``history``
-        continues an earlier run. Before the first trial a copy of the law computes one
-        update on the model's own trial, as ``ilc-opt run`` does, so a constraint on an
-        unknown label or exogenous inputs of another length than the reference raise here
-        instead of failing trial 0 on the plant."""
+        :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`.
+
+        ``history`` continues an earlier run; ``resolved``, the update of its last trial
+        solved again (``self.law.set_constraint(...)``, then ``self.law.resolve()``),
+        replaces that trial's update, so the next trial flies its ``u_next``
+        (:mod:`ilc_opt.learning.resolved`). Before the first trial a copy of the law computes
+        one update on the model's own trial, as ``ilc-opt run`` does, so a constraint on an
+        unknown label or exogenous inputs of another length than the reference raise
+        here instead of failing trial 0 on the plant."""
         check_problem(self, trials)
         return run_trials(
             self.model, self.plant, self.reference, self.law,
@@ -262,8 +267,7 @@ class Problem:
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
-            estimation=self.estimation,
-            saturation=self.saturation,
+            estimation=self.estimation, saturation=self.saturation, resolved=resolved,
         )
 
 
