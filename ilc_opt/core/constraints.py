@@ -455,10 +455,12 @@ class InputRate(ConstraintGroup):
         return float(max(0.0, np.max(rate - self.max_rate)))
 
     def configuration_warnings(self) -> list[str]:
-        """A label with ``max_rate == 0`` is held constant."""
+        """A label with ``max_rate == 0`` on every sample is held constant over the whole
+        trial (on chosen ``samples`` it is a hold there, e.g. a terminal hold: no
+        warning)."""
         rate = np.broadcast_to(np.asarray(self.max_rate, float), (len(self.labels),))
         frozen = [lab for lab, r in zip(self.labels, rate, strict=True) if r == 0]
-        if not frozen:
+        if not frozen or self.samples is not None:
             return []
         return [f"group {self.name!r}: max_rate = 0 for {', '.join(frozen)} holds "
                 "them constant over the trial; learning cannot shape them"]

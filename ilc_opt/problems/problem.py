@@ -23,6 +23,7 @@ from __future__ import annotations
 import importlib.util
 import re
 import sys
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +38,7 @@ from ..core.model import Model
 from ..core.plants import Plant
 from ..core.reference import Reference
 from ..core.saturation import Saturation
-from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
+from ..errors import IlcError, IlcWarning, ProblemFileError, ShapeError, ValueRangeError
 from ..estimation import Estimation
 from ..laws.base import LawUpdate, LearningLaw
 from ..learning.learn import check_measured_signals
@@ -259,9 +260,11 @@ class Problem:
         (:mod:`ilc_opt.learning.resolved`). Before the first trial a copy of the law computes
         one update on the model's own trial, as ``ilc-opt run`` does, so a constraint on an
         unknown label or exogenous inputs of another length than the reference raise
-        here instead of failing trial 0 on the plant."""
+        here instead of failing trial 0 on the plant. A learned input that collapses at
+        the end of the trial is warned about once, after the last trial
+        (:meth:`input_tail_warning`, an :class:`~ilc_opt.errors.IlcWarning`)."""
         check_problem(self, trials)
-        return run_trials(
+        history = run_trials(
             self.model, self.plant, self.reference, self.law,
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
             model_exog=self.model_exog, history=history, callback=callback,
@@ -269,6 +272,33 @@ class Problem:
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
             estimation=self.estimation, saturation=self.saturation, resolved=resolved,
         )
+        note = self.input_tail_warning(history)
+        if note:
+            warnings.warn(note, IlcWarning, stacklevel=2)
+        return history
+
+    def input_tail_warning(self, history: TrialHistory) -> str:
+        """The warning of a learned input that collapses at the end of the trial, where it
+        no longer acts on the tracked outputs, with the remedy; "" when none does
+        (:mod:`ilc_opt.learning.tail`). Judged on the last trial's learned input (its
+        ``u_next``) along the model linearised on that trial; "" without a model."""
+        from ..core.plants import Measurement
+        from ..learning.learn import linearize_trial
+        from ..learning.tail import collapsed_inputs, tail_warning
+
+        model = self.model
+        if model is None or not history.records:
+            return ""
+        last = history.records[-1]
+        u = last.u if last.u_next is None else last.u_next
+        x0 = np.zeros(model.nx) if self.x0 is None else self.x0
+        try:
+            ltv = linearize_trial(model, last.u, Measurement(y=last.y, x=last.x), x0,
+                                  self.model_exog)
+        except IlcError:
+            return ""
+        tails = collapsed_inputs(ltv, self.reference.mask, u, labels=model.input_labels)
+        return tail_warning(tails, self.signal_units())
 
 
 def horizon_samples(T: float, dt: float) -> int:

@@ -249,7 +249,10 @@ def test_a_duplicated_column_is_one_line_on_every_path(tmp_path, cli, lti_trial,
 def test_an_unknown_mplbackend_does_not_stop_a_run(tmp_path):
     proc = ilc_opt("run", LTI, "--trials", "1", "--out", tmp_path / "r", *QUIET,
                    env={"MPLBACKEND": "nonsense"})
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr  # nothing is drawn
+    # nothing is drawn, so nothing is said of the backend (the problem's learned input
+    # collapsing at its end is warned about, tests/learning/test_tail.py)
+    other = [ln for ln in proc.stderr.splitlines() if "input collapses at the end" not in ln]
+    assert proc.returncode == 0 and other == [], proc.stderr
 
 
 def test_an_unknown_codegen_setting_is_refused(tmp_path, monkeypatch, cli):
