@@ -43,7 +43,7 @@ def test_the_flexible_joint_torque_collapses_at_the_end_and_problem_run_says_so_
     assert notes[0].startswith(
         "the learned input collapses at the end of the trial, where it no longer affects "
         "the tracked outputs (outputs lag inputs), so the law leaves it free: input "
-        f"'v_tau': over samples 144..149 (0.12 s), the end of the tracked trial, it acts "
+        "'v_tau': over samples 144..149 (0.12 s), the end of the tracked trial, it acts "
         "on the tracked outputs with at most 7% of its largest gain, and the learned input "
         "moves there by 0.946 (51% of its range; elsewhere it changes by at most 0.62 over "
         "6 samples)")
