@@ -135,8 +135,10 @@ def shared_library(name: str, source: str, flags: Sequence[str] = _FLAGS,
     so = cache_dir() / f"{name}_{key.hexdigest()[:24]}.so"
     if so.exists():
         return so
-    warnings.warn(f"compiling {what or name} with {cc} (a few seconds, once per machine: "
-                  f"the library is kept in {so.parent})", CompileNote, stacklevel=2)
+    if shutil.which(cc) is not None:  # a compiler that exists: it will take a while
+        warnings.warn(f"compiling {what or name} with {cc} (a few seconds, once per "
+                      f"machine: the library is kept in {so.parent})", CompileNote,
+                      stacklevel=2)
     try:
         so.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:

@@ -76,10 +76,6 @@ def check_first_update(
         u = np.asarray(u0, dtype=float)
     else:
         return  # nothing to check it against without a model (or a first input)
-    try:
-        trial_law = copy.deepcopy(law)
-    except Exception:  # noqa: BLE001 - a law that cannot be copied is left to the trials
-        return
     y = np.zeros((N, reference.ny))
     lin = ltv
     if model is not None:
@@ -94,6 +90,10 @@ def check_first_update(
         if law.needs_model and lin is None:
             meas = Measurement(y=sim.y, x=sim.x, signals=sim.signals)
             lin = linearize_trial(model, u, meas, x0, model_exog)
+    try:
+        trial_law = copy.deepcopy(law)
+    except Exception:  # noqa: BLE001 - a law that cannot be copied is left to the trials
+        return
     try:
         trial_law.update(u, reference.error(y), reference, lin)
     except SolverError:

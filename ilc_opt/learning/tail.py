@@ -26,10 +26,11 @@ input *collapses* there when it departs from its value just before the tail,
 many samples, ``d > max_{t + k < s} |u_{t+k} - u_t|``, and by more than
 ``departure_share`` of its range there (:func:`collapsed_inputs`). An input the law
 leaves free at the end but which moves no more than the task makes it move elsewhere is
-not reported. The remedy holds it: an
-:class:`~ilc_opt.core.constraints.InputRate` group on those samples with ``max_rate = 0``
-(a terminal hold) or a small ``max_rate`` (smoothness), or a trial longer than the
-motion that matters (:func:`tail_warning` names them).
+not reported, nor a weak tail longer than a tenth of the tracked trial: that is no lag of
+the outputs but a reference that tracks little there (sparse points to pass). The remedy
+holds it: an :class:`~ilc_opt.core.constraints.InputRate` group on those samples with
+``max_rate = 0`` (a terminal hold) or a small ``max_rate`` (smoothness), or a trial longer
+than the motion that matters (:func:`tail_warning` names them).
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ import numpy as np
 
 from ..core.ltv import LTV
 
-__all__ = ["GAIN_SHARE", "DEPARTURE_SHARE", "InputTail", "input_gains", "collapsed_inputs",
-           "tail_warning"]
+__all__ = ["GAIN_SHARE", "DEPARTURE_SHARE", "MAX_SHARE", "InputTail", "input_gains",
+           "collapsed_inputs", "tail_warning"]
 
 #: a sample of the weak tail acts on the tracked outputs with less than this share of
 #: the input's largest gain
@@ -50,6 +51,8 @@ GAIN_SHARE = 0.1
 #: the input collapses when it departs over its weak tail by more than this share of its
 #: range over the rest of the trial
 DEPARTURE_SHARE = 0.25
+#: the longest weak tail judged, as a share of the samples up to the last tracked one
+MAX_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -95,31 +98,31 @@ def input_gains(ltv: LTV, mask: np.ndarray) -> np.ndarray:
 def collapsed_inputs(
     ltv: LTV, mask: np.ndarray, u: np.ndarray, *, labels: Sequence[str] = (),
     gain_share: float = GAIN_SHARE, departure_share: float = DEPARTURE_SHARE,
+    max_share: float = MAX_SHARE,
 ) -> list[InputTail]:
     """The input channels of ``u`` ``(N, nu)`` that collapse over their weak tail (see the
     module docstring), judged on the LTV ``ltv`` with the tracked entries ``mask``.
 
-    A channel whose weak tail is empty or covers half the trial or more (an input that
-    hardly acts anywhere), or whose input is constant before it, is not reported.
+    A channel whose weak tail is empty or longer than ``max_share`` of the samples up to
+    the last tracked one, or whose input is constant before it (to rounding), is not
+    reported.
 
     Examples
     --------
-    A double integrator tracked in position: an input acts on the positions after it,
-    so its gain falls to zero over the last samples (below 10 % over the last 11 of 50).
-    An input that follows the task to its end is not reported; one that drops to zero
-    over its last two samples is:
+    A first-order lag, ``y_{t+1} = 0.5 y_t + u_t``: the last input acts on no output of
+    the trial. An input that follows the task to its end is not reported; one that drops
+    to zero at its last sample is:
 
     >>> import numpy as np
     >>> from ilc_opt import LinearModel
-    >>> ltv = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
-    ...                   dt=0.1).ltv(50)
+    >>> ltv = LinearModel([[0.5]], [[1.0]], [[1.0]], dt=0.1).ltv(50)
     >>> mask = np.ones((50, 1), dtype=bool)
     >>> u = np.linspace(0.0, 1.0, 50)[:, None]
     >>> collapsed_inputs(ltv, mask, u)
     []
-    >>> u[-2:] = 0.0
-    >>> [(t.start, t.samples) for t in collapsed_inputs(ltv, mask, u)]
-    [(39, 11)]
+    >>> u[-1] = 0.0
+    >>> [(t.start, t.samples, round(t.departure, 3)) for t in collapsed_inputs(ltv, mask, u)]
+    [(49, 1, 0.98)]
     """
     u = np.asarray(u, dtype=float)
     N, nu = u.shape
@@ -135,13 +138,15 @@ def collapsed_inputs(
         if not peak > 0.0:
             continue
         start = int(np.flatnonzero(gains[:, i] >= gain_share * peak)[-1]) + 1
-        if start >= n or n - start >= n / 2:
+        if start >= n or n - start > max_share * n:
             continue
         k, body = n - start, u[:start, i]
         span = float(body.max() - body.min())
+        if span <= 1e-9 * max(1.0, float(np.abs(body).max())):
+            continue  # constant before the tail
         pace = float(np.abs(body[k:] - body[:-k]).max())
         departure = float(np.abs(u[start:n, i] - u[start - 1, i]).max())
-        if departure > max(pace, departure_share * span) and span > 0.0:
+        if departure > max(pace, departure_share * span):
             out.append(InputTail(
                 label=names[i], start=start, samples=k,
                 seconds=None if ltv.dt is None else k * float(ltv.dt),

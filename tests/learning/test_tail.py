@@ -67,25 +67,36 @@ def test_the_terminal_hold_the_warning_names_removes_the_collapse():
     assert history.error_norms[-1] < 0.003  # tracking as good as without the hold
 
 
-def _double_integrator(N: int) -> LTV:
-    """Positions tracked, D = 0: the input of sample t acts on the positions after it."""
-    return LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+def _lag2(N: int) -> LTV:
+    """Two first-order lags in series, D = 0: the last two inputs act on no output of the
+    trial, the third last with 58 % of the largest gain."""
+    return LinearModel([[0.5, 0.0], [1.0, 0.5]], [[1.0], [0.0]], [[0.0, 1.0]],
                        dt=0.1).ltv(N)
 
 
+def test_a_long_weak_tail_is_a_sparse_reference_not_a_lag_and_is_not_judged():
+    integrator = LinearModel([[1.0, 0.1], [0.0, 1.0]], [[0.005], [0.1]], [[1.0, 0.0]],
+                             dt=0.1).ltv(50)  # gains below 10 % over the last 11 samples
+    u = np.linspace(0.0, 1.0, 50)[:, None]
+    u[-5:] = 0.0
+    mask = np.ones((50, 1), dtype=bool)
+    assert collapsed_inputs(integrator, mask, u) == []
+    assert len(collapsed_inputs(integrator, mask, u, max_share=0.25)) == 1
+
+
 def test_inputs_after_the_last_tracked_sample_are_not_judged():
-    ltv, mask = _double_integrator(40), np.ones((40, 1), dtype=bool)
+    ltv, mask = _lag2(40), np.ones((40, 1), dtype=bool)
     u = np.linspace(0.0, 1.0, 40)[:, None]
-    u[33:] = -5.0
-    assert [t.start for t in collapsed_inputs(ltv, mask, u)] == [31]  # gains below 10 %
+    u[38:] = -5.0
+    assert [t.start for t in collapsed_inputs(ltv, mask, u)] == [38]  # the zero gains
     mask[30:] = False  # the reference stops tracking at sample 29: free by design
     assert collapsed_inputs(ltv, mask, u) == []
 
 
 @pytest.mark.parametrize("share", [0.0, 0.25])
 def test_a_tail_that_moves_no_faster_than_the_task_is_not_reported(share):
-    ltv, mask = _double_integrator(40), np.ones((40, 1), dtype=bool)
-    u = 1.0 + 0.5 * np.sin(np.linspace(0.0, 2.0, 40))[:, None]  # follows the task
+    ltv, mask = _lag2(40), np.ones((40, 1), dtype=bool)
+    u = 1.0 + 0.5 * np.sin(np.linspace(0.0, 6.0, 40))[:, None]  # follows the task
     assert collapsed_inputs(ltv, mask, u, departure_share=share) == []
-    u[-3:] = 0.0
+    u[-2:] = 0.0
     assert len(collapsed_inputs(ltv, mask, u, departure_share=share)) == 1
