@@ -38,6 +38,8 @@ from ..estimation import (
 )
 from ..laws.base import LawUpdate, LearningLaw
 from .learn import SafetyReport, check_measured_signals, learn_step
+from .precheck import check_first_update
+from .resolved import carry_resolved
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "run_trials"]
 
@@ -249,6 +251,7 @@ def run_trials(
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     estimation: Estimation | None = None,
     saturation: Sequence[Saturation] = (),
+    resolved: LawUpdate | None = None,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -259,7 +262,10 @@ def run_trials(
     reference : targets and tracked entries, ``(N, ny)``.
     law : the learning law.
     trials : number of trials to run (including those already in ``history``), >= 1; the
-        reference must track something (:meth:`Reference.check_trackable`).
+        reference must track something (:meth:`Reference.check_trackable`). Before the
+        first trial runs, a copy of the law computes one update on the model's own trial
+        (:func:`ilc_opt.learning.precheck.check_first_update`), so a configuration error
+        is raised before the plant runs instead of failing trial 0.
     u0 : first-trial input ``(N, nu)`` (default zeros).
     x0 : model initial state for linearising when the plant returns no states.
     model_exog : the model's known exogenous inputs (e.g. the controller reference).
@@ -286,6 +292,9 @@ def run_trials(
         the fit is stored as ``record.estimate``. None: the model is trusted as given.
     saturation : the plant-side series that show limits the plant enforced itself
         (:class:`~ilc_opt.core.saturation.Saturation`), counted as violations of their groups.
+    resolved : the last update of ``history`` solved again (``law.resolve()`` after
+        ``law.set_constraint``): it replaces that trial's update, so its ``u_next`` is the
+        input the next trial flies (:func:`ilc_opt.learning.resolved.carry_resolved`).
 
     A constrained law that keeps to its best trial (:class:`~ilc_opt.core.safety.KeepBest`)
     and ends the run holding the best input leaves the status ``"held"``, the message
@@ -326,6 +335,9 @@ def run_trials(
     if law.needs_model and model is None and ltv is None:
         raise ShapeError(f"law {law.name!r} needs a model (or a fixed ltv) to learn from")
     history = history if history is not None else TrialHistory()
+    if resolved is not None:
+        carry_resolved(history.records, resolved, law, reference,
+                       output_filter=output_filter, trial_gain=trial_gain)
     if history.records:
         u = history.records[-1].u_next
         if u is None:
@@ -336,6 +348,9 @@ def run_trials(
         x0 = np.zeros(model.nx)
     check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
                            signal_source=signal_source)
+    if len(history.records) < trials:
+        check_first_update(law, reference, model=model, ltv=ltv, u0=u0, x0=x0,
+                           model_exog=model_exog)
     if estimation is not None and model is None:
         raise ShapeError("estimation: needs a model whose parameters it fits")
     fits = [_fit_data(model, r, x0, model_exog) for r in history.records[-estimation.window:]] \

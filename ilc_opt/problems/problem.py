@@ -23,6 +23,7 @@ from __future__ import annotations
 import importlib.util
 import re
 import sys
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,10 +38,11 @@ from ..core.model import Model
 from ..core.plants import Plant
 from ..core.reference import Reference
 from ..core.saturation import Saturation
-from ..errors import IlcError, ProblemFileError, ShapeError, ValueRangeError
+from ..errors import IlcError, IlcWarning, ProblemFileError, ShapeError, ValueRangeError
 from ..estimation import Estimation
-from ..laws.base import LearningLaw
+from ..laws.base import LawUpdate, LearningLaw
 from ..learning.learn import check_measured_signals
+from ..learning.precheck import check_first_update
 from ..learning.runner import TrialHistory, TrialRecord, run_trials
 from .domain import Domain
 
@@ -247,20 +249,56 @@ class Problem:
         history: TrialHistory | None = None,
         callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
         divergence_factor: float = 1e3,
+        resolved: LawUpdate | None = None,
     ) -> TrialHistory:
         """Run the problem's trials (default ``self.trials``) with
-        :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`; ``history``
-        resumes an unfinished run."""
+        :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`.
+
+        ``history`` continues an earlier run; ``resolved``, the update of its last trial
+        solved again (``self.law.set_constraint(...)``, then ``self.law.resolve()``),
+        replaces that trial's update, so the next trial flies its ``u_next``
+        (:mod:`ilc_opt.learning.resolved`). Before the first trial a copy of the law computes
+        one update on the model's own trial, as ``ilc-opt run`` does, so a constraint on an
+        unknown label or exogenous inputs of another length than the reference raise
+        here instead of failing trial 0 on the plant. A learned input that collapses at
+        the end of the trial is warned about once, after the last trial
+        (:meth:`input_tail_warning`, an :class:`~ilc_opt.errors.IlcWarning`)."""
         check_problem(self, trials)
-        return run_trials(
+        history = run_trials(
             self.model, self.plant, self.reference, self.law,
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
-            estimation=self.estimation,
-            saturation=self.saturation,
+            estimation=self.estimation, saturation=self.saturation, resolved=resolved,
         )
+        note = self.input_tail_warning(history)
+        if note:
+            warnings.warn(note, IlcWarning, stacklevel=2)
+        return history
+
+    def input_tail_warning(self, history: TrialHistory) -> str:
+        """The warning of a learned input that collapses at the end of the trial, where it
+        no longer acts on the tracked outputs, with the remedy; "" when none does
+        (:mod:`ilc_opt.learning.tail`). Judged on the last trial's learned input (its
+        ``u_next``) along the model linearised on that trial; "" without a model."""
+        from ..core.plants import Measurement
+        from ..learning.learn import linearize_trial
+        from ..learning.tail import collapsed_inputs, tail_warning
+
+        model = self.model
+        if model is None or not history.records:
+            return ""
+        last = history.records[-1]
+        u = last.u if last.u_next is None else last.u_next
+        x0 = np.zeros(model.nx) if self.x0 is None else self.x0
+        try:
+            ltv = linearize_trial(model, last.u, Measurement(y=last.y, x=last.x), x0,
+                                  self.model_exog)
+        except IlcError:
+            return ""
+        tails = collapsed_inputs(ltv, self.reference.mask, u, labels=model.input_labels)
+        return tail_warning(tails, self.signal_units())
 
 
 def horizon_samples(T: float, dt: float) -> int:
@@ -443,38 +481,8 @@ def check_problem(problem: Problem, trials: int | None = None, *,
         f"problem {problem.name!r} (N = {N}, nx = {nx}, nu = {nu}, ny = {ny}, "
         f"{trials} trial(s))")
     if dry_update:
-        _dry_update(problem, nu)
-
-
-def _dry_update(problem: Problem, nu: int) -> None:
-    """One update of a copy of the law on the model's nominal trial (see check_problem)."""
-    import copy
-
-    from ..core.plants import Measurement
-    from ..errors import SolverError
-    from ..learning.learn import linearize_trial
-
-    model, ref, law = problem.model, problem.reference, copy.deepcopy(problem.law)
-    if model is None and (law.needs_model or problem.u0 is None):
-        return  # nothing to check it against without a model (or a first input)
-    u0 = np.zeros((ref.N, nu)) if problem.u0 is None else np.asarray(problem.u0, dtype=float)
-    ltv, y = None, np.zeros((ref.N, ref.ny))
-    try:
-        if model is not None:
-            x0 = np.zeros(model.nx) if problem.x0 is None else problem.x0
-            sim = model.simulate(x0, u0, w=model.exog(problem.model_exog, ref.N))
-            y = sim.y
-            if law.needs_model:
-                meas = Measurement(y=sim.y, x=sim.x, signals=sim.signals)
-                ltv = linearize_trial(model, u0, meas, x0, problem.model_exog)
-        law.update(u0, ref.error(y), ref, ltv)
-    except SolverError:
-        return
-    except IlcError as exc:
-        msg = str(exc).strip().replace("\n", "; ")
-        raise ProblemFileError(f"problem {problem.name!r}: the learning law {law.name!r} fails "
-                               f"on the model's own trial, before any trial runs: {msg}"
-                               ) from None
+        check_first_update(problem.law, ref, model=model, u0=problem.u0, x0=problem.x0,
+                           model_exog=problem.model_exog, name=problem.name)
 
 
 def parse_settings(pairs: list[str]) -> dict[str, str]:
