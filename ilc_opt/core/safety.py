@@ -77,6 +77,13 @@ feasibility), undoes the update that led to it: the next
 trial flies the best trial's input again, under a shrunk trust region. After ``patience``
 such trials since the best one the law holds the best input for the rest of the run and
 says so: a limit the task cannot be flown within is no reason to fly it ever worse.
+
+Every flight of an input counts: an input flown again (the best one, after an undo or in a
+hold) is ranked by the mean cost of its flights, and ``tau`` rises to the largest ratio of
+the costs of one input's flights (the plant's own trial-to-trial scatter: a worse trial
+must be worse by more than the same input varies). A held input whose cost, flown again,
+does not repeat within ``tau`` was a lucky flight, not a better input: the hold is
+released, with a warning, and learning resumes.
 """
 
 from __future__ import annotations

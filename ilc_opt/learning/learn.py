@@ -24,6 +24,7 @@ What was decided is returned as a :class:`SafetyReport` and stored with the tria
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -761,14 +762,18 @@ PERSISTENT_TRIALS = 3
 
 @dataclass(frozen=True)
 class _Best:
-    """A trial as :class:`~ilc_opt.core.safety.KeepBest` ranks it: within the limits first,
-    then by the tracked cost ``J`` of its measured error."""
+    """An input as :class:`~ilc_opt.core.safety.KeepBest` ranks it: within the limits
+    first, then by the tracked cost ``J`` of its measured error, over every flight of it
+    (``flights`` of them; ``trial`` the first, ``J`` their mean, ``violation`` the largest
+    per group, ``scatter`` the ratio of their largest cost to their smallest)."""
 
     trial: int
     u: np.ndarray
     J: float
     meets: bool
     violation: dict[str, float]
+    flights: int = 1
+    scatter: float = 1.0
 
 
 @dataclass
@@ -786,20 +791,34 @@ class _Keep:
     warnings: list[str] = field(default_factory=list)
 
 
-def _best_trial(history: Sequence[FlownTrial], view: _TrialView) -> _Best:
-    """The best of the earlier trials (their recorded cost and violation) and this one."""
+def _flown_inputs(history: Sequence[FlownTrial], view: _TrialView) -> list[_Best]:
+    """Every input flown so far (the earlier trials and this one), each over all its
+    flights: an input kept or held by :class:`~ilc_opt.core.safety.KeepBest` is flown
+    again, and each flight measures its cost anew."""
     limits = {g.name for g in view.limits}
-    cands = []
-    for rec in history:
-        saf = rec.safety
-        if saf is None or not np.isfinite(saf.J):
-            continue
-        viol = dict(saf.measured_violation)
-        cands.append(_Best(int(rec.trial), rec.u, float(saf.J),
-                           _meets_limits(viol, limits), viol))
-    cands.append(_Best(view.trial, view.u, view.J_meas, _meets_limits(view.viol_now, limits),
-                       view.viol_now))
-    return min(cands, key=lambda b: (not b.meets, b.J))
+    flights = [(int(rec.trial), rec.u, float(rec.safety.J), dict(rec.safety.measured_violation))
+               for rec in history if rec.safety is not None and np.isfinite(rec.safety.J)]
+    flights.append((view.trial, view.u, view.J_meas, dict(view.viol_now)))
+    by_input: dict[bytes, list[tuple[int, np.ndarray, float, dict[str, float]]]] = {}
+    for f in flights:
+        key = hashlib.blake2b(np.ascontiguousarray(f[1], dtype=float).tobytes(),
+                              digest_size=16).digest()
+        by_input.setdefault(key, []).append(f)
+    out = []
+    for group in by_input.values():
+        costs = [f[2] for f in group]
+        groups = dict.fromkeys(k for f in group for k in f[3])
+        viol = {k: max(f[3].get(k, 0.0) for f in group) for k in groups}
+        low = min(costs)
+        out.append(_Best(group[0][0], group[0][1], float(np.mean(costs)),
+                         _meets_limits(viol, limits), viol, len(group),
+                         max(costs) / low if low > 0 else 1.0))
+    return out
+
+
+def _best_trial(inputs: Sequence[_Best]) -> _Best:
+    """The best of the flown inputs: within the limits first, then by mean cost."""
+    return min(inputs, key=lambda b: (not b.meets, b.J))
 
 
 def _sample_ranges(samples: np.ndarray, most: int = 4) -> str:
@@ -870,22 +889,38 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
         out.violated_for[g.name] = before + 1 if view.viol_now[g.name] > 1e-9 else 0
     stuck = [g for g in view.limits if out.violated_for[g.name] == PERSISTENT_TRIALS]
     if kb is not None:
-        best = _best_trial(history, view)
+        inputs = _flown_inputs(history, view)
+        best = _best_trial(inputs)
         same = prev is not None and prev.best_trial == best.trial
         out.best = best
+        # the same input flown again may cost more than the tolerance allows: the plant's
+        # own trial-to-trial scatter then sets how much worse counts as worse
+        scatter = max(b.scatter for b in inputs)
+        tolerance = max(kb.tolerance, scatter)
         outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
         out.worse = (outside and best.trial != view.trial
-                     and (kb.worse(view.J_meas, best.J)
+                     and (view.J_meas > tolerance * best.J
                           or _further_from_limits(view, best, kb.progress))
                      and not _closer_to_limits(view, best, kb.progress))
         out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
         was_held = prev is not None and prev.held
+        mine = next(b for b in inputs if np.array_equal(b.u, view.u))
+        if was_held and mine.flights > 1 and mine.scatter > kb.tolerance:
+            # the held input flown again does not repeat its cost: its first flight was
+            # luck, not a better input; judge by the mean of its flights and learn again
+            was_held, out.failures = False, 0
+            out.warnings.append(
+                f"released the hold on the input of trial {mine.trial}: flown "
+                f"{mine.flights} times its tracked cost varies {mine.scatter:.3g}x (above the "
+                f"best-trial tolerance {kb.tolerance:g}x), so one flight cannot show an "
+                "update worse; learning resumes, inputs ranked by the mean cost of their "
+                "flights")
         out.held = was_held or out.failures >= kb.patience
         if out.held and not was_held:
             out.warnings.append(
                 f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
                 f"{out.failures} trials since it flew outside the limits and worse "
-                f"(cost above {kb.tolerance:g} x its, or a violation above "
+                f"(cost above {tolerance:.3g} x its, or a violation above "
                 f"{1 + kb.progress:g} x its), so the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:

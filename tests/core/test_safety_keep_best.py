@@ -12,7 +12,7 @@ import pytest
 from ilc_opt import Reference, SignalBounds, run_trials
 from ilc_opt.core.linear_model import LinearModel
 from ilc_opt.core.plants import CallablePlant, Measurement
-from ilc_opt.core.safety import TrustRegion
+from ilc_opt.core.safety import KeepBest, TrustRegion
 from ilc_opt.core.saturation import Saturation, saturated_share, saturation_violation
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
@@ -145,3 +145,30 @@ def test_learning_slow_then_faster_stops_at_the_fastest_scale_the_plant_flies_wi
     assert run.stages[1].history.error_norms[0] < 0.3 * run.stages[0].history.error_norms[0]
     np.testing.assert_allclose(warp_input(np.arange(4.0)[:, None], 8)[:, 0],
                                [0, 0.5, 1, 1.5, 2, 2.5, 3, 3])
+
+
+def test_a_held_input_that_does_not_repeat_its_cost_is_released():
+    """The wrong-way plant of the first test with a lucky first flight: trial 0 meets
+    the cap by an offset the plant never shows again (y = 0.5 - u, then 1.5 - u). With
+    patience 1 trial 1 (worse, outside the cap) holds trial 0's input; trial 2 flies it
+    again at 9x its first cost, so its first flight was luck, not a better input: the
+    hold is released with a warning saying why, inputs are ranked by the mean cost of
+    their flights and the law learns again (trial 3 flies a new input)."""
+    N, flights = 10, []
+
+    def fly(u):
+        offset = -1.0 if not flights else 0.0
+        flights.append(np.array(u, copy=True))
+        return Measurement(y=1.5 + offset - np.asarray(u, float))
+
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-6, constraints=[SignalBounds("cap", labels=("y0",), upper=1.0)],
+        backoff=None, trust_region=TrustRegion(radius=1.0), keep_best=KeepBest(patience=1))
+    hist = run_trials(_static(), CallablePlant(fly), Reference.full(np.zeros((N, 1))), law,
+                      trials=4, x0=[0.0])
+    assert hist[1].safety.held and hist[1].safety.best_trial == 0
+    np.testing.assert_array_equal(hist[2].u, hist[0].u)  # the held input flown again
+    assert not hist[2].safety.held
+    released = [w for w in hist[2].update.warnings if w.startswith("released the hold")]
+    assert len(released) == 1 and "trial 0" in released[0] and "9x" in released[0]
+    assert not np.array_equal(hist[3].u, hist[0].u)  # learning resumed
