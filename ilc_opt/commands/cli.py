@@ -123,7 +123,8 @@ def _parser() -> argparse.ArgumentParser:
 def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
     """One line per finished trial (0-based, with the count): every ``brief`` metric of
     the registry that the row has, the groups the trial violated (in their units), the
-    active rows per group of the update computed from it, the trust-region radius (as a
+    active rows per group of the update computed from it, the violated trials of the last
+    ones beside the stated probability of each chance group, the trust-region radius (as a
     fraction of the initial one, ``*`` when the step reached it) and the solver with the
     update time; with parameter estimation, the estimates (``(prior)``: not identified)."""
     j = int(row["trial"])
@@ -148,6 +149,10 @@ def _progress(row: dict, total: int, metrics: MetricRegistry) -> str:
     if counts:
         shown = [f"{name} {n}" for name, n in counts if n]
         parts.append("active " + (", ".join(shown) if shown else "0"))
+    chance = row.get("chance") or {}
+    if chance:
+        parts.append("rate " + ", ".join(f"{name} {c['violated']}/{c['trials']} (p {c['p']:g})"
+                                         for name, c in chance.items()))
     if row.get(TRUST_RADIUS.name) is not None:
         parts.append(f"trust {row[TRUST_RADIUS.name]:.2g}x"
                      + ("*" if row.get("trust_active") else ""))

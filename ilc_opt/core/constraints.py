@@ -123,16 +123,21 @@ class GroupRows:
 class ConstraintGroup:
     """A named group of constraint rows on labelled signals: the protocol of every kind.
 
-    Common fields: a unique ``name``, soft/hard, the slack weight and the ``unit`` of the
-    group's rows (free text, used to label its violation in summaries and reports). A
-    concrete kind declares the signal labels its rows act on as a field ``labels`` and
-    implements :meth:`rows`; everything else has a default built on it.
+    Common fields: a unique ``name``, soft/hard, the slack weight, the ``unit`` of the
+    group's rows (free text, used to label its violation in summaries and reports) and the
+    ``probability`` with which a trial may violate the group (None: never; a chance
+    constraint in (0, 0.5), whose back-off is its quantile times the non-repeating
+    standard deviation of the rows, see :mod:`ilc_opt.core.safety`; a target, all rows
+    equalities, states none). A concrete kind declares the signal labels its rows act on
+    as a field ``labels`` and implements :meth:`rows`; everything else has a default built
+    on it.
     """
 
     name: str
     soft: bool = False
     weight: float = 1e4
     unit: str = ""
+    probability: float | None = None
 
     if TYPE_CHECKING:
         # every concrete group declares the signal labels its rows act on as a field
@@ -214,7 +219,23 @@ class ConstraintGroup:
             out.append(np.ascontiguousarray(v, dtype=float))
         if np.any(out[0] > out[1] + 1e-12):
             raise ConstraintError(f"group {name!r}: lower > upper in some row")
-        return GroupRows(terms, Hm, smp, out[0], out[1])
+        rows = GroupRows(terms, Hm, smp, out[0], out[1])
+        self._check_probability(rows)
+        return rows
+
+    def _check_probability(self, rows: GroupRows) -> None:
+        """A stated violation probability lies in (0, 0.5) and belongs to a group with
+        some inequality row."""
+        p = self.probability
+        if p is None:
+            return
+        if isinstance(p, bool) or not isinstance(p, int | float | np.floating) \
+                or not 0.0 < float(p) < 0.5:
+            raise ConstraintError(f"group {self.name!r}: probability must be a number in "
+                                  f"(0, 0.5) or None (never), got {p!r}")
+        if rows.is_target:
+            raise ConstraintError(f"group {self.name!r}: a target (every row an equality) "
+                                  "cannot state a violation probability")
 
     def row_names(self, k: int) -> tuple[str, ...]:
         """Names of the ``k`` rows per sample (plot legends); ``row 0``.. by default."""

@@ -48,6 +48,61 @@ ILC inputs alone get none: the plant applies exactly the input the update comput
 a row never exceeds ``max_fraction`` of the row's half-width ``(hi - lo) / 2`` (an
 equality row gets none), so the feasible set never vanishes.
 
+**Chance constraints.** A group may state a violation probability ``p`` instead of
+"never" (:attr:`~ilc_opt.core.constraints.ConstraintGroup.probability`). Its back-off then
+comes from the non-repeating part of its rows rather than from their worst prediction
+error. The rows of an update are planned from their cross-trial estimate, ``r_bar_j +
+G du`` (:func:`ilc_opt.learning.learn.repeating_rows`), and the plant answers with the
+repeating part plus a new realisation of gusts and noise. The innovation of trial ``j``,
+
+.. math::
+
+    \\nu_{j,t,k} = r^{meas}_{j,t,k} - \\hat r_{j,t,k},
+
+the measured row minus the row the previous update predicted, is distributed as the
+error of the next plan: with white non-repeating noise of variance ``s^2`` and a perfect
+model, the estimate errs by ``beta s^2 / (2 - beta)`` (``beta`` the trial gain) and the
+next trial adds ``s^2``, so both have variance ``2 s^2 / (2 - beta)``; a model error adds
+a bias to both. Per row ``k`` of the group (one variance per row of ``H``, pooled over the
+group's samples: a band the vehicle rests or moves in steadily has one noise level along
+it, and a variance per sample from a handful of trials would err by tens of percent,
+which the quantile multiplies) the mean square of the innovations is averaged over the
+trials with the forgetting factor ``lambda``,
+
+.. math::
+
+    W_j = \\lambda W_{j-1} + 1, \\qquad
+    \\hat\\sigma^2_{j,k} = \\hat\\sigma^2_{j-1,k}
+      + \\frac{1}{W_j}\\Big(\\tfrac{1}{n_t}\\textstyle\\sum_t \\nu_{j,t,k}^2
+      - \\hat\\sigma^2_{j-1,k}\\Big)
+
+(a mean square about zero, not about the mean: a bias, a repeating change the model
+mispredicts, widens it), and the group's margin is
+
+.. math::
+
+    m_{g,t,k} = t_{1-p,\\,\\nu_j}\\, \\hat\\sigma_{j,k}, \\qquad
+    \\nu_j = \\frac{W_j^2}{\\sum_i \\lambda^{2(j-i)}},
+
+the Student quantile for ``nu_j`` degrees of freedom (Kish's effective number of the
+weighted trials, at most ``(1 + lambda) / (1 - lambda)``, 9 for ``lambda = 0.8``) rather
+than the normal ``z_{1-p}``: a new innovation exceeds ``t_{1-p, nu} sigma_hat`` with
+probability ``p`` when ``sigma_hat`` is itself estimated from ``nu`` trials, where
+``z_{1-p} sigma_hat`` would be exceeded more often (the estimate errs by about
+``1 / sqrt(2 nu)``, a quarter at 9 trials, and the rate is convex in it). The samples of
+a trial, correlated in time, are not counted as independent (conservative). This margin
+replaces the learned worst-case margin and the gap to the measured baseline (both cover
+noise the innovations already measure); the relative margin ``kappa`` of a
+predicted change stays. A row planned at its tightened bound then leaves its bound with
+probability ``p`` (Gaussian non-repeating part): an individual chance constraint. A trial
+violates the group when any of its rows does, so a group with several rows near their
+bounds in one trial violates more often than each of them, by at most their number times
+``p`` (the union bound): the runner measures the rate of violated trials over the last
+trials (:class:`ChanceRate`) and warns when it lies outside the binomial 95 % interval of
+``p``, and when the margin exceeds the cap ``max_fraction`` (the band is then too narrow
+for ``p`` to be promised). Before the first innovation (the first update) the learned
+margin applies.
+
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
 unless the current trial violated a constraint (then the update is a recovery step and
 may trade tracking for feasibility, and the region always admits the step back to the last
@@ -83,6 +138,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from statistics import NormalDist
 
 import numpy as np
 
@@ -91,7 +147,8 @@ from ..errors import ValueRangeError
 from .constraints import ConstraintGroup
 
 __all__ = ["TrustRegion", "TrustMemory", "TrustStep", "BackOff", "KeepBest", "Guard",
-           "reduction_ratio", "apply_margin", "margin_in_group_units"]
+           "ChanceRate", "NoiseEstimate", "chance_quantile", "reduction_ratio", "apply_margin",
+           "margin_in_group_units"]
 
 
 def _floats(values: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
@@ -427,6 +484,126 @@ class BackOff:
         """The next margin from the previous one and the last measured prediction error."""
         err = float(prediction_error) if np.isfinite(prediction_error) else 0.0
         return max(self.forgetting * float(previous), err)
+
+    def noise(self, previous: NoiseEstimate | None, mean_square: np.ndarray
+              ) -> NoiseEstimate:
+        """The non-repeating variance per row of a chance group after one more trial's
+        mean square innovation ``ms_j`` (see the module docstring): ``W_j = lambda W_{j-1}
+        + 1``, ``var_j = var_{j-1} + (ms_j - var_{j-1}) / W_j`` (the forgetting-weighted
+        mean of the trials' mean squares) and ``V_j = lambda^2 V_{j-1} + 1`` (the sum of
+        the squared weights, for :attr:`NoiseEstimate.dof`). ``previous``: None before
+        the first innovation.
+
+        Examples
+        --------
+        >>> first = BackOff(forgetting=0.5).noise(None, np.array([4.0]))
+        >>> est = BackOff(forgetting=0.5).noise(first, np.array([1.0]))
+        >>> est.var, est.weight, round(est.dof, 3)
+        (array([2.]), 1.5, 1.8)
+        """
+        ms = np.asarray(mean_square, dtype=float)
+        if previous is None:
+            return NoiseEstimate(ms.copy(), 1.0, 1.0)
+        lam = self.forgetting
+        weight = lam * previous.weight + 1.0
+        var = previous.var + (ms - previous.var) / weight
+        return NoiseEstimate(var, weight, lam**2 * previous.weight_sq + 1.0)
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """The non-repeating variance of a chance group's rows (see the module docstring).
+
+    Attributes
+    ----------
+    var : (k,) array
+        ``sigma_hat^2`` per row of the group (row units squared).
+    weight, weight_sq : float
+        ``W_j``, the sum of the trials' forgetting weights, and ``V_j``, the sum of their
+        squares.
+    """
+
+    var: np.ndarray
+    weight: float
+    weight_sq: float
+
+    @property
+    def dof(self) -> float:
+        """The degrees of freedom of the estimate, ``W_j^2 / V_j`` (Kish's effective
+        number of trials: 1 after one trial, ``(1 + lambda) / (1 - lambda)`` in the
+        limit)."""
+        return self.weight**2 / self.weight_sq
+
+    @property
+    def std(self) -> np.ndarray:
+        """``sigma_hat`` per row."""
+        return np.sqrt(self.var)
+
+
+def chance_quantile(p: float, dof: float | None = None) -> float:
+    """The factor of a chance group's margin on its estimated non-repeating standard
+    deviation: ``z_{1-p} = Phi^{-1}(1 - p)`` for a known deviation (``dof`` None), else
+    the Student ``t`` quantile ``t_{1-p, dof}``: for innovations ``nu ~ N(0, s^2)`` and
+    ``sigma_hat^2`` their mean square over ``dof`` independent trials, a new innovation
+    exceeds ``t_{1-p, dof} sigma_hat`` with probability exactly ``p`` (``p`` in (0, 0.5)).
+
+    Examples
+    --------
+    >>> round(chance_quantile(0.01), 4), round(chance_quantile(0.01, dof=9.0), 4)
+    (2.3263, 2.8214)
+    """
+    check_range("violation probability p", p, 0.0, 0.5)
+    if dof is None:
+        return float(NormalDist().inv_cdf(1.0 - float(p)))
+    from scipy.stats import t as student  # lazily: importing scipy.stats costs ~0.3 s
+
+    return float(student.isf(float(p), float(dof)))
+
+
+@dataclass(frozen=True)
+class ChanceRate:
+    """The measured violation rate of a chance group beside its stated probability.
+
+    Attributes
+    ----------
+    p : float
+        The stated probability that a trial violates the group.
+    violated, trials : int
+        Of the last ``trials`` trials flown under the group's chance margin, how many
+        violated it.
+
+    Examples
+    --------
+    >>> r = ChanceRate(p=0.01, violated=3, trials=20)
+    >>> r.rate, r.interval(), r.outside()
+    (0.15, (0.0, 0.05), True)
+    """
+
+    p: float
+    violated: int
+    trials: int
+
+    @property
+    def rate(self) -> float:
+        """``violated / trials`` (0 before any trial)."""
+        return self.violated / self.trials if self.trials else 0.0
+
+    def interval(self, level: float = 0.95) -> tuple[float, float]:
+        """The binomial ``level`` interval of the rate if ``p`` held: ``[k_lo, k_hi] /
+        trials`` with ``k_lo`` and ``k_hi`` the ``(1 -+ level) / 2`` quantiles of the
+        violated count ``K ~ Binomial(trials, p)``, so ``P(k_lo <= K <= k_hi) >= level``."""
+        if not self.trials:
+            return 0.0, 1.0
+        from scipy.stats import binom  # lazily: importing scipy.stats costs ~0.3 s
+
+        tail = 0.5 * (1.0 - level)
+        lo, hi = binom.ppf([tail, 1.0 - tail], self.trials, self.p)
+        return float(lo) / self.trials, float(hi) / self.trials
+
+    def outside(self, level: float = 0.95) -> bool:
+        """Whether the measured rate lies outside :meth:`interval`."""
+        lo, hi = self.interval(level)
+        return not lo - 1e-12 <= self.rate <= hi + 1e-12
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,10 @@ trial), so both compute the same next input from the same data:
    the best trial so far, to which a worse trial outside the limits is undone and which
    is held after repeated ones (:class:`~ilc_opt.core.safety.KeepBest`), what the plant clipped
    itself counting as a violation (:mod:`ilc_opt.core.saturation`); a first trust radius from
-   the problem when the region asks for it (:func:`first_radius`).
+   the problem when the region asks for it (:func:`first_radius`); for a group that
+   states a violation probability (a chance constraint), the back-off from the
+   non-repeating standard deviation of its rows and the measured violation rate of the
+   last trials beside the stated one (:data:`CHANCE_TRIALS`).
 
 What was decided is returned as a :class:`SafetyReport` and stored with the trial.
 """
@@ -40,12 +43,15 @@ from ..core.plants import Measurement, Plant, SimulatedPlant
 from ..core.reference import Reference
 from ..core.safety import (
     BackOff,
+    ChanceRate,
     Guard,
     KeepBest,
+    NoiseEstimate,
     TrustMemory,
     TrustRegion,
     TrustStep,
     apply_margin,
+    chance_quantile,
     margin_in_group_units,
 )
 from ..core.saturation import Saturation, saturation_violation
@@ -68,6 +74,7 @@ __all__ = [
     "FIRST_STEP_SHARE",
     "PERSISTENT_TRIALS",
     "predicted_cost",
+    "CHANCE_TRIALS",
 ]
 
 #: where the nominal values of auxiliary signals come from: the plant's measurement, or
@@ -114,6 +121,16 @@ class SafetyReport:
         The law holds the best trial's input for the rest of the run.
     violated_for : dict
         Per limit group, the trials in a row (this one included) that violated it.
+    noise_std, noise_weight, noise_dof : dict
+        Per chance group (one stating a violation probability), the estimated
+        non-repeating standard deviation of each of its rows (row units, pooled over its
+        samples), the forgetting weight ``W_j`` of that estimate and its degrees of
+        freedom (:class:`~ilc_opt.core.safety.NoiseEstimate`); its margin is
+        ``t_{1-p, dof}`` times the deviation.
+    chance : dict
+        Per chance group, its stated probability and how many of the last
+        :data:`CHANCE_TRIALS` trials flown under its chance margin (this one included)
+        violated it (:class:`~ilc_opt.core.safety.ChanceRate`).
     """
 
     radius: list[float] | None
@@ -134,6 +151,16 @@ class SafetyReport:
     failures: int = 0
     held: bool = False
     violated_for: dict[str, int] = field(default_factory=dict)
+    noise_std: dict[str, list[float]] = field(default_factory=dict)
+    noise_weight: dict[str, float] = field(default_factory=dict)
+    noise_dof: dict[str, float] = field(default_factory=dict)
+    chance: dict[str, ChanceRate] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # a stored report (JSON) holds each ChanceRate as its fields
+        self.chance = {str(k): v if isinstance(v, ChanceRate) else ChanceRate(
+            p=float(v["p"]), violated=int(v["violated"]), trials=int(v["trials"]))
+            for k, v in self.chance.items()}
 
     def trust_fraction(self) -> float | None:
         """Largest ``radius / radius0`` of the trust region over the inputs (None without
@@ -390,13 +417,14 @@ def _prediction_errors(
 
 def _violates_tightened(
     groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
-    margins: Mapping[str, float], cap: float, N: int,
+    margins: Mapping[str, float | np.ndarray], cap: float, N: int,
 ) -> tuple[str, ...]:
     """The groups whose tightened bounds the measured trial lies outside of."""
     out = []
     for g in groups:
         rows, lo, hi = row_values(g, measured, N)
-        lo, hi = apply_margin(lo, hi, float(margins.get(g.name, 0.0)), cap)
+        lo, hi = apply_margin(lo, hi, np.asarray(margins.get(g.name, 0.0), dtype=float),
+                              cap)
         tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
         if np.any(rows < lo - tol) or np.any(rows > hi + tol):
             out.append(g.name)
@@ -554,6 +582,112 @@ def _missed_limit(view: _TrialView) -> bool:
                for g in view.limits)
 
 
+#: the trials (flown under a chance group's margin) over which its violation rate is
+#: measured
+CHANCE_TRIALS = 20
+
+
+def _chance_noise(bo: BackOff | None, view: _TrialView) -> dict[str, NoiseEstimate]:
+    """Per chance group, the non-repeating variance of each row after this trial
+    (:meth:`~ilc_opt.core.safety.BackOff.noise` of the mean square innovation, measured
+    rows minus the rows the previous update predicted, over the group's samples); the
+    previous estimate is carried over a trial without a prediction (an input kept or
+    held). Without a back-off, none."""
+    out: dict[str, NoiseEstimate] = {}
+    prev, pred, N = view.prev, view.prev_pred, view.N
+    for g in view.limits:
+        if g.probability is None or bo is None:
+            continue
+        before = None
+        if prev is not None and g.name in prev.noise_std:
+            w = float(prev.noise_weight[g.name])
+            before = NoiseEstimate(np.square(np.asarray(prev.noise_std[g.name], dtype=float)),
+                                   w, w**2 / float(prev.noise_dof[g.name]))
+        nu = None
+        if pred is not None and all(lab in pred for lab in g.labels):
+            nu = row_values(g, view.measured, N)[0] - row_values(g, _lookup(pred), N)[0]
+            nu = nu[np.all(np.isfinite(nu), axis=1)]
+        if nu is not None and nu.size:
+            out[g.name] = bo.noise(before, np.mean(np.square(nu), axis=0))
+        elif before is not None:
+            out[g.name] = before
+    return out
+
+
+def _chance_margins(view: _TrialView, noise: Mapping[str, NoiseEstimate],
+                    cap: float) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The margin of each chance group with a noise estimate, ``t_{1-p, dof} sigma_k`` per
+    row ``k`` (row units, :func:`~ilc_opt.core.safety.chance_quantile`), and a warning for
+    each whose margin exceeds the cap on some row (``cap`` times the row's half-width:
+    the band is too narrow for its probability)."""
+    out: dict[str, np.ndarray] = {}
+    warnings: list[str] = []
+    for g in view.limits:
+        if g.name not in noise or g.probability is None:
+            continue
+        est = noise[g.name]
+        q = chance_quantile(g.probability, est.dof)
+        out[g.name] = q * est.std
+        _, lo, hi = row_values(g, view.measured, view.N)
+        width = hi - lo
+        half = np.where(np.isfinite(width), 0.5 * width, np.inf).min(axis=0)
+        over = np.flatnonzero(np.isfinite(half) & (q * est.std > cap * half * (1 + 1e-9)))
+        if over.size:
+            k = int(over[np.argmax(q * est.std[over] / (cap * half[over]))])
+            row = _row_name(g, view.N, k)
+            warnings.append(
+                f"group {g.name!r}: its stated probability {g.probability:g} needs a "
+                f"back-off of {q * est.std[k]:.3g} on row {row} ({q:.3g} x its "
+                f"non-repeating std {est.std[k]:.3g}), more than the cap "
+                f"{cap * half[k]:.3g} ({cap:g} of the half-width): the band is too narrow "
+                "for the noise to promise it")
+    return out, warnings
+
+
+def _row_name(group: ConstraintGroup, N: int, k: int) -> str:
+    """Row ``k`` of a group by the signal it bounds when it is one signal (a unit row of
+    ``H``), else by the group's name for it."""
+    gr = group.rows(N)
+    nz = np.flatnonzero(gr.H[k])
+    if nz.size == 1 and gr.H[k, nz[0]] == 1.0:
+        return gr.terms[int(nz[0])][0]
+    return group.row_names(gr.k)[k]
+
+
+def _chance_rates(history: Sequence[FlownTrial], view: _TrialView
+                  ) -> tuple[dict[str, ChanceRate], list[str]]:
+    """Per chance group, how many of the last :data:`CHANCE_TRIALS` trials flown under its
+    chance margin violated it (a trial is: the update before it had the group's noise
+    estimate), this one included; and a warning for each whose rate lies outside the
+    binomial 95 % interval of its probability."""
+    out: dict[str, ChanceRate] = {}
+    warnings: list[str] = []
+    flown: list[tuple[SafetyReport | None, Mapping[str, float]]] = []
+    reports = [rec.safety for rec in history]
+    for i, rec in enumerate(reports):
+        if rec is not None:
+            flown.append((reports[i - 1] if i else None, rec.measured_violation))
+    flown.append((view.prev, view.viol_now))
+    for g in view.limits:
+        if g.probability is None:
+            continue
+        under = [viol.get(g.name, 0.0) > 1e-9 for before, viol in flown
+                 if before is not None and g.name in before.noise_std][-CHANCE_TRIALS:]
+        rate = ChanceRate(p=float(g.probability), violated=int(sum(under)),
+                          trials=len(under))
+        out[g.name] = rate
+        if rate.trials and rate.outside():
+            lo, hi = rate.interval()
+            why = ("several rows near their bounds in one trial add up, or the noise is "
+                   "not Gaussian" if rate.rate > hi else
+                   "conservative: its rows stay clear of the tightened bounds")
+            warnings.append(
+                f"group {g.name!r}: violated on {rate.violated} of the last {rate.trials} "
+                f"trials ({rate.rate:.1%}), outside the 95 % interval {lo:.1%}-{hi:.1%} of "
+                f"its stated probability {rate.p:g} ({why})")
+    return out, warnings
+
+
 def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
     """The trust-region state the previous update recorded (None: no previous update)."""
     if prev is None:
@@ -561,16 +695,19 @@ def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
     return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred)
 
 
-def _baseline_margins(view: _TrialView, margins: Mapping[str, float]
-                      ) -> dict[str, float | np.ndarray]:
+def _baseline_margins(view: _TrialView, margins: Mapping[str, float | np.ndarray],
+                      chance: Mapping[str, object]) -> dict[str, float | np.ndarray]:
     """The margins for rows that start from the estimate ``s_bar_j``: a limit row holds for
     the measured baseline as for the estimate, so its margin grows row by row by
     ``|H (s_bar_j - s_j)|`` (a repeating change the estimate has not caught up with, a
-    model error, never loosens a limit)."""
+    model error, never loosens a limit). A group under a chance margin (``chance``) keeps
+    its margin: the innovations it comes from measure that gap's noise already."""
     out: dict[str, float | np.ndarray] = dict(margins)
     if view.lin_rows is not view.lin:
         N = view.N
         for g in view.limits:
+            if g.name in chance:
+                continue
             gap = np.abs(row_values(g, view.baseline, N)[0]
                          - row_values(g, view.measured, N)[0])
             if np.any(gap > 0):
@@ -669,15 +806,26 @@ def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarr
     return float(law.tracking_cost(e_meas - (e - e_pred), reference))
 
 
-def _report(view: _TrialView, found: _Search, margins: dict[str, float],
+@dataclass(frozen=True)
+class _ChanceState:
+    """The chance groups' noise estimates (variance per row and weight) and measured
+    violation rates after this trial."""
+
+    noise: Mapping[str, NoiseEstimate]
+    rates: Mapping[str, ChanceRate]
+
+
+def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.ndarray],
             pred_err: dict[str, float], recovery: bool, action: str, cap: float,
-            keep: _Keep) -> SafetyReport:
-    """The record of the safeguards' decisions (stored with the trial)."""
+            keep: _Keep, chance: _ChanceState) -> SafetyReport:
+    """The record of the safeguards' decisions (stored with the trial); the margin of a
+    chance group, one per row, is recorded as its largest."""
     trust, N = found.trust, view.N
     groups: Sequence[ConstraintGroup] = view.law.constraints
     return SafetyReport(
         radius=None if trust.radius is None else [float(r) for r in trust.radius],
-        radius_action=trust.action, rho=trust.rho, margins=margins,
+        radius_action=trust.action, rho=trust.rho,
+        margins={k: float(np.max(v)) for k, v in margins.items()},
         prediction_error=pred_err, measured_violation=view.viol_now, recovery=recovery,
         action=action, J=view.J_meas, J_pred=found.J_pred,
         radius0=None if trust.radius0 is None else [float(r) for r in trust.radius0],
@@ -688,6 +836,10 @@ def _report(view: _TrialView, found: _Search, margins: dict[str, float],
         predicted_violation=view.predicted_viol,
         best_trial=None if keep.best is None else keep.best.trial, failures=keep.failures,
         held=keep.held, violated_for=keep.violated_for,
+        noise_std={k: [float(v) for v in est.std] for k, est in chance.noise.items()},
+        noise_weight={k: float(est.weight) for k, est in chance.noise.items()},
+        noise_dof={k: float(est.dof) for k, est in chance.noise.items()},
+        chance=dict(chance.rates),
     )
 
 
@@ -939,7 +1091,11 @@ def _guarded_update(
     kb: KeepBest | None = getattr(law, "keep_best", None)
     keep = _keep_best(kb, history, view, clipped or {})
     pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
-    margins = _learned_margins(bo, law.constraints, view.prev, pred_err)
+    noise = _chance_noise(bo, view)
+    chance_margins, chance_warnings = _chance_margins(view, noise, cap)
+    chance, rate_warnings = _chance_rates(history, view)
+    margins: dict[str, float | np.ndarray] = {
+        **_learned_margins(bo, law.constraints, view.prev, pred_err), **chance_margins}
     violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
     recovery = bool(violated)
     # a recovery may always step back to the last input the plant flew within limits:
@@ -957,7 +1113,9 @@ def _guarded_update(
     trust = (TrustStep(reach=reach) if tr is None else
              tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach,
                       first=first))
-    base = _baseline_margins(view, margins)
+    base = _baseline_margins(view, margins, chance_margins)
+    keep.warnings += [*chance_warnings, *rate_warnings]
+    extra = _ChanceState(noise, chance)
     if keep.best is not None and (keep.worse or keep.held):
         best = keep.best
         found = _Search(trust, dict(base))
@@ -969,7 +1127,8 @@ def _guarded_update(
                   "is flown again")
         if tr is not None:
             found.trust = tr.after_fallback(found.trust, memory)
-        return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
+        return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep,
+                            extra)
     found = _search(view, tr, trust, base, violated, kappa, cap)
     if found.upd is not None:
         upd = found.upd
@@ -985,7 +1144,7 @@ def _guarded_update(
             # the next trial repeats a known input: shrink once from the radius it had
             found.trust = tr.after_fallback(found.trust, memory)
     upd.warnings = [*upd.warnings, *keep.warnings]
-    return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
+    return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep, extra)
 
 
 # --------------------------------------------------------------- the step

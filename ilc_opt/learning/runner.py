@@ -120,7 +120,10 @@ class TrialRecord:
         ``group_slug`` of its name); with the safeguards
         ``violation_<group>`` (the trial's violation as they measured it, clipping by the
         plant included), ``trust_radius`` (as a fraction of the initial radius) and
-        ``trust_active`` (the step reached it); the update's ``warnings`` (a list, when
+        ``trust_active`` (the step reached it) and, for groups that state a violation
+        probability, ``chance`` (per group its stated ``p`` and how many of the last
+        ``trials`` flown under its chance margin ``violated`` it, and their ``rate``,
+        :class:`~ilc_opt.core.safety.ChanceRate`); the update's ``warnings`` (a list, when
         it has any) and, in runs that estimate parameters, ``estimate``. Every table of
         trials (:meth:`TrialHistory.table`, ``summary.json`` through
         :func:`ilc_opt.io.results.trial_row`) is made of these rows.
@@ -153,6 +156,10 @@ class TrialRecord:
                 row["violation_" + group_slug(name)] = finite_or_none(viol)
             row["trust_radius"] = saf.trust_fraction()
             row["trust_active"] = bool(saf.radius_active)
+            if saf.chance:
+                row["chance"] = {name: {"p": r.p, "violated": r.violated, "trials": r.trials,
+                                        "rate": r.rate}
+                                 for name, r in saf.chance.items()}
         if upd is not None and upd.warnings:
             row["warnings"] = [str(w) for w in upd.warnings]
         if self.estimate is not None:

@@ -86,3 +86,29 @@ def test_a_trial_file_of_the_earlier_layout_is_refused_by_name(arm_run, tmp_path
     data["info_json"] = np.array("{}")
     with pytest.raises(ResultsError, match=r"trial_000\.npz: written by an earlier ilc_opt"):
         record_from_arrays(tmp_path / "trial_000.npz", data, 0)
+
+
+def test_a_chance_groups_report_reads_back_and_resumes_the_same(tmp_path):
+    """A group stating a violation probability: its noise estimate and measured rate
+    (a :class:`~ilc_opt.core.safety.ChanceRate`) come back from the file, and a run resumed
+    from disk plans the same margin from them."""
+    from ilc_opt.core.safety import ChanceRate
+
+    def arm():
+        problem = build_problem(ARM)
+        problem.law.set_constraint("torque", probability=0.05)
+        return problem
+
+    problem = arm()
+    history = problem.run(4)
+    store = ResultStore(tmp_path)
+    for rec in history.records[:3]:
+        store.save_trial(rec, trial_metrics(problem, rec))
+    back = store.load_record(2)
+    assert isinstance(back.safety.chance["torque"], ChanceRate)
+    assert back.safety.noise_std["torque"] and back.safety.chance["torque"].trials == 1
+    _same(history[2].safety, back.safety, "safety")
+    assert back.row() == history[2].row() and "chance" in back.row()
+    resumed = arm().run(4, history=store.load_history())
+    np.testing.assert_array_equal(resumed[3].u_next, history[3].u_next)
+    _same(history[3].safety, resumed[3].safety, "safety")

@@ -327,6 +327,12 @@ def _check_fields(seg: object, where: str, problems: list[str],
         dur = _num(problems, where, "duration", seg.duration, positive=True)
         if seg.tol is not None:
             _num(problems, where, "tol", seg.tol, nonneg=True)
+        if seg.probability is not None:
+            prob = _num(problems, where, "probability", seg.probability)
+            if seg.tol is None:
+                problems.append(f"{where}: probability needs a tol (a band to violate)")
+            elif prob is not None and not 0.0 < prob < 0.5:
+                problems.append(f"{where}: probability must lie in (0, 0.5), got {prob:g}")
         _count(problems, where, "subsample", seg.subsample)
         if last_dock is None:
             problems.append(f"{where}: a recharge must directly follow a dock segment")
@@ -646,7 +652,8 @@ def _compile_rest(k: _Knot, seg: Hold | Recharge, S: tuple[int, ...], dt: float,
                                           attitude_labels=att_labels, name=k.label))
         return
     parts.groups.append(waypoint_hold(sub, np.r_[k.p_a, 0.0, 0.0, 0.0], tol=float(seg.tol),
-                                      position_labels=_POS + _VEL, name=k.label))
+                                      position_labels=_POS + _VEL, name=k.label,
+                                      probability=seg.probability))
     # ... and aims at rest: without a target inside the band the update leaves a resting
     # velocity at the band's edge, where the next gust carries it over
     parts.groups.append(waypoint_hold(sub, np.zeros(len(_VEL)), tol=0.0,

@@ -183,7 +183,9 @@ class Recharge:
     keeps position within ``tol`` of the dock and velocity within ``tol`` of 0 every
     ``subsample``-th sample, and a soft target ``"recharge:<name>:still"`` (velocity = 0
     on the same samples, an exact penalty) makes the learner aim at rest inside that band
-    rather than at its edge."""
+    rather than at its edge. ``probability`` (with ``tol``, in (0, 0.5)) is the stated
+    probability that a trial leaves the band (a chance constraint,
+    :attr:`~ilc_opt.core.constraints.ConstraintGroup.probability`); None: never."""
 
     kind: ClassVar[str] = "recharge"
     name: str
@@ -191,6 +193,7 @@ class Recharge:
     duration: float
     tol: float | None = None
     subsample: int = 10
+    probability: float | None = None
 
     def interval(self) -> tuple[float, float]:
         return float(self.start), float(self.start) + float(self.duration)
