@@ -183,10 +183,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..io.results import ResultStore
     from ..plots.report import plot_files
     from ..problems.problem import build_problem, check_problem, parse_settings, resolve_problem
+    from ..problems.time_scaling import LEARN_SLOW, LEARN_SLOW_TRIALS
     from .loading import load_problem
 
     path = resolve_problem(args.problem)
-    problem = load_problem(path, parse_settings(args.settings), quiet=args.quiet)
+    settings = parse_settings(args.settings)
+    slow = (settings.pop(LEARN_SLOW, "off"), settings.pop(LEARN_SLOW_TRIALS, None))
+    problem = load_problem(path, settings, quiet=args.quiet)
     trials = args.trials if args.trials is not None else problem.trials
     if not 1 <= trials <= MAX_TRIALS:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
@@ -198,6 +201,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"ilc-opt: note: no unit declared for {shown}; declare them with "
               "Problem(units={...})", file=sys.stderr)
     out = check_output_dir(args.out, Path("results") / path.stem)
+    if str(slow[0]).strip().lower() != "off":
+        return _run_learn_slow(args, path, settings, problem, out, *slow)
     _check_result_size(problem, trials, out, quiet=args.quiet)
     registry = metric_registry(problem)
     if args.resume and not out.is_dir():
@@ -220,8 +225,73 @@ def cmd_run(args: argparse.Namespace) -> int:
         if callable(attach):  # a plant that keeps files of its own (flight logs)
             attach(store.directory, store.claim)
         return _run_trials(args, problem, store, trials, history, registry,
-                           rebuild=lambda s: build_problem(
-                               path, **{**parse_settings(args.settings), "time_scale": s}))
+                           rebuild=lambda s: build_problem(path, **{**settings, "time_scale": s}))
+
+
+def _run_learn_slow(args: argparse.Namespace, path: Path, settings: dict, problem, out: Path,
+                    value: str, per_scale: str | None) -> int:
+    """``--set learn_slow=on|<scale>``: learn the timed task slow, then faster
+    (:func:`ilc_opt.problems.time_scaling.run_time_scaled`), each stage a results directory
+    ``time_scale_<s>`` in ``out`` and the stages in ``out/summary.json``."""
+    from ..io.metrics import metric_registry
+    from ..io.results import ResultStore
+    from ..plots.report import plot_files
+    from ..problems.problem import build_problem
+    from ..problems.time_scaling import (
+        LEARN_SLOW,
+        LEARN_SLOW_TRIALS,
+        TRIALS_PER_SCALE,
+        learn_slow_start,
+        run_time_scaled,
+    )
+
+    if "time_scale" not in problem.settings:
+        raise IlcError(f"--set {LEARN_SLOW}: problem {problem.name!r} has no time_scale "
+                       "setting (it is no timed task)")
+    if args.resume:
+        raise IlcError(f"--set {LEARN_SLOW}: --resume is not supported; run it again")
+    try:
+        trials = TRIALS_PER_SCALE if per_scale is None else int(per_scale)
+    except ValueError:
+        trials = 0
+    if trials < 1:
+        raise IlcError(f"--set {LEARN_SLOW_TRIALS}={per_scale}: expected an integer >= 1")
+    target = float(problem.settings["time_scale"])
+
+    def build(s: float):
+        return build_problem(path, **{**settings, "time_scale": s})
+
+    start = learn_slow_start(build, value, target)
+    recorded = {**problem.settings, LEARN_SLOW: str(value), LEARN_SLOW_TRIALS: trials}
+    top = ResultStore(out)
+
+    def stage(p, s: float, k: int):
+        store = ResultStore(out / f"time_scale_{s:.4g}")
+        registry = metric_registry(p)
+        with store.locked():
+            store.prepare_fresh(p.name, p.settings, path, force=args.force,
+                                may_write=plot_files(p))
+            store.write_meta(p.name, p.settings, _labels(p), p.reference, p.dt,
+                             metrics=registry.to_list(), problem_file=path,
+                             units=p.signal_units())
+            _run_trials(args, p, store, k, None, registry, prefix=f"time_scale {s:.4g}  ")
+        return store.load_history(allow_empty=True)
+
+    with top.locked():
+        top.prepare_fresh(problem.name, recorded, path, force=args.force)
+        top.write_meta(problem.name, recorded, _labels(problem), None, problem.dt,
+                       problem_file=path, units=problem.signal_units())
+        try:
+            run = run_time_scaled(build, start, target, trials_per_scale=trials,
+                                  run_stage=stage)
+        except BaseException as exc:  # the stages kept their trials; say how it ended
+            top.set_status("interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
+                           f"{type(exc).__name__}: {exc}")
+            raise
+        top.note(LEARN_SLOW, run.summary())
+        top.set_status("completed", run.message())
+    print(run.message())
+    return 0 if run.fastest is not None else EXIT_FAILED
 
 
 def _check_result_size(problem, trials: int, out: Path, *, quiet: bool) -> None:
@@ -281,13 +351,13 @@ class _SigintLatch:
 
 
 def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
-                registry: MetricRegistry, rebuild=None) -> int:
+                registry: MetricRegistry, rebuild=None, prefix: str = "") -> int:
     """Run the trials into the locked ``store``; record how the run ended, whatever ends it.
 
     When limit groups stayed violated (:func:`ilc_opt.problems.feasibility.persistently_violated`)
     and the problem has a ``time_scale`` setting, the time scale at which the model meets
     them (``rebuild(s)``: the problem at scale ``s``) is added to the message, which
-    ``summary.json`` keeps."""
+    ``summary.json`` keeps. ``prefix`` starts every progress line."""
     from ..io.metrics import trial_metrics
     from ..plots.report import plot_files
 
@@ -299,7 +369,7 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
         row = trial_metrics(problem, record)
         store.save_trial(record, row)
         if not args.quiet:
-            print(_progress(row, trials, registry), flush=True)
+            print(prefix + _progress(row, trials, registry), flush=True)
             for line in _new_warnings(row, warned):
                 print(line, file=sys.stderr, flush=True)
         sigint.check()

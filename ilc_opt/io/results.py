@@ -378,6 +378,23 @@ class ResultStore:
         self._rows = None
         self._write_summary()
 
+    def note(self, key: str, value: Any) -> None:
+        """Record ``value`` (JSON-safe) under ``key`` in ``summary.json`` beside the run's
+        own entries (e.g. the stages of a run that learned slow, then sped up).
+
+        Raises
+        ------
+        ResultsError
+            ``key`` is one of the summary's own entries.
+        """
+        meta = self._load_meta()
+        if key in ("trials", *run_identity("", {}, None), "dt", "labels", "metrics",
+                   "units", "status", "message", "format"):
+            raise ResultsError(f"{self.summary_path}: {key!r} is an entry of the summary "
+                               "itself")
+        meta[key] = json_safe(value)
+        self._write_summary()
+
     def save_trial(self, record: TrialRecord, metrics: Mapping[str, Any] | None = None) -> None:
         """Write ``trial_{j:03d}.npz`` atomically, then rewrite ``summary.json``.
 
