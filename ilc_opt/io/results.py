@@ -388,8 +388,8 @@ class ResultStore:
             ``key`` is one of the summary's own entries.
         """
         meta = self._load_meta()
-        if key in ("trials", *run_identity("", {}, None), "dt", "labels", "metrics",
-                   "units", "status", "message", "format"):
+        if key in ("trials", "problem", "settings", "problem_file", "problem_sha256", "dt",
+                   "labels", "metrics", "units", "status", "message", "format"):
             raise ResultsError(f"{self.summary_path}: {key!r} is an entry of the summary "
                                "itself")
         meta[key] = json_safe(value)

@@ -678,9 +678,9 @@ def _chance_rates(history: Sequence[FlownTrial], view: _TrialView
         out[g.name] = rate
         if rate.trials and rate.outside():
             lo, hi = rate.interval()
-            why = ("several rows near their bounds in one trial add up, or the noise is "
-                   "not Gaussian" if rate.rate > hi else
-                   "conservative: its rows stay clear of the tightened bounds")
+            why = ("above it: rows near their bounds add up over a trial, a learning "
+                   "transient, or noise that is not Gaussian" if rate.rate > hi else
+                   "below it: its rows stay clear of their tightened bounds")
             warnings.append(
                 f"group {g.name!r}: violated on {rate.violated} of the last {rate.trials} "
                 f"trials ({rate.rate:.1%}), outside the 95 % interval {lo:.1%}-{hi:.1%} of "

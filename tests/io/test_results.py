@@ -360,3 +360,16 @@ def test_plots_leave_global_state_alone(saved) -> None:
     store, _, _ = saved
     plots.plot_error_norms(store.load_history())
     assert matplotlib.get_backend() == backend
+
+
+def test_a_note_joins_the_summary_but_cannot_replace_its_own_entries(tmp_path):
+    store = ResultStore(tmp_path)
+    store.write_meta("demo", {"a": 1})
+    store.note("stages", [{"time_scale": 1.5, "fastest": float("inf")}])
+    summary = store.summary()
+    assert summary["stages"] == [{"time_scale": 1.5, "fastest": None}]
+    store.set_status("completed", "done")
+    assert store.summary()["stages"][0]["time_scale"] == 1.5  # kept by later writes
+    for key in ("trials", "status", "settings", "problem"):
+        with pytest.raises(ResultsError, match=f"'{key}' is an entry of the summary"):
+            store.note(key, 1)

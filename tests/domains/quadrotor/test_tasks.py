@@ -224,6 +224,19 @@ def test_hold_and_recharge_groups_with_tolerance():
                                              .constraints]  # no band, no target
 
 
+def test_a_recharge_band_states_its_violation_probability():
+    segs = segments()
+    segs[5] = replace(segs[5], tol=0.02, probability=0.01)
+    c = compile_task(make_task(segs), DT)
+    assert c.group("recharge:charge_1").probability == 0.01
+    assert c.group("recharge:charge_1:still").probability is None  # a target states none
+    for bad, message in (({"probability": 0.6}, "probability must lie in (0, 0.5)"),
+                         ({"tol": None, "probability": 0.01}, "probability needs a tol")):
+        segs[5] = replace(segs[5], **{"tol": 0.02, **bad})
+        with pytest.raises(TaskError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            compile_task(make_task(segs), DT)
+
+
 def test_metrics_functions(compiled):
     from ilc_opt.domains.quadrotor.tasks import cable_deviation, dock_errors, waypoint_errors
 
