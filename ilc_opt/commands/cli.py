@@ -417,7 +417,8 @@ def _feasibility_note(problem, history, rebuild) -> str:
         return ""
     start = float(problem.settings["time_scale"])
     return time_scale_note(groups, feasible_time_scale(rebuild, groups, start=start,
-                                                       stop=4.0 * start), 4.0 * start)
+                                                       stop=4.0 * start), 4.0 * start,
+                           start=start)
 
 
 def _labels(problem) -> dict:

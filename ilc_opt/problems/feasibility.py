@@ -116,11 +116,19 @@ def persistently_violated(history: TrialHistory) -> list[str]:
     return out
 
 
-def time_scale_note(groups: Sequence[str], scale: float | None, stop: float = 4.0) -> str:
-    """The sentence for the warning and ``summary.json``."""
+def time_scale_note(groups: Sequence[str], scale: float | None, stop: float = 4.0,
+                    start: float | None = None) -> str:
+    """The sentence for the warning and ``summary.json``; ``start`` is the time scale
+    flown (when the model meets the limits there, slowing down is no remedy: what breaks
+    them is what the model does not predict)."""
     names = ", ".join(repr(g) for g in groups)
     if scale is None:
         return (f"{names}: the model predicts the limits not met even at time_scale "
                 f"{stop:g}")
+    if start is not None and scale <= start:
+        return (f"{names}: the model predicts the limits met at the time_scale flown "
+                f"({start:g}), so what breaks them is what the model does not predict "
+                "(the plant's trial-to-trial scatter, a model error): a larger back-off or "
+                "margin on the group, not a slower task")
     return (f"{names}: the model predicts the limits met at time_scale >= {scale:.3g} "
             "(--set time_scale)")
