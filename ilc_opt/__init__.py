@@ -23,8 +23,8 @@ ones only (checked by ``tests/test_architecture.py``, which maps each package pr
 layer):
 
 1. foundations at the root: :mod:`ilc_opt.errors` and the private helpers ``_validate``
-   (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C) and
-   ``_version``;
+   (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C),
+   ``_html`` (the tables of the notebook display) and ``_version``;
 2. :mod:`ilc_opt.core` -- the modelling layer: models, linearisations, references, weights,
    feedback, filters, plants, constraints, plant-side saturation and the safeguards of a
    constrained update;
@@ -32,7 +32,8 @@ layer):
 4. :mod:`ilc_opt.laws` -- the learning laws and their registry;
 5. :mod:`ilc_opt.estimation` -- fitting a model's parameters to measured trials;
 6. :mod:`ilc_opt.learning` -- one learning step, the trial runner, repeatability and
-   convergence analysis;
+   convergence analysis, the pandas and xarray views of a run (whose ``.plot()`` methods
+   bind :mod:`ilc_opt.plots` when called, the one call-time binding of a higher layer);
 7. :mod:`ilc_opt.problems` -- problems, problem files and the :class:`Domain` protocol with
    the metric registry, the time scale at which a task meets its limits, learning slow
    then speeding up;

@@ -8,7 +8,9 @@
   it imports modules of its own layer or of earlier ones only;
 * no module outside ``ilc_opt.domains.quadrotor`` imports it (the benchmark loads the
   quadrotor study from its problem file); importing every generic module leaves the
-  quadrotor domain unimported; no generic module spells a quadrotor metric name.
+  quadrotor domain unimported; no generic module spells a quadrotor metric name;
+* no module binds a module by name at call time (``importlib.import_module``) except
+  those in :data:`LATE_BINDINGS`, each for the reason given there.
 """
 
 from __future__ import annotations
@@ -25,6 +27,12 @@ PKG = REPO / "ilc_opt"
 QUAD = "ilc_opt.domains.quadrotor"
 #: modules outside the domain allowed to import it, and why
 DOMAIN_USERS: dict[str, str] = {}  # no generic module imports a domain
+#: modules that import a module by name when called (invisible to the checks above), and why
+LATE_BINDINGS: dict[str, str] = {
+    "ilc_opt": "the package root imports the public names on first access (PEP 562)",
+    "ilc_opt.learning.views": "the .plot() methods of the runner's and the result store's "
+                              "objects draw with ilc_opt.plots, the layer above them",
+}
 
 
 def _module_name(path: Path) -> str:
@@ -126,7 +134,7 @@ def test_the_module_graph_has_no_cycle():
 #: adding its prefix to a layer, or a new tuple where it belongs)
 ORDER: tuple[tuple[str, ...], ...] = (
     ("ilc_opt.errors", "ilc_opt._version", "ilc_opt._validate", "ilc_opt._vec",
-     "ilc_opt._codegen"),
+     "ilc_opt._codegen", "ilc_opt._html"),
     ("ilc_opt.core",),
     ("ilc_opt.qp",),
     ("ilc_opt.laws",),
@@ -221,3 +229,26 @@ def test_public_api_lists_resolve(name):
     mod = importlib.import_module(name)
     missing = [n for n in mod.__all__ if not hasattr(mod, n)]
     assert missing == []
+
+
+def _binds_by_name(name: str) -> bool:
+    """Whether a module calls ``import_module`` / ``__import__`` (binds a module by name)."""
+    tree = ast.parse(MODULES[name].read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            f = node.func
+            called = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if called in ("import_module", "__import__"):
+                return True
+    return False
+
+
+def test_only_the_listed_modules_bind_modules_by_name():
+    assert sorted(m for m in MODULES if _binds_by_name(m)) == sorted(LATE_BINDINGS)
+
+
+def test_the_late_binding_of_the_plots_stays_in_the_plots_package():
+    from ilc_opt.learning import views
+
+    assert views.PLOTS_PACKAGE == "ilc_opt.plots"
+    assert _layer(views.PLOTS_PACKAGE) == LAYERS["ilc_opt.plots"]

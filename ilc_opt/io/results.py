@@ -38,7 +38,6 @@ from __future__ import annotations
 import contextlib
 import json
 import re
-import zipfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -49,6 +48,7 @@ from ..core.reference import Reference
 from ..errors import IlcError
 from ..estimation import estimate_entry
 from ..learning.runner import TrialHistory, TrialRecord, trust_fraction
+from ..learning.views import figure
 from ..problems.domain import (
     ERROR_NORM,
     LEARNED_ERROR_NORM,
@@ -62,6 +62,8 @@ from ._atomic import TMP_PREFIX, atomic_write, atomic_write_text
 from ._json import finite_or_none, json_safe
 from ._lock import LOCK_FILE, DirectoryLocked, directory_lock
 from ._manifest import MANIFEST_FILE, identity_differences, read_manifest, run_identity
+from ._npz import EXTRA_PREFIX, INFO_PREFIX, ResultsError, read_npz
+from .views import stored_frame, stored_trajectories
 
 __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FILE",
            "REFERENCE_FILE", "MANIFEST_FILE", "LOCK_FILE", "trial_filename"]
@@ -75,12 +77,8 @@ _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
 _SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
-_INFO_ARRAY = "info."
-_EXTRA_ARRAY = "extra."
-
-
-class ResultsError(IlcError, ValueError):
-    """A results directory is missing, empty or inconsistent; the message names the file."""
+_INFO_ARRAY = INFO_PREFIX
+_EXTRA_ARRAY = EXTRA_PREFIX
 
 
 def trial_filename(trial: int) -> str:
@@ -188,16 +186,6 @@ def _write_npz(path: Path, arrays: Mapping[str, Any]) -> None:
 
 def _write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, _dumps(obj, indent=1) + "\n")
-
-
-def _read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
-    """The arrays ``keys`` (default all) of an npz file, or ResultsError naming the file."""
-    try:  # open the file here: np.load leaks its handle when the zip is corrupt
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files if keys is None or k in keys}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError,
-            AttributeError) as exc:
-        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
 
 
 def _json_field(path: Path, data: Mapping[str, np.ndarray], key: str) -> Any:
@@ -549,7 +537,7 @@ class ResultStore:
         self._require_dir()
         if not self.reference_path.is_file():
             raise ResultsError(f"{self.reference_path}: no reference saved for this run")
-        data = _read_npz(self.reference_path)
+        data = read_npz(self.reference_path)
         missing = [k for k in ("values", "mask") if k not in data]
         if missing:
             raise ResultsError(f"{self.reference_path}: missing arrays {missing}")
@@ -564,17 +552,16 @@ class ResultStore:
         path = self.trial_path(trial)
         if not path.is_file():
             raise ResultsError(f"{path}: trial {trial} has no results file")
-        return _record_from_arrays(path, _read_npz(path), trial)
+        return _record_from_arrays(path, read_npz(path), trial)
 
-    def load_history(self, *, allow_empty: bool = False) -> TrialHistory:
-        """All finished trials in order, with the status and message of the summary.
+    def finished_trial_files(self, *, allow_empty: bool = False) -> dict[int, Path]:
+        """The files of the finished trials ``0..k-1`` by trial index.
 
         Raises
         ------
         ResultsError
-            The directory is missing or has no trial files (unless ``allow_empty``), a
-            trial file of ``0..k-1`` is missing, a file is unreadable, or shapes differ
-            between trials or from the saved reference. The message names the file.
+            The directory is missing or has no trial files (unless ``allow_empty``), or a
+            trial file of ``0..k-1`` is missing while later ones exist.
         """
         self._require_dir()
         files = self.trial_files()
@@ -587,7 +574,39 @@ class ResultStore:
                 f"{self.trial_path(gap)}: missing, but later trials exist "
                 f"(found trials {', '.join(map(str, files))})"
             )
-        records = [_record_from_arrays(p, _read_npz(p), j) for j, p in files.items()]
+        return files
+
+    # ---------------------------------------------------------- views
+    def to_pandas(self) -> Any:
+        """One row per trial as :class:`pandas.DataFrame` indexed by ``trial``: the rows
+        of ``summary.json`` (no trial file is opened), units in ``df.attrs["units"]``
+        (:func:`ilc_opt.io.views.stored_frame`)."""
+        return stored_frame(self.summary())
+
+    def to_xarray(self) -> Any:
+        """The trajectories of every finished trial as an :class:`xarray.Dataset` of Dask
+        arrays that read the trial files on access
+        (:func:`ilc_opt.io.views.stored_trajectories`)."""
+        return stored_trajectories(self.finished_trial_files(), self._summary_or_none() or {})
+
+    def plot(self, name: str = "error_norms") -> Any:
+        """One figure of the standard set ``ilc-opt plot`` draws, returned, not written:
+        ``name`` is a file stem of :data:`ilc_opt.plots.report.STORED_FIGURES`
+        (:func:`ilc_opt.plots.report.stored_figure`)."""
+        return figure("report.stored_figure", self.directory, name)
+
+    def load_history(self, *, allow_empty: bool = False) -> TrialHistory:
+        """All finished trials in order, with the status and message of the summary.
+
+        Raises
+        ------
+        ResultsError
+            The directory is missing or has no trial files (unless ``allow_empty``), a
+            trial file of ``0..k-1`` is missing, a file is unreadable, or shapes differ
+            between trials or from the saved reference. The message names the file.
+        """
+        files = self.finished_trial_files(allow_empty=allow_empty)
+        records = [_record_from_arrays(p, read_npz(p), j) for j, p in files.items()]
         self._check_consistent(records)
         status, message = "completed", ""
         if self.summary_path.is_file():
@@ -665,7 +684,7 @@ class ResultStore:
         if self._rows is None:
             rows: dict[int, dict[str, Any]] = {}
             for j, p in self.trial_files().items():
-                row = _json_field(p, _read_npz(p, ("row_json",)), "row_json")
+                row = _json_field(p, read_npz(p, ("row_json",)), "row_json")
                 rows[j] = row if row else {"trial": j}
             self._rows = rows
         return self._rows

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._html import html_table
 from ..core.ltv import LTV
 from ..core.reference import Reference
 from ..qp.introspect import QPIntrospection
@@ -83,6 +84,17 @@ class LawUpdate:
         if self.warnings:
             parts.append(f"{len(self.warnings)} warning(s)")
         return f"LawUpdate({'; '.join(parts)})"
+
+    def _repr_html_(self) -> str:
+        """The short repr over a table of the constraint groups: active rows and the
+        predicted violation of the next trial (group units), relaxed or not (notebook
+        display)."""
+        groups = list(dict.fromkeys([*self.active_rows, *self.violation_pred]))
+        rows = [{"group": g, "active rows": self.active_rows.get(g),
+                 "predicted violation": self.violation_pred.get(g),
+                 "relaxed": "yes" if g in self.relaxed else ""} for g in groups]
+        return html_table(rows, repr(self),
+                          columns=("group", "active rows", "predicted violation", "relaxed"))
 
     def to_info(self) -> dict[str, Any]:
         """Everything as one flat dict for a trial record (arrays stay arrays)."""

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .._html import format_cell, html_table
 from .._validate import as_array
 from .._vec import norm as vec_norm
 from ..core.ltv import LTV
@@ -29,6 +30,7 @@ from ..errors import IlcError, ShapeError, ValueRangeError
 from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
 from ..laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
+from .views import MissingExtra, figure, frame, trajectories
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
            "run_trials"]
@@ -45,15 +47,6 @@ def trust_fraction(info: Mapping[str, Any]) -> float | None:
     r0 = np.asarray(safety["radius0"], dtype=float)
     ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
     return float(np.max(r[ok] / r0[ok])) if ok.any() else None
-
-
-def format_cell(value: Any) -> str:
-    """A table cell: ``-`` for None, floats to 4 significant digits, else ``str``."""
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
 
 
 def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
@@ -135,6 +128,24 @@ class TrialRecord:
         row["warnings"] = len(info.get("warnings") or ())
         return row
 
+    def _repr_html_(self) -> str:
+        """The short repr over a one-row table of :meth:`summary` (notebook display)."""
+        return html_table([_row(self)], repr(self))
+
+    def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
+                  dt: float | None = None) -> Any:
+        """This trial's trajectories as an :class:`xarray.Dataset` with one trial
+        (:meth:`TrialHistory.to_xarray`)."""
+        return _dataset(model, units, dt, [self])
+
+    def plot(self, reference: Reference, dt: float, path: str | None = None,
+             **kwargs: Any) -> Any:
+        """This trial's outputs against ``reference`` (sample time ``dt`` [s]): the
+        :class:`~matplotlib.figure.Figure` of :func:`ilc_opt.plots.plot_outputs` (its
+        keywords pass through; ``path`` saves it)."""
+        return figure("plot_outputs", [self], reference, dt, trials=[self.trial], path=path,
+                      **kwargs)
+
 
 class HistoryTable:
     """A plain printable table of a history (what :meth:`TrialHistory.table` returns
@@ -197,14 +208,78 @@ class TrialHistory:
         return head + ")"
 
     def table(self) -> Any:
-        """One row per trial (:meth:`TrialRecord.summary`): a pandas ``DataFrame`` indexed
-        by trial when pandas is installed, else a printable :class:`HistoryTable`."""
-        rows = [r.summary() for r in self.records]
+        """One row per trial: :meth:`to_pandas` when pandas is installed, else a printable
+        :class:`HistoryTable` of the same rows."""
         try:
-            import pandas as pd  # type: ignore[import-untyped]
-        except ImportError:
-            return HistoryTable(rows)
-        return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
+            return self.to_pandas()
+        except MissingExtra:
+            return HistoryTable([_row(r) for r in self.records])
+
+    def to_pandas(self, units: Mapping[str, str] | None = None) -> Any:
+        """One row per trial (:meth:`TrialRecord.summary`) as a :class:`pandas.DataFrame`
+        indexed by ``trial``; ``units`` (column -> unit) go to ``df.attrs["units"]``
+        (:func:`ilc_opt.learning.views.frame`).
+
+        Raises
+        ------
+        MissingExtra
+            pandas is not installed (``pip install 'ilc_opt[analysis]'``).
+        """
+        return frame([_row(r) for r in self.records], units=units)
+
+    def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
+                  dt: float | None = None) -> Any:
+        """The trajectories of every trial as an :class:`xarray.Dataset`, dimensions
+        ``trial x time x label`` (:func:`ilc_opt.learning.views.trajectories`): ``u``,
+        ``u_next``, ``y``, ``e``, ``x``, ``signals`` and the plant's ``extras``, as the
+        records hold them.
+
+        Parameters
+        ----------
+        model : the run's model: its input, output, state and signal labels name the
+            columns (default: numbered) and its ``dt`` the sample time.
+        units : unit of each label (a problem's
+            :meth:`~ilc_opt.problems.problem.Problem.signal_units`).
+        dt : sample time [s] (default the model's; without either, ``time`` counts samples).
+
+        Raises
+        ------
+        MissingExtra
+            xarray is not installed (``pip install 'ilc_opt[analysis]'``).
+        ShapeError
+            The model's labels do not fit the arrays, or the trials' shapes differ.
+        """
+        return _dataset(model, units, dt, self.records)
+
+    def plot(self, path: str | None = None, **kwargs: Any) -> Any:
+        """The error norm per trial: the :class:`~matplotlib.figure.Figure` of
+        :func:`ilc_opt.plots.plot_error_norms` (its keywords pass through; ``path`` saves
+        it)."""
+        return figure("plot_error_norms", self, path, **kwargs)
+
+    def _repr_html_(self) -> str:
+        """The short repr over a table of the trials (first and last rows of a long
+        run): error norms, solver, active rows and violations per group (notebook
+        display)."""
+        return html_table([_row(r) for r in self.records], repr(self))
+
+
+def _row(record: TrialRecord) -> dict[str, Any]:
+    """The table row of a record (the one place that asks a record for its row)."""
+    return record.summary()
+
+
+def _dataset(model: Model | None, units: Mapping[str, str] | None, dt: float | None,
+             records: Sequence[TrialRecord]) -> Any:
+    """The dataset of the records' trajectories, labelled by ``model``."""
+    labels = {} if model is None else {
+        "inputs": model.input_labels, "outputs": model.output_labels,
+        "states": model.state_labels, "signals": model.signal_labels}
+    if dt is None and model is not None:
+        dt = model.dt
+    return trajectories({r.trial: {"u": r.u, "u_next": r.u_next, "y": r.y, "e": r.e,
+                                   "x": r.x, "signals": r.signals, "extras": r.extras}
+                         for r in records}, labels, units, dt)
 
 
 def run_trials(

@@ -160,6 +160,10 @@ class MetricRegistry(Mapping[str, MetricSpec]):
         """The specs shown on the progress line and in compact tables."""
         return [s for s in self._specs.values() if s.brief]
 
+    def units(self) -> dict[str, str]:
+        """``{name: unit}`` of the metrics that have a unit (the ``units`` of a table)."""
+        return {s.name: s.unit for s in self._specs.values() if s.unit}
+
     def to_list(self) -> list[dict[str, Any]]:
         """JSON-ready list of the specs (stored in ``summary.json`` and ``sweep.json``)."""
         return [s.to_dict() for s in self._specs.values()]

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .._html import html_fields
 from .._validate import check_range
 from ..core.constraints import ConstraintGroup
 from ..core.model import Model
@@ -239,6 +240,26 @@ class Problem:
         if self.output_filter is not None:
             parts.append(f"filter {type(self.output_filter).__name__}")
         return f"Problem({', '.join(parts)})"
+
+    def _repr_html_(self) -> str:
+        """The short repr over a table of the problem's parts: model, horizon, law,
+        constraint groups (with their units), trials, domain and filter (notebook
+        display)."""
+        m = self.model
+        fields: dict[str, Any] = {}
+        if m is not None:
+            fields["model"] = f"{m.name} (nx={m.nx}, nu={m.nu}, ny={m.ny})"
+        fields["horizon"] = f"N={self.reference.N}, dt={self.dt:g} s"
+        fields["law"] = self.law.name
+        for g in self.constraints or ():
+            fields[f"group {g.name}"] = f"{type(g).__name__}" + (f" [{g.unit}]" if g.unit
+                                                                 else "")
+        fields["trials"] = self.trials
+        if self.domain is not None:
+            fields["domain"] = type(self.domain).__name__
+        if self.output_filter is not None:
+            fields["output filter"] = type(self.output_filter).__name__
+        return html_fields(fields, repr(self))
 
     def run(
         self,

@@ -16,12 +16,13 @@ from typing import Any
 import numpy as np
 
 from ..io._lock import DirectoryLocked, directory_lock
+from ..learning.views import frame
 from ..problems.domain import ERROR_NORM, MetricRegistry, MetricSpec
 from .cluster import open_client
 from .errors import SweepError
 from .report import aggregate, format_table, is_number, write_report
 from .run import finite_number, one_line, run_variant
-from .storage import RowWriter, open_out_dir, row_columns, sweep_meta
+from .storage import METRIC_PREFIXES, RowWriter, open_out_dir, row_columns, sweep_meta
 from .variants import expand_variants, problem_defaults
 
 __all__ = ["SweepResult", "run_sweep"]
@@ -67,6 +68,23 @@ class SweepResult:
         """:func:`format_table` of the aggregate (default: the ``brief`` metrics)."""
         return format_table(self.aggregate, self.metrics.brief() if metrics is None else metrics,
                             markdown=markdown)
+
+    def to_pandas(self) -> Any:
+        """The rows as a :class:`pandas.DataFrame`, one per (variant, seed) in grid order:
+        ``id``, ``variant``, ``seed``, the grid keys (typed, one column per swept setting),
+        the status, ``first_<m>`` / ``final_<m>`` of every metric, ``error_norms`` (the
+        per-trial list as JSON text) and the run's record; the metric columns' units in
+        ``df.attrs["units"]``, the fixed settings in ``df.attrs["settings"]``.
+
+        Raises
+        ------
+        MissingExtra
+            pandas is not installed (``pip install 'ilc_opt[analysis]'``).
+        """
+        units = {prefix + name: unit for name, unit in self.metrics.units().items()
+                 for prefix in METRIC_PREFIXES}
+        return frame(self.rows, units=units, index=None,
+                     attrs={"problem": self.problem, "settings": dict(self.settings)})
 
     def column(self, name: str) -> np.ndarray:
         """One column of the rows as an array (None -> NaN for numeric columns)."""
