@@ -21,7 +21,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -55,66 +55,84 @@ def stored_frame(summary: Mapping[str, Any]) -> Any:
 
 def stored_trajectories(files: Mapping[int, Path], summary: Mapping[str, Any]) -> Any:
     """The trajectories of the trial files ``files`` (``{trial: path}``) as an
-    :class:`xarray.Dataset` of lazily read Dask arrays, labelled from ``summary`` (a
-    parsed ``summary.json``; ``{}`` when there is none: numbered labels, ``time`` in
-    samples).
+    :class:`xarray.Dataset` of lazily read Dask arrays (one chunk per trial), labelled
+    from ``summary`` (a parsed ``summary.json``; ``{}`` when there is none: numbered
+    labels, ``time`` in samples).
 
     Raises
     ------
     ResultsError
-        A file cannot be read, lacks the input ``u``, or a series' shape differs between
-        files; reading a value raises it when the file changed since it was opened.
+        A file cannot be read or lacks the input ``u``, or the labels do not fit the
+        arrays; reading a value raises it when a file's array differs in shape from the
+        first file's (a file of another run, or one replaced since).
     """
-    names = {j: set(npz_names(p)) for j, p in files.items()}
-    shapes: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
-    trials: dict[int, dict[str, Any]] = {}
-    pred_labels: list[str] | None = None
-    for j, path in files.items():
-        if "u" not in names[j]:
+    paths = list(files.values())
+    names = [npz_names(p) for p in paths]
+    for path, held in zip(paths, names, strict=True):
+        if "u" not in held:
             raise ResultsError(f"{path}: no input array 'u' (incomplete or foreign file)")
-        arrays: dict[str, Any] = {}
-        for series, key in STORED_SERIES.items():
-            if key in names[j]:
-                arrays[series] = _lazy(path, key, shapes)
-        arrays["extras"] = {k.removeprefix(EXTRA_PREFIX): _lazy(path, k, shapes)
-                            for k in sorted(names[j]) if k.startswith(EXTRA_PREFIX)}
-        if pred_labels is None and "signals_pred" in arrays:
-            pred_labels = _predicted_labels(path)
-        trials[j] = arrays
+    series: dict[str, Any] = {}
+    for name, key in STORED_SERIES.items():
+        arr = _stacked(paths, names, key)
+        if arr is not None:
+            series[name] = arr
+    extras = list(dict.fromkeys(k for held in names for k in held
+                                if k.startswith(EXTRA_PREFIX)))
+    columns = [c for c in (_stacked(paths, names, k) for k in extras) if c is not None]
+    if columns and len(columns) == len(extras):
+        import dask.array as da
+
+        series["extras"] = da.stack(columns, axis=2)
     labels = {str(k): list(v) for k, v in dict(summary.get("labels") or {}).items()}
-    if pred_labels is not None:
-        labels["signals_pred"] = pred_labels
+    labels["extras"] = [k.removeprefix(EXTRA_PREFIX) for k in extras]
+    if "signals_pred" in series:
+        labels["signals_pred"] = _predicted_labels(
+            next(p for p, held in zip(paths, names, strict=True)
+                 if STORED_SERIES["signals_pred"] in held))
     try:
-        return trajectories(trials, labels, dict(summary.get("units") or {}),
+        return trajectories(series, list(files), labels, dict(summary.get("units") or {}),
                             summary.get("dt"), attrs={
                                 "dt": summary.get("dt"),
                                 **{k: summary.get(k) for k in _RUN_ATTRS}})
     except ShapeError as exc:
-        raise ResultsError(f"{next(iter(files.values())).parent}: {exc}") from None
+        raise ResultsError(f"{paths[0].parent}: {exc}") from None
 
 
-def _lazy(path: Path, key: str, shapes: dict[str, tuple[tuple[int, ...], np.dtype]]) -> Any:
-    """The array ``key`` of ``path`` as a Dask array read on access; its shape and dtype
-    those of the first file's header of ``key`` (``shapes`` caches them), checked when
-    the array is read."""
-    import dask
+def _stacked(paths: Sequence[Path], names: Sequence[Sequence[str]], key: str) -> Any:
+    """The array ``key`` of every file stacked along a first axis as a Dask array, one
+    chunk per file read on access (NaN for a file without it); its shape and dtype are
+    those of the first file holding it. None when no file holds it or it is empty."""
     import dask.array as da
+    from dask.base import tokenize
 
-    if key not in shapes:
-        shapes[key] = npz_header(path, key)
-    shape, dtype = shapes[key]
-    return da.from_delayed(dask.delayed(_read_member, pure=True)(path, key, shape), shape,
-                           dtype=dtype)
+    first = next((p for p, held in zip(paths, names, strict=True) if key in held), None)
+    if first is None:
+        return None
+    shape, dtype = npz_header(first, key)
+    if 0 in shape:
+        return None
+    name = f"ilc_opt-{key}-{tokenize([str(p) for p in paths], key, shape)}"
+    tail = (0,) * len(shape)
+    graph = {(name, i, *tail): (_read_block, p, key, shape) if key in held
+             else (_nan_block, shape, dtype)
+             for i, (p, held) in enumerate(zip(paths, names, strict=True))}
+    return da.Array(graph, name, chunks=((1,) * len(paths), *((n,) for n in shape)),
+                    dtype=dtype)
 
 
-def _read_member(path: Path, key: str, shape: tuple[int, ...]) -> np.ndarray:
-    """The array ``key`` of ``path``, which must have ``shape``."""
+def _read_block(path: Path, key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """The array ``key`` of ``path`` (which must have ``shape``) as a one-trial chunk."""
     arr = read_npz(path, (key,)).get(key)
     if arr is None or arr.shape != shape:
         found = "missing" if arr is None else f"of shape {arr.shape}"
         raise ResultsError(f"{path}: array {key!r} is {found}, expected shape {shape} "
                            "(the file differs from the run's other trials or was replaced)")
-    return arr
+    return arr[None]
+
+
+def _nan_block(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    """The chunk of a trial without the series: NaN."""
+    return np.full((1, *shape), np.nan, dtype=dtype)
 
 
 def _predicted_labels(path: Path) -> list[str] | None:

@@ -30,7 +30,7 @@ from ..errors import IlcError, ShapeError, ValueRangeError
 from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
 from ..laws.base import LearningLaw
 from .learn import check_measured_signals, learn_step
-from .views import MissingExtra, figure, frame, trajectories
+from .views import MissingExtra, figure, frame, stack_trials, trajectories
 
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
            "run_trials"]
@@ -272,14 +272,16 @@ def _row(record: TrialRecord) -> dict[str, Any]:
 def _dataset(model: Model | None, units: Mapping[str, str] | None, dt: float | None,
              records: Sequence[TrialRecord]) -> Any:
     """The dataset of the records' trajectories, labelled by ``model``."""
-    labels = {} if model is None else {
+    labels: dict[str, Sequence[str]] = {} if model is None else {
         "inputs": model.input_labels, "outputs": model.output_labels,
         "states": model.state_labels, "signals": model.signal_labels}
     if dt is None and model is not None:
         dt = model.dt
-    return trajectories({r.trial: {"u": r.u, "u_next": r.u_next, "y": r.y, "e": r.e,
-                                   "x": r.x, "signals": r.signals, "extras": r.extras}
-                         for r in records}, labels, units, dt)
+    series, extras = stack_trials({r.trial: {
+        "u": r.u, "u_next": r.u_next, "y": r.y, "e": r.e, "x": r.x, "signals": r.signals,
+        "extras": r.extras} for r in records})
+    return trajectories(series, [r.trial for r in records], {**labels, "extras": extras},
+                        units, dt)
 
 
 def run_trials(

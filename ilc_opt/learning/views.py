@@ -44,8 +44,8 @@ if TYPE_CHECKING:
     import xarray
 
 __all__ = ["ANALYSIS_EXTRA", "PLOTS_PACKAGE", "MissingExtra", "Series", "TRAJECTORIES",
-           "LABEL_DEFAULTS", "require_pandas", "require_xarray", "frame", "trajectories",
-           "figure"]
+           "LABEL_DEFAULTS", "require_pandas", "require_xarray", "frame", "stack_trials",
+           "trajectories", "figure"]
 
 ANALYSIS_EXTRA = "ilc_opt[analysis]"
 #: the package the ``.plot()`` methods draw with (see :func:`figure`)
@@ -146,19 +146,59 @@ LABEL_DEFAULTS = {"input": "u", "output": "y", "state": "x", "signal": "s",
                   "predicted_signal": "s", "extra": "extra"}
 
 
-def _stack(parts: list[Any], axis: int = 0) -> Any:
-    """Arrays stacked along a new axis (a Dask array when any of them is one)."""
-    if all(isinstance(p, np.ndarray) for p in parts):
-        return np.stack(parts, axis=axis)
-    import dask.array as da
+def stack_trials(trials: Mapping[int, Mapping[str, Any]],
+                 ) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The series of trials in memory stacked along a first ``trial`` axis (the input of
+    :func:`trajectories`), and the names of the plant-side series (the ``extras``
+    labels).
 
-    return da.stack([da.asarray(p) for p in parts], axis=axis)
+    ``trials`` is ``{trial: arrays}`` in trial order, ``arrays`` maps names of
+    :data:`TRAJECTORIES` to ``(rows, k)`` arrays (None or absent: the trial has no such
+    series) except ``"extras"``, a mapping ``{name: (rows,) array}``: its names become the
+    columns of ``extras``. A trial without a series another trial has holds NaN there; a
+    series no trial has, or one without columns, is left out.
+
+    Raises
+    ------
+    ShapeError
+        A series differs in shape between trials; the message names both trials.
+    """
+    out: dict[str, Any] = {}
+    names = list(dict.fromkeys(str(k) for a in trials.values()
+                               for k in dict(a.get("extras") or {})))
+    for series in TRAJECTORIES:
+        if series.name == "extras":
+            parts = {j: _columns(j, dict(a.get("extras") or {}), names)
+                     for j, a in trials.items()}
+        else:
+            parts = {j: a.get(series.name) for j, a in trials.items()}
+        present = {j: np.asarray(v) for j, v in parts.items() if v is not None}
+        if not present:
+            continue
+        j0, ref = next(iter(present.items()))
+        for j, v in present.items():
+            if v.shape != ref.shape:
+                raise ShapeError(f"trial {j}: {series.name} has shape {v.shape}, "
+                                 f"trial {j0} has {ref.shape}")
+        if ref.ndim == 2 and ref.shape[1] == 0:
+            continue  # no columns (a model without signals)
+        fill = np.full(ref.shape, np.nan)
+        out[series.name] = np.stack([present.get(j, fill) for j in trials])
+    return out, names
 
 
-def _extras(arrays: Mapping[str, Any]) -> Any:
-    """The plant-side series of one trial as columns (a name -> ``(N,)`` mapping)."""
-    named = arrays.get("extras") or {}
-    return {str(k): v for k, v in dict(named).items()}
+def _columns(trial: int, columns: Mapping[str, Any], names: Sequence[str]) -> Any:
+    """The named ``(rows,)`` series of one trial as ``(rows, len(names))`` columns (NaN
+    for a name the trial lacks); None without any."""
+    if not columns:
+        return None
+    arrays = {k: np.asarray(v) for k, v in columns.items()}
+    n = next(iter(arrays.values())).shape[0]
+    for name, v in arrays.items():
+        if v.shape != (n,):
+            raise ShapeError(f"trial {trial}: extras[{name!r}] has shape {v.shape}, "
+                             f"expected ({n},)")
+    return np.stack([arrays.get(k, np.full(n, np.nan)) for k in names], axis=1)
 
 
 def _labels_for(series: Series, width: int, labels: Mapping[str, Sequence[str]]) -> list[str]:
@@ -173,25 +213,25 @@ def _labels_for(series: Series, width: int, labels: Mapping[str, Sequence[str]])
 
 
 def trajectories(
-    trials: Mapping[int, Mapping[str, Any]],
+    series: Mapping[str, Any],
+    trials: Sequence[int],
     labels: Mapping[str, Sequence[str]] | None = None,
     units: Mapping[str, str] | None = None,
     dt: float | None = None,
     attrs: Mapping[str, Any] | None = None,
 ) -> xarray.Dataset:
-    """The trajectories of ``trials`` as one :class:`xarray.Dataset` (see the module
-    docstring for its dimensions and coordinates).
+    """The trajectories of a run as one :class:`xarray.Dataset` (see the module docstring
+    for its dimensions and coordinates).
 
     Parameters
     ----------
-    trials : ``{trial: arrays}``, in trial order; ``arrays`` maps the names of
-        :data:`TRAJECTORIES` to ``(N, k)`` arrays (the states ``(N + 1, nx)`` or
-        ``(N, nx)``; None or absent: the trial has no such series), except ``"extras"``,
-        a mapping ``{name: (N,) array}``. NumPy or Dask arrays; they are stacked, never
-        converted.
+    series : ``{name: (n_trials, rows, k) array}`` for names of :data:`TRAJECTORIES`
+        (NumPy, e.g. from :func:`stack_trials`, or Dask; used as they are, not copied);
+        ``rows`` is ``N`` (the length of ``u``), or ``N + 1`` for states.
+    trials : the trial index of each row of the arrays.
     labels : labels by kind (``{"inputs": [...], "outputs": [...], "states": [...],
-        "signals": [...], "signals_pred": [...]}``); a kind not given is numbered
-        (``u0``, ``u1``, ...).
+        "signals": [...], "signals_pred": [...], "extras": [...]}``); a kind not given is
+        numbered (``u0``, ``u1``, ...).
     units : unit of each label.
     dt : sample time [s]; None: ``time`` counts samples.
     attrs : the dataset's attributes.
@@ -199,46 +239,34 @@ def trajectories(
     Raises
     ------
     ShapeError
-        No trial has an input ``u``; a series differs in shape between trials, has a
-        length other than ``N`` (``N + 1`` for states), or other than as many columns as
-        its labels. The message names the trial and the series.
+        There is no input ``u`` while other series exist; a series has other than
+        ``len(trials)`` rows, a length other than ``N`` (``N + 1`` for states), or other
+        than as many columns as its labels. The message names the series.
     """
     xr = require_xarray("the trajectories of the trials")
     labels = dict(labels or {})
     units = dict(units or {})
-    if not trials:
-        return xr.Dataset(attrs=dict(attrs or {}))
-    first = next(iter(trials.values()))
-    if first.get("u") is None:
-        raise ShapeError(f"trial {next(iter(trials))}: no input u")
-    N = int(first["u"].shape[0])
-    names = list(dict.fromkeys(k for a in trials.values() for k in _extras(a)))
-    if names:
-        labels["extras"] = names
+    known = [s for s in TRAJECTORIES if s.name in series]
+    if not known:
+        return xr.Dataset(coords={"trial": ("trial", np.array(trials, dtype=int))},
+                          attrs=dict(attrs or {}))
+    if "u" not in series:
+        raise ShapeError("series: no input u (it sets the number of samples N)")
+    N = int(series["u"].shape[1])
     variables: dict[str, Any] = {}
-    coords: dict[str, Any] = {"trial": ("trial", np.array(list(trials), dtype=int))}
-    for series in TRAJECTORIES:
-        parts = _parts(series, trials, names)
-        present = {j: p for j, p in parts.items() if p is not None}
-        if not present or any(0 in p.shape[1:] for p in present.values()):
-            continue  # no trial has it, or it has no columns (a model without signals)
-        j0, ref = next(iter(present.items()))
-        for j, p in present.items():
-            if tuple(p.shape) != tuple(ref.shape):
-                raise ShapeError(f"trial {j}: {series.name} has shape {tuple(p.shape)}, "
-                                 f"trial {j0} has {tuple(ref.shape)}")
-        if len(ref.shape) != 2 or ref.shape[0] not in (N, N + 1):
-            raise ShapeError(f"trial {j0}: {series.name} has shape {tuple(ref.shape)}, "
-                             f"expected ({N}, k) or, for states, ({N + 1}, k)")
-        time_dim = "time" if ref.shape[0] == N else "state_time"
-        fill = np.full(tuple(ref.shape), np.nan)
-        data = _stack([parts[j] if parts[j] is not None else fill for j in trials])
-        labs = _labels_for(series, int(ref.shape[1]), labels)
-        coords.setdefault(series.dim, (series.dim, labs))
-        coords.setdefault(f"{series.dim}_unit",
-                          (series.dim, [units.get(lab, "") for lab in labs]))
-        variables[series.name] = xr.Variable(("trial", time_dim, series.dim), data,
-                                             attrs={"long_name": series.description})
+    coords: dict[str, Any] = {"trial": ("trial", np.array(trials, dtype=int))}
+    for s in known:
+        data = series[s.name]
+        shape = tuple(int(n) for n in data.shape)
+        if len(shape) != 3 or shape[0] != len(trials) or shape[1] not in (N, N + 1):
+            raise ShapeError(f"{s.name}: shape {shape}, expected ({len(trials)}, {N}, k) or, "
+                             f"for states, ({len(trials)}, {N + 1}, k)")
+        labs = _labels_for(s, shape[2], labels)
+        coords.setdefault(s.dim, (s.dim, labs))
+        coords.setdefault(f"{s.dim}_unit", (s.dim, [units.get(lab, "") for lab in labs]))
+        time_dim = "time" if shape[1] == N else "state_time"
+        variables[s.name] = xr.Variable(("trial", time_dim, s.dim), data,
+                                        attrs={"long_name": s.description})
     dims = {d for v in variables.values() for d in v.dims}
     for name, length in (("time", N), ("state_time", N + 1)):
         if name in dims:
@@ -246,28 +274,6 @@ def trajectories(
                 name, np.arange(length) * (float(dt) if dt is not None else 1.0),
                 attrs={"units": "s" if dt is not None else "sample"})
     return xr.Dataset(variables, coords=coords, attrs=dict(attrs or {}))
-
-
-def _parts(series: Series, trials: Mapping[int, Mapping[str, Any]],
-           extras: Sequence[str]) -> dict[int, Any]:
-    """Each trial's array of ``series`` (None where it has none); the plant-side series
-    as the columns ``extras`` (NaN for one a trial lacks)."""
-    if series.name != "extras":
-        return {j: a.get(series.name) for j, a in trials.items()}
-    out: dict[int, Any] = {}
-    for j, a in trials.items():
-        columns = _extras(a)
-        if not columns:
-            out[j] = None
-            continue
-        n = int(next(iter(columns.values())).shape[0])
-        for name, v in columns.items():
-            if tuple(v.shape) != (n,):
-                raise ShapeError(f"trial {j}: extras[{name!r}] has shape {tuple(v.shape)}, "
-                                 f"expected ({n},)")
-        out[j] = _stack([columns[k] if k in columns else np.full(n, np.nan)
-                         for k in extras], axis=1)
-    return out
 
 
 # ------------------------------------------------------------------ the figures
