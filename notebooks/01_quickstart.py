@@ -25,7 +25,7 @@
 # 2. a **task** — hold a point, then dock at rest, compiled into point-to-point targets,
 # 3. a **learning law** — (constrained) norm-optimal ILC,
 # 4. a **plant** — the "real" vehicle: heavier, weaker motors, wind and sensor noise,
-# 5. the **trials** — `run_trials`, then plots of what was learned.
+# 5. the **trials** — `run_trials`, then tables, trajectories and plots of what was learned.
 #
 # **Settings used** (full mode): `dt = 0.02 s`, `T = 8 s`, 10 trials, plant mass +10 %,
 # inertia +15 %, thrust coefficient −5 %, steady wind (0.15, −0.10) N, gusts σ = 0.03 N,
@@ -34,12 +34,14 @@
 
 # %%
 import numpy as np
+from IPython.display import display
 
 import ilc_opt
 from ilc_opt import GustModel, SimulatedPlant, closed_loop, lqr_hover, run_trials
 from ilc_opt.commands.notebook import notebook_size, repo_root, show
 from ilc_opt.domains.quadrotor import (
     HEADING_FRAME,
+    UNITS,
     WIND_FORCES,
     plot_rotor_speeds,
     quadrotor,
@@ -47,7 +49,7 @@ from ilc_opt.domains.quadrotor import (
 )
 from ilc_opt.domains.quadrotor.tasks import Dock, Hold, Task, compile_task
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
-from ilc_opt.plots import plot_error_norms, plot_outputs
+from ilc_opt.plots import plot_outputs
 
 SIZE = notebook_size()
 SMALL = SIZE == "small"
@@ -152,14 +154,21 @@ plant = SimulatedPlant(
 #
 # `run_trials` applies the input, measures, linearises the model along the trial and
 # updates — `TRIALS` times. It never loses finished trials: the history says how the run
-# ended (`completed`, `diverged` or `failed`).
+# ended (`completed`, `diverged` or `failed`). In a notebook the history shows itself as
+# a table of its trials: the error norms, the solver of each update, the active rows and
+# the measured violation of every constraint group.
 
 # %%
 history = run_trials(model, plant, reference, law, trials=TRIALS, x0=x0, model_exog=ref_exog)
-print(history.status, history.message)
-for rec in history.records:
-    print(f"trial {rec.trial:2d}: ||e|| = {rec.error_norm:.4f}   "
-          f"max target error = {rec.p2p_error_max:.4f}")
+display(history)
+
+# %% [markdown]
+# The same rows as a pandas `DataFrame` (`history.to_pandas()`, with the `analysis`
+# extra), ready for the usual selections and statistics:
+
+# %%
+table = history.to_pandas()
+table[["error_norm", "p2p_error_max", "solver", "status"]]
 
 # %% [markdown]
 # The error norm over the tracked targets falls by an order of magnitude within a few
@@ -167,8 +176,8 @@ for rec in history.records:
 # gusts, which change from trial to trial and cannot be learned.
 
 # %%
-show(plot_error_norms(history, point_to_point=True, ylabel="error [m, rad]",
-                      title="Learning: error per trial"))
+show(history.plot(point_to_point=True, ylabel="error [m, rad]",
+                  title="Learning: error per trial"))
 
 # %% [markdown]
 # The outputs of the first, a middle and the last trial against the targets (circles).
@@ -181,27 +190,25 @@ show(plot_outputs(history, reference, DT, labels=model.output_labels))
 
 # %% [markdown]
 # How well is the dock met? Position error and speed at the dock sample, measured on the
-# plant. Rotor speeds are those the total command (LQR + ILC) asks for.
+# plant, from the trajectories of every trial as one xarray `Dataset`
+# (`history.to_xarray()`: dimensions trial x time x label, the model's labels and the
+# domain's units as coordinates). Rotor speeds are those the total command (LQR + ILC)
+# asks for.
 
 # %%
-k = compiled.metrics_spec.docks[0].sample
-ix = [model.state_labels.index(c) for c in ("x", "y", "z")]
-iv = [model.state_labels.index(c) for c in ("dx", "dy", "dz")]
-iU = [model.signal_labels.index(f"U{i}") for i in range(1, 5)]
+ds = history.to_xarray(model, units=UNITS)
+at_dock = ds.x.isel(state_time=compiled.metrics_spec.docks[0].sample)
 dock = np.asarray(task.segments[-1].position)
-for rec in history.records:
-    pos_err = np.linalg.norm(rec.x[k, ix] - dock)
-    speed = np.linalg.norm(rec.x[k, iv])
-    w = plant_quad.rotor_speeds(rec.signals[:, iU])
-    print(f"trial {rec.trial:2d}: dock error {pos_err:.3f} m, dock speed {speed:.3f} m/s, "
-          f"rotor speeds {w.min():.0f}..{w.max():.0f} rad/s")
+omega = plant_quad.rotor_speeds(ds.signals.sel(signal=["U1", "U2", "U3", "U4"]).values)
+table["dock error [m]"] = np.linalg.norm(at_dock.sel(state=["x", "y", "z"]) - dock, axis=1)
+table["dock speed [m/s]"] = np.linalg.norm(at_dock.sel(state=["dx", "dy", "dz"]), axis=1)
+table["rotor min [rad/s]"] = omega.min(axis=(1, 2))
+table["rotor max [rad/s]"] = omega.max(axis=(1, 2))
+table.iloc[:, -4:]
 
 # %%
-last = history.records[-1]
-show(plot_rotor_speeds(np.arange(compiled.N) * DT,
-                       {0: plant_quad.rotor_speeds(history.records[0].signals[:, iU]),
-                        last.trial: plant_quad.rotor_speeds(last.signals[:, iU])},
-                       plant_quad.omega_max))
+t = ds.time.values
+show(plot_rotor_speeds(t, {0: omega[0], int(ds.trial[-1]): omega[-1]}, plant_quad.omega_max))
 
 # %% [markdown]
 # The learned input changes the rotor speeds most just before the dock: with the LQR

@@ -48,6 +48,7 @@
 # %%
 import time
 
+import pandas as pd
 from IPython.display import Markdown, display
 
 from ilc_opt.commands.notebook import notebook_size, repo_root, show
@@ -93,24 +94,26 @@ print(f"mode {SIZE!r}: {PROBLEM.name}, fixed {FIXED or 'defaults'}, {TRIALS} tri
 # `out=` nothing is written to disk; give `out="results/robustness/<factor>"` (and
 # `resume=True` after an interruption) to keep the rows, the report and the plots. Rows
 # whose run raised (e.g. an infeasible QP) are kept with `status="failed"` and their
-# message, and the sweep goes on.
+# message, and the sweep goes on. Each sweep's rows are a pandas `DataFrame`
+# (`res.to_pandas()`: one row per run, one typed column per swept setting, the first- and
+# final-trial metrics, their units in `df.attrs["units"]`).
 
 # %%
-results = {}
+results, rows = {}, {}
 started = time.perf_counter()
 with local_client(WORKERS) as client:
     for factor, values in STUDIES.items():
         t0 = time.perf_counter()
         res = run_sweep(PROBLEM, {factor: values, "law": LAWS}, seeds=SEEDS, trials=TRIALS,
                         scheduler=client, settings=FIXED, progress=False)
-        results[factor] = res
-        status = {s: sum(r["status"] == s for r in res.rows)
-                  for s in ("completed", "diverged", "failed")}
-        print(f"{factor:>15}: {len(res.rows)} runs in {time.perf_counter() - t0:5.1f} s  "
-              f"{status}")
-        for row in res.failed:
-            print(f"{'':>17}failed {row['id']}: {row['error'][:150]}")
+        results[factor], rows[factor] = res, res.to_pandas()
+        print(f"{factor:>15}: {len(res.rows)} runs in {time.perf_counter() - t0:5.1f} s")
 print(f"all sweeps: {time.perf_counter() - started:.1f} s")
+runs = pd.concat(rows, names=["factor", "run"])
+display(runs.groupby("factor")["status"].value_counts().unstack(fill_value=0))
+failed = runs[runs["status"] == "failed"]
+if len(failed):
+    display(failed[["id", "error"]])
 
 # %% [markdown]
 # ## Final error against each factor
@@ -152,23 +155,19 @@ for factor, res in results.items():
 # value of the swept range, their ratio, and the first-trial error for scale (the error
 # ILC starts from).
 
+
 # %%
-lines = ["| factor | law | best final | worst final | worst / best | first trial (median) |",
-         "|---|---|---|---|---|---|"]
-for factor, res in results.items():
-    for law in LAWS:
-        agg = [a for a in res.aggregate if a["law"] == law
-               and a["final_error_norm_median"] is not None]
-        if not agg:
-            lines.append(f"| {factor} | {law} | – | – | – | – |")
-            continue
-        meds = [a["final_error_norm_median"] for a in agg]
-        first = sorted(r["first_error_norm"] for r in res.rows
-                       if r["law"] == law and r["first_error_norm"] is not None)
-        lo, hi = min(meds), max(meds)
-        lines.append(f"| {factor} | {law} | {lo:.3f} | {hi:.3f} | {hi / lo:.1f} | "
-                     f"{first[len(first) // 2]:.3f} |")
-display(Markdown("\n".join(lines)))
+def sensitivity(df: pd.DataFrame, factor: str) -> pd.DataFrame:
+    """Best and worst median final error over the values of ``factor``, per law."""
+    per_value = df.groupby(["law", factor])["final_error_norm"].median().groupby("law")
+    return pd.DataFrame({"best final": per_value.min(), "worst final": per_value.max(),
+                         "worst / best": per_value.max() / per_value.min(),
+                         "first trial (median)":
+                             df.groupby("law")["first_error_norm"].median()})
+
+
+pd.concat({factor: sensitivity(df, factor) for factor, df in rows.items()},
+          names=["factor"]).round(3)
 
 # %% [markdown]
 # Which constraint does each law violate? The final violation per constraint group
@@ -177,15 +176,9 @@ display(Markdown("\n".join(lines)))
 # or not.
 
 # %%
-res = results["mass_scale"]
-viol = res.metrics.of_kind("violation")
-lines = ["| mass_scale | law | " + " | ".join(m.header for m in viol) + " |",
-         "|---|---|" + "---|" * len(viol)]
-for a in res.aggregate:
-    meds = [a.get(f"final_{m.name}_median") for m in viol]
-    cells = [f"{v:.4g}" if v is not None else "–" for v in meds]
-    lines.append(f"| {a['mass_scale']} | {a['law']} | " + " | ".join(cells) + " |")
-display(Markdown("\n".join(lines)))
+viol = {f"final_{m.name}": m.header for m in results["mass_scale"].metrics.of_kind("violation")}
+(rows["mass_scale"].groupby(["mass_scale", "law"])[list(viol)].median()
+ .rename(columns=viol))
 
 # %% [markdown]
 # ## Comparison with the thesis
@@ -235,16 +228,13 @@ with local_client(WORKERS) as client:
     filt = run_sweep(PROBLEM, {"position_noise": NOISE, **FILTERS, "law": ["constrained"]},
                      seeds=SEEDS, trials=TRIALS, scheduler=client, settings=FIXED,
                      progress=False)
-print(f"{len(filt.rows)} runs, status "
-      f"{ {s: sum(r['status'] == s for r in filt.rows) for s in ('completed', 'failed')} }")
-lines = ["| noise [m] | output filter | β | final true error (median) | final measured error "
-         "(median) | worst waypoint [m] |", "|---|---|---|---|---|---|"]
-for a in filt.aggregate:
-    cells = [a.get(f"final_{k}_median") for k in ("true_error_norm", "error_norm",
-                                                   "waypoint_error_max")]
-    lines.append(f"| {a['position_noise']} | {a['output_filter']} | {a['trial_gain']} | "
-                 + " | ".join(f"{v:.4f}" if v is not None else "–" for v in cells) + " |")
-display(Markdown("\n".join(lines)))
+filtered = filt.to_pandas()
+print(f"{len(filtered)} runs, status {filtered['status'].value_counts().to_dict()}")
+(filtered.groupby(["position_noise", "output_filter", "trial_gain"])
+ [["final_true_error_norm", "final_error_norm", "final_waypoint_error_max"]].median()
+ .rename(columns={"final_true_error_norm": "final true error (median)",
+                  "final_error_norm": "final measured error (median)",
+                  "final_waypoint_error_max": "worst waypoint [m] (median)"}).round(4))
 
 # %% [markdown]
 # Measured (the default study at 1 cm noise, 10 trials, seeds 0–4, one run each), final

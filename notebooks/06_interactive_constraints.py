@@ -37,6 +37,8 @@
 
 # %%
 import numpy as np
+import pandas as pd
+from IPython.display import display
 
 from ilc_opt.commands.notebook import notebook_size, repo_root, show
 from ilc_opt.core.constraints import group_violation
@@ -50,7 +52,7 @@ SMALL = notebook_size() == "small"
 problem = build_problem(repo_root() / "problems" / "opl_inspection.py", dt=0.04)
 law = problem.law
 N, nu = problem.reference.N, problem.model.nu
-print(problem)
+display(problem)
 
 # %% [markdown]
 # ## 1-2. Fly trial 0, linearise along it, solve the update
@@ -68,7 +70,7 @@ step = learn_step(law, problem.reference, u0, meas0, model=problem.model, x0=pro
 print(step.ltv)
 print({k: f"{v:.2f} s" for k, v in step.timings.items()})
 update = step.update
-print(update)
+display(update)  # the update's groups: active rows and predicted violation
 
 # %% [markdown]
 # ## 3. The active set, the multipliers, the warnings
@@ -188,10 +190,10 @@ labels = {**{lab: meas1.x[:N, i] for i, lab in enumerate(problem.model.state_lab
           **{lab: meas1.signals[:, i] for i, lab in enumerate(problem.model.signal_labels)}}
 measured = labels.__getitem__
 predicted = tight.signals_pred.__getitem__
-print(f"{'group':>14} {'unit':>6} {'predicted viol':>15} {'measured viol':>14}")
-for g in law.constraints:
-    print(f"{g.name:>14} {g.unit:>6} {tight.violation_pred[g.name]:15.3g} "
-          f"{group_violation(g, measured, N):14.3g}")
+display(pd.DataFrame({"unit": {g.name: g.unit for g in law.constraints},
+                      "predicted violation": tight.violation_pred,
+                      "measured violation": {g.name: group_violation(g, measured, N)
+                                             for g in law.constraints}}))
 e1 = problem.reference.error(meas1.y)
 print(f"tracked error: predicted {np.linalg.norm(tight.e_pred):.4f}, measured "
       f"{np.linalg.norm(e1):.4f} (trial 0: {np.linalg.norm(problem.reference.error(meas0.y)):.4f})")
@@ -232,15 +234,20 @@ show(fig, "predicted_vs_measured", prefix="06_")
 # ## The same in a run
 #
 # `problem.run` takes the same steps trial after trial (with the tightened groups, since
-# the law is the same object). `history.table()` is a DataFrame (with pandas) of the
-# error, the solver, the active rows and the measured violation per group; the constraint
-# view draws every input and group against its bounds, the last update's prediction and
-# its active samples.
+# the law is the same object). The history shows itself as a table of the error, the
+# solver, the active rows and the measured violation per group; `history.to_pandas()` is
+# the same as a DataFrame, `history.to_xarray()` the trajectories (here: the largest rotor
+# speed each trial commanded, against the 470 rad/s cap). The constraint view draws every
+# input and group against its bounds, the last update's prediction and its active samples.
 
 # %%
 history = problem.run(2 if SMALL else 4)
-print(history)
-history.table()
+display(history)
+ds = history.to_xarray(problem.model, units=problem.signal_units())
+omega = problem.domain.rotors.rotor_speeds(ds.signals.sel(signal=["U1", "U2", "U3", "U4"]))
+table = history.to_pandas()
+table["rotor max [rad/s]"] = omega.max(axis=(1, 2))
+table[["error_norm", "solver", "active rotor_limits", "rotor max [rad/s]"]]
 
 # %%
 show(plot_constraints(history, law.constraints, lambda rec: signal_lookup(problem, rec),

@@ -78,7 +78,7 @@ def test_history_and_record_display_their_trials():
     assert rec.caption == repr(history[3]) and rec.rows[1][0] == "3"
     page = _Cells(problem._repr_html_())
     fields = dict(page.rows)
-    assert page.caption == repr(problem)
+    assert page.caption == "Problem 'demo'"
     assert fields["horizon"] == "N=30, dt=0.1 s" and fields["law"] == "noilc"
     assert re.match(r"lti \(nx=2, nu=1, ny=1\)", fields["model"])
 

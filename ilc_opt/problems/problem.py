@@ -242,9 +242,8 @@ class Problem:
         return f"Problem({', '.join(parts)})"
 
     def _repr_html_(self) -> str:
-        """The short repr over a table of the problem's parts: model, horizon, law,
-        constraint groups (with their units), trials, domain and filter (notebook
-        display)."""
+        """A table of the problem's parts under its name: model, horizon, law, constraint
+        groups (with their units), trials, domain and filter (notebook display)."""
         m = self.model
         fields: dict[str, Any] = {}
         if m is not None:
@@ -259,7 +258,7 @@ class Problem:
             fields["domain"] = type(self.domain).__name__
         if self.output_filter is not None:
             fields["output filter"] = type(self.output_filter).__name__
-        return html_fields(fields, repr(self))
+        return html_fields(fields, f"Problem {self.name!r}")
 
     def run(
         self,
