@@ -229,9 +229,9 @@ def trajectories(
         (NumPy, e.g. from :func:`stack_trials`, or Dask; used as they are, not copied);
         ``rows`` is ``N`` (the length of ``u``), or ``N + 1`` for states.
     trials : the trial index of each row of the arrays.
-    labels : labels by kind (``{"inputs": [...], "outputs": [...], "states": [...],
-        "signals": [...], "signals_pred": [...], "extras": [...]}``); a kind not given is
-        numbered (``u0``, ``u1``, ...).
+    labels : labels by kind, ``{kind: [label, ...]}`` for the kinds ``inputs``,
+        ``outputs``, ``states``, ``signals``, ``signals_pred`` and ``extras``; a kind not
+        given is numbered (``u0``, ``u1``, ...).
     units : unit of each label.
     dt : sample time [s]; None: ``time`` counts samples.
     attrs : the dataset's attributes.
