@@ -86,9 +86,10 @@ def stored_trajectories(files: Mapping[int, Path], summary: Mapping[str, Any]) -
     labels = {str(k): list(v) for k, v in dict(summary.get("labels") or {}).items()}
     labels["extras"] = [k.removeprefix(EXTRA_PREFIX) for k in extras]
     if "signals_pred" in series:
-        labels["signals_pred"] = _predicted_labels(
-            next(p for p, held in zip(paths, names, strict=True)
-                 if STORED_SERIES["signals_pred"] in held))
+        predicted = _predicted_labels(next(p for p, held in zip(paths, names, strict=True)
+                                           if STORED_SERIES["signals_pred"] in held))
+        if predicted is not None:
+            labels["signals_pred"] = predicted
     try:
         return trajectories(series, list(files), labels, dict(summary.get("units") or {}),
                             summary.get("dt"), attrs={

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -138,7 +139,7 @@ class TrialRecord:
         (:meth:`TrialHistory.to_xarray`)."""
         return _dataset(model, units, dt, [self])
 
-    def plot(self, reference: Reference, dt: float, path: str | None = None,
+    def plot(self, reference: Reference, dt: float, path: str | Path | None = None,
              **kwargs: Any) -> Any:
         """This trial's outputs against ``reference`` (sample time ``dt`` [s]): the
         :class:`~matplotlib.figure.Figure` of :func:`ilc_opt.plots.plot_outputs` (its
@@ -251,7 +252,7 @@ class TrialHistory:
         """
         return _dataset(model, units, dt, self.records)
 
-    def plot(self, path: str | None = None, **kwargs: Any) -> Any:
+    def plot(self, path: str | Path | None = None, **kwargs: Any) -> Any:
         """The error norm per trial: the :class:`~matplotlib.figure.Figure` of
         :func:`ilc_opt.plots.plot_error_norms` (its keywords pass through; ``path`` saves
         it)."""

@@ -11,6 +11,9 @@ trial, when the run estimated any: :func:`ilc_opt.plots.plot_estimates`) and, wi
 problem at hand, ``constraints.png`` (every input and every constraint group against its
 bounds, :func:`ilc_opt.plots.constraints.plot_constraints`) and the domain's own plots
 (:meth:`ilc_opt.problems.domain.Domain.draw_plots`).
+
+:func:`stored_figure` draws one of the core figures of a result directory and returns it
+without writing (``ResultStore(DIR).plot(name)``): the same image as the file.
 """
 
 from __future__ import annotations
