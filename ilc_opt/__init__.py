@@ -24,7 +24,9 @@ layer):
 
 1. foundations at the root: :mod:`ilc_opt.errors` and the private helpers ``_validate``
    (argument checks), ``_vec`` (BLAS-free vector sums), ``_codegen`` (compiled C),
-   ``_html`` (the tables of the notebook display) and ``_version``;
+   ``_json`` (the one JSON converter: non-finite numbers are ``null``), ``_names``
+   (identifiers from group names), ``_html`` (the tables of the notebook display) and
+   ``_version``;
 2. :mod:`ilc_opt.core` -- the modelling layer: models, linearisations, references, weights,
    feedback, filters, plants, constraints, plant-side saturation and the safeguards of a
    constrained update;

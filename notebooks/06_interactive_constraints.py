@@ -202,7 +202,7 @@ print(f"tracked error: predicted {np.linalg.norm(tight.e_pred):.4f}, measured "
 # The rows follow the prediction where the linearisation is good; where the plant differs
 # (mass, thrust coefficient, wind) the measured rows leave the predicted ones, and a bound
 # the prediction just met can be exceeded on the plant. That prediction error is what the
-# back-off of the next update learns from (`info["safety"]["margins_group"]` of a run).
+# back-off of the next update learns from (`record.safety.margins_group` of a run).
 
 # %%
 groups = {g.name: g for g in law.constraints}  # the tightened groups
@@ -247,7 +247,7 @@ ds = history.to_xarray(problem.model, units=problem.signal_units())
 omega = problem.domain.rotors.rotor_speeds(ds.signals.sel(signal=["U1", "U2", "U3", "U4"]))
 table = history.to_pandas()
 table["rotor max [rad/s]"] = omega.max(axis=(1, 2))
-table[["error_norm", "solver", "active rotor_limits", "rotor max [rad/s]"]]
+table[["error_norm", "solver", "active_rotor_limits", "rotor max [rad/s]"]]
 
 # %%
 show(plot_constraints(history, law.constraints, lambda rec: signal_lookup(problem, rec),

@@ -10,17 +10,18 @@
 :func:`stored_trajectories`
     The series of every trial file (:data:`~ilc_opt.learning.views.TRAJECTORIES`: the
     applied and next inputs, the outputs and errors, states, signals, the plant's extras
-    and the update's predictions ``info.y_pred``, ``info.e_pred``, ``info.dx_pred``,
-    ``info.signals_pred`` where the law stored them) as Dask arrays: opening reads the
-    zip directory of each file and the header of the first file holding each series; the
+    and the update's predictions ``update.y_pred``, ``update.e_pred``,
+    ``update.signals_pred`` and, of a QP update, ``update.qp.dx`` where the trial file
+    holds them, :mod:`ilc_opt.io.trial_file`) as Dask arrays: opening reads the zip
+    directory of each file and the header of the first file holding each series; the
     values are read, one file and series at a time, when they are used (``.values``,
     ``.load()``, a plot, a reduction), bit for bit as stored. Labels, units and ``dt``
-    come from the summary.
+    come from the summary, the predicted signals' labels from the update of the first
+    file holding them (``update_json["signals_pred"]``).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,16 @@ import numpy as np
 from ..errors import ShapeError
 from ..learning.views import frame, trajectories
 from ..problems.domain import MetricRegistry
-from ._npz import EXTRA_PREFIX, INFO_PREFIX, ResultsError, npz_header, npz_names, read_npz
+from .trial_file import (
+    EXTRA_PREFIX,
+    QP_PREFIX,
+    UPDATE_PREFIX,
+    ResultsError,
+    json_entry,
+    npz_header,
+    npz_names,
+    read_npz,
+)
 
 __all__ = ["STORED_SERIES", "stored_frame", "stored_trajectories"]
 
@@ -38,7 +48,8 @@ __all__ = ["STORED_SERIES", "stored_frame", "stored_trajectories"]
 #: (the plant's extras are every ``extra.<name>``)
 STORED_SERIES: dict[str, str] = {
     "u": "u", "u_next": "u_next", "y": "y", "e": "e", "x": "x", "signals": "signals",
-    **{name: INFO_PREFIX + name for name in ("y_pred", "e_pred", "dx_pred", "signals_pred")},
+    **{name: UPDATE_PREFIX + name for name in ("y_pred", "e_pred", "signals_pred")},
+    "dx_pred": QP_PREFIX + "dx",
 }
 #: the summary's fields that join a view's attributes
 _RUN_ATTRS = ("problem", "status", "message")
@@ -137,11 +148,7 @@ def _nan_block(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
 
 
 def _predicted_labels(path: Path) -> list[str] | None:
-    """The labels of the update's predicted signals (the ``info`` of a trial file)."""
-    raw = read_npz(path, ("info_json",)).get("info_json")
-    try:
-        info = json.loads(str(raw[()])) if raw is not None else {}
-    except (json.JSONDecodeError, ValueError) as exc:
-        raise ResultsError(f"{path}: field 'info_json' is not valid JSON ({exc})") from None
-    labels = info.get("signals_pred_labels") if isinstance(info, Mapping) else None
+    """The labels of the update's predicted signals (``update_json["signals_pred"]``)."""
+    doc = json_entry(path, read_npz(path, ("update_json",)), "update_json")
+    labels = doc.get("signals_pred") if isinstance(doc, Mapping) else None
     return [str(v) for v in labels] if isinstance(labels, list) else None

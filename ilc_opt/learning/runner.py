@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from .._html import format_cell, html_table
+from .._json import finite_or_none
+from .._names import group_slug
 from .._validate import as_array
 from .._vec import norm as vec_norm
 from ..core.ltv import LTV
@@ -28,34 +30,21 @@ from ..core.plants import Measurement, Plant, as_plant
 from ..core.reference import Reference
 from ..core.saturation import Saturation
 from ..errors import IlcError, ShapeError, ValueRangeError
-from ..estimation import Estimation, FitTrial, ParameterFit, fit_parameters, fit_trial
-from ..laws.base import LearningLaw
-from .learn import check_measured_signals, learn_step
+from ..estimation import (
+    Estimation,
+    FitTrial,
+    ParameterFit,
+    estimate_entry,
+    fit_parameters,
+    fit_trial,
+)
+from ..laws.base import LawUpdate, LearningLaw
+from .learn import SafetyReport, check_measured_signals, learn_step
 from .views import MissingExtra, figure, frame, stack_trials, trajectories
 
-__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "trust_fraction",
-           "run_trials"]
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "run_trials"]
 
 
-def trust_fraction(info: Mapping[str, Any]) -> float | None:
-    """Largest ``radius / radius0`` of the trust region of an update (its trial's
-    ``info["safety"]``), None without one."""
-    safety = info.get("safety")
-    if not isinstance(safety, Mapping) or safety.get("radius") is None \
-            or safety.get("radius0") is None:
-        return None
-    r = np.asarray(safety["radius"], dtype=float)
-    r0 = np.asarray(safety["radius0"], dtype=float)
-    ok = np.isfinite(r) & np.isfinite(r0) & (r0 > 0)
-    return float(np.max(r[ok] / r0[ok])) if ok.any() else None
-
-
-def _solver_of(info: Mapping[str, Any]) -> tuple[str | None, str | None, int | None]:
-    """(solver, status, iterations) of a QP update's info, else Nones."""
-    rec = info.get("record")
-    if isinstance(rec, Mapping):
-        return rec.get("solver"), rec.get("status"), rec.get("iterations")
-    return None, None, None
 
 
 @dataclass
@@ -66,6 +55,10 @@ class TrialRecord:
     of the error the law learned from (after the output filter, when there is one; None
     before an update); ``true_error_norm`` that of the plant's outputs before measurement
     noise, when the plant reports them (:attr:`~ilc_opt.core.plants.Measurement.y_true`).
+    ``update`` is what the law computed from the trial (its solve record, predictions,
+    active rows and warnings) and ``safety`` what the safeguards of a constrained law
+    decided (None for other laws); ``u_next`` is the input the next trial flies
+    (``update.u_next``).
     """
 
     trial: int
@@ -78,7 +71,8 @@ class TrialRecord:
     u_next: np.ndarray | None = None
     x: np.ndarray | None = None
     signals: np.ndarray | None = None
-    info: dict[str, Any] = field(default_factory=dict)
+    update: LawUpdate | None = None
+    safety: SafetyReport | None = None
     timings: dict[str, float] = field(default_factory=dict)
     #: the plant-side series of the measurement (``Measurement.extras``), ``{name: (N,)}``
     extras: dict[str, np.ndarray] = field(default_factory=dict)
@@ -95,43 +89,73 @@ class TrialRecord:
             parts.append(f"x {np.shape(self.x)}")
         if self.signals is not None and np.size(self.signals):
             parts.append(f"signals {np.shape(self.signals)}")
-        info = self.info or {}
-        solver, status, its = _solver_of(info)
+        solve = self.update.solve if self.update is not None else None
         if self.u_next is None:
             parts.append("no update")
-        elif solver is not None:
-            parts.append(f"update {solver} {status} {its} it")
-        active = {k: v for k, v in (info.get("active_rows") or {}).items() if v}
+        elif solve is not None:
+            parts.append(f"update {solve.solver} {solve.status} {solve.iterations} it")
+        active = {k: v for k, v in self.update.active_rows.items() if v} \
+            if self.update is not None else {}
         if active:
             parts.append("active " + ", ".join(f"{k} {v}" for k, v in active.items()))
-        if info.get("warnings"):
-            parts.append(f"{len(info['warnings'])} warning(s)")
+        if self.update is not None and self.update.warnings:
+            parts.append(f"{len(self.update.warnings)} warning(s)")
         return f"TrialRecord({'; '.join(parts)})"
 
-    def summary(self) -> dict[str, Any]:
-        """One row of :meth:`TrialHistory.table`: the trial, its error norms, the solver
-        of its update, the active rows per group (``active <group>``), the measured
-        violation per group (``violation <group>``, when the safeguards measured it), the
-        trust-region radius (as a fraction of the initial one) and the number of
-        warnings."""
-        info = self.info or {}
-        solver, status, its = _solver_of(info)
-        row: dict[str, Any] = {"trial": int(self.trial), "error_norm": self.error_norm,
-                               "p2p_error_max": self.p2p_error_max, "solver": solver,
-                               "status": status, "iterations": its}
-        for k, v in (info.get("active_rows") or {}).items():
-            row[f"active {k}"] = int(v)
-        safety = info.get("safety")
-        if isinstance(safety, Mapping):
-            for k, v in (safety.get("measured_violation") or {}).items():
-                row[f"violation {k}"] = v
-            row["trust radius"] = trust_fraction(info)
-        row["warnings"] = len(info.get("warnings") or ())
+    def row(self) -> dict[str, Any]:
+        """The trial's summary row (JSON-safe; not-applicable or non-finite values None).
+
+        Keys: ``trial``, ``error_norm``, ``true_error_norm``, ``learned_error_norm``,
+        ``p2p_error_max``, ``predicted_violation_max`` (the largest next-trial group
+        violation the update predicted), ``qp_max_violation`` (of its QP solution),
+        ``plant_seconds``, ``linearize_seconds``, ``update_seconds``, ``solver`` and
+        ``status`` (of the QP solve); for a QP update ``qp_iterations`` and
+        ``active_<group>`` (its rows at a bound,
+        ``group_slug`` of its name); with the safeguards
+        ``violation_<group>`` (the trial's violation as they measured it, clipping by the
+        plant included), ``trust_radius`` (as a fraction of the initial radius) and
+        ``trust_active`` (the step reached it); the update's ``warnings`` (a list, when
+        it has any) and, in runs that estimate parameters, ``estimate``. Every table of
+        trials (:meth:`TrialHistory.table`, ``summary.json`` through
+        :func:`ilc_opt.io.results.trial_row`) is made of these rows.
+        """
+        upd, saf = self.update, self.safety
+        solve = upd.solve if upd is not None else None
+        timings = self.timings or {}
+        predicted = [v for v in (upd.violation_pred.values() if upd is not None else ())
+                     if np.isfinite(v)]
+        row: dict[str, Any] = {
+            "trial": int(self.trial),
+            "error_norm": finite_or_none(self.error_norm),
+            "true_error_norm": finite_or_none(self.true_error_norm),
+            "learned_error_norm": finite_or_none(self.learned_error_norm),
+            "p2p_error_max": finite_or_none(self.p2p_error_max),
+            "predicted_violation_max": float(max(predicted)) if predicted else None,
+            "qp_max_violation": finite_or_none(solve.max_violation) if solve else None,
+            "plant_seconds": finite_or_none(timings.get("plant")),
+            "linearize_seconds": finite_or_none(timings.get("linearize")),
+            "update_seconds": finite_or_none(timings.get("update")),
+            "solver": solve.solver if solve is not None else None,
+            "status": solve.status if solve is not None else None,
+        }
+        if upd is not None and upd.introspection is not None:
+            row["qp_iterations"] = int(upd.introspection.iterations)
+        for name, count in (upd.active_rows if upd is not None else {}).items():
+            row["active_" + group_slug(name)] = int(count)
+        if saf is not None:
+            for name, viol in saf.measured_violation.items():
+                row["violation_" + group_slug(name)] = finite_or_none(viol)
+            row["trust_radius"] = saf.trust_fraction()
+            row["trust_active"] = bool(saf.radius_active)
+        if upd is not None and upd.warnings:
+            row["warnings"] = [str(w) for w in upd.warnings]
+        if self.estimate is not None:
+            row["estimate"] = estimate_entry(self.estimate)
         return row
 
     def _repr_html_(self) -> str:
-        """The short repr over a one-row table of :meth:`summary` (notebook display)."""
-        return html_table([_row(self)], repr(self))
+        """The short repr over a one-row table of :meth:`row` (notebook display)."""
+        return html_table([self.row()], repr(self))
 
     def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
                   dt: float | None = None) -> Any:
@@ -214,10 +238,10 @@ class TrialHistory:
         try:
             return self.to_pandas()
         except MissingExtra:
-            return HistoryTable([_row(r) for r in self.records])
+            return HistoryTable([r.row() for r in self.records])
 
     def to_pandas(self, units: Mapping[str, str] | None = None) -> Any:
-        """One row per trial (:meth:`TrialRecord.summary`) as a :class:`pandas.DataFrame`
+        """One row per trial (:meth:`TrialRecord.row`) as a :class:`pandas.DataFrame`
         indexed by ``trial``; ``units`` (column -> unit) go to ``df.attrs["units"]``
         (:func:`ilc_opt.learning.views.frame`).
 
@@ -226,14 +250,17 @@ class TrialHistory:
         MissingExtra
             pandas is not installed (``pip install 'ilc_opt[analysis]'``).
         """
-        return frame([_row(r) for r in self.records], units=units)
+        return frame([r.row() for r in self.records], units=units)
 
     def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
                   dt: float | None = None) -> Any:
         """The trajectories of every trial as an :class:`xarray.Dataset`, dimensions
         ``trial x time x label`` (:func:`ilc_opt.learning.views.trajectories`): ``u``,
-        ``u_next``, ``y``, ``e``, ``x``, ``signals`` and the plant's ``extras``, as the
-        records hold them.
+        ``u_next``, ``y``, ``e``, ``x``, ``signals``, the plant's ``extras`` and the
+        update's predictions of the next trial (``y_pred``, ``e_pred``, ``signals_pred``
+        and, for a QP update, ``dx_pred`` = its ``introspection.dx``), as the records hold
+        them: the same series as a stored run's :meth:`ResultStore.to_xarray
+        <ilc_opt.io.results.ResultStore.to_xarray>`.
 
         Parameters
         ----------
@@ -248,7 +275,8 @@ class TrialHistory:
         MissingExtra
             xarray is not installed (``pip install 'ilc_opt[analysis]'``).
         ShapeError
-            The model's labels do not fit the arrays, or the trials' shapes differ.
+            The model's labels do not fit the arrays, the trials' shapes differ, or two
+            updates predict different signals.
         """
         return _dataset(model, units, dt, self.records)
 
@@ -262,12 +290,7 @@ class TrialHistory:
         """The short repr over a table of the trials (first and last rows of a long
         run): error norms, solver, active rows and violations per group (notebook
         display)."""
-        return html_table([_row(r) for r in self.records], repr(self))
-
-
-def _row(record: TrialRecord) -> dict[str, Any]:
-    """The table row of a record (the one place that asks a record for its row)."""
-    return record.summary()
+        return html_table([r.row() for r in self.records], repr(self))
 
 
 def _dataset(model: Model | None, units: Mapping[str, str] | None, dt: float | None,
@@ -280,9 +303,46 @@ def _dataset(model: Model | None, units: Mapping[str, str] | None, dt: float | N
         dt = model.dt
     series, extras = stack_trials({r.trial: {
         "u": r.u, "u_next": r.u_next, "y": r.y, "e": r.e, "x": r.x, "signals": r.signals,
-        "extras": r.extras} for r in records})
+        "extras": r.extras, **_predictions(r.update)} for r in records})
+    predicted = _predicted_labels(records)
+    if predicted is not None:
+        labels = {**labels, "signals_pred": predicted}
     return trajectories(series, [r.trial for r in records], {**labels, "extras": extras},
                         units, dt)
+
+
+def _predictions(update: LawUpdate | None) -> dict[str, np.ndarray | None]:
+    """The series of an update's prediction of the next trial (those of
+    :data:`~ilc_opt.learning.views.TRAJECTORIES`): ``signals_pred`` as columns in the
+    order of its labels, ``dx_pred`` the QP solution's ``dx``."""
+    if update is None:
+        return {}
+    intro = update.introspection
+    return {"y_pred": update.y_pred, "e_pred": update.e_pred,
+            "dx_pred": intro.dx if intro is not None else None,
+            "signals_pred": np.stack(list(update.signals_pred.values()), axis=1)
+            if update.signals_pred else None}
+
+
+def _predicted_labels(records: Sequence[TrialRecord]) -> list[str] | None:
+    """The labels of the updates' predicted signals (None: no update predicts any).
+
+    Raises
+    ------
+    ShapeError
+        Two updates predict different signals; the message names both trials.
+    """
+    found: tuple[int, list[str]] | None = None
+    for r in records:
+        if r.update is None or not r.update.signals_pred:
+            continue
+        labels = list(r.update.signals_pred)
+        if found is None:
+            found = (r.trial, labels)
+        elif labels != found[1]:
+            raise ShapeError(f"trial {r.trial}: the update predicts signals {labels}, "
+                             f"trial {found[0]}'s {found[1]}")
+    return found[1] if found is not None else None
 
 
 def run_trials(
@@ -349,7 +409,7 @@ def run_trials(
 
     The update itself is :func:`ilc_opt.learning.learn.learn_step` (the same step ``ilc-opt
     update`` uses), including the safeguards of constrained laws; its
-    :class:`~ilc_opt.learning.learn.SafetyReport` is stored as ``record.info["safety"]``.
+    :class:`~ilc_opt.learning.learn.SafetyReport` is stored as ``record.safety``.
 
     Examples
     --------
@@ -444,7 +504,7 @@ def run_trials(
             _finish(history, record, callback)
             break
         timings.update(res.timings)
-        record.u_next, record.info = res.update.u_next, res.info()
+        record.u_next, record.update, record.safety = res.update.u_next, res.update, res.safety
         record.learned_error_norm = res.learned_error_norm
         _finish(history, record, callback)
         u = res.update.u_next
@@ -466,13 +526,13 @@ def _fit_data(model: Model | None, record: TrialRecord, x0: np.ndarray | None,
 def _held(history: TrialHistory) -> None:
     """Status ``"held"`` when the last update held the best trial's input, the message
     its action and warnings."""
-    saf = (history.records[-1].info or {}).get("safety") if history.records else None
-    if not isinstance(saf, Mapping) or not saf.get("held"):
+    last = history.records[-1].safety if history.records else None
+    if last is None or not last.held:
         return
-    start = next(r for r in history.records
-                 if ((r.info or {}).get("safety") or {}).get("held"))
+    start = next(r for r in history.records if r.safety is not None and r.safety.held)
+    warnings = start.update.warnings if start.update is not None else []
     history.status = "held"
-    history.message = "; ".join([f"trial {start.trial}", *(start.info.get("warnings") or ())])
+    history.message = "; ".join([f"trial {start.trial}", *warnings])
 
 
 def _true_error_norm(reference: Reference, meas: Measurement, trial: int) -> float | None:

@@ -19,8 +19,8 @@ from typing import Any, Protocol, cast
 
 import numpy as np
 
+from .._html import format_cell
 from ..io._atomic import atomic_write_text
-from ..learning.runner import format_cell
 from ..problems.domain import UPDATE_SECONDS, MetricRegistry, MetricSpec
 from .errors import SweepError
 from .run import finite_number

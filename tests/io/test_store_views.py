@@ -21,8 +21,12 @@ from ilc_opt.core.reference import Reference
 from ilc_opt.errors import ValueRangeError
 from ilc_opt.io.results import ResultsError, ResultStore, trial_filename
 from ilc_opt.io.views import STORED_SERIES
-from ilc_opt.learning.runner import TrialRecord
+from ilc_opt.laws.base import LawUpdate
+from ilc_opt.learning.runner import TrialHistory, TrialRecord
 from ilc_opt.learning.views import TRAJECTORIES
+from ilc_opt.qp.introspect import QPIntrospection
+from ilc_opt.qp.kkt import KKTResiduals
+from ilc_opt.qp.solvers import SolveRecord
 
 pd = pytest.importorskip("pandas", reason="the table views need pandas (the analysis extra)")
 xr = pytest.importorskip("xarray", reason="the trajectory views need xarray "
@@ -43,42 +47,62 @@ def default_run(tmp_path_factory) -> Path:
 
 
 def _record(ref: Reference, j: int, rng: np.random.Generator, **fields) -> TrialRecord:
+    """Trial ``j``: its update a QP solve that predicts outputs, two signals and (every
+    other trial) its state change."""
     y = ref.values + 0.5**j * rng.standard_normal((N, NY))
     e = ref.error(y)
-    info = {"solver": "osqp", "record": {"solver": "osqp", "status": "solved"},
-            "y_pred": y + 0.1, "signals_pred": rng.standard_normal((N, 2)),
-            "signals_pred_labels": ["a", "b"], "active_rows": {"lim": j}}
+    u_next = rng.standard_normal((N, NU))
+    intro = QPIntrospection(du=u_next, dx=rng.standard_normal((N + 1, NX)),
+                            slack=np.zeros(0), groups={},
+                            kkt=KKTResiduals(1e-9, 1e-9, 1e-9, 0.0), solver="osqp")
+    update = LawUpdate(u_next=u_next, solve=SolveRecord("osqp", "solved"), y_pred=y + 0.1,
+                       signals_pred={"a": rng.standard_normal(N), "b": rng.standard_normal(N)},
+                       active_rows={"lim": j}, introspection=intro if j % 2 == 0 else None)
     base = dict(trial=j, u=rng.standard_normal((N, NU)), y=y, e=e,
                 error_norm=float(np.linalg.norm(e)), channel_norms=ref.channel_norms(e),
                 p2p_error_max=float(np.abs(e[ref.mask]).max()),
-                u_next=rng.standard_normal((N, NU)), x=rng.standard_normal((N + 1, NX)),
-                signals=rng.standard_normal((N, 2)), info=info,
+                u_next=u_next, x=rng.standard_normal((N + 1, NX)),
+                signals=rng.standard_normal((N, 2)), update=update,
                 timings={"plant": 0.01, "update": 0.002},
                 extras={"omega1": rng.standard_normal(N), "omega2": rng.standard_normal(N)})
     return TrialRecord(**{**base, **fields})
 
 
-@pytest.fixture
-def written(tmp_path) -> ResultStore:
-    """Four trials through the store's writer: trial 1 without signals and extras, the
-    last without a next input (a run that ended before its update)."""
-    rng = np.random.default_rng(3)
+LABELS = {"inputs": ["f1", "f2"], "outputs": ["px", "py", "pz"],
+          "states": ["q1", "q2", "q3", "q4"], "signals": ["a", "b"]}
+UNITS = {"px": "m", "f1": "N", "omega1": "rad/s"}
+
+
+def _reference() -> Reference:
     t = np.arange(N) * DT
-    ref = Reference(np.c_[np.sin(t), np.cos(t), t], np.ones((N, NY), dtype=bool),
-                    ("px", "py", "pz"))
-    store = ResultStore(tmp_path / "run")
-    store.write_meta("fake", {"gain": 0.5},
-                     {"inputs": ["f1", "f2"], "outputs": ["px", "py", "pz"],
-                      "states": ["q1", "q2", "q3", "q4"], "signals": ["a", "b"]}, ref, DT,
-                     metrics=[{"name": "error_norm", "label": "error norm", "unit": "m"},
-                              {"name": "active_lim", "label": "active", "unit": "rows",
-                               "kind": "activity"}],
-                     units={"px": "m", "f1": "N", "omega1": "rad/s"})
+    return Reference(np.c_[np.sin(t), np.cos(t), t], np.ones((N, NY), dtype=bool),
+                     ("px", "py", "pz"))
+
+
+def _history() -> TrialHistory:
+    """Four trials: trial 1 without signals and extras, the last without a next input
+    (a run that ended before its update)."""
+    rng, ref = np.random.default_rng(3), _reference()
+    records = []
     for j in range(4):
         fields = {"signals": None, "extras": {}} if j == 1 else {}
         if j == 3:
-            fields["u_next"] = None
-        store.save_trial(_record(ref, j, rng, **fields), {"speed": 0.1 * j if j else None})
+            fields.update(u_next=None, update=None)
+        records.append(_record(ref, j, rng, **fields))
+    return TrialHistory(records)
+
+
+@pytest.fixture
+def written(tmp_path) -> ResultStore:
+    """The trials of :func:`_history` through the store's writer."""
+    store = ResultStore(tmp_path / "run")
+    store.write_meta("fake", {"gain": 0.5}, LABELS, _reference(), DT,
+                     metrics=[{"name": "error_norm", "label": "error norm", "unit": "m"},
+                              {"name": "active_lim", "label": "active", "unit": "rows",
+                               "kind": "activity"}],
+                     units=UNITS)
+    for r in _history().records:
+        store.save_trial(r, {"speed": 0.1 * r.trial if r.trial else None})
     store.set_status("completed", "four trials")
     return ResultStore(store.directory)
 
@@ -180,14 +204,34 @@ def test_written_trajectories_equal_the_trial_files(written):
     assert list(ds.input_unit.values) == ["N", ""]
     assert np.isnan(ds.u_next.sel(trial=3).values).all()  # no update after the last trial
     assert np.isnan(ds.signals.sel(trial=1).values).all()
+    assert np.isnan(ds.dx_pred.sel(trial=1).values).all()  # an update without a QP solve
     assert ds.attrs["status"] == "completed" and ds.attrs["message"] == "four trials"
+
+
+def test_a_run_in_memory_and_stored_holds_the_same_series(written):
+    """The history's dataset (its records' arrays and their updates' predictions) equals
+    the stored run's variable by variable, bit for bit, NaN where a trial lacks one."""
+    stored = written.to_xarray()
+    history = _history()
+    memory = history.to_xarray(units=UNITS, dt=DT)
+    assert set(memory.data_vars) == set(stored.data_vars)
+    assert list(memory.predicted_signal.values) == list(stored.predicted_signal.values)
+    for name in memory.data_vars:
+        a, b = memory[name].values, stored[name].values
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert a.tobytes() == b.tobytes(), name
+    np.testing.assert_array_equal(memory.time.values, stored.time.values)
+    assert history[0].update.introspection is not None
+    assert memory.dx_pred.sel(trial=0).values.tobytes() == \
+        history[0].update.introspection.dx.tobytes()
 
 
 def test_written_table_equals_the_summary(written):
     _assert_table_equals_the_summary(written)
     df = written.to_pandas()
     assert df.attrs["units"] == {"error_norm": "m", "active_lim": "rows"}
-    assert df["active_lim"].tolist() == [0, 1, 2, 3]
+    assert df["active_lim"].tolist()[:3] == [0, 1, 2]
+    assert np.isnan(df.loc[3, "active_lim"])  # no update after the last trial
     assert np.isnan(df.loc[0, "speed"]) and df.loc[2, "speed"] == pytest.approx(0.2)
 
 

@@ -9,7 +9,15 @@ import sys
 import numpy as np
 import pytest
 
-from ilc_opt import LinearModel, NormOptimal, Reference, SimulatedPlant, run_trials
+from ilc_opt import (
+    ConstrainedNormOptimal,
+    LinearModel,
+    NormOptimal,
+    Reference,
+    SignalBounds,
+    SimulatedPlant,
+    run_trials,
+)
 from ilc_opt.errors import ShapeError
 from ilc_opt.learning.runner import HistoryTable, TrialHistory
 from ilc_opt.learning.views import (
@@ -55,7 +63,7 @@ def test_history_table_is_one_summary_row_per_trial(run, pandas):
     df = history.to_pandas(units={"error_norm": "m", "not a column": "s"})
     assert list(df.index) == [r.trial for r in history.records] and df.index.name == "trial"
     for r in history.records:
-        row = r.summary()
+        row = r.row()
         got = df.loc[r.trial]
         for key, value in row.items():
             if key == "trial":
@@ -102,6 +110,45 @@ def test_history_trajectories_are_the_records_arrays(run, xarray):
     one = history[3].to_xarray(model)
     assert one.sizes["trial"] == 1 and int(one.trial[0]) == 3
     assert one.u.values[0].tobytes() == history[3].u.tobytes()
+
+
+def test_history_trajectories_hold_the_updates_predictions(run, xarray):
+    """A constrained law's updates predict the next trial: its outputs and error, the
+    bounded signal and (the QP solution) the state change, each bit for bit as the
+    update holds it."""
+    model, ref, _ = run
+    force = SignalBounds(name="force", labels=("f",), lower=-0.5, upper=0.5, unit="N")
+    history = run_trials(model, SimulatedPlant(model, x0=[0.0, 0.0]), ref,
+                         ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[force]), trials=3)
+    ds = history.to_xarray(model, units={"f": "N"})
+    assert {"y_pred", "e_pred", "dx_pred", "signals_pred"} <= set(ds.data_vars)
+    assert list(ds.predicted_signal.values) == ["f"]
+    assert list(ds.predicted_signal_unit.values) == ["N"]
+    assert ds.dx_pred.dims == ("trial", "state_time", "state")
+    updated = [r for r in history.records if r.update is not None]
+    assert len(updated) == 3
+    for r in updated:
+        one, upd = ds.sel(trial=r.trial), r.update
+        assert one.y_pred.values.tobytes() == upd.y_pred.tobytes()
+        assert one.e_pred.values.tobytes() == upd.e_pred.tobytes()
+        assert one.dx_pred.values.tobytes() == upd.introspection.dx.tobytes()
+        assert one.signals_pred.values[:, 0].tobytes() == upd.signals_pred["f"].tobytes()
+    # the prediction of trial j + 1 is the linearised model's: close to what it measured
+    assert float(abs(ds.y.isel(trial=slice(1, None)).values
+                     - ds.y_pred.isel(trial=slice(0, -1)).values).max()) < 1e-6
+    assert "y_pred" not in run[2].to_xarray()  # norm-optimal ILC predicts nothing
+
+
+def test_updates_predicting_different_signals_are_refused_naming_the_trials(run):
+    model, ref, _ = run
+    force = SignalBounds(name="force", labels=("f",), lower=-0.5, upper=0.5)
+    history = run_trials(model, SimulatedPlant(model, x0=[0.0, 0.0]), ref,
+                         ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[force]), trials=2)
+    upd = history[1].update
+    upd.signals_pred = {"g": upd.signals_pred["f"]}
+    with pytest.raises(ShapeError, match=r"trial 1: the update predicts signals \['g'\], "
+                                         r"trial 0's \['f'\]"):
+        history.to_xarray(model)
 
 
 def test_trajectories_without_labels_are_numbered_in_samples(run, xarray):
