@@ -6,7 +6,11 @@ the rest (``pytest -m "not slow"``), ``make test`` runs everything.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -19,6 +23,30 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 def repo_root() -> Path:
     """The repository's root directory (holds ``docs/``, ``problems/``, ``ilc_opt/``)."""
     return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def example() -> Iterator[Callable[[str], ModuleType]]:
+    """Import the example script ``docs/examples/<name>.py`` as a module: ``example(name)``.
+    Each is registered in ``sys.modules`` (dataclasses resolve their module by name) until
+    the session ends."""
+    loaded: list[str] = []
+
+    def load(name: str) -> ModuleType:
+        path = REPO_ROOT / "docs" / "examples" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(f"ilc_opt_docs_example_{name}", path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        loaded.append(spec.name)
+        spec.loader.exec_module(module)
+        return module
+
+    try:
+        yield load
+    finally:
+        for name in loaded:
+            sys.modules.pop(name, None)
 
 
 @pytest.fixture

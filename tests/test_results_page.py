@@ -3,9 +3,6 @@ run of the default study gives the tables the page shows (docs/examples/working_
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -20,17 +17,8 @@ pytest.importorskip("xarray", reason="the page's views need xarray (the analysis
 
 
 @pytest.fixture(scope="module")
-def page(repo_root: Path) -> ModuleType:
-    path = repo_root / "docs" / "examples" / "working_with_results.py"
-    spec = importlib.util.spec_from_file_location("ilc_opt_docs_working_with_results", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.modules.pop(spec.name, None)
+def page(example) -> ModuleType:
+    return example("working_with_results")
 
 
 @pytest.mark.slow

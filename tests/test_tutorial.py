@@ -4,8 +4,6 @@ torque bound and the torque-rate limit hold on the plant's *measured* torques.""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -14,17 +12,8 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def tutorial(repo_root: Path) -> ModuleType:
-    path = repo_root / "docs" / "examples" / "two_link_arm.py"
-    spec = importlib.util.spec_from_file_location("ilc_opt_tutorial_two_link_arm", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.modules.pop(spec.name, None)
+def tutorial(example) -> ModuleType:
+    return example("two_link_arm")
 
 
 def test_arm_learns_within_the_limits_on_the_plant(tutorial: ModuleType, tmp_path: Path

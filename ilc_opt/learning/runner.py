@@ -45,8 +45,6 @@ from .views import MissingExtra, figure, frame, stack_trials, trajectories
 __all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "run_trials"]
 
 
-
-
 @dataclass
 class TrialRecord:
     """One finished trial and the update computed from it.
