@@ -40,10 +40,12 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TextIO
 
-from ..errors import IlcError, Interrupted
+from ..errors import CompileNote, IlcError, IlcWarning, Interrupted
 from ..problems.domain import ERROR_NORM, TRUST_RADIUS, UPDATE_SECONDS, MetricRegistry
 from .identify import add_identify_parser, cmd_identify
 from .sweep import add_sweep_parser, cmd_sweep
@@ -176,9 +178,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ..io.results import ResultStore
     from ..plots.report import plot_files
     from ..problems.problem import build_problem, check_problem, parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings), quiet=args.quiet)
     trials = args.trials if args.trials is not None else problem.trials
     if not 1 <= trials <= MAX_TRIALS:
         raise IlcError(f"--trials: must be in 1..{MAX_TRIALS}, got {trials}")
@@ -354,14 +357,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from .._validate import check_positive
     from ..io._atomic import check_output_file, check_outputs
     from ..io.logs.csv_log import read_csv_inputs
-    from ..problems.problem import build_problem, parse_settings, resolve_problem
+    from ..problems.problem import parse_settings, resolve_problem
+    from .loading import load_problem
 
     path = resolve_problem(args.problem)
     if args.record is not None:  # the record (and the input copy beside it) is an output
         check_outputs([("--record", args.record)],
                       {"the input": args.input, "the problem file": path})
         check_output_file(args.record, "--record")
-    problem = build_problem(path, **parse_settings(args.settings))
+    problem = load_problem(path, parse_settings(args.settings))
     fly = getattr(problem.domain, "fly", None)
     if not callable(fly):
         raise IlcError(f"fly: problem {problem.name!r} has no vehicle to fly (its domain "
@@ -396,7 +400,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from ..io._manifest import run_identity
     from ..io.results import ResultsError, ResultStore
     from ..plots.report import CORE_PLOT_FILES, draw_plots, plot_files
-    from ..problems.problem import build_problem, resolve_problem
+    from ..problems.problem import resolve_problem
+    from .loading import load_problem
 
     store = ResultStore(check_output_dir(args.directory, Path("."), "plot"))
     try:
@@ -411,7 +416,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         path = resolve_problem(args.problem)
         recorded = summary.get("settings") or {}
         try:
-            problem = build_problem(path, **dict(recorded))
+            problem = load_problem(path, dict(recorded))
         except IlcError as exc:
             raise IlcError(f"{store.summary_path}: its recorded settings do not build "
                            f"{str(path)!r}: {exc}") from None
@@ -463,12 +468,38 @@ COMMANDS = {"run": cmd_run, "update": cmd_update, "identify": cmd_identify, "fly
             "list": cmd_list, "plot": cmd_plot, "bench": cmd_bench, "sweep": cmd_sweep}
 
 
+def _toolkit_warnings_as_lines(show: Callable[..., None]) -> Callable[..., None]:
+    """A ``warnings.showwarning`` that prints the toolkit's own warnings as one line on
+    stderr, ``ilc-opt: note: ...`` for a :class:`~ilc_opt.errors.CompileNote` and
+    ``ilc-opt: warning: ...`` for another :class:`~ilc_opt.errors.IlcWarning`, and hands
+    every other warning to ``show``."""
+
+    def show_warning(message: Warning | str, category: type[Warning], filename: str,
+                     lineno: int, file: TextIO | None = None, line: str | None = None
+                     ) -> None:
+        if not issubclass(category, IlcWarning):
+            show(message, category, filename, lineno, file, line)
+            return
+        kind = "note" if issubclass(category, CompileNote) else "warning"
+        text = str(message).strip().replace("\n", "; ")
+        print(f"ilc-opt: {kind}: {text}", file=sys.stderr, flush=True)
+
+    return show_warning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilc-opt`` console script."""
     args = _parser().parse_args(argv)
     note = _usable_matplotlib_backend()
     if note and not getattr(args, "no_plots", False):
         print(f"ilc-opt: warning: {note}", file=sys.stderr)
+    with warnings.catch_warnings():
+        warnings.showwarning = _toolkit_warnings_as_lines(warnings.showwarning)
+        return _dispatch(args)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the command, its errors as one line on stderr and an exit code."""
     try:
         if "ILC_OPT_CODEGEN" in os.environ:  # a bad value is named before any work
             from .._codegen import codegen_mode
