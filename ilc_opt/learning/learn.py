@@ -17,13 +17,17 @@ trial), so both compute the same next input from the same data:
    the best trial so far, to which a worse trial outside the limits is undone and which
    is held after repeated ones (:class:`~ilc_opt.core.safety.KeepBest`), what the plant clipped
    itself counting as a violation (:mod:`ilc_opt.core.saturation`); a first trust radius from
-   the problem when the region asks for it (:func:`first_radius`).
+   the problem when the region asks for it (:func:`first_radius`); for a group that
+   states a violation probability (a chance constraint), the back-off from the
+   non-repeating standard deviation of its rows and the measured violation rate of the
+   last trials beside the stated one (:data:`CHANCE_TRIALS`).
 
 What was decided is returned as a :class:`SafetyReport` and stored with the trial.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -40,12 +44,15 @@ from ..core.plants import Measurement, Plant, SimulatedPlant
 from ..core.reference import Reference
 from ..core.safety import (
     BackOff,
+    ChanceRate,
     Guard,
     KeepBest,
+    NoiseEstimate,
     TrustMemory,
     TrustRegion,
     TrustStep,
     apply_margin,
+    chance_quantile,
     margin_in_group_units,
 )
 from ..core.saturation import Saturation, saturation_violation
@@ -68,6 +75,7 @@ __all__ = [
     "FIRST_STEP_SHARE",
     "PERSISTENT_TRIALS",
     "predicted_cost",
+    "CHANCE_TRIALS",
 ]
 
 #: where the nominal values of auxiliary signals come from: the plant's measurement, or
@@ -114,6 +122,16 @@ class SafetyReport:
         The law holds the best trial's input for the rest of the run.
     violated_for : dict
         Per limit group, the trials in a row (this one included) that violated it.
+    noise_std, noise_weight, noise_dof : dict
+        Per chance group (one stating a violation probability), the estimated
+        non-repeating standard deviation of each of its rows (row units, pooled over its
+        samples), the forgetting weight ``W_j`` of that estimate and its degrees of
+        freedom (:class:`~ilc_opt.core.safety.NoiseEstimate`); its margin is
+        ``t_{1-p, dof}`` times the deviation.
+    chance : dict
+        Per chance group, its stated probability and how many of the last
+        :data:`CHANCE_TRIALS` trials flown under its chance margin (this one included)
+        violated it (:class:`~ilc_opt.core.safety.ChanceRate`).
     """
 
     radius: list[float] | None
@@ -134,6 +152,16 @@ class SafetyReport:
     failures: int = 0
     held: bool = False
     violated_for: dict[str, int] = field(default_factory=dict)
+    noise_std: dict[str, list[float]] = field(default_factory=dict)
+    noise_weight: dict[str, float] = field(default_factory=dict)
+    noise_dof: dict[str, float] = field(default_factory=dict)
+    chance: dict[str, ChanceRate] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # a stored report (JSON) holds each ChanceRate as its fields
+        self.chance = {str(k): v if isinstance(v, ChanceRate) else ChanceRate(
+            p=float(v["p"]), violated=int(v["violated"]), trials=int(v["trials"]))
+            for k, v in self.chance.items()}
 
     def trust_fraction(self) -> float | None:
         """Largest ``radius / radius0`` of the trust region over the inputs (None without
@@ -390,13 +418,14 @@ def _prediction_errors(
 
 def _violates_tightened(
     groups: Sequence[ConstraintGroup], measured: Callable[[str], np.ndarray],
-    margins: Mapping[str, float], cap: float, N: int,
+    margins: Mapping[str, float | np.ndarray], cap: float, N: int,
 ) -> tuple[str, ...]:
     """The groups whose tightened bounds the measured trial lies outside of."""
     out = []
     for g in groups:
         rows, lo, hi = row_values(g, measured, N)
-        lo, hi = apply_margin(lo, hi, float(margins.get(g.name, 0.0)), cap)
+        lo, hi = apply_margin(lo, hi, np.asarray(margins.get(g.name, 0.0), dtype=float),
+                              cap)
         tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(hi), hi, 0.0)))
         if np.any(rows < lo - tol) or np.any(rows > hi + tol):
             out.append(g.name)
@@ -554,6 +583,112 @@ def _missed_limit(view: _TrialView) -> bool:
                for g in view.limits)
 
 
+#: the trials (flown under a chance group's margin) over which its violation rate is
+#: measured
+CHANCE_TRIALS = 20
+
+
+def _chance_noise(bo: BackOff | None, view: _TrialView) -> dict[str, NoiseEstimate]:
+    """Per chance group, the non-repeating variance of each row after this trial
+    (:meth:`~ilc_opt.core.safety.BackOff.noise` of the mean square innovation, measured
+    rows minus the rows the previous update predicted, over the group's samples); the
+    previous estimate is carried over a trial without a prediction (an input kept or
+    held). Without a back-off, none."""
+    out: dict[str, NoiseEstimate] = {}
+    prev, pred, N = view.prev, view.prev_pred, view.N
+    for g in view.limits:
+        if g.probability is None or bo is None:
+            continue
+        before = None
+        if prev is not None and g.name in prev.noise_std:
+            w = float(prev.noise_weight[g.name])
+            before = NoiseEstimate(np.square(np.asarray(prev.noise_std[g.name], dtype=float)),
+                                   w, w**2 / float(prev.noise_dof[g.name]))
+        nu = None
+        if pred is not None and all(lab in pred for lab in g.labels):
+            nu = row_values(g, view.measured, N)[0] - row_values(g, _lookup(pred), N)[0]
+            nu = nu[np.all(np.isfinite(nu), axis=1)]
+        if nu is not None and nu.size:
+            out[g.name] = bo.noise(before, np.mean(np.square(nu), axis=0))
+        elif before is not None:
+            out[g.name] = before
+    return out
+
+
+def _chance_margins(view: _TrialView, noise: Mapping[str, NoiseEstimate],
+                    cap: float) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The margin of each chance group with a noise estimate, ``t_{1-p, dof} sigma_k`` per
+    row ``k`` (row units, :func:`~ilc_opt.core.safety.chance_quantile`), and a warning for
+    each whose margin exceeds the cap on some row (``cap`` times the row's half-width:
+    the band is too narrow for its probability)."""
+    out: dict[str, np.ndarray] = {}
+    warnings: list[str] = []
+    for g in view.limits:
+        if g.name not in noise or g.probability is None:
+            continue
+        est = noise[g.name]
+        q = chance_quantile(g.probability, est.dof)
+        out[g.name] = q * est.std
+        _, lo, hi = row_values(g, view.measured, view.N)
+        width = hi - lo
+        half = np.where(np.isfinite(width), 0.5 * width, np.inf).min(axis=0)
+        over = np.flatnonzero(np.isfinite(half) & (q * est.std > cap * half * (1 + 1e-9)))
+        if over.size:
+            k = int(over[np.argmax(q * est.std[over] / (cap * half[over]))])
+            row = _row_name(g, view.N, k)
+            warnings.append(
+                f"group {g.name!r}: its stated probability {g.probability:g} needs a "
+                f"back-off of {q * est.std[k]:.3g} on row {row} ({q:.3g} x its "
+                f"non-repeating std {est.std[k]:.3g}), more than the cap "
+                f"{cap * half[k]:.3g} ({cap:g} of the half-width): the band is too narrow "
+                "for the noise to promise it")
+    return out, warnings
+
+
+def _row_name(group: ConstraintGroup, N: int, k: int) -> str:
+    """Row ``k`` of a group by the signal it bounds when it is one signal (a unit row of
+    ``H``), else by the group's name for it."""
+    gr = group.rows(N)
+    nz = np.flatnonzero(gr.H[k])
+    if nz.size == 1 and gr.H[k, nz[0]] == 1.0:
+        return gr.terms[int(nz[0])][0]
+    return group.row_names(gr.k)[k]
+
+
+def _chance_rates(history: Sequence[FlownTrial], view: _TrialView
+                  ) -> tuple[dict[str, ChanceRate], list[str]]:
+    """Per chance group, how many of the last :data:`CHANCE_TRIALS` trials flown under its
+    chance margin violated it (a trial is: the update before it had the group's noise
+    estimate), this one included; and a warning for each whose rate lies outside the
+    binomial 95 % interval of its probability."""
+    out: dict[str, ChanceRate] = {}
+    warnings: list[str] = []
+    flown: list[tuple[SafetyReport | None, Mapping[str, float]]] = []
+    reports = [rec.safety for rec in history]
+    for i, rec in enumerate(reports):
+        if rec is not None:
+            flown.append((reports[i - 1] if i else None, rec.measured_violation))
+    flown.append((view.prev, view.viol_now))
+    for g in view.limits:
+        if g.probability is None:
+            continue
+        under = [viol.get(g.name, 0.0) > 1e-9 for before, viol in flown
+                 if before is not None and g.name in before.noise_std][-CHANCE_TRIALS:]
+        rate = ChanceRate(p=float(g.probability), violated=int(sum(under)),
+                          trials=len(under))
+        out[g.name] = rate
+        if rate.trials and rate.outside():
+            lo, hi = rate.interval()
+            why = ("above it: rows near their bounds add up over a trial, a learning "
+                   "transient, or noise that is not Gaussian" if rate.rate > hi else
+                   "below it: its rows stay clear of their tightened bounds")
+            warnings.append(
+                f"group {g.name!r}: violated on {rate.violated} of the last {rate.trials} "
+                f"trials ({rate.rate:.1%}), outside the 95 % interval {lo:.1%}-{hi:.1%} of "
+                f"its stated probability {rate.p:g} ({why})")
+    return out, warnings
+
+
 def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
     """The trust-region state the previous update recorded (None: no previous update)."""
     if prev is None:
@@ -561,16 +696,19 @@ def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
     return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred)
 
 
-def _baseline_margins(view: _TrialView, margins: Mapping[str, float]
-                      ) -> dict[str, float | np.ndarray]:
+def _baseline_margins(view: _TrialView, margins: Mapping[str, float | np.ndarray],
+                      chance: Mapping[str, object]) -> dict[str, float | np.ndarray]:
     """The margins for rows that start from the estimate ``s_bar_j``: a limit row holds for
     the measured baseline as for the estimate, so its margin grows row by row by
     ``|H (s_bar_j - s_j)|`` (a repeating change the estimate has not caught up with, a
-    model error, never loosens a limit)."""
+    model error, never loosens a limit). A group under a chance margin (``chance``) keeps
+    its margin: the innovations it comes from measure that gap's noise already."""
     out: dict[str, float | np.ndarray] = dict(margins)
     if view.lin_rows is not view.lin:
         N = view.N
         for g in view.limits:
+            if g.name in chance:
+                continue
             gap = np.abs(row_values(g, view.baseline, N)[0]
                          - row_values(g, view.measured, N)[0])
             if np.any(gap > 0):
@@ -669,15 +807,26 @@ def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarr
     return float(law.tracking_cost(e_meas - (e - e_pred), reference))
 
 
-def _report(view: _TrialView, found: _Search, margins: dict[str, float],
+@dataclass(frozen=True)
+class _ChanceState:
+    """The chance groups' noise estimates (variance per row and weight) and measured
+    violation rates after this trial."""
+
+    noise: Mapping[str, NoiseEstimate]
+    rates: Mapping[str, ChanceRate]
+
+
+def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.ndarray],
             pred_err: dict[str, float], recovery: bool, action: str, cap: float,
-            keep: _Keep) -> SafetyReport:
-    """The record of the safeguards' decisions (stored with the trial)."""
+            keep: _Keep, chance: _ChanceState) -> SafetyReport:
+    """The record of the safeguards' decisions (stored with the trial); the margin of a
+    chance group, one per row, is recorded as its largest."""
     trust, N = found.trust, view.N
     groups: Sequence[ConstraintGroup] = view.law.constraints
     return SafetyReport(
         radius=None if trust.radius is None else [float(r) for r in trust.radius],
-        radius_action=trust.action, rho=trust.rho, margins=margins,
+        radius_action=trust.action, rho=trust.rho,
+        margins={k: float(np.max(v)) for k, v in margins.items()},
         prediction_error=pred_err, measured_violation=view.viol_now, recovery=recovery,
         action=action, J=view.J_meas, J_pred=found.J_pred,
         radius0=None if trust.radius0 is None else [float(r) for r in trust.radius0],
@@ -688,6 +837,10 @@ def _report(view: _TrialView, found: _Search, margins: dict[str, float],
         predicted_violation=view.predicted_viol,
         best_trial=None if keep.best is None else keep.best.trial, failures=keep.failures,
         held=keep.held, violated_for=keep.violated_for,
+        noise_std={k: [float(v) for v in est.std] for k, est in chance.noise.items()},
+        noise_weight={k: float(est.weight) for k, est in chance.noise.items()},
+        noise_dof={k: float(est.dof) for k, est in chance.noise.items()},
+        chance=dict(chance.rates),
     )
 
 
@@ -761,14 +914,18 @@ PERSISTENT_TRIALS = 3
 
 @dataclass(frozen=True)
 class _Best:
-    """A trial as :class:`~ilc_opt.core.safety.KeepBest` ranks it: within the limits first,
-    then by the tracked cost ``J`` of its measured error."""
+    """An input as :class:`~ilc_opt.core.safety.KeepBest` ranks it: within the limits
+    first, then by the tracked cost ``J`` of its measured error, over every flight of it
+    (``flights`` of them; ``trial`` the first, ``J`` their mean, ``violation`` the largest
+    per group, ``scatter`` the ratio of their largest cost to their smallest)."""
 
     trial: int
     u: np.ndarray
     J: float
     meets: bool
     violation: dict[str, float]
+    flights: int = 1
+    scatter: float = 1.0
 
 
 @dataclass
@@ -786,20 +943,34 @@ class _Keep:
     warnings: list[str] = field(default_factory=list)
 
 
-def _best_trial(history: Sequence[FlownTrial], view: _TrialView) -> _Best:
-    """The best of the earlier trials (their recorded cost and violation) and this one."""
+def _flown_inputs(history: Sequence[FlownTrial], view: _TrialView) -> list[_Best]:
+    """Every input flown so far (the earlier trials and this one), each over all its
+    flights: an input kept or held by :class:`~ilc_opt.core.safety.KeepBest` is flown
+    again, and each flight measures its cost anew."""
     limits = {g.name for g in view.limits}
-    cands = []
-    for rec in history:
-        saf = rec.safety
-        if saf is None or not np.isfinite(saf.J):
-            continue
-        viol = dict(saf.measured_violation)
-        cands.append(_Best(int(rec.trial), rec.u, float(saf.J),
-                           _meets_limits(viol, limits), viol))
-    cands.append(_Best(view.trial, view.u, view.J_meas, _meets_limits(view.viol_now, limits),
-                       view.viol_now))
-    return min(cands, key=lambda b: (not b.meets, b.J))
+    flights = [(int(rec.trial), rec.u, float(rec.safety.J), dict(rec.safety.measured_violation))
+               for rec in history if rec.safety is not None and np.isfinite(rec.safety.J)]
+    flights.append((view.trial, view.u, view.J_meas, dict(view.viol_now)))
+    by_input: dict[bytes, list[tuple[int, np.ndarray, float, dict[str, float]]]] = {}
+    for f in flights:
+        key = hashlib.blake2b(np.ascontiguousarray(f[1], dtype=float).tobytes(),
+                              digest_size=16).digest()
+        by_input.setdefault(key, []).append(f)
+    out = []
+    for group in by_input.values():
+        costs = [f[2] for f in group]
+        groups = dict.fromkeys(k for f in group for k in f[3])
+        viol = {k: max(f[3].get(k, 0.0) for f in group) for k in groups}
+        low = min(costs)
+        out.append(_Best(group[0][0], group[0][1], float(np.mean(costs)),
+                         _meets_limits(viol, limits), viol, len(group),
+                         max(costs) / low if low > 0 else 1.0))
+    return out
+
+
+def _best_trial(inputs: Sequence[_Best]) -> _Best:
+    """The best of the flown inputs: within the limits first, then by mean cost."""
+    return min(inputs, key=lambda b: (not b.meets, b.J))
 
 
 def _sample_ranges(samples: np.ndarray, most: int = 4) -> str:
@@ -870,22 +1041,38 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
         out.violated_for[g.name] = before + 1 if view.viol_now[g.name] > 1e-9 else 0
     stuck = [g for g in view.limits if out.violated_for[g.name] == PERSISTENT_TRIALS]
     if kb is not None:
-        best = _best_trial(history, view)
+        inputs = _flown_inputs(history, view)
+        best = _best_trial(inputs)
         same = prev is not None and prev.best_trial == best.trial
         out.best = best
+        # the same input flown again may cost more than the tolerance allows: the plant's
+        # own trial-to-trial scatter then sets how much worse counts as worse
+        scatter = max(b.scatter for b in inputs)
+        tolerance = max(kb.tolerance, scatter)
         outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
         out.worse = (outside and best.trial != view.trial
-                     and (kb.worse(view.J_meas, best.J)
+                     and (view.J_meas > tolerance * best.J
                           or _further_from_limits(view, best, kb.progress))
                      and not _closer_to_limits(view, best, kb.progress))
         out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
         was_held = prev is not None and prev.held
+        mine = next(b for b in inputs if np.array_equal(b.u, view.u))
+        if was_held and mine.flights > 1 and mine.scatter > kb.tolerance:
+            # the held input flown again does not repeat its cost: its first flight was
+            # luck, not a better input; judge by the mean of its flights and learn again
+            was_held, out.failures = False, 0
+            out.warnings.append(
+                f"released the hold on the input of trial {mine.trial}: flown "
+                f"{mine.flights} times its tracked cost varies {mine.scatter:.3g}x (above the "
+                f"best-trial tolerance {kb.tolerance:g}x), so one flight cannot show an "
+                "update worse; learning resumes, inputs ranked by the mean cost of their "
+                "flights")
         out.held = was_held or out.failures >= kb.patience
         if out.held and not was_held:
             out.warnings.append(
                 f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
                 f"{out.failures} trials since it flew outside the limits and worse "
-                f"(cost above {kb.tolerance:g} x its, or a violation above "
+                f"(cost above {tolerance:.3g} x its, or a violation above "
                 f"{1 + kb.progress:g} x its), so the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:
@@ -939,7 +1126,11 @@ def _guarded_update(
     kb: KeepBest | None = getattr(law, "keep_best", None)
     keep = _keep_best(kb, history, view, clipped or {})
     pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
-    margins = _learned_margins(bo, law.constraints, view.prev, pred_err)
+    noise = _chance_noise(bo, view)
+    chance_margins, chance_warnings = _chance_margins(view, noise, cap)
+    chance, rate_warnings = _chance_rates(history, view)
+    margins: dict[str, float | np.ndarray] = {
+        **_learned_margins(bo, law.constraints, view.prev, pred_err), **chance_margins}
     violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
     recovery = bool(violated)
     # a recovery may always step back to the last input the plant flew within limits:
@@ -957,7 +1148,9 @@ def _guarded_update(
     trust = (TrustStep(reach=reach) if tr is None else
              tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach,
                       first=first))
-    base = _baseline_margins(view, margins)
+    base = _baseline_margins(view, margins, chance_margins)
+    keep.warnings += [*chance_warnings, *rate_warnings]
+    extra = _ChanceState(noise, chance)
     if keep.best is not None and (keep.worse or keep.held):
         best = keep.best
         found = _Search(trust, dict(base))
@@ -969,7 +1162,8 @@ def _guarded_update(
                   "is flown again")
         if tr is not None:
             found.trust = tr.after_fallback(found.trust, memory)
-        return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
+        return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep,
+                            extra)
     found = _search(view, tr, trust, base, violated, kappa, cap)
     if found.upd is not None:
         upd = found.upd
@@ -985,7 +1179,7 @@ def _guarded_update(
             # the next trial repeats a known input: shrink once from the radius it had
             found.trust = tr.after_fallback(found.trust, memory)
     upd.warnings = [*upd.warnings, *keep.warnings]
-    return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep)
+    return upd, _report(view, found, margins, pred_err, recovery, action, cap, keep, extra)
 
 
 # --------------------------------------------------------------- the step
