@@ -26,6 +26,12 @@ Entries (every array numeric or boolean, every text a 0-d string array, so a fil
 
 JSON is written by :func:`ilc_opt._json.json_text`: a non-finite number is ``null`` and
 reads back as NaN where the field is a float (``None`` where it may be None).
+
+The files are read whole or by entry (:func:`read_npz`), or only their zip directory
+(:func:`npz_names`) and an entry's header (:func:`npz_header`, shape and dtype without its
+data: what a lazy view of a long run opens). Every reader opens the file itself
+(``np.load`` leaks its handle when the zip is corrupt) and loads with
+``allow_pickle=False``; an unreadable file raises :class:`ResultsError` naming it.
 """
 
 from __future__ import annotations
@@ -33,7 +39,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Mapping
+import zipfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -48,15 +55,21 @@ from ..qp.introspect import GroupActivity, QPIntrospection
 from ..qp.kkt import KKTResiduals
 from ..qp.solvers import SolveRecord
 
-__all__ = ["ResultsError", "record_arrays", "record_from_arrays", "json_entry"]
+__all__ = ["ResultsError", "EXTRA_PREFIX", "UPDATE_PREFIX", "QP_PREFIX", "record_arrays",
+           "record_from_arrays", "json_entry", "read_npz", "npz_names", "npz_header"]
 
 _ARRAYS_REQUIRED = ("u", "y", "e", "channel_norms")
 _ARRAYS_OPTIONAL = ("u_next", "x", "signals")
 _SCALARS_OPTIONAL = ("true_error_norm", "learned_error_norm")
-_EXTRA = "extra."
-_UPDATE = "update."
-_LAW_INFO = "update.info."
-_QP = "update.qp."
+#: the name prefix of the plant-side series (``extra.<name>``)
+EXTRA_PREFIX = "extra."
+#: the name prefix of the update's entries (``update.e_pred``, ...)
+UPDATE_PREFIX = "update."
+_LAW_INFO = UPDATE_PREFIX + "info."
+#: the name prefix of a QP update's introspection (``update.qp.dx``, ...)
+QP_PREFIX = UPDATE_PREFIX + "qp."
+_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, TypeError,
+                AttributeError)
 _GROUP_ARRAYS = ("samples", "rows", "lower", "upper", "active")
 _GROUP_OPTIONAL = ("dual", "slack")
 
@@ -89,7 +102,7 @@ def record_arrays(record: TrialRecord, row: Mapping[str, Any]) -> dict[str, np.n
         if value is not None:
             arrays[name] = np.array(float(value))
     for key, value in (record.extras or {}).items():
-        arrays[_EXTRA + str(key)] = np.asarray(value, dtype=float)
+        arrays[EXTRA_PREFIX + str(key)] = np.asarray(value, dtype=float)
     if record.update is not None:
         arrays.update(_update_arrays(record.update))
     if record.safety is not None:
@@ -110,9 +123,9 @@ def _update_arrays(upd: LawUpdate) -> dict[str, np.ndarray]:
     for name in ("e_pred", "y_pred"):
         value = getattr(upd, name)
         if value is not None:
-            arrays[_UPDATE + name] = np.asarray(value, dtype=float)
+            arrays[UPDATE_PREFIX + name] = np.asarray(value, dtype=float)
     if upd.signals_pred:
-        arrays[_UPDATE + "signals_pred"] = np.stack(
+        arrays[UPDATE_PREFIX + "signals_pred"] = np.stack(
             [np.asarray(v, dtype=float) for v in upd.signals_pred.values()], axis=1)
     doc: dict[str, Any] = {
         "info": law_info, "solve": upd.solve, "violation_pred": upd.violation_pred,
@@ -121,14 +134,14 @@ def _update_arrays(upd: LawUpdate) -> dict[str, np.ndarray]:
     }
     intro = upd.introspection
     if intro is not None:
-        arrays[_QP + "du"] = np.asarray(intro.du, dtype=float)
-        arrays[_QP + "dx"] = np.asarray(intro.dx, dtype=float)
-        arrays[_QP + "slack"] = np.asarray(intro.slack, dtype=float)
+        arrays[QP_PREFIX + "du"] = np.asarray(intro.du, dtype=float)
+        arrays[QP_PREFIX + "dx"] = np.asarray(intro.dx, dtype=float)
+        arrays[QP_PREFIX + "slack"] = np.asarray(intro.slack, dtype=float)
         for k, g in enumerate(intro.groups.values()):
             for name in (*_GROUP_ARRAYS, *_GROUP_OPTIONAL):
                 value = getattr(g, name)
                 if value is not None:
-                    arrays[f"{_QP}group{k}.{name}"] = np.asarray(value)
+                    arrays[f"{QP_PREFIX}group{k}.{name}"] = np.asarray(value)
         doc["qp"] = {"solver": intro.solver, "iterations": int(intro.iterations),
                      "kkt": intro.kkt, "warnings": list(intro.warnings),
                      "groups": [{"name": g.name, "unit": g.unit}
@@ -138,6 +151,39 @@ def _update_arrays(upd: LawUpdate) -> dict[str, np.ndarray]:
 
 
 # ------------------------------------------------------------------ reading
+def read_npz(path: Path, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays ``keys`` (default all) of an npz file, or ResultsError naming the file."""
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files if keys is None or k in keys}
+    except _READ_ERRORS as exc:
+        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
+
+
+def npz_names(path: Path) -> list[str]:
+    """The array names of an npz file (its zip directory only, no data read)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return [n.removesuffix(".npy") for n in zf.namelist()]
+    except _READ_ERRORS as exc:
+        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
+
+
+def npz_header(path: Path, key: str) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of the array ``key`` of an npz file (its header only, no data)."""
+    try:
+        with zipfile.ZipFile(path) as zf, zf.open(f"{key}.npy") as fh:
+            version = np.lib.format.read_magic(fh)
+            read = {(1, 0): np.lib.format.read_array_header_1_0,
+                    (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+            if read is None:
+                raise ValueError(f"npy format version {version} of {key!r}")
+            shape, _, dtype = read(fh)
+    except _READ_ERRORS as exc:
+        raise ResultsError(f"{path}: cannot be read as a results file ({exc})") from None
+    return tuple(int(n) for n in shape), np.dtype(dtype)
+
+
 def json_entry(path: Path, data: Mapping[str, np.ndarray], key: str) -> Any:
     """The JSON text stored as entry ``key`` (``{}`` when absent)."""
     if key not in data:
@@ -183,7 +229,7 @@ def record_from_arrays(path: Path, data: Mapping[str, np.ndarray], trial: int) -
         timings={k: float(v) for k, v in json_entry(path, data, "timings_json").items()
                  if v is not None},
         **optional,
-        extras={k[len(_EXTRA):]: data[k] for k in data if k.startswith(_EXTRA)},
+        extras={k[len(EXTRA_PREFIX):]: data[k] for k in data if k.startswith(EXTRA_PREFIX)},
     )
 
 
@@ -197,14 +243,14 @@ def _update_from(path: Path, data: Mapping[str, np.ndarray],
         if key.startswith(_LAW_INFO):
             info[key[len(_LAW_INFO):]] = data[key]
     labels = [str(s) for s in doc.get("signals_pred") or ()]
-    stacked = data.get(_UPDATE + "signals_pred")
+    stacked = data.get(UPDATE_PREFIX + "signals_pred")
     signals_pred = ({lab: stacked[:, i] for i, lab in enumerate(labels)}
                     if stacked is not None else {})
     solve = doc.get("solve")
     return LawUpdate(
         u_next=u_next, info=info,
         solve=_solve_record(solve) if solve is not None else None,
-        e_pred=data.get(_UPDATE + "e_pred"), y_pred=data.get(_UPDATE + "y_pred"),
+        e_pred=data.get(UPDATE_PREFIX + "e_pred"), y_pred=data.get(UPDATE_PREFIX + "y_pred"),
         signals_pred=signals_pred,
         violation_pred={str(k): _float(v) for k, v in (doc.get("violation_pred") or {}).items()},
         active_rows={str(k): int(v) for k, v in (doc.get("active_rows") or {}).items()},
@@ -217,13 +263,14 @@ def _update_from(path: Path, data: Mapping[str, np.ndarray],
 def _introspection(data: Mapping[str, np.ndarray], doc: Mapping[str, Any]) -> QPIntrospection:
     groups: dict[str, GroupActivity] = {}
     for k, g in enumerate(doc["groups"]):
-        key = f"{_QP}group{k}."
+        key = f"{QP_PREFIX}group{k}."
         arrays = {name: data[key + name] for name in _GROUP_ARRAYS}
         optional = {name: data[key + name] for name in _GROUP_OPTIONAL if key + name in data}
         groups[str(g["name"])] = GroupActivity(name=str(g["name"]), unit=str(g["unit"]),
                                                **arrays, **optional)
     return QPIntrospection(
-        du=data[_QP + "du"], dx=data[_QP + "dx"], slack=data[_QP + "slack"], groups=groups,
+        du=data[QP_PREFIX + "du"], dx=data[QP_PREFIX + "dx"], slack=data[QP_PREFIX + "slack"],
+        groups=groups,
         kkt=_typed(KKTResiduals, doc["kkt"]), solver=str(doc["solver"]),
         iterations=int(doc["iterations"]), warnings=[str(w) for w in doc["warnings"]])
 

@@ -14,10 +14,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._html import format_cell, html_table
 from .._json import finite_or_none
 from .._names import group_slug
 from .._validate import as_array
@@ -40,17 +42,9 @@ from ..laws.base import LawUpdate, LearningLaw
 from .learn import SafetyReport, check_measured_signals, learn_step
 from .precheck import check_first_update
 from .resolved import carry_resolved
+from .views import MissingExtra, figure, frame, stack_trials, trajectories
 
-__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "format_cell", "run_trials"]
-
-
-def format_cell(value: Any) -> str:
-    """A table cell: ``-`` for None, floats to 4 significant digits, else ``str``."""
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
+__all__ = ["TrialRecord", "TrialHistory", "HistoryTable", "run_trials"]
 
 
 @dataclass
@@ -166,6 +160,24 @@ class TrialRecord:
             row["estimate"] = estimate_entry(self.estimate)
         return row
 
+    def _repr_html_(self) -> str:
+        """The short repr over a one-row table of :meth:`row` (notebook display)."""
+        return html_table([self.row()], repr(self))
+
+    def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
+                  dt: float | None = None) -> Any:
+        """This trial's trajectories as an :class:`xarray.Dataset` with one trial
+        (:meth:`TrialHistory.to_xarray`)."""
+        return _dataset(model, units, dt, [self])
+
+    def plot(self, reference: Reference, dt: float, path: str | Path | None = None,
+             **kwargs: Any) -> Any:
+        """This trial's outputs against ``reference`` (sample time ``dt`` [s]): the
+        :class:`~matplotlib.figure.Figure` of :func:`ilc_opt.plots.plot_outputs` (its
+        keywords pass through; ``path`` saves it)."""
+        return figure("plot_outputs", [self], reference, dt, trials=[self.trial], path=path,
+                      **kwargs)
+
 
 class HistoryTable:
     """A plain printable table of a history (what :meth:`TrialHistory.table` returns
@@ -228,14 +240,116 @@ class TrialHistory:
         return head + ")"
 
     def table(self) -> Any:
-        """One row per trial (:meth:`TrialRecord.row`): a pandas ``DataFrame`` indexed
-        by trial when pandas is installed, else a printable :class:`HistoryTable`."""
-        rows = [r.row() for r in self.records]
+        """One row per trial: :meth:`to_pandas` when pandas is installed, else a printable
+        :class:`HistoryTable` of the same rows."""
         try:
-            import pandas as pd  # type: ignore[import-untyped]
-        except ImportError:
-            return HistoryTable(rows)
-        return pd.DataFrame(rows).set_index("trial") if rows else pd.DataFrame()
+            return self.to_pandas()
+        except MissingExtra:
+            return HistoryTable([r.row() for r in self.records])
+
+    def to_pandas(self, units: Mapping[str, str] | None = None) -> Any:
+        """One row per trial (:meth:`TrialRecord.row`) as a :class:`pandas.DataFrame`
+        indexed by ``trial``; ``units`` (column -> unit) go to ``df.attrs["units"]``
+        (:func:`ilc_opt.learning.views.frame`).
+
+        Raises
+        ------
+        MissingExtra
+            pandas is not installed (``pip install 'ilc_opt[analysis]'``).
+        """
+        return frame([r.row() for r in self.records], units=units)
+
+    def to_xarray(self, model: Model | None = None, *, units: Mapping[str, str] | None = None,
+                  dt: float | None = None) -> Any:
+        """The trajectories of every trial as an :class:`xarray.Dataset`, dimensions
+        ``trial x time x label`` (:func:`ilc_opt.learning.views.trajectories`): ``u``,
+        ``u_next``, ``y``, ``e``, ``x``, ``signals``, the plant's ``extras`` and the
+        update's predictions of the next trial (``y_pred``, ``e_pred``, ``signals_pred``
+        and, for a QP update, ``dx_pred`` = its ``introspection.dx``), as the records hold
+        them: the same series as a stored run's :meth:`ResultStore.to_xarray
+        <ilc_opt.io.results.ResultStore.to_xarray>`.
+
+        Parameters
+        ----------
+        model : the run's model: its input, output, state and signal labels name the
+            columns (default: numbered) and its ``dt`` the sample time.
+        units : unit of each label (a problem's
+            :meth:`~ilc_opt.problems.problem.Problem.signal_units`).
+        dt : sample time [s] (default the model's; without either, ``time`` counts samples).
+
+        Raises
+        ------
+        MissingExtra
+            xarray is not installed (``pip install 'ilc_opt[analysis]'``).
+        ShapeError
+            The model's labels do not fit the arrays, the trials' shapes differ, or two
+            updates predict different signals.
+        """
+        return _dataset(model, units, dt, self.records)
+
+    def plot(self, path: str | Path | None = None, **kwargs: Any) -> Any:
+        """The error norm per trial: the :class:`~matplotlib.figure.Figure` of
+        :func:`ilc_opt.plots.plot_error_norms` (its keywords pass through; ``path`` saves
+        it)."""
+        return figure("plot_error_norms", self, path, **kwargs)
+
+    def _repr_html_(self) -> str:
+        """The short repr over a table of the trials (first and last rows of a long
+        run): error norms, solver, active rows and violations per group (notebook
+        display)."""
+        return html_table([r.row() for r in self.records], repr(self))
+
+
+def _dataset(model: Model | None, units: Mapping[str, str] | None, dt: float | None,
+             records: Sequence[TrialRecord]) -> Any:
+    """The dataset of the records' trajectories, labelled by ``model``."""
+    labels: dict[str, Sequence[str]] = {} if model is None else {
+        "inputs": model.input_labels, "outputs": model.output_labels,
+        "states": model.state_labels, "signals": model.signal_labels}
+    if dt is None and model is not None:
+        dt = model.dt
+    series, extras = stack_trials({r.trial: {
+        "u": r.u, "u_next": r.u_next, "y": r.y, "e": r.e, "x": r.x, "signals": r.signals,
+        "extras": r.extras, **_predictions(r.update)} for r in records})
+    predicted = _predicted_labels(records)
+    if predicted is not None:
+        labels = {**labels, "signals_pred": predicted}
+    return trajectories(series, [r.trial for r in records], {**labels, "extras": extras},
+                        units, dt)
+
+
+def _predictions(update: LawUpdate | None) -> dict[str, np.ndarray | None]:
+    """The series of an update's prediction of the next trial (those of
+    :data:`~ilc_opt.learning.views.TRAJECTORIES`): ``signals_pred`` as columns in the
+    order of its labels, ``dx_pred`` the QP solution's ``dx``."""
+    if update is None:
+        return {}
+    intro = update.introspection
+    return {"y_pred": update.y_pred, "e_pred": update.e_pred,
+            "dx_pred": intro.dx if intro is not None else None,
+            "signals_pred": np.stack(list(update.signals_pred.values()), axis=1)
+            if update.signals_pred else None}
+
+
+def _predicted_labels(records: Sequence[TrialRecord]) -> list[str] | None:
+    """The labels of the updates' predicted signals (None: no update predicts any).
+
+    Raises
+    ------
+    ShapeError
+        Two updates predict different signals; the message names both trials.
+    """
+    found: tuple[int, list[str]] | None = None
+    for r in records:
+        if r.update is None or not r.update.signals_pred:
+            continue
+        labels = list(r.update.signals_pred)
+        if found is None:
+            found = (r.trial, labels)
+        elif labels != found[1]:
+            raise ShapeError(f"trial {r.trial}: the update predicts signals {labels}, "
+                             f"trial {found[0]}'s {found[1]}")
+    return found[1] if found is not None else None
 
 
 def run_trials(
