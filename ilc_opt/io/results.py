@@ -65,7 +65,8 @@ __all__ = ["ResultStore", "ResultsError", "json_safe", "trial_row", "SUMMARY_FIL
 
 SUMMARY_FILE = "summary.json"
 REFERENCE_FILE = "reference.npz"
-FORMAT_VERSION = 1
+#: 2: trial files hold the typed update and safeguard report (io.trial_file)
+FORMAT_VERSION = 2
 #: the summary is rewritten after every trial up to this many trials (see save_trial)
 SUMMARY_EVERY_TRIAL = 1000
 _TRIAL_RE = re.compile(r"^trial_(\d{3,})\.npz$")
