@@ -21,7 +21,7 @@ import numpy as np
 
 from .._html import format_cell, html_table
 from .._json import finite_or_none
-from .._names import group_slug
+from .._names import active_name, violation_name
 from .._validate import as_array
 from .._vec import norm as vec_norm
 from ..core.ltv import LTV
@@ -110,8 +110,8 @@ class TrialRecord:
         violation the update predicted), ``qp_max_violation`` (of its QP solution),
         ``plant_seconds``, ``linearize_seconds``, ``update_seconds``, ``solver`` and
         ``status`` (of the QP solve); for a QP update ``qp_iterations`` and
-        ``active_<group>`` (its rows at a bound,
-        ``group_slug`` of its name); with the safeguards
+        ``active_<group>`` (its rows at a bound; the group's name made an identifier,
+        ``ilc_opt._names``); with the safeguards
         ``violation_<group>`` (the trial's violation as they measured it, clipping by the
         plant included), ``trust_radius`` (as a fraction of the initial radius) and
         ``trust_active`` (the step reached it) and, for groups that state a violation
@@ -144,10 +144,10 @@ class TrialRecord:
         if upd is not None and upd.introspection is not None:
             row["qp_iterations"] = int(upd.introspection.iterations)
         for name, count in (upd.active_rows if upd is not None else {}).items():
-            row["active_" + group_slug(name)] = int(count)
+            row[active_name(name)] = int(count)
         if saf is not None:
             for name, viol in saf.measured_violation.items():
-                row["violation_" + group_slug(name)] = finite_or_none(viol)
+                row[violation_name(name)] = finite_or_none(viol)
             row["trust_radius"] = saf.trust_fraction()
             row["trust_active"] = bool(saf.radius_active)
             if saf.chance:

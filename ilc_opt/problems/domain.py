@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
-from .._names import group_slug
+from .._names import active_name, group_slug, violation_name
 from ..errors import ValueRangeError
 
 if TYPE_CHECKING:
@@ -207,7 +207,7 @@ def violation_metric(group: ConstraintGroup, target: bool = False) -> MetricSpec
     """The metric ``violation_<name>`` of a constraint group: its largest violation by
     the trial (:func:`ilc_opt.core.constraints.group_violation`) in the group's unit; for a
     ``target`` (equality rows) the distance from it, labelled "off target"."""
-    return MetricSpec("violation_" + group_slug(group.name),
+    return MetricSpec(violation_name(group.name),
                       f"{group.name} {'off target' if target else 'violation'}", group.unit,
                       kind="violation", target=target)
 
@@ -229,7 +229,7 @@ def activity_metric(group: ConstraintGroup | str) -> MetricSpec:
     the number of its rows at a bound in the update computed from the trial
     (:mod:`ilc_opt.qp.introspect`)."""
     name = group if isinstance(group, str) else group.name
-    return MetricSpec("active_" + group_slug(name), f"{name} active", "rows", fmt="d",
+    return MetricSpec(active_name(name), f"{name} active", "rows", fmt="d",
                       kind="activity")
 
 
