@@ -637,6 +637,8 @@ class KeepBest:
     True
     >>> KeepBest().worse(1.2, 1.0)
     False
+    >>> KeepBest().worse(1.5, 1.0, scatter=2.0)  # the same input varies 2x
+    False
     """
 
     tolerance: float = 1.3
@@ -650,9 +652,15 @@ class KeepBest:
             raise ValueRangeError(f"KeepBest.patience: must be an integer >= 1, "
                                   f"got {self.patience!r}")
 
-    def worse(self, J: float, J_best: float) -> bool:
-        """Whether the cost ``J`` is worse than ``J_best`` by more than the tolerance."""
-        return bool(J > self.tolerance * J_best)
+    def bound(self, scatter: float = 1.0) -> float:
+        """The factor a cost must exceed the best one's by to be worse:
+        ``max(tau, scatter)``, ``scatter`` the largest ratio of the costs of one input's
+        flights (the plant's own trial-to-trial scatter)."""
+        return max(self.tolerance, float(scatter))
+
+    def worse(self, J: float, J_best: float, scatter: float = 1.0) -> bool:
+        """Whether the cost ``J`` is worse than ``J_best`` by more than :meth:`bound`."""
+        return bool(J > self.bound(scatter) * J_best)
 
 
 def apply_margin(

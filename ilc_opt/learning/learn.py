@@ -1048,10 +1048,9 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
         # the same input flown again may cost more than the tolerance allows: the plant's
         # own trial-to-trial scatter then sets how much worse counts as worse
         scatter = max(b.scatter for b in inputs)
-        tolerance = max(kb.tolerance, scatter)
         outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
         out.worse = (outside and best.trial != view.trial
-                     and (view.J_meas > tolerance * best.J
+                     and (kb.worse(view.J_meas, best.J, scatter)
                           or _further_from_limits(view, best, kb.progress))
                      and not _closer_to_limits(view, best, kb.progress))
         out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
@@ -1072,7 +1071,7 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
             out.warnings.append(
                 f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
                 f"{out.failures} trials since it flew outside the limits and worse "
-                f"(cost above {tolerance:.3g} x its, or a violation above "
+                f"(cost above {kb.bound(scatter):.3g} x its, or a violation above "
                 f"{1 + kb.progress:g} x its), so the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:
