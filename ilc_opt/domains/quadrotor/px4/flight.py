@@ -197,7 +197,8 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
                   params: Mapping[str, float | int] | None = None,
                   settle: SettleCriterion | None = None, transfer_speed: float = 1.0,
                   tail_s: float = 1.0, arm_attempts: int = 40,
-                  land_timeout_s: float = 60.0, max_late_s: float = 0.1) -> FlightRecord:
+                  land_timeout_s: float = 60.0, max_late_s: float = 0.1,
+                  wait_s: float = 0.0) -> FlightRecord:
     """Fly ``plan`` on the vehicle behind ``link`` (see the module docstring).
 
     Parameters
@@ -214,6 +215,9 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
         (:class:`SitlStall`): the trial would not be the one planned (a stall of 0.45 s on
         a loaded machine doubled a trial's error; the vehicle clock's messages come every
         10 ms, so 0.1 s is five samples).
+    wait_s : vehicle seconds to wait on the ground before arming (a simulator whose noise
+        sequence is seeded at boot flies a new noise realisation when the flight starts at
+        another moment of its clock).
 
     Raises
     ------
@@ -235,6 +239,8 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
         if time.monotonic() > end:
             raise SitlError(f"PX4 sent no local position within 30 s: {link.status_text()}")
         link.pump(0.05)
+    link.wait_vehicle_time(link.state.time_ms + wait_s * 1000.0,
+                           wall_timeout=10.0 + 2.0 * wait_s)
     here = link.state.position.copy()
     climb = np.array([here[0], here[1], plan.start[2]])
     _offboard_and_arm(link, climb, plan.start_yaw, arm_attempts)

@@ -160,7 +160,15 @@ class PX4SitlPlant:
         EKF2 as an external vision position, velocity and heading (``ODOMETRY``,
         :class:`VisionFeed`), with GPS, barometer and magnetometer fusion off
         (:func:`PRECISE_POSITIONING`): the positioning of RTK or motion capture.
-    seed : seed of the precise position's noise.
+    seed : seed of the precise position's noise and of the wait before arming.
+    phase_wait_s : before arming, the vehicle waits a random ``U(0, phase_wait_s)`` seconds
+        of its own time, drawn from ``default_rng((seed, trial, 1))``. SIH seeds its sensor
+        noise with a constant at boot, so two flights whose commands reach PX4 at the same
+        simulated times fly the same noise realisation: re-flights of one input that
+        started their trial at the same vehicle time differed by 0.05 in error norm
+        (half-difference), the others by 0.4-0.6, and a learner whose trials happen to
+        coincide learns that noise as if it repeated. With the wait every flight draws its
+        own realisation, as a real vehicle's do.
     stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) is
         flown again.
     """
@@ -178,6 +186,7 @@ class PX4SitlPlant:
     log_dir: Path | None = None
     precise_noise: float | None = None
     seed: int = 0
+    phase_wait_s: float = 2.0
     stall_retries: int = 3
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
@@ -277,7 +286,9 @@ class PX4SitlPlant:
                     if self.precise_noise:
                         VisionFeed(link, self.precise_noise,
                                    np.random.default_rng((self.seed, trial))).start()
-                    record = fly_setpoints(link, plan, settle=self.settle)
+                    wait = np.random.default_rng((self.seed, trial, 1)).uniform(
+                        0.0, self.phase_wait_s)
+                    record = fly_setpoints(link, plan, settle=self.settle, wait_s=wait)
                 except SitlError as exc:
                     sitl.stop()
                     raise type(exc)(f"{exc}{self._keep_failed(sitl.flight_logs(), trial)}"
