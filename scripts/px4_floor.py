@@ -4,7 +4,10 @@ An ILC can only remove what repeats. The non-repeating part of an error ("its fl
 measured by flying the same setpoints twice: with the errors ``e_a``, ``e_b`` of the two
 flights, the floor of the error norm is ``||(e_a - e_b) / 2||`` (what one flight differs from
 the mean of both), on PX4's estimate and on the truth; the domain's metrics of both flights
-are printed beside it.
+are printed beside it. The floor of a task metric (a waypoint's or a span's largest
+deviation, the dock's position error and speed) is that metric of the half-difference of
+the two flights' true positions and velocities laid on the task's own path (the metric of
+``p_ref + (p_a - p_b) / 2``, whose path meets every target exactly): ``true_floor_<metric>``.
 
 Usage (PX4 SITL's ``run-sitl`` from ``ILC_OPT_PX4_SITL``)::
 
@@ -24,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ilc_opt._vec import norm
+from ilc_opt.domains.quadrotor.tasks.metrics import task_metrics
 from ilc_opt.io.metrics import trial_metrics
 from ilc_opt.io.results import ResultStore
 from ilc_opt.learning.runner import TrialRecord
@@ -66,6 +70,18 @@ def main() -> None:
         et = [ref.error(np.asarray(m.y_true, float)) for m in flights]
         out["true_error_norm"] = [r.true_error_norm for r in recs]
         out["true_error_norm_floor"] = norm((et[0] - et[1]) / 2)
+    task = problem.domain.task
+    col = [task.state_labels.index(c) for c in ("x", "y", "z", "dx", "dy", "dz")]
+    ref_p, ref_v = task.nominal_states[:, col[:3]], task.nominal_states[:, col[3:]]
+    exact = task_metrics(task.metrics_spec, ref_p, ref_v)
+    if any(np.isfinite(v) and v > 1e-9 for v in exact.values()):
+        raise SystemExit(f"px4_floor: the task's own path misses its targets: {exact}")
+    tp = [np.column_stack([m.extras[f"true_{c}"] for c in ("x", "y", "z")]) for m in flights]
+    tv = [np.column_stack([m.extras[f"true_d{c}"] for c in ("x", "y", "z")]) for m in flights]
+    N = ref_p.shape[0]
+    floors = task_metrics(task.metrics_spec, ref_p + (tp[0][:N] - tp[1][:N]) / 2,
+                          ref_v + (tv[0][:N] - tv[1][:N]) / 2)
+    out.update({f"true_floor_{k}": v for k, v in floors.items()})
     rows = [trial_metrics(problem, r) for r in recs]
     for key in rows[0]:
         a, b = rows[0][key], rows[1].get(key)

@@ -85,8 +85,9 @@ class VisionFeed:
     white noise of std ``noise`` [m/s] (variance stated as 5 cm/s: EKF2 refused the
     vehicle as "horizontal velocity unstable" at 1 cm/s) and the true attitude go out as
     ``ODOMETRY``, stamped
-    with the vehicle's own time. (With the position alone, EKF2's tilt estimate wandered
-    by 1-2 degrees and the hovering vehicle with it by 0.2-0.3 m.)
+    with the vehicle's own time (PX4 stamps it on arrival; its lag behind the truth
+    measured 0 +- 10 ms). EKF2's tilt estimate still wanders by about a degree in flight
+    (SIH's IMU noise), which no position source removes (docs/px4.md).
     """
 
     link: Px4Link

@@ -93,10 +93,10 @@ PX4_DEFAULTS: dict[str, Any] = {
 }
 
 #: when the vehicle counts as settled at the start, per positioning: every trial should
-#: start from the same state, so as tight as the vehicle holds still. Hovering in SIH, PX4
-#: wanders by 0.2-0.3 m about its setpoint even on a precise position (its tilt estimate
-#: errs by 1-2 degrees, which its velocity integrator follows), and its GPS-grade estimate
-#: wanders as much again
+#: start from the same state, so as tight as the vehicle holds still. In SIH, PX4's tilt
+#: estimate wanders by about a degree even on a precise position (SIH's IMU noise), which
+#: moves the hovering vehicle by several centimetres; its GPS-grade estimate wanders by
+#: tenths of a metre
 SETTLE = {"px4": SettleCriterion(position_tol=0.3, speed_tol=0.3, hold_s=1.0),
           "precise": SettleCriterion(position_tol=0.1, speed_tol=0.1, hold_s=0.5)}
 #: accepted values of ``positioning``, ``plant``
