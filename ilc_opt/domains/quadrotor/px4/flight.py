@@ -215,9 +215,9 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
         (:class:`SitlStall`): the trial would not be the one planned (a stall of 0.45 s on
         a loaded machine doubled a trial's error; the vehicle clock's messages come every
         10 ms, so 0.1 s is five samples).
-    wait_s : vehicle seconds to wait on the ground before arming (a simulator whose noise
-        sequence is seeded at boot flies a new noise realisation when the flight starts at
-        another moment of its clock).
+    wait_s : vehicle seconds to hold at the start once settled, before sample 0 (a
+        simulator whose noise is a fixed function of its clock flies a new noise
+        realisation when the trial starts at another moment of it).
 
     Raises
     ------
@@ -239,8 +239,6 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
         if time.monotonic() > end:
             raise SitlError(f"PX4 sent no local position within 30 s: {link.status_text()}")
         link.pump(0.05)
-    link.wait_vehicle_time(link.state.time_ms + wait_s * 1000.0,
-                           wall_timeout=10.0 + 2.0 * wait_s)
     here = link.state.position.copy()
     climb = np.array([here[0], here[1], plan.start[2]])
     _offboard_and_arm(link, climb, plan.start_yaw, arm_attempts)
@@ -256,6 +254,10 @@ def fly_setpoints(link: Px4Link, plan: FlightPlan, *,
                                 f"{link.status_text()}")
     _fly_to(link, plan.start, plan.start_yaw, transfer_speed)
     settle_s = _settle(link, plan.start, plan.start_yaw, settle)
+    hold_until = link.state.time_ms + wait_s * 1000.0
+    while link.state.time_ms < hold_until:
+        _hold_stream(link, plan.start, (0.0, 0.0, 0.0), plan.start_yaw, "holding")
+        link.pump(0.01)
     # the trial, paced by the vehicle's clock
     wall_trial = time.monotonic()
     t0 = link.state.time_ms

@@ -162,14 +162,16 @@ class PX4SitlPlant:
         :class:`VisionFeed`), with GPS, barometer and magnetometer fusion off
         (:func:`PRECISE_POSITIONING`): the positioning of RTK or motion capture.
     seed : seed of the precise position's noise and of the wait before arming.
-    phase_wait_s : before arming, the vehicle waits a random ``U(0, phase_wait_s)`` seconds
-        of its own time, drawn from ``default_rng((seed, trial, 1))``. SIH seeds its sensor
-        noise with a constant at boot, so two flights whose commands reach PX4 at the same
-        simulated times fly the same noise realisation: re-flights of one input that
-        started their trial at the same vehicle time differed by 0.05 in error norm
-        (half-difference), the others by 0.4-0.6, and a learner whose trials happen to
-        coincide learns that noise as if it repeated. With the wait every flight draws its
-        own realisation, as a real vehicle's do.
+    phase_wait_s : once settled at the start, the vehicle holds there a random
+        ``U(0, phase_wait_s)`` seconds of its own time, drawn from
+        ``default_rng((seed, trial, 1))``, before sample 0. SIH's sensor noise is a fixed
+        function of its clock (its generator is seeded with a constant at boot), so two
+        flights whose trials start at the same vehicle time fly the same noise
+        realisation -- and settling, itself driven by that noise, tends to end at the same
+        moments: re-flights of one input that started together differed by 0.05 in error
+        norm (half-difference), the others by 0.4-0.6, and a learner whose trials
+        coincided learned that noise as if it repeated. With the hold every trial starts at
+        its own moment and draws its own realisation, as a real vehicle's flights do.
     stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) is
         flown again.
     """
