@@ -45,7 +45,7 @@ from ....core.constraints import ConstraintGroup, LinearRows, SignalBounds
 from ....core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
 from ....core.plants import Plant, SimulatedPlant
 from ....core.safety import BackOff, TrustRegion
-from ....errors import ValueRangeError
+from ....errors import IlcWarning, ValueRangeError
 from ....estimation import ESTIMATE_MODES, EstimatedParameter, Estimation
 from ....laws import make_law
 from ....problems.problem import Problem
@@ -275,4 +275,4 @@ def _warn_tighter_than_positioning(compiled: CompiledTask, s: Mapping[str, Any])
         warnings.warn(
             f"the conductor tube of {min(tight):g} m is tighter than the positioning error "
             f"(~{error:g} m with positioning={s['positioning']}): it holds on PX4's estimate "
-            "only, not on the true position", stacklevel=3)
+            "only, not on the true position", IlcWarning, stacklevel=3)
