@@ -1000,15 +1000,23 @@ def _violated_samples(group: ConstraintGroup, view: _TrialView,
 
 
 def violation_warning(group: ConstraintGroup, trials: int, amount: float,
-                      samples: np.ndarray, N: int) -> str:
+                      samples: np.ndarray, N: int, planned_met: bool = False) -> str:
     """The warning of a limit group that stayed violated: the group, the trials, the
-    amount and the samples (a task that cannot be flown within the limit as it is)."""
+    amount and the samples, and what it says. ``planned_met``: the update this trial flew
+    predicted the group met, so the plant did not do what the model predicted (a model
+    error, or the plant's flight-to-flight scatter); otherwise the plan itself could not
+    meet it (a task that cannot be flown within the limit as it is)."""
     unit = f" {group.unit}" if getattr(group, "unit", "") else ""
+    cause = ("where the update had planned it met: the plant did not do what the model "
+             "predicted (a model error, or the plant's own flight-to-flight scatter: fly one "
+             "input twice to tell; for scatter, a wider limit or a stated violation "
+             "probability on the group)" if planned_met else
+             "the task cannot be flown within this limit as it is (a slower task or a "
+             "wider limit would be needed)")
     return (f"group {group.name!r} violated on {trials} trial{'s' * (trials != 1)} in a "
             f"row, on the last by up "
             f"to {amount:.4g}{unit} at samples {_sample_ranges(samples)} "
-            f"({samples.size / max(N, 1):.0%} of the trial): the task cannot be flown "
-            "within this limit as it is (a slower task or a wider limit would be needed)")
+            f"({samples.size / max(N, 1):.0%} of the trial), {cause}")
 
 
 def _closer_to_limits(view: _TrialView, best: _Best, progress: float) -> bool:
@@ -1075,9 +1083,11 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
                 f"{1 + kb.progress:g} x its), so the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:
+        planned = view.predicted_viol.get(g.name)
         out.warnings.append(violation_warning(
             g, out.violated_for[g.name], view.viol_now[g.name],
-            _violated_samples(g, view, clipped.get(g.name)), view.N))
+            _violated_samples(g, view, clipped.get(g.name)), view.N,
+            planned_met=planned is not None and planned <= 1e-9))
     return out
 
 

@@ -172,3 +172,26 @@ def test_a_held_input_that_does_not_repeat_its_cost_is_released():
     released = [w for w in hist[2].update.warnings if w.startswith("released the hold")]
     assert len(released) == 1 and "trial 0" in released[0] and "9x" in released[0]
     assert not np.array_equal(hist[3].u, hist[0].u)  # learning resumed
+
+
+def test_a_limit_broken_by_the_plants_scatter_is_not_called_infeasible():
+    """The model says y = u, the plant y = u + n_j with fresh noise n_j (std 0.2) on every
+    trial, under a cap y <= 1.1 with the reference at 1: every update plans the cap met
+    (predicted violation 0), the noise breaks it at some samples on every trial. The
+    warning for the group that stays violated says the plan met it and the plant did not
+    do what the model predicted, not that the task cannot be flown within the limit."""
+    N = 20
+    rng = np.random.default_rng(3)
+    plant = CallablePlant(lambda u: Measurement(
+        y=np.asarray(u, float) + 0.2 * rng.standard_normal((N, 1))))
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1e-3, constraints=[SignalBounds("cap", labels=("y0",), upper=1.1)],
+        backoff=None)
+    hist = run_trials(_static(), plant, Reference.full(np.ones((N, 1))), law, trials=5,
+                      x0=[0.0])
+    assert all(r.update.violation_pred["cap"] == 0.0 for r in hist if r.update is not None
+               and r.update.violation_pred)
+    told = [w for r in hist if r.update is not None for w in r.update.warnings]
+    said = [w for w in told if "'cap' violated on" in w]
+    assert said, told
+    assert all("planned it met" in s and "cannot be flown" not in s for s in said), said
