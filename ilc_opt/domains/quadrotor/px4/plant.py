@@ -189,7 +189,7 @@ class PX4SitlPlant:
     log_dir: Path | None = None
     precise_noise: float | None = None
     seed: int = 0
-    phase_wait_s: float = 2.0
+    phase_wait_s: float = 5.0
     stall_retries: int = 3
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
