@@ -197,12 +197,14 @@ def _alias_dir(script: Path) -> Path:
     PX4's start script calls its modules through these aliases, which an installation
     keeps as symbolic links to ``bin/px4``; an installation copied without links holds
     them as plain text files that cannot run ("px4-param: Permission denied", and PX4
-    exits). The links made here are private to this user and process.
+    exits). The links made here are private to this user and process, and removed when
+    the process ends.
     """
     binary = script.parent / "bin" / "px4"
     target = Path(tempfile.gettempdir()) / f"ilc-opt-px4-aliases-{os.getuid()}-{os.getpid()}"
     if not target.is_dir():
         target.mkdir(mode=0o700, exist_ok=True)
+        atexit.register(shutil.rmtree, target, True)
         for alias in (script.parent / "bin").glob("px4-*"):
             if alias.suffix == ".sh":
                 continue
