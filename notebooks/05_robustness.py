@@ -37,9 +37,10 @@
 # Q = (1, 1, 1, 0.1), R = 1e-3, the `auto` QP solver (HPIPM). So the mass sweep, for
 # example, keeps the +15 % inertia and −5 % thrust mismatch and the default gusts.
 # Full mode: 10 trials, 3 seeds (0, 1, 2) per point.
-# `ILC_OPT_NOTEBOOK_SIZE=small` runs 2 trials, one seed, two values per factor on a 0.04 s
-# grid (the task's times cannot be shrunk much: below `time_scale = 0.7` its moves become
-# unflyable), so its numbers differ from those quoted in the text.
+# `ILC_OPT_NOTEBOOK_SIZE=small` runs 2 trials, one seed, two values of two factors (the
+# mass mismatch and the gusts; the noise is swept in the filter study at the end) on a
+# 0.04 s grid (the task's times cannot be shrunk much: below `time_scale = 0.7` its moves
+# become unflyable), so its numbers differ from those quoted in the text.
 #
 # The metric is the **final-trial error norm** at the tracked points (`final_error_norm`,
 # the 2-norm over all point-to-point targets), reported as the median over seeds and the
@@ -47,6 +48,7 @@
 
 # %%
 import time
+from contextlib import ExitStack
 
 import pandas as pd
 from IPython.display import Markdown, display
@@ -63,13 +65,7 @@ LAWS = ["noilc", "constrained"]
 if SMALL:
     FIXED = {"dt": 0.04}
     TRIALS, SEEDS, WORKERS = 2, 1, 2
-    STUDIES = {
-        "mass_scale": [1.0, 1.2],
-        "inertia_scale": [1.0, 1.5],
-        "thrust_scale": [0.9, 1.0],
-        "gust_sigma": [0.0, 0.1],
-        "position_noise": [0.0, 0.02],
-    }
+    STUDIES = {"mass_scale": [1.0, 1.2], "gust_sigma": [0.0, 0.1]}
 else:
     FIXED = {}
     TRIALS, SEEDS, WORKERS = 10, 3, None  # None: one worker per core
@@ -87,8 +83,9 @@ print(f"mode {SIZE!r}: {PROBLEM.name}, fixed {FIXED or 'defaults'}, {TRIALS} tri
 # %% [markdown]
 # ## The sweeps
 #
-# One `run_sweep` per factor: the grid is *factor × law*, times the seeds. All five share
-# one local cluster (`local_client`: one single-threaded worker process per core), so the
+# One `run_sweep` per factor: the grid is *factor × law*, times the seeds. All of them,
+# and the filter study at the end, share one local cluster (`local_client`: one
+# single-threaded worker process per core; opened here, closed in the last cell), so the
 # workers start and warm up once; `run_sweep(..., workers=W)` alone would start its own
 # cluster, and `scheduler="tcp://host:port"` would use a running one. Without
 # `out=` nothing is written to disk; give `out="results/robustness/<factor>"` (and
@@ -99,15 +96,16 @@ print(f"mode {SIZE!r}: {PROBLEM.name}, fixed {FIXED or 'defaults'}, {TRIALS} tri
 # final-trial metrics, their units in `df.attrs["units"]`).
 
 # %%
+cluster = ExitStack()
+client = cluster.enter_context(local_client(WORKERS))
 results, rows = {}, {}
 started = time.perf_counter()
-with local_client(WORKERS) as client:
-    for factor, values in STUDIES.items():
-        t0 = time.perf_counter()
-        res = run_sweep(PROBLEM, {factor: values, "law": LAWS}, seeds=SEEDS, trials=TRIALS,
-                        scheduler=client, settings=FIXED, progress=False)
-        results[factor], rows[factor] = res, res.to_pandas()
-        print(f"{factor:>15}: {len(res.rows)} runs in {time.perf_counter() - t0:5.1f} s")
+for factor, values in STUDIES.items():
+    t0 = time.perf_counter()
+    res = run_sweep(PROBLEM, {factor: values, "law": LAWS}, seeds=SEEDS, trials=TRIALS,
+                    scheduler=client, settings=FIXED, progress=False)
+    results[factor], rows[factor] = res, res.to_pandas()
+    print(f"{factor:>15}: {len(res.rows)} runs in {time.perf_counter() - t0:5.1f} s")
 print(f"all sweeps: {time.perf_counter() - started:.1f} s")
 runs = pd.concat(rows, names=["factor", "run"])
 display(runs.groupby("factor")["status"].value_counts().unstack(fill_value=0))
@@ -224,10 +222,9 @@ viol = {f"final_{m.name}": m.header for m in results["mass_scale"].metrics.of_ki
 # %%
 FILTERS = {"output_filter": ["off", "lowpass", "noise"], "trial_gain": [1.0, 0.3]}
 NOISE = [0.01] if SMALL else [0.005, 0.01, 0.02]
-with local_client(WORKERS) as client:
-    filt = run_sweep(PROBLEM, {"position_noise": NOISE, **FILTERS, "law": ["constrained"]},
-                     seeds=SEEDS, trials=TRIALS, scheduler=client, settings=FIXED,
-                     progress=False)
+filt = run_sweep(PROBLEM, {"position_noise": NOISE, **FILTERS, "law": ["constrained"]},
+                 seeds=SEEDS, trials=TRIALS, scheduler=client, settings=FIXED,
+                 progress=False)
 filtered = filt.to_pandas()
 print(f"{len(filtered)} runs, status {filtered['status'].value_counts().to_dict()}")
 (filtered.groupby(["position_noise", "output_filter", "trial_gain"])
@@ -258,3 +255,6 @@ print(f"{len(filtered)} runs, status {filtered['status'].value_counts().to_dict(
 # different airframe, drag, motor lag), where the 1 Hz filter alone stalled the waypoint
 # error at a 9x reduction, the estimate with the 1 Hz filter reached 12.5x by trial 9 and
 # with the noise-matched filter 14.2x (seed 0; true error 0.035 against 0.026).
+
+# %%
+cluster.close()  # the local cluster of every sweep above

@@ -49,6 +49,19 @@ def example() -> Iterator[Callable[[str], ModuleType]]:
             sys.modules.pop(name, None)
 
 
+@pytest.fixture(scope="session")
+def default_study_run(tmp_path_factory) -> Path:
+    """Three trials of the default study (``problems/opl_inspection.py``, the inspection
+    flight) on its 0.04 s grid, run once by ``ilc-opt run --quiet`` for the tests that read
+    a real results directory: they read it, never write into it."""
+    from ilc_opt.commands.cli import main
+
+    out = tmp_path_factory.mktemp("default_study") / "opl_inspection"
+    assert main(["run", str(REPO_ROOT / "problems" / "opl_inspection.py"), "--trials", "3",
+                 "--set", "dt=0.04", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
 @pytest.fixture
 def double_integrator() -> LinearModel:
     """A sampled double integrator (dt = 0.1 s, position output, no feed-through)."""

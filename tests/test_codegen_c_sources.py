@@ -11,6 +11,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import tomllib
 import warnings
 import xml.etree.ElementTree as ET
@@ -18,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from concurrent_cases import run_selected
 
 from ilc_opt import _codegen
 from ilc_opt.laws import _riccati_c
@@ -81,11 +83,32 @@ def _build(tmp_path: Path, text: str, flags: tuple[str, ...]) -> subprocess.Comp
 WARN_FLAGS = (*_codegen.NATIVE_FLAGS, "-Wall", "-Wextra", "-Werror")
 
 
+def _build_warning_free(text: str) -> subprocess.CompletedProcess:
+    """``text`` built with :data:`WARN_FLAGS` in a directory of its own."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return _build(Path(tmp), text, WARN_FLAGS)
+
+
+@pytest.fixture(scope="module")
+def shipped_builds(request) -> dict[str, subprocess.CompletedProcess]:
+    """The selected files as shipped, built two at a time (:mod:`concurrent_cases`)."""
+    return run_selected(request, "test_c_file_builds_without_warnings", lambda p: p["rel"],
+                        lambda rel: _build_warning_free((PKG / rel).read_text(encoding="utf-8")))
+
+
+@pytest.fixture(scope="module")
+def specialised_builds(request) -> dict[tuple[str, str], subprocess.CompletedProcess]:
+    """The selected specialised texts, built two at a time (:mod:`concurrent_cases`)."""
+    return run_selected(request, "test_specialised_c_texts_build_without_warnings",
+                        lambda p: (p["rel"], p["size"]),
+                        lambda key: _build_warning_free(VARIANTS[key[0]]()[key[1]]))
+
+
 @needs_cc
 @pytest.mark.parametrize("rel", sorted(VARIANTS))
-def test_c_file_builds_without_warnings(rel, tmp_path):
+def test_c_file_builds_without_warnings(rel, shipped_builds):
     """The file as shipped (no sizes fixed: the run-time paths only)."""
-    proc = _build(tmp_path, (PKG / rel).read_text(encoding="utf-8"), WARN_FLAGS)
+    proc = shipped_builds[rel]
     assert proc.returncode == 0, proc.stderr
 
 
@@ -93,9 +116,9 @@ def test_c_file_builds_without_warnings(rel, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("rel, size", [(rel, size) for rel, fun in sorted(VARIANTS.items())
                                        for size in fun()])
-def test_specialised_c_texts_build_without_warnings(rel, size, tmp_path):
+def test_specialised_c_texts_build_without_warnings(rel, size, specialised_builds):
     """The texts compiled with the sizes fixed (3-7 s each for the interior point)."""
-    proc = _build(tmp_path, VARIANTS[rel]()[size], WARN_FLAGS)
+    proc = specialised_builds[rel, size]
     assert proc.returncode == 0, proc.stderr
 
 
@@ -107,11 +130,35 @@ def test_specialised_c_texts_build_without_warnings(rel, size, tmp_path):
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all",
             "-fno-omit-frame-pointer", "-O1")
 ASAN_EXIT, UBSAN_EXIT = 86, 87
-#: the C solvers' test cases: the interior point (its own tests, its cases among the stage
-#: solvers'), the NOILC sweep (against NumPy and the lifted form, its failure, its build)
-CASES = ("tests/qp/test_riccati_ipm.py", "tests/qp/test_riccati_ipm_agreement.py",
-         "tests/laws/test_laws.py", "tests/test_codegen.py")
-SELECT = "riccati_ipm or compiled_riccati or riccati_kernel"
+#: the C solvers' cases run under the sanitizers: every entry point of both files on small
+#: problems, in as few instrumented libraries as cover their paths (each interior-point
+#: library takes ~6 s to build at -O1, most of this test's time). The interior point in
+#: three: the generic one (stage sizes at run time; also on stages beyond 32 and 64
+#: variables, the plain-loop branches), the one for stages of 6 states and 2 inputs (8
+#: variables: the vector paths) and the one for 12 and 2 (14: the plain loops at compiled
+#: sizes, soft rows with their slacks); through them ripm_create/solve/free, the
+#: factorisation's failure, ripm_active and ripm_eqp with and without corrections, and
+#: the backend's guess-then-interior-point path. The NOILC sweep: compiled sizes with and
+#: without S, its failure, and the run-time sizes of the generic library.
+CASES = (
+    "tests/qp/test_riccati_ipm.py::test_specialised_library_equals_the_generic_one[0]",
+    "tests/qp/test_riccati_ipm.py::test_a_non_convex_input_block_fails_with_its_stage_and_"
+    "falls_back",
+    "tests/qp/test_riccati_ipm.py::test_the_interior_points_active_set_reproduces_its_optimum",
+    "tests/qp/test_riccati_ipm.py::test_the_backend_tries_the_last_active_set_first",
+    "tests/qp/test_riccati_ipm.py::test_corrected_guesses_are_accepted_only_at_the_optimum",
+    "tests/qp/test_riccati_ipm.py::test_the_generic_library_takes_the_large_stage_paths_too",
+    "tests/qp/test_riccati_ipm_agreement.py::test_stage_ipm_matches_clarabel_and_piqp_on_"
+    "constrained_cases[0-riccati_ipm]",
+    "tests/qp/test_riccati_ipm_agreement.py::test_stage_ipm_update_refills_the_same_layout"
+    "[riccati_ipm]",
+    "tests/laws/test_laws.py::test_compiled_riccati_equals_numpy_and_lifted",
+    "tests/laws/test_laws.py::test_compiled_riccati_names_the_sample_where_H_is_not_positive_"
+    "definite",
+    "tests/test_codegen.py::test_riccati_kernel_is_built_once_and_falls_back_without_a_compiler",
+)
+#: the interior-point libraries those cases build: the generic one and two specialised
+IPM_LIBRARIES = 3
 
 CANARY = r"""
 #include <stdlib.h>
@@ -154,10 +201,10 @@ def test_c_solvers_run_their_cases_clean_under_asan_and_ubsan(tmp_path):
     """The solver libraries built with ``-fsanitize=address,undefined`` (every UB check
     fatal) and loaded into a Python whose allocator ASan intercepts (``LD_PRELOAD`` of the
     compiler's libasan: the NumPy buffers the C reads and writes get redzones too), running
-    the C solvers' test cases in a subprocess (31 cases, 7 + 5 instrumented libraries;
-    about 90 s of CPU, most of it compiling at -O1: at -O0 it would take half that, but
-    there several cases stop early on a failed assertion and the rest of their solves
-    would go unchecked).
+    a representative subset of the C solvers' test cases in a subprocess (:data:`CASES`:
+    15 cases, 3 + 5 instrumented libraries; about 35 s, most of it compiling at -O1: at
+    -O0 it would take half that, but there several cases stop early on a failed
+    assertion and the rest of their solves would go unchecked).
 
     First the set-up is shown to work (a heap overflow and a signed overflow in a library
     built the same way are caught), then the cases must end without a sanitizer report,
@@ -201,7 +248,7 @@ def test_c_solvers_run_their_cases_clean_under_asan_and_ubsan(tmp_path):
     # --capture=sys: the test's own file descriptor 2 stays stderr, so a UBSan report
     # that ends the process is not lost with the capture
     cmd = [sys.executable, "-m", "pytest", "-p", "sanitize_plugin", "-p", "no:cacheprovider",
-           "-q", "-rN", "--capture=sys", f"--junitxml={junit}", "-k", SELECT, *CASES]
+           "-q", "-rN", "--capture=sys", f"--junitxml={junit}", *CASES]
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     out = proc.stdout + proc.stderr
     assert not _reports(logs), _reports(logs)[-6000:]
@@ -222,7 +269,7 @@ def test_c_solvers_run_their_cases_clean_under_asan_and_ubsan(tmp_path):
         else:
             outcome[name] = "skipped" if "skipped" in kids else "passed"
     ran = [n for n, o in outcome.items() if o in ("passed", "assert")]
-    assert len(ran) >= 25, outcome
+    assert len(ran) == len(outcome) == 15, outcome  # CASES, the parametrised ones expanded
     assert not [n for n, o in outcome.items() if o in ("error", "failure")], outcome
     failed = [n for n, o in outcome.items() if o == "assert"]
     if failed:
@@ -235,6 +282,7 @@ def test_c_solvers_run_their_cases_clean_under_asan_and_ubsan(tmp_path):
     names = [Path(p).name for p in seen["libraries"]]
     for prefix in ("ilc_riccati_ipm_", "ilc_noilc_riccati_"):
         assert any(n.startswith(prefix) for n in names), names
+    assert sum(n.startswith("ilc_riccati_ipm_") for n in names) == IPM_LIBRARIES, names
     for path in seen["libraries"]:
         blob = Path(path).read_bytes()
         assert b"__asan_report_" in blob and b"__ubsan_handle_" in blob, path

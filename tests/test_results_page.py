@@ -8,7 +8,6 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from ilc_opt.commands.cli import main
 from ilc_opt.io.results import ResultStore
 from ilc_opt.problems.problem import build_problem
 
@@ -22,11 +21,10 @@ def page(example) -> ModuleType:
 
 
 @pytest.mark.slow
-def test_the_page_examples_on_a_run_of_the_default_study(page, repo_root, tmp_path, capsys):
+def test_the_page_examples_on_a_run_of_the_default_study(page, repo_root, default_study_run,
+                                                        tmp_path, capsys):
     study = repo_root / "problems" / "opl_inspection.py"
-    out = tmp_path / "opl_inspection"
-    assert main(["run", str(study), "--trials", "3", "--set", "dt=0.04", "--out", str(out),
-                 "--quiet"]) == 0
+    out = default_study_run  # three trials on the 0.04 s grid
     table = page.trial_table(out)
     assert list(table.index) == [0, 1, 2]
     assert "waypoint_error_max [m]" in table and "violation_rotor_limits [rad/s]" in table

@@ -18,6 +18,7 @@ linearised with one mapped Jacobian call; see :meth:`Model.simulate` and
 from __future__ import annotations
 
 import copy
+import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Self
@@ -54,6 +55,38 @@ class Trajectory:
     @property
     def N(self) -> int:
         return self.u.shape[0]
+
+
+#: the per-sample linearisations built in this process (:func:`_linearization`), by the
+#: hash of the serialised step function ``(x, u, w, p) -> [F; h; s]`` and ``(nx, ny)``
+#: (the serialisation holds every operation and constant): building one
+#: differentiates the step and eliminates its common subexpressions (about 6 s for the
+#: closed loop of PX4's cascade, 41 states), which a model built again from the same
+#: equations would otherwise repeat; the oldest is dropped beyond
+#: :data:`_LINEARIZATIONS_KEPT`
+_LINEARIZATIONS: dict[tuple[str, int, int], ca.Function] = {}
+_LINEARIZATIONS_KEPT = 16
+
+
+def _linearization(args: list[ca.SX], out: ca.SX, nx: int, ny: int) -> ca.Function:
+    """The per-sample Jacobian of ``out = [F; h; s]`` (functions of ``args = [x, u, w, p]``)
+    w.r.t. ``[x; u]`` as the blocks A, B, C, D, Cs, Ds (see :meth:`Model._lin_function`):
+    forward- and reverse-mode AD, common subexpressions eliminated, the variant with fewer
+    instructions."""
+    inp = ca.vertcat(args[0], args[1])
+    cse = getattr(ca, "cse", lambda e: e)
+    candidates = [
+        ca.densify(ca.jacobian(out, inp)).T,
+        ca.densify(ca.jtimes(out, inp, ca.DM.eye(out.numel()), True)),
+    ]
+    funs = []
+    for Jt in candidates:
+        Jt = ca.reshape(cse(ca.vec(Jt)), Jt.shape)  # J_t' (nx + nu, nx + ny + ns)
+        blocks = [Jt[:nx, :nx], Jt[nx:, :nx], Jt[:nx, nx:nx + ny], Jt[nx:, nx:nx + ny],
+                  Jt[:nx, nx + ny:], Jt[nx:, nx + ny:]]
+        funs.append(ca.Function("linearization", args, [ca.vec(b) for b in blocks],
+                                ["x", "u", "w", "p"], ["A", "B", "C", "D", "Cs", "Ds"]))
+    return min(funs, key=lambda f: f.n_instructions())
 
 
 def _evaluate_into(fun: ca.Function, ins: Sequence[np.ndarray],
@@ -501,27 +534,20 @@ class Model:
         forward- and reverse-mode AD are built, common subexpressions are eliminated and
         the variant with fewer instructions is kept (reverse mode for the closed-loop
         quadrotor: ~30 % fewer than CasADi's default). The base function is cached under
-        key 0; the map runs on up to 4 threads.
+        key 0, and in the process by the serialised step function (a model built again
+        from the same equations, e.g. each run of a sweep, reuses it); the map runs on up
+        to 4 threads.
         """
         if 0 not in self._lin:
             args = [self.x, self.u, self.w, self.p]
             out = ca.vertcat(self.x_next, self.y, self.signal_expr)
-            inp = ca.vertcat(self.x, self.u)
-            nx, ny = self.nx, self.ny
-            cse = getattr(ca, "cse", lambda e: e)
-            candidates = [
-                ca.densify(ca.jacobian(out, inp)).T,
-                ca.densify(ca.jtimes(out, inp, ca.DM.eye(out.numel()), True)),
-            ]
-            funs = []
-            for Jt in candidates:
-                Jt = ca.reshape(cse(ca.vec(Jt)), Jt.shape)  # J_t' (nx + nu, nx + ny + ns)
-                blocks = [Jt[:nx, :nx], Jt[nx:, :nx], Jt[:nx, nx:nx + ny], Jt[nx:, nx:nx + ny],
-                          Jt[:nx, nx + ny:], Jt[nx:, nx + ny:]]
-                funs.append(ca.Function("linearization", args, [ca.vec(b) for b in blocks],
-                                        ["x", "u", "w", "p"],
-                                        ["A", "B", "C", "D", "Cs", "Ds"]))
-            self._lin[0] = min(funs, key=lambda f: f.n_instructions())
+            step = ca.Function("step", args, [out]).serialize().encode()
+            key = (hashlib.sha256(step).hexdigest(), self.nx, self.ny)
+            if key not in _LINEARIZATIONS:
+                if len(_LINEARIZATIONS) >= _LINEARIZATIONS_KEPT:
+                    del _LINEARIZATIONS[next(iter(_LINEARIZATIONS))]  # the oldest
+                _LINEARIZATIONS[key] = _linearization(args, out, self.nx, self.ny)
+            self._lin[0] = _LINEARIZATIONS[key]
         if N == 0:
             return self._lin[0]
         want = self._codegen(N)

@@ -10,16 +10,14 @@ import dataclasses
 import io
 import json
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-import ilc_opt.io.results as results
-from ilc_opt.commands.cli import main
 from ilc_opt.core.reference import Reference
 from ilc_opt.errors import ValueRangeError
-from ilc_opt.io.results import ResultsError, ResultStore, trial_filename
+from ilc_opt.io.results import ResultsError, ResultStore, trial_filename, trial_row
+from ilc_opt.io.trial_file import record_arrays
 from ilc_opt.io.views import STORED_SERIES
 from ilc_opt.laws.base import LawUpdate
 from ilc_opt.learning.runner import TrialHistory, TrialRecord
@@ -32,18 +30,7 @@ pd = pytest.importorskip("pandas", reason="the table views need pandas (the anal
 xr = pytest.importorskip("xarray", reason="the trajectory views need xarray "
                                           "(the analysis extra)")
 
-REPO = Path(__file__).resolve().parents[2]
-INSPECTION = REPO / "problems" / "opl_inspection.py"
 N, NU, NY, NX, DT = 30, 2, 3, 4, 0.05
-
-
-@pytest.fixture(scope="module")
-def default_run(tmp_path_factory) -> Path:
-    """Three trials of the default study (the inspection flight) on its 0.04 s grid."""
-    out = tmp_path_factory.mktemp("views") / "inspection"
-    assert main(["run", str(INSPECTION), "--trials", "3", "--set", "dt=0.04",
-                 "--out", str(out), "--quiet"]) == 0
-    return out
 
 
 def _record(ref: Reference, j: int, rng: np.random.Generator, **fields) -> TrialRecord:
@@ -153,8 +140,8 @@ def _assert_table_equals_the_summary(store: ResultStore) -> None:
 
 # ------------------------------------------------------------------ the default study
 @pytest.mark.slow
-def test_default_study_trajectories_equal_the_trial_files(default_run):
-    store = ResultStore(default_run)
+def test_default_study_trajectories_equal_the_trial_files(default_study_run):
+    store = ResultStore(default_study_run)
     _assert_trajectories_equal_the_files(store)
     ds = store.to_xarray()
     summary = store.summary()
@@ -173,8 +160,8 @@ def test_default_study_trajectories_equal_the_trial_files(default_run):
 
 
 @pytest.mark.slow
-def test_default_study_table_equals_the_summary(default_run):
-    store = ResultStore(default_run)
+def test_default_study_table_equals_the_summary(default_study_run):
+    store = ResultStore(default_study_run)
     _assert_table_equals_the_summary(store)
     df = store.to_pandas()
     registry = {m["name"]: m["unit"] for m in store.summary()["metrics"]}
@@ -185,12 +172,12 @@ def test_default_study_table_equals_the_summary(default_run):
 
 
 @pytest.mark.slow
-def test_default_study_plot_is_the_figure_the_run_wrote(default_run):
-    store = ResultStore(default_run)
+def test_default_study_plot_is_the_figure_the_run_wrote(default_study_run):
+    store = ResultStore(default_study_run)
     for name in ("error_norms", "outputs", "violations"):
         buf = io.BytesIO()
         store.plot(name).savefig(buf, format="png", dpi=150)
-        assert buf.getvalue() == (default_run / f"{name}.png").read_bytes(), name
+        assert buf.getvalue() == (default_study_run / f"{name}.png").read_bytes(), name
     assert store.plot("estimates") is None  # the run estimated nothing
 
 
@@ -274,15 +261,20 @@ def test_every_trajectory_has_its_trial_file_array():
 
 # ------------------------------------------------------------------ a long run
 @pytest.mark.slow
-def test_a_thousand_trials_open_without_loading_the_trajectories(written, monkeypatch):
-    """1000 trials (the store's writer; the summary rewritten every 100th trial): the
-    table costs the summary only (about 1 MB), the dataset the zip directories of the
-    files, one header per series and its task graph -- a few kB per trial however long
-    the trajectories are (the figures of a 1000-trial run are in the docs)."""
-    monkeypatch.setattr(results, "SUMMARY_EVERY_TRIAL", 10)
+def test_a_thousand_trials_open_without_loading_the_trajectories(written):
+    """1000 trials: the table costs the summary only (about 1 MB), the dataset the zip
+    directories of the files, one header per series and its task graph -- a few kB per
+    trial however long the trajectories are (the figures of a 1000-trial run are in the
+    docs). Trials 4..999 are trial 0 again, in the trial-file format the writer uses
+    (:func:`~ilc_opt.io.trial_file.record_arrays` of the record and its summary row), but
+    written plainly: the writer's two fsyncs per file and its rewrites of the summary are
+    what it guarantees (``test_results.py``), not what the views cost; the manifest claims
+    them at once and the summary is written from the files once, by ``set_status``."""
     record = written.load_record(0)
+    written.claim([trial_filename(j) for j in range(4, 1000)])
     for j in range(4, 1000):
-        written.save_trial(dataclasses.replace(record, trial=j))
+        again = dataclasses.replace(record, trial=j)
+        np.savez(written.trial_path(j), **record_arrays(again, trial_row(again)))
     written.set_status("completed")
     store = ResultStore(written.directory)
     store.to_pandas(), store.to_xarray()  # imports and caches outside the measurement

@@ -73,6 +73,22 @@ def test_problem_builds_and_runs(path):
     assert np.isfinite(row["error_norm"])
 
 
+#: the problems run reduced above that also run at their own defaults (all but the PX4
+#: ones, whose defaults fly SITL: their reduced settings are the offline ones)
+AT_DEFAULTS = [p for p in PROBLEM_FILES
+               if p.stem in REDUCED and _defaults(p).get("plant") != "sitl"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", AT_DEFAULTS, ids=[p.stem for p in AT_DEFAULTS])
+def test_a_reduced_problem_also_runs_at_its_defaults(path):
+    """Two trials at the problem file's own grid and horizon (every other problem ran at
+    its defaults above)."""
+    hist = build_problem(path, trials=2).run(2)
+    assert hist.status == "completed", hist.message
+    assert len(hist) == 2 and np.all(np.isfinite(hist.error_norms))
+
+
 def test_docking_learns_to_dock():
     """Dock position error and dock speed fall below 5 cm and 5 cm/s within 3 trials."""
     problem = build_problem(ROOT / "problems" / "docking.py", trials=3)

@@ -241,12 +241,9 @@ def test_corrected_guesses_are_accepted_only_at_the_optimum():
     assert accepted >= 1
 
 
-@pytest.mark.parametrize("nx, nu", [(31, 5), (66, 3)])
-def test_large_stages_take_the_plain_loop_paths_and_reach_clarabels_optimum(nx, nu):
-    """Stages of 36 and 69 variables: beyond the vector-register paths of the factorisation
-    (up to 32) and of the masked Cholesky (up to 64), on a QP whose input boxes and rate
-    rows bind. The interior point alone and the default path (guess, then interior point)
-    reach Clarabel's optimum."""
+def _large_stage_qp(nx, nu):
+    """A QP of 12 stages of ``nx`` states and ``nu`` inputs whose input boxes and rate rows
+    bind, and tight Clarabel's solution of it."""
     from ilc_opt import LTV
     from ilc_opt.core.constraints import InputRate
     from ilc_opt.core.weights import expand_weight
@@ -262,10 +259,38 @@ def test_large_stages_take_the_plain_loop_paths_and_reach_clarabels_optimum(nx, 
     qp = NormOptimalQP(ltv, groups)
     qp.fill(ltv, e, u, Q, R)
     ref = _solve(qp, "clarabel", **CLARABEL_TIGHT)
-    J = qp.objective(ref.x)
     assert np.count_nonzero(np.abs(ref.y[N * nx:]) > 1e-6) >= 4  # rows bind
+    return qp, ref
+
+
+def _reaches(qp, ref, x, name):
+    J = qp.objective(ref.x)
+    assert abs(qp.objective(x) - J) <= 1e-8 * abs(J), name
+    du, du_ref = qp.split(x).du, qp.split(ref.x).du
+    assert np.linalg.norm(du - du_ref) <= 1e-6 * np.linalg.norm(du_ref), name
+
+
+@pytest.mark.parametrize("nx, nu", [(31, 5), (66, 3)])
+def test_large_stages_take_the_plain_loop_paths_and_reach_clarabels_optimum(nx, nu):
+    """Stages of 36 and 69 variables: beyond the vector-register paths of the factorisation
+    (up to 32) and of the masked Cholesky (up to 64), on a QP whose input boxes and rate
+    rows bind. The interior point alone and the default path (guess, then interior point)
+    reach Clarabel's optimum."""
+    qp, ref = _large_stage_qp(nx, nu)
     for name in ("riccati_ipm/ipm", "riccati_ipm"):
-        res = _solve(qp, name)
-        assert abs(qp.objective(res.x) - J) <= 1e-8 * abs(J), name
-        du, du_ref = qp.split(res.x).du, qp.split(ref.x).du
-        assert np.linalg.norm(du - du_ref) <= 1e-6 * np.linalg.norm(du_ref), name
+        _reaches(qp, ref, _solve(qp, name).x, name)
+
+
+@pytest.mark.parametrize("nx, nu", [(31, 5), (66, 3)])
+def test_the_generic_library_takes_the_large_stage_paths_too(nx, nu):
+    """The same QPs in the library compiled for no stage size: the stage size is a
+    run-time argument there, so the same branches (beyond 32 and 64 variables) are taken
+    and reach Clarabel's optimum. (The sanitizer run checks these branches here, in the
+    library it builds anyway, instead of building the two large specialised ones.)"""
+    qp, ref = _large_stage_qp(nx, nu)
+    layout = OcpLayout(qp)
+    ocp = layout.new_ocp()
+    layout.fill(ocp, qp)
+    code, _, _ = RiccatiIpm(ocp, specialise=False).solve(**TOLS)
+    assert code == 0
+    _reaches(qp, ref, layout.extract(ocp, qp)[0], "generic")

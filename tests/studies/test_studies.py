@@ -5,7 +5,7 @@ converge monotonically without noise and beat the PID baseline; P-type with the 
 gains and no lead diverges; the optimal gradient step is monotone where a fixed step above
 2/||G||^2 is not. Point-to-point (thesis 6.2-6.3, ``problems/p2p_six_points.py``): the
 point-to-point laws reach a much lower error at the six targets than the standard laws.
-Every problem file builds and runs two trials.
+(Every problem file builds and runs two trials: ``tests/problems/test_problem_files.py``.)
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from ilc_opt.problems.problem import build_problem, load_problem_module
 REPO = Path(__file__).resolve().parents[2]
 ATTITUDE = REPO / "problems" / "attitude_sine_step.py"
 P2P = REPO / "problems" / "p2p_six_points.py"
-PROBLEM_FILES = sorted((REPO / "problems").glob("*.py"))
 
 
 def run(path: Path, **settings):
@@ -39,21 +38,6 @@ def nominal_ltv(p):
     traj = p.model.simulate(p.x0, np.zeros((N, p.model.nu)),
                             w=p.model.exog(p.model_exog, N))
     return p.model.linearize(traj)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("path", PROBLEM_FILES, ids=lambda f: f.stem)
-def test_every_problem_file_builds_and_runs_two_trials(path):
-    if path.stem == "px4_binding_motors":
-        pytest.skip("its second safeguarded update takes 11 min against the model on 2 "
-                    "cores: open, see the PX4 issue's note")
-    defaults = dict(getattr(load_problem_module(path), "DEFAULTS", {}) or {})
-    # PX4 problems against the model of PX4's cascade (the px4 tests fly SITL)
-    offline = {"plant": "model", "variant": "short"} if defaults.get("plant") == "sitl" else {}
-    p, h = run(path, trials=2, **offline)
-    assert p.description
-    assert h.status == "completed", h.message
-    assert len(h) == 2 and np.all(np.isfinite(h.error_norms))
 
 
 # ------------------------------------------------------------------ attitude rig
