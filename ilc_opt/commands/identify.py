@@ -43,12 +43,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .loading import load_problem
 
     path = resolve_problem(args.problem)
+    reading = log_reading(args)
     inputs = {**{f"the trial log {t}": t for t in args.trial}, "the problem file": path,
-              "the applied input": args.applied, "the flight record": args.flight}
+              "the applied input": reading.applied, "the flight record": reading.flight}
     check_not_input(args.out, inputs, option="--out")
     check_output_file(args.out, "--out")
     problem = load_problem(path, parse_settings(args.settings))
-    fit = identify_from_logs(problem, args.trial, fmt=args.format, **log_reading(args))
+    fit = identify_from_logs(problem, args.trial, reading)
     reasons = {u.label: u.reason for u in fit.unidentified}
     for lab, v, sd, pr in zip(fit.labels, fit.values, fit.std, fit.prior, strict=True):
         how = f"kept at its prior: {reasons[lab]}" if lab in reasons else f"± {sd:.3g}"

@@ -20,7 +20,10 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ..io.logs.reading import LogReading
 
 __all__ = ["add_update_parser", "cmd_update", "add_log_reading_options", "log_reading",
            "finite_float"]
@@ -59,12 +62,15 @@ def add_log_reading_options(parser: argparse.ArgumentParser) -> None:
                         help="log time of the trial's first sample (default: see the docs)")
 
 
-def log_reading(args: argparse.Namespace) -> dict[str, Any]:
-    """The reading options of :func:`add_log_reading_options` as keyword arguments of
-    :func:`ilc_opt.io.logs.update.read_trial` and :func:`~ilc_opt.io.logs.update.flight_timing`."""
-    return {"column_map": args.map, "preset": args.preset, "time_unit": args.time_unit,
-            "jitter_tol": args.jitter_tol, "start": args.start, "applied": args.applied,
-            "flight": args.flight}
+def log_reading(args: argparse.Namespace) -> LogReading:
+    """The reading options of :func:`add_log_reading_options` as the one record
+    :func:`ilc_opt.io.logs.update.update_from_log` and
+    :func:`ilc_opt.io.logs.identify.identify_from_logs` take."""
+    from ..io.logs.reading import LogReading
+
+    return LogReading(fmt=args.format, column_map=tuple(args.map), preset=args.preset,
+                      time_unit=args.time_unit, jitter_tol=args.jitter_tol, start=args.start,
+                      applied=args.applied, flight=args.flight)
 
 
 def add_update_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -97,8 +103,8 @@ def cmd_update(args: argparse.Namespace) -> int:
     path = resolve_problem(args.problem)
     problem = load_problem(path, parse_settings(args.settings))
     update_from_log(
-        problem, args.trial, args.out, exports=args.export, fmt=args.format,
-        **log_reading(args), check_limits=args.check_limits,
+        problem, args.trial, args.out, log_reading(args), exports=args.export,
+        check_limits=args.check_limits,
         signal_source="model" if args.model_signals else "measured",
         report=lambda line: print(line, flush=True),
         warn=lambda w: print(f"ilc-opt: warning: {w}", file=sys.stderr),

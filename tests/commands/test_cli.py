@@ -104,6 +104,7 @@ def test_update_takes_one_path_and_writes_the_documented_next_input_file(tmp_pat
     it reads back as ``--applied`` bit for bit, whatever ``--out`` is called."""
     from ilc_opt.commands.cli import main
     from ilc_opt.io.logs.csv_log import read_csv_series
+    from ilc_opt.io.logs.reading import LogReading
     from ilc_opt.io.logs.update import read_trial, update_from_log
     from ilc_opt.problems.problem import build_problem
 
@@ -134,7 +135,7 @@ def test_update_takes_one_path_and_writes_the_documented_next_input_file(tmp_pat
     lib = update_from_log(build_problem(LTI, noise=0.0), log, None)
     col = read_csv_series(tmp_path / "bare.csv")
     np.testing.assert_array_equal(col["f"].v, lib.next_trial.u_next[:, 0])
-    again = read_trial(log, problem, applied=tmp_path / "bare.csv")
+    again = read_trial(log, problem, LogReading(applied=tmp_path / "bare.csv"))
     np.testing.assert_array_equal(again.u, lib.next_trial.u_next)
 
 

@@ -26,6 +26,7 @@ from hypothesis import strategies as st
 from ilc_opt import Reference, SimulatedPlant, run_trials
 from ilc_opt.errors import IlcError, ValueRangeError
 from ilc_opt.io.logs.csv_log import read_csv_series
+from ilc_opt.io.logs.reading import LogReading
 from ilc_opt.io.logs.update import read_trial
 from ilc_opt.problems.problem import build_problem
 
@@ -102,7 +103,7 @@ def test_fly_refuses_a_non_finite_number(tmp_path, cli, option):
 def test_the_api_refuses_a_non_finite_start(tmp_path, lti_trial):
     log = write_log(tmp_path / "log.csv", lti_trial)
     with pytest.raises(ValueRangeError, match="start nan: the log time of sample 0"):
-        read_trial(log, build_problem(LTI), start=float("nan"))
+        read_trial(log, build_problem(LTI), LogReading(start=float("nan")))
 
 
 # ------------------------------------------------------------------ item 7: the plant

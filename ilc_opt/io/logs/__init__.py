@@ -8,6 +8,8 @@
   exports read back);
 * :mod:`.export` -- the next input and its prediction as CSV (the one writer of the
   ``ilc-opt update --out`` file), ``.npz`` or a ROS 2 bag;
+* :mod:`.reading` -- :class:`LogReading`, how to read a log (the options ``ilc-opt update``
+  and ``ilc-opt identify`` share);
 * :mod:`.update` -- read any log, learn, predict, check limits; :func:`update_from_log` is
   the whole of ``ilc-opt update``.
 
@@ -16,6 +18,7 @@ The optional log libraries are imported only when a reader needs them
 """
 
 from .export import NextTrial, export_next, read_export
+from .reading import LogReading
 from .trial_log import Series, TrialData, TrialLayout, assemble_trial, resample
 from .update import (
     LogUpdate,
@@ -26,6 +29,7 @@ from .update import (
     update_from_log,
 )
 
-__all__ = ["NextTrial", "export_next", "read_export", "Series", "TrialData", "TrialLayout",
-           "assemble_trial", "resample", "complete_controller_states", "learn_from_trial",
-           "predicted_violations", "read_trial", "LogUpdate", "update_from_log"]
+__all__ = ["NextTrial", "export_next", "read_export", "LogReading", "Series", "TrialData",
+           "TrialLayout", "assemble_trial", "resample", "complete_controller_states",
+           "learn_from_trial", "predicted_violations", "read_trial", "LogUpdate",
+           "update_from_log"]

@@ -29,20 +29,19 @@ from ...estimation import (
     fit_trial,
 )
 from .._atomic import atomic_write_text
+from .reading import LogReading
 from .update import flight_timing, read_trial
 
 __all__ = ["identify_from_logs", "write_parameters"]
 
 
-def identify_from_logs(problem: Any, logs: Sequence[str | Path], *,
-                       fmt: str | None = None, **reading: Any) -> ParameterFit:
+def identify_from_logs(problem: Any, logs: Sequence[str | Path],
+                       reading: LogReading | None = None) -> ParameterFit:
     """Fit ``problem.estimation``'s parameters to the logged trials ``logs`` (oldest
     first; all of them are used, whatever the estimation's ``window``).
 
-    ``reading`` are the keyword options of :func:`~ilc_opt.io.logs.update.read_trial`
-    (``column_map``, ``preset``, ``time_unit``, ``jitter_tol``) plus ``start``,
-    ``applied`` and ``flight`` of :func:`~ilc_opt.io.logs.update.flight_timing`, applied to
-    every log.
+    ``reading`` says how to read every log (:class:`~ilc_opt.io.logs.reading.LogReading`,
+    as ``ilc-opt update`` reads its log; default: everything from the log).
 
     Raises
     ------
@@ -57,13 +56,13 @@ def identify_from_logs(problem: Any, logs: Sequence[str | Path], *,
                               "--set estimate=params)")
     if not logs:
         raise ValueRangeError("identify: give at least one --trial LOG")
-    start, applied, flight = (reading.pop(k, None) for k in ("start", "applied", "flight"))
+    reading = reading or LogReading()
     x0 = problem.x0 if problem.x0 is not None else np.zeros(model.nx)
     fits: list[FitTrial] = []
     for log in logs:
-        timing = flight_timing(log, fmt=fmt, flight=flight, start=start, applied=applied)
-        trial = read_trial(log, problem, fmt=fmt, start=timing.start,
-                           applied=timing.applied, **reading)
+        timing = flight_timing(log, reading)
+        trial = read_trial(log, problem, replace(reading, start=timing.start,
+                                                 applied=timing.applied))
         # x_0..x_{N-1} only: a log's x_N is held from x_{N-1}, which no dynamics produce
         x = None if trial.x is None else trial.x[:trial.N]
         fits.append(fit_trial(model, trial.u, trial.y, x0=x0,

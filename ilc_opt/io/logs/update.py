@@ -31,6 +31,7 @@ from ...learning.learn import LearnResult, learn_step
 from .._atomic import check_output_file, check_outputs
 from .export import NextTrial, export_format, export_next
 from .flight_record import read_flight_record, record_beside
+from .reading import LogReading
 from .trial_log import TrialData, TrialLayout, assemble_trial, parse_column_map
 
 __all__ = ["trial_format", "read_trial", "complete_controller_states", "learn_from_trial",
@@ -62,40 +63,37 @@ def _preset(name: str | None, layout: TrialLayout, problem: Any) -> Any:
 def read_trial(
     path: str | Path,
     problem: Any,
+    reading: LogReading | None = None,
     *,
-    fmt: str | None = None,
-    column_map: Sequence[str] | Mapping[str, str] | None = None,
-    preset: str | None = None,
-    time_unit: str = "s",
-    jitter_tol: float | None = None,
-    start: float | None = None,
-    applied: str | Path | np.ndarray | None = None,
     trial: int | None = None,
 ) -> TrialData:
-    """Read a logged trial of ``problem`` in any supported format.
+    """Read a logged trial of ``problem`` in any supported format, as ``reading`` says
+    (:class:`~ilc_opt.io.logs.reading.LogReading`; default: everything from the log).
 
-    ``applied`` is the input flown in the trial when the log lacks it: an ``(N, nu)`` array
-    or a CSV with the input labels (e.g. the ``update`` export the trial flew).
-    ``time_unit`` applies to CSV logs (ULog stamps are microseconds, bags nanoseconds).
+    ``reading.flight`` is not read here: :func:`flight_timing` finds ``start`` and
+    ``applied`` from the flight record, as :func:`update_from_log` does. ``trial`` is the
+    trial's number, kept with the data.
     """
     from .csv_log import read_csv_inputs, read_csv_series
 
+    reading = reading or LogReading()
+    applied, start = reading.applied, reading.start
     layout = TrialLayout.from_problem(problem)
-    cmap = parse_column_map(column_map)
-    fmt = fmt or trial_format(path)
+    cmap = parse_column_map(reading.column_map)
+    fmt = reading.fmt or trial_format(path)
     u_applied = None
     if applied is not None and not isinstance(applied, np.ndarray):
         u_applied = read_csv_inputs(applied, layout.input_labels, "--applied",
                                     units=problem_units(problem))
     elif applied is not None:
         u_applied = np.asarray(applied, dtype=float)
-    pre = _preset(preset, layout, problem)
+    pre = _preset(reading.preset, layout, problem)
     if fmt == "csv":
         # only the columns the trial can use are numbers; a preset may use any column
         used = None if pre is not None else {
             *layout.input_labels, *layout.output_labels, *layout.state_labels,
             *layout.signal_labels, *(src.removeprefix("-") for src in cmap.values())}
-        series = read_csv_series(path, time_unit=time_unit, columns=used,
+        series = read_csv_series(path, time_unit=reading.time_unit, columns=used,
                                  units=problem_units(problem))
         start = 0.0 if start is None else start  # sample 0 at the first stamp
     elif fmt == "ulog":
@@ -113,7 +111,7 @@ def read_trial(
             series = {**series, **pre(series)}
         except IlcError as exc:  # the preset knows the topics, not the file
             raise type(exc)(f"trial log {str(path)!r}: {exc}") from None
-    data = assemble_trial(series, layout, cmap, start=start, jitter_tol=jitter_tol,
+    data = assemble_trial(series, layout, cmap, start=start, jitter_tol=reading.jitter_tol,
                           applied_input=u_applied, extras=getattr(pre, "extras", ()),
                           source=str(path), trial=trial)
     return complete_controller_states(problem, data)
@@ -247,19 +245,12 @@ class FlightTiming:
     record: Path | None = None
 
 
-def flight_timing(
-    log: str | Path,
-    *,
-    fmt: str | None = None,
-    flight: str | Path | None = None,
-    start: float | None = None,
-    applied: str | Path | np.ndarray | None = None,
-) -> FlightTiming:
+def flight_timing(log: str | Path, reading: LogReading | None = None) -> FlightTiming:
     """Sample 0 and the input flown of a logged trial, from its flight record if it has one.
 
     A flight record (``ilc-opt fly --record``, the PX4 plant's ``flight_NNN.json``) dates a
     ULog: sample 0 at its ``t0_us`` on the vehicle clock, the input flown in the file beside
-    it. ``flight`` names the record; without it a ULog given neither ``start`` nor
+    it. ``reading.flight`` names the record; without it a ULog given neither ``start`` nor
     ``applied`` uses ``NAME.json`` beside ``NAME.ulg`` when there is one. An explicit
     ``start`` or ``applied`` takes precedence over the record's.
 
@@ -268,8 +259,10 @@ def flight_timing(
     ValueRangeError
         A record given for a log that is not a ULog, or a record that cannot be read.
     """
-    fmt = fmt or trial_format(log)
-    record = None if flight is None else Path(flight)
+    reading = reading or LogReading()
+    start, applied = reading.start, reading.applied
+    fmt = reading.fmt or trial_format(log)
+    record = None if reading.flight is None else Path(reading.flight)
     if record is None and fmt == "ulog" and start is None and applied is None:
         record = record_beside(log)
     if record is None:
@@ -332,16 +325,9 @@ def update_from_log(
     problem: Any,
     log: str | Path,
     out: str | Path | None,
+    reading: LogReading | None = None,
     *,
     exports: Sequence[str | Path] = (),
-    fmt: str | None = None,
-    column_map: Sequence[str] | Mapping[str, str] | None = None,
-    preset: str | None = None,
-    time_unit: str = "s",
-    jitter_tol: float | None = None,
-    start: float | None = None,
-    applied: str | Path | np.ndarray | None = None,
-    flight: str | Path | None = None,
     check_limits: bool = False,
     signal_source: str = "measured",
     report: Callable[[str], None] | None = None,
@@ -359,9 +345,9 @@ def update_from_log(
     directory). ``report`` receives one line per step (what was read, the solve, the files
     written), ``warn`` the law's warnings; both default to nothing.
 
-    The reading options are those of :func:`read_trial`; ``signal_source="model"`` is the
-    opt-in of :func:`learn_from_trial` to take the auxiliary signals the log lacks from
-    the model.
+    ``reading`` says how to read the log (:class:`~ilc_opt.io.logs.reading.LogReading`,
+    default: everything from the log); ``signal_source="model"`` is the opt-in of
+    :func:`learn_from_trial` to take the auxiliary signals the log lacks from the model.
 
     Before anything is read, every output is checked (:func:`ilc_opt.io._atomic.check_outputs`)
     against every input -- the log, the input flown and the flight record as resolved
@@ -371,7 +357,8 @@ def update_from_log(
     one of them would fail.
     """
     say = report or (lambda line: None)
-    timing = flight_timing(log, fmt=fmt, flight=flight, start=start, applied=applied)
+    reading = reading or LogReading()
+    timing = flight_timing(log, reading)
     outputs = ([("--out", out)] if out is not None else []) + [("--export", e)
                                                                for e in exports]
     applied_file = None if isinstance(timing.applied, np.ndarray) else timing.applied
@@ -382,9 +369,8 @@ def update_from_log(
     if timing.record is not None:
         say(f"flight record {timing.record}: sample 0 at {timing.start:.6f} s of the log, "
             f"input from {timing.applied}")
-    trial = read_trial(log, problem, fmt=fmt, column_map=column_map, preset=preset,
-                       time_unit=time_unit, jitter_tol=jitter_tol, start=timing.start,
-                       applied=timing.applied)
+    trial = read_trial(log, problem, replace(reading, start=timing.start,
+                                             applied=timing.applied))
     say(f"read {log}: {trial.N} samples; linearisation: {trial.linearisation} "
         f"({trial.reason})")
     nt, res = learn_from_trial(problem, trial, signal_source=signal_source)

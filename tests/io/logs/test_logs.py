@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 from ilc_opt._json import json_safe
 from ilc_opt.errors import ConstraintError, LabelError, ValueRangeError
 from ilc_opt.io.logs.export import export_next, read_export
+from ilc_opt.io.logs.reading import LogReading
 from ilc_opt.io.logs.trial_log import Series, TrialLayout, assemble_trial, resample
 from ilc_opt.io.logs.update import learn_from_trial, predicted_violations, read_trial
 from ilc_opt.problems.problem import build_problem, load_problem_module
@@ -142,8 +143,8 @@ def test_jittered_microsecond_csv_gives_the_clean_trial_and_next_input(study, tm
     jittered = tmp_path / "jittered.csv"
     _write_csv(jittered, stamps.astype(np.int64), cols, lambda s: str(int(s)))
 
-    a = read_trial(clean, problem, column_map=cmap)
-    b = read_trial(jittered, problem, column_map=cmap, time_unit="us")
+    a = read_trial(clean, problem, LogReading(column_map=cmap))
+    b = read_trial(jittered, problem, LogReading(column_map=cmap, time_unit="us"))
     assert a.linearisation == b.linearisation == "logged states"
     for name in ("u", "y", "x"):
         ref, got = getattr(a, name), getattr(b, name)
@@ -210,7 +211,8 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
     problem, u, meas = study
     ulg = tmp_path / "flight.ulg"
     start = _px4_ulog(ulg, problem, u, meas, np.random.default_rng(3))
-    trial = read_trial(ulg, problem, preset="px4", column_map=ILC_MAP, start=start, trial=3)
+    trial = read_trial(ulg, problem, LogReading(preset="px4", column_map=ILC_MAP, start=start),
+                       trial=3)
     assert trial.linearisation == "logged states", trial.reason
     assert set(trial.resampling.values()) == {"aligned"}
 
@@ -243,8 +245,8 @@ def test_px4_ulog_round_trip_recovers_the_trial_and_exports_read_back(study, tmp
         assert md["version"] and md["settings"]["mass_scale"] == 1.10
         assert md["solve"]["status"] in ("success", "solved")
     # the exported CSV is the --applied input of the next flight
-    again = read_trial(ulg, problem, preset="px4", applied=tmp_path / "next.csv",
-                       start=start)
+    again = read_trial(ulg, problem, LogReading(preset="px4", applied=tmp_path / "next.csv",
+                                                start=start))
     np.testing.assert_array_equal(again.u, nt.u_next)
     assert again.resampling["v_U1"] == "given"
 
@@ -256,7 +258,7 @@ def test_check_limits_flags_a_prediction_off_the_conductor_tube(study, tmp_path)
     _write_csv(log, problem.dt * np.arange(problem.reference.N + 1), cols,
                lambda s: f"{s:.6f}")
     problem.law.reset()
-    nt, _ = learn_from_trial(problem, read_trial(log, problem, column_map=cmap))
+    nt, _ = learn_from_trial(problem, read_trial(log, problem, LogReading(column_map=cmap)))
     assert predicted_violations(problem, nt) == {}
     moved = dict(nt.predicted, y=nt.predicted["y"] + 0.5)
     bad = predicted_violations(problem, type(nt)(nt.time, nt.input_labels, nt.u_next, moved))
@@ -315,7 +317,7 @@ def test_ros2_bag_round_trip_with_header_stamps_and_receive_times(study, tmp_pat
     cmap += [f"{lab}=/ilc/input.data[{i}]" for i, lab in enumerate(ins)]
     cmap += [f"{c}=/odom.pose.pose.position.{c}" for c in ("x", "y", "z")]
     cmap += ["psi=/state.data[2]"]
-    trial = read_trial(bag, problem, column_map=cmap)
+    trial = read_trial(bag, problem, LogReading(column_map=cmap))
     assert trial.linearisation == "logged states"
     assert set(trial.resampling.values()) == {"aligned"}
     np.testing.assert_array_equal(trial.u, u)
@@ -404,7 +406,7 @@ def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(stu
     ins = problem.model.input_labels
     cmap = [f"{lab}=/ilc/input.data[{i}]" for i, lab in enumerate(ins)]
     cmap += [f"U{i + 1}=/ilc/wrench.data[{i}]" for i in range(4)]
-    trial = read_trial(bag, problem, preset="ros_enu", column_map=cmap, trial=3)
+    trial = read_trial(bag, problem, LogReading(preset="ros_enu", column_map=cmap), trial=3)
     assert trial.linearisation == "logged states", trial.reason
     np.testing.assert_allclose(trial.x, x, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(trial.u, u)
@@ -414,7 +416,7 @@ def test_ros_enu_bag_round_trip_gives_the_ned_trial_and_the_clean_next_input(stu
     csv = tmp_path / "ned.csv"
     _write_csv(csv, dt * np.arange(N + 1), cols, lambda s: f"{s:.6f}")
     problem.law.reset()
-    ref, _ = learn_from_trial(problem, read_trial(csv, problem, column_map=cmap_csv))
+    ref, _ = learn_from_trial(problem, read_trial(csv, problem, LogReading(column_map=cmap_csv)))
     problem.law.reset()
     nt, _ = learn_from_trial(problem, trial)
     assert np.linalg.norm(nt.u_next - ref.u_next) <= 1e-6 * np.linalg.norm(ref.u_next)
@@ -513,7 +515,7 @@ def test_pid_controller_states_are_reconstructed_from_the_logged_plant_states(tm
     cmap = {lab: f"meas_{lab}" for lab in outs} | {lab: f"state_{lab}" for lab in plant_states}
     log = tmp_path / "rig.csv"
     _write_csv(log, problem.dt * np.arange(N + 1), cols, lambda s: f"{s:.6f}")
-    trial = read_trial(log, problem, column_map=cmap)
+    trial = read_trial(log, problem, LogReading(column_map=cmap))
     assert trial.linearisation == "logged states"
     assert "ctrl_z0" in trial.reason and "reconstructed" in trial.reason
     # the plant's own integrator states, recovered from its logged attitude alone
