@@ -225,7 +225,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if callable(attach):  # a plant that keeps files of its own (flight logs)
             attach(store.directory, store.claim)
         return _run_trials(args, problem, store, trials, history, registry,
-                           rebuild=lambda s: build_problem(path, **{**settings, "time_scale": s}))
+                           rebuild=lambda s: build_problem(path, **{**settings, "time_scale": s}),
+                           prechecked=True)
 
 
 def _run_learn_slow(args: argparse.Namespace, path: Path, settings: dict, problem, out: Path,
@@ -351,13 +352,15 @@ class _SigintLatch:
 
 
 def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
-                registry: MetricRegistry, rebuild=None, prefix: str = "") -> int:
+                registry: MetricRegistry, rebuild=None, prefix: str = "",
+                prechecked: bool = False) -> int:
     """Run the trials into the locked ``store``; record how the run ended, whatever ends it.
 
     When limit groups stayed violated (:func:`ilc_opt.problems.feasibility.persistently_violated`)
     and the problem has a ``time_scale`` setting, the time scale at which the model meets
     them (``rebuild(s)``: the problem at scale ``s``) is added to the message, which
-    ``summary.json`` keeps. ``prefix`` starts every progress line."""
+    ``summary.json`` keeps. ``prefix`` starts every progress line; ``prechecked``: the
+    first update was checked before anything was written (it is not checked again)."""
     from ..io.metrics import trial_metrics
     from ..plots.report import plot_files
 
@@ -376,7 +379,8 @@ def _run_trials(args: argparse.Namespace, problem, store, trials: int, history,
 
     try:
         with sigint:
-            history = problem.run(trials, history=history, callback=on_trial)
+            history = problem.run(trials, history=history, callback=on_trial,
+                                  prechecked=prechecked)
     except KeyboardInterrupt:
         done = len(store.trial_files())
         store.set_status("interrupted", f"interrupted by the user after {done} trial(s)")

@@ -16,7 +16,8 @@ is no configuration error: it is left for the real trials to report.
 
 :func:`ilc_opt.learning.runner.run_trials` runs it before its first trial, and
 :func:`ilc_opt.problems.problem.check_problem` (the command line's check, before any file
-is written) runs the same function.
+is written) runs the same function; ``ilc-opt run`` runs it once, there, and tells
+``run_trials`` so (``prechecked=True``).
 """
 
 from __future__ import annotations

@@ -373,6 +373,7 @@ def run_trials(
     estimation: Estimation | None = None,
     saturation: Sequence[Saturation] = (),
     resolved: LawUpdate | None = None,
+    prechecked: bool = False,
 ) -> TrialHistory:
     """Run ``trials`` ILC trials and return their history.
 
@@ -416,6 +417,10 @@ def run_trials(
     resolved : the last update of ``history`` solved again (``law.resolve()`` after
         ``law.set_constraint``): it replaces that trial's update, so its ``u_next`` is the
         input the next trial flies (:func:`ilc_opt.learning.resolved.carry_resolved`).
+    prechecked : the caller has run the check before the first trial on this law,
+        reference, model, ``u0`` and ``x0`` already, so it is not run again (``ilc-opt
+        run``, which runs it before it writes anything:
+        :func:`ilc_opt.problems.problem.check_problem` with ``dry_update``).
 
     A constrained law that keeps to its best trial (:class:`~ilc_opt.core.safety.KeepBest`)
     and ends the run holding the best input leaves the status ``"held"``, the message
@@ -469,7 +474,7 @@ def run_trials(
         x0 = np.zeros(model.nx)
     check_measured_signals(model, getattr(law, "constraints", ()), plant=plant,
                            signal_source=signal_source)
-    if len(history.records) < trials:
+    if len(history.records) < trials and not prechecked:
         check_first_update(law, reference, model=model, ltv=ltv, u0=u0, x0=x0,
                            model_exog=model_exog)
     if estimation is not None and model is None:

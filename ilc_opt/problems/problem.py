@@ -270,6 +270,7 @@ class Problem:
         callback: Callable[[TrialRecord, TrialHistory], None] | None = None,
         divergence_factor: float = 1e3,
         resolved: LawUpdate | None = None,
+        prechecked: bool = False,
     ) -> TrialHistory:
         """Run the problem's trials (default ``self.trials``) with
         :func:`ilc_opt.learning.runner.run_trials` after :func:`check_problem`.
@@ -282,7 +283,10 @@ class Problem:
         unknown label or exogenous inputs of another length than the reference raise
         here instead of failing trial 0 on the plant. A learned input that collapses at
         the end of the trial is warned about once, after the last trial
-        (:meth:`input_tail_warning`, an :class:`~ilc_opt.errors.IlcWarning`)."""
+        (:meth:`input_tail_warning`, an :class:`~ilc_opt.errors.IlcWarning`).
+        ``prechecked``: that update has been checked already (``check_problem(...,
+        dry_update=True)``, as ``ilc-opt run`` does before it writes anything), so
+        :func:`~ilc_opt.learning.runner.run_trials` does not compute it again."""
         check_problem(self, trials)
         history = run_trials(
             self.model, self.plant, self.reference, self.law,
@@ -291,6 +295,7 @@ class Problem:
             divergence_factor=divergence_factor, output_filter=self.output_filter,
             trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
             estimation=self.estimation, saturation=self.saturation, resolved=resolved,
+            prechecked=prechecked,
         )
         note = self.input_tail_warning(history)
         if note:

@@ -89,3 +89,32 @@ def test_a_law_that_has_run_is_checked_on_a_copy_and_learns_on_unchanged():
     for a, b in zip(history.records, once.records, strict=True):
         np.testing.assert_array_equal(a.u, b.u)
         np.testing.assert_array_equal(a.y, b.y)
+
+
+def test_each_way_of_running_checks_the_first_update_once(cli, monkeypatch, tmp_path):
+    """The real check, counted: ``ilc-opt run`` computes it once (before it writes
+    anything, named by the problem; ``run_trials`` is told so), ``Problem.run`` and
+    ``run_trials`` once each."""
+    import ilc_opt.learning.runner as runner
+    import ilc_opt.problems.problem as problem_module
+    from ilc_opt.learning.precheck import check_first_update
+
+    calls: list[str] = []
+
+    def counted(*args, **kwargs):
+        calls.append(kwargs.get("name", ""))
+        return check_first_update(*args, **kwargs)
+
+    for module in (runner, problem_module):
+        monkeypatch.setattr(module, "check_first_update", counted)
+    rc, _, err = cli("run", LTI, "--trials", "2", "--set", "T=1.0", "--out", tmp_path / "run",
+                     "--no-plots", "--quiet")
+    assert rc == 0, err
+    assert calls == ["user_lti"]
+    calls.clear()
+    problem = build_problem(LTI, T=1.0)
+    assert problem.run(2).status == "completed" and calls == [""]
+    calls.clear()
+    run_trials(problem.model, problem.plant, problem.reference, problem.law, trials=2,
+               x0=problem.x0)
+    assert calls == [""]
