@@ -10,8 +10,9 @@ exogenous input ``ref_<l>``; PX4 receives ``ref + v``. Each trial
    the vehicle's parameters (:attr:`PX4SitlPlant.params`, set once on a first boot and
    kept by PX4's own parameter file: the logger profile, a weaker vehicle, the
    positioning source are read at boot);
-2. flies :func:`~.flight.fly_setpoints` (take-off, settle at the start, the setpoints paced
-   by the vehicle's clock, landing);
+2. flies :func:`~.flight.fly_setpoints` (take-off, settle at the start, a random hold
+   there (:attr:`PX4SitlPlant.phase_wait_s`), the setpoints paced by the vehicle's clock,
+   landing);
 3. stops the instance by its pid (also on Ctrl-C and on any error), keeps its ULog (as
    ``flight_NNN.ulg`` in the result directory of ``ilc-opt run``, else in ``log_dir``) and
    reads it onto the trial grid (:func:`~.flight_log.read_flight_log`).
@@ -161,7 +162,7 @@ class PX4SitlPlant:
         EKF2 as an external vision position, velocity and heading (``ODOMETRY``,
         :class:`VisionFeed`), with GPS, barometer and magnetometer fusion off
         (:func:`PRECISE_POSITIONING`): the positioning of RTK or motion capture.
-    seed : seed of the precise position's noise and of the wait before arming.
+    seed : seed of the precise position's noise and of the hold before sample 0.
     phase_wait_s : once settled at the start, the vehicle holds there a random
         ``U(0, phase_wait_s)`` seconds of its own time, drawn from
         ``default_rng((seed, trial, 1))``, before sample 0. SIH's sensor noise is a fixed
@@ -203,6 +204,9 @@ class PX4SitlPlant:
         if missing:
             raise ValueRangeError(f"PX4 plant: model {self.model.name!r} lacks the setpoint "
                                   f"inputs {missing}")
+        if not (np.isfinite(self.phase_wait_s) and self.phase_wait_s >= 0.0):
+            raise ValueRangeError(f"PX4 plant: phase_wait_s={self.phase_wait_s}: expected "
+                                  "a duration >= 0 [s]")
         self.start = np.asarray(self.start, dtype=float).reshape(3)
         self.x0 = np.asarray(self.x0, dtype=float)
 

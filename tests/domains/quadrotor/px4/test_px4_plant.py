@@ -189,3 +189,15 @@ def test_px4_dies_with_the_process_that_started_it_even_by_sigkill(run_sitl, tmp
     while time.monotonic() < end and not _gone(pid):
         time.sleep(0.2)
     assert _gone(pid)
+
+
+def test_a_negative_hold_before_the_trial_is_refused_naming_it():
+    from ilc_opt.domains.quadrotor.px4.cascade import PX4Params, px4_closed_loop, px4_hover_state
+    from ilc_opt.domains.quadrotor.px4.plant import PX4SitlPlant
+
+    params = PX4Params()
+    model = px4_closed_loop(params, dt=0.02)
+    start = (0.0, 0.0, -2.0)
+    with pytest.raises(ValueRangeError, match="phase_wait_s=-1"):
+        PX4SitlPlant(model, px4_hover_state(params, start), {}, np.array(start),
+                     phase_wait_s=-1.0)
