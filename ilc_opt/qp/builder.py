@@ -32,9 +32,11 @@ Constraint rows. A group imposes, at each of its samples t, ``lo <= sum_k H_k s_
 :class:`~ilc_opt.core.constraints.SignalBounds`: H = I; ``LinearRows``: cable line/tube,
 docking, waypoint holds, rotor polytopes; ``InputRate``: ``s(t+1) - s(t)``, offsets 1 and
 0), whatever its kind. Each row is divided by its largest coefficient
-``c`` (row normalisation); a soft row becomes two rows ``a'z/c + sigma >= lo/c``,
-``a'z/c - sigma <= hi/c`` plus ``sigma >= 0``, so ``sigma`` is in the normalised row's
-units (for a row on one signal with unit coefficient, the signal's unit).
+``c`` (row normalisation; not a row whose coefficients are only rounding,
+:func:`_row_scales`); a soft row becomes two rows
+``a'z/c + sigma >= lo/c``, ``a'z/c - sigma <= hi/c`` plus ``sigma >= 0``, so ``sigma`` is
+in the normalised row's units (for a row on one signal with unit coefficient, the
+signal's unit).
 
 Sparsity. The pattern is computed once per *structure* (N, sizes, which samples carry
 output weight, the constraint groups and their samples, the kind of each label) and every
@@ -72,6 +74,27 @@ __all__ = [
 
 
 # ------------------------------------------------------------------ helpers
+#: a row whose largest coefficient is at most this fraction of its group's largest has
+#: no coefficients to the rounding level (see :func:`_row_scales`)
+_ROUNDING_ROW = 1e-12
+
+
+def _row_scales(rowmax: np.ndarray) -> np.ndarray:
+    """The factor ``c_i`` each row of a group is multiplied by (row normalisation).
+
+    ``c_i = 1 / m_i`` with ``m_i`` the row's largest coefficient (``rowmax``, any shape,
+    ``>= 0``), except for a row with ``m_i <= _ROUNDING_ROW * max_j m_j``: its coefficients
+    are rounding (a signal the linearisation cannot move, e.g. one held at a saturation,
+    whose derivative is a sum of cancelling terms) and, like a row without coefficients,
+    it is not normalised (``c_i = 1``, its bound in the group's units). Divided by its
+    ``m_i``, rounding would become a unit direction and the bound ``b_i / m_i``: on PX4's
+    tilt held at its limit (``m_i`` 8e-17 against 0.84 for the group) the bounds were
+    4.8e14, which no interior point met to its tolerance, and a soft row's penalty
+    ``w (l1 s + l2 s^2)`` on a slack of that size pulled the step along the rounding."""
+    own = rowmax > _ROUNDING_ROW * float(rowmax.max(initial=0.0))
+    return np.where(own, 1.0 / np.where(own, rowmax, 1.0), 1.0)
+
+
 def _label_kind(ltv: LTV, label: str) -> str:
     """How ``ltv.signal(label)`` resolves: 'aux', 'output', 'state' or 'input'."""
     if label in ltv.signals:
@@ -642,7 +665,7 @@ class NormOptimalQP:
             for v_ in (vx, vu):
                 if v_.size:
                     rowmax[:, i] = np.maximum(rowmax[:, i], np.abs(v_).max(axis=1))
-        scale = np.where(rowmax > 0, 1.0 / np.where(rowmax > 0, rowmax, 1.0), 1.0)
+        scale = _row_scales(rowmax)
         seg_vals = [(v_ * scale[:, i, None]).ravel() for i, vx, vu in raw for v_ in (vx, vu)]
         r0, nr = spec.row0, spec.nrows
         glo, ghi = apply_margin(gr.lo, gr.hi, margin, margin_cap)
