@@ -13,6 +13,12 @@ measured scale-free:
   that bound is infinite: a multiplier of the wrong sign).
 
 A solution is accepted when each is at most its tolerance (:func:`accept`).
+
+Multipliers can also prove that no solution exists (Farkas' lemma): for every feasible
+``z``, ``y'Az <= s(y) = sum_{y_i > 0} y_i u_i + sum_{y_i < 0} y_i l_i`` and
+``|y'Az| <= ||A'y||_1 ||z||_inf``, so when ``s(y) < 0`` no ``z`` with ``||z||_inf`` below
+``R = -s(y) / ||A'y||_1`` meets the rows (:func:`infeasibility_radius`); an interior
+point's multipliers on an infeasible QP grow without bound along such a ``y``.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import scipy.sparse as sp
 
 from .._vec import dot
 
-__all__ = ["KKTResiduals", "accept", "kkt_residuals", "objective", "upper_matvec"]
+__all__ = ["KKTResiduals", "accept", "infeasibility_radius", "kkt_residuals", "objective",
+           "upper_matvec"]
 
 
 @dataclass(frozen=True)
@@ -108,3 +115,31 @@ def accept(res: KKTResiduals, primal_tol: float, dual_tol: float,
     if not res.complementarity <= compl_tol:
         out.append(f"complementarity {res.complementarity:.1e} > {compl_tol:.0e}")
     return "; ".join(out)
+
+
+def infeasibility_radius(A: sp.spmatrix, l: np.ndarray, u: np.ndarray, y: np.ndarray) -> float:
+    """The radius ``R = -s(y) / ||A'y||_1`` within which the multipliers ``y`` prove that
+    no ``z`` meets ``l <= Az <= u`` (the module docstring), or 0 when they prove nothing:
+    ``s(y) >= 0``, a side with ``y_i != 0`` whose bound is infinite, ``y = 0`` or a
+    non-finite ``y``.
+
+    ``||A'y||_1`` is taken no smaller than the rounding of its computation,
+    ``m eps || |A|'|y| ||_1`` with ``m`` the most entries of a column, so a computed
+    ``A'y`` of zero does not pass for an exact one. On a feasible QP ``R`` is at most the
+    infinity norm of its smallest feasible point (``-s(y) <= -y'Az <= ||A'y||_1 ||z||_inf``
+    for every feasible ``z``), whatever ``y`` is."""
+    y = np.asarray(y, float)
+    top = float(np.abs(y).max(initial=0.0))
+    if not 0.0 < top < np.inf:
+        return 0.0
+    y = y / top  # R does not depend on the scale of y; diverging multipliers reach 1e46
+    up, lo = y > 0, y < 0
+    if np.any(up & ~np.isfinite(u)) or np.any(lo & ~np.isfinite(l)):
+        return 0.0
+    s = dot(y[up], u[up]) + dot(y[lo], l[lo])
+    if not s < 0.0:
+        return 0.0
+    A = sp.csc_matrix(A)
+    per_column = int(np.diff(A.indptr).max(initial=0))
+    rounding = per_column * np.finfo(float).eps * float((abs(A).T @ np.abs(y)).sum())
+    return -s / max(float(np.abs(A.T @ y).sum()), rounding, np.finfo(float).tiny)

@@ -45,9 +45,11 @@ It starts cold at ``u = x = 0``, ``pi = 0``, ``t = max(slack, thr)``, ``lambda =
 converges to wherever the row is met, ``t = max(mu0 / lambda, thr)``) and stops when the
 stationarity, dynamics and inequality residuals (infinity norms) and the largest
 ``lambda_i t_i`` are below their tolerances; at the iteration cap, at a step
-below ``alpha_min`` (a stalled or infeasible QP: there is no infeasibility certificate),
-on a non-finite iterate, or when an input block ``M_uu`` is not positive definite (stage
-reported), it returns that status and the solver chain falls back.
+below ``alpha_min`` (a stalled or infeasible QP), on a non-finite iterate, or when an
+input block ``M_uu`` is not positive definite (stage reported), it returns that status.
+On an infeasible QP the multipliers have grown along a Farkas direction by then: the
+solver front end (:class:`~ilc_opt.qp.solvers.QPSolver`) reads the certificate from them
+and stops the chain; otherwise it falls back.
 
 Solving on a guessed active set (:meth:`RiccatiIpm.solve_on`): trial after trial the QP
 of an ILC update changes little, and so does the set of rows that bind. With the sides

@@ -8,9 +8,15 @@ residuals (:mod:`ilc_opt.qp.kkt`) before it is accepted: a "solved" status above
 is rejected and the next backend tried. Which backends exist, which are available, their
 order in ``solver="auto"`` and which infeasibility verdicts end the chain all come from
 the backend registry (:data:`~ilc_opt.qp.backends.BACKENDS`). Persistent backends (OSQP,
-HPIPM) are set up once per sparsity pattern and afterwards only updated. Every solve
-returns a :class:`SolveRecord` saying which backend produced the result, its residuals,
-and why the earlier ones in the chain were rejected.
+HPIPM) are set up once per sparsity pattern and afterwards only updated. A backend that
+stops unsolved is checked the other way too: when its multipliers prove that no point within
+:data:`CERTIFIED_RADIUS` ``(1 + ||z||_inf)`` meets the rows (Farkas' lemma,
+:func:`~ilc_opt.qp.kkt.infeasibility_radius`; ``z`` its last iterate, 0 without one), the QP
+is infeasible whichever backend it was, and the chain stops there: an interior point
+without infeasibility detection (``riccati_ipm``, HPIPM) stalls on an infeasible QP with
+its multipliers grown along such a direction. Every solve returns a :class:`SolveRecord`
+saying which backend produced the result, its residuals, and why the earlier ones in the
+chain were rejected.
 """
 
 from __future__ import annotations
@@ -38,9 +44,10 @@ from .backends import (
     available_solvers,
     make_backend,
 )
-from .kkt import accept, kkt_residuals, objective
+from .kkt import accept, infeasibility_radius, kkt_residuals, objective
 
 __all__ = [
+    "CERTIFIED_RADIUS",
     "SolveRecord",
     "QPResult",
     "QPData",
@@ -60,6 +67,12 @@ __all__ = [
     "max_violation",
 ]
 
+#: an unsolved attempt's multipliers certify infeasibility when no point within this many
+#: times ``1 + ||z||_inf`` of the origin (``z`` the attempt's last iterate) meets the rows;
+#: on the PX4 binding study's infeasible updates the radius was 1e38-1e45 (``||z||_inf``
+#: 5-9), after 7-15 iterations of ``riccati_ipm``, and HPIPM, PIQP and Clarabel took another
+#: 4-20 s to reach the same verdict
+CERTIFIED_RADIUS = 1e6
 
 
 @dataclass
@@ -71,9 +84,11 @@ class SolveRecord:
     ``1/2 z'Pz + q'z``, ``max_violation`` the largest row violation of the returned ``z`` in
     the unscaled data and ``rel_violation`` the same relative to ``1 + |bound|``;
     ``dual_res`` and ``compl_res`` are the scaled stationarity and complementarity
-    residuals (:mod:`ilc_opt.qp.kkt`). ``chain`` is the fallback order that was planned,
-    ``attempts`` the earlier backends that were rejected, each with its status and
-    ``reason``; ``extra`` holds backend details.
+    residuals (:mod:`ilc_opt.qp.kkt`). ``certificate`` is, for an attempt whose
+    multipliers certify infeasibility (then ``infeasible``), the radius ``R`` within which
+    they prove that no point meets the rows (0: none). ``chain`` is the fallback order that
+    was planned, ``attempts`` the earlier backends that were rejected, each with its status
+    and ``reason``; ``extra`` holds backend details.
     """
 
     solver: str
@@ -89,6 +104,7 @@ class SolveRecord:
     compl_res: float = float("inf")
     accepted: bool = False
     infeasible: bool = False
+    certificate: float = 0.0
     reason: str = ""
     chain: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
@@ -158,10 +174,12 @@ def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[s
     N = 8000 bench QP both take 4-5 iterations as interior points, HPIPM ~0.3 s with the
     casadi wheel's generic BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s
     for OSQP); then PIQP, then Clarabel (interior points with infeasibility certificates,
-    accurate on ill-conditioned QPs where ADMM is not). A QP without stage layout starts at
-    PIQP. OSQP is not ranked (``last_resort``: only when nothing ranked is installed): on
-    the ill-conditioned NOILC QPs it reported "solved" 2e-3 away from the optimum; choose
-    it explicitly (``solver="osqp"``) for its warm-started re-solves.
+    accurate on ill-conditioned QPs where ADMM is not); an infeasible QP with stage layout
+    usually ends the chain at ``riccati_ipm`` already, whose multipliers certify it
+    (:class:`QPSolver`). A QP without stage layout starts at PIQP. OSQP is not ranked
+    (``last_resort``: only when nothing ranked is installed): on the ill-conditioned NOILC
+    QPs it reported "solved" 2e-3 away from the optimum; choose it explicitly
+    (``solver="osqp"``) for its warm-started re-solves.
     """
     inst = available_solvers() if installed is None else tuple(installed)
     ineq = True
@@ -321,6 +339,13 @@ class QPSolver:
             rec.reason = "reported primal infeasible"
         else:
             rec.reason = f"not solved ({sol.status})"
+        if not rec.accepted and not sol.infeasible and sol.y is not None:
+            radius = infeasibility_radius(qp.A, qp.l, qp.u, sol.y)
+            size = 0.0 if sol.x is None else float(np.abs(sol.x).max(initial=0.0))
+            if radius >= CERTIFIED_RADIUS * (1.0 + size):
+                rec.infeasible, rec.certificate = True, radius
+                rec.reason += ("; its multipliers certify primal infeasibility (no point "
+                               f"within {radius:.1e} meets the rows)")
         return rec, sol
 
     def solve(self, qp: QPData, *, use_fallback: bool = True) -> QPResult:
@@ -332,8 +357,9 @@ class QPSolver:
 
         Returns a :class:`QPResult`; ``result.ok`` is False when no backend produced an
         acceptable solution, and ``result.infeasible`` when the backends tried reported
-        primal infeasibility (a certificate of Clarabel or PIQP is trusted over other
-        solvers' failures; the caller diagnoses the groups).
+        primal infeasibility (a certificate, PIQP's or Clarabel's or one read from an
+        attempt's multipliers, is trusted over other solvers' failures and ends the chain;
+        the caller diagnoses the groups).
         """
         names = self.chain(qp)
         if self._sticky is not None and self._sticky[0] is qp.pattern \
@@ -359,11 +385,11 @@ class QPSolver:
                     self._sticky = (qp.pattern, name)
                 return QPResult(sol.x, rec, sol.y)
             attempts.append(rec)
-            if rec.infeasible and name in certifying:
-                break  # an interior-point infeasibility certificate is trusted
+            if rec.infeasible and (name in certifying or rec.certificate > 0):
+                break  # an infeasibility certificate is trusted
         last = attempts[-1]
         last.attempts = attempts[:-1]
         last.infeasible = all(a.infeasible for a in attempts) or (
-            attempts[-1].infeasible and attempts[-1].solver in certifying)
+            last.infeasible and (last.solver in certifying or last.certificate > 0))
         return QPResult(None, last)
 

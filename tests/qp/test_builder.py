@@ -10,7 +10,7 @@ import scipy.linalg as sl
 import scipy.sparse as sp
 
 from ilc_opt.core.constraints import InputRate, LinearRows, SignalBounds, samples_in
-from ilc_opt.core.ltv import LTV
+from ilc_opt.core.ltv import LTV, Signal
 from ilc_opt.core.reference import Reference
 from ilc_opt.core.weights import expand_weight, masked_output_weight
 from ilc_opt.domains.quadrotor import (
@@ -504,3 +504,51 @@ def test_law_keeps_qp_alive_and_rebuilds_only_on_structure_change():
     ref2 = Reference.points(N, ltv.output_labels, [(20, "px", 1.0)])
     out3 = law.update(u, ref2.error(ltv.y), ref2, ltv)
     assert law.builds == 3 and out3.info["rebuilt"]
+
+
+def _pinned_signal_problem(N: int = 60):
+    """The point mass with a signal ``thrust = az`` that samples 20-29 hold at 1.2 (as a
+    saturated allocator holds a motor at its clip: the derivative is rounding, 1e-17),
+    above the limit 1: rows the update cannot move, violated."""
+    ltv, ref, e, u = pm_problem(N)
+    rng = np.random.default_rng(0)
+    value, Cx, Du = np.zeros(N), np.zeros((N, 6)), np.zeros((N, 3))
+    Du[:, 2] = 1.0
+    pinned = np.arange(20, 30)
+    value[pinned] = 1.2
+    Cx[pinned] = 1e-17 * rng.standard_normal((pinned.size, 6))
+    Du[pinned] = 1e-17 * rng.standard_normal((pinned.size, 3))
+    ltv = LTV(ltv.A, ltv.B, ltv.C, ltv.D, dt=ltv.dt, x=ltv.x, u=ltv.u, y=ltv.y,
+              state_labels=ltv.state_labels, input_labels=ltv.input_labels,
+              output_labels=ltv.output_labels, signals={"thrust": Signal(value, Cx, Du)})
+    return ltv, ref, e, u, pinned
+
+
+def test_rows_the_update_cannot_move_keep_their_bounds_and_the_primary_solves():
+    """Normalised by their own largest coefficient, the rounding of the pinned rows became
+    unit directions with bounds -(1.2 - 1) / 1e-17 ~ 1.5e16: every solver failed on the
+    soft QP (riccati_ipm and HPIPM at their minimum step after one iteration, PIQP
+    rejected, Clarabel "infeasible": three rejected attempts) and the hard one went
+    through all four. Left as they are, the soft QP is solved by the first solver of the
+    chain and the hard one is certified infeasible there."""
+    N = 60
+    ltv, ref, e, u, pinned = _pinned_signal_problem(N)
+    Qm = masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask)
+    limit = SignalBounds("thrust_limit", labels=("thrust",), upper=1.0)
+    for group, feasible in ((limit.softened(), True), (limit, False)):
+        qp = NormOptimalQP(ltv, [group])
+        qp.fill(ltv, e, u, Qm, 1e-3)
+        res = QPSolver().solve(qp)
+        rec = res.record
+        assert len(rec.attempts) == 0 and rec.solver == rec.chain[0]
+        assert res.ok == feasible and res.infeasible != feasible
+        if rec.solver == "riccati_ipm" and feasible:
+            assert rec.iterations <= 10
+        bounds = np.abs(np.concatenate([qp.l, qp.u]))
+        assert bounds[np.isfinite(bounds)].max() <= 1.0 + 1e-12
+    # the law: the pinned rows keep their violation as slack, the others are met
+    out = ConstrainedNormOptimal(Q=1.0, R=1e-3, constraints=[limit.softened()]).update(
+        u, e, ref, ltv)
+    assert out.violation_pred["thrust_limit"] == pytest.approx(0.2, abs=1e-6)
+    thrust = predicted_signal(ltv, "thrust", out.u_next - u)
+    assert thrust[np.setdiff1d(np.arange(N), pinned)].max() <= 1.0 + 1e-6

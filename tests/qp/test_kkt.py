@@ -186,3 +186,57 @@ def test_objective_and_vector_norms_without_blas_equal_the_dense_forms():
     assert norm(X) == pytest.approx(np.linalg.norm(X), rel=1e-14)
     assert dot(X, 2 * X) == pytest.approx(2 * np.sum(X * X), rel=1e-14)
     assert np.isnan(norm(np.array([1.0, np.nan])))
+
+
+# ------------------------------------------------ infeasibility read from multipliers
+def test_a_farkas_direction_gives_the_radius_it_proves_and_nothing_else_does():
+    from ilc_opt.qp.kkt import infeasibility_radius
+
+    # x <= 0.5 and x >= 1: y = (1, -1) has A'y = 0 and s(y) = 0.5 - 1 < 0 (exactly
+    # infeasible: the radius is only limited by the rounding floor of A'y)
+    A = sp.csc_matrix(np.array([[1.0], [1.0]]))
+    l, u = np.array([-np.inf, 1.0]), np.array([0.5, np.inf])
+    assert infeasibility_radius(A, l, u, np.array([3.0, -3.0])) > 1e14
+    # a multiplier on a side without a bound, a non-negative s(y), y = 0, NaN: no proof
+    assert infeasibility_radius(A, l, u, np.array([-1.0, 1.0])) == 0.0
+    assert infeasibility_radius(A, l, u, np.array([1.0, 0.0])) == 0.0
+    assert infeasibility_radius(A, l, u, np.zeros(2)) == 0.0
+    assert infeasibility_radius(A, l, u, np.array([np.nan, -1.0])) == 0.0
+    # on a feasible QP no y proves more than the norm of its smallest feasible point
+    rng = np.random.default_rng(3)
+    A = sp.csc_matrix(rng.standard_normal((6, 3)))
+    z0 = np.array([4.0, -2.0, 1.0])  # feasible: the rows hold at z0 within +-1
+    Az0 = A @ z0
+    l, u = Az0 - 1.0, Az0 + 1.0
+    for _ in range(200):
+        y = rng.standard_normal(6)
+        assert infeasibility_radius(A, l, u, y) <= np.abs(z0).max()
+
+
+def test_an_interior_point_that_stalls_on_an_infeasible_qp_ends_the_chain_with_a_proof():
+    """Docking at x = 1 and a fence x <= 0.5 at the same samples cannot both hold: the
+    stage interior points (no infeasibility detection) stop at their minimum step, and
+    HPIPM's multipliers have grown along a Farkas direction, which the front end reads as
+    the certificate (riccati_ipm's stop short of one here: complementarity converged with
+    the primal residual left; on the PX4 binding study's updates they prove it). Before,
+    the chain went on to PIQP's certificate, two rejected attempts."""
+    from ilc_opt.domains.quadrotor import docking
+    from ilc_opt.qp.solvers import CERTIFIED_RADIUS
+
+    N = 60
+    ltv, ref, e, u = pm_problem(N)
+    groups = [docking(N - 1, (1.0, 0.0, -1.0), name="dock"),
+              SignalBounds("fence", labels=("x",), upper=0.5, samples=tuple(range(40, N)))]
+    Qm = masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask)
+    qp = NormOptimalQP(ltv, groups)
+    qp.fill(ltv, e, u, Qm, 1e-3)
+    res = QPSolver().solve(qp)
+    rec = res.record
+    assert not res.ok and res.infeasible and res.x is None
+    assert rec.solver in ("riccati_ipm", "hpipm") and len(rec.attempts) <= 1
+    assert rec.certificate >= CERTIFIED_RADIUS and "certify primal infeasibility" in rec.reason
+    # a feasible QP's failed attempt proves nothing: the fence moved out of the way
+    groups[1] = SignalBounds("fence", labels=("x",), upper=1.5, samples=tuple(range(40, N)))
+    qp.fill(ltv, e, u, Qm, 1e-3, groups=groups)
+    ok = QPSolver().solve(qp)
+    assert ok.ok and not ok.infeasible and ok.record.certificate == 0.0

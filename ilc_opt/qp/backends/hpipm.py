@@ -47,8 +47,9 @@ class HPIPMBackend(StageBackend):
         preset.
     iter_max : int
         Iteration cap. HPIPM has no infeasibility detection: an infeasible or badly
-        posed QP ends at this cap or at HPIPM's minimum step, reported as not solved,
-        and the solver chain falls back to a solver with a certificate.
+        posed QP ends at this cap or at HPIPM's minimum step, reported as not solved;
+        the solver front end then reads a certificate of infeasibility from the
+        multipliers (:class:`~ilc_opt.qp.solvers.QPSolver`) or falls back.
     args : dict
         Further ``d_ocp_qp_ipm_arg_set`` fields (``reg_prim``, ``pred_corr``,
         ``warm_start``...). Warm starting from the previous trial's solution (which stays
