@@ -230,7 +230,7 @@ class RiccatiIpm:
         return act
 
     def solve_on(self, active: np.ndarray, *, tol_stat: float, tol_eq: float,
-                 tol_ineq: float, delta: float = 1e-8, iter_max: int = 5, rounds: int = 0
+                 tol_ineq: float, delta: float = 1e-8, iter_max: int = 20, rounds: int = 0
                  ) -> tuple[int, int, dict[str, Any]]:
         """Solve the QP as if the sides in ``active`` (as :meth:`active_set`) were its
         only inequalities, all of them binding, and check that the result is its optimum.
@@ -238,13 +238,19 @@ class RiccatiIpm:
         The equality-constrained QP (active sides, equality rows and softened equalities
         with their slacks at their bounds; every other row left out) is solved by Newton
         steps with one factorisation (its matrix does not depend on the iterate; the steps
-        after the first correct the regularisation ``delta`` of the equality rows) until
-        the stationarity, dynamics and equality residuals are below their tolerances.
-        The result is the QP's optimum when every left-out side holds
-        (``g >= lg - tol_ineq`` etc.), every active side's multiplier and every held
-        slack's multiplier ``>= -tol_stat``: then ``(status 0)`` the solution and
-        multipliers are written to the buffers; otherwise status 5 and ``info["rows"]``
-        the number of rows that fail (``info["stage"]`` the first one's stage).
+        after the first correct the regularisation ``delta`` of the equality rows and the
+        rounding of the factor) until the stationarity, dynamics and equality residuals
+        are below their tolerances, at most ``iter_max`` steps (status 1). On the PX4
+        closed loop's unconstrained QP (N = 850, 41 states, about half of the state
+        pivots zero) the steps gain a factor ~5 each and took 11: at the former cap of 5
+        the stationarity was 1.1e-6 against its tolerance 1e-6 (the guess was right), and
+        the interior point then stalled at 1e-5 for 60 iterations; a wrong guess is
+        refused after its first step whatever the cap. The result is the QP's optimum
+        when every left-out side holds (``g >= lg - tol_ineq`` etc.), every active side's
+        multiplier and every held slack's multiplier ``>= -tol_stat``: then
+        ``(status 0)`` the solution and multipliers are written to the buffers;
+        otherwise status 5 and ``info["rows"]`` the number of rows that fail
+        (``info["stage"]`` the first one's stage).
 
         With ``rounds > 0``, a refused guess is corrected row by row up to ``rounds``
         times (an active-set step: a violated side made active, a side with the wrong

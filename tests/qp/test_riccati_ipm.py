@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_builder import _random_constrained, _random_noilc_data
+from test_builder import _random_constrained, _random_noilc_data, pm_problem
 from test_riccati_ipm_agreement import CLARABEL_TIGHT, _constrained_variants, _solve
 
 from ilc_opt.core.constraints import SignalBounds
+from ilc_opt.core.weights import expand_weight, masked_output_weight
+from ilc_opt.domains.quadrotor import docking
 from ilc_opt.laws.riccati import noilc_riccati
 from ilc_opt.qp import NormOptimalQP, QPSolver
 from ilc_opt.qp.backends import RiccatiIpmBackend
@@ -136,6 +138,30 @@ def test_the_interior_points_active_set_reproduces_its_optimum():
         assert max(res.primal, res.dual, res.complementarity) < 1e-10
     # every role occurred: sides held (-1, 1) and sides with a free slack (-3, 3)
     assert kinds == {-3, -1, 0, 1, 3}
+
+
+def test_a_right_guess_whose_steps_gain_slowly_is_still_accepted():
+    """The guessed-set solve repeats its Newton step with one factor until the residuals
+    meet their tolerances; where the factor is coarse the steps gain only a factor ~10
+    each (here from a regularisation delta = 0.05 of the docking equalities; on the PX4
+    closed loop's unconstrained QP from the rounding of its factor, 11 steps). Within the
+    default cap the right guess (no inequality active) is accepted; the former cap of 5
+    stopped it at the iteration cap and the interior point took over (it stalled there
+    for 60 iterations)."""
+    N = 60
+    ltv, ref, e, u = pm_problem(N)
+    qp = NormOptimalQP(ltv, [docking(N - 1, (1.0, 0.0, -1.0), name="dock")])
+    qp.fill(ltv, e, u, masked_output_weight(expand_weight("Q", 1.0, N, 3), ref.mask), 1e-3)
+    layout = OcpLayout(qp)
+    ocp = layout.new_ocp()
+    layout.fill(ocp, qp)
+    ipm = RiccatiIpm(ocp)
+    code, it, info = ipm.solve_on(np.zeros(ipm.n_rows, dtype=np.int8), delta=0.05, **EQP_TOLS)
+    assert code == 0 and 5 < it <= 12, (code, it, info)
+    exact = QPSolver("clarabel", fallback=False, backend_settings={"clarabel": CLARABEL_TIGHT})
+    ref_x = exact.solve(qp).x
+    z, _ = layout.extract(ocp, qp)
+    assert np.abs(z - ref_x).max() <= 1e-7 * (1.0 + np.abs(ref_x).max())
 
 
 def test_a_wrong_active_set_is_refused():
