@@ -70,8 +70,8 @@ __all__ = [
 #: an unsolved attempt's multipliers certify infeasibility when no point within this many
 #: times ``1 + ||z||_inf`` of the origin (``z`` the attempt's last iterate) meets the rows;
 #: on the PX4 binding study's infeasible updates the radius was 1e38-1e45 (``||z||_inf``
-#: 5-9), after 7-15 iterations of ``riccati_ipm``, and HPIPM, PIQP and Clarabel took another
-#: 4-20 s to reach the same verdict
+#: 5-9), after 7-15 iterations of ``riccati_ipm``, where HPIPM and PIQP took another 4-20 s
+#: to reach the same verdict
 CERTIFIED_RADIUS = 1e6
 
 
@@ -174,9 +174,10 @@ def choose_solvers(qp: object, installed: Sequence[str] | None = None) -> list[s
     N = 8000 bench QP both take 4-5 iterations as interior points, HPIPM ~0.3 s with the
     casadi wheel's generic BLASFEO, against 1.1 s for PIQP, 4.2 s for Clarabel and 2-4.6 s
     for OSQP); then PIQP, then Clarabel (interior points with infeasibility certificates,
-    accurate on ill-conditioned QPs where ADMM is not); an infeasible QP with stage layout
-    usually ends the chain at ``riccati_ipm`` already, whose multipliers certify it
-    (:class:`QPSolver`). A QP without stage layout starts at PIQP. OSQP is not ranked
+    accurate on ill-conditioned QPs where ADMM is not); an infeasible QP ends the chain
+    earlier when the multipliers of a failed attempt certify it (:class:`QPSolver`; on
+    the PX4 binding study's updates, at ``riccati_ipm``). A QP without stage layout starts
+    at PIQP. OSQP is not ranked
     (``last_resort``: only when nothing ranked is installed): on the ill-conditioned NOILC
     QPs it reported "solved" 2e-3 away from the optimum; choose it explicitly
     (``solver="osqp"``) for its warm-started re-solves.
