@@ -13,6 +13,7 @@ from test_builder import _random_constrained, cable_line, pm_problem, samples_in
 from ilc_opt.core.constraints import SignalBounds
 from ilc_opt.core.reference import Reference
 from ilc_opt.core.weights import expand_weight, masked_output_weight
+from ilc_opt.domains.quadrotor import docking
 from ilc_opt.qp import NormOptimalQP, QPSolver, available_solvers, build_condensed, kkt_residuals
 from ilc_opt.qp.backends import (
     HPIPMBackend,
@@ -22,6 +23,8 @@ from ilc_opt.qp.backends import (
     qpsolvers_installed,
 )
 from ilc_opt.qp.hpipm_lib import hpipm_available
+from ilc_opt.qp.kkt import infeasibility_radius
+from ilc_opt.qp.solvers import CERTIFIED_RADIUS
 
 # qpsolvers passes OSQP's loose defaults (its answers here fail the KKT test, rightly)
 TIGHT = {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}}
@@ -190,8 +193,6 @@ def test_objective_and_vector_norms_without_blas_equal_the_dense_forms():
 
 # ------------------------------------------------ infeasibility read from multipliers
 def test_a_farkas_direction_gives_the_radius_it_proves_and_nothing_else_does():
-    from ilc_opt.qp.kkt import infeasibility_radius
-
     # x <= 0.5 and x >= 1: y = (1, -1) has A'y = 0 and s(y) = 0.5 - 1 < 0 (exactly
     # infeasible: the radius is only limited by the rounding floor of A'y)
     A = sp.csc_matrix(np.array([[1.0], [1.0]]))
@@ -220,9 +221,6 @@ def test_an_interior_point_that_stalls_on_an_infeasible_qp_ends_the_chain_with_a
     the certificate (riccati_ipm's stop short of one here: complementarity converged with
     the primal residual left; on the PX4 binding study's updates they prove it). Before,
     the chain went on to PIQP's certificate, two rejected attempts."""
-    from ilc_opt.domains.quadrotor import docking
-    from ilc_opt.qp.solvers import CERTIFIED_RADIUS
-
     N = 60
     ltv, ref, e, u = pm_problem(N)
     groups = [docking(N - 1, (1.0, 0.0, -1.0), name="dock"),
