@@ -66,6 +66,8 @@ __all__ = [
     "LearnResult",
     "learn_step",
     "repeating_error",
+    "trial_gain_at",
+    "RECOVERY_COST_GROWTH",
     "repeating_rows",
     "linearize_trial",
     "model_signals",
@@ -356,6 +358,23 @@ def repeating_error(e: np.ndarray, previous: LawUpdate | None, gain: float) -> n
     if e_hat.shape != e.shape:
         return e
     return e_hat + gain * (e - e_hat)
+
+
+def trial_gain_at(gain: float, trial: int, decay: bool = False) -> float:
+    """The gain ``beta_j`` of :func:`repeating_error` after trial ``j`` (0-based): ``gain``,
+    or with ``decay`` ``max(gain, 1 / (j + 1))``.
+
+    With the decaying gain the estimate is, until it reaches ``gain``, the mean of the
+    ``j + 1`` measured errors each carried to the current input by the predicted changes
+    (the Kalman gain of a repeating error the model predicts exactly, starting from no
+    knowledge): the non-repeating part of ``j + 1`` trials enters it with ``1 / (j + 1)``
+    of its variance instead of ``gain / (2 - gain)``, so the next trial carries
+    ``sqrt(1 + 1 / (j + 1))`` times one trial's non-repeating error (``sqrt(1 + gain /
+    (2 - gain))`` at the constant gain: 1.15 at 0.5). The floor ``gain`` keeps correcting
+    what the model mispredicts, at that rate per trial.
+    """
+    check_range("trial_gain", gain, 0.0, 1.0, open_hi=False)
+    return max(gain, 1.0 / (trial + 1)) if decay else gain
 
 
 def repeating_rows(lin: LTV, groups: Sequence[ConstraintGroup],
@@ -743,6 +762,10 @@ def _candidate(
     return cand, row_margins, None
 
 
+#: how much a recovery step may raise the predicted tracked cost over the current one
+RECOVERY_COST_GROWTH = 4.0
+
+
 @dataclass
 class _Search:
     """The outcome of the solves of one update: the accepted candidate (None: every one
@@ -765,12 +788,16 @@ def _search(
     """Solve, test and re-solve under a shrinking trust region (the acceptance test).
 
     A candidate is accepted when its predicted tracked cost ``J(\\hat e)`` does not exceed
-    the current ``J(e)`` (relative tolerance 1e-9) or the update is a recovery (``relax``
-    not empty); after a rejection the trust region decides the re-solve
+    the current ``J(e)`` (relative tolerance 1e-9), or, for a recovery (``relax`` not
+    empty), ``RECOVERY_COST_GROWTH`` times it: a recovery may trade tracking for
+    feasibility, but at a bounded rate per trial (the tracked error at most doubled), so a
+    limit the linearisation says is met only at a far larger cost is approached step by
+    step, each step judged by its outcome, not by a prediction made that far from the
+    trial. After a rejection the trust region decides the re-solve
     (:meth:`~ilc_opt.core.safety.TrustRegion.after_rejection`), at most ``retries`` times."""
     out = _Search(trust, dict(base_margins))
-    recovery = bool(relax)
     law, u, e, e_meas, reference = view.law, view.u, view.e, view.e_meas, view.reference
+    J_max = view.J_now * (RECOVERY_COST_GROWTH if relax else 1.0)
     for attempt in range(1 if tr is None else tr.attempts):
         cand, out.row_margins, failure = _candidate(view, out.trust.bound(), base_margins,
                                                     out.row_margins, relax, kappa, cap)
@@ -778,12 +805,14 @@ def _search(
             out.reasons.append(failure)
         if cand is not None:
             J_cand = law.tracking_cost(cand.e_pred, reference)
-            if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
+            if J_cand <= J_max * (1.0 + 1e-9):
                 out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference)
                 out.upd, out.retries = cand, attempt
                 return out
-            out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
-                               f"{view.J_now:.4g}")
+            out.reasons.append(
+                f"predicted tracked cost {J_cand:.4g} above the current {view.J_now:.4g}"
+                if not relax else f"a recovery predicting a tracked cost {J_cand:.4g}, more "
+                f"than {RECOVERY_COST_GROWTH:g}x the current {view.J_now:.4g}")
         if tr is None:
             break
         shrunk = tr.after_rejection(out.trust, u.shape[1],

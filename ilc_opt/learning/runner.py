@@ -39,7 +39,7 @@ from ..estimation import (
     fit_trial,
 )
 from ..laws.base import LawUpdate, LearningLaw
-from .learn import SafetyReport, check_measured_signals, learn_step
+from .learn import SafetyReport, check_measured_signals, learn_step, trial_gain_at
 from .precheck import check_first_update
 from .resolved import carry_resolved
 from .views import MissingExtra, figure, frame, stack_trials, trajectories
@@ -369,6 +369,7 @@ def run_trials(
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     signal_source: str = "measured",
     trial_gain: float = 1.0,
+    trial_gain_decay: bool = False,
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None,
     estimation: Estimation | None = None,
     saturation: Sequence[Saturation] = (),
@@ -406,6 +407,8 @@ def run_trials(
         as an explicit opt-in, the model's simulation with the applied input.
     trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
         the law learns from (:func:`ilc_opt.learning.learn.repeating_error`); 1: the measured error.
+    trial_gain_decay : the gain after trial ``j`` is ``max(trial_gain, 1 / (j + 1))``
+        (:func:`ilc_opt.learning.learn.trial_gain_at`) instead of ``trial_gain``.
     constraint_filter : applied to the measured outputs that constraint rows are predicted
         from (default: the output filter's result), see :func:`ilc_opt.learning.learn.learn_step`.
     estimation : parameters of ``model`` to fit after every trial
@@ -463,7 +466,9 @@ def run_trials(
     history = history if history is not None else TrialHistory()
     if resolved is not None:
         carry_resolved(history.records, resolved, law, reference,
-                       output_filter=output_filter, trial_gain=trial_gain)
+                       output_filter=output_filter, trial_gain=trial_gain_at(
+                           trial_gain, int(history.records[-1].trial), trial_gain_decay)
+                       if history.records else trial_gain)
     if history.records:
         u = history.records[-1].u_next
         if u is None:
@@ -522,8 +527,8 @@ def run_trials(
             res = learn_step(law, reference, u, meas, model=learner, x0=x0,
                              model_exog=model_exog, ltv=ltv, output_filter=output_filter,
                              history=history.records, signal_source=signal_source,
-                             trial_gain=trial_gain, constraint_filter=constraint_filter,
-                             saturation=saturation)
+                             trial_gain=trial_gain_at(trial_gain, j, trial_gain_decay),
+                             constraint_filter=constraint_filter, saturation=saturation)
         except IlcError as exc:
             history.status, history.message = "failed", f"trial {j}: update failed: {exc}"
             _finish(history, record, callback)

@@ -86,6 +86,9 @@ class Problem:
     output_filter : optional zero-phase smoothing of the measured outputs before learning.
     trial_gain : gain ``beta`` in (0, 1] of the cross-trial estimate of the repeating error
         the law learns from (:func:`ilc_opt.learning.learn.repeating_error`); 1: the measured error.
+    trial_gain_decay : the gain after trial ``j`` is ``max(trial_gain, 1 / (j + 1))``
+        (:func:`ilc_opt.learning.learn.trial_gain_at`): the mean of the trials so far, until
+        it falls to ``trial_gain``.
     constraint_filter : smoothing of the measured outputs that constraint rows are predicted
         from (default: the output filter's result).
     estimation : model parameters to fit after every trial (:mod:`ilc_opt.estimation`);
@@ -140,6 +143,7 @@ class Problem:
     output_filter: Callable[[np.ndarray], np.ndarray] | None = None
     units: Mapping[str, str] = field(default_factory=dict)
     trial_gain: float = 1.0
+    trial_gain_decay: bool = False
     constraint_filter: Callable[[np.ndarray], np.ndarray] | None = None
     estimation: Estimation | None = None
     saturation: Sequence[Saturation] = ()
@@ -293,7 +297,8 @@ class Problem:
             trials=self.trials if trials is None else trials, u0=self.u0, x0=self.x0,
             model_exog=self.model_exog, history=history, callback=callback,
             divergence_factor=divergence_factor, output_filter=self.output_filter,
-            trial_gain=self.trial_gain, constraint_filter=self.constraint_filter,
+            trial_gain=self.trial_gain, trial_gain_decay=self.trial_gain_decay,
+            constraint_filter=self.constraint_filter,
             estimation=self.estimation, saturation=self.saturation, resolved=resolved,
             prechecked=prechecked,
         )

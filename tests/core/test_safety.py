@@ -417,6 +417,39 @@ def test_cross_trial_estimate_cuts_the_noise_fed_back_by_beta_over_two_minus_bet
     assert var[0.3] == pytest.approx(0.3 / 1.7 * s**2, rel=0.15)
 
 
+def test_a_decaying_trial_gain_averages_the_trials_so_far():
+    """The same static plant with its output offset by a repeating 0.5 learnt from u = 0:
+    with the gain ``max(beta, 1 / (j + 1))`` the input after trial j cancels the mean of
+    the j + 1 noise realisations so far, so trial j + 1's true error has variance
+    ``s^2 / (j + 1)`` down to the floor 0.2; at the constant beta = 0.5 it settles at
+    ``s^2 / 3``. Measured over 120 runs of 6 trials."""
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import SimulatedPlant
+    from ilc_opt.learning.learn import trial_gain_at
+
+    assert [trial_gain_at(0.2, j, decay=True) for j in range(6)] == [1, 0.5, 1 / 3, 0.25,
+                                                                     0.2, 0.2]
+    assert trial_gain_at(0.2, 3) == 0.2
+    N, s, runs = 50, 0.1, 120
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    ref = Reference.full(-0.5 * np.ones((N, 1)))  # the plant's output is u (+ noise)
+    var: dict[bool, np.ndarray] = {}
+    for decay in (True, False):
+        errs = []
+        for seed in range(runs):
+            plant = SimulatedPlant(model, x0=[0.0], measurement_noise=s, seed=seed)
+            law = ConstrainedNormOptimal(Q=1.0, R=1e-9, trust_region=None, backoff=None)
+            hist = run_trials(model, plant, ref, law, trials=6, x0=[0.0],
+                              trial_gain=0.2 if decay else 0.5, trial_gain_decay=decay)
+            assert hist.status == "completed"
+            errs.append([r.true_error_norm for r in hist.records])
+        var[decay] = np.mean(np.square(errs), axis=0) / N / s**2
+    # t_{j+1} = (1 - beta_j) t_j + beta_j n_j: the mean of n_0 .. n_j while 1/(j+1) >= beta
+    np.testing.assert_allclose(var[True][1:], [1, 1 / 2, 1 / 3, 1 / 4, 1 / 5], rtol=0.08)
+    # the constant gain: 1, 1/2, 3/8, 11/32, 43/128 -> 1/3
+    np.testing.assert_allclose(var[False][1:], [1, 1 / 2, 3 / 8, 11 / 32, 43 / 128], rtol=0.08)
+
+
 def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
     from ilc_opt.core.linear_model import LinearModel
     from ilc_opt.learning.learn import learn_step

@@ -86,6 +86,7 @@ __all__ = [
     "px4_initial_state",
     "px4_hover_state",
     "px4_allocation_matrix",
+    "allocation_demand",
 ]
 
 #: ``trajectory_setpoint`` fields the model takes (NED position, velocity, acceleration, yaw)
@@ -120,6 +121,7 @@ PX4_PARAM_LABELS = ("SIH_MASS", "SIH_T_MAX", "SIH_Q_MAX", "SIH_L_ROLL", "SIH_L_P
 #: auxiliary signals, all of (x_t, u_t, w_t, p): what PX4 computes at the sample's start
 PX4_SIGNAL_LABELS = (
     "m1", "m2", "m3", "m4",                      # allocator output before the clip
+    "md1", "md2", "md3", "md4",                  # allocator demand before desaturation
     "thrust_sp",                                 # collective normalised thrust |thr_sp|
     "tilt", "cos_tilt",                          # tilt of the thrust setpoint [rad], cosine
     "tilt_att",                                  # tilt of the vehicle [rad]
@@ -454,6 +456,23 @@ def _desaturate(sp: list[ca.SX], d: np.ndarray, lo: float, hi: float,
     return s2
 
 
+def allocation_demand(mix: np.ndarray, torque: Sequence[ca.SX] | np.ndarray,
+                      thrust_z: ca.SX | np.ndarray) -> list[ca.SX] | np.ndarray:
+    """The motor commands PX4's allocator is asked for, before any desaturation:
+    ``md = M [tau_x, tau_y, tau_z, 0, 0, T_z]`` with ``M`` the normalised effectiveness
+    inverse (:func:`px4_allocation_matrix`), ``tau`` the torque setpoint and ``T_z`` the body-z
+    thrust setpoint (negative up). While every ``md_i`` lies in ``[0, 1]`` the allocator's
+    output equals it; beyond, desaturation and the clip pin the output while ``md`` still
+    says how far the demand lies outside. Symbolic (lists) or numeric (arrays ``(N, 3)``
+    and ``(N,)``: the values logged in ``vehicle_torque_setpoint`` and
+    ``vehicle_thrust_setpoint``, giving ``(N, 4)``)."""
+    if isinstance(thrust_z, np.ndarray):
+        tq = np.asarray(torque, dtype=float)
+        return tq @ mix[:, :3].T + np.outer(thrust_z, mix[:, 5])
+    return [sum((mix[i, j] * torque[j] for j in range(3) if mix[i, j] != 0.0), ca.SX(0.0))
+            + mix[i, 5] * thrust_z for i in range(mix.shape[0])]
+
+
 def _allocate(mix: np.ndarray, torque: Sequence[ca.SX], thrust_z: ca.SX,
               airmode: int) -> list[ca.SX]:
     """PX4's sequential-desaturation allocation (trim 0, motors in [0, 1])."""
@@ -766,6 +785,8 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
         m = _allocate(mix, torque, thrust_body_z, airmode)
         if first:
             sig.update({f"m{i + 1}": m[i] for i in range(4)})
+            md = allocation_demand(mix, torque, thrust_body_z)
+            sig.update({f"md{i + 1}": md[i] for i in range(4)})
             sig.update({f"rate_sp_{a}": rate_sp[i] for i, a in enumerate("pqr")})
             sig.update({f"torque_sp_{a}": torque[i] for i, a in enumerate("pqr")})
             esq = R[0][2] ** 2 + R[1][2] ** 2

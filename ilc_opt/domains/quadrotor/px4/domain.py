@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from types import MappingProxyType
 from typing import Any, ClassVar
 
@@ -56,7 +57,8 @@ PX4_UNITS: Mapping[str, str] = MappingProxyType({
                             "acc_sp_y", "acc_sp_z")},
     **{k: "rad" for k in ("phi", "theta", "psi", "v_yaw", "sp_yaw", "tilt")},
     **{k: "rad/s" for k in ("p", "q", "r")},
-    **{f"m{i}": "1" for i in range(1, 5)}, "thrust_sp": "1",
+    **{f"m{i}": "1" for i in range(1, 5)}, **{f"md{i}": "1" for i in range(1, 5)},
+    "thrust_sp": "1",
     # the cascade's internal states and signals: motor states and normalised commands,
     # filtered gyro and its derivative, integrators, setpoints
     **{f"u{i}": "1" for i in range(1, 5)},
@@ -87,22 +89,28 @@ class PX4Domain:
     Parameters
     ----------
     task : the compiled task flown.
-    dt : sample time [s] of the problem.
+    allocation : the vehicle's normalised allocation matrix (4 x 6) by which a log's motor
+        demand is derived (:class:`~.flight_log.PX4FlightPreset`; None: PX4's default
+        airframe's).
     """
 
     task: CompiledTask
+    allocation: np.ndarray | None = field(default=None, compare=False)
     metrics: tuple[MetricSpec, ...] = field(init=False)
     plot_files: ClassVar[tuple[str, ...]] = ("flight_path_3d.png", "motor_outputs.png")
     units: ClassVar[Mapping[str, str]] = PX4_UNITS
-    #: log topic presets of ``ilc-opt update --preset NAME``
-    log_presets: ClassVar[Mapping[str, Callable[[Any], Any]]] = MappingProxyType(
-        {"px4": px4_flight_preset})
 
     def __post_init__(self) -> None:
         specs = task_metric_specs(self.task.metrics_spec)
         object.__setattr__(self, "metrics", (
             *specs, *(_true_spec(s) for s in specs), ESTIMATOR_ERROR, MOTOR_MAX,
             MOTOR_SATURATED, UNALLOCATED_MAX))
+
+    @property
+    def log_presets(self) -> Mapping[str, Callable[[Any], Any]]:
+        """Log topic presets of ``ilc-opt update --preset NAME``."""
+        return MappingProxyType({"px4": partial(px4_flight_preset,
+                                                allocation=self.allocation)})
 
     @property
     def dt(self) -> float:

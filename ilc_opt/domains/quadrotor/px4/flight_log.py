@@ -20,6 +20,11 @@ PX4 topic.field                            label / extra
 ``vehicle_thrust_setpoint.xyz``            extras ``thrust_setpoint_x, _y, _z``
 ``vehicle_torque_setpoint.xyz``            extras ``torque_setpoint_x, _y, _z``
                                            (PX4's normalised thrust and torques, FRD)
+both setpoints                             signals ``md1..md4``: the motor commands the
+                                           allocator is asked for before desaturation,
+                                           ``M [tau, 0, 0, T_z]``
+                                           (:func:`~.cascade.allocation_demand`; equal to
+                                           ``actuator_motors`` within 1e-6 while in [0, 1])
 ``control_allocator_status``               extras ``unallocated_thrust`` (z) and
                                            ``unallocated_torque`` (norm), normalised, held
                                            between their 5 Hz samples
@@ -43,6 +48,7 @@ import numpy as np
 from ....errors import ValueRangeError
 from ....io.logs.trial_log import Series, TrialData, TrialLayout, assemble_trial
 from ....io.logs.ulog import read_ulog_series, ulog_start_us
+from .cascade import PX4Params, allocation_demand, px4_allocation_matrix
 from .preset import quat_to_euler
 
 __all__ = ["PX4FlightPreset", "read_px4_trial", "REQUIRED_TOPICS", "px4_flight_preset"]
@@ -55,12 +61,19 @@ REQUIRED_TOPICS = ("vehicle_local_position", "actuator_motors")
 class PX4FlightPreset:
     """The PX4 problems' topic preset (see the module docstring).
 
+    Parameters
+    ----------
+    allocation : the normalised allocation matrix ``M`` (4 x 6) by which the motor demand
+        ``md1..md4`` is derived (:func:`~.cascade.px4_allocation_matrix`; default: that of
+        PX4's default airframe, ``sihsim_quadx``).
+
     Attributes
     ----------
     extras : the plant-side series the last call derived (the truth only where the log
         has SITL's ground truth).
     """
 
+    allocation: np.ndarray | None = None
     extras: tuple[str, ...] = field(default=(), init=False)
 
     def __call__(self, series: dict[str, Series]) -> dict[str, Series]:
@@ -103,6 +116,9 @@ class PX4FlightPreset:
                 for i, axis in enumerate("xyz"):
                     out[f"{name}_{axis}"] = series[f"{topic}.xyz[{i}]"]
                     extras.append(f"{name}_{axis}")
+        thr, tq = "vehicle_thrust_setpoint", "vehicle_torque_setpoint"
+        if thr in topics and tq in topics:
+            out.update(self._demand(series, thr, tq))
         ca = "control_allocator_status"
         if ca in topics:
             th = series[f"{ca}.unallocated_thrust[2]"]
@@ -114,6 +130,19 @@ class PX4FlightPreset:
         self.extras = tuple(extras)
         return out
 
+    def _demand(self, series: dict[str, Series], thr: str, tq: str) -> dict[str, Series]:
+        """``md1..md4`` on the torque setpoint's stamps (the thrust setpoint, published
+        with it by the rate controller, interpolated onto them)."""
+        mix = (px4_allocation_matrix(PX4Params()) if self.allocation is None
+               else np.asarray(self.allocation, dtype=float))
+        torque = [series[f"{tq}.xyz[{i}]"] for i in range(3)]
+        t = torque[0].t
+        thrust = series[f"{thr}.xyz[2]"]
+        md = allocation_demand(mix, np.stack([s.v for s in torque], axis=1),
+                               np.interp(t, thrust.t, thrust.v))
+        return {f"md{i + 1}": Series(t, np.asarray(md)[:, i], f"{thr}, {tq} -> md{i + 1}")
+                for i in range(4)}
+
 
 def _held(s: Series, step: float = 0.01) -> Series:
     """A slowly logged series (``control_allocator_status``: 5 Hz) held between its
@@ -123,15 +152,18 @@ def _held(s: Series, step: float = 0.01) -> Series:
     return Series(t, s.v[np.clip(idx, 0, None)], f"{s.source} (held)")
 
 
-def px4_flight_preset(layout: object) -> PX4FlightPreset:
+def px4_flight_preset(layout: object, allocation: np.ndarray | None = None
+                      ) -> PX4FlightPreset:
     """The preset factory of :attr:`~.domain.PX4Domain.log_presets`."""
-    return PX4FlightPreset()
+    return PX4FlightPreset(allocation=allocation)
 
 
 def read_px4_trial(path: str | Path, layout: TrialLayout, u: np.ndarray, t0_us: int,
-                   *, trial: int | None = None) -> TrialData:
+                   *, trial: int | None = None,
+                   allocation: np.ndarray | None = None) -> TrialData:
     """The flight log ``path`` as a trial of ``layout`` flown with the input ``u``, sample 0
-    at the vehicle time ``t0_us`` (module docstring).
+    at the vehicle time ``t0_us`` (module docstring); ``allocation`` as for
+    :class:`PX4FlightPreset`.
 
     Raises
     ------
@@ -140,7 +172,7 @@ def read_px4_trial(path: str | Path, layout: TrialLayout, u: np.ndarray, t0_us: 
         cover the trial.
     """
     series = read_ulog_series(path)
-    preset = PX4FlightPreset()
+    preset = PX4FlightPreset(allocation=allocation)
     try:
         series = {**series, **preset(series)}
     except ValueRangeError as exc:

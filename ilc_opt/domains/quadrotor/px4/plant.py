@@ -175,6 +175,8 @@ class PX4SitlPlant:
         its own moment and draws its own realisation, as a real vehicle's flights do.
     stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) is
         flown again.
+    allocation : the allocation matrix by which the log's motor demand is derived
+        (:class:`~.flight_log.PX4FlightPreset`; None: PX4's default airframe's).
     """
 
     model: Any
@@ -192,6 +194,7 @@ class PX4SitlPlant:
     seed: int = 0
     phase_wait_s: float = 5.0
     stall_retries: int = 3
+    allocation: np.ndarray | None = field(default=None, repr=False)
     _claim: Callable[[Iterable[str]], None] | None = field(default=None, repr=False)
     _param_file: Path | None = field(default=None, repr=False)
     _tmp: tempfile.TemporaryDirectory[str] | None = field(default=None, init=False,
@@ -313,7 +316,8 @@ class PX4SitlPlant:
                              output_labels=tuple(model.output_labels),
                              state_labels=tuple(model.state_labels),
                              signal_labels=tuple(model.signal_labels))
-        data = read_px4_trial(kept, layout, u, record.t0_us, trial=trial)
+        data = read_px4_trial(kept, layout, u, record.t0_us, trial=trial,
+                              allocation=self.allocation)
         meas = replace(data.measurement(model, self.x0, self.exog),
                        w=model.exog(self.exog, N))
         return PX4Trial(meas, record, data)

@@ -17,9 +17,11 @@
   ``MPC_XY_VEL_MAX`` and its vertical speed within ``-MPC_Z_VEL_MAX_UP .. MPC_Z_VEL_MAX_DN``,
   its horizontal acceleration within ``MPC_ACC_HOR_MAX`` (both horizontal limits as the
   octagon inscribed in the circle), the predicted tilt of the thrust setpoint within
-  ``tilt_fraction * MPC_TILTMAX_AIR``, and the motor commands within
-  ``[motor_margin, 1 - motor_margin]`` (PX4 clips them to [0, 1], so a plan at a bound is
-  already saturated);
+  ``tilt_fraction * MPC_TILTMAX_AIR``, and the motor commands the allocator is asked for
+  (``md1..md4``, before its desaturation) within ``[motor_margin, 1 - motor_margin]``: PX4
+  desaturates and clips its outputs to [0, 1], so a plan at a bound is already saturated,
+  and an output pinned at 1 no longer says how far the demand lies beyond (its
+  linearisation is flat there), while the demand does;
 * **domain** is :class:`~.domain.PX4Domain` (task metrics on the estimate and the truth,
   the estimator's error, motor saturation).
 
@@ -50,7 +52,13 @@ from ....estimation import ESTIMATE_MODES, EstimatedParameter, Estimation
 from ....laws import make_law
 from ....problems.problem import Problem
 from ..tasks import CompiledTask, FollowConductor, Task, VehicleLimits, compile_task
-from .cascade import SETPOINT_LABELS, PX4Params, px4_closed_loop, px4_hover_state
+from .cascade import (
+    SETPOINT_LABELS,
+    PX4Params,
+    px4_allocation_matrix,
+    px4_closed_loop,
+    px4_hover_state,
+)
 from .domain import PX4Domain
 from .flight import SettleCriterion
 from .plant import PX4SitlPlant
@@ -82,7 +90,9 @@ PX4_DEFAULTS: dict[str, Any] = {
     "r_velocity": 1e-2,          # ... of the velocity offsets
     "r_acceleration": 1e-2,      # ... of the acceleration feed-forward offsets
     "r_yaw": 1e-2,               # ... of the yaw offset
-    "trial_gain": 0.5,           # gain of the cross-trial estimate of the repeating error
+    "trial_gain": 0.2,           # gain of the cross-trial estimate of the repeating error
+    "trial_gain_decay": "on",    # "on": the mean of the trials so far until it falls to
+                                 # trial_gain (no SIH flight repeats another's noise)
     "output_filter": "noise",    # zero-phase low-pass of the learned-from outputs
     "safety": "on",
     "position_noise": 0.02,      # plant=model: position measurement noise std [m]
@@ -143,7 +153,7 @@ def px4_limit_groups(params: PX4Params, *, motor_margin: float,
         SignalBounds("px4:tilt", labels=("tilt",),
                      upper=tilt_fraction * math.radians(float(params.MPC_TILTMAX_AIR)),
                      unit="rad"),
-        SignalBounds("px4:motors", labels=("m1", "m2", "m3", "m4"), lower=motor_margin,
+        SignalBounds("px4:motors", labels=("md1", "md2", "md3", "md4"), lower=motor_margin,
                      upper=1.0 - motor_margin, unit="1"),
     ]
 
@@ -178,7 +188,8 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
     for key, allowed in (("positioning", POSITIONING), ("plant", _PLANTS),
                          ("estimate", ESTIMATE_MODES),
-                         ("safety", ("on", "off")), ("output_filter", ("noise", "off"))):
+                         ("safety", ("on", "off")), ("output_filter", ("noise", "off")),
+                         ("trial_gain_decay", ("on", "off"))):
         if s[key] not in allowed:
             raise ValueRangeError(f"--set {key}={s[key]}: expected one of {list(allowed)}")
     dt = float(s["dt"])
@@ -212,6 +223,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     if s["positioning"] == "precise":
         if not (np.isfinite(noise) and noise > 0):
             raise ValueRangeError(f"--set precise_noise={noise}: expected a std > 0 [m]")
+    allocation = px4_allocation_matrix(params)
     plant: Plant
     if s["plant"] == "sitl":
         plant = PX4SitlPlant(model, x0, ref, start, float(raw.start_yaw), params=vehicle,
@@ -219,7 +231,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
                              run_sitl=s["px4_sitl"] or None, speed=float(s["speed"]),
                              instance=None if int(s["instance"]) < 0 else int(s["instance"]),
                              precise_noise=noise if s["positioning"] == "precise" else None,
-                             seed=int(s["seed"]))
+                             seed=int(s["seed"]), allocation=allocation)
     else:
         plant = SimulatedPlant(model, x0=x0, exog=ref, seed=int(s["seed"]),
                                measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]))
@@ -237,9 +249,9 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
     return Problem(
         name=name, model=model, plant=plant, reference=compiled.reference, law=law,
         trials=int(s["trials"]), x0=x0, model_exog=ref, constraints=groups,
-        domain=PX4Domain(task=compiled), settings=s, description=description,
+        domain=PX4Domain(task=compiled, allocation=allocation), settings=s, description=description,
         output_filter=NoiseMatchedLowpass(dt) if s["output_filter"] == "noise" else None,
-        trial_gain=float(s["trial_gain"]),
+        trial_gain=float(s["trial_gain"]), trial_gain_decay=s["trial_gain_decay"] == "on",
         constraint_filter=ZeroPhaseLowpass(1.0, dt),
         estimation=sih_estimation(params) if s["estimate"] == "params" else None,
     )

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ilc_opt.domains.quadrotor.px4.flight import FlightPlan, fly_setpoints
-from ilc_opt.domains.quadrotor.px4.flight_log import read_px4_trial
+from ilc_opt.domains.quadrotor.px4.flight_log import PX4FlightPreset, read_px4_trial
 from ilc_opt.domains.quadrotor.px4.sitl import (
     SitlError,
     find_run_sitl,
@@ -23,6 +23,7 @@ from ilc_opt.domains.quadrotor.px4.sitl import (
 )
 from ilc_opt.errors import ValueRangeError
 from ilc_opt.io.logs.trial_log import TrialLayout
+from ilc_opt.io.logs.ulog import read_ulog_series
 
 pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
 from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402
@@ -110,7 +111,8 @@ def test_setpoints_reach_px4_on_the_vehicle_clock(flight):
 def _layout(n: int) -> TrialLayout:
     return TrialLayout(N=n, dt=DT, input_labels=tuple(f"v_{i}" for i in range(10)),
                        output_labels=("x", "y", "z", "psi"),
-                       signal_labels=("m1", "m2", "m3", "m4", "dx", "dy", "dz", "tilt"))
+                       signal_labels=("m1", "m2", "m3", "m4", "md1", "md2", "md3", "md4",
+                                      "dx", "dy", "dz", "tilt"))
 
 
 @pytest.mark.px4
@@ -127,8 +129,26 @@ def test_the_flight_log_on_the_grid_follows_the_plan(flight):
     assert np.all(np.std(est_error, axis=0) < 0.3), np.std(est_error, axis=0)
     motors = np.stack([log.signals[f"m{i}"] for i in range(1, 5)], axis=1)
     assert np.all((motors >= 0) & (motors <= 1))
+    assert np.isfinite([log.signals[f"md{i}"] for i in range(1, 5)]).all()
     assert np.isclose(np.median(log.y[:, 3]), 0.3, atol=0.1)
     assert np.median(log.signals["tilt"]) < 0.3
+
+
+@pytest.mark.px4
+def test_the_motor_demand_is_what_the_allocator_output_while_in_range(flight):
+    """``md1..md4``, derived from PX4's logged thrust and torque setpoints through the
+    allocation matrix, equal PX4's logged motor outputs (at their stamps) wherever no
+    motor saturates."""
+    series = read_ulog_series(flight[2])
+    derived = PX4FlightPreset()(series)
+    motors = [series[f"actuator_motors.control[{i}]"] for i in range(4)]
+    t = motors[0].t
+    demand = np.stack([np.interp(t, derived[f"md{i + 1}"].t, derived[f"md{i + 1}"].v)
+                       for i in range(4)], axis=1)
+    out = np.stack([m.v for m in motors], axis=1)
+    inside = np.all((demand > 0.02) & (demand < 0.98), axis=1) & (out.max(axis=1) > 0.1)
+    assert inside.sum() > 100
+    np.testing.assert_allclose(demand[inside], out[inside], atol=1e-5)
 
 
 @pytest.mark.px4
