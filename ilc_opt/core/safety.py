@@ -105,9 +105,7 @@ margin applies.
 
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
 unless the current trial violated a constraint (then the update is a recovery step and
-may trade tracking for feasibility, at most quadrupling the predicted tracked cost per trial
--- a limit met only far away is approached in steps, each judged by its outcome --, and
-the region always admits the step back to the last
+may trade tracking for feasibility, and the region always admits the step back to the last
 input the plant flew within its limits, when a trial met them); the runner retries with
 the trust region shrunk by ``shrink**2`` up to ``retries`` times and otherwise keeps the
 last safe input. Under a trust region, targets (groups of equality rows: a docking point)
@@ -118,9 +116,9 @@ feasible.
 least tracked cost among those within the limits (among all trials while none is), its
 measured violation counting what the plant clipped itself (:mod:`ilc_opt.core.saturation`).
 Within the limits the trust region judges each step by its reduction ratio; outside them
-a recovery step is accepted whatever it predicts for tracking (within that rate), and so
-it is judged by its outcome: a trial ``j`` outside the limits whose cost exceeds the best
-one's by more than the noise allows,
+a recovery step is accepted whatever it predicts for tracking, and so it is judged by its
+outcome: a trial ``j`` outside the limits whose cost exceeds the best one's by more than
+the noise allows,
 
 .. math::
 

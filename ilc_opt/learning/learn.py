@@ -67,7 +67,6 @@ __all__ = [
     "learn_step",
     "repeating_error",
     "trial_gain_at",
-    "RECOVERY_COST_GROWTH",
     "repeating_rows",
     "linearize_trial",
     "model_signals",
@@ -762,10 +761,6 @@ def _candidate(
     return cand, row_margins, None
 
 
-#: how much a recovery step may raise the predicted tracked cost over the current one
-RECOVERY_COST_GROWTH = 4.0
-
-
 @dataclass
 class _Search:
     """The outcome of the solves of one update: the accepted candidate (None: every one
@@ -788,16 +783,12 @@ def _search(
     """Solve, test and re-solve under a shrinking trust region (the acceptance test).
 
     A candidate is accepted when its predicted tracked cost ``J(\\hat e)`` does not exceed
-    the current ``J(e)`` (relative tolerance 1e-9), or, for a recovery (``relax`` not
-    empty), ``RECOVERY_COST_GROWTH`` times it: a recovery may trade tracking for
-    feasibility, but at a bounded rate per trial (the tracked error at most doubled), so a
-    limit the linearisation says is met only at a far larger cost is approached step by
-    step, each step judged by its outcome, not by a prediction made that far from the
-    trial. After a rejection the trust region decides the re-solve
+    the current ``J(e)`` (relative tolerance 1e-9) or the update is a recovery (``relax``
+    not empty); after a rejection the trust region decides the re-solve
     (:meth:`~ilc_opt.core.safety.TrustRegion.after_rejection`), at most ``retries`` times."""
     out = _Search(trust, dict(base_margins))
+    recovery = bool(relax)
     law, u, e, e_meas, reference = view.law, view.u, view.e, view.e_meas, view.reference
-    J_max = view.J_now * (RECOVERY_COST_GROWTH if relax else 1.0)
     for attempt in range(1 if tr is None else tr.attempts):
         cand, out.row_margins, failure = _candidate(view, out.trust.bound(), base_margins,
                                                     out.row_margins, relax, kappa, cap)
@@ -805,14 +796,12 @@ def _search(
             out.reasons.append(failure)
         if cand is not None:
             J_cand = law.tracking_cost(cand.e_pred, reference)
-            if J_cand <= J_max * (1.0 + 1e-9):
+            if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
                 out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference)
                 out.upd, out.retries = cand, attempt
                 return out
-            out.reasons.append(
-                f"predicted tracked cost {J_cand:.4g} above the current {view.J_now:.4g}"
-                if not relax else f"a recovery predicting a tracked cost {J_cand:.4g}, more "
-                f"than {RECOVERY_COST_GROWTH:g}x the current {view.J_now:.4g}")
+            out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
+                               f"{view.J_now:.4g}")
         if tr is None:
             break
         shrunk = tr.after_rejection(out.trust, u.shape[1],
