@@ -561,7 +561,8 @@ class _Checked:
             raise ModelError(f"px4_closed_loop: MC_AIRMODE {int(P.MC_AIRMODE)} unknown")
 
 
-def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih") -> Model:
+def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih",
+                    motor_saturation: bool = True) -> Model:
     """The closed loop PX4 cascade + SIH quadrotor as a discrete model (module docstring,
     docs/theory/px4.rst).
 
@@ -572,6 +573,13 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
     dt : float
         The model's sample [s]: a multiple of SIH's step (:meth:`PX4Params.sih_step`).
     name : str
+    motor_saturation : bool
+        False: the allocator passes its demand on unchanged (no desaturation, no clip),
+        as PX4's does whenever every demand lies in [0, 1]. The model to *learn* with when
+        the motor limits bind: a trial that saturated linearised with the saturation has
+        outputs pinned at their bound, which no setpoint change is predicted to move, and
+        so mispredicts the plan that brings the demand back within the limits -- the
+        regime that plan is constrained to, where both models agree.
 
     Returns
     -------
@@ -782,7 +790,8 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
 
         # ================= control allocation
         thrust_body_z = -ca.sqrt(thr_sp[0] ** 2 + thr_sp[1] ** 2 + thr_sp[2] ** 2)
-        m = _allocate(mix, torque, thrust_body_z, airmode)
+        m = (_allocate(mix, torque, thrust_body_z, airmode) if motor_saturation
+             else allocation_demand(mix, torque, thrust_body_z))
         if first:
             sig.update({f"m{i + 1}": m[i] for i in range(4)})
             md = allocation_demand(mix, torque, thrust_body_z)
@@ -794,7 +803,8 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
                 ca.sqrt(ca.if_else(esq > 1e-14, esq, 1.0)), R[2][2]), 0.0)
 
         # ================= SIH step (read_motors, forces, equations_of_motion)
-        mot = [mot[i] + T / t_tau * (_clamp(m[i], 0.0, 1.0) - mot[i]) for i in range(4)]
+        mot = [mot[i] + T / t_tau * ((_clamp(m[i], 0.0, 1.0) if motor_saturation else m[i])
+                                     - mot[i]) for i in range(4)]
         thrust = tmax * (mot[0] + mot[1] + mot[2] + mot[3])
         Mt = [l_roll * tmax * (-mot[0] + mot[1] + mot[2] - mot[3]),
               l_pitch * tmax * (mot[0] - mot[1] + mot[2] - mot[3]),

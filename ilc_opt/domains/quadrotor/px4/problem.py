@@ -5,13 +5,17 @@
 
 * **model** is PX4's control cascade closed around SIH's quadrotor
   (:func:`~.cascade.px4_closed_loop`), with PX4's parameters (:class:`~.cascade.PX4Params`;
-  a ULog's parameters with ``--set px4_params=FLIGHT.ulg``);
+  a ULog's parameters with ``--set px4_params=FLIGHT.ulg``), its allocator passing the
+  motor demand on unsaturated (``motor_saturation=False``: the plan keeps the demand
+  within the motor limits, where PX4's allocator does the same, and a saturated trial
+  linearised with the saturation mispredicts the plan that leaves it);
 * **ILC input** is the offset ``v`` of the ten offboard setpoint fields (position,
   velocity, acceleration feed-forward, yaw) from the task's nominal setpoint ``ref``
   (its minimum-jerk path: position, velocity, acceleration, heading), so trial 0 is PX4
   flying the plain reference with its own feed-forward;
 * **plant** is PX4 SITL (:class:`~.plant.PX4SitlPlant`, ``plant=sitl``) or, for studies
-  without SITL, the model itself with position noise (``plant=model``);
+  without SITL, the cascade with PX4's saturating allocator and position noise
+  (``plant=model``);
 * **constraints** are the task's (holds, the conductor tube, docking at rest) and PX4's
   limits, predicted from the measured signals: the setpoint's horizontal speed within
   ``MPC_XY_VEL_MAX`` and its vertical speed within ``-MPC_Z_VEL_MAX_UP .. MPC_Z_VEL_MAX_DN``,
@@ -20,8 +24,8 @@
   ``tilt_fraction * MPC_TILTMAX_AIR``, and the motor commands the allocator is asked for
   (``md1..md4``, before its desaturation) within ``[motor_margin, 1 - motor_margin]``: PX4
   desaturates and clips its outputs to [0, 1], so a plan at a bound is already saturated,
-  and an output pinned at 1 no longer says how far the demand lies beyond (its
-  linearisation is flat there), while the demand does;
+  and a desaturated output no longer says how far the demand lies beyond, while the
+  demand does;
 * **domain** is :class:`~.domain.PX4Domain` (task metrics on the estimate and the truth,
   the estimator's error, motor saturation).
 
@@ -45,6 +49,7 @@ import numpy as np
 
 from ....core.constraints import ConstraintGroup, LinearRows, SignalBounds
 from ....core.filters import NoiseMatchedLowpass, ZeroPhaseLowpass
+from ....core.model import Model
 from ....core.plants import Plant, SimulatedPlant
 from ....core.safety import BackOff, TrustRegion
 from ....errors import IlcWarning, ValueRangeError
@@ -113,6 +118,18 @@ SETTLE = {"px4": SettleCriterion(position_tol=0.3, speed_tol=0.3, hold_s=1.0),
 POSITIONING = ("px4", "precise")
 _PLANTS = ("sitl", "model")
 _OCTAGON = np.array([[math.cos(a), math.sin(a)] for a in np.arange(8) * math.pi / 4])
+
+
+def _cascade(params: PX4Params, dt: float, *, motor_saturation: bool = True) -> Model:
+    """PX4's closed loop (:func:`~.cascade.px4_closed_loop`) with the estimated velocity
+    ``dx, dy, dz`` as signals (measured, though no state PX4's log gives with the rest),
+    interpreted: gcc -O3 on the generated linearisation of this 41-state map with its
+    substeps unrolled took minutes and 5 GB; interpreted it is seconds per trial."""
+    model = px4_closed_loop(params, dt=dt, motor_saturation=motor_saturation)
+    model = model.with_signals({lab: model.x[model.state_index(lab)[0]]
+                                for lab in ("dx", "dy", "dz")})
+    model.codegen = False
+    return model
 
 
 def nominal_setpoints(compiled: CompiledTask) -> dict[str, np.ndarray]:
@@ -209,13 +226,9 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
         float(s["accel_margin"]) * min(lift - 1.0, 1.0) * params.gravity(), 0.1))
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=limits)
     raw = compiled.task
-    model = px4_closed_loop(params, dt=dt)
-    # the estimated velocity: measured, not a state PX4's log gives with the rest
-    model = model.with_signals({lab: model.x[model.state_index(lab)[0]]
-                                for lab in ("dx", "dy", "dz")})
-    # interpreted CasADi: gcc -O3 on the generated linearisation of this 41-state map with
-    # its substeps unrolled took minutes and 5 GB; interpreted it is seconds per trial
-    model.codegen = False
+    # the model learnt with passes the allocator's demand on: the plan keeps it within the
+    # motor limits, where PX4's allocator does the same (px4_closed_loop)
+    model = _cascade(params, dt, motor_saturation=False)
     ref = nominal_setpoints(compiled)
     start = np.asarray(raw.start_position, float)
     x0 = px4_hover_state(params, tuple(start), yaw=float(raw.start_yaw))
@@ -233,7 +246,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
                              precise_noise=noise if s["positioning"] == "precise" else None,
                              seed=int(s["seed"]), allocation=allocation)
     else:
-        plant = SimulatedPlant(model, x0=x0, exog=ref, seed=int(s["seed"]),
+        plant = SimulatedPlant(_cascade(params, dt), x0=x0, exog=ref, seed=int(s["seed"]),
                                measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]))
     groups = [*compiled.constraints, *px4_limit_groups(
         params, motor_margin=float(s["motor_margin"]), tilt_fraction=float(s["tilt_fraction"]))]

@@ -159,6 +159,35 @@ def test_tilt_and_velocity_limits_hold_in_a_large_step(model, params):
     assert th.max() <= params.MPC_THR_MAX + 1e-12 and th.min() >= params.MPC_THR_MIN - 1e-12
 
 
+def test_the_motor_demand_is_the_output_until_it_saturates(model, params):
+    """A yaw step of 3 rad: the allocator's demand ``md`` equals its output ``m`` wherever
+    every demand lies in [0, 1]; while the yaw torque saturates, a demand leaves [0, 1],
+    the desaturated outputs differ from it and stay within [0, 1] (so they no longer say
+    how far beyond the plan asks; the demand does)."""
+    x0 = px4_hover_state(params, (0.0, 0.0, -3.0))
+    N = 60
+    tr = model.simulate(x0, np.zeros((N, 10)), _ref(N, z=-3.0, yaw=3.0))
+    md = np.stack([_sig(model, tr, f"md{i}") for i in range(1, 5)], axis=1)
+    out = np.stack([_sig(model, tr, f"m{i}") for i in range(1, 5)], axis=1)
+    inside = np.all((md >= 0) & (md <= 1), axis=1)
+    assert inside[:3].all() and not inside[6:18].any() and inside[-30:].all()
+    np.testing.assert_allclose(out[inside], md[inside], atol=1e-12)
+    beyond = np.abs(md - np.clip(md, 0.0, 1.0))
+    assert beyond.max() > 0.05 and np.all(np.abs(out - md).max(axis=1)[~inside] > 1e-3)
+    assert np.all((out >= 0) & (out <= 1))
+    # without the saturation the allocator passes the demand on: the same map until the
+    # demand first leaves [0, 1] (within the sample before the first one starting outside),
+    # the demand itself after
+    lin = px4_closed_loop(params, motor_saturation=False)
+    lin.codegen = False
+    tl = lin.simulate(x0, np.zeros((N, 10)), _ref(N, z=-3.0, yaw=3.0))
+    first = int(np.argmin(inside))
+    np.testing.assert_allclose(tl.x[:first], tr.x[:first], atol=1e-12)
+    for i in range(1, 5):
+        np.testing.assert_array_equal(_sig(lin, tl, f"m{i}"), _sig(lin, tl, f"md{i}"))
+    assert np.abs(tl.x[first + 2:] - tr.x[first + 2:]).max() > 1e-3
+
+
 def test_linearization_matches_central_differences(model, params):
     """A_t, B_t and the signal Jacobians against central differences of model.simulate at
     three samples of a 3-D motion with position, velocity and acceleration setpoints."""
