@@ -72,10 +72,14 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
     "feedback": "lqr",           # "lqr" (hover LQR) or "pid" (cascaded position PID)
     "estimate": "off",           # "params": fit mass, inertias and thrust gain after every
                                  # trial (ilc_opt.estimation) and learn on the corrected model
+    "drag": "off",               # "on": the model has a linear drag force and rate damping
+                                 # (coefficients 0 unless estimated or from model_from);
+                                 # estimate=params then fits them too
 }
 
-#: Accepted values of the ``safety`` and ``plant`` settings.
+#: Accepted values of the ``safety``, ``drag`` and ``plant`` settings.
 SAFETY = ("on", "off")
+DRAG = ("off", "on")
 PLANTS = ("model", "rotorpy")
 #: Accepted values of the ``feedback`` setting.
 FEEDBACK = ("lqr", "pid")
@@ -93,18 +97,28 @@ def _output_filter(s: Mapping[str, Any],
     return None
 
 
-def airframe_estimation(params: QuadrotorParams) -> Estimation:
+def airframe_estimation(params: QuadrotorParams, drag: bool = False) -> Estimation:
     """What a quadrotor flight can correct in its model (``--set estimate=params``): mass,
-    the three inertias and the thrust gain, in this priority order, with priors at the
-    nominal airframe (std 20 % of the mass and the thrust gain, 50 % of an inertia) and
-    bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5). The motion sees the thrust gain
-    only through ``thrust_scale / m`` and ``thrust_scale / I``: the fit then keeps it at its
-    prior (1) and the mass and inertias absorb it (what the closed loop needs). Measured
-    states are fitted by one-step prediction over the last two trials."""
+    the three inertias, with ``drag`` (a model built with ``drag=True``) the drag and
+    rate-damping coefficients (:data:`~.vehicle.DRAG_LABELS`), and the thrust gain, in this
+    priority order. Priors at the nominal airframe: std 20 % of the mass and the thrust
+    gain, 50 % of an inertia; a drag coefficient's prior std is the one that decelerates
+    the nominal vehicle at 1/s (``m`` x 1/s for ``drag_xy, drag_z`` [N s/m], ``I_ii`` x 1/s
+    for ``damping_p, q, r`` [N m s/rad]), its prior mean the airframe's (0 unless given).
+    Bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5, drag coefficients 0 to 20 prior
+    stds). The motion sees the thrust gain only through ``thrust_scale / m`` and
+    ``thrust_scale / I``: the fit then keeps it at its prior (1) and the mass and inertias
+    absorb it (what the closed loop needs). Measured states are fitted by one-step
+    prediction over the last two trials."""
     inertia = [EstimatedParameter(lab, 0.1 * v, 10.0 * v, 0.5 * v)
                for lab, v in (("Ixx", params.Ixx), ("Iyy", params.Iyy), ("Izz", params.Izz))]
+    rate = 1.0  # [1/s]: the deceleration rate of one prior std of a drag coefficient
+    drag_scales = {"drag_xy": params.m, "drag_z": params.m, "damping_p": params.Ixx,
+                   "damping_q": params.Iyy, "damping_r": params.Izz}
+    aero = [EstimatedParameter(lab, 0.0, 20.0 * rate * scale, rate * scale)
+            for lab, scale in drag_scales.items()] if drag else []
     return Estimation([EstimatedParameter("m", 0.2 * params.m, 5.0 * params.m, 0.2 * params.m),
-                       *inertia, EstimatedParameter("thrust_scale", 0.5, 1.5, 0.2)],
+                       *inertia, *aero, EstimatedParameter("thrust_scale", 0.5, 1.5, 0.2)],
                       segment=1, window=2)
 
 
@@ -195,7 +209,8 @@ def inspection_problem(
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
-    for key, allowed in (("safety", SAFETY), ("plant", PLANTS), ("layout", LAYOUTS),
+    for key, allowed in (("safety", SAFETY), ("drag", DRAG), ("plant", PLANTS),
+                         ("layout", LAYOUTS),
                          ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS),
                          ("estimate", ESTIMATE_MODES)):
         if s[key] not in allowed:
@@ -213,8 +228,10 @@ def inspection_problem(
         rotors = rotorpy_rotors(vehicle)
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
     raw = compiled.task
-    model_quad = quadrotor("euler", params, dt=dt)
-    plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True)
+    drag = s["drag"] == "on" or params.has_drag()
+    model_quad = quadrotor("euler", params, dt=dt, drag=drag)
+    plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True,
+                           drag=params.has_drag())
     x0 = model_quad.hover_state(np.asarray(raw.start_position, float), yaw=float(raw.start_yaw))
     if s["feedback"] == "pid":
         ctrl: CascadedPID | StateFeedback = CascadedPID(params)
@@ -266,5 +283,5 @@ def inspection_problem(
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),
-        estimation=airframe_estimation(params) if s["estimate"] == "params" else None,
+        estimation=airframe_estimation(params, drag) if s["estimate"] == "params" else None,
     )

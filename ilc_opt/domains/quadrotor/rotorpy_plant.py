@@ -48,7 +48,7 @@ from .px4 import body_to_euler_rates
 from .vehicle import QuadrotorParams
 
 __all__ = ["RotorPyPlant", "RotorPyTrial", "rotorpy_hummingbird", "toolkit_airframe",
-           "ned_to_rotorpy", "rotorpy_to_ned", "rotorpy_rotors"]
+           "ned_to_rotorpy", "rotorpy_to_ned", "rotorpy_rotors", "rotorpy_drag"]
 
 _T = np.diag([1.0, -1.0, -1.0])
 _BODY = ("phi", "theta", "psi", "x", "y", "z")
@@ -144,6 +144,30 @@ def rotorpy_rotors(vehicle: Mapping[str, Any]) -> QuadrotorParams:
         m=float(veh.mass), l=arm, Ixx=float(veh.Ixx), Iyy=float(veh.Iyy), Izz=float(veh.Izz),
         b=float(veh.k_eta), d=float(veh.k_m), omega_max=float(veh.rotor_speed_max),
         omega_min=float(veh.rotor_speed_min), allocation=M)
+
+
+def rotorpy_drag(vehicle: Mapping[str, Any]) -> dict[str, float]:
+    """RotorPy's rotor drag as the toolkit model's drag coefficients
+    (:data:`~.vehicle.DRAG_LABELS`), linearised at hover.
+
+    RotorPy's rotor ``i`` at body position ``r_i`` spinning at ``Om_i`` feels the H force
+    ``-Om_i diag(k_d, k_d, k_z) (v_b + w x r_i)`` (``v_b`` the body air velocity, ``w`` the
+    body rates). With every rotor at the hover speed ``Om_h = sqrt(m g / (n k_eta))`` and the
+    rotors in the body x-y plane, the force is ``-n Om_h diag(k_d, k_d, k_z) v_b`` and its
+    moment ``-diag(K_p, K_q, K_r) w`` with ``K_p = k_z Om_h sum y_i^2``,
+    ``K_q = k_z Om_h sum x_i^2``, ``K_r = k_d Om_h sum (x_i^2 + y_i^2)`` (the same numbers
+    in FLU and FRD). Not represented: the parasitic drag ``c_D |v| v`` (quadratic; at
+    1 m/s 2 % of the Hummingbird's rotor drag), the translational lift ``k_h``, the flapping
+    moment ``k_flap`` and the variation of ``Om_i`` with the thrust."""
+    Multirotor = _multirotor()
+    veh = Multirotor(dict(vehicle), control_abstraction="cmd_ctbm", aero=True)
+    n = int(veh.num_rotors)
+    om = float(np.sqrt(veh.mass * veh.g / (n * veh.k_eta)))
+    r = np.asarray(veh.rotor_geometry, dtype=float)
+    x2, y2 = float((r[:, 0] ** 2).sum()), float((r[:, 1] ** 2).sum())
+    return {"drag_xy": n * veh.k_d * om, "drag_z": n * veh.k_z * om,
+            "damping_p": veh.k_z * om * y2, "damping_q": veh.k_z * om * x2,
+            "damping_r": veh.k_d * om * (x2 + y2)}
 
 
 @dataclass(frozen=True)

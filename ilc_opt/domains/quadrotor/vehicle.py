@@ -19,6 +19,24 @@ with a1 = (Iyy-Izz)/Ixx, a2 = Jp/Ixx, a3 = (Izz-Ixx)/Iyy, a4 = Jp/Iyy, a5 = (Ixx
 and Om_r = Om1 - Om2 + Om3 - Om4 (gyroscopic term, off by default; in general
 ``sum_i spin_i Om_i`` with the rotors' spin senses, :meth:`QuadrotorParams.spins`).
 
+Aerodynamic drag (``drag=True``; nominally all coefficients 0): a linear drag force and a
+linear body-rate damping moment, the leading terms of rotor drag (the H force of a rotor
+moving edgewise through the air: proportional to its speed and to its hub's air velocity,
+here summed over the rotors at hover speed)::
+
+    F_drag = -R D R' v = -drag_xy v - (drag_z - drag_xy) (b3 . v) b3,
+             D = diag(drag_xy, drag_xy, drag_z)                                [N s/m]
+    tau_damp = -K w,     K = diag(damping_p, damping_q, damping_r)             [N m s/rad]
+
+with ``R`` the body-to-world (NED) rotation of the Z-Y-X Euler angles, ``b3 = R e_z`` the
+body z axis (minus the thrust direction), ``v = (dx, dy, dz)`` the velocity relative to
+still air (the wind inputs remain forces) and ``w`` the body rates (``dphi, dtheta, dpsi``
+in the ``euler`` variant, ``p, q, r`` in ``full``). ``F_drag / m`` is added to the
+translational rows and ``tau_damp_i / I_i`` to the rotational ones (the attitude rig has the
+damping only). The drag is the same along body x and y (rotor drag is: every rotor drags
+alike edgewise). Without ``drag`` the terms are not in the equations at all (the
+linearisation of a model with them costs more, and its rounding differs even at 0).
+
 Rotor mixing (3.17): ``U = M Om^2``, ``M = [[b,b,b,b],[0,lb,0,-lb],[lb,0,-lb,0],[-d,d,-d,d]]``
 for the thesis' '+' layout (rotor 1 front, 2 left, 3 rear, 4 right). A rotor at body
 position ``(x_i, y_i)`` (FRD) makes roll torque ``-y_i b`` and pitch torque ``x_i b``; a rotor
@@ -55,6 +73,7 @@ __all__ = [
     "WIND_FORCES",
     "HEADING_FRAME",
     "LAYOUTS",
+    "DRAG_LABELS",
     "thesis_disturbance_torque",
 ]
 
@@ -76,6 +95,9 @@ _EULER_STATES = ("phi", "theta", "psi", "x", "y", "z",
 _FULL_STATES = ("phi", "theta", "psi", "x", "y", "z", "p", "q", "r", "dx", "dy", "dz")
 _ATT_STATES = ("phi", "theta", "psi", "dphi", "dtheta", "dpsi")
 _PARAM_LABELS = ("m", "Ixx", "Iyy", "Izz", "Jp", "g", "thrust_scale")
+#: the aerodynamic parameters of a model built with ``drag=True`` (module docstring),
+#: after :data:`_PARAM_LABELS`: [N s/m] and [N m s/rad]
+DRAG_LABELS = ("drag_xy", "drag_z", "damping_p", "damping_q", "damping_r")
 
 
 @dataclass(frozen=True)
@@ -88,6 +110,8 @@ class QuadrotorParams:
     'x', see the module docstring); ``allocation``, when given, is the vehicle's own
     ``(4, 4)`` mixing matrix ``U = M Om^2`` and replaces the layout (``b``, ``d`` and ``l``
     then describe the model only). Rotor speeds lie in ``[omega_min, omega_max]``.
+    ``drag_xy, drag_z`` [N s/m] and ``damping_p, damping_q, damping_r`` [N m s/rad] are
+    the aerodynamic coefficients of the module docstring (>= 0; default 0, no drag).
     """
 
     m: float = 0.547
@@ -105,11 +129,17 @@ class QuadrotorParams:
     layout: str = "+"
     allocation: Sequence[Sequence[float]] | np.ndarray | None = None
     omega_min: float = 0.0
+    drag_xy: float = 0.0
+    drag_z: float = 0.0
+    damping_p: float = 0.0
+    damping_q: float = 0.0
+    damping_r: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("m", "l", "Ixx", "Iyy", "Izz", "g", "b", "omega_max", "thrust_scale"):
             check_positive(f"QuadrotorParams.{name}", getattr(self, name))
-        check_positive("QuadrotorParams.Jp", self.Jp, allow_zero=True)
+        for name in ("Jp", *DRAG_LABELS):
+            check_positive(f"QuadrotorParams.{name}", getattr(self, name), allow_zero=True)
         d = 0.0245 * self.b if self.d is None else self.d
         object.__setattr__(self, "d", d)
         check_positive("QuadrotorParams.d", d)
@@ -175,10 +205,16 @@ class QuadrotorParams:
         """Total thrust balancing gravity, m g [N]."""
         return self.m * self.g
 
-    def vector(self) -> np.ndarray:
-        """Values of the symbolic parameters, in ``_PARAM_LABELS`` order."""
+    def has_drag(self) -> bool:
+        """Whether any aerodynamic coefficient (:data:`DRAG_LABELS`) is nonzero."""
+        return any(getattr(self, k) != 0.0 for k in DRAG_LABELS)
+
+    def vector(self, drag: bool = False) -> np.ndarray:
+        """Values of the symbolic parameters, in ``_PARAM_LABELS`` order (then
+        :data:`DRAG_LABELS` with ``drag``)."""
+        extra = [getattr(self, k) for k in DRAG_LABELS] if drag else []
         return np.array([self.m, self.Ixx, self.Iyy, self.Izz, self.Jp, self.g,
-                         self.thrust_scale])
+                         self.thrust_scale, *extra])
 
 
 class QuadrotorModel(Model):
@@ -237,6 +273,7 @@ def quadrotor(
     gyroscopic: bool = False,
     motor_dynamics: bool = False,
     saturate: bool = False,
+    drag: bool = False,
 ) -> QuadrotorModel:
     """Build a quadrotor model (see the module docstring).
 
@@ -248,8 +285,9 @@ def quadrotor(
         rotation equations (app. C); ``attitude``: the 3-DOF spherical-joint rig
         (attitude states only, inputs U2..U4, constant thrust ``rig_thrust``).
     params : QuadrotorParams
-        Nominal physical data; m, inertias, Jp, g and thrust_scale are also symbolic
-        parameters (``model.param_labels``) so a plant can use other values.
+        Nominal physical data; m, inertias, Jp, g and thrust_scale (and with ``drag`` the
+        coefficients :data:`DRAG_LABELS`) are also symbolic parameters
+        (``model.param_labels``) so a plant or an estimate can use other values.
     dt, method, substeps : discretisation (RK4 by default).
     outputs : state labels measured as outputs; default ``("x", "y", "z", "psi")``,
         for the attitude rig ``("phi", "theta", "psi")``.
@@ -257,12 +295,25 @@ def quadrotor(
     motor_dynamics : add the identified 2nd-order motor response (5.29) per input channel
         (two states each; DC gain 4.67/4.62 ~ 1.01 is kept as identified).
     saturate : clip the commanded rotor speeds to [omega_min, omega_max] (for plants).
+    drag : include the aerodynamic drag force and rate damping (module docstring), their
+        coefficients taken from ``params`` (0 by default, to be estimated).
+
+    Raises
+    ------
+    ValueRangeError
+        For an unknown variant or output, or ``params`` with drag coefficients and
+        ``drag=False`` (they would be ignored).
     """
     if variant not in VARIANTS:
         raise ValueRangeError(f"variant: expected one of {VARIANTS}, got {variant!r}")
     P = params or QuadrotorParams()
+    if P.has_drag() and not drag:
+        given = [f"{k}={getattr(P, k)}" for k in DRAG_LABELS if getattr(P, k) != 0.0]
+        raise ValueRangeError(f"quadrotor: params have drag coefficients ({', '.join(given)})"
+                              "; build the model with drag=True")
+    labels = _PARAM_LABELS + (DRAG_LABELS if drag else ())
     sym = ca.SX.sym
-    p = sym("p", len(_PARAM_LABELS))
+    p = sym("p", len(labels))
     m, Ixx, Iyy, Izz, Jp, g, kb = (p[i] for i in range(len(_PARAM_LABELS)))
     attitude = variant == "attitude"
     states = {"euler": _EULER_STATES, "full": _FULL_STATES, "attitude": _ATT_STATES}[variant]
@@ -315,6 +366,9 @@ def quadrotor(
         a3 * w1 * w3 - a4 * w1 * Om_r + (U3 + tau[1]) / Iyy,
         a5 * w1 * w2 + (U4 + tau[2]) / Izz,
     )
+    if drag:
+        D_xy, D_z, K_p, K_q, K_r = (p[len(_PARAM_LABELS) + i] for i in range(5))
+        rot = rot + ca.vertcat(-K_p * w1 / Ixx, -K_q * w2 / Iyy, -K_r * w3 / Izz)
     if variant == "full":
         # Euler-angle rates from body rates (3.10)
         cphi, sphi, cth, tth = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.tan(theta)
@@ -336,6 +390,10 @@ def quadrotor(
             g - cphi * cth * U1 / m + F[2] / m,
         )
         vel = x_body[9:12]
+        if drag:  # -R D R' v with D = diag(D_xy, D_xy, D_z): along b3 and across it
+            b3 = ca.vertcat(cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi,
+                            cphi * cth)
+            acc = acc - (D_xy * vel + (D_z - D_xy) * ca.dot(b3, vel) * b3) / m
         ode_body = ca.vertcat(angle_rates, vel, rot, acc)
     ode = ca.vertcat(ode_body, motor_ode)
 
@@ -350,8 +408,8 @@ def quadrotor(
 
     model = QuadrotorModel.from_ode(
         x, u, ode, y, dt=dt, method=method, substeps=substeps, w=w, p=p,
-        p_values=P.vector(), state_labels=state_labels, input_labels=inputs,
-        output_labels=outputs, exog_labels=exog, param_labels=_PARAM_LABELS,
+        p_values=P.vector(drag), state_labels=state_labels, input_labels=inputs,
+        output_labels=outputs, exog_labels=exog, param_labels=labels,
         name=f"quadrotor-{variant}",
     )
     model.physical = P

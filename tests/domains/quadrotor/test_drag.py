@@ -1,0 +1,95 @@
+"""The quadrotor model's aerodynamic drag: its equations, its absence and its estimation."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ilc_opt.core.feedback import closed_loop, lqr_hover
+from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
+from ilc_opt.domains.quadrotor.problem import airframe_estimation
+from ilc_opt.domains.quadrotor.vehicle import DRAG_LABELS
+from ilc_opt.errors import ValueRangeError
+
+DRAG = {"drag_xy": 0.22, "drag_z": 0.44, "damping_p": 6e-3, "damping_q": 7e-3,
+        "damping_r": 5e-3}
+
+
+def _ode(model):
+    return ca.Function("ode", [model.x, model.u, model.w, model.p], [model.ode])
+
+
+@pytest.mark.parametrize("variant", ["euler", "full"])
+def test_drag_adds_minus_R_D_Rt_v_over_m_and_minus_K_w_over_I(variant):
+    P = QuadrotorParams()
+    model = quadrotor(variant, P, drag=True)
+    assert model.param_labels[-5:] == DRAG_LABELS
+    ode = _ode(model)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = rng.normal(size=model.nx) * 0.4
+        u = np.array([5.0, 0.01, -0.02, 0.003])
+        w = rng.normal(size=model.nw) * 0.1
+        diff = np.asarray(ode(x, u, w, model.params(DRAG)) - ode(x, u, w, model.params())
+                          ).ravel()
+        phi, theta, psi = x[0:3]
+        R = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()  # body -> NED
+        D = np.diag([DRAG["drag_xy"], DRAG["drag_xy"], DRAG["drag_z"]])
+        acc = -R @ D @ R.T @ x[9:12] / P.m
+        K = np.array([DRAG["damping_p"], DRAG["damping_q"], DRAG["damping_r"]])
+        rot = -K * x[6:9] / np.array([P.Ixx, P.Iyy, P.Izz])
+        np.testing.assert_allclose(diff, np.r_[np.zeros(6), rot, acc], atol=1e-14)
+
+
+def test_the_attitude_rig_has_the_damping_and_no_drag_force():
+    model = quadrotor("attitude", drag=True)
+    ode = _ode(model)
+    x = np.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2])
+    u, w = np.array([0.01, 0.0, -0.01]), np.zeros(model.nw)
+    diff = np.asarray(ode(x, u, w, model.params(DRAG)) - ode(x, u, w, model.params())).ravel()
+    P = QuadrotorParams()
+    K = np.array([DRAG["damping_p"], DRAG["damping_q"], DRAG["damping_r"]])
+    np.testing.assert_allclose(diff, np.r_[np.zeros(3), -K * x[3:6] / [P.Ixx, P.Iyy, P.Izz]],
+                               atol=1e-14)
+
+
+def test_without_drag_the_terms_and_labels_are_absent_and_coefficients_are_refused():
+    assert not set(DRAG_LABELS) & set(quadrotor("euler").param_labels)
+    with pytest.raises(ValueRangeError, match=r"drag_z=0\.3.*drag=True"):
+        quadrotor("euler", QuadrotorParams(drag_z=0.3))
+    with pytest.raises(ValueRangeError, match="damping_q"):
+        QuadrotorParams(damping_q=-1e-3)
+    model = quadrotor("euler", QuadrotorParams(drag_z=0.3), drag=True)
+    assert model.params()[model.param_labels.index("drag_z")] == 0.3
+
+
+def test_zero_drag_flies_as_the_drag_less_model_and_drag_slows_the_flight():
+    trajs = {}
+    for drag, values in ((False, {}), (True, {}), (True, DRAG)):
+        quad = quadrotor("euler", drag=drag)
+        x0 = quad.hover_state([0.0, 0.0, -2.0])
+        ctrl = lqr_hover(quad, x0, quad.hover_input(),
+                         Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
+        cl = closed_loop(quad, ctrl).with_params(values)
+        N = 150
+        ref = {"ref_x": np.linspace(0.0, 2.0, N), "ref_z": np.full(N, -2.0)}
+        trajs[(drag, bool(values))] = cl.simulate(x0, np.zeros((N, 4)), w=ref).x
+    np.testing.assert_allclose(trajs[(True, False)], trajs[(False, False)], atol=1e-12)
+    lag = trajs[(False, False)][:, 3] - trajs[(True, True)][:, 3]
+    assert lag[-1] > 5e-3  # the drag makes the vehicle fall behind its moving reference
+
+
+def test_airframe_estimation_declares_the_drag_bounded_at_zero_with_a_stated_scale():
+    P = QuadrotorParams()
+    assert airframe_estimation(P).labels == ("m", "Ixx", "Iyy", "Izz", "thrust_scale")
+    est = airframe_estimation(P, drag=True)
+    assert est.labels == ("m", "Ixx", "Iyy", "Izz", *DRAG_LABELS, "thrust_scale")
+    by = {p.label: p for p in est.parameters}
+    for lab, ref in (("drag_xy", P.m), ("drag_z", P.m), ("damping_p", P.Ixx),
+                     ("damping_q", P.Iyy), ("damping_r", P.Izz)):
+        assert by[lab].lower == 0.0 and by[lab].prior is None  # the model's value: 0
+        assert by[lab].scale == pytest.approx(ref)  # a deceleration rate of 1/s
+    est.check_model(quadrotor("euler", drag=True).param_labels,
+                    quadrotor("euler", drag=True).params())
