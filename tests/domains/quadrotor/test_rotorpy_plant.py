@@ -144,3 +144,29 @@ def test_plant_setting_flies_rotorpy_with_its_own_rotors_in_group_metrics_and_pl
     back = store.load_history().records[0]
     np.testing.assert_array_equal(back.extras["omega3"], first.extras["omega3"])
 
+
+
+def test_rotorpys_rotor_drag_is_the_models_drag_at_rotorpy_drag(manoeuvre):
+    """RotorPy's rotor drag (H force and its moments) on the toolkit airframe: the model
+    with :func:`rotorpy_drag`'s coefficients flies as RotorPy, the drag-less one does not."""
+    from ilc_opt.domains.quadrotor.rotorpy_plant import rotorpy_drag
+
+    P, cl, x0, ref, u = manoeuvre
+    vehicle = toolkit_airframe(P, tau_m=1e-4, aero={"k_d": 1.19e-4, "k_z": 2.32e-4})
+    drag = rotorpy_drag(vehicle)
+    om = np.sqrt(P.m * P.g / (4 * P.b))
+    assert drag["drag_xy"] == pytest.approx(4 * 1.19e-4 * om)
+    assert drag["damping_p"] == pytest.approx(2 * P.l**2 * 2.32e-4 * om)  # '+': 2 rotors off x
+    assert drag["damping_r"] == pytest.approx(4 * P.l**2 * 1.19e-4 * om)
+    X = RotorPyPlant(cl, x0, ref, vehicle=vehicle, aero=True,
+                     integrator={"method": "LSODA", "rtol": 1e-9, "atol": 1e-10}
+                     ).run_trial(u).measurement.x
+    quad = quadrotor("full", P, dt=0.02, substeps=4, drag=True)
+    lqr = lqr_hover(quadrotor("full", P, dt=0.02, substeps=4), x0, quad.hover_input(),
+                    Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
+    with_drag = closed_loop(quad, lqr).with_params(drag)
+    err = {name: np.abs(X[:, 3:12] - m.simulate(x0, u, w=ref).x[:, 3:12]).max(axis=0)
+           for name, m in (("drag", with_drag), ("none", cl))}
+    assert err["none"][:3].max() > 10 * err["drag"][:3].max()    # positions [m]
+    assert err["none"][3:6].max() > 10 * err["drag"][3:6].max()  # body rates
+    assert err["drag"][:3].max() < 1e-3
