@@ -93,3 +93,35 @@ def test_airframe_estimation_declares_the_drag_bounded_at_zero_with_a_stated_sca
         assert by[lab].scale == pytest.approx(ref)  # a deceleration rate of 1/s
     est.check_model(quadrotor("euler", drag=True).param_labels,
                     quadrotor("euler", drag=True).params())
+
+
+@pytest.mark.slow
+def test_the_toolkit_plant_has_no_drag_and_the_fit_says_so_and_carries_it_on(tmp_path):
+    """The toolkit's plant is drag-free: with the drag terms in the model the fit keeps
+    them at (or within a few per cent of a prior std from) 0, finds the mass and inertias
+    as without them, and the next task starts from it only with the drag terms."""
+    import json
+
+    from ilc_opt.estimation import PARAMETERS_FORMAT, estimate_entry
+    from ilc_opt.problems.problem import build_problem
+
+    problem = build_problem("problems/opl_inspection.py", trials=1, drag="on",
+                            estimate="params")
+    fit = problem.run().records[0].estimate
+    s, P = problem.settings, QuadrotorParams()
+    assert fit.value("m") == pytest.approx(P.m * s["mass_scale"] / s["thrust_scale"],
+                                           rel=5e-3)
+    assert fit.value("Ixx") == pytest.approx(P.Ixx * s["inertia_scale"] / s["thrust_scale"],
+                                             rel=5e-3)
+    scale = {p.label: p.scale for p in airframe_estimation(P, drag=True).parameters}
+    for lab in DRAG_LABELS:
+        assert 0.0 <= fit.value(lab) < 0.03 * scale[lab], lab
+    path = tmp_path / "span1.json"
+    path.write_text(json.dumps({"format": PARAMETERS_FORMAT, "problem": problem.name,
+                                "sources": [], "estimate": estimate_entry(fit)}))
+    with pytest.raises(ValueRangeError, match="drag_xy"):
+        build_problem("problems/opl_inspection_span2.py", model_from=str(path))
+    span2 = build_problem("problems/opl_inspection_span2.py", model_from=str(path),
+                          drag="on").model
+    for lab in ("m", *DRAG_LABELS):
+        assert span2.params()[span2.param_labels.index(lab)] == fit.value(lab)
