@@ -96,6 +96,7 @@ def test_airframe_estimation_declares_the_drag_bounded_at_zero_with_a_stated_sca
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:the learned input collapses")
 def test_the_toolkit_plant_has_no_drag_and_the_fit_says_so_and_carries_it_on(tmp_path):
     """The toolkit's plant is drag-free: with the drag terms in the model the fit keeps
     them at (or within a few per cent of a prior std from) 0, finds the mass and inertias

@@ -170,3 +170,25 @@ def test_rotorpys_rotor_drag_is_the_models_drag_at_rotorpy_drag(manoeuvre):
     assert err["none"][:3].max() > 10 * err["drag"][:3].max()    # positions [m]
     assert err["none"][3:6].max() > 10 * err["drag"][3:6].max()  # body rates
     assert err["drag"][:3].max() < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:the learned input collapses")
+def test_one_rotorpy_inspection_trial_fits_mass_inertia_and_rotor_drag():
+    """From the toolkit's nominal Hummingbird (0.547 kg, inertias 2.6-2.9x RotorPy's), one
+    trial of the default inspection on RotorPy's Hummingbird: mass within 2 %, inertias
+    and the rotor drag within 15 % of RotorPy's (:func:`rotorpy_drag`); the thrust gain is
+    named as not separable from the mass and inertias."""
+    from ilc_opt.domains.quadrotor.rotorpy_plant import rotorpy_drag, rotorpy_hummingbird
+    from ilc_opt.problems.problem import build_problem
+
+    problem = build_problem("problems/opl_inspection.py", trials=1, plant="rotorpy",
+                            drag="on", estimate="params")
+    fit = problem.run().records[0].estimate
+    hb = rotorpy_hummingbird()
+    assert fit.value("m") == pytest.approx(hb["mass"], rel=0.02)
+    for lab in ("Ixx", "Iyy", "Izz"):
+        assert fit.value(lab) == pytest.approx(hb[lab], rel=0.15), lab
+    for lab, value in rotorpy_drag(hb).items():
+        assert fit.value(lab) == pytest.approx(value, rel=0.15), lab
+    assert [u.label for u in fit.unidentified] == ["thrust_scale"]
