@@ -70,11 +70,11 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
                                  # Hummingbird; the mismatch, wind and gust settings are
                                  # the toolkit plant's and do not apply to it)
     "feedback": "lqr",           # "lqr" (hover LQR) or "pid" (cascaded position PID)
-    "estimate": "off",           # "params": fit mass, inertias and thrust gain after every
-                                 # trial (ilc_opt.estimation) and learn on the corrected model
+    "estimate": "off",           # "params": fit mass, inertias and thrust gain (and the
+                                 # drag with drag=on) after every trial (ilc_opt.estimation)
+                                 # and learn on the corrected model
     "drag": "off",               # "on": the model has a linear drag force and rate damping
-                                 # (coefficients 0 unless estimated or from model_from);
-                                 # estimate=params then fits them too
+                                 # (coefficients 0 unless estimated or from model_from)
 }
 
 #: Accepted values of the ``safety``, ``drag`` and ``plant`` settings.
@@ -191,7 +191,10 @@ def inspection_problem(
         (inputs ``v_U1..v_U4`` added to the controller's command, exogenous
         ``ref_<state>`` = the task's nominal trajectory); plant = the same loop with
         saturation and gyroscopic effects,
-        mismatched mass/inertia/thrust, steady wind, gusts and position noise; law =
+        mismatched mass/inertia/thrust, steady wind, gusts and position noise (with
+        ``drag="on"`` or an airframe with drag coefficients the model has the drag force and
+        rate damping of :func:`~.vehicle.quadrotor`, the toolkit's plant only the
+        airframe's); law =
         :func:`ilc_opt.laws.make_law` of ``settings["law"]`` with ``Q``, ``R``, the
         solver and the constraint groups (the rotor-speed limits and the task's), which
         every trial is judged against whatever the law; domain = a

@@ -164,6 +164,9 @@ def rotorpy_drag(vehicle: Mapping[str, Any]) -> dict[str, float]:
     n = int(veh.num_rotors)
     om = float(np.sqrt(veh.mass * veh.g / (n * veh.k_eta)))
     r = np.asarray(veh.rotor_geometry, dtype=float)
+    if np.abs(r[:, 2]).max() > 1e-9 * np.abs(r).max():
+        raise ValueRangeError(f"rotorpy_drag: rotor heights {r[:, 2].tolist()} m: the "
+                              "drag coefficients assume the rotors in the body x-y plane")
     x2, y2 = float((r[:, 0] ** 2).sum()), float((r[:, 1] ** 2).sum())
     return {"drag_xy": n * veh.k_d * om, "drag_z": n * veh.k_z * om,
             "damping_p": veh.k_z * om * y2, "damping_q": veh.k_z * om * x2,
