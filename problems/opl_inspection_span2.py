@@ -4,7 +4,8 @@ The same vehicle, controller, law and settings as ``opl_inspection`` on a new ta
 measuring how well what was learnt about the vehicle on the first span carries over. Fly
 ``opl_inspection`` with ``--set estimate=params``, then this problem with ``--set
 model_from=DIR`` (DIR: the first run's result directory): the model starts from the
-corrected mass and inertias instead of the nominal airframe.
+corrected mass and inertias instead of the nominal airframe. With ``--set drag=on`` on both
+runs the correction includes the rotor drag (on RotorPy it is what carries over).
 """
 
 from __future__ import annotations
