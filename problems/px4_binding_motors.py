@@ -1,13 +1,16 @@
 """PX4 inspection with a weaker vehicle: the motor limit binds.
 
 The short PX4 inspection (``px4_inspection.py``, ``variant=short``) on an SIH vehicle
-whose rotors give 3.2 N each instead of 5 N (``SIH_T_MAX``; thrust/weight 1.3, hover at
-77 % of full thrust): PX4 flying the plain reference saturates its motors in the climbs
-and the decelerations (the task's check lets its path ask all the acceleration the thrust
-leaves beyond hover, ``accel_margin=1``, where the other problems keep half). The learner
-plans the setpoints so that the predicted motor commands stay within
-``[motor_margin, 1 - motor_margin]``, judged on the motor outputs PX4 logs (PX4's
-allocator clips them at 1, so saturation shows as outputs at 1).
+whose rotors give 3.4 N each instead of 5 N (``SIH_T_MAX``; thrust/weight 1.39, hover at
+72 % of full thrust): PX4 flying the plain reference saturates its motors in the first
+climb (the task's check lets its path ask all the acceleration the thrust leaves beyond
+hover, ``accel_margin=1``, where the other problems keep half). The learner plans the
+setpoints so that the motor commands the allocator is asked for (``md1..md4``) stay within
+``[motor_margin, 1 - motor_margin]``; saturation is judged on the motor outputs PX4 logs
+(its allocator desaturates and clips them, so saturation shows as outputs at 1). At
+3.2 N (thrust/weight 1.3) the same task cannot be flown within a 5 % margin at all: the
+update then trades the tracking away and the learner says the task cannot be flown within
+``px4:motors`` as it is.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from ilc_opt import Problem
 from ilc_opt.domains.quadrotor.px4 import px4_problem
 from ilc_opt.problems.problem import apply_settings
 
-DEFAULTS = {**px4_inspection.DEFAULTS, "variant": "short", "t_max": 3.2,
+DEFAULTS = {**px4_inspection.DEFAULTS, "variant": "short", "t_max": 3.4,
             "positioning": "precise", "accel_margin": 1.0}
 
 

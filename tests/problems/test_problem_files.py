@@ -30,11 +30,7 @@ REDUCED = {
     "px4_binding_motors": {"plant": "model"},
 }
 #: problem files built but not run here, with the reason
-BUILD_ONLY = {
-    "px4_binding_motors": "its second safeguarded update (motors binding, N = 850, 41 states, "
-                          "10 inputs) took 11 min against the model on 2 cores: open, see the "
-                          "PX4 issue's note",
-}
+BUILD_ONLY: dict[str, str] = {}
 
 
 def _defaults(path: Path) -> dict:
