@@ -33,9 +33,8 @@ from ....core.constraints import group_violation
 from ....errors import ShapeError, ValueRangeError
 from ....io.logs.flight_record import FlightRecordFile, write_flight_record
 from .flight import FlightPlan, fly_setpoints
-from .link import Px4Link
+from .link import LinkLost, Px4Link
 from .plant import SETPOINT_FIELDS, setpoints_of
-from .sitl import SitlError
 
 __all__ = ["FlightCheck", "check_setpoints", "fly_input"]
 
@@ -136,11 +135,9 @@ def fly_input(problem: Any, u: np.ndarray, *, url: str, dry_run: bool = False,
     try:
         flown = fly_setpoints(link, FlightPlan(chk.setpoints, dt, start,
                                                float(chk.setpoints[0, 9])))
-    except SitlError as exc:
-        if "link lost" in str(exc):
-            raise SitlError(f"{exc}; stopped sending: PX4's offboard-loss failsafe has the "
-                            "vehicle") from None
-        raise
+    except LinkLost as exc:
+        raise LinkLost(f"{exc}; stopped sending: PX4's offboard-loss failsafe has the "
+                       "vehicle") from None
     finally:
         link.close()
     say(f"flown: sample 0 at vehicle time {flown.t0_us} us; {flown.wall_s:.1f} s in all")

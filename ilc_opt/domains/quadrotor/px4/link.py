@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from ....errors import ValueRangeError
 from .sitl import SitlError
 
-__all__ = ["Px4Link", "VehicleState", "PX4_OFFBOARD_MODE", "SETPOINT_TYPE_MASK",
+__all__ = ["Px4Link", "LinkLost", "VehicleState", "PX4_OFFBOARD_MODE", "SETPOINT_TYPE_MASK",
            "UNUSED_STREAMS", "mavlink_module"]
 
 #: PX4's custom main mode number of offboard control
@@ -52,6 +52,10 @@ def mavlink_module() -> Any:
 
 def _three(v: ArrayLike) -> list[float]:
     return [float(a) for a in np.asarray(v, dtype=float).reshape(3)]
+
+
+class LinkLost(SitlError):
+    """No message from PX4 for the link's timeout (the vehicle's own failsafe has it)."""
 
 
 @dataclass
@@ -173,8 +177,8 @@ class Px4Link:
                 break
             msg = self._m.recv_match(blocking=False)
         if time.monotonic() - self.state.last_message_wall > self.link_timeout:
-            raise SitlError(f"MAVLink {self.url}: link lost (no message for "
-                            f"{self.link_timeout:g} s)")
+            raise LinkLost(f"MAVLink {self.url}: link lost (no message for "
+                           f"{self.link_timeout:g} s)")
 
     def wait_vehicle_time(self, time_ms: float, *, wall_timeout: float = 10.0) -> None:
         """Pump until the vehicle's clock reaches ``time_ms``."""

@@ -49,7 +49,7 @@ from ....io.logs.flight_record import FlightRecordFile, write_flight_record
 from ....io.logs.trial_log import TrialData, TrialLayout
 from .flight import FlightAborted, FlightPlan, FlightRecord, SettleCriterion, fly_setpoints
 from .flight_log import read_px4_trial
-from .link import Px4Link
+from .link import LinkLost, Px4Link
 from .sitl import SitlError, start_sitl
 
 __all__ = ["PX4SitlPlant", "PX4Trial", "SETPOINT_FIELDS", "LOGGER_PROFILE",
@@ -173,8 +173,8 @@ class PX4SitlPlant:
         norm (half-difference), the others by 0.4-0.6, and a learner whose trials
         coincided learned that noise as if it repeated. With the hold every trial starts at
         its own moment and draws its own realisation, as a real vehicle's flights do.
-    stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) is
-        flown again.
+    stall_retries : how often an aborted flight (:class:`~.flight.FlightAborted`) or one
+        whose link was lost (:class:`~.link.LinkLost`) is flown again.
     allocation : the allocation matrix by which the log's motor demand is derived
         (:class:`~.flight_log.PX4FlightPreset`; None: PX4's default airframe's).
     """
@@ -261,7 +261,9 @@ class PX4SitlPlant:
         """Fly one trial with ILC input ``u`` ``(N, nu)`` (see the module docstring); a
         flight aborted before its trial was flown as planned (:class:`~.flight.FlightAborted`:
         PX4 left offboard mode during take-off, as when SITL booted without its barometer,
-        or the setpoint stream fell behind the simulated clock) is flown again on a fresh
+        or the setpoint stream fell behind the simulated clock) or whose link fell silent
+        (:class:`~.link.LinkLost`: a simulator starved on a loaded machine stops sending,
+        seen once in a four-instance sweep at a load of 10) is flown again on a fresh
         instance, up to :attr:`stall_retries` times.
 
         Raises
@@ -273,7 +275,7 @@ class PX4SitlPlant:
         for attempt in range(self.stall_retries + 1):
             try:
                 return self._fly_trial(u, trial)
-            except FlightAborted:
+            except (FlightAborted, LinkLost):
                 if attempt == self.stall_retries:
                     raise
         raise AssertionError("unreachable")  # pragma: no cover

@@ -26,7 +26,7 @@ from ilc_opt.io.logs.trial_log import TrialLayout
 from ilc_opt.io.logs.ulog import read_ulog_series
 
 pymavlink = pytest.importorskip("pymavlink", reason="the PX4 link needs pymavlink")
-from ilc_opt.domains.quadrotor.px4.link import Px4Link  # noqa: E402
+from ilc_opt.domains.quadrotor.px4.link import LinkLost, Px4Link  # noqa: E402
 
 DT = 0.02
 START = np.array([-2.0, 1.0, -2.5])
@@ -170,7 +170,7 @@ def test_a_lost_link_is_reported(run_sitl, tmp_path):
         link = Px4Link(sitl.url, link_timeout=1.0)
         link.pump(0.1)
         os.killpg(sitl.pid, 9)
-        with pytest.raises(SitlError, match="link lost"):
+        with pytest.raises(LinkLost, match="link lost"):
             end = time.monotonic() + 10
             while time.monotonic() < end:
                 link.pump(0.05)
