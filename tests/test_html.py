@@ -11,6 +11,7 @@ import numpy as np
 from ilc_opt import LinearModel, NormOptimal, Problem, Reference, SimulatedPlant
 from ilc_opt._html import EDGE_ROWS, format_cell, html_fields, html_table
 from ilc_opt.core.constraints import SignalBounds
+from ilc_opt.core.safety import TrustRegion
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
 
@@ -87,7 +88,9 @@ def test_law_update_displays_its_groups():
     model = _model()
     ref = Reference.full(np.ones((30, 1)))
     limit = SignalBounds(name="force", labels=("f",), lower=-0.5, upper=0.5, unit="N")
-    law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[limit])
+    # the unbounded first step reaches the bound (the protected default stops at half of it)
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[limit],
+                                 trust_region=TrustRegion(protect_first=False))
     history = Problem(name="bounded", model=model, plant=SimulatedPlant(model, x0=[0.0, 0.0]),
                       reference=ref, law=law, trials=1).run()
     update = law.resolve()  # the update of the run's last trial, solved again

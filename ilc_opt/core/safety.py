@@ -17,7 +17,10 @@ shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
 the bound active on the previous step grows it (``Delta <- grow * Delta``), within
 ``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
 A predicted reduction below ``noise_floor`` times the cost leaves the radius as it is
-(measurement noise alone moves the measured cost by that much).
+(measurement noise alone moves the measured cost by that much). A region given no
+``Delta_0`` derives it from the problem (``protect_first``, the default): half the step
+``W_i`` that the model predicts to move a limit row by its half-width, and the radius
+then grows no further than ``W_i`` (:func:`ilc_opt.learning.learn.first_radius`).
 
 **Back-off.** Per constraint group g, the bounds are tightened by a margin learned from
 the measured prediction error of the group's rows ``H s``, in the units of those rows (the
@@ -177,6 +180,8 @@ class TrustMemory:
     J, J_pred : float, float or None
         The tracked cost ``J(e_{j-1})`` the previous update started from and the one
         ``J(\\hat e_j)`` it predicted for this trial (None: it predicted none).
+    ceiling : (nu,) array or None
+        The largest radius the region may grow to (:attr:`TrustStep.ceiling`).
     """
 
     radius: np.ndarray | None
@@ -184,13 +189,16 @@ class TrustMemory:
     active: bool
     J: float
     J_pred: float | None
+    ceiling: np.ndarray | None = None
 
     @classmethod
     def of(cls, radius: Sequence[float] | np.ndarray | None,
            radius0: Sequence[float] | np.ndarray | None, active: bool, J: float,
-           J_pred: float | None) -> TrustMemory:
+           J_pred: float | None,
+           ceiling: Sequence[float] | np.ndarray | None = None) -> TrustMemory:
         """The memory from recorded values (lists of floats as stored with a trial)."""
-        return cls(_floats(radius), _floats(radius0), bool(active), J, J_pred)
+        return cls(_floats(radius), _floats(radius0), bool(active), J, J_pred,
+                   _floats(ceiling))
 
 
 @dataclass(frozen=True)
@@ -218,6 +226,12 @@ class TrustStep:
         The step back to the last input the plant flew within its limits,
         ``max_t |u^safe_{t,i} - u_{t,i}|``, which a recovery's bound always admits
         (None: no such step).
+    ceiling : (nu,) array or None
+        The largest radius growth may reach, where it lies below ``max_fraction *
+        Delta_0``: for a radius derived from the problem, the step the model predicts to
+        move a limit row by its whole half-width
+        (:func:`ilc_opt.learning.learn.first_radius`). None: ``max_fraction * Delta_0``
+        alone.
     """
 
     radius: np.ndarray | None = None
@@ -226,6 +240,7 @@ class TrustStep:
     rho: float | None = None
     active: bool = False
     reach: np.ndarray | None = None
+    ceiling: np.ndarray | None = None
 
     def bound(self) -> np.ndarray | None:
         """The bound a solve imposes, ``max(Delta_j, reach)`` per channel (None:
@@ -261,13 +276,17 @@ class TrustRegion:
     ----------
     radius : float, sequence of float or None
         Initial radius ``Delta_0`` per input channel, in the inputs' units (a scalar applies
-        to every channel). ``None``: with ``protect_first``, derived from the problem's
-        limit rows and the model's gain (:func:`ilc_opt.learning.learn.first_radius`); otherwise (or
-        without limits) the first update is unbounded and its largest step per channel
-        becomes ``Delta_0`` (channels that did not move get the largest of the others, so
-        no channel is frozen).
+        to every channel). ``None`` (default): with ``protect_first`` (default), derived
+        from the problem's limit rows and the model's gain
+        (:func:`ilc_opt.learning.learn.first_radius`), and the radius then never grows
+        beyond the step the model predicts to move a limit row by its whole half-width
+        (:attr:`TrustStep.ceiling`); otherwise (or without limits on which an input acts)
+        the first update is unbounded and its largest step per channel becomes
+        ``Delta_0`` (channels that did not move get the largest of the others, so no
+        channel is frozen).
     protect_first : bool
-        Derive the first radius from the problem when ``radius`` is None (see above).
+        Derive the first radius from the problem when ``radius`` is None (see above); the
+        default. ``False``: the unbounded first step of earlier releases (the opt-out).
     shrink, grow : float
         Factors applied after a poor (``rho < eta_low``) or a good prediction with the bound
         active (``rho > eta_high``); ``0 < shrink < 1 < grow``.
@@ -303,7 +322,7 @@ class TrustRegion:
     max_fraction: float = 10.0
     retries: int = 2
     noise_floor: float = 0.0
-    protect_first: bool = False
+    protect_first: bool = True
 
     def __post_init__(self) -> None:
         check_range("TrustRegion.shrink", self.shrink, 0.0, 1.0)
@@ -344,8 +363,11 @@ class TrustRegion:
         rho: float | None,
         active: bool,
         radius0: np.ndarray,
+        ceiling: np.ndarray | None = None,
     ) -> tuple[np.ndarray, str]:
-        """New radius and the action taken (``"shrink"``, ``"grow"`` or ``"keep"``)."""
+        """New radius and the action taken (``"shrink"``, ``"grow"`` or ``"keep"``),
+        within ``[min_fraction, max_fraction] * Delta_0`` and at most ``ceiling``
+        (None: no ceiling)."""
         radius = np.asarray(radius, dtype=float)
         if rho is None:
             return radius.copy(), "keep"
@@ -356,7 +378,10 @@ class TrustRegion:
         else:
             return radius.copy(), "keep"
         r0 = np.asarray(radius0, dtype=float)
-        return np.clip(new, self.min_fraction * r0, self.max_fraction * r0), action
+        top = self.max_fraction * r0
+        if ceiling is not None:
+            top = np.minimum(top, np.asarray(ceiling, dtype=float))
+        return np.clip(new, self.min_fraction * r0, top), action
 
     @property
     def attempts(self) -> int:
@@ -372,6 +397,7 @@ class TrustRegion:
         missed: bool = False,
         reach: np.ndarray | None = None,
         first: np.ndarray | None = None,
+        ceiling: np.ndarray | None = None,
     ) -> TrustStep:
         """The radius of this update's first solve.
 
@@ -400,23 +426,28 @@ class TrustRegion:
         reach : (nu,) array, optional
             The step back to the last input flown within the limits (see
             :attr:`TrustStep.reach`).
-        first : (nu,) array, optional
-            ``Delta_0`` derived from the problem (:func:`ilc_opt.learning.learn.first_radius`) when
-            the region has no ``radius`` of its own (None: the first solve is unbounded).
+        first, ceiling : (nu,) array, optional
+            ``Delta_0`` derived from the problem and the largest radius it may grow to
+            (:func:`ilc_opt.learning.learn.first_radius`), used when the region has no
+            ``radius`` of its own (None: the first solve is unbounded).
         """
         if previous is None or previous.radius0 is None:
             r = self.initial(nu)
+            top = None
             if r is None and first is not None:
                 r = np.asarray(first, dtype=float).copy()
-            return TrustStep(radius=r, radius0=r, action="initial", reach=reach)
+                top = None if ceiling is None else np.asarray(ceiling, dtype=float).copy()
+            return TrustStep(radius=r, radius0=r, action="initial", reach=reach, ceiling=top)
         radius0 = previous.radius0
         rho = (reduction_ratio(previous.J, previous.J_pred, J_now,
                                max(self.noise_floor, 1e-12))
                if previous.J_pred is not None else None)
         radius, action = self.adapt(np.asarray(previous.radius, float),
                                     0.0 if missed else rho,
-                                    previous.active and not missed, radius0)
-        return TrustStep(radius=radius, radius0=radius0, action=action, rho=rho, reach=reach)
+                                    previous.active and not missed, radius0,
+                                    previous.ceiling)
+        return TrustStep(radius=radius, radius0=radius0, action=action, rho=rho, reach=reach,
+                         ceiling=previous.ceiling)
 
     def after_rejection(self, step: TrustStep, nu: int,
                         candidate_step: np.ndarray | None) -> TrustStep | None:

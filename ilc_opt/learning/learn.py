@@ -93,6 +93,9 @@ class SafetyReport:
         Trust-region radius per input channel used for the accepted update.
     radius_action : str
         ``"shrink"``, ``"grow"``, ``"keep"`` or ``"initial"``.
+    radius_ceiling : list of float or None
+        The largest radius the trust region may grow to, for a radius derived from the
+        problem (:func:`first_radius`); None: ``max_fraction`` times the first radius.
     rho : float or None
         Reduction ratio of the previous update (measured / predicted cost reduction).
     margins : dict
@@ -156,6 +159,7 @@ class SafetyReport:
     noise_weight: dict[str, float] = field(default_factory=dict)
     noise_dof: dict[str, float] = field(default_factory=dict)
     chance: dict[str, ChanceRate] = field(default_factory=dict)
+    radius_ceiling: list[float] | None = None
 
     def __post_init__(self) -> None:
         # a stored report (JSON) holds each ChanceRate as its fields
@@ -693,7 +697,8 @@ def _trust_memory(prev: SafetyReport | None) -> TrustMemory | None:
     """The trust-region state the previous update recorded (None: no previous update)."""
     if prev is None:
         return None
-    return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred)
+    return TrustMemory.of(prev.radius, prev.radius0, prev.radius_active, prev.J, prev.J_pred,
+                          prev.radius_ceiling)
 
 
 def _baseline_margins(view: _TrialView, margins: Mapping[str, float | np.ndarray],
@@ -841,6 +846,7 @@ def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.n
         noise_weight={k: float(est.weight) for k, est in chance.noise.items()},
         noise_dof={k: float(est.dof) for k, est in chance.noise.items()},
         chance=dict(chance.rates),
+        radius_ceiling=None if trust.ceiling is None else [float(r) for r in trust.ceiling],
     )
 
 
@@ -879,8 +885,13 @@ def first_radius(lin: LTV, limits: Sequence[ConstraintGroup],
         \\Delta_{0,i} = \\text{share} \\cdot \\min_r \\frac{w_r}{g_{r,i}},
 
     with ``w_r = (hi_r - lo_r) / 2`` the row's half-width (its distance to its one bound
-    for a one-sided row), so a first step within the radius moves no limit row by more than
-    ``share`` of its half-width as the model predicts. None when no row bounds any input.
+    for a one-sided row), so a constant first step of the radius on one channel moves no
+    limit row by more than ``share`` of its half-width as the model predicts (a step that
+    changes sign can move it by up to ``Delta_0 sum_s |G_{r,ts}|``). The region grows
+    this radius no further than ``Delta_0 / share``, the step predicted to move a row by
+    its whole half-width (:attr:`~ilc_opt.core.safety.TrustStep.ceiling`): beyond it a
+    single step could cross the band, where the back-off's margins, learned from the
+    smaller steps before it, do not reach. None when no row bounds any input.
     """
     N, nu = lin.N, lin.nu
     rows = [g.rows(N) for g in limits]
@@ -1156,7 +1167,8 @@ def _guarded_update(
              else None)
     trust = (TrustStep(reach=reach) if tr is None else
              tr.begin(nu, memory, view.J_meas, missed=_missed_limit(view), reach=reach,
-                      first=first))
+                      first=first,
+                      ceiling=None if first is None else first / FIRST_STEP_SHARE))
     base = _baseline_margins(view, margins, chance_margins)
     keep.warnings += [*chance_warnings, *rate_warnings]
     extra = _ChanceState(noise, chance)

@@ -93,6 +93,28 @@ def test_trust_region_policy_one_decision_at_a_time():
     assert tr.attempts == 1 + tr.retries
 
 
+def test_a_first_radius_derived_from_the_problem_grows_no_further_than_its_ceiling():
+    """``begin(first=, ceiling=)`` on the first update of a region given no radius: the
+    derived ``Delta_0`` and its ceiling (the step predicted to move a limit row by its
+    half-width); growth stops there, the memory of a trial carries it, and a region with
+    its own radius ignores both (its clip is ``max_fraction Delta_0`` alone)."""
+    tr = TrustRegion(grow=2.0, max_fraction=10.0)
+    assert tr.protect_first and not TrustRegion(protect_first=False).protect_first
+    first = tr.begin(2, None, 10.0, first=np.array([0.5, 1.0]), ceiling=np.array([1.0, 2.0]))
+    np.testing.assert_array_equal(first.radius, [0.5, 1.0])
+    np.testing.assert_array_equal(first.ceiling, [1.0, 2.0])
+    good = TrustMemory.of(first.radius, first.radius0, True, 10.0, 4.0, first.ceiling)
+    once = tr.begin(2, good, 4.5)
+    np.testing.assert_array_equal(once.radius, [1.0, 2.0])  # 2x: at the ceiling
+    again = tr.begin(2, TrustMemory.of(once.radius, once.radius0, True, 10.0, 4.0,
+                                       once.ceiling), 4.5)
+    np.testing.assert_array_equal(again.radius, [1.0, 2.0])  # no further
+    own = TrustRegion(radius=0.5, grow=2.0).begin(2, None, 10.0, first=np.array([9.0, 9.0]),
+                                                  ceiling=np.array([9.0, 9.0]))
+    np.testing.assert_array_equal(own.radius, [0.5, 0.5])
+    assert own.ceiling is None
+
+
 @pytest.mark.parametrize("kw", [dict(shrink=1.0), dict(grow=0.9), dict(eta_low=0.8,
                                 eta_high=0.5), dict(radius=-1.0), dict(retries=-1)])
 def test_trust_region_refuses_bad_parameters(kw):

@@ -74,20 +74,28 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
 def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
     """Motor and link through a spring, gravity on the link; the plant's spring 15 %
     stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
-    hardware values (no margin) and the trust region's first radius derived from the
-    bounds and the model's gain (``protect_first``): no trial breaks either bound (an
-    unbounded first step broke the rate bound, 0.213 over 0.2 N m per sample)."""
+    hardware values (no margin) and the law's default safeguards, whose trust region
+    derives its first radius from the bounds and the model's gain: no trial breaks either
+    bound, measured on the plant. The opt-out, an unbounded first step, breaks the rate
+    bound on its first update (0.213 over 0.2 N m per sample)."""
     import flexible_joint as fj
 
+    def torques(problem):
+        hist = problem.run()
+        assert hist.status == "completed", hist.message
+        i = problem.model.signal_labels.index("tau")
+        return hist, [rec.signals[:, i] for rec in hist.records]
+
     problem = fj.build(trials=10)
-    hist = problem.run()
-    assert hist.status == "completed", hist.message
-    i = problem.model.signal_labels.index("tau")
-    for rec in hist.records:
-        tau = rec.signals[:, i]
-        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, rec.trial
-        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, rec.trial
+    assert problem.law.trust_region.protect_first  # the default, not set by the problem
+    hist, taus = torques(problem)
+    for trial, tau in enumerate(taus):
+        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, trial
+        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, trial
     assert hist.error_norms[-1] < 1e-3 * hist.error_norms[0]
+    unbounded = fj.build(trials=2)
+    unbounded.law.trust_region = TrustRegion(protect_first=False)
+    assert np.abs(np.diff(torques(unbounded)[1][1])).max() > fj.RATE_MAX + 0.01
 
 
 def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_one():
@@ -187,10 +195,13 @@ def test_a_limit_broken_by_the_plants_scatter_is_not_called_infeasible():
     law = ConstrainedNormOptimal(
         Q=1.0, R=1e-3, constraints=[SignalBounds("cap", labels=("y0",), upper=1.1)],
         backoff=None)
-    hist = run_trials(_static(), plant, Reference.full(np.ones((N, 1))), law, trials=5,
+    # the protected first steps (half the distance to the cap, then growing) reach it
+    # from trial 3 on: the third violated trial in a row is trial 5
+    hist = run_trials(_static(), plant, Reference.full(np.ones((N, 1))), law, trials=6,
                       x0=[0.0])
-    assert all(r.update.violation_pred["cap"] == 0.0 for r in hist if r.update is not None
-               and r.update.violation_pred)
+    # every update a trial flew planned the cap met (the last one is flown by no trial)
+    assert all(r.update.violation_pred["cap"] == 0.0 for r in hist.records[:-1]
+               if r.update is not None and r.update.violation_pred)
     told = [w for r in hist if r.update is not None for w in r.update.warnings]
     said = [w for w in told if "'cap' violated on" in w]
     assert said, told

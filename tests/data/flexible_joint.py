@@ -30,7 +30,6 @@ from ilc_opt import (
     apply_settings,
     closed_loop,
 )
-from ilc_opt.core.safety import TrustRegion
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
 NOMINAL = {"Jm": 0.01, "Jl": 0.02, "k": 2.0, "bm": 0.02, "bl": 0.01, "m": 0.5, "l": 0.2,
@@ -91,8 +90,7 @@ def build(**overrides: object) -> Problem:
         name="flexible_joint", model=model,
         plant=SimulatedPlant(model, x0=x0, params=PLANT, exog=exog),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=ConstrainedNormOptimal(Q=100.0, R=1e-3, constraints=groups,
-                                   trust_region=TrustRegion(protect_first=True)),
+        law=ConstrainedNormOptimal(Q=100.0, R=1e-3, constraints=groups),
         trials=s["trials"], x0=x0, model_exog=exog, settings=s,
         units={"qm": "rad", "ql": "rad", "dqm": "rad/s", "dql": "rad/s", "tau": "N m"},
     )

@@ -16,7 +16,6 @@ import scipy.signal
 
 from ilc_opt import LinearModel, Problem, Reference, SignalBounds, apply_settings
 from ilc_opt.core.plants import Measurement
-from ilc_opt.core.safety import TrustRegion
 from ilc_opt.core.saturation import Saturation
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
@@ -59,8 +58,7 @@ def build(**overrides: object) -> Problem:
     return Problem(
         name="timed_move", model=model, plant=ClippingPlant(model, s["f_clip"]),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force],
-                                   trust_region=TrustRegion(protect_first=True)),
+        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force]),
         trials=s["trials"], x0=np.zeros(2), settings=s,
         saturation=(Saturation("force", ("f_cmd",), lower=-s["f_clip"], upper=s["f_clip"]),),
         units={"p": "m", "v": "m/s", "f": "N"},

@@ -7,7 +7,10 @@ joint torques ``tau1``, ``tau2`` [N m] as the ILC inputs and the tip position ``
 constrained norm-optimal law bounds the torques (``|tau| <= tau_max``, unit N m) and
 their change per sample (``|tau_{t+1} - tau_t| <= rate_max``, unit N m/sample). The
 problem's :class:`ArmDomain` declares its own metrics (largest tip error [m], largest
-joint speed [rad/s]); nothing of any other domain appears in its results.
+joint speed [rad/s]); nothing of any other domain appears in its results. The setting
+``protect_first=False`` gives the law's trust region an unbounded first step (the default
+derives it from the limits): trial 1's update then reaches both limits, the case the
+introspection tests read.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from ilc_opt import (
     apply_settings,
     make_law,
 )
+from ilc_opt.core.safety import TrustRegion
 
 DEFAULTS = {
     "trials": 6,
@@ -42,6 +46,7 @@ DEFAULTS = {
     "tau_max": 3.0,        # torque limit [N m]
     "rate_max": 0.25,      # torque-rate limit [N m / sample]
     "m2_scale": 1.10,      # plant second mass / model second mass
+    "protect_first": True,  # first trust radius from the limits (False: an unbounded first step)
 }
 L1 = L2 = 0.5   # link lengths [m]
 M1 = M2 = 1.0   # point masses at the link ends [kg]
@@ -117,7 +122,8 @@ def build(**overrides) -> Problem:
         name="two_link_arm", model=model,
         plant=SimulatedPlant(model, x0=x0, params={"m2": M2 * s["m2_scale"]}),
         reference=Reference.full(target, model.output_labels),
-        law=make_law(s["law"], Q=s["q_weight"], R=s["R"], constraints=groups),
+        law=make_law(s["law"], Q=s["q_weight"], R=s["R"], constraints=groups,
+                     trust_region=TrustRegion(protect_first=s["protect_first"])),
         trials=s["trials"], x0=x0, constraints=groups,
         domain=ArmDomain(target=target, dt=s["dt"]), settings=s,
     )

@@ -45,7 +45,7 @@ def test_the_flexible_joint_torque_collapses_at_the_end_and_problem_run_says_so_
         "the tracked outputs (outputs lag inputs), so the law leaves it free: input "
         "'v_tau': over samples 144..149 (0.12 s), the end of the tracked trial, it acts "
         "on the tracked outputs with at most 7% of its largest gain, and the learned input "
-        "moves there by 0.946 (51% of its range; elsewhere it changes by at most 0.62 over "
+        "moves there by 0.945 (51% of its range; elsewhere it changes by at most 0.62 over "
         "6 samples)")
     assert notes[0].endswith("Hold it there: with a constrained law, an InputRate group on "
                              "the input over samples 143..148 with max_rate=0 (a terminal "

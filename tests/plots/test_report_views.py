@@ -22,7 +22,9 @@ ARM = REPO / "tests" / "data" / "two_link_arm.py"
 
 @pytest.fixture(scope="module")
 def arm():
-    problem = build_problem(ARM)
+    # the unbounded first step: trial 1's update reaches both limits (the protected
+    # default keeps it off the torque limit)
+    problem = build_problem(ARM, protect_first=False)
     return problem, problem.run(3)
 
 

@@ -23,8 +23,9 @@ def _arm(**kw):
 
 @pytest.fixture(scope="module")
 def arm_run():
-    """Two trials of the arm; the update of trial 1 has active torque and rate rows."""
-    problem = _arm()
+    """Two trials of the arm; the update of trial 1 has active torque and rate rows (with
+    the unbounded first step: the protected default keeps trial 1 off the torque limit)."""
+    problem = _arm(protect_first=False)
     history = problem.run(2)
     return problem, history
 
@@ -96,7 +97,7 @@ def test_set_constraint_keeps_the_qp_alive(arm_run):
 
 
 def test_zero_rate_limit_warns_naming_the_group():
-    history = _arm(rate_max=0.0).run(2)
+    history = _arm(rate_max=0.0, protect_first=False).run(2)
     for rec in history.records:
         assert any("group 'torque_rate': max_rate = 0" in w for w in rec.update.warnings)
     # the frozen input reaches the torque limit at every sample of the first update
