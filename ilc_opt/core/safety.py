@@ -128,13 +128,24 @@ the noise allows,
     J(e_j) > \\tau \\, J(e_{best}),
 
 or, both outside the limits, whose violation of a group exceeds the best one's by more
-than the factor ``1 + progress`` (a recovery the plant answered the other way), unless
+than the factor ``1 + progress`` (a recovery the plant answered the other way) or whose
+share of samples at which the plant clipped a group's series (its measured saturation
+share, :func:`~ilc_opt.core.saturation.saturated_share`) exceeds the best one's, unless
 trial ``j`` comes materially closer to the limits (no group violated more than by the
-best, one by less than ``1 - progress`` times it: a recovery trading tracking for
-feasibility), undoes the update that led to it: the next
+best nor clipped at more of its samples, one violated by less than ``1 - progress`` times
+it: a recovery trading tracking for feasibility), undoes the update that led to it: the
+next
 trial flies the best trial's input again, under a shrunk trust region. After ``patience``
 such trials since the best one the law holds the best input for the rest of the run and
 says so: a limit the task cannot be flown within is no reason to fly it ever worse.
+
+Outside the limits, the inputs are ranked by their clipped share first (summed over the
+groups with a measured saturation), then by cost: the plant enforces such a limit sample by
+sample, so an update that buys tracking by clipping at more samples walks away from the
+limit however small the excess at each (a vehicle whose rotors saturate longer at every
+trial is flown ever closer to losing control), and it is undone as one that violates the
+group more. A share counts as larger only beyond the largest difference between the shares
+of one input's flights (0 for a plant that repeats itself).
 
 Every flight of an input counts: an input flown again (the best one, after an undo or in a
 hold) is ranked by the mean cost of its flights, and ``tau`` rises to the largest ratio of
@@ -692,6 +703,20 @@ class KeepBest:
     def worse(self, J: float, J_best: float, scatter: float = 1.0) -> bool:
         """Whether the cost ``J`` is worse than ``J_best`` by more than :meth:`bound`."""
         return bool(J > self.bound(scatter) * J_best)
+
+    @staticmethod
+    def clips_more(share: float, best_share: float, spread: float = 0.0) -> bool:
+        """Whether a trial's measured saturation share of a group, ``share`` (the fraction
+        of its samples at which the plant clipped a series of the group), exceeds the best
+        input's ``best_share`` by more than ``spread``, the largest difference between the
+        shares of one input's flights (the plant's own scatter; 0 when it repeats itself).
+
+        Examples
+        --------
+        >>> KeepBest.clips_more(0.188, 0.182), KeepBest.clips_more(0.188, 0.182, 0.01)
+        (True, False)
+        """
+        return bool(share > best_share + spread + 1e-12)
 
 
 def apply_margin(

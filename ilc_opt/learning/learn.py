@@ -135,6 +135,9 @@ class SafetyReport:
         Per chance group, its stated probability and how many of the last
         :data:`CHANCE_TRIALS` trials flown under its chance margin (this one included)
         violated it (:class:`~ilc_opt.core.safety.ChanceRate`).
+    saturated_share : dict
+        Per group with a measured saturation (:class:`~ilc_opt.core.saturation.Saturation`),
+        the fraction of this trial's samples at which the plant clipped one of its series.
     """
 
     radius: list[float] | None
@@ -160,6 +163,7 @@ class SafetyReport:
     noise_dof: dict[str, float] = field(default_factory=dict)
     chance: dict[str, ChanceRate] = field(default_factory=dict)
     radius_ceiling: list[float] | None = None
+    saturated_share: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # a stored report (JSON) holds each ChanceRate as its fields
@@ -498,7 +502,8 @@ class _TrialView:
     ``viol_now`` the measured violation per group (of its rows, or what the plant clipped
     itself, ``saturated``, whichever is larger) and ``predicted_viol`` the violation of
     this trial that the previous update predicted (all in the groups' units); ``trial``
-    the number of this trial.
+    the number of this trial; ``share`` per group with a measured saturation the fraction
+    of the samples at which the plant clipped it.
     """
 
     law: Any
@@ -517,6 +522,7 @@ class _TrialView:
     viol_now: dict[str, float]
     trial: int = 0
     saturated: dict[str, float] = field(default_factory=dict)
+    share: dict[str, float] = field(default_factory=dict)
 
     @property
     def N(self) -> int:
@@ -540,7 +546,7 @@ def _signal_values(lin: LTV) -> Callable[[str], np.ndarray]:
 def _view_trial(
     law: Any, u: np.ndarray, e: np.ndarray, reference: Reference, lin: LTV,
     previous: FlownTrial | None, e_meas: np.ndarray | None, trial_gain: float,
-    saturated: Mapping[str, float], trial: int,
+    saturated: Mapping[str, float], trial: int, share: Mapping[str, float] | None = None,
 ) -> _TrialView:
     """Read the trial and the previous update's record (step 1 of :func:`_guarded_update`).
 
@@ -562,7 +568,7 @@ def _view_trial(
     return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
                       predicted_viol, J_now, J_meas,
                       limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now,
-                      trial=trial, saturated=dict(saturated))
+                      trial=trial, saturated=dict(saturated), share=dict(share or {}))
 
 
 def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
@@ -847,6 +853,7 @@ def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.n
         noise_dof={k: float(est.dof) for k, est in chance.noise.items()},
         chance=dict(chance.rates),
         radius_ceiling=None if trust.ceiling is None else [float(r) for r in trust.ceiling],
+        saturated_share=dict(view.share),
     )
 
 
@@ -926,9 +933,11 @@ PERSISTENT_TRIALS = 3
 @dataclass(frozen=True)
 class _Best:
     """An input as :class:`~ilc_opt.core.safety.KeepBest` ranks it: within the limits
-    first, then by the tracked cost ``J`` of its measured error, over every flight of it
-    (``flights`` of them; ``trial`` the first, ``J`` their mean, ``violation`` the largest
-    per group, ``scatter`` the ratio of their largest cost to their smallest)."""
+    first, then by its measured saturation share (summed over groups), then by the tracked
+    cost ``J`` of its measured error, over every flight of it (``flights`` of them;
+    ``trial`` the first, ``J`` their mean, ``violation`` and ``share`` the largest per
+    group, ``scatter`` the ratio of their largest cost to their smallest, ``share_spread``
+    the largest difference of a group's share between them)."""
 
     trial: int
     u: np.ndarray
@@ -937,6 +946,13 @@ class _Best:
     violation: dict[str, float]
     flights: int = 1
     scatter: float = 1.0
+    share: dict[str, float] = field(default_factory=dict)
+    share_spread: float = 0.0
+
+    @property
+    def clipped(self) -> float:
+        """The measured saturation share summed over the groups (0 without any)."""
+        return float(sum(self.share.values()))
 
 
 @dataclass
@@ -959,10 +975,12 @@ def _flown_inputs(history: Sequence[FlownTrial], view: _TrialView) -> list[_Best
     flights: an input kept or held by :class:`~ilc_opt.core.safety.KeepBest` is flown
     again, and each flight measures its cost anew."""
     limits = {g.name for g in view.limits}
-    flights = [(int(rec.trial), rec.u, float(rec.safety.J), dict(rec.safety.measured_violation))
+    flights = [(int(rec.trial), rec.u, float(rec.safety.J), dict(rec.safety.measured_violation),
+                dict(rec.safety.saturated_share))
                for rec in history if rec.safety is not None and np.isfinite(rec.safety.J)]
-    flights.append((view.trial, view.u, view.J_meas, dict(view.viol_now)))
-    by_input: dict[bytes, list[tuple[int, np.ndarray, float, dict[str, float]]]] = {}
+    flights.append((view.trial, view.u, view.J_meas, dict(view.viol_now), dict(view.share)))
+    by_input: dict[bytes, list[tuple[int, np.ndarray, float, dict[str, float],
+                                     dict[str, float]]]] = {}
     for f in flights:
         key = hashlib.blake2b(np.ascontiguousarray(f[1], dtype=float).tobytes(),
                               digest_size=16).digest()
@@ -972,16 +990,22 @@ def _flown_inputs(history: Sequence[FlownTrial], view: _TrialView) -> list[_Best
         costs = [f[2] for f in group]
         groups = dict.fromkeys(k for f in group for k in f[3])
         viol = {k: max(f[3].get(k, 0.0) for f in group) for k in groups}
+        clipped = dict.fromkeys(k for f in group for k in f[4])
+        shares = {k: [f[4].get(k, 0.0) for f in group] for k in clipped}
         low = min(costs)
         out.append(_Best(group[0][0], group[0][1], float(np.mean(costs)),
                          _meets_limits(viol, limits), viol, len(group),
-                         max(costs) / low if low > 0 else 1.0))
+                         max(costs) / low if low > 0 else 1.0,
+                         share={k: max(v) for k, v in shares.items()},
+                         share_spread=max((max(v) - min(v) for v in shares.values()),
+                                          default=0.0)))
     return out
 
 
 def _best_trial(inputs: Sequence[_Best]) -> _Best:
-    """The best of the flown inputs: within the limits first, then by mean cost."""
-    return min(inputs, key=lambda b: (not b.meets, b.J))
+    """The best of the flown inputs: within the limits first, then by the measured
+    saturation share (outside the limits), then by mean cost."""
+    return min(inputs, key=lambda b: (not b.meets, b.clipped, b.J))
 
 
 def _sample_ranges(samples: np.ndarray, most: int = 4) -> str:
@@ -1030,23 +1054,34 @@ def violation_warning(group: ConstraintGroup, trials: int, amount: float,
             f"({samples.size / max(N, 1):.0%} of the trial), {cause}")
 
 
-def _closer_to_limits(view: _TrialView, best: _Best, progress: float) -> bool:
+def _clips_more(view: _TrialView, best: _Best, spread: float) -> bool:
+    """Whether the plant clipped some group of this trial at a larger share of its samples
+    than the best input's (:meth:`~ilc_opt.core.safety.KeepBest.clips_more`, beyond
+    ``spread``, the plant's own scatter of the share)."""
+    return any(KeepBest.clips_more(s, best.share.get(k, 0.0), spread)
+               for k, s in view.share.items())
+
+
+def _closer_to_limits(view: _TrialView, best: _Best, progress: float, spread: float) -> bool:
     """Whether this trial (outside its limits, as the best one is) violates every limit
-    group by at most ``1 - progress`` times the best trial's violation and some by less
-    than that: a recovery that trades tracking for feasibility."""
+    group by at most the best trial's violation, clips none at more of its samples, and
+    violates some by less than ``1 - progress`` times the best one: a recovery that
+    trades tracking for feasibility."""
     pairs = [(view.viol_now[g.name], best.violation.get(g.name, 0.0)) for g in view.limits]
-    if best.meets or not pairs:
+    if best.meets or not pairs or _clips_more(view, best, spread):
         return False
     return all(v <= b for v, b in pairs) and any(v < (1.0 - progress) * b for v, b in pairs)
 
 
-def _further_from_limits(view: _TrialView, best: _Best, progress: float) -> bool:
+def _further_from_limits(view: _TrialView, best: _Best, progress: float, spread: float
+                         ) -> bool:
     """Whether this trial violates some limit group by more than ``1 + progress`` times
-    the best trial's violation, both outside the limits (a recovery the plant answered
-    the other way)."""
-    return not best.meets and any(
+    the best trial's violation, or the plant clipped one at a larger share of its samples
+    (:func:`_clips_more`), both outside the limits (a recovery the plant answered the
+    other way, or tracking bought by more clipping)."""
+    return not best.meets and (_clips_more(view, best, spread) or any(
         view.viol_now[g.name] > (1.0 + progress) * best.violation.get(g.name, 0.0)
-        for g in view.limits)
+        for g in view.limits))
 
 
 def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialView,
@@ -1067,11 +1102,12 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
         # the same input flown again may cost more than the tolerance allows: the plant's
         # own trial-to-trial scatter then sets how much worse counts as worse
         scatter = max(b.scatter for b in inputs)
+        spread = max(b.share_spread for b in inputs)
         outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
         out.worse = (outside and best.trial != view.trial
                      and (kb.worse(view.J_meas, best.J, scatter)
-                          or _further_from_limits(view, best, kb.progress))
-                     and not _closer_to_limits(view, best, kb.progress))
+                          or _further_from_limits(view, best, kb.progress, spread))
+                     and not _closer_to_limits(view, best, kb.progress, spread))
         out.failures = (prev.failures if same and prev is not None else 0) + int(out.worse)
         was_held = prev is not None and prev.held
         mine = next(b for b in inputs if np.array_equal(b.u, view.u))
@@ -1090,8 +1126,9 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
             out.warnings.append(
                 f"held at the input of trial {best.trial} (tracked cost {best.J:.4g}): "
                 f"{out.failures} trials since it flew outside the limits and worse "
-                f"(cost above {kb.bound(scatter):.3g} x its, or a violation above "
-                f"{1 + kb.progress:g} x its), so the law stops learning")
+                f"(cost above {kb.bound(scatter):.3g} x its, a violation above "
+                f"{1 + kb.progress:g} x its, or clipped by the plant at more samples), so "
+                "the law stops learning")
             stuck = [g for g in view.limits if out.violated_for[g.name] > 0]
     for g in stuck:
         planned = view.predicted_viol.get(g.name)
@@ -1142,7 +1179,8 @@ def _guarded_update(
     kappa = bo.relative if bo is not None else 0.0
     trial = int(history[-1].trial) + 1 if len(history) else 0
     view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain,
-                       saturated or {}, trial)
+                       saturated or {}, trial,
+                       {k: float(np.mean(m)) for k, m in (clipped or {}).items()})
     kb: KeepBest | None = getattr(law, "keep_best", None)
     keep = _keep_best(kb, history, view, clipped or {})
     pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)

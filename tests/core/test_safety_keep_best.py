@@ -71,6 +71,40 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
         dataclasses.replace(timed_move.build(), saturation=(Saturation("forse", ("f_cmd",)),))
 
 
+def test_tracking_bought_by_clipping_at_more_samples_is_undone_and_the_best_input_held():
+    """A plant that clips its command at 1 (the model knows no limit: its bound is 10),
+    and adds a command of its own that it clips at every trial (samples 0-3: trial 0 is
+    outside the limit, at a clipped share of 20 %); the reference rises from 0.9 to 1.1,
+    so learning reaches the clip sample by sample. Ranked by cost alone (the old rule)
+    every trial was accepted while the clipped share grew 0.2 -> 0.6 (cost 4.01 -> 0.174).
+    Now an input clipped at more samples than the best one counts as a larger violation of
+    the group: trial 4 (35 %) is undone, trial 6 too, and the law holds trial 3's input,
+    whose share is trial 0's; no trial after the best is worse than 1.2x it."""
+    N = 20
+    own = np.zeros(N)
+    own[:4] = 1.5
+    ref = np.r_[np.ones(4), np.linspace(0.9, 1.1, N - 4)]
+
+    def fly(u):
+        cmd = np.asarray(u, float)[:, 0] + own
+        return Measurement(y=np.minimum(cmd, 1.0)[:, None], extras={"cmd": cmd})
+
+    sat = Saturation("actuator", ("cmd",), upper=1.0)
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1.0, constraints=[SignalBounds("actuator", labels=("u0",), upper=10.0)])
+    hist = run_trials(_static(), CallablePlant(fly), Reference.full(ref[:, None]), law,
+                      trials=10, x0=[0.0], saturation=(sat,))
+    share = [saturated_share((sat,), rec.extras, "actuator") for rec in hist.records]
+    assert share[0] == 0.2 and share[4] > share[3] == share[0]
+    assert hist[4].safety.action.startswith("undone") and hist[4].safety.best_trial == 3
+    assert hist.status == "held" and hist[-1].safety.best_trial == 3
+    assert share[-1] <= share[0] and max(share[7:]) == share[0]
+    e = hist.error_norms
+    assert e[4] < e[3]  # cheaper, but clipped at more samples
+    assert max(e[3:]) <= 1.2 * e[3] and e[-1] < 0.2 * e[0]
+    assert [rec.safety.saturated_share["actuator"] for rec in hist.records] == share
+
+
 def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
     """Motor and link through a spring, gravity on the link; the plant's spring 15 %
     stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
