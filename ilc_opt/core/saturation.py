@@ -70,8 +70,17 @@ class Saturation:
             raise ConstraintError(f"saturation of group {self.group!r}: the measurement "
                                   f"carries no extras {missing}")
         S = np.stack([np.asarray(extras[name], dtype=float) for name in self.extras], axis=1)
-        over = np.maximum(S - self.upper, self.lower - S)
-        return np.maximum(np.max(over, axis=1), 0.0)
+        return self.beyond(S)
+
+    def beyond(self, values: np.ndarray) -> np.ndarray:
+        """Per row of ``values`` ``(n, k)`` (in the series' unit), the largest excess over
+        the limits, ``max_c max(0, v_c - upper, lower - v_c)``, ``(n,)``: the excess of the
+        plant's own series (:meth:`excess`), or of the group's rows as the model predicts
+        them in the group's unit (what the plant would clip, for
+        :mod:`ilc_opt.problems.feasibility`)."""
+        V = np.asarray(values, dtype=float).reshape(len(values), -1)
+        over = np.maximum(V - self.upper, self.lower - V)
+        return np.maximum(np.max(over, axis=1, initial=-np.inf), 0.0)
 
 
 def saturation_violation(saturation: Sequence[Saturation],

@@ -14,7 +14,13 @@ meets every named group
 
 by bisection on ``[start, stop]`` (the violation is taken to fall as the task slows); the
 problem is rebuilt at each scale by a callable (a problem file's ``time_scale`` setting).
-It is the model's prediction: the plant, which differs from it, may need a little more.
+A group whose limit the plant enforces itself and reports
+(:class:`~ilc_opt.core.saturation.Saturation`, the problem's ``saturation``) is met only
+within both its own bounds and the plant's declared limits of its series, which measure
+the group's quantity in its unit (RotorPy's commanded rotor speeds are the rotor-limit
+rows in rad/s): the model, which may think the vehicle stronger than it is, then predicts
+what the plant would clip. It is the model's prediction: the plant, which differs from it,
+may need a little more.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..core.constraints import group_violation
+from ..core.constraints import group_violation, row_values
 from ..core.plants import Measurement
 from ..errors import ConstraintError
 from ..laws.norm_optimal import NormOptimal
@@ -44,7 +50,10 @@ def model_violation(problem: Problem, groups: Sequence[str],
     input that unconstrained norm-optimal ILC learns in ``iterations`` trials on the model
     itself (from ``u0``, with the weights ``Q``, ``R`` of the problem's law when it has
     them), the model simulated from ``x0`` with its exogenous inputs, its auxiliary
-    signals its own. This is the input the task needs, as the model sees it.
+    signals its own. This is the input the task needs, as the model sees it. A group with
+    a measured saturation is violated also by its rows (in its unit) beyond the plant's
+    declared limits, ``max(v_g, max_{t,k} excess(row_{t,k}))``
+    (:meth:`~ilc_opt.core.saturation.Saturation.beyond`).
 
     Raises
     ------
@@ -73,7 +82,13 @@ def model_violation(problem: Problem, groups: Sequence[str],
     def values(lab: str) -> np.ndarray:
         return np.asarray(lin.signal(lab).value, dtype=float)
 
-    return {name: group_violation(by_name[name], values, N) for name in groups}
+    out = {name: group_violation(by_name[name], values, N) for name in groups}
+    for sat in problem.saturation:
+        if sat.group in out:
+            g = by_name[sat.group]
+            rows = g.to_group_units(row_values(g, values, N)[0])
+            out[sat.group] = max(out[sat.group], float(np.max(sat.beyond(rows), initial=0.0)))
+    return out
 
 
 def feasible_time_scale(

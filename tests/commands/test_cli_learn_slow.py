@@ -6,9 +6,9 @@ feasible on the plant from ``time_scale = sqrt(2) = 1.414``): from 1.6 by the fa
 the stages are 1.6 and 1.44, within the plant's limit, and 1.296, clipped; each is a results
 directory of its own, the progress lines name their scale and ``summary.json`` records the
 stages and the fastest scale flown within the limits. ``learn_slow=on`` starts at the
-model's feasible scale (1.16, where the 3 N the model knows suffice), which the plant
-cannot fly: the run says so and fails. A problem without a ``time_scale`` and bad values
-are refused in one line.
+scale at which the model meets the law's 3 N and the plant's declared 2 N clip (1.416),
+flies it within the limits and the next one (1.274) clipped: 1.416 is the fastest. A
+problem without a ``time_scale`` and bad values are refused in one line.
 """
 
 from __future__ import annotations
@@ -54,10 +54,12 @@ def test_learn_slow_on_starts_where_the_model_meets_its_limits(cli, tmp_path):
                         "--out", out, "--no-plots", "--quiet")
     summary = json.loads((out / "summary.json").read_text())
     stages = summary["learn_slow"]["stages"]
-    assert rc == 1 and len(stages) == 1 and stages[0]["trials"] == 3
-    assert stages[0]["time_scale"] == pytest.approx(1.16, abs=0.01)
-    assert not stages[0]["within_limits"] and summary["learn_slow"]["fastest"] is None
-    assert "not even the first stayed within the limits" in summary["message"]
+    assert rc == 0 and len(stages) == 2 and stages[0]["trials"] == 3
+    # the plant's 2 N clip counted: sqrt(2) to the bisection's 0.01, flown within it
+    assert stages[0]["time_scale"] == pytest.approx(np.sqrt(2.0), abs=0.01)
+    assert [st["within_limits"] for st in stages] == [True, False]
+    assert summary["learn_slow"]["fastest"] == pytest.approx(stages[0]["time_scale"])
+    assert "1.416 is the fastest within the limits" in summary["message"]
 
 
 @pytest.mark.parametrize("args, message", [

@@ -134,15 +134,24 @@ def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
 
 def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_one():
     """A minimum-jerk move of 1 m in 0.6 T s needs a peak force 5.77 m / (0.6 T s)^2,
-    4.0 N at s = 1: under a 3 N bound the model meets it from s = sqrt(4 / 3) = 1.155."""
+    4.0 N at s = 1: under the law's 3 N bound alone the model meets it from s = sqrt(4 / 3)
+    = 1.155; with the plant's declared clip at 2 N (its saturation of the group) counted,
+    from s = sqrt(4 / 2) = 1.414, where the plant flies it."""
     import timed_move
 
     from ilc_opt.problems.feasibility import feasible_time_scale, model_violation
 
-    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(1.0,
+    def own_bound(**kw):
+        return dataclasses.replace(timed_move.build(**kw), saturation=())
+
+    assert model_violation(own_bound(), ["force"])["force"] == pytest.approx(1.0, abs=0.05)
+    s = feasible_time_scale(lambda s: own_bound(time_scale=s), ["force"], stop=2.0)
+    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert model_violation(own_bound(time_scale=s), ["force"])["force"] == 0.0
+    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(2.0,
                                                                                    abs=0.05)
     s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"], stop=2.0)
-    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert s == pytest.approx(np.sqrt(2.0), abs=0.02)
     assert model_violation(timed_move.build(time_scale=s), ["force"])["force"] == 0.0
     assert feasible_time_scale(lambda s: timed_move.build(time_scale=s, f_max=0.1),
                                ["force"], stop=2.0) is None
@@ -152,7 +161,8 @@ def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_w
         tmp_path):
     """The plant clips the force at 2 N, a limit the law (3 N) does not know: the trials
     that lean on the clipped force are undone, the law holds the best trial, and the run's
-    summary names the group and the time scale at which the model meets its limit."""
+    summary names the group and the time scale at which the model meets its limit and the
+    plant's declared clip (sqrt(2) = 1.414, to the bisection's 0.01)."""
     import json
     import os
     import subprocess
@@ -166,8 +176,8 @@ def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_w
     summ = json.loads((out / "summary.json").read_text())
     assert summ["status"] == "held", (proc.stdout, proc.stderr)
     assert "'force' violated" in summ["message"]
-    assert "time_scale >= 1.16" in summ["message"]
-    assert "time_scale >= 1.16" in proc.stderr
+    assert "time_scale >= 1.42" in summ["message"]
+    assert "time_scale >= 1.42" in proc.stderr
 
 
 def test_learning_slow_then_faster_stops_at_the_fastest_scale_the_plant_flies_within():

@@ -5,8 +5,9 @@ minimum-jerk path in the first 60 % of the trial and holds. The law's force boun
 data sheet's ``f_max`` (3 N); the plant's amplifier clips the force at ``f_clip`` (2 N)
 and reports the command it was given (extra ``f_cmd``), declared as saturation of the
 force group. The path's peak force is ``5.77 m / (0.6 T s)^2`` (4.0 N at time scale 1),
-so the task is infeasible on the plant below ``s = 1.41`` and on the model below
-``s = 1.15``.
+so the task is infeasible on the plant below ``s = 1.41`` and on the model, under the
+law's bound alone, below ``s = 1.15``; the feasibility check, which counts the plant's
+declared clip, finds 1.41.
 """
 
 from __future__ import annotations
