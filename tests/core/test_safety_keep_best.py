@@ -71,36 +71,87 @@ def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():
         dataclasses.replace(timed_move.build(), saturation=(Saturation("forse", ("f_cmd",)),))
 
 
+def test_tracking_bought_by_clipping_at_more_samples_is_undone_and_the_best_input_held():
+    """A plant that clips its command at 1 (the model knows no limit: its bound is 10),
+    and adds a command of its own that it clips at every trial (samples 0-3: trial 0 is
+    outside the limit, at a clipped share of 20 %); the reference rises from 0.9 to 1.1,
+    so learning reaches the clip sample by sample. Ranked by cost alone (the old rule)
+    every trial was accepted while the clipped share grew 0.2 -> 0.6 (cost 4.01 -> 0.174).
+    Now an input clipped at more samples than the best one counts as a larger violation of
+    the group: trial 4 (35 %) is undone, trial 6 too, and the law holds trial 3's input,
+    whose share is trial 0's; no trial after the best is worse than 1.2x it."""
+    N = 20
+    own = np.zeros(N)
+    own[:4] = 1.5
+    ref = np.r_[np.ones(4), np.linspace(0.9, 1.1, N - 4)]
+
+    def fly(u):
+        cmd = np.asarray(u, float)[:, 0] + own
+        return Measurement(y=np.minimum(cmd, 1.0)[:, None], extras={"cmd": cmd})
+
+    sat = Saturation("actuator", ("cmd",), upper=1.0)
+    law = ConstrainedNormOptimal(
+        Q=1.0, R=1.0, constraints=[SignalBounds("actuator", labels=("u0",), upper=10.0)])
+    hist = run_trials(_static(), CallablePlant(fly), Reference.full(ref[:, None]), law,
+                      trials=10, x0=[0.0], saturation=(sat,))
+    share = [saturated_share((sat,), rec.extras, "actuator") for rec in hist.records]
+    assert share[0] == 0.2 and share[4] > share[3] == share[0]
+    assert hist[4].safety.action.startswith("undone") and hist[4].safety.best_trial == 3
+    assert hist.status == "held" and hist[-1].safety.best_trial == 3
+    assert share[-1] <= share[0] and max(share[7:]) == share[0]
+    e = hist.error_norms
+    assert e[4] < e[3]  # cheaper, but clipped at more samples
+    assert max(e[3:]) <= 1.2 * e[3] and e[-1] < 0.2 * e[0]
+    assert [rec.safety.saturated_share["actuator"] for rec in hist.records] == share
+
+
 def test_flexible_joint_at_its_hardware_limits_never_breaks_them():
     """Motor and link through a spring, gravity on the link; the plant's spring 15 %
     stiffer and its link 10 % heavier. With the torque and torque-rate bounds at their
-    hardware values (no margin) and the trust region's first radius derived from the
-    bounds and the model's gain (``protect_first``): no trial breaks either bound (an
-    unbounded first step broke the rate bound, 0.213 over 0.2 N m per sample)."""
+    hardware values (no margin) and the law's default safeguards, whose trust region
+    derives its first radius from the bounds and the model's gain: no trial breaks either
+    bound, measured on the plant. The opt-out, an unbounded first step, breaks the rate
+    bound on its first update (0.213 over 0.2 N m per sample)."""
     import flexible_joint as fj
 
+    def torques(problem):
+        hist = problem.run()
+        assert hist.status == "completed", hist.message
+        i = problem.model.signal_labels.index("tau")
+        return hist, [rec.signals[:, i] for rec in hist.records]
+
     problem = fj.build(trials=10)
-    hist = problem.run()
-    assert hist.status == "completed", hist.message
-    i = problem.model.signal_labels.index("tau")
-    for rec in hist.records:
-        tau = rec.signals[:, i]
-        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, rec.trial
-        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, rec.trial
+    assert problem.law.trust_region.protect_first  # the default, not set by the problem
+    hist, taus = torques(problem)
+    for trial, tau in enumerate(taus):
+        assert np.abs(tau).max() <= fj.TAU_MAX + 1e-9, trial
+        assert np.abs(np.diff(tau)).max() <= fj.RATE_MAX + 1e-9, trial
     assert hist.error_norms[-1] < 1e-3 * hist.error_norms[0]
+    unbounded = fj.build(trials=2)
+    unbounded.law.trust_region = TrustRegion(protect_first=False)
+    assert np.abs(np.diff(torques(unbounded)[1][1])).max() > fj.RATE_MAX + 0.01
 
 
 def test_the_time_scale_at_which_the_model_meets_a_force_limit_is_the_analytic_one():
     """A minimum-jerk move of 1 m in 0.6 T s needs a peak force 5.77 m / (0.6 T s)^2,
-    4.0 N at s = 1: under a 3 N bound the model meets it from s = sqrt(4 / 3) = 1.155."""
+    4.0 N at s = 1: under the law's 3 N bound alone the model meets it from s = sqrt(4 / 3)
+    = 1.155; with the plant's declared clip at 2 N (its saturation of the group) counted,
+    from s = sqrt(4 / 2) = 1.414, where the plant flies it."""
     import timed_move
 
     from ilc_opt.problems.feasibility import feasible_time_scale, model_violation
 
-    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(1.0,
+    def own_bound(**kw):
+        return dataclasses.replace(timed_move.build(**kw), saturation=())
+
+    assert model_violation(own_bound(), ["force"])["force"] == pytest.approx(1.0, abs=0.05)
+    s = feasible_time_scale(lambda s: own_bound(time_scale=s), ["force"], stop=2.0)
+    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert model_violation(own_bound(time_scale=s), ["force"])["force"] == 0.0
+    assert model_violation(timed_move.build(), ["force"])["force"] == pytest.approx(2.0,
                                                                                    abs=0.05)
     s = feasible_time_scale(lambda s: timed_move.build(time_scale=s), ["force"], stop=2.0)
-    assert s == pytest.approx(np.sqrt(4.0 / 3.0), abs=0.02)
+    assert s == pytest.approx(np.sqrt(2.0), abs=0.02)
     assert model_violation(timed_move.build(time_scale=s), ["force"])["force"] == 0.0
     assert feasible_time_scale(lambda s: timed_move.build(time_scale=s, f_max=0.1),
                                ["force"], stop=2.0) is None
@@ -110,7 +161,8 @@ def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_w
         tmp_path):
     """The plant clips the force at 2 N, a limit the law (3 N) does not know: the trials
     that lean on the clipped force are undone, the law holds the best trial, and the run's
-    summary names the group and the time scale at which the model meets its limit."""
+    summary names the group and the time scale at which the model meets its limit and the
+    plant's declared clip (sqrt(2) = 1.414, to the bisection's 0.01)."""
     import json
     import os
     import subprocess
@@ -124,8 +176,8 @@ def test_run_of_a_task_the_plant_cannot_fly_holds_its_best_trial_and_says_what_w
     summ = json.loads((out / "summary.json").read_text())
     assert summ["status"] == "held", (proc.stdout, proc.stderr)
     assert "'force' violated" in summ["message"]
-    assert "time_scale >= 1.16" in summ["message"]
-    assert "time_scale >= 1.16" in proc.stderr
+    assert "time_scale >= 1.42" in summ["message"]
+    assert "time_scale >= 1.42" in proc.stderr
 
 
 def test_learning_slow_then_faster_stops_at_the_fastest_scale_the_plant_flies_within():
@@ -187,10 +239,13 @@ def test_a_limit_broken_by_the_plants_scatter_is_not_called_infeasible():
     law = ConstrainedNormOptimal(
         Q=1.0, R=1e-3, constraints=[SignalBounds("cap", labels=("y0",), upper=1.1)],
         backoff=None)
-    hist = run_trials(_static(), plant, Reference.full(np.ones((N, 1))), law, trials=5,
+    # the protected first steps (half the distance to the cap, then growing) reach it
+    # from trial 3 on: the third violated trial in a row is trial 5
+    hist = run_trials(_static(), plant, Reference.full(np.ones((N, 1))), law, trials=6,
                       x0=[0.0])
-    assert all(r.update.violation_pred["cap"] == 0.0 for r in hist if r.update is not None
-               and r.update.violation_pred)
+    # every update a trial flew planned the cap met (the last one is flown by no trial)
+    assert all(r.update.violation_pred["cap"] == 0.0 for r in hist.records[:-1]
+               if r.update is not None and r.update.violation_pred)
     told = [w for r in hist if r.update is not None for w in r.update.warnings]
     said = [w for w in told if "'cap' violated on" in w]
     assert said, told

@@ -5,8 +5,9 @@ minimum-jerk path in the first 60 % of the trial and holds. The law's force boun
 data sheet's ``f_max`` (3 N); the plant's amplifier clips the force at ``f_clip`` (2 N)
 and reports the command it was given (extra ``f_cmd``), declared as saturation of the
 force group. The path's peak force is ``5.77 m / (0.6 T s)^2`` (4.0 N at time scale 1),
-so the task is infeasible on the plant below ``s = 1.41`` and on the model below
-``s = 1.15``.
+so the task is infeasible on the plant below ``s = 1.41`` and on the model, under the
+law's bound alone, below ``s = 1.15``; the feasibility check, which counts the plant's
+declared clip, finds 1.41.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import scipy.signal
 
 from ilc_opt import LinearModel, Problem, Reference, SignalBounds, apply_settings
 from ilc_opt.core.plants import Measurement
-from ilc_opt.core.safety import TrustRegion
 from ilc_opt.core.saturation import Saturation
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
@@ -59,8 +59,7 @@ def build(**overrides: object) -> Problem:
     return Problem(
         name="timed_move", model=model, plant=ClippingPlant(model, s["f_clip"]),
         reference=Reference.full(r[:, None], model.output_labels),
-        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force],
-                                   trust_region=TrustRegion(protect_first=True)),
+        law=ConstrainedNormOptimal(Q=100.0, R=1e-4, constraints=[force]),
         trials=s["trials"], x0=np.zeros(2), settings=s,
         saturation=(Saturation("force", ("f_cmd",), lower=-s["f_clip"], upper=s["f_clip"]),),
         units={"p": "m", "v": "m/s", "f": "N"},
