@@ -30,7 +30,14 @@ from .cascade import CascadedPID
 from .constraints import rotor_speed_limits
 from .domain import QuadrotorDomain
 from .tasks import CompiledTask, FollowConductor, Task, compile_task
-from .vehicle import HEADING_FRAME, LAYOUTS, WIND_FORCES, QuadrotorParams, quadrotor
+from .vehicle import (
+    FORCE_LABELS,
+    HEADING_FRAME,
+    LAYOUTS,
+    WIND_FORCES,
+    QuadrotorParams,
+    quadrotor,
+)
 
 __all__ = ["QUADROTOR_DEFAULTS", "SAFETY", "PLANTS", "inspection_problem", "with_tube",
            "airframe_estimation",
@@ -75,11 +82,14 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
                                  # and learn on the corrected model
     "drag": "off",               # "on": the model has a linear drag force and rate damping
                                  # (coefficients 0 unless estimated or from model_from)
+    "force": "off",              # "on": the model has a steady external force F_x, F_y,
+                                 # F_z [N] (NED; 0 unless estimated or from model_from)
 }
 
-#: Accepted values of the ``safety``, ``drag`` and ``plant`` settings.
+#: Accepted values of the ``safety``, ``drag``, ``force`` and ``plant`` settings.
 SAFETY = ("on", "off")
 DRAG = ("off", "on")
+FORCE = ("off", "on")
 PLANTS = ("model", "rotorpy")
 #: Accepted values of the ``feedback`` setting.
 FEEDBACK = ("lqr", "pid")
@@ -97,16 +107,22 @@ def _output_filter(s: Mapping[str, Any],
     return None
 
 
-def airframe_estimation(params: QuadrotorParams, drag: bool = False) -> Estimation:
+def airframe_estimation(params: QuadrotorParams, drag: bool = False,
+                        force: bool = False) -> Estimation:
     """What a quadrotor flight can correct in its model (``--set estimate=params``): mass,
     the three inertias, with ``drag`` (a model built with ``drag=True``) the drag and
-    rate-damping coefficients (:data:`~.vehicle.DRAG_LABELS`), and the thrust gain, in this
-    priority order. Priors at the nominal airframe: std 20 % of the mass and the thrust
-    gain, 50 % of an inertia; a drag coefficient's prior std is the one that decelerates
-    the nominal vehicle at 1/s (``m`` x 1/s for ``drag_xy, drag_z`` [N s/m], ``I_ii`` x 1/s
-    for ``damping_p, q, r`` [N m s/rad]), its prior mean the airframe's (0 unless given).
-    Bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5, drag coefficients 0 to 20 prior
-    stds). The motion sees the thrust gain only through ``thrust_scale / m`` and
+    rate-damping coefficients (:data:`~.vehicle.DRAG_LABELS`), with ``force`` (a model
+    built with ``force=True``) the steady external force (:data:`~.vehicle.FORCE_LABELS`),
+    and the thrust gain, in this priority order. Priors at the nominal airframe: std 20 %
+    of the mass and the thrust gain, 50 % of an inertia; a drag coefficient's prior std is
+    the one that decelerates the nominal vehicle at 1/s (``m`` x 1/s for ``drag_xy,
+    drag_z`` [N s/m], ``I_ii`` x 1/s for ``damping_p, q, r`` [N m s/rad]), its prior mean
+    the airframe's (0 unless given); a force component's prior mean is the model's (0
+    unless from ``model_from``), its std 5 % of the nominal weight ``m g`` (0.27 N for the
+    Hummingbird). Bounds 0.2-5x (inertias 0.1-10x,
+    thrust gain 0.5-1.5, drag coefficients 0 to 20 prior stds, force components +-50 % of
+    the weight: a steady force the rotors must hold against beyond that is no condition to
+    fly in). The motion sees the thrust gain only through ``thrust_scale / m`` and
     ``thrust_scale / I``: the fit then keeps it at its prior (1) and the mass and inertias
     absorb it (what the closed loop needs). Measured states are fitted by one-step
     prediction over the last two trials."""
@@ -117,8 +133,12 @@ def airframe_estimation(params: QuadrotorParams, drag: bool = False) -> Estimati
                    "damping_q": params.Iyy, "damping_r": params.Izz}
     aero = [EstimatedParameter(lab, 0.0, 20.0 * rate * scale, rate * scale)
             for lab, scale in drag_scales.items()] if drag else []
+    weight = params.hover_thrust()
+    steady = [EstimatedParameter(lab, -0.5 * weight, 0.5 * weight, 0.05 * weight)
+              for lab in FORCE_LABELS] if force else []
     return Estimation([EstimatedParameter("m", 0.2 * params.m, 5.0 * params.m, 0.2 * params.m),
-                       *inertia, *aero, EstimatedParameter("thrust_scale", 0.5, 1.5, 0.2)],
+                       *inertia, *aero, *steady,
+                       EstimatedParameter("thrust_scale", 0.5, 1.5, 0.2)],
                       segment=1, window=2)
 
 
@@ -194,7 +214,8 @@ def inspection_problem(
         mismatched mass/inertia/thrust, steady wind, gusts and position noise (with
         ``drag="on"`` or an airframe with drag coefficients the model has the drag force and
         rate damping of :func:`~.vehicle.quadrotor`, the toolkit's plant only the
-        airframe's); law =
+        airframe's; with ``force="on"`` the model has the steady external force, the plant
+        never: its wind stays an exogenous input); law =
         :func:`ilc_opt.laws.make_law` of ``settings["law"]`` with ``Q``, ``R``, the
         solver and the constraint groups (the rotor-speed limits and the task's), which
         every trial is judged against whatever the law; domain = a
@@ -212,7 +233,8 @@ def inspection_problem(
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
-    for key, allowed in (("safety", SAFETY), ("drag", DRAG), ("plant", PLANTS),
+    for key, allowed in (("safety", SAFETY), ("drag", DRAG), ("force", FORCE),
+                         ("plant", PLANTS),
                          ("layout", LAYOUTS),
                          ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS),
                          ("estimate", ESTIMATE_MODES)):
@@ -232,7 +254,8 @@ def inspection_problem(
     compiled = task if isinstance(task, CompiledTask) else compile_task(task, dt, limits=params)
     raw = compiled.task
     drag = s["drag"] == "on" or params.has_drag()
-    model_quad = quadrotor("euler", params, dt=dt, drag=drag)
+    force = s["force"] == "on"
+    model_quad = quadrotor("euler", params, dt=dt, drag=drag, force=force)
     plant_quad = quadrotor("euler", params, dt=dt, saturate=True, gyroscopic=True,
                            drag=params.has_drag())
     x0 = model_quad.hover_state(np.asarray(raw.start_position, float), yaw=float(raw.start_yaw))
@@ -286,5 +309,6 @@ def inspection_problem(
         trial_gain=float(s["trial_gain"]),
         constraint_filter=(ZeroPhaseLowpass(s["rows_filter_hz"], dt)
                            if s["rows_filter_hz"] > 0 else None),
-        estimation=airframe_estimation(params, drag) if s["estimate"] == "params" else None,
+        estimation=(airframe_estimation(params, drag, force) if s["estimate"] == "params"
+                    else None),
     )

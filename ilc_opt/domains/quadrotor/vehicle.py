@@ -37,6 +37,16 @@ damping only). The drag is the same along body x and y (rotor drag is: every rot
 alike edgewise). Without ``drag`` the terms are not in the equations at all (the
 linearisation of a model with them costs more, and its rounding differs even at 0).
 
+Steady external force (``force=True``; the ``euler`` and ``full`` variants): a constant
+force ``F_p = (F_x, F_y, F_z)`` [N] in the world (NED) frame added to the wind inputs::
+
+    ddx += F_x/m,   ddy += F_y/m,   ddz += F_z/m
+
+-- the steady part of the conditions flown (the mean wind, a payload hung off the centre,
+a tether's pull) that the model's exogenous inputs do not carry. Its parameters
+(:data:`FORCE_LABELS`, after the drag ones) are 0 in the nominal model and meant to be
+estimated; as with ``drag``, without ``force`` the term is not in the equations at all.
+
 Rotor mixing (3.17): ``U = M Om^2``, ``M = [[b,b,b,b],[0,lb,0,-lb],[lb,0,-lb,0],[-d,d,-d,d]]``
 for the thesis' '+' layout (rotor 1 front, 2 left, 3 rear, 4 right). A rotor at body
 position ``(x_i, y_i)`` (FRD) makes roll torque ``-y_i b`` and pitch torque ``x_i b``; a rotor
@@ -74,6 +84,7 @@ __all__ = [
     "HEADING_FRAME",
     "LAYOUTS",
     "DRAG_LABELS",
+    "FORCE_LABELS",
     "thesis_disturbance_torque",
 ]
 
@@ -98,6 +109,9 @@ _PARAM_LABELS = ("m", "Ixx", "Iyy", "Izz", "Jp", "g", "thrust_scale")
 #: the aerodynamic parameters of a model built with ``drag=True`` (module docstring),
 #: after :data:`_PARAM_LABELS`: [N s/m] and [N m s/rad]
 DRAG_LABELS = ("drag_xy", "drag_z", "damping_p", "damping_q", "damping_r")
+#: the steady external force [N] (world NED frame) of a model built with ``force=True``
+#: (module docstring), after :data:`DRAG_LABELS` when both are on; nominally 0
+FORCE_LABELS = ("F_x", "F_y", "F_z")
 
 
 @dataclass(frozen=True)
@@ -274,6 +288,7 @@ def quadrotor(
     motor_dynamics: bool = False,
     saturate: bool = False,
     drag: bool = False,
+    force: bool = False,
 ) -> QuadrotorModel:
     """Build a quadrotor model (see the module docstring).
 
@@ -286,7 +301,8 @@ def quadrotor(
         (attitude states only, inputs U2..U4, constant thrust ``rig_thrust``).
     params : QuadrotorParams
         Nominal physical data; m, inertias, Jp, g and thrust_scale (and with ``drag`` the
-        coefficients :data:`DRAG_LABELS`) are also symbolic parameters
+        coefficients :data:`DRAG_LABELS`, with ``force`` the force :data:`FORCE_LABELS`,
+        nominally 0) are also symbolic parameters
         (``model.param_labels``) so a plant or an estimate can use other values.
     dt, method, substeps : discretisation (RK4 by default).
     outputs : state labels measured as outputs; default ``("x", "y", "z", "psi")``,
@@ -297,21 +313,26 @@ def quadrotor(
     saturate : clip the commanded rotor speeds to [omega_min, omega_max] (for plants).
     drag : include the aerodynamic drag force and rate damping (module docstring), their
         coefficients taken from ``params`` (0 by default, to be estimated).
+    force : include the steady external force ``F_x, F_y, F_z`` (module docstring), 0 in
+        the nominal model (to be estimated); not for the ``attitude`` rig.
 
     Raises
     ------
     ValueRangeError
         For an unknown variant or output, or ``params`` with drag coefficients and
-        ``drag=False`` (they would be ignored).
+        ``drag=False`` (they would be ignored), or ``force`` on the ``attitude`` rig.
     """
     if variant not in VARIANTS:
         raise ValueRangeError(f"variant: expected one of {VARIANTS}, got {variant!r}")
+    if force and variant == "attitude":
+        raise ValueRangeError("quadrotor: force=True needs a translating variant "
+                              "('euler' or 'full'); the attitude rig does not translate")
     P = params or QuadrotorParams()
     if P.has_drag() and not drag:
         given = [f"{k}={getattr(P, k)}" for k in DRAG_LABELS if getattr(P, k) != 0.0]
         raise ValueRangeError(f"quadrotor: params have drag coefficients ({', '.join(given)})"
                               "; build the model with drag=True")
-    labels = _PARAM_LABELS + (DRAG_LABELS if drag else ())
+    labels = _PARAM_LABELS + (DRAG_LABELS if drag else ()) + (FORCE_LABELS if force else ())
     sym = ca.SX.sym
     p = sym("p", len(labels))
     m, Ixx, Iyy, Izz, Jp, g, kb = (p[i] for i in range(len(_PARAM_LABELS)))
@@ -394,6 +415,8 @@ def quadrotor(
             b3 = ca.vertcat(cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi,
                             cphi * cth)
             acc = acc - (D_xy * vel + (D_z - D_xy) * ca.dot(b3, vel) * b3) / m
+        if force:
+            acc = acc + p[len(labels) - len(FORCE_LABELS):] / m
         ode_body = ca.vertcat(angle_rates, vel, rot, acc)
     ode = ca.vertcat(ode_body, motor_ode)
 
@@ -408,7 +431,8 @@ def quadrotor(
 
     model = QuadrotorModel.from_ode(
         x, u, ode, y, dt=dt, method=method, substeps=substeps, w=w, p=p,
-        p_values=P.vector(drag), state_labels=state_labels, input_labels=inputs,
+        p_values=np.r_[P.vector(drag), np.zeros(len(FORCE_LABELS) if force else 0)],
+        state_labels=state_labels, input_labels=inputs,
         output_labels=outputs, exog_labels=exog, param_labels=labels,
         name=f"quadrotor-{variant}",
     )
