@@ -14,11 +14,17 @@ replays that prediction for every pair of consecutive trials of a stored run, ag
 * ``rotorpy``: RotorPy's Hummingbird mass, inertias and :func:`rotorpy_drag` (``--rotorpy``).
 
 It prints, per pair, the RMS of the position error [mm], the RMS yaw error [mrad] and the
-largest rotor-row error [rad^2/s^2], then their means.
+largest rotor-row error [rad^2/s^2], then their means. A run with ``--set force=on`` is
+replayed with the steady-force terms too (``nominal`` and ``m,I fit`` with the force at 0).
+The update's prediction is one of *changes*: a steady force the model lacks cancels from
+it (its linearisation has no force term). ``--free`` prints instead what a simulation
+of the model needs (``prelearn``, a new task): the RMS position error [mm] of trial
+``j + 1`` simulated by the model from ``x0`` with trial ``j + 1``'s input, against its
+true outputs.
 
 Usage::
 
-    python scripts/prediction_error.py RESULT_DIR [--rotorpy]
+    python scripts/prediction_error.py RESULT_DIR [--rotorpy] [--free]
 """
 
 from __future__ import annotations
@@ -67,11 +73,21 @@ def _predict(model: Model, a: Any, b: Any, x0: np.ndarray, exog: Any, Minv: np.n
             float(np.sqrt(np.mean(ey[:, 3] ** 2))), float(np.abs(er).max()))
 
 
+def _free_run(model: Model, b: Any, x0: np.ndarray, exog: Any) -> float:
+    """RMS position error [m] of trial ``b`` simulated by ``model`` with ``b``'s input."""
+    cols = model.state_index(["x", "y", "z"])
+    x = model.simulate(x0, b["u"], w=exog).x
+    N = b["u"].shape[0]
+    return float(np.sqrt(np.mean(np.sum((b["x"][:N, cols] - x[:N, cols]) ** 2, axis=1))))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="result directory of a quadrotor run")
     ap.add_argument("--rotorpy", action="store_true",
                     help="add the model with RotorPy's Hummingbird values")
+    ap.add_argument("--free", action="store_true",
+                    help="the free-run simulation error of each next trial instead")
     args = ap.parse_args()
     summary = json.loads((args.run / "summary.json").read_text())
     settings = {k: v for k, v in summary["settings"].items() if k not in _DROPPED}
@@ -97,6 +113,17 @@ def main() -> None:
         truth = {"m": hb["mass"], "Ixx": hb["Ixx"], "Iyy": hb["Iyy"], "Izz": hb["Izz"],
                  **rotorpy_drag(hb)}
         models["rotorpy"] = lambda j: model.with_params(truth)
+    if args.free:
+        print("trial pair   " + "   ".join(f"{n}: free-run pos mm" for n in models))
+        free: dict[str, list[float]] = {n: [] for n in models}
+        for j in range(len(trials) - 1):
+            for name, make in models.items():
+                free[name].append(_free_run(make(j), trials[j + 1], x0, exog))
+            print(f"{j} -> {j + 1}       " + "   ".join(f"{1e3 * free[n][-1]:.2f}"
+                                                      for n in models))
+        for name, errs in free.items():
+            print(f"mean {name}: free-run position {1e3 * np.mean(errs):.2f} mm")
+        return
     print("trial pair   " + "   ".join(f"{n}: pos mm / yaw mrad / rows" for n in models))
     res: dict[str, list[tuple[float, float, float]]] = {n: [] for n in models}
     for j in range(len(trials) - 1):
