@@ -86,3 +86,44 @@ def test_airframe_estimation_declares_the_force_symmetric_with_a_stated_scale():
         assert by[lab].scale == pytest.approx(0.05 * weight)
     est.check_model(quadrotor("euler", force=True).param_labels,
                     quadrotor("euler", force=True).params())
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:the learned input collapses")
+def test_the_fit_finds_the_toolkit_plants_steady_wind_and_carries_it_on(tmp_path):
+    """The toolkit's plant blows a steady wind (``wind_north``, ``wind_east``) the model's
+    inputs set to 0. One trial's fit finds it as the force that, with the fitted mass
+    ``m / thrust_scale``, accelerates the model as the wind the plant: ``wind /
+    thrust_scale``, up to the trial mean of the gusts (std ~ sigma sqrt(2 tau / T) = 0.01
+    N). ``F_z`` (no vertical wind) and the mass act alike at hover and are told apart only
+    by the tilting thrust: ``F_z`` lies within three of its (larger) standard deviations of
+    0, and the hover thrust the pair needs, ``m g + F_z``, is the plant's ``m_p g /
+    thrust_scale`` within 0.5 %. The next task starts from it only with the force
+    terms."""
+    import json
+
+    from ilc_opt.estimation import PARAMETERS_FORMAT, estimate_entry
+    from ilc_opt.problems.problem import build_problem
+
+    problem = build_problem("problems/opl_inspection.py", trials=1, force="on",
+                            estimate="params")
+    fit = problem.run().records[0].estimate
+    s = problem.settings
+    std = dict(zip(fit.labels, fit.std, strict=True))
+    for lab, wind in (("F_x", s["wind_north"]), ("F_y", s["wind_east"]), ("F_z", 0.0)):
+        truth = wind / s["thrust_scale"]
+        assert abs(fit.value(lab) - truth) < 3.0 * std[lab], lab
+        if lab != "F_z":
+            assert abs(fit.value(lab) - truth) < 0.02, lab
+    P = QuadrotorParams()
+    hover = P.m * s["mass_scale"] * P.g / s["thrust_scale"]
+    assert fit.value("m") * P.g + fit.value("F_z") == pytest.approx(hover, rel=5e-3)
+    path = tmp_path / "span1.json"
+    path.write_text(json.dumps({"format": PARAMETERS_FORMAT, "problem": problem.name,
+                                "sources": [], "estimate": estimate_entry(fit)}))
+    with pytest.raises(ValueRangeError, match="F_x"):
+        build_problem("problems/opl_inspection_span2.py", model_from=str(path))
+    span2 = build_problem("problems/opl_inspection_span2.py", model_from=str(path),
+                          force="on").model
+    for lab in ("m", *FORCE_LABELS):
+        assert span2.params()[span2.param_labels.index(lab)] == fit.value(lab)
