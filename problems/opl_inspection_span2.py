@@ -5,7 +5,9 @@ measuring how well what was learnt about the vehicle on the first span carries o
 ``opl_inspection`` with ``--set estimate=params``, then this problem with ``--set
 model_from=DIR`` (DIR: the first run's result directory): the model starts from the
 corrected mass and inertias instead of the nominal airframe. With ``--set drag=on`` on both
-runs the correction includes the rotor drag (on RotorPy it is what carries over).
+runs the correction includes the rotor drag (on RotorPy it is what carries over), with
+``--set force=on`` the steady external force (on the toolkit's plant its steady wind, which
+carries over because this span is flown in the same wind).
 """
 
 from __future__ import annotations

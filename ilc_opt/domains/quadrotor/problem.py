@@ -78,8 +78,8 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
                                  # the toolkit plant's and do not apply to it)
     "feedback": "lqr",           # "lqr" (hover LQR) or "pid" (cascaded position PID)
     "estimate": "off",           # "params": fit mass, inertias and thrust gain (and the
-                                 # drag with drag=on) after every trial (ilc_opt.estimation)
-                                 # and learn on the corrected model
+                                 # drag with drag=on, the force with force=on) after every
+                                 # trial (ilc_opt.estimation); learn on the corrected model
     "drag": "off",               # "on": the model has a linear drag force and rate damping
                                  # (coefficients 0 unless estimated or from model_from)
     "force": "off",              # "on": the model has a steady external force F_x, F_y,
