@@ -119,10 +119,9 @@ def airframe_estimation(params: QuadrotorParams, drag: bool = False,
     drag_z`` [N s/m], ``I_ii`` x 1/s for ``damping_p, q, r`` [N m s/rad]), its prior mean
     the airframe's (0 unless given); a force component's prior mean is the model's (0
     unless from ``model_from``), its std 5 % of the nominal weight ``m g`` (0.27 N for the
-    Hummingbird). Bounds 0.2-5x (inertias 0.1-10x,
-    thrust gain 0.5-1.5, drag coefficients 0 to 20 prior stds, force components +-50 % of
-    the weight: a steady force the rotors must hold against beyond that is no condition to
-    fly in). The motion sees the thrust gain only through ``thrust_scale / m`` and
+    Hummingbird). Bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5, drag coefficients
+    0 to 20 prior stds, force components +-50 % of the weight: a steady force the rotors
+    must hold against beyond that is no condition to fly in). The motion sees the thrust gain only through ``thrust_scale / m`` and
     ``thrust_scale / I``: the fit then keeps it at its prior (1) and the mass and inertias
     absorb it (what the closed loop needs). Measured states are fitted by one-step
     prediction over the last two trials."""
