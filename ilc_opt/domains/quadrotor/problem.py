@@ -121,10 +121,10 @@ def airframe_estimation(params: QuadrotorParams, drag: bool = False,
     unless from ``model_from``), its std 5 % of the nominal weight ``m g`` (0.27 N for the
     Hummingbird). Bounds 0.2-5x (inertias 0.1-10x, thrust gain 0.5-1.5, drag coefficients
     0 to 20 prior stds, force components +-50 % of the weight: a steady force the rotors
-    must hold against beyond that is no condition to fly in). The motion sees the thrust gain only through ``thrust_scale / m`` and
-    ``thrust_scale / I``: the fit then keeps it at its prior (1) and the mass and inertias
-    absorb it (what the closed loop needs). Measured states are fitted by one-step
-    prediction over the last two trials."""
+    must hold against beyond that is no condition to fly in). The motion sees the thrust
+    gain only through ``thrust_scale / m`` and ``thrust_scale / I``: the fit then keeps it
+    at its prior (1) and the mass and inertias absorb it (what the closed loop needs).
+    Measured states are fitted by one-step prediction over the last two trials."""
     inertia = [EstimatedParameter(lab, 0.1 * v, 10.0 * v, 0.5 * v)
                for lab, v in (("Ixx", params.Ixx), ("Iyy", params.Iyy), ("Izz", params.Izz))]
     rate = 1.0  # [1/s]: the deceleration rate of one prior std of a drag coefficient

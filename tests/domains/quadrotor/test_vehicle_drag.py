@@ -6,6 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from span_transfer import assert_carried_to_span2
 
 from ilc_opt.core.feedback import closed_loop, lqr_hover
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
@@ -101,9 +102,6 @@ def test_the_toolkit_plant_has_no_drag_and_the_fit_says_so_and_carries_it_on(tmp
     """The toolkit's plant is drag-free: with the drag terms in the model the fit keeps
     them at (or within a few per cent of a prior std from) 0, finds the mass and inertias
     as without them, and the next task starts from it only with the drag terms."""
-    import json
-
-    from ilc_opt.estimation import PARAMETERS_FORMAT, estimate_entry
     from ilc_opt.problems.problem import build_problem
 
     problem = build_problem("problems/opl_inspection.py", trials=1, drag="on",
@@ -117,12 +115,4 @@ def test_the_toolkit_plant_has_no_drag_and_the_fit_says_so_and_carries_it_on(tmp
     scale = {p.label: p.scale for p in airframe_estimation(P, drag=True).parameters}
     for lab in DRAG_LABELS:
         assert 0.0 <= fit.value(lab) < 0.03 * scale[lab], lab
-    path = tmp_path / "span1.json"
-    path.write_text(json.dumps({"format": PARAMETERS_FORMAT, "problem": problem.name,
-                                "sources": [], "estimate": estimate_entry(fit)}))
-    with pytest.raises(ValueRangeError, match="drag_xy"):
-        build_problem("problems/opl_inspection_span2.py", model_from=str(path))
-    span2 = build_problem("problems/opl_inspection_span2.py", model_from=str(path),
-                          drag="on").model
-    for lab in ("m", *DRAG_LABELS):
-        assert span2.params()[span2.param_labels.index(lab)] == fit.value(lab)
+    assert_carried_to_span2(problem.name, fit, tmp_path, "drag", DRAG_LABELS)

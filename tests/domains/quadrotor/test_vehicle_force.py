@@ -6,6 +6,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from span_transfer import assert_carried_to_span2
 
 from ilc_opt.core.feedback import closed_loop, lqr_hover
 from ilc_opt.domains.quadrotor import QuadrotorParams, quadrotor
@@ -55,20 +56,21 @@ def test_without_force_the_labels_are_absent_and_the_attitude_rig_refuses_it():
         quadrotor("attitude", force=True)
 
 
-def test_zero_force_flies_as_the_force_less_model_and_a_force_pushes_it_off():
-    trajs = {}
-    for force, values in ((False, {}), (True, {}), (True, FORCE)):
-        quad = quadrotor("euler", force=force)
-        x0 = quad.hover_state([0.0, 0.0, -2.0])
-        ctrl = lqr_hover(quad, x0, quad.hover_input(),
-                         Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
-        cl = closed_loop(quad, ctrl).with_params(values)
-        N = 200
-        ref = {"ref_x": np.zeros(N), "ref_z": np.full(N, -2.0)}
-        trajs[(force, bool(values))] = cl.simulate(x0, np.zeros((N, 4)), w=ref).x
-    np.testing.assert_array_equal(trajs[(True, False)], trajs[(False, False)])
-    # the hover LQR holds a steady force with the offset F / k_p (k_p: its position gain)
-    offset = trajs[(True, True)][-1, 3:6] - trajs[(False, False)][-1, 3:6]
+def test_zero_force_flies_as_the_force_less_model_and_a_force_as_the_same_wind():
+    plain, forced = quadrotor("euler"), quadrotor("euler", force=True)
+    x0 = plain.hover_state([0.0, 0.0, -2.0])
+    ctrl = lqr_hover(plain, x0, plain.hover_input(),
+                     Q=[20, 20, 5, 300, 300, 300, 1, 1, 1, 8, 8, 8], R=[1, 40, 40, 40])
+    N, u = 200, np.zeros((200, 4))
+    ref = {"ref_x": np.zeros(N), "ref_z": np.full(N, -2.0)}
+    wind = {f"F_wind_{k[-1]}": np.full(N, FORCE[k]) for k in FORCE_LABELS}
+    still = closed_loop(plain, ctrl).simulate(x0, u, w=ref).x
+    np.testing.assert_array_equal(closed_loop(forced, ctrl).simulate(x0, u, w=ref).x, still)
+    pushed = closed_loop(forced, ctrl).with_params(FORCE).simulate(x0, u, w=ref).x
+    blown = closed_loop(plain, ctrl).simulate(x0, u, w={**ref, **wind}).x
+    np.testing.assert_allclose(pushed, blown, atol=1e-12)
+    # the hover LQR (no integral action) holds a steady force at an offset along it
+    offset = pushed[-1, 3:6] - still[-1, 3:6]
     assert np.all(np.sign(offset) == np.sign([FORCE[k] for k in FORCE_LABELS]))
 
 
@@ -100,9 +102,6 @@ def test_the_fit_finds_the_toolkit_plants_steady_wind_and_carries_it_on(tmp_path
     0, and the hover thrust the pair needs, ``m g + F_z``, is the plant's ``m_p g /
     thrust_scale`` within 0.5 %. The next task starts from it only with the force
     terms."""
-    import json
-
-    from ilc_opt.estimation import PARAMETERS_FORMAT, estimate_entry
     from ilc_opt.problems.problem import build_problem
 
     problem = build_problem("problems/opl_inspection.py", trials=1, force="on",
@@ -118,12 +117,4 @@ def test_the_fit_finds_the_toolkit_plants_steady_wind_and_carries_it_on(tmp_path
     P = QuadrotorParams()
     hover = P.m * s["mass_scale"] * P.g / s["thrust_scale"]
     assert fit.value("m") * P.g + fit.value("F_z") == pytest.approx(hover, rel=5e-3)
-    path = tmp_path / "span1.json"
-    path.write_text(json.dumps({"format": PARAMETERS_FORMAT, "problem": problem.name,
-                                "sources": [], "estimate": estimate_entry(fit)}))
-    with pytest.raises(ValueRangeError, match="F_x"):
-        build_problem("problems/opl_inspection_span2.py", model_from=str(path))
-    span2 = build_problem("problems/opl_inspection_span2.py", model_from=str(path),
-                          force="on").model
-    for lab in ("m", *FORCE_LABELS):
-        assert span2.params()[span2.param_labels.index(lab)] == fit.value(lab)
+    assert_carried_to_span2(problem.name, fit, tmp_path, "force", FORCE_LABELS)
