@@ -24,7 +24,9 @@ both setpoints                             signals ``md1..md4``: the motor comma
                                            allocator is asked for before desaturation,
                                            ``M [tau, 0, 0, T_z]``
                                            (:func:`~.cascade.allocation_demand`; equal to
-                                           ``actuator_motors`` within 1e-6 while in [0, 1])
+                                           ``actuator_motors`` within 1e-6 while in [0, 1]),
+                                           zero-phase low-passed at 5 Hz
+                                           (:data:`DEMAND_CUTOFF_HZ`)
 ``control_allocator_status``               extras ``unallocated_thrust`` (z) and
                                            ``unallocated_torque`` (norm), normalised, held
                                            between their 5 Hz samples
@@ -45,13 +47,22 @@ from pathlib import Path
 
 import numpy as np
 
+from ....core.filters import ZeroPhaseLowpass
 from ....errors import ValueRangeError
 from ....io.logs.trial_log import Series, TrialData, TrialLayout, assemble_trial
 from ....io.logs.ulog import read_ulog_series, ulog_start_us
 from .cascade import PX4Params, allocation_demand, px4_allocation_matrix
 from .preset import quat_to_euler
 
-__all__ = ["PX4FlightPreset", "read_px4_trial", "REQUIRED_TOPICS", "px4_flight_preset"]
+__all__ = ["PX4FlightPreset", "read_px4_trial", "REQUIRED_TOPICS", "px4_flight_preset",
+           "DEMAND_CUTOFF_HZ"]
+
+#: cut-off [Hz] of the zero-phase low-pass of the motor demand read from a log: SIH's IMU
+#: noise makes the rate controller's torque jitter by 0.02-0.04 RMS (spikes to 0.27) at
+#: its 250 Hz, which no setpoint can change and which a trial's grid would alias; the
+#: demand a plan can move (the thrust and the attitude's response to the setpoints) lies
+#: well below it
+DEMAND_CUTOFF_HZ = 5.0
 
 #: topics every PX4 trial log must hold
 REQUIRED_TOPICS = ("vehicle_local_position", "actuator_motors")
@@ -132,15 +143,19 @@ class PX4FlightPreset:
 
     def _demand(self, series: dict[str, Series], thr: str, tq: str) -> dict[str, Series]:
         """``md1..md4`` on the torque setpoint's stamps (the thrust setpoint, published
-        with it by the rate controller, interpolated onto them)."""
+        with it by the rate controller, interpolated onto them), zero-phase low-passed at
+        :data:`DEMAND_CUTOFF_HZ`."""
         mix = (px4_allocation_matrix(PX4Params()) if self.allocation is None
                else np.asarray(self.allocation, dtype=float))
         torque = [series[f"{tq}.xyz[{i}]"] for i in range(3)]
         t = torque[0].t
         thrust = series[f"{thr}.xyz[2]"]
-        md = allocation_demand(mix, np.stack([s.v for s in torque], axis=1),
-                               np.interp(t, thrust.t, thrust.v))
-        return {f"md{i + 1}": Series(t, np.asarray(md)[:, i], f"{thr}, {tq} -> md{i + 1}")
+        md = np.asarray(allocation_demand(mix, np.stack([s.v for s in torque], axis=1),
+                                          np.interp(t, thrust.t, thrust.v)))
+        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        if t.size > 12 and 0.0 < step < 0.5 / DEMAND_CUTOFF_HZ:
+            md = ZeroPhaseLowpass(DEMAND_CUTOFF_HZ, step)(md)
+        return {f"md{i + 1}": Series(t, md[:, i], f"{thr}, {tq} -> md{i + 1} (low-passed)")
                 for i in range(4)}
 
 

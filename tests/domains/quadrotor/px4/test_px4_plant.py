@@ -136,19 +136,35 @@ def test_the_flight_log_on_the_grid_follows_the_plan(flight):
 
 @pytest.mark.px4
 def test_the_motor_demand_is_what_the_allocator_output_while_in_range(flight):
-    """``md1..md4``, derived from PX4's logged thrust and torque setpoints through the
-    allocation matrix, equal PX4's logged motor outputs (at their stamps) wherever no
-    motor saturates."""
+    """The allocator's demand, computed from PX4's logged thrust and torque setpoints
+    through the allocation matrix, equals PX4's logged motor outputs (at their stamps)
+    wherever no motor saturates; the preset's ``md1..md4`` are it low-passed."""
+    from ilc_opt.core.filters import ZeroPhaseLowpass
+    from ilc_opt.domains.quadrotor.px4.cascade import (
+        PX4Params,
+        allocation_demand,
+        px4_allocation_matrix,
+    )
+    from ilc_opt.domains.quadrotor.px4.flight_log import DEMAND_CUTOFF_HZ
+
     series = read_ulog_series(flight[2])
-    derived = PX4FlightPreset()(series)
+    torque = [series[f"vehicle_torque_setpoint.xyz[{i}]"] for i in range(3)]
+    thrust = series["vehicle_thrust_setpoint.xyz[2]"]
+    tq = torque[0].t
+    raw = np.asarray(allocation_demand(px4_allocation_matrix(PX4Params()),
+                                       np.stack([s.v for s in torque], axis=1),
+                                       np.interp(tq, thrust.t, thrust.v)))
     motors = [series[f"actuator_motors.control[{i}]"] for i in range(4)]
     t = motors[0].t
-    demand = np.stack([np.interp(t, derived[f"md{i + 1}"].t, derived[f"md{i + 1}"].v)
-                       for i in range(4)], axis=1)
+    demand = np.stack([np.interp(t, tq, raw[:, i]) for i in range(4)], axis=1)
     out = np.stack([m.v for m in motors], axis=1)
     inside = np.all((demand > 0.02) & (demand < 0.98), axis=1) & (out.max(axis=1) > 0.1)
     assert inside.sum() > 100
     np.testing.assert_allclose(demand[inside], out[inside], atol=1e-5)
+    derived = PX4FlightPreset()(series)
+    smooth = ZeroPhaseLowpass(DEMAND_CUTOFF_HZ, float(np.median(np.diff(tq))))(raw)
+    for i in range(4):
+        np.testing.assert_allclose(derived[f"md{i + 1}"].v, smooth[:, i], atol=1e-12)
 
 
 @pytest.mark.px4
