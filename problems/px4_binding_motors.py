@@ -29,4 +29,5 @@ def build(**overrides) -> Problem:
     s = apply_settings(DEFAULTS, overrides)
     make = (px4_inspection.inspection_task if s["variant"] == "full"
             else px4_inspection.short_task)
-    return px4_problem(make(s["time_scale"], s["tube"]), s, name="px4_binding_motors")
+    return px4_problem(make(s["time_scale"], px4_inspection.tube_radius(s)), s,
+                       name="px4_binding_motors")

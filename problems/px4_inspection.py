@@ -17,7 +17,9 @@ Settings (``--set key=value``; ``ilc_opt.domains.quadrotor.px4.PX4_DEFAULTS`` li
 * ``plant=sitl|model`` -- PX4 SITL (``px4_sitl=PATH`` or ``ILC_OPT_PX4_SITL`` names its
   ``run-sitl``), or the model of PX4's cascade itself (no SITL needed);
 * ``t_max=N`` -- thrust per rotor (SIH_T_MAX) of a weaker vehicle (see
-  ``px4_binding_motors.py``).
+  ``px4_binding_motors.py``);
+* ``tube=R`` -- the conductor tube's radius [m]; by default 0.3 m with precise positioning
+  and 1.0 m with PX4's own (:data:`TUBE`).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from ilc_opt.problems.problem import apply_settings
 DEFAULTS = {
     **PX4_DEFAULTS,
     "variant": "full",   # "full" (39 s) or "short" (17 s)
-    "tube": 0.3,         # conductor tube radius [m]
+    "tube": 0.0,         # conductor tube radius [m]; 0: by positioning (TUBE)
 }
 
 LIFT = np.array([0.0, 0.0, -2.0])  # the default inspection's geometry, 2 m higher (NED)
@@ -41,6 +43,18 @@ PYLON_1 = np.array([0.0, 0.0, -6.0]) + LIFT
 PYLON_2 = np.array([14.0, 4.0, -6.5]) + LIFT
 CHARGER = np.array([15.0, 2.0, -1.0]) + LIFT
 START = np.array([-3.0, -3.0, -1.0]) + LIFT
+
+
+#: the conductor tube's default radius [m] per positioning: with PX4's own GPS-grade estimate
+#: (about 0.5 m off, wandering) a 0.3 m tube is not met even on the estimate, so every
+#: update is a recovery and the learner does not learn (one run: error norm 5.86 -> 6.14
+#: in 9 trials at 0.3 m, 5.85 -> 1.92 at 1.0 m)
+TUBE = {"precise": 0.3, "px4": 1.0}
+
+
+def tube_radius(s: dict) -> float:
+    """The tube radius of the settings ``s``: ``tube``, or :data:`TUBE` by positioning."""
+    return float(s["tube"]) or TUBE.get(s["positioning"], 0.3)
 
 
 def inspection_task(time_scale: float = 1.0, tube: float = 0.3) -> Task:
@@ -89,4 +103,4 @@ def build(**overrides) -> Problem:
 
         raise ValueRangeError(f"--set variant={s['variant']}: expected 'full' or 'short'")
     make = inspection_task if s["variant"] == "full" else short_task
-    return px4_problem(make(s["time_scale"], s["tube"]), s, name="px4_inspection")
+    return px4_problem(make(s["time_scale"], tube_radius(s)), s, name="px4_inspection")
