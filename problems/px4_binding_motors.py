@@ -8,9 +8,9 @@ hover, ``accel_margin=1``, where the other problems keep half). The learner plan
 setpoints so that the motor commands the allocator is asked for (``md1..md4``) stay within
 ``[motor_margin, 1 - motor_margin]``; saturation is judged on the motor outputs PX4 logs
 (its allocator desaturates and clips them, so saturation shows as outputs at 1). At
-3.2 N (thrust/weight 1.3) the same task cannot be flown within a 5 % margin at all: the
-update then trades the tracking away and the learner says the task cannot be flown within
-``px4:motors`` as it is.
+3.2 N (thrust/weight 1.3) the same task asks more than a 5 % margin leaves: the update
+warns that without the limits it would exceed ``px4:motors``, and its recovery QPs take
+minutes.
 """
 
 from __future__ import annotations
