@@ -155,9 +155,13 @@ def test_the_motor_demand_is_what_the_allocator_output_while_in_range(flight):
                                        np.stack([s.v for s in torque], axis=1),
                                        np.interp(tq, thrust.t, thrust.v)))
     motors = [series[f"actuator_motors.control[{i}]"] for i in range(4)]
-    t = motors[0].t
-    demand = np.stack([np.interp(t, tq, raw[:, i]) for i in range(4)], axis=1)
-    out = np.stack([m.v for m in motors], axis=1)
+    # the output published with a setpoint carries its stamp (the allocator runs on it);
+    # an output whose setpoint the logger dropped has no partner and is left out
+    k = np.clip(np.searchsorted(tq, motors[0].t), 0, tq.size - 1)
+    paired = np.abs(tq[k] - motors[0].t) < 1e-6
+    demand = raw[k[paired]]
+    out = np.stack([m.v for m in motors], axis=1)[paired]
+    assert paired.mean() > 0.9
     inside = np.all((demand > 0.02) & (demand < 0.98), axis=1) & (out.max(axis=1) > 0.1)
     assert inside.sum() > 100
     np.testing.assert_allclose(demand[inside], out[inside], atol=1e-5)
