@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
+from model_terms import ode_function, term_differences
 from scipy.spatial.transform import Rotation
 from span_transfer import assert_carried_to_span2
 
@@ -18,23 +18,12 @@ DRAG = {"drag_xy": 0.22, "drag_z": 0.44, "damping_p": 6e-3, "damping_q": 7e-3,
         "damping_r": 5e-3}
 
 
-def _ode(model):
-    return ca.Function("ode", [model.x, model.u, model.w, model.p], [model.ode])
-
-
 @pytest.mark.parametrize("variant", ["euler", "full"])
 def test_drag_adds_minus_R_D_Rt_v_over_m_and_minus_K_w_over_I(variant):
     P = QuadrotorParams()
     model = quadrotor(variant, P, drag=True)
     assert model.param_labels[-5:] == DRAG_LABELS
-    ode = _ode(model)
-    rng = np.random.default_rng(1)
-    for _ in range(5):
-        x = rng.normal(size=model.nx) * 0.4
-        u = np.array([5.0, 0.01, -0.02, 0.003])
-        w = rng.normal(size=model.nw) * 0.1
-        diff = np.asarray(ode(x, u, w, model.params(DRAG)) - ode(x, u, w, model.params())
-                          ).ravel()
+    for x, diff in term_differences(model, DRAG, seed=1):
         phi, theta, psi = x[0:3]
         R = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()  # body -> NED
         D = np.diag([DRAG["drag_xy"], DRAG["drag_xy"], DRAG["drag_z"]])
@@ -46,7 +35,7 @@ def test_drag_adds_minus_R_D_Rt_v_over_m_and_minus_K_w_over_I(variant):
 
 def test_the_attitude_rig_has_the_damping_and_no_drag_force():
     model = quadrotor("attitude", drag=True)
-    ode = _ode(model)
+    ode = ode_function(model)
     x = np.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2])
     u, w = np.array([0.01, 0.0, -0.01]), np.zeros(model.nw)
     diff = np.asarray(ode(x, u, w, model.params(DRAG)) - ode(x, u, w, model.params())).ravel()

@@ -3,9 +3,9 @@ estimation against the toolkit plant's steady wind."""
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 import pytest
+from model_terms import ode_function, term_differences
 from span_transfer import assert_carried_to_span2
 
 from ilc_opt.core.feedback import closed_loop, lqr_hover
@@ -17,10 +17,6 @@ from ilc_opt.errors import ValueRangeError
 FORCE = {"F_x": 0.15, "F_y": -0.1, "F_z": 0.3}
 
 
-def _ode(model):
-    return ca.Function("ode", [model.x, model.u, model.w, model.p], [model.ode])
-
-
 @pytest.mark.parametrize(("variant", "drag"), [("euler", False), ("full", False),
                                                ("euler", True)])
 def test_force_adds_F_over_m_to_the_translational_rows_only(variant, drag):
@@ -28,21 +24,14 @@ def test_force_adds_F_over_m_to_the_translational_rows_only(variant, drag):
     model = quadrotor(variant, P, drag=drag, force=True)
     assert model.param_labels[-3:] == FORCE_LABELS
     assert (set(DRAG_LABELS) <= set(model.param_labels)) == drag
-    ode = _ode(model)
-    rng = np.random.default_rng(2)
-    for _ in range(5):
-        x = rng.normal(size=model.nx) * 0.4
-        u = np.array([5.0, 0.01, -0.02, 0.003])
-        w = rng.normal(size=model.nw) * 0.1
-        diff = np.asarray(ode(x, u, w, model.params(FORCE)) - ode(x, u, w, model.params())
-                          ).ravel()
+    for _, diff in term_differences(model, FORCE, seed=2):
         acc = np.array([FORCE[k] for k in FORCE_LABELS]) / P.m
         np.testing.assert_allclose(diff, np.r_[np.zeros(9), acc], atol=1e-14)
 
 
 def test_the_force_equals_the_same_wind_input():
     model = quadrotor("euler", force=True)
-    ode = _ode(model)
+    ode = ode_function(model)
     x, u = np.zeros(model.nx), np.array([5.0, 0.0, 0.0, 0.0])
     wind = np.r_[np.zeros(3), [FORCE[k] for k in FORCE_LABELS]]
     np.testing.assert_allclose(np.asarray(ode(x, u, np.zeros(model.nw), model.params(FORCE))),
