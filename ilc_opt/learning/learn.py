@@ -110,6 +110,12 @@ class SafetyReport:
         Largest ``|measured - predicted|`` row value per group on this trial (row units).
     measured_violation : dict
         Violation of each group by this trial's measured signals.
+    limit_violation : dict
+        The violation as the safeguards count it (recovery, the last input within the
+        limits, :class:`~ilc_opt.core.safety.KeepBest`): the measured one, except that a
+        chance group measured within its noise band (its bounds widened by its chance
+        margin, :func:`_counted_violation`) counts as met. Empty in records written before
+        it existed: the measured violation counts.
     recovery : bool
         This trial violated a (tightened) group, so the update may trade tracking for
         feasibility.
@@ -165,12 +171,17 @@ class SafetyReport:
     chance: dict[str, ChanceRate] = field(default_factory=dict)
     radius_ceiling: list[float] | None = None
     saturated_share: dict[str, float] = field(default_factory=dict)
+    limit_violation: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # a stored report (JSON) holds each ChanceRate as its fields
         self.chance = {str(k): v if isinstance(v, ChanceRate) else ChanceRate(
             p=float(v["p"]), violated=int(v["violated"]), trials=int(v["trials"]))
             for k, v in self.chance.items()}
+
+    def counted_violation(self) -> dict[str, float]:
+        """:attr:`limit_violation`, or the measured violation in a record without it."""
+        return dict(self.limit_violation or self.measured_violation)
 
     def trust_fraction(self) -> float | None:
         """Largest ``radius / radius0`` of the trust region over the inputs (None without
@@ -502,7 +513,7 @@ def _last_safe_input(
     if _meets_limits(viol_now, limits):
         return u_now, "this trial"
     for rec in reversed(list(history)):
-        if rec.safety is not None and _meets_limits(rec.safety.measured_violation, limits):
+        if rec.safety is not None and _meets_limits(rec.safety.counted_violation(), limits):
             return rec.u, f"trial {rec.trial}"
     first = history[0].u if len(history) else u_now
     return first, _FIRST_TRIAL
@@ -521,7 +532,8 @@ class _TrialView:
     itself, ``saturated``, whichever is larger) and ``predicted_viol`` the violation of
     this trial that the previous update predicted (all in the groups' units); ``trial``
     the number of this trial; ``share`` per group with a measured saturation the fraction
-    of the samples at which the plant clipped it.
+    of the samples at which the plant clipped it; ``counted`` the violation the safeguards
+    count (:func:`_counted_violation`; ``viol_now`` until the chance margins are known).
     """
 
     law: Any
@@ -541,6 +553,7 @@ class _TrialView:
     trial: int = 0
     saturated: dict[str, float] = field(default_factory=dict)
     share: dict[str, float] = field(default_factory=dict)
+    counted: dict[str, float] = field(default_factory=dict)
 
     @property
     def N(self) -> int:
@@ -586,7 +599,8 @@ def _view_trial(
     return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
                       predicted_viol, J_now, J_meas,
                       limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now,
-                      trial=trial, saturated=dict(saturated), share=dict(share or {}))
+                      trial=trial, saturated=dict(saturated), share=dict(share or {}),
+                      counted=dict(viol_now))
 
 
 def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
@@ -607,7 +621,7 @@ def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
 def _missed_limit(view: _TrialView) -> bool:
     """Whether the plant violated a limit group the previous update predicted met (a poor
     prediction, whatever the cost did)."""
-    return any(view.viol_now[g.name] > view.predicted_viol.get(g.name, 0.0) + 1e-9
+    return any(view.counted[g.name] > view.predicted_viol.get(g.name, 0.0) + 1e-9
                for g in view.limits)
 
 
@@ -671,6 +685,35 @@ def _chance_margins(view: _TrialView, noise: Mapping[str, NoiseEstimate],
                 f"{cap * half[k]:.3g} ({cap:g} of the half-width): the band is too narrow "
                 "for the noise to promise it")
     return out, warnings
+
+
+def _counted_violation(view: _TrialView, chance_margins: Mapping[str, np.ndarray],
+                       cap: float) -> dict[str, float]:
+    """The violation per group that the safeguards count: the measured one, but 0 for a
+    chance group whose measured rows all lie within its bounds widened by its chance
+    margin ``m`` (the margin as :func:`~ilc_opt.core.safety.apply_margin` caps it),
+    ``lo - m <= r <= hi + m``, and that the plant did not clip itself.
+
+    The plan keeps such a group ``m = t_{1-p} sigma`` inside its bounds, so a flight of it
+    lands beyond the bounds at the stated rate and beyond the widened ones (a deviation
+    of more than ``2 m`` from the plan) only when the plant does what the noise does not
+    explain: a model error, a task that cannot be flown within the limit. Counting every
+    violation would make each flight at the limit a recovery and each of them a missed
+    prediction (the trust region shrinks), whatever the noise."""
+    out = dict(view.viol_now)
+    for g in view.limits:
+        m = chance_margins.get(g.name)
+        if m is None or out.get(g.name, 0.0) <= 0 or view.saturated.get(g.name, 0.0) > 0:
+            continue
+        rows, lo, hi = row_values(g, view.measured, view.N)
+        tlo, thi = apply_margin(lo, hi, m, cap)
+        with np.errstate(invalid="ignore"):  # inf - inf on the unbounded sides
+            wlo = np.where(np.isfinite(lo), 2.0 * lo - tlo, lo)
+            whi = np.where(np.isfinite(hi), 2.0 * hi - thi, hi)
+        tol = 1e-9 * (1.0 + np.abs(np.where(np.isfinite(whi), whi, 0.0)))
+        if not (np.any(rows < wlo - tol) or np.any(rows > whi + tol)):
+            out[g.name] = 0.0
+    return out
 
 
 def _row_name(group: ConstraintGroup, N: int, k: int) -> str:
@@ -871,7 +914,7 @@ def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.n
         noise_dof={k: float(est.dof) for k, est in chance.noise.items()},
         chance=dict(chance.rates),
         radius_ceiling=None if trust.ceiling is None else [float(r) for r in trust.ceiling],
-        saturated_share=dict(view.share),
+        saturated_share=dict(view.share), limit_violation=dict(view.counted),
     )
 
 
@@ -993,10 +1036,10 @@ def _flown_inputs(history: Sequence[FlownTrial], view: _TrialView) -> list[_Best
     flights: an input kept or held by :class:`~ilc_opt.core.safety.KeepBest` is flown
     again, and each flight measures its cost anew."""
     limits = {g.name for g in view.limits}
-    flights = [(int(rec.trial), rec.u, float(rec.safety.J), dict(rec.safety.measured_violation),
+    flights = [(int(rec.trial), rec.u, float(rec.safety.J), rec.safety.counted_violation(),
                 dict(rec.safety.saturated_share))
                for rec in history if rec.safety is not None and np.isfinite(rec.safety.J)]
-    flights.append((view.trial, view.u, view.J_meas, dict(view.viol_now), dict(view.share)))
+    flights.append((view.trial, view.u, view.J_meas, dict(view.counted), dict(view.share)))
     by_input: dict[bytes, list[tuple[int, np.ndarray, float, dict[str, float],
                                      dict[str, float]]]] = {}
     for f in flights:
@@ -1085,7 +1128,7 @@ def _closer_to_limits(view: _TrialView, best: _Best, progress: float, spread: fl
     group by at most the best trial's violation, clips none at more of its samples, and
     violates some by less than ``1 - progress`` times the best one: a recovery that
     trades tracking for feasibility."""
-    pairs = [(view.viol_now[g.name], best.violation.get(g.name, 0.0)) for g in view.limits]
+    pairs = [(view.counted[g.name], best.violation.get(g.name, 0.0)) for g in view.limits]
     if best.meets or not pairs or _clips_more(view, best, spread):
         return False
     return all(v <= b for v, b in pairs) and any(v < (1.0 - progress) * b for v, b in pairs)
@@ -1098,7 +1141,7 @@ def _further_from_limits(view: _TrialView, best: _Best, progress: float, spread:
     (:func:`_clips_more`), both outside the limits (a recovery the plant answered the
     other way, or tracking bought by more clipping)."""
     return not best.meets and (_clips_more(view, best, spread) or any(
-        view.viol_now[g.name] > (1.0 + progress) * best.violation.get(g.name, 0.0)
+        view.counted[g.name] > (1.0 + progress) * best.violation.get(g.name, 0.0)
         for g in view.limits))
 
 
@@ -1110,7 +1153,7 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
     out = _Keep()
     for g in view.limits:
         before = prev.violated_for.get(g.name, 0) if prev is not None else 0
-        out.violated_for[g.name] = before + 1 if view.viol_now[g.name] > 1e-9 else 0
+        out.violated_for[g.name] = before + 1 if view.counted[g.name] > 1e-9 else 0
     stuck = [g for g in view.limits if out.violated_for[g.name] == PERSISTENT_TRIALS]
     if kb is not None:
         inputs = _flown_inputs(history, view)
@@ -1121,7 +1164,7 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
         # own trial-to-trial scatter then sets how much worse counts as worse
         scatter = max(b.scatter for b in inputs)
         spread = max(b.share_spread for b in inputs)
-        outside = not _meets_limits(view.viol_now, {g.name for g in view.limits})
+        outside = not _meets_limits(view.counted, {g.name for g in view.limits})
         out.worse = (outside and best.trial != view.trial
                      and (kb.worse(view.J_meas, best.J, scatter)
                           or _further_from_limits(view, best, kb.progress, spread))
@@ -1151,7 +1194,7 @@ def _keep_best(kb: KeepBest | None, history: Sequence[FlownTrial], view: _TrialV
     for g in stuck:
         planned = view.predicted_viol.get(g.name)
         out.warnings.append(violation_warning(
-            g, out.violated_for[g.name], view.viol_now[g.name],
+            g, out.violated_for[g.name], view.counted[g.name],
             _violated_samples(g, view, clipped.get(g.name)), view.N,
             planned_met=planned is not None and planned <= 1e-9))
     return out
@@ -1199,12 +1242,13 @@ def _guarded_update(
     view = _view_trial(law, u, e, reference, lin, previous, e_meas, trial_gain,
                        saturated or {}, trial,
                        {k: float(np.mean(m)) for k, m in (clipped or {}).items()})
-    kb: KeepBest | None = getattr(law, "keep_best", None)
-    keep = _keep_best(kb, history, view, clipped or {})
     pred_err = _prediction_errors(law.constraints, view.measured, view.prev_pred, N)
     noise = _chance_noise(bo, view)
     chance_margins, chance_warnings = _chance_margins(view, noise, cap)
     chance, rate_warnings = _chance_rates(history, view)
+    view = replace(view, counted=_counted_violation(view, chance_margins, cap))
+    kb: KeepBest | None = getattr(law, "keep_best", None)
+    keep = _keep_best(kb, history, view, clipped or {})
     margins: dict[str, float | np.ndarray] = {
         **_learned_margins(bo, law.constraints, view.prev, pred_err), **chance_margins}
     violated = _violates_tightened(view.limits, view.measured, margins, cap, N)
@@ -1213,7 +1257,7 @@ def _guarded_update(
     # that input is known to be safe, so the region never blocks the way back. The first
     # trial's input, the fallback when no trial met the limits, is no such input: the
     # region alone bounds the step then (else the allowed step grows with the drift)
-    u_safe, which_safe = _last_safe_input(history, u, view.viol_now,
+    u_safe, which_safe = _last_safe_input(history, u, view.counted,
                                           {g.name for g in view.limits})
     reach = (np.abs(u_safe - u).max(axis=0)
              if recovery and which_safe != _FIRST_TRIAL else None)

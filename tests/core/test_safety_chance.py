@@ -24,7 +24,7 @@ import pytest
 from ilc_opt import Reference, SignalBounds, run_trials
 from ilc_opt.core.linear_model import LinearModel
 from ilc_opt.core.plants import SimulatedPlant
-from ilc_opt.core.safety import BackOff, ChanceRate, chance_quantile
+from ilc_opt.core.safety import BackOff, ChanceRate, KeepBest, TrustRegion, chance_quantile
 from ilc_opt.errors import ConstraintError, ValueRangeError
 from ilc_opt.laws.constrained import ConstrainedNormOptimal
 
@@ -158,3 +158,34 @@ def test_a_binding_chance_constraint_is_violated_at_its_stated_rate():
     assert not rate.outside(), (rate.rate, rate.interval())
     std = np.array([r.safety.noise_std["cap"][0] for r in hist.records[20:]])
     assert np.mean(std**2) == pytest.approx(2 / (2 - gain) * SIGMA**2, rel=0.15)
+
+
+
+def test_a_chance_group_within_its_noise_band_is_met_for_the_safeguards():
+    """The chance cap ``y <= 1`` (p = 0.3) under a trust region and the best-trial rule
+    on the exact model: a flight beyond the cap but within it widened by this update's
+    chance margin (what the noise explains) counts as met (no missed limit, so the trust
+    region does not shrink for it); a flight beyond the widened cap counts as measured,
+    and the region shrinks (a missed limit). The seed flies all three kinds."""
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    plant = SimulatedPlant(model, x0=[0.0], measurement_noise=SIGMA, seed=3)
+    cap = SignalBounds("cap", labels=("y0",), upper=1.0, probability=0.3)
+    law = ConstrainedNormOptimal(Q=1.0, R=1e-6, constraints=[cap],
+                                 trust_region=TrustRegion(radius=2.0), keep_best=KeepBest())
+    hist = run_trials(model, plant, Reference.full(np.full((1, 1), 2.0)), law, trials=12,
+                      x0=[0.0], trial_gain=0.5)
+    assert hist.status == "completed", hist.message
+    kinds = []
+    for rec in hist.records[2:]:
+        saf, y = rec.safety, rec.y[0, 0]
+        measured = saf.measured_violation["cap"]
+        assert measured == pytest.approx(max(y - 1.0, 0.0), abs=1e-12)
+        if y > 1.0 + saf.margins["cap"]:
+            kinds.append("beyond the band")
+            assert saf.limit_violation["cap"] == measured > 0
+            assert saf.radius_action == "shrink"
+        else:
+            kinds.append("in the band, over the cap" if y > 1.0 else "under the cap")
+            assert saf.limit_violation["cap"] == 0.0
+            assert saf.radius_action != "shrink" or saf.rho is not None and saf.rho < 0.25
+    assert set(kinds) == {"beyond the band", "in the band, over the cap", "under the cap"}
