@@ -66,6 +66,7 @@ __all__ = [
     "LearnResult",
     "learn_step",
     "repeating_error",
+    "error_innovation",
     "trial_gain_at",
     "repeating_rows",
     "linearize_trial",
@@ -378,6 +379,16 @@ def repeating_error(e: np.ndarray, previous: LawUpdate | None, gain: float) -> n
     return e_hat + gain * (e - e_hat)
 
 
+def error_innovation(e_meas: np.ndarray, previous: LawUpdate | None) -> np.ndarray | None:
+    """The innovation ``nu_j = e_j - e_hat_j`` of a trial: its measured error minus the
+    error the previous update predicted for it (None without a prediction of that shape)."""
+    e_hat = None if previous is None or previous.e_pred is None else np.asarray(
+        previous.e_pred, dtype=float)
+    if e_hat is None or e_hat.shape != np.shape(e_meas):
+        return None
+    return np.asarray(e_meas, dtype=float) - e_hat
+
+
 def trial_gain_at(gain: float, trial: int, decay: bool = False) -> float:
     """The gain ``beta_j`` of :func:`repeating_error` after trial ``j`` (0-based): ``gain``,
     or with ``decay`` ``max(gain, 1 / (j + 1))``.
@@ -533,7 +544,10 @@ class _TrialView:
     this trial that the previous update predicted (all in the groups' units); ``trial``
     the number of this trial; ``share`` per group with a measured saturation the fraction
     of the samples at which the plant clipped it; ``counted`` the violation the safeguards
-    count (:func:`_counted_violation`; ``viol_now`` until the chance margins are known).
+    count (:func:`_counted_violation`; ``viol_now`` until the chance margins are known);
+    ``innovation`` the measured error minus the error the previous update predicted for
+    this trial (None without a prediction) and ``trial_gain`` the gain ``beta`` of the
+    estimate ``e`` (:func:`repeating_error`).
     """
 
     law: Any
@@ -554,6 +568,8 @@ class _TrialView:
     saturated: dict[str, float] = field(default_factory=dict)
     share: dict[str, float] = field(default_factory=dict)
     counted: dict[str, float] = field(default_factory=dict)
+    innovation: np.ndarray | None = None
+    trial_gain: float = 1.0
 
     @property
     def N(self) -> int:
@@ -596,11 +612,13 @@ def _view_trial(
     J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
     viol_now = {g.name: max(group_violation(g, _signal_values(lin), N),
                             saturated.get(g.name, 0.0)) for g in groups}
+    innovation = error_innovation(e_meas, prev_upd)
     return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
                       predicted_viol, J_now, J_meas,
                       limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now,
                       trial=trial, saturated=dict(saturated), share=dict(share or {}),
-                      counted=dict(viol_now))
+                      counted=dict(viol_now), innovation=innovation,
+                      trial_gain=float(trial_gain))
 
 
 def _learned_margins(bo: BackOff | None, groups: Sequence[ConstraintGroup],
@@ -851,7 +869,8 @@ def _search(
         if cand is not None:
             J_cand = law.tracking_cost(cand.e_pred, reference)
             if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
-                out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference)
+                out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference,
+                                            view.innovation, view.trial_gain)
                 out.upd, out.retries = cand, attempt
                 return out
             out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
@@ -867,16 +886,34 @@ def _search(
 
 
 def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarray | None,
-                   reference: Reference) -> float:
+                   reference: Reference, innovation: np.ndarray | None = None,
+                   gain: float = 1.0) -> float:
     """The tracked cost an update predicts for the *measured* error of the next trial,
-    ``J(e_meas - (e - e_pred))`` (it changes the measured error as much as the error ``e``
-    it learned from, predicted to become ``e_pred``); ``J(e_pred)`` when it learned from
-    the measured error itself; NaN for an update that predicts no error."""
+
+    .. math::
+
+        \\hat J_{j+1} = J\\big(e^{meas}_j - (\\bar e_j - \\hat e_{j+1})\\big)
+                      + \\beta (2 - \\beta)\\, J(\\nu_j),
+
+    the update changes the measured error as much as the error ``e`` (``\\bar e_j``) it
+    learned from, predicted to become ``e_pred`` (``\\hat e_{j+1}``), and the next flight
+    brings its own non-repeating part. ``e_meas - e = (1 - beta) nu_j`` keeps the part
+    ``1 - beta`` of this trial's innovation ``nu_j`` (measured minus predicted error), as
+    a repeating model error persists; were ``nu_j`` all noise of energy ``E|nu|^2``, the
+    next flight would carry ``E|nu|^2`` (the innovation and the next flight's deviation
+    from the prediction have one variance, ``2 s^2 / (2 - beta)``), of which the first
+    term holds ``(1 - beta)^2``: the second adds the rest. Without it the prediction of a
+    trial near its noise floor is biased low by that much, every step there seems to miss
+    its prediction and the trust region shrinks for noise. ``innovation`` None (no
+    previous prediction): the first term alone; NaN for an update that predicts no
+    error."""
     if e_pred is None:
         return float("nan")
-    if e_meas is e:
-        return float(law.tracking_cost(e_pred, reference))
-    return float(law.tracking_cost(e_meas - (e - e_pred), reference))
+    base = e_pred if e_meas is e else e_meas - (e - e_pred)
+    J = float(law.tracking_cost(base, reference))
+    if innovation is not None:
+        J += gain * (2.0 - gain) * float(law.tracking_cost(innovation, reference))
+    return J
 
 
 @dataclass(frozen=True)

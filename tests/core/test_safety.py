@@ -472,6 +472,36 @@ def test_a_decaying_trial_gain_averages_the_trials_so_far():
     np.testing.assert_allclose(var[False][1:], [1, 1 / 2, 3 / 8, 11 / 32, 43 / 128], rtol=0.08)
 
 
+def test_the_predicted_cost_carries_the_next_flights_noise():
+    """The static plant of the test above at its floor (the repeating 0.5 learnt away):
+    the mean of the next trial's measured cost equals the mean predicted cost, for the
+    gains 0.2 and 1, within 6 % over 60 runs of 8 trials (trials 3-7); without the
+    innovation term (the prediction ``J(e_meas - (e - e_pred))`` alone) it is low by
+    ``1 - (1 - beta)^2 2 / (2 - beta)``, 29 % at 0.2, all of it at 1."""
+    from ilc_opt.core.linear_model import LinearModel
+    from ilc_opt.core.plants import SimulatedPlant
+
+    N, s, runs = 50, 0.1, 60
+    model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
+    ref = Reference.full(-0.5 * np.ones((N, 1)))
+    for gain in (0.2, 1.0):
+        nxt, pred, plain = [], [], []
+        for seed in range(runs):
+            plant = SimulatedPlant(model, x0=[0.0], measurement_noise=s, seed=seed)
+            law = ConstrainedNormOptimal(Q=1.0, R=1e-9, trust_region=None, backoff=None)
+            hist = run_trials(model, plant, ref, law, trials=8, x0=[0.0], trial_gain=gain)
+            assert hist.status == "completed"
+            for j in range(3, 7):
+                nu = ref.error(hist[j].y) - hist[j - 1].update.e_pred
+                extra = gain * (2.0 - gain) * law.tracking_cost(nu, ref)
+                pred.append(hist[j].safety.J_pred)
+                plain.append(hist[j].safety.J_pred - extra)
+                nxt.append(hist[j + 1].safety.J)
+        assert np.mean(pred) == pytest.approx(np.mean(nxt), rel=0.06), gain
+        low = 1.0 - (1.0 - gain) ** 2 * 2.0 / (2.0 - gain)
+        assert np.mean(plain) / np.mean(nxt) == pytest.approx(1.0 - low, abs=0.06), gain
+
+
 def test_constraint_filter_smooths_the_rows_nominal_but_not_the_learned_error():
     from ilc_opt.core.linear_model import LinearModel
     from ilc_opt.learning.learn import learn_step

@@ -37,8 +37,14 @@ def test_the_next_trial_flies_the_resolved_input():
     # what trial 2's update now predicted is the re-solved update's
     assert history[2].update is update
     assert history[2].safety.action == "re-solved"
-    assert history[2].safety.J_pred == problem.law.tracking_cost(update.e_pred,
-                                                                 problem.reference)
+    # with the innovation of trial 2 (measured error minus trial 1's prediction) as the
+    # next flight's own deviation (trial gain 1: beta (2 - beta) = 1)
+    assert problem.trial_gain == 1.0 and problem.output_filter is None
+    cost = problem.law.tracking_cost
+    innovation = problem.reference.error(history[2].y) - history[1].update.e_pred
+    assert history[2].safety.J_pred == pytest.approx(
+        cost(update.e_pred, problem.reference) + cost(innovation, problem.reference),
+        rel=1e-12)
     # the re-solve predicted the tightened bound held, and the plant's torque holds it
     # (the update of trial 2 as first computed flies 0.2 N m beyond it)
     torque = next(g for g in problem.law.constraints if g.name == "torque")

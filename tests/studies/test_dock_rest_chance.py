@@ -6,7 +6,9 @@ with new gust and noise seeds, on the true states: the innovations' std is
 ``sqrt(2 / (2 - beta))`` times the replays'), says that the 20 mm/s band is too narrow
 for the noise to promise 1 % (the margin ``t_{0.99, dof}`` times that std exceeds the cap
 of half the half-width, the cap the learned margin is held at too, so the flights are those
-of the default study), and counts the violated trials beside the stated probability.
+of the default study until a flight leaves the band by less than the margin: the
+safeguards count that as met, the default's hard group does not), and counts the
+violated trials beside the stated probability.
 With 4000 replays per seed (``scripts/chance_dock_rest.py``) the converged input left the
 band in 2.7 %, 3.7 % and 5.4 % of them (seeds 0-2), and with every rest row's repeating
 part at the band's centre, the least any input can reach, in 1.7 %, 1.5 % and 1.6 %: 1 %
@@ -40,9 +42,17 @@ def test_dock_rest_with_a_stated_probability_measures_the_noise_and_its_rate():
     warned = [w for r in hist.records for w in r.update.warnings]
     assert any(w.startswith(f"group {GROUP!r}: its stated probability 0.01 needs a back-off")
                and "too narrow for the noise" in w for w in warned)
-    # the cap binds for the chance margin as for the learned one: the default study's trials
+    # the cap binds for the chance margin as for the learned one: the default study's
+    # trials, up to the first flight that leaves the band; within the chance group's noise
+    # band that counts as met (the default's hard group counts it and shrinks the region)
     default = build_problem(PROBLEM).run()
-    np.testing.assert_array_equal(hist.error_norms, default.error_norms)
+    first = next(r.trial for r in hist.records[1:] if r.safety.measured_violation[GROUP] > 0)
+    np.testing.assert_array_equal(hist.error_norms[:first + 1],
+                                  default.error_norms[:first + 1])
+    assert hist[first].safety.limit_violation[GROUP] == 0.0
+    assert default[first].safety.limit_violation[GROUP] > 0.0
+    assert (hist[first].safety.radius_action, default[first].safety.radius_action) == (
+        "grow", "shrink")
 
     # replays of the converged input, new gust and noise seeds, on the true states
     group = next(g for g in problem.constraints if g.name == GROUP)

@@ -25,11 +25,7 @@
   (``md1..md4``, before its desaturation) within ``[motor_margin, 1 - motor_margin]``: PX4
   desaturates and clips its outputs to [0, 1], so a plan at a bound is already saturated,
   and a desaturated output no longer says how far the demand lies beyond, while the
-  demand does. The tilt and motor limits state a violation probability
-  (``limit_probability``, chance groups): their back-off is a quantile of the
-  flight-to-flight scatter of their rows, not the largest prediction error, which on a
-  flight through PX4 is one sample of the torque setpoint's jitter (SIH's gyro noise
-  through the rate controller) and kept the demand a tenth below its bound;
+  demand does;
 * **domain** is :class:`~.domain.PX4Domain` (task metrics on the estimate and the truth,
   the estimator's error, motor saturation).
 
@@ -93,8 +89,6 @@ PX4_DEFAULTS: dict[str, Any] = {
     "accel_margin": 0.5,         # the task's nominal path may ask this share of the
                                  # acceleration the vehicle's thrust leaves beyond hover
     "tilt_fraction": 0.9,        # predicted tilt kept within this share of MPC_TILTMAX_AIR
-    "limit_probability": 0.05,   # stated violation probability of the tilt and motor
-                                 # limits (chance groups; 0: never, a worst-case back-off)
     "q_position": 1.0,           # NOILC weight on position errors at the targets
     "q_yaw": 0.1,                # NOILC weight on yaw errors at the targets
     "r_position": 1e-3,          # weights on the change of the position offsets [1/m^2]
@@ -150,27 +144,22 @@ def nominal_setpoints(compiled: CompiledTask) -> dict[str, np.ndarray]:
     return {f"ref_{lab}": np.asarray(values[lab], float).copy() for lab in SETPOINT_LABELS}
 
 
-def px4_limit_groups(params: PX4Params, *, motor_margin: float, tilt_fraction: float,
-                     probability: float | None = None) -> list[ConstraintGroup]:
+def px4_limit_groups(params: PX4Params, *, motor_margin: float,
+                     tilt_fraction: float) -> list[ConstraintGroup]:
     """PX4's limits on what is planned and on what PX4 will do with it (module docstring).
 
     The horizontal limits are the regular octagon inscribed in the circle of radius ``r``,
     rows ``(cos a_i, sin a_i) . v <= r cos(pi/8)``, ``a_i = i pi/4``: inside the circle, so
-    a plan that meets them meets PX4's limit. ``probability``: the stated violation
-    probability of the tilt and motor groups, which PX4 computes from the vehicle's state
-    (None: never); the setpoint groups bound the ILC input itself, which PX4 receives as
-    planned.
+    a plan that meets them meets PX4's limit.
     """
     if not 0.0 <= motor_margin < 0.5:
         raise ValueRangeError(f"--set motor_margin={motor_margin}: expected 0 <= margin < 0.5")
     if not 0.0 < tilt_fraction <= 1.0:
         raise ValueRangeError(f"--set tilt_fraction={tilt_fraction}: expected 0 < f <= 1")
-    if probability is not None and not 0.0 < probability < 0.5:
-        raise ValueRangeError(f"--set limit_probability={probability}: expected 0 (never) "
-                              "or a probability in (0, 0.5)")
     shrink = math.cos(math.pi / 8)
     vxy = float(params.MPC_XY_VEL_MAX) * shrink
     axy = float(params.MPC_ACC_HOR_MAX) * shrink
+    tilt_max = tilt_fraction * math.radians(float(params.MPC_TILTMAX_AIR))
     return [
         LinearRows("px4:setpoint_speed_xy", labels=("sp_vx", "sp_vy"), H=_OCTAGON,
                    lower=np.full(8, -np.inf), upper=np.full(8, vxy), unit="m/s"),
@@ -179,11 +168,13 @@ def px4_limit_groups(params: PX4Params, *, motor_margin: float, tilt_fraction: f
                      unit="m/s"),
         LinearRows("px4:setpoint_accel_xy", labels=("sp_ax", "sp_ay"), H=_OCTAGON,
                    lower=np.full(8, -np.inf), upper=np.full(8, axy), unit="m/s^2"),
-        SignalBounds("px4:tilt", labels=("tilt",),
-                     upper=tilt_fraction * math.radians(float(params.MPC_TILTMAX_AIR)),
-                     unit="rad", probability=probability),
+        # a tilt is never negative: the lower bound -tilt_max changes no plan and caps the
+        # back-off at half the limit (a one-sided row takes any back-off, and one sample's
+        # prediction error of the tilt on SITL reached 0.9 rad)
+        SignalBounds("px4:tilt", labels=("tilt",), lower=-tilt_max, upper=tilt_max,
+                     unit="rad"),
         SignalBounds("px4:motors", labels=("md1", "md2", "md3", "md4"), lower=motor_margin,
-                     upper=1.0 - motor_margin, unit="1", probability=probability),
+                     upper=1.0 - motor_margin, unit="1"),
     ]
 
 
@@ -261,8 +252,7 @@ def px4_problem(task: Task | CompiledTask, settings: Mapping[str, Any], name: st
         plant = SimulatedPlant(_cascade(params, dt), x0=x0, exog=ref, seed=int(s["seed"]),
                                measurement_noise=np.array([s["position_noise"]] * 3 + [0.0]))
     groups = [*compiled.constraints, *px4_limit_groups(
-        params, motor_margin=float(s["motor_margin"]), tilt_fraction=float(s["tilt_fraction"]),
-        probability=float(s["limit_probability"]) or None)]
+        params, motor_margin=float(s["motor_margin"]), tilt_fraction=float(s["tilt_fraction"]))]
     _warn_tighter_than_positioning(compiled, s)
     safe = s["safety"] == "on"
     radius = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 0.3])
