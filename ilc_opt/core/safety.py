@@ -11,7 +11,9 @@ predicted reduction of the tracked cost ``J(e) = ||e||_Q^2``,
 
     \\rho_j = \\frac{J(e_{j-1}) - J(e_j)}{J(e_{j-1}) - J(\\hat e_j)},
 
-where :math:`\\hat e_j` is the error the previous update predicted for trial j:
+where :math:`J(\\hat e_j)` is the cost the previous update predicted for the measured
+error of trial j, its own non-repeating part included
+(:func:`ilc_opt.learning.learn.predicted_cost`):
 ``rho < eta_low`` (or a limit group that the update predicted met and the plant violated)
 shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
 the bound active on the previous step grows it (``Delta <- grow * Delta``), within
@@ -104,7 +106,12 @@ bounds in one trial violates more often than each of them, by at most their numb
 trials (:class:`ChanceRate`) and warns when it lies outside the binomial 95 % interval of
 ``p``, and when the margin exceeds the cap ``max_fraction`` (the band is then too narrow
 for ``p`` to be promised). Before the first innovation (the first update) the learned
-margin applies.
+margin applies. A flight whose rows all lie within the bounds widened by the margin,
+``lo - m <= r <= hi + m`` (what the noise explains: the plan keeps ``m`` inside), counts
+as meeting the group for the safeguards — no missed limit for the trust region, an input
+within the limits for the best trial and the way back — while its measured violation is
+recorded and counted in the rate; beyond the widened bounds it counts as measured
+(:attr:`~ilc_opt.learning.learn.SafetyReport.limit_violation`).
 
 **Acceptance.** An update whose predicted tracked cost exceeds the current one is rejected
 unless the current trial violated a constraint (then the update is a recovery step and

@@ -112,11 +112,11 @@ class SafetyReport:
     measured_violation : dict
         Violation of each group by this trial's measured signals.
     limit_violation : dict
-        The violation as the safeguards count it (recovery, the last input within the
-        limits, :class:`~ilc_opt.core.safety.KeepBest`): the measured one, except that a
-        chance group measured within its noise band (its bounds widened by its chance
-        margin, :func:`_counted_violation`) counts as met. Empty in records written before
-        it existed: the measured violation counts.
+        The violation as the safeguards count it (a missed limit of the trust region, the
+        last input within the limits, :class:`~ilc_opt.core.safety.KeepBest`): the
+        measured one, except that a chance group measured within its noise band (its
+        bounds widened by its chance margin, see :mod:`ilc_opt.core.safety`) counts as met.
+        Empty in records written before it existed: the measured violation counts.
     recovery : bool
         This trial violated a (tightened) group, so the update may trade tracking for
         feasibility.
@@ -716,8 +716,9 @@ def _counted_violation(view: _TrialView, chance_margins: Mapping[str, np.ndarray
     lands beyond the bounds at the stated rate and beyond the widened ones (a deviation
     of more than ``2 m`` from the plan) only when the plant does what the noise does not
     explain: a model error, a task that cannot be flown within the limit. Counting every
-    violation would make each flight at the limit a recovery and each of them a missed
-    prediction (the trust region shrinks), whatever the noise."""
+    violation would make each flight at the limit a missed prediction (the trust region
+    shrinks) and an input outside the limits, whatever the noise. (Whether the update is a
+    recovery is decided by the tightened bounds, as for every group.)"""
     out = dict(view.viol_now)
     for g in view.limits:
         m = chance_margins.get(g.name)
