@@ -66,7 +66,6 @@ __all__ = [
     "LearnResult",
     "learn_step",
     "repeating_error",
-    "error_innovation",
     "trial_gain_at",
     "repeating_rows",
     "linearize_trial",
@@ -143,6 +142,11 @@ class SafetyReport:
         Per chance group, its stated probability and how many of the last
         :data:`CHANCE_TRIALS` trials flown under its chance margin (this one included)
         violated it (:class:`~ilc_opt.core.safety.ChanceRate`).
+    innovation_cost : float or None
+        ``J(nu_j)`` of this trial's innovation (its measured error minus the one the
+        previous update predicted), or the last one measured when this trial had no
+        prediction (an input kept or held); None before the first (see
+        :func:`predicted_cost`).
     saturated_share : dict
         Per group with a measured saturation (:class:`~ilc_opt.core.saturation.Saturation`),
         the fraction of this trial's samples at which the plant clipped one of its series.
@@ -173,6 +177,7 @@ class SafetyReport:
     radius_ceiling: list[float] | None = None
     saturated_share: dict[str, float] = field(default_factory=dict)
     limit_violation: dict[str, float] = field(default_factory=dict)
+    innovation_cost: float | None = None
 
     def __post_init__(self) -> None:
         # a stored report (JSON) holds each ChanceRate as its fields
@@ -379,7 +384,7 @@ def repeating_error(e: np.ndarray, previous: LawUpdate | None, gain: float) -> n
     return e_hat + gain * (e - e_hat)
 
 
-def error_innovation(e_meas: np.ndarray, previous: LawUpdate | None) -> np.ndarray | None:
+def _error_innovation(e_meas: np.ndarray, previous: LawUpdate | None) -> np.ndarray | None:
     """The innovation ``nu_j = e_j - e_hat_j`` of a trial: its measured error minus the
     error the previous update predicted for it (None without a prediction of that shape)."""
     e_hat = None if previous is None or previous.e_pred is None else np.asarray(
@@ -545,9 +550,10 @@ class _TrialView:
     the number of this trial; ``share`` per group with a measured saturation the fraction
     of the samples at which the plant clipped it; ``counted`` the violation the safeguards
     count (:func:`_counted_violation`; ``viol_now`` until the chance margins are known);
-    ``innovation`` the measured error minus the error the previous update predicted for
-    this trial (None without a prediction) and ``trial_gain`` the gain ``beta`` of the
-    estimate ``e`` (:func:`repeating_error`).
+    ``innovation_cost`` the tracked cost of the measured error minus the error the
+    previous update predicted for this trial (carried over from the previous record when
+    this trial had no prediction; None before any) and ``trial_gain`` the gain ``beta`` of
+    the estimate ``e`` (:func:`repeating_error`).
     """
 
     law: Any
@@ -568,7 +574,7 @@ class _TrialView:
     saturated: dict[str, float] = field(default_factory=dict)
     share: dict[str, float] = field(default_factory=dict)
     counted: dict[str, float] = field(default_factory=dict)
-    innovation: np.ndarray | None = None
+    innovation_cost: float | None = None
     trial_gain: float = 1.0
 
     @property
@@ -612,12 +618,14 @@ def _view_trial(
     J_meas = J_now if e_meas is e else law.tracking_cost(e_meas, reference)
     viol_now = {g.name: max(group_violation(g, _signal_values(lin), N),
                             saturated.get(g.name, 0.0)) for g in groups}
-    innovation = error_innovation(e_meas, prev_upd)
+    innovation = _error_innovation(e_meas, prev_upd)
+    innovation_cost = (float(law.tracking_cost(innovation, reference)) if innovation is not None
+                       else None if prev is None else prev.innovation_cost)
     return _TrialView(law, u, e, e_meas, reference, lin, lin_rows, prev, prev_pred,
                       predicted_viol, J_now, J_meas,
                       limits=[g for g in groups if not is_target(g, N)], viol_now=viol_now,
                       trial=trial, saturated=dict(saturated), share=dict(share or {}),
-                      counted=dict(viol_now), innovation=innovation,
+                      counted=dict(viol_now), innovation_cost=innovation_cost,
                       trial_gain=float(trial_gain))
 
 
@@ -871,7 +879,7 @@ def _search(
             J_cand = law.tracking_cost(cand.e_pred, reference)
             if recovery or J_cand <= view.J_now * (1.0 + 1e-9):
                 out.J_pred = predicted_cost(law, e, e_meas, cand.e_pred, reference,
-                                            view.innovation, view.trial_gain)
+                                            view.innovation_cost, view.trial_gain)
                 out.upd, out.retries = cand, attempt
                 return out
             out.reasons.append(f"predicted tracked cost {J_cand:.4g} above the current "
@@ -887,7 +895,7 @@ def _search(
 
 
 def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarray | None,
-                   reference: Reference, innovation: np.ndarray | None = None,
+                   reference: Reference, innovation_cost: float | None = None,
                    gain: float = 1.0) -> float:
     """The tracked cost an update predicts for the *measured* error of the next trial,
 
@@ -905,15 +913,15 @@ def predicted_cost(law: Any, e: np.ndarray, e_meas: np.ndarray, e_pred: np.ndarr
     from the prediction have one variance, ``2 s^2 / (2 - beta)``), of which the first
     term holds ``(1 - beta)^2``: the second adds the rest. Without it the prediction of a
     trial near its noise floor is biased low by that much, every step there seems to miss
-    its prediction and the trust region shrinks for noise. ``innovation`` None (no
-    previous prediction): the first term alone; NaN for an update that predicts no
-    error."""
+    its prediction and the trust region shrinks for noise. ``innovation_cost`` is
+    ``J(nu_j)`` (:attr:`SafetyReport.innovation_cost`; None before any innovation: the
+    first term alone); NaN for an update that predicts no error."""
     if e_pred is None:
         return float("nan")
     base = e_pred if e_meas is e else e_meas - (e - e_pred)
     J = float(law.tracking_cost(base, reference))
-    if innovation is not None:
-        J += gain * (2.0 - gain) * float(law.tracking_cost(innovation, reference))
+    if innovation_cost is not None:
+        J += gain * (2.0 - gain) * float(innovation_cost)
     return J
 
 
@@ -953,6 +961,7 @@ def _report(view: _TrialView, found: _Search, margins: Mapping[str, float | np.n
         chance=dict(chance.rates),
         radius_ceiling=None if trust.ceiling is None else [float(r) for r in trust.ceiling],
         saturated_share=dict(view.share), limit_violation=dict(view.counted),
+        innovation_cost=view.innovation_cost,
     )
 
 

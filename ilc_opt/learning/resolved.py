@@ -30,7 +30,7 @@ from ..core.reference import Reference
 from ..core.safety import TrustStep
 from ..errors import ShapeError, ValueRangeError
 from ..laws.base import LawUpdate, LearningLaw
-from .learn import error_innovation, predicted_cost, repeating_error
+from .learn import predicted_cost, repeating_error
 
 __all__ = ["carry_resolved"]
 
@@ -73,11 +73,11 @@ def carry_resolved(
     if safety is not None:
         y = np.asarray(rec.y, dtype=float)
         e_meas = reference.error(y if output_filter is None else output_filter(y))
-        before = records[-2].update if len(records) > 1 else None
-        e = repeating_error(e_meas, before, trial_gain)
+        e = repeating_error(e_meas, records[-2].update if len(records) > 1 else None,
+                            trial_gain)
         safety = replace(safety, action="re-solved",
                          J_pred=predicted_cost(law, e, e_meas, update.e_pred, reference,
-                                               error_innovation(e_meas, before), trial_gain))
+                                               safety.innovation_cost, trial_gain))
         region = getattr(law, "trust_region", None)
         if region is not None and safety.radius is not None and safety.radius0 is not None:
             step = region.accepted(

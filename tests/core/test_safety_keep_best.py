@@ -42,6 +42,14 @@ def test_a_plant_that_answers_a_recovery_the_wrong_way_is_held_at_its_best_trial
     np.testing.assert_allclose(e[[2, 4, 5, 6]], e[0])  # the best input flown again
     assert hist[1].safety.action.startswith("undone")
     assert hist[3].safety.held and not hist[2].safety.held
+    # the innovation of trial 1 (against trial 0's prediction) is carried over trial 2,
+    # whose input was kept (no prediction of it): its predicted cost keeps the noise term
+    ref = Reference.full(np.zeros((N, 1)))
+    nu = ref.error(hist[1].y) - hist[0].update.e_pred
+    assert hist[1].safety.innovation_cost == pytest.approx(law.tracking_cost(nu, ref))
+    assert hist[1].update.e_pred is None
+    assert hist[2].safety.innovation_cost == hist[1].safety.innovation_cost
+    assert hist[0].safety.innovation_cost is None
 
 
 def test_what_the_plant_clipped_counts_as_a_violation_of_its_group():

@@ -42,6 +42,8 @@ def test_the_next_trial_flies_the_resolved_input():
     assert problem.trial_gain == 1.0 and problem.output_filter is None
     cost = problem.law.tracking_cost
     innovation = problem.reference.error(history[2].y) - history[1].update.e_pred
+    assert history[2].safety.innovation_cost == pytest.approx(
+        cost(innovation, problem.reference), rel=1e-12)
     assert history[2].safety.J_pred == pytest.approx(
         cost(update.e_pred, problem.reference) + cost(innovation, problem.reference),
         rel=1e-12)
