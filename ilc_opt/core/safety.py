@@ -19,7 +19,9 @@ shrinks the region (``Delta <- shrink * Delta``); ``rho > eta_high`` with
 the bound active on the previous step grows it (``Delta <- grow * Delta``), within
 ``[min_fraction, max_fraction] * Delta_0``. This is the radius rule of trust-region SQP.
 A predicted reduction below ``noise_floor`` times the cost leaves the radius as it is
-(measurement noise alone moves the measured cost by that much). A region given no
+(measurement noise alone moves the measured cost by that much), unless the measured cost
+rose above both the previous and the predicted one by more than that fraction: a step
+the noise does not explain shrinks the region as a failed prediction does. A region given no
 ``Delta_0`` derives it from the problem (``protect_first``, the default): half the step
 ``W_i`` that the model predicts to move a limit row by its half-width, and the radius
 then grows no further than ``W_i`` (:func:`ilc_opt.learning.learn.first_radius`).
@@ -319,7 +321,8 @@ class TrustRegion:
         a reduction of the tracked cost below ``noise_floor`` times the cost: with noisy
         measurements the measured cost moves by several percent from trial to trial (the
         default inspection study: ±15 % near convergence), so a small predicted reduction
-        cannot tell a good prediction from a bad one. 0: every predicted reduction counts.
+        cannot tell a good prediction from a bad one, unless the cost rose beyond it
+        (:meth:`worse_than_noise`). 0: every predicted reduction counts.
 
     Examples
     --------
@@ -428,7 +431,8 @@ class TrustRegion:
         (:func:`reduction_ratio`, None when ``J_{j-1} - \\hat J_j`` is at most
         ``max(noise_floor, 1e-12) J_{j-1}``); a ``missed`` limit (a group the previous
         update predicted met and the plant violated) makes ``rho = 0`` and forbids growth,
-        whatever the cost did. Without one, ``Delta_0`` from :meth:`initial` (None: the
+        whatever the cost did, and so does a step too small to judge whose cost rose beyond
+        the noise (:meth:`worse_than_noise`). Without one, ``Delta_0`` from :meth:`initial` (None: the
         first solve is unbounded).
 
         Parameters
@@ -460,12 +464,24 @@ class TrustRegion:
         rho = (reduction_ratio(previous.J, previous.J_pred, J_now,
                                max(self.noise_floor, 1e-12))
                if previous.J_pred is not None else None)
+        failed = missed or (rho is None and self.worse_than_noise(previous, J_now))
         radius, action = self.adapt(np.asarray(previous.radius, float),
-                                    0.0 if missed else rho,
-                                    previous.active and not missed, radius0,
+                                    0.0 if failed else rho,
+                                    previous.active and not failed, radius0,
                                     previous.ceiling)
         return TrustStep(radius=radius, radius0=radius0, action=action, rho=rho, reach=reach,
                          ceiling=previous.ceiling)
+
+    def worse_than_noise(self, previous: TrustMemory, J_now: float) -> bool:
+        """Whether a step whose predicted reduction was too small to judge (``rho`` None:
+        within the noise, or an increase) failed all the same: the measured cost exceeds
+        both the cost it started from and the predicted one by more than the noise floor,
+        ``J_j > (1 + noise_floor) max(J_{j-1}, \\hat J_j)`` (the prediction includes the
+        next flight's own noise, so this is beyond what the noise explains)."""
+        J_pred = previous.J_pred
+        if J_pred is None or not (np.isfinite(J_pred) and np.isfinite(J_now)):
+            return False
+        return bool(J_now > (1.0 + self.noise_floor) * max(previous.J, J_pred) + 1e-12)
 
     def after_rejection(self, step: TrustStep, nu: int,
                         candidate_step: np.ndarray | None) -> TrustStep | None:

@@ -79,6 +79,16 @@ def test_trust_region_policy_one_decision_at_a_time():
     missed = tr.begin(2, good, 4.5, missed=True)  # a limit the prediction missed
     assert missed.action == "shrink" and missed.rho == pytest.approx(11 / 12)
     assert tr.begin(2, TrustMemory.of(r, r, True, 10.0, 9.8), 1.0).action == "keep"
+    # a step too small to judge whose cost rose beyond the noise floor (5 %) above both
+    # the cost it started from and its prediction failed all the same
+    small = TrustMemory.of(r, r, True, 10.0, 9.8)
+    assert tr.begin(2, small, 10.4).action == "keep"  # within 5 % of 10
+    worse = tr.begin(2, small, 10.6)
+    assert worse.action == "shrink" and worse.rho is None
+    np.testing.assert_array_equal(worse.radius, 0.5 * r)
+    rise = TrustMemory.of(r, r, True, 10.0, 14.0)  # a recovery predicting a rise
+    assert tr.begin(2, rise, 14.5).action == "keep"
+    assert tr.begin(2, rise, 14.8).action == "shrink"
     assert tr.begin(2, TrustMemory.of(r, r, True, 10.0, None), 1.0).rho is None
     # a recovery's bound admits the step back to the last safe input
     wide = TrustStep(radius=r, radius0=r, reach=np.array([0.5, 0.1]))

@@ -160,12 +160,12 @@ def test_a_binding_chance_constraint_is_violated_at_its_stated_rate():
     assert np.mean(std**2) == pytest.approx(2 / (2 - gain) * SIGMA**2, rel=0.15)
 
 
-
 def test_a_chance_group_within_its_noise_band_is_met_for_the_safeguards():
     """The chance cap ``y <= 1`` (p = 0.3) under a trust region and the best-trial rule
     on the exact model: a flight beyond the cap but within it widened by this update's
     chance margin (what the noise explains) counts as met (no missed limit, so the trust
-    region does not shrink for it); a flight beyond the widened cap counts as measured,
+    region does not shrink for it, only for its cost); a flight beyond the widened cap
+    counts as measured,
     and the region shrinks (a missed limit). The seed flies all three kinds."""
     model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
     plant = SimulatedPlant(model, x0=[0.0], measurement_noise=SIGMA, seed=3)
@@ -187,5 +187,9 @@ def test_a_chance_group_within_its_noise_band_is_met_for_the_safeguards():
         else:
             kinds.append("in the band, over the cap" if y > 1.0 else "under the cap")
             assert saf.limit_violation["cap"] == 0.0
-            assert saf.radius_action != "shrink" or saf.rho is not None and saf.rho < 0.25
+            # a shrink then comes from the cost (rho, or a rise beyond the prediction),
+            # not from a missed limit
+            prev = hist[rec.trial - 1].safety
+            assert (saf.radius_action != "shrink" or saf.rho is not None and saf.rho < 0.25
+                    or saf.J > max(prev.J, prev.J_pred))
     assert set(kinds) == {"beyond the band", "in the band, over the cap", "under the cap"}
