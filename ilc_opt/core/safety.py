@@ -432,8 +432,8 @@ class TrustRegion:
         ``max(noise_floor, 1e-12) J_{j-1}``); a ``missed`` limit (a group the previous
         update predicted met and the plant violated) makes ``rho = 0`` and forbids growth,
         whatever the cost did, and so does a step too small to judge whose cost rose beyond
-        the noise (:meth:`worse_than_noise`). Without one, ``Delta_0`` from :meth:`initial` (None: the
-        first solve is unbounded).
+        the noise (:meth:`worse_than_noise`). Without one, ``Delta_0`` from :meth:`initial`
+        (None: the first solve is unbounded).
 
         Parameters
         ----------
