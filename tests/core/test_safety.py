@@ -485,7 +485,7 @@ def test_a_decaying_trial_gain_averages_the_trials_so_far():
 def test_the_predicted_cost_carries_the_next_flights_noise():
     """The static plant of the test above at its floor (the repeating 0.5 learnt away):
     the mean of the next trial's measured cost equals the mean predicted cost, for the
-    gains 0.2 and 1, within 6 % over 60 runs of 8 trials (trials 3-7); without the
+    gains 0.2 and 1, within 6 % over 60 runs (the predictions made after trials 3-6); without the
     innovation term (the prediction ``J(e_meas - (e - e_pred))`` alone) it is low by
     ``1 - (1 - beta)^2 2 / (2 - beta)``, 29 % at 0.2, all of it at 1."""
     from ilc_opt.core.linear_model import LinearModel

@@ -165,8 +165,8 @@ def test_a_chance_group_within_its_noise_band_is_met_for_the_safeguards():
     on the exact model: a flight beyond the cap but within it widened by this update's
     chance margin (what the noise explains) counts as met (no missed limit, so the trust
     region does not shrink for it, only for its cost); a flight beyond the widened cap
-    counts as measured,
-    and the region shrinks (a missed limit). The seed flies all three kinds."""
+    counts as measured, and the region shrinks (a missed limit). The seed flies all three
+    kinds."""
     model = LinearModel([[0.0]], [[0.0]], [[0.0]], [[1.0]], dt=0.1)
     plant = SimulatedPlant(model, x0=[0.0], measurement_noise=SIGMA, seed=3)
     cap = SignalBounds("cap", labels=("y0",), upper=1.0, probability=0.3)
