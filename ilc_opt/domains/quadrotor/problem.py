@@ -39,7 +39,7 @@ from .vehicle import (
     quadrotor,
 )
 
-__all__ = ["QUADROTOR_DEFAULTS", "SAFETY", "PLANTS", "inspection_problem", "with_tube",
+__all__ = ["QUADROTOR_DEFAULTS", "SWITCH", "PLANTS", "inspection_problem", "with_tube",
            "airframe_estimation",
            "rotor_limit_for", "wrench_authority"]
 
@@ -86,10 +86,8 @@ QUADROTOR_DEFAULTS: dict[str, Any] = {
                                  # F_z [N] (NED; 0 unless estimated or from model_from)
 }
 
-#: Accepted values of the ``safety``, ``drag``, ``force`` and ``plant`` settings.
-SAFETY = ("on", "off")
-DRAG = ("off", "on")
-FORCE = ("off", "on")
+#: Accepted values of the on/off settings (``safety``, ``drag``, ``force``) and of ``plant``.
+SWITCH = ("on", "off")
 PLANTS = ("model", "rotorpy")
 #: Accepted values of the ``feedback`` setting.
 FEEDBACK = ("lqr", "pid")
@@ -232,9 +230,8 @@ def inspection_problem(
     missing = sorted(set(QUADROTOR_DEFAULTS) - {"time_scale"} - set(s))
     if missing:
         raise ValueRangeError(f"problem {name!r}: settings lack {missing}")
-    for key, allowed in (("safety", SAFETY), ("drag", DRAG), ("force", FORCE),
-                         ("plant", PLANTS),
-                         ("layout", LAYOUTS),
+    for key, allowed in (("safety", SWITCH), ("drag", SWITCH), ("force", SWITCH),
+                         ("plant", PLANTS), ("layout", LAYOUTS),
                          ("feedback", FEEDBACK), ("output_filter", OUTPUT_FILTERS),
                          ("estimate", ESTIMATE_MODES)):
         if s[key] not in allowed:

@@ -790,11 +790,10 @@ def px4_closed_loop(params: PX4Params, dt: float = 0.02, *, name: str = "px4_sih
 
         # ================= control allocation
         thrust_body_z = -ca.sqrt(thr_sp[0] ** 2 + thr_sp[1] ** 2 + thr_sp[2] ** 2)
-        m = (_allocate(mix, torque, thrust_body_z, airmode) if motor_saturation
-             else allocation_demand(mix, torque, thrust_body_z))
+        md = allocation_demand(mix, torque, thrust_body_z)
+        m = _allocate(mix, torque, thrust_body_z, airmode) if motor_saturation else md
         if first:
             sig.update({f"m{i + 1}": m[i] for i in range(4)})
-            md = allocation_demand(mix, torque, thrust_body_z)
             sig.update({f"md{i + 1}": md[i] for i in range(4)})
             sig.update({f"rate_sp_{a}": rate_sp[i] for i, a in enumerate("pqr")})
             sig.update({f"torque_sp_{a}": torque[i] for i, a in enumerate("pqr")})
